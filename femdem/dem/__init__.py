@@ -1,0 +1,16 @@
+"""The discrete-element core: particles, contact laws, walls, neighbour search, integration.
+
+Conventions for the whole package: SI units; contact normal forces are positive in
+compression; the contact normal n points from particle i to particle j (or to the wall).
+"""
+
+from .particles import Particles, FIXED, SPIN_LOCKED, DRIVEN
+from .laws import LinearLaw, HertzMindlinLaw
+from .walls import Plane, Cylinder
+from .servo import Servo
+from .simulation import Simulation
+
+__all__ = [
+    "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",
+    "LinearLaw", "HertzMindlinLaw", "Plane", "Cylinder", "Servo", "Simulation",
+]

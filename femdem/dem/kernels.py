@@ -1,0 +1,315 @@
+"""The per-step Numba kernels of the DEM: pair forces and integration.
+
+Race-free by construction: pair forces are written per list entry; each particle then
+gathers its own entries (as i through its row, as j through the reverse list); walls are
+handled per particle; sums over particles (wall reactions, energies) go to per-chunk
+buffers that are added up afterwards.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .walls import N_REACT, wall_contact
+
+# Per-chunk energy slots after the wall reactions.
+E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, MAX_DISP2, N_E = range(10)
+# Pair-force record per list entry: force on j (3), torque on i (3), lever ratio a_j / a_i.
+N_CF = 7
+
+
+@njit(parallel=True, cache=True)
+def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
+    """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
+    dissipation, number of active pairs) of chunk c."""
+    n = r.shape[0]
+    for c in prange(nchunks):
+        i0 = c * n // nchunks
+        i1 = (c + 1) * n // nchunks
+        es = 0.0
+        dn = 0.0
+        dtg = 0.0
+        na = 0.0
+        for i in range(i0, i1):
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2]
+            ri = r[i]
+            for k in range(row_start[i], row_start[i + 1]):
+                j = nbr[k]
+                d0 = x[j, 0] - xi0
+                d1 = x[j, 1] - xi1
+                d2 = x[j, 2] - xi2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                rsum = ri + r[j]
+                cut = rsum + reach
+                if dd >= cut * cut or dd == 0.0:
+                    if touch[k]:
+                        touch[k] = 0
+                        for h in range(hist.shape[1]):
+                            hist[k, h] = 0.0
+                    continue
+                d = math.sqrt(dd)
+                n0 = d0 / d
+                n1 = d1 / d
+                n2 = d2 / d
+                delta = rsum - d
+                ai = ri - 0.5 * delta
+                aj = r[j] - 0.5 * delta
+                # velocity of j's contact point relative to i's: v_j + w_j x (-aj n) - v_i - w_i x (ai n)
+                wa0 = aj * w[j, 0] + ai * w[i, 0]
+                wa1 = aj * w[j, 1] + ai * w[i, 1]
+                wa2 = aj * w[j, 2] + ai * w[i, 2]
+                vr0 = v[j, 0] - v[i, 0] - (wa1 * n2 - wa2 * n1)
+                vr1 = v[j, 1] - v[i, 1] - (wa2 * n0 - wa0 * n2)
+                vr2 = v[j, 2] - v[i, 2] - (wa0 * n1 - wa1 * n0)
+                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+                fn, f0, f1, f2, e, edn, edt = pair_force(
+                    p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
+                    vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
+                F0 = fn * n0 + f0
+                F1 = fn * n1 + f1
+                F2 = fn * n2 + f2
+                cf[k, 0] = F0
+                cf[k, 1] = F1
+                cf[k, 2] = F2
+                # torque on i: (ai n) x (-F)
+                cf[k, 3] = -ai * (n1 * F2 - n2 * F1)
+                cf[k, 4] = -ai * (n2 * F0 - n0 * F2)
+                cf[k, 5] = -ai * (n0 * F1 - n1 * F0)
+                cf[k, 6] = aj / ai
+                touch[k] = 1
+                es += e
+                dn += edn
+                dtg += edt
+                na += 1.0
+        out[c, 0] = es
+        out[c, 1] = dn
+        out[c, 2] = dtg
+        out[c, 3] = na
+
+
+@njit(parallel=True, cache=True)
+def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
+              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact,
+              row_start, rev_start, rev_k, touch, cf,
+              g0, g1, g2, dt, alpha, visc, nchunks, out):
+    """Gather forces, add gravity, walls and damping, and advance one leapfrog step.
+
+    Velocities live at half steps: v(t+dt/2) = v(t-dt/2) + a(t) dt, x(t+dt) = x(t) + v(t+dt/2) dt.
+    Energies use the mid-step velocity (v(t-dt/2) + v(t+dt/2))/2, so each force's work in a
+    step is F(t).v_mid dt and the kinetic energy change equals the total work exactly.
+    ``out[c]`` gets, per wall, N_REACT reaction values, then the N_E energy slots.
+    """
+    n = r.shape[0]
+    nw = wkind.shape[0]
+    base = nw * N_REACT
+    for c in prange(nchunks):
+        i0 = c * n // nchunks
+        i1 = (c + 1) * n // nchunks
+        for s in range(out.shape[1]):
+            out[c, s] = 0.0
+        for i in range(i0, i1):
+            fixed = (flags[i] & 1) != 0
+            driven = (flags[i] & 4) != 0
+            locked = (flags[i] & 2) != 0
+            F0 = m[i] * g0
+            F1 = m[i] * g1
+            F2 = m[i] * g2
+            T0 = 0.0
+            T1 = 0.0
+            T2 = 0.0
+            nc = 0
+            for k in range(row_start[i], row_start[i + 1]):
+                if touch[k]:
+                    F0 -= cf[k, 0]
+                    F1 -= cf[k, 1]
+                    F2 -= cf[k, 2]
+                    T0 += cf[k, 3]
+                    T1 += cf[k, 4]
+                    T2 += cf[k, 5]
+                    nc += 1
+            for q in range(rev_start[i], rev_start[i + 1]):
+                k = rev_k[q]
+                if touch[k]:
+                    F0 += cf[k, 0]
+                    F1 += cf[k, 1]
+                    F2 += cf[k, 2]
+                    s = cf[k, 6]
+                    T0 += s * cf[k, 3]
+                    T1 += s * cf[k, 4]
+                    T2 += s * cf[k, 5]
+                    nc += 1
+            ri = r[i]
+            for wi in range(nw):
+                delta, n0, n1, n2, vw0, vw1, vw2 = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], ri)
+                if delta <= 0.0:
+                    if whist[wi, i, 0] != 0.0 or whist[wi, i, 1] != 0.0 or whist[wi, i, 2] != 0.0:
+                        for h in range(whist.shape[2]):
+                            whist[wi, i, h] = 0.0
+                    continue
+                ai = ri - 0.5 * delta
+                # wall contact point velocity relative to the particle's: v_w - v_i - w_i x (ai n)
+                vr0 = vw0 - v[i, 0] - ai * (w[i, 1] * n2 - w[i, 2] * n1)
+                vr1 = vw1 - v[i, 1] - ai * (w[i, 2] * n0 - w[i, 0] * n2)
+                vr2 = vw2 - v[i, 2] - ai * (w[i, 0] * n1 - w[i, 1] * n0)
+                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+                fn, f0, f1, f2, e, edn, edt = pair_force(
+                    wparams[wi], ri, -1.0, inv_m[i], 0.0, delta, n0, n1, n2, vn,
+                    vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, whist[wi], i)
+                # force on the wall
+                W0 = fn * n0 + f0
+                W1 = fn * n1 + f1
+                W2 = fn * n2 + f2
+                F0 -= W0
+                F1 -= W1
+                F2 -= W2
+                T0 -= ai * (n1 * W2 - n2 * W1)
+                T1 -= ai * (n2 * W0 - n0 * W2)
+                T2 -= ai * (n0 * W1 - n1 * W0)
+                nc += 1
+                o = wi * N_REACT
+                out[c, o + 0] += W0
+                out[c, o + 1] += W1
+                out[c, o + 2] += W2
+                # moment about the wall's reference point
+                c0 = x[i, 0] + ai * n0 - wgeom[wi, 0]
+                c1 = x[i, 1] + ai * n1 - wgeom[wi, 1]
+                c2 = x[i, 2] + ai * n2 - wgeom[wi, 2]
+                out[c, o + 3] += c1 * W2 - c2 * W1
+                out[c, o + 4] += c2 * W0 - c0 * W2
+                out[c, o + 5] += c0 * W1 - c1 * W0
+                out[c, o + 6] += fn
+                out[c, o + 8] += 1.0
+                out[c, base + E_WALL] += e
+                out[c, base + D_WALL_N] += edn
+                out[c, base + D_WALL_T] += edt
+                # power the wall puts into the particle: (-W) . v_wall
+                out[c, base + W_WALL] -= (W0 * vw0 + W1 * vw1 + W2 * vw2) * dt
+                out[c, o + 7] += max(fn, 0.0) / delta  # secant stiffness, for servo gains
+            ncontact[i] = nc
+            f[i, 0] = F0
+            f[i, 1] = F1
+            f[i, 2] = F2
+            t[i, 0] = T0
+            t[i, 1] = T1
+            t[i, 2] = T2
+            if fixed:
+                v[i, 0] = 0.0
+                v[i, 1] = 0.0
+                v[i, 2] = 0.0
+                w[i, 0] = 0.0
+                w[i, 1] = 0.0
+                w[i, 2] = 0.0
+                continue
+            if driven:
+                # velocity prescribed from outside: only move
+                x[i, 0] += v[i, 0] * dt
+                x[i, 1] += v[i, 1] * dt
+                x[i, 2] += v[i, 2] * dt
+                continue
+            im = inv_m[i]
+            ke = 0.0
+            wg = 0.0
+            dd = 0.0
+            for a in range(3):
+                Fa = F0 if a == 0 else (F1 if a == 1 else F2)
+                va = v[i, a]
+                fd = 0.0
+                if alpha > 0.0 and va != 0.0:
+                    fd = -alpha * abs(Fa) if va > 0.0 else alpha * abs(Fa)
+                fd -= visc * m[i] * va
+                vn_ = va + (Fa + fd) * im * dt
+                vm = 0.5 * (va + vn_)
+                ke += vm * vm
+                ga = g0 if a == 0 else (g1 if a == 1 else g2)
+                wg += m[i] * ga * vm * dt
+                dd -= fd * vm * dt
+                v[i, a] = vn_
+                x[i, a] += vn_ * dt
+            out[c, base + E_KIN_T] += 0.5 * m[i] * ke
+            out[c, base + W_GRAV] += wg
+            if locked:
+                w[i, 0] = 0.0
+                w[i, 1] = 0.0
+                w[i, 2] = 0.0
+            else:
+                ii = inv_i[i]
+                ker = 0.0
+                for a in range(3):
+                    Ta = T0 if a == 0 else (T1 if a == 1 else T2)
+                    wa = w[i, a]
+                    td = 0.0
+                    if alpha > 0.0 and wa != 0.0:
+                        td = -alpha * abs(Ta) if wa > 0.0 else alpha * abs(Ta)
+                    # viscous damping of rotation with the same rate as translation
+                    td -= visc * wa / ii if ii > 0.0 else 0.0
+                    wn_ = wa + (Ta + td) * ii * dt
+                    wm = 0.5 * (wa + wn_)
+                    ker += wm * wm
+                    dd -= td * wm * dt
+                    w[i, a] = wn_
+                if ii > 0.0:
+                    out[c, base + E_KIN_R] += 0.5 * ker / ii
+            out[c, base + D_DAMP] += dd
+            e0 = x[i, 0] - x_ref[i, 0]
+            e1 = x[i, 1] - x_ref[i, 1]
+            e2 = x[i, 2] - x_ref[i, 2]
+            disp2 = e0 * e0 + e1 * e1 + e2 * e2
+            if disp2 > out[c, base + MAX_DISP2] or disp2 != disp2:
+                out[c, base + MAX_DISP2] = disp2 if disp2 == disp2 else np.inf
+
+
+@njit(parallel=True, cache=True)
+def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, row_start, nbr, reach, wall_reach):
+    """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
+    contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
+    translational and rotational degrees of freedom. Pairs within ``reach`` of touching
+    count as contacts."""
+    n = r.shape[0]
+    rows = np.zeros(n)
+    acc_t = np.zeros(n)
+    acc_r = np.zeros(n)
+    # pair contributions, gathered per particle without races: each pair is visited from
+    # its row (for i) and written for j in a second pass
+    contrib = np.zeros((nbr.shape[0], 4))
+    for i in prange(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = nbr[k]
+            d0 = x[j, 0] - x[i, 0]
+            d1 = x[j, 1] - x[i, 1]
+            d2 = x[j, 2] - x[i, 2]
+            d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            delta = r[i] + r[j] - d
+            if delta <= -reach:
+                continue
+            kn, kt = pair_stiffness(p, r[i], r[j], delta)
+            kmax = max(kn, kt)
+            smi = math.sqrt(inv_m[i])
+            smj = math.sqrt(inv_m[j])
+            sri = r[i] * math.sqrt(inv_i[i])
+            srj = r[j] * math.sqrt(inv_i[j])
+            trans = kmax * (smi + smj) + kt * (sri + srj)
+            rot = kt * (smi + smj) + kt * (sri + srj)
+            contrib[k, 0] = trans
+            contrib[k, 1] = rot
+    for i in range(n):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = nbr[k]
+            acc_t[i] += contrib[k, 0]
+            acc_r[i] += contrib[k, 1]
+            acc_t[j] += contrib[k, 0]
+            acc_r[j] += contrib[k, 1]
+    for i in prange(n):
+        st = acc_t[i]
+        sr = acc_r[i]
+        for wi in range(wkind.shape[0]):
+            delta, n0, n1, n2, a, b, cc = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i])
+            if delta <= -wall_reach:
+                continue
+            kn, kt = pair_stiffness(wparams[wi], r[i], -1.0, delta)
+            st += max(kn, kt) * math.sqrt(inv_m[i]) + kt * r[i] * math.sqrt(inv_i[i])
+            sr += kt * (math.sqrt(inv_m[i]) + r[i] * math.sqrt(inv_i[i]))
+        rows[i] = max(math.sqrt(inv_m[i]) * st, r[i] * math.sqrt(inv_i[i]) * sr)
+    return rows

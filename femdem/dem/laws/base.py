@@ -1,0 +1,92 @@
+"""Shared pieces of the contact laws: the base class and small Numba helpers."""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ...errors import check_known
+
+
+class ContactLaw:
+    """Base class; see ``femdem.dem.laws`` for the calling convention."""
+
+    name = "law"
+    n_history = 0
+    interaction_range = 0.0
+    wall_material_keys = ()
+
+    @property
+    def history_flip(self):
+        return np.ones(self.n_history)
+
+    def wall_params(self, material=None):
+        """Parameters for a particle-wall pair; ``material`` is a dict of wall properties."""
+        check_known(f"{self.name} wall material", (material or {}).keys(), self.wall_material_keys)
+        return self.params.copy()
+
+    def describe(self):
+        return {"law": self.name}
+
+
+@njit(cache=True, inline="always")
+def rotate_tangent(s0, s1, s2, n0, n1, n2):
+    """Project a stored tangential vector onto the current tangent plane, keeping its length."""
+    sn = s0 * n0 + s1 * n1 + s2 * n2
+    old2 = s0 * s0 + s1 * s1 + s2 * s2
+    r0 = s0 - sn * n0
+    r1 = s1 - sn * n1
+    r2 = s2 - sn * n2
+    new2 = r0 * r0 + r1 * r1 + r2 * r2
+    if new2 > 0.0 and old2 > 0.0:
+        sc = math.sqrt(old2 / new2)
+        return r0 * sc, r1 * sc, r2 * sc
+    return r0, r1, r2
+
+
+@njit(cache=True, inline="always")
+def tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt):
+    """Incremental tangential spring with a dashpot and a Coulomb cap on the total force.
+
+    ``hist[k, 0:3]`` holds the spring force on j (N). Returns the total tangential force on j
+    and the energy dissipated this step by slip and the dashpot (J). The work uses the mean
+    of the old and new spring forces, so a purely elastic step dissipates exactly nothing.
+    """
+    s0, s1, s2 = rotate_tangent(hist[k, 0], hist[k, 1], hist[k, 2], n0, n1, n2)
+    du0 = vt0 * dt
+    du1 = vt1 * dt
+    du2 = vt2 * dt
+    t0 = s0 - kt * du0
+    t1 = s1 - kt * du1
+    t2 = s2 - kt * du2
+    f0 = t0 - c_t * vt0
+    f1 = t1 - c_t * vt1
+    f2 = t2 - c_t * vt2
+    fmag2 = f0 * f0 + f1 * f1 + f2 * f2
+    if fmag2 > mu_fn * mu_fn:
+        sc = mu_fn / math.sqrt(fmag2) if fmag2 > 0.0 else 0.0
+        f0 *= sc
+        f1 *= sc
+        f2 *= sc
+        t0 = f0 + c_t * vt0
+        t1 = f1 + c_t * vt1
+        t2 = f2 + c_t * vt2
+    hist[k, 0] = t0
+    hist[k, 1] = t1
+    hist[k, 2] = t2
+    # Energy taken from the particles by the spring (mean force), less the change of
+    # stored spring energy: what slip dissipated.
+    taken = -0.5 * ((s0 + t0) * du0 + (s1 + t1) * du1 + (s2 + t2) * du2)
+    d_spring = 0.0
+    if kt > 0.0:
+        d_spring = taken - 0.5 * ((t0 * t0 + t1 * t1 + t2 * t2) - (s0 * s0 + s1 * s1 + s2 * s2)) / kt
+    # Dashpot: the part of the total force beyond the spring, times the displacement.
+    d_dash = -((f0 - t0) * du0 + (f1 - t1) * du1 + (f2 - t2) * du2)
+    return f0, f1, f2, d_spring + d_dash
+
+
+def effective(a, b):
+    """Harmonic combination a*b/(a+b), with b = inf meaning a."""
+    if math.isinf(b):
+        return a
+    return a * b / (a + b)

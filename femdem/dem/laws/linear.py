@@ -1,0 +1,130 @@
+"""Linear spring contact with Coulomb friction and an optional dashpot (PFC conventions).
+
+Stiffness either given directly (``kn`` N/m) or from an effective modulus as in PFC's
+deformability method: kn = pi E_mod r_min^2 / L with L = R1 + R2 (ball-ball) or R1
+(ball-wall), r_min = min(R1, R2). ks = kn / kappa. Normal damping either from a
+restitution coefficient e (critical ratio beta = -ln e / sqrt(pi^2 + ln^2 e), c = 2 beta
+sqrt(m* kn), exact for a linear pair) or as gamma_n * m* (N s/m); tangential dashpot
+gamma_t * m*.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ...errors import InputError, check_known, positive, in_range
+from .base import ContactLaw, tangential_spring
+
+# Layout of the parameter array.
+_KN, _KS_RATIO, _EMOD, _MU, _BETA, _GN, _GT = range(7)
+
+
+def beta_from_restitution(e):
+    """Damping ratio of a linear spring-dashpot pair that rebounds with restitution e."""
+    if e <= 0.0:
+        return 1.0
+    if e >= 1.0:
+        return 0.0
+    le = math.log(e)
+    return -le / math.sqrt(math.pi**2 + le * le)
+
+
+class LinearLaw(ContactLaw):
+    """Linear contact law (N/m stiffnesses), Coulomb friction ``mu``.
+
+    Parameters: ``kn`` (N/m) or ``E_mod`` (Pa); ``kappa`` = kn/ks (default 1) or ``ks`` (N/m,
+    with ``kn``); ``mu``; damping by ``restitution`` or by ``gamma_n``/``gamma_t`` (1/s,
+    times the pair's effective mass).
+    Wall material keys: ``mu`` (wall friction; default the particles').
+    """
+
+    name = "linear"
+    n_history = 3
+    wall_material_keys = ("mu",)
+    _keys = ("kn", "ks", "E_mod", "kappa", "mu", "restitution", "gamma_n", "gamma_t")
+
+    def __init__(self, **kw):
+        check_known("LinearLaw", kw.keys(), self._keys)
+        p = np.zeros(7)
+        if ("kn" in kw) == ("E_mod" in kw):
+            raise InputError("LinearLaw: give exactly one of 'kn' (N/m) or 'E_mod' (Pa).")
+        if "kn" in kw:
+            p[_KN] = positive("LinearLaw", "kn", kw["kn"])
+            if "ks" in kw and "kappa" in kw:
+                raise InputError("LinearLaw: give 'ks' or 'kappa', not both.")
+            if "ks" in kw:
+                p[_KS_RATIO] = positive("LinearLaw", "ks", kw["ks"], allow_zero=True) / p[_KN]
+            else:
+                p[_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
+        else:
+            if "ks" in kw:
+                raise InputError("LinearLaw: with 'E_mod' give 'kappa' (kn/ks), not 'ks'.")
+            p[_EMOD] = positive("LinearLaw", "E_mod", kw["E_mod"])
+            p[_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
+        p[_MU] = positive("LinearLaw", "mu", kw.get("mu", 0.0), allow_zero=True)
+        if "restitution" in kw and ("gamma_n" in kw or "gamma_t" in kw):
+            raise InputError("LinearLaw: give 'restitution' or 'gamma_n'/'gamma_t', not both.")
+        if "restitution" in kw:
+            p[_BETA] = beta_from_restitution(in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0))
+        p[_GN] = positive("LinearLaw", "gamma_n", kw.get("gamma_n", 0.0), allow_zero=True)
+        p[_GT] = positive("LinearLaw", "gamma_t", kw.get("gamma_t", 0.0), allow_zero=True)
+        self.params = p
+        self.kw = dict(kw)
+        self.pair_force = _linear_pair_force
+        self.pair_stiffness = _linear_pair_stiffness
+
+    @property
+    def history_flip(self):
+        return -np.ones(3)
+
+    def wall_params(self, material=None):
+        material = material or {}
+        check_known("LinearLaw wall material", material.keys(), self.wall_material_keys)
+        p = self.params.copy()
+        if "mu" in material:
+            p[_MU] = positive("LinearLaw wall material", "mu", material["mu"], allow_zero=True)
+        return p
+
+    def describe(self):
+        return {"law": self.name, **self.kw}
+
+
+@njit(cache=True, inline="always")
+def _linear_kn(p, Ri, Rj):
+    if p[_EMOD] == 0.0:
+        return p[_KN]
+    if Rj <= 0.0:  # wall
+        return math.pi * p[_EMOD] * Ri
+    rmin = min(Ri, Rj)
+    return math.pi * p[_EMOD] * rmin * rmin / (Ri + Rj)
+
+
+@njit(cache=True)
+def _linear_pair_stiffness(p, Ri, Rj, delta):
+    kn = _linear_kn(p, Ri, Rj)
+    return kn, kn * p[_KS_RATIO]
+
+
+@njit(cache=True)
+def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
+    if delta <= 0.0:
+        hist[k, 0] = 0.0
+        hist[k, 1] = 0.0
+        hist[k, 2] = 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    kn = _linear_kn(p, Ri, Rj)
+    kt = kn * p[_KS_RATIO]
+    inv_sum = inv_mi + inv_mj
+    meff = 1.0 / inv_sum if inv_sum > 0.0 else 0.0
+    c_n = p[_GN] * meff
+    if p[_BETA] > 0.0:
+        c_n += 2.0 * p[_BETA] * math.sqrt(meff * kn)
+    c_t = p[_GT] * meff
+    fn = kn * delta - c_n * vn
+    mu_fn = p[_MU] * max(fn, 0.0)
+    f0, f1, f2, d_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
+    e = 0.5 * kn * delta * delta
+    if kt > 0.0:
+        e += 0.5 * (hist[k, 0] ** 2 + hist[k, 1] ** 2 + hist[k, 2] ** 2) / kt
+    return fn, f0, f1, f2, e, c_n * vn * vn * dt, d_t

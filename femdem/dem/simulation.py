@@ -1,0 +1,337 @@
+"""The DEM driver: owns the contact state, rebuilds neighbours, steps, keeps the energy ledger."""
+
+import math
+import time
+
+import numba
+import numpy as np
+
+from ..errors import InputError, InstabilityError, check_known, finite_array, positive
+from . import kernels as K
+from .neighbours import build_list, cell_order, transfer_history
+from .particles import Particles
+from .servo import Servo
+from .walls import N_REACT, Cylinder, Plane
+
+_DEFAULTS = {
+    "gravity": (0.0, 0.0, 0.0),     # m/s^2
+    "dt": None,                     # s; None: safety * stable step
+    "safety": 0.8,                  # fraction of the stable step used when dt is None
+    "local_damping": 0.0,           # PFC local damping coefficient alpha (0..1)
+    "viscous_damping": 0.0,         # mass-proportional damping rate, 1/s
+    "skin": None,                   # m; None: 0.2 * mean diameter
+    "reorder_every": 20,            # reorder particles by cell every this many list rebuilds
+    "allow_unstable_dt": False,     # accept dt above the stable step (then watch for blow-up)
+    "initial_wall_overlap": 0.05,   # largest initial particle-wall overlap, fraction of the radius
+    "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
+    "threads": None,                # Numba threads (None: all)
+}
+
+
+class Simulation:
+    """A DEM scene: particles, one contact law, walls, gravity, damping, time stepping.
+
+    ``Simulation(particles, law, walls=[...], servos=[...], **options)``; options and their
+    defaults are in ``Simulation.defaults()`` (unknown names are refused with a suggestion).
+    Time is in s, energies in J. After each step, walls carry their reactions, particles
+    their forces, torques and contact counts, and ``ledger`` the energy balance.
+    """
+
+    @staticmethod
+    def defaults():
+        return dict(_DEFAULTS)
+
+    def __init__(self, particles, law, walls=(), servos=(), **options):
+        check_known("Simulation", options.keys(), _DEFAULTS.keys())
+        opt = {**_DEFAULTS, **options}
+        if not isinstance(particles, Particles):
+            raise InputError("Simulation: 'particles' must be a femdem.dem.Particles.")
+        self.p = particles
+        self.law = law
+        self.walls = list(walls)
+        for wall in self.walls:
+            if not isinstance(wall, (Plane, Cylinder)):
+                raise InputError(f"Simulation: walls must be Plane or Cylinder, got {type(wall).__name__}.")
+        self.servos = list(servos)
+        for s in self.servos:
+            if not isinstance(s, Servo) or s.wall not in self.walls:
+                raise InputError("Simulation: each servo must be a Servo on one of the scene's walls.")
+        self.gravity = finite_array("Simulation", "gravity", np.asarray(opt["gravity"], float).reshape(1, 3), (3,))[0]
+        self.safety = positive("Simulation", "safety", opt["safety"])
+        self.alpha = positive("Simulation", "local_damping", opt["local_damping"], allow_zero=True)
+        if self.alpha >= 1.0:
+            raise InputError("Simulation: 'local_damping' must be below 1 (PFC uses 0.7 for statics).")
+        self.visc = positive("Simulation", "viscous_damping", opt["viscous_damping"], allow_zero=True)
+        self.allow_unstable = bool(opt["allow_unstable_dt"])
+        self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
+        self.reorder_every = int(opt["reorder_every"])
+        if opt["threads"] is not None:
+            numba.set_num_threads(int(opt["threads"]))
+        d_mean = 2.0 * float(np.mean(self.p.r))
+        self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
+        self.reach = float(law.interaction_range)
+        self._check_walls(positive("Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True))
+
+        n, nh = self.p.n, law.n_history
+        self.flip = np.asarray(law.history_flip, dtype=np.float64)
+        self.wparams = np.array([law.wall_params(wl.material) for wl in self.walls]).reshape(len(self.walls), -1) \
+            if self.walls else np.zeros((0, law.params.size))
+        self.wkind = np.array([wl.kind for wl in self.walls], dtype=np.int64)
+        self.whist = np.zeros((len(self.walls), n, nh))
+        self.row_start = np.zeros(n + 1, np.int64)
+        self.nbr = np.zeros(0, np.int32)
+        self.hist = np.zeros((0, nh))
+        self.touch = np.zeros(0, np.uint8)
+        self.time = 0.0
+        self.steps = 0
+        self.rebuilds = 0
+        self.timers = {"neighbours": 0.0, "contacts": 0.0, "integration": 0.0, "walls+servo": 0.0}
+        self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
+        self._pair_out = np.zeros((self.nchunks, 4))
+        self._int_out = np.zeros((self.nchunks, len(self.walls) * N_REACT + K.N_E))
+        self._rebuild(reorder=True)
+        self.dt_stable = self.stable_dt()
+        self.dt = None
+        self.set_dt(opt["dt"])
+        self.reset_ledger()
+
+    # ------------------------------------------------------------------ set-up checks
+    def _check_walls(self, tol):
+        x, r = self.p.x, self.p.r
+        for wl in self.walls:
+            d = wl.signed_distance(x)
+            if isinstance(wl, Cylinder):
+                s = (x - wl.center) @ wl.axis
+                d = np.where((s >= wl.hmin) & (s <= wl.hmax), d, np.inf)
+            bad = np.flatnonzero(d < r * (1.0 - tol))
+            if bad.size:
+                k = bad[np.argmin(d[bad] - r[bad])]
+                raise InputError(
+                    f"Simulation: particle {k} (radius {r[k]:.4g} m) overlaps wall '{wl.name}' by "
+                    f"{r[k] - d[k]:.4g} m at the start ({bad.size} particles overlap more than "
+                    f"initial_wall_overlap={tol} of their radius). Move the wall or the particles apart."
+                )
+        planes = [wl for wl in self.walls if isinstance(wl, Plane)]
+        for a in range(len(planes)):
+            for b in range(a + 1, len(planes)):
+                pa, pb = planes[a], planes[b]
+                if np.dot(pa.normal, pb.normal) < -0.999999:
+                    gap = float(np.dot(pb.point - pa.point, pa.normal))
+                    if gap < 2.0 * r.min():
+                        raise InputError(
+                            f"Simulation: walls '{pa.name}' and '{pb.name}' face each other {gap:.4g} m apart, "
+                            f"less than the smallest particle diameter {2 * r.min():.4g} m: they overlap. "
+                            "Move them apart."
+                        )
+
+    def set_dt(self, dt):
+        """Set the time step (s). None: safety * stable step. Above the stable step: refused
+        unless the simulation was built with allow_unstable_dt=True."""
+        if dt is None:
+            if not math.isfinite(self.dt_stable):
+                raise InputError("Simulation: no contacts are within reach, so the stable step is unbounded; give 'dt'.")
+            self.dt = self.safety * self.dt_stable
+            return
+        dt = positive("Simulation", "dt", dt)
+        if dt > self.dt_stable and not self.allow_unstable:
+            raise InputError(
+                f"Simulation: dt = {dt:.4g} s exceeds the stable step {self.dt_stable:.4g} s "
+                f"(recommended {self.safety * self.dt_stable:.4g} s). Use a smaller 'dt', or pass "
+                "allow_unstable_dt=True to override (a blow-up is then detected and stopped)."
+            )
+        self.dt = dt
+
+    # ------------------------------------------------------------------ neighbours
+    def _wall_geometry(self):
+        g = np.array([wl.geometry() for wl in self.walls]).reshape(len(self.walls), -1)
+        v = np.array([wl.velocity for wl in self.walls]).reshape(len(self.walls), 3)
+        return g, v
+
+    def _rebuild(self, reorder=False):
+        t0 = time.perf_counter()
+        p = self.p
+        n = p.n
+        old_row_start, old_nbr, old_hist, old_touch = self.row_start, self.nbr, self.hist, self.touch
+        if reorder:
+            order = cell_order(p.x, p.r, self.reach + self.skin)
+            p.permute(order)
+            self.whist = np.ascontiguousarray(self.whist[:, order])
+            old_of_new = order.astype(np.int64)
+        else:
+            old_of_new = np.arange(n, dtype=np.int64)
+        row_start, nbr, rev_start, rev_k = build_list(p.x, p.r, self.reach + self.skin)
+        hist = np.zeros((nbr.size, self.law.n_history))
+        touch = np.zeros(nbr.size, np.uint8)
+        if old_nbr.size:
+            transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, self.flip, hist, touch)
+        self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
+        self.hist, self.touch = hist, touch
+        self.cf = np.zeros((nbr.size, K.N_CF))
+        self.x_ref = p.x.copy()
+        self.inv_m = p.inv_mass()
+        self.inv_i = p.inv_inertia()
+        self.rebuilds += 1
+        self.timers["neighbours"] += time.perf_counter() - t0
+
+    def radii_changed(self):
+        """Call after changing radii, masses or flags by hand: rebuilds the list, re-checks the
+        step and restarts the energy ledger (the change did work the ledger cannot see)."""
+        self.p.inertia = 0.4 * self.p.m * self.p.r**2
+        self._rebuild(reorder=False)
+        self.dt_stable = self.stable_dt()
+        self.reset_ledger()
+
+    def stable_dt(self):
+        """Critical time step (s) of the current contact network: 2 / sqrt(lambda_max), with
+        lambda_max bounded from above by Gershgorin's theorem over translational and
+        rotational degrees of freedom, counting pairs within the skin as contacts."""
+        g, v = self._wall_geometry()
+        rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
+                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(),
+                                self.row_start, self.nbr, self.skin, self.skin)
+        lam = float(rows.max()) if rows.size else 0.0
+        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+
+    # ------------------------------------------------------------------ stepping
+    def step(self):
+        """Advance one time step."""
+        p = self.p
+        dt = self.dt
+        t0 = time.perf_counter()
+        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m,
+                      self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
+                      self.nchunks, self._pair_out)
+        t1 = time.perf_counter()
+        g, wv = self._wall_geometry()
+        gx, gy, gz = self.gravity
+        K.integrate(self.law.pair_force, self.wparams, self.wkind, g, wv, self.whist,
+                    p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact,
+                    self.row_start, self.rev_start, self.rev_k, self.touch, self.cf,
+                    gx, gy, gz, dt, self.alpha, self.visc, self.nchunks, self._int_out)
+        t2 = time.perf_counter()
+        sums = self._int_out.sum(axis=0)
+        nw = len(self.walls)
+        for wi, wl in enumerate(self.walls):
+            wl._set_reaction(sums[wi * N_REACT:(wi + 1) * N_REACT])
+            wl.advance(dt)
+        for s in self.servos:
+            s.update(dt)
+        e = sums[nw * N_REACT:]
+        pair = self._pair_out.sum(axis=0)
+        self._account(e, pair)
+        self.time += dt
+        self.steps += 1
+        t3 = time.perf_counter()
+        self.timers["contacts"] += t1 - t0
+        self.timers["integration"] += t2 - t1
+        self.timers["walls+servo"] += t3 - t2
+        maxd2 = e[K.MAX_DISP2]
+        if not math.isfinite(maxd2):
+            raise InstabilityError(
+                f"Simulation: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
+                f"dt = {self.dt:.4g} s against a stable step of {self.dt_stable:.4g} s.")
+        if maxd2 > (0.5 * self.skin) ** 2:
+            self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
+            self.dt_stable = self.stable_dt()
+            if self.dt > self.dt_stable and not self.allow_unstable:
+                raise InstabilityError(
+                    f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
+                    f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+
+    def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
+        """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar."""
+        bar = None
+        if progress:
+            from ..io.progress import progress_bar
+            bar = progress_bar(nsteps, desc)
+        for k in range(int(nsteps)):
+            self.step()
+            if callback is not None and every and self.steps % every == 0:
+                callback(self)
+            if bar is not None:
+                bar.update(1)
+        if bar is not None:
+            bar.close()
+
+    # ------------------------------------------------------------------ energy ledger
+    def reset_ledger(self):
+        """Start the energy balance afresh at the next step."""
+        self.ledger = None
+        self._last = None
+
+    def _account(self, e, pair):
+        now = {
+            "kinetic_translation": e[K.E_KIN_T],
+            "kinetic_rotation": e[K.E_KIN_R],
+            "strain": pair[0] + e[K.E_WALL],
+        }
+        inc = {
+            "work_gravity": e[K.W_GRAV],
+            "work_walls": e[K.W_WALL],
+            "dissipated_damping": e[K.D_DAMP],
+            "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
+            "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
+        }
+        self.active_pairs = int(pair[3])
+        if self.ledger is None:
+            self.ledger = {"E0": now["kinetic_translation"] + now["kinetic_rotation"] + now["strain"],
+                           "scale": 0.0, **{k: 0.0 for k in inc}, "_first": inc}
+        L = self.ledger
+        for k, val in inc.items():
+            L[k] += val
+        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"])
+        L.update(now)
+        self._last = inc
+        bal = self.energy_balance()
+        if self.steps > 2 and bal["created"] > self.blowup_factor * bal["scale"]:
+            raise InstabilityError(
+                f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
+                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
+                f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
+
+    def energy_balance(self):
+        """Energies (J) at the current time and the balance
+        created = (kinetic + strain) - E0 - work_in + dissipated, which is ~0 when the ledger closes.
+        Works are summed by the trapezoid rule over the steps."""
+        L = self.ledger
+        first, last = L["_first"], self._last
+        trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
+        work = trap["work_gravity"] + trap["work_walls"]
+        dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] + trap["dissipated_contact_tangential"]
+        energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
+        created = energy - L["E0"] - work + dissipated
+        scale = abs(L["E0"]) + L["scale"] + abs(dissipated) + 1e-300
+        return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
+                "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
+                "dissipated_damping": trap["dissipated_damping"],
+                "dissipated_contact_normal": trap["dissipated_contact_normal"],
+                "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
+                "energy": energy, "E0": L["E0"], "work": work, "dissipated": dissipated,
+                "created": created, "scale": scale, "relative_error": created / scale}
+
+    # ------------------------------------------------------------------ reporting
+    def kinetic_energy(self):
+        return self.ledger["kinetic_translation"] + self.ledger["kinetic_rotation"] if self.ledger else 0.0
+
+    def contact_count(self):
+        """Touching particle-particle pairs (overlap > -interaction range) at the last step."""
+        return self.active_pairs
+
+    def state_bytes(self):
+        """Bytes held in the particle, list, contact and wall arrays."""
+        arrays = [getattr(self.p, f) for f in Particles._fields] + [
+            self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist, self.touch, self.cf,
+            self.whist, self.x_ref, self.inv_m, self.inv_i]
+        return int(sum(a.nbytes for a in arrays))
+
+    def timing_report(self, extra=None):
+        """A table of wall time by phase (s and %)."""
+        t = dict(self.timers)
+        if extra:
+            t.update(extra)
+        total = sum(t.values()) or 1e-300
+        lines = [f"{'phase':<14}{'time [s]':>10}{'share':>8}"]
+        for k, val in t.items():
+            lines.append(f"{k:<14}{val:>10.3f}{100 * val / total:>7.1f}%")
+        lines.append(f"{'total':<14}{total:>10.3f}   {self.steps} steps, {self.p.n * self.steps / total:.3g} particle-steps/s")
+        return "\n".join(lines)

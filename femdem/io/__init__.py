@@ -1,0 +1,1 @@
+"""Output: ParaView files, histories, progress bars."""
