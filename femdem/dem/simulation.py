@@ -11,7 +11,7 @@ from . import kernels as K
 from .neighbours import build_list, cell_order, transfer_history
 from .particles import Particles
 from .servo import Servo
-from .walls import N_REACT, Cylinder, Plane
+from .walls import N_GEOM, N_REACT, Cylinder, Plane
 
 _DEFAULTS = {
     "gravity": (0.0, 0.0, 0.0),     # m/s^2
@@ -143,8 +143,12 @@ class Simulation:
 
     # ------------------------------------------------------------------ neighbours
     def _wall_geometry(self):
-        g = np.array([wl.geometry() for wl in self.walls]).reshape(len(self.walls), -1)
-        v = np.array([wl.velocity for wl in self.walls]).reshape(len(self.walls), 3)
+        nw = len(self.walls)
+        g = np.zeros((nw, N_GEOM))
+        v = np.zeros((nw, 3))
+        for k, wl in enumerate(self.walls):
+            g[k] = wl.geometry()
+            v[k] = wl.velocity
         return g, v
 
     def _rebuild(self, reorder=False):

@@ -1,9 +1,10 @@
 """Hertz-Mindlin contact with restitution damping (the verification law).
 
-Normal: fn = K delta^(3/2) - alpha sqrt(m* K) delta^(1/4) vn, K = 4/3 E* sqrt(R*).
+Normal: fn = max(K delta^(3/2) - alpha sqrt(m* K) delta^(1/4) vn, 0), K = 4/3 E* sqrt(R*)
+(vn > 0 when separating; the contact never pulls).
 With this damping (Tsuji's form) the restitution of a pair depends on alpha only, not on
 the impact speed, so alpha is found from the requested e by solving the dimensionless
-collision X'' = -X^(3/2) - alpha X^(1/4) X' once (RK4 + bisection): the mapping is exact
+collision X'' = -max(X^(3/2) + alpha X^(1/4) X', 0) once (RK4 + bisection): the mapping is exact
 to the solver's tolerance, not a fitted formula.
 Tangential: incremental Mindlin no-slip spring kt = 8 G* sqrt(R* delta) with a Coulomb cap.
 E* = [(1-nu1^2)/E1 + (1-nu2^2)/E2]^-1, G* = [(2-nu1)/G1 + (2-nu2)/G2]^-1; a wall is rigid
@@ -25,12 +26,13 @@ _ESTAR, _GSTAR, _MU, _ALPHA, _DREF = range(5)
 @njit(cache=True, inline="always")
 def _collision_rhs(x, u, alpha):
     xp = max(x, 0.0)
-    return u, -xp * math.sqrt(xp) - alpha * math.sqrt(math.sqrt(xp)) * u
+    # the contact pushes, never pulls: the damped force is clamped at zero
+    return u, -max(xp * math.sqrt(xp) + alpha * math.sqrt(math.sqrt(xp)) * u, 0.0)
 
 
 @njit(cache=True)
 def _restitution_of_alpha(alpha):
-    """Rebound speed of X'' = -X^1.5 - alpha X^0.25 X', X(0) = 0, X'(0) = 1 (RK4)."""
+    """Rebound speed of X'' = -max(X^1.5 + alpha X^0.25 X', 0), X(0) = 0, X'(0) = 1 (RK4)."""
     h = 2.0e-4
     x = 0.0
     u = 1.0
@@ -53,14 +55,15 @@ def alpha_from_restitution(e):
     """Damping coefficient alpha giving restitution e for Hertz contacts with Tsuji damping."""
     if e >= 1.0:
         return 0.0
+    # e(alpha) falls to ~0 near alpha = 3 (no rebound: the sphere creeps out for ever) and
+    # creeps back up beyond it, so search the falling branch only, with e = 0 read as 1e-6.
+    target = max(e, 1e-6)
     lo, hi = 0.0, 1.0
-    while _restitution_of_alpha(hi) > max(e, 1e-9):
+    while _restitution_of_alpha(hi) > target:
         hi *= 2.0
-        if hi > 1e4:
-            break
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if _restitution_of_alpha(mid) > e:
+        if _restitution_of_alpha(mid) > target:
             lo = mid
         else:
             hi = mid
@@ -156,8 +159,8 @@ def _hertz_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1
     inv_sum = inv_mi + inv_mj
     meff = 1.0 / inv_sum if inv_sum > 0.0 else 0.0
     c_n = p[_ALPHA] * math.sqrt(meff * K) * delta**0.25
-    fn = fel - c_n * vn
+    fn = max(fel - c_n * vn, 0.0)  # no tension: friction then equals mu times the normal impulse
     kt = 8.0 * p[_GSTAR] * math.sqrt(rs * delta)
     f0, f1, f2, d_t = tangential_spring(hist, k, kt, 0.0, p[_MU] * max(fn, 0.0), vt0, vt1, vt2, n0, n1, n2, dt)
     e = 0.4 * fel * delta + 0.5 * (hist[k, 0] ** 2 + hist[k, 1] ** 2 + hist[k, 2] ** 2) / kt
-    return fn, f0, f1, f2, e, c_n * vn * vn * dt, d_t
+    return fn, f0, f1, f2, e, (fel - fn) * vn * dt, d_t
