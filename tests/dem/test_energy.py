@@ -1,0 +1,48 @@
+"""Energy conservation and the energy ledger."""
+
+import numpy as np
+import pytest
+
+from femdem.dem import LinearLaw
+from scenes import gas_in_box
+
+
+def test_undamped_elastic_scene_conserves_energy():
+    sim = gas_in_box(n_side=4, speed=0.3, seed=1, law=LinearLaw(kn=1e3, mu=0.0), dt=1e-6)
+    sim.run(10_000)
+    bal = sim.energy_balance()
+    total = bal["energy"] - bal["work_gravity"]  # kinetic + strain + gravitational potential
+    assert bal["strain"] > 0 or sim.p.ncontact.sum() >= 0
+    assert abs(total - bal["E0"]) / bal["E0"] < 1e-4, bal
+    assert bal["dissipated"] == 0.0
+
+
+@pytest.mark.parametrize("kind", ["friction", "restitution", "local_damping", "viscous", "all"])
+def test_ledger_accounts_for_dissipation(kind):
+    opts = {}
+    law_kw = {"kn": 1e3, "mu": 0.0}
+    if kind in ("friction", "all"):
+        law_kw["mu"] = 0.5
+    if kind in ("restitution", "all"):
+        law_kw["restitution"] = 0.6
+    if kind in ("local_damping", "all"):
+        opts["local_damping"] = 0.3
+    if kind in ("viscous", "all"):
+        opts["viscous_damping"] = 20.0
+    sim = gas_in_box(n_side=4, speed=0.3, seed=2, law=LinearLaw(**law_kw), dt=1e-6, **opts)
+    sim.run(10_000)
+    bal = sim.energy_balance()
+    lost = bal["E0"] + bal["work"] - bal["energy"]
+    assert lost > 0.05 * bal["E0"], "the scene should lose a visible share of its energy"
+    assert abs(bal["dissipated"] - lost) < 0.01 * lost, bal
+
+
+def test_ledger_with_moving_wall_work():
+    """A wall pushed into a frictional packing: its work shows up in the balance."""
+    sim = gas_in_box(n_side=4, speed=0.05, seed=3, law=LinearLaw(kn=1e3, mu=0.3, restitution=0.5), dt=1e-6)
+    top = [w for w in sim.walls if w.name == "z1"][0]
+    top.velocity[:] = (0.0, 0.0, -0.5)
+    sim.run(8000)
+    bal = sim.energy_balance()
+    assert bal["work_walls"] > 0.5 * bal["E0"]
+    assert abs(bal["created"]) < 0.01 * (bal["dissipated"] + bal["work_walls"]), bal
