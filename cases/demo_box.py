@@ -1,0 +1,135 @@
+"""Demo: a box of polydisperse grains settles under gravity, then a platen compresses it.
+
+The DEM runs on MPI rank 0 (other ranks idle until the continuum joins in later cases).
+Writes results/demo_box/: history.csv, summary.json, demo_box.png and ParaView files
+(particles.pvd). Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/demo_box.py [--size N]
+"""
+
+import math
+import os
+
+import numpy as np
+
+from femdem.dem import LinearLaw, Particles, Plane, Simulation
+from femdem.io.case import Case
+from femdem.io.history import History, write_summary
+from femdem.io.vtk import ParticleSeries
+
+case = Case("demo_box", __doc__.splitlines()[0])
+case.parser.add_argument("--size", type=int, default=16, help="grains per box side (N^3 grains)")
+case.parser.add_argument("--strain", type=float, default=0.08, help="platen strain to reach")
+case.parser.add_argument("--seed", type=int, default=1)
+args = case.parse()
+
+if case.rank == 0:
+    rng = np.random.default_rng(args.seed)
+    n = args.size
+    d = 1.0e-3                       # largest grain diameter, m
+    L = n * d * 1.1                  # box width, m
+    g = (np.arange(n) + 0.5) * L / n
+    x = np.stack(np.meshgrid(g, g, (np.arange(n) + 0.5) * d * 1.1, indexing="ij"), -1).reshape(-1, 3)
+    x += rng.uniform(-0.02, 0.02, x.shape) * d  # no initial overlaps: spacing >= 1.06 d
+    r = rng.uniform(0.4, 0.5, len(x)) * d
+    grains = Particles(x, r, density=2650.0)
+    law = LinearLaw(E_mod=1.0e8, kappa=1.5, mu=0.5, restitution=0.3)
+    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([L, 0, 0], [-1, 0, 0], name="x1"),
+             Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, L, 0], [0, -1, 0], name="y1"),
+             Plane([0, 0, 0], [0, 0, 1], name="floor")]
+    # The stable step is set by the contacts of the settled packing, which do not exist yet:
+    # take 0.8 of the Gershgorin bound of the smallest grain with 12 neighbours.
+    m = grains.m.min()
+    kn = math.pi * 1.0e8 * r.min() / 2
+    dt = 0.8 * 2.0 / math.sqrt(12 * kn * (2 + 2 * math.sqrt(2.5) / 1.5) / m)
+    sim = Simulation(grains, law, walls, gravity=(0, 0, -9.81), dt=dt)
+    series = ParticleSeries(case.out)
+    hist = History(case.path("history.csv"))
+    area = L * L
+
+    def record(phase, platen=None, z0=None):
+        bal = sim.energy_balance()
+        sigma = platen.normal_force / area if platen else 0.0
+        strain = (z0 - platen.point[2]) / z0 if platen else 0.0
+        hist.record(time=sim.time, phase=phase, kinetic=bal["kinetic_translation"] + bal["kinetic_rotation"],
+                    strain_energy=bal["strain"], work_gravity=bal["work_gravity"], work_walls=bal["work_walls"],
+                    dissipated=bal["dissipated"], balance_error=bal["relative_error"],
+                    contacts=sim.contact_count(), platen_stress=sigma, platen_strain=strain)
+
+    # Phase 1: settle under gravity until the kinetic energy is a tiny share of the potential drop.
+    # Local damping would slow the free fall (it acts on gravity too), so it is switched on
+    # only once the grains have had time to land.
+    t_fall = 1.2 * math.sqrt(2 * float(x[:, 2].max()) / 9.81)
+    settle_steps = 0
+    case.print(f"demo_box: {grains.n} grains, dt = {sim.dt:.3g} s (stable bound {sim.dt_stable:.3g} s)")
+    for block in range(300):
+        sim.run(500)
+        settle_steps += 500
+        if sim.time > t_fall:
+            sim.alpha = 0.7
+        record(0)
+        if block % 10 == 0:
+            series.write(sim.time, sim.p)
+        bal = sim.energy_balance()
+        if block > 4 and sim.kinetic_energy() < 1e-3 * max(bal["work_gravity"], 1e-30):
+            break
+    series.write(sim.time, sim.p)
+    top = float((sim.p.x[:, 2] + sim.p.r).max())
+    porosity = 1.0 - grains.volume() / (area * top)
+    case.print(f"settled after {settle_steps} steps (t = {sim.time:.4f} s), height {top * 1e3:.2f} mm, porosity {porosity:.3f}")
+
+    # Phase 2: a platen comes down at constant speed to the requested strain.
+    platen = Plane([0, 0, top], [0, 0, -1], name="platen")
+    sim2 = Simulation(sim.p, law, walls + [platen], gravity=(0, 0, -9.81), dt=sim.dt, local_damping=0.7)
+    sim2.timers, sim2.steps = sim.timers, sim.steps  # one timing table for the whole run
+    sim = sim2
+    speed = 0.02  # m/s, slow next to the elastic wave speed so the test is quasi-static
+    platen.velocity[:] = (0, 0, -speed)
+    steps = int(args.strain * top / (speed * sim.dt))
+    every = max(steps // 100, 1)
+    for k in range(0, steps, every):
+        sim.run(min(every, steps - k))
+        record(1, platen, top)
+        if (k // every) % 20 == 0:
+            series.write(sim.time, sim.p)
+    series.write(sim.time, sim.p)
+    hist.close()
+
+    stress = hist.column("platen_stress")
+    strain = hist.column("platen_strain")
+    bal = sim.energy_balance()
+    wall = case.elapsed()
+    total_steps = settle_steps + steps
+    summary = {
+        "grains": grains.n, "dt_s": sim.dt, "stable_dt_s": sim.dt_stable, "settle_steps": settle_steps,
+        "settled_height_m": top, "settled_porosity": porosity,
+        "platen_peak_stress_Pa": float(stress.max()), "platen_final_stress_Pa": float(stress[-1]),
+        "platen_final_strain": float(strain[-1]),
+        "secant_modulus_Pa": float(stress[-1] / strain[-1]) if strain[-1] > 0 else None,
+        "energy_balance_relative_error": bal["relative_error"],
+        "wall_time_s": wall, "particle_steps_per_s": grains.n * total_steps / wall,
+        "timing_s": dict(sim.timers),
+    }
+    write_summary(case.path("summary.json"), summary)
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    ph = hist.column("phase")
+    ax[0].plot(strain[ph == 1] * 100, stress[ph == 1] / 1e3, "k-")
+    ax[0].set_xlabel("platen strain [%]")
+    ax[0].set_ylabel("platen stress [kPa]")
+    ax[0].set_title(f"{grains.n} grains, porosity {porosity:.3f}")
+    t = hist.column("time")
+    for key, lab in [("kinetic", "kinetic"), ("strain_energy", "strain"), ("work_gravity", "work of gravity"),
+                     ("work_walls", "work of walls"), ("dissipated", "dissipated")]:
+        ax[1].plot(t, hist.column(key) * 1e6, label=lab)
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_ylabel("energy [uJ]")
+    ax[1].legend(fontsize=8)
+    ax[1].set_title(f"ledger error {bal['relative_error']:.1e}")
+    fig.tight_layout()
+    fig.savefig(case.path("demo_box.png"), dpi=120)
+    case.print(sim.timing_report())
+    case.print(f"platen stress at {100 * strain[-1]:.1f} % strain: {stress[-1] / 1e3:.2f} kPa; "
+               f"energy balance error {bal['relative_error']:.2e}; results in {case.out}/")
+case.comm.Barrier()

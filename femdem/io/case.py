@@ -1,0 +1,39 @@
+"""What every case script shares: the MPI communicator, rank-0-only output, the results folder."""
+
+import argparse
+import os
+import time
+
+from mpi4py import MPI
+
+
+class Case:
+    """``Case(name, description)`` parses the common options (``--out``, ``--quiet``) plus any
+    added with ``case.parser.add_argument`` before ``case.parse()``. Only rank 0 prints or writes."""
+
+    def __init__(self, name, description, comm=None):
+        self.name = name
+        self.comm = comm or MPI.COMM_WORLD
+        self.rank = self.comm.rank
+        self.parser = argparse.ArgumentParser(description=description)
+        self.parser.add_argument("--out", default=os.path.join("results", name), help="results folder")
+        self.parser.add_argument("--quiet", action="store_true", help="no progress bar")
+        self.t0 = time.perf_counter()
+
+    def parse(self, argv=None):
+        self.args = self.parser.parse_args(argv)
+        self.out = self.args.out
+        if self.rank == 0:
+            os.makedirs(self.out, exist_ok=True)
+        self.comm.Barrier()
+        return self.args
+
+    def path(self, name):
+        return os.path.join(self.out, name)
+
+    def print(self, *a, **kw):
+        if self.rank == 0:
+            print(*a, **kw, flush=True)
+
+    def elapsed(self):
+        return time.perf_counter() - self.t0
