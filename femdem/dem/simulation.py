@@ -328,14 +328,20 @@ class Simulation:
             self.whist, self.x_ref, self.inv_m, self.inv_i]
         return int(sum(a.nbytes for a in arrays))
 
+    def reset_timers(self):
+        """Zero the phase timers (e.g. after a warm-up that should not be timed)."""
+        self.timers = {k: 0.0 for k in self.timers}
+        self._timed_from = self.steps
+
     def timing_report(self, extra=None):
-        """A table of wall time by phase (s and %)."""
+        """A table of wall time by phase (s and %) since the last reset_timers()."""
         t = dict(self.timers)
+        steps = self.steps - getattr(self, "_timed_from", 0)
         if extra:
             t.update(extra)
         total = sum(t.values()) or 1e-300
         lines = [f"{'phase':<14}{'time [s]':>10}{'share':>8}"]
         for k, val in t.items():
             lines.append(f"{k:<14}{val:>10.3f}{100 * val / total:>7.1f}%")
-        lines.append(f"{'total':<14}{total:>10.3f}   {self.steps} steps, {self.p.n * self.steps / total:.3g} particle-steps/s")
+        lines.append(f"{'total':<14}{total:>10.3f}   {steps} steps, {self.p.n * steps / total:.3g} particle-steps/s")
         return "\n".join(lines)

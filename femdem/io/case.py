@@ -19,6 +19,10 @@ class Case:
         self.parser.add_argument("--out", default=os.path.join("results", name), help="results folder")
         self.parser.add_argument("--quiet", action="store_true", help="no progress bar")
         self.t0 = time.perf_counter()
+        # one Numba thread pool per rank, sharing the node's cores rather than oversubscribing
+        if "NUMBA_NUM_THREADS" not in os.environ:
+            import numba
+            numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // self.comm.size)))
 
     def parse(self, argv=None):
         self.args = self.parser.parse_args(argv)

@@ -1,0 +1,77 @@
+"""Benchmark: the LIGGGHTS box scene (shared/peers/liggghts_box.in) in femdem and, where the
+`liggghts` binary is installed, in LIGGGHTS on the same machine, same number of cores.
+
+3000 steps to let the lattice collapse, then 2000 timed steps, as in the deck. Prints as its
+last line `particle-steps/s: <femdem> liggghts: <peer> ratio: <femdem/peer>` and writes
+results/bench_dem/summary.json. Repeats the timed part --repeats times and quotes medians.
+"""
+
+import resource
+import statistics
+import time
+
+from femdem.bench import liggghts_box as box
+from femdem.io.case import Case
+from femdem.io.history import write_summary
+
+case = Case("bench_dem", __doc__.splitlines()[0])
+case.parser.add_argument("--nxy", type=int, default=38, help="lattice points per side (38: the deck)")
+case.parser.add_argument("--nz", type=int, default=32, help="lattice layers (32: the deck)")
+case.parser.add_argument("--repeats", type=int, default=3, help="timed repetitions (median quoted)")
+case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
+case.parser.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
+args = case.parse()
+
+if case.rank == 0:
+    import numba
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rates, counts, bytes_pp = [], [], []
+    for rep in range(args.repeats):
+        sim = box.build(args.nxy, args.nz, threads=args.threads)
+        sim.run(3000)
+        sim.reset_timers()
+        steps0 = sim.steps
+        t0 = time.perf_counter()
+        sim.run(2000)
+        el = time.perf_counter() - t0
+        n = sim.p.n
+        rates.append(n * (sim.steps - steps0) / el)
+        counts.append(sim.contact_count())
+        bytes_pp.append(sim.state_bytes() / n)
+        case.print(f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts")
+    femdem_rate = statistics.median(rates)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    case.print(sim.timing_report())
+
+    peer = None
+    deck = box.find_deck()
+    full = args.nxy == 38 and args.nz == 32
+    if not args.no_peer and deck and full:
+        peer_runs = [box.run_liggghts(deck) for _ in range(args.repeats)]
+        if peer_runs[0] is not None:
+            peer = dict(peer_runs[0])
+            peer["particle_steps_per_s"] = statistics.median(r["particle_steps_per_s"] for r in peer_runs)
+            peer["runs_particle_steps_per_s"] = [r["particle_steps_per_s"] for r in peer_runs]
+    summary = {
+        "particles": n, "steps_timed": 2000, "numba_threads": numba.get_num_threads(),
+        "femdem_particle_steps_per_s": femdem_rate, "femdem_runs": rates,
+        "femdem_contact_pairs": counts[-1],
+        "state_bytes_per_particle": bytes_pp[-1],
+        "peak_rss_increase_bytes_per_particle": (rss - rss0) * 1024 / n,
+        "timing_s": dict(sim.timers),
+        "liggghts": peer,
+    }
+    if peer:
+        summary["ratio"] = femdem_rate / peer["particle_steps_per_s"]
+        summary["contact_count_difference"] = (counts[-1] - peer["contact_pairs"]) / peer["contact_pairs"]
+    write_summary(case.path("summary.json"), summary)
+    case.print(f"state memory {bytes_pp[-1]:.0f} B/particle (arrays incl. contacts); "
+               f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle")
+    if peer:
+        case.print(f"contact pairs: femdem {counts[-1]} liggghts {peer['contact_pairs']:.0f} "
+                   f"({100 * summary['contact_count_difference']:+.2f} %)")
+        case.print(f"particle-steps/s: {femdem_rate:.4g} liggghts: {peer['particle_steps_per_s']:.4g} "
+                   f"ratio: {summary['ratio']:.3f}")
+    else:
+        case.print(f"particle-steps/s: {femdem_rate:.4g} liggghts: n/a ratio: n/a")
+case.comm.Barrier()

@@ -1,0 +1,38 @@
+"""Every case under cases/ runs at a tiny size and leaves its results (so no case rots)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+TINY = {
+    "demo_box.py": ["--size", "4", "--strain", "0.05"],
+    "bench_dem.py": ["--nxy", "6", "--nz", "5", "--repeats", "1", "--no-peer"],
+    "chung_ooi.py": ["--quick"],
+}
+
+
+def test_every_case_has_a_tiny_run():
+    cases = sorted(f for f in os.listdir(os.path.join(ROOT, "cases")) if f.endswith(".py"))
+    assert cases and set(cases) == set(TINY), "add the new case to TINY with tiny arguments"
+
+
+@pytest.mark.parametrize("script", sorted(TINY))
+def test_case_runs_tiny(script, tmp_path):
+    out = tmp_path / script[:-3]
+    cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *TINY[script]]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary
+    if script == "demo_box.py":
+        assert (out / "demo_box.png").stat().st_size > 1000
+        assert (out / "particles.pvd").exists() and (out / "history.csv").exists()
+        assert abs(summary["energy_balance_relative_error"]) < 0.05
+    if script == "bench_dem.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
+    if script == "chung_ooi.py":
+        assert (out / "chung_ooi.png").exists()

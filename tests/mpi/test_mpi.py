@@ -1,0 +1,48 @@
+"""Run under `.venv/bin/mpirun -n 2 python -m pytest tests/mpi` (make test does): the pieces
+that must work on several ranks."""
+
+import os
+import runpy
+import sys
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from femdem.doctor import dolfinx_poisson
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+comm = MPI.COMM_WORLD
+
+
+def test_launched_on_two_ranks():
+    assert comm.size == 2, "run this file under mpirun -n 2"
+
+
+def test_distributed_dolfinx_solve_is_exact():
+    assert dolfinx_poisson(comm, n=12) < 1e-10
+
+
+def test_case_runs_with_dem_on_rank_zero(tmp_path_factory):
+    # every rank takes part; only rank 0 writes
+    out = comm.bcast(str(tmp_path_factory.mktemp("demo")) if comm.rank == 0 else None, root=0)
+    argv = sys.argv
+    try:
+        sys.argv = ["demo_box.py", "--size", "3", "--strain", "0.03", "--out", out]
+        runpy.run_path(os.path.join(ROOT, "cases", "demo_box.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    comm.Barrier()
+    if comm.rank == 0:
+        files = os.listdir(out)
+        assert "summary.json" in files and "particles.pvd" in files and "demo_box.png" in files
+
+
+def test_dem_result_identical_on_each_rank():
+    """The DEM core is deterministic: the same scene stepped on each rank agrees bit for bit."""
+    from femdem.bench import liggghts_box as box
+    sim = box.build(6, 4)
+    sim.run(300)
+    x = sim.p.x[np.argsort(sim.p.ids)]
+    other = comm.bcast(x if comm.rank == 0 else None, root=0)
+    assert np.array_equal(x, other)
