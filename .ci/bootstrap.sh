@@ -4,16 +4,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# The oldest suitable Python first: 3.12 is the version the pins and figures were made on.
 find_python() {
     local c v
-    for c in python3.13 python3.12 python3; do
+    for c in python3.12 python3.13 python3; do
         if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' 2>/dev/null; then
             command -v "$c"; return 0
         fi
     done
     if command -v pyenv >/dev/null 2>&1; then
         local root; root=$(pyenv root)
-        for v in $(ls -1 "$root/versions" 2>/dev/null | grep -E '^3\.(1[2-9]|[2-9][0-9])\.[0-9]+$' | sort -V -r); do
+        for v in $(ls -1 "$root/versions" 2>/dev/null | grep -E '^3\.(1[2-9]|[2-9][0-9])\.[0-9]+$' | sort -V); do
             if [ -x "$root/versions/$v/bin/python3" ]; then echo "$root/versions/$v/bin/python3"; return 0; fi
         done
     fi
