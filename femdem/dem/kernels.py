@@ -13,13 +13,19 @@ from numba import njit, prange
 
 from .walls import N_REACT, wall_contact
 
+# The three kernels below take the contact law's Numba function as an argument. They are not
+# cached on disk: numba's cache index for such kernels pickles the function type, and once it
+# holds entries for two laws a later save can fail ("underlying object has vanished"), which
+# broke `make demo` here. They compile once per process instead (seconds).
+_JIT = dict(parallel=True, cache=False)
+
 # Per-chunk energy slots after the wall reactions.
 E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, MAX_DISP2, N_E = range(10)
 # Pair-force record per list entry: force on j (3), torque on i (3), lever ratio a_j / a_i.
 N_CF = 7
 
 
-@njit(parallel=True, cache=True)
+@njit(**_JIT)
 def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
     """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
     dissipation, number of active pairs) of chunk c."""
@@ -90,7 +96,7 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, c
         out[c, 3] = na
 
 
-@njit(parallel=True, cache=True)
+@njit(**_JIT)
 def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
               x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact,
               row_start, rev_start, rev_k, touch, cf,
@@ -261,7 +267,7 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                 out[c, base + MAX_DISP2] = disp2 if disp2 == disp2 else np.inf
 
 
-@njit(parallel=True, cache=True)
+@njit(**_JIT)
 def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, row_start, nbr, reach, wall_reach):
     """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
     contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
