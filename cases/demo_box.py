@@ -6,7 +6,6 @@ Writes results/demo_box/: history.csv, summary.json, demo_box.png and ParaView f
 """
 
 import math
-import os
 
 import numpy as np
 

@@ -151,8 +151,8 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
             for wi in range(nw):
                 delta, n0, n1, n2, vw0, vw1, vw2 = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], ri)
                 if delta <= 0.0:
-                    if whist[wi, i, 0] != 0.0 or whist[wi, i, 1] != 0.0 or whist[wi, i, 2] != 0.0:
-                        for h in range(whist.shape[2]):
+                    for h in range(whist.shape[2]):  # forget the state of a released contact
+                        if whist[wi, i, h] != 0.0:
                             whist[wi, i, h] = 0.0
                     continue
                 ai = ri - 0.5 * delta
@@ -279,7 +279,7 @@ def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, 
     acc_r = np.zeros(n)
     # pair contributions, gathered per particle without races: each pair is visited from
     # its row (for i) and written for j in a second pass
-    contrib = np.zeros((nbr.shape[0], 4))
+    contrib = np.zeros((nbr.shape[0], 2))
     for i in prange(n):
         for k in range(row_start[i], row_start[i + 1]):
             j = nbr[k]

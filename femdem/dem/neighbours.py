@@ -5,7 +5,6 @@ law's interaction range). Rows are sorted by j so that contact history can be fo
 binary search when the list is rebuilt, also after particles were reordered.
 """
 
-import math
 
 import numpy as np
 from numba import njit, prange

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from ..errors import positive
+from ..errors import InputError, positive
 from .walls import Cylinder, Plane
 
 
@@ -22,7 +22,7 @@ class Servo:
         self.relax = positive("Servo", "relax", relax)
         self.vmax = positive("Servo", "vmax", vmax, allow_inf=True)
         if isinstance(wall, Plane) and area is None:
-            raise ValueError("Servo on a Plane needs 'area' (m^2 or a callable returning it).")
+            raise InputError("Servo on a Plane needs 'area' (m^2 or a callable returning it).")
         self._area = area
 
     def area(self):

@@ -1,6 +1,5 @@
 """Energy conservation and the energy ledger."""
 
-import numpy as np
 import pytest
 
 from femdem.dem import LinearLaw
@@ -12,7 +11,6 @@ def test_undamped_elastic_scene_conserves_energy():
     sim.run(10_000)
     bal = sim.energy_balance()
     total = bal["energy"] - bal["work_gravity"]  # kinetic + strain + gravitational potential
-    assert bal["strain"] > 0 or sim.p.ncontact.sum() >= 0
     assert abs(total - bal["E0"]) / bal["E0"] < 1e-4, bal
     assert bal["dissipated"] == 0.0
 

@@ -6,7 +6,6 @@ import runpy
 import sys
 
 import numpy as np
-import pytest
 from mpi4py import MPI
 
 from femdem.doctor import dolfinx_poisson
