@@ -1,0 +1,14 @@
+"""The continuum far field behind one interface (base.Continuum); back-ends by name.
+
+Sign convention of this layer: tension-positive stresses (continuum mechanics), forces in N
+on nodes, displacements in m. The coupling layer converts from the DEM's compression-positive
+contact forces.
+"""
+
+
+def make(name, *args, **kwargs):
+    """Build a back-end by name: "fem" (dolfinx)."""
+    if name == "fem":
+        from .fem import FEMContinuum
+        return FEMContinuum(*args, **kwargs)
+    raise ValueError(f"unknown continuum back-end '{name}'; choose 'fem'")

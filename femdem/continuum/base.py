@@ -1,0 +1,95 @@
+"""The interface the coupling uses to talk to a continuum, and nothing else."""
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+
+@dataclass
+class Embedding:
+    """Points located in a continuum: the interpolation operator G, stored sparse (CSR).
+
+    ``owned`` are the indices (into the caller's point list) of the points this rank owns;
+    row r of G belongs to point ``owned[r]``; ``nodes`` are this rank's local node (block)
+    indices and ``weights`` the shape-function values there. Every point is owned by exactly
+    one rank, so sums over ranks of per-rank results give each point once.
+    """
+
+    n_points: int
+    owned: np.ndarray
+    indptr: np.ndarray
+    nodes: np.ndarray
+    weights: np.ndarray
+    cells: np.ndarray
+
+    def apply(self, nodal):
+        """G @ nodal for this rank's points: (n_owned, k) from nodal (n_nodes, k)."""
+        out = np.zeros((self.owned.size, nodal.shape[1]))
+        rows = np.repeat(np.arange(self.owned.size), np.diff(self.indptr))
+        np.add.at(out, rows, self.weights[:, None] * nodal[self.nodes])
+        return out
+
+    def apply_transpose(self, values, n_nodes):
+        """G^T @ values: nodal (n_nodes, k) from values at this rank's points (n_owned, k)."""
+        out = np.zeros((n_nodes, values.shape[1]))
+        rows = np.repeat(np.arange(self.owned.size), np.diff(self.indptr))
+        np.add.at(out, self.nodes, self.weights[:, None] * values[rows])
+        return out
+
+
+def outside_error(points, missing):
+    """The error for points that no cell of the mesh contains."""
+    idx = np.asarray(missing)
+    shown = ", ".join(f"{i}: {np.round(points[i], 6).tolist()}" for i in idx[:5])
+    return InputError(
+        f"locate: {idx.size} point(s) lie outside the continuum mesh ({shown}{' ...' if idx.size > 5 else ''}); "
+        "move them inside or enlarge the mesh.")
+
+
+class Continuum(ABC):
+    """An elastic continuum that the coupling can drive. All methods are collective over ``comm``.
+
+    Units: m, N, Pa, kg, s. ``w`` (set_weight) scales stiffness and mass, in [0, 1].
+    """
+
+    comm = None
+
+    @abstractmethod
+    def locate(self, points):
+        """Embedding of points (n, 3), the same array on every rank. Raises InputError naming
+        the points that lie outside the mesh."""
+
+    @abstractmethod
+    def displacement_at(self, emb):
+        """Displacement (n, 3) at the embedded points, on every rank."""
+
+    @abstractmethod
+    def velocity_at(self, emb):
+        """Velocity (n, 3) at the embedded points, on every rank."""
+
+    @abstractmethod
+    def add_point_forces(self, emb, f):
+        """Add G^T f (f: (n, 3) N, the same on every rank) to the nodal loads."""
+
+    @abstractmethod
+    def clear_point_forces(self):
+        """Remove the point loads added so far."""
+
+    @abstractmethod
+    def solve(self):
+        """Quasi-static: the equilibrium displacement for the current loads."""
+
+    @abstractmethod
+    def advance(self, dt):
+        """Dynamic: one explicit central-difference step of dt (s)."""
+
+    @abstractmethod
+    def stable_dt(self):
+        """Largest stable explicit step, s."""
+
+    @abstractmethod
+    def energy(self):
+        """dict of kinetic, strain, external work, damping dissipation (J)."""

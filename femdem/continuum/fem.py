@@ -1,0 +1,406 @@
+"""Linear elasticity on dolfinx 0.11 (P1/P2 tetrahedra), quasi-static or explicit dynamic.
+
+Quasi-static: K assembled once and factorised (MUMPS LU, ``solver="direct"``) or
+preconditioned (CG + GAMG with the six rigid-body modes as near-nullspace,
+``solver="iterative"``); every later solve reuses it. Dynamic: central differences with a
+lumped mass (row sums for P1; for P2, whose row sums are not all positive, the diagonal of
+the consistent mass scaled to the element mass, i.e. HRZ lumping done globally) and K
+applied as a matrix-vector product. Lysmer-Kuhlemeyer dashpots on ``absorbing`` boundaries.
+
+Boundary conditions are given by physical-group name:
+``("fixed", name)``, ``("roller", name, axis)`` (the displacement component along axis 0/1/2
+held at zero), ``("displacement", name, f)`` with f(x) -> (3, n) array,
+``("traction", name, t)`` with t a 3-vector (Pa) or a number p (pressure: t = -p n),
+``("absorbing", name)``.
+"""
+
+import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads the wheel's PETSc/MPI)
+
+import numpy as np
+import ufl
+from dolfinx import fem, geometry, la
+from dolfinx import mesh as dmesh
+from dolfinx.fem import petsc as fpetsc
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from ..errors import InputError, check_known, positive, in_range
+from .base import Continuum, Embedding, outside_error
+
+_BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
+
+
+def lame(E, nu):
+    """Lame constants (lambda, mu) in Pa."""
+    return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+
+
+class FEMContinuum(Continuum):
+    """Elastic continuum on a gmsh mesh read by ``dolfinx.io.gmsh`` (a MeshData).
+
+    Parameters: ``mesh_data`` (MeshData with facet tags and physical groups), ``E`` (Pa),
+    ``nu``, ``rho`` (kg/m^3), ``degree`` 1 or 2, ``bcs`` (see module doc), ``mode``
+    "static" or "dynamic", ``solver`` "direct" or "iterative", ``rtol`` for CG.
+    """
+
+    def __init__(self, mesh_data, E, nu, rho=1.0, degree=1, bcs=(), mode="static", solver="direct", rtol=1e-12,
+                 allow_unstable_dt=False):
+        self.msh = mesh_data.mesh
+        self.comm = self.msh.comm
+        self.facets = mesh_data.facet_tags
+        self.groups = {k: v.tag for k, v in mesh_data.physical_groups.items()}
+        self.E = positive("FEMContinuum", "E", E)
+        self.nu = in_range("FEMContinuum", "nu", nu, -0.99, 0.4999)
+        self.rho = positive("FEMContinuum", "rho", rho)
+        if degree not in (1, 2):
+            raise InputError(f"FEMContinuum: 'degree' must be 1 or 2, got {degree}.")
+        if mode not in ("static", "dynamic"):
+            raise InputError(f"FEMContinuum: 'mode' must be 'static' or 'dynamic', got {mode!r}.")
+        if solver not in ("direct", "iterative"):
+            raise InputError(f"FEMContinuum: 'solver' must be 'direct' or 'iterative', got {solver!r}.")
+        self.degree, self.mode, self.solver_kind = degree, mode, solver
+        self.V = fem.functionspace(self.msh, ("Lagrange", degree, (3,)))
+        self.W = fem.functionspace(self.msh, ("DG", 0))
+        self.w = fem.Function(self.W)   # stiffness and mass weight in [0, 1]
+        self.w.x.array[:] = 1.0
+        self.u = fem.Function(self.V, name="displacement")
+        self.v = fem.Function(self.V, name="velocity")   # dynamic: at half steps
+        self.bs = 3
+        imap = self.V.dofmap.index_map
+        self.n_owned = imap.size_local
+        self.n_nodes = imap.size_local + imap.num_ghosts
+        self._parse_bcs(bcs)
+        self._point = fem.Function(self.V)  # nodal point loads (local incl. ghosts, summed on assemble)
+        self.work = 0.0
+        self.dissipated = 0.0
+        self.rtol = positive("FEMContinuum", "rtol", rtol)
+        self.allow_unstable = bool(allow_unstable_dt)
+        self._dt_stable = None
+        self._assemble()
+
+    # ------------------------------------------------------------------ set-up
+    def _facets_of(self, name):
+        if name not in self.groups:
+            raise InputError(f"FEMContinuum: the mesh has no physical group '{name}'; it has "
+                             f"{sorted(self.groups)}. Tag it in the gmsh script.")
+        return self.facets.find(self.groups[name])
+
+    def _parse_bcs(self, bcs):
+        fdim = self.msh.topology.dim - 1
+        self.msh.topology.create_connectivity(fdim, self.msh.topology.dim)
+        self.dirichlet, self.tractions, self.absorbing = [], [], []
+        self._bc_values = []
+        for bc in bcs:
+            kind, name = bc[0], bc[1]
+            check_known("FEMContinuum boundary condition", [kind], _BC_KINDS)
+            facets = self._facets_of(name)
+            if kind == "fixed":
+                dofs = fem.locate_dofs_topological(self.V, fdim, facets)
+                zero = np.zeros(3, dtype=PETSc.ScalarType)
+                self.dirichlet.append(fem.dirichletbc(zero, dofs, self.V))
+            elif kind == "roller":
+                axis = int(bc[2])
+                Vi = self.V.sub(axis)
+                dofs = fem.locate_dofs_topological(Vi, fdim, facets)
+                self.dirichlet.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, Vi))
+            elif kind == "displacement":
+                g = fem.Function(self.V)
+                g.interpolate(bc[2])
+                dofs = fem.locate_dofs_topological(self.V, fdim, facets)
+                self.dirichlet.append(fem.dirichletbc(g, dofs))
+            elif kind == "traction":
+                self.tractions.append((self.groups[name], bc[2]))
+            else:
+                self.absorbing.append(self.groups[name])
+
+    def _sigma(self, u):
+        lam, mu = lame(self.E, self.nu)
+        eps = ufl.sym(ufl.grad(u))
+        return lam * ufl.tr(eps) * ufl.Identity(3) + 2 * mu * eps
+
+    def _assemble(self):
+        V = self.V
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        dx = ufl.Measure("dx", domain=self.msh)
+        ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.facets)
+        n = ufl.FacetNormal(self.msh)
+        self.a_form = fem.form(self.w * ufl.inner(self._sigma(u), ufl.sym(ufl.grad(v))) * dx)
+        L = ufl.inner(fem.Constant(self.msh, np.zeros(3)), v) * dx
+        for tag, t in self.tractions:
+            if np.ndim(t) == 0:
+                L += -float(t) * ufl.inner(n, v) * ds(tag)
+            else:
+                L += ufl.inner(fem.Constant(self.msh, np.asarray(t, dtype=float)), v) * ds(tag)
+        self.L_form = fem.form(L)
+        self.f_ext = fpetsc.assemble_vector(self.L_form)
+        self.f_ext.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.mode == "static":
+            self.K = fpetsc.assemble_matrix(self.a_form, bcs=self.dirichlet)
+            self.K.assemble()
+            self._make_solver()
+        else:
+            self.K = fpetsc.assemble_matrix(self.a_form)
+            self.K.assemble()
+            self._lump_mass()
+            self._assemble_dashpots()
+            self._dirichlet_dofs = np.unique(np.concatenate(
+                [bc.dof_indices()[0] for bc in self.dirichlet])) if self.dirichlet else np.zeros(0, np.int32)
+
+    def _make_solver(self):
+        ksp = PETSc.KSP().create(self.comm)
+        ksp.setOperators(self.K)
+        ksp.setOptionsPrefix(f"femdem_fem_{id(self)}_")
+        if self.solver_kind == "direct":
+            ksp.setType("preonly")
+            pc = ksp.getPC()
+            pc.setType("lu")
+            pc.setFactorSolverType("mumps")
+        else:
+            self.K.setNearNullSpace(self._rigid_body_modes())
+            ksp.setType("cg")
+            ksp.getPC().setType("gamg")
+            ksp.setTolerances(rtol=self.rtol, atol=1e-300, max_it=5000)
+        ksp.setFromOptions()
+        self.ksp = ksp
+
+    def _rigid_body_modes(self):
+        """The six rigid-body displacement fields of the space, as a PETSc near-nullspace."""
+        x = self.V.tabulate_dof_coordinates()[: self.n_owned]
+        vecs = []
+        for k in range(6):
+            f = fem.Function(self.V)
+            a = f.x.array.reshape(-1, 3)[: self.n_owned]
+            if k < 3:
+                a[:, k] = 1.0
+            else:
+                i, j = [(0, 1), (1, 2), (2, 0)][k - 3]
+                a[:, i] = -x[:, j]
+                a[:, j] = x[:, i]
+            f.x.scatter_forward()
+            vecs.append(f.x.petsc_vec.copy())  # copy now: the Function's memory goes with it
+        basis = vecs
+        # Gram-Schmidt, so that GAMG gets an orthonormal basis
+        for i, b in enumerate(basis):
+            for c in basis[:i]:
+                b.axpy(-b.dot(c), c)
+            b.normalize()
+        return PETSc.NullSpace().create(vectors=basis, comm=self.comm)
+
+    def _lump_mass(self):
+        v = ufl.TestFunction(self.V)
+        dx = ufl.Measure("dx", domain=self.msh)
+        if self.degree == 1:
+            m = fpetsc.assemble_vector(fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx))
+        else:
+            u = ufl.TrialFunction(self.V)
+            M = fpetsc.assemble_matrix(fem.form(self.rho * self.w * ufl.inner(u, v) * dx))
+            M.assemble()
+            m = M.getDiagonal()
+            total = fpetsc.assemble_vector(fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx))
+            total.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            m.scale(total.sum() / m.sum())
+        m.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.mass = m
+        if m.min()[1] <= 0:
+            raise InputError("FEMContinuum: a lumped nodal mass is not positive; check 'rho' and the weight w(x) "
+                             "(use a floor w_min > 0 in dynamic mode).")
+        self.inv_mass = m.copy()
+        self.inv_mass.reciprocal()
+
+    def _assemble_dashpots(self):
+        self.C = None
+        if not self.absorbing:
+            return
+        lam, mu = lame(self.E, self.nu)
+        cp = np.sqrt((lam + 2 * mu) / self.rho)
+        cs = np.sqrt(mu / self.rho)
+        u, v = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        n = ufl.FacetNormal(self.msh)
+        ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.facets)
+        un = ufl.inner(u, n) * n
+        form = 0
+        for tag in self.absorbing:
+            form += self.rho * self.w * (cp * ufl.inner(un, v) + cs * ufl.inner(u - un, v)) * ds(tag)
+        # lumped (row sums), so the explicit update stays diagonal
+        C = fpetsc.assemble_matrix(fem.form(form))
+        C.assemble()
+        ones = C.createVecRight()
+        ones.set(1.0)
+        self.C = C.createVecLeft()
+        C.mult(ones, self.C)
+
+    # ------------------------------------------------------------------ coefficient field
+    def set_weight(self, w):
+        """Scale stiffness and mass by w(x) in [0, 1] (callable on (3, n) cell midpoints, or a
+        constant). Reassembles the operators."""
+        if callable(w):
+            self.w.interpolate(w)
+        else:
+            self.w.x.array[:] = float(w)
+        self._dt_stable = None
+        if self.w.x.array.min() < 0 or self.w.x.array.max() > 1:
+            raise InputError("FEMContinuum.set_weight: w must lie in [0, 1].")
+        self._assemble()
+
+    # ------------------------------------------------------------------ points
+    def locate(self, points):
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        n = pts.shape[0]
+        # rank 0 asks for all points; dolfinx sends each to the one rank that owns it
+        ask = pts if self.comm.rank == 0 else np.zeros((0, 3))
+        data = geometry.determine_point_ownership(self.msh, ask, 1e-10)
+        owner = self.comm.bcast(np.asarray(data.src_owner) if self.comm.rank == 0 else None, root=0)
+        missing = np.flatnonzero(owner < 0)
+        if missing.size:
+            raise outside_error(pts, missing)
+        owned = np.flatnonzero(owner == self.comm.rank)
+        cells = np.asarray(data.dest_cells, dtype=np.int32)
+        got = np.asarray(data.dest_points).reshape(-1, 3)
+        if got.shape[0] != owned.size or not np.allclose(got, pts[owned]):
+            raise RuntimeError("locate: dolfinx returned owned points in an unexpected order")
+        return self._embed(pts, owned, cells)
+
+    def _embed(self, pts, owned, cells):
+        cmap = self.msh.geometry.cmaps[0]
+        gx = self.msh.geometry.x
+        gdofs = self.msh.geometry.dofmaps[0]
+        elem = self.V.element.basix_element
+        dofmap = self.V.dofmap.list
+        nd = dofmap.shape[1]
+        nodes = np.empty(owned.size * nd, np.int32)
+        weights = np.empty(owned.size * nd)
+        for r, (p, c) in enumerate(zip(pts[owned], cells)):
+            X = cmap.pull_back(p.reshape(1, 3), gx[gdofs[c]])
+            phi = elem.tabulate(0, X)[0, 0, :, 0]
+            nodes[r * nd:(r + 1) * nd] = dofmap[c]
+            weights[r * nd:(r + 1) * nd] = phi
+        indptr = np.arange(owned.size + 1, dtype=np.int64) * nd
+        return Embedding(pts.shape[0], owned, indptr, nodes, weights, cells)
+
+    def _gather(self, emb, local):
+        out = np.zeros((emb.n_points, 3))
+        out[emb.owned] = local
+        return self.comm.allreduce(out, op=MPI.SUM)
+
+    def displacement_at(self, emb):
+        return self._gather(emb, emb.apply(self.u.x.array.reshape(-1, 3)))
+
+    def velocity_at(self, emb):
+        return self._gather(emb, emb.apply(self.v.x.array.reshape(-1, 3)))
+
+    def add_point_forces(self, emb, f):
+        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
+        nodal = emb.apply_transpose(f[emb.owned], self.n_nodes)
+        self._point.x.array[:] += nodal.ravel()
+
+    def clear_point_forces(self):
+        self._point.x.array[:] = 0.0
+
+    def _point_vec(self):
+        """Point loads as an owned-dof PETSc vector (ghost contributions summed to owners)."""
+        vec = self._point.x.petsc_vec.copy()
+        # the ghost entries of the local array hold contributions for other ranks
+        tmp = fem.Function(self.V)
+        tmp.x.array[:] = self._point.x.array
+        tmp.x.scatter_reverse(la.InsertMode.add)
+        vec.array[:] = tmp.x.array[: vec.getLocalSize()]
+        return vec
+
+    # ------------------------------------------------------------------ solving
+    def solve(self):
+        """Equilibrium displacement for tractions, point loads and Dirichlet data. Returns CG iterations (0 for LU)."""
+        if self.mode != "static":
+            raise InputError("FEMContinuum.solve: built with mode='dynamic'; use advance(dt) or mode='static'.")
+        b = self.f_ext.copy()
+        b.axpy(1.0, self._point_vec())
+        fpetsc.apply_lifting(b, [self.a_form], bcs=[self.dirichlet])
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fpetsc.set_bc(b, self.dirichlet)
+        x = self.u.x.petsc_vec
+        self.ksp.solve(b, x)
+        if self.ksp.getConvergedReason() < 0:
+            raise RuntimeError(f"FEMContinuum.solve: the linear solver failed (reason {self.ksp.getConvergedReason()}).")
+        self.u.x.scatter_forward()
+        return self.ksp.getIterationNumber()
+
+    def stable_dt(self):
+        """2 / sqrt(lambda_max(M^-1 K)), lambda_max bounded from above by Gershgorin's theorem
+        on the rows of M^-1 K (so the step is guaranteed stable), s."""
+        ai, aj, av = self.K.getValuesCSR()
+        rows = np.add.reduceat(np.abs(av), ai[:-1]) if av.size else np.zeros(0)
+        rows[np.diff(ai) == 0] = 0.0
+        lam = np.max(rows * self.inv_mass.array, initial=0.0)
+        lam = self.comm.allreduce(lam, op=MPI.MAX)
+        return 2.0 / np.sqrt(lam)
+
+    def advance(self, dt):
+        """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C v), u += dt v."""
+        if self.mode != "dynamic":
+            raise InputError("FEMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
+        if self._dt_stable is None:
+            self._dt_stable = self.stable_dt()
+        if dt > self._dt_stable and not self.allow_unstable:
+            raise InputError(f"FEMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt_stable:.4g} s; "
+                             "use a smaller dt or build with allow_unstable_dt=True.")
+        u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
+        f = self.f_ext.copy()
+        f.axpy(1.0, self._point_vec())
+        ku = f.duplicate()
+        self.K.mult(u, ku)
+        f.axpy(-1.0, ku)
+        vold = v.copy()
+        if self.C is not None:
+            # dashpot on the half-step velocity, implicit in the diagonal: unconditionally stable
+            rhs = v.copy()
+            rhs.pointwiseMult(rhs, self.mass)
+            rhs.axpy(dt, f)
+            denom = self.mass.copy()
+            denom.axpy(dt, self.C)
+            v.pointwiseDivide(rhs, denom)
+        else:
+            acc = f.copy()
+            acc.pointwiseMult(acc, self.inv_mass)
+            v.axpy(dt, acc)
+        if self._dirichlet_dofs.size:
+            arr = v.array
+            arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
+        vm = vold.copy()
+        vm.axpy(1.0, v)
+        vm.scale(0.5)
+        fe = self.f_ext.copy()
+        fe.axpy(1.0, self._point_vec())
+        self.work += dt * fe.dot(vm)
+        mv = vold.copy()
+        mv.pointwiseMult(mv, self.mass)
+        self._kin = 0.5 * mv.dot(v)
+        if self.C is not None:
+            cv = vm.copy()
+            cv.pointwiseMult(cv, self.C)
+            self.dissipated += dt * cv.dot(vm)
+        u.axpy(dt, v)
+        self.u.x.scatter_forward()
+        self.v.x.scatter_forward()
+        self._vmid = vm
+
+    def energy(self):
+        """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot dissipation (J)."""
+        u = self.u.x.petsc_vec
+        ku = u.duplicate()
+        self.K.mult(u, ku)
+        strain = 0.5 * u.dot(ku)
+        # kinetic energy as 1/2 v(t-dt/2).M v(t+dt/2): with 1/2 u.K u this is the quantity
+        # central differences conserve exactly for a linear undamped system
+        kin = getattr(self, "_kin", 0.0)
+        return {"kinetic": kin, "strain": strain, "work": self.work, "dissipated": self.dissipated}
+
+    def write(self, path):
+        """Displacement (interpolated to P1 if P2) to an XDMF file for ParaView."""
+        from dolfinx.io import XDMFFile
+        out = self.u
+        if self.degree != 1:
+            V1 = fem.functionspace(self.msh, ("Lagrange", 1, (3,)))
+            out = fem.Function(V1, name="displacement")
+            out.interpolate(self.u)
+        with XDMFFile(self.comm, path, "w") as f:
+            f.write_mesh(self.msh)
+            f.write_function(out)
