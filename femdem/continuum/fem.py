@@ -347,6 +347,7 @@ class FEMContinuum(Continuum):
         f.axpy(1.0, self._point_vec())
         ku = f.duplicate()
         self.K.mult(u, ku)
+        self._strain_n = 0.5 * u.dot(ku)  # at the time the forces are evaluated
         f.axpy(-1.0, ku)
         vold = v.copy()
         if self.C is not None:
@@ -384,12 +385,16 @@ class FEMContinuum(Continuum):
 
     def energy(self):
         """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot dissipation (J)."""
-        u = self.u.x.petsc_vec
-        ku = u.duplicate()
-        self.K.mult(u, ku)
-        strain = 0.5 * u.dot(ku)
-        # kinetic energy as 1/2 v(t-dt/2).M v(t+dt/2): with 1/2 u.K u this is the quantity
-        # central differences conserve exactly for a linear undamped system
+        if self.mode == "dynamic" and hasattr(self, "_strain_n"):
+            strain = self._strain_n
+        else:
+            u = self.u.x.petsc_vec
+            ku = u.duplicate()
+            self.K.mult(u, ku)
+            strain = 0.5 * u.dot(ku)
+        # dynamic: both at the time t of the last force evaluation, the kinetic energy as
+        # 1/2 v(t-dt/2).M v(t+dt/2): their sum is what central differences conserve exactly
+        # for a linear undamped system
         kin = getattr(self, "_kin", 0.0)
         return {"kinetic": kin, "strain": strain, "work": self.work, "dissipated": self.dissipated}
 

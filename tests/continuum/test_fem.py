@@ -1,0 +1,122 @@
+"""The dolfinx FEM back-end against analytical answers (PHYSICS.md section 3)."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+from meshes import load, prism, thick_cylinder  # noqa: E402
+
+from femdem.continuum.fem import FEMContinuum  # noqa: E402
+from femdem.errors import InputError  # noqa: E402
+
+COMM = MPI.COMM_WORLD
+E, NU = 1.0e9, 0.3
+FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
+GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
+
+
+def affine(x):
+    return (GRAD @ x) + np.array([[1e-3], [-2e-3], [0.5e-3]])
+
+
+@pytest.fixture(scope="module")
+def box():
+    return load(prism.build(length=1.0, width=1.0, size=0.3, comm=COMM), COMM)
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_patch_affine_field_reproduced(box, degree, solver):
+    c = FEMContinuum(box, E, NU, degree=degree, solver=solver, rtol=1e-14,
+                     bcs=[("displacement", f, affine) for f in FACES])
+    c.solve()
+    pts = np.random.default_rng(0).uniform(0.05, 0.95, (50, 3))
+    u = c.displacement_at(c.locate(pts))
+    exact = affine(pts.T).T
+    assert np.abs(u - exact).max() < 1e-10 * np.abs(exact).max()
+
+
+def test_rigid_motions_make_no_nodal_forces(box):
+    c = FEMContinuum(box, E, NU, degree=1, mode="dynamic")
+    x = c.V.tabulate_dof_coordinates()[: c.n_owned]
+    for k in range(6):
+        u = np.zeros_like(x)
+        if k < 3:
+            u[:, k] = 1e-3
+        else:
+            i, j = [(0, 1), (1, 2), (2, 0)][k - 3]
+            u[:, i], u[:, j] = -1e-3 * x[:, j], 1e-3 * x[:, i]
+        c.u.x.array[: 3 * c.n_owned] = u.ravel()
+        c.u.x.scatter_forward()
+        f = c.K.createVecLeft()
+        c.K.mult(c.u.x.petsc_vec, f)
+        scale = E * 1e-3 * 0.3  # stress of a unit strain of 1e-3 on a cell face
+        assert COMM.allreduce(np.abs(f.array).max(initial=0.0), op=MPI.MAX) < 1e-10 * scale
+
+
+def lame_error(size, degree, solver="direct"):
+    p, a, b = 1e6, 1.0, 2.0
+    G = E / (2 * (1 + NU))
+    md = load(thick_cylinder.build(a=a, b=b, size=size, order=degree, comm=COMM), COMM)
+    c = FEMContinuum(md, E, NU, degree=degree, solver=solver,
+                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
+                          ("roller", "bottom", 2), ("roller", "top", 2)])
+    c.solve()
+    r = np.linspace(a, b, 21)
+    pts = np.c_[r * np.cos(0.6), r * np.sin(0.6), np.full_like(r, 0.125)]
+    u = c.displacement_at(c.locate(pts))
+    ur = u[:, 0] * np.cos(0.6) + u[:, 1] * np.sin(0.6)
+    exact = p * a * a / (b * b - a * a) * ((1 - 2 * NU) * r + b * b / r) / (2 * G)
+    return np.abs(ur - exact).max() / exact.max()
+
+
+def test_lame_cylinder_error_and_rate():
+    errs = [lame_error(h, 1) for h in (0.2, 0.1, 0.05)]
+    assert errs[-1] < 0.01, errs
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((rates > 1.6) & (rates < 2.6)), (errs, rates)  # P1 nodal error ~ h^2
+
+
+def test_lame_p2_beats_p1_and_iterative_equals_direct():
+    e1 = lame_error(0.1, 1)
+    e2 = lame_error(0.1, 2)
+    assert e2 < 0.25 * e1
+    assert lame_error(0.1, 2, "iterative") == pytest.approx(e2, rel=1e-6, abs=1e-9)
+
+
+def test_located_point_maps(box):
+    c = FEMContinuum(box, E, NU, degree=2, mode="dynamic")
+    c.u.interpolate(affine)
+    pts = np.random.default_rng(1).uniform(0.0, 1.0, (40, 3))
+    emb = c.locate(pts)
+    assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-14)
+    f = np.zeros((40, 3))
+    f[7] = (1.0, 0.0, 0.0)
+    c.add_point_forces(emb, f)
+    total = COMM.allreduce(c._point_vec().array.reshape(-1, 3).sum(axis=0), op=MPI.SUM)
+    assert np.allclose(total, (1.0, 0.0, 0.0), atol=1e-14)
+    with pytest.raises(InputError, match=r"2 point\(s\) lie outside.*1: \[1.5"):
+        c.locate(np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [0.5, -0.2, 0.5]]))
+
+
+def test_missing_physical_group_is_named(box):
+    with pytest.raises(InputError, match="no physical group 'base'"):
+        FEMContinuum(box, E, NU, bcs=[("fixed", "base")])
+
+
+def test_explicit_step_stability_and_energy(box):
+    c = FEMContinuum(box, E, NU, rho=2000.0, degree=1, mode="dynamic")
+    c.u.interpolate(lambda x: 1e-4 * np.sin(np.pi * x) * np.array([[1.0], [0.5], [0.2]]))
+    dt = c.stable_dt()
+    with pytest.raises(InputError, match="exceeds the stable step"):
+        c.advance(1.1 * dt)
+    c.advance(0.9 * dt)
+    e0 = sum(c.energy()[k] for k in ("kinetic", "strain"))
+    for _ in range(2000):
+        c.advance(0.9 * dt)
+    e = c.energy()
+    assert abs(e["kinetic"] + e["strain"] - e0) < 1e-6 * e0
