@@ -8,7 +8,7 @@ import pytest
 from mpi4py import MPI
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-from meshes import load, prism, thick_cylinder  # noqa: E402
+from meshes import load, prism, sphere_cavity, thick_cylinder  # noqa: E402
 
 from femdem.continuum.fem import FEMContinuum  # noqa: E402
 from femdem.errors import InputError  # noqa: E402
@@ -165,3 +165,36 @@ def test_p_wave_speed_and_absorbing_end(absorbing):
         assert left + e["dissipated"] / e0 == pytest.approx(1.0, abs=1e-3)  # the ledger closes
     else:
         assert left == pytest.approx(1.0, abs=1e-9)
+
+
+def test_spherical_cavity_in_a_large_block():
+    """u_r = p a^3 / (4 G r^2) within 2 % for a <= r <= 3a in an octant of a 12a block (P2)."""
+    p, a, nu = 1e6, 1.0, 0.25
+    G = E / (2 * (1 + nu))
+    md = load(sphere_cavity.build(a=a, b=12.0, size=0.2, growth=0.2, order=2, comm=COMM), COMM)
+    c = FEMContinuum(md, E, nu, degree=2, solver="iterative", rtol=1e-10,
+                     bcs=[("traction", "cavity", p), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "zsym", 2)])
+    c.solve()
+    r = np.linspace(a, 3 * a, 9)
+    d = np.ones(3) / np.sqrt(3)
+    ur = c.displacement_at(c.locate(np.outer(r, d))) @ d
+    assert np.abs(ur / (p * a**3 / (4 * G * r**2)) - 1).max() < 0.02
+
+
+def test_pile_chamber_mesh_tags_and_volumes():
+    from meshes import pile_chamber
+    import ufl
+    from dolfinx import fem
+    R, H, r, d, t = 0.02, 0.03, 0.004, 0.012, 0.002
+    md = load(pile_chamber.build(R, H, r, d, t, size=0.0015, growth=0.3, comm=COMM), COMM)
+    assert {"dem", "overlap", "far", "outer", "base", "top"} <= set(md.physical_groups)
+    dx = ufl.Measure("dx", domain=md.mesh, subdomain_data=md.cell_tags)
+    vol = {k: COMM.allreduce(fem.assemble_scalar(fem.form(1.0 * dx(md.physical_groups[k].tag))))
+           for k in ("dem", "overlap", "far")}
+    assert vol["dem"] == pytest.approx(np.pi * r**2 * d, rel=0.02)  # faceted circle: a few per mille low
+    assert vol["overlap"] == pytest.approx(np.pi * ((r + t) ** 2 * (d + t) - r**2 * d), rel=0.02)
+    assert sum(vol.values()) == pytest.approx(np.pi * R**2 * H, rel=0.02)
+    c = FEMContinuum(md, E, NU, bcs=[("fixed", "base"), ("traction", "top", 1e5)])
+    c.solve()
+    uz = c.displacement_at(c.locate(np.array([[0.0, 0.0, H]])))[0, 2]
+    assert uz < 0  # the pressed top goes down

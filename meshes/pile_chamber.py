@@ -1,0 +1,74 @@
+"""The pile chamber: a cylinder of rock (radius R, height H, top at z = H) around the pile
+axis (the z axis), with an inner DEM region (radius r_dem, from the top down to depth d_dem)
+and an overlap shell of thickness t around it. Physical groups: volumes "dem", "overlap",
+"far"; surfaces "outer" (r = R), "base" (z = 0), "top" (z = H). The mesh size is ``size``
+in and near the shell and grows by ``growth`` per metre outwards."""
+
+import argparse
+import math
+
+from meshes.common import build_once, finish, gmsh_model, mesh_path
+
+
+def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3, order=1, path=None, comm=None):
+    """Write the mesh and return its path (lengths in m)."""
+    if not (0 < r_dem < r_dem + t < R and 0 < d_dem < d_dem + t < H):
+        raise ValueError("pile_chamber: need 0 < r_dem < r_dem + t < R and 0 < d_dem < d_dem + t < H")
+    params = dict(R=R, H=H, r_dem=r_dem, d_dem=d_dem, t=t, size=size, growth=growth, order=order)
+    path = path or mesh_path("pile_chamber", params)
+
+    def make(p):
+        with gmsh_model("pile_chamber") as gmsh:
+            occ = gmsh.model.occ
+            rock = occ.addCylinder(0, 0, 0, 0, 0, H, R)
+            shell = occ.addCylinder(0, 0, H - d_dem - t, 0, 0, d_dem + t, r_dem + t)
+            core = occ.addCylinder(0, 0, H - d_dem, 0, 0, d_dem, r_dem)
+            out, _ = occ.fragment([(3, rock)], [(3, shell), (3, core)])
+            occ.synchronize()
+            groups = {"dem": [], "overlap": [], "far": []}
+            for dim, tag in out:
+                if dim != 3:
+                    continue
+                vol = occ.getMass(3, tag)
+                if abs(vol - math.pi * r_dem**2 * d_dem) < 1e-6 * vol:
+                    groups["dem"].append(tag)
+                elif abs(vol - (math.pi * (r_dem + t) ** 2 * (d_dem + t) - math.pi * r_dem**2 * d_dem)) < 1e-6 * vol:
+                    groups["overlap"].append(tag)
+                else:
+                    groups["far"].append(tag)
+            for name, tags in groups.items():
+                gmsh.model.addPhysicalGroup(3, tags, name=name)
+            faces = {"outer": [], "base": [], "top": []}
+            for dim, tag in gmsh.model.getBoundary([(3, v) for v in sum(groups.values(), [])], oriented=False):
+                x, y, z = occ.getCenterOfMass(dim, tag)
+                if abs(z) < 1e-9 * H:
+                    faces["base"].append(tag)
+                elif abs(z - H) < 1e-9 * H:
+                    faces["top"].append(tag)
+                else:
+                    faces["outer"].append(tag)
+            for name, tags in faces.items():
+                gmsh.model.addPhysicalGroup(2, sorted(set(tags)), name=name)
+
+            def lc(dim, tag, x, y, z, _):
+                dr = max(math.hypot(x, y) - (r_dem + t), 0.0)
+                dz = max((H - d_dem - t) - z, 0.0)
+                return size + growth * math.hypot(dr, dz)
+
+            gmsh.model.mesh.setSizeCallback(lc)
+            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            finish(gmsh, p, order)
+
+    return build_once(path, make, comm)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for k, v in dict(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3).items():
+        ap.add_argument(f"--{k}", type=float, default=v)
+    ap.add_argument("--order", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    print(build(a.R, a.H, a.r_dem, a.d_dem, a.t, a.size, a.growth, a.order, path=a.out))
