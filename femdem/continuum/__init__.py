@@ -7,8 +7,13 @@ contact forces.
 
 
 def make(name, *args, **kwargs):
-    """Build a back-end by name: "fem" (dolfinx)."""
+    """Build a back-end by name: "fem" (dolfinx, on a gmsh MeshData) or "fdm" (our FLAC-style
+    grid, on a ``fdm_grid.Grid``)."""
     if name == "fem":
         from .fem import FEMContinuum
         return FEMContinuum(*args, **kwargs)
-    raise ValueError(f"unknown continuum back-end '{name}'; choose 'fem'")
+    if name == "fdm":
+        from .fdm import FDMContinuum
+        return FDMContinuum(*args, **kwargs)
+    from ..errors import InputError
+    raise InputError(f"unknown continuum back-end '{name}'; choose 'fem' or 'fdm'")

@@ -1,0 +1,476 @@
+"""FLAC-style explicit Lagrangian finite differences on a structured hexahedral grid (Numba).
+
+Each hexahedral zone is covered twice by five tetrahedra (two overlays, FLAC3D's scheme).
+In each tetrahedron the strain follows from Gauss' theorem (the velocity or displacement
+gradient of a constant-strain tetrahedron); the volumetric part is averaged over the five
+tetrahedra of an overlay (mixed discretisation, so that nearly incompressible materials do
+not lock); nodal forces come from the tetrahedra's stresses, each overlay weighted by 1/2.
+Nodal masses are lumped. Statics: local non-viscous damping (FLAC's alpha = 0.8) with
+density scaling, stepped until the unbalanced-force ratio is small. Dynamics: central
+differences with real masses; Lysmer dashpots on absorbing faces.
+
+Runs on MPI rank 0; the other ranks receive the results (the interface stays collective).
+Small strain and linear elasticity: stresses are computed from the total displacement.
+"""
+
+import math
+
+import numpy as np
+from mpi4py import MPI
+from numba import njit, prange
+
+from ..errors import InputError, check_known, in_range, positive
+from .base import Continuum, Embedding, outside_error
+
+_BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
+
+
+def _tets():
+    """Local corner indices (l = di + 2 dj + 4 dk) of the 2 x 5 tetrahedra of a hexahedron."""
+    even, odd = (0, 3, 5, 6), (1, 2, 4, 7)
+    out = np.zeros((2, 5, 4), np.int64)
+    for o, (centre, corners) in enumerate(((odd, even), (even, odd))):
+        out[o, 0] = centre
+        for t, c in enumerate(corners):
+            out[o, t + 1] = (c, c ^ 1, c ^ 2, c ^ 4)
+    return out
+
+
+TETS = _tets()
+
+
+@njit(cache=True, inline="always")
+def _tet_gradients(X, tet, grads):
+    """Shape-function gradients of a tetrahedron (into grads (4, 3)); returns its volume."""
+    p0 = tet[0]
+    a = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            a[r, c] = X[tet[r + 1], c] - X[p0, c]
+    det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+           + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+    d = 1.0 / det
+    # barycentric coordinates: x - p0 = A^T lambda, so grad lambda_r is column r of A^-1
+    g = np.empty((3, 3))
+    g[0, 0] = (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) * d
+    g[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * d
+    g[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * d
+    g[1, 0] = (a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]) * d
+    g[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * d
+    g[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * d
+    g[2, 0] = (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]) * d
+    g[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * d
+    g[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * d
+    for c in range(3):
+        grads[0, c] = -(g[c, 0] + g[c, 1] + g[c, 2])
+        for r in range(3):
+            grads[r + 1, c] = g[c, r]
+    return abs(det) / 6.0
+
+
+@njit(cache=True)
+def _zone_forces(X, U, tets, bulk, shear, F):
+    """Forces (8, 3) of one zone for nodal displacements U (8, 3), added to F; returns the
+    strain energy of the zone (both overlays, each weighted 1/2)."""
+    grads = np.empty((5, 4, 3))
+    vol = np.empty(5)
+    eps = np.empty((5, 3, 3))
+    energy = 0.0
+    for o in range(2):
+        vsum = 0.0
+        evsum = 0.0
+        for t in range(5):
+            vol[t] = _tet_gradients(X, tets[o, t], grads[t])
+            for a in range(3):
+                for b in range(3):
+                    s = 0.0
+                    for q in range(4):
+                        n = tets[o, t, q]
+                        s += 0.5 * (U[n, a] * grads[t, q, b] + U[n, b] * grads[t, q, a])
+                    eps[t, a, b] = s
+            vsum += vol[t]
+            evsum += vol[t] * (eps[t, 0, 0] + eps[t, 1, 1] + eps[t, 2, 2])
+        ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
+        for t in range(5):
+            tr = eps[t, 0, 0] + eps[t, 1, 1] + eps[t, 2, 2]
+            dev2 = 0.0
+            sig = np.empty((3, 3))
+            for a in range(3):
+                for b in range(3):
+                    d = eps[t, a, b] - (tr / 3.0 if a == b else 0.0)
+                    dev2 += d * d
+                    sig[a, b] = 2.0 * shear * d + (bulk * ev if a == b else 0.0)
+            energy += 0.5 * 0.5 * vol[t] * 2.0 * shear * dev2
+            for q in range(4):
+                n = tets[o, t, q]
+                for a in range(3):
+                    F[n, a] -= 0.5 * vol[t] * (sig[a, 0] * grads[t, q, 0] + sig[a, 1] * grads[t, q, 1]
+                                               + sig[a, 2] * grads[t, q, 2])
+        energy += 0.5 * 0.5 * bulk * ev * ev * vsum
+    return energy
+
+
+@njit(parallel=True, cache=True)
+def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f):
+    """f = -K u, zone by zone, the zones of one colour (no shared nodes) in parallel."""
+    f[:] = 0.0
+    energy = 0.0
+    for c in range(8):
+        for q in prange(color_start[c], color_start[c + 1]):
+            z = colors[q]
+            if w[z] <= 0.0:
+                continue
+            X = np.empty((8, 3))
+            U = np.empty((8, 3))
+            for l in range(8):
+                for a in range(3):
+                    X[l, a] = x[zone_nodes[z, l], a]
+                    U[l, a] = u[zone_nodes[z, l], a]
+            F = np.zeros((8, 3))
+            e = _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F)
+            energy += e
+            for l in range(8):
+                for a in range(3):
+                    f[zone_nodes[z, l], a] += F[l, a]
+    return energy
+
+
+@njit(parallel=True, cache=True)
+def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, dt):
+    """Velocity and displacement update of all nodes; returns (work of external forces,
+    local-damping dissipation, dashpot dissipation, 2 x kinetic energy v_old.M v_new)."""
+    work = 0.0
+    d_loc = 0.0
+    d_dash = 0.0
+    kin2 = 0.0
+    for i in prange(u.shape[0]):
+        m = mass[i]
+        if m <= 0.0:
+            continue
+        vn = np.empty(3)
+        F = np.empty(3)
+        Fd = np.empty(3)
+        for a in range(3):
+            F[a] = f[i, a] + fext[i, a]
+            Fd[a] = 0.0
+            if alpha > 0.0 and v[i, a] != 0.0:
+                Fd[a] = -alpha * abs(F[a]) if v[i, a] > 0.0 else alpha * abs(F[a])
+        rhs0 = m * v[i, 0] + dt * (F[0] + Fd[0])
+        rhs1 = m * v[i, 1] + dt * (F[1] + Fd[1])
+        rhs2 = m * v[i, 2] + dt * (F[2] + Fd[2])
+        if cn[i] > 0.0 or ct[i] > 0.0:
+            # implicit dashpot: (m I + dt C) v = rhs with C = cn n n^T + ct (I - n n^T)
+            n0, n1, n2 = nrm[i, 0], nrm[i, 1], nrm[i, 2]
+            rn = rhs0 * n0 + rhs1 * n1 + rhs2 * n2
+            an = rn / (m + dt * cn[i])
+            at = 1.0 / (m + dt * ct[i])
+            vn[0] = an * n0 + (rhs0 - rn * n0) * at
+            vn[1] = an * n1 + (rhs1 - rn * n1) * at
+            vn[2] = an * n2 + (rhs2 - rn * n2) * at
+        else:
+            vn[0] = rhs0 / m
+            vn[1] = rhs1 / m
+            vn[2] = rhs2 / m
+        for a in range(3):
+            if fixed[i, a]:
+                vn[a] = 0.0
+        vm0 = 0.5 * (v[i, 0] + vn[0])
+        vm1 = 0.5 * (v[i, 1] + vn[1])
+        vm2 = 0.5 * (v[i, 2] + vn[2])
+        work += dt * (fext[i, 0] * vm0 + fext[i, 1] * vm1 + fext[i, 2] * vm2)
+        d_loc -= dt * (Fd[0] * vm0 + Fd[1] * vm1 + Fd[2] * vm2)
+        if cn[i] > 0.0 or ct[i] > 0.0:
+            vmn = vm0 * nrm[i, 0] + vm1 * nrm[i, 1] + vm2 * nrm[i, 2]
+            vt2 = vm0 * vm0 + vm1 * vm1 + vm2 * vm2 - vmn * vmn
+            d_dash += dt * (cn[i] * vmn * vmn + ct[i] * vt2)
+        kin2 += m * (v[i, 0] * vn[0] + v[i, 1] * vn[1] + v[i, 2] * vn[2])
+        for a in range(3):
+            v[i, a] = vn[a]
+            u[i, a] += dt * vn[a]
+    return work, d_loc, d_dash, kin2
+
+
+@njit(cache=True)
+def _row_bounds_and_mass(x, zone_nodes, w, tets, bulk, shear, rho, rows, mass):
+    """Per-dof sum over zones of |K_zone| rows (Gershgorin) and lumped nodal masses."""
+    grads = np.empty((4, 3))
+    for z in range(zone_nodes.shape[0]):
+        if w[z] <= 0.0:
+            continue
+        X = np.empty((8, 3))
+        for l in range(8):
+            for a in range(3):
+                X[l, a] = x[zone_nodes[z, l], a]
+        Kz = np.zeros((24, 24))
+        for col in range(24):
+            U = np.zeros((8, 3))
+            U[col // 3, col % 3] = 1.0
+            F = np.zeros((8, 3))
+            _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F)
+            for l in range(8):
+                for a in range(3):
+                    Kz[3 * l + a, col] = -F[l, a]
+        for r in range(24):
+            s = 0.0
+            for col in range(24):
+                s += abs(Kz[r, col])
+            rows[zone_nodes[z, r // 3], r % 3] += s
+        for o in range(2):
+            for t in range(5):
+                vt = _tet_gradients(X, tets[o, t], grads)
+                for q in range(4):
+                    mass[zone_nodes[z, tets[o, t, q]]] += 0.5 * rho * w[z] * vt / 4.0
+
+
+class FDMContinuum(Continuum):
+    """Elastic continuum on a structured hex grid (``fdm_grid.box_grid`` / ``annulus_grid``).
+
+    Parameters as the FEM back-end: ``E``, ``nu``, ``rho``, ``bcs`` (by face name; rollers
+    and tractions on any face, dashpots on absorbing faces), ``mode`` "static"/"dynamic",
+    ``alpha`` (local damping for statics), ``comm``, ``allow_unstable_dt``.
+    """
+
+    def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, comm=None, allow_unstable_dt=False):
+        self.comm = comm or MPI.COMM_WORLD
+        self.grid = grid
+        self.E = positive("FDMContinuum", "E", E)
+        self.nu = in_range("FDMContinuum", "nu", nu, -0.99, 0.4999)
+        self.rho = positive("FDMContinuum", "rho", rho)
+        if mode not in ("static", "dynamic"):
+            raise InputError(f"FDMContinuum: 'mode' must be 'static' or 'dynamic', got {mode!r}.")
+        self.mode = mode
+        self.alpha = in_range("FDMContinuum", "alpha", alpha, 0.0, 0.99)
+        self.allow_unstable = bool(allow_unstable_dt)
+        self.bulk = self.E / (3 * (1 - 2 * self.nu))
+        self.shear = self.E / (2 * (1 + self.nu))
+        ni, nj, nk = grid.shape
+        I, J, K = np.meshgrid(np.arange(ni), np.arange(nj), np.arange(nk), indexing="ij")
+        I, J, K = (a.transpose(2, 1, 0).ravel() for a in (I, J, K))  # zone z = i + ni (j + nj k)
+        self.zone_nodes = np.stack([grid.node(I + (l & 1), J + ((l >> 1) & 1), K + ((l >> 2) & 1))
+                                    for l in range(8)], axis=1).astype(np.int64)
+        col = (I % 2) + 2 * (J % 2) + 4 * (K % 2)
+        order = np.argsort(col, kind="stable")
+        self.colors = order.astype(np.int64)
+        self.color_start = np.searchsorted(col[order], np.arange(9)).astype(np.int64)
+        self.w = np.ones(grid.n_zones)
+        n = grid.n_nodes
+        self.u = np.zeros((n, 3))
+        self.v = np.zeros((n, 3))
+        self.f = np.zeros((n, 3))
+        self.f_bc = np.zeros((n, 3))
+        self.f_point = np.zeros((n, 3))
+        self.fixed = np.zeros((n, 3), np.bool_)
+        self.cn = np.zeros(n)
+        self.ct = np.zeros(n)
+        self.nrm = np.zeros((n, 3))
+        self.prescribed = []
+        self.work = self.dissipated = self.d_local = 0.0
+        self._kin = self._strain = 0.0
+        self._parse_bcs(bcs)
+        self._setup_masses()
+
+    # ------------------------------------------------------------------ set-up
+    def _face_quads(self, name):
+        """Quads (m, 4) of node indices on a face, and their outward area vectors (m, 3)."""
+        g = self.grid
+        face = g.aliases.get(name, name)
+        ni, nj, nk = g.shape
+        axis = "ijk".index(face[0])
+        hi = face[1] == "1"
+        others = [a for a in range(3) if a != axis]
+        quads, inward = [], []
+        idx = [0, 0, 0]
+        for p in range(g.shape[others[0]]):
+            for q in range(g.shape[others[1]]):
+                corners = []
+                for dp, dq in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    idx[axis] = g.shape[axis] if hi else 0
+                    idx[others[0]] = p + dp
+                    idx[others[1]] = q + dq
+                    corners.append(g.node(*idx))
+                idx[axis] = g.shape[axis] - 1 if hi else 1  # the next layer of nodes inside
+                inward.append(g.node(*idx))
+                quads.append(corners)
+        quads = np.array(quads, dtype=np.int64)
+        X = g.x[quads]
+        area = 0.5 * np.cross(X[:, 2] - X[:, 0], X[:, 3] - X[:, 1])
+        # orient outwards: away from the node layer just inside the face
+        sign = np.sign(np.einsum("ij,ij->i", area, X[:, 3] - g.x[np.array(inward)]))
+        return quads, area * np.where(sign == 0, 1, sign)[:, None]
+
+    def _parse_bcs(self, bcs):
+        lam_mu = (self.E * self.nu / ((1 + self.nu) * (1 - 2 * self.nu)), self.shear)
+        cp = math.sqrt((lam_mu[0] + 2 * lam_mu[1]) / self.rho)
+        cs = math.sqrt(lam_mu[1] / self.rho)
+        for bc in bcs:
+            kind, name = bc[0], bc[1]
+            check_known("FDMContinuum boundary condition", [kind], _BC_KINDS)
+            nodes = self.grid.face_nodes(name)
+            if kind == "fixed":
+                self.fixed[nodes] = True
+            elif kind == "roller":
+                self.fixed[nodes, int(bc[2])] = True
+            elif kind == "displacement":
+                vals = np.asarray(bc[2](self.grid.x[nodes].T), dtype=float).T
+                self.fixed[nodes] = True
+                self.u[nodes] = vals
+                self.prescribed.append(nodes)
+            elif kind == "traction":
+                quads, area = self._face_quads(name)
+                t = bc[2]
+                for q, A in zip(quads, area):
+                    force = -float(t) * A if np.ndim(t) == 0 else np.asarray(t, float) * np.linalg.norm(A)
+                    np.add.at(self.f_bc, q, force / 4.0)
+            else:
+                quads, area = self._face_quads(name)
+                for q, A in zip(quads, area):
+                    a = np.linalg.norm(A)
+                    np.add.at(self.cn, q, self.rho * cp * a / 4.0)
+                    np.add.at(self.ct, q, self.rho * cs * a / 4.0)
+                    self.nrm[q] += A / a
+                nn = np.linalg.norm(self.nrm, axis=1)
+                self.nrm[nn > 0] /= nn[nn > 0][:, None]
+
+    def _setup_masses(self):
+        n = self.grid.n_nodes
+        self.rows = np.zeros((n, 3))
+        self.mass = np.zeros(n)
+        _row_bounds_and_mass(self.grid.x, self.zone_nodes, self.w, TETS, self.bulk, self.shear, self.rho,
+                             self.rows, self.mass)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0)
+        self._dt = 2.0 / math.sqrt(lam.max())
+        # statics: density scaling, every node at the same unit step
+        self.static_mass = np.where(self.mass > 0, 1.1 * self.rows.max(axis=1) / 4.0, 0.0)
+
+    def set_weight(self, w):
+        """Scale zone stiffness and mass by w (callable of (3, n) zone centres, or a number);
+        w = 0 switches a zone off (the cavity where the DEM lives)."""
+        self.w = np.clip(np.asarray(w(self.grid.zone_centres().T) if callable(w) else np.full(self.grid.n_zones, w),
+                                    dtype=float), 0.0, 1.0)
+        self._setup_masses()
+
+    # ------------------------------------------------------------------ points
+    def locate(self, points):
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        g = self.grid
+        shape = np.array(g.shape)
+        frac = g.param(pts)
+        ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
+        bad = np.flatnonzero(np.any((frac < -1e-9) | (frac > shape + 1e-9), axis=1))
+        if bad.size:
+            raise outside_error(pts, bad)
+        ni, nj, _ = g.shape
+        cells = ijk[:, 0] + ni * (ijk[:, 1] + nj * ijk[:, 2])
+        off = self.w[cells] <= 0
+        if off.any():
+            raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
+                             f"{int(np.flatnonzero(off)[0])}); they cannot be tied to the continuum there.")
+        xi = np.clip(frac - ijk, 0.0, 1.0)
+        nodes = self.zone_nodes[cells]
+        for _ in range(20):  # Newton on the isoparametric coordinates
+            N, dN = _trilinear(xi)
+            X = g.x[nodes]
+            r = np.einsum("pl,pla->pa", N, X) - pts
+            J = np.einsum("plb,pla->pab", dN, X)
+            dxi = np.linalg.solve(J, r[..., None])[..., 0]
+            xi -= dxi
+            if np.abs(dxi).max(initial=0.0) < 1e-14:
+                break
+        N, _ = _trilinear(xi)
+        n = pts.shape[0]
+        owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
+        if self.comm.rank != 0:
+            nodes, N = nodes[:0], N[:0]
+        return Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells)
+
+    def _gather(self, emb, field):
+        out = emb.apply(field) if self.comm.rank == 0 else None
+        return self.comm.bcast(out, root=0)
+
+    def displacement_at(self, emb):
+        return self._gather(emb, self.u)
+
+    def velocity_at(self, emb):
+        return self._gather(emb, self.v)
+
+    def add_point_forces(self, emb, f):
+        if self.comm.rank == 0:
+            self.f_point += emb.apply_transpose(np.asarray(f, float).reshape(-1, 3), self.grid.n_nodes)
+
+    def clear_point_forces(self):
+        self.f_point[:] = 0.0
+
+    # ------------------------------------------------------------------ stepping
+    def stable_dt(self):
+        """2 / sqrt(lambda_max) with lambda_max from Gershgorin's bound on the zone stiffness
+        rows over the lumped masses (guaranteed stable), s."""
+        return self._dt
+
+    def _step(self, dt, mass, alpha):
+        s = _internal_forces(self.grid.x, self.u, self.zone_nodes, self.colors, self.color_start, self.w, TETS,
+                             self.bulk, self.shear, self.f)
+        fext = self.f_bc + self.f_point
+        work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, fext, mass, self.fixed, self.cn, self.ct,
+                                            self.nrm, alpha, dt)
+        return s, work, d_loc, d_dash, kin2
+
+    def advance(self, dt):
+        """One central-difference step (dynamic mode) on rank 0."""
+        if self.mode != "dynamic":
+            raise InputError("FDMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
+        if dt > self._dt and not self.allow_unstable:
+            raise InputError(f"FDMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt:.4g} s; "
+                             "use a smaller dt or build with allow_unstable_dt=True.")
+        if self.comm.rank == 0:
+            s, work, d_loc, d_dash, kin2 = self._step(dt, self.mass, 0.0)
+            self._strain, self._kin = s, 0.5 * kin2
+            self.work += work
+            self.dissipated += d_dash
+        self.comm.Barrier()
+
+    def solve(self, tol=1e-7, max_steps=500_000, check_every=50):
+        """Static equilibrium by damped explicit stepping (density-scaled, unit step) until the
+        largest unbalanced nodal force falls below ``tol`` times the largest internal one.
+        Returns the number of steps."""
+        steps = 0
+        if self.comm.rank == 0:
+            self.v[:] = 0.0
+            while steps < max_steps:
+                for _ in range(check_every):
+                    s = self._step(1.0, self.static_mass, self.alpha)[0]
+                steps += check_every
+                # FLAC's ratio: the largest unbalanced force on a free dof over the largest
+                # force the zones carry (reactions included)
+                free = (self.f + self.f_bc + self.f_point)[~self.fixed & (self.static_mass > 0)[:, None]]
+                unbal = np.abs(free).max(initial=0.0)
+                ref = np.abs(self.f).max()
+                if ref > 0 and unbal <= tol * ref:
+                    break
+            else:
+                raise RuntimeError(f"FDMContinuum.solve: not in equilibrium after {max_steps} steps "
+                                   f"(unbalanced ratio {unbal / max(ref, 1e-300):.2e} > {tol}).")
+            self.v[:] = 0.0
+            self._strain = s
+        self.steps_last_solve = self.comm.bcast(steps, root=0)
+        return self.steps_last_solve
+
+    def energy(self):
+        e = {"kinetic": self._kin, "strain": self._strain, "work": self.work, "dissipated": self.dissipated}
+        return self.comm.bcast(e, root=0)
+
+
+def _trilinear(xi):
+    """Trilinear shape functions (p, 8) and their derivatives (p, 8, 3) at xi (p, 3); corner l = di + 2 dj + 4 dk."""
+    p = xi.shape[0]
+    N = np.empty((p, 8))
+    dN = np.empty((p, 8, 3))
+    for l in range(8):
+        d = np.array([l & 1, (l >> 1) & 1, (l >> 2) & 1])
+        f = np.where(d == 1, xi, 1.0 - xi)
+        s = np.where(d == 1, 1.0, -1.0)
+        N[:, l] = f[:, 0] * f[:, 1] * f[:, 2]
+        dN[:, l, 0] = s[0] * f[:, 1] * f[:, 2]
+        dN[:, l, 1] = f[:, 0] * s[1] * f[:, 2]
+        dN[:, l, 2] = f[:, 0] * f[:, 1] * s[2]
+    return N, dN
