@@ -1,0 +1,148 @@
+"""The FLAC-style FDM back-end: the same verification as the FEM back-end (PHYSICS.md section 3)."""
+
+import numpy as np
+import pytest
+
+from femdem.continuum import make
+from femdem.continuum.fdm import TETS, FDMContinuum, _zone_forces
+from femdem.continuum.fdm_grid import annulus_grid, box_grid, graded
+from femdem.errors import InputError
+
+E, NU = 1.0e9, 0.3
+FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
+GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
+
+
+def affine(x):
+    return (GRAD @ x) + np.array([[1e-3], [-2e-3], [0.5e-3]])
+
+
+def graded_box():
+    return box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3)
+
+
+def test_two_overlays_of_five_tets_fill_the_zone():
+    assert sorted(map(sorted, TETS[0].tolist())) != sorted(map(sorted, TETS[1].tolist()))
+    X = np.array([[l & 1, (l >> 1) & 1, (l >> 2) & 1] for l in range(8)], float) * [2.0, 3.0, 0.5]
+    from femdem.continuum.fdm import _tet_gradients
+    g = np.empty((4, 3))
+    for o in range(2):
+        assert sum(_tet_gradients(X, TETS[o, t], g) for t in range(5)) == pytest.approx(3.0)
+
+
+def test_patch_affine_field_reproduced():
+    c = make("fdm", graded_box(), E, NU, bcs=[("displacement", f, affine) for f in FACES])
+    c.solve(tol=1e-8)
+    pts = np.random.default_rng(0).uniform(0.05, 0.95, (50, 3))
+    u = c.displacement_at(c.locate(pts))
+    exact = affine(pts.T).T
+    assert np.abs(u - exact).max() < 1e-10 * np.abs(exact).max()
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_rigid_motions_make_no_forces(k):
+    X = np.array([[l & 1, (l >> 1) & 1, (l >> 2) & 1] for l in range(8)], float) * [1.0, 2.0, 0.7] + 0.3
+    U = np.zeros_like(X)
+    if k < 3:
+        U[:, k] = 1e-3
+    else:
+        i, j = [(0, 1), (1, 2), (2, 0)][k - 3]
+        U[:, i], U[:, j] = -1e-3 * X[:, j], 1e-3 * X[:, i]
+    F = np.zeros((8, 3))
+    energy = _zone_forces(X, U, TETS, 1e9, 1e9, F)
+    assert np.abs(F).max() < 1e-12 * 1e9 * 1e-3 and abs(energy) < 1e-12
+
+
+def lame_error(nr):
+    p, a, b = 1e6, 1.0, 2.0
+    G = E / (2 * (1 + NU))
+    c = FDMContinuum(annulus_grid(a, b, 0.25, nr, 2 * nr, 1), E, NU,
+                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
+                          ("roller", "bottom", 2), ("roller", "top", 2)])
+    c.solve(tol=1e-8)
+    r = np.linspace(a, b, 21)
+    pts = np.c_[r * np.cos(0.6), r * np.sin(0.6), np.full_like(r, 0.125)]
+    u = c.displacement_at(c.locate(pts))
+    ur = u[:, 0] * np.cos(0.6) + u[:, 1] * np.sin(0.6)
+    exact = p * a * a / (b * b - a * a) * ((1 - 2 * NU) * r + b * b / r) / (2 * G)
+    return np.abs(ur - exact).max() / exact.max()
+
+
+def test_lame_cylinder_error_and_rate():
+    errs = [lame_error(n) for n in (4, 8, 16)]
+    assert errs[-1] < 0.01, errs
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((rates > 1.6) & (rates < 2.6)), (errs, rates)
+
+
+def test_located_point_maps_and_errors():
+    c = FDMContinuum(graded_box(), E, NU, mode="dynamic")
+    c.u[:] = affine(c.grid.x.T).T
+    pts = np.random.default_rng(1).uniform(0.0, 1.0, (40, 3))
+    emb = c.locate(pts)
+    assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-15)
+    f = np.zeros((40, 3))
+    f[3] = (0.0, 1.0, 0.0)
+    c.add_point_forces(emb, f)
+    assert np.allclose(c.f_point.sum(axis=0), (0.0, 1.0, 0.0), atol=1e-15)
+    with pytest.raises(InputError, match=r"1 point\(s\) lie outside.*1: \[1.5"):
+        c.locate(np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]]))
+    c.set_weight(lambda x: np.where(np.linalg.norm(x - 0.5, axis=0) < 0.3, 0.0, 1.0))
+    with pytest.raises(InputError, match="switched-off zones"):
+        c.locate(np.array([[0.5, 0.5, 0.5]]))
+    with pytest.raises(InputError, match="no face 'base'"):
+        FDMContinuum(graded_box(), E, NU, bcs=[("fixed", "base")])
+
+
+def test_explicit_step_stability_and_energy():
+    c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic")
+    c.u[:] = 1e-4 * np.sin(np.pi * c.grid.x) * np.array([1.0, 0.5, 0.2])
+    dt = c.stable_dt()
+    with pytest.raises(InputError, match="exceeds the stable step"):
+        c.advance(1.1 * dt)
+    c.advance(0.9 * dt)
+    e0 = c.energy()["kinetic"] + c.energy()["strain"]
+    for _ in range(10_000):
+        c.advance(0.9 * dt)
+    e = c.energy()
+    assert abs(e["kinetic"] + e["strain"] - e0) < 1e-6 * e0
+
+
+@pytest.mark.parametrize("absorbing", [False, True])
+def test_p_wave_speed_and_absorbing_end(absorbing):
+    rho, L, h = 2000.0, 20.0, 0.25
+    # h = 0.125: eight zones per pulse width (lumped-mass dispersion costs 1.3 % at four)
+    g = box_grid(graded(0.0, L, 160), np.array([0.0, h]), np.array([0.0, h]))
+    bcs = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2)]
+    if absorbing:
+        bcs.append(("absorbing", "x1"))
+    c = FDMContinuum(g, E, NU, rho=rho, mode="dynamic", bcs=bcs)
+    lam, mu = E * NU / ((1 + NU) * (1 - 2 * NU)), E / (2 * (1 + NU))
+    cp = np.sqrt((lam + 2 * mu) / rho)
+    x = g.x[:, 0]
+    gauss = 1e-4 * np.exp(-(((x - 5.0) / 1.0) ** 2))
+    c.u[:, 0] = gauss
+    c.v[:, 0] = cp * 2 * (x - 5.0) * gauss
+    emb = c.locate(np.array([[8.0, h / 2, h / 2], [12.0, h / 2, h / 2]]))
+    dt = 0.5 * c.stable_dt()
+    hist = []
+    for k in range(int(19.0 / cp / dt)):
+        c.advance(dt)
+        if k == 0:
+            e0 = c.energy()["kinetic"] + c.energy()["strain"]
+        hist.append(c.displacement_at(emb)[:, 0])
+    U = np.array(hist)
+
+    def peak_time(col):
+        i = int(np.argmax(col))
+        y0, y1, y2 = col[i - 1:i + 2]
+        return (i + 1 + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)) * dt
+
+    assert 4.0 / (peak_time(U[:, 1]) - peak_time(U[:, 0])) == pytest.approx(cp, rel=0.01)
+    e = c.energy()
+    left = (e["kinetic"] + e["strain"]) / e0
+    if absorbing:
+        assert left < 0.05
+        assert left + e["dissipated"] / e0 == pytest.approx(1.0, abs=1e-3)
+    else:
+        assert left == pytest.approx(1.0, abs=1e-9)
