@@ -43,95 +43,117 @@ TETS = _tets()
 def _tet_gradients(X, tet, grads):
     """Shape-function gradients of a tetrahedron (into grads (4, 3)); returns its volume."""
     p0 = tet[0]
-    a = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            a[r, c] = X[tet[r + 1], c] - X[p0, c]
-    det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
-           + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+    # rows: edge vectors from vertex 0
+    a00 = X[tet[1], 0] - X[p0, 0]
+    a01 = X[tet[1], 1] - X[p0, 1]
+    a02 = X[tet[1], 2] - X[p0, 2]
+    a10 = X[tet[2], 0] - X[p0, 0]
+    a11 = X[tet[2], 1] - X[p0, 1]
+    a12 = X[tet[2], 2] - X[p0, 2]
+    a20 = X[tet[3], 0] - X[p0, 0]
+    a21 = X[tet[3], 1] - X[p0, 1]
+    a22 = X[tet[3], 2] - X[p0, 2]
+    det = a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
     d = 1.0 / det
     # barycentric coordinates: x - p0 = A^T lambda, so grad lambda_r is column r of A^-1
-    g = np.empty((3, 3))
-    g[0, 0] = (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) * d
-    g[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * d
-    g[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * d
-    g[1, 0] = (a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]) * d
-    g[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * d
-    g[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * d
-    g[2, 0] = (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]) * d
-    g[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * d
-    g[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * d
+    grads[1, 0] = (a11 * a22 - a12 * a21) * d
+    grads[2, 0] = (a02 * a21 - a01 * a22) * d
+    grads[3, 0] = (a01 * a12 - a02 * a11) * d
+    grads[1, 1] = (a12 * a20 - a10 * a22) * d
+    grads[2, 1] = (a00 * a22 - a02 * a20) * d
+    grads[3, 1] = (a02 * a10 - a00 * a12) * d
+    grads[1, 2] = (a10 * a21 - a11 * a20) * d
+    grads[2, 2] = (a01 * a20 - a00 * a21) * d
+    grads[3, 2] = (a00 * a11 - a01 * a10) * d
     for c in range(3):
-        grads[0, c] = -(g[c, 0] + g[c, 1] + g[c, 2])
-        for r in range(3):
-            grads[r + 1, c] = g[c, r]
+        grads[0, c] = -(grads[1, c] + grads[2, c] + grads[3, c])
     return abs(det) / 6.0
 
 
 @njit(cache=True)
-def _zone_forces(X, U, tets, bulk, shear, F):
+def _zone_forces(X, U, tets, bulk, shear, F, grads, vol, eps):
     """Forces (8, 3) of one zone for nodal displacements U (8, 3), added to F; returns the
-    strain energy of the zone (both overlays, each weighted 1/2)."""
-    grads = np.empty((5, 4, 3))
-    vol = np.empty(5)
-    eps = np.empty((5, 3, 3))
+    strain energy of the zone (both overlays, each weighted 1/2). grads (5, 4, 3), vol (5)
+    and eps (5, 6) are scratch space."""
     energy = 0.0
     for o in range(2):
         vsum = 0.0
         evsum = 0.0
         for t in range(5):
-            vol[t] = _tet_gradients(X, tets[o, t], grads[t])
-            for a in range(3):
-                for b in range(3):
-                    s = 0.0
-                    for q in range(4):
-                        n = tets[o, t, q]
-                        s += 0.5 * (U[n, a] * grads[t, q, b] + U[n, b] * grads[t, q, a])
-                    eps[t, a, b] = s
-            vsum += vol[t]
-            evsum += vol[t] * (eps[t, 0, 0] + eps[t, 1, 1] + eps[t, 2, 2])
-        ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
-        for t in range(5):
-            tr = eps[t, 0, 0] + eps[t, 1, 1] + eps[t, 2, 2]
-            dev2 = 0.0
-            sig = np.empty((3, 3))
-            for a in range(3):
-                for b in range(3):
-                    d = eps[t, a, b] - (tr / 3.0 if a == b else 0.0)
-                    dev2 += d * d
-                    sig[a, b] = 2.0 * shear * d + (bulk * ev if a == b else 0.0)
-            energy += 0.5 * 0.5 * vol[t] * 2.0 * shear * dev2
+            vt = _tet_gradients(X, tets[o, t], grads[t])
+            vol[t] = vt
+            e00 = e11 = e22 = e01 = e02 = e12 = 0.0
             for q in range(4):
                 n = tets[o, t, q]
-                for a in range(3):
-                    F[n, a] -= 0.5 * vol[t] * (sig[a, 0] * grads[t, q, 0] + sig[a, 1] * grads[t, q, 1]
-                                               + sig[a, 2] * grads[t, q, 2])
-        energy += 0.5 * 0.5 * bulk * ev * ev * vsum
+                g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
+                u0, u1, u2 = U[n, 0], U[n, 1], U[n, 2]
+                e00 += u0 * g0
+                e11 += u1 * g1
+                e22 += u2 * g2
+                e01 += 0.5 * (u0 * g1 + u1 * g0)
+                e02 += 0.5 * (u0 * g2 + u2 * g0)
+                e12 += 0.5 * (u1 * g2 + u2 * g1)
+            eps[t, 0], eps[t, 1], eps[t, 2], eps[t, 3], eps[t, 4], eps[t, 5] = e00, e11, e22, e01, e02, e12
+            vsum += vt
+            evsum += vt * (e00 + e11 + e22)
+        ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
+        for t in range(5):
+            tr3 = (eps[t, 0] + eps[t, 1] + eps[t, 2]) / 3.0
+            d00 = eps[t, 0] - tr3
+            d11 = eps[t, 1] - tr3
+            d22 = eps[t, 2] - tr3
+            d01, d02, d12 = eps[t, 3], eps[t, 4], eps[t, 5]
+            p = bulk * ev
+            s00 = 2.0 * shear * d00 + p
+            s11 = 2.0 * shear * d11 + p
+            s22 = 2.0 * shear * d22 + p
+            s01 = 2.0 * shear * d01
+            s02 = 2.0 * shear * d02
+            s12 = 2.0 * shear * d12
+            dev2 = d00 * d00 + d11 * d11 + d22 * d22 + 2.0 * (d01 * d01 + d02 * d02 + d12 * d12)
+            energy += 0.5 * vol[t] * shear * dev2
+            hv = 0.5 * vol[t]
+            for q in range(4):
+                n = tets[o, t, q]
+                g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
+                F[n, 0] -= hv * (s00 * g0 + s01 * g1 + s02 * g2)
+                F[n, 1] -= hv * (s01 * g0 + s11 * g1 + s12 * g2)
+                F[n, 2] -= hv * (s02 * g0 + s12 * g1 + s22 * g2)
+        energy += 0.25 * bulk * ev * ev * vsum
     return energy
 
 
 @njit(parallel=True, cache=True)
-def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f):
-    """f = -K u, zone by zone, the zones of one colour (no shared nodes) in parallel."""
+def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks):
+    """f = -K u, zone by zone: the zones of one colour share no node, so each colour's
+    zones run in parallel chunks (scratch arrays allocated once per chunk)."""
     f[:] = 0.0
     energy = 0.0
     for c in range(8):
-        for q in prange(color_start[c], color_start[c + 1]):
-            z = colors[q]
-            if w[z] <= 0.0:
-                continue
+        z0 = color_start[c]
+        nz = color_start[c + 1] - z0
+        for ch in prange(nchunks):
             X = np.empty((8, 3))
             U = np.empty((8, 3))
-            for l in range(8):
-                for a in range(3):
-                    X[l, a] = x[zone_nodes[z, l], a]
-                    U[l, a] = u[zone_nodes[z, l], a]
-            F = np.zeros((8, 3))
-            e = _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F)
-            energy += e
-            for l in range(8):
-                for a in range(3):
-                    f[zone_nodes[z, l], a] += F[l, a]
+            F = np.empty((8, 3))
+            grads = np.empty((5, 4, 3))
+            vol = np.empty(5)
+            eps = np.empty((5, 6))
+            for q in range(z0 + ch * nz // nchunks, z0 + (ch + 1) * nz // nchunks):
+                z = colors[q]
+                if w[z] <= 0.0:
+                    continue
+                for l in range(8):
+                    nl = zone_nodes[z, l]
+                    for a in range(3):
+                        X[l, a] = x[nl, a]
+                        U[l, a] = u[nl, a]
+                        F[l, a] = 0.0
+                energy += _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F, grads, vol, eps)
+                for l in range(8):
+                    nl = zone_nodes[z, l]
+                    for a in range(3):
+                        f[nl, a] += F[l, a]
     return energy
 
 
@@ -194,6 +216,9 @@ def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, dt):
 def _row_bounds_and_mass(x, zone_nodes, w, tets, bulk, shear, rho, rows, mass):
     """Per-dof sum over zones of |K_zone| rows (Gershgorin) and lumped nodal masses."""
     grads = np.empty((4, 3))
+    gs = np.empty((5, 4, 3))
+    vs = np.empty(5)
+    es = np.empty((5, 6))
     for z in range(zone_nodes.shape[0]):
         if w[z] <= 0.0:
             continue
@@ -206,7 +231,7 @@ def _row_bounds_and_mass(x, zone_nodes, w, tets, bulk, shear, rho, rows, mass):
             U = np.zeros((8, 3))
             U[col // 3, col % 3] = 1.0
             F = np.zeros((8, 3))
-            _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F)
+            _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F, gs, vs, es)
             for l in range(8):
                 for a in range(3):
                     Kz[3 * l + a, col] = -F[l, a]
@@ -253,6 +278,8 @@ class FDMContinuum(Continuum):
         self.colors = order.astype(np.int64)
         self.color_start = np.searchsorted(col[order], np.arange(9)).astype(np.int64)
         self.w = np.ones(grid.n_zones)
+        import numba
+        self.nchunks = 4 * numba.get_num_threads()
         n = grid.n_nodes
         self.u = np.zeros((n, 3))
         self.v = np.zeros((n, 3))
@@ -409,7 +436,7 @@ class FDMContinuum(Continuum):
 
     def _step(self, dt, mass, alpha):
         s = _internal_forces(self.grid.x, self.u, self.zone_nodes, self.colors, self.color_start, self.w, TETS,
-                             self.bulk, self.shear, self.f)
+                             self.bulk, self.shear, self.f, self.nchunks)
         fext = self.f_bc + self.f_point
         work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, fext, mass, self.fixed, self.cn, self.ct,
                                             self.nrm, alpha, dt)

@@ -383,6 +383,41 @@ class FEMContinuum(Continuum):
         self.v.x.scatter_forward()
         self._vmid = vm
 
+    def relax(self, tol=1e-7, alpha=0.8, max_steps=200_000, check_every=50):
+        """Static state by explicit stepping with FLAC's local damping (dynamic mode only):
+        steps at 0.9 of the stable step until the largest unbalanced force on a free dof is
+        below ``tol`` times the largest internal one. Returns the number of steps."""
+        if self.mode != "dynamic":
+            raise InputError("FEMContinuum.relax: needs mode='dynamic' (it steps the explicit scheme).")
+        dt = 0.9 * self.stable_dt()
+        u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
+        fe = self.f_ext.copy()
+        fe.axpy(1.0, self._point_vec())
+        ku = fe.duplicate()
+        free = np.ones(v.getLocalSize(), bool)
+        free[self._dirichlet_dofs[self._dirichlet_dofs < free.size]] = False
+        steps = 0
+        while steps < max_steps:
+            for _ in range(check_every):
+                self.K.mult(u, ku)
+                f = fe.array - ku.array
+                va = v.array
+                fd = -alpha * np.abs(f) * np.sign(va)
+                va += dt * (f + fd) * self.inv_mass.array
+                va[~free] = 0.0
+                u.axpy(dt, v)
+            steps += check_every
+            unbal = self.comm.allreduce(np.abs(f[free]).max(initial=0.0), op=MPI.MAX)
+            ref = self.comm.allreduce(np.abs(ku.array).max(initial=0.0), op=MPI.MAX)
+            if ref > 0 and unbal <= tol * ref:
+                break
+        else:
+            raise RuntimeError(f"FEMContinuum.relax: not in equilibrium after {max_steps} steps.")
+        v.set(0.0)
+        self.u.x.scatter_forward()
+        self.v.x.scatter_forward()
+        return steps
+
     def energy(self):
         """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot dissipation (J)."""
         if self.mode == "dynamic" and hasattr(self, "_strain_n"):

@@ -12,6 +12,7 @@ TINY = {
     "demo_box.py": ["--size", "4", "--strain", "0.05"],
     "bench_dem.py": ["--nxy", "6", "--nz", "5", "--repeats", "1", "--no-peer"],
     "chung_ooi.py": ["--quick"],
+    "bench_continuum.py": ["--levels", "1"],
 }
 
 
@@ -34,5 +35,8 @@ def test_case_runs_tiny(script, tmp_path):
         assert abs(summary["energy_balance_relative_error"]) < 0.05
     if script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
+    if script == "bench_continuum.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
+        assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()

@@ -49,7 +49,7 @@ def test_rigid_motions_make_no_forces(k):
         i, j = [(0, 1), (1, 2), (2, 0)][k - 3]
         U[:, i], U[:, j] = -1e-3 * X[:, j], 1e-3 * X[:, i]
     F = np.zeros((8, 3))
-    energy = _zone_forces(X, U, TETS, 1e9, 1e9, F)
+    energy = _zone_forces(X, U, TETS, 1e9, 1e9, F, np.empty((5, 4, 3)), np.empty(5), np.empty((5, 6)))
     assert np.abs(F).max() < 1e-12 * 1e9 * 1e-3 and abs(energy) < 1e-12
 
 
