@@ -482,6 +482,21 @@ class FDMContinuum(Continuum):
         self.steps_last_solve = self.comm.bcast(steps, root=0)
         return self.steps_last_solve
 
+    def write(self, path):
+        """Grid with displacement and velocity as a VTK structured grid (.vts) for ParaView (rank 0)."""
+        if self.comm.rank != 0:
+            return
+        from ..io.vtk import _data_array
+        ni, nj, nk = self.grid.shape
+        ext = f"0 {ni} 0 {nj} 0 {nk}"
+        parts = ['<?xml version="1.0"?>\n<VTKFile type="StructuredGrid" version="1.0" byte_order="LittleEndian" '
+                 'header_type="UInt64">\n', f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">\n',
+                 "<PointData>\n", _data_array("displacement", self.u, 3), _data_array("velocity", self.v, 3),
+                 "</PointData>\n<CellData>\n", _data_array("weight", self.w), "</CellData>\n",
+                 "<Points>\n", _data_array("Points", self.grid.x, 3), "</Points>\n</Piece></StructuredGrid>\n</VTKFile>\n"]
+        with open(path, "w") as fh:
+            fh.write("".join(parts))
+
     def energy(self):
         e = {"kinetic": self._kin, "strain": self._strain, "work": self.work, "dissipated": self.dissipated}
         return self.comm.bcast(e, root=0)

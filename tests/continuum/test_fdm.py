@@ -146,3 +146,17 @@ def test_p_wave_speed_and_absorbing_end(absorbing):
         assert left + e["dissipated"] / e0 == pytest.approx(1.0, abs=1e-3)
     else:
         assert left == pytest.approx(1.0, abs=1e-9)
+
+
+def test_weight_scales_stiffness_and_output(tmp_path):
+    """w = 0.5 everywhere halves the stiffness: the Lame displacement doubles."""
+    args = (annulus_grid(1.0, 2.0, 0.25, 6, 12, 1), E, NU)
+    bcs = [("traction", "inner", 1e6), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "bottom", 2), ("roller", "top", 2)]
+    full = FDMContinuum(*args, bcs=bcs)
+    full.solve(tol=1e-9)
+    half = FDMContinuum(*args, bcs=bcs)
+    half.set_weight(0.5)
+    half.solve(tol=1e-9)
+    assert np.abs(half.u - 2 * full.u).max() < 1e-6 * np.abs(full.u).max()
+    half.write(str(tmp_path / "lame.vts"))
+    assert (tmp_path / "lame.vts").stat().st_size > 1000

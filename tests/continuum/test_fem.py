@@ -198,3 +198,15 @@ def test_pile_chamber_mesh_tags_and_volumes():
     c.solve()
     uz = c.displacement_at(c.locate(np.array([[0.0, 0.0, H]])))[0, 2]
     assert uz < 0  # the pressed top goes down
+
+
+def test_weight_scales_stiffness_and_output(tmp_path, box):
+    bcs = [("fixed", "x0"), ("traction", "x1", (1e6, 0.0, 0.0))]
+    full = FEMContinuum(box, E, NU, bcs=bcs)
+    full.solve()
+    half = FEMContinuum(box, E, NU, bcs=bcs)
+    half.set_weight(0.5)
+    half.solve()
+    assert np.abs(half.u.x.array - 2 * full.u.x.array).max() < 1e-9 * np.abs(full.u.x.array).max()
+    half.write(str(tmp_path / "box.xdmf"))
+    assert (tmp_path / "box.xdmf").exists()
