@@ -367,8 +367,10 @@ class FDMContinuum(Continuum):
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = np.where(self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0)
         self._dt = 2.0 / math.sqrt(lam.max())
-        # statics: density scaling, every node at the same unit step
-        self.static_mass = np.where(self.mass > 0, 1.1 * self.rows.max(axis=1) / 4.0, 0.0)
+        # statics: density scaling, every node at the same unit step. Local damping adds
+        # alpha |F| to the restoring force whenever the velocity opposes it, so the masses
+        # carry a factor (1 + alpha) as well (without it alpha = 0.8 blew up a fine grid)
+        self.static_mass = np.where(self.mass > 0, 1.1 * (1.0 + self.alpha) * self.rows.max(axis=1) / 4.0, 0.0)
 
     def set_weight(self, w):
         """Scale zone stiffness and mass by w (callable of (3, n) zone centres, or a number);

@@ -385,11 +385,11 @@ class FEMContinuum(Continuum):
 
     def relax(self, tol=1e-7, alpha=0.8, max_steps=200_000, check_every=50):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):
-        steps at 0.9 of the stable step until the largest unbalanced force on a free dof is
+        steps at 0.9 of the stable step (over sqrt(1 + alpha)) until the largest unbalanced force on a free dof is
         below ``tol`` times the largest internal one. Returns the number of steps."""
         if self.mode != "dynamic":
             raise InputError("FEMContinuum.relax: needs mode='dynamic' (it steps the explicit scheme).")
-        dt = 0.9 * self.stable_dt()
+        dt = 0.9 * self.stable_dt() / np.sqrt(1.0 + alpha)  # local damping stiffens the update
         u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
         fe = self.f_ext.copy()
         fe.axpy(1.0, self._point_vec())

@@ -188,12 +188,15 @@ class Simulation:
     def stable_dt(self):
         """Critical time step (s) of the current contact network: 2 / sqrt(lambda_max), with
         lambda_max bounded from above by Gershgorin's theorem over translational and
-        rotational degrees of freedom, counting pairs within the skin as contacts."""
+        rotational degrees of freedom, counting pairs within the skin as contacts, and
+        raised by (1 + local_damping)."""
         g, v = self._wall_geometry()
         rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
                                 self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(),
                                 self.row_start, self.nbr, self.skin, self.skin)
         lam = float(rows.max()) if rows.size else 0.0
+        # local damping adds alpha |F| to the restoring force when the velocity opposes it
+        lam *= 1.0 + self.alpha
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
     # ------------------------------------------------------------------ stepping
