@@ -58,9 +58,11 @@ class Continuum(ABC):
     comm = None
 
     @abstractmethod
-    def locate(self, points):
-        """Embedding of points (n, 3), the same array on every rank. Raises InputError naming
-        the points that lie outside the mesh."""
+    def locate(self, points, previous=None):
+        """Embedding of points (n, 3), the same array on every rank. With ``previous`` (the
+        embedding of the same points earlier), cells are kept while every point is still
+        inside its cell and only the weights are updated; otherwise a full search. Raises
+        InputError naming the points that lie outside the mesh."""
 
     @abstractmethod
     def displacement_at(self, emb):

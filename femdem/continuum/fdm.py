@@ -380,17 +380,21 @@ class FDMContinuum(Continuum):
         self._setup_masses()
 
     # ------------------------------------------------------------------ points
-    def locate(self, points):
+    def locate(self, points, previous=None):
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         g = self.grid
         shape = np.array(g.shape)
-        frac = g.param(pts)
-        ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
-        bad = np.flatnonzero(np.any((frac < -1e-9) | (frac > shape + 1e-9), axis=1))
-        if bad.size:
-            raise outside_error(pts, bad)
         ni, nj, _ = g.shape
-        cells = ijk[:, 0] + ni * (ijk[:, 1] + nj * ijk[:, 2])
+        frac = g.param(pts)
+        if previous is not None and previous.n_points == pts.shape[0]:
+            cells = previous.cells
+            ijk = np.c_[cells % ni, (cells // ni) % nj, cells // (ni * nj)]
+        else:
+            ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
+            bad = np.flatnonzero(np.any((frac < -1e-9) | (frac > shape + 1e-9), axis=1))
+            if bad.size:
+                raise outside_error(pts, bad)
+            cells = ijk[:, 0] + ni * (ijk[:, 1] + nj * ijk[:, 2])
         off = self.w[cells] <= 0
         if off.any():
             raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
@@ -406,12 +410,17 @@ class FDMContinuum(Continuum):
             xi -= dxi
             if np.abs(dxi).max(initial=0.0) < 1e-14:
                 break
+        if previous is not None and previous.n_points == pts.shape[0]:
+            if np.any((xi < -1e-10) | (xi > 1 + 1e-10)):
+                return self.locate(pts)  # some point left its zone: search again
         N, _ = _trilinear(xi)
         n = pts.shape[0]
         owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
         if self.comm.rank != 0:
             nodes, N = nodes[:0], N[:0]
-        return Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells)
+        emb = Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells)
+        emb.reused = previous is not None  # a zone change re-searches above and returns early
+        return emb
 
     def _gather(self, emb, field):
         out = emb.apply(field) if self.comm.rank == 0 else None

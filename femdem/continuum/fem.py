@@ -243,9 +243,16 @@ class FEMContinuum(Continuum):
         self._assemble()
 
     # ------------------------------------------------------------------ points
-    def locate(self, points):
+    def locate(self, points, previous=None):
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        n = pts.shape[0]
+        if previous is not None and previous.n_points == pts.shape[0]:
+            emb = self._embed(pts, previous.owned, previous.cells)
+            inside = bool(np.all(emb.weights >= -1e-10)) if self.degree == 1 else \
+                bool(np.all(emb.reference.min(axis=1, initial=0.0) >= -1e-10)
+                     and np.all(emb.reference.sum(axis=1) <= 1 + 1e-10))
+            if self.comm.allreduce(inside, op=MPI.LAND):
+                emb.reused = True
+                return emb
         # rank 0 asks for all points; dolfinx sends each to the one rank that owns it
         ask = pts if self.comm.rank == 0 else np.zeros((0, 3))
         data = geometry.determine_point_ownership(self.msh, ask, 1e-10)
@@ -269,13 +276,18 @@ class FEMContinuum(Continuum):
         nd = dofmap.shape[1]
         nodes = np.empty(owned.size * nd, np.int32)
         weights = np.empty(owned.size * nd)
+        ref = np.empty((owned.size, 3))
         for r, (p, c) in enumerate(zip(pts[owned], cells)):
             X = cmap.pull_back(p.reshape(1, 3), gx[gdofs[c]])
+            ref[r] = X[0]
             phi = elem.tabulate(0, X)[0, 0, :, 0]
             nodes[r * nd:(r + 1) * nd] = dofmap[c]
             weights[r * nd:(r + 1) * nd] = phi
         indptr = np.arange(owned.size + 1, dtype=np.int64) * nd
-        return Embedding(pts.shape[0], owned, indptr, nodes, weights, cells)
+        emb = Embedding(pts.shape[0], owned, indptr, nodes, weights, cells)
+        emb.reference = ref  # reference-cell coordinates, to tell whether a point left its cell
+        emb.reused = False
+        return emb
 
     def _gather(self, emb, local):
         out = np.zeros((emb.n_points, 3))

@@ -160,3 +160,19 @@ def test_weight_scales_stiffness_and_output(tmp_path):
     assert np.abs(half.u - 2 * full.u).max() < 1e-6 * np.abs(full.u).max()
     half.write(str(tmp_path / "lame.vts"))
     assert (tmp_path / "lame.vts").stat().st_size > 1000
+
+
+def test_embedding_is_kept_while_points_stay_in_their_cells():
+    c = FDMContinuum(graded_box(), E, NU, mode="dynamic")
+    c.u[:] = affine(c.grid.x.T).T
+    pts = np.random.default_rng(2).uniform(0.1, 0.9, (30, 3))
+    emb = c.locate(pts)
+    moved = pts + 1e-9
+    again = c.locate(moved, previous=emb)
+    assert again.reused and np.array_equal(again.cells, emb.cells)
+    assert np.allclose(c.displacement_at(again), affine(moved.T).T, rtol=0, atol=1e-14)
+    far = pts.copy()
+    far[0] = (0.95, 0.95, 0.95) if np.linalg.norm(pts[0] - 0.95) > 0.3 else (0.05, 0.05, 0.05)
+    fresh = c.locate(far, previous=emb)
+    assert not fresh.reused
+    assert np.allclose(c.displacement_at(fresh), affine(far.T).T, rtol=0, atol=1e-14)

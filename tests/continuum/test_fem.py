@@ -116,7 +116,7 @@ def test_explicit_step_stability_and_energy(box):
         c.advance(1.1 * dt)
     c.advance(0.9 * dt)
     e0 = sum(c.energy()[k] for k in ("kinetic", "strain"))
-    for _ in range(2000):
+    for _ in range(10_000):
         c.advance(0.9 * dt)
     e = c.energy()
     assert abs(e["kinetic"] + e["strain"] - e0) < 1e-6 * e0
@@ -210,3 +210,19 @@ def test_weight_scales_stiffness_and_output(tmp_path, box):
     assert np.abs(half.u.x.array - 2 * full.u.x.array).max() < 1e-9 * np.abs(full.u.x.array).max()
     half.write(str(tmp_path / "box.xdmf"))
     assert (tmp_path / "box.xdmf").exists()
+
+
+def test_embedding_is_kept_while_points_stay_in_their_cells(box):
+    c = FEMContinuum(box, E, NU, degree=2, mode="dynamic")
+    c.u.interpolate(affine)
+    pts = np.random.default_rng(2).uniform(0.1, 0.9, (30, 3))
+    emb = c.locate(pts)
+    moved = pts + 1e-9
+    again = c.locate(moved, previous=emb)
+    assert again.reused and np.array_equal(again.cells, emb.cells)
+    assert np.allclose(c.displacement_at(again), affine(moved.T).T, rtol=0, atol=1e-14)
+    far = pts.copy()
+    far[0] = (0.95, 0.95, 0.95) if np.linalg.norm(pts[0] - 0.95) > 0.3 else (0.05, 0.05, 0.05)
+    fresh = c.locate(far, previous=emb)
+    assert not fresh.reused
+    assert np.allclose(c.displacement_at(fresh), affine(far.T).T, rtol=0, atol=1e-14)
