@@ -19,7 +19,6 @@ import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads t
 import numpy as np
 import ufl
 from dolfinx import fem, geometry, la
-from dolfinx import mesh as dmesh
 from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
 from petsc4py import PETSc
