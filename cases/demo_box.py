@@ -35,10 +35,11 @@ if case.rank == 0:
              Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, L, 0], [0, -1, 0], name="y1"),
              Plane([0, 0, 0], [0, 0, 1], name="floor")]
     # The stable step is set by the contacts of the settled packing, which do not exist yet:
-    # take 0.8 of the Gershgorin bound of the smallest grain with 12 neighbours.
+    # take 0.8 of the Gershgorin bound of the smallest grain with 12 neighbours, with the
+    # factor (1 + alpha) of the local damping used later (alpha = 0.7).
     m = grains.m.min()
     kn = math.pi * 1.0e8 * r.min() / 2
-    dt = 0.8 * 2.0 / math.sqrt(12 * kn * (2 + 2 * math.sqrt(2.5) / 1.5) / m)
+    dt = 0.8 * 2.0 / math.sqrt(12 * kn * (2 + 2 * math.sqrt(2.5) / 1.5) * (1 + 0.7) / m)
     sim = Simulation(grains, law, walls, gravity=(0, 0, -9.81), dt=dt)
     series = ParticleSeries(case.out)
     hist = History(case.path("history.csv"))
@@ -71,9 +72,13 @@ if case.rank == 0:
         if block > 4 and sim.kinetic_energy() < 1e-3 * max(bal["work_gravity"], 1e-30):
             break
     series.write(sim.time, sim.p)
-    top = float((sim.p.x[:, 2] + sim.p.r).max())
-    porosity = 1.0 - grains.volume() / (area * top)
-    case.print(f"settled after {settle_steps} steps (t = {sim.time:.4f} s), height {top * 1e3:.2f} mm, porosity {porosity:.3f}")
+    tops = sim.p.x[:, 2] + sim.p.r
+    top = float(tops.max())
+    # the bed surface: a few loose grains stick out above it, so use a high percentile
+    surface = float(np.percentile(tops, 98))
+    porosity = 1.0 - grains.volume() / (area * surface)
+    case.print(f"settled after {settle_steps} steps (t = {sim.time:.4f} s), bed height {surface * 1e3:.2f} mm "
+               f"(highest grain {top * 1e3:.2f} mm), porosity {porosity:.3f}")
 
     # Phase 2: a platen comes down at constant speed to the requested strain.
     platen = Plane([0, 0, top], [0, 0, -1], name="platen")
@@ -82,11 +87,12 @@ if case.rank == 0:
     sim = sim2
     speed = 0.02  # m/s, slow next to the elastic wave speed so the test is quasi-static
     platen.velocity[:] = (0, 0, -speed)
-    steps = int(args.strain * top / (speed * sim.dt))
+    # come down to the bed surface, then compress it by the requested strain
+    steps = int((top - surface + args.strain * surface) / (speed * sim.dt))
     every = max(steps // 100, 1)
     for k in range(0, steps, every):
         sim.run(min(every, steps - k))
-        record(1, platen, top)
+        record(1, platen, surface)
         if (k // every) % 20 == 0:
             series.write(sim.time, sim.p)
     series.write(sim.time, sim.p)
@@ -99,7 +105,7 @@ if case.rank == 0:
     total_steps = settle_steps + steps
     summary = {
         "grains": grains.n, "dt_s": sim.dt, "stable_dt_s": sim.dt_stable, "settle_steps": settle_steps,
-        "settled_height_m": top, "settled_porosity": porosity,
+        "settled_height_m": surface, "highest_grain_m": top, "settled_porosity": porosity,
         "platen_peak_stress_Pa": float(stress.max()), "platen_final_stress_Pa": float(stress[-1]),
         "platen_final_strain": float(strain[-1]),
         "secant_modulus_Pa": float(stress[-1] / strain[-1]) if strain[-1] > 0 else None,
