@@ -26,6 +26,20 @@ def gmsh_model(name):
         gmsh.finalize()
 
 
+def add_groups(gmsh, dim, groups):
+    """Physical groups of dimension ``dim`` from a dict name -> list of entity tags."""
+    for name, tags in groups.items():
+        gmsh.model.addPhysicalGroup(dim, sorted(set(tags)), name=name)
+
+
+def size_field(gmsh, size_of_point):
+    """Element size from a function of position alone (m), nothing from points or curvature."""
+    gmsh.model.mesh.setSizeCallback(lambda dim, tag, x, y, z, lc: size_of_point(x, y, z))
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+
+
 def finish(gmsh, path, order):
     """Mesh in 3-D at the given order and write ``path``."""
     gmsh.model.mesh.generate(3)

@@ -7,7 +7,7 @@ in and near the shell and grows by ``growth`` per metre outwards."""
 import argparse
 import math
 
-from meshes.common import build_once, finish, gmsh_model, mesh_path
+from meshes.common import add_groups, build_once, finish, gmsh_model, mesh_path, size_field
 
 
 def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3, order=1, path=None, comm=None):
@@ -36,8 +36,7 @@ def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=
                     groups["overlap"].append(tag)
                 else:
                     groups["far"].append(tag)
-            for name, tags in groups.items():
-                gmsh.model.addPhysicalGroup(3, tags, name=name)
+            add_groups(gmsh, 3, groups)
             faces = {"outer": [], "base": [], "top": []}
             for dim, tag in gmsh.model.getBoundary([(3, v) for v in sum(groups.values(), [])], oriented=False):
                 x, y, z = occ.getCenterOfMass(dim, tag)
@@ -47,18 +46,14 @@ def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=
                     faces["top"].append(tag)
                 else:
                     faces["outer"].append(tag)
-            for name, tags in faces.items():
-                gmsh.model.addPhysicalGroup(2, sorted(set(tags)), name=name)
+            add_groups(gmsh, 2, faces)
 
-            def lc(dim, tag, x, y, z, _):
+            def lc(x, y, z):
                 dr = max(math.hypot(x, y) - (r_dem + t), 0.0)
                 dz = max((H - d_dem - t) - z, 0.0)
                 return size + growth * math.hypot(dr, dz)
 
-            gmsh.model.mesh.setSizeCallback(lc)
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            size_field(gmsh, lc)
             finish(gmsh, p, order)
 
     return build_once(path, make, comm)

@@ -5,7 +5,7 @@ three faces x = b, y = b, z = b), "xsym", "ysym", "zsym" (the planes x = 0, y = 
 import argparse
 import math
 
-from meshes.common import build_once, finish, gmsh_model, mesh_path
+from meshes.common import add_groups, build_once, finish, gmsh_model, mesh_path, size_field
 
 
 def build(a=1.0, b=8.0, size=0.2, growth=0.25, order=1, path=None, comm=None):
@@ -33,14 +33,9 @@ def build(a=1.0, b=8.0, size=0.2, growth=0.25, order=1, path=None, comm=None):
                     tags["zsym"].append(tag)
                 else:
                     tags["cavity"].append(tag)
-            gmsh.model.addPhysicalGroup(3, [v[1] for v in vol], name="solid")
-            for name, t in tags.items():
-                gmsh.model.addPhysicalGroup(2, t, name=name)
-            gmsh.model.mesh.setSizeCallback(
-                lambda dim, tag, x, y, z, lc: size + growth * max(math.sqrt(x * x + y * y + z * z) - a, 0.0))
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            add_groups(gmsh, 3, {"solid": [v[1] for v in vol]})
+            add_groups(gmsh, 2, tags)
+            size_field(gmsh, lambda x, y, z: size + growth * max(math.sqrt(x * x + y * y + z * z) - a, 0.0))
             finish(gmsh, p, order)
 
     return build_once(path, make, comm)

@@ -5,7 +5,7 @@ by rollers on top and bottom). Physical groups: volume "solid"; surfaces "inner"
 import argparse
 import math
 
-from meshes.common import build_once, finish, gmsh_model, mesh_path
+from meshes.common import add_groups, build_once, finish, gmsh_model, mesh_path, size_field
 
 
 def build(a=1.0, b=2.0, h=0.25, size=0.2, order=1, path=None, comm=None):
@@ -36,13 +36,9 @@ def build(a=1.0, b=2.0, h=0.25, size=0.2, order=1, path=None, comm=None):
                     tags["inner"].append(tag)
                 else:
                     tags["outer"].append(tag)
-            gmsh.model.addPhysicalGroup(3, [v[1] for v in vol], name="solid")
-            for name, t in tags.items():
-                gmsh.model.addPhysicalGroup(2, t, name=name)
-            gmsh.model.mesh.setSizeCallback(lambda dim, tag, x, y, z, lc: size * (1 + (math.hypot(x, y) - a) / (b - a)))
-            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+            add_groups(gmsh, 3, {"solid": [v[1] for v in vol]})
+            add_groups(gmsh, 2, tags)
+            size_field(gmsh, lambda x, y, z: size * (1 + (math.hypot(x, y) - a) / (b - a)))
             finish(gmsh, p, order)
 
     return build_once(path, make, comm)

@@ -8,6 +8,8 @@ from femdem.continuum.fdm import TETS, FDMContinuum, _zone_forces
 from femdem.continuum.fdm_grid import annulus_grid, box_grid, graded
 from femdem.errors import InputError
 
+import waves
+
 E, NU = 1.0e9, 0.3
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
@@ -110,42 +112,18 @@ def test_explicit_step_stability_and_energy():
 
 @pytest.mark.parametrize("absorbing", [False, True])
 def test_p_wave_speed_and_absorbing_end(absorbing):
+    """As for the FEM, with h = 0.125 m: eight zones per pulse width (at four, lumped-mass
+    dispersion slows the pulse by 1.3 %)."""
     rho, L, h = 2000.0, 20.0, 0.25
-    # h = 0.125: eight zones per pulse width (lumped-mass dispersion costs 1.3 % at four)
     g = box_grid(graded(0.0, L, 160), np.array([0.0, h]), np.array([0.0, h]))
     bcs = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2)]
     if absorbing:
         bcs.append(("absorbing", "x1"))
     c = FDMContinuum(g, E, NU, rho=rho, mode="dynamic", bcs=bcs)
-    lam, mu = E * NU / ((1 + NU) * (1 - 2 * NU)), E / (2 * (1 + NU))
-    cp = np.sqrt((lam + 2 * mu) / rho)
-    x = g.x[:, 0]
-    gauss = 1e-4 * np.exp(-(((x - 5.0) / 1.0) ** 2))
-    c.u[:, 0] = gauss
-    c.v[:, 0] = cp * 2 * (x - 5.0) * gauss
-    emb = c.locate(np.array([[8.0, h / 2, h / 2], [12.0, h / 2, h / 2]]))
-    dt = 0.5 * c.stable_dt()
-    hist = []
-    for k in range(int(19.0 / cp / dt)):
-        c.advance(dt)
-        if k == 0:
-            e0 = c.energy()["kinetic"] + c.energy()["strain"]
-        hist.append(c.displacement_at(emb)[:, 0])
-    U = np.array(hist)
-
-    def peak_time(col):
-        i = int(np.argmax(col))
-        y0, y1, y2 = col[i - 1:i + 2]
-        return (i + 1 + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)) * dt
-
-    assert 4.0 / (peak_time(U[:, 1]) - peak_time(U[:, 0])) == pytest.approx(cp, rel=0.01)
-    e = c.energy()
-    left = (e["kinetic"] + e["strain"]) / e0
-    if absorbing:
-        assert left < 0.05
-        assert left + e["dissipated"] / e0 == pytest.approx(1.0, abs=1e-3)
-    else:
-        assert left == pytest.approx(1.0, abs=1e-9)
+    cp = np.sqrt((E * NU / ((1 + NU) * (1 - 2 * NU)) + E / (1 + NU)) / rho)
+    c.u[:, 0], c.v[:, 0] = waves.pulse(g.x[:, 0], cp)
+    emb = c.locate(np.array([[p, h / 2, h / 2] for p in waves.PROBES]))
+    waves.run_and_check(c, cp, 0.5 * c.stable_dt(), emb, absorbing)
 
 
 def test_weight_scales_stiffness_and_output(tmp_path):

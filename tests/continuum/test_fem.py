@@ -11,6 +11,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 from meshes import load, prism, sphere_cavity, thick_cylinder  # noqa: E402
 
 from femdem.continuum.fem import FEMContinuum  # noqa: E402
+
+import waves  # noqa: E402
 from femdem.errors import InputError  # noqa: E402
 
 COMM = MPI.COMM_WORLD
@@ -124,47 +126,18 @@ def test_explicit_step_stability_and_energy(box):
 
 @pytest.mark.parametrize("absorbing", [False, True])
 def test_p_wave_speed_and_absorbing_end(absorbing):
-    """A right-going Gaussian pulse in a bar with lateral rollers (1-D strain): the arrival
-    time between two probes gives the P-wave speed; an absorbing far end takes its energy."""
+    """A right-going pulse in a bar with lateral rollers (1-D strain), h = 0.25 m."""
     rho, L, h = 2000.0, 20.0, 0.25
     md = load(prism.build(length=L, width=h, size=h, comm=COMM), COMM)
     bcs = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2)]
     if absorbing:
         bcs.append(("absorbing", "x1"))
     c = FEMContinuum(md, E, NU, rho=rho, mode="dynamic", bcs=bcs)
-    lam, mu = (E * NU / ((1 + NU) * (1 - 2 * NU)), E / (2 * (1 + NU)))
-    cp = np.sqrt((lam + 2 * mu) / rho)
-    x0, s = 5.0, 1.0  # pulse width 1 m = 4 elements; its spectrum is well above 2h
-
-    def g(x):
-        return 1e-4 * np.exp(-(((x[0] - x0) / s) ** 2))
-
-    c.u.interpolate(lambda x: np.vstack([g(x), 0 * x[0], 0 * x[0]]))
-    c.v.interpolate(lambda x: np.vstack([cp * 2 * (x[0] - x0) / s**2 * g(x), 0 * x[0], 0 * x[0]]))
-    emb = c.locate(np.array([[8.0, h / 2, h / 2], [12.0, h / 2, h / 2]]))
-    dt = 0.5 * c.stable_dt()
-    hist = []
-    for k in range(int(19.0 / cp / dt)):
-        c.advance(dt)
-        if k == 0:
-            e0 = c.energy()["kinetic"] + c.energy()["strain"]
-        hist.append(c.displacement_at(emb)[:, 0])
-    U = np.array(hist)
-
-    def peak_time(col):
-        i = int(np.argmax(col))
-        y0, y1, y2 = col[i - 1:i + 2]
-        return (i + 1 + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)) * dt
-
-    speed = 4.0 / (peak_time(U[:, 1]) - peak_time(U[:, 0]))
-    assert speed == pytest.approx(cp, rel=0.01)
-    e = c.energy()
-    left = (e["kinetic"] + e["strain"]) / e0
-    if absorbing:
-        assert left < 0.05  # reflected share of the incident energy
-        assert left + e["dissipated"] / e0 == pytest.approx(1.0, abs=1e-3)  # the ledger closes
-    else:
-        assert left == pytest.approx(1.0, abs=1e-9)
+    cp = np.sqrt((E * NU / ((1 + NU) * (1 - 2 * NU)) + E / (1 + NU)) / rho)
+    c.u.interpolate(lambda x: np.vstack([waves.pulse(x[0], cp)[0], 0 * x[0], 0 * x[0]]))
+    c.v.interpolate(lambda x: np.vstack([waves.pulse(x[0], cp)[1], 0 * x[0], 0 * x[0]]))
+    emb = c.locate(np.array([[p, h / 2, h / 2] for p in waves.PROBES]))
+    waves.run_and_check(c, cp, 0.5 * c.stable_dt(), emb, absorbing)
 
 
 def test_spherical_cavity_in_a_large_block():
