@@ -8,7 +8,7 @@ contact forces.
 
 def make(name, *args, **kwargs):
     """Build a back-end by name: "fem" (dolfinx, on a gmsh MeshData) or "fdm" (our FLAC-style
-    grid, on a ``fdm_grid.Grid``)."""
+    grid, on a ``fdm_grid.Grid`` or ``MultiBlockGrid``)."""
     if name == "fem":
         from .fem import FEMContinuum
         return FEMContinuum(*args, **kwargs)

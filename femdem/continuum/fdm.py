@@ -21,6 +21,7 @@ from numba import njit, prange
 
 from ..errors import InputError, check_known, in_range, positive
 from .base import Continuum, Embedding, outside_error
+from .fdm_grid import isoparametric, trilinear
 
 _BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
 
@@ -129,7 +130,7 @@ def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear
     zones run in parallel chunks (scratch arrays allocated once per chunk)."""
     f[:] = 0.0
     energy = 0.0
-    for c in range(8):
+    for c in range(color_start.size - 1):
         z0 = color_start[c]
         nz = color_start[c + 1] - z0
         for ch in prange(nchunks):
@@ -248,7 +249,8 @@ def _row_bounds_and_mass(x, zone_nodes, w, tets, bulk, shear, rho, rows, mass):
 
 
 class FDMContinuum(Continuum):
-    """Elastic continuum on a structured hex grid (``fdm_grid.box_grid`` / ``annulus_grid``).
+    """Elastic continuum on a hexahedral grid (``fdm_grid.box_grid`` / ``annulus_grid`` /
+    ``sphere_shell_grid``).
 
     Parameters as the FEM back-end: ``E``, ``nu``, ``rho``, ``bcs`` (by face name; rollers
     and tractions on any face, dashpots on absorbing faces), ``mode`` "static"/"dynamic",
@@ -268,15 +270,11 @@ class FDMContinuum(Continuum):
         self.allow_unstable = bool(allow_unstable_dt)
         self.bulk = self.E / (3 * (1 - 2 * self.nu))
         self.shear = self.E / (2 * (1 + self.nu))
-        ni, nj, nk = grid.shape
-        I, J, K = np.meshgrid(np.arange(ni), np.arange(nj), np.arange(nk), indexing="ij")
-        I, J, K = (a.transpose(2, 1, 0).ravel() for a in (I, J, K))  # zone z = i + ni (j + nj k)
-        self.zone_nodes = np.stack([grid.node(I + (l & 1), J + ((l >> 1) & 1), K + ((l >> 2) & 1))
-                                    for l in range(8)], axis=1).astype(np.int64)
-        col = (I % 2) + 2 * (J % 2) + 4 * (K % 2)
+        self.zone_nodes = grid.zone_nodes
+        col = grid.zone_colors
         order = np.argsort(col, kind="stable")
         self.colors = order.astype(np.int64)
-        self.color_start = np.searchsorted(col[order], np.arange(9)).astype(np.int64)
+        self.color_start = np.searchsorted(col[order], np.arange(col.max() + 2)).astype(np.int64)
         self.w = np.ones(grid.n_zones)
         import numba
         self.nchunks = 4 * numba.get_num_threads()
@@ -297,34 +295,6 @@ class FDMContinuum(Continuum):
         self._setup_masses()
 
     # ------------------------------------------------------------------ set-up
-    def _face_quads(self, name):
-        """Quads (m, 4) of node indices on a face, and their outward area vectors (m, 3)."""
-        g = self.grid
-        face = g.aliases.get(name, name)
-        ni, nj, nk = g.shape
-        axis = "ijk".index(face[0])
-        hi = face[1] == "1"
-        others = [a for a in range(3) if a != axis]
-        quads, inward = [], []
-        idx = [0, 0, 0]
-        for p in range(g.shape[others[0]]):
-            for q in range(g.shape[others[1]]):
-                corners = []
-                for dp, dq in ((0, 0), (1, 0), (1, 1), (0, 1)):
-                    idx[axis] = g.shape[axis] if hi else 0
-                    idx[others[0]] = p + dp
-                    idx[others[1]] = q + dq
-                    corners.append(g.node(*idx))
-                idx[axis] = g.shape[axis] - 1 if hi else 1  # the next layer of nodes inside
-                inward.append(g.node(*idx))
-                quads.append(corners)
-        quads = np.array(quads, dtype=np.int64)
-        X = g.x[quads]
-        area = 0.5 * np.cross(X[:, 2] - X[:, 0], X[:, 3] - X[:, 1])
-        # orient outwards: away from the node layer just inside the face
-        sign = np.sign(np.einsum("ij,ij->i", area, X[:, 3] - g.x[np.array(inward)]))
-        return quads, area * np.where(sign == 0, 1, sign)[:, None]
-
     def _parse_bcs(self, bcs):
         lam_mu = (self.E * self.nu / ((1 + self.nu) * (1 - 2 * self.nu)), self.shear)
         cp = math.sqrt((lam_mu[0] + 2 * lam_mu[1]) / self.rho)
@@ -343,13 +313,13 @@ class FDMContinuum(Continuum):
                 self.u[nodes] = vals
                 self.prescribed.append(nodes)
             elif kind == "traction":
-                quads, area = self._face_quads(name)
+                quads, area = self.grid.face_quads(name)
                 t = bc[2]
                 for q, A in zip(quads, area):
                     force = -float(t) * A if np.ndim(t) == 0 else np.asarray(t, float) * np.linalg.norm(A)
                     np.add.at(self.f_bc, q, force / 4.0)
             else:
-                quads, area = self._face_quads(name)
+                quads, area = self.grid.face_quads(name)
                 for q, A in zip(quads, area):
                     a = np.linalg.norm(A)
                     np.add.at(self.cn, q, self.rho * cp * a / 4.0)
@@ -383,37 +353,22 @@ class FDMContinuum(Continuum):
     def locate(self, points, previous=None):
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         g = self.grid
-        shape = np.array(g.shape)
-        ni, nj, _ = g.shape
-        frac = g.param(pts)
         if previous is not None and previous.n_points == pts.shape[0]:
             cells = previous.cells
-            ijk = np.c_[cells % ni, (cells // ni) % nj, cells // (ni * nj)]
+            xi = isoparametric(g.x[self.zone_nodes[cells]], pts, np.full((pts.shape[0], 3), 0.5))
+            if np.any((xi < -1e-10) | (xi > 1 + 1e-10)):
+                return self.locate(pts)  # some point left its zone: search again
         else:
-            ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
-            bad = np.flatnonzero(np.any((frac < -1e-9) | (frac > shape + 1e-9), axis=1))
+            cells, xi = g.locate_cells(pts)
+            bad = np.flatnonzero(cells < 0)
             if bad.size:
                 raise outside_error(pts, bad)
-            cells = ijk[:, 0] + ni * (ijk[:, 1] + nj * ijk[:, 2])
         off = self.w[cells] <= 0
         if off.any():
             raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
                              f"{int(np.flatnonzero(off)[0])}); they cannot be tied to the continuum there.")
-        xi = np.clip(frac - ijk, 0.0, 1.0)
         nodes = self.zone_nodes[cells]
-        for _ in range(20):  # Newton on the isoparametric coordinates
-            N, dN = _trilinear(xi)
-            X = g.x[nodes]
-            r = np.einsum("pl,pla->pa", N, X) - pts
-            J = np.einsum("plb,pla->pab", dN, X)
-            dxi = np.linalg.solve(J, r[..., None])[..., 0]
-            xi -= dxi
-            if np.abs(dxi).max(initial=0.0) < 1e-14:
-                break
-        if previous is not None and previous.n_points == pts.shape[0]:
-            if np.any((xi < -1e-10) | (xi > 1 + 1e-10)):
-                return self.locate(pts)  # some point left its zone: search again
-        N, _ = _trilinear(xi)
+        N, _ = trilinear(xi)
         n = pts.shape[0]
         owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
         if self.comm.rank != 0:
@@ -494,36 +449,12 @@ class FDMContinuum(Continuum):
         return self.steps_last_solve
 
     def write(self, path):
-        """Grid with displacement and velocity as a VTK structured grid (.vts) for ParaView (rank 0)."""
+        """Grid with displacement, velocity and zone weights for ParaView (rank 0): a structured
+        grid (.vts) for one block, an unstructured one (.vtu) for several."""
         if self.comm.rank != 0:
             return
-        from ..io.vtk import _data_array
-        ni, nj, nk = self.grid.shape
-        ext = f"0 {ni} 0 {nj} 0 {nk}"
-        parts = ['<?xml version="1.0"?>\n<VTKFile type="StructuredGrid" version="1.0" byte_order="LittleEndian" '
-                 'header_type="UInt64">\n', f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">\n',
-                 "<PointData>\n", _data_array("displacement", self.u, 3), _data_array("velocity", self.v, 3),
-                 "</PointData>\n<CellData>\n", _data_array("weight", self.w), "</CellData>\n",
-                 "<Points>\n", _data_array("Points", self.grid.x, 3), "</Points>\n</Piece></StructuredGrid>\n</VTKFile>\n"]
-        with open(path, "w") as fh:
-            fh.write("".join(parts))
+        self.grid.write(path, {"displacement": self.u, "velocity": self.v}, {"weight": self.w})
 
     def energy(self):
         e = {"kinetic": self._kin, "strain": self._strain, "work": self.work, "dissipated": self.dissipated}
         return self.comm.bcast(e, root=0)
-
-
-def _trilinear(xi):
-    """Trilinear shape functions (p, 8) and their derivatives (p, 8, 3) at xi (p, 3); corner l = di + 2 dj + 4 dk."""
-    p = xi.shape[0]
-    N = np.empty((p, 8))
-    dN = np.empty((p, 8, 3))
-    for l in range(8):
-        d = np.array([l & 1, (l >> 1) & 1, (l >> 2) & 1])
-        f = np.where(d == 1, xi, 1.0 - xi)
-        s = np.where(d == 1, 1.0, -1.0)
-        N[:, l] = f[:, 0] * f[:, 1] * f[:, 2]
-        dN[:, l, 0] = s[0] * f[:, 1] * f[:, 2]
-        dN[:, l, 1] = f[:, 0] * s[1] * f[:, 2]
-        dN[:, l, 2] = f[:, 0] * f[:, 1] * s[2]
-    return N, dN

@@ -1,16 +1,25 @@
-"""Structured hexahedral grids for the FDM back-end: node coordinates on an (ni+1, nj+1, nk+1)
-lattice of indices, mapped to space. Faces are named by index ("i0", "i1", "j0", ...) and
-by the aliases each generator gives them."""
+"""Hexahedral grids for the FDM back-end.
+
+A ``Grid`` is one structured block: node coordinates on an (ni+1, nj+1, nk+1) lattice of
+indices mapped to space, faces named by index ("i0", "i1", "j0", ...) and by the aliases its
+generator gives them. A ``MultiBlockGrid`` glues blocks whose coincident nodes are merged,
+for shapes one block cannot map without a degenerate edge (the octant of a spherical shell).
+Both give the FDM back-end the same things: zone connectivity (corner l = di + 2 dj + 4 dk),
+zone colours (zones of one colour share no node), face quads, point location, VTK output."""
+
+from functools import cached_property
 
 import numpy as np
 
 from ..errors import InputError
+from ..io.vtk import _data_array
 
 
 class Grid:
     """Node coordinates ``x`` (N, 3) for an index lattice of ``shape`` = (ni, nj, nk) zones.
-    Node (i, j, k) has flat index i + (ni+1) (j + (nj+1) k). ``aliases`` maps face names to
-    index faces; ``param`` maps points to fractional index coordinates (for point location)."""
+    Node (i, j, k) has flat index i + (ni+1) (j + (nj+1) k), zone (i, j, k) i + ni (j + nj k).
+    ``aliases`` maps face names to index faces; ``param`` maps points (p, 3) to approximate
+    fractional index coordinates (the start of the search in ``locate_cells``)."""
 
     def __init__(self, x, shape, aliases, param):
         self.x = np.ascontiguousarray(x, dtype=np.float64)
@@ -34,23 +43,163 @@ class Grid:
         ni, nj, _ = self.shape
         return i + (ni + 1) * (j + (nj + 1) * k)
 
-    def face_nodes(self, name):
-        """Flat node indices on a named face."""
+    def _zone_ijk(self):
+        ni, nj, nk = self.shape
+        z = np.arange(self.n_zones)
+        return z % ni, (z // ni) % nj, z // (ni * nj)
+
+    @cached_property
+    def zone_nodes(self):
+        """(Z, 8) node indices of each zone, corner l = di + 2 dj + 4 dk."""
+        I, J, K = self._zone_ijk()
+        return np.stack([self.node(I + (l & 1), J + ((l >> 1) & 1), K + ((l >> 2) & 1))
+                         for l in range(8)], axis=1).astype(np.int64)
+
+    @cached_property
+    def zone_colors(self):
+        """Colour 0..7 by index parity: zones of one colour share no node."""
+        I, J, K = self._zone_ijk()
+        return ((I % 2) + 2 * (J % 2) + 4 * (K % 2)).astype(np.int64)
+
+    def _face(self, name):
         face = self.aliases.get(name, name)
         if face not in ("i0", "i1", "j0", "j1", "k0", "k1"):
             raise InputError(f"FDM grid: no face '{name}'; faces are {sorted(self.aliases)} or i0..k1.")
-        ni, nj, nk = self.shape
-        I, J, K = np.meshgrid(np.arange(ni + 1), np.arange(nj + 1), np.arange(nk + 1), indexing="ij")
+        return face
+
+    @property
+    def face_names(self):
+        return sorted(self.aliases)
+
+    def face_nodes(self, name):
+        """Flat node indices on a named face."""
+        return np.unique(self.face_quads(name)[0])
+
+    def face_quads(self, name):
+        """Quads (m, 4) of node indices on a face and their outward area vectors (m, 3)."""
+        face = self._face(name)
         axis = "ijk".index(face[0])
-        val = 0 if face[1] == "0" else self.shape[axis]
-        sel = (I, J, K)[axis] == val
-        return np.sort(self.node(I[sel], J[sel], K[sel]))
+        hi = face[1] == "1"
+        others = [a for a in range(3) if a != axis]
+        P, Q = np.meshgrid(np.arange(self.shape[others[0]]), np.arange(self.shape[others[1]]), indexing="ij")
+        P, Q = P.ravel(), Q.ravel()
+        corners = []
+        for dp, dq in ((0, 0), (1, 0), (1, 1), (0, 1)):
+            idx = [None] * 3
+            idx[axis] = np.full(P.size, self.shape[axis] if hi else 0)
+            idx[others[0]], idx[others[1]] = P + dp, Q + dq
+            corners.append(self.node(*idx))
+        idx[axis] = np.full(P.size, self.shape[axis] - 1 if hi else 1)  # the next node layer inside
+        inward = self.node(*idx)
+        quads = np.stack(corners, axis=1).astype(np.int64)
+        X = self.x[quads]
+        area = 0.5 * np.cross(X[:, 2] - X[:, 0], X[:, 3] - X[:, 1])
+        sign = np.sign(np.einsum("ij,ij->i", area, X[:, 3] - self.x[inward]))
+        return quads, area * np.where(sign == 0, 1, sign)[:, None]
 
     def zone_centres(self):
+        return self.x[self.zone_nodes].mean(axis=1)
+
+    def locate_cells(self, pts):
+        """Owning zone (p,) and isoparametric coordinates (p, 3) of each point (in [0, 1] but
+        for points of a curved face just outside its facets); zone -1 for points outside."""
+        shape = np.array(self.shape)
+        frac = self.param(pts)
+        ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
+        ni, nj, _ = self.shape
+        xi = np.clip(frac - ijk, 0.0, 1.0)
+        for it in range(5):  # walk to the neighbouring zone while Newton says the point is outside
+            cells = ijk[:, 0] + ni * (ijk[:, 1] + nj * ijk[:, 2])
+            xi = isoparametric(self.x[self.zone_nodes[cells]], pts, xi)
+            step = np.where(xi < -1e-10, -1, np.where(xi > 1 + 1e-10, 1, 0))
+            moved = np.clip(ijk + step, 0, shape - 1)
+            if it == 4 or np.array_equal(moved, ijk):
+                break
+            ijk = moved
+            xi = np.full_like(xi, 0.5)
+        in_zone = np.all((xi > -1e-9) & (xi < 1 + 1e-9), axis=1)
+        # a point of the mapped (curved) shape just outside its faceted boundary zone is kept
+        # and extrapolated: the grid stands for the curved body
+        in_shape = np.all((frac > -1e-9) & (frac < shape + 1e-9), axis=1)
+        xi = np.where(in_zone[:, None], np.clip(xi, 0.0, 1.0), xi)
+        return np.where(in_zone | in_shape, cells, -1), xi
+
+    def write(self, path, point_data, cell_data):
+        """VTK structured grid (.vts) with point and zone arrays."""
         ni, nj, nk = self.shape
-        X = self.x.reshape(nk + 1, nj + 1, ni + 1, 3)
-        c = sum(X[dk:nk + dk, dj:nj + dj, di:ni + di] for di in (0, 1) for dj in (0, 1) for dk in (0, 1)) / 8.0
-        return c.reshape(-1, 3)  # zone (i, j, k) at i + ni (j + nj k)
+        ext = f"0 {ni} 0 {nj} 0 {nk}"
+        _write_vtk(path, "StructuredGrid", f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">\n',
+                   self.x, point_data, cell_data, cells=None)
+
+
+class MultiBlockGrid:
+    """Blocks (``Grid``s) glued where their nodes coincide (to ``tol`` times the smallest
+    edge). ``faces`` maps a name to a list of (block index, block face name). Zone z of
+    block b is zone offset[b] + z here; colours are the blocks' parity colours shifted by 8 b,
+    so no two zones of one colour share a node, inside a block or across a seam."""
+
+    def __init__(self, blocks, faces, tol=1e-6):
+        self.blocks = list(blocks)
+        self.faces = {k: list(v) for k, v in faces.items()}
+        xs = np.concatenate([b.x for b in self.blocks])
+        edge = min(np.linalg.norm(np.diff(b.x[b.zone_nodes[:, :2]], axis=1), axis=2).min() for b in self.blocks)
+        key = np.round(xs / (tol * edge)).astype(np.int64)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        self.x = np.ascontiguousarray(xs[first])
+        self.node_offset = np.cumsum([0] + [b.n_nodes for b in self.blocks])
+        self.zone_offset = np.cumsum([0] + [b.n_zones for b in self.blocks])
+        self.remap = inverse.ravel()
+        self.zone_nodes = np.concatenate([self.remap[b.zone_nodes + o] for b, o in zip(self.blocks, self.node_offset)])
+        self.zone_colors = np.concatenate([b.zone_colors + 8 * k for k, b in enumerate(self.blocks)])
+        for name, parts in self.faces.items():
+            for b, f in parts:
+                self.blocks[b]._face(f)
+
+    @property
+    def n_nodes(self):
+        return self.x.shape[0]
+
+    @property
+    def n_zones(self):
+        return int(self.zone_offset[-1])
+
+    @property
+    def face_names(self):
+        return sorted(self.faces)
+
+    def face_quads(self, name):
+        if name not in self.faces:
+            raise InputError(f"FDM grid: no face '{name}'; faces are {self.face_names}.")
+        quads, areas = [], []
+        for b, f in self.faces[name]:
+            q, a = self.blocks[b].face_quads(f)
+            quads.append(self.remap[q + self.node_offset[b]])
+            areas.append(a)
+        return np.concatenate(quads), np.concatenate(areas)
+
+    def face_nodes(self, name):
+        return np.unique(self.face_quads(name)[0])
+
+    def zone_centres(self):
+        return self.x[self.zone_nodes].mean(axis=1)
+
+    def locate_cells(self, pts):
+        cells = np.full(pts.shape[0], -1, np.int64)
+        xi = np.full((pts.shape[0], 3), 0.5)
+        for b, blk in enumerate(self.blocks):
+            todo = np.flatnonzero(cells < 0)
+            if todo.size == 0:
+                break
+            c, x = blk.locate_cells(pts[todo])
+            hit = c >= 0
+            cells[todo[hit]] = c[hit] + self.zone_offset[b]
+            xi[todo[hit]] = x[hit]
+        return cells, xi
+
+    def write(self, path, point_data, cell_data):
+        """VTK unstructured grid (.vtu) of hexahedra with point and zone arrays."""
+        head = f'<UnstructuredGrid><Piece NumberOfPoints="{self.n_nodes}" NumberOfCells="{self.n_zones}">\n'
+        _write_vtk(path, "UnstructuredGrid", head, self.x, point_data, cell_data, cells=self.zone_nodes)
 
 
 def _check_coords(name, c):
@@ -105,3 +254,85 @@ def annulus_grid(a, b, h, nr, nt, nz, ratio=1.0):
 
     aliases = {"inner": "i0", "outer": "i1", "ysym": "j0", "xsym": "j1", "bottom": "k0", "top": "k1"}
     return Grid(x, (nr, nt, nz), aliases, param)
+
+
+def sphere_shell_grid(a, b, nr, nt, ratio=1.0):
+    """Octant of a block [0, b]^3 around a spherical cavity of radius a, in three blocks (a
+    cubed-sphere octant): block A holds the directions whose A-th component is the largest,
+    equiangular in the other two (j, k) and graded radially (i) from the sphere to the cube
+    face. Faces: inner (the cavity), outer (x = b, y = b, z = b), xsym, ysym, zsym."""
+    if not 0 < a < b:
+        raise InputError(f"sphere_shell_grid: need 0 < a < b, got a = {a}, b = {b}.")
+    s = graded(0.0, 1.0, nr, ratio)
+    t = np.tan(np.linspace(0.0, np.pi / 4, nt + 1))
+    blocks = []
+    for A in range(3):
+        B, C = [c for c in range(3) if c != A]
+        V, U, S = np.meshgrid(t, t, s, indexing="ij")
+        d = np.zeros(S.shape + (3,))
+        d[..., A], d[..., B], d[..., C] = 1.0, U, V
+        m = np.linalg.norm(d, axis=-1)[..., None]
+        x = ((1 - S[..., None]) * a / m + S[..., None] * b) * d
+
+        def param(p, A=A, B=B, C=C):
+            pa = np.where(p[:, A] > 0, p[:, A], 1.0)  # other points are masked below
+            u, v = p[:, B] / pa, p[:, C] / pa
+            m = np.sqrt(1 + u * u + v * v)
+            sr = (np.linalg.norm(p, axis=1) - a) / (b * m - a)
+            k = np.clip(np.searchsorted(s, sr) - 1, 0, nr - 1)
+            out = np.c_[k + (sr - s[k]) / (s[k + 1] - s[k]), np.arctan(u) / (np.pi / 4) * nt,
+                        np.arctan(v) / (np.pi / 4) * nt]
+            return np.where(p[:, A:A + 1] > 0, out, -1.0)
+
+        blocks.append(Grid(x.reshape(-1, 3), (nr, nt, nt), {}, param))
+    faces = {"inner": [(k, "i0") for k in range(3)], "outer": [(k, "i1") for k in range(3)],
+             "xsym": [(1, "j0"), (2, "j0")], "ysym": [(0, "j0"), (2, "k0")], "zsym": [(0, "k0"), (1, "k0")]}
+    return MultiBlockGrid(blocks, faces)
+
+
+def _write_vtk(path, kind, head, x, point_data, cell_data, cells):
+    parts = ['<?xml version="1.0"?>\n', f'<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" '
+             'header_type="UInt64">\n', head, "<PointData>\n"]
+    parts += [_data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in point_data.items()]
+    parts += ["</PointData>\n<CellData>\n"]
+    parts += [_data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in cell_data.items()]
+    parts += ["</CellData>\n<Points>\n", _data_array("Points", x, 3), "</Points>\n"]
+    if cells is not None:
+        vtk_order = cells[:, [0, 1, 3, 2, 4, 5, 7, 6]]  # VTK_HEXAHEDRON walks each face round
+        parts += ["<Cells>\n", _data_array("connectivity", vtk_order.ravel().astype(np.int64)),
+                  _data_array("offsets", 8 * np.arange(1, cells.shape[0] + 1, dtype=np.int64)),
+                  _data_array("types", np.full(cells.shape[0], 12, np.uint8)), "</Cells>\n"]
+    parts += [f"</Piece></{kind}>\n</VTKFile>\n"]
+    with open(path, "w") as fh:
+        fh.write("".join(parts))
+
+
+def trilinear(xi):
+    """Trilinear shape functions (p, 8) and their derivatives (p, 8, 3) at xi (p, 3); corner l = di + 2 dj + 4 dk."""
+    p = xi.shape[0]
+    N = np.empty((p, 8))
+    dN = np.empty((p, 8, 3))
+    for l in range(8):
+        d = np.array([l & 1, (l >> 1) & 1, (l >> 2) & 1])
+        f = np.where(d == 1, xi, 1.0 - xi)
+        s = np.where(d == 1, 1.0, -1.0)
+        N[:, l] = f[:, 0] * f[:, 1] * f[:, 2]
+        dN[:, l, 0] = s[0] * f[:, 1] * f[:, 2]
+        dN[:, l, 1] = f[:, 0] * s[1] * f[:, 2]
+        dN[:, l, 2] = f[:, 0] * f[:, 1] * s[2]
+    return N, dN
+
+
+def isoparametric(X, pts, xi):
+    """Newton for the isoparametric coordinates of points (p, 3) in hexahedra X (p, 8, 3),
+    starting at xi (p, 3); unclipped, so a point outside its zone shows as xi outside [0, 1]."""
+    xi = xi.copy()
+    for _ in range(25):
+        N, dN = trilinear(xi)
+        r = np.einsum("pl,pla->pa", N, X) - pts
+        J = np.einsum("plb,pla->pab", dN, X)
+        dxi = np.linalg.solve(J, r[..., None])[..., 0]
+        xi = np.clip(xi - dxi, -1.0, 2.0)  # far outside, the trilinear map can fold
+        if np.abs(dxi).max(initial=0.0) < 1e-14:
+            break
+    return xi

@@ -5,7 +5,7 @@ import pytest
 
 from femdem.continuum import make
 from femdem.continuum.fdm import TETS, FDMContinuum, _zone_forces
-from femdem.continuum.fdm_grid import annulus_grid, box_grid, graded
+from femdem.continuum.fdm_grid import annulus_grid, box_grid, graded, sphere_shell_grid
 from femdem.errors import InputError
 
 import waves
@@ -75,6 +75,47 @@ def test_lame_cylinder_error_and_rate():
     assert errs[-1] < 0.01, errs
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all((rates > 1.6) & (rates < 2.6)), (errs, rates)
+
+
+def shell_points(n, seed):
+    """Random points of the octant shell 1.2 < r < 5 (all three blocks)."""
+    rng = np.random.default_rng(seed)
+    d = np.abs(rng.normal(size=(n, 3)))
+    return d / np.linalg.norm(d, axis=1)[:, None] * rng.uniform(1.2, 5.0, (n, 1))
+
+
+def test_sphere_shell_blocks_are_glued_and_pass_the_patch_test(tmp_path):
+    nr, nt = 4, 3
+    g = sphere_shell_grid(1.0, 6.0, nr, nt, ratio=1.3)
+    # three blocks, three seams of two blocks, one line shared by all three
+    assert g.n_nodes == 3 * (nr + 1) * (nt + 1) ** 2 - 3 * (nr + 1) * (nt + 1) + (nr + 1)
+    faces = ["inner", "outer", "xsym", "ysym", "zsym"]
+    c = FDMContinuum(g, E, NU, bcs=[("displacement", f, affine) for f in faces])
+    c.solve(tol=1e-9)
+    inner = np.setdiff1d(np.arange(g.n_nodes), np.concatenate([g.face_nodes(f) for f in faces]))
+    assert inner.size == (nr - 1) * (3 * nt**2 - 3 * nt + 1)  # the same count, off the faces
+    assert np.abs(c.u[inner] - affine(g.x[inner].T).T).max() < 1e-9 * np.abs(affine(g.x.T)).max()
+    pts = shell_points(40, 3)
+    emb = c.locate(pts)
+    assert np.abs(c.displacement_at(emb) - affine(pts.T).T).max() < 1e-9 * np.abs(affine(g.x.T)).max()
+    c.write(str(tmp_path / "shell.vtu"))
+    assert (tmp_path / "shell.vtu").stat().st_size > 1000
+
+
+def test_spherical_cavity():
+    """Pressure p in a spherical cavity of radius a in a 12a block (octant, free outer faces):
+    u_r = p a^3 / (4 G r^2) within 2 % for a <= r <= 3a, on the diagonal (where the three
+    blocks meet), inside one block and on a symmetry axis."""
+    p, a = 1e6, 1.0
+    G = E / (2 * (1 + NU))
+    c = FDMContinuum(sphere_shell_grid(a, 12 * a, 24, 8, ratio=1.12), E, NU,
+                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "zsym", 2)])
+    c.solve(tol=1e-8)
+    r = np.linspace(a, 3 * a, 9)
+    for d in ([1.0, 1.0, 1.0], [1.0, 0.3, 0.1], [0.0, 0.0, 1.0]):
+        d = np.array(d) / np.linalg.norm(d)
+        ur = c.displacement_at(c.locate(np.outer(r, d))) @ d
+        assert np.abs(ur / (p * a**3 / (4 * G * r**2)) - 1).max() < 0.02, (d, ur)
 
 
 def test_located_point_maps_and_errors():
