@@ -363,12 +363,14 @@ class FDMContinuum(Continuum):
             bad = np.flatnonzero(cells < 0)
             if bad.size:
                 raise outside_error(pts, bad)
-        off = self.w[cells] <= 0
+        nodes = self.zone_nodes[cells]
+        N, _ = trilinear(xi)
+        # a point on the face of an active zone may be found in the switched-off zone beside
+        # it: the weights are the same; only weight on a node of no active zone is refused
+        off = np.any((np.abs(N) > 1e-12) & (self.mass[nodes] <= 0), axis=1)
         if off.any():
             raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
                              f"{int(np.flatnonzero(off)[0])}); they cannot be tied to the continuum there.")
-        nodes = self.zone_nodes[cells]
-        N, _ = trilinear(xi)
         n = pts.shape[0]
         owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
         if self.comm.rank != 0:
@@ -438,7 +440,10 @@ class FDMContinuum(Continuum):
                 free = (self.f + self.f_bc + self.f_point)[~self.fixed & (self.static_mass > 0)[:, None]]
                 unbal = np.abs(free).max(initial=0.0)
                 ref = np.abs(self.f).max()
-                if ref > 0 and unbal <= tol * ref:
+                # floor: the forces a roundoff of the displacements makes (a rigid motion
+                # leaves no internal force to compare with)
+                noise = 1e-13 * self.rows.max() * np.abs(self.u).max()
+                if unbal <= max(tol * ref, noise) and (ref > 0 or noise > 0):
                     break
             else:
                 raise RuntimeError(f"FDMContinuum.solve: not in equilibrium after {max_steps} steps "

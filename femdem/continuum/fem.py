@@ -131,10 +131,11 @@ class FEMContinuum(Continuum):
             else:
                 L += ufl.inner(fem.Constant(self.msh, np.asarray(t, dtype=float)), v) * ds(tag)
         self.L_form = fem.form(L)
+        bcs = self.dirichlet + self._inactive_bcs()
         self.f_ext = fpetsc.assemble_vector(self.L_form)
         self.f_ext.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.mode == "static":
-            self.K = fpetsc.assemble_matrix(self.a_form, bcs=self.dirichlet)
+            self.K = fpetsc.assemble_matrix(self.a_form, bcs=bcs)
             self.K.assemble()
             self._make_solver()
         else:
@@ -143,7 +144,22 @@ class FEMContinuum(Continuum):
             self._lump_mass()
             self._assemble_dashpots()
             self._dirichlet_dofs = np.unique(np.concatenate(
-                [bc.dof_indices()[0] for bc in self.dirichlet])) if self.dirichlet else np.zeros(0, np.int32)
+                [bc.dof_indices()[0] for bc in bcs])) if bcs else np.zeros(0, np.int32)
+
+    def _inactive_bcs(self):
+        """Nodes whose every cell has w = 0 (the cavity where the DEM lives) are held at zero,
+        as the FDM back-end switches such zones off; their mass is set to one below so the
+        explicit update stays defined. The test counts cells on every rank (ghost nodes)."""
+        touched = fem.Function(self.V)
+        on = np.flatnonzero(self.w.x.array > 0)
+        touched.x.array.reshape(-1, 3)[np.unique(self.V.dofmap.list[on]), 0] = 1.0
+        touched.x.scatter_reverse(la.InsertMode.add)
+        touched.x.scatter_forward()
+        idle = np.flatnonzero(touched.x.array.reshape(-1, 3)[:, 0] == 0).astype(np.int32)
+        self.n_inactive = self.comm.allreduce(int(np.sum(idle < self.n_owned)))
+        self._inactive = [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), idle, self.V)] if self.n_inactive else []
+        self._idle_nodes = idle
+        return self._inactive
 
     def _make_solver(self):
         ksp = PETSc.KSP().create(self.comm)
@@ -199,6 +215,11 @@ class FEMContinuum(Continuum):
             total.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
             m.scale(total.sum() / m.sum())
         m.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        idle = self._idle_nodes[self._idle_nodes < self.n_owned]
+        if idle.size:
+            arr = m.array.copy().reshape(-1, 3)
+            arr[idle] = 1.0  # held at zero; any positive value will do
+            m.array[:] = arr.ravel()
         self.mass = m
         if m.min()[1] <= 0:
             raise InputError("FEMContinuum: a lumped nodal mass is not positive; check 'rho' and the weight w(x) "
@@ -324,9 +345,10 @@ class FEMContinuum(Continuum):
             raise InputError("FEMContinuum.solve: built with mode='dynamic'; use advance(dt) or mode='static'.")
         b = self.f_ext.copy()
         b.axpy(1.0, self._point_vec())
-        fpetsc.apply_lifting(b, [self.a_form], bcs=[self.dirichlet])
+        bcs = self.dirichlet + self._inactive
+        fpetsc.apply_lifting(b, [self.a_form], bcs=[bcs])
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        fpetsc.set_bc(b, self.dirichlet)
+        fpetsc.set_bc(b, bcs)
         x = self.u.x.petsc_vec
         self.ksp.solve(b, x)
         if self.ksp.getConvergedReason() < 0:

@@ -20,7 +20,7 @@ from .walls import N_REACT, wall_contact
 _JIT = dict(parallel=True, cache=False)
 
 # Per-chunk energy slots after the wall reactions.
-E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, MAX_DISP2, N_E = range(10)
+E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, MAX_DISP2, N_E = range(11)
 # Pair-force record per list entry: force on j (3), torque on i (3), lever ratio a_j / a_i.
 N_CF = 7
 
@@ -50,7 +50,9 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, c
                 dd = d0 * d0 + d1 * d1 + d2 * d2
                 rsum = ri + r[j]
                 cut = rsum + reach
-                if dd >= cut * cut or dd == 0.0:
+                # two immovable particles (fixed or driven from outside) need no force: it
+                # would act on nothing, and a driven shell would hand it on to the continuum
+                if dd >= cut * cut or dd == 0.0 or (inv_m[i] == 0.0 and inv_m[j] == 0.0):
                     if touch[k]:
                         touch[k] = 0
                         for h in range(hist.shape[1]):
@@ -210,7 +212,9 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                 w[i, 2] = 0.0
                 continue
             if driven:
-                # velocity prescribed from outside: only move
+                # velocity prescribed from outside: only move, doing work -F.v dt on the rest
+                out[c, base + W_DRIVEN] -= ((F0 - m[i] * g0) * v[i, 0] + (F1 - m[i] * g1) * v[i, 1]
+                                            + (F2 - m[i] * g2) * v[i, 2]) * dt
                 x[i, 0] += v[i, 0] * dt
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt

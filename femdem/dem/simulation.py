@@ -265,6 +265,12 @@ class Simulation:
         """Start the energy balance afresh at the next step."""
         self.ledger = None
         self._last = None
+        self._driven_extra = 0.0
+
+    def add_driven_work(self, work):
+        """Work (J) done on the DEM by driven particles moved by hand between steps (the
+        kernel counts what they do moving at their prescribed velocity); booked with the next step."""
+        self._driven_extra += float(work)
 
     def _account(self, e, pair):
         now = {
@@ -275,6 +281,7 @@ class Simulation:
         inc = {
             "work_gravity": e[K.W_GRAV],
             "work_walls": e[K.W_WALL],
+            "work_driven": e[K.W_DRIVEN] + self._driven_extra,
             "dissipated_damping": e[K.D_DAMP],
             "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
             "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
@@ -286,11 +293,15 @@ class Simulation:
         L = self.ledger
         for k, val in inc.items():
             L[k] += val
-        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"])
+        self._driven_extra = 0.0
+        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"]) + abs(inc["work_driven"])
         L.update(now)
         self._last = inc
         bal = self.energy_balance()
-        if self.steps > 2 and bal["created"] > self.blowup_factor * bal["scale"]:
+        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
+        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
+        noise = 1e-12 * float(np.sum(self.p.m * self.p.r**2)) / self.dt**2
+        if self.steps > 2 and bal["created"] > self.blowup_factor * bal["scale"] + noise:
             raise InstabilityError(
                 f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
                 f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
@@ -303,13 +314,14 @@ class Simulation:
         L = self.ledger
         first, last = L["_first"], self._last
         trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
-        work = trap["work_gravity"] + trap["work_walls"]
+        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"]
         dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] + trap["dissipated_contact_tangential"]
         energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
         created = energy - L["E0"] - work + dissipated
         scale = abs(L["E0"]) + L["scale"] + abs(dissipated) + 1e-300
         return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
                 "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
+                "work_driven": trap["work_driven"],
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],

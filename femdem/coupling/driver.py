@@ -1,0 +1,271 @@
+"""Coupled DEM-continuum stepping: the driver behind both handshakes.
+
+Sign convention at this boundary: the DEM's ``Particles.f`` is the force the rest of the DEM
+(contacts) exerts on a particle, in N; a driven shell particle hands exactly that force on to
+the continuum as a point force at its centre (the continuum layer is tension-positive, but
+point forces are plain vectors, so no sign changes). Displacements in m, times in s.
+
+Layer handshake (PFC-FLAC style), dynamic continuum, continuum step = n DEM steps:
+  1. DEM step at time T: contact forces at T, including the forces f_S(T) on the shell.
+  2. The continuum takes f_S(T) (or the mean over the last n DEM steps, ``exchange="average"``)
+     as point forces through G^T and advances from T to T + n dt.
+  3. The shell particles follow the continuum: x_S(T + j dt) = X_S + G u(T) + j dt G v(T + n dt/2)
+     for j = 1..n, the continuum kinematics interpolated linearly in time; DEM steps 2..n run.
+Quasi-static continuum: the DEM runs n steps with the shell moving linearly to the last
+continuum solution, then the continuum solves with the shell forces (optionally relaxed).
+
+MPI: the DEM lives on rank 0 (``sim`` may be None elsewhere); the continuum is collective.
+Each continuum step broadcasts the shell forces once; the interpolated displacements and
+velocities come back through the back-end's collective point evaluation.
+"""
+
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from ..dem.particles import DRIVEN
+from ..errors import InputError, check_known
+from .overlap import Overlap
+
+_HANDSHAKES = ("layer",)
+_EXCHANGES = ("sample", "average")
+
+
+class Coupling:
+    """A DEM ``sim`` (on rank 0) coupled to a ``continuum`` through an ``overlap``.
+
+    ``handshake``: "layer". ``n_sub``: DEM steps per continuum step (None: the largest
+    integer that keeps the continuum step below ``safety`` times its stable step).
+    ``exchange``: "sample" (the shell force at the continuum step's start) or "average" (the
+    mean over its n DEM steps, handed to the next continuum step). ``subtract_initial``:
+    hand over shell forces relative to the first step's (a pre-stressed DEM against a
+    stress-free continuum). ``relaxation``: factor on the continuum update in quasi-static
+    mode (0 < r <= 1). ``solve_options``: passed to the continuum's ``solve()`` (e.g. the
+    FDM's ``tol``).
+    """
+
+    def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
+                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, comm=None):
+        self.comm = comm or MPI.COMM_WORLD
+        self.rank0 = self.comm.rank == 0
+        check_known("Coupling handshake", [handshake], _HANDSHAKES)
+        check_known("Coupling exchange", [exchange], _EXCHANGES)
+        if not isinstance(overlap, Overlap):
+            raise InputError("Coupling: 'overlap' must be a femdem.coupling.Overlap.")
+        if not 0.0 < relaxation <= 1.0:
+            raise InputError(f"Coupling: 'relaxation' must lie in (0, 1], got {relaxation}.")
+        if self.rank0 and sim is None:
+            raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
+        self.sim, self.c, self.overlap = sim, continuum, overlap
+        self.handshake, self.exchange = handshake, exchange
+        self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
+        self.dynamic = continuum.mode == "dynamic"
+        self.solve_options = dict(solve_options or {})
+        self.timers = {"dem": 0.0, "continuum": 0.0, "locate": 0.0, "exchange": 0.0}
+
+        x = self.comm.bcast(sim.p.x.copy() if self.rank0 else None, root=0)
+        shell = np.flatnonzero(overlap.in_shell(x))
+        if shell.size == 0:
+            raise InputError("Coupling: no particle centre lies in the overlap shell; thicken the shell "
+                             "(Overlap 'thickness') or move the core boundary.")
+        self.S = shell
+        self.X_S = x[shell].copy()
+        continuum.set_weight(lambda X: overlap.step(X.T))
+        t0 = time.perf_counter()
+        self.emb = continuum.locate(self.X_S)
+        self.timers["locate"] += time.perf_counter() - t0
+        if self.rank0:
+            p = sim.p
+            p.flags[shell] |= DRIVEN
+            p.v[shell] = 0.0
+            p.w[shell] = 0.0
+            sim.radii_changed()  # masses changed meaning: rebuild and restart the ledger
+            self._shell_mass = p.m[shell].copy()
+            self._ids = p.ids[shell].copy()
+            self._index = shell.copy()
+        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
+        self.dt = dt_dem
+        if self.dynamic:
+            dt_c = continuum.stable_dt()
+            n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
+            if n < 1:
+                raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
+            if n * dt_dem > dt_c:
+                raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
+                                 f"step {dt_c:.4g} s; use n_sub <= {int(dt_c / dt_dem)}.")
+        else:
+            n = int(n_sub) if n_sub is not None else 50
+        self.n = n
+        self.uS = continuum.displacement_at(self.emb)   # G u at the current time
+        self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
+        self.f0 = None
+        self._f_sum = np.zeros((shell.size, 3))
+        self._f_kick = None
+        self.steps = 0
+        self.time = 0.0
+        self.W_point = 0.0    # work of the shell forces on the continuum
+        e = continuum.energy()
+        self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
+
+    # ------------------------------------------------------------------ DEM side (rank 0)
+    def _dem_step(self):
+        """One DEM step (the shell moves at its prescribed velocity); returns the shell's
+        contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
+        sim = self.sim
+        t0 = time.perf_counter()
+        sim.step()
+        f = sim.p.f[self._rows()] - self._shell_mass[:, None] * sim.gravity  # contact forces only
+        if self.f0 is None:
+            self.f0 = f.copy() if self.subtract_initial else np.zeros_like(f)
+        f -= self.f0
+        self._f_last = f
+        self.timers["dem"] += time.perf_counter() - t0
+        return f
+
+    def _set_shell(self, v, x=None):
+        """Prescribe the shell velocity; optionally move the shell to x now, booking the work
+        of that move (with the last step's forces) in the DEM's ledger."""
+        p = self.sim.p
+        rows = self._rows()
+        if x is not None:
+            self.sim.add_driven_work(-float(np.sum((self._f_last + self.f0) * (x - p.x[rows]))))
+            p.x[rows] = x
+        p.v[rows] = v
+
+    def _rows(self):
+        """Current rows of the shell particles (the DEM reorders its arrays by cell)."""
+        p = self.sim.p
+        if not np.array_equal(p.ids[self._index], self._ids):
+            self._index = p.index_of(self._ids)
+        return self._index
+
+    # ------------------------------------------------------------------ stepping
+    def step(self):
+        """One continuum step (n DEM steps)."""
+        if self.dynamic:
+            self._step_dynamic()
+        else:
+            self._step_static()
+
+    def run(self, nsteps, callback=None, every=1):
+        """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them."""
+        for k in range(int(nsteps)):
+            self.step()
+            if callback is not None and (k + 1) % every == 0:
+                callback(self)
+
+    def _step_dynamic(self):
+        n, dt = self.n, self.dt
+        f = self._dem_step() if self.rank0 else None
+        t0 = time.perf_counter()
+        f = self.comm.bcast(f, root=0)
+        self.timers["exchange"] += time.perf_counter() - t0
+        if self.exchange == "sample" or self._f_kick is None:
+            kick = f
+        else:
+            kick = self._f_kick  # the mean over the previous continuum step's DEM steps
+        t0 = time.perf_counter()
+        self.c.clear_point_forces()
+        self.c.add_point_forces(self.emb, kick)
+        v_old = self.vS
+        self.c.advance(n * dt)
+        u_T = self.uS
+        self.uS = self.c.displacement_at(self.emb)
+        self.vS = self.c.velocity_at(self.emb)
+        self.timers["continuum"] += time.perf_counter() - t0
+        self.W_point += float(np.sum(kick * 0.5 * (v_old + self.vS))) * n * dt
+        total = f.copy()
+        if self.rank0:
+            # the first DEM step moved the shell at the old velocity: put it on the new path
+            self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
+            for j in range(1, n):
+                total += self._dem_step()
+        if self.exchange == "average":
+            t0 = time.perf_counter()
+            self._f_kick = self.comm.bcast(total / n if self.rank0 else None, root=0)
+            self.timers["exchange"] += time.perf_counter() - t0
+        self.steps += 1
+        self.time += n * dt
+
+    def _step_static(self):
+        """n DEM steps with the shell moving linearly onto the last continuum solution, then a
+        continuum solve for the shell forces of the last DEM step."""
+        n, dt = self.n, self.dt
+        f = None
+        if self.rank0:
+            start = self.sim.p.x[self._rows()] - self.X_S
+            self._set_shell((self.uS - start) / (n * dt))
+            for j in range(n):
+                f = self._dem_step()
+        t0 = time.perf_counter()
+        f = self.comm.bcast(f, root=0)
+        self.timers["exchange"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.c.clear_point_forces()
+        self.c.add_point_forces(self.emb, f)
+        self.c.solve(**self.solve_options)
+        new = self.c.displacement_at(self.emb)
+        self.timers["continuum"] += time.perf_counter() - t0
+        self.change = float(np.abs(new - self.uS).max())
+        self.uS = self.uS + self.relaxation * (new - self.uS)
+        self.steps += 1
+        self.time += n * dt
+
+    def solve_static(self, tol=1e-6, force_tol=1e-4, max_cycles=500):
+        """Quasi-static coupled equilibrium: cycles of ``step()`` until the shell displacement
+        changes by less than ``tol`` times its size in one cycle and the largest unbalanced
+        force on a free particle is below ``force_tol`` times the largest shell force.
+        Returns the cycle count."""
+        if self.dynamic:
+            raise InputError("Coupling.solve_static: the continuum is in dynamic mode; build it with mode='static'.")
+        for k in range(1, max_cycles + 1):
+            self.step()
+            scale = max(float(np.abs(self.uS).max()), 1e-300)
+            ratio = self.comm.bcast(self.unbalanced_ratio() if self.rank0 else None, root=0)
+            if self.change <= tol * scale and ratio <= force_tol:
+                return k
+        raise RuntimeError(f"Coupling.solve_static: shell displacement still changing by {self.change / scale:.2e} "
+                           f"(relative), unbalanced-force ratio {ratio:.2e}, after {max_cycles} cycles; raise "
+                           "max_cycles or n_sub, or lower 'relaxation'.")
+
+    def unbalanced_ratio(self):
+        """Largest force on a free particle over the largest shell force (rank 0)."""
+        p = self.sim.p
+        free = (p.flags & DRIVEN) == 0
+        top = max(float(np.abs(self._f_last + self.f0).max()), 1e-300)
+        return float(np.abs(p.f[free] - p.m[free, None] * self.sim.gravity).max(initial=0.0)) / top
+
+    # ------------------------------------------------------------------ reporting
+    def shell_forces(self):
+        """The last shell forces handed over (N, (n_shell, 3)), relative to the first step's."""
+        return self.comm.bcast(self.sim.p.f[self._rows()] - self._shell_mass[:, None] * self.sim.gravity - self.f0
+                               if self.rank0 else None, root=0)
+
+    def energy_balance(self):
+        """The ledger of the coupled system (J): DEM and continuum energies, their external
+        works and dissipation, the work of the two sides on each other (``W_point``: shell
+        forces on the continuum; ``W_shell``: the moving shell on the DEM) and
+        ``created`` = change of total energy - external work + dissipation, which is ~0 when
+        the interface neither makes nor destroys energy."""
+        ec = self.c.energy()
+        c_created = ec["kinetic"] + ec["strain"] - ec["work"] + ec["dissipated"] - self._e_c0
+        d = self.comm.bcast(self.sim.energy_balance() if self.rank0 else None, root=0)
+        # the DEM books the driven shell's work on it as external ("work_driven") and the
+        # continuum books W_point in its "work": both are interface work here. With
+        # subtract_initial the first step's shell forces f0 act as a fixed external load (an
+        # in-situ stress): their work -f0 . (x_S - X_S) is external.
+        W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.sim.p.x[self._rows()] - self.X_S)))
+                                if self.rank0 and self.f0 is not None else 0.0, root=0)
+        W_shell = d["work_driven"] - W_pre
+        created = d["created"] + c_created + W_shell + self.W_point
+        scale = d["scale"] + abs(ec["work"] - self.W_point) + abs(ec["strain"]) + abs(ec["kinetic"]) + 1e-300
+        return {"dem_energy": d["energy"], "continuum_energy": ec["kinetic"] + ec["strain"],
+                "W_point": self.W_point, "W_shell": W_shell, "interface_work": self.W_point + W_shell,
+                "created": created, "scale": scale, "relative_error": created / scale}
+
+    def timing_report(self):
+        """Wall time by phase (s and % of the coupled total)."""
+        total = sum(self.timers.values()) or 1.0
+        lines = [f"{k:<12s} {v:10.3f} s {100 * v / total:6.1f} %" for k, v in self.timers.items()]
+        return "\n".join(lines)

@@ -1,0 +1,94 @@
+"""The layer (PFC-FLAC style) handshake through the back-end interface: patch test, rigid
+motions, the coupled energy ledger and sub-cycling, on a matched simple-cubic lattice."""
+
+import numpy as np
+import pytest
+
+from femdem.continuum.fdm import FDMContinuum
+from femdem.continuum.fdm_grid import box_grid
+from femdem.coupling import Coupling, Overlap, box_core
+from femdem.errors import InputError
+
+from lattices import D, E, RHO, lattice, lattice_sim
+
+FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
+GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])
+
+
+def block(nf, bcs=(), mode="static", kn_factor=1.0, local_damping=0.7, **coupling):
+    """nf^3 free grains in a one-grain shell, in a continuum box 3 zones (h = d) beyond the
+    shell on each side; the core's void is [3d, (nf + 3)d]^3, shell centres at zone centres."""
+    n = nf + 6
+    xs = np.linspace(0.0, n * D, n + 1)
+    c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, mode=mode)
+    p = lattice([2 * D] * 3, (nf + 2,) * 3, overlap=2e-3)  # pre-compressed: no contact opens
+    sim = lattice_sim(p, local_damping=local_damping)
+    if kn_factor != 1.0:
+        sim.law.params[0] *= kn_factor
+        sim.radii_changed()
+        sim.set_dt(None)
+    ov = Overlap(box_core([3 * D] * 3, [(nf + 3) * D] * 3), thickness=D)
+    return Coupling(sim, c, ov, **coupling), lattice([2 * D] * 3, (nf + 2,) * 3).x, ov
+
+
+def test_patch_affine_field_through_the_dem_core():
+    """Affine u on the box faces: the DEM core follows within 1.5 % of the largest
+    displacement. Not exact for this handshake: shell forces act at the shell centres, half
+    a zone from the void face, so the void-face zones carry a different stress (measured
+    0.3 %, 0.8 %, 1.0 % for cores of 2, 4, 8 grains a side; asserted on 4)."""
+    cp, x_ref, ov = block(4, bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=100)
+    cp.solve_static(tol=1e-7)
+    p = cp.sim.p
+    x0 = x_ref[p.ids]
+    ua = (GRAD @ x0.T).T
+    core = ov.in_core(x0)
+    assert core.sum() == 64
+    assert np.abs((p.x - x0)[core] - ua[core]).max() < 0.015 * np.abs(ua).max()
+
+
+def test_rigid_translation_hands_over_no_force():
+    shift = np.array([1e-5, -2e-5, 3e-5])
+    cp, x_ref, ov = block(2, bcs=[("displacement", f, lambda X: np.tile(shift[:, None], (1, X.shape[1])))
+                                  for f in FACES], n_sub=50, solve_options={"tol": 1e-12})
+    cp.solve_static(tol=1e-8, force_tol=1e-10)
+    p = cp.sim.p
+    # incremental shear springs keep a trace of the transient (the core lags the shell on
+    # its way): measured 1.4e-5 of the shift and 8.7e-6 of the prestress force
+    assert np.abs(p.x - x_ref[p.ids] - shift).max() < 1e-4 * np.abs(shift).max()
+    f0 = np.abs(cp.f0).max()
+    assert f0 > 0  # the pre-compressed lattice pushes on the shell ...
+    assert np.abs(cp.shell_forces()).max() < 1e-4 * f0  # ... but a translation adds nothing
+
+
+def test_driven_shell_grains_do_not_push_each_other():
+    cp, _, _ = block(2, bcs=[("fixed", f) for f in FACES], n_sub=10)
+    cp.step()
+    p = cp.sim.p
+    driven = np.flatnonzero(p.flags & 4)
+    free = np.flatnonzero((p.flags & 4) == 0)
+    # forces on the shell come only from the free grains: they sum to minus the free grains' share
+    assert np.allclose((cp.shell_forces() + cp.f0).sum(axis=0), -p.f[free].sum(axis=0), atol=1e-9 * np.abs(cp.f0).max())
+    assert driven.size == 4**3 - 2**3
+
+
+@pytest.mark.parametrize("n_sub", [1, 2, 5])
+def test_dynamic_energy_ledger_and_subcycling(n_sub):
+    """A sudden traction on the top face sends a wave through the undamped coupled block:
+    every sub-cycling ratio stays bounded and the coupled ledger closes within 1 %. The DEM
+    springs are 30x stiffer here so that one continuum step can hold several DEM steps."""
+    cp, _, _ = block(2, bcs=[("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)],
+                     mode="dynamic", kn_factor=30.0, local_damping=0.0, n_sub=n_sub)
+    assert cp.n == n_sub
+    steps = 600 // n_sub
+    cp.run(steps)
+    bal = cp.energy_balance()
+    assert np.isfinite(bal["created"]) and bal["continuum_energy"] > 0
+    assert abs(bal["relative_error"]) < 0.01, bal
+
+
+def test_bad_input_is_named():
+    cp, _, _ = block(2, bcs=[("fixed", f) for f in FACES], n_sub=10)
+    with pytest.raises(InputError, match="handshake"):
+        Coupling(cp.sim, cp.c, cp.overlap, handshake="glue")
+    with pytest.raises(InputError, match="shell"):
+        Coupling(cp.sim, cp.c, Overlap(box_core([100.0] * 3, [101.0] * 3), thickness=D))
