@@ -367,7 +367,9 @@ class FDMContinuum(Continuum):
         N, _ = trilinear(xi)
         # a point on the face of an active zone may be found in the switched-off zone beside
         # it: the weights are the same; only weight on a node of no active zone is refused
-        off = np.any((np.abs(N) > 1e-12) & (self.mass[nodes] <= 0), axis=1)
+        off = self.w[cells] <= 0
+        for q in np.flatnonzero(off):
+            off[q] = not self._on_active_zone(nodes[q][np.abs(N[q]) > 1e-12])
         if off.any():
             raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
                              f"{int(np.flatnonzero(off)[0])}); they cannot be tied to the continuum there.")
@@ -378,6 +380,20 @@ class FDMContinuum(Continuum):
         emb = Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells)
         emb.reused = previous is not None  # a zone change re-searches above and returns early
         return emb
+
+    def _on_active_zone(self, support):
+        """Whether some active zone holds all these nodes (a point on the face, edge or corner
+        of a switched-off zone that an active zone shares)."""
+        if not hasattr(self, "_node_zones"):
+            order = np.argsort(self.zone_nodes.ravel(), kind="stable")
+            self._node_zones = (order // 8, np.searchsorted(self.zone_nodes.ravel()[order],
+                                                            np.arange(self.grid.n_nodes + 1)))
+        zones, start = self._node_zones
+        common = None
+        for n in support:
+            z = zones[start[n]:start[n + 1]]
+            common = z if common is None else np.intersect1d(common, z)
+        return common is not None and bool(np.any(self.w[common] > 0))
 
     def _gather(self, emb, field):
         out = emb.apply(field) if self.comm.rank == 0 else None

@@ -13,6 +13,8 @@ TINY = {
     "bench_dem.py": ["--nxy", "6", "--nz", "5", "--repeats", "1", "--no-peer"],
     "chung_ooi.py": ["--quick"],
     "bench_continuum.py": ["--levels", "1"],
+    "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
+    "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
 }
 
 
@@ -35,6 +37,10 @@ def test_case_runs_tiny(script, tmp_path):
         assert abs(summary["energy_balance_relative_error"]) < 0.05
     if script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
+    if script == "coupled_block.py":
+        assert abs(summary["settlement_rel_error"]) < 0.05 and (out / "coupled_block.png").stat().st_size > 1000
+    if script == "wave_reflection.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("R(10h) bridging/fem:")
     if script == "bench_continuum.py":
         assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}

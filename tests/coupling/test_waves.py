@@ -1,0 +1,30 @@
+"""A pulse from the continuum into a matched DEM chain through the layer handshake: what it
+reflects, that the coupled ledger closes, and that sub-cycling changes little."""
+
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from femdem.bench.wave_bar import reflection  # noqa: E402
+
+
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+def test_layer_reflects_little_of_a_long_wave(backend):
+    """lambda = 20 h: measured R = 0.26 % (FDM), 0.17 % (FEM); the ledger closes to 2e-4."""
+    R, ledger, _ = reflection(20.0, 1, backend)
+    assert R < 0.01
+    assert abs(ledger) < 1e-3
+
+
+def test_subcycling_changes_the_reflection_little():
+    """lambda = 10 h on the FDM: n = 1, 2, 5 DEM steps per continuum step all stay bounded
+    and the reflected share moves by under 0.5 % of the incident energy (measured 1.41 %,
+    1.20 %, 1.15 %)."""
+    runs = [reflection(10.0, n, "fdm") for n in (1, 2, 5)]
+    Rs = [r[0] for r in runs]
+    assert all(0.0 <= R < 0.05 for R in Rs), Rs
+    assert max(Rs) - min(Rs) < 0.005, Rs
+    assert all(abs(r[1]) < 1e-3 for r in runs)
