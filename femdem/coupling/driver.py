@@ -115,7 +115,8 @@ class Coupling:
         sim = self.sim
         t0 = time.perf_counter()
         sim.step()
-        f = sim.p.f[self._rows()] - self._shell_mass[:, None] * sim.gravity  # contact forces only
+        rows = self._rows()
+        f = sim.p.f[rows] - self._shell_mass[:, None] * sim.gravity - sim.p.f_ext[rows]  # contacts only
         if self.f0 is None:
             self.f0 = f.copy() if self.subtract_initial else np.zeros_like(f)
         f -= self.f0
@@ -234,13 +235,12 @@ class Coupling:
         p = self.sim.p
         free = (p.flags & DRIVEN) == 0
         top = max(float(np.abs(self._f_last + self.f0).max()), 1e-300)
-        return float(np.abs(p.f[free] - p.m[free, None] * self.sim.gravity).max(initial=0.0)) / top
+        return float(np.abs(p.f[free]).max(initial=0.0)) / top
 
     # ------------------------------------------------------------------ reporting
     def shell_forces(self):
         """The last shell forces handed over (N, (n_shell, 3)), relative to the first step's."""
-        return self.comm.bcast(self.sim.p.f[self._rows()] - self._shell_mass[:, None] * self.sim.gravity - self.f0
-                               if self.rank0 else None, root=0)
+        return self.comm.bcast(self._f_last if self.rank0 else None, root=0)
 
     def energy_balance(self):
         """The ledger of the coupled system (J): DEM and continuum energies, their external

@@ -20,7 +20,7 @@ from .walls import N_REACT, wall_contact
 _JIT = dict(parallel=True, cache=False)
 
 # Per-chunk energy slots after the wall reactions.
-E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, MAX_DISP2, N_E = range(11)
+E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_DISP2, N_E = range(12)
 # Pair-force record per list entry: force on j (3), torque on i (3), lever ratio a_j / a_i.
 N_CF = 7
 
@@ -100,7 +100,7 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, c
 
 @njit(**_JIT)
 def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
-              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact,
+              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext,
               row_start, rev_start, rev_k, touch, cf,
               g0, g1, g2, dt, alpha, visc, nchunks, out):
     """Gather forces, add gravity, walls and damping, and advance one leapfrog step.
@@ -122,9 +122,9 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
             fixed = (flags[i] & 1) != 0
             driven = (flags[i] & 4) != 0
             locked = (flags[i] & 2) != 0
-            F0 = m[i] * g0
-            F1 = m[i] * g1
-            F2 = m[i] * g2
+            F0 = m[i] * g0 + fext[i, 0]
+            F1 = m[i] * g1 + fext[i, 1]
+            F2 = m[i] * g2 + fext[i, 2]
             T0 = 0.0
             T1 = 0.0
             T2 = 0.0
@@ -213,8 +213,10 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                 continue
             if driven:
                 # velocity prescribed from outside: only move, doing work -F.v dt on the rest
-                out[c, base + W_DRIVEN] -= ((F0 - m[i] * g0) * v[i, 0] + (F1 - m[i] * g1) * v[i, 1]
-                                            + (F2 - m[i] * g2) * v[i, 2]) * dt
+                # (contact forces only: weight and applied loads act on the driver)
+                out[c, base + W_DRIVEN] -= ((F0 - m[i] * g0 - fext[i, 0]) * v[i, 0]
+                                            + (F1 - m[i] * g1 - fext[i, 1]) * v[i, 1]
+                                            + (F2 - m[i] * g2 - fext[i, 2]) * v[i, 2]) * dt
                 x[i, 0] += v[i, 0] * dt
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt
@@ -222,6 +224,7 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
             im = inv_m[i]
             ke = 0.0
             wg = 0.0
+            we = 0.0
             dd = 0.0
             for a in range(3):
                 Fa = F0 if a == 0 else (F1 if a == 1 else F2)
@@ -235,11 +238,13 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                 ke += vm * vm
                 ga = g0 if a == 0 else (g1 if a == 1 else g2)
                 wg += m[i] * ga * vm * dt
+                we += fext[i, a] * vm * dt
                 dd -= fd * vm * dt
                 v[i, a] = vn_
                 x[i, a] += vn_ * dt
             out[c, base + E_KIN_T] += 0.5 * m[i] * ke
             out[c, base + W_GRAV] += wg
+            out[c, base + W_EXT] += we
             if locked:
                 w[i, 0] = 0.0
                 w[i, 1] = 0.0

@@ -61,9 +61,10 @@ class Particles:
         self.ncontact = np.zeros(n, np.int32)
         self.ids = np.arange(n, dtype=np.int64)
         self.weight = np.zeros(n)       # coupling weight (1 - w) share, set by the coupling layer
+        self.f_ext = np.zeros((n, 3))   # applied external force, N (kept between steps; its work is in the ledger)
 
     # Every per-particle array, so that permute() cannot forget one.
-    _fields = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "weight")
+    _fields = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "weight", "f_ext")
 
     def __len__(self):
         return self.x.shape[0]

@@ -212,7 +212,7 @@ class Simulation:
         g, wv = self._wall_geometry()
         gx, gy, gz = self.gravity
         K.integrate(self.law.pair_force, self.wparams, self.wkind, g, wv, self.whist,
-                    p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact,
+                    p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact, p.f_ext,
                     self.row_start, self.rev_start, self.rev_k, self.touch, self.cf,
                     gx, gy, gz, dt, self.alpha, self.visc, self.nchunks, self._int_out)
         t2 = time.perf_counter()
@@ -282,6 +282,7 @@ class Simulation:
             "work_gravity": e[K.W_GRAV],
             "work_walls": e[K.W_WALL],
             "work_driven": e[K.W_DRIVEN] + self._driven_extra,
+            "work_external": e[K.W_EXT],
             "dissipated_damping": e[K.D_DAMP],
             "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
             "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
@@ -294,7 +295,8 @@ class Simulation:
         for k, val in inc.items():
             L[k] += val
         self._driven_extra = 0.0
-        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"]) + abs(inc["work_driven"])
+        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"]) + abs(inc["work_driven"]) \
+            + abs(inc["work_external"])
         L.update(now)
         self._last = inc
         bal = self.energy_balance()
@@ -314,14 +316,14 @@ class Simulation:
         L = self.ledger
         first, last = L["_first"], self._last
         trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
-        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"]
+        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"]
         dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] + trap["dissipated_contact_tangential"]
         energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
         created = energy - L["E0"] - work + dissipated
         scale = abs(L["E0"]) + L["scale"] + abs(dissipated) + 1e-300
         return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
                 "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
-                "work_driven": trap["work_driven"],
+                "work_driven": trap["work_driven"], "work_external": trap["work_external"],
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],

@@ -44,3 +44,20 @@ def test_ledger_with_moving_wall_work():
     bal = sim.energy_balance()
     assert bal["work_walls"] > 0.5 * bal["E0"]
     assert abs(bal["created"]) < 0.01 * (bal["dissipated"] + bal["work_walls"]), bal
+
+
+def test_applied_forces_accelerate_and_their_work_is_booked():
+    """Loads on two free grains: each gains F t / m of velocity, the ledger books F.v dt, and
+    a load on a fixed grain moves nothing and does no work."""
+    import numpy as np
+    from femdem.dem import FIXED, Particles, Simulation
+    p = Particles([[0, 0, 0], [1, 0, 0], [2, 0, 0]], 0.01, density=1000.0, flags=[0, 0, FIXED])
+    sim = Simulation(p, LinearLaw(kn=1e3), dt=1e-3)
+    F = np.array([[2e-3, -1e-3, 0.5e-3], [0.0, 1e-3, 0.0], [5.0, 5.0, 5.0]])
+    p.f_ext[:] = F
+    sim.run(100)
+    assert np.allclose(p.v[:2], F[:2] / p.m[:2, None] * sim.time, rtol=1e-12)
+    assert np.abs(p.v[2]).max() == 0.0
+    bal = sim.energy_balance()
+    assert bal["work_external"] > 0 and bal["work_external"] == pytest.approx(bal["kinetic_translation"], rel=1e-4)
+    assert abs(bal["relative_error"]) < 1e-4  # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
