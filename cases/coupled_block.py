@@ -6,7 +6,7 @@ box is then solved as all-continuum; the case compares the settlement of the DEM
 and the displacement field outside the shell, and prints the timing breakdown with the
 coupling's share.
 
-Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum fdm --handshake layer [--core 6]
+Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum fdm --handshake layer [--core 4]
 Writes results/coupled_block/summary.json and coupled_block.png.
 """
 
@@ -30,8 +30,8 @@ case = Case("coupled_block", __doc__.splitlines()[0])
 case.parser.add_argument("--continuum", choices=["fdm"], default="fdm",
                          help="back-end (fem needs a mesh with the core carved out: not yet)")
 case.parser.add_argument("--handshake", choices=["layer"], default="layer", help="handshake (bridging: not yet)")
-case.parser.add_argument("--core", type=int, default=6, help="free grains per side of the DEM core")
-case.parser.add_argument("--margin", type=int, default=4, help="continuum zones between shell and box face")
+case.parser.add_argument("--core", type=int, default=4, help="free grains per side of the DEM core")
+case.parser.add_argument("--margin", type=int, default=2, help="continuum zones between shell and box face")
 case.parser.add_argument("--n-sub", type=int, default=100, help="DEM steps per coupled cycle")
 case.parser.add_argument("--pressure", type=float, default=1e4, help="top traction, Pa")
 args = case.parse()
