@@ -75,6 +75,23 @@ class Coupling:
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S)
         self.timers["locate"] += time.perf_counter() - t0
+        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
+        self.dt = dt_dem
+        if n_sub is not None and int(n_sub) < 1:
+            raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
+        if self.dynamic:
+            dt_c = continuum.stable_dt()
+            most = int(np.floor(dt_c / dt_dem))
+            if most < 1:
+                raise InputError(f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
+                                 f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that.")
+            n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
+            if n > most:
+                raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
+                                 f"step {dt_c:.4g} s; use n_sub <= {most}.")
+        else:
+            n = int(n_sub) if n_sub is not None else 50
+        # checks done: now mark the shell (nothing above has changed the DEM)
         if self.rank0:
             p = sim.p
             p.flags[shell] |= DRIVEN
@@ -84,23 +101,10 @@ class Coupling:
             self._shell_mass = p.m[shell].copy()
             self._ids = p.ids[shell].copy()
             self._index = shell.copy()
-        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
-        self.dt = dt_dem
-        if self.dynamic:
-            dt_c = continuum.stable_dt()
-            n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
-            if n < 1:
-                raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
-            if n * dt_dem > dt_c:
-                raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
-                                 f"step {dt_c:.4g} s; use n_sub <= {int(dt_c / dt_dem)}.")
-        else:
-            n = int(n_sub) if n_sub is not None else 50
         self.n = n
         self.uS = continuum.displacement_at(self.emb)   # G u at the current time
         self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
         self.f0 = None
-        self._f_sum = np.zeros((shell.size, 3))
         self._f_kick = None
         self.steps = 0
         self.time = 0.0

@@ -92,3 +92,5 @@ def test_bad_input_is_named():
         Coupling(cp.sim, cp.c, cp.overlap, handshake="glue")
     with pytest.raises(InputError, match="shell"):
         Coupling(cp.sim, cp.c, Overlap(box_core([100.0] * 3, [101.0] * 3), thickness=D))
+    with pytest.raises(InputError, match="n_sub <= "):
+        block(2, mode="dynamic", local_damping=0.0, n_sub=1000)
