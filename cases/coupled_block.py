@@ -74,7 +74,7 @@ if case.rank == 0:
     core = overlap.in_core(x0)
     top = core & (x0[:, 2] > x0[core, 2].max() - 1e-9)
     settle, settle_ref = -u[top, 2].mean(), -u_ref[top, 2].mean()
-    outside = overlap._d(ref.grid.x) > overlap.thickness
+    outside = overlap.depth(ref.grid.x) > overlap.thickness
     diff = np.abs(cont.u[outside] - ref.u[outside]).max() / np.abs(ref.u).max()
     core_err = np.abs(u[core] - u_ref[core]).max() / np.abs(ref.u).max()
     share = 100 * (cp.timers["locate"] + cp.timers["exchange"]) / max(sum(cp.timers.values()), 1e-300)
