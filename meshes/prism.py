@@ -6,9 +6,13 @@ import argparse
 from meshes.common import build_once, finish, gmsh_model, mesh_path
 
 
-def build(length=1.0, width=1.0, size=0.25, order=1, path=None, comm=None):
-    """Write the mesh (element size ``size`` m) and return its path."""
+def build(length=1.0, width=1.0, size=0.25, order=1, structured=False, path=None, comm=None):
+    """Write the mesh (element size ``size`` m) and return its path. ``structured``: a
+    transfinite grid of round(extent / size) cells a side, each cube cut into tetrahedra
+    (nodes on the lattice points, as the h = d wave tests need)."""
     params = dict(length=length, width=width, size=size, order=order)
+    if structured:
+        params["structured"] = True
     path = path or mesh_path("prism", params)
 
     def make(p):
@@ -29,6 +33,16 @@ def build(length=1.0, width=1.0, size=0.25, order=1, path=None, comm=None):
                 gmsh.model.addPhysicalGroup(2, [names[name]], name=name)
             gmsh.option.setNumber("Mesh.MeshSizeMax", size)
             gmsh.option.setNumber("Mesh.MeshSizeMin", size)
+            if structured:
+                for dim, tag in gmsh.model.getEntities(1):
+                    a, b = gmsh.model.getParametrizationBounds(1, tag)
+                    p0 = gmsh.model.getValue(1, tag, [a[0]])
+                    p1 = gmsh.model.getValue(1, tag, [b[0]])
+                    n = max(1, round(sum((u - v) ** 2 for u, v in zip(p0, p1)) ** 0.5 / size))
+                    gmsh.model.mesh.setTransfiniteCurve(tag, n + 1)
+                for dim, tag in gmsh.model.getEntities(2):
+                    gmsh.model.mesh.setTransfiniteSurface(tag)
+                gmsh.model.mesh.setTransfiniteVolume(vol)
             finish(gmsh, p, order)
 
     return build_once(path, make, comm)
@@ -40,6 +54,7 @@ if __name__ == "__main__":
     ap.add_argument("--width", type=float, default=1.0)
     ap.add_argument("--size", type=float, default=0.25)
     ap.add_argument("--order", type=int, default=1)
+    ap.add_argument("--structured", action="store_true")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    print(build(a.length, a.width, a.size, a.order, a.out))
+    print(build(a.length, a.width, a.size, a.order, a.structured, a.out))

@@ -85,8 +85,17 @@ class Continuum(ABC):
         """Quasi-static: the equilibrium displacement for the current loads."""
 
     @abstractmethod
-    def advance(self, dt):
-        """Dynamic: one explicit central-difference step of dt (s)."""
+    def advance(self, dt, tie=None):
+        """Dynamic: one explicit central-difference step of dt (s). ``tie = (emb, fn)``: before
+        the update, ``fn`` is given the trial velocity at the embedded points (the velocity
+        this step makes without the tie, (n, 3), on every rank) and returns point forces
+        (n, 3) N that act during this step only; their work is booked as external."""
+
+    @abstractmethod
+    def mobility(self, emb, f, dt):
+        """The velocity change (m/s, (n, 3), every rank) at the embedded points that point
+        forces f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, with the
+        held dofs fixed. Linear, symmetric, positive semi-definite in f."""
 
     @abstractmethod
     def stable_dt(self):

@@ -426,19 +426,80 @@ class FDMContinuum(Continuum):
                                             self.nrm, alpha, dt)
         return s, work, d_loc, d_dash, kin2
 
-    def advance(self, dt):
-        """One central-difference step (dynamic mode) on rank 0."""
+    def advance(self, dt, tie=None):
+        """One central-difference step (dynamic mode) on rank 0. ``tie = (emb, fn)``: before
+        the update, ``fn`` gets the trial velocity at the embedded points (the velocity this
+        step would give without it, (n, 3) on every rank) and returns point forces (n, 3) N
+        that act during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
             raise InputError("FDMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
         if dt > self._dt and not self.allow_unstable:
             raise InputError(f"FDMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt:.4g} s; "
                              "use a smaller dt or build with allow_unstable_dt=True.")
-        if self.comm.rank == 0:
-            s, work, d_loc, d_dash, kin2 = self._step(dt, self.mass, 0.0)
+        rank0 = self.comm.rank == 0
+        if rank0:
+            s = _internal_forces(self.grid.x, self.u, self.zone_nodes, self.colors, self.color_start, self.w, TETS,
+                                 self.bulk, self.shear, self.f, self.nchunks)
+        extra = None
+        if tie is not None:
+            emb, fn = tie
+            trial = None
+            if rank0:
+                nodes = self._emb_nodes(emb)
+                m = self.mass[nodes][:, None]
+                rhs = m * self.v[nodes] + dt * (self.f + self.f_bc + self.f_point)[nodes]
+                trial = self._at_points(emb, nodes, self._nodal_solve(nodes, rhs, dt))
+            lam = np.asarray(fn(self.comm.bcast(trial, root=0)), float)
+            if rank0:
+                extra = emb.apply_transpose(lam, self.grid.n_nodes)
+                self.f_point += extra
+        if rank0:
+            work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, self.f_bc + self.f_point, self.mass,
+                                                self.fixed, self.cn, self.ct, self.nrm, 0.0, dt)
             self._strain, self._kin = s, 0.5 * kin2
             self.work += work
             self.dissipated += d_dash
+            if extra is not None:
+                self.f_point -= extra
         self.comm.Barrier()
+
+    def mobility(self, emb, f, dt):
+        """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
+        f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, held dofs zero."""
+        out = None
+        if self.comm.rank == 0:
+            nodes = self._emb_nodes(emb)
+            g = emb.apply_transpose(np.asarray(f, float).reshape(-1, 3), self.grid.n_nodes)[nodes]
+            out = self._at_points(emb, nodes, self._nodal_solve(nodes, dt * g, dt))
+        return self.comm.bcast(out, root=0)
+
+    @staticmethod
+    def _emb_nodes(emb):
+        if not hasattr(emb, "unique_nodes"):
+            emb.unique_nodes, emb.local_index = np.unique(emb.nodes, return_inverse=True)
+        return emb.unique_nodes
+
+    @staticmethod
+    def _at_points(emb, nodes, values):
+        """G applied to values given at the embedding's unique nodes."""
+        rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
+        out = np.zeros((emb.owned.size, 3))
+        np.add.at(out, rows, emb.weights[:, None] * values[emb.local_index])
+        return out
+
+    def _nodal_solve(self, nodes, rhs, dt):
+        """(m I + dt C)^-1 rhs at these nodes, as in the update (dashpots implicit, held dofs 0)."""
+        m = self.mass[nodes]
+        out = np.where(m[:, None] > 0, rhs / np.where(m > 0, m, 1.0)[:, None], 0.0)
+        dash = (self.cn[nodes] > 0) | (self.ct[nodes] > 0)
+        if dash.any():
+            k = nodes[dash]
+            n = self.nrm[k]
+            r = rhs[dash]
+            rn = np.sum(r * n, axis=1, keepdims=True)
+            out[dash] = rn * n / (m[dash] + dt * self.cn[k])[:, None] + (r - rn * n) / (m[dash] + dt * self.ct[k])[:, None]
+        out[self.fixed[nodes]] = 0.0
+        return out
 
     def solve(self, tol=1e-7, max_steps=500_000, check_every=50):
         """Static equilibrium by damped explicit stepping (density-scaled, unit step) until the

@@ -366,8 +366,11 @@ class FEMContinuum(Continuum):
         lam = self.comm.allreduce(lam, op=MPI.MAX)
         return 2.0 / np.sqrt(lam)
 
-    def advance(self, dt):
-        """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C v), u += dt v."""
+    def advance(self, dt, tie=None):
+        """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C v), u += dt v.
+        ``tie = (emb, fn)``: before the update, ``fn`` gets the trial velocity at the embedded
+        points (what this step gives without it, (n, 3) on every rank) and returns point
+        forces (n, 3) N acting during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
             raise InputError("FEMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
         if self._dt_stable is None:
@@ -376,33 +379,27 @@ class FEMContinuum(Continuum):
             raise InputError(f"FEMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt_stable:.4g} s; "
                              "use a smaller dt or build with allow_unstable_dt=True.")
         u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
-        f = self.f_ext.copy()
-        f.axpy(1.0, self._point_vec())
-        ku = f.duplicate()
+        fe = self.f_ext.copy()
+        fe.axpy(1.0, self._point_vec())
+        ku = fe.duplicate()
         self.K.mult(u, ku)
         self._strain_n = 0.5 * u.dot(ku)  # at the time the forces are evaluated
-        f.axpy(-1.0, ku)
         vold = v.copy()
-        if self.C is not None:
-            # dashpot on the half-step velocity, implicit in the diagonal: unconditionally stable
-            rhs = v.copy()
-            rhs.pointwiseMult(rhs, self.mass)
-            rhs.axpy(dt, f)
-            denom = self.mass.copy()
-            denom.axpy(dt, self.C)
-            v.pointwiseDivide(rhs, denom)
-        else:
-            acc = f.copy()
-            acc.pointwiseMult(acc, self.inv_mass)
-            v.axpy(dt, acc)
-        if self._dirichlet_dofs.size:
-            arr = v.array
-            arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
+        if tie is not None:
+            emb, fn = tie
+            f = fe.copy()
+            f.axpy(-1.0, ku)
+            trial = fem.Function(self.V)
+            trial.x.petsc_vec.array[:] = self._velocity_update(vold, f, dt).array
+            trial.x.scatter_forward()
+            lam = np.asarray(fn(self._gather(emb, emb.apply(trial.x.array.reshape(-1, 3)))), float)
+            fe.axpy(1.0, self._nodal_vec(emb, lam))
+        f = fe.copy()
+        f.axpy(-1.0, ku)
+        v.array[:] = self._velocity_update(vold, f, dt).array
         vm = vold.copy()
         vm.axpy(1.0, v)
         vm.scale(0.5)
-        fe = self.f_ext.copy()
-        fe.axpy(1.0, self._point_vec())
         self.work += dt * fe.dot(vm)
         mv = vold.copy()
         mv.pointwiseMult(mv, self.mass)
@@ -415,6 +412,47 @@ class FEMContinuum(Continuum):
         self.u.x.scatter_forward()
         self.v.x.scatter_forward()
         self._vmid = vm
+
+    def _velocity_update(self, vold, f, dt):
+        """The new half-step velocity (owned dofs) from the old one and the force f: diagonal
+        M, dashpots implicit, Dirichlet dofs zero."""
+        if self.C is not None:
+            # dashpot on the half-step velocity, implicit in the diagonal: unconditionally stable
+            v = vold.copy()
+            v.pointwiseMult(v, self.mass)
+            v.axpy(dt, f)
+            denom = self.mass.copy()
+            denom.axpy(dt, self.C)
+            v.pointwiseDivide(v, denom)
+        else:
+            v = f.copy()
+            v.pointwiseMult(v, self.inv_mass)
+            v.aypx(dt, vold)
+        if self._dirichlet_dofs.size:
+            arr = v.array
+            arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
+        return v
+
+    def _nodal_vec(self, emb, f):
+        """G^T f as an owned-dof PETSc vector (f: (n, 3) at the embedded points, every rank)."""
+        tmp = fem.Function(self.V)
+        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
+        tmp.x.array[:] = emb.apply_transpose(f[emb.owned], self.n_nodes).ravel()
+        tmp.x.scatter_reverse(la.InsertMode.add)
+        vec = self.v.x.petsc_vec.duplicate()
+        vec.array[:] = tmp.x.array[: vec.getLocalSize()]
+        return vec
+
+    def mobility(self, emb, f, dt):
+        """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
+        f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, Dirichlet dofs zero."""
+        zero = self.v.x.petsc_vec.duplicate()
+        zero.set(0.0)
+        g = self._nodal_vec(emb, f)
+        tmp = fem.Function(self.V)
+        tmp.x.petsc_vec.array[:] = self._velocity_update(zero, g, dt).array
+        tmp.x.scatter_forward()
+        return self._gather(emb, emb.apply(tmp.x.array.reshape(-1, 3)))
 
     def relax(self, tol=1e-7, alpha=0.8, max_steps=200_000, check_every=50):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):

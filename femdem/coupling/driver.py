@@ -14,6 +14,22 @@ Layer handshake (PFC-FLAC style), dynamic continuum, continuum step = n DEM step
 Quasi-static continuum: the DEM runs n steps with the shell moving linearly to the last
 continuum solution, then the continuum solves with the shell forces (optionally relaxed).
 
+Bridging handshake (bridging domain / Arlequin), dynamic continuum only: the continuum's
+stiffness and mass are scaled by the ramp w (Overlap.ramp), the shell particles' masses and
+their contacts by 1 - w (Particles.weight), and each shell particle's velocity is tied to
+the continuum velocity at its centre, v_i = (G v)_i, by a multiplier Lambda_i (N) that acts
+on the continuum as +G^T Lambda and on the particle as -Lambda. Per continuum step T -> T + Dt
+(Dt = n dt):
+  1. DEM sub-step 1 without the tie gives the shell's force F_S(T); its trial velocity over
+     the whole continuum step is v_d* = v_S + Dt F_S / m_d (for n = 1, the plain trial).
+  2. The continuum advances with the tie: given its trial velocity v_c* at the shell, Lambda
+     solves (Dt M_d^-1 + G (M + Dt C)^-1 G^T Dt) Lambda = v_d* - G v_c* (CG, matrix-free
+     through Continuum.mobility), so that after the step both sides move with one velocity V.
+  3. The shell particles are set to V after every DEM sub-step (Simulation.constrain books
+     the impulse). For n = 1 this is the exact multiplier scheme; for n > 1 the shell force
+     changes over the sub-steps, the impulses the DEM takes differ from -Dt Lambda, and the
+     difference is handed to the continuum in the next step, so that momentum is conserved.
+
 MPI: the DEM lives on rank 0 (``sim`` may be None elsewhere); the continuum is collective.
 Each continuum step broadcasts the shell forces once; the interpolated displacements and
 velocities come back through the back-end's collective point evaluation.
@@ -24,18 +40,20 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from ..dem.particles import DRIVEN
-from ..errors import InputError, check_known
+from ..dem.particles import DRIVEN, FIXED
+from ..errors import InputError, check_known, positive
 from .overlap import Overlap
 
-_HANDSHAKES = ("layer",)
+_HANDSHAKES = ("layer", "bridging")
 _EXCHANGES = ("sample", "average")
 
 
 class Coupling:
     """A DEM ``sim`` (on rank 0) coupled to a ``continuum`` through an ``overlap``.
 
-    ``handshake``: "layer". ``n_sub``: DEM steps per continuum step (None: the largest
+    ``handshake``: "layer" or "bridging" (dynamic continuum only; see the module doc).
+    ``fit_dt``: set the DEM step to ``safety`` times the smaller of its stable step (after the
+    bridging shares are applied) and the continuum's stable step over ``n_sub``. ``n_sub``: DEM steps per continuum step (None: the largest
     integer that keeps the continuum step below ``safety`` times its stable step).
     ``exchange``: "sample" (the shell force at the continuum step's start) or "average" (the
     mean over its n DEM steps, handed to the next continuum step). ``subtract_initial``:
@@ -46,7 +64,7 @@ class Coupling:
     """
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
-                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, comm=None):
+                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False, cg_tol=1e-12, comm=None):
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
@@ -61,8 +79,15 @@ class Coupling:
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
         self.dynamic = continuum.mode == "dynamic"
+        self.bridging = handshake == "bridging"
+        if self.bridging and not self.dynamic:
+            raise InputError("Coupling: the 'bridging' handshake ties velocities and needs a continuum in "
+                             "mode='dynamic'; use handshake='layer' for a quasi-static continuum.")
+        if fit_dt and n_sub is None:
+            raise InputError("Coupling: 'fit_dt' needs 'n_sub' (DEM steps per continuum step).")
+        self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
-        self.timers = {"dem": 0.0, "continuum": 0.0, "locate": 0.0, "exchange": 0.0}
+        self.timers = {"dem": 0.0, "continuum": 0.0, "locate": 0.0, "exchange": 0.0, "multipliers": 0.0}
 
         x = self.comm.bcast(sim.p.x.copy() if self.rank0 else None, root=0)
         shell = np.flatnonzero(overlap.in_shell(x))
@@ -71,11 +96,32 @@ class Coupling:
                              "(Overlap 'thickness') or move the core boundary.")
         self.S = shell
         self.X_S = x[shell].copy()
-        continuum.set_weight(lambda X: overlap.step(X.T))
+        if self.rank0 and np.any(sim.p.flags[shell] & (DRIVEN | FIXED)):
+            raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
+        continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S)
         self.timers["locate"] += time.perf_counter() - t0
+        share = 1.0 - overlap.ramp(self.X_S)
+        if self.rank0 and self.bridging:
+            # what the DEM stable step would be with the shares (restored below if refused)
+            p = sim.p
+            old = (p.m.copy(), p.weight.copy(), sim.dt)
+            p.m[shell] *= share
+            p.weight[shell] = share
+            sim.radii_changed()
+        if fit_dt:
+            dt_c = continuum.stable_dt() if self.dynamic else np.inf
+            if self.rank0:
+                sim.set_dt(safety * min(sim.dt_stable, dt_c / int(n_sub)))
         dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
+        too_big = self.comm.bcast(bool(sim.dt > sim.dt_stable) if self.rank0 else None, root=0)
+        if too_big:
+            if self.rank0 and self.bridging:
+                sim.p.m[:], sim.p.weight[:] = old[0], old[1]
+                sim.radii_changed()
+            raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
+                             f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
         self.dt = dt_dem
         if n_sub is not None and int(n_sub) < 1:
             raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
@@ -91,21 +137,26 @@ class Coupling:
                                  f"step {dt_c:.4g} s; use n_sub <= {most}.")
         else:
             n = int(n_sub) if n_sub is not None else 50
-        # checks done: now mark the shell (nothing above has changed the DEM)
+        # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
         if self.rank0:
             p = sim.p
-            p.flags[shell] |= DRIVEN
-            p.v[shell] = 0.0
-            p.w[shell] = 0.0
-            sim.radii_changed()  # masses changed meaning: rebuild and restart the ledger
+            if not self.bridging:
+                p.flags[shell] |= DRIVEN
+                p.v[shell] = 0.0
+                p.w[shell] = 0.0
+                sim.radii_changed()  # masses changed meaning: rebuild and restart the ledger
             self._shell_mass = p.m[shell].copy()
             self._ids = p.ids[shell].copy()
             self._index = shell.copy()
+            if self.bridging and subtract_initial:
+                self._balance_initial_forces(shell)
         self.n = n
         self.uS = continuum.displacement_at(self.emb)   # G u at the current time
         self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
         self.f0 = None
         self._f_kick = None
+        self._carry = np.zeros((shell.size, 3))   # bridging: impulse owed to the continuum, N s
+        self.cg_iterations = 0
         self.steps = 0
         self.time = 0.0
         self.W_point = 0.0    # work of the shell forces on the continuum
@@ -113,6 +164,24 @@ class Coupling:
         self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
 
     # ------------------------------------------------------------------ DEM side (rank 0)
+    def _balance_initial_forces(self, shell):
+        """A pre-stressed DEM against a stress-free continuum: the net force that the shares
+        (and the cut at the shell's outer edge) leave on shell particles and on the particles
+        touching them becomes a constant applied load (an in-situ stress), so that the coupled
+        start is in equilibrium."""
+        sim = self.sim
+        p = sim.p
+        f = sim.contact_forces() + p.m[:, None] * sim.gravity + p.f_ext
+        on = sim.touch.astype(bool)
+        i = np.repeat(np.arange(p.n), np.diff(sim.row_start))[on]
+        j = sim.nbr[on]
+        in_s = np.zeros(p.n, bool)
+        in_s[shell] = True
+        rows = np.unique(np.concatenate([shell, j[in_s[i]], i[in_s[j]]]))
+        rows = rows[(p.flags[rows] & (FIXED | DRIVEN)) == 0]
+        p.f_ext[rows] -= f[rows]
+        self.balanced = rows.size
+
     def _dem_step(self):
         """One DEM step (the shell moves at its prescribed velocity); returns the shell's
         contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
@@ -148,7 +217,9 @@ class Coupling:
     # ------------------------------------------------------------------ stepping
     def step(self):
         """One continuum step (n DEM steps)."""
-        if self.dynamic:
+        if self.bridging:
+            self._step_bridging()
+        elif self.dynamic:
             self._step_dynamic()
         else:
             self._step_static()
@@ -192,6 +263,89 @@ class Coupling:
             self.timers["exchange"] += time.perf_counter() - t0
         self.steps += 1
         self.time += n * dt
+
+    def _cg(self, b, md, Dt):
+        """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients (Jacobi on the
+        DEM term); the same iterations on every rank, so the collective mobility calls match."""
+        A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
+        pre = md[:, None] / Dt
+        x = np.zeros_like(b)
+        r = b.copy()
+        z = pre * r
+        d = z.copy()
+        rz = float(np.sum(r * z))
+        stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))
+        for k in range(1, 10 * b.size + 1):
+            Ad = A(d)
+            alpha = rz / float(np.sum(d * Ad))
+            x += alpha * d
+            r -= alpha * Ad
+            self.cg_iterations += 1
+            if float(np.sqrt(np.sum(r * r))) <= stop:
+                return x
+            z = pre * r
+            rz, rz_old = float(np.sum(r * z)), rz
+            d = z + (rz / rz_old) * d
+        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
+                           f"(residual {np.sqrt(np.sum(r * r)):.3e} against {stop:.3e}).")
+
+    def _step_bridging(self):
+        n, dt = self.n, self.dt
+        Dt = n * dt
+        vd = None
+        if self.rank0:
+            rows = self._rows()
+            t0 = time.perf_counter()
+            vb = self.sim.p.v[rows].copy()
+            self.sim.step()
+            vd = self.sim.p.v[rows].copy()
+            v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
+            self.timers["dem"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        vd = self.comm.bcast(vd, root=0)
+        v_pred = self.comm.bcast(v_pred if self.rank0 else None, root=0)
+        md = self._shell_mass
+        self.timers["exchange"] += time.perf_counter() - t0
+        carry = self._carry / Dt   # the force that pays back last step's impulse difference
+        lam = {}
+
+        def tie(vc):
+            t1 = time.perf_counter()
+            lam["L"] = self._cg(v_pred - vc, md, Dt)
+            lam["t"] = time.perf_counter() - t1
+            return lam["L"]
+
+        t0 = time.perf_counter()
+        self.c.clear_point_forces()
+        self.c.add_point_forces(self.emb, carry)
+        v_old = self.vS
+        self.c.advance(Dt, tie=(self.emb, tie))
+        self.uS = self.c.displacement_at(self.emb)
+        self.vS = self.c.velocity_at(self.emb)
+        self.timers["continuum"] += time.perf_counter() - t0 - lam["t"]
+        self.timers["multipliers"] += lam["t"]
+        L = lam["L"]
+        self.W_point += float(np.sum((L + carry) * 0.5 * (v_old + self.vS))) * Dt
+        impulse = None
+        if self.rank0:
+            t0 = time.perf_counter()
+            sim = self.sim
+            dv = self.vS - vd
+            sim.constrain(rows, dv, vb)
+            impulse = md[:, None] * dv
+            for j in range(1, n):
+                vb = sim.p.v[rows].copy()
+                sim.step()
+                dv = self.vS - sim.p.v[rows]
+                sim.constrain(rows, dv, vb)
+                impulse += md[:, None] * dv
+            self.timers["dem"] += time.perf_counter() - t0
+        impulse = self.comm.bcast(impulse, root=0)
+        # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
+        self._carry = -impulse - Dt * L
+        self._lambda = L
+        self.steps += 1
+        self.time += Dt
 
     def _step_static(self):
         """n DEM steps with the shell moving linearly onto the last continuum solution, then a
@@ -261,7 +415,7 @@ class Coupling:
         # in-situ stress): their work -f0 . (x_S - X_S) is external.
         W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.sim.p.x[self._rows()] - self.X_S)))
                                 if self.rank0 and self.f0 is not None else 0.0, root=0)
-        W_shell = d["work_driven"] - W_pre
+        W_shell = d["work_driven"] - W_pre + d["work_constraint"]
         created = d["created"] + c_created + W_shell + self.W_point
         scale = d["scale"] + abs(ec["work"] - self.W_point) + abs(ec["strain"]) + abs(ec["kinetic"]) + 1e-300
         return {"dem_energy": d["energy"], "continuum_energy": ec["kinetic"] + ec["strain"],

@@ -26,9 +26,12 @@ N_CF = 7
 
 
 @njit(**_JIT)
-def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
+def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
     """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
-    dissipation, number of active pairs) of chunk c."""
+    dissipation, number of active pairs) of chunk c. ``share`` is each particle's DEM share
+    (1 - w in a bridging shell, 1 elsewhere); a pair's force, energy and dissipation are
+    scaled by the mean share of its two particles (the share at the contact point for a
+    linear ramp and equal radii). The law's own state (springs, slip) is kept unscaled."""
     n = r.shape[0]
     for c in prange(nchunks):
         i0 = c * n // nchunks
@@ -76,9 +79,10 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, c
                 fn, f0, f1, f2, e, edn, edt = pair_force(
                     p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
                     vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
-                F0 = fn * n0 + f0
-                F1 = fn * n1 + f1
-                F2 = fn * n2 + f2
+                sc = 0.5 * (share[i] + share[j])
+                F0 = sc * (fn * n0 + f0)
+                F1 = sc * (fn * n1 + f1)
+                F2 = sc * (fn * n2 + f2)
                 cf[k, 0] = F0
                 cf[k, 1] = F1
                 cf[k, 2] = F2
@@ -88,9 +92,9 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, row_start, nbr, hist, touch, c
                 cf[k, 5] = -ai * (n0 * F1 - n1 * F0)
                 cf[k, 6] = aj / ai
                 touch[k] = 1
-                es += e
-                dn += edn
-                dtg += edt
+                es += sc * e
+                dn += sc * edn
+                dtg += sc * edt
                 na += 1.0
         out[c, 0] = es
         out[c, 1] = dn
@@ -277,7 +281,7 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
 
 
 @njit(**_JIT)
-def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, row_start, nbr, reach, wall_reach):
+def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach, wall_reach):
     """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
     contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
     translational and rotational degrees of freedom. Pairs within ``reach`` of touching
@@ -300,6 +304,9 @@ def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, 
             if delta <= -reach:
                 continue
             kn, kt = pair_stiffness(p, r[i], r[j], delta)
+            sc = 0.5 * (share[i] + share[j])
+            kn *= sc
+            kt *= sc
             kmax = max(kn, kt)
             smi = math.sqrt(inv_m[i])
             smj = math.sqrt(inv_m[j])

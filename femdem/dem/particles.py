@@ -60,7 +60,7 @@ class Particles:
         self.t = np.zeros((n, 3))       # total torque of the last step, N m
         self.ncontact = np.zeros(n, np.int32)
         self.ids = np.arange(n, dtype=np.int64)
-        self.weight = np.zeros(n)       # coupling weight (1 - w) share, set by the coupling layer
+        self.weight = np.ones(n)        # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
         self.f_ext = np.zeros((n, 3))   # applied external force, N (kept between steps; its work is in the ledger)
 
     # Every per-particle array, so that permute() cannot forget one.

@@ -192,7 +192,7 @@ class Simulation:
         raised by (1 + local_damping)."""
         g, v = self._wall_geometry()
         rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
-                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(),
+                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.weight,
                                 self.row_start, self.nbr, self.skin, self.skin)
         lam = float(rows.max()) if rows.size else 0.0
         # local damping adds alpha |F| to the restoring force when the velocity opposes it
@@ -205,7 +205,7 @@ class Simulation:
         p = self.p
         dt = self.dt
         t0 = time.perf_counter()
-        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m,
+        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
                       self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
                       self.nchunks, self._pair_out)
         t1 = time.perf_counter()
@@ -272,6 +272,48 @@ class Simulation:
         kernel counts what they do moving at their prescribed velocity); booked with the next step."""
         self._driven_extra += float(work)
 
+    def constrain(self, rows, dv, v_before):
+        """Change the velocities of free particles ``rows`` by ``dv`` (m/s, (k, 3)) after a
+        step, as a constraint force m dv / dt acting within it would have (the bridging tie):
+        moves them by dt dv and books, with the step just taken, the constraint's work, the
+        new kinetic energy and the changed works of gravity, applied forces and damping (the
+        damping force stays the one of the unconstrained force). ``v_before``: their
+        velocities before the step."""
+        p, dt = self.p, self.dt
+        m = p.m[rows][:, None]
+        v_new = p.v[rows]
+        vm = 0.5 * (v_before + v_new)
+        dvm = 0.5 * dv
+        fd = -self.alpha * np.abs(p.f[rows]) * np.sign(v_before) - self.visc * m * v_before
+        delta = {"work_gravity": dt * float(np.sum(m * self.gravity * dvm)),
+                 "work_external": dt * float(np.sum(p.f_ext[rows] * dvm)),
+                 "dissipated_damping": -dt * float(np.sum(fd * dvm)),
+                 "work_constraint": float(np.sum(m * dv * (vm + dvm)))}
+        L = self.ledger
+        for k, d in delta.items():
+            L[k] += d
+            self._last[k] += d
+        dke = 0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm ** 2)))
+        L["kinetic_translation"] += dke
+        if self._last is L["_first"]:
+            L["E0"] += dke  # the ledger starts from the constrained state
+        p.v[rows] = v_new + dv
+        p.x[rows] += dt * dv
+
+    def contact_forces(self):
+        """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
+        forces at a zero step (no spring increments), gathered per particle."""
+        p = self.p
+        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
+                      self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, 0.0,
+                      self.nchunks, self._pair_out)
+        on = self.touch.astype(bool)
+        i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
+        f = np.zeros((p.n, 3))
+        np.add.at(f, i, -self.cf[on, :3])
+        np.add.at(f, self.nbr[on], self.cf[on, :3])
+        return f
+
     def _account(self, e, pair):
         now = {
             "kinetic_translation": e[K.E_KIN_T],
@@ -283,6 +325,7 @@ class Simulation:
             "work_walls": e[K.W_WALL],
             "work_driven": e[K.W_DRIVEN] + self._driven_extra,
             "work_external": e[K.W_EXT],
+            "work_constraint": 0.0,
             "dissipated_damping": e[K.D_DAMP],
             "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
             "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
@@ -316,7 +359,8 @@ class Simulation:
         L = self.ledger
         first, last = L["_first"], self._last
         trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
-        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"]
+        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
+            + trap["work_constraint"]
         dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] + trap["dissipated_contact_tangential"]
         energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
         created = energy - L["E0"] - work + dissipated
@@ -324,6 +368,7 @@ class Simulation:
         return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
                 "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
                 "work_driven": trap["work_driven"], "work_external": trap["work_external"],
+                "work_constraint": trap["work_constraint"],
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
