@@ -22,18 +22,20 @@ from ..dem.particles import FIXED
 E, RHO, D = 1.0e8, 2000.0, 0.01   # Pa, kg/m^3, m (h = d)
 
 
-def _continuum(backend, nc, comm):
-    rollers = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2)]
+def _continuum(backend, nc, comm, extra_bcs=(), damping=0.0):
+    """A dynamic continuum bar of nc zones (h = d, cross-section d x d, lateral rollers) and
+    its node coordinates."""
+    rollers = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2), *extra_bcs]
     if backend == "fdm":
         from ..continuum.fdm import FDMContinuum
         from ..continuum.fdm_grid import box_grid
         c = FDMContinuum(box_grid(np.linspace(0, nc * D, nc + 1), [0, D], [0, D]), E, 0.0, rho=RHO,
-                         mode="dynamic", bcs=rollers, comm=comm)
+                         mode="dynamic", bcs=rollers, damping=damping, comm=comm)
         return c, c.grid.x
     from meshes import load, prism
     from ..continuum.fem import FEMContinuum
     c = FEMContinuum(load(prism.build(length=nc * D, width=D, size=D, structured=True, comm=comm), comm), E, 0.0, rho=RHO,
-                     mode="dynamic", bcs=rollers)
+                     mode="dynamic", bcs=rollers, damping=damping)
     return c, c.V.tabulate_dof_coordinates()
 
 

@@ -159,9 +159,10 @@ def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear
 
 
 @njit(parallel=True, cache=True)
-def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, dt):
+def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, visc, dt):
     """Velocity and displacement update of all nodes; returns (work of external forces,
-    local-damping dissipation, dashpot dissipation, 2 x kinetic energy v_old.M v_new)."""
+    local and viscous damping dissipation, dashpot dissipation, 2 x kinetic energy v_old.M v_new).
+    ``visc``: mass-proportional damping rate (1/s), explicit on the old velocity."""
     work = 0.0
     d_loc = 0.0
     d_dash = 0.0
@@ -178,6 +179,7 @@ def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, dt):
             Fd[a] = 0.0
             if alpha > 0.0 and v[i, a] != 0.0:
                 Fd[a] = -alpha * abs(F[a]) if v[i, a] > 0.0 else alpha * abs(F[a])
+            Fd[a] -= visc * m * v[i, a]
         rhs0 = m * v[i, 0] + dt * (F[0] + Fd[0])
         rhs1 = m * v[i, 1] + dt * (F[1] + Fd[1])
         rhs2 = m * v[i, 2] + dt * (F[2] + Fd[2])
@@ -254,10 +256,12 @@ class FDMContinuum(Continuum):
 
     Parameters as the FEM back-end: ``E``, ``nu``, ``rho``, ``bcs`` (by face name; rollers
     and tractions on any face, dashpots on absorbing faces), ``mode`` "static"/"dynamic",
-    ``alpha`` (local damping for statics), ``comm``, ``allow_unstable_dt``.
+    ``alpha`` (local damping for statics), ``damping`` (mass-proportional damping rate in
+    dynamic mode, 1/s: dynamic relaxation), ``comm``, ``allow_unstable_dt``.
     """
 
-    def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, comm=None, allow_unstable_dt=False):
+    def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, damping=0.0, comm=None,
+                 allow_unstable_dt=False):
         self.comm = comm or MPI.COMM_WORLD
         self.grid = grid
         self.E = positive("FDMContinuum", "E", E)
@@ -267,6 +271,7 @@ class FDMContinuum(Continuum):
             raise InputError(f"FDMContinuum: 'mode' must be 'static' or 'dynamic', got {mode!r}.")
         self.mode = mode
         self.alpha = in_range("FDMContinuum", "alpha", alpha, 0.0, 0.99)
+        self.damping = positive("FDMContinuum", "damping", damping, allow_zero=True)
         self.allow_unstable = bool(allow_unstable_dt)
         self.bulk = self.E / (3 * (1 - 2 * self.nu))
         self.shear = self.E / (2 * (1 + self.nu))
@@ -423,7 +428,7 @@ class FDMContinuum(Continuum):
                              self.bulk, self.shear, self.f, self.nchunks)
         fext = self.f_bc + self.f_point
         work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, fext, mass, self.fixed, self.cn, self.ct,
-                                            self.nrm, alpha, dt)
+                                            self.nrm, alpha, 0.0, dt)
         return s, work, d_loc, d_dash, kin2
 
     def advance(self, dt, tie=None):
@@ -447,7 +452,7 @@ class FDMContinuum(Continuum):
             if rank0:
                 nodes = self._emb_nodes(emb)
                 m = self.mass[nodes][:, None]
-                rhs = m * self.v[nodes] + dt * (self.f + self.f_bc + self.f_point)[nodes]
+                rhs = m * (1.0 - dt * self.damping) * self.v[nodes] + dt * (self.f + self.f_bc + self.f_point)[nodes]
                 trial = self._at_points(emb, nodes, self._nodal_solve(nodes, rhs, dt))
             lam = np.asarray(fn(self.comm.bcast(trial, root=0)), float)
             if rank0:
@@ -455,10 +460,10 @@ class FDMContinuum(Continuum):
                 self.f_point += extra
         if rank0:
             work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, self.f_bc + self.f_point, self.mass,
-                                                self.fixed, self.cn, self.ct, self.nrm, 0.0, dt)
+                                                self.fixed, self.cn, self.ct, self.nrm, 0.0, self.damping, dt)
             self._strain, self._kin = s, 0.5 * kin2
             self.work += work
-            self.dissipated += d_dash
+            self.dissipated += d_dash + d_loc
             if extra is not None:
                 self.f_point -= extra
         self.comm.Barrier()
@@ -469,23 +474,25 @@ class FDMContinuum(Continuum):
         out = None
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
-            g = emb.apply_transpose(np.asarray(f, float).reshape(-1, 3), self.grid.n_nodes)[nodes]
+            f = np.asarray(f, float).reshape(-1, 3)
+            wf = emb.weights[:, None] * f[emb.rows]
+            g = np.stack([np.bincount(emb.local_index, wf[:, a], nodes.size) for a in range(3)], axis=1)
             out = self._at_points(emb, nodes, self._nodal_solve(nodes, dt * g, dt))
         return self.comm.bcast(out, root=0)
 
     @staticmethod
     def _emb_nodes(emb):
+        """The embedding's distinct nodes (cached on it with each entry's index among them)."""
         if not hasattr(emb, "unique_nodes"):
             emb.unique_nodes, emb.local_index = np.unique(emb.nodes, return_inverse=True)
+            emb.rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
         return emb.unique_nodes
 
     @staticmethod
     def _at_points(emb, nodes, values):
-        """G applied to values given at the embedding's unique nodes."""
-        rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
-        out = np.zeros((emb.owned.size, 3))
-        np.add.at(out, rows, emb.weights[:, None] * values[emb.local_index])
-        return out
+        """G applied to values given at the embedding's distinct nodes."""
+        wv = emb.weights[:, None] * values[emb.local_index]
+        return np.stack([np.bincount(emb.rows, wv[:, a], emb.owned.size) for a in range(3)], axis=1)
 
     def _nodal_solve(self, nodes, rhs, dt):
         """(m I + dt C)^-1 rhs at these nodes, as in the update (dashpots implicit, held dofs 0)."""

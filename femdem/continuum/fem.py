@@ -39,11 +39,12 @@ class FEMContinuum(Continuum):
 
     Parameters: ``mesh_data`` (MeshData with facet tags and physical groups), ``E`` (Pa),
     ``nu``, ``rho`` (kg/m^3), ``degree`` 1 or 2, ``bcs`` (see module doc), ``mode``
-    "static" or "dynamic", ``solver`` "direct" or "iterative", ``rtol`` for CG.
+    "static" or "dynamic", ``solver`` "direct" or "iterative", ``rtol`` for CG, ``damping``
+    (mass-proportional damping rate in dynamic mode, 1/s: dynamic relaxation).
     """
 
     def __init__(self, mesh_data, E, nu, rho=1.0, degree=1, bcs=(), mode="static", solver="direct", rtol=1e-12,
-                 allow_unstable_dt=False):
+                 damping=0.0, allow_unstable_dt=False):
         self.msh = mesh_data.mesh
         self.comm = self.msh.comm
         self.facets = mesh_data.facet_tags
@@ -73,9 +74,15 @@ class FEMContinuum(Continuum):
         self.work = 0.0
         self.dissipated = 0.0
         self.rtol = positive("FEMContinuum", "rtol", rtol)
+        self.damping = positive("FEMContinuum", "damping", damping, allow_zero=True)
         self.allow_unstable = bool(allow_unstable_dt)
         self._dt_stable = None
         self._assemble()
+        if mode == "dynamic":
+            # prescribed displacements hold from the start (statics imposes them in solve())
+            for bc in self.dirichlet:
+                bc.set(self.u.x.array)
+            self.u.x.scatter_forward()
 
     # ------------------------------------------------------------------ set-up
     def _facets_of(self, name):
@@ -385,6 +392,12 @@ class FEMContinuum(Continuum):
         self.K.mult(u, ku)
         self._strain_n = 0.5 * u.dot(ku)  # at the time the forces are evaluated
         vold = v.copy()
+        fdamp = None
+        if self.damping > 0:
+            fdamp = vold.copy()
+            fdamp.pointwiseMult(fdamp, self.mass)
+            fdamp.scale(-self.damping)  # explicit on the old velocity: linear, so the tie stays exact
+            ku.axpy(-1.0, fdamp)        # carried with the internal force (not external work)
         if tie is not None:
             emb, fn = tie
             f = fe.copy()
@@ -408,6 +421,8 @@ class FEMContinuum(Continuum):
             cv = vm.copy()
             cv.pointwiseMult(cv, self.C)
             self.dissipated += dt * cv.dot(vm)
+        if fdamp is not None:
+            self.dissipated -= dt * fdamp.dot(vm)
         u.axpy(dt, v)
         self.u.x.scatter_forward()
         self.v.x.scatter_forward()

@@ -264,17 +264,27 @@ class Coupling:
         self.steps += 1
         self.time += n * dt
 
-    def _cg(self, b, md, Dt):
+    def _cg(self, b, md, Dt, x0=None):
         """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients (Jacobi on the
-        DEM term); the same iterations on every rank, so the collective mobility calls match."""
+        DEM term), from x0 (the last step's multipliers: they change little from step to
+        step); the same iterations on every rank, so the collective mobility calls match."""
         A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
         pre = md[:, None] / Dt
-        x = np.zeros_like(b)
-        r = b.copy()
+        stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))
+        if stop == 0.0:
+            return np.zeros_like(b)  # both sides already move together
+        if x0 is not None and np.any(x0):
+            x = x0.copy()
+            r = b - A(x)
+            self.cg_iterations += 1
+            if float(np.sqrt(np.sum(r * r))) <= stop:
+                return x
+        else:
+            x = np.zeros_like(b)
+            r = b.copy()
         z = pre * r
         d = z.copy()
         rz = float(np.sum(r * z))
-        stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))
         for k in range(1, 10 * b.size + 1):
             Ad = A(d)
             alpha = rz / float(np.sum(d * Ad))
@@ -311,7 +321,7 @@ class Coupling:
 
         def tie(vc):
             t1 = time.perf_counter()
-            lam["L"] = self._cg(v_pred - vc, md, Dt)
+            lam["L"] = self._cg(v_pred - vc, md, Dt, getattr(self, "_lambda", None))
             lam["t"] = time.perf_counter() - t1
             return lam["L"]
 
@@ -387,6 +397,32 @@ class Coupling:
         raise RuntimeError(f"Coupling.solve_static: shell displacement still changing by {self.change / scale:.2e} "
                            f"(relative), unbalanced-force ratio {ratio:.2e}, after {max_cycles} cycles; raise "
                            "max_cycles or n_sub, or lower 'relaxation'.")
+
+    def relax(self, tol=1e-8, every=50, max_steps=200_000):
+        """Dynamic relaxation of a damped coupled system (dynamic continuum with ``damping``,
+        DEM with viscous or local damping): continuum steps until, over ``every`` of them, no
+        particle and no shell point moves by more than ``tol`` times the largest displacement
+        so far. Returns the number of continuum steps."""
+        if not self.dynamic:
+            raise InputError("Coupling.relax: needs a dynamic continuum; with mode='static' use solve_static().")
+        x_ref = self.comm.bcast(self.sim.p.x[np.argsort(self.sim.p.ids)].copy() if self.rank0 else None, root=0)
+        x_prev, u_prev = x_ref, self.uS.copy()
+        for k in range(1, int(max_steps) + 1):
+            self.step()
+            if k % every:
+                continue
+            x = self.comm.bcast(self.sim.p.x[np.argsort(self.sim.p.ids)].copy() if self.rank0 else None, root=0)
+            scale = max(float(np.abs(x - x_ref).max()), float(np.abs(self.uS).max()), 1e-300)
+            change = max(float(np.abs(x - x_prev).max()), float(np.abs(self.uS - u_prev).max()))
+            if change <= tol * scale:
+                return k
+            x_prev, u_prev = x, self.uS.copy()
+        raise RuntimeError(f"Coupling.relax: still moving by {change / scale:.2e} of the largest displacement per "
+                           f"{every} steps after {max_steps} steps; raise the damping or max_steps.")
+
+    def multipliers(self):
+        """Bridging: the last step's tie forces on the continuum, N ((n_shell, 3), every rank)."""
+        return getattr(self, "_lambda", np.zeros((self.S.size, 3)))
 
     def unbalanced_ratio(self):
         """Largest force on a free particle over the largest shell force (rank 0)."""

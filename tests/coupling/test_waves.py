@@ -28,3 +28,15 @@ def test_subcycling_changes_the_reflection_little():
     assert all(0.0 <= R < 0.05 for R in Rs), Rs
     assert max(Rs) - min(Rs) < 0.005, Rs
     assert all(abs(r[1]) < 1e-3 for r in runs)
+
+
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+@pytest.mark.parametrize("handshake", ["layer", "bridging"])
+def test_static_bar_tip_within_one_percent(backend, handshake):
+    """A DEM chain on a continuum bar under an end load, relaxed: tip displacement within
+    1 % of F x_tip / (E A). Measured: layer -0.63 % (FDM: the shell force reaches the
+    continuum at a zone centre, so the last half zone carries half the load), -0.06 % (FEM);
+    bridging +0.18 % (FDM), +0.50 % (FEM)."""
+    from femdem.bench.static_bar import static_bar
+    err, _ = static_bar(backend, handshake)
+    assert abs(err) < 0.01
