@@ -1,12 +1,14 @@
 """A dense DEM block embedded in an elastic box, loaded by a traction on the top face.
 
 The DEM core is a simple-cubic lattice calibrated to the box's modulus (femdem.dem.lattice,
-nu = 0), inside a one-grain shell driven by the continuum (the layer handshake). The same
-box is then solved as all-continuum; the case compares the settlement of the DEM core's top
-and the displacement field outside the shell, and prints the timing breakdown with the
-coupling's share.
+nu = 0). With the layer handshake a one-grain shell is driven by a quasi-static continuum
+(cycles of DEM steps and continuum solves); with the bridging handshake the lattice and the
+continuum overlap in a shell ``--shell`` grains thick and the damped coupled system is
+relaxed to rest (dynamic relaxation). The same box is then solved as all-continuum on the
+same back-end; the case compares the settlement of the DEM core's top and the displacement
+field outside the shell, and prints the timing breakdown with the coupling's share.
 
-Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum fdm --handshake layer [--core 4]
+Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum fdm|fem --handshake layer|bridging [--core 4]
 Writes results/coupled_block/summary.json and coupled_block.png.
 """
 
@@ -27,59 +29,83 @@ from femdem.io.case import Case  # noqa: E402
 from femdem.io.history import write_summary  # noqa: E402
 
 case = Case("coupled_block", __doc__.splitlines()[0])
-case.parser.add_argument("--continuum", choices=["fdm"], default="fdm",
-                         help="back-end (fem needs a mesh with the core carved out: not yet)")
-case.parser.add_argument("--handshake", choices=["layer"], default="layer", help="handshake (bridging: not yet)")
+case.parser.add_argument("--continuum", choices=["fdm", "fem"], default="fdm", help="back-end")
+case.parser.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="handshake")
 case.parser.add_argument("--core", type=int, default=4, help="free grains per side of the DEM core")
+case.parser.add_argument("--shell", type=int, default=2, help="bridging shell thickness, grains (layer: 1)")
 case.parser.add_argument("--margin", type=int, default=2, help="continuum zones between shell and box face")
-case.parser.add_argument("--n-sub", type=int, default=100, help="DEM steps per coupled cycle")
+case.parser.add_argument("--n-sub", type=int, default=None,
+                         help="DEM steps per continuum step/cycle (default: 100 for layer, 1 for bridging)")
 case.parser.add_argument("--pressure", type=float, default=1e4, help="top traction, Pa")
 args = case.parse()
-if args.core < 1 or args.margin < 1:
-    case.parser.error("--core and --margin must be at least 1")
+if args.core < 1 or args.margin < 1 or args.shell < 1:
+    case.parser.error("--core, --shell and --margin must be at least 1")
+bridging = args.handshake == "bridging"
+m = args.shell if bridging else 1
+n_sub = args.n_sub or (1 if bridging else 100)
 
 E, RHO, D = 1.0e8, 2000.0, 0.01
-n = args.core + 2 + 2 * args.margin                    # zones per side, h = d
-lo = args.margin * D                                   # lattice corner (shell centres at zone centres)
-xs = np.linspace(0.0, n * D, n + 1)
+n = args.core + 2 * m + 2 * args.margin                # zones per side, h = d
+L = n * D
+lo = args.margin * D                                   # lattice corner (grain centres at zone centres)
 bcs = [("traction", "z1", args.pressure), ("fixed", "z0"), ("roller", "x0", 0), ("roller", "x1", 0),
        ("roller", "y0", 1), ("roller", "y1", 1)]
-overlap = Overlap(box_core([lo + D] * 3, [lo + (args.core + 1) * D] * 3), thickness=D)
+overlap = Overlap(box_core([lo + m * D] * 3, [lo + (args.core + m) * D] * 3), thickness=m * D, w_min=0.05)
+rate = np.pi * np.sqrt(E / RHO) / L                    # critical for the box's lowest mode
+
+
+def continuum(mode, damping=0.0):
+    if args.continuum == "fdm":
+        xs = np.linspace(0.0, L, n + 1)
+        return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, mode=mode, damping=damping,
+                            comm=case.comm)
+    from meshes import load, prism
+    from femdem.continuum.fem import FEMContinuum
+    mesh = load(prism.build(length=L, width=L, size=D, structured=True, comm=case.comm), case.comm)
+    return FEMContinuum(mesh, E, 0.0, rho=RHO, bcs=bcs, mode=mode, damping=damping)
+
 
 t0 = time.perf_counter()
-cont = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, comm=case.comm)
+cont = continuum("dynamic", rate) if bridging else continuum("static")
 sim = None
 if case.rank == 0:
-    p = simple_cubic([lo] * 3, (args.core + 2,) * 3, D, RHO, overlap=2e-3)
+    p = simple_cubic([lo] * 3, (args.core + 2 * m,) * 3, D, RHO, overlap=2e-3)
     x_ref = p.x.copy()   # by id (the DEM reorders its arrays)
-    sim = Simulation(p, matched_law(E, D), local_damping=0.7, skin=0.1 * D)
-cp = Coupling(sim, cont, overlap, handshake=args.handshake, n_sub=args.n_sub, comm=case.comm)
-cycles = cp.solve_static(tol=1e-7)
+    sim = Simulation(p, matched_law(E, D), skin=0.1 * D,
+                     **({"viscous_damping": rate} if bridging else {"local_damping": 0.7}))
+cp = Coupling(sim, cont, overlap, handshake=args.handshake, n_sub=n_sub, fit_dt=bridging, comm=case.comm)
+cycles = cp.relax(tol=1e-8) if bridging else cp.solve_static(tol=1e-7)
 t_coupled = time.perf_counter() - t0
 
 # the same box, all continuum (the lattice's modulus is E by construction)
 t1 = time.perf_counter()
-ref = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, comm=case.comm)
+ref = continuum("static")
 ref.solve()
 t_ref = time.perf_counter() - t1
 
 # point evaluation is collective: every rank takes part
 x0 = case.comm.bcast(x_ref[sim.p.ids] if case.rank == 0 else None, root=0)
 u_ref = ref.displacement_at(ref.locate(x0))
-zc = np.linspace(0.0, n * D, 4 * n + 1)
-u_line = ref.displacement_at(ref.locate(np.c_[np.full_like(zc, n * D / 2), np.full_like(zc, n * D / 2), zc]))
+zc = np.linspace(0.0, L, 4 * n + 1)
+u_line = ref.displacement_at(ref.locate(np.c_[np.full_like(zc, L / 2), np.full_like(zc, L / 2), zc]))
+g = np.stack(np.meshgrid(*[np.linspace(0.0, L, n + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
+far = g[overlap.depth(g) > overlap.thickness + 1e-9 * D]   # grid points outside the shell
+u_far, u_far_ref = cont.displacement_at(cont.locate(far)), ref.displacement_at(ref.locate(far))
 if case.rank == 0:
     p = sim.p
     u = p.x - x0
     core = overlap.in_core(x0)
     top = core & (x0[:, 2] > x0[core, 2].max() - 1e-9)
     settle, settle_ref = -u[top, 2].mean(), -u_ref[top, 2].mean()
-    outside = overlap.depth(ref.grid.x) > overlap.thickness
-    diff = np.abs(cont.u[outside] - ref.u[outside]).max() / np.abs(ref.u).max()
-    core_err = np.abs(u[core] - u_ref[core]).max() / np.abs(ref.u).max()
-    share = 100 * (cp.timers["locate"] + cp.timers["exchange"]) / max(sum(cp.timers.values()), 1e-300)
+    scale = np.abs(u_far_ref).max()
+    diff = np.abs(u_far - u_far_ref).max() / scale
+    core_err = np.abs(u[core] - u_ref[core]).max() / scale
+    share = 100 * (cp.timers["locate"] + cp.timers["exchange"] + cp.timers["multipliers"]) \
+        / max(sum(cp.timers.values()), 1e-300)
     summary = {"continuum": args.continuum, "handshake": args.handshake, "core": args.core,
-               "grains": int(p.n), "shell_grains": int(cp.S.size), "cycles": cycles,
+               "shell": m, "n_sub": cp.n, "ranks": case.comm.size,
+               "grains": int(p.n), "shell_grains": int(cp.S.size), "shell_fraction": cp.S.size / p.n,
+               "steps_or_cycles": cycles,
                "settlement_dem_m": settle, "settlement_continuum_m": settle_ref,
                "settlement_rel_error": settle / settle_ref - 1, "outside_max_rel_diff": diff,
                "core_max_rel_diff": core_err, "wall_coupled_s": t_coupled, "wall_continuum_s": t_ref,
@@ -100,6 +126,7 @@ if case.rank == 0:
     fig.savefig(case.path("coupled_block.png"), dpi=120)
     case.print(cp.timing_report())
     case.print(sim.timing_report())
-    case.print(f"coupling share (locate + exchange): {share:.2f} % of the coupled wall time")
+    case.print(f"coupling share (locate + exchange + multipliers): {share:.2f} % of the coupled wall time, "
+               f"shell {cp.S.size} of {p.n} grains ({cp.S.size / p.n:.0%})")
     case.print(f"settlement DEM core top {settle:.4e} m, all-continuum {settle_ref:.4e} m, "
                f"relative {settle / settle_ref - 1:+.3%}; field outside the shell differs by {diff:.3%}")

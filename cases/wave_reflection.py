@@ -60,6 +60,7 @@ if case.rank == 0:
     write_summary(case.path("summary.json"), {"n_sub": args.n_sub, "shell_grains": args.shell,
                                               "R_10h_worst_direction": r10, "rows": rows})
     import matplotlib
+    import matplotlib.ticker
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, len(args.directions), figsize=(5 * len(args.directions), 4), squeeze=False)
@@ -70,6 +71,8 @@ if case.rank == 0:
                 ax.loglog([r["wavelength_h"] for r in rs], [max(r["R"], 1e-12) for r in rs],
                           "o-" if hs == "bridging" else "s--", label=f"{hs}/{backend}")
         ax.axhline(0.01, color="grey", lw=0.8)
+        ax.set_xticks(sorted(set(args.wavelengths)), [f"{w:g}" for w in sorted(set(args.wavelengths))])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_title(DIRECTIONS[direction])
         ax.set_xlabel("central wavelength / h")
         ax.set_ylabel("reflected / incident energy")

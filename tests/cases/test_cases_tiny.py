@@ -16,6 +16,9 @@ TINY = {
     "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
     "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
 }
+# further variants of a case that take another code path
+VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"])]
+RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
 
 def test_every_case_has_a_tiny_run():
@@ -23,10 +26,10 @@ def test_every_case_has_a_tiny_run():
     assert cases and set(cases) == set(TINY), "add the new case to TINY with tiny arguments"
 
 
-@pytest.mark.parametrize("script", sorted(TINY))
-def test_case_runs_tiny(script, tmp_path):
+@pytest.mark.parametrize("script,args", RUNS, ids=[" ".join([s, *a[-4:]]) for s, a in RUNS])
+def test_case_runs_tiny(script, args, tmp_path):
     out = tmp_path / script[:-3]
-    cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *TINY[script]]
+    cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
@@ -39,8 +42,11 @@ def test_case_runs_tiny(script, tmp_path):
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
     if script == "coupled_block.py":
         assert abs(summary["settlement_rel_error"]) < 0.05 and (out / "coupled_block.png").stat().st_size > 1000
+        assert summary["outside_max_rel_diff"] < 0.05
     if script == "wave_reflection.py":
         assert res.stdout.strip().splitlines()[-1].startswith("R(10h) bridging/fem:")
+        assert {(r["handshake"], r["direction"]) for r in summary["rows"]} == \
+            {(h, d) for h in ("bridging", "layer") for d in ("c2d", "d2c")}
     if script == "bench_continuum.py":
         assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
