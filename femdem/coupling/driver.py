@@ -150,6 +150,8 @@ class Coupling:
             self._index = shell.copy()
             if self.bridging and subtract_initial:
                 self._balance_initial_forces(shell)
+        # the multiplier solve runs on every rank: each needs the shell's (scaled) masses
+        self._shell_mass = self.comm.bcast(self._shell_mass if self.rank0 else None, root=0)
         self.n = n
         self.uS = continuum.displacement_at(self.emb)   # G u at the current time
         self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
