@@ -49,10 +49,11 @@ def _dem_pulse_energy(p, x_ref, kn, core):
 
 
 def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction="c2d", shell=4, w_min=0.05,
-               comm=None):
+               comm=None, **coupling):
     """Send a Gaussian displacement pulse exp(-(s/w)^2) across the overlap, w = lambda / (pi sqrt 2)
     so that its strain spectrum peaks at the central ``wavelength`` lambda (in units of h).
-    ``direction`` "c2d" (continuum into DEM) or "d2c"; ``shell`` grains in the bridging shell.
+    ``direction`` "c2d" (continuum into DEM) or "d2c"; ``shell`` grains in the bridging shell;
+    further keywords go to Coupling (e.g. tie="penalty").
     Returns (reflected / incident energy, coupled-ledger relative error, wall s per continuum step)."""
     from mpi4py import MPI
     comm = comm or MPI.COMM_WORLD
@@ -82,7 +83,8 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
         grains.flags[np.argmax(grains.x[:, 0])] |= FIXED
         sim = Simulation(grains, law, skin=0.1 * D)
     ov = Overlap(halfspace_core([xc, 0, 0], [1, 0, 0]), thickness=t_sh, w_min=w_min)
-    cp = Coupling(sim, c, ov, handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm)
+    cp = Coupling(sim, c, ov, handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm,
+                  **coupling)
     dtc = cp.n * cp.dt
     sign = 1.0 if direction == "c2d" else -1.0            # +1: right-going
     amp = 1e-7                                            # m, well inside the pre-compression

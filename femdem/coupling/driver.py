@@ -29,6 +29,10 @@ on the continuum as +G^T Lambda and on the particle as -Lambda. Per continuum st
      the impulse). For n = 1 this is the exact multiplier scheme; for n > 1 the shell force
      changes over the sub-steps, the impulses the DEM takes differ from -Dt Lambda, and the
      difference is handed to the continuum in the next step, so that momentum is conserved.
+With ``tie="penalty"`` the shell grains are instead held to the continuum by springs
+k_i = penalty m_d,i / Dt^2 on the position gap g_i = x_i - X_i - (G u)_i (explicit forces:
++k g at the step's start on the continuum, -k g at each DEM sub-step on the grain, the same
+impulse bookkeeping); the springs' energy is part of the coupled ledger.
 
 MPI: the DEM lives on rank 0 (``sim`` may be None elsewhere); the continuum is collective.
 Each continuum step broadcasts the shell forces once; the interpolated displacements and
@@ -46,12 +50,15 @@ from .overlap import Overlap
 
 _HANDSHAKES = ("layer", "bridging")
 _EXCHANGES = ("sample", "average")
+_TIES = ("multiplier", "penalty")
 
 
 class Coupling:
     """A DEM ``sim`` (on rank 0) coupled to a ``continuum`` through an ``overlap``.
 
     ``handshake``: "layer" or "bridging" (dynamic continuum only; see the module doc).
+    ``tie`` (bridging): "multiplier" (exact velocity ties) or "penalty" (position springs of
+    stiffness ``penalty`` m_d / Dt^2 per grain; 0 < penalty <= 0.5).
     ``fit_dt``: set the DEM step to ``safety`` times the smaller of its stable step (after the
     bridging shares are applied) and the continuum's stable step over ``n_sub``. ``n_sub``: DEM steps per continuum step (None: the largest
     integer that keeps the continuum step below ``safety`` times its stable step).
@@ -64,11 +71,16 @@ class Coupling:
     """
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
-                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False, cg_tol=1e-12, comm=None):
+                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False, cg_tol=1e-12, tie="multiplier", penalty=0.5,
+                 comm=None):
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
         check_known("Coupling exchange", [exchange], _EXCHANGES)
+        check_known("Coupling tie", [tie], _TIES)
+        if not 0.0 < penalty <= 0.5:
+            raise InputError(f"Coupling: 'penalty' must lie in (0, 0.5] (spring stiffness over m_d / Dt^2), got {penalty}.")
+        self.tie, self.penalty = tie, float(penalty)
         if not isinstance(overlap, Overlap):
             raise InputError("Coupling: 'overlap' must be a femdem.coupling.Overlap.")
         if not 0.0 < relaxation <= 1.0:
@@ -301,7 +313,55 @@ class Coupling:
         raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
                            f"(residual {np.sqrt(np.sum(r * r)):.3e} against {stop:.3e}).")
 
+    def _step_penalty(self):
+        n, dt = self.n, self.dt
+        Dt = n * dt
+        k = self.penalty * self._shell_mass / Dt**2           # N/m per grain
+        gap = None
+        if self.rank0:
+            rows = self._rows()
+            gap = self.sim.p.x[rows] - self.X_S - self.uS
+        gap = self.comm.bcast(gap, root=0)
+        f = k[:, None] * gap                                   # on the continuum; -f on the grains
+        carry = self._carry / Dt
+        t0 = time.perf_counter()
+        self.c.clear_point_forces()
+        self.c.add_point_forces(self.emb, f + carry)
+        v_old, u_T = self.vS, self.uS
+        self.c.advance(Dt)
+        self.uS = self.c.displacement_at(self.emb)
+        self.vS = self.c.velocity_at(self.emb)
+        self.timers["continuum"] += time.perf_counter() - t0
+        self.W_point += float(np.sum((f + carry) * 0.5 * (v_old + self.vS))) * Dt
+        impulse = None
+        if self.rank0:
+            t0 = time.perf_counter()
+            sim, md = self.sim, self._shell_mass[:, None]
+            impulse = np.zeros_like(gap)
+            for j in range(n):
+                g = sim.p.x[rows] - self.X_S - (u_T + j * dt * self.vS)
+                vb = sim.p.v[rows].copy()
+                sim.step()
+                dv = -dt * k[:, None] * g / md
+                sim.constrain(rows, dv, vb)
+                impulse += md * dv
+            self.timers["dem"] += time.perf_counter() - t0
+        impulse = self.comm.bcast(impulse, root=0)
+        self._carry = -impulse - Dt * f
+        self._lambda = f
+        self.steps += 1
+        self.time += Dt
+
+    def penalty_energy(self):
+        """Energy in the penalty springs now (J; 0 for the multiplier tie)."""
+        if not (self.bridging and self.tie == "penalty"):
+            return 0.0
+        gap = self.comm.bcast(self.sim.p.x[self._rows()] - self.X_S - self.uS if self.rank0 else None, root=0)
+        return 0.5 * float(np.sum(self.penalty * self._shell_mass / (self.n * self.dt) ** 2 * np.sum(gap**2, axis=1)))
+
     def _step_bridging(self):
+        if self.tie == "penalty":
+            return self._step_penalty()
         n, dt = self.n, self.dt
         Dt = n * dt
         vd = None
@@ -454,7 +514,7 @@ class Coupling:
         W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.sim.p.x[self._rows()] - self.X_S)))
                                 if self.rank0 and self.f0 is not None else 0.0, root=0)
         W_shell = d["work_driven"] - W_pre + d["work_constraint"]
-        created = d["created"] + c_created + W_shell + self.W_point
+        created = d["created"] + c_created + W_shell + self.W_point + self.penalty_energy()
         scale = d["scale"] + abs(ec["work"] - self.W_point) + abs(ec["strain"]) + abs(ec["kinetic"]) + 1e-300
         return {"dem_energy": d["energy"], "continuum_energy": ec["kinetic"] + ec["strain"],
                 "W_point": self.W_point, "W_shell": W_shell, "interface_work": self.W_point + W_shell,

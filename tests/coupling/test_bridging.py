@@ -181,6 +181,16 @@ def test_bridging_subcycling_changes_the_reflection_little(direction):
     assert max(Rs) - min(Rs) < 0.006, Rs
 
 
+@pytest.mark.parametrize("direction", ["c2d", "d2c"])
+def test_penalty_tie_reflects_under_one_percent_at_ten_h(direction):
+    """The penalty option (springs of 0.5 m_d / Dt^2 on the position gap) at lambda = 10 h,
+    FDM: measured R = 0.31 % and 0.30 %, against 1.2 % at 0.2 and 19 % at 0.05 (too soft a
+    spring lets the grains lag); its springs' energy is in the ledger, which closes."""
+    R, ledger, _ = reflection(10.0, 1, "fdm", "bridging", direction, tie="penalty", penalty=0.5)
+    assert R < 0.01
+    assert abs(ledger) < 1e-5
+
+
 def test_bridging_needs_a_dynamic_continuum():
     xs = np.linspace(0.0, 6 * D, 7)
     c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="static")
@@ -188,3 +198,7 @@ def test_bridging_needs_a_dynamic_continuum():
     ov = Overlap(box_core([2 * D] * 3, [4 * D] * 3), thickness=D)
     with pytest.raises(InputError, match="dynamic"):
         Coupling(sim, c, ov, handshake="bridging")
+    with pytest.raises(InputError, match="penalty"):
+        Coupling(sim, _box(), ov, handshake="bridging", tie="penalty", penalty=2.0)
+    with pytest.raises(InputError, match="tie"):
+        Coupling(sim, _box(), ov, handshake="bridging", tie="glue")
