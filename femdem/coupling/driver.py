@@ -108,47 +108,26 @@ class Coupling:
                              "(Overlap 'thickness') or move the core boundary.")
         self.S = shell
         self.X_S = x[shell].copy()
-        if self.rank0 and np.any(sim.p.flags[shell] & (DRIVEN | FIXED)):
+        if self.comm.bcast(bool(np.any(sim.p.flags[shell] & (DRIVEN | FIXED))) if self.rank0 else None, root=0):
             raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S)
         self.timers["locate"] += time.perf_counter() - t0
-        share = 1.0 - overlap.ramp(self.X_S)
         if self.rank0 and self.bridging:
-            # what the DEM stable step would be with the shares (restored below if refused)
+            # the DEM's stable step with the shares applied (undone if a check below refuses)
             p = sim.p
             old = (p.m.copy(), p.weight.copy(), sim.dt)
-            p.m[shell] *= share
-            p.weight[shell] = share
+            p.m[shell] *= 1.0 - overlap.ramp(self.X_S)
+            p.weight[shell] = 1.0 - overlap.ramp(self.X_S)
             sim.radii_changed()
-        if fit_dt:
-            dt_c = continuum.stable_dt() if self.dynamic else np.inf
-            if self.rank0:
-                sim.set_dt(safety * min(sim.dt_stable, dt_c / int(n_sub)))
-        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
-        too_big = self.comm.bcast(bool(sim.dt > sim.dt_stable) if self.rank0 else None, root=0)
-        if too_big:
+        try:
+            n = self._check_steps(sim, continuum, n_sub, fit_dt, safety)
+        except InputError:
             if self.rank0 and self.bridging:
-                sim.p.m[:], sim.p.weight[:] = old[0], old[1]
+                p.m[:], p.weight[:], sim.dt = old
                 sim.radii_changed()
-            raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
-                             f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
-        self.dt = dt_dem
-        if n_sub is not None and int(n_sub) < 1:
-            raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
-        if self.dynamic:
-            dt_c = continuum.stable_dt()
-            most = int(np.floor(dt_c / dt_dem))
-            if most < 1:
-                raise InputError(f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
-                                 f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that.")
-            n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
-            if n > most:
-                raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
-                                 f"step {dt_c:.4g} s; use n_sub <= {most}.")
-        else:
-            n = int(n_sub) if n_sub is not None else 50
+            raise
         # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
         if self.rank0:
             p = sim.p
@@ -176,6 +155,33 @@ class Coupling:
         self.W_point = 0.0    # work of the shell forces on the continuum
         e = continuum.energy()
         self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
+
+    def _check_steps(self, sim, continuum, n_sub, fit_dt, safety):
+        """Set self.dt (the DEM step; chosen here with ``fit_dt``) and return n, the DEM steps
+        per continuum step, checked against both stable steps; InputError names the fix."""
+        if n_sub is not None and int(n_sub) < 1:
+            raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
+        if fit_dt:
+            dt_c = continuum.stable_dt() if self.dynamic else np.inf
+            if self.rank0:
+                sim.set_dt(safety * min(sim.dt_stable, dt_c / int(n_sub)))
+        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
+        if self.comm.bcast(bool(sim.dt > sim.dt_stable) if self.rank0 else None, root=0):
+            raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
+                             f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
+        self.dt = dt_dem
+        if not self.dynamic:
+            return int(n_sub) if n_sub is not None else 50
+        dt_c = continuum.stable_dt()
+        most = int(np.floor(dt_c / dt_dem))
+        if most < 1:
+            raise InputError(f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
+                             f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that.")
+        n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
+        if n > most:
+            raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
+                             f"step {dt_c:.4g} s; use n_sub <= {most}.")
+        return n
 
     # ------------------------------------------------------------------ DEM side (rank 0)
     def _balance_initial_forces(self, shell):
