@@ -4,8 +4,29 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import InputError
+
+
+@njit(cache=True)
+def _gather(indptr, nodes, weights, nodal, out):
+    """out[r] = sum over row r's entries of weight * nodal[node] (G applied)."""
+    for r in range(indptr.size - 1):
+        for a in range(out.shape[1]):
+            s = 0.0
+            for k in range(indptr[r], indptr[r + 1]):
+                s += weights[k] * nodal[nodes[k], a]
+            out[r, a] = s
+
+
+@njit(cache=True)
+def _scatter(indptr, nodes, weights, values, out):
+    """out[node] += weight * values[r] over every entry (G^T applied); serial: nodes repeat."""
+    for r in range(indptr.size - 1):
+        for k in range(indptr[r], indptr[r + 1]):
+            for a in range(out.shape[1]):
+                out[nodes[k], a] += weights[k] * values[r, a]
 
 
 @dataclass
@@ -27,16 +48,15 @@ class Embedding:
 
     def apply(self, nodal):
         """G @ nodal for this rank's points: (n_owned, k) from nodal (n_nodes, k)."""
-        out = np.zeros((self.owned.size, nodal.shape[1]))
-        rows = np.repeat(np.arange(self.owned.size), np.diff(self.indptr))
-        np.add.at(out, rows, self.weights[:, None] * nodal[self.nodes])
+        out = np.empty((self.owned.size, nodal.shape[1]))
+        _gather(self.indptr, self.nodes, self.weights, np.ascontiguousarray(nodal, dtype=np.float64), out)
         return out
 
     def apply_transpose(self, values, n_nodes):
         """G^T @ values: nodal (n_nodes, k) from values at this rank's points (n_owned, k)."""
+        values = np.ascontiguousarray(values, dtype=np.float64)
         out = np.zeros((n_nodes, values.shape[1]))
-        rows = np.repeat(np.arange(self.owned.size), np.diff(self.indptr))
-        np.add.at(out, self.nodes, self.weights[:, None] * values[rows])
+        _scatter(self.indptr, self.nodes, self.weights, values, out)
         return out
 
 

@@ -20,7 +20,7 @@ from mpi4py import MPI
 from numba import njit, prange
 
 from ..errors import InputError, check_known, in_range, positive
-from .base import Continuum, Embedding, outside_error
+from .base import Continuum, Embedding, _gather, _scatter, outside_error
 from .fdm_grid import isoparametric, trilinear
 
 _BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
@@ -334,6 +334,7 @@ class FDMContinuum(Continuum):
                 self.nrm[nn > 0] /= nn[nn > 0][:, None]
 
     def _setup_masses(self):
+        self._ns_nodes = None  # the cached 1/m of _nodal_solve is stale now
         n = self.grid.n_nodes
         self.rows = np.zeros((n, 3))
         self.mass = np.zeros(n)
@@ -452,7 +453,8 @@ class FDMContinuum(Continuum):
             if rank0:
                 nodes = self._emb_nodes(emb)
                 m = self.mass[nodes][:, None]
-                rhs = m * (1.0 - dt * self.damping) * self.v[nodes] + dt * (self.f + self.f_bc + self.f_point)[nodes]
+                rhs = m * (1.0 - dt * self.damping) * self.v[nodes] \
+                    + dt * (self.f[nodes] + self.f_bc[nodes] + self.f_point[nodes])
                 trial = self._at_points(emb, nodes, self._nodal_solve(nodes, rhs, dt))
             lam = np.asarray(fn(self.comm.bcast(trial, root=0)), float)
             if rank0:
@@ -474,10 +476,22 @@ class FDMContinuum(Continuum):
         out = None
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
-            f = np.asarray(f, float).reshape(-1, 3)
-            wf = emb.weights[:, None] * f[emb.rows]
-            g = np.stack([np.bincount(emb.local_index, wf[:, a], nodes.size) for a in range(3)], axis=1)
+            f = np.ascontiguousarray(np.asarray(f, float).reshape(-1, 3))
+            g = np.zeros((nodes.size, 3))
+            _scatter(emb.indptr, emb.local_index, emb.weights, f, g)
             out = self._at_points(emb, nodes, self._nodal_solve(nodes, dt * g, dt))
+        return self.comm.bcast(out, root=0)
+
+    def mobility_diagonal(self, emb, dt):
+        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), every
+        rank): sum over the point's nodes of N^2 dt / m (held dofs 0), a preconditioner."""
+        out = None
+        if self.comm.rank == 0:
+            nodes = self._emb_nodes(emb)
+            inv = np.where(self.mass[nodes] > 0, dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0), 0.0)
+            inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
+            w2 = emb.weights[:, None] ** 2 * inv[emb.local_index]
+            out = np.stack([np.bincount(emb.rows, w2[:, a], emb.owned.size) for a in range(3)], axis=1)
         return self.comm.bcast(out, root=0)
 
     @staticmethod
@@ -491,15 +505,23 @@ class FDMContinuum(Continuum):
     @staticmethod
     def _at_points(emb, nodes, values):
         """G applied to values given at the embedding's distinct nodes."""
-        wv = emb.weights[:, None] * values[emb.local_index]
-        return np.stack([np.bincount(emb.rows, wv[:, a], emb.owned.size) for a in range(3)], axis=1)
+        out = np.empty((emb.owned.size, 3))
+        _gather(emb.indptr, emb.local_index, emb.weights, np.ascontiguousarray(values), out)
+        return out
 
     def _nodal_solve(self, nodes, rhs, dt):
         """(m I + dt C)^-1 rhs at these nodes, as in the update (dashpots implicit, held dofs 0)."""
-        m = self.mass[nodes]
-        out = np.where(m[:, None] > 0, rhs / np.where(m > 0, m, 1.0)[:, None], 0.0)
-        dash = (self.cn[nodes] > 0) | (self.ct[nodes] > 0)
-        if dash.any():
+        if getattr(self, "_ns_nodes", None) is not nodes:
+            m = self.mass[nodes]
+            self._ns_nodes = nodes
+            # 1/m with held dofs and massless nodes 0; which nodes carry dashpots
+            inv = np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0)
+            self._ns_inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
+            self._ns_dash = np.flatnonzero((self.cn[nodes] > 0) | (self.ct[nodes] > 0))
+        out = rhs * self._ns_inv
+        if self._ns_dash.size:
+            m = self.mass[nodes]
+            dash = self._ns_dash
             k = nodes[dash]
             n = self.nrm[k]
             r = rhs[dash]

@@ -209,6 +209,7 @@ class FEMContinuum(Continuum):
         return PETSc.NullSpace().create(vectors=basis, comm=self.comm)
 
     def _lump_mass(self):
+        self._mob_dt = None  # the mobility's cached inverse masses are stale now
         v = ufl.TestFunction(self.V)
         dx = ufl.Measure("dx", domain=self.msh)
         if self.degree == 1:
@@ -458,16 +459,41 @@ class FEMContinuum(Continuum):
         vec.array[:] = tmp.x.array[: vec.getLocalSize()]
         return vec
 
+    def mobility_diagonal(self, emb, dt):
+        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), every
+        rank): sum over the point's nodes of N^2 dt / m (Dirichlet dofs 0), a preconditioner."""
+        inv = fem.Function(self.V)
+        inv.x.petsc_vec.array[:] = dt * self.inv_mass.array
+        if self._dirichlet_dofs.size:
+            arr = inv.x.petsc_vec.array
+            arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
+        inv.x.scatter_forward()
+        nodal = inv.x.array.reshape(-1, 3)
+        rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
+        local = np.zeros((emb.owned.size, 3))
+        np.add.at(local, rows, emb.weights[:, None] ** 2 * nodal[emb.nodes])
+        return self._gather(emb, local)
+
     def mobility(self, emb, f, dt):
         """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
         f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, Dirichlet dofs zero."""
-        zero = self.v.x.petsc_vec.duplicate()
-        zero.set(0.0)
-        g = self._nodal_vec(emb, f)
-        tmp = fem.Function(self.V)
-        tmp.x.petsc_vec.array[:] = self._velocity_update(zero, g, dt).array
-        tmp.x.scatter_forward()
-        return self._gather(emb, emb.apply(tmp.x.array.reshape(-1, 3)))
+        if getattr(self, "_mob_dt", None) != dt:
+            # dt (M + dt C)^-1 on the owned dofs, held dofs 0, and a work vector (the CG of the
+            # bridging tie calls this every iteration)
+            m = self.mass.array.copy()
+            if self.C is not None:
+                m += dt * self.C.array
+            inv = dt / m
+            inv[self._dirichlet_dofs[self._dirichlet_dofs < inv.size]] = 0.0
+            self._mob_dt, self._mob_inv, self._mob_work = dt, inv, fem.Function(self.V)
+        w = self._mob_work
+        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
+        w.x.array[:] = emb.apply_transpose(f[emb.owned], self.n_nodes).ravel()
+        w.x.scatter_reverse(la.InsertMode.add)
+        n = self._mob_inv.size
+        w.x.array[:n] *= self._mob_inv
+        w.x.scatter_forward()
+        return self._gather(emb, emb.apply(w.x.array.reshape(-1, 3)))
 
     def relax(self, tol=1e-7, alpha=0.8, max_steps=200_000, check_every=50):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):

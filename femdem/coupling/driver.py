@@ -60,8 +60,10 @@ class Coupling:
     ``tie`` (bridging): "multiplier" (exact velocity ties) or "penalty" (position springs of
     stiffness ``penalty`` m_d / Dt^2 per grain; 0 < penalty <= 0.5).
     ``fit_dt``: set the DEM step to ``safety`` times the smaller of its stable step (after the
-    bridging shares are applied) and the continuum's stable step over ``n_sub``. ``n_sub``: DEM steps per continuum step (None: the largest
-    integer that keeps the continuum step below ``safety`` times its stable step).
+    bridging shares are applied) and the continuum's stable step over ``n_sub``.
+    ``n_sub``: DEM steps per continuum step (None: the largest integer that keeps the
+    continuum step below ``safety`` times its stable step). ``cg_tol``: relative residual
+    of the multiplier solve (the tie holds to that fraction of the velocity gap it closes).
     ``exchange``: "sample" (the shell force at the continuum step's start) or "average" (the
     mean over its n DEM steps, handed to the next continuum step). ``subtract_initial``:
     hand over shell forces relative to the first step's (a pre-stressed DEM against a
@@ -71,8 +73,8 @@ class Coupling:
     """
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
-                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False, cg_tol=1e-12, tie="multiplier", penalty=0.5,
-                 comm=None):
+                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False,
+                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None):
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
@@ -285,11 +287,16 @@ class Coupling:
         self.time += n * dt
 
     def _cg(self, b, md, Dt, x0=None):
-        """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients (Jacobi on the
-        DEM term), from x0 (the last step's multipliers: they change little from step to
-        step); the same iterations on every rank, so the collective mobility calls match."""
+        """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients, Jacobi-
+        preconditioned (the back-end's mobility diagonal where it has one), from x0 (the last
+        step's multipliers: they change little from step to step); the same iterations on
+        every rank, so the collective mobility calls match."""
         A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
-        pre = md[:, None] / Dt
+        if getattr(self, "_pre", None) is None or self._pre[0] != Dt:
+            diag = Dt / md[:, None] + (self.c.mobility_diagonal(self.emb, Dt)
+                                       if hasattr(self.c, "mobility_diagonal") else 0.0)
+            self._pre = (Dt, 1.0 / diag)
+        pre = self._pre[1]
         stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))
         if stop == 0.0:
             return np.zeros_like(b)  # both sides already move together
