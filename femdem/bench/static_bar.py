@@ -17,8 +17,9 @@ from .wave_bar import D, E, RHO, _continuum
 
 def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, shell=4, force=1.0,
                tol=1e-9, comm=None):
-    """Tip displacement error (relative to F x_tip / (E A)), the relaxation's continuum steps
-    and the largest tie/shell force left over a rigid... returns (error, steps)."""
+    """A bar of ``n_cont`` zones and ``n_dem`` free grains (h = d = 0.01 m) under an end load
+    ``force`` (N), relaxed to ``tol``. Returns (tip displacement / (F x_tip / (E A)) - 1, the
+    continuum steps the relaxation took)."""
     from mpi4py import MPI
     comm = comm or MPI.COMM_WORLD
     t_sh = (shell if handshake == "bridging" else 1) * D
