@@ -16,7 +16,7 @@ from femdem.continuum.fdm_grid import box_grid  # noqa: E402
 from femdem.coupling import Coupling, Overlap, box_core  # noqa: E402
 from femdem.errors import InputError  # noqa: E402
 
-from lattices import D, E, RHO, lattice, lattice_sim  # noqa: E402
+from lattices import D, E, RHO, cube, lattice, lattice_sim  # noqa: E402
 
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])
@@ -90,27 +90,28 @@ def test_mobility_is_the_velocity_a_point_force_makes(backend):
     assert np.sum(f * mob) > 0
 
 
-def bridged_block(nf=2, m=2, margin=2, bcs=(), damping=True, **coupling):
+def bridged_block(nf=2, m=2, margin=2, bcs=(), damping=True, backend="fdm", **coupling):
     """nf^3 core grains in a bridging shell m grains thick, in an FDM box ``margin`` zones
     (h = d) beyond the shell; the continuum and the DEM damped at the same mass-proportional
     rate (critical for the box's lowest mode) for dynamic relaxation, or undamped."""
     n = nf + 2 * m + 2 * margin
-    xs = np.linspace(0.0, n * D, n + 1)
     rate = np.pi * np.sqrt(E / RHO) / (n * D) if damping else 0.0
-    c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, mode="dynamic", damping=rate)
+    c = cube(n, backend, bcs=bcs, mode="dynamic", damping=rate)
     lo = [margin * D] * 3
     sim = lattice_sim(lattice(lo, (nf + 2 * m,) * 3, overlap=2e-3), viscous_damping=rate)
     ov = Overlap(box_core([(margin + m) * D] * 3, [(margin + m + nf) * D] * 3), thickness=m * D, w_min=0.05)
     return Coupling(sim, c, ov, handshake="bridging", fit_dt=True, **coupling), lattice(lo, (nf + 2 * m,) * 3).x, ov
 
 
-def test_patch_affine_field_through_the_bridged_core():
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+def test_patch_affine_field_through_the_bridged_core(backend):
     """Affine u on the box faces, relaxed to rest: the core follows within 1 % of the largest
     displacement. Not exact: the shares (1 - w per grain, the mean per contact) and the zone
     weights do not cancel grain by grain, so the shell carries ghost forces that fall as it
     thickens (measured 0.64 % for a 2-grain core in a 2-grain shell; 0.81 % and 0.46 % for a
-    4-grain core in 2- and 3-grain shells)."""
-    cp, x_ref, ov = bridged_block(bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=1)
+    4-grain core in 2- and 3-grain shells; FEM 0.63 % and 0.81 %)."""
+    cp, x_ref, ov = bridged_block(bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=1,
+                                  backend=backend)
     cp.relax(tol=1e-8)
     p = cp.sim.p
     x0 = x_ref[p.ids]

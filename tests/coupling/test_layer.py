@@ -4,23 +4,20 @@ motions, the coupled energy ledger and sub-cycling, on a matched simple-cubic la
 import numpy as np
 import pytest
 
-from femdem.continuum.fdm import FDMContinuum
-from femdem.continuum.fdm_grid import box_grid
 from femdem.coupling import Coupling, Overlap, box_core
 from femdem.errors import InputError
 
-from lattices import D, E, RHO, lattice, lattice_sim
+from lattices import D, cube, lattice, lattice_sim
 
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])
 
 
-def block(nf, bcs=(), mode="static", kn_factor=1.0, local_damping=0.7, **coupling):
+def block(nf, bcs=(), mode="static", kn_factor=1.0, local_damping=0.7, backend="fdm", **coupling):
     """nf^3 free grains in a one-grain shell, in a continuum box 3 zones (h = d) beyond the
     shell on each side; the core's void is [3d, (nf + 3)d]^3, shell centres at zone centres."""
     n = nf + 6
-    xs = np.linspace(0.0, n * D, n + 1)
-    c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, mode=mode)
+    c = cube(n, backend, bcs=bcs, mode=mode)
     p = lattice([2 * D] * 3, (nf + 2,) * 3, overlap=2e-3)  # pre-compressed: no contact opens
     sim = lattice_sim(p, local_damping=local_damping)
     if kn_factor != 1.0:
@@ -31,12 +28,15 @@ def block(nf, bcs=(), mode="static", kn_factor=1.0, local_damping=0.7, **couplin
     return Coupling(sim, c, ov, **coupling), lattice([2 * D] * 3, (nf + 2,) * 3).x, ov
 
 
-def test_patch_affine_field_through_the_dem_core():
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+def test_patch_affine_field_through_the_dem_core(backend):
     """Affine u on the box faces: the DEM core follows within 1.5 % of the largest
     displacement. Not exact for this handshake: shell forces act at the shell centres, half
-    a zone from the void face, so the void-face zones carry a different stress (measured
-    0.3 %, 0.8 %, 1.0 % for cores of 2, 4, 8 grains a side; asserted on 4)."""
-    cp, x_ref, ov = block(4, bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=100)
+    a zone from the void face, so the void-face zones carry a different stress (FDM measured
+    0.3 %, 0.8 %, 1.0 % for cores of 2, 4, 8 grains a side; asserted on 4, where the
+    structured FEM mesh gives 1.07 %)."""
+    cp, x_ref, ov = block(4, bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=100,
+                          backend=backend)
     cp.solve_static(tol=1e-7)
     p = cp.sim.p
     x0 = x_ref[p.ids]

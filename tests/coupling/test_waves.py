@@ -20,10 +20,10 @@ def test_layer_reflects_little_of_a_long_wave(backend):
 
 
 def test_subcycling_changes_the_reflection_little():
-    """lambda = 10 h on the FDM: n = 1, 2, 5 DEM steps per continuum step all stay bounded
-    and the reflected share moves by under 0.5 % of the incident energy (measured 1.41 %,
-    1.20 %, 1.15 %)."""
-    runs = [reflection(10.0, n, "fdm") for n in (1, 2, 5)]
+    """lambda = 10 h on the FDM: n = 1, 2, 5, 10 DEM steps per continuum step all stay bounded
+    and the reflected share moves by under 0.5 % of the incident energy (measured 1.42 %,
+    1.20 %, 1.15 %, 1.14 %)."""
+    runs = [reflection(10.0, n, "fdm") for n in (1, 2, 5, 10)]
     Rs = [r[0] for r in runs]
     assert all(0.0 <= R < 0.05 for R in Rs), Rs
     assert max(Rs) - min(Rs) < 0.005, Rs
