@@ -1,0 +1,235 @@
+"""The soft-rock bond of Zheng & Ciantia (damage-plasticity parallel bond): one bond's
+constitutive update (PHYSICS.md section 1). Not yet wired into the pair kernel: this module
+holds the bond geometry and the return mapping that the bonded contact law will call.
+
+Conventions: N > 0 in tension (a bond carries both signs); u_n is the bond's elongation (m),
+u_s its shear displacement (2-vector in the contact plane, m), theta_b its bending rotation
+(2-vector, rad). M is the bending moment (N m) and M̆ = M / R̄ the moment in force units.
+
+Choices where PHYSICS.md is silent:
+- Every strength and every force is scaled by (1 - D), so N/N̄, V/V̄ and M̆/M̃ do not depend
+  on D: the yield surface is fixed in the undamaged ("effective") forces Ne = N / (1 - D),
+  and the return mapping runs there; damage only scales the forces handed on. The damage
+  terms therefore drop out of the consistency condition exactly.
+- D = 1 - exp(-(k_n + k_s + k_b)) with accumulated plastic path lengths k_n = sum |du_n^p| /
+  u_c (u_c_t for tensile, u_c_c for compressive increments), k_s = sum |du_s^p| / u_c_s,
+  k_b = sum |dtheta_b^p| / theta_c, so that D never decreases (|u^p| itself can shrink when
+  the flow reverses).
+- Closest-point projection in the metric of the elastic stiffness, by Newton on the
+  normalised forces (n, v, m) and the plastic multiplier; if Newton does not converge, a
+  radial return (bisection along the ray from the origin, on which f increases
+  monotonically) always ends on the surface.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ...errors import positive
+
+# parameter layout of one bond
+(P_KN, P_KS, P_KB, P_A, P_I, P_RB, P_ST, P_SC, P_C, P_UCT, P_UCC, P_UCS, P_THC, N_P) = range(14)
+# state layout: effective forces Ne, Ve(2), M̆e(2); accumulated damage measures; D; plastic
+# displacements u_n^p, u_s^p(2), theta_b^p(2)
+(S_N, S_V0, S_V1, S_M0, S_M1, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_THP0, S_THP1, N_S) = range(15)
+D_BREAK = 0.99
+
+
+def bond_params(R1, R2, E_bond, kappa_bond, sigma_t, sigma_c, cohesion, u_c, theta_c, lam=1.0,
+                u_c_compression=None, u_c_shear=None):
+    """Parameters of the bond between radii R1, R2 (m): R̄ = lam min(R1, R2), A = pi R̄^2,
+    I = pi R̄^4 / 4; k̄n = E_bond / (R1 + R2) per area, k̄s = k̄n / kappa_bond, bending
+    k_b0 = k̄n I. Strengths in Pa, softening lengths in m (u_c for tension and, unless given,
+    compression and shear), theta_c in rad."""
+    for name, val in [("R1", R1), ("R2", R2), ("E_bond", E_bond), ("kappa_bond", kappa_bond),
+                      ("sigma_t", sigma_t), ("sigma_c", sigma_c), ("cohesion", cohesion), ("u_c", u_c),
+                      ("theta_c", theta_c), ("lam", lam)]:
+        positive("bond_params", name, val)
+    rb = lam * min(R1, R2)
+    A = math.pi * rb**2
+    I = 0.25 * math.pi * rb**4
+    kn = E_bond / (R1 + R2)
+    p = np.zeros(N_P)
+    p[P_KN], p[P_KS], p[P_KB] = kn * A, kn / kappa_bond * A, kn * I      # N/m, N/m, N m/rad
+    p[P_A], p[P_I], p[P_RB] = A, I, rb
+    p[P_ST], p[P_SC], p[P_C] = sigma_t, sigma_c, cohesion
+    p[P_UCT] = u_c
+    p[P_UCC] = positive("bond_params", "u_c_compression", u_c_compression) if u_c_compression else u_c
+    p[P_UCS] = positive("bond_params", "u_c_shear", u_c_shear) if u_c_shear else u_c
+    p[P_THC] = theta_c
+    return p
+
+
+def new_state():
+    """The state of an unloaded, undamaged bond."""
+    return np.zeros(N_S)
+
+
+@njit(cache=True)
+def _f(n, v, m):
+    """Yield function in normalised forces (n signed, v, m >= 0); +inf outside |n| < 1."""
+    q = 1.0 - n * n
+    if q <= 0.0:
+        return np.inf
+    return m**1.001 + n * n + v**4 / q - 1.0
+
+
+@njit(cache=True)
+def _solve4(J, b):
+    """Gaussian elimination with partial pivoting (numba's linalg needs scipy); returns
+    (x, ok), ok False for a singular matrix."""
+    A = J.copy()
+    x = b.copy()
+    for c in range(4):
+        piv = c
+        for r in range(c + 1, 4):
+            if abs(A[r, c]) > abs(A[piv, c]):
+                piv = r
+        if abs(A[piv, c]) < 1e-300:
+            return x, False
+        if piv != c:
+            for k in range(4):
+                A[c, k], A[piv, k] = A[piv, k], A[c, k]
+            x[c], x[piv] = x[piv], x[c]
+        for r in range(c + 1, 4):
+            fac = A[r, c] / A[c, c]
+            for k in range(c, 4):
+                A[r, k] -= fac * A[c, k]
+            x[r] -= fac * x[c]
+    for c in range(3, -1, -1):
+        for k in range(c + 1, 4):
+            x[c] -= A[c, k] * x[k]
+        x[c] /= A[c, c]
+    return x, True
+
+
+@njit(cache=True)
+def _radial(nt, vt, mt):
+    """The scale a in (0, 1] with f(a nt, a vt, a mt) = 0 (f grows along the ray)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _f(mid * nt, mid * vt, mid * mt) > 0.0:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo < 1e-16:
+            break
+    return lo
+
+
+@njit(cache=True)
+def _project(nt, vt, mt, cn, cv, cm):
+    """Closest point on f = 0 to the trial (nt, vt, mt) in the metric diag(1/cn, 1/cv, 1/cm):
+    x = x_t - dl C grad f(x). Newton on (n, v, m, dl); falls back to the radial return.
+    Returns (n, v, m, converged)."""
+    a = _radial(nt, vt, mt)
+    n, v, m, dl = a * nt, a * vt, a * mt, 0.0
+    free_v = vt > 0.0
+    free_m = mt > 0.0
+    for _ in range(60):
+        q = 1.0 - n * n
+        if q <= 0.0 or v < 0.0 or m < 0.0:
+            break
+        fn = 2.0 * n + 2.0 * n * v**4 / (q * q)
+        fv = 4.0 * v**3 / q
+        fm = 1.001 * m**0.001 if m > 0.0 else 0.0
+        fnn = 2.0 + 2.0 * v**4 / (q * q) + 8.0 * n * n * v**4 / q**3
+        fnv = 8.0 * n * v**3 / (q * q)
+        fvv = 12.0 * v * v / q
+        fmm = 1.001 * 0.001 * m ** -0.999 if m > 0.0 else 0.0
+        r = np.array([n - nt + cn * dl * fn,
+                      v - vt + cv * dl * fv if free_v else v,
+                      m - mt + cm * dl * fm if free_m else m,
+                      _f(n, v, m)])
+        if abs(r[3]) < 1e-12 and abs(r[0]) < 1e-14 + 1e-12 * abs(nt) and abs(r[1]) < 1e-14 + 1e-12 * vt \
+                and abs(r[2]) < 1e-14 + 1e-12 * mt:
+            return n, v, m, True
+        J = np.zeros((4, 4))
+        J[0, 0] = 1.0 + cn * dl * fnn
+        J[0, 1] = cn * dl * fnv
+        J[0, 3] = cn * fn
+        if free_v:
+            J[1, 0] = cv * dl * fnv
+            J[1, 1] = 1.0 + cv * dl * fvv
+            J[1, 3] = cv * fv
+        else:
+            J[1, 1] = 1.0
+        if free_m:
+            J[2, 2] = 1.0 + cm * dl * fmm
+            J[2, 3] = cm * fm
+        else:
+            J[2, 2] = 1.0
+        J[3, 0], J[3, 1], J[3, 2] = fn, fv, fm
+        dx, ok = _solve4(J, -r)
+        if not ok:
+            break  # singular: take the radial return
+        n += dx[0]
+        v += dx[1]
+        m += dx[2]
+        dl += dx[3]
+    a = _radial(nt, vt, mt)
+    return a * nt, a * vt, a * mt, False
+
+
+@njit(cache=True)
+def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
+    """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
+    rotation dth; m, m, rad). Updates the state ``s`` in place and returns (N, V0, V1, M0, M1,
+    D, f after the return, dissipated energy J, converged): forces in N (N > 0 tension),
+    bending moment in N m. A broken bond (D > 0.99) returns zeros and stays broken."""
+    if s[S_D] > D_BREAK:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True
+    D0 = s[S_D]
+    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (p[P_RB] * p[P_RB])   # N/m; kbr: M̆ per (R̄ theta)
+    rb = p[P_RB]
+    plastic = 0.0   # effective force . plastic increment (J), >= 0 for a convex surface
+    # elastic trial in effective forces (M̆ = k_b0 theta / R̄: increments k_b0 dth / R̄)
+    Nt = s[S_N] + kn * dun
+    Vt0 = s[S_V0] + ks * dus0
+    Vt1 = s[S_V1] + ks * dus1
+    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
+    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
+    Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
+    Vb = p[P_C] * p[P_A]
+    Mb = p[P_ST] * p[P_I] / (rb * rb)
+    nt = Nt / Nb
+    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) / Vb
+    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) / Mb
+    converged = True
+    if _f(nt, vt, mt) > 0.0:
+        n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))
+        Ne = n * Nb
+        sv = v / vt if vt > 0.0 else 0.0
+        sm = m / mt if mt > 0.0 else 0.0
+        Ve0, Ve1, Me0, Me1 = sv * Vt0, sv * Vt1, sm * Mt0, sm * Mt1
+        # plastic increments from the force the return took away
+        dunp = (Nt - Ne) / kn
+        dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
+        dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
+        plastic = Ne * dunp + Ve0 * dusp0 + Ve1 * dusp1 + (Me0 * dthp0 + Me1 * dthp1) * rb
+        s[S_UNP] += dunp
+        s[S_USP0] += dusp0
+        s[S_USP1] += dusp1
+        s[S_THP0] += dthp0
+        s[S_THP1] += dthp1
+        s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
+        s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
+        s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
+        s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
+    else:
+        Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
+    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
+    D = s[S_D]
+    fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
+    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
+    # dissipation of the step: plastic work of the damaged bond plus the energy the damage
+    # increment releases (stored energy is (1 - D) psi); a broken bond releases the rest
+    diss = (1.0 - D) * plastic + (D - D0) * psi
+    g = 1.0 - D
+    if D > D_BREAK:
+        diss += g * psi
+        g = 0.0
+    new = g * np.array([Ne, Ve0, Ve1, Me0 * rb, Me1 * rb])
+    return new[0], new[1], new[2], new[3], new[4], D, fval, diss, converged

@@ -1,0 +1,115 @@
+"""One soft-rock bond (femdem/dem/laws/bond_damage.py) on prescribed kinematic paths: the
+elastic stiffnesses, the four pure strengths, the return onto the yield surface on mixed
+paths, damage that never decreases, non-negative dissipation equal to the area under the
+force-displacement curve, and a broken bond that stays broken."""
+
+import math
+
+import numpy as np
+import pytest
+
+from femdem.dem.laws.bond_damage import (P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update,
+                                         new_state)
+
+R = 50e-6                                 # m, grain radius (d00-scale grains)
+UC = 0.061 * 100e-6                       # m, softening length
+ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (PHYSICS.md)
+P = bond_params(R, R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
+
+
+def run(direction, total, steps, p=P):
+    """Apply ``total`` x direction (dun, dus0, dus1, dth0, dth1) in equal steps; the records
+    (N, V0, V1, M0, M1, D, f, dissipated) of each step, stopping once the bond breaks."""
+    s = new_state()
+    inc = np.asarray(direction, float) * total / steps
+    out = []
+    for _ in range(steps):
+        r = bond_update(p, s, *inc)
+        out.append(r[:8])
+        if r[5] > 0.99:
+            break
+    return np.array(out), s
+
+
+def test_geometry_follows_the_parallel_bond():
+    rb = min(R, 0.7 * R)
+    p = bond_params(R, 0.7 * R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
+    kn = 2.5e9 / (1.7 * R)
+    assert p[P_RB] == rb and p[P_A] == pytest.approx(math.pi * rb**2) and p[P_I] == pytest.approx(math.pi * rb**4 / 4)
+    assert p[P_KN] == pytest.approx(kn * p[P_A]) and p[P_KS] == pytest.approx(kn / 2.4 * p[P_A])
+    assert p[P_KB] == pytest.approx(kn * p[P_I])
+
+
+def test_elastic_response_is_the_stiffness_exactly():
+    s = new_state()
+    d = np.array([1e-9, 2e-10, -1e-10, 1e-6, -2e-6])
+    N, V0, V1, M0, M1, D, f, diss, _ = bond_update(P, s, *d)
+    assert D == 0.0 and f < 0 and abs(diss) < 1e-12 * abs(N * d[0])
+    assert N == pytest.approx(P[P_KN] * d[0], rel=1e-14)
+    assert (V0, V1) == pytest.approx((P[P_KS] * d[1], P[P_KS] * d[2]), rel=1e-14)
+    assert (M0, M1) == pytest.approx((P[P_KB] * d[3], P[P_KB] * d[4]), rel=1e-14)
+
+
+@pytest.mark.parametrize("mode,direction,column,strength", [
+    ("tension", [1, 0, 0, 0, 0], 0, ST * P[P_A]),
+    ("compression", [-1, 0, 0, 0, 0], 0, SC * P[P_A]),
+    ("shear", [0, 0.6, 0.8, 0, 0], None, C * P[P_A]),
+    ("bending", [0, 0, 0, 0.8, -0.6], "m", ST * P[P_I] / P[P_RB]),
+])
+def test_pure_paths_yield_at_their_strength(mode, direction, column, strength):
+    """The largest force on a monotonic path is the strength (the first plastic step already
+    softens by 1 - D, so the peak sits a step's damage below it), every state after a
+    return is on or inside the surface, and D never decreases."""
+    arr, _ = run(direction, 6 * UC if mode != "bending" else 0.4, 40000)
+    if column is None:
+        force = np.hypot(arr[:, 1], arr[:, 2])
+    elif column == "m":
+        force = np.hypot(arr[:, 3], arr[:, 4])
+    else:
+        force = np.abs(arr[:, column])
+    assert force.max() == pytest.approx(strength, rel=2e-4)
+    assert force.max() <= strength * (1 + 1e-12)
+    assert np.all(arr[:, 6] <= 1e-8)
+    assert np.all(np.diff(arr[:, 5]) >= 0.0)
+    assert arr[-1, 5] > 0.99  # it breaks
+
+
+def test_mixed_paths_end_on_the_surface_and_dissipate():
+    rng = np.random.default_rng(7)
+    scale = np.array([UC, UC, UC, 0.04, 0.04]) / 20
+    for _ in range(5):
+        s = new_state()
+        D_prev = 0.0
+        for step in range(400):
+            d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
+            N, V0, V1, M0, M1, D, f, diss, _ = bond_update(P, s, *d)
+            assert f <= 1e-8
+            assert D >= D_prev
+            e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(d[3:]).sum()
+            assert diss >= -1e-9 * e_scale
+            D_prev = D
+            if D > 0.99:
+                break
+
+
+def test_tension_softening_dissipates_the_area_under_the_curve():
+    """Monotonic tension to failure: the dissipated energy equals the area under N(u_n) to
+    1 %, and both match the closed form: elastic loading to N̄ = sigma_t A, then, on the
+    surface (the effective force stays at N̄), N = N̄ exp(-u_p / u_c) until D = 0.99."""
+    arr, _ = run([1, 0, 0, 0, 0], 6 * UC, 60000)
+    du = 6 * UC / 60000
+    N = np.concatenate([[0.0], arr[:, 0]])
+    area = float(np.sum(0.5 * (N[1:] + N[:-1]) * du))
+    diss = float(arr[:, 7].sum())
+    Nb = ST * P[P_A]
+    kappa = -math.log(0.01)
+    closed = 0.5 * Nb**2 / P[P_KN] + Nb * UC * (1 - math.exp(-kappa))
+    assert diss == pytest.approx(area, rel=0.01)
+    assert diss == pytest.approx(closed, rel=0.01)
+
+
+def test_a_broken_bond_stays_broken():
+    arr, s = run([1, 0, 0, 0, 0], 6 * UC, 20000)
+    assert arr[-1, 5] > 0.99 and arr[-1, 0] == 0.0
+    r = bond_update(P, s, -1e-6, 0.0, 0.0, 0.0, 0.0)
+    assert r[:5] == (0.0, 0.0, 0.0, 0.0, 0.0)
