@@ -17,7 +17,7 @@ from ...errors import InputError, check_known, positive, in_range
 from .base import ContactLaw, tangential_spring
 
 # Layout of the parameter array.
-_KN, _KS_RATIO, _EMOD, _MU, _BETA, _GN, _GT = range(7)
+_KN, _KS_RATIO, _EMOD, _MU, _BETA, _GN, _GT, _GA = range(8)
 
 
 def beta_from_restitution(e):
@@ -35,18 +35,21 @@ class LinearLaw(ContactLaw):
 
     Parameters: ``kn`` (N/m) or ``E_mod`` (Pa); ``kappa`` = kn/ks (default 1) or ``ks`` (N/m,
     with ``kn``); ``mu``; damping by ``restitution`` or by ``gamma_n``/``gamma_t`` (1/s,
-    times the pair's effective mass).
+    times the pair's effective mass); ``g_a`` (m): the far-field activation gap of the
+    soft-rock model (PHYSICS.md): a pair whose surface gap is at most g_a carries the
+    compressive force kn (g_a - gap), never tension, with Coulomb friction; the neighbour
+    search grows by g_a (particle-wall contacts keep g_a = 0).
     Wall material keys: ``mu`` (wall friction; default the particles').
     """
 
     name = "linear"
     n_history = 3
     wall_material_keys = ("mu",)
-    _keys = ("kn", "ks", "E_mod", "kappa", "mu", "restitution", "gamma_n", "gamma_t")
+    _keys = ("kn", "ks", "E_mod", "kappa", "mu", "restitution", "gamma_n", "gamma_t", "g_a")
 
     def __init__(self, **kw):
         check_known("LinearLaw", kw.keys(), self._keys)
-        p = np.zeros(7)
+        p = np.zeros(8)
         if ("kn" in kw) == ("E_mod" in kw):
             raise InputError("LinearLaw: give exactly one of 'kn' (N/m) or 'E_mod' (Pa).")
         if "kn" in kw:
@@ -69,6 +72,8 @@ class LinearLaw(ContactLaw):
             p[_BETA] = beta_from_restitution(in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0))
         p[_GN] = positive("LinearLaw", "gamma_n", kw.get("gamma_n", 0.0), allow_zero=True)
         p[_GT] = positive("LinearLaw", "gamma_t", kw.get("gamma_t", 0.0), allow_zero=True)
+        p[_GA] = positive("LinearLaw", "g_a", kw.get("g_a", 0.0), allow_zero=True)
+        self.interaction_range = float(p[_GA])   # the list pays for g_a only when it is set
         self.params = p
         self.kw = dict(kw)
         self.pair_force = _linear_pair_force
@@ -82,6 +87,7 @@ class LinearLaw(ContactLaw):
         material = material or {}
         check_known("LinearLaw wall material", material.keys(), self.wall_material_keys)
         p = self.params.copy()
+        p[_GA] = 0.0
         if "mu" in material:
             p[_MU] = positive("LinearLaw wall material", "mu", material["mu"], allow_zero=True)
         return p
@@ -108,6 +114,8 @@ def _linear_pair_stiffness(p, Ri, Rj, delta):
 
 @njit(cache=True)
 def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
+    ga = p[_GA]
+    delta = delta + ga   # far field: the spring starts at gap = g_a
     if delta <= 0.0:
         hist[k, 0] = 0.0
         hist[k, 1] = 0.0
@@ -122,9 +130,11 @@ def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt
         c_n += 2.0 * p[_BETA] * math.sqrt(meff * kn)
     c_t = p[_GT] * meff
     fn = kn * delta - c_n * vn
+    if ga > 0.0 and fn < 0.0:
+        fn = 0.0   # the far field never pulls
     mu_fn = p[_MU] * max(fn, 0.0)
     f0, f1, f2, d_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
     e = 0.5 * kn * delta * delta
     if kt > 0.0:
         e += 0.5 * (hist[k, 0] ** 2 + hist[k, 1] ** 2 + hist[k, 2] ** 2) / kt
-    return fn, f0, f1, f2, e, c_n * vn * vn * dt, d_t
+    return fn, f0, f1, f2, e, -(fn - kn * delta) * vn * dt, d_t
