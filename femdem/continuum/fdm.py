@@ -490,8 +490,8 @@ class FDMContinuum(Continuum):
             nodes = self._emb_nodes(emb)
             inv = np.where(self.mass[nodes] > 0, dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0), 0.0)
             inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
-            w2 = emb.weights[:, None] ** 2 * inv[emb.local_index]
-            out = np.stack([np.bincount(emb.rows, w2[:, a], emb.owned.size) for a in range(3)], axis=1)
+            out = np.empty((emb.owned.size, 3))
+            _gather(emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out)
         return self.comm.bcast(out, root=0)
 
     @staticmethod
@@ -499,7 +499,6 @@ class FDMContinuum(Continuum):
         """The embedding's distinct nodes (cached on it with each entry's index among them)."""
         if not hasattr(emb, "unique_nodes"):
             emb.unique_nodes, emb.local_index = np.unique(emb.nodes, return_inverse=True)
-            emb.rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
         return emb.unique_nodes
 
     @staticmethod

@@ -338,11 +338,15 @@ class FEMContinuum(Continuum):
 
     def _point_vec(self):
         """Point loads as an owned-dof PETSc vector (ghost contributions summed to owners)."""
-        vec = self._point.x.petsc_vec.copy()
-        # the ghost entries of the local array hold contributions for other ranks
+        return self._owned_sum(self._point.x.array)
+
+    def _owned_sum(self, local):
+        """An owned-dof PETSc vector from nodal values on this rank's dofs, ghosts included:
+        the ghost entries hold contributions for other ranks and are summed to their owners."""
         tmp = fem.Function(self.V)
-        tmp.x.array[:] = self._point.x.array
+        tmp.x.array[:] = local
         tmp.x.scatter_reverse(la.InsertMode.add)
+        vec = self.v.x.petsc_vec.duplicate()
         vec.array[:] = tmp.x.array[: vec.getLocalSize()]
         return vec
 
@@ -451,13 +455,8 @@ class FEMContinuum(Continuum):
 
     def _nodal_vec(self, emb, f):
         """G^T f as an owned-dof PETSc vector (f: (n, 3) at the embedded points, every rank)."""
-        tmp = fem.Function(self.V)
         f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
-        tmp.x.array[:] = emb.apply_transpose(f[emb.owned], self.n_nodes).ravel()
-        tmp.x.scatter_reverse(la.InsertMode.add)
-        vec = self.v.x.petsc_vec.duplicate()
-        vec.array[:] = tmp.x.array[: vec.getLocalSize()]
-        return vec
+        return self._owned_sum(emb.apply_transpose(f[emb.owned], self.n_nodes).ravel())
 
     def mobility_diagonal(self, emb, dt):
         """The diagonal of the mobility per point and direction (m/s per N, (n, 3), every
@@ -468,11 +467,8 @@ class FEMContinuum(Continuum):
             arr = inv.x.petsc_vec.array
             arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
         inv.x.scatter_forward()
-        nodal = inv.x.array.reshape(-1, 3)
-        rows = np.repeat(np.arange(emb.owned.size), np.diff(emb.indptr))
-        local = np.zeros((emb.owned.size, 3))
-        np.add.at(local, rows, emb.weights[:, None] ** 2 * nodal[emb.nodes])
-        return self._gather(emb, local)
+        squared = Embedding(emb.n_points, emb.owned, emb.indptr, emb.nodes, emb.weights**2, emb.cells)
+        return self._gather(emb, squared.apply(inv.x.array.reshape(-1, 3)))
 
     def mobility(self, emb, f, dt):
         """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces

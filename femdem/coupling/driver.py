@@ -353,17 +353,23 @@ class Coupling:
             impulse = np.zeros_like(gap)
             for j in range(n):
                 g = sim.p.x[rows] - self.X_S - (u_T + j * dt * self.vS)
-                vb = sim.p.v[rows].copy()
-                sim.step()
-                dv = -dt * k[:, None] * g / md
-                sim.constrain(rows, dv, vb)
-                impulse += md * dv
+                impulse += self._tied_substep(rows, lambda v: -dt * k[:, None] * g / md)
             self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         self._carry = -impulse - Dt * f
         self._lambda = f
         self.steps += 1
         self.time += Dt
+
+    def _tied_substep(self, rows, change):
+        """One DEM step, then the shell's velocities changed by ``change(v_after_step)`` as a
+        tie impulse (Simulation.constrain); returns that impulse (N s, (n_shell, 3))."""
+        sim = self.sim
+        vb = sim.p.v[rows].copy()
+        sim.step()
+        dv = change(sim.p.v[rows])
+        sim.constrain(rows, dv, vb)
+        return self._shell_mass[:, None] * dv
 
     def penalty_energy(self):
         """Energy in the penalty springs now (J; 0 for the multiplier tie)."""
@@ -419,11 +425,7 @@ class Coupling:
             sim.constrain(rows, dv, vb)
             impulse = md[:, None] * dv
             for j in range(1, n):
-                vb = sim.p.v[rows].copy()
-                sim.step()
-                dv = self.vS - sim.p.v[rows]
-                sim.constrain(rows, dv, vb)
-                impulse += md[:, None] * dv
+                impulse += self._tied_substep(rows, lambda v: self.vS - v)
             self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
