@@ -43,7 +43,7 @@ def test_geometry_follows_the_parallel_bond():
 def test_elastic_response_is_the_stiffness_exactly():
     s = new_state()
     d = np.array([1e-9, 2e-10, -1e-10, 1e-6, -2e-6])
-    N, V0, V1, M0, M1, D, f, diss, _ = bond_update(P, s, *d)
+    N, V0, V1, M0, M1, D, f, diss, _, _ = bond_update(P, s, *d)
     assert D == 0.0 and f < 0 and abs(diss) < 1e-12 * abs(N * d[0])
     assert N == pytest.approx(P[P_KN] * d[0], rel=1e-14)
     assert (V0, V1) == pytest.approx((P[P_KS] * d[1], P[P_KS] * d[2]), rel=1e-14)
@@ -82,7 +82,7 @@ def test_mixed_paths_end_on_the_surface_and_dissipate():
         D_prev = 0.0
         for step in range(400):
             d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
-            N, V0, V1, M0, M1, D, f, diss, _ = bond_update(P, s, *d)
+            N, V0, V1, M0, M1, D, f, diss, _, _ = bond_update(P, s, *d)
             assert f <= 1e-8
             assert D >= D_prev
             e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(d[3:]).sum()
@@ -95,17 +95,44 @@ def test_mixed_paths_end_on_the_surface_and_dissipate():
 def test_tension_softening_dissipates_the_area_under_the_curve():
     """Monotonic tension to failure: the dissipated energy equals the area under N(u_n) to
     1 %, and both match the closed form: elastic loading to N̄ = sigma_t A, then, on the
-    surface (the effective force stays at N̄), N = N̄ exp(-u_p / u_c) until D = 0.99."""
+    surface (the effective force stays at N̄), N = N̄ g(D) with D = 1 - exp(-u_p / u_c): 1 - D
+    up to D = 0.98, then fading linearly to 0 at D = 0.99. Energy released per unit damage
+    is N̄ u_c g(D) / (1 - D): over 0..0.98 that gives 0.98 N̄ u_c, over the fade
+    2 int (0.99 - D) / (1 - D) dD = 0.02 (1 - ln 2) N̄ u_c."""
     arr, _ = run([1, 0, 0, 0, 0], 6 * UC, 60000)
     du = 6 * UC / 60000
     N = np.concatenate([[0.0], arr[:, 0]])
     area = float(np.sum(0.5 * (N[1:] + N[:-1]) * du))
     diss = float(arr[:, 7].sum())
     Nb = ST * P[P_A]
-    kappa = -math.log(0.01)
-    closed = 0.5 * Nb**2 / P[P_KN] + Nb * UC * (1 - math.exp(-kappa))
+    closed = 0.5 * Nb**2 / P[P_KN] + Nb * UC * (0.98 + 0.02 * (1 - math.log(2.0)))
     assert diss == pytest.approx(area, rel=0.01)
     assert diss == pytest.approx(closed, rel=0.01)
+
+
+@pytest.mark.parametrize("direction", [[1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 0, 0, 1], [-1, 0, 0, 0, 0]],
+                         ids=["tension", "shear", "bending", "compression"])
+def test_force_is_continuous_at_the_break(direction):
+    """Softening to failure with steps refined near the break: the force handed on in the
+    breaking step differs from the step before by less than 1e-6 of the peak force (it
+    fades to zero with D instead of dropping the last 1 % of the effective force)."""
+    s = new_state()
+    inc = np.asarray(direction, float)
+    scale = UC if direction[3] == 0 and direction[4] == 0 else 0.04
+    prev, peak, step = None, 0.0, 1e-3
+    for _ in range(200000):
+        r = bond_update(P, s, *(inc * scale * step))
+        F = np.array(r[:5])
+        mag = float(np.abs(F).max())
+        peak = max(peak, mag)
+        if r[5] > 0.99:
+            assert float(np.abs(F - prev).max()) <= 1e-6 * peak
+            assert mag == 0.0
+            return
+        if r[5] > 0.985:
+            step = 1e-5  # resolve the approach to the break
+        prev = F
+    raise AssertionError("the bond did not break")
 
 
 def test_a_broken_bond_stays_broken():

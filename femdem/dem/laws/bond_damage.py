@@ -1,14 +1,15 @@
 """The soft-rock bond of Zheng & Ciantia (damage-plasticity parallel bond): one bond's
-constitutive update (PHYSICS.md section 1). Not yet wired into the pair kernel: this module
-holds the bond geometry and the return mapping that the bonded contact law will call.
+constitutive update (PHYSICS.md section 1): the bond geometry and the return mapping that
+the bonded contact law (``femdem.dem.laws.bonded``) calls for every intact bond.
 
 Conventions: N > 0 in tension (a bond carries both signs); u_n is the bond's elongation (m),
 u_s its shear displacement (2-vector in the contact plane, m), theta_b its bending rotation
 (2-vector, rad). M is the bending moment (N m) and M̆ = M / R̄ the moment in force units.
 
 Choices where PHYSICS.md is silent:
-- Every strength and every force is scaled by (1 - D), so N/N̄, V/V̄ and M̆/M̃ do not depend
-  on D: the yield surface is fixed in the undamaged ("effective") forces Ne = N / (1 - D),
+- Every strength and every force is scaled by the same g(D) (1 - D, see below), so N/N̄, V/V̄
+  and M̆/M̃ do not depend on D: the yield surface is fixed in the undamaged ("effective")
+  forces Ne = N / g(D),
   and the return mapping runs there; damage only scales the forces handed on. The damage
   terms therefore drop out of the consistency condition exactly.
 - D = 1 - exp(-(k_n + k_s + k_b)) with accumulated plastic path lengths k_n = sum |du_n^p| /
@@ -19,6 +20,10 @@ Choices where PHYSICS.md is silent:
   normalised forces (n, v, m) and the plastic multiplier; if Newton does not converge, a
   radial return (bisection along the ray from the origin, on which f increases
   monotonically) always ends on the surface.
+- Force continuity at the break: forces and strengths carry g(D) = 1 - D up to D = 0.98;
+  over the last percent before the break (D = 0.99) g falls linearly from 0.02 to 0, so the
+  bond hands over no force jump when it breaks (with a bare 1 - D the last 1 % of the
+  effective force would vanish at once). The fracture energy changes by 0.4 %.
 """
 
 import math
@@ -34,6 +39,17 @@ from ...errors import positive
 # displacements u_n^p, u_s^p(2), theta_b^p(2)
 (S_N, S_V0, S_V1, S_M0, S_M1, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_THP0, S_THP1, N_S) = range(15)
 D_BREAK = 0.99
+D_FADE = 0.98   # from here to D_BREAK the remaining force fades linearly to zero
+
+
+@njit(cache=True, inline="always")
+def degradation(D):
+    """The factor g(D) on the bond's forces and strengths: 1 - D, faded to 0 at the break."""
+    if D <= D_FADE:
+        return 1.0 - D
+    if D >= D_BREAK:
+        return 0.0
+    return (1.0 - D_FADE) * (D_BREAK - D) / (D_BREAK - D_FADE)
 
 
 def bond_params(R1, R2, E_bond, kappa_bond, sigma_t, sigma_c, cohesion, u_c, theta_c, lam=1.0,
@@ -177,10 +193,11 @@ def _project(nt, vt, mt, cn, cv, cm):
 def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
     rotation dth; m, m, rad). Updates the state ``s`` in place and returns (N, V0, V1, M0, M1,
-    D, f after the return, dissipated energy J, converged): forces in N (N > 0 tension),
-    bending moment in N m. A broken bond (D > 0.99) returns zeros and stays broken."""
+    D, f after the return, dissipated energy J, converged, stored energy J): forces in N
+    (N > 0 tension), bending moment in N m. A broken bond (D > 0.99) returns zeros and
+    stays broken."""
     if s[S_D] > D_BREAK:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True
+        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
     kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (p[P_RB] * p[P_RB])   # N/m; kbr: M̆ per (R̄ theta)
     rb = p[P_RB]
@@ -225,11 +242,7 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
     psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
     # dissipation of the step: plastic work of the damaged bond plus the energy the damage
-    # increment releases (stored energy is (1 - D) psi); a broken bond releases the rest
-    diss = (1.0 - D) * plastic + (D - D0) * psi
-    g = 1.0 - D
-    if D > D_BREAK:
-        diss += g * psi
-        g = 0.0
-    new = g * np.array([Ne, Ve0, Ve1, Me0 * rb, Me1 * rb])
-    return new[0], new[1], new[2], new[3], new[4], D, fval, diss, converged
+    # increment releases (stored energy is g psi; g = 0 once broken)
+    g = degradation(D)
+    diss = g * plastic + (degradation(D0) - g) * psi
+    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, converged, g * psi
