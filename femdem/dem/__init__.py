@@ -5,12 +5,12 @@ compression; the contact normal n points from particle i to particle j (or to th
 """
 
 from .particles import Particles, FIXED, SPIN_LOCKED, DRIVEN
-from .laws import LinearLaw, HertzMindlinLaw
+from .laws import LinearLaw, HertzMindlinLaw, BondDamageLaw
 from .walls import Plane, Cylinder
 from .servo import Servo
 from .simulation import Simulation
 
 __all__ = [
     "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",
-    "LinearLaw", "HertzMindlinLaw", "Plane", "Cylinder", "Servo", "Simulation",
+    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "Plane", "Cylinder", "Servo", "Simulation",
 ]

@@ -21,8 +21,9 @@ _JIT = dict(parallel=True, cache=False)
 
 # Per-chunk energy slots after the wall reactions.
 E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_DISP2, N_E = range(12)
-# Pair-force record per list entry: force on j (3), torque on i (3), lever ratio a_j / a_i.
-N_CF = 7
+# Pair-force record per list entry: force on j (3), torque on i (3), torque on j (3) (a
+# bonded law adds a pair moment, so j's torque is not a multiple of i's).
+N_CF = 9
 
 
 @njit(**_JIT)
@@ -90,7 +91,10 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                 cf[k, 3] = -ai * (n1 * F2 - n2 * F1)
                 cf[k, 4] = -ai * (n2 * F0 - n0 * F2)
                 cf[k, 5] = -ai * (n0 * F1 - n1 * F0)
-                cf[k, 6] = aj / ai
+                s = aj / ai
+                cf[k, 6] = s * cf[k, 3]
+                cf[k, 7] = s * cf[k, 4]
+                cf[k, 8] = s * cf[k, 5]
                 touch[k] = 1
                 es += sc * e
                 dn += sc * edn
@@ -148,10 +152,9 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                     F0 += cf[k, 0]
                     F1 += cf[k, 1]
                     F2 += cf[k, 2]
-                    s = cf[k, 6]
-                    T0 += s * cf[k, 3]
-                    T1 += s * cf[k, 4]
-                    T2 += s * cf[k, 5]
+                    T0 += cf[k, 6]
+                    T1 += cf[k, 7]
+                    T2 += cf[k, 8]
                     nc += 1
             ri = r[i]
             for wi in range(nw):

@@ -5,11 +5,12 @@ import time
 
 import numba
 import numpy as np
+from numba import njit
 
 from ..errors import InputError, InstabilityError, check_known, finite_array, positive
 from . import kernels as K
 from .neighbours import build_list, cell_order, transfer_history
-from .particles import Particles
+from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
 from .walls import N_GEOM, N_REACT, Cylinder, Plane
 
@@ -26,6 +27,18 @@ _DEFAULTS = {
     "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
     "threads": None,                # Numba threads (None: all)
 }
+
+
+@njit(cache=True)
+def _entries(row_start, nbr, i, j):
+    """List entry of each pair (i[q] < j[q]), -1 where the pair is not listed."""
+    out = np.full(i.shape[0], -1, np.int64)
+    for q in range(i.shape[0]):
+        for k in range(row_start[i[q]], row_start[i[q] + 1]):
+            if nbr[k] == j[q]:
+                out[q] = k
+                break
+    return out
 
 
 class Simulation:
@@ -87,7 +100,14 @@ class Simulation:
         self.rebuilds = 0
         self.timers = {"neighbours": 0.0, "contacts": 0.0, "integration": 0.0, "walls+servo": 0.0}
         self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
-        self._pair_out = np.zeros((self.nchunks, 4))
+        # a bonded law has its own pair kernel (pair moments, bond state, broken-bond events);
+        # scenes without bonds keep the plain kernel and carry no bond arrays
+        self.bonded = bool(getattr(law, "bonded", False))
+        self.bond_count = np.zeros(n, np.int64) if self.bonded else None
+        self.bond_events = []
+        self._lock_extra = 0.0
+        self.unconverged_returns = 0
+        self._pair_out = np.zeros((self.nchunks, 9))
         self._int_out = np.zeros((self.nchunks, len(self.walls) * N_REACT + K.N_E))
         self._rebuild(reorder=True)
         self.dt_stable = self.stable_dt()
@@ -160,6 +180,8 @@ class Simulation:
             order = cell_order(p.x, p.r, self.reach + self.skin)
             p.permute(order)
             self.whist = np.ascontiguousarray(self.whist[:, order])
+            if self.bonded:
+                self.bond_count = self.bond_count[order]
             old_of_new = order.astype(np.int64)
         else:
             old_of_new = np.arange(n, dtype=np.int64)
@@ -171,6 +193,7 @@ class Simulation:
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
         self.cf = np.zeros((nbr.size, K.N_CF))
+        self.broke = np.zeros(nbr.size if self.bonded else 0, np.uint8)
         self.x_ref = p.x.copy()
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
@@ -193,7 +216,7 @@ class Simulation:
         g, v = self._wall_geometry()
         rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
                                 self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.weight,
-                                self.row_start, self.nbr, self.skin, self.skin)
+                                self.row_start, self.nbr, self.reach + self.skin, self.skin)
         lam = float(rows.max()) if rows.size else 0.0
         # local damping adds alpha |F| to the restoring force when the velocity opposes it
         lam *= 1.0 + self.alpha
@@ -205,9 +228,7 @@ class Simulation:
         p = self.p
         dt = self.dt
         t0 = time.perf_counter()
-        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
-                      self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
-                      self.nchunks, self._pair_out)
+        self._pair_kernel(dt)
         t1 = time.perf_counter()
         g, wv = self._wall_geometry()
         gx, gy, gz = self.gravity
@@ -225,6 +246,10 @@ class Simulation:
             s.update(dt)
         e = sums[nw * N_REACT:]
         pair = self._pair_out.sum(axis=0)
+        if self.bonded:
+            self.unconverged_returns += int(pair[7])
+            if pair[5] > 0:
+                self._bonds_broke()
         self._account(e, pair)
         self.time += dt
         self.steps += 1
@@ -244,6 +269,88 @@ class Simulation:
                 raise InstabilityError(
                     f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                     f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+
+    def _pair_kernel(self, dt):
+        p = self.p
+        if self.bonded:
+            self.law.kernel(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight, self.row_start, self.nbr,
+                            self.hist, self.touch, self.cf, self.broke, self.reach, dt, self.nchunks, self._pair_out)
+        else:
+            K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
+                          self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
+                          self.nchunks, self._pair_out)
+
+    # ------------------------------------------------------------------ bonds
+    def install_bonds(self, pairs):
+        """Bond the pairs of particles given by their original ids (``(k, 2)``, e.g.
+        ``Sample.bonds``); only with a bonded law. Grains left without a bond get their spin
+        locked when the law locks spins. Returns the number of bonds installed."""
+        if not self.bonded:
+            raise InputError(f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
+                             "use femdem.dem.laws.BondDamageLaw.")
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        if pairs.size and (pairs.min() < 0 or pairs.max() >= self.p.n or np.any(pairs[:, 0] == pairs[:, 1])):
+            raise InputError("Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 per row.")
+        from .laws.bonded import H_BOND, H_S
+        ij = self.p.index_of(pairs)
+        i, j = ij.min(axis=1), ij.max(axis=1)
+        ks = _entries(self.row_start, self.nbr, i, j)
+        far = np.flatnonzero(ks < 0)
+        if far.size:
+            a, b = pairs[far[0]]
+            raise InputError(f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are beyond "
+                             f"the law's reach {self.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart than g_b.")
+        self.hist[ks, H_BOND] = 1.0
+        self.hist[ks, H_S:] = 0.0
+        self.hist[ks, :3] = 0.0
+        self.bond_count[:] = 0
+        np.add.at(self.bond_count, i, 1)
+        np.add.at(self.bond_count, j, 1)
+        if self.law.lock_spins:
+            self._lock(np.flatnonzero(self.bond_count == 0))
+        self.dt_stable = self.stable_dt()
+        self.reset_ledger()
+        return int(ks.size)
+
+    def intact_bonds(self):
+        """Number of intact bonds."""
+        return int(self.bond_count.sum() // 2) if self.bonded else 0
+
+    def _lock(self, rows):
+        """Lock the spins of particles ``rows``: their rotational energy is booked as dissipated."""
+        p = self.p
+        rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
+        if rows.size == 0:
+            return
+        self._lock_extra += 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
+        p.flags[rows] |= SPIN_LOCKED
+        p.w[rows] = 0.0
+        self.inv_i[rows] = 0.0
+
+    def _bonds_broke(self):
+        from .laws.bonded import MODES
+        ks = np.flatnonzero(self.broke)
+        modes = self.broke[ks].copy()
+        self.broke[ks] = 0
+        i = np.searchsorted(self.row_start, ks, side="right") - 1
+        j = self.nbr[ks].astype(np.int64)
+        p = self.p
+        # position: the contact point on the line of centres (radius-weighted)
+        x = (p.x[i] * p.r[j, None] + p.x[j] * p.r[i, None]) / (p.r[i] + p.r[j])[:, None]
+        for a, b, xx, m in zip(p.ids[i], p.ids[j], x, modes):
+            self.bond_events.append((self.time, int(a), int(b), *xx, MODES[m - 1]))
+        np.subtract.at(self.bond_count, i, 1)
+        np.subtract.at(self.bond_count, j, 1)
+        if self.law.lock_spins:
+            self._lock(np.unique(np.r_[i, j][self.bond_count[np.r_[i, j]] == 0]))
+
+    def broken_bonds(self):
+        """The broken-bond events so far: a dict of arrays time (s), id_i, id_j (original
+        ids), x (contact point, m, (k, 3)) and mode (tension, compression, shear, bending)."""
+        ev = self.bond_events
+        return {"time": np.array([e[0] for e in ev]), "id_i": np.array([e[1] for e in ev], np.int64),
+                "id_j": np.array([e[2] for e in ev], np.int64),
+                "x": np.array([e[3:6] for e in ev]).reshape(-1, 3), "mode": np.array([e[6] for e in ev], dtype=object)}
 
     def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
         """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar."""
@@ -304,9 +411,7 @@ class Simulation:
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
         forces at a zero step (no spring increments), gathered per particle."""
         p = self.p
-        K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
-                      self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, 0.0,
-                      self.nchunks, self._pair_out)
+        self._pair_kernel(0.0)
         on = self.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
         f = np.zeros((p.n, 3))
@@ -329,7 +434,9 @@ class Simulation:
             "dissipated_damping": e[K.D_DAMP],
             "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
             "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
+            "dissipated_bond": pair[4] + self._lock_extra,
         }
+        self._lock_extra = 0.0
         self.active_pairs = int(pair[3])
         if self.ledger is None:
             self.ledger = {"E0": now["kinetic_translation"] + now["kinetic_rotation"] + now["strain"],
@@ -361,7 +468,8 @@ class Simulation:
         trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
         work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
             + trap["work_constraint"]
-        dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] + trap["dissipated_contact_tangential"]
+        dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] \
+            + trap["dissipated_contact_tangential"] + trap["dissipated_bond"]
         energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
         created = energy - L["E0"] - work + dissipated
         scale = abs(L["E0"]) + L["scale"] + abs(dissipated) + 1e-300
@@ -372,6 +480,7 @@ class Simulation:
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
+                "dissipated_bond": trap["dissipated_bond"],
                 "energy": energy, "E0": L["E0"], "work": work, "dissipated": dissipated,
                 "created": created, "scale": scale, "relative_error": created / scale}
 

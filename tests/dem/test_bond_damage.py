@@ -74,19 +74,29 @@ def test_pure_paths_yield_at_their_strength(mode, direction, column, strength):
     assert arr[-1, 5] > 0.99  # it breaks
 
 
-def test_mixed_paths_end_on_the_surface_and_dissipate():
+@pytest.mark.parametrize("refine", [20, 400], ids=["coarse", "fine"])
+def test_mixed_paths_end_on_the_surface_and_dissipate(refine):
+    """Random mixed paths: f <= 1e-8 after every return, D never decreases, the dissipated
+    energy (trapezoid work less the change of stored energy) never falls below zero. With
+    increments smaller than the elastic range (fine: u_c/400 = 0.015 um against 0.16 um)
+    no step dissipates a negative amount; with coarse ones (u_c/20) a step that crosses the
+    whole elastic range can, by the trapezoid rule, but the running total stays >= 0."""
     rng = np.random.default_rng(7)
-    scale = np.array([UC, UC, UC, 0.04, 0.04]) / 20
+    scale = np.array([UC, UC, UC, 0.04, 0.04]) / refine
     for _ in range(5):
         s = new_state()
         D_prev = 0.0
-        for step in range(400):
+        total = 0.0
+        for step in range(400 * refine // 20):
             d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
             N, V0, V1, M0, M1, D, f, diss, _, _ = bond_update(P, s, *d)
             assert f <= 1e-8
             assert D >= D_prev
             e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(d[3:]).sum()
-            assert diss >= -1e-9 * e_scale
+            total += diss
+            assert total >= -1e-9 * e_scale
+            if refine > 20:
+                assert diss >= -1e-9 * e_scale
             D_prev = D
             if D > 0.99:
                 break

@@ -19,9 +19,15 @@ Every law is a Python object with
   updated in place. A wall is passed as ``Rj <= 0`` and ``inv_mj = 0``.
 
   ``pair_stiffness(p, Ri, Rj, delta)`` returns ``(kn, kt)`` in N/m, for the stable step.
+
+
+A bonded law (``bonded = True``: the soft-rock ``BondDamageLaw``) also passes relative
+rotations and returns pair moments, so it brings its own pair kernel (``law.kernel``, see
+``laws/bonded.py``); its ``pair_force`` serves the particle-wall contacts.
 """
 
 from .linear import LinearLaw
 from .hertz import HertzMindlinLaw
+from .bonded import BondDamageLaw
 
-__all__ = ["LinearLaw", "HertzMindlinLaw"]
+__all__ = ["LinearLaw", "HertzMindlinLaw", "BondDamageLaw"]

@@ -24,6 +24,10 @@ Choices where PHYSICS.md is silent:
   over the last percent before the break (D = 0.99) g falls linearly from 0.02 to 0, so the
   bond hands over no force jump when it breaks (with a bare 1 - D the last 1 % of the
   effective force would vanish at once). The fracture energy changes by 0.4 %.
+- Dissipation of a step: the work of the mean of the old and new forces on the increments
+  less the change of stored energy g(D) psi. This is the DEM ledger's trapezoid rule, so a
+  bonded scene's ledger closes; a single step larger than the whole elastic range can come
+  out slightly negative by this rule (the running total stays positive in the tests).
 """
 
 import math
@@ -141,6 +145,8 @@ def _project(nt, vt, mt, cn, cv, cm):
     x = x_t - dl C grad f(x). Newton on (n, v, m, dl); falls back to the radial return.
     Returns (n, v, m, converged)."""
     a = _radial(nt, vt, mt)
+    if vt == 0.0 and mt == 0.0:
+        return a * nt, 0.0, 0.0, True   # pure normal force: the radial return is the closest point
     n, v, m, dl = a * nt, a * vt, a * mt, 0.0
     free_v = vt > 0.0
     free_m = mt > 0.0
@@ -181,10 +187,16 @@ def _project(nt, vt, mt, cn, cv, cm):
         dx, ok = _solve4(J, -r)
         if not ok:
             break  # singular: take the radial return
-        n += dx[0]
-        v += dx[1]
-        m += dx[2]
-        dl += dx[3]
+        # damped step: stay inside the domain of f (|n| < 1, v >= 0, m >= 0)
+        step = 1.0
+        for _ in range(40):
+            if abs(n + step * dx[0]) < 1.0 and v + step * dx[1] >= 0.0 and m + step * dx[2] >= 0.0:
+                break
+            step *= 0.5
+        n += step * dx[0]
+        v += step * dx[1]
+        m += step * dx[2]
+        dl += step * dx[3]
     a = _radial(nt, vt, mt)
     return a * nt, a * vt, a * mt, False
 
@@ -199,9 +211,13 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     if s[S_D] > D_BREAK:
         return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
+    g0 = degradation(D0)
+    kbr0 = p[P_KB] / (p[P_RB] * p[P_RB])
+    # forces handed on before the step and their stored energy, for the step's work
+    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
+    E0 = 0.5 * g0 * (s[S_N]**2 / p[P_KN] + (s[S_V0]**2 + s[S_V1]**2) / p[P_KS] + (s[S_M0]**2 + s[S_M1]**2) / kbr0)
     kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (p[P_RB] * p[P_RB])   # N/m; kbr: M̆ per (R̄ theta)
     rb = p[P_RB]
-    plastic = 0.0   # effective force . plastic increment (J), >= 0 for a convex surface
     # elastic trial in effective forces (M̆ = k_b0 theta / R̄: increments k_b0 dth / R̄)
     Nt = s[S_N] + kn * dun
     Vt0 = s[S_V0] + ks * dus0
@@ -225,7 +241,6 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
         dunp = (Nt - Ne) / kn
         dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
         dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
-        plastic = Ne * dunp + Ve0 * dusp0 + Ve1 * dusp1 + (Me0 * dthp0 + Me1 * dthp1) * rb
         s[S_UNP] += dunp
         s[S_USP0] += dusp0
         s[S_USP1] += dusp1
@@ -241,8 +256,11 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     D = s[S_D]
     fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
     psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
-    # dissipation of the step: plastic work of the damaged bond plus the energy the damage
-    # increment releases (stored energy is g psi; g = 0 once broken)
+    # dissipation of the step: the work of the mean of the old and new forces on the step's
+    # increments less the change of stored energy g psi (g = 0 once broken): zero for an
+    # elastic step, and the same trapezoid rule as the DEM ledger, so that ledger closes
     g = degradation(D)
-    diss = g * plastic + (degradation(D0) - g) * psi
+    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
+                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
+    diss = work - (g * psi - E0)
     return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, converged, g * psi

@@ -1,0 +1,326 @@
+"""The soft-rock contact law of Zheng, Previtali, Ciantia & Knappett (PHYSICS.md section 1):
+damage-plasticity bonds between grains installed at the start, an unbonded linear contact
+with Coulomb friction and the far-field activation gap g_a for every other pair (and for a
+pair once its bond has broken), and the spin of a grain locked once it has no intact bond.
+
+A bond carries a normal force, a 2-D shear force, a 2-D bending moment (all through
+``bond_damage.bond_update``) and an elastic twisting moment, so this law needs the
+relative rotation of the grains and hands a pair moment back: it has its own pair kernel
+(``bonded_pair_forces``) with the same race-free layout as ``kernels.pair_forces``.
+Particle-wall contacts are the unbonded linear law without far field.
+
+Kinematics (PFC's incremental parallel bond): per step the elongation increment is
+vn dt, the shear increment the tangential relative velocity of the contact points times
+dt, the bending and twisting increments the tangential and normal parts of (w_j - w_i) dt.
+The shear force and bending moment are kept as global vectors, turned onto the current
+contact plane each step, and resolved on a basis built from the normal for the update
+(the yield function depends on their magnitudes only, so the basis does not matter; the
+plastic-displacement components kept in the bond state are in that basis, diagnostics only).
+
+Choices where PHYSICS.md is silent:
+- Twisting: elastic moment k̄s 2I theta_t, degraded with the bond by g(D); its stored
+  energy is released as the bond is damaged. Not in the yield function.
+- While a bond is intact the pair has no unbonded force (also when damaged); the unbonded
+  contact starts in the step after the break, from a zero tangential spring and from the
+  overlap (plus g_a) the bond left: a bond crushed at overlap delta hands over no force
+  and creates no strain energy; the unbonded normal force is kn (delta + g_a - off) with
+  off the overlap at the break, lowered as the pair opens (off <= delta + g_a, off >= 0),
+  so once the pair has opened past it the contact is the plain linear one.
+- Failure mode of a broken bond: the largest of the damage measures (normal, shear,
+  bending); a normal failure is tension or compression by the sign of the bond's last
+  normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ...errors import InputError, check_known, positive
+from . import bond_damage as B
+from .base import ContactLaw, rotate_tangent
+from .linear import _EMOD, _GA, _KS_RATIO, _MU, _linear_kn, _linear_pair_force
+
+# parameter layout: the linear law's 8 values, then the bond material
+(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, N_PARAMS) = range(8, 20)
+# history layout per list entry
+H_SPRING = 0            # unbonded tangential spring force on j (3), N
+H_BOND = 3              # 1 intact bond, -1 broken bond, 0 never bonded
+H_S = 4                 # bond_damage state (N_S values)
+H_V = H_S + B.N_S       # effective shear force, global (3), N
+H_M = H_V + 3           # effective bending moment / R̄, global (3), N
+H_T = H_M + 3           # effective twisting moment, N m
+H_OFF = H_T + 1         # overlap a broken bond left behind, m (the unbonded force starts from it)
+N_HIST = H_OFF + 1
+# broken-bond modes
+MODES = ("tension", "compression", "shear", "bending")
+TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
+# per-chunk output slots
+(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, N_OUT) = range(9)
+
+
+class BondDamageLaw(ContactLaw):
+    """The soft-rock law from a ``femdem.dem.softrock.SoftRock`` (default: the Maastricht
+    calibration). ``far_field=False`` drops g_a (the paper's Fig. 1 comparison);
+    ``lock_spins=False`` lets grains without bonds rotate; ``lam`` is the bond radius
+    multiplier λ̄; ``u_c_compression`` / ``u_c_shear`` (m) separate softening lengths
+    (default: the rock's u_c); ``restitution`` damps the unbonded contacts.
+    Bonds are installed by ``Simulation.install_bonds``."""
+
+    name = "bond_damage"
+    bonded = True
+    n_history = N_HIST
+    wall_material_keys = ("mu",)
+    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution")
+
+    def __init__(self, rock=None, **kw):
+        from ..softrock import SoftRock
+        check_known("BondDamageLaw", kw.keys(), self._keys)
+        rock = SoftRock() if rock is None else rock
+        if not isinstance(rock, SoftRock):
+            raise InputError("BondDamageLaw: 'rock' must be a femdem.dem.softrock.SoftRock.")
+        self.rock = rock
+        self.lock_spins = bool(kw.get("lock_spins", True))
+        far = bool(kw.get("far_field", True))
+        from .linear import LinearLaw
+        lin = {"E_mod": rock.E_mod, "kappa": rock.kappa, "mu": rock.mu, "g_a": rock.g_a if far else 0.0}
+        if "restitution" in kw:
+            lin["restitution"] = kw["restitution"]
+        self.linear = LinearLaw(**lin)
+        p = np.zeros(N_PARAMS)
+        p[:8] = self.linear.params
+        p[_E_BOND], p[_KAPPA_BOND] = rock.E_bond, rock.kappa_bond
+        p[_ST], p[_SC], p[_C] = rock.sigma_t, rock.sigma_c, rock.cohesion
+        p[_UCT] = rock.u_c
+        p[_UCC] = positive("BondDamageLaw", "u_c_compression", kw.get("u_c_compression", rock.u_c))
+        p[_UCS] = positive("BondDamageLaw", "u_c_shear", kw.get("u_c_shear", rock.u_c))
+        p[_THC] = rock.theta_c
+        p[_LAM] = positive("BondDamageLaw", "lam", kw.get("lam", 1.0))
+        # a bond breaks in tension after about ln(100) u_c of plastic elongation: a bonded
+        # pair stays within g_b + 6 u_c, which the neighbour list must reach
+        p[_BOND_REACH] = rock.g_b + 6.0 * max(p[_UCT], p[_UCC], p[_UCS])
+        self.params = p
+        self.interaction_range = float(max(p[_GA], p[_BOND_REACH]))
+        self.kw = dict(kw)
+        self.pair_force = _linear_pair_force     # walls: unbonded linear
+        self.pair_stiffness = _bonded_pair_stiffness
+        self.kernel = bonded_pair_forces
+
+    @property
+    def history_flip(self):
+        f = np.ones(N_HIST)
+        f[H_SPRING:H_SPRING + 3] = -1.0
+        for s in (B.S_V0, B.S_V1, B.S_M0, B.S_M1, B.S_USP0, B.S_USP1, B.S_THP0, B.S_THP1):
+            f[H_S + s] = -1.0
+        f[H_V:H_V + 3] = -1.0
+        f[H_M:H_M + 3] = -1.0
+        return f   # N, damage, u_n^p and the twist keep their sign when i and j swap
+
+    def wall_params(self, material=None):
+        material = material or {}
+        check_known("BondDamageLaw wall material", material.keys(), self.wall_material_keys)
+        p = self.params.copy()
+        p[_GA] = 0.0
+        if "mu" in material:
+            p[_MU] = positive("BondDamageLaw wall material", "mu", material["mu"], allow_zero=True)
+        return p
+
+    def describe(self):
+        return {"law": self.name, **{k: v for k, v in vars(self.rock).items() if k != "psd"}, **self.kw}
+
+
+@njit(cache=True)
+def _bonded_pair_stiffness(p, Ri, Rj, delta):
+    """Bounds for the stable step: a pair within reach may be bonded, so it counts with the
+    larger of the bond's and the unbonded contact's normal stiffness, and its bending
+    spring (k̄n I per R̄^2 of lever, at most kn/4) adds to the tangential one."""
+    kn = _linear_kn(p, Ri, Rj)
+    kt = kn * p[_KS_RATIO]
+    if Rj <= 0.0:
+        return kn, kt
+    rb = p[_LAM] * min(Ri, Rj)
+    knb = p[_E_BOND] / (Ri + Rj) * math.pi * rb * rb
+    ksb = knb / p[_KAPPA_BOND]
+    rmin = min(Ri, Rj)
+    bend = knb * rb * rb / (4.0 * rmin * rmin)
+    twist = ksb * rb * rb / (2.0 * rmin * rmin)
+    return max(kn, knb), max(kt, ksb) + bend + twist
+
+
+@njit(cache=True, inline="always")
+def _basis(n0, n1, n2):
+    """An orthonormal tangent basis (t1, t2) for the unit normal n (Duff et al. 2017)."""
+    sg = 1.0 if n2 >= 0.0 else -1.0
+    a = -1.0 / (sg + n2)
+    b = n0 * n1 * a
+    return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
+
+
+@njit(parallel=True, cache=True)
+def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
+                       nchunks, out):
+    """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
+    force on j (3), the torque on i (3) and the torque on j (3). ``broke[k]`` is set to the
+    mode (1..4) of a bond that broke this step. ``out[c]`` gets the N_OUT slots of chunk c
+    (strain energy, normal/tangential contact dissipation, active pairs, bond dissipation,
+    bonds broken, intact bonds, return mappings that fell back)."""
+    n = r.shape[0]
+    for c in prange(nchunks):
+        i0 = c * n // nchunks
+        i1 = (c + 1) * n // nchunks
+        acc = np.zeros(N_OUT)
+        pb = np.zeros(B.N_P)
+        pb[B.P_ST], pb[B.P_SC], pb[B.P_C] = p[_ST], p[_SC], p[_C]
+        pb[B.P_UCT], pb[B.P_UCC], pb[B.P_UCS], pb[B.P_THC] = p[_UCT], p[_UCC], p[_UCS], p[_THC]
+        for i in range(i0, i1):
+            ri = r[i]
+            for k in range(row_start[i], row_start[i + 1]):
+                j = nbr[k]
+                bonded = hist[k, H_BOND] == 1.0
+                d0 = x[j, 0] - x[i, 0]
+                d1 = x[j, 1] - x[i, 1]
+                d2 = x[j, 2] - x[i, 2]
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                rsum = ri + r[j]
+                cut = rsum + reach
+                if dd == 0.0 or (inv_m[i] == 0.0 and inv_m[j] == 0.0) or (not bonded and dd >= cut * cut):
+                    if touch[k]:
+                        touch[k] = 0
+                        if not bonded:
+                            for h in range(hist.shape[1]):
+                                hist[k, h] = 0.0
+                    continue
+                d = math.sqrt(dd)
+                n0 = d0 / d
+                n1 = d1 / d
+                n2 = d2 / d
+                delta = rsum - d
+                ai = ri - 0.5 * delta
+                aj = r[j] - 0.5 * delta
+                wa0 = aj * w[j, 0] + ai * w[i, 0]
+                wa1 = aj * w[j, 1] + ai * w[i, 1]
+                wa2 = aj * w[j, 2] + ai * w[i, 2]
+                vr0 = v[j, 0] - v[i, 0] - (wa1 * n2 - wa2 * n1)
+                vr1 = v[j, 1] - v[i, 1] - (wa2 * n0 - wa0 * n2)
+                vr2 = v[j, 2] - v[i, 2] - (wa0 * n1 - wa1 * n0)
+                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+                vt0 = vr0 - vn * n0
+                vt1 = vr1 - vn * n1
+                vt2 = vr2 - vn * n2
+                M0 = 0.0   # pair moment on i (on j: minus it), N m
+                M1 = 0.0
+                M2 = 0.0
+                if bonded:
+                    rb = p[_LAM] * min(ri, r[j])
+                    A = math.pi * rb * rb
+                    I = 0.25 * A * rb * rb
+                    knb = p[_E_BOND] / rsum
+                    pb[B.P_KN] = knb * A
+                    pb[B.P_KS] = knb / p[_KAPPA_BOND] * A
+                    pb[B.P_KB] = knb * I
+                    pb[B.P_A] = A
+                    pb[B.P_I] = I
+                    pb[B.P_RB] = rb
+                    t10, t11, t12, t20, t21, t22 = _basis(n0, n1, n2)
+                    V0, V1, V2 = rotate_tangent(hist[k, H_V], hist[k, H_V + 1], hist[k, H_V + 2], n0, n1, n2)
+                    Q0, Q1, Q2 = rotate_tangent(hist[k, H_M], hist[k, H_M + 1], hist[k, H_M + 2], n0, n1, n2)
+                    s = hist[k, H_S:H_S + B.N_S]
+                    s[B.S_V0] = V0 * t10 + V1 * t11 + V2 * t12
+                    s[B.S_V1] = V0 * t20 + V1 * t21 + V2 * t22
+                    s[B.S_M0] = Q0 * t10 + Q1 * t11 + Q2 * t12
+                    s[B.S_M1] = Q0 * t20 + Q1 * t21 + Q2 * t22
+                    # relative rotation increment of j with respect to i
+                    th0 = (w[j, 0] - w[i, 0]) * dt
+                    th1 = (w[j, 1] - w[i, 1]) * dt
+                    th2 = (w[j, 2] - w[i, 2]) * dt
+                    tht = th0 * n0 + th1 * n1 + th2 * n2
+                    thb0 = th0 - tht * n0
+                    thb1 = th1 - tht * n1
+                    thb2 = th2 - tht * n2
+                    g0 = B.degradation(s[B.S_D])
+                    Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update(
+                        pb, s, vn * dt,
+                        (vt0 * t10 + vt1 * t11 + vt2 * t12) * dt, (vt0 * t20 + vt1 * t21 + vt2 * t22) * dt,
+                        thb0 * t10 + thb1 * t11 + thb2 * t12, thb0 * t20 + thb1 * t21 + thb2 * t22)
+                    for q in range(3):
+                        tq1 = t10 if q == 0 else (t11 if q == 1 else t12)
+                        tq2 = t20 if q == 0 else (t21 if q == 1 else t22)
+                        hist[k, H_V + q] = s[B.S_V0] * tq1 + s[B.S_V1] * tq2
+                        hist[k, H_M + q] = s[B.S_M0] * tq1 + s[B.S_M1] * tq2
+                    # elastic twist, degraded with the bond; damage releases its energy
+                    ktw = pb[B.P_KS] * 0.5 * rb * rb   # k̄s 2I = ks_bond * R̄^2 / 2
+                    Te = hist[k, H_T] + ktw * tht
+                    hist[k, H_T] = Te
+                    g = B.degradation(D)
+                    psi_t = 0.5 * Te * Te / ktw
+                    e += g * psi_t
+                    diss += (g0 - g) * psi_t
+                    if not conv:
+                        acc[O_UNCONVERGED] += 1.0
+                    # force on j: tension pulls j back along -n; shear opposes j's slip
+                    fn = -Nf
+                    f0 = -(Va * t10 + Vb * t20)
+                    f1 = -(Va * t11 + Vb * t21)
+                    f2 = -(Va * t12 + Vb * t22)
+                    Tt = g * Te
+                    M0 = Ma * t10 + Mb * t20 + Tt * n0
+                    M1 = Ma * t11 + Mb * t21 + Tt * n1
+                    M2 = Ma * t12 + Mb * t22 + Tt * n2
+                    edn = diss
+                    edt = 0.0
+                    gap = -delta
+                    if D > B.D_BREAK or gap > p[_BOND_REACH]:
+                        hist[k, H_BOND] = -1.0
+                        for h in range(3):
+                            hist[k, H_SPRING + h] = 0.0
+                        hist[k, H_OFF] = max(delta + p[_GA], 0.0)
+                        mode = TENSION
+                        if gap <= p[_BOND_REACH]:
+                            if s[B.S_KB] >= s[B.S_KN] and s[B.S_KB] >= s[B.S_KS]:
+                                mode = BENDING
+                            elif s[B.S_KS] >= s[B.S_KN]:
+                                mode = SHEAR
+                            elif s[B.S_N] < 0.0:
+                                mode = COMPRESSION
+                        if gap > p[_BOND_REACH] and g > 0.0:
+                            # stretched out of reach: the rest of its energy goes with it
+                            edn += e
+                            e = 0.0
+                            fn = f0 = f1 = f2 = M0 = M1 = M2 = 0.0
+                        broke[k] = mode
+                        acc[O_BROKEN] += 1.0
+                    else:
+                        acc[O_INTACT] += 1.0
+                    acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
+                    edn = 0.0
+                else:
+                    off = hist[k, H_OFF]
+                    if off > 0.0:
+                        off = max(min(off, delta + p[_GA]), 0.0)
+                        hist[k, H_OFF] = off
+                    fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
+                        p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                sc = 0.5 * (share[i] + share[j])
+                F0 = sc * (fn * n0 + f0)
+                F1 = sc * (fn * n1 + f1)
+                F2 = sc * (fn * n2 + f2)
+                cf[k, 0] = F0
+                cf[k, 1] = F1
+                cf[k, 2] = F2
+                # torque on i: (ai n) x (-F) + M; on j: (-aj n) x F - M
+                c0 = n1 * F2 - n2 * F1
+                c1 = n2 * F0 - n0 * F2
+                c2 = n0 * F1 - n1 * F0
+                cf[k, 3] = -ai * c0 + sc * M0
+                cf[k, 4] = -ai * c1 + sc * M1
+                cf[k, 5] = -ai * c2 + sc * M2
+                cf[k, 6] = -aj * c0 - sc * M0
+                cf[k, 7] = -aj * c1 - sc * M1
+                cf[k, 8] = -aj * c2 - sc * M2
+                touch[k] = 1
+                acc[O_STRAIN] += sc * e
+                acc[O_DN] += sc * edn
+                acc[O_DT] += sc * edt
+                acc[O_ACTIVE] += 1.0
+        for q in range(N_OUT):
+            out[c, q] = acc[q]
