@@ -1,0 +1,117 @@
+"""Isotropic compression of bonded Maastricht calcarenite with and without far-field interaction.
+
+The paper's Fig. 1: a bonded sample (porosity 0.52, the calibration of PHYSICS.md) is
+consolidated by servo-controlled walls to --p0, then compressed at a constant volumetric
+strain rate; without the far field the bonds break and the sample loses stress, with it the
+response stays ductile. Also times a bonded step against a linear-contact step on the same
+sample. Writes results/isotropic/: history_far.csv, history_nofar.csv, isotropic.png,
+summary.json. Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/isotropic.py [--size 1.2 --scale 1]
+"""
+
+import statistics
+import time
+
+import numpy as np
+
+from femdem.bench.element_tests import TriaxialCell, isotropic, rock_sample
+from femdem.dem import LinearLaw, Particles, Plane, Simulation
+from femdem.dem.softrock import SoftRock
+from femdem.io.case import Case
+from femdem.io.history import History, write_summary
+
+case = Case("isotropic", __doc__.splitlines()[0])
+case.parser.add_argument("--size", type=float, default=1.2, help="cube edge in the paper's units (mm)")
+case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
+case.parser.add_argument("--porosity", type=float, default=0.52)
+case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation pressure, Pa")
+case.parser.add_argument("--strain", type=float, default=0.12, help="final volumetric strain")
+case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
+case.parser.add_argument("--seed", type=int, default=0)
+case.parser.add_argument("--timing-steps", type=int, default=500, help="steps per timing repeat (3 repeats)")
+case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+args = case.parse()
+
+
+def step_rate(sim, steps, repeats=3):
+    """Median wall time per step (s) and listed-pair updates per second over ``repeats``."""
+    sim.run(50)
+    per, upd = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.run(steps)
+        el = time.perf_counter() - t0
+        per.append(el / steps)
+        upd.append(sim.nbr.size * steps / el)
+    return statistics.median(per), statistics.median(upd)
+
+
+if case.rank == 0:
+    rock = SoftRock().upscaled(args.scale)
+    L = args.size * 1e-3
+    sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
+    case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
+    # speed: the consolidated sample with its bonds intact, the bonded law against the linear
+    # contact law (with the same far field) on the same grains and walls
+    cell = TriaxialCell(sample, rock)
+    cell.consolidate(args.p0)
+    sim = cell.sim
+    bonded_step, bonded_upd = step_rate(sim, args.timing_steps)
+    walls = [Plane(w.point, w.normal, material=w.material, name=w.name) for w in cell.walls]
+    lin = Simulation(Particles(sim.p.x, sim.p.r, density=rock.density),
+                     LinearLaw(E_mod=rock.E_mod, kappa=rock.kappa, mu=rock.mu, g_a=rock.g_a),
+                     walls, local_damping=0.7, dt=sim.dt, initial_wall_overlap=1.0)
+    lin_step, lin_upd = step_rate(lin, args.timing_steps)
+    timing = {"bonded_step_s": bonded_step, "linear_step_s": lin_step, "ratio": bonded_step / lin_step,
+              "bonded_pair_updates_per_s": bonded_upd, "linear_pair_updates_per_s": lin_upd,
+              "listed_pairs_bonded": int(sim.nbr.size), "listed_pairs_linear": int(lin.nbr.size),
+              "intact_bonds": sim.intact_bonds(), "grains": int(sim.p.n)}
+    runs = {}
+    for far in (True, False):
+        tag = "far" if far else "nofar"
+        cell = TriaxialCell(sample, rock, far_field=far)
+        hist = History(case.path(f"history_{tag}.csv"))
+        t0 = time.perf_counter()
+        res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
+                        callback=lambda r: hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
+        hist.close()
+        bal = cell.sim.energy_balance()
+        p = res["p"]
+        k = int(np.argmax(p))
+        loss = float((p[k] - p[k:].min()) / p[k])
+        modes = cell.sim.broken_bonds()["mode"]
+        runs[tag] = {"p_peak": float(p[k]), "eps_v_at_peak": float(res["eps_v"][k]), "p_final": float(p[-1]),
+                     "stress_loss_after_peak": loss, "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
+                     "broken_by_mode": {m: int(np.sum(modes == m)) for m in ("tension", "compression", "shear", "bending")},
+                     "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
+                     "ledger_relative_error": bal["relative_error"], "return_fallbacks": cell.sim.unconverged_returns}
+        runs[tag]["curve"] = res
+        case.print(f"{tag:>5}: peak p {p[k] / 1e6:.3f} MPa at eps_v {res['eps_v'][k]:.4f}, final {p[-1] / 1e6:.3f} MPa, "
+                   f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
+                   f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e}")
+    write_summary(case.path("summary.json"), {
+        "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
+        "p0": args.p0, "rate": args.rate, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
+        "timing": timing})
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for tag, label in (("far", "with far field"), ("nofar", "without far field")):
+        c = runs[tag]["curve"]
+        ax[0].plot(100 * c["eps_v"], c["p"] / 1e6, label=label)
+        ax[1].plot(100 * c["eps_v"], c["broken"] / runs[tag]["bonds"], label=label)
+    ax[0].set_xlabel("volumetric strain [%]")
+    ax[0].set_ylabel("mean stress [MPa]")
+    ax[1].set_xlabel("volumetric strain [%]")
+    ax[1].set_ylabel("broken bonds [fraction]")
+    for a in ax:
+        a.legend()
+        a.grid(alpha=0.3)
+    fig.suptitle(f"isotropic compression, {len(sample.r)} grains, n = {sample.porosity:.3f}, S = {args.scale:g}")
+    fig.tight_layout()
+    fig.savefig(case.path("isotropic.png"), dpi=120)
+    case.print(f"bonded step {1e3 * timing['bonded_step_s']:.3f} ms, linear step {1e3 * timing['linear_step_s']:.3f} ms, "
+               f"ratio {timing['ratio']:.2f}; pair updates/s bonded {timing['bonded_pair_updates_per_s']:.3g} "
+               f"linear {timing['linear_pair_updates_per_s']:.3g}")
+case.comm.Barrier()
