@@ -16,7 +16,7 @@ Choices where PHYSICS.md is silent:
   u_c (u_c_t for tensile, u_c_c for compressive increments), k_s = sum |du_s^p| / u_c_s,
   k_b = sum |dtheta_b^p| / theta_c, so that D never decreases (|u^p| itself can shrink when
   the flow reverses).
-- Closest-point projection in the metric of the elastic stiffness, by Newton on the
+- Closest-point projection in the metric of the elastic stiffness, by damped Newton on the
   normalised forces (n, v, m) and the plastic multiplier; if Newton does not converge, a
   radial return (bisection along the ray from the origin, on which f increases
   monotonically) always ends on the surface.
@@ -96,37 +96,8 @@ def _f(n, v, m):
 
 
 @njit(cache=True)
-def _solve4(J, b):
-    """Gaussian elimination with partial pivoting (numba's linalg needs scipy); returns
-    (x, ok), ok False for a singular matrix."""
-    A = J.copy()
-    x = b.copy()
-    for c in range(4):
-        piv = c
-        for r in range(c + 1, 4):
-            if abs(A[r, c]) > abs(A[piv, c]):
-                piv = r
-        if abs(A[piv, c]) < 1e-300:
-            return x, False
-        if piv != c:
-            for k in range(4):
-                A[c, k], A[piv, k] = A[piv, k], A[c, k]
-            x[c], x[piv] = x[piv], x[c]
-        for r in range(c + 1, 4):
-            fac = A[r, c] / A[c, c]
-            for k in range(c, 4):
-                A[r, k] -= fac * A[c, k]
-            x[r] -= fac * x[c]
-    for c in range(3, -1, -1):
-        for k in range(c + 1, 4):
-            x[c] -= A[c, k] * x[k]
-        x[c] /= A[c, c]
-    return x, True
-
-
-@njit(cache=True)
-def _radial(nt, vt, mt):
-    """The scale a in (0, 1] with f(a nt, a vt, a mt) = 0 (f grows along the ray)."""
+def _radial(nt, vt, mt, tol=1e-16):
+    """The scale a in (0, 1] with f(a nt, a vt, a mt) = 0 (f grows along the ray), to ``tol``."""
     lo, hi = 0.0, 1.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)
@@ -134,7 +105,7 @@ def _radial(nt, vt, mt):
             hi = mid
         else:
             lo = mid
-        if hi - lo < 1e-16:
+        if hi - lo < tol:
             break
     return lo
 
@@ -144,9 +115,10 @@ def _project(nt, vt, mt, cn, cv, cm):
     """Closest point on f = 0 to the trial (nt, vt, mt) in the metric diag(1/cn, 1/cv, 1/cm):
     x = x_t - dl C grad f(x). Newton on (n, v, m, dl); falls back to the radial return.
     Returns (n, v, m, converged)."""
-    a = _radial(nt, vt, mt)
     if vt == 0.0 and mt == 0.0:
-        return a * nt, 0.0, 0.0, True   # pure normal force: the radial return is the closest point
+        # pure normal force: the radial return is the closest point
+        return _radial(nt, vt, mt) * nt, 0.0, 0.0, True
+    a = _radial(nt, vt, mt, 1e-6)   # a start for Newton; the fallback below takes it to roundoff
     n, v, m, dl = a * nt, a * vt, a * mt, 0.0
     free_v = vt > 0.0
     free_m = mt > 0.0
@@ -161,42 +133,56 @@ def _project(nt, vt, mt, cn, cv, cm):
         fnv = 8.0 * n * v**3 / (q * q)
         fvv = 12.0 * v * v / q
         fmm = 1.001 * 0.001 * m ** -0.999 if m > 0.0 else 0.0
-        r = np.array([n - nt + cn * dl * fn,
-                      v - vt + cv * dl * fv if free_v else v,
-                      m - mt + cm * dl * fm if free_m else m,
-                      _f(n, v, m)])
-        if abs(r[3]) < 1e-12 and abs(r[0]) < 1e-14 + 1e-12 * abs(nt) and abs(r[1]) < 1e-14 + 1e-12 * vt \
-                and abs(r[2]) < 1e-14 + 1e-12 * mt:
+        r0 = n - nt + cn * dl * fn
+        r1 = v - vt + cv * dl * fv if free_v else v
+        r2 = m - mt + cm * dl * fm if free_m else m
+        r3 = _f(n, v, m)
+        if abs(r3) < 1e-12 and abs(r0) < 1e-14 + 1e-12 * abs(nt) and abs(r1) < 1e-14 + 1e-12 * vt \
+                and abs(r2) < 1e-14 + 1e-12 * mt:
             return n, v, m, True
-        J = np.zeros((4, 4))
-        J[0, 0] = 1.0 + cn * dl * fnn
-        J[0, 1] = cn * dl * fnv
-        J[0, 3] = cn * fn
+        # Newton step on [[A, c], [g^T, 0]] (A: the (n, v) block and the m diagonal) by the
+        # Schur complement on dl, in scalars (no allocation in the inner loop of the kernel)
+        a00 = 1.0 + cn * dl * fnn
+        a01 = cn * dl * fnv
+        c0 = cn * fn
         if free_v:
-            J[1, 0] = cv * dl * fnv
-            J[1, 1] = 1.0 + cv * dl * fvv
-            J[1, 3] = cv * fv
+            a10, a11, c1 = cv * dl * fnv, 1.0 + cv * dl * fvv, cv * fv
         else:
-            J[1, 1] = 1.0
+            a10, a11, c1 = 0.0, 1.0, 0.0
         if free_m:
-            J[2, 2] = 1.0 + cm * dl * fmm
-            J[2, 3] = cm * fm
+            a22, c2 = 1.0 + cm * dl * fmm, cm * fm
         else:
-            J[2, 2] = 1.0
-        J[3, 0], J[3, 1], J[3, 2] = fn, fv, fm
-        dx, ok = _solve4(J, -r)
-        if not ok:
+            a22, c2 = 1.0, 0.0
+        det = a00 * a11 - a01 * a10
+        if det == 0.0:
             break  # singular: take the radial return
+        yn = (-r0 * a11 + r1 * a01) / det
+        yv = (-r1 * a00 + r0 * a10) / det
+        zn = (c0 * a11 - c1 * a01) / det
+        zv = (c1 * a00 - c0 * a10) / det
+        ym = -r2 / a22
+        zm = c2 / a22
+        gz = fn * zn + fv * zv + fm * zm
+        if gz == 0.0:
+            break
+        ddl = (fn * yn + fv * yv + fm * ym + r3) / gz
+        dx0, dx1, dx2 = yn - zn * ddl, yv - zv * ddl, ym - zm * ddl
+        if free_m and m + dx2 < 0.0:
+            # f grows like |m| near m = 0 (exponent 1.001): the closest point has m = 0
+            # (a corner, as in a Tresca return); continue with m held there
+            free_m = False
+            m = 0.0
+            continue
         # damped step: stay inside the domain of f (|n| < 1, v >= 0, m >= 0)
         step = 1.0
         for _ in range(40):
-            if abs(n + step * dx[0]) < 1.0 and v + step * dx[1] >= 0.0 and m + step * dx[2] >= 0.0:
+            if abs(n + step * dx0) < 1.0 and v + step * dx1 >= 0.0 and m + step * dx2 >= 0.0:
                 break
             step *= 0.5
-        n += step * dx[0]
-        v += step * dx[1]
-        m += step * dx[2]
-        dl += step * dx[3]
+        n += step * dx0
+        v += step * dx1
+        m += step * dx2
+        dl += step * ddl
     a = _radial(nt, vt, mt)
     return a * nt, a * vt, a * mt, False
 
