@@ -24,7 +24,7 @@ case.parser.add_argument("--size", type=float, default=1.2, help="cube edge in t
 case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
 case.parser.add_argument("--porosity", type=float, default=0.52)
 case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation pressure, Pa")
-case.parser.add_argument("--strain", type=float, default=0.12, help="final volumetric strain")
+case.parser.add_argument("--strain", type=float, default=0.05, help="final volumetric strain")
 case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--timing-steps", type=int, default=500, help="steps per timing repeat (3 repeats)")
@@ -50,15 +50,16 @@ if case.rank == 0:
     L = args.size * 1e-3
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
-    # speed: the consolidated sample with its bonds intact, the bonded law against the linear
-    # contact law (with the same far field) on the same grains and walls
+    # speed: the consolidated sample with its bonds intact, the bonded law against the plain
+    # linear contact law on the same grains and walls (with g_a every touching pair of the
+    # unbonded sample would push with kn g_a and the sample would fly apart)
     cell = TriaxialCell(sample, rock)
     cell.consolidate(args.p0)
     sim = cell.sim
     bonded_step, bonded_upd = step_rate(sim, args.timing_steps)
     walls = [Plane(w.point, w.normal, material=w.material, name=w.name) for w in cell.walls]
     lin = Simulation(Particles(sim.p.x, sim.p.r, density=rock.density),
-                     LinearLaw(E_mod=rock.E_mod, kappa=rock.kappa, mu=rock.mu, g_a=rock.g_a),
+                     LinearLaw(E_mod=rock.E_mod, kappa=rock.kappa, mu=rock.mu),
                      walls, local_damping=0.7, dt=sim.dt, initial_wall_overlap=1.0)
     lin_step, lin_upd = step_rate(lin, args.timing_steps)
     timing = {"bonded_step_s": bonded_step, "linear_step_s": lin_step, "ratio": bonded_step / lin_step,

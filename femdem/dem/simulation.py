@@ -107,7 +107,7 @@ class Simulation:
         self.bond_events = []
         self._lock_extra = 0.0
         self.unconverged_returns = 0
-        self._pair_out = np.zeros((self.nchunks, 9))
+        self._pair_out = np.zeros((self.nchunks, 10))
         self._int_out = np.zeros((self.nchunks, len(self.walls) * N_REACT + K.N_E))
         self._rebuild(reorder=True)
         self.dt_stable = self.stable_dt()
@@ -431,6 +431,7 @@ class Simulation:
             "work_driven": e[K.W_DRIVEN] + self._driven_extra,
             "work_external": e[K.W_EXT],
             "work_constraint": 0.0,
+            "work_bond_handover": pair[8],
             "dissipated_damping": e[K.D_DAMP],
             "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
             "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
@@ -446,7 +447,7 @@ class Simulation:
             L[k] += val
         self._driven_extra = 0.0
         L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"]) + abs(inc["work_driven"]) \
-            + abs(inc["work_external"])
+            + abs(inc["work_external"]) + abs(inc["work_bond_handover"])
         L.update(now)
         self._last = inc
         bal = self.energy_balance()
@@ -466,8 +467,10 @@ class Simulation:
         L = self.ledger
         first, last = L["_first"], self._last
         trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
+        # a broken bond's pair goes on as an unbonded contact from its actual gap: the strain
+        # energy that contact starts with is put in by the model (laws/bonded.py)
         work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
-            + trap["work_constraint"]
+            + trap["work_constraint"] + L["work_bond_handover"]
         dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] \
             + trap["dissipated_contact_tangential"] + trap["dissipated_bond"]
         energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
@@ -476,7 +479,7 @@ class Simulation:
         return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
                 "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
                 "work_driven": trap["work_driven"], "work_external": trap["work_external"],
-                "work_constraint": trap["work_constraint"],
+                "work_constraint": trap["work_constraint"], "work_bond_handover": L["work_bond_handover"],
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],

@@ -11,7 +11,7 @@ import pytest
 
 from femdem.dem import DRIVEN, SPIN_LOCKED, BondDamageLaw, Particles, Plane, Simulation
 from femdem.dem.laws import bond_damage as B
-from femdem.dem.laws.bonded import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
+from femdem.dem.laws.bonded import H_BOND, H_M, H_S, H_T, H_V, _linear_pair_force
 from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError
 
@@ -72,11 +72,13 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt):
                 hist[k, H_T] += ktw * tht
                 F = -Nf * n - (Va * t1 + Vb * t2)
                 M = Ma * t1 + Mb * t2 + B.degradation(D) * hist[k, H_T] * n
+                if D > B.D_BREAK:   # broken: the unbonded contact takes over in the same step
+                    hist[k, H_BOND] = -1.0
+                    fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
+                                                        hist, k)[:4]
+                    F = F + fn * n + np.array([f0, f1, f2])
             else:
-                off = hist[k, H_OFF]
-                if off > 0:
-                    off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
-                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
+                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
                                                     hist, k)[:4]
                 F = fn * n + np.array([f0, f1, f2])
             out[(i, j)] = (F, np.cross(ai * n, -F) + M, np.cross(-aj * n, F) - M)
@@ -107,6 +109,9 @@ def test_kernel_equals_the_python_reference():
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
     assert sim.nbr.size == len(pairs)   # every pair is listed
     sim.install_bonds(np.array([p.ids[[a, b]] for a, b in pairs]))
+    # every bond but nearly broken, so that the steps take some of them through the break
+    sim.hist[:, H_S + B.S_KN] = -math.log(1.0 - 0.989)
+    sim.hist[:, H_S + B.S_D] = 0.989
     hist = sim.hist.copy()
     order = {(i, int(sim.nbr[k])): k for i in range(n) for k in range(sim.row_start[i], sim.row_start[i + 1])}
     ref_hist = np.zeros_like(hist)
@@ -128,7 +133,8 @@ def test_kernel_equals_the_python_reference():
         # move the grains by hand so that the normals turn
         p.x += p.v * dt
         p.v += rng.normal(size=p.v.shape) * 5.0
-    assert np.max(sim.hist[:, H_S + B.S_D]) > 0.0   # the path reached damage
+    assert (sim.hist[:, H_BOND] == 1.0).any()    # intact bonds (damaged further)
+    assert (sim.hist[:, H_BOND] == -1.0).any()   # and handovers to the unbonded contact
 
 
 def two_grains(gap=0.0, flags_j=DRIVEN):
@@ -260,19 +266,30 @@ def test_history_survives_rebuilds_and_reordering():
     assert e0["dissipated_bond"] == pytest.approx(e1["dissipated_bond"], rel=1e-6, abs=1e-30)
 
 
-def test_crushed_bonded_block_keeps_its_energy_ledger():
-    """A plate crushes a bonded block past bond failure (local damping off, so all the
-    dissipation is in the contacts and bonds): the ledger closes to 1e-3 of the work."""
+def crush(safety, speed=2.0):
     p = bonded_block(seed=1)
     top = p.x[:, 2].max() + R
-    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -2.0))]
-    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5), walls, safety=0.5, skin=4e-6)
+    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -speed))]
+    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5), walls, safety=safety, skin=4e-6)
     n_bonds = sim.install_bonds(np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1)))
-    steps = int(0.8 * R / (2.0 * sim.dt))
-    sim.run(steps)
-    bal = sim.energy_balance()
-    broken = n_bonds - sim.intact_bonds()
-    assert broken > 0.1 * n_bonds
-    assert len(sim.broken_bonds()["time"]) == broken
-    assert bal["dissipated_bond"] > 0.1 * bal["work"]
-    assert abs(bal["created"]) < 1e-3 * bal["scale"]
+    sim.run(int(0.8 * R / (speed * sim.dt)))
+    return sim, n_bonds
+
+
+def test_crushed_bonded_block_keeps_its_energy_ledger():
+    """A plate crushes a bonded block past bond failure (local damping off): bond damage
+    dissipates, broken pairs hand over to the far field, and the ledger closes to first
+    order in dt (the handover forces appear within a step): below 3e-3 of the energy
+    scale at 0.5 of the stable step, 4 times smaller steps at least 2.5 times closer."""
+    errs = []
+    for safety in (0.5, 0.125):
+        sim, n_bonds = crush(safety)
+        bal = sim.energy_balance()
+        broken = n_bonds - sim.intact_bonds()
+        assert broken > 0.1 * n_bonds
+        assert len(sim.broken_bonds()["time"]) == broken
+        assert bal["dissipated_bond"] > 0.02 * bal["work"]
+        assert bal["work_bond_handover"] > 0.0
+        errs.append(abs(bal["created"]) / bal["scale"])
+    assert errs[0] < 3e-3
+    assert errs[1] < errs[0] / 2.5

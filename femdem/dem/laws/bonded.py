@@ -20,12 +20,13 @@ plastic-displacement components kept in the bond state are in that basis, diagno
 Choices where PHYSICS.md is silent:
 - Twisting: elastic moment k̄s 2I theta_t, degraded with the bond by g(D); its stored
   energy is released as the bond is damaged. Not in the yield function.
-- While a bond is intact the pair has no unbonded force (also when damaged); the unbonded
-  contact starts in the step after the break, from a zero tangential spring and from the
-  overlap (plus g_a) the bond left: a bond crushed at overlap delta hands over no force
-  and creates no strain energy; the unbonded normal force is kn (delta + g_a - off) with
-  off the overlap at the break, lowered as the pair opens (off <= delta + g_a, off >= 0),
-  so once the pair has opened past it the contact is the plain linear one.
+- While a bond is intact (also when damaged) the pair has no unbonded force; when it
+  breaks, the bond's force has faded to zero (bond_damage.degradation) and the pair goes on,
+  in the same step, as the unbonded linear contact with the far field, from its actual gap
+  (PHYSICS.md; PFC does the same): a pair that breaks closer than g_a at once carries
+  kn (g_a - gap), which is what keeps a crushed sample ductile. The strain energy that
+  contact starts with is booked in the ledger as ``work_bond_handover`` (energy put in by
+  the model, not by a wall), so the books still close.
 - Failure mode of a broken bond: the largest of the damage measures (normal, shear,
   bending); a normal failure is tension or compression by the sign of the bond's last
   normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
@@ -50,13 +51,13 @@ H_S = 4                 # bond_damage state (N_S values)
 H_V = H_S + B.N_S       # effective shear force, global (3), N
 H_M = H_V + 3           # effective bending moment / R̄, global (3), N
 H_T = H_M + 3           # effective twisting moment, N m
-H_OFF = H_T + 1         # overlap a broken bond left behind, m (the unbonded force starts from it)
-N_HIST = H_OFF + 1
+N_HIST = H_T + 1
+SIGN = -1.0
 # broken-bond modes
 MODES = ("tension", "compression", "shear", "bending")
 TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
 # per-chunk output slots
-(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, N_OUT) = range(9)
+(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
 
 
 class BondDamageLaw(ContactLaw):
@@ -262,18 +263,15 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     f0 = -(Va * t10 + Vb * t20)
                     f1 = -(Va * t11 + Vb * t21)
                     f2 = -(Va * t12 + Vb * t22)
+                    edt = 0.0
                     Tt = g * Te
                     M0 = Ma * t10 + Mb * t20 + Tt * n0
                     M1 = Ma * t11 + Mb * t21 + Tt * n1
                     M2 = Ma * t12 + Mb * t22 + Tt * n2
                     edn = diss
-                    edt = 0.0
                     gap = -delta
                     if D > B.D_BREAK or gap > p[_BOND_REACH]:
                         hist[k, H_BOND] = -1.0
-                        for h in range(3):
-                            hist[k, H_SPRING + h] = 0.0
-                        hist[k, H_OFF] = max(delta + p[_GA], 0.0)
                         mode = TENSION
                         if gap <= p[_BOND_REACH]:
                             if s[B.S_KB] >= s[B.S_KN] and s[B.S_KB] >= s[B.S_KS]:
@@ -289,17 +287,27 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             fn = f0 = f1 = f2 = M0 = M1 = M2 = 0.0
                         broke[k] = mode
                         acc[O_BROKEN] += 1.0
+                        # the unbonded contact takes over in this step, from the actual gap
+                        fu, u0, u1, u2, eu, dnu, dtu = _linear_pair_force(
+                            p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                        acc[O_DN] += 0.5 * (share[i] + share[j]) * dnu
+                        edt = dtu
+                        fn += fu
+                        f0 += u0
+                        f1 += u1
+                        f2 += u2
+                        e += eu
+                        # a force that appears at once: the leapfrog's work sum books the new
+                        # normal spring from k delta(t - dt) delta(t) / 2, i.e. e_u less half
+                        # the force times the last overlap increment (-vn dt)
+                        acc[O_HANDOVER] += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
                     else:
                         acc[O_INTACT] += 1.0
                     acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
                     edn = 0.0
                 else:
-                    off = hist[k, H_OFF]
-                    if off > 0.0:
-                        off = max(min(off, delta + p[_GA]), 0.0)
-                        hist[k, H_OFF] = off
                     fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
-                        p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                        p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
                 F0 = sc * (fn * n0 + f0)
                 F1 = sc * (fn * n1 + f1)
