@@ -27,13 +27,13 @@ case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation 
 case.parser.add_argument("--strain", type=float, default=0.05, help="final volumetric strain")
 case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
 case.parser.add_argument("--seed", type=int, default=0)
-case.parser.add_argument("--timing-steps", type=int, default=500, help="steps per timing repeat (3 repeats)")
+case.parser.add_argument("--timing-steps", type=int, default=1000, help="steps per timing repeat (3 repeats)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 args = case.parse()
 
 
 def step_rate(sim, steps, repeats=3):
-    """Median wall time per step (s) and listed-pair updates per second over ``repeats``."""
+    """Median wall time per step (s) and interacting-pair updates per second over ``repeats``."""
     sim.run(50)
     per, upd = [], []
     for _ in range(repeats):
@@ -41,7 +41,7 @@ def step_rate(sim, steps, repeats=3):
         sim.run(steps)
         el = time.perf_counter() - t0
         per.append(el / steps)
-        upd.append(sim.nbr.size * steps / el)
+        upd.append(sim.contact_count() * steps / el)
     return statistics.median(per), statistics.median(upd)
 
 
@@ -50,21 +50,24 @@ if case.rank == 0:
     L = args.size * 1e-3
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
-    # speed: the consolidated sample with its bonds intact, the bonded law against the plain
-    # linear contact law on the same grains and walls (with g_a every touching pair of the
-    # unbonded sample would push with kn g_a and the sample would fly apart)
+    # speed: the consolidated sample with its bonds intact, the bonded law against the linear
+    # contact law on the same grains, walls and pairs: the linear law's far-field gap is set
+    # to the bonded law's reach so that it works on every pair the bonded law works on, and
+    # its modulus is scaled down by 1e6 so that the grains stay put (the cost of a pair
+    # update does not depend on the stiffness)
     cell = TriaxialCell(sample, rock)
     cell.consolidate(args.p0)
     sim = cell.sim
     bonded_step, bonded_upd = step_rate(sim, args.timing_steps)
     walls = [Plane(w.point, w.normal, material=w.material, name=w.name) for w in cell.walls]
     lin = Simulation(Particles(sim.p.x, sim.p.r, density=rock.density),
-                     LinearLaw(E_mod=rock.E_mod, kappa=rock.kappa, mu=rock.mu),
+                     LinearLaw(E_mod=1e-6 * rock.E_mod, kappa=rock.kappa, mu=rock.mu, g_a=cell.law.interaction_range),
                      walls, local_damping=0.7, dt=sim.dt, initial_wall_overlap=1.0)
     lin_step, lin_upd = step_rate(lin, args.timing_steps)
     timing = {"bonded_step_s": bonded_step, "linear_step_s": lin_step, "ratio": bonded_step / lin_step,
               "bonded_pair_updates_per_s": bonded_upd, "linear_pair_updates_per_s": lin_upd,
               "listed_pairs_bonded": int(sim.nbr.size), "listed_pairs_linear": int(lin.nbr.size),
+              "interacting_pairs_bonded": sim.contact_count(), "interacting_pairs_linear": lin.contact_count(),
               "intact_bonds": sim.intact_bonds(), "grains": int(sim.p.n)}
     runs = {}
     for far in (True, False):

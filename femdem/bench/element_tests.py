@@ -105,10 +105,12 @@ class TriaxialCell:
         self.sim.servos = servos
 
     def consolidate(self, pressure, tol=0.01, max_steps=200000, check=200):
-        """Servo all walls to ``pressure`` (Pa) until every axis is within ``tol`` of it and
-        the grains are near rest; returns the steps taken. Refuses to go on silently."""
+        """Servo all walls to ``pressure`` (Pa) until every axis is within ``tol`` of it
+        (checked every ``check`` steps); returns the steps taken. Raises InputError when
+        ``max_steps`` do not reach it."""
         positive("consolidate", "pressure", pressure)
-        vmax = 0.05 * self.rock.d00 / self.sim.dt * 1e-2   # at most 0.05 % of d00 per step
+        vmax = 2e-5 * self.rock.d00 / self.sim.dt   # at most 2e-5 d00 per step: walls that meet
+        # the grains faster make the ledger (and the sample) ring
         self.servo(range(3), pressure, vmax)
         for k in range(0, max_steps, check):
             self.sim.run(check)

@@ -15,6 +15,8 @@ TINY = {
     "bench_continuum.py": ["--levels", "1"],
     "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
     "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
+    "isotropic.py": ["--size", "0.5", "--strain", "0.05", "--rate", "800", "--timing-steps", "20"],
+    "triaxial.py": ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5"],
 }
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"])]
@@ -30,6 +32,8 @@ def test_every_case_has_a_tiny_run():
 def test_case_runs_tiny(script, args, tmp_path):
     out = tmp_path / script[:-3]
     cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
+    if script in ("isotropic.py", "triaxial.py"):
+        cmd += ["--samples", str(tmp_path / "samples")]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
@@ -50,5 +54,14 @@ def test_case_runs_tiny(script, args, tmp_path):
     if script == "bench_continuum.py":
         assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
+    if script == "isotropic.py":
+        assert (out / "isotropic.png").stat().st_size > 1000
+        assert summary["far"]["broken"] > 0 and summary["timing"]["ratio"] > 0
+        for tag in ("far", "nofar"):
+            assert abs(summary[tag]["ledger_relative_error"]) < 1e-3
+    if script == "triaxial.py":
+        assert (out / "triaxial.png").stat().st_size > 1000
+        assert [r["confinement"] for r in summary["rows"]] == [0.2e6, 2.5e6]
+        assert all(r["q_peak"] > 0 for r in summary["rows"])
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()

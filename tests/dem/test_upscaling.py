@@ -3,9 +3,12 @@ theta_c kept): a tiny bonded sample under isotropic compression gives the same m
 against volumetric strain at S = 1 and S = 4, within the scatter between random samples;
 scaling the radii but not u_c and g_a (the law broken on purpose) moves the curve further.
 
-At S = 4 the same seed gives the S = 1 packing times 4 (radius expansion is scale-free),
-so the difference measures the law and the dynamics (at one strain rate the S = 4 sample,
-with a 4 times longer natural period, is loaded 4 times more slowly in its own time)."""
+At S = 4 the same seed gives the S = 1 packing times 4 (radius expansion is scale-free).
+The S = 4 sample is loaded at the strain rate / S, the same rate in its own time (its
+natural period is S times longer): these small samples are not rate-independent once the
+bonds go (at the same rate the S = 4 post-peak curve differs by 0.2 of the peak, seven
+times the seed scatter), so only at the same reduced rate does the comparison isolate the
+scaling of the parameters. Any length of the law left unscaled shows up then."""
 
 from dataclasses import replace
 
@@ -27,7 +30,7 @@ def samples_dir(tmp_path_factory):
 
 def curve(rock, S, seed, folder):
     s = rock_sample(rock, [SIZE * S] * 3, 0.52, seed, folder)
-    res = isotropic(TriaxialCell(s, rock), 100e3, GRID[-1] + 0.001, RATE)
+    res = isotropic(TriaxialCell(s, rock), 100e3, GRID[-1] + 0.001, RATE / S)
     return np.interp(GRID, res["eps_v"], res["p"])
 
 
@@ -47,7 +50,7 @@ def test_upscaled_sample_gives_the_same_response(samples_dir):
     seeds, upscaled, broken = dist(c0, c1), dist(c0, c4), dist(c0, cw)
     print(f"rms difference / peak: seeds {seeds:.3f}, S=4 {upscaled:.3f}, S=4 without scaling u_c, g_a {broken:.3f}")
     assert upscaled < seeds
-    assert broken > upscaled
+    assert broken > seeds        # the broken law falls outside the scatter
     # below the first bond failures the response is scale-free to 2 %
     pre = GRID < 0.012
     assert np.allclose(c4[pre], c0[pre], rtol=0.02)

@@ -217,7 +217,9 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) / Vb
     mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) / Mb
     converged = True
-    if _f(nt, vt, mt) > 0.0:
+    fval = _f(nt, vt, mt)
+    plastic_step = fval > 0.0
+    if plastic_step:
         n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))
         Ne = n * Nb
         sv = v / vt if vt > 0.0 else 0.0
@@ -240,7 +242,8 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
         Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
     s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
     D = s[S_D]
-    fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
+    if plastic_step:
+        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
     psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
     # dissipation of the step: the work of the mean of the old and new forces on the step's
     # increments less the change of stored energy g psi (g = 0 once broken): zero for an

@@ -26,7 +26,12 @@ Choices where PHYSICS.md is silent:
   (PHYSICS.md; PFC does the same): a pair that breaks closer than g_a at once carries
   kn (g_a - gap), which is what keeps a crushed sample ductile. The strain energy that
   contact starts with is booked in the ledger as ``work_bond_handover`` (energy put in by
-  the model, not by a wall), so the books still close.
+  the model, not by a wall), so the books still close. Two smoother handovers were tried
+  and dropped: starting the unbonded contact from the overlap at the break hides the far
+  field from every broken pair (isotropic compression then differs little with and
+  without it); letting the damaged fraction (1 - g) act as unbonded contact puts the far
+  field force, kn g_a at touching (2.5 times sigma_c A for Maastricht), on damaged bonds,
+  a crushed 64-grain block then lost all 144 bonds (73 with the overlap start).
 - Failure mode of a broken bond: the largest of the damage measures (normal, shear,
   bending); a normal failure is tension or compression by the sign of the bond's last
   normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
