@@ -26,6 +26,28 @@ E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, 
 N_CF = 9
 
 
+@njit(cache=True, inline="always")
+def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
+    """Of a pair i, j at centre offset d = x_j - x_i (|d|^2 = dd): the unit normal n (i to
+    j), the overlap (m), the lever arms a_i, a_j from the centres to the contact point, and
+    the velocity of j's contact point relative to i's, v_j + w_j x (-a_j n) - v_i - w_i x (a_i n),
+    with its normal part vn (m/s, positive when separating)."""
+    d = math.sqrt(dd)
+    n0 = d0 / d
+    n1 = d1 / d
+    n2 = d2 / d
+    delta = ri + rj - d
+    ai = ri - 0.5 * delta
+    aj = rj - 0.5 * delta
+    wa0 = aj * w[j, 0] + ai * w[i, 0]
+    wa1 = aj * w[j, 1] + ai * w[i, 1]
+    wa2 = aj * w[j, 2] + ai * w[i, 2]
+    vr0 = v[j, 0] - v[i, 0] - (wa1 * n2 - wa2 * n1)
+    vr1 = v[j, 1] - v[i, 1] - (wa2 * n0 - wa0 * n2)
+    vr2 = v[j, 2] - v[i, 2] - (wa0 * n1 - wa1 * n0)
+    return n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vr0 * n0 + vr1 * n1 + vr2 * n2
+
+
 @njit(**_JIT)
 def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
     """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
@@ -62,21 +84,7 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                         for h in range(hist.shape[1]):
                             hist[k, h] = 0.0
                     continue
-                d = math.sqrt(dd)
-                n0 = d0 / d
-                n1 = d1 / d
-                n2 = d2 / d
-                delta = rsum - d
-                ai = ri - 0.5 * delta
-                aj = r[j] - 0.5 * delta
-                # velocity of j's contact point relative to i's: v_j + w_j x (-aj n) - v_i - w_i x (ai n)
-                wa0 = aj * w[j, 0] + ai * w[i, 0]
-                wa1 = aj * w[j, 1] + ai * w[i, 1]
-                wa2 = aj * w[j, 2] + ai * w[i, 2]
-                vr0 = v[j, 0] - v[i, 0] - (wa1 * n2 - wa2 * n1)
-                vr1 = v[j, 1] - v[i, 1] - (wa2 * n0 - wa0 * n2)
-                vr2 = v[j, 2] - v[i, 2] - (wa0 * n1 - wa1 * n0)
-                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(v, w, i, j, ri, r[j], d0, d1, d2, dd)
                 fn, f0, f1, f2, e, edn, edt = pair_force(
                     p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
                     vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)

@@ -23,7 +23,7 @@ Choices where PHYSICS.md is silent:
 - While a bond is intact (also when damaged) the pair has no unbonded force; when it
   breaks, the bond's force has faded to zero (bond_damage.degradation) and the pair goes on,
   in the same step, as the unbonded linear contact with the far field, from its actual gap
-  (PHYSICS.md; PFC does the same): a pair that breaks closer than g_a at once carries
+  (PHYSICS.md: "the pair continues as an unbonded linear contact"): a pair that breaks closer than g_a at once carries
   kn (g_a - gap), which is what keeps a crushed sample ductile. The strain energy that
   contact starts with is booked in the ledger as ``work_bond_handover`` (energy put in by
   the model, not by a wall), so the books still close. Two smoother handovers were tried
@@ -43,9 +43,10 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
+from ..kernels import contact_kinematics
 from . import bond_damage as B
 from .base import ContactLaw, rotate_tangent
-from .linear import _EMOD, _GA, _KS_RATIO, _MU, _linear_kn, _linear_pair_force
+from .linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 
 # parameter layout: the linear law's 8 values, then the bond material
 (_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, N_PARAMS) = range(8, 20)
@@ -57,7 +58,6 @@ H_V = H_S + B.N_S       # effective shear force, global (3), N
 H_M = H_V + 3           # effective bending moment / R̄, global (3), N
 H_T = H_M + 3           # effective twisting moment, N m
 N_HIST = H_T + 1
-SIGN = -1.0
 # broken-bond modes
 MODES = ("tension", "compression", "shear", "bending")
 TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
@@ -88,7 +88,6 @@ class BondDamageLaw(ContactLaw):
         self.rock = rock
         self.lock_spins = bool(kw.get("lock_spins", True))
         far = bool(kw.get("far_field", True))
-        from .linear import LinearLaw
         lin = {"E_mod": rock.E_mod, "kappa": rock.kappa, "mu": rock.mu, "g_a": rock.g_a if far else 0.0}
         if "restitution" in kw:
             lin["restitution"] = kw["restitution"]
@@ -122,14 +121,7 @@ class BondDamageLaw(ContactLaw):
         f[H_M:H_M + 3] = -1.0
         return f   # N, damage, u_n^p and the twist keep their sign when i and j swap
 
-    def wall_params(self, material=None):
-        material = material or {}
-        check_known("BondDamageLaw wall material", material.keys(), self.wall_material_keys)
-        p = self.params.copy()
-        p[_GA] = 0.0
-        if "mu" in material:
-            p[_MU] = positive("BondDamageLaw wall material", "mu", material["mu"], allow_zero=True)
-        return p
+    wall_params = LinearLaw.wall_params   # the linear values come first in params
 
     def describe(self):
         return {"law": self.name, **{k: v for k, v in vars(self.rock).items() if k != "psd"}, **self.kw}
@@ -162,6 +154,8 @@ def _basis(n0, n1, n2):
     return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
 
 
+# cached on disk; numba does not see edits to bond_damage.py from here, so after changing
+# that module clear femdem/dem/laws/__pycache__ (the tests of a fresh clone always compile)
 @njit(parallel=True, cache=True)
 def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
                        nchunks, out):
@@ -196,20 +190,7 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             for h in range(hist.shape[1]):
                                 hist[k, h] = 0.0
                     continue
-                d = math.sqrt(dd)
-                n0 = d0 / d
-                n1 = d1 / d
-                n2 = d2 / d
-                delta = rsum - d
-                ai = ri - 0.5 * delta
-                aj = r[j] - 0.5 * delta
-                wa0 = aj * w[j, 0] + ai * w[i, 0]
-                wa1 = aj * w[j, 1] + ai * w[i, 1]
-                wa2 = aj * w[j, 2] + ai * w[i, 2]
-                vr0 = v[j, 0] - v[i, 0] - (wa1 * n2 - wa2 * n1)
-                vr1 = v[j, 1] - v[i, 1] - (wa2 * n0 - wa0 * n2)
-                vr2 = v[j, 2] - v[i, 2] - (wa0 * n1 - wa1 * n0)
-                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(v, w, i, j, ri, r[j], d0, d1, d2, dd)
                 vt0 = vr0 - vn * n0
                 vt1 = vr1 - vn * n1
                 vt2 = vr2 - vn * n2

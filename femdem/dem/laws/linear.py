@@ -84,12 +84,15 @@ class LinearLaw(ContactLaw):
         return -np.ones(3)
 
     def wall_params(self, material=None):
+        """Particle-wall parameters: these, without far field, with the wall's ``mu``
+        (also serves laws that keep the linear values first, e.g. BondDamageLaw)."""
         material = material or {}
-        check_known("LinearLaw wall material", material.keys(), self.wall_material_keys)
+        owner = f"{type(self).__name__} wall material"
+        check_known(owner, material.keys(), self.wall_material_keys)
         p = self.params.copy()
         p[_GA] = 0.0
         if "mu" in material:
-            p[_MU] = positive("LinearLaw wall material", "mu", material["mu"], allow_zero=True)
+            p[_MU] = positive(owner, "mu", material["mu"], allow_zero=True)
         return p
 
     def describe(self):
