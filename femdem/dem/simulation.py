@@ -296,16 +296,19 @@ class Simulation:
         i, j = ij.min(axis=1), ij.max(axis=1)
         ks = _entries(self.row_start, self.nbr, i, j)
         far = np.flatnonzero(ks < 0)
+        ks = np.unique(ks)   # a pair given twice is one bond
         if far.size:
             a, b = pairs[far[0]]
             raise InputError(f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are beyond "
                              f"the law's reach {self.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart than g_b.")
+        self.hist[:, H_BOND] = 0.0   # installing replaces any earlier bonds
         self.hist[ks, H_BOND] = 1.0
         self.hist[ks, H_S:] = 0.0
         self.hist[ks, :3] = 0.0
         self.bond_count[:] = 0
-        np.add.at(self.bond_count, i, 1)
-        np.add.at(self.bond_count, j, 1)
+        rows = np.searchsorted(self.row_start, ks, side="right") - 1
+        np.add.at(self.bond_count, rows, 1)
+        np.add.at(self.bond_count, self.nbr[ks].astype(np.int64), 1)
         if self.law.lock_spins:
             self._lock(np.flatnonzero(self.bond_count == 0))
         self.dt_stable = self.stable_dt()
@@ -373,6 +376,7 @@ class Simulation:
         self.ledger = None
         self._last = None
         self._driven_extra = 0.0
+        self._lock_extra = 0.0
 
     def add_driven_work(self, work):
         """Work (J) done on the DEM by driven particles moved by hand between steps (the
@@ -412,6 +416,8 @@ class Simulation:
         forces at a zero step (no spring increments), gathered per particle."""
         p = self.p
         self._pair_kernel(0.0)
+        if self.bonded and self._pair_out[:, 5].sum() > 0:
+            self._bonds_broke()   # a bond found beyond reach breaks here too
         on = self.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
         f = np.zeros((p.n, 3))

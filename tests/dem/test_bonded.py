@@ -220,6 +220,16 @@ def test_unbonded_grains_are_spin_locked_at_installation():
     assert not (p2.flags & SPIN_LOCKED).any()
 
 
+def test_installing_again_replaces_the_bonds():
+    p = Particles(np.array([[0.0, 0, 0], [2 * R, 0, 0], [4 * R, 0, 0]]), R, density=ROCK.density)
+    sim = Simulation(p, BondDamageLaw(ROCK), dt=1e-9)
+    assert sim.install_bonds([[0, 1], [1, 2], [1, 0]]) == 2   # a pair given twice is one bond
+    assert sim.intact_bonds() == 2
+    assert sim.install_bonds([[1, 2]]) == 1 and sim.intact_bonds() == 1
+    assert int(np.sum(sim.hist[:, H_BOND] == 1.0)) == 1
+    assert list(sim.bond_count[p.index_of([0, 1, 2])]) == [0, 1, 1]
+
+
 def test_bad_bond_input_is_refused():
     p = Particles(np.array([[0.0, 0, 0], [2 * R, 0, 0], [8 * R, 0, 0]]), R, density=ROCK.density)
     sim = Simulation(p, BondDamageLaw(ROCK), dt=1e-9)
