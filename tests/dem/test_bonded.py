@@ -34,7 +34,7 @@ def _turn(vec, n):
     return t * (old / new) if old > 0 and new > 0 else t
 
 
-def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt):
+def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
     """Pure-Python twin of bonded_pair_forces for an all-pairs list (i < j); returns the
     (force on j, torque on i, torque on j) of each pair and updates ``hist``."""
     p = law.params
@@ -72,11 +72,12 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt):
                 hist[k, H_T] += ktw * tht
                 F = -Nf * n - (Va * t1 + Vb * t2)
                 M = Ma * t1 + Mb * t2 + B.degradation(D) * hist[k, H_T] * n
-                if D > B.D_BREAK:   # broken: the unbonded contact takes over in the same step
-                    hist[k, H_BOND] = -1.0
+                if (handover == "damage" and D > 0.0) or D > B.D_BREAK:   # the unbonded contact joins
                     fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
                                                         hist, k)[:4]
                     F = F + fn * n + np.array([f0, f1, f2])
+                if D > B.D_BREAK:
+                    hist[k, H_BOND] = -1.0
             else:
                 fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
                                                     hist, k)[:4]
@@ -99,11 +100,12 @@ def cluster(seed=3):
     return p
 
 
-def test_kernel_equals_the_python_reference():
+@pytest.mark.parametrize("handover", ["break", "damage"])
+def test_kernel_equals_the_python_reference(handover):
     """Three steps of the kernel on a bonded cluster (random velocities and spins, the
     bonds pushed into yield and damage) against the reference, pair by pair."""
     p = cluster()
-    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
+    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
                      blowup_factor=1e30)
     n = p.n
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
@@ -121,7 +123,7 @@ def test_kernel_equals_the_python_reference():
     for step in range(3):
         dt = 2e-8
         sim._pair_kernel(dt)
-        ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt)
+        ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
         for q, (a, b) in enumerate(pairs):
             k = order[(a, b)]
             F, Ti, Tj = ref[(a, b)]
@@ -238,6 +240,8 @@ def test_bad_bond_input_is_refused():
     with pytest.raises(InputError, match="two different particle ids"):
         sim.install_bonds([[1, 1]])
     from femdem.dem import LinearLaw
+    with pytest.raises(InputError, match="'handover' must be"):
+        BondDamageLaw(ROCK, handover="later")
     with pytest.raises(InputError, match="has no bonds"):
         Simulation(p, LinearLaw(kn=1e5), dt=1e-9).install_bonds([[0, 1]])
 
@@ -276,24 +280,25 @@ def test_history_survives_rebuilds_and_reordering():
     assert e0["dissipated_bond"] == pytest.approx(e1["dissipated_bond"], rel=1e-6, abs=1e-30)
 
 
-def crush(safety, speed=2.0):
+def crush(safety, handover, speed=2.0):
     p = bonded_block(seed=1)
     top = p.x[:, 2].max() + R
     walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -speed))]
-    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5), walls, safety=safety, skin=4e-6)
+    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5, handover=handover), walls, safety=safety, skin=4e-6)
     n_bonds = sim.install_bonds(np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1)))
     sim.run(int(0.8 * R / (speed * sim.dt)))
     return sim, n_bonds
 
 
-def test_crushed_bonded_block_keeps_its_energy_ledger():
+@pytest.mark.parametrize("handover", ["break", "damage"])
+def test_crushed_bonded_block_keeps_its_energy_ledger(handover):
     """A plate crushes a bonded block past bond failure (local damping off): bond damage
     dissipates, broken pairs hand over to the far field, and the ledger closes to first
     order in dt (the handover forces appear within a step): below 3e-3 of the energy
     scale at 0.5 of the stable step, 4 times smaller steps at least 2.5 times closer."""
     errs = []
     for safety in (0.5, 0.125):
-        sim, n_bonds = crush(safety)
+        sim, n_bonds = crush(safety, handover)
         bal = sim.energy_balance()
         broken = n_bonds - sim.intact_bonds()
         assert broken > 0.1 * n_bonds

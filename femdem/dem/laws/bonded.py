@@ -20,18 +20,21 @@ plastic-displacement components kept in the bond state are in that basis, diagno
 Choices where PHYSICS.md is silent:
 - Twisting: elastic moment k̄s 2I theta_t, degraded with the bond by g(D); its stored
   energy is released as the bond is damaged. Not in the yield function.
-- While a bond is intact (also when damaged) the pair has no unbonded force; when it
-  breaks, the bond's force has faded to zero (bond_damage.degradation) and the pair goes on,
-  in the same step, as the unbonded linear contact with the far field, from its actual gap
-  (PHYSICS.md: "the pair continues as an unbonded linear contact"): a pair that breaks closer than g_a at once carries
-  kn (g_a - gap), which is what keeps a crushed sample ductile. The strain energy that
-  contact starts with is booked in the ledger as ``work_bond_handover`` (energy put in by
-  the model, not by a wall), so the books still close. Two smoother handovers were tried
-  and dropped: starting the unbonded contact from the overlap at the break hides the far
-  field from every broken pair (isotropic compression then differs little with and
-  without it); letting the damaged fraction (1 - g) act as unbonded contact puts the far
-  field force, kn g_a at touching (2.5 times sigma_c A for Maastricht), on damaged bonds,
-  a crushed 64-grain block then lost all 144 bonds (73 with the overlap start).
+- The unbonded contact and the bond, ``handover=``: PHYSICS.md says "while a bond is intact
+  and undamaged there is no extra unbonded force" and "the bond breaks when D > 0.99 ...
+  the pair continues as an unbonded linear contact". ``"break"`` (default): a bonded pair
+  has only its bond; in the step it breaks the unbonded linear contact with far field
+  takes over from the actual gap, kn (g_a - gap), never tensile, Coulomb friction.
+  ``"damage"``: as the authors' PFC model (public repository mociantia/Itasca-Bond-Damage-dll)
+  does, the unbonded contact is switched on beside the bond, at full strength, as soon as
+  the bond is damaged (D > 0). Either way the bond's own force fades to zero at the break
+  (bond_damage.degradation), and the unbonded force switches on at once (kn g_a for
+  touching grains: 0.42 N for two 100 um Maastricht grains, 2.5 sigma_c A): the strain
+  energy it starts with is booked in the ledger as ``work_bond_handover`` (energy put in
+  by the model, not by a wall), so the books still close. With "damage", our triaxial
+  runs at 1 and 2.5 MPa showed no peak at all and lost 99.9 % of their bonds (the pushes
+  set off by the first yielding bonds cascade), so "break" is the default; why the
+  authors' runs do not do this is not understood.
 - Failure mode of a broken bond: the largest of the damage measures (normal, shear,
   bending); a normal failure is tension or compression by the sign of the bond's last
   normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
@@ -49,7 +52,7 @@ from .base import ContactLaw, rotate_tangent
 from .linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 
 # parameter layout: the linear law's 8 values, then the bond material
-(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, N_PARAMS) = range(8, 20)
+(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, _ON_DAMAGE, N_PARAMS) = range(8, 21)
 # history layout per list entry
 H_SPRING = 0            # unbonded tangential spring force on j (3), N
 H_BOND = 3              # 1 intact bond, -1 broken bond, 0 never bonded
@@ -70,14 +73,15 @@ class BondDamageLaw(ContactLaw):
     calibration). ``far_field=False`` drops g_a (the paper's Fig. 1 comparison);
     ``lock_spins=False`` lets grains without bonds rotate; ``lam`` is the bond radius
     multiplier λ̄; ``u_c_compression`` / ``u_c_shear`` (m) separate softening lengths
-    (default: the rock's u_c); ``restitution`` damps the unbonded contacts.
+    (default: the rock's u_c); ``restitution`` damps the unbonded contacts; ``handover``
+    "break" (default) or "damage": when the unbonded contact joins a bonded pair (module doc).
     Bonds are installed by ``Simulation.install_bonds``."""
 
     name = "bond_damage"
     bonded = True
     n_history = N_HIST
     wall_material_keys = ("mu",)
-    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution")
+    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover")
 
     def __init__(self, rock=None, **kw):
         from ..softrock import SoftRock
@@ -101,6 +105,11 @@ class BondDamageLaw(ContactLaw):
         p[_UCS] = positive("BondDamageLaw", "u_c_shear", kw.get("u_c_shear", rock.u_c))
         p[_THC] = rock.theta_c
         p[_LAM] = positive("BondDamageLaw", "lam", kw.get("lam", 1.0))
+        handover = kw.get("handover", "break")
+        if handover not in ("break", "damage"):
+            raise InputError(f"BondDamageLaw: 'handover' must be 'break' (unbonded contact once a bond breaks) or "
+                             f"'damage' (beside a damaged bond, as the authors' PFC model), got {handover!r}.")
+        p[_ON_DAMAGE] = 1.0 if handover == "damage" else 0.0
         # a bond breaks in tension after about ln(100) u_c of plastic elongation: a bonded
         # pair stays within g_b + 6 u_c, which the neighbour list must reach
         p[_BOND_REACH] = rock.g_b + 6.0 * max(p[_UCT], p[_UCC], p[_UCS])
@@ -224,7 +233,8 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     thb0 = th0 - tht * n0
                     thb1 = th1 - tht * n1
                     thb2 = th2 - tht * n2
-                    g0 = B.degradation(s[B.S_D])
+                    D_before = s[B.S_D]
+                    g0 = B.degradation(D_before)
                     Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update(
                         pb, s, vn * dt,
                         (vt0 * t10 + vt1 * t11 + vt2 * t12) * dt, (vt0 * t20 + vt1 * t21 + vt2 * t22) * dt,
@@ -250,6 +260,24 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     f1 = -(Va * t11 + Vb * t21)
                     f2 = -(Va * t12 + Vb * t22)
                     edt = 0.0
+                    on_damage = p[_ON_DAMAGE] > 0.0
+                    if (on_damage and D > 0.0) or D > B.D_BREAK:
+                        # the unbonded contact (with far field) beside a damaged bond
+                        # (handover="damage") or in its place once broken (module doc)
+                        fu, u0, u1, u2, eu, dnu, dtu = _linear_pair_force(
+                            p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                        fn += fu
+                        f0 += u0
+                        f1 += u1
+                        f2 += u2
+                        e += eu
+                        acc[O_DN] += 0.5 * (share[i] + share[j]) * dnu
+                        edt = dtu
+                        if not (on_damage and D_before > 0.0):
+                            # a force that appears at once: the leapfrog's work sum books the
+                            # new normal spring from k delta(t - dt) delta(t) / 2, i.e. e_u
+                            # less half the force times the last overlap increment (-vn dt)
+                            acc[O_HANDOVER] += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
                     Tt = g * Te
                     M0 = Ma * t10 + Mb * t20 + Tt * n0
                     M1 = Ma * t11 + Mb * t21 + Tt * n1
@@ -273,20 +301,6 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             fn = f0 = f1 = f2 = M0 = M1 = M2 = 0.0
                         broke[k] = mode
                         acc[O_BROKEN] += 1.0
-                        # the unbonded contact takes over in this step, from the actual gap
-                        fu, u0, u1, u2, eu, dnu, dtu = _linear_pair_force(
-                            p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
-                        acc[O_DN] += 0.5 * (share[i] + share[j]) * dnu
-                        edt = dtu
-                        fn += fu
-                        f0 += u0
-                        f1 += u1
-                        f2 += u2
-                        e += eu
-                        # a force that appears at once: the leapfrog's work sum books the new
-                        # normal spring from k delta(t - dt) delta(t) / 2, i.e. e_u less half
-                        # the force times the last overlap increment (-vn dt)
-                        acc[O_HANDOVER] += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
                     else:
                         acc[O_INTACT] += 1.0
                     acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
