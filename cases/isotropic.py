@@ -27,6 +27,8 @@ case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation 
 case.parser.add_argument("--strain", type=float, default=0.05, help="final volumetric strain")
 case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
 case.parser.add_argument("--seed", type=int, default=0)
+case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
+                         help="when the unbonded contact joins a bond (femdem/dem/laws/bonded.py)")
 case.parser.add_argument("--timing-steps", type=int, default=1000, help="steps per timing repeat (3 repeats)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 args = case.parse()
@@ -72,7 +74,7 @@ if case.rank == 0:
     runs = {}
     for far in (True, False):
         tag = "far" if far else "nofar"
-        cell = TriaxialCell(sample, rock, far_field=far)
+        cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover)
         hist = History(case.path(f"history_{tag}.csv"))
         t0 = time.perf_counter()
         res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
@@ -94,7 +96,7 @@ if case.rank == 0:
                    f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e}")
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "p0": args.p0, "rate": args.rate, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
+        "p0": args.p0, "rate": args.rate, "handover": args.handover, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
         "timing": timing})
 
     import matplotlib

@@ -29,6 +29,8 @@ case.parser.add_argument("--strain", type=float, default=0.05, help="final axial
 case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain rate, 1/s")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 case.parser.add_argument("--seed", type=int, default=0)
+case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
+                         help="when the unbonded contact joins a bond (femdem/dem/laws/bonded.py)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 args = case.parse()
 try:
@@ -45,7 +47,7 @@ if case.rank == 0:
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
     rows, curves = [], []
     for s3 in confinements:
-        cell = TriaxialCell(sample, rock, far_field=not args.no_far_field)
+        cell = TriaxialCell(sample, rock, far_field=not args.no_far_field, handover=args.handover)
         hist = History(case.path(f"history_{s3 / 1e6:g}MPa.csv"))
         t0 = time.perf_counter()
         res = triaxial(cell, s3, args.strain, args.rate,
@@ -73,7 +75,7 @@ if case.rank == 0:
             break
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "rate": args.rate, "far_field": not args.no_far_field, "rows": rows,
+        "rate": args.rate, "handover": args.handover, "far_field": not args.no_far_field, "rows": rows,
         "transition_confinement": transition,
         "transition_note": "confinement where (q_peak - q_final)/q_peak falls to 0.05; null when not bracketed"})
     case.print("softening-hardening transition at "

@@ -11,7 +11,7 @@ import pytest
 
 from femdem.dem import DRIVEN, SPIN_LOCKED, BondDamageLaw, Particles, Plane, Simulation
 from femdem.dem.laws import bond_damage as B
-from femdem.dem.laws.bonded import H_BOND, H_M, H_S, H_T, H_V, _linear_pair_force
+from femdem.dem.laws.bonded import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
 from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError
 
@@ -59,6 +59,7 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 V = _turn(hist[k, H_V:H_V + 3], n)
                 Q = _turn(hist[k, H_M:H_M + 3], n)
                 s = hist[k, H_S:H_S + B.N_S].copy()
+                s_before = s.copy()
                 s[B.S_V0], s[B.S_V1], s[B.S_M0], s[B.S_M1] = V @ t1, V @ t2, Q @ t1, Q @ t2
                 th = (w[j] - w[i]) * dt
                 tht = th @ n
@@ -73,13 +74,21 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 F = -Nf * n - (Va * t1 + Vb * t2)
                 M = Ma * t1 + Mb * t2 + B.degradation(D) * hist[k, H_T] * n
                 if (handover == "damage" and D > 0.0) or D > B.D_BREAK:   # the unbonded contact joins
-                    fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
-                                                        hist, k)[:4]
+                    off = 0.0
+                    if handover == "damage":   # from zero force at switch-on, lowered as the pair opens
+                        if s_before[B.S_D] == 0.0:
+                            hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
+                        off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)
+                    fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt,
+                                                        dt, hist, k)[:4]
                     F = F + fn * n + np.array([f0, f1, f2])
                 if D > B.D_BREAK:
                     hist[k, H_BOND] = -1.0
             else:
-                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta, *n, vn, *vt, dt,
+                off = hist[k, H_OFF]
+                if off > 0:
+                    off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
+                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
                                                     hist, k)[:4]
                 F = fn * n + np.array([f0, f1, f2])
             out[(i, j)] = (F, np.cross(ai * n, -F) + M, np.cross(-aj * n, F) - M)
@@ -280,31 +289,39 @@ def test_history_survives_rebuilds_and_reordering():
     assert e0["dissipated_bond"] == pytest.approx(e1["dissipated_bond"], rel=1e-6, abs=1e-30)
 
 
-def crush(safety, handover, speed=2.0):
+def crush(safety, handover, depth, speed=2.0):
     p = bonded_block(seed=1)
     top = p.x[:, 2].max() + R
     walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -speed))]
     sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5, handover=handover), walls, safety=safety, skin=4e-6)
     n_bonds = sim.install_bonds(np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1)))
-    sim.run(int(0.8 * R / (speed * sim.dt)))
+    sim.run(int(depth * R / (speed * sim.dt)))
     return sim, n_bonds
 
 
-@pytest.mark.parametrize("handover", ["break", "damage"])
-def test_crushed_bonded_block_keeps_its_energy_ledger(handover):
+@pytest.mark.parametrize("handover,depth", [("break", 0.8), ("damage", 1.6)])
+def test_crushed_bonded_block_keeps_its_energy_ledger(handover, depth):
     """A plate crushes a bonded block past bond failure (local damping off): bond damage
-    dissipates, broken pairs hand over to the far field, and the ledger closes to first
-    order in dt (the handover forces appear within a step): below 3e-3 of the energy
-    scale at 0.5 of the stable step, 4 times smaller steps at least 2.5 times closer."""
+    dissipates and the ledger closes. With handover="break" the broken pairs' far-field
+    forces appear within a step, so the ledger closes to first order in dt: below 3e-3 of
+    the energy scale at 0.5 of the stable step, 4 times smaller steps at least 2.5 times
+    closer. With "damage" the unbonded contacts start from zero force: no energy is put
+    in and the ledger closes to 1e-4."""
     errs = []
-    for safety in (0.5, 0.125):
-        sim, n_bonds = crush(safety, handover)
+    for safety in (0.5, 0.125) if handover == "break" else (0.5,):
+        sim, n_bonds = crush(safety, handover, depth)
         bal = sim.energy_balance()
         broken = n_bonds - sim.intact_bonds()
         assert broken > 0.1 * n_bonds
         assert len(sim.broken_bonds()["time"]) == broken
         assert bal["dissipated_bond"] > 0.02 * bal["work"]
-        assert bal["work_bond_handover"] > 0.0
+        if handover == "break":
+            assert bal["work_bond_handover"] > 0.0
+        else:
+            assert abs(bal["work_bond_handover"]) < 1e-3 * bal["work"]
         errs.append(abs(bal["created"]) / bal["scale"])
-    assert errs[0] < 3e-3
-    assert errs[1] < errs[0] / 2.5
+    if handover == "break":
+        assert errs[0] < 3e-3
+        assert errs[1] < errs[0] / 2.5
+    else:
+        assert errs[0] < 1e-4

@@ -22,19 +22,28 @@ Choices where PHYSICS.md is silent:
   energy is released as the bond is damaged. Not in the yield function.
 - The unbonded contact and the bond, ``handover=``: PHYSICS.md says "while a bond is intact
   and undamaged there is no extra unbonded force" and "the bond breaks when D > 0.99 ...
-  the pair continues as an unbonded linear contact". ``"break"`` (default): a bonded pair
+  the pair continues as an unbonded linear contact". ``"break"``: a bonded pair
   has only its bond; in the step it breaks the unbonded linear contact with far field
   takes over from the actual gap, kn (g_a - gap), never tensile, Coulomb friction.
-  ``"damage"``: as the authors' PFC model (public repository mociantia/Itasca-Bond-Damage-dll)
-  does, the unbonded contact is switched on beside the bond, at full strength, as soon as
-  the bond is damaged (D > 0). Either way the bond's own force fades to zero at the break
-  (bond_damage.degradation), and the unbonded force switches on at once (kn g_a for
-  touching grains: 0.42 N for two 100 um Maastricht grains, 2.5 sigma_c A): the strain
-  energy it starts with is booked in the ledger as ``work_bond_handover`` (energy put in
-  by the model, not by a wall), so the books still close. With "damage", our triaxial
-  runs at 1 and 2.5 MPa showed no peak at all and lost 99.9 % of their bonds (the pushes
-  set off by the first yielding bonds cascade), so "break" is the default; why the
-  authors' runs do not do this is not understood.
+  ``"damage"`` (default): as the authors' PFC model and example decks (public repository
+  mociantia/Itasca-Bond-Damage-dll: the linear part acts while ``D > 0``, and the decks set
+  ``lin_mode 1``, PFC's incremental normal force) do: the unbonded contact joins beside the
+  bond as soon as it is damaged, and its normal force counts from the gap at that moment
+  (zero force then, kn per metre of further approach, never tensile, the start lowered as
+  the pair opens, so a pair that opened past g_a is the plain contact again). Either way
+  the bond's own force fades to zero at the break (bond_damage.degradation). With "break"
+  the unbonded force switches on at once (kn g_a for touching grains: 0.42 N for two
+  100 um Maastricht grains, 2.5 sigma_c A); the strain energy it starts with is booked in
+  the ledger as ``work_bond_handover`` (energy put in by the model, not by a wall), so the
+  books still close; once breakage starts it cascades (the far-field pushes break the
+  neighbours' bonds), which is why "damage" is the default. (Switching on at first damage
+  with the total force kn (g_a - gap) cascaded worse: triaxial runs at 1 and 2.5 MPa lost
+  99.9 % of their bonds before any peak.)
+  Two smoother handovers were tried and
+  dropped: starting the unbonded contact from the overlap at the break hides the far field
+  from every broken pair (isotropic compression then differs little with and without it);
+  letting the damaged fraction (1 - g) act as unbonded contact made a crushed 64-grain
+  block lose all 144 bonds (73 with the overlap start).
 - Failure mode of a broken bond: the largest of the damage measures (normal, shear,
   bending); a normal failure is tension or compression by the sign of the bond's last
   normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
@@ -60,7 +69,8 @@ H_S = 4                 # bond_damage state (N_S values)
 H_V = H_S + B.N_S       # effective shear force, global (3), N
 H_M = H_V + 3           # effective bending moment / R̄, global (3), N
 H_T = H_M + 3           # effective twisting moment, N m
-N_HIST = H_T + 1
+H_OFF = H_T + 1         # handover="damage": the overlap (+ g_a) at switch-on, m; the unbonded
+N_HIST = H_OFF + 1      # normal force counts from it (PFC's incremental linear mode)
 # broken-bond modes
 MODES = ("tension", "compression", "shear", "bending")
 TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
@@ -74,7 +84,8 @@ class BondDamageLaw(ContactLaw):
     ``lock_spins=False`` lets grains without bonds rotate; ``lam`` is the bond radius
     multiplier λ̄; ``u_c_compression`` / ``u_c_shear`` (m) separate softening lengths
     (default: the rock's u_c); ``restitution`` damps the unbonded contacts; ``handover``
-    "break" (default) or "damage": when the unbonded contact joins a bonded pair (module doc).
+    "damage" (default, the authors' model) or "break": when and how the unbonded contact
+    joins a bonded pair (module doc).
     Bonds are installed by ``Simulation.install_bonds``."""
 
     name = "bond_damage"
@@ -105,7 +116,7 @@ class BondDamageLaw(ContactLaw):
         p[_UCS] = positive("BondDamageLaw", "u_c_shear", kw.get("u_c_shear", rock.u_c))
         p[_THC] = rock.theta_c
         p[_LAM] = positive("BondDamageLaw", "lam", kw.get("lam", 1.0))
-        handover = kw.get("handover", "break")
+        handover = kw.get("handover", "damage")
         if handover not in ("break", "damage"):
             raise InputError(f"BondDamageLaw: 'handover' must be 'break' (unbonded contact once a bond breaks) or "
                              f"'damage' (beside a damaged bond, as the authors' PFC model), got {handover!r}.")
@@ -264,8 +275,14 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     if (on_damage and D > 0.0) or D > B.D_BREAK:
                         # the unbonded contact (with far field) beside a damaged bond
                         # (handover="damage") or in its place once broken (module doc)
+                        first = not (on_damage and D_before > 0.0)
+                        if on_damage:
+                            if first:
+                                hist[k, H_OFF] = max(delta + p[_GA], 0.0)   # starts from zero force
+                            hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + p[_GA]), 0.0)
                         fu, u0, u1, u2, eu, dnu, dtu = _linear_pair_force(
-                            p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                            p, ri, r[j], inv_m[i], inv_m[j], delta - hist[k, H_OFF], n0, n1, n2, vn, vt0, vt1, vt2,
+                            dt, hist, k)
                         fn += fu
                         f0 += u0
                         f1 += u1
@@ -273,7 +290,7 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                         e += eu
                         acc[O_DN] += 0.5 * (share[i] + share[j]) * dnu
                         edt = dtu
-                        if not (on_damage and D_before > 0.0):
+                        if first:
                             # a force that appears at once: the leapfrog's work sum books the
                             # new normal spring from k delta(t - dt) delta(t) / 2, i.e. e_u
                             # less half the force times the last overlap increment (-vn dt)
@@ -306,8 +323,12 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
                     edn = 0.0
                 else:
+                    off = hist[k, H_OFF]
+                    if off > 0.0:   # an ex-bond under handover="damage": lowered as the pair opens
+                        off = max(min(off, delta + p[_GA]), 0.0)
+                        hist[k, H_OFF] = off
                     fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
-                        p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                        p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
                 F0 = sc * (fn * n0 + f0)
                 F1 = sc * (fn * n1 + f1)
