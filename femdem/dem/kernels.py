@@ -48,6 +48,27 @@ def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
     return n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vr0 * n0 + vr1 * n1 + vr2 * n2
 
 
+@njit(cache=True, inline="always")
+def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2):
+    """Write list entry k's record: the force on j, sc (fn n + f) (N), the torque on i,
+    (ai n) x (-F) + sc M, and on j, (-aj n) x F - sc M (N m); M is a pair moment on i."""
+    F0 = sc * (fn * n0 + f0)
+    F1 = sc * (fn * n1 + f1)
+    F2 = sc * (fn * n2 + f2)
+    cf[k, 0] = F0
+    cf[k, 1] = F1
+    cf[k, 2] = F2
+    c0 = n1 * F2 - n2 * F1
+    c1 = n2 * F0 - n0 * F2
+    c2 = n0 * F1 - n1 * F0
+    cf[k, 3] = -ai * c0 + sc * M0
+    cf[k, 4] = -ai * c1 + sc * M1
+    cf[k, 5] = -ai * c2 + sc * M2
+    cf[k, 6] = -aj * c0 - sc * M0
+    cf[k, 7] = -aj * c1 - sc * M1
+    cf[k, 8] = -aj * c2 - sc * M2
+
+
 @njit(**_JIT)
 def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
     """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
@@ -89,20 +110,7 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                     p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
                     vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                F0 = sc * (fn * n0 + f0)
-                F1 = sc * (fn * n1 + f1)
-                F2 = sc * (fn * n2 + f2)
-                cf[k, 0] = F0
-                cf[k, 1] = F1
-                cf[k, 2] = F2
-                # torque on i: (ai n) x (-F)
-                cf[k, 3] = -ai * (n1 * F2 - n2 * F1)
-                cf[k, 4] = -ai * (n2 * F0 - n0 * F2)
-                cf[k, 5] = -ai * (n0 * F1 - n1 * F0)
-                s = aj / ai
-                cf[k, 6] = s * cf[k, 3]
-                cf[k, 7] = s * cf[k, 4]
-                cf[k, 8] = s * cf[k, 5]
+                write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, 0.0, 0.0, 0.0)
                 touch[k] = 1
                 es += sc * e
                 dn += sc * edn

@@ -55,7 +55,7 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
-from ..kernels import contact_kinematics
+from ..kernels import contact_kinematics, write_pair_record
 from . import bond_damage as B
 from .base import ContactLaw, rotate_tangent
 from .linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
@@ -330,22 +330,7 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
                         p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                F0 = sc * (fn * n0 + f0)
-                F1 = sc * (fn * n1 + f1)
-                F2 = sc * (fn * n2 + f2)
-                cf[k, 0] = F0
-                cf[k, 1] = F1
-                cf[k, 2] = F2
-                # torque on i: (ai n) x (-F) + M; on j: (-aj n) x F - M
-                c0 = n1 * F2 - n2 * F1
-                c1 = n2 * F0 - n0 * F2
-                c2 = n0 * F1 - n1 * F0
-                cf[k, 3] = -ai * c0 + sc * M0
-                cf[k, 4] = -ai * c1 + sc * M1
-                cf[k, 5] = -ai * c2 + sc * M2
-                cf[k, 6] = -aj * c0 - sc * M0
-                cf[k, 7] = -aj * c1 - sc * M1
-                cf[k, 8] = -aj * c2 - sc * M2
+                write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
                 touch[k] = 1
                 acc[O_STRAIN] += sc * e
                 acc[O_DN] += sc * edn
