@@ -6,11 +6,11 @@ compression; the contact normal n points from particle i to particle j (or to th
 
 from .particles import Particles, FIXED, SPIN_LOCKED, DRIVEN
 from .laws import LinearLaw, HertzMindlinLaw, BondDamageLaw
-from .walls import Plane, Cylinder
+from .walls import Plane, Cylinder, Revolution, Wall
 from .servo import Servo
 from .simulation import Simulation
 
 __all__ = [
     "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",
-    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "Plane", "Cylinder", "Servo", "Simulation",
+    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "Plane", "Cylinder", "Revolution", "Wall", "Servo", "Simulation",
 ]

@@ -174,7 +174,8 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                     nc += 1
             ri = r[i]
             for wi in range(nw):
-                delta, n0, n1, n2, vw0, vw1, vw2 = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], ri)
+                delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi],
+                                                                      x[i, 0], x[i, 1], x[i, 2], ri)
                 if delta <= 0.0:
                     for h in range(whist.shape[2]):  # forget the state of a released contact
                         if whist[wi, i, h] != 0.0:
@@ -213,6 +214,10 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                 out[c, o + 5] += c0 * W1 - c1 * W0
                 out[c, o + 6] += fn
                 out[c, o + 8] += 1.0
+                if part == 0:
+                    out[c, o + 9] += W0
+                    out[c, o + 10] += W1
+                    out[c, o + 11] += W2
                 out[c, base + E_WALL] += e
                 out[c, base + D_WALL_N] += edn
                 out[c, base + D_WALL_T] += edt
@@ -346,7 +351,7 @@ def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, 
         st = acc_t[i]
         sr = acc_r[i]
         for wi in range(wkind.shape[0]):
-            delta, n0, n1, n2, a, b, cc = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i])
+            delta, n0, n1, n2, a, b, cc, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i])
             if delta <= -wall_reach:
                 continue
             kn, kt = pair_stiffness(wparams[wi], r[i], -1.0, delta)

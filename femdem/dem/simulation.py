@@ -12,7 +12,7 @@ from . import kernels as K
 from .neighbours import build_list, cell_order, transfer_history
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
-from .walls import N_GEOM, N_REACT, Cylinder, Plane
+from .walls import N_GEOM, N_REACT, Plane, Wall
 
 _DEFAULTS = {
     "gravity": (0.0, 0.0, 0.0),     # m/s^2
@@ -63,8 +63,9 @@ class Simulation:
         self.law = law
         self.walls = list(walls)
         for wall in self.walls:
-            if not isinstance(wall, (Plane, Cylinder)):
-                raise InputError(f"Simulation: walls must be Plane or Cylinder, got {type(wall).__name__}.")
+            if not isinstance(wall, Wall):
+                raise InputError(f"Simulation: walls must be femdem.dem walls (Plane, Cylinder, Revolution), "
+                                 f"got {type(wall).__name__}.")
         self.servos = list(servos)
         for s in self.servos:
             if not isinstance(s, Servo) or s.wall not in self.walls:
@@ -83,13 +84,11 @@ class Simulation:
         d_mean = 2.0 * float(np.mean(self.p.r))
         self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
         self.reach = float(law.interaction_range)
-        self._check_walls(positive("Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True))
+        self.wall_tol = positive("Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True)
+        self._check_walls(self.walls, self.wall_tol)
 
         n, nh = self.p.n, law.n_history
         self.flip = np.asarray(law.history_flip, dtype=np.float64)
-        self.wparams = np.array([law.wall_params(wl.material) for wl in self.walls]).reshape(len(self.walls), -1) \
-            if self.walls else np.zeros((0, law.params.size))
-        self.wkind = np.array([wl.kind for wl in self.walls], dtype=np.int64)
         self.whist = np.zeros((len(self.walls), n, nh))
         self.row_start = np.zeros(n + 1, np.int64)
         self.nbr = np.zeros(0, np.int32)
@@ -100,6 +99,7 @@ class Simulation:
         self.rebuilds = 0
         self.timers = {"neighbours": 0.0, "contacts": 0.0, "integration": 0.0, "walls+servo": 0.0}
         self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
+        self._wall_arrays()
         # a bonded law has its own pair kernel (pair moments, bond state, broken-bond events);
         # scenes without bonds keep the plain kernel and carry no bond arrays
         self.bonded = bool(getattr(law, "bonded", False))
@@ -108,7 +108,6 @@ class Simulation:
         self._lock_extra = 0.0
         self.unconverged_returns = 0
         self._pair_out = np.zeros((self.nchunks, 10))
-        self._int_out = np.zeros((self.nchunks, len(self.walls) * N_REACT + K.N_E))
         self._rebuild(reorder=True)
         self.dt_stable = self.stable_dt()
         self.dt = None
@@ -116,19 +115,23 @@ class Simulation:
         self.reset_ledger()
 
     # ------------------------------------------------------------------ set-up checks
-    def _check_walls(self, tol):
+    def _wall_arrays(self):
+        law, nw = self.law, len(self.walls)
+        self.wparams = np.array([law.wall_params(wl.material) for wl in self.walls]).reshape(nw, -1) \
+            if nw else np.zeros((0, law.params.size))
+        self.wkind = np.array([wl.kind for wl in self.walls], dtype=np.int64)
+        self._int_out = np.zeros((self.nchunks, nw * N_REACT + K.N_E))
+
+    def _check_walls(self, walls, tol, when="at the start"):
         x, r = self.p.x, self.p.r
-        for wl in self.walls:
-            d = wl.signed_distance(x)
-            if isinstance(wl, Cylinder):
-                s = (x - wl.center) @ wl.axis
-                d = np.where((s >= wl.hmin) & (s <= wl.hmax), d, np.inf)
-            bad = np.flatnonzero(d < r * (1.0 - tol))
+        for wl in walls:
+            over = wl.overlap_check(x, r)
+            bad = np.flatnonzero(over > r * tol)
             if bad.size:
-                k = bad[np.argmin(d[bad] - r[bad])]
+                k = bad[np.argmax(over[bad])]
                 raise InputError(
                     f"Simulation: particle {k} (radius {r[k]:.4g} m) overlaps wall '{wl.name}' by "
-                    f"{r[k] - d[k]:.4g} m at the start ({bad.size} particles overlap more than "
+                    f"{over[k]:.4g} m {when} ({bad.size} particles overlap more than "
                     f"initial_wall_overlap={tol} of their radius). Move the wall or the particles apart."
                 )
         planes = [wl for wl in self.walls if isinstance(wl, Plane)]
@@ -143,6 +146,35 @@ class Simulation:
                             f"less than the smallest particle diameter {2 * r.min():.4g} m: they overlap. "
                             "Move them apart."
                         )
+
+    def add_wall(self, wall, tol=0.0):
+        """Put ``wall`` into the running scene (e.g. a pile after consolidation). Refused, with
+        the number of particles it cuts and the deepest overlap, when it overlaps particles by
+        more than ``tol`` of their radius. The stable step is re-derived; a ``dt`` above it is
+        refused as in set_dt."""
+        if not isinstance(wall, Wall):
+            raise InputError(f"Simulation.add_wall: expected a femdem.dem wall, got {type(wall).__name__}.")
+        if any(wl is wall for wl in self.walls):
+            raise InputError(f"Simulation.add_wall: wall '{wall.name}' is already in the scene.")
+        self._check_walls([wall], tol, when="where it is put in")
+        self.walls.append(wall)
+        self.whist = np.concatenate([self.whist, np.zeros((1,) + self.whist.shape[1:])])
+        self._wall_arrays()
+        self.dt_stable = self.stable_dt()
+        self.set_dt(self.dt)
+
+    def remove_wall(self, wall):
+        """Take ``wall`` (and any servo on it) out of the scene. Its contacts' stored energy
+        leaves with it, so the energy ledger restarts."""
+        k = next((i for i, wl in enumerate(self.walls) if wl is wall), None)
+        if k is None:
+            raise InputError(f"Simulation.remove_wall: wall '{getattr(wall, 'name', wall)}' is not in the scene.")
+        del self.walls[k]
+        self.servos = [s for s in self.servos if s.wall is not wall]
+        self.whist = np.ascontiguousarray(np.delete(self.whist, k, axis=0))
+        self._wall_arrays()
+        self.dt_stable = self.stable_dt()
+        self.reset_ledger()
 
     def set_dt(self, dt):
         """Set the time step (s). None: safety * stable step. Above the stable step: refused

@@ -1,8 +1,14 @@
-"""Walls and rigid boundaries: infinite planes and finite cylinders with prescribed motion.
+"""Walls and rigid bodies with prescribed motion: infinite planes, finite cylinders, and
+bodies of revolution (a polyline profile turned about an axis: the cone-ended pile).
 
 Each wall reports the force and moment (about its reference point) that the particles put
 on it, the sum of the contact normal forces (N, compression positive; divided by an area it
-is the wall stress a servo holds) and the sum of contact normal stiffnesses (N/m).
+is the wall stress a servo holds), the sum of contact normal stiffnesses (N/m), and the
+force on its first part (a body of revolution: the segments of its tip; other walls have
+one part).
+
+A wall kind is a Wall subclass (geometry packing, motion, signed distance for the start-up
+checks) plus one Numba contact function; ``wall_contact`` picks it by ``kind``.
 """
 
 import math
@@ -14,8 +20,12 @@ from ..errors import InputError, finite_array, positive
 
 PLANE = 0
 CYLINDER = 1
-N_GEOM = 11   # point(3) direction(3) radius hmin hmax inside radial_velocity
-N_REACT = 9   # force(3) moment(3) normal-force sum, stiffness sum, contact count
+REVOLUTION = 2
+MAX_VERTICES = 8
+# plane/cylinder: point(3) direction(3) radius hmin hmax inside radial_velocity;
+# revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex
+N_GEOM = 8 + 2 * MAX_VERTICES
+N_REACT = 12  # force(3) moment(3) normal-force sum, stiffness sum, contact count, force on part 0 (3)
 
 
 def _unit(owner, name, v):
@@ -45,6 +55,12 @@ class Wall:
         self.normal_force = float(react[6])
         self.stiffness = float(react[7])
         self.contacts = int(round(react[8]))
+        self.part_force = react[9:12].copy()
+
+    def overlap_check(self, x, r):
+        """Overlap (m, >0 where a particle of centre x and radius r cuts the wall) of every
+        particle, for the start-up checks (Python, vectorised)."""
+        return r - self.signed_distance(x)
 
 
 class Plane(Wall):
@@ -120,36 +136,206 @@ class Cylinder(Wall):
         rho = np.linalg.norm(d - np.outer(s, self.axis), axis=1)
         return self.radius - rho if self.inside else rho - self.radius
 
+    def overlap_check(self, x, r):
+        s = (np.asarray(x) - self.center) @ self.axis
+        return np.where((s >= self.hmin) & (s <= self.hmax), r - self.signed_distance(x), -np.inf)
+
     def area(self):
         return 2.0 * math.pi * self.radius * (self.hmax - self.hmin)
 
 
+class Revolution(Wall):
+    """A rigid body of revolution: the profile polyline ``profile`` = [(rho, s), ...] (m;
+    rho >= 0 the distance from the axis, s the position along ``axis`` from ``point``),
+    turned about the axis through ``point``; the body is the solid inside, particles are
+    outside. The first ``n_tip`` segments are its tip: their force is reported apart
+    (``tip_force``; ``shaft_force`` is the rest). A particle touching two segments at a
+    convex edge has one contact, with the closest point of the whole profile. Moves at
+    ``velocity`` (translation, m/s). At most 8 vertices.
+    """
+
+    kind = REVOLUTION
+
+    def __init__(self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None):
+        super().__init__(velocity, material, name)
+        self.point = finite_array("Revolution", "point", np.asarray(point, float).reshape(1, 3), (3,))[0].copy()
+        self.axis = _unit("Revolution", "axis", axis)
+        prof = np.asarray(profile, float)
+        if prof.ndim != 2 or prof.shape[1] != 2 or not 2 <= prof.shape[0] <= MAX_VERTICES:
+            raise InputError(f"Revolution: 'profile' must be 2..{MAX_VERTICES} (rho, s) vertices, got shape {prof.shape}.")
+        finite_array("Revolution", "profile", prof, (2,))
+        if np.any(prof[:, 0] < 0):
+            raise InputError("Revolution: the profile's rho (distance from the axis) must be >= 0.")
+        if np.any(np.hypot(*np.diff(prof, axis=0).T) == 0):
+            raise InputError("Revolution: the profile has two equal consecutive vertices; drop one.")
+        self.profile = prof.copy()
+        if not 0 <= int(n_tip) <= prof.shape[0] - 1:
+            raise InputError(f"Revolution: 'n_tip' must lie in 0..{prof.shape[0] - 1} (segments), got {n_tip}.")
+        self.n_tip = int(n_tip)
+        self.part_force = np.zeros(3)
+
+    @property
+    def tip_force(self):
+        """Force of the particles on the tip segments, N (3)."""
+        return self.part_force
+
+    @property
+    def shaft_force(self):
+        """Force of the particles on the other segments, N (3)."""
+        return self.force - self.part_force
+
+    def geometry(self):
+        g = np.zeros(N_GEOM)
+        g[0:3] = self.point
+        g[3:6] = self.axis
+        g[6] = self.profile.shape[0]
+        g[7] = self.n_tip
+        g[8:8 + self.profile.size] = self.profile.ravel()
+        return g
+
+    def advance(self, dt):
+        self.point += self.velocity * dt
+
+    def signed_distance(self, x):
+        """Distance of points from the body's surface, positive outside, m."""
+        d = np.asarray(x, float).reshape(-1, 3) - self.point
+        s = d @ self.axis
+        rho = np.linalg.norm(d - np.outer(s, self.axis), axis=1)
+        best = np.full(s.size, np.inf)
+        sign = np.ones(s.size)
+        for a, b in zip(self.profile[:-1], self.profile[1:]):
+            e = b - a
+            t = np.clip(((rho - a[0]) * e[0] + (s - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
+            q0, q1 = a[0] + t * e[0], a[1] + t * e[1]
+            dist = np.hypot(rho - q0, s - q1)
+            closer = dist < best
+            # outward normal of a segment walked with the solid on its left: (e1, -e0)
+            side = (rho - q0) * e[1] - (s - q1) * e[0]
+            best = np.where(closer, dist, best)
+            sign = np.where(closer, np.where(side >= 0, 1.0, -1.0), sign)
+        return sign * best
+
+
 @njit(cache=True, inline="always")
-def wall_contact(kind, g, wv, x0, x1, x2, r):
-    """Overlap (m), unit normal from the particle to the wall, and the wall's velocity at the
-    contact point (m/s). Returns a non-positive overlap when out of reach."""
-    if kind == PLANE:
-        d = (x0 - g[0]) * g[3] + (x1 - g[1]) * g[4] + (x2 - g[2]) * g[5]
-        return r - d, -g[3], -g[4], -g[5], wv[0], wv[1], wv[2]
-    # cylinder
+def plane_contact(g, wv, x0, x1, x2, r):
+    """Plane: overlap, normal to the wall, wall velocity, part 0."""
+    d = (x0 - g[0]) * g[3] + (x1 - g[1]) * g[4] + (x2 - g[2]) * g[5]
+    return r - d, -g[3], -g[4], -g[5], wv[0], wv[1], wv[2], 0
+
+
+@njit(cache=True, inline="always")
+def cylinder_contact(g, wv, x0, x1, x2, r):
+    """Finite cylinder, particles inside or outside; radial wall velocity included."""
     d0 = x0 - g[0]
     d1 = x1 - g[1]
     d2 = x2 - g[2]
     s = d0 * g[3] + d1 * g[4] + d2 * g[5]
     if s < g[7] or s > g[8]:
-        return -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0
+        return -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0
     p0 = d0 - s * g[3]
     p1 = d1 - s * g[4]
     p2 = d2 - s * g[5]
     rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
     if rho == 0.0:
-        return -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0
+        return -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0
     u0 = p0 / rho
     u1 = p1 / rho
     u2 = p2 / rho
     vr = g[10]
     if g[9] > 0.0:
         dist = g[6] - rho
-        return r - dist, u0, u1, u2, wv[0] + vr * u0, wv[1] + vr * u1, wv[2] + vr * u2
+        return r - dist, u0, u1, u2, wv[0] + vr * u0, wv[1] + vr * u1, wv[2] + vr * u2, 0
     dist = rho - g[6]
-    return r - dist, -u0, -u1, -u2, wv[0] + vr * u0, wv[1] + vr * u1, wv[2] + vr * u2
+    return r - dist, -u0, -u1, -u2, wv[0] + vr * u0, wv[1] + vr * u1, wv[2] + vr * u2, 0
+
+
+@njit(cache=True, inline="always")
+def revolution_contact(g, wv, x0, x1, x2, r):
+    """Body of revolution: the closest point of the profile in the particle's meridian
+    plane; part 0 when it lies on a tip segment. A centre on the axis takes the radial
+    direction (1, 0, 0) x axis-free."""
+    d0 = x0 - g[0]
+    d1 = x1 - g[1]
+    d2 = x2 - g[2]
+    s = d0 * g[3] + d1 * g[4] + d2 * g[5]
+    p0 = d0 - s * g[3]
+    p1 = d1 - s * g[4]
+    p2 = d2 - s * g[5]
+    rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if rho > 0.0:
+        u0 = p0 / rho
+        u1 = p1 / rho
+        u2 = p2 / rho
+    else:  # on the axis: any radial direction
+        if abs(g[3]) < 0.9:
+            u0, u1, u2 = 1.0 - g[3] * g[3], -g[3] * g[4], -g[3] * g[5]
+        else:
+            u0, u1, u2 = -g[4] * g[3], 1.0 - g[4] * g[4], -g[4] * g[5]
+        nu = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        u0 /= nu
+        u1 /= nu
+        u2 /= nu
+    nv = int(g[6])
+    best = 1e300
+    q_rho = 0.0
+    q_s = 0.0
+    side = 1.0
+    part = 1
+    for k in range(nv - 1):
+        a0 = g[8 + 2 * k]
+        a1 = g[9 + 2 * k]
+        e0 = g[10 + 2 * k] - a0
+        e1 = g[11 + 2 * k] - a1
+        t = ((rho - a0) * e0 + (s - a1) * e1) / (e0 * e0 + e1 * e1)
+        t = min(max(t, 0.0), 1.0)
+        c0 = a0 + t * e0
+        c1 = a1 + t * e1
+        dist = math.sqrt((rho - c0) ** 2 + (s - c1) ** 2)
+        if dist < best:
+            best = dist
+            q_rho = c0
+            q_s = c1
+            side = 1.0 if (rho - c0) * e1 - (s - c1) * e0 >= 0.0 else -1.0
+            part = 0 if k < int(g[7]) else 1
+    if best > 0.0:
+        # unit vector in the meridian plane from the particle towards the profile point
+        m_r = (q_rho - rho) / best
+        m_s = (q_s - s) / best
+    else:
+        m_r = -1.0
+        m_s = 0.0
+    n0 = side * (m_r * u0 + m_s * g[3])
+    n1 = side * (m_r * u1 + m_s * g[4])
+    n2 = side * (m_r * u2 + m_s * g[5])
+    return r - side * best, n0, n1, n2, wv[0], wv[1], wv[2], part
+
+
+@njit(cache=True, inline="always")
+def wall_contact(kind, g, wv, x0, x1, x2, r):
+    """Overlap (m), unit normal from the particle to the wall, the wall's velocity at the
+    contact point (m/s) and the part hit (0 or 1). A non-positive overlap: out of reach."""
+    if kind == PLANE:
+        return plane_contact(g, wv, x0, x1, x2, r)
+    if kind == CYLINDER:
+        return cylinder_contact(g, wv, x0, x1, x2, r)
+    return revolution_contact(g, wv, x0, x1, x2, r)
+
+
+def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0), velocity=(0, 0, 0),
+              material=None, name="pile"):
+    """A rigid cone-ended pile along z, pointing down: apex at (axis_xy, tip_z), cone of
+    ``apex_angle`` (degrees, full angle) up to the shoulder, then a shaft of ``diameter``
+    (m) up to ``length`` above the apex (default 20 diameters). One Revolution wall: the
+    cone is its tip part, the shaft the rest."""
+    positive("cone_pile", "diameter", diameter)
+    if not 0.0 < apex_angle < 180.0:
+        raise InputError(f"cone_pile: 'apex_angle' must lie in (0, 180) degrees, got {apex_angle}.")
+    R = 0.5 * diameter
+    h = R / math.tan(math.radians(0.5 * apex_angle))
+    length = 20.0 * diameter if length is None else positive("cone_pile", "length", length)
+    if length <= h:
+        raise InputError(f"cone_pile: 'length' {length:.4g} m must exceed the cone height {h:.4g} m.")
+    pile = Revolution([axis_xy[0], axis_xy[1], tip_z], [0, 0, 1], [(0.0, 0.0), (R, h), (R, length)], n_tip=1,
+                      velocity=velocity, material=material, name=name)
+    pile.diameter, pile.cone_height = float(diameter), float(h)
+    return pile

@@ -91,7 +91,7 @@ class BondDamageLaw(ContactLaw):
     name = "bond_damage"
     bonded = True
     n_history = N_HIST
-    wall_material_keys = ("mu",)
+    wall_material_keys = LinearLaw.wall_material_keys
     _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover")
 
     def __init__(self, rock=None, **kw):

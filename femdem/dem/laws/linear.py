@@ -39,12 +39,13 @@ class LinearLaw(ContactLaw):
     soft-rock model (PHYSICS.md): a pair whose surface gap is at most g_a carries the
     compressive force kn (g_a - gap), never tension, with Coulomb friction; the neighbour
     search grows by g_a (particle-wall contacts keep g_a = 0).
-    Wall material keys: ``mu`` (wall friction; default the particles').
+    Wall material keys: ``mu`` (wall friction; default the particles'), ``E_mod`` (Pa: the
+    wall contact's kn = pi E_mod R, R the particle radius) and ``kappa`` (its kn/ks).
     """
 
     name = "linear"
     n_history = 3
-    wall_material_keys = ("mu",)
+    wall_material_keys = ("mu", "E_mod", "kappa")
     _keys = ("kn", "ks", "E_mod", "kappa", "mu", "restitution", "gamma_n", "gamma_t", "g_a")
 
     def __init__(self, **kw):
@@ -93,6 +94,11 @@ class LinearLaw(ContactLaw):
         p[_GA] = 0.0
         if "mu" in material:
             p[_MU] = positive(owner, "mu", material["mu"], allow_zero=True)
+        if "E_mod" in material:
+            p[_EMOD] = positive(owner, "E_mod", material["E_mod"])
+            p[_KN] = 0.0
+        if "kappa" in material:
+            p[_KS_RATIO] = 1.0 / positive(owner, "kappa", material["kappa"])
         return p
 
     def describe(self):
