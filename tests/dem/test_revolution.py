@@ -116,8 +116,8 @@ def _jack(dt):
     pile = cone_pile(0.4e-3, -0.03e-3, velocity=(0, 0, -4.0), material={"E_mod": 1e9, "kappa": 1.0, "mu": 0.2})
     sim.add_wall(pile)
     sim.run(int(round(8e-5 / dt)))
-    assert pile.contacts > 0 and pile.tip_force[2] > 0
     bal = sim.energy_balance()
+    assert bal["work_walls"] > 1e-7   # the pile has pushed grains
     return bal["created"] / bal["work_walls"]
 
 
