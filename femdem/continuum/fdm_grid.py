@@ -256,6 +256,46 @@ def annulus_grid(a, b, h, nr, nt, nz, ratio=1.0):
     return Grid(x, (nr, nt, nz), aliases, param)
 
 
+def sector_grid(rs, zs, angle=90.0, nt=8):
+    """Sector of a thick cylinder around the z axis: radii ``rs`` (increasing, rs[0] > 0,
+    m), heights ``zs`` (m), 0 <= theta <= ``angle`` degrees (90, 180 or 360) in ``nt``
+    zones (i: r, j: theta, k: z). Faces: inner, outer, bottom, top, and for a part
+    sector the symmetry planes ysym (theta = 0, the plane y = 0) and sym2 (theta = angle:
+    the plane x = 0 at 90 degrees, y = 0 at 180). The full circle glues its seam."""
+    rs, zs = _check_coords("rs", rs), _check_coords("zs", zs)
+    if rs[0] <= 0:
+        raise InputError("sector_grid: rs[0] must be > 0 (the axis itself is a degenerate edge).")
+    if angle not in (90.0, 180.0, 360.0):
+        raise InputError(f"sector_grid: 'angle' must be 90, 180 or 360 degrees, got {angle}.")
+    full = angle == 360.0
+    if full and nt % 2:
+        raise InputError("sector_grid: the full circle needs an even 'nt' (zone colours across the seam).")
+    ts = np.linspace(0.0, np.radians(angle), nt + 1)
+    Z, T, R = np.meshgrid(zs, ts, rs, indexing="ij")
+    x = np.c_[(R * np.cos(T)).ravel(), (R * np.sin(T)).ravel(), Z.ravel()]
+    if full:   # the seam's nodes exactly where the first ones are, so they are merged
+        x[np.isclose(T.ravel(), 2 * np.pi)] = x[np.isclose(T.ravel(), 0.0)]
+
+    def param(p):
+        r = np.hypot(p[:, 0], p[:, 1])
+        t = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
+        if not full:   # points a hair below theta = 0 belong at the start, not the end
+            t = np.where(t > np.radians(0.5 * (angle + 360.0)), t - 2 * np.pi, t)
+        out = np.empty_like(p)
+        for a_, (c, v) in enumerate(((rs, r), (ts, t), (zs, p[:, 2]))):
+            k = np.clip(np.searchsorted(c, v) - 1, 0, c.size - 2)
+            out[:, a_] = k + (v - c[k]) / (c[k + 1] - c[k])
+        return out
+
+    aliases = {"inner": "i0", "outer": "i1", "bottom": "k0", "top": "k1"}
+    if not full:
+        aliases.update({"ysym": "j0", "sym2": "j1"})
+    grid = Grid(x, (rs.size - 1, nt, zs.size - 1), aliases, param)
+    if not full:
+        return grid
+    return MultiBlockGrid([grid], {k: [(0, v)] for k, v in aliases.items()})
+
+
 def sphere_shell_grid(a, b, nr, nt, ratio=1.0):
     """Octant of a block [0, b]^3 around a spherical cavity of radius a, in three blocks (a
     cubed-sphere octant): block A holds the directions whose A-th component is the largest,
