@@ -1,0 +1,206 @@
+"""A cone-ended pile (D = 1 mm) jacked into bonded Maastricht calcarenite: the load-displacement curve.
+
+The rock near the pile is the soft-rock DEM (bonded grains at porosity 0.52, consolidated to
+p0, free surface), the far field an elastic continuum whose E and nu are measured on the same
+rock, coupled through an overlap shell (femdem/problems/pile.py says what was chosen and why).
+The pile is jacked at a constant rate after a short ramp until its cone shoulder is --depth D
+below the surface; forces are for the full pile (a sector's times 360 / angle).
+
+Run:   .venv/bin/mpirun -n 2 .venv/bin/python cases/pile.py [--continuum fem|fdm] [--compare] [--all-dem]
+Writes results/pile/<run>/: history.csv, summary.json, pile.png (load-displacement), slice.png
+(a vertical slice through the axis: grain displacement and broken bonds), particles.pvd and the
+continuum's ParaView file. The last line gives F(1D), the total force when the shoulder is one
+diameter below the initial surface (or at the deepest point reached).
+"""
+
+import dataclasses
+import os
+
+import numpy as np
+
+from femdem.errors import InputError
+from femdem.io.case import Case
+from femdem.io.history import History, write_summary
+from femdem.io.vtk import ParticleSeries
+from femdem.problems.pile import PileRun, PileScene
+
+SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
+             velocity=1.5)
+
+case = Case("pile", __doc__.splitlines()[0])
+P = case.parser
+P.add_argument("--continuum", choices=["fem", "fdm"], default="fem", help="far-field back-end")
+P.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="coupling handshake")
+P.add_argument("--scale", type=float, default=None, help="particle upscaling S (default 2)")
+P.add_argument("--sector", type=float, default=None, help="sector angle, degrees: 90, 180 or 360 (default 90)")
+P.add_argument("--depth", type=float, default=None, help="final shoulder depth below the surface, D (default 1)")
+P.add_argument("--rate", type=float, default=None, help="jacking velocity, m/s (default 0.5)")
+P.add_argument("--dem-radius", type=float, default=None, help="DEM zone radius, D (default 2)")
+P.add_argument("--dem-depth", type=float, default=None, help="DEM zone depth, D (default 3.5)")
+P.add_argument("--chamber-radius", type=float, default=None, help="chamber radius, D (default 15)")
+P.add_argument("--chamber-height", type=float, default=None, help="chamber height, D (default 15)")
+P.add_argument("--p0", type=float, default=None, help="in-situ stress, Pa (default 1e5)")
+P.add_argument("--seed", type=int, default=0)
+P.add_argument("--compare", action="store_true", help="both back-ends on the same sample, one plot")
+P.add_argument("--all-dem", action="store_true",
+               help="also the same scene with the DEM filling the chamber (the chamber then defaults to "
+                    "2 x dem-radius by 1.7 x dem-depth), coupled against all-DEM")
+P.add_argument("--records", type=int, default=200, help="history rows along the curve")
+P.add_argument("--frames", type=int, default=5, help="ParaView snapshots of the grains along the run")
+P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+P.add_argument("--smoke", action="store_true", help="the smallest run (under a minute of jacking; the tests use it)")
+args = case.parse()
+
+over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
+                               dem_radius=args.dem_radius, dem_depth=args.dem_depth, p0=args.p0,
+                               chamber_radius=args.chamber_radius, chamber_height=args.chamber_height).items()
+        if v is not None}
+base = dict(SMOKE) if args.smoke else {}
+if args.all_dem and not args.smoke:
+    dr, dd = over.get("dem_radius", PileScene.dem_radius), over.get("dem_depth", PileScene.dem_depth)
+    base.update(chamber_radius=2.0 * dr, chamber_height=1.7 * dd)
+if args.all_dem and args.smoke:
+    base.update(chamber_radius=2.6, chamber_height=3.4)
+try:
+    scene = PileScene(**{**base, **over}, seed=args.seed)
+    scene.check(all_dem=False)
+except InputError as e:
+    case.parser.error(str(e))
+
+
+def jack(backend, tag):
+    """One run; returns (PileRun, run summary) and writes its history, frames and fields."""
+    out = case.path(tag)
+    if case.rank == 0:
+        os.makedirs(out, exist_ok=True)
+    run = PileRun(scene, backend=backend, handshake=args.handshake, comm=case.comm, cache_dir=args.samples,
+                  log=case.print)
+    hist = History(os.path.join(out, "history.csv")) if case.rank == 0 else None
+    frames = ParticleSeries(out) if case.rank == 0 else None
+    x_start = run.sim.p.x[np.argsort(run.sim.p.ids)].copy() if case.rank == 0 else None
+    marks = iter(np.linspace(0.0, scene.depth, max(args.frames, 1)))
+    nxt = [next(marks, None)]
+
+    def on_row(r, row):
+        hist.record(**row)
+        if nxt[0] is not None and row["shoulder_depth_D"] >= nxt[0]:
+            p = r.sim.p
+            frames.write(r.sim.time, p, {"displacement": p.x - x_start[p.ids]})
+            nxt[0] = next(marks, None)
+
+    run.run(records=args.records, callback=on_row, progress=not args.quiet)
+    energy = run.energy()
+    if run.cont is not None:
+        run.cont.write(os.path.join(out, "continuum.xdmf" if backend == "fem" else "continuum.vtu"))
+    if case.rank != 0:
+        return run, None
+    hist.close()
+    F1, at = run.force_at(1.0)
+    rows = run.rows
+    col = lambda k: np.array([r[k] for r in rows])  # noqa: E731
+    timers = run.timers()
+    coupling = sum(timers.get(k, 0.0) for k in ("locate", "exchange", "multipliers"))
+    ov = run.pile_overlap_max()
+    summary = {
+        "backend": backend or "all-DEM", "handshake": args.handshake if backend else None,
+        "scene": dataclasses.asdict(scene), "d50_m": scene.d50, "rock_elastic": run.elastic, **run.info,
+        "ranks": case.comm.size, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
+        "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
+        "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),
+        "inertial_number_median": float(np.median(col("inertial_number")[col("F_tip_N") > 0]))
+        if np.any(col("F_tip_N") > 0) else None,
+        "bonds_broken": int(col("bonds_broken")[-1]), "shell_disp_max_d50": float(col("shell_disp_d50").max()),
+        "free_grains_in_shell_warning": run.warned_shell, "max_pile_overlap_d50": ov,
+        "energy": energy, "timers_s": timers, "wall_setup_s": run.t_setup, "wall_jack_s": run.t_jack,
+        "wall_s": run.wall, "coupling_share": coupling / max(run.t_jack, 1e-300),
+        "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
+    }
+    write_summary(os.path.join(out, "summary.json"), summary)
+    slice_png(run, x_start, os.path.join(out, "slice.png"))
+    lines = [f"{k:<18s}{v:10.2f} s {100 * v / max(run.t_jack, 1e-300):6.1f} %" for k, v in timers.items()]
+    case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s):\n" + "\n".join(lines))
+    case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the pile work "
+               f"{energy['pile_work_J']:.3e} J")
+    return run, summary
+
+
+def slice_png(run, x_start, path):
+    """Grains within one d50 of the vertical plane y = 0 (x >= 0), coloured by displacement,
+    with the broken bonds near that plane and the pile's outline."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    p, d = run.sim.p, scene.d50
+    ids = p.ids
+    near = (np.abs(p.x[:, 1]) < d) & (p.x[:, 0] >= -d)
+    u = np.linalg.norm(p.x - x_start[ids], axis=1) / scene.diameter
+    fig, ax = plt.subplots(figsize=(5.5, 6))
+    sc = ax.scatter(p.x[near, 0] * 1e3, p.x[near, 2] * 1e3, s=(p.r[near] * 2e3 / d * 12) ** 2 / 4, c=u[near],
+                    cmap="viridis", edgecolors="none")
+    fig.colorbar(sc, ax=ax, label="grain displacement / D")
+    ev = run.sim.broken_bonds()
+    if ev["x"].size:
+        b = np.abs(ev["x"][:, 1]) < d
+        ax.plot(ev["x"][b, 0] * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=3, label="broken bonds")
+        ax.legend(loc="lower right")
+    tip, h, R = float(run.pile.point[2]), scene.cone_height(), 0.5 * scene.diameter
+    top = float(p.x[:, 2].max())
+    ax.plot(np.array([0, R, R]) * 1e3, np.array([tip, tip + h, max(top, tip + h)]) * 1e3, "k-", lw=2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("r in the plane y = 0 (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_title(f"{run.backend or 'all-DEM'}: shoulder at {run.shoulder_depth() / scene.diameter:.2f} D")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot(runs, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for (label, run), c in zip(runs, ["C0", "C1", "C2"]):
+        z = np.array([r["shoulder_depth_D"] for r in run.rows])
+        ax.plot(z, [r["F_total_N"] for r in run.rows], "-", color=c, label=f"{label}: total")
+        ax.plot(z, [r["F_tip_N"] for r in run.rows], "--", color=c, label=f"{label}: tip")
+        ax.plot(z, [r["F_shaft_N"] for r in run.rows], ":", color=c, label=f"{label}: shaft")
+    ax.axvline(0.0, color="0.7", lw=0.8)
+    ax.set_xlabel("cone shoulder depth below the surface / D")
+    ax.set_ylabel("pile force (full pile), N")
+    ax.set_title(f"D = {scene.diameter * 1e3:g} mm, S = {scene.scale:g}, {scene.sector:g} deg sector, "
+                 f"v = {scene.velocity:g} m/s")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if args.compare:
+    runs = [(b, jack(b, b)) for b in ("fem", "fdm")]
+elif args.all_dem:
+    runs = [(args.continuum, jack(args.continuum, args.continuum)), ("all-DEM", jack(None, "all_dem"))]
+else:
+    runs = [(args.continuum, jack(args.continuum, args.continuum))]
+
+if case.rank == 0:
+    plot([(label, run) for label, (run, _) in runs], case.path("pile.png"))
+    s = {label: summ for label, (_, summ) in runs}
+    top = {"runs": s}
+    if args.compare:
+        f, g = s["fem"]["F_1D_N"], s["fdm"]["F_1D_N"]
+        top["difference_percent"] = 100 * (g - f) / f
+        write_summary(case.path("summary.json"), top)
+        case.print(f"pile: F(1D) fem: {f:.4g} N fdm: {g:.4g} N difference: {top['difference_percent']:.2f} % "
+                   f"wall: fem {s['fem']['wall_s']:.0f} s fdm {s['fdm']['wall_s']:.0f} s")
+    elif args.all_dem:
+        c, a = s[args.continuum], s["all-DEM"]
+        top["difference_percent"] = 100 * (c["F_1D_N"] - a["F_1D_N"]) / a["F_1D_N"]
+        top["speed_up"] = a["wall_jack_s"] / c["wall_jack_s"]
+        write_summary(case.path("summary.json"), top)
+        case.print(f"coupled vs all-DEM: F(1D) difference {top['difference_percent']:.2f} % "
+                   f"speed-up {top['speed_up']:.2f}")
+    else:
+        b = args.continuum
+        write_summary(case.path("summary.json"), s[b])
+        case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s")

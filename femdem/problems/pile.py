@@ -1,0 +1,554 @@
+"""The cone-ended pile jacked into bonded soft rock (PHYSICS.md section 4): the rock near the
+pile in the soft-rock DEM, the far field an elastic continuum (dolfinx FEM or the FDM grid)
+coupled through an overlap shell, or the DEM alone filling the chamber (the reference).
+
+Geometry: the pile axis is the z axis, the rock's free surface is at z = H (the chamber
+height), the chamber base at z = 0. A sector of 90 or 180 degrees starts at theta = 0 (the
+plane y = 0; a quarter's second plane is x = 0) and has frictionless symmetry planes; forces
+are reported for the full pile (sector forces times 360 / angle). Units SI; pile forces are
+compression positive (the rock pushing the pile up).
+
+Choices where the issue and the paper are silent, and why:
+- The DEM zone is carved from a box sample made by radius expansion (the authors' workflow,
+  femdem.dem.sample): the box's planes x = 0 and y = 0 are the sector's symmetry planes, and
+  grains wholly inside the zone's radius are kept (the cylinder's wall effect, as a
+  generation inside a cylinder gives). The rock is then consolidated by servo walls (the
+  cylinder and a temporary top platen) to p0, the platen is lifted off (free surface; no
+  gravity, as the element tests) and the rock settles.
+- Pile-grain contacts: linear, kn/ks = 1 (the authors' grain-structure template), mu = 0.2
+  (the paper), E_mod = 2.5 GPa, the rock's bond modulus, rather than the template's 10 GPa:
+  the wall contact kn = pi E_mod R is then twice a bond's normal stiffness, overlaps stay
+  below 1 % of a grain at the forces seen (reported as max_pile_overlap), and the pile does
+  not set the time step (10 GPa would cut it by about 2).
+- The far field starts stress-free and takes the shell forces relative to the consolidated
+  state (Coupling's subtract_initial): for a linear elastic far field that is the same as a
+  continuum pre-stressed with p0 by superposition.
+- The far field is explicit (mode "dynamic") on both back-ends, mass-proportionally damped at
+  the rate that critically damps the chamber's lowest mode, so both back-ends run the same
+  scheme and the DEM's steps set the pace; its E and nu are measured on the same rock by a
+  small-strain triaxial test (``elastic_constants``), its density is rho_s (1 - n).
+- The far field's outer boundary (r = R) is fixed in the continuum (radially fixed and held
+  vertically: a roller on a curved face is not available on both back-ends); in the all-DEM
+  reference the chamber wall and base are rigid and frictionless.
+"""
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..bench.element_tests import TriaxialCell, rock_sample
+from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
+from ..dem.particles import DRIVEN
+from ..dem.sample import Sample, _lens
+from ..dem.softrock import SoftRock
+from ..dem.walls import cone_pile
+from ..errors import InputError
+
+SECTORS = (90.0, 180.0, 360.0)
+
+
+@dataclass
+class PileScene:
+    """The pile problem's parameters. Lengths given "in D" are multiples of the pile
+    diameter; ``shell`` is in mean grain diameters (d50 S)."""
+
+    diameter: float = 1e-3          # m, the pile D
+    apex_angle: float = 60.0        # degrees, full cone angle
+    sector: float = 90.0            # degrees: 90, 180 or 360
+    scale: float = 2.0              # particle upscaling S
+    dem_radius: float = 2.0         # D, the DEM zone's radius (shell included)
+    dem_depth: float = 3.5          # D, the DEM zone's depth below the surface (shell included)
+    shell: float = 1.5              # d50 S, overlap shell thickness
+    chamber_radius: float = 15.0    # D
+    chamber_height: float = 15.0    # D
+    p0: float = 1e5                 # Pa, in-situ (consolidation) stress
+    depth: float = 1.0              # D, final depth of the cone shoulder below the surface
+    velocity: float = 0.5           # m/s, jacking rate
+    ramp: float = 0.05              # D of travel over which the pile speeds up from rest
+    pile_E: float = 2.5e9           # Pa, pile-grain contact modulus
+    pile_mu: float = 0.2
+    local_damping: float = 0.7      # the DEM's (PFC local damping)
+    porosity: float = 0.52
+    seed: int = 0
+    mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
+    safety: float = 0.5             # DEM step as a fraction of the stable one
+
+    @property
+    def rock(self):
+        return SoftRock().upscaled(self.scale)
+
+    @property
+    def d50(self):
+        """Mean grain diameter (PSD median times S), m."""
+        pct, d = self.rock.sizes()
+        return float(np.interp(50.0, pct, d))
+
+    @property
+    def fraction(self):
+        return self.sector / 360.0
+
+    def lengths(self):
+        """(R_dem, H_dem, t, R_chamber, H_chamber) in m."""
+        D = self.diameter
+        return (self.dem_radius * D, self.dem_depth * D, self.shell * self.d50, self.chamber_radius * D,
+                self.chamber_height * D)
+
+    def cone_height(self):
+        return 0.5 * self.diameter / math.tan(math.radians(0.5 * self.apex_angle))
+
+    def inertial_number(self, p):
+        """I = (v / D) d50 S / sqrt(p / rho_s) at the mean stress p (Pa)."""
+        return self.velocity / self.diameter * self.d50 / math.sqrt(p / self.rock.density)
+
+    def check(self, all_dem=False):
+        """Refuse bad input before any long work (InputError names the parameter)."""
+        if self.sector not in SECTORS:
+            raise InputError(f"pile: 'sector' must be 90, 180 or 360 degrees, got {self.sector:g}.")
+        D, d = self.diameter, self.d50
+        R, H, t, Rc, Hc = self.lengths()
+        if R < 0.5 * D + 3 * d:
+            raise InputError(f"pile: 'dem_radius' {self.dem_radius:g} D ({R * 1e3:.3g} mm) is under D/2 + 3 grains "
+                             f"({(0.5 * D + 3 * d) * 1e3:.3g} mm at d50 S = {d * 1e6:.0f} um); widen it or lower S.")
+        if t <= 0 or R - t < 0.5 * D + 2 * d:
+            raise InputError(f"pile: the shell ({self.shell:g} grains) leaves no free rock round the pile; "
+                             "thin the shell or widen 'dem_radius'.")
+        tip_final = (self.depth * D + self.cone_height())
+        if H - t < tip_final + 2 * d:
+            raise InputError(f"pile: 'dem_depth' {self.dem_depth:g} D puts the shell within 2 grains of the final tip "
+                             f"({tip_final / D:.2f} D deep); deepen it to at least {(tip_final + 2 * d + t) / D:.2f} D.")
+        if not all_dem and (Rc <= R + t or Hc <= H + t):
+            raise InputError(f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be larger "
+                             f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D).")
+        if self.velocity <= 0 or self.depth <= 0:
+            raise InputError("pile: 'velocity' and 'depth' must be positive.")
+        I0 = self.inertial_number(self.p0)
+        if I0 > 0.1:
+            raise InputError(f"pile: the rate {self.velocity:g} m/s gives an inertial number {I0:.3g} at p0 "
+                             f"(above 0.1: not quasi-static); lower 'velocity' below "
+                             f"{0.1 * self.velocity / I0:.3g} m/s.")
+        if self.p0 <= 0:
+            raise InputError("pile: 'p0' must be positive.")
+
+    def key(self, *names):
+        d = asdict(self)
+        return hashlib.sha1(json.dumps({k: d[k] for k in names}, sort_keys=True).encode()).hexdigest()[:12]
+
+
+# ---------------------------------------------------------------------- the rock
+def carve(sample, radius, sector, lo):
+    """The grains of a box ``sample`` (shifted by ``lo``) wholly inside the vertical cylinder
+    of ``radius`` about the z axis; bonds between kept grains. Returns (x, r, bonds)."""
+    x = sample.x + lo
+    rho = np.hypot(x[:, 0], x[:, 1])
+    keep = rho + sample.r <= radius
+    new = np.full(sample.r.size, -1, np.int64)
+    new[keep] = np.arange(int(keep.sum()))
+    b = sample.bonds
+    both = keep[b[:, 0]] & keep[b[:, 1]] if b.size else np.zeros(0, bool)
+    return x[keep], sample.r[keep], new[b[both]]
+
+
+def sector_porosity(x, r, radius, z0, z1, sector):
+    """1 - solid / volume of the sector cylinder (radius, z0..z1): sphere volumes less pair
+    lenses and the caps cut off by the symmetry planes, the base and the top."""
+    from ..dem.neighbours import build_list
+    solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
+    row_start, nbr, _, _ = build_list(x, r, 0.0)
+    i = np.repeat(np.arange(r.size), np.diff(row_start))
+    dist = np.linalg.norm(x[nbr] - x[i], axis=1)
+    over = dist < r[i] + r[nbr]
+    solid -= float(np.sum(_lens(r[i][over], r[nbr][over], dist[over])))
+    planes = [x[:, 2] - z0, z1 - x[:, 2]]
+    if sector == 90.0:
+        planes += [x[:, 0], x[:, 1]]
+    elif sector == 180.0:
+        planes += [x[:, 1]]
+    for h in planes:
+        c = np.clip(r - h, 0.0, None)
+        solid -= float(np.sum(np.pi * c * c * (3 * r - c) / 3.0))
+    return 1.0 - solid / (sector / 360.0 * math.pi * radius**2 * (z1 - z0))
+
+
+class Rock:
+    """The bonded DEM zone in its container (cylinder, base, symmetry planes, and a top
+    platen while consolidating), on rank 0. ``radius``, ``depth`` (m) of the zone whose top
+    is at ``z_top``."""
+
+    def __init__(self, scene, radius, depth, z_top, cache_dir="results/samples"):
+        self.scene = scene
+        rock = scene.rock
+        R, H = radius, depth
+        s = scene.sector
+        lo = np.array([0.0 if s == 90.0 else -R, 0.0 if s < 360.0 else -R, z_top - H])
+        size = np.array([R - lo[0], R - lo[1], H])
+        box = rock_sample(rock, size, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
+        x, r, bonds = carve(box, R, s, lo)
+        self.box_porosity = box.porosity
+        self.sample = Sample(x, r, lo, lo + size, box.porosity, bonds=bonds)
+        self.radius, self.depth, self.z0, self.z_top = R, H, z_top - H, z_top
+        frictionless = {"mu": 0.0}
+        self.cylinder = Cylinder([0, 0, self.z0], [0, 0, 1], R, -R, 2 * H, material=frictionless, name="chamber")
+        self.base = Plane([0, 0, self.z0], [0, 0, 1], material=frictionless, name="base")
+        self.top = Plane([0, 0, z_top], [0, 0, -1], material=frictionless, name="platen")
+        self.symmetry = []
+        if s == 90.0:
+            self.symmetry.append(Plane([0, 0, 0], [1, 0, 0], material=frictionless, name="sym_x0"))
+        if s < 360.0:
+            self.symmetry.append(Plane([0, 0, 0], [0, 1, 0], material=frictionless, name="sym_y0"))
+        self.law = BondDamageLaw(rock)
+        walls = [self.cylinder, self.base, self.top, *self.symmetry]
+        self.sim = Simulation(self.sample.particles(rock.density), self.law, walls,
+                              local_damping=scene.local_damping, safety=scene.safety, initial_wall_overlap=1.0)
+        self.bonds0 = self.sim.install_bonds(bonds)
+        self.sim.set_dt(None)
+
+    def area_top(self):
+        return self.scene.fraction * math.pi * self.cylinder.radius**2
+
+    def consolidate(self, tol=0.02, check=200, max_steps=100_000, settle=2000):
+        """Servo the chamber wall and the platen to p0 until both are within ``tol``; then lift
+        the platen off (free surface) and let the rock settle ``settle`` steps. Returns steps."""
+        sim, p0 = self.sim, self.scene.p0
+        vmax = 2e-5 * self.scene.rock.d00 / sim.dt
+        sim.servos = [Servo(self.cylinder, p0, relax=0.05, vmax=vmax),
+                      Servo(self.top, p0, area=self.area_top, relax=0.05, vmax=vmax)]
+        steps = 0
+        while True:
+            sim.run(check)
+            steps += check
+            err = [abs(s.stress() / p0 - 1.0) for s in sim.servos]
+            if max(err) < tol:
+                break
+            if steps >= max_steps:
+                raise InputError(f"pile: the rock did not consolidate to p0 = {p0:g} Pa in {max_steps} steps "
+                                 f"(stresses {[s.stress() for s in sim.servos]} Pa).")
+        sim.servos = []
+        self.cylinder.radial_velocity = 0.0
+        self.top.velocity[:] = 0.0
+        self.lateral_stress = Servo(self.cylinder, p0).stress()
+        sim.remove_wall(self.top)
+        sim.run(settle)
+        self.radius = self.cylinder.radius
+        x, r = sim.p.x, sim.p.r
+        self.porosity = sector_porosity(x, r, self.radius, self.z0, float(np.max(x[:, 2] + r)), self.scene.sector)
+        return steps + settle
+
+    def surface(self, within):
+        """Height of the rock's top (m): the highest grain top within ``within`` of the axis."""
+        x, r = self.sim.p.x, self.sim.p.r
+        near = np.hypot(x[:, 0], x[:, 1]) < within
+        return float(np.max((x[:, 2] + r)[near]))
+
+
+def elastic_constants(scene, cache_dir="results/samples"):
+    """Young's modulus (Pa) and Poisson's ratio of the bonded rock, measured by a small-strain
+    triaxial test on a cube of it (edge 7 d50 S) consolidated to p0: axial strain 2e-4 with
+    the lateral walls under servo at p0. Cached as JSON beside the samples."""
+    rock = scene.rock
+    edge = 7.0 * scene.d50
+    key = scene.key("scale", "porosity", "seed", "p0")
+    path = os.path.join(cache_dir, f"elastic_{key}.json") if cache_dir else None
+    if path and os.path.exists(path):
+        with open(path) as fh:
+            return json.load(fh)
+    sample = rock_sample(rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
+    cell = TriaxialCell(sample, rock, local_damping=0.7)
+    cell.consolidate(scene.p0)
+    cell.set_reference()
+    s0 = cell.stresses()
+    strain, steps = 2e-4, 4000
+    rate = strain / (steps * cell.sim.dt)
+    cell.servo((0, 1), scene.p0, vmax=10.0 * rate * edge)
+    cell.move((2,), rate)
+    cell.sim.run(steps)
+    cell.move((2,), 0.0)
+    cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
+    e, s = cell.strains(), cell.stresses()
+    E = float((s[2] - s0[2]) / e[2])
+    nu = float(-0.5 * (e[0] + e[1]) / e[2])
+    out = {"E": E, "nu": nu, "grains": int(sample.r.size), "edge_m": edge, "axial_strain": float(e[2]),
+           "broken_bonds": int(cell.broken())}
+    if not (E > 0 and -0.5 < nu < 0.5):
+        raise RuntimeError(f"pile: the small-strain test gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too small "
+                           "or not at rest (raise S or the cube edge).")
+    if path:
+        os.makedirs(cache_dir, exist_ok=True)
+        with open(path, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return out
+
+
+# ---------------------------------------------------------------------- the far field
+def chamber_bcs(sector, base):
+    """Boundary conditions of the chamber: the ``base`` face and the outer face fixed, the
+    symmetry planes on rollers."""
+    bcs = [("fixed", base), ("fixed", "outer")]
+    if sector == 90.0:
+        bcs += [("roller", "ysym", 1), ("roller", "sym2", 0)]
+    elif sector == 180.0:
+        bcs += [("roller", "ysym", 1), ("roller", "sym2", 1)]
+    return bcs
+
+
+def far_field(scene, backend, E, nu, comm):
+    """The elastic far field round the DEM zone: dolfinx on the sector pile_chamber mesh, or
+    the FDM sector grid with matching planes at the core and shell radii and depths.
+    Returns the continuum (mode "dynamic", damped) and the Overlap."""
+    from ..continuum.fdm import FDMContinuum
+    from ..continuum.fdm_grid import graded, sector_grid
+    from ..coupling import Overlap, cylinder_core
+    R, H, t, Rc, Hc = scene.lengths()
+    rc, zb = R - t, Hc - H + t              # the core: r < rc, z > zb
+    rho = scene.rock.density * (1.0 - scene.porosity)
+    damping = math.pi * math.sqrt(E / rho) / Hc
+    h = scene.mesh_size * t
+    overlap = Overlap(cylinder_core(rc, zb), thickness=t)
+    if backend == "fem":
+        from meshes import load, pile_chamber
+        from ..continuum.fem import FEMContinuum
+        path = pile_chamber.build(R=Rc, H=Hc, r_dem=rc, d_dem=Hc - zb, t=t, size=h, growth=0.25,
+                                  comm=comm, angle=scene.sector)
+        md = load(path, comm)
+        check_mesh_tags(md, overlap, comm)
+        bcs = chamber_bcs(scene.sector, "base")
+        cont = FEMContinuum(md, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping)
+    elif backend == "fdm":
+        n_core = max(2, int(math.ceil(rc / h)))
+        rs = np.concatenate([np.linspace(0.05 * rc, rc, n_core + 1), [R],
+                             graded(R, Rc, max(4, int(math.ceil(math.log(Rc / R) / math.log(1.3)))), 1.3)[1:]])
+        nzc = max(2, int(math.ceil((Hc - zb) / h)))
+        below = graded(0.0, zb - t, max(3, int(math.ceil(math.log(Hc / H) / math.log(1.3)))), 1.0 / 1.3)
+        zs = np.concatenate([below, [zb], np.linspace(zb, Hc, nzc + 1)[1:]])
+        nt = max(2, 2 * int(math.ceil(scene.sector / 360.0 * 2 * math.pi * R / h / 2)))
+        grid = sector_grid(rs, zs, scene.sector, nt)
+        bcs = chamber_bcs(scene.sector, "bottom")
+        cont = FDMContinuum(grid, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping, comm=comm)
+    else:
+        raise InputError(f"pile: 'continuum' must be 'fem' or 'fdm', got {backend!r}.")
+    return cont, overlap
+
+
+def check_mesh_tags(md, overlap, comm):
+    """Refuse a chamber mesh whose "dem" and "overlap" volumes are not the DEM core and shell."""
+    from dolfinx import mesh as dmesh
+    groups = {k: v.tag for k, v in md.physical_groups.items()}
+    for name in ("dem", "overlap", "far"):
+        if name not in groups:
+            raise InputError(f"pile: the chamber mesh has no volume group '{name}' (it has {sorted(groups)}); "
+                             "build it with meshes/pile_chamber.py.")
+    msh, tags = md.mesh, md.cell_tags
+    bad = 0
+    for name, lo, hi in (("dem", -np.inf, 0.0), ("overlap", 0.0, overlap.thickness),
+                           ("far", overlap.thickness, np.inf)):
+        cells = tags.find(groups[name])
+        mid = dmesh.compute_midpoints(msh, 3, cells)
+        d = overlap.depth(mid)
+        tol = 1e-9 * overlap.thickness
+        bad += int(np.sum((d < lo - tol) | (d > hi + tol)))
+    bad = comm.allreduce(bad)
+    if bad:
+        raise InputError(f"pile: {bad} cells of the chamber mesh lie outside the region their tag names (dem, "
+                         "overlap, far) for this DEM zone; rebuild the mesh with this scene's r_dem, d_dem and t.")
+
+
+# ---------------------------------------------------------------------- the run
+class PileRun:
+    """One pile test: ``backend`` "fem" or "fdm" (coupled, ``handshake`` "layer" or
+    "bridging"), or None for the DEM filling the whole chamber (``all_dem_radius`` and
+    ``all_dem_depth`` in D: the reference's chamber, shared by a coupled run compared
+    with it). Collective over ``comm``; the DEM lives on rank 0."""
+
+    def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
+                 log=print):
+        from mpi4py import MPI
+        self.scene, self.backend, self.handshake = scene, backend, handshake
+        self.comm = comm or MPI.COMM_WORLD
+        self.rank0 = self.comm.rank == 0
+        self.log = log if self.rank0 else (lambda *a, **k: None)
+        scene.check(all_dem=backend is None)
+        self.t_start = time.perf_counter()
+        R, H, t, Rc, Hc = scene.lengths()
+        self.elastic = None
+        if backend is not None:
+            self.elastic = self.comm.bcast(elastic_constants(scene, cache_dir) if self.rank0 else None, root=0)
+            self.log(f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
+                     f"(small-strain test, {self.elastic['grains']} grains)")
+        self.rock = None
+        info = None
+        if self.rank0:
+            zone = (R, H) if backend is not None else (Rc, Hc)
+            self.rock = Rock(scene, zone[0], zone[1], z_top=Hc, cache_dir=cache_dir)
+            steps = self.rock.consolidate()
+            info = {"grains": int(self.rock.sim.p.n), "bonds": int(self.rock.bonds0), "consolidation_steps": steps,
+                    "porosity_box": float(self.rock.box_porosity), "porosity_zone": float(self.rock.porosity),
+                    "lateral_stress_Pa": float(self.rock.lateral_stress)}
+        self.info = self.comm.bcast(info, root=0)
+        self.log(f"pile: DEM zone {self.info['grains']} grains, {self.info['bonds']} bonds, porosity "
+                 f"{self.info['porosity_zone']:.3f} (box sample {self.info['porosity_box']:.3f}), consolidated to "
+                 f"p0 in {self.info['consolidation_steps']} steps")
+        self.sim = self.rock.sim if self.rank0 else None
+        self.cp = self.cont = self.overlap = None
+        if backend is not None:
+            E, nu = self.elastic["E"], self.elastic["nu"]
+            self.cont, self.overlap = far_field(scene, backend, E, nu, self.comm)
+            if self.rank0:
+                self.sim.remove_wall(self.rock.cylinder)
+                self.sim.remove_wall(self.rock.base)
+            from ..coupling import Coupling
+            self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm,
+                               fit_dt=handshake == "bridging", n_sub=1 if handshake == "bridging" else None)
+        self.surface0 = None
+        self.pile = None
+        if self.rank0:
+            D, d = scene.diameter, scene.d50
+            self.surface0 = self.rock.surface(0.5 * D + 2 * d)
+            mat = {"E_mod": scene.pile_E, "kappa": 1.0, "mu": scene.pile_mu}
+            self.pile = cone_pile(D, self.surface0 + 0.02 * D, scene.apex_angle, length=4 * D + H, material=mat)
+            # lower it until its cone is 0.01 D from the nearest grain (no travel through air)
+            p = self.sim.p
+            clearance = float(np.min(self.pile.signed_distance(p.x) - p.r))
+            self.pile.point[2] -= max(clearance - 0.01 * D, 0.0)
+            self.sim.add_wall(self.pile)
+            self.tip0 = float(self.pile.point[2])
+        self.t_setup = time.perf_counter() - self.t_start
+        self.rows = []
+        self.warned_shell = False
+
+    # ------------------------------------------------------------------ measures (rank 0)
+    def shoulder_depth(self):
+        """Depth of the cone shoulder below the initial surface, m (negative above it)."""
+        return self.surface0 - (float(self.pile.point[2]) + self.scene.cone_height())
+
+    def shell_displacement(self):
+        """Largest displacement of a shell grain since the coupling started, in d50 S."""
+        if self.cp is None:
+            return 0.0
+        rows = self.cp._rows()
+        return float(np.linalg.norm(self.sim.p.x[rows] - self.cp.X_S, axis=1).max()) / self.scene.d50
+
+    def free_grains_in_shell(self):
+        """Free grains whose centre has entered the shell (the DEM zone is too small)."""
+        if self.overlap is None:
+            return 0
+        p = self.sim.p
+        free = (p.flags & DRIVEN) == 0
+        return int(np.sum(free & (self.overlap.depth(p.x) > 0.0)))
+
+    def record(self, cont_energy=0.0):
+        """One history row (rank 0); ``cont_energy``: the far field's kinetic + strain energy (J)."""
+        sc, sim, pile = self.scene, self.sim, self.pile
+        full = 1.0 / sc.fraction
+        tip, total = full * pile.tip_force[2], full * pile.force[2]
+        qb = tip / (math.pi * sc.diameter**2 / 4)
+        L = sim.energy_balance()
+        row = {"time_s": sim.time, "pile_disp_m": self.tip0 - float(pile.point[2]),
+               "shoulder_depth_D": self.shoulder_depth() / sc.diameter,
+               "F_tip_N": tip, "F_shaft_N": total - tip, "F_total_N": total, "q_b_Pa": qb,
+               "F_radial_N": float(np.hypot(pile.force[0], pile.force[1])),
+               "bonds_broken": self.rock.bonds0 - sim.intact_bonds(),
+               "inertial_number": sc.inertial_number(max(qb, sc.p0)),
+               "kinetic_J": L["kinetic_translation"] + L["kinetic_rotation"], "strain_J": L["strain"],
+               "dissipated_J": L["dissipated"], "pile_work_J": L["work_walls"], "continuum_J": cont_energy,
+               "shell_disp_d50": self.shell_displacement(), "contacts_pile": pile.contacts,
+               "wall_s": time.perf_counter() - self.t_start}
+        self.rows.append(row)
+        self._overlap_max = max(getattr(self, "_overlap_max", 0.0),
+                                float(np.max(pile.overlap_check(sim.p.x, sim.p.r), initial=0.0)))
+        n_in = self.free_grains_in_shell()
+        if n_in and not self.warned_shell:
+            self.warned_shell = True
+            self.log(f"pile: WARNING {n_in} free grains have entered the coupling shell at shoulder depth "
+                     f"{row['shoulder_depth_D']:.2f} D: the DEM zone is too small (raise dem_radius/dem_depth).")
+        return row
+
+    def pile_overlap_max(self):
+        """Deepest pile-grain overlap seen at the recorded rows, in d50 S."""
+        return getattr(self, "_overlap_max", 0.0) / self.scene.d50
+
+    # ------------------------------------------------------------------ jacking
+    def run(self, records=200, callback=None, progress=False):
+        """Jack the pile from above the surface until the shoulder is ``scene.depth`` D below
+        it; record ``records`` rows on the way. Returns the history rows (rank 0; [] elsewhere)."""
+        sc = self.scene
+        dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
+        n_sub = self.cp.n if self.cp is not None else 1
+        travel = self.comm.bcast((self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
+                                 if self.rank0 else None, root=0)
+        total = int(math.ceil(travel / (sc.velocity * dt)))
+        self.total_steps = total
+        every = max(1, total // (records * n_sub))    # continuum steps per record
+        bar = None
+        if progress and self.rank0:
+            from ..io.progress import progress_bar
+            bar = progress_bar(total, "pile")
+        t_ramp = sc.ramp * sc.diameter / sc.velocity * 2.0   # travel during the ramp = ramp D
+        k = 0
+        t_loop = time.perf_counter()
+        while True:
+            done = None
+            if self.rank0:
+                v = sc.velocity * min(1.0, self.sim.time / t_ramp) if t_ramp > 0 else sc.velocity
+                v = max(v, 0.01 * sc.velocity) if self.sim.time == 0 else v
+                self.pile.velocity[:] = (0.0, 0.0, -v)
+            if self.cp is not None:
+                self.cp.step()
+            else:
+                self.sim.step()
+            k += 1
+            if bar is not None:
+                bar.update(n_sub)
+            if k % every == 0:
+                ce = 0.0
+                if self.cont is not None:
+                    e = self.cont.energy()   # collective
+                    ce = e["kinetic"] + e["strain"]
+                if self.rank0:
+                    row = self.record(ce)
+                    done = row["shoulder_depth_D"] >= sc.depth
+                    if callback:
+                        callback(self, row)
+                done = self.comm.bcast(done, root=0)
+                if done:
+                    break
+        if bar is not None:
+            bar.close()
+        self.t_jack = time.perf_counter() - t_loop
+        self.wall = time.perf_counter() - self.t_start
+        return self.rows
+
+    # ------------------------------------------------------------------ results
+    def force_at(self, depth_D=1.0):
+        """Total pile force (N, full pile) when the shoulder is ``depth_D`` below the surface
+        (interpolated), or at the deepest point reached."""
+        z = np.array([r["shoulder_depth_D"] for r in self.rows])
+        F = np.array([r["F_total_N"] for r in self.rows])
+        if z.max() < depth_D:
+            return float(F[-1]), float(z.max())
+        return float(np.interp(depth_D, z, F)), float(depth_D)
+
+    def energy(self):
+        """Energy closure (collective): created / pile work, and the pieces (J)."""
+        if self.cp is not None:
+            bal = self.cp.energy_balance()
+            work = self.comm.bcast(self.sim.energy_balance()["work_walls"] if self.rank0 else None, root=0)
+            return {"created_J": bal["created"], "pile_work_J": work, "relative": bal["created"] / max(work, 1e-300),
+                    "continuum_J": bal["continuum_energy"], "interface_work_J": bal["interface_work"]}
+        if not self.rank0:
+            return None
+        bal = self.sim.energy_balance()
+        return {"created_J": bal["created"], "pile_work_J": bal["work_walls"],
+                "relative": bal["created"] / max(bal["work_walls"], 1e-300)}
+
+    def timers(self):
+        """Wall time by phase (s): DEM phases, continuum, coupling (locate, exchange, multipliers)."""
+        t = {}
+        if self.rank0:
+            t.update({f"dem_{k}": v for k, v in self.sim.timers.items()})
+        if self.cp is not None:
+            t.update({k: v for k, v in self.cp.timers.items() if k != "dem"})
+        return t
