@@ -488,6 +488,10 @@ class PileRun:
             bar = progress_bar(total, "pile")
         t_ramp = sc.ramp * sc.diameter / sc.velocity * 2.0   # travel during the ramp = ramp D
         k = 0
+        if self.rank0:
+            self.sim.reset_timers()
+        if self.cp is not None:
+            self.cp.timers = {key: 0.0 for key in self.cp.timers}
         t_loop = time.perf_counter()
         while True:
             done = None

@@ -16,6 +16,7 @@ TINY = {
     "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
     "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
     "isotropic.py": ["--size", "0.5", "--strain", "0.05", "--rate", "800", "--timing-steps", "20"],
+    "pile.py": ["--smoke", "--quiet"],
     "triaxial.py": ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5"],
 }
 # further variants of a case that take another code path
@@ -32,7 +33,7 @@ def test_every_case_has_a_tiny_run():
 def test_case_runs_tiny(script, args, tmp_path):
     out = tmp_path / script[:-3]
     cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
-    if script in ("isotropic.py", "triaxial.py"):
+    if script in ("isotropic.py", "triaxial.py", "pile.py"):
         cmd += ["--samples", str(tmp_path / "samples")]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

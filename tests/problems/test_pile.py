@@ -1,0 +1,85 @@
+"""The pile problem's pieces: the input it refuses (before any long work), the sector far
+field's grids and meshes, the carved rock."""
+
+import math
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from femdem.continuum.fdm_grid import sector_grid
+from femdem.dem.sample import Sample
+from femdem.errors import InputError
+from femdem.problems.pile import PileScene, carve, check_mesh_tags, sector_porosity
+
+
+@pytest.mark.parametrize("change,match", [
+    (dict(sector=45.0), "sector"),
+    (dict(dem_radius=0.8), "dem_radius"),
+    (dict(velocity=20.0), "inertial number"),
+    (dict(dem_depth=1.5), "dem_depth"),
+    (dict(chamber_radius=2.0), "chamber"),
+])
+def test_bad_input_is_named(change, match):
+    with pytest.raises(InputError, match=match):
+        PileScene(**change).check()
+
+
+def test_defaults_pass_and_inertial_number():
+    sc = PileScene()
+    sc.check()
+    d50 = sc.d50
+    assert d50 == pytest.approx(2 * 116.5e-6)
+    assert sc.inertial_number(1e5) == pytest.approx(0.5 / 1e-3 * d50 / math.sqrt(1e5 / 2556.0))
+
+
+@pytest.mark.parametrize("angle", [90.0, 180.0, 360.0])
+def test_sector_grid_covers_the_sector(angle):
+    rs, zs = np.linspace(0.1, 1.0, 5), np.linspace(0.0, 1.0, 4)
+    g = sector_grid(rs, zs, angle, nt=8)
+    nodes_theta = 8 if angle == 360.0 else 9   # the full circle's seam is glued
+    assert g.n_nodes == rs.size * nodes_theta * zs.size
+    rng = np.random.default_rng(1)
+    r = rng.uniform(0.12, 0.98, 200)
+    t = rng.uniform(0.0, math.radians(angle), 200)
+    pts = np.c_[r * np.cos(t), r * np.sin(t), rng.uniform(0.01, 0.99, 200)]
+    cells, _ = g.locate_cells(pts)
+    assert np.all(cells >= 0)
+    # the symmetry faces are where they should be
+    if angle < 360.0:
+        assert np.allclose(g.x[g.face_nodes("ysym"), 1], 0.0)
+        sym2 = g.x[g.face_nodes("sym2")]
+        assert np.allclose(sym2[:, 0] if angle == 90.0 else sym2[:, 1], 0.0, atol=1e-12)
+
+
+def test_carve_keeps_whole_grains_and_their_bonds():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 1, (300, 3))
+    r = np.full(300, 0.03)
+    bonds = np.array([[i, i + 1] for i in range(299)])
+    s = Sample(x, r, np.zeros(3), np.ones(3), 0.5, bonds=bonds)
+    xk, rk, bk = carve(s, 0.8, 90.0, np.zeros(3))
+    assert np.all(np.hypot(xk[:, 0], xk[:, 1]) + rk <= 0.8)
+    kept = np.flatnonzero(np.hypot(x[:, 0], x[:, 1]) + r <= 0.8)
+    assert len(xk) == kept.size
+    # a bond survives when both ends are kept, renumbered to the kept grains
+    pos = {k: n for n, k in enumerate(kept)}
+    want = [[pos[a], pos[b]] for a, b in bonds if a in pos and b in pos]
+    assert bk.tolist() == want
+
+
+def test_sector_porosity_of_a_single_sphere():
+    x, r = np.array([[0.5, 0.5, 0.5]]), np.array([0.1])
+    phi = sector_porosity(x, r, 1.0, 0.0, 1.0, 90.0)
+    assert phi == pytest.approx(1 - (4 / 3 * math.pi * 1e-3) / (math.pi / 4))
+
+
+def test_mesh_whose_tags_do_not_match_is_refused(tmp_path):
+    from meshes import load, pile_chamber
+    from femdem.coupling import Overlap, cylinder_core
+    comm = MPI.COMM_SELF
+    md = load(pile_chamber.build(R=0.01, H=0.01, r_dem=0.002, d_dem=0.004, t=0.001, size=0.001, angle=90.0,
+                                 path=str(tmp_path / "c.msh"), comm=comm), comm)
+    check_mesh_tags(md, Overlap(cylinder_core(0.002, 0.006), thickness=0.001), comm)   # this scene's
+    with pytest.raises(InputError, match="outside the region their tag names"):
+        check_mesh_tags(md, Overlap(cylinder_core(0.003, 0.006), thickness=0.001), comm)
