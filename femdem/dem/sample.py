@@ -48,21 +48,28 @@ def _lens(r1, r2, dist):
     return np.pi * h * h * (dist * dist + 2 * dist * (r1 + r2) - 3 * (r1 - r2) ** 2) / (12 * dist)
 
 
-def measured_porosity(x, r, lo, hi):
-    """1 - (solid volume in the box) / (box volume): sphere volumes minus pair lenses and
-    the caps that stick out through the box faces."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+def solid_volume(x, r, heights=()):
+    """Volume of the union of spheres (m^3) cut by planes: sphere volumes less pair lenses
+    and the caps beyond each plane; ``heights`` holds, per plane, every centre's distance
+    from it (positive on the kept side)."""
     solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
     row_start, nbr, _, _ = build_list(x, r, 0.0)
     i = np.repeat(np.arange(r.size), np.diff(row_start))
     dist = np.linalg.norm(x[nbr] - x[i], axis=1)
     over = dist < r[i] + r[nbr]
     solid -= float(np.sum(_lens(r[i][over], r[nbr][over], dist[over])))
-    for a in range(3):
-        for h in (x[:, a] - lo[a], hi[a] - x[:, a]):
-            c = np.clip(r - h, 0.0, None)  # cap height beyond the face
-            solid -= float(np.sum(np.pi * c * c * (3 * r - c) / 3.0))
-    return 1.0 - solid / float(np.prod(hi - lo))
+    for h in heights:
+        c = np.clip(r - h, 0.0, None)  # cap height beyond the plane
+        solid -= float(np.sum(np.pi * c * c * (3 * r - c) / 3.0))
+    return solid
+
+
+def measured_porosity(x, r, lo, hi):
+    """1 - (solid volume in the box) / (box volume): sphere volumes minus pair lenses and
+    the caps that stick out through the box faces."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    heights = [h for a in range(3) for h in (x[:, a] - lo[a], hi[a] - x[:, a])]
+    return 1.0 - solid_volume(x, r, heights) / float(np.prod(hi - lo))
 
 
 class Sample:

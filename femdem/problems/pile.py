@@ -44,7 +44,7 @@ import numpy as np
 from ..bench.element_tests import TriaxialCell, rock_sample
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
-from ..dem.sample import Sample, _lens
+from ..dem.sample import Sample, solid_volume
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
@@ -156,21 +156,12 @@ def carve(sample, radius, sector, lo):
 def sector_porosity(x, r, radius, z0, z1, sector):
     """1 - solid / volume of the sector cylinder (radius, z0..z1): sphere volumes less pair
     lenses and the caps cut off by the symmetry planes, the base and the top."""
-    from ..dem.neighbours import build_list
-    solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
-    row_start, nbr, _, _ = build_list(x, r, 0.0)
-    i = np.repeat(np.arange(r.size), np.diff(row_start))
-    dist = np.linalg.norm(x[nbr] - x[i], axis=1)
-    over = dist < r[i] + r[nbr]
-    solid -= float(np.sum(_lens(r[i][over], r[nbr][over], dist[over])))
     planes = [x[:, 2] - z0, z1 - x[:, 2]]
     if sector == 90.0:
         planes += [x[:, 0], x[:, 1]]
     elif sector == 180.0:
         planes += [x[:, 1]]
-    for h in planes:
-        c = np.clip(r - h, 0.0, None)
-        solid -= float(np.sum(np.pi * c * c * (3 * r - c) / 3.0))
+    solid = solid_volume(x, r, planes)
     return 1.0 - solid / (sector / 360.0 * math.pi * radius**2 * (z1 - z0))
 
 
