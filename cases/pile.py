@@ -40,6 +40,8 @@ P.add_argument("--dem-depth", type=float, default=None, help="DEM zone depth, D 
 P.add_argument("--chamber-radius", type=float, default=None, help="chamber radius, D (default 15)")
 P.add_argument("--chamber-height", type=float, default=None, help="chamber height, D (default 15)")
 P.add_argument("--p0", type=float, default=None, help="in-situ stress, Pa (default 1e5)")
+P.add_argument("--n-sub", type=int, default=None,
+               help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
 P.add_argument("--seed", type=int, default=0)
 P.add_argument("--compare", action="store_true", help="both back-ends on the same sample, one plot")
 P.add_argument("--all-dem", action="store_true",
@@ -53,7 +55,8 @@ args = case.parse()
 
 over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
                                dem_radius=args.dem_radius, dem_depth=args.dem_depth, p0=args.p0,
-                               chamber_radius=args.chamber_radius, chamber_height=args.chamber_height).items()
+                               chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
+                               n_sub=args.n_sub).items()
         if v is not None}
 base = dict(SMOKE) if args.smoke else {}
 if args.all_dem and not args.smoke:
@@ -121,6 +124,9 @@ def jack(backend, tag):
     case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s):\n" + "\n".join(lines))
     case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the pile work "
                f"{energy['pile_work_J']:.3e} J")
+    if abs(energy["relative"]) > 1e-3:
+        case.print(f"pile: WARNING the energy books do not close to 1e-3 of the pile work ({energy['relative']:.2e}): "
+                   f"the sub-cycled exchange rings (n_sub = {summary['n_sub']}); rerun with a smaller --n-sub.")
     return run, summary
 
 
@@ -134,18 +140,27 @@ def slice_png(run, x_start, path):
     ids = p.ids
     near = (np.abs(p.x[:, 1]) < d) & (p.x[:, 0] >= -d)
     u = np.linalg.norm(p.x - x_start[ids], axis=1) / scene.diameter
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
     fig, ax = plt.subplots(figsize=(5.5, 6))
-    sc = ax.scatter(p.x[near, 0] * 1e3, p.x[near, 2] * 1e3, s=(p.r[near] * 2e3 / d * 12) ** 2 / 4, c=u[near],
-                    cmap="viridis", edgecolors="none")
-    fig.colorbar(sc, ax=ax, label="grain displacement / D")
+    # each grain as its cut by the plane: a circle of radius sqrt(r^2 - y^2), in mm
+    cut = np.sqrt(np.clip(p.r[near] ** 2 - p.x[near, 1] ** 2, (0.3 * p.r[near]) ** 2, None))
+    disks = PatchCollection([Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(p.x[near, 0], p.x[near, 2], cut)],
+                            cmap="viridis", edgecolors="none")
+    disks.set_array(u[near])
+    disks.set_clim(0.0, float(np.percentile(u[near], 98)) if near.any() else 1.0)
+    ax.add_collection(disks)
+    fig.colorbar(disks, ax=ax, label="grain displacement / D")
     ev = run.sim.broken_bonds()
     if ev["x"].size:
         b = np.abs(ev["x"][:, 1]) < d
         ax.plot(ev["x"][b, 0] * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=3, label="broken bonds")
         ax.legend(loc="lower right")
     tip, h, R = float(run.pile.point[2]), scene.cone_height(), 0.5 * scene.diameter
-    top = float(p.x[:, 2].max())
+    top = float(np.percentile(p.x[:, 2], 99.5)) + d
     ax.plot(np.array([0, R, R]) * 1e3, np.array([tip, tip + h, max(top, tip + h)]) * 1e3, "k-", lw=2)
+    ax.set_xlim(-0.5 * d * 1e3, float(np.percentile(p.x[near, 0], 99.5) + d) * 1e3 if near.any() else 1.0)
+    ax.set_ylim(float(p.x[:, 2].min() - d) * 1e3, top * 1e3)
     ax.set_aspect("equal")
     ax.set_xlabel("r in the plane y = 0 (mm)")
     ax.set_ylabel("z (mm)")

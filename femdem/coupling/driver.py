@@ -44,9 +44,9 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from ..dem.particles import DRIVEN, FIXED
 from ..errors import InputError, check_known, positive
 from .overlap import Overlap
+from .port import DEMPort
 
 _HANDSHAKES = ("layer", "bridging")
 _EXCHANGES = ("sample", "average")
@@ -89,7 +89,8 @@ class Coupling:
             raise InputError(f"Coupling: 'relaxation' must lie in (0, 1], got {relaxation}.")
         if self.rank0 and sim is None:
             raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
-        self.sim, self.c, self.overlap = sim, continuum, overlap
+        self.sim, self.c, self.overlap = sim, continuum, overlap   # sim: the caller's; the coupling uses the port
+        self.port = DEMPort(sim) if self.rank0 else None
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
         self.dynamic = continuum.mode == "dynamic"
@@ -103,14 +104,17 @@ class Coupling:
         self.solve_options = dict(solve_options or {})
         self.timers = {"dem": 0.0, "continuum": 0.0, "locate": 0.0, "exchange": 0.0, "multipliers": 0.0}
 
-        x = self.comm.bcast(sim.p.x.copy() if self.rank0 else None, root=0)
+        port = self.port
+        x = self.comm.bcast(port.all_positions() if self.rank0 else None, root=0)
         shell = np.flatnonzero(overlap.in_shell(x))
         if shell.size == 0:
             raise InputError("Coupling: no particle centre lies in the overlap shell; thicken the shell "
                              "(Overlap 'thickness') or move the core boundary.")
         self.S = shell
         self.X_S = x[shell].copy()
-        if self.comm.bcast(bool(np.any(sim.p.flags[shell] & (DRIVEN | FIXED))) if self.rank0 else None, root=0):
+        if self.rank0:
+            port.attach(shell)
+        if self.comm.bcast(port.any_held() if self.rank0 else None, root=0):
             raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
@@ -118,31 +122,20 @@ class Coupling:
         self.timers["locate"] += time.perf_counter() - t0
         if self.rank0 and self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)
-            p = sim.p
-            old = (p.m.copy(), p.weight.copy(), sim.dt)
-            p.m[shell] *= 1.0 - overlap.ramp(self.X_S)
-            p.weight[shell] = 1.0 - overlap.ramp(self.X_S)
-            sim.radii_changed()
+            old = port.set_shares(1.0 - overlap.ramp(self.X_S))
         try:
-            n = self._check_steps(sim, continuum, n_sub, fit_dt, safety)
+            n = self._check_steps(port, continuum, n_sub, fit_dt, safety)
         except InputError:
             if self.rank0 and self.bridging:
-                p.m[:], p.weight[:], sim.dt = old
-                sim.radii_changed()
+                port.restore(old)
             raise
         # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
         if self.rank0:
-            p = sim.p
             if not self.bridging:
-                p.flags[shell] |= DRIVEN
-                p.v[shell] = 0.0
-                p.w[shell] = 0.0
-                sim.radii_changed()  # masses changed meaning: rebuild and restart the ledger
-            self._shell_mass = p.m[shell].copy()
-            self._ids = p.ids[shell].copy()
-            self._index = shell.copy()
+                port.drive()
+            self._shell_mass = port.masses()
             if self.bridging and subtract_initial:
-                self._balance_initial_forces(shell)
+                self.balanced = port.balance_initial_forces()
         # the multiplier solve runs on every rank: each needs the shell's (scaled) masses
         self._shell_mass = self.comm.bcast(self._shell_mass if self.rank0 else None, root=0)
         self.n = n
@@ -158,7 +151,7 @@ class Coupling:
         e = continuum.energy()
         self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
 
-    def _check_steps(self, sim, continuum, n_sub, fit_dt, safety):
+    def _check_steps(self, port, continuum, n_sub, fit_dt, safety):
         """Set self.dt (the DEM step; chosen here with ``fit_dt``) and return n, the DEM steps
         per continuum step, checked against both stable steps; InputError names the fix."""
         if n_sub is not None and int(n_sub) < 1:
@@ -166,9 +159,9 @@ class Coupling:
         if fit_dt:
             dt_c = continuum.stable_dt() if self.dynamic else np.inf
             if self.rank0:
-                sim.set_dt(safety * min(sim.dt_stable, dt_c / int(n_sub)))
-        dt_dem = self.comm.bcast(sim.dt if self.rank0 else None, root=0)
-        if self.comm.bcast(bool(sim.dt > sim.dt_stable) if self.rank0 else None, root=0):
+                port.set_dt(safety * min(port.dt_stable, dt_c / int(n_sub)))
+        dt_dem = self.comm.bcast(port.dt if self.rank0 else None, root=0)
+        if self.comm.bcast(bool(port.dt > port.dt_stable) if self.rank0 else None, root=0):
             raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
                              f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
         self.dt = dt_dem
@@ -186,32 +179,12 @@ class Coupling:
         return n
 
     # ------------------------------------------------------------------ DEM side (rank 0)
-    def _balance_initial_forces(self, shell):
-        """A pre-stressed DEM against a stress-free continuum: the net force that the shares
-        (and the cut at the shell's outer edge) leave on shell particles and on the particles
-        touching them becomes a constant applied load (an in-situ stress), so that the coupled
-        start is in equilibrium."""
-        sim = self.sim
-        p = sim.p
-        f = sim.contact_forces() + p.m[:, None] * sim.gravity + p.f_ext
-        on = sim.touch.astype(bool)
-        i = np.repeat(np.arange(p.n), np.diff(sim.row_start))[on]
-        j = sim.nbr[on]
-        in_s = np.zeros(p.n, bool)
-        in_s[shell] = True
-        rows = np.unique(np.concatenate([shell, j[in_s[i]], i[in_s[j]]]))
-        rows = rows[(p.flags[rows] & (FIXED | DRIVEN)) == 0]
-        p.f_ext[rows] -= f[rows]
-        self.balanced = rows.size
-
     def _dem_step(self):
         """One DEM step (the shell moves at its prescribed velocity); returns the shell's
         contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
-        sim = self.sim
         t0 = time.perf_counter()
-        sim.step()
-        rows = self._rows()
-        f = sim.p.f[rows] - self._shell_mass[:, None] * sim.gravity - sim.p.f_ext[rows]  # contacts only
+        self.port.step()
+        f = self.port.contact_forces(self._shell_mass)
         if self.f0 is None:
             self.f0 = f.copy() if self.subtract_initial else np.zeros_like(f)
         f -= self.f0
@@ -222,19 +195,9 @@ class Coupling:
     def _set_shell(self, v, x=None):
         """Prescribe the shell velocity; optionally move the shell to x now, booking the work
         of that move (with the last step's forces) in the DEM's ledger."""
-        p = self.sim.p
-        rows = self._rows()
         if x is not None:
-            self.sim.add_driven_work(-float(np.sum((self._f_last + self.f0) * (x - p.x[rows]))))
-            p.x[rows] = x
-        p.v[rows] = v
-
-    def _rows(self):
-        """Current rows of the shell particles (the DEM reorders its arrays by cell)."""
-        p = self.sim.p
-        if not np.array_equal(p.ids[self._index], self._ids):
-            self._index = p.index_of(self._ids)
-        return self._index
+            self.port.move_to(x, self._f_last + self.f0)
+        self.port.set_velocity(v)
 
     # ------------------------------------------------------------------ stepping
     def step(self):
@@ -332,8 +295,7 @@ class Coupling:
         k = self.penalty * self._shell_mass / Dt**2           # N/m per grain
         gap = None
         if self.rank0:
-            rows = self._rows()
-            gap = self.sim.p.x[rows] - self.X_S - self.uS
+            gap = self.port.positions() - self.X_S - self.uS
         gap = self.comm.bcast(gap, root=0)
         f = k[:, None] * gap                                   # on the continuum; -f on the grains
         carry = self._carry / Dt
@@ -349,11 +311,11 @@ class Coupling:
         impulse = None
         if self.rank0:
             t0 = time.perf_counter()
-            sim, md = self.sim, self._shell_mass[:, None]
+            md = self._shell_mass[:, None]
             impulse = np.zeros_like(gap)
             for j in range(n):
-                g = sim.p.x[rows] - self.X_S - (u_T + j * dt * self.vS)
-                impulse += self._tied_substep(rows, lambda v: -dt * k[:, None] * g / md)
+                g = self.port.positions() - self.X_S - (u_T + j * dt * self.vS)
+                impulse += self._tied_substep(lambda v: -dt * k[:, None] * g / md)
             self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         self._carry = -impulse - Dt * f
@@ -361,21 +323,21 @@ class Coupling:
         self.steps += 1
         self.time += Dt
 
-    def _tied_substep(self, rows, change):
+    def _tied_substep(self, change):
         """One DEM step, then the shell's velocities changed by ``change(v_after_step)`` as a
         tie impulse (Simulation.constrain); returns that impulse (N s, (n_shell, 3))."""
-        sim = self.sim
-        vb = sim.p.v[rows].copy()
-        sim.step()
-        dv = change(sim.p.v[rows])
-        sim.constrain(rows, dv, vb)
+        port = self.port
+        vb = port.velocities()
+        port.step()
+        dv = change(port.velocities())
+        port.constrain(dv, vb)
         return self._shell_mass[:, None] * dv
 
     def penalty_energy(self):
         """Energy in the penalty springs now (J; 0 for the multiplier tie)."""
         if not (self.bridging and self.tie == "penalty"):
             return 0.0
-        gap = self.comm.bcast(self.sim.p.x[self._rows()] - self.X_S - self.uS if self.rank0 else None, root=0)
+        gap = self.comm.bcast(self.port.positions() - self.X_S - self.uS if self.rank0 else None, root=0)
         return 0.5 * float(np.sum(self.penalty * self._shell_mass / (self.n * self.dt) ** 2 * np.sum(gap**2, axis=1)))
 
     def _step_bridging(self):
@@ -385,11 +347,10 @@ class Coupling:
         Dt = n * dt
         vd = None
         if self.rank0:
-            rows = self._rows()
             t0 = time.perf_counter()
-            vb = self.sim.p.v[rows].copy()
-            self.sim.step()
-            vd = self.sim.p.v[rows].copy()
+            vb = self.port.velocities()
+            self.port.step()
+            vd = self.port.velocities()
             v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
             self.timers["dem"] += time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -420,12 +381,11 @@ class Coupling:
         impulse = None
         if self.rank0:
             t0 = time.perf_counter()
-            sim = self.sim
             dv = self.vS - vd
-            sim.constrain(rows, dv, vb)
+            self.port.constrain(dv, vb)
             impulse = md[:, None] * dv
             for j in range(1, n):
-                impulse += self._tied_substep(rows, lambda v: self.vS - v)
+                impulse += self._tied_substep(lambda v: self.vS - v)
             self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
@@ -440,7 +400,7 @@ class Coupling:
         n, dt = self.n, self.dt
         f = None
         if self.rank0:
-            start = self.sim.p.x[self._rows()] - self.X_S
+            start = self.port.positions() - self.X_S
             self._set_shell((self.uS - start) / (n * dt))
             for j in range(n):
                 f = self._dem_step()
@@ -482,13 +442,13 @@ class Coupling:
         so far. Returns the number of continuum steps."""
         if not self.dynamic:
             raise InputError("Coupling.relax: needs a dynamic continuum; with mode='static' use solve_static().")
-        x_ref = self.comm.bcast(self.sim.p.x[np.argsort(self.sim.p.ids)].copy() if self.rank0 else None, root=0)
+        x_ref = self.comm.bcast(self.port.positions_by_id() if self.rank0 else None, root=0)
         x_prev, u_prev = x_ref, self.uS.copy()
         for k in range(1, int(max_steps) + 1):
             self.step()
             if k % every:
                 continue
-            x = self.comm.bcast(self.sim.p.x[np.argsort(self.sim.p.ids)].copy() if self.rank0 else None, root=0)
+            x = self.comm.bcast(self.port.positions_by_id() if self.rank0 else None, root=0)
             scale = max(float(np.abs(x - x_ref).max()), float(np.abs(self.uS).max()), 1e-300)
             change = max(float(np.abs(x - x_prev).max()), float(np.abs(self.uS - u_prev).max()))
             if change <= tol * scale:
@@ -503,10 +463,8 @@ class Coupling:
 
     def unbalanced_ratio(self):
         """Largest force on a free particle over the largest shell force (rank 0)."""
-        p = self.sim.p
-        free = (p.flags & DRIVEN) == 0
         top = max(float(np.abs(self._f_last + self.f0).max()), 1e-300)
-        return float(np.abs(p.f[free]).max(initial=0.0)) / top
+        return self.port.largest_free_force() / top
 
     # ------------------------------------------------------------------ reporting
     def shell_forces(self):
@@ -521,12 +479,12 @@ class Coupling:
         the interface neither makes nor destroys energy."""
         ec = self.c.energy()
         c_created = ec["kinetic"] + ec["strain"] - ec["work"] + ec["dissipated"] - self._e_c0
-        d = self.comm.bcast(self.sim.energy_balance() if self.rank0 else None, root=0)
+        d = self.comm.bcast(self.port.energy_balance() if self.rank0 else None, root=0)
         # the DEM books the driven shell's work on it as external ("work_driven") and the
         # continuum books W_point in its "work": both are interface work here. With
         # subtract_initial the first step's shell forces f0 act as a fixed external load (an
         # in-situ stress): their work -f0 . (x_S - X_S) is external.
-        W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.sim.p.x[self._rows()] - self.X_S)))
+        W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.port.positions() - self.X_S)))
                                 if self.rank0 and self.f0 is not None else 0.0, root=0)
         W_shell = d["work_driven"] - W_pre + d["work_constraint"]
         created = d["created"] + c_created + W_shell + self.W_point + self.penalty_energy()

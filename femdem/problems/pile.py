@@ -77,6 +77,7 @@ class PileScene:
     seed: int = 0
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
     safety: float = 0.5             # DEM step as a fraction of the stable one
+    n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
 
     @property
     def rock(self):
@@ -392,7 +393,8 @@ class PileRun:
                 self.sim.remove_wall(self.rock.base)
             from ..coupling import Coupling
             self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm,
-                               fit_dt=handshake == "bridging", n_sub=1 if handshake == "bridging" else None)
+                               fit_dt=handshake == "bridging",
+                               n_sub=1 if handshake == "bridging" else (scene.n_sub or None))
         self.surface0 = None
         self.pile = None
         if self.rank0:
@@ -419,16 +421,16 @@ class PileRun:
         """Largest displacement of a shell grain since the coupling started, in d50 S."""
         if self.cp is None:
             return 0.0
-        rows = self.cp._rows()
-        return float(np.linalg.norm(self.sim.p.x[rows] - self.cp.X_S, axis=1).max()) / self.scene.d50
+        return float(np.linalg.norm(self.cp.port.positions() - self.cp.X_S, axis=1).max()) / self.scene.d50
 
     def free_grains_in_shell(self):
-        """Free grains whose centre has entered the shell (the DEM zone is too small)."""
+        """Free grains whose centre is more than half-way into the shell (the DEM zone is too
+        small; grains at the core's edge step over its boundary by a hair all the time)."""
         if self.overlap is None:
             return 0
         p = self.sim.p
         free = (p.flags & DRIVEN) == 0
-        return int(np.sum(free & (self.overlap.depth(p.x) > 0.0)))
+        return int(np.sum(free & (self.overlap.depth(p.x) > 0.5 * self.overlap.thickness)))
 
     def record(self, cont_energy=0.0):
         """One history row (rank 0); ``cont_energy``: the far field's kinetic + strain energy (J)."""
