@@ -62,7 +62,8 @@ class Coupling:
     ``fit_dt``: set the DEM step to ``safety`` times the smaller of its stable step (after the
     bridging shares are applied) and the continuum's stable step over ``n_sub``.
     ``n_sub``: DEM steps per continuum step (None: the largest integer that keeps the
-    continuum step below ``safety`` times its stable step). ``cg_tol``: relative residual
+    continuum step below ``safety`` times its stable step; for the layer handshake the
+    stable step of the continuum with the shell's contact springs on it, ``omega_shell``). ``cg_tol``: relative residual
     of the multiplier solve (the tie holds to that fraction of the velocity gap it closes).
     ``exchange``: "sample" (the shell force at the continuum step's start) or "average" (the
     mean over its n DEM steps, handed to the next continuum step). ``subtract_initial``:
@@ -172,11 +173,35 @@ class Coupling:
         if most < 1:
             raise InputError(f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
                              f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that.")
-        n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
+        if n_sub is None and not self.bridging:
+            # the layer's shell forces are explicit over the whole continuum step, so the
+            # shell's contact stiffness adds to the continuum's: the step must resolve both
+            self.omega_shell = self._shell_frequency(port, dt_dem)
+            dt_both = 2.0 / np.hypot(2.0 / dt_c, self.omega_shell)
+            n = max(1, int(np.floor(safety * dt_both / dt_dem)))
+        else:
+            n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
         if n > most:
             raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
                              f"step {dt_c:.4g} s; use n_sub <= {most}.")
         return n
+
+    def _shell_frequency(self, port, dt, iterations=30):
+        """Largest angular frequency (1/s) of the shell's contact springs acting on the
+        continuum: sqrt of the top eigenvalue of K_s^1/2 G M^-1 G^T K_s^1/2 (K_s the shell
+        grains' contact stiffness sums), by power iteration through the mobility (collective),
+        raised by 10 % for the iteration's shortfall."""
+        k = self.comm.bcast(port.shell_stiffness() if self.rank0 else None, root=0)
+        sk = np.sqrt(k)[:, None]
+        if not np.any(sk):
+            return 0.0
+        x = np.random.default_rng(0).standard_normal((k.size, 3))
+        lam = 0.0
+        for _ in range(iterations):
+            y = sk * self.c.mobility(self.emb, sk * x, dt) / dt
+            lam = float(np.sum(x * y) / np.sum(x * x))
+            x = y / max(float(np.sqrt(np.sum(y * y))), 1e-300)
+        return float(np.sqrt(1.1 * max(lam, 0.0)))
 
     # ------------------------------------------------------------------ DEM side (rank 0)
     def _dem_step(self):

@@ -138,6 +138,19 @@ class DEMPort:
         p.f_ext[rows] -= f[rows]
         return int(rows.size)
 
+    def shell_stiffness(self):
+        """Sum over each shell grain's contacts (pairs within reach and walls) of the larger
+        of the normal and tangential stiffness, N/m ((k,))."""
+        sim = self.sim
+        p = sim.p
+        from ..dem import kernels as K
+        g, v = sim._wall_geometry()
+        # the stiffness-row kernel with unit inverse masses and no rotation gives 2 sum k
+        rows = K.stiffness_rows(sim.law.pair_stiffness, sim.law.params, sim.wparams, sim.wkind, g, v, p.x, p.r,
+                                np.ones(p.n), np.zeros(p.n), p.weight, sim.row_start, sim.nbr,
+                                sim.reach + sim.skin, sim.skin)
+        return 0.5 * rows[self.rows()]
+
     def largest_free_force(self):
         """Largest net force on a grain that is not driven, N."""
         p = self.sim.p

@@ -76,7 +76,7 @@ class PileScene:
     porosity: float = 0.52
     seed: int = 0
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
-    safety: float = 0.5             # DEM step as a fraction of the stable one
+    safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
 
     @property
