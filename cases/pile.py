@@ -109,6 +109,7 @@ def jack(backend, tag):
         "scene": dataclasses.asdict(scene), "d50_m": scene.d50, "rock_elastic": run.elastic, **run.info,
         "ranks": case.comm.size, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
         "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
+        "F_mean_0_1D_N": run.mean_force(0.0, 1.0),
         "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),
         "inertial_number_median": float(np.median(col("inertial_number")[col("F_tip_N") > 0]))
         if np.any(col("F_tip_N") > 0) else None,
@@ -138,13 +139,13 @@ def slice_png(run, x_start, path):
     import matplotlib.pyplot as plt
     p, d = run.sim.p, scene.d50
     ids = p.ids
-    near = (np.abs(p.x[:, 1]) < d) & (p.x[:, 0] >= -d)
+    near = (np.abs(p.x[:, 1]) < p.r) & (p.x[:, 0] >= -d)      # grains the plane cuts
     u = np.linalg.norm(p.x - x_start[ids], axis=1) / scene.diameter
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
     fig, ax = plt.subplots(figsize=(5.5, 6))
     # each grain as its cut by the plane: a circle of radius sqrt(r^2 - y^2), in mm
-    cut = np.sqrt(np.clip(p.r[near] ** 2 - p.x[near, 1] ** 2, (0.3 * p.r[near]) ** 2, None))
+    cut = np.sqrt(p.r[near] ** 2 - p.x[near, 1] ** 2)
     disks = PatchCollection([Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(p.x[near, 0], p.x[near, 2], cut)],
                             cmap="viridis", edgecolors="none")
     disks.set_array(u[near])
@@ -153,14 +154,14 @@ def slice_png(run, x_start, path):
     fig.colorbar(disks, ax=ax, label="grain displacement / D")
     ev = run.sim.broken_bonds()
     if ev["x"].size:
-        b = np.abs(ev["x"][:, 1]) < d
-        ax.plot(ev["x"][b, 0] * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=3, label="broken bonds")
+        b = np.abs(ev["x"][:, 1]) < 0.5 * d
+        ax.plot(ev["x"][b, 0] * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=2, alpha=0.7, label="broken bonds")
         ax.legend(loc="lower right")
     tip, h, R = float(run.pile.point[2]), scene.cone_height(), 0.5 * scene.diameter
-    top = float(np.percentile(p.x[:, 2], 99.5)) + d
+    top = run.surface0 + 0.3 * scene.diameter     # grains thrown off the free surface are left out
     ax.plot(np.array([0, R, R]) * 1e3, np.array([tip, tip + h, max(top, tip + h)]) * 1e3, "k-", lw=2)
-    ax.set_xlim(-0.5 * d * 1e3, float(np.percentile(p.x[near, 0], 99.5) + d) * 1e3 if near.any() else 1.0)
-    ax.set_ylim(float(p.x[:, 2].min() - d) * 1e3, top * 1e3)
+    ax.set_xlim(-0.5 * d * 1e3, float(np.max(p.x[near, 0] + p.r[near])) * 1e3 if near.any() else 1.0)
+    ax.set_ylim(float(np.min(p.x[:, 2] - p.r)) * 1e3, top * 1e3)
     ax.set_aspect("equal")
     ax.set_xlabel("r in the plane y = 0 (mm)")
     ax.set_ylabel("z (mm)")
@@ -205,14 +206,21 @@ if case.rank == 0:
     if args.compare:
         f, g = s["fem"]["F_1D_N"], s["fdm"]["F_1D_N"]
         top["difference_percent"] = 100 * (g - f) / f
+        fm, gm = s["fem"]["F_mean_0_1D_N"], s["fdm"]["F_mean_0_1D_N"]
+        top["mean_force_difference_percent"] = 100 * (gm - fm) / fm
         write_summary(case.path("summary.json"), top)
+        case.print(f"pile: mean force over the first diameter fem {fm:.4g} N fdm {gm:.4g} N: "
+                   f"{top['mean_force_difference_percent']:+.2f} %")
         case.print(f"pile: F(1D) fem: {f:.4g} N fdm: {g:.4g} N difference: {top['difference_percent']:.2f} % "
                    f"wall: fem {s['fem']['wall_s']:.0f} s fdm {s['fdm']['wall_s']:.0f} s")
     elif args.all_dem:
         c, a = s[args.continuum], s["all-DEM"]
         top["difference_percent"] = 100 * (c["F_1D_N"] - a["F_1D_N"]) / a["F_1D_N"]
         top["speed_up"] = a["wall_jack_s"] / c["wall_jack_s"]
+        top["mean_force_difference_percent"] = 100 * (c["F_mean_0_1D_N"] - a["F_mean_0_1D_N"]) / a["F_mean_0_1D_N"]
         write_summary(case.path("summary.json"), top)
+        case.print(f"pile: mean force over the first diameter coupled {c['F_mean_0_1D_N']:.4g} N all-DEM "
+                   f"{a['F_mean_0_1D_N']:.4g} N: {top['mean_force_difference_percent']:+.2f} %")
         case.print(f"coupled vs all-DEM: F(1D) difference {top['difference_percent']:.2f} % "
                    f"speed-up {top['speed_up']:.2f}")
     else:

@@ -464,9 +464,10 @@ class PileRun:
         return getattr(self, "_overlap_max", 0.0) / self.scene.d50
 
     # ------------------------------------------------------------------ jacking
-    def run(self, records=200, callback=None, progress=False):
+    def run(self, records=200, callback=None, progress=False, max_steps=None):
         """Jack the pile from above the surface until the shoulder is ``scene.depth`` D below
-        it; record ``records`` rows on the way. Returns the history rows (rank 0; [] elsewhere)."""
+        it (or for ``max_steps`` DEM steps); record ``records`` rows on the way (rows are
+        spaced for the whole depth). Returns the history rows (rank 0; [] elsewhere)."""
         sc = self.scene
         dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
         n_sub = self.cp.n if self.cp is not None else 1
@@ -494,7 +495,7 @@ class PileRun:
                 self.pile.velocity[:] = (0.0, 0.0, -v)
             if self.cp is not None:
                 self.cp.step()
-            else:
+            elif self.rank0:    # all-DEM: the other ranks only take part in the collectives
                 self.sim.step()
             k += 1
             if bar is not None:
@@ -506,7 +507,7 @@ class PileRun:
                     ce = e["kinetic"] + e["strain"]
                 if self.rank0:
                     row = self.record(ce)
-                    done = row["shoulder_depth_D"] >= sc.depth
+                    done = row["shoulder_depth_D"] >= sc.depth or (max_steps is not None and k * n_sub >= max_steps)
                     if callback:
                         callback(self, row)
                 done = self.comm.bcast(done, root=0)
@@ -527,6 +528,16 @@ class PileRun:
         if z.max() < depth_D:
             return float(F[-1]), float(z.max())
         return float(np.interp(depth_D, z, F)), float(depth_D)
+
+    def mean_force(self, lo_D=0.0, hi_D=1.0):
+        """Mean total pile force (N, full pile) over shoulder depths lo_D..hi_D (D), from the
+        history interpolated on a uniform depth grid: at coarse S the force at one depth
+        jumps with single grain failures, the mean over a diameter does not."""
+        z = np.array([r["shoulder_depth_D"] for r in self.rows])
+        F = np.array([r["F_total_N"] for r in self.rows])
+        hi_D = min(hi_D, float(z.max()))
+        zz = np.linspace(lo_D, hi_D, 201)
+        return float(np.mean(np.interp(zz, z, F)))
 
     def energy(self):
         """Energy closure (collective): created / pile work, and the pieces (J)."""
