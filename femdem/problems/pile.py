@@ -402,10 +402,20 @@ class PileRun:
             self.surface0 = self.rock.surface(0.5 * D + 2 * d)
             mat = {"E_mod": scene.pile_E, "kappa": 1.0, "mu": scene.pile_mu}
             self.pile = cone_pile(D, self.surface0 + 0.02 * D, scene.apex_angle, length=4 * D + H, material=mat)
-            # lower it until its cone is 0.01 D from the nearest grain (no travel through air)
+            # lower it until a grain is 0.01 D from its surface (no travel through air): the
+            # clearance shrinks as the pile goes down, so bisect on the drop
             p = self.sim.p
-            clearance = float(np.min(self.pile.signed_distance(p.x) - p.r))
-            self.pile.point[2] -= max(clearance - 0.01 * D, 0.0)
+            x = p.x.copy()
+
+            def clear(drop):
+                x[:, 2] = p.x[:, 2] + drop   # the grains raised = the pile lowered
+                return float(np.min(self.pile.signed_distance(x) - p.r))
+
+            lo, hi = 0.0, self.surface0 + 0.02 * D - float(np.min(p.x[:, 2]))
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if clear(mid) > 0.01 * D else (lo, mid)
+            self.pile.point[2] -= lo
             self.sim.add_wall(self.pile)
             self.tip0 = float(self.pile.point[2])
         self.t_setup = time.perf_counter() - self.t_start
