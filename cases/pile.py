@@ -132,21 +132,25 @@ def jack(backend, tag):
 
 
 def slice_png(run, x_start, path):
-    """Grains within one d50 of the vertical plane y = 0 (x >= 0), coloured by displacement,
+    """Grains cut by the vertical plane through the axis at the sector's middle angle (the
+    symmetry planes are walls: grains sit one radius off them), coloured by displacement,
     with the broken bonds near that plane and the pile's outline."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     p, d = run.sim.p, scene.d50
     ids = p.ids
-    near = (np.abs(p.x[:, 1]) < p.r) & (p.x[:, 0] >= -d)      # grains the plane cuts
+    th = np.radians(0.5 * scene.sector) if scene.sector < 360.0 else 0.0
+    e, m = np.array([np.cos(th), np.sin(th), 0.0]), np.array([-np.sin(th), np.cos(th), 0.0])
+    along, off = p.x @ e, p.x @ m
+    near = (np.abs(off) < p.r) & (along >= -d)      # grains the plane cuts
     u = np.linalg.norm(p.x - x_start[ids], axis=1) / scene.diameter
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
     fig, ax = plt.subplots(figsize=(5.5, 6))
     # each grain as its cut by the plane: a circle of radius sqrt(r^2 - y^2), in mm
-    cut = np.sqrt(p.r[near] ** 2 - p.x[near, 1] ** 2)
-    disks = PatchCollection([Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(p.x[near, 0], p.x[near, 2], cut)],
+    cut = np.sqrt(p.r[near] ** 2 - off[near] ** 2)
+    disks = PatchCollection([Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(along[near], p.x[near, 2], cut)],
                             cmap="viridis", edgecolors="none")
     disks.set_array(u[near])
     disks.set_clim(0.0, float(np.percentile(u[near], 98)) if near.any() else 1.0)
@@ -154,16 +158,16 @@ def slice_png(run, x_start, path):
     fig.colorbar(disks, ax=ax, label="grain displacement / D")
     ev = run.sim.broken_bonds()
     if ev["x"].size:
-        b = np.abs(ev["x"][:, 1]) < 0.5 * d
-        ax.plot(ev["x"][b, 0] * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=2, alpha=0.7, label="broken bonds")
+        b = np.abs(ev["x"] @ m) < 0.5 * d
+        ax.plot((ev["x"][b] @ e) * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=2, alpha=0.7, label="broken bonds")
         ax.legend(loc="lower right")
     tip, h, R = float(run.pile.point[2]), scene.cone_height(), 0.5 * scene.diameter
     top = run.surface0 + 0.3 * scene.diameter     # grains thrown off the free surface are left out
     ax.plot(np.array([0, R, R]) * 1e3, np.array([tip, tip + h, max(top, tip + h)]) * 1e3, "k-", lw=2)
-    ax.set_xlim(-0.5 * d * 1e3, float(np.max(p.x[near, 0] + p.r[near])) * 1e3 if near.any() else 1.0)
+    ax.set_xlim(-0.5 * d * 1e3, float(np.max(along[near] + p.r[near])) * 1e3 if near.any() else 1.0)
     ax.set_ylim(float(np.min(p.x[:, 2] - p.r)) * 1e3, top * 1e3)
     ax.set_aspect("equal")
-    ax.set_xlabel("r in the plane y = 0 (mm)")
+    ax.set_xlabel(f"r in the vertical plane at {np.degrees(th):.0f} degrees (mm)")
     ax.set_ylabel("z (mm)")
     ax.set_title(f"{run.backend or 'all-DEM'}: shoulder at {run.shoulder_depth() / scene.diameter:.2f} D")
     fig.tight_layout()
