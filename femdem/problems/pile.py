@@ -351,9 +351,10 @@ def check_mesh_tags(md, overlap, comm):
 # ---------------------------------------------------------------------- the run
 class PileRun:
     """One pile test: ``backend`` "fem" or "fdm" (coupled, ``handshake`` "layer" or
-    "bridging"), or None for the DEM filling the whole chamber (``all_dem_radius`` and
-    ``all_dem_depth`` in D: the reference's chamber, shared by a coupled run compared
-    with it). Collective over ``comm``; the DEM lives on rank 0."""
+    "bridging"), or None for the DEM filling the whole chamber (the reference; the chamber
+    is then the scene's chamber_radius x chamber_height, which a coupled run compared with it
+    shares). Collective over ``comm``; the DEM lives on rank 0.
+    """
 
     def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
                  log=print):
@@ -421,6 +422,7 @@ class PileRun:
         self.t_setup = time.perf_counter() - self.t_start
         self.rows = []
         self.warned_shell = False
+        self._overlap_max = 0.0
 
     # ------------------------------------------------------------------ measures (rank 0)
     def shoulder_depth(self):
@@ -460,7 +462,7 @@ class PileRun:
                "shell_disp_d50": self.shell_displacement(), "contacts_pile": pile.contacts,
                "wall_s": time.perf_counter() - self.t_start}
         self.rows.append(row)
-        self._overlap_max = max(getattr(self, "_overlap_max", 0.0),
+        self._overlap_max = max(self._overlap_max,
                                 float(np.max(pile.overlap_check(sim.p.x, sim.p.r), initial=0.0)))
         n_in = self.free_grains_in_shell()
         if n_in and not self.warned_shell:
@@ -471,7 +473,7 @@ class PileRun:
 
     def pile_overlap_max(self):
         """Deepest pile-grain overlap seen at the recorded rows, in d50 S."""
-        return getattr(self, "_overlap_max", 0.0) / self.scene.d50
+        return self._overlap_max / self.scene.d50
 
     # ------------------------------------------------------------------ jacking
     def run(self, records=200, callback=None, progress=False, max_steps=None):
