@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .walls import N_REACT, wall_contact
+from .walls import CYLINDER, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
 
 # The three kernels below take the contact law's Numba function as an argument. They are not
 # cached on disk: numba's cache index for such kernels pickles the function type, and once it
@@ -122,18 +122,68 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
         out[c, 3] = na
 
 
-@njit(**_JIT)
-def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
-              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext,
-              row_start, rev_start, rev_k, touch, cf,
-              g0, g1, g2, dt, alpha, visc, nchunks, out):
-    """Gather forces, add gravity, walls and damping, and advance one leapfrog step.
+@njit(cache=True, inline="always")
+def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w, r, inv_m, dt,
+                        fw, tw, ncw, out, c, o, base):
+    """One particle-wall contact (overlap delta, normal n from the particle to the wall, wall
+    velocity vw at the contact): adds the force and torque on particle i to fw, tw, counts
+    it in ncw and adds the reaction and energies to chunk c's row of ``out``."""
+    if delta <= 0.0:
+        for h in range(wh.shape[1]):  # forget the state of a released contact
+            if wh[i, h] != 0.0:
+                wh[i, h] = 0.0
+        return
+    ri = r[i]
+    ai = ri - 0.5 * delta
+    # wall contact point velocity relative to the particle's: v_w - v_i - w_i x (ai n)
+    vr0 = vw0 - v[i, 0] - ai * (w[i, 1] * n2 - w[i, 2] * n1)
+    vr1 = vw1 - v[i, 1] - ai * (w[i, 2] * n0 - w[i, 0] * n2)
+    vr2 = vw2 - v[i, 2] - ai * (w[i, 0] * n1 - w[i, 1] * n0)
+    vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+    fn, f0, f1, f2, e, edn, edt = pair_force(
+        wp, ri, -1.0, inv_m[i], 0.0, delta, n0, n1, n2, vn,
+        vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, wh, i)
+    # force on the wall
+    W0 = fn * n0 + f0
+    W1 = fn * n1 + f1
+    W2 = fn * n2 + f2
+    fw[i, 0] -= W0
+    fw[i, 1] -= W1
+    fw[i, 2] -= W2
+    tw[i, 0] -= ai * (n1 * W2 - n2 * W1)
+    tw[i, 1] -= ai * (n2 * W0 - n0 * W2)
+    tw[i, 2] -= ai * (n0 * W1 - n1 * W0)
+    ncw[i] += 1
+    out[c, o + 0] += W0
+    out[c, o + 1] += W1
+    out[c, o + 2] += W2
+    # moment about the wall's reference point
+    c0 = x[i, 0] + ai * n0 - g[0]
+    c1 = x[i, 1] + ai * n1 - g[1]
+    c2 = x[i, 2] + ai * n2 - g[2]
+    out[c, o + 3] += c1 * W2 - c2 * W1
+    out[c, o + 4] += c2 * W0 - c0 * W2
+    out[c, o + 5] += c0 * W1 - c1 * W0
+    out[c, o + 6] += fn
+    out[c, o + 8] += 1.0
+    if part == 0:
+        out[c, o + 9] += W0
+        out[c, o + 10] += W1
+        out[c, o + 11] += W2
+    out[c, base + E_WALL] += e
+    out[c, base + D_WALL_N] += edn
+    out[c, base + D_WALL_T] += edt
+    # power the wall puts into the particle: (-W) . v_wall
+    out[c, base + W_WALL] -= (W0 * vw0 + W1 * vw1 + W2 * vw2) * dt
+    out[c, o + 7] += max(fn, 0.0) / delta  # secant stiffness, for servo gains
 
-    Velocities live at half steps: v(t+dt/2) = v(t-dt/2) + a(t) dt, x(t+dt) = x(t) + v(t+dt/2) dt.
-    Energies use the mid-step velocity (v(t-dt/2) + v(t+dt/2))/2, so each force's work in a
-    step is F(t).v_mid dt and the kinetic energy change equals the total work exactly.
-    ``out[c]`` gets, per wall, N_REACT reaction values, then the N_E energy slots.
-    """
+
+@njit(**_JIT)
+def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, x, v, w, r, inv_m, fw, tw, ncw, dt, nchunks, out):
+    """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each particle's wall force and
+    torque, ``ncw`` its wall contacts; ``out[c]`` is zeroed and gets, per wall, N_REACT
+    reaction values and the wall energy slots (``integrate`` adds the rest). Looped wall by
+    wall so each wall kind's contact function runs in a loop of its own."""
     n = r.shape[0]
     nw = wkind.shape[0]
     base = nw * N_REACT
@@ -143,16 +193,62 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
         for s in range(out.shape[1]):
             out[c, s] = 0.0
         for i in range(i0, i1):
+            fw[i, 0] = 0.0
+            fw[i, 1] = 0.0
+            fw[i, 2] = 0.0
+            tw[i, 0] = 0.0
+            tw[i, 1] = 0.0
+            tw[i, 2] = 0.0
+            ncw[i] = 0
+        for wi in range(nw):
+            g = wgeom[wi]
+            wv = wvel[wi]
+            wh = whist[wi]
+            wp = wparams[wi]
+            o = wi * N_REACT
+            kind = wkind[wi]
+            if kind == PLANE:
+                for i in range(i0, i1):
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
+                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+            elif kind == CYLINDER:
+                for i in range(i0, i1):
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
+                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+            else:
+                for i in range(i0, i1):
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
+                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+
+
+@njit(**_JIT)
+def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
+              row_start, rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
+    """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
+
+    Velocities live at half steps: v(t+dt/2) = v(t-dt/2) + a(t) dt, x(t+dt) = x(t) + v(t+dt/2) dt.
+    Energies use the mid-step velocity (v(t-dt/2) + v(t+dt/2))/2, so each force's work in a
+    step is F(t).v_mid dt and the kinetic energy change equals the total work exactly.
+    Adds the energy slots at ``out[c, base:]`` (after ``wall_forces`` zeroed the row).
+    """
+    n = r.shape[0]
+    for c in prange(nchunks):
+        i0 = c * n // nchunks
+        i1 = (c + 1) * n // nchunks
+        for i in range(i0, i1):
             fixed = (flags[i] & 1) != 0
             driven = (flags[i] & 4) != 0
             locked = (flags[i] & 2) != 0
-            F0 = m[i] * g0 + fext[i, 0]
-            F1 = m[i] * g1 + fext[i, 1]
-            F2 = m[i] * g2 + fext[i, 2]
-            T0 = 0.0
-            T1 = 0.0
-            T2 = 0.0
-            nc = 0
+            F0 = m[i] * g0 + fext[i, 0] + fw[i, 0]
+            F1 = m[i] * g1 + fext[i, 1] + fw[i, 1]
+            F2 = m[i] * g2 + fext[i, 2] + fw[i, 2]
+            T0 = tw[i, 0]
+            T1 = tw[i, 1]
+            T2 = tw[i, 2]
+            nc = ncw[i]
             for k in range(row_start[i], row_start[i + 1]):
                 if touch[k]:
                     F0 -= cf[k, 0]
@@ -172,58 +268,6 @@ def integrate(pair_force, wparams, wkind, wgeom, wvel, whist,
                     T1 += cf[k, 7]
                     T2 += cf[k, 8]
                     nc += 1
-            ri = r[i]
-            for wi in range(nw):
-                delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi],
-                                                                      x[i, 0], x[i, 1], x[i, 2], ri)
-                if delta <= 0.0:
-                    for h in range(whist.shape[2]):  # forget the state of a released contact
-                        if whist[wi, i, h] != 0.0:
-                            whist[wi, i, h] = 0.0
-                    continue
-                ai = ri - 0.5 * delta
-                # wall contact point velocity relative to the particle's: v_w - v_i - w_i x (ai n)
-                vr0 = vw0 - v[i, 0] - ai * (w[i, 1] * n2 - w[i, 2] * n1)
-                vr1 = vw1 - v[i, 1] - ai * (w[i, 2] * n0 - w[i, 0] * n2)
-                vr2 = vw2 - v[i, 2] - ai * (w[i, 0] * n1 - w[i, 1] * n0)
-                vn = vr0 * n0 + vr1 * n1 + vr2 * n2
-                fn, f0, f1, f2, e, edn, edt = pair_force(
-                    wparams[wi], ri, -1.0, inv_m[i], 0.0, delta, n0, n1, n2, vn,
-                    vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, whist[wi], i)
-                # force on the wall
-                W0 = fn * n0 + f0
-                W1 = fn * n1 + f1
-                W2 = fn * n2 + f2
-                F0 -= W0
-                F1 -= W1
-                F2 -= W2
-                T0 -= ai * (n1 * W2 - n2 * W1)
-                T1 -= ai * (n2 * W0 - n0 * W2)
-                T2 -= ai * (n0 * W1 - n1 * W0)
-                nc += 1
-                o = wi * N_REACT
-                out[c, o + 0] += W0
-                out[c, o + 1] += W1
-                out[c, o + 2] += W2
-                # moment about the wall's reference point
-                c0 = x[i, 0] + ai * n0 - wgeom[wi, 0]
-                c1 = x[i, 1] + ai * n1 - wgeom[wi, 1]
-                c2 = x[i, 2] + ai * n2 - wgeom[wi, 2]
-                out[c, o + 3] += c1 * W2 - c2 * W1
-                out[c, o + 4] += c2 * W0 - c0 * W2
-                out[c, o + 5] += c0 * W1 - c1 * W0
-                out[c, o + 6] += fn
-                out[c, o + 8] += 1.0
-                if part == 0:
-                    out[c, o + 9] += W0
-                    out[c, o + 10] += W1
-                    out[c, o + 11] += W2
-                out[c, base + E_WALL] += e
-                out[c, base + D_WALL_N] += edn
-                out[c, base + D_WALL_T] += edt
-                # power the wall puts into the particle: (-W) . v_wall
-                out[c, base + W_WALL] -= (W0 * vw0 + W1 * vw1 + W2 * vw2) * dt
-                out[c, o + 7] += max(fn, 0.0) / delta  # secant stiffness, for servo gains
             ncontact[i] = nc
             f[i, 0] = F0
             f[i, 1] = F1

@@ -1,9 +1,45 @@
 """Servo control of a wall to hold a target stress (PFC's servo mechanism)."""
 
+import math
+
 import numpy as np
 
 from ..errors import InputError, positive
 from .walls import Cylinder, Plane
+
+
+class Length:
+    """A length read off the walls as they move (m): a cylinder's radius, or the distance
+    ``b.point[axis] - a.point[axis]`` between two planes. Servo areas are products of
+    these, so the compiled stepping can follow them without calling back into Python."""
+
+    def __init__(self, a, slot, b=None, slot_b=0):
+        self.a, self.slot, self.b, self.slot_b = a, int(slot), b, int(slot_b)
+
+    @staticmethod
+    def radius(cylinder):
+        return Length(cylinder, 6)
+
+    @staticmethod
+    def gap(a, b, axis):
+        return Length(b, int(axis), a, int(axis))
+
+    def __call__(self):
+        ga = self.a.geometry()
+        return float(ga[self.slot] - (self.b.geometry()[self.slot_b] if self.b is not None else 0.0))
+
+
+class Area:
+    """``scale`` times the product of up to two ``Length``s (m^2)."""
+
+    def __init__(self, scale, *lengths):
+        if len(lengths) > 2:
+            raise InputError("Area: at most two lengths.")
+        self.scale = float(scale)
+        self.lengths = list(lengths)
+
+    def __call__(self):
+        return self.scale * math.prod(L() for L in self.lengths)
 
 
 class Servo:
@@ -12,8 +48,9 @@ class Servo:
     The wall velocity is v = G (target - sigma) along the wall normal (towards the particles),
     with G = relax * A / (k_sum * dt) from the current wall-contact stiffness sum, so that one
     step would close a fraction ``relax`` of the stress error; |v| <= ``vmax`` (m/s).
-    For a plane, ``area`` (m^2, a number or a callable of no arguments) must be given; a
-    cylinder's lateral area is computed.
+    For a plane, ``area`` (m^2) must be given: a number, an ``Area`` of lengths read off the
+    walls, or any callable of no arguments (then the scene steps one step per compiled call,
+    slower); a cylinder's lateral area is followed as its radius changes.
     """
 
     def __init__(self, wall, target, area=None, relax=0.5, vmax=np.inf):
@@ -22,20 +59,38 @@ class Servo:
         self.relax = positive("Servo", "relax", relax)
         self.vmax = positive("Servo", "vmax", vmax, allow_inf=True)
         if isinstance(wall, Plane) and area is None:
-            raise InputError("Servo on a Plane needs 'area' (m^2 or a callable returning it).")
+            raise InputError("Servo on a Plane needs 'area' (m^2, an Area, or a callable returning it).")
+        if area is None:
+            area = Area(2.0 * math.pi * (wall.hmax - wall.hmin), Length.radius(wall))
+        elif not callable(area):
+            area = Area(positive("Servo", "area", area))
         self._area = area
 
+    @property
+    def compiled(self):
+        """True when the area is an Area (the compiled stepping can follow it)."""
+        return isinstance(self._area, Area)
+
     def area(self):
-        if self._area is None:
-            return self.wall.area()
-        return float(self._area() if callable(self._area) else self._area)
+        return float(self._area())
 
     def stress(self):
         """Current compressive stress of the particles on the wall, Pa."""
         return self.wall.normal_force / self.area()
 
+    def arrays(self, walls):
+        """(ints, floats) rows of this servo for the compiled stepping, ``walls`` the scene's list."""
+        index = {id(w): k for k, w in enumerate(walls)}
+        ints = [index[id(self.wall)]]
+        for L in (self._area.lengths + [None, None])[:2]:
+            if L is None:
+                ints += [-1, 0, -1, 0]
+            else:
+                ints += [index[id(L.a)], L.slot, index[id(L.b)] if L.b is not None else -1, L.slot_b]
+        return ints, [self.target, self.relax, self.vmax, self._area.scale]
+
     def update(self, dt):
-        """Set the wall velocity from the last step's reaction."""
+        """Set the wall velocity from the last step's reaction (the Python path, for a callable area)."""
         err = self.target - self.stress()
         k = self.wall.stiffness
         if k > 0:

@@ -9,10 +9,11 @@ from numba import njit
 
 from ..errors import InputError, InstabilityError, check_known, finite_array, positive
 from . import kernels as K
+from . import stepper as ST
 from .neighbours import build_list, cell_order, transfer_history
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
-from .walls import N_GEOM, N_REACT, Plane, Wall
+from .walls import N_GEOM, N_REACT, Cylinder, Plane, Wall
 
 _DEFAULTS = {
     "gravity": (0.0, 0.0, 0.0),     # m/s^2
@@ -26,7 +27,12 @@ _DEFAULTS = {
     "initial_wall_overlap": 0.05,   # largest initial particle-wall overlap, fraction of the radius
     "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
     "threads": None,                # Numba threads (None: all)
+    "parallel": None,               # threaded kernels (None: from PARALLEL_MIN particles on, if threads > 1)
 }
+
+# below this many particles one thread steps faster than several (thread start-up per kernel
+# outweighs the work; cases/bench_dem.py --sizes measures it)
+PARALLEL_MIN = 2000
 
 
 @njit(cache=True)
@@ -97,8 +103,14 @@ class Simulation:
         self.time = 0.0
         self.steps = 0
         self.rebuilds = 0
-        self.timers = {"neighbours": 0.0, "contacts": 0.0, "integration": 0.0, "walls+servo": 0.0}
+        self.timers = {"neighbours": 0.0, "pairs": 0.0, "integrate": 0.0, "walls": 0.0, "ledger": 0.0}
         self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
+        par = opt["parallel"]
+        self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and numba.get_num_threads() > 1)
+        self._stats = np.zeros(ST.N_STATS)
+        self.active_pairs = 0
+        # per-particle wall force, torque and contact count of the step (scratch)
+        self._fw, self._tw, self._ncw = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
         self._wall_arrays()
         # a bonded law has its own pair kernel (pair moments, bond state, broken-bond events);
         # scenes without bonds keep the plain kernel and carry no bond arrays
@@ -121,6 +133,7 @@ class Simulation:
             if nw else np.zeros((0, law.params.size))
         self.wkind = np.array([wl.kind for wl in self.walls], dtype=np.int64)
         self._int_out = np.zeros((self.nchunks, nw * N_REACT + K.N_E))
+        self._react = np.zeros((nw, N_REACT))
 
     def _check_walls(self, walls, tol, when="at the start"):
         x, r = self.p.x, self.p.r
@@ -257,50 +270,7 @@ class Simulation:
     # ------------------------------------------------------------------ stepping
     def step(self):
         """Advance one time step."""
-        p = self.p
-        dt = self.dt
-        t0 = time.perf_counter()
-        self._pair_kernel(dt)
-        t1 = time.perf_counter()
-        g, wv = self._wall_geometry()
-        gx, gy, gz = self.gravity
-        K.integrate(self.law.pair_force, self.wparams, self.wkind, g, wv, self.whist,
-                    p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact, p.f_ext,
-                    self.row_start, self.rev_start, self.rev_k, self.touch, self.cf,
-                    gx, gy, gz, dt, self.alpha, self.visc, self.nchunks, self._int_out)
-        t2 = time.perf_counter()
-        sums = self._int_out.sum(axis=0)
-        nw = len(self.walls)
-        for wi, wl in enumerate(self.walls):
-            wl._set_reaction(sums[wi * N_REACT:(wi + 1) * N_REACT])
-            wl.advance(dt)
-        for s in self.servos:
-            s.update(dt)
-        e = sums[nw * N_REACT:]
-        pair = self._pair_out.sum(axis=0)
-        if self.bonded:
-            self.unconverged_returns += int(pair[7])
-            if pair[5] > 0:
-                self._bonds_broke()
-        self._account(e, pair)
-        self.time += dt
-        self.steps += 1
-        t3 = time.perf_counter()
-        self.timers["contacts"] += t1 - t0
-        self.timers["integration"] += t2 - t1
-        self.timers["walls+servo"] += t3 - t2
-        maxd2 = e[K.MAX_DISP2]
-        if not math.isfinite(maxd2):
-            raise InstabilityError(
-                f"Simulation: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
-                f"dt = {self.dt:.4g} s against a stable step of {self.dt_stable:.4g} s.")
-        if maxd2 > (0.5 * self.skin) ** 2:
-            self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
-            self.dt_stable = self.stable_dt()
-            if self.dt > self.dt_stable and not self.allow_unstable:
-                raise InstabilityError(
-                    f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
-                    f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+        self.run(1)
 
     def _pair_kernel(self, dt):
         p = self.p
@@ -357,12 +327,17 @@ class Simulation:
         rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
         if rows.size == 0:
             return
-        self._lock_extra += 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
+        e = 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
+        if self._L[ST.L_COUNT] > 0:
+            self._book("dissipated_bond", e)   # with the step that broke the bond
+        else:
+            self._lock_extra += e
         p.flags[rows] |= SPIN_LOCKED
         p.w[rows] = 0.0
         self.inv_i[rows] = 0.0
 
-    def _bonds_broke(self):
+    def _bonds_broke(self, when):
+        """Book the bonds the last step broke (``when``: the step's start time, s)."""
         from .laws.bonded import MODES
         ks = np.flatnonzero(self.broke)
         modes = self.broke[ks].copy()
@@ -373,7 +348,7 @@ class Simulation:
         # position: the contact point on the line of centres (radius-weighted)
         x = (p.x[i] * p.r[j, None] + p.x[j] * p.r[i, None]) / (p.r[i] + p.r[j])[:, None]
         for a, b, xx, m in zip(p.ids[i], p.ids[j], x, modes):
-            self.bond_events.append((self.time, int(a), int(b), *xx, MODES[m - 1]))
+            self.bond_events.append((when, int(a), int(b), *xx, MODES[m - 1]))
         np.subtract.at(self.bond_count, i, 1)
         np.subtract.at(self.bond_count, j, 1)
         if self.law.lock_spins:
@@ -388,27 +363,120 @@ class Simulation:
                 "x": np.array([e[3:6] for e in ev]).reshape(-1, 3), "mode": np.array([e[6] for e in ev], dtype=object)}
 
     def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
-        """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar."""
+        """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar.
+        The steps run in compiled code and come back to Python only for a list rebuild, a bond
+        that broke, a callback, the progress bar or the end."""
         bar = None
         if progress:
             from ..io.progress import progress_bar
             bar = progress_bar(nsteps, desc)
-        for k in range(int(nsteps)):
-            self.step()
+        left = int(nsteps)
+        while left > 0:
+            chunk = left
+            if callback is not None and every:
+                chunk = min(chunk, every - self.steps % every)
+            if bar is not None:
+                chunk = min(chunk, max(1, int(nsteps) // 200))
+            k = self._advance(chunk)
+            left -= k
+            if bar is not None:
+                bar.update(k)
             if callback is not None and every and self.steps % every == 0:
                 callback(self)
-            if bar is not None:
-                bar.update(1)
         if bar is not None:
             bar.close()
+
+    def _servo_arrays(self):
+        rows = [s.arrays(self.walls) for s in self.servos] if self._servos_compiled() else []
+        return (np.array([r[0] for r in rows], np.int64).reshape(-1, ST.N_SERVO_I),
+                np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F))
+
+    def _servos_compiled(self):
+        return all(s.compiled for s in self.servos)
+
+    def _advance(self, nsteps):
+        """Up to ``nsteps`` steps in compiled code, then what only Python does (rebuild, bond
+        events, errors). Returns the steps taken."""
+        p = self.p
+        if not self._servos_compiled():
+            nsteps = 1   # a servo with a callable area is updated here after every step
+        g, wv = self._wall_geometry()
+        sv_i, sv_f = self._servo_arrays()
+        scal = np.zeros(ST.N_SCAL)
+        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach
+        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
+        scal[ST.S_BLOWUP] = self.blowup_factor
+        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
+        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
+        scal[ST.S_NOISE] = 1e-12 * float(np.sum(p.m * p.r**2)) / self.dt**2
+        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = self._driven_extra, self._lock_extra
+        clock = np.array([self.time, self.time])
+        fn = ST.advance_function(self.bonded, self.parallel)
+        before = self._stats.copy()
+        t0 = time.perf_counter()
+        k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self.whist,
+                       self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
+                       p.ncontact, p.f_ext, p.weight, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
+                       self.touch, self.cf, self.broke, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
+                       self.nchunks, self._pair_out, self._int_out)
+        wall = time.perf_counter() - t0
+        d = self._stats - before
+        per_cycle = wall / d[ST.T_CALL] if d[ST.T_CALL] > 0 else 0.0
+        for name, slot in (("pairs", ST.T_PAIRS), ("integrate", ST.T_INTEGRATE), ("walls", ST.T_WALLS),
+                           ("ledger", ST.T_LEDGER)):
+            self.timers[name] += d[slot] * per_cycle
+        self.time = float(clock[0])
+        self.steps += int(k)
+        self._driven_extra = 0.0
+        self._lock_extra = 0.0
+        self.unconverged_returns = int(self._stats[ST.T_UNCONV])
+        self.active_pairs = int(self._stats[ST.T_ACTIVE])
+        for wi, wl in enumerate(self.walls):
+            wl._set_geometry(g[wi], wv[wi])
+            wl._set_reaction(self._react[wi])
+        if not self._servos_compiled():
+            for s in self.servos:
+                s.update(self.dt)
+        if status == ST.BROKE:
+            self._bonds_broke(float(clock[1]))
+        elif status == ST.CLOSED:
+            wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
+            raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
+        elif status == ST.NONFINITE:
+            raise InstabilityError(
+                f"Simulation: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
+                f"dt = {self.dt:.4g} s against a stable step of {self.dt_stable:.4g} s.")
+        elif status == ST.BLOWUP:
+            bal = self.energy_balance()
+            raise InstabilityError(
+                f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
+                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
+                f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
+        maxd2 = float(self._int_out[:, len(self.walls) * N_REACT + K.MAX_DISP2].max())
+        if maxd2 > (0.5 * self.skin) ** 2:
+            self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
+            self.dt_stable = self.stable_dt()
+            if self.dt > self.dt_stable and not self.allow_unstable:
+                raise InstabilityError(
+                    f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
+                    f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+        return int(k)
 
     # ------------------------------------------------------------------ energy ledger
     def reset_ledger(self):
         """Start the energy balance afresh at the next step."""
-        self.ledger = None
-        self._last = None
+        self._L = np.zeros(ST.N_LEDGER)
         self._driven_extra = 0.0
         self._lock_extra = 0.0
+
+    def _book(self, name, amount):
+        """Add ``amount`` (J) to the last step's increment ``name`` (and its running sum)."""
+        q = ST.INC.index(name)
+        L = self._L
+        L[ST.ACC + q] += amount
+        L[ST.LAST + q] += amount
+        if L[ST.L_COUNT] == 1:
+            L[ST.FIRST + q] += amount   # the first step is also the last
 
     def add_driven_work(self, work):
         """Work (J) done on the DEM by driven particles moved by hand between steps (the
@@ -428,18 +496,14 @@ class Simulation:
         vm = 0.5 * (v_before + v_new)
         dvm = 0.5 * dv
         fd = -self.alpha * np.abs(p.f[rows]) * np.sign(v_before) - self.visc * m * v_before
-        delta = {"work_gravity": dt * float(np.sum(m * self.gravity * dvm)),
-                 "work_external": dt * float(np.sum(p.f_ext[rows] * dvm)),
-                 "dissipated_damping": -dt * float(np.sum(fd * dvm)),
-                 "work_constraint": float(np.sum(m * dv * (vm + dvm)))}
-        L = self.ledger
-        for k, d in delta.items():
-            L[k] += d
-            self._last[k] += d
+        self._book("work_gravity", dt * float(np.sum(m * self.gravity * dvm)))
+        self._book("work_external", dt * float(np.sum(p.f_ext[rows] * dvm)))
+        self._book("dissipated_damping", -dt * float(np.sum(fd * dvm)))
+        self._book("work_constraint", float(np.sum(m * dv * (vm + dvm))))
         dke = 0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm ** 2)))
-        L["kinetic_translation"] += dke
-        if self._last is L["_first"]:
-            L["E0"] += dke  # the ledger starts from the constrained state
+        self._L[ST.L_NOW] += dke
+        if self._L[ST.L_COUNT] == 1:
+            self._L[ST.L_E0] += dke  # the ledger starts from the constrained state
         p.v[rows] = v_new + dv
         p.x[rows] += dt * dv
 
@@ -449,7 +513,7 @@ class Simulation:
         p = self.p
         self._pair_kernel(0.0)
         if self.bonded and self._pair_out[:, 5].sum() > 0:
-            self._bonds_broke()   # a bond found beyond reach breaks here too
+            self._bonds_broke(self.time)   # a bond found beyond reach breaks here too
         on = self.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
         f = np.zeros((p.n, 3))
@@ -457,77 +521,36 @@ class Simulation:
         np.add.at(f, self.nbr[on], self.cf[on, :3])
         return f
 
-    def _account(self, e, pair):
-        now = {
-            "kinetic_translation": e[K.E_KIN_T],
-            "kinetic_rotation": e[K.E_KIN_R],
-            "strain": pair[0] + e[K.E_WALL],
-        }
-        inc = {
-            "work_gravity": e[K.W_GRAV],
-            "work_walls": e[K.W_WALL],
-            "work_driven": e[K.W_DRIVEN] + self._driven_extra,
-            "work_external": e[K.W_EXT],
-            "work_constraint": 0.0,
-            "work_bond_handover": pair[8],
-            "dissipated_damping": e[K.D_DAMP],
-            "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
-            "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T],
-            "dissipated_bond": pair[4] + self._lock_extra,
-        }
-        self._lock_extra = 0.0
-        self.active_pairs = int(pair[3])
-        if self.ledger is None:
-            self.ledger = {"E0": now["kinetic_translation"] + now["kinetic_rotation"] + now["strain"],
-                           "scale": 0.0, **{k: 0.0 for k in inc}, "_first": inc}
-        L = self.ledger
-        for k, val in inc.items():
-            L[k] += val
-        self._driven_extra = 0.0
-        L["scale"] += abs(inc["work_gravity"]) + abs(inc["work_walls"]) + abs(inc["work_driven"]) \
-            + abs(inc["work_external"]) + abs(inc["work_bond_handover"])
-        L.update(now)
-        self._last = inc
-        bal = self.energy_balance()
-        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
-        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
-        noise = 1e-12 * float(np.sum(self.p.m * self.p.r**2)) / self.dt**2
-        if self.steps > 2 and bal["created"] > self.blowup_factor * bal["scale"] + noise:
-            raise InstabilityError(
-                f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
-                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
-                f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
-
     def energy_balance(self):
         """Energies (J) at the current time and the balance
         created = (kinetic + strain) - E0 - work_in + dissipated, which is ~0 when the ledger closes.
         Works are summed by the trapezoid rule over the steps."""
-        L = self.ledger
-        first, last = L["_first"], self._last
-        trap = {k: L[k] - 0.5 * (first[k] + last[k]) for k in first}
+        L = self._L
+        trap = {k: L[ST.ACC + q] - 0.5 * (L[ST.FIRST + q] + L[ST.LAST + q]) for q, k in enumerate(ST.INC)}
         # a broken bond's pair goes on as an unbonded contact from its actual gap: the strain
         # energy that contact starts with is put in by the model (laws/bonded.py)
+        handover = float(L[ST.ACC + ST.INC.index("work_bond_handover")])
         work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
-            + trap["work_constraint"] + L["work_bond_handover"]
+            + trap["work_constraint"] + handover
         dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] \
             + trap["dissipated_contact_tangential"] + trap["dissipated_bond"]
-        energy = L["kinetic_translation"] + L["kinetic_rotation"] + L["strain"]
-        created = energy - L["E0"] - work + dissipated
-        scale = abs(L["E0"]) + L["scale"] + abs(dissipated) + 1e-300
-        return {"kinetic_translation": L["kinetic_translation"], "kinetic_rotation": L["kinetic_rotation"],
-                "strain": L["strain"], "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
+        now = {k: float(L[ST.L_NOW + q]) for q, k in enumerate(ST.NOW)}
+        energy = now["kinetic_translation"] + now["kinetic_rotation"] + now["strain"]
+        created, scale = ST.balance(L)
+        return {**now, "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
                 "work_driven": trap["work_driven"], "work_external": trap["work_external"],
-                "work_constraint": trap["work_constraint"], "work_bond_handover": L["work_bond_handover"],
+                "work_constraint": trap["work_constraint"], "work_bond_handover": handover,
                 "dissipated_damping": trap["dissipated_damping"],
                 "dissipated_contact_normal": trap["dissipated_contact_normal"],
                 "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
                 "dissipated_bond": trap["dissipated_bond"],
-                "energy": energy, "E0": L["E0"], "work": work, "dissipated": dissipated,
-                "created": created, "scale": scale, "relative_error": created / scale}
+                "energy": energy, "E0": float(L[ST.L_E0]), "work": work, "dissipated": dissipated,
+                "created": float(created), "scale": float(scale), "relative_error": float(created / scale)}
 
     # ------------------------------------------------------------------ reporting
     def kinetic_energy(self):
-        return self.ledger["kinetic_translation"] + self.ledger["kinetic_rotation"] if self.ledger else 0.0
+        """Kinetic energy at the last step (J)."""
+        return float(self._L[ST.L_NOW] + self._L[ST.L_NOW + 1])
 
     def contact_count(self):
         """Touching particle-particle pairs (overlap > -interaction range) at the last step."""

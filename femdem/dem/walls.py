@@ -86,6 +86,10 @@ class Plane(Wall):
     def advance(self, dt):
         self.point += self.velocity * dt
 
+    def _set_geometry(self, g, v):
+        self.point[:] = g[0:3]
+        self.velocity[:] = v
+
     def signed_distance(self, x):
         """Distance of points from the plane, positive on the particles' side, m."""
         return (np.asarray(x) - self.point) @ self.normal
@@ -128,6 +132,12 @@ class Cylinder(Wall):
         self.radius += self.radial_velocity * dt
         if self.radius <= 0:
             raise InputError(f"Cylinder '{self.name}': radius reached {self.radius:g} m; lower its radial_velocity.")
+
+    def _set_geometry(self, g, v):
+        self.center[:] = g[0:3]
+        self.radius = float(g[6])
+        self.radial_velocity = float(g[10])
+        self.velocity[:] = v
 
     def signed_distance(self, x):
         """Distance of points from the lateral surface, positive on the particles' side, m."""
@@ -195,6 +205,10 @@ class Revolution(Wall):
 
     def advance(self, dt):
         self.point += self.velocity * dt
+
+    def _set_geometry(self, g, v):
+        self.point[:] = g[0:3]
+        self.velocity[:] = v
 
     def signed_distance(self, x):
         """Distance of points from the body's surface, positive outside, m."""

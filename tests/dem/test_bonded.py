@@ -276,7 +276,7 @@ def test_history_survives_rebuilds_and_reordering():
         p = bonded_block()
         top = p.x[:, 2].max() + R
         walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -0.5))]
-        sim = Simulation(p, BondDamageLaw(ROCK), walls, dt=2e-9, reorder_every=reorder, skin=2e-6)
+        sim = Simulation(p, BondDamageLaw(ROCK), walls, dt=2e-9, reorder_every=reorder, skin=1e-6)
         pairs = np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1))
         sim.install_bonds(pairs)
         sim.run(3000)

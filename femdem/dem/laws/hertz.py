@@ -146,7 +146,7 @@ def _hertz_pair_stiffness(p, Ri, Rj, delta):
     return 2.0 * p[_ESTAR] * root, 8.0 * p[_GSTAR] * root
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hertz_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
     if delta <= 0.0:
         hist[k, 0] = 0.0

@@ -121,7 +121,7 @@ def _linear_pair_stiffness(p, Ri, Rj, delta):
     return kn, kn * p[_KS_RATIO]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
     ga = p[_GA]
     delta = delta + ga   # far field: the spring starts at gap = g_a

@@ -1,0 +1,244 @@
+"""Many DEM steps per call in compiled code: pair forces, integration with walls, wall
+motion, servos, the energy ledger and the checks that end a run early (a list rebuild, a
+bond that broke, non-finite positions, an energy blow-up, a cylinder that closed).
+
+One call advances up to ``nsteps`` steps and returns (steps done, status); Python then does
+what only it can (rebuild the list, book bond events, raise an error, call back) and calls
+again. The kernels come in a threaded and a serial variant over the same chunks, so both
+give the same numbers; small scenes use the serial one (``Simulation`` picks).
+"""
+
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit
+from numba.core import cgutils, types
+from numba.extending import intrinsic
+
+from . import kernels as K
+from .walls import CYLINDER, N_REACT
+
+# what ended a call
+DONE, REBUILD, BROKE, NONFINITE, BLOWUP, CLOSED = range(6)
+
+# the ledger array: running sums of the per-step increments (works and dissipations, in
+# the order of INC), the first and the last step's increments (the trapezoid rule), the
+# energies now, E0, the energy scale and the number of steps booked (0: not started)
+INC = ("work_gravity", "work_walls", "work_driven", "work_external", "work_constraint", "work_bond_handover",
+       "dissipated_damping", "dissipated_contact_normal", "dissipated_contact_tangential", "dissipated_bond")
+NOW = ("kinetic_translation", "kinetic_rotation", "strain")
+N_INC = len(INC)
+ACC, FIRST, LAST = 0, N_INC, 2 * N_INC
+L_NOW = 3 * N_INC
+L_E0, L_SCALE, L_COUNT = L_NOW + 3, L_NOW + 4, L_NOW + 5
+N_LEDGER = L_NOW + 6
+# increments that count towards the energy scale (works put in from outside)
+_SCALED = (0, 1, 2, 3, 5)
+
+# scalars handed in: dt, local damping, viscous damping, reach, rebuild distance^2,
+# blow-up factor, roundoff energy floor, driven work and lock energy to book with the first step
+S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, N_SCAL = range(10)
+# stats: steps, unconverged return mappings, active pairs at the last step, and cycles spent in
+# pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
+T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
+# servo arrays: wall, then two lengths (wall a, slot i, wall b, slot j; b < 0: zero; a < 0:
+# the length is 1) whose product times the scale is the area; target, relax, vmax, scale
+N_SERVO_I, N_SERVO_F = 9, 4
+
+
+@intrinsic
+def cycles(typingctx):
+    """The processor's cycle counter (for phase timers: a few cycles to read)."""
+    def codegen(context, builder, sig, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
+
+
+@njit(cache=True)
+def _length(g, a, i, b, j):
+    if a < 0:
+        return 1.0
+    return g[a, i] - (g[b, j] if b >= 0 else 0.0)
+
+
+@njit(cache=True)
+def balance(L):
+    """(created, scale) of the ledger array L: created = energy now - E0 - works + dissipated,
+    works and dissipations by the trapezoid rule over the steps (J)."""
+    t = np.empty(N_INC)
+    for q in range(N_INC):
+        t[q] = L[ACC + q] - 0.5 * (L[FIRST + q] + L[LAST + q])
+    work = t[0] + t[1] + t[2] + t[3] + t[4] + L[ACC + 5]
+    diss = t[6] + t[7] + t[8] + t[9]
+    energy = L[L_NOW] + L[L_NOW + 1] + L[L_NOW + 2]
+    created = energy - L[L_E0] - work + diss
+    scale = abs(L[L_E0]) + L[L_SCALE] + abs(diss) + 1e-300
+    return created, scale
+
+
+@njit(cache=True)
+def finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked):
+    """After the kernels of one step: wall reactions, wall motion, servos, the ledger and the
+    end-of-step checks. ``pair_out`` has the bonded kernel's slots (a plain kernel leaves
+    4.. at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
+    step). Returns the status (DONE to go on)."""
+    dt = scal[S_DT]
+    t0 = cycles()
+    nc, ns = int_out.shape[0], int_out.shape[1]
+    sums = np.zeros(ns)
+    for c in range(nc):
+        for s in range(ns):
+            sums[s] += int_out[c, s]
+    pair = np.zeros(pair_out.shape[1])
+    for c in range(pair_out.shape[0]):
+        for s in range(pair_out.shape[1]):
+            pair[s] += pair_out[c, s]
+    status = DONE
+    for wi in range(nw):
+        for s in range(N_REACT):
+            react[wi, s] = sums[wi * N_REACT + s]
+        for a in range(3):
+            wgeom[wi, a] += wvel[wi, a] * dt
+        if wkind[wi] == CYLINDER:
+            wgeom[wi, 6] += wgeom[wi, 10] * dt
+            if wgeom[wi, 6] <= 0.0:
+                status = CLOSED
+    for q in range(sv_i.shape[0]):
+        wi = sv_i[q, 0]
+        area = sv_f[q, 3] * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4]) \
+            * _length(wgeom, sv_i[q, 5], sv_i[q, 6], sv_i[q, 7], sv_i[q, 8])
+        target, relax, vmax = sv_f[q, 0], sv_f[q, 1], sv_f[q, 2]
+        err = target - react[wi, 6] / area
+        k = react[wi, 7]
+        if k > 0:
+            speed = relax * area * err / (k * dt)
+        else:  # not touching yet: approach at the speed limit (or not at all if unbounded)
+            speed = vmax if math.isfinite(vmax) else 0.0
+            speed = speed if err > 0 else -speed
+        speed = min(max(speed, -vmax), vmax)
+        if wkind[wi] == CYLINDER:    # positive speed moves the wall towards the particles
+            wgeom[wi, 10] = -speed if wgeom[wi, 9] > 0 else speed
+        else:
+            for a in range(3):
+                wvel[wi, a] = speed * wgeom[wi, 3 + a]
+    t1 = cycles()
+    base = nw * N_REACT
+    e = sums[base:]
+    inc = np.empty(N_INC)
+    inc[0] = e[K.W_GRAV]
+    inc[1] = e[K.W_WALL]
+    inc[2] = e[K.W_DRIVEN] + (scal[S_DRIVEN] if booked == 0 else 0.0)
+    inc[3] = e[K.W_EXT]
+    inc[4] = 0.0
+    inc[5] = pair[8]
+    inc[6] = e[K.D_DAMP]
+    inc[7] = pair[1] + e[K.D_WALL_N]
+    inc[8] = pair[2] + e[K.D_WALL_T]
+    inc[9] = pair[4] + (scal[S_LOCK] if booked == 0 else 0.0)
+    if L[L_COUNT] == 0:
+        L[L_E0] = e[K.E_KIN_T] + e[K.E_KIN_R] + pair[0] + e[K.E_WALL]
+        for q in range(N_INC):
+            L[FIRST + q] = inc[q]
+            L[ACC + q] = 0.0
+        L[L_SCALE] = 0.0
+    for q in range(N_INC):
+        L[ACC + q] += inc[q]
+        L[LAST + q] = inc[q]
+    for q in _SCALED:
+        L[L_SCALE] += abs(inc[q])
+    L[L_NOW] = e[K.E_KIN_T]
+    L[L_NOW + 1] = e[K.E_KIN_R]
+    L[L_NOW + 2] = pair[0] + e[K.E_WALL]
+    L[L_COUNT] += 1
+    stats[T_STEPS] += 1
+    stats[T_UNCONV] += pair[7]
+    stats[T_ACTIVE] = pair[3]
+    created, scale = balance(L)
+    maxd2 = 0.0   # the largest over the chunks (a sum would rebuild too early)
+    for c in range(nc):
+        d2 = int_out[c, base + K.MAX_DISP2]
+        if d2 > maxd2 or d2 != d2:
+            maxd2 = d2 if d2 == d2 else np.inf
+    if pair[5] > 0 and status == DONE:
+        status = BROKE
+    if not math.isfinite(maxd2):
+        status = NONFINITE
+    elif L[L_COUNT] > 2 and created > scal[S_BLOWUP] * scale + scal[S_NOISE] and status != NONFINITE:
+        status = BLOWUP
+    elif status == DONE and maxd2 > scal[S_REBUILD2]:
+        status = REBUILD
+    t2 = cycles()
+    stats[T_WALLS] += t1 - t0
+    stats[T_LEDGER] += t2 - t1
+    return status
+
+
+_CACHE = {}
+
+
+def advance_function(bonded, parallel):
+    """The compiled stepping loop for a plain law (pair kernel taking the law's pair_force)
+    or a bonded one (its own pair kernel), threaded or serial; built once per process."""
+    key = (bonded, parallel)
+    if key in _CACHE:
+        return _CACHE[key]
+    from .laws.bonded import bonded_pair_forces
+    pk = bonded_pair_forces if bonded else K.pair_forces
+    wk, ik = K.wall_forces, K.integrate
+    if not parallel:
+        # serial copies over the same chunks; without reference counting (they allocate
+        # nothing), which otherwise costs more than the contact arithmetic on every call
+        wk, ik = (njit(cache=False, _nrt=False)(fn.py_func) for fn in (wk, ik))
+        pk = njit(cache=False, _nrt=bonded)(pk.py_func)   # the bonded kernel allocates per chunk
+
+    if bonded:
+        @njit(cache=False)
+        def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
+                  nchunks, out):
+            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt, nchunks, out)
+    else:
+        @njit(cache=False)
+        def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
+                  nchunks, out):
+            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out)
+
+    @njit(cache=False)
+    def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, whist, react,
+                x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
+                row_start, nbr, rev_start, rev_k, hist, touch, cf, broke,
+                grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_out, int_out):
+        """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
+        the start of the last step] (s)."""
+        c_start = cycles()
+        nw = wkind.shape[0]
+        dt = scal[S_DT]
+        status = DONE
+        done = 0
+        for s in range(nsteps):
+            c0 = cycles()
+            pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke,
+                  scal[S_REACH], dt, nchunks, pair_out)
+            c1 = cycles()
+            wk(pair_force, wparams, wkind, wgeom, wvel, whist, x, v, w, r, inv_m, fw, tw, ncw, dt, nchunks, int_out)
+            c2 = cycles()
+            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
+               row_start, rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
+               scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
+            c3 = cycles()
+            stats[T_PAIRS] += c1 - c0
+            stats[T_WALLS] += c2 - c1
+            stats[T_INTEGRATE] += c3 - c2
+            status = finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s)
+            clock[1] = clock[0]
+            clock[0] += dt
+            done += 1
+            if status != DONE:
+                break
+        stats[T_CALL] += cycles() - c_start
+        return done, status
+
+    _CACHE[key] = advance
+    return advance
