@@ -21,6 +21,7 @@ import numpy as np
 
 from ..dem import BondDamageLaw, Plane, Servo, Simulation
 from ..dem.sample import Sample, radius_expansion
+from ..dem.servo import Area, Length
 from ..errors import InputError, positive
 
 
@@ -68,6 +69,12 @@ class TriaxialCell:
         """Current cell dimensions (m, 3)."""
         return np.array([self.walls[2 * a + 1].point[a] - self.walls[2 * a].point[a] for a in range(3)])
 
+    def area_of(self, a):
+        """The area normal to axis ``a`` as the product of the other two cell lengths, read
+        off the walls as they move (a servo Area)."""
+        b, c = [q for q in range(3) if q != a]
+        return Area(1.0, *(Length.gap(self.walls[2 * q], self.walls[2 * q + 1], q) for q in (b, c)))
+
     def areas(self):
         L = self.lengths()
         return np.array([L[1] * L[2], L[0] * L[2], L[0] * L[1]])
@@ -101,7 +108,7 @@ class TriaxialCell:
         servos = []
         for a in axes:
             for w in (self.walls[2 * a], self.walls[2 * a + 1]):
-                servos.append(Servo(w, target, area=lambda a=a: self.areas()[a], relax=0.05, vmax=vmax))
+                servos.append(Servo(w, target, area=self.area_of(a), relax=0.05, vmax=vmax))
         self.sim.servos = servos
 
     def consolidate(self, pressure, tol=0.01, max_steps=200000, check=200):

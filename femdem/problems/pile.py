@@ -44,6 +44,7 @@ import numpy as np
 from ..bench.element_tests import TriaxialCell, rock_sample
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
+from ..dem.servo import Area, Length
 from ..dem.sample import Sample, solid_volume
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
@@ -208,7 +209,8 @@ class Rock:
         sim, p0 = self.sim, self.scene.p0
         vmax = 2e-5 * self.scene.rock.d00 / sim.dt
         sim.servos = [Servo(self.cylinder, p0, relax=0.05, vmax=vmax),
-                      Servo(self.top, p0, area=self.area_top, relax=0.05, vmax=vmax)]
+                      Servo(self.top, p0, area=Area(self.scene.fraction * math.pi, Length.radius(self.cylinder),
+                                                    Length.radius(self.cylinder)), relax=0.05, vmax=vmax)]
         steps = 0
         while True:
             sim.run(check)

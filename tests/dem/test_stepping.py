@@ -1,0 +1,177 @@
+"""The compiled stepping (many steps per call) against the step-by-step path driven from
+Python: the same kernels called one step at a time, walls moved and servos updated by the
+Python wall and servo objects, and the energy ledger kept by a plain-Python reference of
+its bookkeeping. Positions, velocities, contact and bond histories and the ledger agree to
+roundoff, for the linear law with walls and servos and for the bonded law with breaks; the
+threaded and the serial kernels give the same numbers."""
+
+import numpy as np
+import pytest
+
+from femdem.dem import BondDamageLaw, Cylinder, LinearLaw, Particles, Plane, Servo, Simulation
+from femdem.dem import kernels as K
+from femdem.dem.servo import Area, Length
+from femdem.dem.softrock import SoftRock
+from femdem.dem.walls import N_REACT
+
+INC = ("work_gravity", "work_walls", "work_driven", "work_external", "work_constraint", "work_bond_handover",
+       "dissipated_damping", "dissipated_contact_normal", "dissipated_contact_tangential", "dissipated_bond")
+
+
+class PythonLedger:
+    """The energy ledger's bookkeeping in plain Python: increments summed per step, works by
+    the trapezoid rule (half the first and the last step's increments taken off)."""
+
+    def __init__(self):
+        self.acc = None
+
+    def book(self, e, pair, lock):
+        inc = {"work_gravity": e[K.W_GRAV], "work_walls": e[K.W_WALL], "work_driven": e[K.W_DRIVEN],
+               "work_external": e[K.W_EXT], "work_constraint": 0.0, "work_bond_handover": pair[8],
+               "dissipated_damping": e[K.D_DAMP], "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
+               "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T], "dissipated_bond": pair[4] + lock}
+        self.now = {"kinetic_translation": e[K.E_KIN_T], "kinetic_rotation": e[K.E_KIN_R],
+                    "strain": pair[0] + e[K.E_WALL]}
+        if self.acc is None:
+            self.E0 = sum(self.now.values())
+            self.first = dict(inc)
+            self.acc = {k: 0.0 for k in INC}
+        for k in INC:
+            self.acc[k] += inc[k]
+        self.last = inc
+
+    def balance(self):
+        trap = {k: self.acc[k] - 0.5 * (self.first[k] + self.last[k]) for k in INC}
+        work = sum(trap[k] for k in INC[:5]) + self.acc["work_bond_handover"]
+        dissipated = sum(trap[k] for k in INC[6:])
+        return {**self.now, "work": work, "dissipated": dissipated,
+                "created": sum(self.now.values()) - self.E0 - work + dissipated}
+
+
+def python_steps(sim, nsteps):
+    """Step ``sim`` ``nsteps`` times from Python, one kernel call at a time."""
+    p, led = sim.p, PythonLedger()
+    nw = len(sim.walls)
+    for _ in range(nsteps):
+        g, wv = sim._wall_geometry()
+        if sim.bonded:
+            sim.law.kernel(sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start, sim.nbr, sim.hist,
+                           sim.touch, sim.cf, sim.broke, sim.reach, sim.dt, sim.nchunks, sim._pair_out)
+        else:
+            K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start,
+                          sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim.nchunks, sim._pair_out)
+        K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, p.x, p.v, p.w, p.r, sim.inv_m,
+                      sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
+        K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, sim.x_ref, p.ncontact, p.f_ext,
+                    sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
+                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
+        sums = sim._int_out.sum(axis=0)
+        for wi, wl in enumerate(sim.walls):
+            wl._set_reaction(sums[wi * N_REACT:(wi + 1) * N_REACT])
+            wl.advance(sim.dt)
+        for s in sim.servos:
+            s.update(sim.dt)
+        pair = sim._pair_out.sum(axis=0)
+        lock = 0.0
+        if sim.bonded and pair[5] > 0:
+            before = sim._lock_extra   # sim's own ledger never starts here, so locks land in _lock_extra
+            sim._bonds_broke(sim.time)
+            lock, sim._lock_extra = sim._lock_extra - before, 0.0
+        led.book(sums[nw * N_REACT:], pair, lock)
+        sim.time += sim.dt
+        sim.steps += 1
+        if sim._int_out[:, nw * N_REACT + K.MAX_DISP2].max() > (0.5 * sim.skin) ** 2:
+            sim._rebuild(reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0)
+    return led
+
+
+def linear_scene(parallel=None):
+    """Grains in a cylinder under a servo-held cylinder wall and a servo-held platen, with
+    gravity, local and viscous damping."""
+    rng = np.random.default_rng(3)
+    g = (np.arange(6) - 2.5) * 1.0e-3
+    x = np.stack(np.meshgrid(g, g, g + 3.05e-3, indexing="ij"), -1).reshape(-1, 3)
+    x = x[np.hypot(x[:, 0], x[:, 1]) < 2.6e-3]
+    x += rng.normal(0, 2e-5, x.shape)
+    r = rng.uniform(0.45e-3, 0.5e-3, len(x))
+    p = Particles(x, r, density=2500.0, velocities=rng.normal(0, 0.02, x.shape))
+    cyl = Cylinder([0, 0, 0], [0, 0, 1], 3.2e-3, -1e-3, 1e-2, name="cell")
+    floor = Plane([0, 0, 0], [0, 0, 1], name="floor")
+    top = Plane([0, 0, 6.3e-3], [0, 0, -1], name="platen")
+    law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=20.0, gamma_t=10.0)
+    sim = Simulation(p, law, [cyl, floor, top], gravity=(0, 0, -9.81), local_damping=0.1, viscous_damping=5.0,
+                     skin=5e-5, safety=0.4, parallel=parallel)
+    sim.servos = [Servo(cyl, 50.0, relax=0.1, vmax=0.05),
+                  Servo(top, 50.0, area=Area(np.pi, Length.radius(cyl), Length.radius(cyl)), relax=0.1, vmax=0.05)]
+    return sim
+
+
+def bonded_scene(parallel=None):
+    """A bonded block crushed by a fast platen: bonds break, spins get locked."""
+    rock = SoftRock()
+    R = 0.5 * rock.d00 * 4
+    rng = np.random.default_rng(5)
+    g = np.arange(4) * 2 * R
+    x = np.stack(np.meshgrid(g, g, g + R, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, 0.01 * R, (64, 3))
+    r = R * rng.uniform(0.97, 1.0, 64)
+    p = Particles(x, r, density=rock.density)
+    top = x[:, 2].max() + R
+    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -3.0))]
+    sim = Simulation(p, BondDamageLaw(rock), walls, safety=0.5, skin=0.02 * R, parallel=parallel)
+    pairs = np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
+    sim.bonds_installed = sim.install_bonds(pairs)
+    return sim
+
+
+def state(sim):
+    p = sim.p
+    o = np.argsort(p.ids)
+    return p.x[o], p.v[o], p.w[o]
+
+
+def compare(a, b, rtol):
+    for u, v in zip(state(a), state(b)):
+        scale = np.abs(v).max()
+        np.testing.assert_allclose(u, v, rtol=0, atol=rtol * scale)
+    assert np.array_equal(a.nbr, b.nbr) and a.rebuilds == b.rebuilds
+    np.testing.assert_allclose(a.hist, b.hist, rtol=0, atol=rtol * max(np.abs(b.hist).max(), 1e-300))
+
+
+@pytest.mark.parametrize("scene,steps", [(linear_scene, 3000), (bonded_scene, 1500)], ids=["linear", "bonded"])
+def test_compiled_stepping_matches_step_by_step(scene, steps):
+    ref, new = scene(), scene()
+    led = python_steps(ref, steps)
+    new.run(steps)
+    assert new.steps == ref.steps == steps
+    assert ref.rebuilds > 2, "the scene must rebuild its list a few times"
+    compare(new, ref, 1e-9)
+    for wa, wb in zip(new.walls, ref.walls):
+        np.testing.assert_allclose(wa.geometry(), wb.geometry(), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(wa.force, wb.force, rtol=1e-8, atol=1e-12 * max(np.abs(wb.force).max(), 1e-300))
+    bal, want = new.energy_balance(), led.balance()
+    scale = max(abs(want["work"]), abs(want["dissipated"]), 1e-300)
+    for k in ("kinetic_translation", "kinetic_rotation", "strain", "work", "dissipated", "created"):
+        assert bal[k] == pytest.approx(want[k], rel=0, abs=1e-8 * scale), k
+    if new.bonded:
+        assert new.intact_bonds() == ref.intact_bonds() < new.bonds_installed
+        assert len(new.bond_events) == len(ref.bond_events)
+        np.testing.assert_allclose([e[0] for e in new.bond_events], [e[0] for e in ref.bond_events], rtol=1e-12)
+
+
+@pytest.mark.parametrize("scene", [linear_scene, bonded_scene], ids=["linear", "bonded"])
+def test_threaded_and_serial_kernels_agree(scene):
+    a, b = scene(parallel=True), scene(parallel=False)
+    a.run(1000)
+    b.run(1000)
+    compare(a, b, 1e-12)
+    assert a.energy_balance()["created"] == pytest.approx(b.energy_balance()["created"], abs=1e-12 * a.energy_balance()["scale"])
+
+
+def test_callbacks_and_chunks_do_not_change_the_run():
+    """Stopping every 7 steps for a callback gives the run of one call."""
+    a, b = linear_scene(), linear_scene()
+    seen = []
+    a.run(700, callback=lambda s: seen.append(s.steps), every=7)
+    b.run(700)
+    assert seen == list(range(7, 701, 7))
+    compare(a, b, 0.0)
