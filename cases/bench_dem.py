@@ -4,6 +4,10 @@
 3000 steps to let the lattice collapse, then 2000 timed steps, as in the deck. Prints as its
 last line `particle-steps/s: <femdem> liggghts: <peer> ratio: <femdem/peer>` and writes
 results/bench_dem/summary.json. Repeats the timed part --repeats times and quotes medians.
+
+--sizes: the deck's lattice cut to 64, 512 and 4,096 grains (the box walls one spacing beyond
+it), in femdem and in LIGGGHTS (the same deck with the smaller lattice region), microseconds
+per step of the timed 2000 steps; last line `sizes us/step femdem: <a> <b> <c> liggghts: <a> <b> <c>`.
 """
 
 import resource
@@ -20,22 +24,57 @@ case.parser.add_argument("--nz", type=int, default=32, help="lattice layers (32:
 case.parser.add_argument("--repeats", type=int, default=3, help="timed repetitions (median quoted)")
 case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
 case.parser.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
+case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
+case.parser.add_argument("--smoke", action="store_true", help="the smallest run (a 6 x 6 x 5 lattice, one repeat)")
 args = case.parse()
+if args.smoke:
+    args.nxy, args.nz, args.repeats = 6, 5, 1
+
+
+def time_steps(nxy, nz, settle=3000, timed=2000):
+    """Seconds per step of the timed steps of the deck at an nxy x nxy x nz lattice, and the sim."""
+    sim = box.build(nxy, nz, threads=args.threads)
+    sim.run(settle)
+    sim.reset_timers()
+    t0 = time.perf_counter()
+    sim.run(timed)
+    return (time.perf_counter() - t0) / timed, sim
+
+
+if args.sizes:
+    if case.rank == 0:
+        lattices = [(2, 2, 2), (3, 3, 3), (4, 4, 4)] if args.smoke else [(4, 4, 4), (8, 8, 8), (16, 16, 16)]
+        deck = None if args.no_peer else box.find_deck()
+        rows = []
+        for nxy, _, nz in lattices:
+            ours = [time_steps(nxy, nz)[0] for _ in range(args.repeats)]
+            peer = [box.run_liggghts(deck, n_xy=nxy, n_z=nz) for _ in range(args.repeats)] if deck else [None]
+            theirs = [r["loop_time_s"] / r["steps"] for r in peer if r is not None]
+            row = {"particles": nxy * nxy * nz, "femdem_us_per_step": 1e6 * statistics.median(ours),
+                   "femdem_runs_us": [1e6 * t for t in ours],
+                   "liggghts_us_per_step": 1e6 * statistics.median(theirs) if theirs else None,
+                   "liggghts_runs_us": [1e6 * t for t in theirs]}
+            if theirs:
+                row["ratio_time"] = row["femdem_us_per_step"] / row["liggghts_us_per_step"]
+            rows.append(row)
+            case.print(f"{row['particles']:6d} grains: femdem {row['femdem_us_per_step']:8.1f} us/step"
+                       + (f"  liggghts {row['liggghts_us_per_step']:8.1f} us/step  time ratio {row['ratio_time']:.2f}"
+                          if theirs else "  liggghts n/a"))
+        import numba
+        write_summary(case.path("summary.json"), {"sizes": rows, "numba_threads": numba.get_num_threads()})
+        fmt = lambda k: " ".join(f"{r[k]:.1f}" if r[k] is not None else "n/a" for r in rows)  # noqa: E731
+        case.print(f"sizes us/step femdem: {fmt('femdem_us_per_step')} liggghts: {fmt('liggghts_us_per_step')}")
+    case.comm.Barrier()
+    raise SystemExit(0)
 
 if case.rank == 0:
     import numba
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     rates, counts, bytes_pp = [], [], []
     for rep in range(args.repeats):
-        sim = box.build(args.nxy, args.nz, threads=args.threads)
-        sim.run(3000)
-        sim.reset_timers()
-        steps0 = sim.steps
-        t0 = time.perf_counter()
-        sim.run(2000)
-        el = time.perf_counter() - t0
+        per_step, sim = time_steps(args.nxy, args.nz)
         n = sim.p.n
-        rates.append(n * (sim.steps - steps0) / el)
+        rates.append(n / per_step)
         counts.append(sim.contact_count())
         bytes_pp.append(sim.state_bytes() / n)
         case.print(f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts")

@@ -28,16 +28,17 @@ def lattice(n_xy=38, n_z=32):
     return np.c_[X.ravel(), Y.ravel(), Z.ravel()]
 
 
-def build(n_xy=38, n_z=32, threads=None):
-    """The femdem Simulation of the deck (full size by default)."""
+def build(n_xy=38, n_z=32, threads=None, parallel=None):
+    """The femdem Simulation of the deck (full size by default); ``parallel`` as Simulation's."""
     x = lattice(n_xy, n_z)
     p = Particles(x, 0.0005, density=2500.0)
     law = LinearLaw(kn=200.0, ks=200.0, gamma_n=2000.0, gamma_t=2000.0, mu=0.5)
-    L = BOX if n_xy == 38 else (n_xy + 1) * SPACING + 0.0002
+    L = box_size(n_xy)
     walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([L, 0, 0], [-1, 0, 0], name="x1"),
              Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, L, 0], [0, -1, 0], name="y1"),
              Plane([0, 0, 0], [0, 0, 1], name="floor")]
-    return Simulation(p, law, walls, gravity=(0, 0, -9.81), dt=1e-5, skin=0.0002, threads=threads)
+    return Simulation(p, law, walls, gravity=(0, 0, -9.81), dt=1e-5, skin=0.0002, threads=threads,
+                      parallel=parallel)
 
 
 def find_deck():
@@ -50,8 +51,27 @@ def find_deck():
     return None
 
 
-def run_liggghts(deck, nprocs=1):
-    """Run the deck with LIGGGHTS, adding a contact count to its thermo output.
+def box_size(n_xy):
+    """Side of the box (m): the deck's 40 mm at full size, one spacing beyond the lattice otherwise."""
+    return BOX if n_xy == 38 else (n_xy + 1) * SPACING + 0.0002
+
+
+def sized_deck(text, n_xy, n_z):
+    """The deck with its lattice region cut to n_xy x n_xy x n_z points and the box walls
+    moved in as ``build`` does (the full deck unchanged)."""
+    if (n_xy, n_z) == (38, 32):
+        return text
+    L = box_size(n_xy)
+    hi_xy, hi_z = n_xy * SPACING + 0.0004, n_z * SPACING + 0.0004
+    text = text.replace("region lat block 0.0006 0.0394 0.0006 0.0394 0.0006 0.0330 units box",
+                        f"region lat block 0.0006 {hi_xy:.6g} 0.0006 {hi_xy:.6g} 0.0006 {hi_z:.6g} units box")
+    text = text.replace("xplane 0.04", f"xplane {L:.6g}").replace("yplane 0.04", f"yplane {L:.6g}")
+    return text.replace("region box block 0 0.04 0 0.04 0 0.08", f"region box block 0 {L:.6g} 0 {L:.6g} 0 0.08")
+
+
+def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32):
+    """Run the deck with LIGGGHTS (its lattice cut to n_xy x n_xy x n_z points), adding a
+    contact count to its thermo output.
 
     Returns a dict with the timed (second) run's loop time (s), particle-steps/s and the
     final number of touching particle pairs, or None when the binary is not installed.
@@ -59,7 +79,7 @@ def run_liggghts(deck, nprocs=1):
     exe = shutil.which("liggghts") or shutil.which("lmp_liggghts")
     if exe is None:
         return None
-    text = open(deck).read()
+    text = sized_deck(open(deck).read(), n_xy, n_z)
     text = text.replace("thermo_style custom step atoms c_ke",
                         "compute cc all contact/atom\ncompute csum all reduce sum c_cc\n"
                         "thermo_style custom step atoms c_ke c_csum")

@@ -242,6 +242,7 @@ class Simulation:
         self.x_ref = p.x.copy()
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
+        self._mr2 = float(np.sum(p.m * p.r**2))
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
@@ -408,7 +409,7 @@ class Simulation:
         scal[ST.S_BLOWUP] = self.blowup_factor
         # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
         # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
-        scal[ST.S_NOISE] = 1e-12 * float(np.sum(p.m * p.r**2)) / self.dt**2
+        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
         scal[ST.S_DRIVEN], scal[ST.S_LOCK] = self._driven_extra, self._lock_extra
         clock = np.array([self.time, self.time])
         fn = ST.advance_function(self.bonded, self.parallel)

@@ -503,17 +503,20 @@ class PileRun:
         t_loop = time.perf_counter()
         while True:
             done = None
+            m = 1
             if self.rank0:
                 v = sc.velocity * min(1.0, self.sim.time / t_ramp) if t_ramp > 0 else sc.velocity
                 v = max(v, 0.01 * sc.velocity) if self.sim.time == 0 else v
                 self.pile.velocity[:] = (0.0, 0.0, -v)
+                if self.cp is None and v == sc.velocity:
+                    m = every - k % every   # past the ramp: straight on to the next record
             if self.cp is not None:
                 self.cp.step()
             elif self.rank0:    # all-DEM: the other ranks only take part in the collectives
-                self.sim.step()
-            k += 1
+                self.sim.run(m)
+            k += m
             if bar is not None:
-                bar.update(n_sub)
+                bar.update(n_sub * m)
             if k % every == 0:
                 ce = 0.0
                 if self.cont is not None:
