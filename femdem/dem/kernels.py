@@ -179,11 +179,14 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
 
 
 @njit(**_JIT)
-def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, x, v, w, r, inv_m, fw, tw, ncw, dt, nchunks, out):
+def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
+                dt, nchunks, out):
     """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each particle's wall force and
     torque, ``ncw`` its wall contacts; ``out[c]`` is zeroed and gets, per wall, N_REACT
-    reaction values and the wall energy slots (``integrate`` adds the rest). Looped wall by
-    wall so each wall kind's contact function runs in a loop of its own."""
+    reaction values and the wall energy slots (``integrate`` adds the rest). Wall ``wi``
+    looks only at its list ``wall_rows[wall_start[wi]:wall_start[wi + 1]]`` (sorted rows
+    of the particles near it). Looped wall by wall so each wall kind's contact function runs
+    in a loop of its own."""
     n = r.shape[0]
     nw = wkind.shape[0]
     base = nw * N_REACT
@@ -207,18 +210,24 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, x, v, w, r, inv_
             wp = wparams[wi]
             o = wi * N_REACT
             kind = wkind[wi]
+            lst = wall_rows[wall_start[wi]:wall_start[wi + 1]]
+            q0 = wall_start[wi] + np.searchsorted(lst, i0)
+            q1 = wall_start[wi] + np.searchsorted(lst, i1)
             if kind == PLANE:
-                for i in range(i0, i1):
+                for q in range(q0, q1):
+                    i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             elif kind == CYLINDER:
-                for i in range(i0, i1):
+                for q in range(q0, q1):
+                    i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             else:
-                for i in range(i0, i1):
+                for q in range(q0, q1):
+                    i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)

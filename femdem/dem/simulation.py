@@ -173,6 +173,7 @@ class Simulation:
         self.walls.append(wall)
         self.whist = np.concatenate([self.whist, np.zeros((1,) + self.whist.shape[1:])])
         self._wall_arrays()
+        self._wall_lists()
         self.dt_stable = self.stable_dt()
         self.set_dt(self.dt)
 
@@ -186,6 +187,7 @@ class Simulation:
         self.servos = [s for s in self.servos if s.wall is not wall]
         self.whist = np.ascontiguousarray(np.delete(self.whist, k, axis=0))
         self._wall_arrays()
+        self._wall_lists()
         self.dt_stable = self.stable_dt()
         self.reset_ledger()
 
@@ -216,6 +218,17 @@ class Simulation:
             v[k] = wl.velocity
         return g, v
 
+    def _wall_lists(self):
+        """Each wall's contact list: the particles whose gap to it is under 1.5 skins (until
+        the next list rebuild a particle moves at most one skin from here, counting what it
+        moved since the last one, and a wall half a skin before its list is renewed)."""
+        x, r = self.p.x, self.p.r
+        rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
+        self._wall_start = np.zeros(len(rows) + 1, np.int64)
+        self._wall_start[1:] = np.cumsum([q.size for q in rows])
+        self._wall_rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
+        self._wref = self._wall_geometry()[0]
+
     def _rebuild(self, reorder=False):
         t0 = time.perf_counter()
         p = self.p
@@ -243,6 +256,7 @@ class Simulation:
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
         self._mr2 = float(np.sum(p.m * p.r**2))
+        self._wall_lists()
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
@@ -411,12 +425,15 @@ class Simulation:
         # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
         scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
         scal[ST.S_DRIVEN], scal[ST.S_LOCK] = self._driven_extra, self._lock_extra
+        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         clock = np.array([self.time, self.time])
         fn = ST.advance_function(self.bonded, self.parallel)
         before = self._stats.copy()
         t0 = time.perf_counter()
-        k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self.whist,
-                       self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
+        if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
+            self._wall_lists()   # walls moved by hand since their lists were made
+        k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self._wref,
+                       self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
                        p.ncontact, p.f_ext, p.weight, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.broke, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
                        self.nchunks, self._pair_out, self._int_out)
@@ -453,6 +470,8 @@ class Simulation:
                 f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
                 f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
                 f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
+        if status == ST.WALLS:
+            self._wall_lists()
         maxd2 = float(self._int_out[:, len(self.walls) * N_REACT + K.MAX_DISP2].max())
         if maxd2 > (0.5 * self.skin) ** 2:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)

@@ -3,8 +3,8 @@ motion, servos, the energy ledger and the checks that end a run early (a list re
 bond that broke, non-finite positions, an energy blow-up, a cylinder that closed).
 
 One call advances up to ``nsteps`` steps and returns (steps done, status); Python then does
-what only it can (rebuild the list, book bond events, raise an error, call back) and calls
-again. The kernels come in a threaded and a serial variant over the same chunks, so both
+what only it can (rebuild the list or the walls' lists, book bond events, raise an error,
+call back) and calls again. The kernels come in a threaded and a serial variant over the same chunks, so both
 give the same numbers; small scenes use the serial one (``Simulation`` picks).
 """
 
@@ -20,7 +20,7 @@ from . import kernels as K
 from .walls import CYLINDER, N_REACT
 
 # what ended a call
-DONE, REBUILD, BROKE, NONFINITE, BLOWUP, CLOSED = range(6)
+DONE, REBUILD, BROKE, NONFINITE, BLOWUP, CLOSED, WALLS = range(7)
 
 # the ledger array: running sums of the per-step increments (works and dissipations, in
 # the order of INC), the first and the last step's increments (the trapezoid rule), the
@@ -37,8 +37,9 @@ N_LEDGER = L_NOW + 6
 _SCALED = (0, 1, 2, 3, 5)
 
 # scalars handed in: dt, local damping, viscous damping, reach, rebuild distance^2,
-# blow-up factor, roundoff energy floor, driven work and lock energy to book with the first step
-S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, N_SCAL = range(10)
+# blow-up factor, roundoff energy floor, driven work and lock energy to book with the first
+# step, the wall travel that calls for new wall lists
+S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, S_WALL_TRAVEL, N_SCAL = range(11)
 # stats: steps, unconverged return mappings, active pairs at the last step, and cycles spent in
 # pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
 T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
@@ -80,7 +81,7 @@ def balance(L):
 
 
 @njit(cache=True)
-def finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked):
+def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked):
     """After the kernels of one step: wall reactions, wall motion, servos, the ledger and the
     end-of-step checks. ``pair_out`` has the bonded kernel's slots (a plain kernel leaves
     4.. at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
@@ -102,10 +103,17 @@ def finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, 
             react[wi, s] = sums[wi * N_REACT + s]
         for a in range(3):
             wgeom[wi, a] += wvel[wi, a] * dt
+        travel = 0.0
+        for a in range(3):
+            travel += (wgeom[wi, a] - wref[wi, a]) ** 2
+        travel = math.sqrt(travel)
         if wkind[wi] == CYLINDER:
             wgeom[wi, 6] += wgeom[wi, 10] * dt
+            travel += abs(wgeom[wi, 6] - wref[wi, 6])
             if wgeom[wi, 6] <= 0.0:
                 status = CLOSED
+        if travel > scal[S_WALL_TRAVEL] and status == DONE:
+            status = WALLS
     for q in range(sv_i.shape[0]):
         wi = sv_i[q, 0]
         area = sv_f[q, 3] * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4]) \
@@ -168,8 +176,8 @@ def finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, 
         status = NONFINITE
     elif L[L_COUNT] > 2 and created > scal[S_BLOWUP] * scale + scal[S_NOISE] and status != NONFINITE:
         status = BLOWUP
-    elif status == DONE and maxd2 > scal[S_REBUILD2]:
-        status = REBUILD
+    elif (status == DONE or status == WALLS) and maxd2 > scal[S_REBUILD2]:
+        status = REBUILD   # (new wall lists come with it)
     t2 = cycles()
     stats[T_WALLS] += t1 - t0
     stats[T_LEDGER] += t2 - t1
@@ -206,7 +214,7 @@ def advance_function(bonded, parallel):
             pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out)
 
     @njit(cache=False)
-    def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, whist, react,
+    def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
                 x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
                 row_start, nbr, rev_start, rev_k, hist, touch, cf, broke,
                 grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_out, int_out):
@@ -222,7 +230,8 @@ def advance_function(bonded, parallel):
             pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke,
                   scal[S_REACH], dt, nchunks, pair_out)
             c1 = cycles()
-            wk(pair_force, wparams, wkind, wgeom, wvel, whist, x, v, w, r, inv_m, fw, tw, ncw, dt, nchunks, int_out)
+            wk(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
+               nchunks, int_out)
             c2 = cycles()
             ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
                row_start, rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
@@ -231,7 +240,7 @@ def advance_function(bonded, parallel):
             stats[T_PAIRS] += c1 - c0
             stats[T_WALLS] += c2 - c1
             stats[T_INTEGRATE] += c3 - c2
-            status = finish_step(wkind, wgeom, wvel, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s)
+            status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s)
             clock[1] = clock[0]
             clock[0] += dt
             done += 1

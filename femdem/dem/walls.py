@@ -62,6 +62,15 @@ class Wall:
         particle, for the start-up checks (Python, vectorised)."""
         return r - self.signed_distance(x)
 
+    def near(self, x, r, margin):
+        """Particles whose gap to the wall's (unbounded) surface is under ``margin`` (m): the
+        wall's contact list. A cylinder's height limits are ignored (a superset)."""
+        return self.signed_distance(x) - r < margin
+
+    def displacement(self, g, ref):
+        """How far the surface of geometry ``g`` may have moved from ``ref`` (m)."""
+        return float(np.linalg.norm(g[0:3] - ref[0:3]))
+
 
 class Plane(Wall):
     """Infinite plane through ``point`` (m); ``normal`` points towards the particles.
@@ -152,6 +161,9 @@ class Cylinder(Wall):
 
     def area(self):
         return 2.0 * math.pi * self.radius * (self.hmax - self.hmin)
+
+    def displacement(self, g, ref):
+        return float(np.linalg.norm(g[0:3] - ref[0:3]) + abs(g[6] - ref[6]))
 
 
 class Revolution(Wall):

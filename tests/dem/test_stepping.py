@@ -49,9 +49,13 @@ class PythonLedger:
 
 
 def python_steps(sim, nsteps):
-    """Step ``sim`` ``nsteps`` times from Python, one kernel call at a time."""
+    """Step ``sim`` ``nsteps`` times from Python, one kernel call at a time, every wall
+    checked against every particle."""
     p, led = sim.p, PythonLedger()
     nw = len(sim.walls)
+    # every wall looks at every particle (no wall lists)
+    every_start = np.arange(nw + 1, dtype=np.int64) * p.n
+    every_row = np.tile(np.arange(p.n, dtype=np.int64), nw)
     for _ in range(nsteps):
         g, wv = sim._wall_geometry()
         if sim.bonded:
@@ -60,7 +64,8 @@ def python_steps(sim, nsteps):
         else:
             K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start,
                           sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim.nchunks, sim._pair_out)
-        K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, p.x, p.v, p.w, p.r, sim.inv_m,
+        K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
+                      p.x, p.v, p.w, p.r, sim.inv_m,
                       sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
         K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, sim.x_ref, p.ncontact, p.f_ext,
                     sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
