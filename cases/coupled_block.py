@@ -100,8 +100,7 @@ if case.rank == 0:
     scale = np.abs(u_far_ref).max()
     diff = np.abs(u_far - u_far_ref).max() / scale
     core_err = np.abs(u[core] - u_ref[core]).max() / scale
-    share = 100 * (cp.timers["locate"] + cp.timers["exchange"] + cp.timers["multipliers"]) \
-        / max(sum(cp.timers.values()), 1e-300)
+    share = 100 * (cp.timers["exchange"] + cp.timers["multipliers"]) / max(cp.timers.total(), 1e-300)
     summary = {"continuum": args.continuum, "handshake": args.handshake, "core": args.core,
                "shell": m, "n_sub": cp.n, "ranks": case.comm.size,
                "grains": int(p.n), "shell_grains": int(cp.S.size), "shell_fraction": cp.S.size / p.n,
@@ -125,8 +124,7 @@ if case.rank == 0:
     fig.tight_layout()
     fig.savefig(case.path("coupled_block.png"), dpi=120)
     case.print(cp.timing_report())
-    case.print(sim.timing_report())
-    case.print(f"coupling share (locate + exchange + multipliers): {share:.2f} % of the coupled wall time, "
+    case.print(f"coupling share (exchange, incl. locating, + multipliers): {share:.2f} % of the coupled time, "
                f"shell {cp.S.size} of {p.n} grains ({cp.S.size / p.n:.0%})")
     case.print(f"settlement DEM core top {settle:.4e} m, all-continuum {settle_ref:.4e} m, "
                f"relative {settle / settle_ref - 1:+.3%}; field outside the shell differs by {diff:.3%}")

@@ -93,6 +93,7 @@ def jack(backend, tag):
 
     run.run(records=args.records, callback=on_row, progress=not args.quiet)
     energy = run.energy()
+    spread = run.cp.timers.over_ranks(case.comm) if run.cp is not None else None   # collective
     if run.cont is not None:
         run.cont.write(os.path.join(out, "continuum.xdmf" if backend == "fem" else "continuum.vtu"))
     if case.rank != 0:
@@ -102,7 +103,7 @@ def jack(backend, tag):
     rows = run.rows
     col = lambda k: np.array([r[k] for r in rows])  # noqa: E731
     timers = run.timers()
-    coupling = sum(timers.get(k, 0.0) for k in ("locate", "exchange", "multipliers"))
+    coupling = timers["exchange"] + timers["multipliers"]
     ov = run.pile_overlap_max()
     summary = {
         "backend": backend or "all-DEM", "handshake": args.handshake if backend else None,
@@ -115,14 +116,14 @@ def jack(backend, tag):
         if np.any(col("F_tip_N") > 0) else None,
         "bonds_broken": int(col("bonds_broken")[-1]), "shell_disp_max_d50": float(col("shell_disp_d50").max()),
         "free_grains_in_shell_warning": run.warned_shell, "max_pile_overlap_d50": ov,
-        "energy": energy, "timers_s": timers, "wall_setup_s": run.t_setup, "wall_jack_s": run.t_jack,
+        "energy": energy, "timers_s": timers, "timers_over_ranks_s": spread, "wall_setup_s": run.t_setup, "wall_jack_s": run.t_jack,
         "wall_s": run.wall, "coupling_share": coupling / max(run.t_jack, 1e-300),
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
     }
     write_summary(os.path.join(out, "summary.json"), summary)
     slice_png(run, x_start, os.path.join(out, "slice.png"))
-    lines = [f"{k:<18s}{v:10.2f} s {100 * v / max(run.t_jack, 1e-300):6.1f} %" for k, v in timers.items()]
-    case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s):\n" + "\n".join(lines))
+    case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s, rank 0):\n"
+               + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=run.sim.p.n))
     case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the pile work "
                f"{energy['pile_work_J']:.3e} J")
     if abs(energy["relative"]) > 1e-3:

@@ -45,6 +45,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import InputError, check_known, positive
+from ..timing import Timer
 from .overlap import Overlap
 from .port import DEMPort
 
@@ -103,7 +104,8 @@ class Coupling:
             raise InputError("Coupling: 'fit_dt' needs 'n_sub' (DEM steps per continuum step).")
         self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
-        self.timers = {"dem": 0.0, "continuum": 0.0, "locate": 0.0, "exchange": 0.0, "multipliers": 0.0}
+        # one timer with the DEM's on rank 0 (the DEM books its own phases there)
+        self.timers = sim.timers if self.rank0 and isinstance(getattr(sim, "timers", None), Timer) else Timer()
 
         port = self.port
         x = self.comm.bcast(port.all_positions() if self.rank0 else None, root=0)
@@ -120,7 +122,7 @@ class Coupling:
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S)
-        self.timers["locate"] += time.perf_counter() - t0
+        self.timers["exchange"] += time.perf_counter() - t0
         if self.rank0 and self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)
             old = port.set_shares(1.0 - overlap.ramp(self.X_S))
@@ -207,14 +209,12 @@ class Coupling:
     def _dem_step(self):
         """One DEM step (the shell moves at its prescribed velocity); returns the shell's
         contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
-        t0 = time.perf_counter()
         self.port.step()
         f = self.port.contact_forces(self._shell_mass)
         if self.f0 is None:
             self.f0 = f.copy() if self.subtract_initial else np.zeros_like(f)
         f -= self.f0
         self._f_last = f
-        self.timers["dem"] += time.perf_counter() - t0
         return f
 
     def _set_shell(self, v, x=None):
@@ -341,7 +341,6 @@ class Coupling:
             for j in range(n):
                 g = self.port.positions() - self.X_S - (u_T + j * dt * self.vS)
                 impulse += self._tied_substep(lambda v: -dt * k[:, None] * g / md)
-            self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         self._carry = -impulse - Dt * f
         self._lambda = f
@@ -377,7 +376,6 @@ class Coupling:
             self.port.step()
             vd = self.port.velocities()
             v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
-            self.timers["dem"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         vd = self.comm.bcast(vd, root=0)
         v_pred = self.comm.bcast(v_pred if self.rank0 else None, root=0)
@@ -411,7 +409,6 @@ class Coupling:
             impulse = md[:, None] * dv
             for j in range(1, n):
                 impulse += self._tied_substep(lambda v: self.vS - v)
-            self.timers["dem"] += time.perf_counter() - t0
         impulse = self.comm.bcast(impulse, root=0)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
         self._carry = -impulse - Dt * L
@@ -518,8 +515,7 @@ class Coupling:
                 "W_point": self.W_point, "W_shell": W_shell, "interface_work": self.W_point + W_shell,
                 "created": created, "scale": scale, "relative_error": created / scale}
 
-    def timing_report(self):
-        """Wall time by phase (s and % of the coupled total)."""
-        total = sum(self.timers.values()) or 1.0
-        lines = [f"{k:<12s} {v:10.3f} s {100 * v / total:6.1f} %" for k, v in self.timers.items()]
-        return "\n".join(lines)
+    def timing_report(self, wall=None, comm=None):
+        """Wall time by phase (s and %; the DEM's phases too, on rank 0): ``Timer.report``;
+        with ``comm`` the min / max over its ranks (collective then)."""
+        return self.timers.report(wall=wall, comm=comm)

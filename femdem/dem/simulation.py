@@ -8,6 +8,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InputError, InstabilityError, check_known, finite_array, positive
+from ..timing import Timer
 from . import kernels as K
 from . import stepper as ST
 from .neighbours import build_list, cell_order, transfer_history
@@ -28,6 +29,7 @@ _DEFAULTS = {
     "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
     "threads": None,                # Numba threads (None: all)
     "parallel": None,               # threaded kernels (None: from PARALLEL_MIN particles on, if threads > 1)
+    "timer": None,                  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
 }
 
 # below this many particles one thread steps faster than several (thread start-up per kernel
@@ -103,7 +105,8 @@ class Simulation:
         self.time = 0.0
         self.steps = 0
         self.rebuilds = 0
-        self.timers = {"neighbours": 0.0, "pairs": 0.0, "integrate": 0.0, "walls": 0.0, "ledger": 0.0}
+        self.timers = opt["timer"] if opt["timer"] is not None else Timer()
+        self._timed_from = 0
         self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
         par = opt["parallel"]
         self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and numba.get_num_threads() > 1)
@@ -585,18 +588,9 @@ class Simulation:
 
     def reset_timers(self):
         """Zero the phase timers (e.g. after a warm-up that should not be timed)."""
-        self.timers = {k: 0.0 for k in self.timers}
+        self.timers.reset()
         self._timed_from = self.steps
 
-    def timing_report(self, extra=None):
+    def timing_report(self, wall=None):
         """A table of wall time by phase (s and %) since the last reset_timers()."""
-        t = dict(self.timers)
-        steps = self.steps - getattr(self, "_timed_from", 0)
-        if extra:
-            t.update(extra)
-        total = sum(t.values()) or 1e-300
-        lines = [f"{'phase':<14}{'time [s]':>10}{'share':>8}"]
-        for k, val in t.items():
-            lines.append(f"{k:<14}{val:>10.3f}{100 * val / total:>7.1f}%")
-        lines.append(f"{'total':<14}{total:>10.3f}   {steps} steps, {self.p.n * steps / total:.3g} particle-steps/s")
-        return "\n".join(lines)
+        return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.p.n)

@@ -499,7 +499,7 @@ class PileRun:
         if self.rank0:
             self.sim.reset_timers()
         if self.cp is not None:
-            self.cp.timers = {key: 0.0 for key in self.cp.timers}
+            self.cp.timers.reset()   # (the DEM's timer on rank 0)
         t_loop = time.perf_counter()
         while True:
             done = None
@@ -523,10 +523,12 @@ class PileRun:
                     e = self.cont.energy()   # collective
                     ce = e["kinetic"] + e["strain"]
                 if self.rank0:
+                    t0 = time.perf_counter()
                     row = self.record(ce)
                     done = row["shoulder_depth_D"] >= sc.depth or (max_steps is not None and k * n_sub >= max_steps)
                     if callback:
                         callback(self, row)
+                    self.sim.timers["output"] += time.perf_counter() - t0
                 done = self.comm.bcast(done, root=0)
                 if done:
                     break
@@ -570,10 +572,8 @@ class PileRun:
                 "relative": bal["created"] / max(bal["work_walls"], 1e-300)}
 
     def timers(self):
-        """Wall time by phase (s): DEM phases, continuum, coupling (locate, exchange, multipliers)."""
-        t = {}
+        """Wall time by phase (s) on this rank: the DEM's, the continuum's and the coupling's
+        (one femdem.timing.Timer; on ranks other than 0 only the continuum and exchange)."""
         if self.rank0:
-            t.update({f"dem_{k}": v for k, v in self.sim.timers.items()})
-        if self.cp is not None:
-            t.update({k: v for k, v in self.cp.timers.items() if k != "dem"})
-        return t
+            return dict(self.sim.timers)
+        return dict(self.cp.timers) if self.cp is not None else {}
