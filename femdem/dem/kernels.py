@@ -1,9 +1,10 @@
-"""The per-step Numba kernels of the DEM: pair forces and integration.
+"""The per-step Numba kernels of the DEM: pair forces, wall forces and integration.
 
-Race-free by construction: pair forces are written per list entry; each particle then
-gathers its own entries (as i through its row, as j through the reverse list); walls are
-handled per particle; sums over particles (wall reactions, energies) go to per-chunk
-buffers that are added up afterwards.
+Race-free by construction: pair forces are written per list entry; wall forces per
+particle (each chunk works through its own particles of each wall's list); each particle
+then gathers its own entries (as i through its row, as j through the reverse list) and its
+wall force; sums over particles (wall reactions, energies) go to per-chunk buffers that are
+added up afterwards.
 """
 
 import math

@@ -81,6 +81,11 @@ class Servo:
     def arrays(self, walls):
         """(ints, floats) rows of this servo for the compiled stepping, ``walls`` the scene's list."""
         index = {id(w): k for k, w in enumerate(walls)}
+        used = [self.wall] + [w for L in self._area.lengths for w in (L.a, L.b) if w is not None]
+        missing = [w.name for w in used if id(w) not in index]
+        if missing:
+            raise InputError(f"Servo: wall(s) {missing} of the servo or its area are not in the scene; "
+                             "add them to the Simulation's walls.")
         ints = [index[id(self.wall)]]
         for L in (self._area.lengths + [None, None])[:2]:
             if L is None:
