@@ -234,6 +234,17 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
 
 
+@njit(cache=True, inline="always")
+def _track_displacement(x, x_ref, i, out, c, slot):
+    """Keep in out[c, slot] the largest squared travel since the list was built (inf if NaN)."""
+    e0 = x[i, 0] - x_ref[i, 0]
+    e1 = x[i, 1] - x_ref[i, 1]
+    e2 = x[i, 2] - x_ref[i, 2]
+    disp2 = e0 * e0 + e1 * e1 + e2 * e2
+    if disp2 > out[c, slot] or disp2 != disp2:
+        out[c, slot] = disp2 if disp2 == disp2 else np.inf
+
+
 @njit(**_JIT)
 def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
               row_start, rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
@@ -302,6 +313,8 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, f
                 x[i, 0] += v[i, 0] * dt
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt
+                # a driven grain's travel counts for the list rebuild like any other
+                _track_displacement(x, x_ref, i, out, c, base + MAX_DISP2)
                 continue
             im = inv_m[i]
             ke = 0.0
@@ -350,12 +363,7 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, f
                 if ii > 0.0:
                     out[c, base + E_KIN_R] += 0.5 * ker / ii
             out[c, base + D_DAMP] += dd
-            e0 = x[i, 0] - x_ref[i, 0]
-            e1 = x[i, 1] - x_ref[i, 1]
-            e2 = x[i, 2] - x_ref[i, 2]
-            disp2 = e0 * e0 + e1 * e1 + e2 * e2
-            if disp2 > out[c, base + MAX_DISP2] or disp2 != disp2:
-                out[c, base + MAX_DISP2] = disp2 if disp2 == disp2 else np.inf
+            _track_displacement(x, x_ref, i, out, c, base + MAX_DISP2)
 
 
 @njit(**_JIT)
