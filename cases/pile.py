@@ -22,7 +22,7 @@ from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
-from femdem.problems.pile import PileRun, PileScene
+from femdem.problems.pile import PileRun, PileScene, rock_strength
 
 SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
              velocity=1.5)
@@ -50,6 +50,8 @@ P.add_argument("--all-dem", action="store_true",
 P.add_argument("--records", type=int, default=200, help="history rows along the curve")
 P.add_argument("--frames", type=int, default=5, help="ParaView snapshots of the grains along the run")
 P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+P.add_argument("--no-cavity", action="store_true",
+               help="skip the tip-resistance check against cavity expansion (triaxial tests of the rock, cached)")
 P.add_argument("--smoke", action="store_true", help="the smallest run (under a minute of jacking; the tests use it)")
 args = case.parse()
 
@@ -120,6 +122,15 @@ def jack(backend, tag):
         "wall_s": run.wall, "coupling_share": coupling / max(run.t_jack, 1e-300),
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
     }
+    if not (args.smoke or args.no_cavity):
+        strength = rock_strength(scene, cache_dir=args.samples)
+        summary["rock_strength"] = strength
+        summary["cavity_check"] = cav = run.cavity_check(strength)
+        case.print(f"pile: rock c = {cav['c_Pa'] / 1e6:.3g} MPa, phi = {cav['phi_deg']:.1f} deg (triaxial peaks "
+                   + ", ".join(f"{q / 1e6:.3g}" for q in strength["q_peak_Pa"]) + " MPa at confinements "
+                   + ", ".join(f"{c / 1e6:.3g}" for c in strength["confinements_Pa"]) + " MPa); tip resistance "
+                   f"{cav['q_b_measured_Pa'] / 1e6:.3g} MPa against cavity expansion {cav['q_b_cavity_Pa'] / 1e6:.3g} "
+                   f"MPa: ratio {cav['ratio']:.2f}")
     write_summary(os.path.join(out, "summary.json"), summary)
     slice_png(run, x_start, os.path.join(out, "slice.png"))
     case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s, rank 0):\n"

@@ -173,7 +173,10 @@ class Revolution(Wall):
     outside. The first ``n_tip`` segments are its tip: their force is reported apart
     (``tip_force``; ``shaft_force`` is the rest). A particle touching two segments at a
     convex edge has one contact, with the closest point of the whole profile. Moves at
-    ``velocity`` (translation, m/s). At most 8 vertices.
+    ``velocity`` (translation, m/s). At most 8 vertices, counting the caps: a profile whose
+    first or last vertex lies off the axis is closed there by a flat cap to the axis (a cap
+    before the first vertex belongs to the tip), so every point is inside or outside a
+    closed solid and a grain that travels past an end meets the cap.
     """
 
     kind = REVOLUTION
@@ -190,10 +193,20 @@ class Revolution(Wall):
             raise InputError("Revolution: the profile's rho (distance from the axis) must be >= 0.")
         if np.any(np.hypot(*np.diff(prof, axis=0).T) == 0):
             raise InputError("Revolution: the profile has two equal consecutive vertices; drop one.")
-        self.profile = prof.copy()
         if not 0 <= int(n_tip) <= prof.shape[0] - 1:
             raise InputError(f"Revolution: 'n_tip' must lie in 0..{prof.shape[0] - 1} (segments), got {n_tip}.")
-        self.n_tip = int(n_tip)
+        n_tip = int(n_tip)
+        # an open end would count every point beyond its last vertex as inside the body
+        if prof[0, 0] > 0.0:
+            prof = np.vstack([[0.0, prof[0, 1]], prof])
+            n_tip += 1
+        if prof[-1, 0] > 0.0:
+            prof = np.vstack([prof, [0.0, prof[-1, 1]]])
+        if prof.shape[0] > MAX_VERTICES:
+            raise InputError(f"Revolution: the profile closed to the axis has {prof.shape[0]} vertices, more than "
+                             f"{MAX_VERTICES}; give fewer vertices or start and end it on the axis (rho = 0).")
+        self.profile = prof.copy()
+        self.n_tip = n_tip
         self.part_force = np.zeros(3)
 
     @property
@@ -351,8 +364,8 @@ def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0),
               material=None, name="pile"):
     """A rigid cone-ended pile along z, pointing down: apex at (axis_xy, tip_z), cone of
     ``apex_angle`` (degrees, full angle) up to the shoulder, then a shaft of ``diameter``
-    (m) up to ``length`` above the apex (default 20 diameters). One Revolution wall: the
-    cone is its tip part, the shaft the rest."""
+    (m) up to ``length`` above the apex (default 20 diameters), closed there by a flat
+    head. One Revolution wall: the cone is its tip part, the shaft and head the rest."""
     positive("cone_pile", "diameter", diameter)
     if not 0.0 < apex_angle < 180.0:
         raise InputError(f"cone_pile: 'apex_angle' must lie in (0, 180) degrees, got {apex_angle}.")

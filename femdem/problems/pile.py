@@ -277,6 +277,38 @@ def elastic_constants(scene, cache_dir="results/samples"):
     return out
 
 
+def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
+    """Peak strength of the bonded rock in triaxial compression at confinements p0, 5 p0 and
+    20 p0 (a prism 7 x 7 x 14 d50 S, frictionless platens, lateral servo, axial strain rate
+    ``rate`` 1/s to ``strain``), and the Mohr-Coulomb envelope through the peaks: c (Pa), phi
+    (degrees). Cached as JSON beside the samples."""
+    from ..bench.element_tests import triaxial
+    from .cavity import mohr_coulomb_fit
+    rock, e = scene.rock, 7.0 * scene.d50
+    confinements = [scene.p0, 5.0 * scene.p0, 20.0 * scene.p0]
+    key = scene.key("scale", "porosity", "seed", "p0") + f"_{strain:g}_{rate:g}"
+    path = os.path.join(cache_dir, f"strength_{key}.json") if cache_dir else None
+    if path and os.path.exists(path):
+        with open(path) as fh:
+            return json.load(fh)
+    peaks, grains = [], 0
+    for s3 in confinements:
+        sample = rock_sample(rock, [e, e, 2 * e], porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
+        grains = int(sample.r.size)
+        res = triaxial(TriaxialCell(sample, rock, local_damping=0.7), s3, strain, rate)
+        k = int(np.argmax(res["q"]))
+        peaks.append((float(res["q"][k]), float(res["eps_a"][k])))
+    q = np.array([p[0] for p in peaks])
+    c, phi = mohr_coulomb_fit(confinements, np.array(confinements) + q)
+    out = {"confinements_Pa": confinements, "q_peak_Pa": q.tolist(), "eps_a_peak": [p[1] for p in peaks],
+           "c_Pa": c, "phi_deg": math.degrees(phi), "grains": grains, "strain": strain, "rate_per_s": rate}
+    if path:
+        os.makedirs(cache_dir, exist_ok=True)
+        with open(path, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return out
+
+
 # ---------------------------------------------------------------------- the far field
 def chamber_bcs(sector, base):
     """Boundary conditions of the chamber: the ``base`` face and the outer face fixed, the
@@ -368,6 +400,7 @@ class PileRun:
         scene.check(all_dem=backend is None)
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
+        self.cache_dir = cache_dir
         self.elastic = None
         if backend is not None:
             self.elastic = self.comm.bcast(elastic_constants(scene, cache_dir) if self.rank0 else None, root=0)
@@ -548,15 +581,31 @@ class PileRun:
             return float(F[-1]), float(z.max())
         return float(np.interp(depth_D, z, F)), float(depth_D)
 
-    def mean_force(self, lo_D=0.0, hi_D=1.0):
-        """Mean total pile force (N, full pile) over shoulder depths lo_D..hi_D (D), from the
-        history interpolated on a uniform depth grid: at coarse S the force at one depth
-        jumps with single grain failures, the mean over a diameter does not."""
+    def mean_force(self, lo_D=0.0, hi_D=1.0, column="F_total_N"):
+        """Mean of a history column (default the total pile force, N, full pile) over shoulder
+        depths lo_D..hi_D (D), from the history interpolated on a uniform depth grid: at
+        coarse S the force at one depth jumps with single grain failures, the mean over a
+        diameter does not."""
         z = np.array([r["shoulder_depth_D"] for r in self.rows])
-        F = np.array([r["F_total_N"] for r in self.rows])
+        F = np.array([r[column] for r in self.rows])
         hi_D = min(hi_D, float(z.max()))
         zz = np.linspace(lo_D, hi_D, 201)
         return float(np.mean(np.interp(zz, z, F)))
+
+    def cavity_check(self, strength, lo_D=0.5, hi_D=1.0):
+        """The tip resistance q_b = F_tip / (pi D^2 / 4), averaged over shoulder depths
+        lo_D..hi_D (D), against Vesic's spherical cavity-expansion estimate from this rock's
+        own c and phi (``strength``, from ``rock_strength``) and G = E / (2 (1 + nu)) of the
+        small-strain test, at the in-situ mean stress p0 with no plastic compaction (which
+        would lower the estimate). Rank 0. Returns a dict (Pa)."""
+        from .cavity import cavity_tip_resistance
+        el = self.elastic or elastic_constants(self.scene, self.cache_dir)
+        G = el["E"] / (2.0 * (1.0 + el["nu"]))
+        est, I_rr = cavity_tip_resistance(strength["c_Pa"], math.radians(strength["phi_deg"]), G, self.scene.p0)
+        q_b = self.mean_force(lo_D, hi_D, column="q_b_Pa")
+        return {"q_b_measured_Pa": q_b, "over_shoulder_depth_D": [lo_D, min(hi_D, self.rows[-1]["shoulder_depth_D"])],
+                "q_b_cavity_Pa": est, "rigidity_index": I_rr, "G_Pa": G, "c_Pa": strength["c_Pa"],
+                "phi_deg": strength["phi_deg"], "ratio": q_b / est}
 
     def energy(self):
         """Energy closure (collective): created / pile work, and the pieces (J)."""

@@ -91,6 +91,36 @@ def test_one_contact_round_the_shoulder():
     assert mags[0] == pytest.approx(math.pi * E_PILE * r * delta, rel=1e-9)
 
 
+def test_a_grain_past_the_pile_head_meets_a_flat_cap():
+    """The profile is closed to the axis: a grain above the head, inside the shaft radius,
+    is outside the body (an open end counted it inside, and a grain thrown up along a
+    shaft was fired back at km/s), and touching the head it is pushed up, not sideways."""
+    r, delta, L = 0.1e-3, 1e-6, 3 * D
+    pile = cone_pile(D, 0.0, length=L, material={"E_mod": E_PILE})
+    assert np.allclose(pile.profile[-1], [0.0, L])
+    above = np.array([[0.2 * D, 0.0, L + 2 * r], [0.0, 0.0, L + 1.5 * r], [0.45 * D, 0.1 * D, L + 1.1 * r]])
+    assert np.all(pile.signed_distance(above) > r)
+    g, wv = pile.geometry(), np.zeros(3)
+    assert all(revolution_contact(g, wv, *q, r)[0] < 0 for q in above)
+    p = _one_grain([0.2 * D, 0.0, L + r - delta], r)
+    sim = Simulation(p, _law(), [pile], dt=1e-9, initial_wall_overlap=0.1)
+    sim.step()
+    assert pile.force[2] == pytest.approx(-math.pi * E_PILE * r * delta, rel=1e-9)   # pushes the head down
+    assert abs(pile.force[0]) < 1e-12 * abs(pile.force[2])
+    assert np.allclose(pile.shaft_force, pile.force)
+
+
+def test_open_profiles_are_closed_and_the_tip_count_follows():
+    from femdem.dem.walls import MAX_VERTICES, Revolution
+    ring = Revolution([0, 0, 0], [0, 0, 1], [(0.5e-3, 0.0), (0.5e-3, 1e-3)], n_tip=1)
+    assert np.allclose(ring.profile, [(0, 0), (0.5e-3, 0), (0.5e-3, 1e-3), (0, 1e-3)])
+    assert ring.n_tip == 2   # the bottom cap joins the tip
+    assert ring.signed_distance(np.array([[0.0, 0.0, 0.5e-3]]))[0] == pytest.approx(-0.5e-3)
+    prof = [(k * 1e-4 + 1e-4, k * 1e-4) for k in range(MAX_VERTICES - 1)]
+    with pytest.raises(InputError, match="closed to the axis"):
+        Revolution([0, 0, 0], [0, 0, 1], prof)
+
+
 def test_add_wall_refuses_a_pile_inside_grains():
     x = np.array([[0.0, 0.0, 0.0], [0.3e-3, 0.0, 0.0], [2e-3, 0.0, 0.0]])
     p = Particles(x, np.full(3, 0.1e-3), density=2556.0)
