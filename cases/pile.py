@@ -40,6 +40,11 @@ P.add_argument("--dem-depth", type=float, default=None, help="DEM zone depth, D 
 P.add_argument("--chamber-radius", type=float, default=None, help="chamber radius, D (default 15)")
 P.add_argument("--chamber-height", type=float, default=None, help="chamber height, D (default 15)")
 P.add_argument("--p0", type=float, default=None, help="in-situ stress, Pa (default 1e5)")
+P.add_argument("--surcharge", type=float, default=None,
+               help="dead load on the DEM zone's top surface, Pa (default 0: free surface; the far field's top "
+                    "keeps p0)")
+P.add_argument("--outer", choices=["fixed", "stress"], default=None,
+               help="chamber's outer boundary: radially fixed (default) or at constant radial stress p0")
 P.add_argument("--n-sub", type=int, default=None,
                help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
 P.add_argument("--seed", type=int, default=0)
@@ -58,7 +63,7 @@ args = case.parse()
 over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
                                dem_radius=args.dem_radius, dem_depth=args.dem_depth, p0=args.p0,
                                chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
-                               n_sub=args.n_sub).items()
+                               n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer).items()
         if v is not None}
 base = dict(SMOKE) if args.smoke else {}
 if args.all_dem and not args.smoke:
@@ -135,8 +140,8 @@ def jack(backend, tag):
     slice_png(run, x_start, os.path.join(out, "slice.png"))
     case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s, rank 0):\n"
                + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=run.sim.p.n))
-    case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the pile work "
-               f"{energy['pile_work_J']:.3e} J")
+    case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the work done on the rock "
+               f"{energy['boundary_work_J']:.3e} J")
     if abs(energy["relative"]) > 1e-3:
         case.print(f"pile: WARNING the energy books do not close to 1e-3 of the pile work ({energy['relative']:.2e}): "
                    f"the sub-cycled exchange rings (n_sub = {summary['n_sub']}); rerun with a smaller --n-sub.")

@@ -79,6 +79,8 @@ class PileScene:
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
     safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
+    surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
+    outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
 
     @property
     def rock(self):
@@ -135,6 +137,11 @@ class PileScene:
                              f"{0.1 * self.velocity / I0:.3g} m/s.")
         if self.p0 <= 0:
             raise InputError("pile: 'p0' must be positive.")
+        if not self.surcharge >= 0:
+            raise InputError(f"pile: 'surcharge' must be >= 0 Pa (0: a free surface), got {self.surcharge:g}.")
+        if self.outer not in ("fixed", "stress"):
+            raise InputError(f"pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial stress "
+                             f"p0), got {self.outer!r}.")
 
     def key(self, *names):
         d = asdict(self)
@@ -205,7 +212,8 @@ class Rock:
 
     def consolidate(self, tol=0.02, check=200, max_steps=100_000, settle=2000):
         """Servo the chamber wall and the platen to p0 until both are within ``tol``; then lift
-        the platen off (free surface) and let the rock settle ``settle`` steps. Returns steps."""
+        the platen off (free surface; with a surcharge q, a dead load on the top surface,
+        ``load_surface``) and let the rock settle ``settle`` steps. Returns steps."""
         sim, p0 = self.sim, self.scene.p0
         vmax = 2e-5 * self.scene.rock.d00 / sim.dt
         sim.servos = [Servo(self.cylinder, p0, relax=0.05, vmax=vmax),
@@ -225,12 +233,44 @@ class Rock:
         self.cylinder.radial_velocity = 0.0
         self.top.velocity[:] = 0.0
         self.lateral_stress = Servo(self.cylinder, p0).stress()
+        if self.scene.surcharge > 0:
+            self.load_surface(self.scene.surcharge)
         sim.remove_wall(self.top)
         sim.run(settle)
         self.radius = self.cylinder.radius
         x, r = sim.p.x, sim.p.r
         self.porosity = sector_porosity(x, r, self.radius, self.z0, float(np.max(x[:, 2] + r)), self.scene.sector)
         return steps + settle
+
+    def load_surface(self, q):
+        """Dead load of q (Pa) on the rock's top, as a flexible membrane would give it: the
+        sector's plan is cut into squares of d50 S / 4, and each square's share of q times the
+        top area goes, as a constant downward external force, to the highest grain within half
+        a d50 S of it in plan (a membrane does not reach down through pores). Returns the
+        number of grains loaded."""
+        p = self.sim.p
+        h = 0.25 * self.scene.d50
+        R = self.radius
+        g = np.arange(-R + 0.5 * h, R, h)
+        X, Y = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+        inside = np.hypot(X, Y) < R
+        if self.scene.sector == 90.0:
+            inside &= (X > 0) & (Y > 0)
+        elif self.scene.sector == 180.0:
+            inside &= Y > 0
+        X, Y = X[inside], Y[inside]
+        top = np.full(X.size, -np.inf)
+        who = np.full(X.size, -1)
+        reach = 0.5 * self.scene.d50   # a membrane bridges pores narrower than a grain
+        for i in np.flatnonzero(p.x[:, 2] > self.z_top - 0.5 * self.depth):   # the upper half can be seen
+            d2 = (X - p.x[i, 0]) ** 2 + (Y - p.x[i, 1]) ** 2
+            z = p.x[i, 2] + np.sqrt(np.maximum(p.r[i] ** 2 - d2, 0.0))
+            hit = (d2 < (p.r[i] + reach) ** 2) & (z > top)
+            top[hit], who[hit] = z[hit], i
+        seen = who[who >= 0]   # squares at the walls, where grains sit a radius off, see none
+        p.f_ext[:, 2] -= q * self.area_top() * np.bincount(seen, minlength=p.n) / seen.size
+        self.surcharge_grains = int(np.unique(seen).size)
+        return self.surcharge_grains
 
     def surface(self, within):
         """Height of the rock's top (m): the highest grain top within ``within`` of the axis."""
@@ -310,10 +350,11 @@ def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
 
 
 # ---------------------------------------------------------------------- the far field
-def chamber_bcs(sector, base):
-    """Boundary conditions of the chamber: the ``base`` face and the outer face fixed, the
-    symmetry planes on rollers."""
-    bcs = [("fixed", base), ("fixed", "outer")]
+def chamber_bcs(sector, base, outer="fixed"):
+    """Boundary conditions of the chamber: the ``base`` face fixed, the outer face fixed
+    (``outer`` "fixed") or free ("stress": the far field is the increment on the pre-stress
+    p0, so a free face keeps the radial stress at p0), the symmetry planes on rollers."""
+    bcs = [("fixed", base)] + ([("fixed", "outer")] if outer == "fixed" else [])
     if sector == 90.0:
         bcs += [("roller", "ysym", 1), ("roller", "sym2", 0)]
     elif sector == 180.0:
@@ -341,7 +382,7 @@ def far_field(scene, backend, E, nu, comm):
                                   comm=comm, angle=scene.sector)
         md = load(path, comm)
         check_mesh_tags(md, overlap, comm)
-        bcs = chamber_bcs(scene.sector, "base")
+        bcs = chamber_bcs(scene.sector, "base", scene.outer)
         cont = FEMContinuum(md, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping)
     elif backend == "fdm":
         n_core = max(2, int(math.ceil(rc / h)))
@@ -352,7 +393,7 @@ def far_field(scene, backend, E, nu, comm):
         zs = np.concatenate([below, [zb], np.linspace(zb, Hc, nzc + 1)[1:]])
         nt = max(2, 2 * int(math.ceil(scene.sector / 360.0 * 2 * math.pi * R / h / 2)))
         grid = sector_grid(rs, zs, scene.sector, nt)
-        bcs = chamber_bcs(scene.sector, "bottom")
+        bcs = chamber_bcs(scene.sector, "bottom", scene.outer)
         cont = FDMContinuum(grid, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping, comm=comm)
     else:
         raise InputError(f"pile: 'continuum' must be 'fem' or 'fdm', got {backend!r}.")
@@ -431,6 +472,9 @@ class PileRun:
             self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm,
                                fit_dt=handshake == "bridging",
                                n_sub=1 if handshake == "bridging" else (scene.n_sub or None))
+        elif self.rank0 and scene.outer == "stress":   # the all-DEM chamber wall held at p0
+            self.sim.servos = [Servo(self.rock.cylinder, scene.p0, relax=0.05,
+                                     vmax=2e-5 * scene.rock.d00 / self.sim.dt)]
         self.surface0 = None
         self.pile = None
         if self.rank0:
@@ -609,16 +653,19 @@ class PileRun:
 
     def energy(self):
         """Energy closure (collective): created / pile work, and the pieces (J)."""
+        # the scale: the work done on the rock by walls (the pile; a chamber servo) and the surcharge
+        dem = self.sim.energy_balance() if self.rank0 else None
+        work = (dem["work_walls"], dem["work_walls"] + dem["work_external"]) if self.rank0 else None
         if self.cp is not None:
             bal = self.cp.energy_balance()
-            work = self.comm.bcast(self.sim.energy_balance()["work_walls"] if self.rank0 else None, root=0)
-            return {"created_J": bal["created"], "pile_work_J": work, "relative": bal["created"] / max(work, 1e-300),
+            work = self.comm.bcast(work, root=0)
+            return {"created_J": bal["created"], "pile_work_J": work[0], "boundary_work_J": work[1],
+                    "relative": bal["created"] / max(work[1], 1e-300),
                     "continuum_J": bal["continuum_energy"], "interface_work_J": bal["interface_work"]}
         if not self.rank0:
             return None
-        bal = self.sim.energy_balance()
-        return {"created_J": bal["created"], "pile_work_J": bal["work_walls"],
-                "relative": bal["created"] / max(bal["work_walls"], 1e-300)}
+        return {"created_J": dem["created"], "pile_work_J": work[0], "boundary_work_J": work[1],
+                "relative": dem["created"] / max(work[1], 1e-300)}
 
     def timers(self):
         """Wall time by phase (s) on this rank: the DEM's, the continuum's and the coupling's

@@ -20,7 +20,8 @@ TINY = {
     "triaxial.py": ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5"],
 }
 # further variants of a case that take another code path
-VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"])]
+VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"]),
+            ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"])]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
 
@@ -64,5 +65,15 @@ def test_case_runs_tiny(script, args, tmp_path):
         assert (out / "triaxial.png").stat().st_size > 1000
         assert [r["confinement"] for r in summary["rows"]] == [0.2e6, 2.5e6]
         assert all(r["q_peak"] > 0 for r in summary["rows"])
+    if script == "pile.py":
+        run = summary
+        assert res.stdout.strip().splitlines()[-1].startswith(f"pile: F(1D) {run['backend']}: ")
+        assert run["F_1D_N"] > 0 and run["bonds_broken"] > 0
+        assert abs(run["energy"]["relative"]) < 1e-3
+        for name in ("history.csv", "slice.png", "particles.pvd"):
+            assert (out / run["backend"] / name).exists()
+        if "--surcharge" in args:
+            assert run["scene"]["surcharge"] == 1e5 and run["scene"]["outer"] == "stress"
+            assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]   # the dead load works
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()

@@ -19,6 +19,8 @@ from femdem.problems.pile import PileScene, carve, check_mesh_tags, sector_poros
     (dict(velocity=20.0), "inertial number"),
     (dict(dem_depth=1.5), "dem_depth"),
     (dict(chamber_radius=2.0), "chamber"),
+    (dict(surcharge=-1.0), "surcharge"),
+    (dict(outer="free"), "outer"),
 ])
 def test_bad_input_is_named(change, match):
     with pytest.raises(InputError, match=match):
@@ -83,3 +85,34 @@ def test_mesh_whose_tags_do_not_match_is_refused(tmp_path):
     check_mesh_tags(md, Overlap(cylinder_core(0.002, 0.006), thickness=0.001), comm)   # this scene's
     with pytest.raises(InputError, match="outside the region their tag names"):
         check_mesh_tags(md, Overlap(cylinder_core(0.003, 0.006), thickness=0.001), comm)
+
+
+def test_outer_stress_frees_the_outer_face():
+    from femdem.problems.pile import chamber_bcs
+    assert ("fixed", "outer") in chamber_bcs(90.0, "base")
+    bcs = chamber_bcs(90.0, "base", outer="stress")
+    assert [b for b in bcs if b[1] == "outer"] == [] and ("fixed", "base") in bcs
+
+
+def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
+    """The surcharge replaces the platen by constant forces summing to q times the top area,
+    on grains of the top layer (each seen from above), and the consolidated rock stays at
+    rest under it."""
+    from femdem.problems.pile import Rock
+    sc = PileScene(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0,
+                   surcharge=1e5)
+    R, H, t, Rc, Hc = sc.lengths()
+    rock = Rock(sc, R, H, z_top=Hc, cache_dir=str(tmp_path))
+    rock.consolidate()
+    p = rock.sim.p
+    fz = p.f_ext[:, 2]
+    assert np.all(p.f_ext[:, :2] == 0) and np.all(fz <= 0)
+    assert fz.sum() == pytest.approx(-sc.surcharge * rock.area_top(), rel=1e-12)
+    loaded = fz < 0
+    assert loaded.sum() == rock.surcharge_grains > 10
+    top = p.x[:, 2] + p.r
+    assert np.all(top[loaded] > top.max() - 2.5 * sc.d50)   # the top layer, not grains below it
+    kinetic = 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1)))
+    rock.sim.run(2000)
+    assert 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1))) < max(kinetic, 1e-12) * 10
+    assert top.max() - float(np.max(p.x[:, 2] + p.r)) < 0.01 * sc.d50   # no settling through the rock
