@@ -516,12 +516,14 @@ class PileRun:
 
     def free_grains_in_shell(self):
         """Free grains whose centre is more than half-way into the shell (the DEM zone is too
-        small; grains at the core's edge step over its boundary by a hair all the time)."""
+        small; grains at the core's edge step over its boundary by a hair all the time), below
+        the rock's initial top (a grain thrown up over the shell is in the air, not in it)."""
         if self.overlap is None:
             return 0
         p = self.sim.p
         free = (p.flags & DRIVEN) == 0
-        return int(np.sum(free & (self.overlap.depth(p.x) > 0.5 * self.overlap.thickness)))
+        inside = (self.overlap.depth(p.x) > 0.5 * self.overlap.thickness) & (p.x[:, 2] < self.rock.z_top)
+        return int(np.sum(free & inside))
 
     def record(self, cont_energy=0.0):
         """One history row (rank 0); ``cont_energy``: the far field's kinetic + strain energy (J)."""
