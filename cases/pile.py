@@ -25,7 +25,7 @@ from femdem.io.vtk import ParticleSeries
 from femdem.problems.pile import PileRun, PileScene, rock_strength
 
 SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5)
+             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
 case = Case("pile", __doc__.splitlines()[0])
 P = case.parser

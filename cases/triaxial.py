@@ -8,6 +8,8 @@ deviatoric stress softens after its peak, at high confinement it hardens. The sa
 results/triaxial/: history_<confinement>.csv, triaxial.png, summary.json (peaks, softening
 index (peak - final)/peak, the confinement where it falls to 0.05, bond breakage).
 Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5]
+With --checkpoint-every N the whole run is saved to <out>/checkpoint.pkl every N steps (and on
+SIGTERM or Ctrl-C, which then stop it); the same command with --resume continues it bit for bit.
 """
 
 import time
@@ -32,6 +34,7 @@ case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
                          help="when the unbonded contact joins a bond (femdem/dem/laws/bonded.py)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+case.add_checkpoint_options()
 args = case.parse()
 try:
     confinements = sorted(float(c) * 1e6 for c in args.confinements.split(","))
@@ -41,18 +44,34 @@ if not confinements or min(confinements) <= 0:
     raise InputError("triaxial: --confinements must be positive (MPa).")
 
 if case.rank == 0:
+    ckpt, saved = case.checkpoints()
+    # the whole run's state: finished confinements, and the test under way
+    run = saved or {"args": vars(args), "rows": [], "curves": [], "test": None}
+    same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet")}  # noqa: E731
+    if saved and same(run["args"]) != same(vars(args)):
+        raise InputError("triaxial: --resume with other options than the checkpointed run's; give the same ones.")
     rock = SoftRock().upscaled(args.scale)
     L = args.size * 1e-3
     sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
-    rows, curves = [], []
-    for s3 in confinements:
-        cell = TriaxialCell(sample, rock, far_field=not args.no_far_field, handover=args.handover)
+    rows, curves = run["rows"], run["curves"]
+    for s3 in confinements[len(rows):]:
+        test = run["test"]
+        cell = test["cell"] if test else TriaxialCell(sample, rock, far_field=not args.no_far_field,
+                                                      handover=args.handover)
         hist = History(case.path(f"history_{s3 / 1e6:g}MPa.csv"))
+        record = lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
+        for r in test["rows"] if test else []:   # the rows before the checkpoint
+            record(r)
+
+        def offer(state):
+            run["test"] = state
+            ckpt.offer(run, sum(r["steps"] for r in rows) + state["cell"].sim.steps)
+
         t0 = time.perf_counter()
-        res = triaxial(cell, s3, args.strain, args.rate,
-                       callback=lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4]))
+        res = triaxial(cell, s3, args.strain, args.rate, callback=record, state=test, checkpoint=offer)
         hist.close()
+        run["test"] = None
         k = int(np.argmax(res["q"]))
         row = {"confinement": s3, "q_peak": float(res["q"][k]), "eps_a_at_peak": float(res["eps_a"][k]),
                "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
@@ -65,6 +84,7 @@ if case.rank == 0:
                    f"final {row['q_final'] / 1e6:.3f} MPa (softening index {row['softening_index']:.3f}), "
                    f"eps_v {row['eps_v_final']:.4f}, broken {row['broken']}/{row['bonds']}, "
                    f"{row['steps']} steps in {row['wall_s']:.1f} s")
+    ckpt.close()
     # the confinement where the softening index falls to 0.05 (linear between neighbours)
     idx = np.array([r["softening_index"] for r in rows])
     transition = None

@@ -152,18 +152,22 @@ def isotropic(cell, pressure0, strain, rate, record_every=200, callback=None):
     return {"eps_v": a[:, 0], "p": a[:, 1], "broken": a[:, 2], "time": a[:, 3]}
 
 
-def triaxial(cell, confinement, strain, rate, record_every=200, callback=None):
+def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, state=None, checkpoint=None):
     """Consolidate to ``confinement`` (Pa), then shorten z at the strain rate ``rate`` (1/s)
     to the axial strain ``strain`` with the x and y walls under servo control at the
     confinement. Returns a dict of arrays: eps_a, q = sigma_z - (sigma_x + sigma_y)/2 (Pa),
-    eps_v, broken, time."""
-    cell.consolidate(confinement)
-    cell.set_reference()
-    V0 = float(np.prod(cell.lengths()))
-    vmax = 10.0 * rate * float(cell.lengths().max())
-    cell.servo((0, 1), confinement, vmax)
-    rows = []
-    while True:
+    eps_v, broken, time.
+
+    Resumable: ``checkpoint(state)``, when given, is called after each recorded row with the
+    test's whole state (a dict holding the cell and the rows so far; picklable), and
+    ``state`` — such a dict, loaded back — continues the test where it was saved."""
+    if state is None:
+        cell.consolidate(confinement)
+        cell.set_reference()
+        state = {"cell": cell, "V0": float(np.prod(cell.lengths())), "rows": []}
+        cell.servo((0, 1), confinement, 10.0 * rate * float(cell.lengths().max()))
+    cell, V0, rows = state["cell"], state["V0"], state["rows"]
+    while not rows or rows[-1][0] < strain:
         cell.move((2,), rate)
         cell.sim.run(record_every)
         s, e = cell.stresses(), cell.strains()
@@ -172,8 +176,8 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None):
         rows.append(row)
         if callback:
             callback(row)
-        if e[2] >= strain:
-            break
+        if checkpoint:
+            checkpoint(state)
     a = np.array(rows)
     return {"eps_a": a[:, 0], "q": a[:, 1], "eps_v": a[:, 2], "broken": a[:, 3], "time": a[:, 4]}
 

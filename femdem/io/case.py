@@ -24,6 +24,22 @@ class Case:
             import numba
             numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // self.comm.size)))
 
+    def add_checkpoint_options(self):
+        """``--checkpoint-every`` (steps) and ``--resume``: the case saves its whole state to
+        <out>/checkpoint.pkl (and on SIGTERM or Ctrl-C) and resumes from it."""
+        self.parser.add_argument("--checkpoint-every", type=int, default=0,
+                                 help="save the run's state every this many steps (0: only when stopped by a signal)")
+        self.parser.add_argument("--resume", action="store_true",
+                                 help="continue from <out>/checkpoint.pkl (bit for bit)")
+
+    def checkpoints(self):
+        """The case's Checkpoints (rank 0) from --checkpoint-every; with --resume, the saved
+        state as well (else None). Returns (checkpoints, state)."""
+        from .checkpoint import Checkpoints, load
+        path = self.path("checkpoint.pkl")
+        state = load(path) if self.args.resume else None
+        return Checkpoints(path, self.args.checkpoint_every), state
+
     def parse(self, argv=None):
         self.args = self.parser.parse_args(argv)
         self.out = self.args.out

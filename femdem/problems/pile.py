@@ -79,6 +79,8 @@ class PileScene:
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
     safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
+    elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
+    elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged
     surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
     outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
 
@@ -139,6 +141,9 @@ class PileScene:
             raise InputError("pile: 'p0' must be positive.")
         if not self.surcharge >= 0:
             raise InputError(f"pile: 'surcharge' must be >= 0 Pa (0: a free surface), got {self.surcharge:g}.")
+        if self.elastic_axes not in (1, 2, 3) or self.elastic_edge < 4:
+            raise InputError(f"pile: 'elastic_axes' must be 1, 2 or 3 and 'elastic_edge' at least 4 grains, got "
+                             f"{self.elastic_axes} and {self.elastic_edge:g}.")
         if self.outer not in ("fixed", "stress"):
             raise InputError(f"pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial stress "
                              f"p0), got {self.outer!r}.")
@@ -280,36 +285,44 @@ class Rock:
 
 
 def elastic_constants(scene, cache_dir="results/samples"):
-    """Young's modulus (Pa) and Poisson's ratio of the bonded rock, measured by a small-strain
-    triaxial test on a cube of it (edge 7 d50 S) consolidated to p0: axial strain 2e-4 with
-    the lateral walls under servo at p0. Cached as JSON beside the samples."""
+    """Young's modulus (Pa) and Poisson's ratio of the bonded rock, measured by small-strain
+    triaxial tests on a cube of it (edge ``scene.elastic_edge`` d50 S) consolidated to p0:
+    axial strain 2e-4 with the lateral walls under servo at p0, along each of the first
+    ``scene.elastic_axes`` of z, x, y, averaged (one axis of a 450-grain cube scatters by a
+    factor 2 between samples; the mean of three on 1300 grains by a few per cent). Cached as
+    JSON beside the samples."""
     rock = scene.rock
-    edge = 7.0 * scene.d50
-    key = scene.key("scale", "porosity", "seed", "p0")
+    edge = scene.elastic_edge * scene.d50
+    key = scene.key("scale", "porosity", "seed", "p0", "elastic_edge", "elastic_axes")
     path = os.path.join(cache_dir, f"elastic_{key}.json") if cache_dir else None
     if path and os.path.exists(path):
         with open(path) as fh:
             return json.load(fh)
-    sample = rock_sample(rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
-    cell = TriaxialCell(sample, rock, local_damping=0.7)
-    cell.consolidate(scene.p0)
-    cell.set_reference()
-    s0 = cell.stresses()
-    strain, steps = 2e-4, 4000
-    rate = strain / (steps * cell.sim.dt)
-    cell.servo((0, 1), scene.p0, vmax=10.0 * rate * edge)
-    cell.move((2,), rate)
-    cell.sim.run(steps)
-    cell.move((2,), 0.0)
-    cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
-    e, s = cell.strains(), cell.stresses()
-    E = float((s[2] - s0[2]) / e[2])
-    nu = float(-0.5 * (e[0] + e[1]) / e[2])
-    out = {"E": E, "nu": nu, "grains": int(sample.r.size), "edge_m": edge, "axial_strain": float(e[2]),
-           "broken_bonds": int(cell.broken())}
+    Es, nus, broken = [], [], 0
+    for axis in (2, 0, 1)[:scene.elastic_axes]:
+        sample = rock_sample(rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
+        cell = TriaxialCell(sample, rock, local_damping=0.7)
+        cell.consolidate(scene.p0)
+        cell.set_reference()
+        s0 = cell.stresses()
+        strain, steps = 2e-4, 4000
+        rate = strain / (steps * cell.sim.dt)
+        lateral = tuple(a for a in range(3) if a != axis)
+        cell.servo(lateral, scene.p0, vmax=10.0 * rate * edge)
+        cell.move((axis,), rate)
+        cell.sim.run(steps)
+        cell.move((axis,), 0.0)
+        cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
+        e, s = cell.strains(), cell.stresses()
+        Es.append(float((s[axis] - s0[axis]) / e[axis]))
+        nus.append(float(-0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis]))
+        broken += int(cell.broken())
+    E, nu = float(np.mean(Es)), float(np.mean(nus))
+    out = {"E": E, "nu": nu, "E_per_axis": Es, "nu_per_axis": nus, "grains": int(sample.r.size), "edge_m": edge,
+           "axial_strain": strain, "broken_bonds": broken}
     if not (E > 0 and -0.5 < nu < 0.5):
-        raise RuntimeError(f"pile: the small-strain test gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too small "
-                           "or not at rest (raise S or the cube edge).")
+        raise RuntimeError(f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too small "
+                           "or not at rest (raise S or 'elastic_edge').")
     if path:
         os.makedirs(cache_dir, exist_ok=True)
         with open(path, "w") as fh:
@@ -446,7 +459,8 @@ class PileRun:
         if backend is not None:
             self.elastic = self.comm.bcast(elastic_constants(scene, cache_dir) if self.rank0 else None, root=0)
             self.log(f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
-                     f"(small-strain test, {self.elastic['grains']} grains)")
+                     f"(small-strain tests along {scene.elastic_axes} axes of a {self.elastic['grains']}-grain cube: "
+                     f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)")
         self.rock = None
         info = None
         if self.rank0:

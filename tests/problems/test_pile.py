@@ -130,3 +130,10 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
     p = SimpleNamespace(x=x, flags=np.zeros(3, np.int64))
     fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p), rock=SimpleNamespace(z_top=3e-3))
     assert PileRun.free_grains_in_shell(fake) == 1
+
+
+def test_bad_elastic_test_size_is_named():
+    with pytest.raises(InputError, match="elastic_axes"):
+        PileScene(elastic_axes=4).check()
+    with pytest.raises(InputError, match="elastic_edge"):
+        PileScene(elastic_edge=2.0).check()

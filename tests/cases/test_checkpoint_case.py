@@ -1,0 +1,48 @@
+"""A long case stopped by SIGTERM writes a last checkpoint and exits; run again with --resume
+it finishes with the same history, bit for bit, as a run never stopped."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ARGS = ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5", "--quiet"]
+
+
+def _triaxial(out, samples, *extra):
+    return [sys.executable, os.path.join(ROOT, "cases", "triaxial.py"), "--out", str(out), "--samples", str(samples),
+            *ARGS, *extra]
+
+
+def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
+    samples = tmp_path / "samples"
+    straight = tmp_path / "straight"
+    res = subprocess.run(_triaxial(straight, samples), capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen(_triaxial(cut, samples, "--checkpoint-every", "1000"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    ckpt = cut / "checkpoint.pkl"
+    t0 = time.time()
+    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
+        time.sleep(0.2)
+    assert ckpt.exists() and proc.poll() is None, "no checkpoint before the run ended"
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode != 0 and "--resume" in err, err[-2000:]
+    assert not (cut / "summary.json").exists()
+    res = subprocess.run(_triaxial(cut, samples, "--checkpoint-every", "1000", "--resume"), capture_output=True,
+                         text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for name in ("history_0.2MPa.csv", "history_2.5MPa.csv"):
+        assert (cut / name).read_bytes() == (straight / name).read_bytes(), name
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (straight, cut))
+    for ra, rb in zip(a["rows"], b["rows"]):
+        assert {k: v for k, v in ra.items() if k != "wall_s"} == {k: v for k, v in rb.items() if k != "wall_s"}
+    # resuming with other options is refused by name
+    res = subprocess.run(_triaxial(cut, samples, "--resume", "--seed", "3"), capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode != 0 and "same ones" in res.stderr

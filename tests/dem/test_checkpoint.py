@@ -1,0 +1,78 @@
+"""Checkpoints: a run stopped, saved and resumed in a fresh process continues bit for bit
+(a linear scene with servo walls, a bonded one with breaks); a failed write keeps the last
+checkpoint; bad files are refused by name."""
+
+import os
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from femdem.errors import InputError
+from femdem.io import checkpoint
+from test_stepping import bonded_scene, linear_scene
+
+RESUME = """
+import sys, numpy as np
+from femdem.io import checkpoint
+st = checkpoint.load(sys.argv[1])
+sim = st["sim"]
+sim.run(int(sys.argv[3]))
+o = np.argsort(sim.p.ids)
+bal = sim.energy_balance()
+np.savez(sys.argv[2], x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps,
+         time=sim.time, forces=np.array([wl.force for wl in sim.walls]), events=len(getattr(sim, "bond_events", [])),
+         ledger=np.array([bal[k] for k in sorted(bal)]), rows=np.array(st["rows"]))
+"""
+
+
+def _arrays(sim):
+    o = np.argsort(sim.p.ids)
+    bal = sim.energy_balance()
+    return dict(x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps, time=sim.time,
+                forces=np.array([wl.force for wl in sim.walls]), events=len(getattr(sim, "bond_events", [])),
+                ledger=np.array([bal[k] for k in sorted(bal)]))
+
+
+@pytest.mark.parametrize("scene,n,m", [(linear_scene, 1200, 900), (bonded_scene, 700, 500)], ids=["linear", "bonded"])
+def test_resumed_in_a_new_process_equals_the_straight_run(scene, n, m, tmp_path):
+    straight = scene()
+    straight.run(n + m)
+    ref = _arrays(straight)
+    sim = scene()
+    sim.run(n)
+    path = tmp_path / "run.ckpt"
+    checkpoint.save(path, {"sim": sim, "rows": [1.0, 2.0]})
+    out = tmp_path / "resumed.npz"
+    res = subprocess.run([sys.executable, "-c", RESUME, str(path), str(out), str(m)], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    got = np.load(out)
+    for k, v in ref.items():
+        assert np.array_equal(got[k], v), k   # bit for bit
+    assert list(got["rows"]) == [1.0, 2.0]
+    if scene is bonded_scene:
+        assert any(e[0] > sim.time for e in straight.bond_events)   # bonds broke after the restart point too
+
+
+def test_a_failed_write_keeps_the_last_checkpoint(tmp_path):
+    path = tmp_path / "c.ckpt"
+    checkpoint.save(path, {"step": 1})
+    with pytest.raises((pickle.PicklingError, AttributeError, TypeError)):
+        checkpoint.save(path, {"step": 2, "bad": lambda: None})
+    assert checkpoint.load(path) == {"step": 1}
+    assert os.listdir(tmp_path) == ["c.ckpt"]   # no temporary file left
+
+
+def test_bad_checkpoints_are_refused_by_name(tmp_path):
+    with pytest.raises(InputError, match="no file"):
+        checkpoint.load(tmp_path / "none.ckpt")
+    (tmp_path / "cut.ckpt").write_bytes(b"\x80\x05garbage")
+    with pytest.raises(InputError, match="not a readable"):
+        checkpoint.load(tmp_path / "cut.ckpt")
+    with open(tmp_path / "other.ckpt", "wb") as fh:
+        pickle.dump({"format": 99, "state": {}}, fh)
+    with pytest.raises(InputError, match="format 99"):
+        checkpoint.load(tmp_path / "other.ckpt")
