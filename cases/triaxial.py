@@ -77,13 +77,14 @@ if case.rank == 0:
                "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
                "eps_v_final": float(res["eps_v"][-1]), "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
                "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
-               "ledger_relative_error": cell.sim.energy_balance()["relative_error"]}
+               "ledger_relative_error": cell.sim.energy_balance()["relative_error"], "timers_s": dict(cell.sim.timers)}
         rows.append(row)
         curves.append(res)
         case.print(f"sigma3 {s3 / 1e6:g} MPa: q peak {row['q_peak'] / 1e6:.3f} MPa at eps_a {row['eps_a_at_peak']:.4f}, "
                    f"final {row['q_final'] / 1e6:.3f} MPa (softening index {row['softening_index']:.3f}), "
                    f"eps_v {row['eps_v_final']:.4f}, broken {row['broken']}/{row['bonds']}, "
                    f"{row['steps']} steps in {row['wall_s']:.1f} s")
+        case.print(cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
     ckpt.close()
     # the confinement where the softening index falls to 0.05 (linear between neighbours)
     idx = np.array([r["softening_index"] for r in rows])
