@@ -45,6 +45,9 @@ P.add_argument("--surcharge", type=float, default=None,
                     "keeps p0)")
 P.add_argument("--outer", choices=["fixed", "stress"], default=None,
                help="chamber's outer boundary: radially fixed (default) or at constant radial stress p0")
+P.add_argument("--far-E", type=float, default=None,
+               help="the far field's Young's modulus, Pa (default: measured on the rock by small-strain tests)")
+P.add_argument("--far-nu", type=float, default=None, help="the far field's Poisson's ratio with --far-E")
 P.add_argument("--n-sub", type=int, default=None,
                help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
 P.add_argument("--seed", type=int, default=0)
@@ -63,7 +66,8 @@ args = case.parse()
 over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
                                dem_radius=args.dem_radius, dem_depth=args.dem_depth, p0=args.p0,
                                chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
-                               n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer).items()
+                               n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer,
+                               far_E=args.far_E, far_nu=args.far_nu).items()
         if v is not None}
 base = dict(SMOKE) if args.smoke else {}
 if args.all_dem and not args.smoke:

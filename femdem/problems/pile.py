@@ -81,6 +81,8 @@ class PileScene:
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
     elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged
+    far_E: float = 0.0              # Pa, the far field's E if given (0: measured on the rock, elastic_constants)
+    far_nu: float = 0.0             # the far field's nu when far_E is given
     surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
     outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
 
@@ -144,6 +146,9 @@ class PileScene:
         if self.elastic_axes not in (1, 2, 3) or self.elastic_edge < 4:
             raise InputError(f"pile: 'elastic_axes' must be 1, 2 or 3 and 'elastic_edge' at least 4 grains, got "
                              f"{self.elastic_axes} and {self.elastic_edge:g}.")
+        if self.far_E < 0 or not -1.0 < self.far_nu < 0.5:
+            raise InputError(f"pile: 'far_E' must be > 0 Pa (0: measured) and 'far_nu' in (-1, 0.5), got "
+                             f"{self.far_E:g} and {self.far_nu:g}.")
         if self.outer not in ("fixed", "stress"):
             raise InputError(f"pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial stress "
                              f"p0), got {self.outer!r}.")
@@ -456,7 +461,10 @@ class PileRun:
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir
         self.elastic = None
-        if backend is not None:
+        if backend is not None and scene.far_E > 0:
+            self.elastic = {"E": scene.far_E, "nu": scene.far_nu, "given": True}
+            self.log(f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)")
+        elif backend is not None:
             self.elastic = self.comm.bcast(elastic_constants(scene, cache_dir) if self.rank0 else None, root=0)
             self.log(f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
                      f"(small-strain tests along {scene.elastic_axes} axes of a {self.elastic['grains']}-grain cube: "
@@ -659,7 +667,8 @@ class PileRun:
         small-strain test, at the in-situ mean stress p0 with no plastic compaction (which
         would lower the estimate). Rank 0. Returns a dict (Pa)."""
         from .cavity import cavity_tip_resistance
-        el = self.elastic or elastic_constants(self.scene, self.cache_dir)
+        el = self.elastic or (self.scene.far_E > 0 and {"E": self.scene.far_E, "nu": self.scene.far_nu}) \
+            or elastic_constants(self.scene, self.cache_dir)
         G = el["E"] / (2.0 * (1.0 + el["nu"]))
         est, I_rr = cavity_tip_resistance(strength["c_Pa"], math.radians(strength["phi_deg"]), G, self.scene.p0)
         q_b = self.mean_force(lo_D, hi_D, column="q_b_Pa")

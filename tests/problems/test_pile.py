@@ -137,3 +137,10 @@ def test_bad_elastic_test_size_is_named():
         PileScene(elastic_axes=4).check()
     with pytest.raises(InputError, match="elastic_edge"):
         PileScene(elastic_edge=2.0).check()
+
+
+def test_bad_given_far_field_is_named():
+    with pytest.raises(InputError, match="far_E"):
+        PileScene(far_E=-1.0).check()
+    with pytest.raises(InputError, match="far_nu"):
+        PileScene(far_E=3e8, far_nu=0.7).check()
