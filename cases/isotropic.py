@@ -89,11 +89,13 @@ if case.rank == 0:
                      "stress_loss_after_peak": loss, "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
                      "broken_by_mode": {m: int(np.sum(modes == m)) for m in ("tension", "compression", "shear", "bending")},
                      "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
-                     "ledger_relative_error": bal["relative_error"], "return_fallbacks": cell.sim.unconverged_returns}
+                     "ledger_relative_error": bal["relative_error"], "return_fallbacks": cell.sim.unconverged_returns,
+                     "timers_s": dict(cell.sim.timers)}
         runs[tag]["curve"] = res
         case.print(f"{tag:>5}: peak p {p[k] / 1e6:.3f} MPa at eps_v {res['eps_v'][k]:.4f}, final {p[-1] / 1e6:.3f} MPa, "
                    f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
                    f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e}")
+        case.print(cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
         "p0": args.p0, "rate": args.rate, "handover": args.handover, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
