@@ -30,12 +30,18 @@ def test_every_case_has_a_tiny_run():
     assert cases and set(cases) == set(TINY), "add the new case to TINY with tiny arguments"
 
 
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory):
+    """One sample cache for the module: the pile's variant reuses the smoke's rock."""
+    return tmp_path_factory.mktemp("samples")
+
+
 @pytest.mark.parametrize("script,args", RUNS, ids=[" ".join([s, *a[-4:]]) for s, a in RUNS])
-def test_case_runs_tiny(script, args, tmp_path):
+def test_case_runs_tiny(script, args, tmp_path, samples):
     out = tmp_path / script[:-3]
     cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
     if script in ("isotropic.py", "triaxial.py", "pile.py"):
-        cmd += ["--samples", str(tmp_path / "samples")]
+        cmd += ["--samples", str(samples)]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())

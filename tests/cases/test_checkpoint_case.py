@@ -40,8 +40,9 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
     for name in ("history_0.2MPa.csv", "history_2.5MPa.csv"):
         assert (cut / name).read_bytes() == (straight / name).read_bytes(), name
     a, b = (json.loads((d / "summary.json").read_text()) for d in (straight, cut))
+    timing = ("wall_s", "timers_s")
     for ra, rb in zip(a["rows"], b["rows"]):
-        assert {k: v for k, v in ra.items() if k != "wall_s"} == {k: v for k, v in rb.items() if k != "wall_s"}
+        assert {k: v for k, v in ra.items() if k not in timing} == {k: v for k, v in rb.items() if k not in timing}
     # resuming with other options is refused by name
     res = subprocess.run(_triaxial(cut, samples, "--resume", "--seed", "3"), capture_output=True, text=True,
                          timeout=300)
