@@ -335,6 +335,14 @@ def elastic_constants(scene, cache_dir="results/samples"):
     return out
 
 
+def far_field_constants(scene, cache_dir="results/samples"):
+    """The far field's E (Pa) and nu: ``scene.far_E``, ``far_nu`` when given, else measured
+    on the rock (``elastic_constants``)."""
+    if scene.far_E > 0:
+        return {"E": scene.far_E, "nu": scene.far_nu, "given": True}
+    return elastic_constants(scene, cache_dir)
+
+
 def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
     """Peak strength of the bonded rock in triaxial compression at confinements p0, 5 p0 and
     20 p0 (a prism 7 x 7 x 14 d50 S, frictionless platens, lateral servo, axial strain rate
@@ -462,10 +470,10 @@ class PileRun:
         self.cache_dir = cache_dir
         self.elastic = None
         if backend is not None and scene.far_E > 0:
-            self.elastic = {"E": scene.far_E, "nu": scene.far_nu, "given": True}
+            self.elastic = far_field_constants(scene, cache_dir)
             self.log(f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)")
         elif backend is not None:
-            self.elastic = self.comm.bcast(elastic_constants(scene, cache_dir) if self.rank0 else None, root=0)
+            self.elastic = self.comm.bcast(far_field_constants(scene, cache_dir) if self.rank0 else None, root=0)
             self.log(f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
                      f"(small-strain tests along {scene.elastic_axes} axes of a {self.elastic['grains']}-grain cube: "
                      f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)")
@@ -667,8 +675,7 @@ class PileRun:
         small-strain test, at the in-situ mean stress p0 with no plastic compaction (which
         would lower the estimate). Rank 0. Returns a dict (Pa)."""
         from .cavity import cavity_tip_resistance
-        el = self.elastic or (self.scene.far_E > 0 and {"E": self.scene.far_E, "nu": self.scene.far_nu}) \
-            or elastic_constants(self.scene, self.cache_dir)
+        el = self.elastic or far_field_constants(self.scene, self.cache_dir)
         G = el["E"] / (2.0 * (1.0 + el["nu"]))
         est, I_rr = cavity_tip_resistance(strength["c_Pa"], math.radians(strength["phi_deg"]), G, self.scene.p0)
         q_b = self.mean_force(lo_D, hi_D, column="q_b_Pa")

@@ -144,3 +144,9 @@ def test_bad_given_far_field_is_named():
         PileScene(far_E=-1.0).check()
     with pytest.raises(InputError, match="far_nu"):
         PileScene(far_E=3e8, far_nu=0.7).check()
+
+
+def test_given_far_field_constants_skip_the_measurement():
+    from femdem.problems.pile import far_field_constants
+    el = far_field_constants(PileScene(far_E=3e8, far_nu=0.2), cache_dir=None)
+    assert el == {"E": 3e8, "nu": 0.2, "given": True}
