@@ -36,6 +36,11 @@ P.add_argument("--sector", type=float, default=None, help="sector angle, degrees
 P.add_argument("--depth", type=float, default=None, help="final shoulder depth below the surface, D (default 1)")
 P.add_argument("--rate", type=float, default=None, help="jacking velocity, m/s (default 0.5)")
 P.add_argument("--dem-radius", type=float, default=None, help="DEM zone radius, D (default 2)")
+P.add_argument("--sample-radius", type=float, default=None,
+               help="carve the DEM zone from a box sample of this radius, D (default: the zone's own), so that zones "
+                    "of several radii share the grains near the pile")
+P.add_argument("--sample-depth", type=float, default=None,
+               help="depth of that box sample, D (default: the zone's own)")
 P.add_argument("--dem-depth", type=float, default=None, help="DEM zone depth, D (default 3.5)")
 P.add_argument("--chamber-radius", type=float, default=None, help="chamber radius, D (default 15)")
 P.add_argument("--chamber-height", type=float, default=None, help="chamber height, D (default 15)")
@@ -64,7 +69,8 @@ P.add_argument("--smoke", action="store_true", help="the smallest run (under a m
 args = case.parse()
 
 over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
-                               dem_radius=args.dem_radius, dem_depth=args.dem_depth, p0=args.p0,
+                               dem_radius=args.dem_radius, dem_depth=args.dem_depth, sample_radius=args.sample_radius,
+                               sample_depth=args.sample_depth, p0=args.p0,
                                chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
                                n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer,
                                far_E=args.far_E, far_nu=args.far_nu).items()
@@ -77,6 +83,10 @@ if args.all_dem and args.smoke:
     base.update(chamber_radius=2.6, chamber_height=3.4)
 try:
     scene = PileScene(**{**base, **over}, seed=args.seed)
+    if args.all_dem and not (scene.sample_radius or scene.sample_depth):
+        # both runs carve their rock from the all-DEM chamber's box sample: the same grains
+        # round the pile, so the difference is the far field's, not the sample's
+        scene = dataclasses.replace(scene, sample_radius=scene.chamber_radius, sample_depth=scene.chamber_height)
     scene.check(all_dem=False)
 except InputError as e:
     case.parser.error(str(e))

@@ -64,6 +64,8 @@ class PileScene:
     scale: float = 2.0              # particle upscaling S
     dem_radius: float = 2.0         # D, the DEM zone's radius (shell included)
     dem_depth: float = 3.5          # D, the DEM zone's depth below the surface (shell included)
+    sample_radius: float = 0.0      # D, radius of the box sample the zone is carved from (0: the zone's own)
+    sample_depth: float = 0.0       # D, depth of that box sample (0: the zone's own)
     shell: float = 1.5              # d50 S, overlap shell thickness
     chamber_radius: float = 15.0    # D
     chamber_height: float = 15.0    # D
@@ -129,6 +131,10 @@ class PileScene:
         if H - t < tip_final + 2 * d:
             raise InputError(f"pile: 'dem_depth' {self.dem_depth:g} D puts the shell within 2 grains of the final tip "
                              f"({tip_final / D:.2f} D deep); deepen it to at least {(tip_final + 2 * d + t) / D:.2f} D.")
+        for name, zone in (("sample_radius", "dem_radius"), ("sample_depth", "dem_depth")):
+            if getattr(self, name) and getattr(self, name) < getattr(self, zone):
+                raise InputError(f"pile: '{name}' {getattr(self, name):g} D must be 0 (the zone's own) or at least "
+                                 f"'{zone}' {getattr(self, zone):g} D: the zone is carved from that sample.")
         if not all_dem and (Rc <= R + t or Hc <= H + t):
             raise InputError(f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be larger "
                              f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D).")
@@ -159,12 +165,13 @@ class PileScene:
 
 
 # ---------------------------------------------------------------------- the rock
-def carve(sample, radius, sector, lo):
+def carve(sample, radius, sector, lo, z0=-np.inf):
     """The grains of a box ``sample`` (shifted by ``lo``) wholly inside the vertical cylinder
-    of ``radius`` about the z axis; bonds between kept grains. Returns (x, r, bonds)."""
+    of ``radius`` about the z axis and above ``z0`` (m); bonds between kept grains. Returns
+    (x, r, bonds)."""
     x = sample.x + lo
     rho = np.hypot(x[:, 0], x[:, 1])
-    keep = rho + sample.r <= radius
+    keep = (rho + sample.r <= radius) & (x[:, 2] - sample.r >= z0)
     new = np.full(sample.r.size, -1, np.int64)
     new[keep] = np.arange(int(keep.sum()))
     b = sample.bonds
@@ -194,12 +201,16 @@ class Rock:
         rock = scene.rock
         R, H = radius, depth
         s = scene.sector
-        lo = np.array([0.0 if s == 90.0 else -R, 0.0 if s < 360.0 else -R, z_top - H])
-        size = np.array([R - lo[0], R - lo[1], H])
+        # a larger box sample nests zones of several radii on the same grains near the pile
+        Rb = max(R, scene.sample_radius * scene.diameter)
+        Hb = max(H, scene.sample_depth * scene.diameter)
+        lo = np.array([0.0 if s == 90.0 else -Rb, 0.0 if s < 360.0 else -Rb, z_top - Hb])
+        size = np.array([Rb - lo[0], Rb - lo[1], Hb])
         box = rock_sample(rock, size, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
-        x, r, bonds = carve(box, R, s, lo)
+        x, r, bonds = carve(box, R, s, lo, z0=z_top - H if Hb > H else -np.inf)
         self.box_porosity = box.porosity
-        self.sample = Sample(x, r, lo, lo + size, box.porosity, bonds=bonds)
+        zlo = np.array([0.0 if s == 90.0 else -R, 0.0 if s < 360.0 else -R, z_top - H])
+        self.sample = Sample(x, r, zlo, np.array([R, R, z_top]), box.porosity, bonds=bonds)
         self.radius, self.depth, self.z0, self.z_top = R, H, z_top - H, z_top
         frictionless = {"mu": 0.0}
         self.cylinder = Cylinder([0, 0, self.z0], [0, 0, 1], R, -R, 2 * H, material=frictionless, name="chamber")

@@ -21,6 +21,8 @@ from femdem.problems.pile import PileScene, carve, check_mesh_tags, sector_poros
     (dict(chamber_radius=2.0), "chamber"),
     (dict(surcharge=-1.0), "surcharge"),
     (dict(outer="free"), "outer"),
+    (dict(sample_radius=1.5), "sample_radius"),
+    (dict(sample_depth=3.0), "sample_depth"),
 ])
 def test_bad_input_is_named(change, match):
     with pytest.raises(InputError, match=match):
@@ -68,6 +70,20 @@ def test_carve_keeps_whole_grains_and_their_bonds():
     pos = {k: n for n, k in enumerate(kept)}
     want = [[pos[a], pos[b]] for a, b in bonds if a in pos and b in pos]
     assert bk.tolist() == want
+
+
+def test_carve_nests_zones_of_several_sizes_in_one_sample():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 1, (400, 3))
+    r = rng.uniform(0.01, 0.04, 400)
+    s = Sample(x, r, np.zeros(3), np.ones(3), 0.5)
+    big, _, _ = carve(s, 0.9, 90.0, np.zeros(3))
+    small, rs, _ = carve(s, 0.6, 90.0, np.zeros(3), z0=0.4)
+    assert np.all(small[:, 2] - rs >= 0.4) and np.all(np.hypot(small[:, 0], small[:, 1]) + rs <= 0.6)
+    # every grain of the smaller, shallower zone is a grain of the larger one, where it was
+    assert {tuple(p) for p in small} <= {tuple(p) for p in big}
+    want = (np.hypot(x[:, 0], x[:, 1]) + r <= 0.6) & (x[:, 2] - r >= 0.4)
+    assert len(small) == int(want.sum()) > 0
 
 
 def test_sector_porosity_of_a_single_sphere():
