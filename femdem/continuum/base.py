@@ -124,3 +124,14 @@ class Continuum(ABC):
     @abstractmethod
     def energy(self):
         """dict of kinetic, strain, external work, damping dissipation (J)."""
+
+    @abstractmethod
+    def state(self):
+        """The fields and running sums that a restart needs (displacement, velocity, energy
+        books; not the point loads, which the coupling sets anew every step), as a dict of numpy arrays and floats on rank 0 (None on the
+        other ranks). Keyed so that ``set_state`` can read it back on a continuum built the
+        same way, on any number of ranks."""
+
+    @abstractmethod
+    def set_state(self, state):
+        """Put back what ``state()`` returned (given on rank 0; the others may pass None)."""

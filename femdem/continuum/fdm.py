@@ -565,6 +565,28 @@ class FDMContinuum(Continuum):
             return
         self.grid.write(path, {"displacement": self.u, "velocity": self.v}, {"weight": self.w})
 
+    _STATE = ("u", "v")
+    _SUMS = ("work", "dissipated", "d_local", "_kin", "_strain")
+
+    def state(self):
+        """The fields and energy books (rank 0 holds the grid's; None on the other ranks)."""
+        if self.comm.rank != 0:
+            return None
+        return {"kind": "fdm", "n_nodes": self.grid.n_nodes, **{k: getattr(self, k).copy() for k in self._STATE},
+                **{k: float(getattr(self, k)) for k in self._SUMS}}
+
+    def set_state(self, state):
+        if self.comm.rank == 0:
+            if not state or state.get("kind") != "fdm" or state["n_nodes"] != self.grid.n_nodes:
+                raise InputError("FDMContinuum.set_state: the state is not from an FDM grid of "
+                                 f"{self.grid.n_nodes} nodes; resume on the grid the run was started on.")
+            for k in self._STATE:
+                getattr(self, k)[:] = state[k]
+            for k in self._SUMS:
+                setattr(self, k, state[k])
+        self.clear_point_forces()   # (the coupling sets them anew every step)
+        self.comm.Barrier()
+
     def energy(self):
         e = {"kinetic": self._kin, "strain": self._strain, "work": self.work, "dissipated": self.dissipated}
         return self.comm.bcast(e, root=0)

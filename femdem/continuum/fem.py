@@ -541,6 +541,50 @@ class FEMContinuum(Continuum):
         kin = getattr(self, "_kin", 0.0)
         return {"kinetic": kin, "strain": strain, "work": self.work, "dissipated": self.dissipated}
 
+    def _node_keys(self):
+        """Integer keys of this rank's dof nodes (owned then ghosts) from their coordinates,
+        the same on any partition of the same mesh."""
+        X = self.V.tabulate_dof_coordinates()[: self.n_nodes]
+        lo = X.min(axis=0) if X.size else np.full(3, np.inf)
+        hi = X.max(axis=0) if X.size else np.full(3, -np.inf)
+        self.comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        self.comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+        return np.rint((X - lo) / (1e-9 * max(float(np.max(hi - lo)), 1e-300))).astype(np.int64)
+
+    _SUMS = ("work", "dissipated", "_strain_n", "_kin")
+
+    def state(self):
+        """Displacement and velocity by node (keyed by position, so any partition reads them
+        back) and the energy books, gathered on rank 0 (None elsewhere)."""
+        keys = self._node_keys()[: self.n_owned]
+        u = self.u.x.array.reshape(-1, 3)[: self.n_owned]
+        v = self.v.x.array.reshape(-1, 3)[: self.n_owned]
+        parts = self.comm.gather((keys, u.copy(), v.copy()), root=0)
+        if self.comm.rank != 0:
+            return None
+        sums = {k: float(getattr(self, k)) for k in self._SUMS if hasattr(self, k)}
+        return {"kind": "fem", "degree": self.degree, "keys": np.concatenate([p[0] for p in parts]),
+                "u": np.concatenate([p[1] for p in parts]), "v": np.concatenate([p[2] for p in parts]), **sums}
+
+    def set_state(self, state):
+        state = self.comm.bcast(state if self.comm.rank == 0 else None, root=0)
+        n_global = self.comm.allreduce(self.n_owned)
+        if not state or state.get("kind") != "fem" or state["degree"] != self.degree or len(state["keys"]) != n_global:
+            raise InputError(f"FEMContinuum.set_state: the state is not from a degree-{self.degree} field on this "
+                             f"mesh ({n_global} nodes); resume on the mesh and degree the run was started on.")
+        where = {tuple(k): i for i, k in enumerate(state["keys"])}
+        rows = np.array([where.get(tuple(k), -1) for k in self._node_keys()], np.int64)
+        if self.comm.allreduce(int(np.sum(rows < 0))):
+            raise InputError("FEMContinuum.set_state: nodes of this mesh are not in the state; resume on the mesh "
+                             "the run was started on.")
+        for f, name in ((self.u, "u"), (self.v, "v")):
+            f.x.array.reshape(-1, 3)[: self.n_nodes] = state[name][rows]
+            f.x.scatter_forward()
+        for k in self._SUMS:
+            if k in state:
+                setattr(self, k, state[k])
+        self.clear_point_forces()   # (the coupling sets them anew every step)
+
     def write(self, path):
         """Displacement (interpolated to P1 if P2) to an XDMF file for ParaView."""
         from dolfinx.io import XDMFFile

@@ -195,3 +195,25 @@ def test_embedding_is_kept_while_points_stay_in_their_cells():
     fresh = c.locate(far, previous=emb)
     assert not fresh.reused
     assert np.allclose(c.displacement_at(fresh), affine(far.T).T, rtol=0, atol=1e-14)
+
+
+def test_state_resumes_bit_for_bit():
+    def fresh():
+        c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0)
+        c.u[:] = 1e-4 * np.sin(np.pi * c.grid.x) * np.array([1.0, 0.5, 0.2])
+        return c
+    dt = 0.9 * fresh().stable_dt()
+    straight, first = fresh(), fresh()
+    for _ in range(40):
+        straight.advance(dt)
+    for _ in range(20):
+        first.advance(dt)
+    st = first.state()
+    again = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0)
+    again.set_state(st)
+    for _ in range(20):
+        again.advance(dt)
+    assert np.array_equal(again.u, straight.u) and np.array_equal(again.v, straight.v)
+    assert again.energy() == straight.energy()
+    with pytest.raises(InputError, match="FDM grid of"):
+        again.set_state({**st, "n_nodes": st["n_nodes"] + 1})

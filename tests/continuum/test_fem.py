@@ -199,3 +199,27 @@ def test_embedding_is_kept_while_points_stay_in_their_cells(box):
     fresh = c.locate(far, previous=emb)
     assert not fresh.reused
     assert np.allclose(c.displacement_at(fresh), affine(far.T).T, rtol=0, atol=1e-14)
+
+
+def test_state_resumes_bit_for_bit(box):
+    def fresh():
+        c = FEMContinuum(box, E, NU, rho=2000.0, degree=1, mode="dynamic", damping=50.0)
+        c.u.interpolate(lambda x: 1e-4 * np.sin(np.pi * x) * np.array([[1.0], [0.5], [0.2]]))
+        return c
+    dt = 0.9 * fresh().stable_dt()
+    straight = fresh()
+    for _ in range(40):
+        straight.advance(dt)
+    first = fresh()
+    for _ in range(20):
+        first.advance(dt)
+    st = first.state()
+    again = FEMContinuum(box, E, NU, rho=2000.0, degree=1, mode="dynamic", damping=50.0)
+    again.set_state(st)
+    for _ in range(20):
+        again.advance(dt)
+    assert np.array_equal(again.u.x.array, straight.u.x.array)
+    assert np.array_equal(again.v.x.array, straight.v.x.array)
+    assert again.energy() == straight.energy()
+    with pytest.raises(InputError, match="degree-2"):
+        FEMContinuum(box, E, NU, degree=2, mode="dynamic").set_state(st)
