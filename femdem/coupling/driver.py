@@ -488,6 +488,41 @@ class Coupling:
         top = max(float(np.abs(self._f_last + self.f0).max()), 1e-300)
         return self.port.largest_free_force() / top
 
+    # ------------------------------------------------------------------ restart
+    _STATE = ("f0", "_f_kick", "_f_last", "_carry", "_lambda", "uS", "vS", "cg_iterations", "steps", "time",
+              "W_point", "_e_c0", "change", "balanced")
+
+    def state(self):
+        """What a restart needs besides the DEM's Simulation (collective): the exchange's
+        running values (the initial shell forces, the last forces and multipliers, the shell
+        kinematics, the interface work) and the continuum's ``state()``. Rank 0 holds the
+        DEM side's values; every rank returns the dict (the continuum's part on rank 0)."""
+        st = {k: getattr(self, k) for k in self._STATE if hasattr(self, k)}
+        st = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in st.items()}
+        st["shell_ids"] = self.port.ids.copy() if self.rank0 else None
+        st["continuum"] = self.c.state()
+        return st
+
+    def set_state(self, state, sim=None):
+        """Put back ``state()`` on a coupling built as the saved one was (same scene, same
+        initial DEM); ``sim`` (rank 0): the restored Simulation, which the port then drives
+        instead of the one the coupling was built on. Collective."""
+        if self.rank0:
+            if sim is not None:
+                self.sim, self.port = sim, DEMPort(sim)
+                if isinstance(getattr(sim, "timers", None), Timer):
+                    self.timers = sim.timers
+            ids = np.asarray(state["shell_ids"], np.int64)
+            if ids.size != self.S.size:
+                raise InputError(f"Coupling.set_state: the state has {ids.size} shell grains, this coupling "
+                                 f"{self.S.size}; resume on the scene the run was started on.")
+            self.port.attach_ids(ids)
+        for k in self._STATE:
+            if k in state:
+                v = state[k]
+                setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
+        self.c.set_state(state["continuum"])
+
     # ------------------------------------------------------------------ reporting
     def shell_forces(self):
         """The last shell forces handed over (N, (n_shell, 3)), relative to the first step's."""

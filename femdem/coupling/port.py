@@ -55,6 +55,11 @@ class DEMPort:
         self._index = np.asarray(rows, np.int64).copy()
         self.ids = self.sim.p.ids[self._index].copy()
 
+    def attach_ids(self, ids):
+        """Take the grains of these original ids as the shell (a restart)."""
+        self.ids = np.asarray(ids, np.int64).copy()
+        self._index = self.sim.p.index_of(self.ids)
+
     def rows(self):
         """Current rows of the shell grains (the DEM reorders its arrays by cell)."""
         p = self.sim.p

@@ -94,3 +94,28 @@ def test_bad_input_is_named():
         Coupling(cp.sim, cp.c, Overlap(box_core([100.0] * 3, [101.0] * 3), thickness=D))
     with pytest.raises(InputError, match="n_sub <= "):
         block(2, mode="dynamic", local_damping=0.0, n_sub=1000)
+
+
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+@pytest.mark.parametrize("handshake", ["layer", "bridging"])
+def test_restart_continues_bit_for_bit(backend, handshake):
+    """Run N coupled steps, save (the DEM by pickle, the coupling and continuum by state()),
+    rebuild the scene, restore and run M: the same as N + M straight."""
+    import pickle
+    bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
+    opts = dict(mode="dynamic", kn_factor=30.0, local_damping=0.0, backend=backend, handshake=handshake,
+                n_sub=2 if handshake == "layer" else 1)
+    straight, _, _ = block(2, bcs, **opts)
+    straight.run(40)
+    first, _, _ = block(2, bcs, **opts)
+    first.run(25)
+    saved = pickle.dumps({"sim": first.sim, "coupling": first.state()})
+    again, _, _ = block(2, bcs, **opts)
+    st = pickle.loads(saved)
+    again.set_state(st["coupling"], sim=st["sim"])
+    again.run(15)
+    a, b = again.sim.p, straight.sim.p
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    assert np.array_equal(again.uS, straight.uS) and np.array_equal(again.vS, straight.vS)
+    ea, eb = again.energy_balance(), straight.energy_balance()
+    assert ea == eb
