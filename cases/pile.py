@@ -11,6 +11,9 @@ Writes results/pile/<run>/: history.csv, summary.json, pile.png (load-displaceme
 (a vertical slice through the axis: grain displacement and broken bonds), particles.pvd and the
 continuum's ParaView file. The last line gives F(1D), the total force when the shoulder is one
 diameter below the initial surface (or at the deepest point reached).
+With --checkpoint-every N each run is saved to results/pile/<run>/checkpoint.pkl every N DEM
+steps (at the next history row) and on SIGTERM or Ctrl-C, which then stop it; the same command
+with --resume continues it bit for bit (a finished run of --compare / --all-dem is not redone).
 """
 
 import dataclasses
@@ -66,6 +69,7 @@ P.add_argument("--samples", default="results/samples", help="folder that caches 
 P.add_argument("--no-cavity", action="store_true",
                help="skip the tip-resistance check against cavity expansion (triaxial tests of the rock, cached)")
 P.add_argument("--smoke", action="store_true", help="the smallest run (under a minute of jacking; the tests use it)")
+case.add_checkpoint_options()
 args = case.parse()
 
 over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.depth, velocity=args.rate,
@@ -97,22 +101,40 @@ def jack(backend, tag):
     out = case.path(tag)
     if case.rank == 0:
         os.makedirs(out, exist_ok=True)
+    ckpt, saved = case.checkpoints(os.path.join(tag, "checkpoint.pkl"), missing_ok=True)
+    if saved is not None:
+        case.print(f"pile: resuming {tag} from {ckpt.path} (shoulder at "
+                   f"{saved['rows'][-1]['shoulder_depth_D'] if saved['rows'] else 0.0:.3f} D)")
     run = PileRun(scene, backend=backend, handshake=args.handshake, comm=case.comm, cache_dir=args.samples,
-                  log=case.print)
+                  log=case.print, resume=saved)
     hist = History(os.path.join(out, "history.csv")) if case.rank == 0 else None
     frames = ParticleSeries(out) if case.rank == 0 else None
-    x_start = run.sim.p.x[np.argsort(run.sim.p.ids)].copy() if case.rank == 0 else None
-    marks = iter(np.linspace(0.0, scene.depth, max(args.frames, 1)))
-    nxt = [next(marks, None)]
+    mine = saved["case"] if saved is not None else None
+    x_start = (mine["x_start"] if mine else run.sim.p.x[np.argsort(run.sim.p.ids)].copy()) if case.rank == 0 else None
+    marks = list(np.linspace(0.0, scene.depth, max(args.frames, 1)))
+    nxt = [mine["next_frame"] if mine else 0]
+    if case.rank == 0 and mine:
+        for row in run.rows:   # the history before the checkpoint
+            hist.record(**row)
+        frames.entries = list(mine["frames"])
 
     def on_row(r, row):
         hist.record(**row)
-        if nxt[0] is not None and row["shoulder_depth_D"] >= nxt[0]:
+        if nxt[0] < len(marks) and row["shoulder_depth_D"] >= marks[nxt[0]]:
             p = r.sim.p
             frames.write(r.sim.time, p, {"displacement": p.x - x_start[p.ids]})
-            nxt[0] = next(marks, None)
+            nxt[0] += 1
 
-    run.run(records=args.records, callback=on_row, progress=not args.quiet)
+    def case_state():
+        return {"x_start": x_start, "frames": list(frames.entries), "next_frame": nxt[0]}
+
+    run.run(records=args.records, callback=on_row, progress=not args.quiet, checkpoint=ckpt, case_state=case_state)
+    if args.checkpoint_every:   # the finished run, so a resumed --compare / --all-dem does not redo it
+        st = run.state()   # (collective)
+        if case.rank == 0:
+            st["case"] = case_state()
+        ckpt.write(st, 0)
+    ckpt.close()
     energy = run.energy()
     spread = run.cp.timers.over_ranks(case.comm) if run.cp is not None else None   # collective
     if run.cont is not None:

@@ -506,7 +506,10 @@ class Coupling:
     def set_state(self, state, sim=None):
         """Put back ``state()`` on a coupling built as the saved one was (same scene, same
         initial DEM); ``sim`` (rank 0): the restored Simulation, which the port then drives
-        instead of the one the coupling was built on. Collective."""
+        instead of the one the coupling was built on. Collective; ``state`` is read on rank 0
+        (the others may pass None): the exchange's values are the same on every rank."""
+        cont = state["continuum"] if self.rank0 else None
+        state = self.comm.bcast({k: v for k, v in state.items() if k != "continuum"} if self.rank0 else None, root=0)
         if self.rank0:
             if sim is not None:
                 self.sim, self.port = sim, DEMPort(sim)
@@ -521,7 +524,7 @@ class Coupling:
             if k in state:
                 v = state[k]
                 setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
-        self.c.set_state(state["continuum"])
+        self.c.set_state(cont)
 
     # ------------------------------------------------------------------ reporting
     def shell_forces(self):

@@ -32,12 +32,14 @@ class Case:
         self.parser.add_argument("--resume", action="store_true",
                                  help="continue from <out>/checkpoint.pkl (bit for bit)")
 
-    def checkpoints(self):
-        """The case's Checkpoints (rank 0) from --checkpoint-every; with --resume, the saved
-        state as well (else None). Returns (checkpoints, state)."""
+    def checkpoints(self, name="checkpoint.pkl", missing_ok=False):
+        """The case's Checkpoints for <out>/``name`` from --checkpoint-every; with --resume,
+        the saved state as well (else None; also None for a missing file with
+        ``missing_ok``: a run of the case that had not started). Returns (checkpoints, state)."""
         from .checkpoint import Checkpoints, load
-        path = self.path("checkpoint.pkl")
-        state = load(path) if self.args.resume else None
+        path = self.path(name)
+        resume = self.args.resume and not (missing_ok and not os.path.exists(path))
+        state = load(path) if resume else None
         return Checkpoints(path, self.args.checkpoint_every), state
 
     def parse(self, argv=None):

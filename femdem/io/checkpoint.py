@@ -78,6 +78,12 @@ class StopGuard:
             self._old = {}
         return self
 
+    def rearm(self):
+        """Install the handlers again: a library initialised since (PETSc installs its own
+        SIGTERM handler, which aborts) has replaced them at the C level."""
+        for s in self._old:
+            signal.signal(s, self._handle)
+
     def __exit__(self, *exc):
         for s, h in self._old.items():
             signal.signal(s, h)
@@ -99,12 +105,32 @@ class Checkpoints:
         self.saved = 0
 
     def offer(self, state, steps):
+        if self.due(steps):
+            self.write(state, steps)
+        self.exit_if_stopped(steps)
+
+    def due(self, steps):
+        """True when a save is due at ``steps``: ``every`` steps since the last, or a signal came."""
         if self.last is None:
             self.last = steps
-        stop = self.guard.stop
-        if stop or (self.every and steps - self.last >= self.every):
+        return bool(self.guard.stop) or bool(self.every and steps - self.last >= self.every)
+
+    def rearm(self):
+        self.guard.rearm()
+
+    def stopping(self):
+        return self.guard.stop is not None
+
+    def write(self, state, steps):
+        """Save ``state`` now (None: this rank writes nothing, under MPI only rank 0 writes)."""
+        if state is not None:
             save(self.path, state)
-            self.last, self.saved = steps, self.saved + 1
+        self.last, self.saved = steps, self.saved + 1
+
+    def exit_if_stopped(self, steps, stop=None):
+        """After a signal (or ``stop``: a signal on another rank), release the guard and exit
+        with a message saying how to resume."""
+        stop = stop or self.guard.stop
         if stop:
             self.close()
             raise SystemExit(f"stopped by {stop} at step {steps}: checkpoint written to {self.path}; "

@@ -36,6 +36,7 @@ import hashlib
 import json
 import math
 import os
+import pickle
 import time
 from dataclasses import asdict, dataclass
 
@@ -466,16 +467,28 @@ class PileRun:
     "bridging"), or None for the DEM filling the whole chamber (the reference; the chamber
     is then the scene's chamber_radius x chamber_height, which a coupled run compared with it
     shares). Collective over ``comm``; the DEM lives on rank 0.
+
+    ``resume``: a ``state()`` saved by an earlier run of the same scene, back-end and
+    handshake (on rank 0; None elsewhere): the consolidated rock is taken from it instead of
+    being built again, the far field, coupling and pile are set up as that run set them up,
+    and the run's DEM, continuum, coupling and history continue from where it was saved
+    (bit for bit on the same number of threads).
     """
 
     def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
-                 log=print):
+                 log=print, resume=None):
         from mpi4py import MPI
         self.scene, self.backend, self.handshake = scene, backend, handshake
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
+        resuming = self.comm.bcast(resume is not None, root=0)
+        if self.rank0 and resume is not None:
+            saved = (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
+            if saved != (asdict(scene), backend, handshake):
+                raise InputError("pile: the checkpoint is of another run (scene, back-end or handshake differ); "
+                                 "resume with the options the run was started with, or start afresh.")
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir
@@ -489,11 +502,18 @@ class PileRun:
                      f"(small-strain tests along {scene.elastic_axes} axes of a {self.elastic['grains']}-grain cube: "
                      f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)")
         self.rock = None
+        self._rock0 = None
         info = None
-        if self.rank0:
+        if self.rank0 and resume is not None:
+            self._rock0 = resume["rock0"]
+            self.rock = pickle.loads(self._rock0)
+            info = resume["info"]
+        elif self.rank0:
             zone = (R, H) if backend is not None else (Rc, Hc)
             self.rock = Rock(scene, zone[0], zone[1], z_top=Hc, cache_dir=cache_dir)
             steps = self.rock.consolidate()
+            # the consolidated rock as the coupling and the pile find it, for a restart
+            self._rock0 = pickle.dumps(self.rock, protocol=5)
             info = {"grains": int(self.rock.sim.p.n), "bonds": int(self.rock.bonds0), "consolidation_steps": steps,
                     "porosity_box": float(self.rock.box_porosity), "porosity_zone": float(self.rock.porosity),
                     "lateral_stress_Pa": float(self.rock.lateral_stress)}
@@ -543,6 +563,41 @@ class PileRun:
         self.rows = []
         self.warned_shell = False
         self._overlap_max = 0.0
+        self._k = 0               # continuum steps (DEM steps all-DEM) done by run()
+        self.finished = False     # run() reached the final depth (or max_steps)
+        self.wall_before = 0.0    # wall time of the runs this one resumed, s
+        if resuming:
+            self._restore(resume)
+
+    # ------------------------------------------------------------------ restart
+    def state(self):
+        """The whole run as a picklable dict (collective; rank 0's is complete, the others
+        None): the scene, the consolidated rock as the run started from it, the rock now (its
+        Simulation with walls, pile, bonds, contact history and ledger), the coupling's and
+        the continuum's state, the history rows and the loop's position."""
+        cp = self.cp.state() if self.cp is not None else None
+        if not self.rank0:
+            return None
+        return {"scene": asdict(self.scene), "backend": self.backend, "handshake": self.handshake,
+                "rock0": self._rock0, "info": self.info, "rock": self.rock, "coupling": cp,
+                "rows": [dict(r) for r in self.rows], "k": self._k, "finished": self.finished,
+                "warned_shell": self.warned_shell,
+                "overlap_max": self._overlap_max, "wall_s": self.wall_before + time.perf_counter() - self.t_start}
+
+    def _restore(self, st):
+        if self.rank0:
+            self.rock = st["rock"]
+            self.sim = self.rock.sim
+            piles = [w for w in self.sim.walls if w.name == self.pile.name]
+            if len(piles) != 1:
+                raise InputError("pile: the checkpoint's DEM has no pile wall; start afresh.")
+            self.pile = piles[0]
+            self.rows = [dict(r) for r in st["rows"]]
+            self.warned_shell, self._overlap_max = st["warned_shell"], st["overlap_max"]
+            self._k, self.wall_before, self.finished = st["k"], st["wall_s"], st["finished"]
+        self._k, self.finished = self.comm.bcast((self._k, self.finished), root=0)
+        if self.cp is not None:
+            self.cp.set_state(st["coupling"] if self.rank0 else None, sim=self.sim)
 
     # ------------------------------------------------------------------ measures (rank 0)
     def shoulder_depth(self):
@@ -598,11 +653,20 @@ class PileRun:
         return self._overlap_max / self.scene.d50
 
     # ------------------------------------------------------------------ jacking
-    def run(self, records=200, callback=None, progress=False, max_steps=None):
+    def run(self, records=200, callback=None, progress=False, max_steps=None, checkpoint=None, case_state=None):
         """Jack the pile from above the surface until the shoulder is ``scene.depth`` D below
-        it (or for ``max_steps`` DEM steps); record ``records`` rows on the way (rows are
-        spaced for the whole depth). Returns the history rows (rank 0; [] elsewhere)."""
+        it (or until ``max_steps`` DEM steps since the start); record ``records`` rows on the
+        way (rows are spaced for the whole depth). ``checkpoint``: a
+        femdem.io.checkpoint.Checkpoints on every rank; at a record where it is due (or after
+        SIGTERM / Ctrl-C on any rank) the run's ``state()`` is saved, with
+        ``case_state()`` (rank 0) under "case", and after a signal the run exits. A resumed
+        run continues the loop where it was saved. Returns the history rows (rank 0; []
+        elsewhere)."""
         sc = self.scene
+        if self.finished and max_steps is None:   # a resumed run that had already ended
+            self.t_jack = 0.0
+            self.wall = time.perf_counter() - self.t_start
+            return self.rows
         dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
         n_sub = self.cp.n if self.cp is not None else 1
         travel = self.comm.bcast((self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
@@ -615,11 +679,16 @@ class PileRun:
             from ..io.progress import progress_bar
             bar = progress_bar(total, "pile")
         t_ramp = sc.ramp * sc.diameter / sc.velocity * 2.0   # travel during the ramp = ramp D
-        k = 0
-        if self.rank0:
-            self.sim.reset_timers()
-        if self.cp is not None:
-            self.cp.timers.reset()   # (the DEM's timer on rank 0)
+        k = self._k
+        if bar is not None and k:
+            bar.update(k * n_sub)
+        if k == 0:   # (a resumed run keeps the timers of the part before)
+            if self.rank0:
+                self.sim.reset_timers()
+            if self.cp is not None:
+                self.cp.timers.reset()   # (the DEM's timer on rank 0)
+        if checkpoint is not None:
+            checkpoint.rearm()   # (the FEM far field's PETSc took SIGTERM over when it started)
         t_loop = time.perf_counter()
         while True:
             done = None
@@ -650,6 +719,9 @@ class PileRun:
                         callback(self, row)
                     self.sim.timers["output"] += time.perf_counter() - t0
                 done = self.comm.bcast(done, root=0)
+                self._k, self.finished = k, bool(done)
+                if checkpoint is not None and not done:
+                    self._offer(checkpoint, k * n_sub, case_state, t_loop)
                 if done:
                     break
         if bar is not None:
@@ -657,6 +729,21 @@ class PileRun:
         self.t_jack = time.perf_counter() - t_loop
         self.wall = time.perf_counter() - self.t_start
         return self.rows
+
+    def _offer(self, checkpoint, steps, case_state, t_loop):
+        """Save when due on any rank; exit after a signal on any rank (collective)."""
+        due = self.comm.allreduce(int(checkpoint.due(steps)))
+        if not due:
+            return
+        t0 = time.perf_counter()
+        st = self.state()
+        if self.rank0:
+            st["case"] = case_state() if case_state else None
+        checkpoint.write(st, steps)
+        if self.rank0:
+            self.sim.timers["output"] += time.perf_counter() - t0
+        stop = self.comm.allreduce(int(checkpoint.stopping()))
+        checkpoint.exit_if_stopped(steps, (checkpoint.guard.stop or "a signal on another rank") if stop else None)
 
     # ------------------------------------------------------------------ results
     def force_at(self, depth_D=1.0):

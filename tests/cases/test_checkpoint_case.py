@@ -47,3 +47,43 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
     res = subprocess.run(_triaxial(cut, samples, "--resume", "--seed", "3"), capture_output=True, text=True,
                          timeout=300)
     assert res.returncode != 0 and "same ones" in res.stderr
+
+
+def _pile(out, *extra):
+    # the default sample cache (results/samples): the smoke's rock is shared with the other pile tests
+    return [sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--out", str(out), "--smoke", "--quiet",
+            "--continuum", "fem", *extra]
+
+
+def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
+    """The coupled pile (DEM, FEM far field, layer handshake) stopped by SIGTERM part-way and
+    resumed: the same history and F(1D) as a run never stopped."""
+    straight = tmp_path / "straight"
+    res = subprocess.run(_pile(straight), cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen(_pile(cut, "--checkpoint-every", "3000"), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    ckpt = cut / "fem" / "checkpoint.pkl"
+    t0 = time.time()
+    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
+        time.sleep(0.2)
+    assert ckpt.exists() and proc.poll() is None, "no checkpoint before the run ended"
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode != 0 and "SIGTERM" in err and "--resume" in err, err[-2000:]
+    assert not (cut / "fem" / "summary.json").exists()
+    res = subprocess.run(_pile(cut, "--checkpoint-every", "3000", "--resume"), cwd=ROOT, capture_output=True,
+                         text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "resuming fem" in res.stdout
+
+    def rows(d):
+        lines = (d / "fem" / "history.csv").read_text().splitlines()
+        head = lines[0].split(",")
+        keep = [i for i, k in enumerate(head) if k != "wall_s"]
+        return [[ln.split(",")[i] for i in keep] for ln in lines]
+    assert len(rows(straight)) > 100 and rows(cut) == rows(straight)
+    a, b = (json.loads((d / "fem" / "summary.json").read_text()) for d in (straight, cut))
+    assert a["F_1D_N"] == b["F_1D_N"] and a["steps"] == b["steps"] and a["energy"] == b["energy"]
+    assert res.stdout.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")

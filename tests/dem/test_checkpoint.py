@@ -76,3 +76,21 @@ def test_bad_checkpoints_are_refused_by_name(tmp_path):
         pickle.dump({"format": 99, "state": {}}, fh)
     with pytest.raises(InputError, match="format 99"):
         checkpoint.load(tmp_path / "other.ckpt")
+
+
+def test_guard_rearmed_after_petsc_takes_sigterm_over():
+    """PETSc installs a SIGTERM handler that aborts; rearm() puts the guard's back."""
+    import subprocess
+    import sys
+    code = ("import os, signal, time\n"
+            "from femdem.io.checkpoint import StopGuard\n"
+            "g = StopGuard().__enter__()\n"
+            "import dolfinx_solver\n"
+            "from petsc4py import PETSc\n"
+            "PETSc.Vec().createSeq(2)\n"
+            "g.rearm()\n"
+            "os.kill(os.getpid(), signal.SIGTERM)\n"
+            "time.sleep(0.2)\n"
+            "print('flag', g.stop)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "flag SIGTERM" in res.stdout, res.stderr[-2000:]
