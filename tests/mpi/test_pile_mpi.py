@@ -36,3 +36,25 @@ def test_pile_on_two_ranks_follows_one_rank():
         # ... once the pile loads the grains, the partitions' last-bit differences grow (about 1e-7 at
         # the first loaded row, 1e-4 a few hundred steps later)
         assert np.all(rel <= 1e-2), rel
+
+
+def test_pile_resumed_on_two_ranks_equals_the_straight_run():
+    """Saved part-way under two ranks (FEM distributed, its fields gathered by node position)
+    and resumed under two ranks: the same rows as the run that went straight on."""
+    import pickle
+    world = MPI.COMM_WORLD
+    scene = PileScene(**SMOKE)
+    run = PileRun(scene, backend="fem", comm=world, log=lambda *a: None)
+    run.run(records=200, max_steps=1500)
+    st = run.state()
+    saved = pickle.dumps(st) if world.rank == 0 else None
+    run.run(records=200, max_steps=3000)
+    again = PileRun(scene, backend="fem", comm=world, log=lambda *a: None,
+                    resume=pickle.loads(saved) if world.rank == 0 else None)
+    again.run(records=200, max_steps=3000)
+    if world.rank == 0:
+        strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+        assert len(run.rows) > 10 and strip(again.rows) == strip(run.rows)
+        assert np.array_equal(again.sim.p.x, run.sim.p.x)
+    e1, e2 = run.energy(), again.energy()
+    assert e1 == e2
