@@ -91,6 +91,9 @@ class Coupling:
             raise InputError(f"Coupling: 'relaxation' must lie in (0, 1], got {relaxation}.")
         if self.rank0 and sim is None:
             raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
+        if self.comm.bcast(bool(getattr(sim, "auto_dt", False)) if self.rank0 else None, root=0):
+            raise InputError("Coupling: the DEM's step is automatic (dt='auto') and would change under the "
+                             "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value).")
         self.sim, self.c, self.overlap = sim, continuum, overlap   # sim: the caller's; the coupling uses the port
         self.port = DEMPort(sim) if self.rank0 else None
         self.handshake, self.exchange = handshake, exchange

@@ -18,7 +18,7 @@ from .walls import N_GEOM, N_REACT, Cylinder, Plane, Wall
 
 _DEFAULTS = {
     "gravity": (0.0, 0.0, 0.0),     # m/s^2
-    "dt": None,                     # s; None: safety * stable step
+    "dt": None,                     # s; None: safety * stable step; "auto": that, re-derived at every list rebuild
     "safety": 0.8,                  # fraction of the stable step used when dt is None
     "local_damping": 0.0,           # PFC local damping coefficient alpha (0..1)
     "viscous_damping": 0.0,         # mass-proportional damping rate, 1/s
@@ -126,6 +126,8 @@ class Simulation:
         self._rebuild(reorder=True)
         self.dt_stable = self.stable_dt()
         self.dt = None
+        self.auto_dt = False
+        self.dt_changes = 0
         self.set_dt(opt["dt"])
         self.reset_ledger()
 
@@ -178,7 +180,7 @@ class Simulation:
         self._wall_arrays()
         self._wall_lists()
         self.dt_stable = self.stable_dt()
-        self.set_dt(self.dt)
+        self.set_dt("auto" if self.auto_dt else self.dt)
 
     def remove_wall(self, wall):
         """Take ``wall`` (and any servo on it) out of the scene. Its contacts' stored energy
@@ -192,11 +194,23 @@ class Simulation:
         self._wall_arrays()
         self._wall_lists()
         self.dt_stable = self.stable_dt()
+        if self.auto_dt:
+            self._auto_step()
         self.reset_ledger()
 
     def set_dt(self, dt):
-        """Set the time step (s). None: safety * stable step. Above the stable step: refused
-        unless the simulation was built with allow_unstable_dt=True."""
+        """Set the time step (s). None: safety * stable step. "auto": the same, re-derived at
+        every neighbour-list rebuild (and wall change) as PFC's automatic step does, so that a
+        network that stiffens (grains falling into a packing, a sample under rising stress)
+        never outruns it; a scene with no contact within reach starts from the step of one
+        contact on its smallest grain. A number fixes the step: above the stable step it is
+        refused unless the simulation was built with allow_unstable_dt=True."""
+        self.auto_dt = isinstance(dt, str) and dt == "auto"
+        if self.auto_dt:
+            self._auto_step()
+            return
+        if isinstance(dt, str):
+            raise InputError(f"Simulation: 'dt' must be a step in s, None or 'auto', got {dt!r}.")
         if dt is None:
             if not math.isfinite(self.dt_stable):
                 raise InputError("Simulation: no contacts are within reach, so the stable step is unbounded; give 'dt'.")
@@ -210,6 +224,31 @@ class Simulation:
                 "allow_unstable_dt=True to override (a blow-up is then detected and stopped)."
             )
         self.dt = dt
+
+    def _auto_step(self):
+        """dt = safety * the stable step (automatic mode); the ledger's per-step works use
+        each step's own dt, so it stays exact across the changes."""
+        stable = self.dt_stable if math.isfinite(self.dt_stable) else self._lone_contact_dt()
+        dt = self.safety * stable
+        if dt != self.dt:
+            self.dt_changes += self.dt is not None
+            self.dt = dt
+
+    def _lone_contact_dt(self):
+        """Stable step of one touching pair of the scene's smallest grains (s): the step of a
+        network with no contact yet."""
+        k = int(np.argmin(self.p.r))
+        r = float(self.p.r[k])
+        x = np.array([[0.0, 0.0, 0.0], [2.0 * r, 0.0, 0.0]])
+        rr = np.full(2, r)
+        im = np.full(2, self.p.inv_mass()[k])
+        ii = np.full(2, self.p.inv_inertia()[k])
+        rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams[:0], self.wkind[:0],
+                                np.zeros((0, N_GEOM)), np.zeros((0, 3)), x, rr, im, ii, np.ones(2),
+                                np.array([0, 1, 1], np.int64), np.array([1], np.int32), self.reach + self.skin,
+                                self.skin)
+        lam = float(rows.max()) * (1.0 + self.alpha)
+        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
     # ------------------------------------------------------------------ neighbours
     def _wall_geometry(self):
@@ -269,6 +308,8 @@ class Simulation:
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
         self._rebuild(reorder=False)
         self.dt_stable = self.stable_dt()
+        if self.auto_dt:
+            self._auto_step()
         self.reset_ledger()
 
     def stable_dt(self):
@@ -332,6 +373,8 @@ class Simulation:
         if self.law.lock_spins:
             self._lock(np.flatnonzero(self.bond_count == 0))
         self.dt_stable = self.stable_dt()
+        if self.auto_dt:
+            self._auto_step()
         self.reset_ledger()
         return int(ks.size)
 
@@ -479,7 +522,9 @@ class Simulation:
         if maxd2 > (0.5 * self.skin) ** 2:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self.dt_stable = self.stable_dt()
-            if self.dt > self.dt_stable and not self.allow_unstable:
+            if self.auto_dt:
+                self._auto_step()
+            elif self.dt > self.dt_stable and not self.allow_unstable:
                 raise InstabilityError(
                     f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                     f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")

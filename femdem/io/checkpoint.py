@@ -14,7 +14,7 @@ import signal
 
 from ..errors import InputError
 
-FORMAT = 1
+FORMAT = 2   # 2: Simulation has auto_dt
 
 
 def save(path, state):

@@ -47,3 +47,52 @@ def test_unstable_override_is_stopped_before_nans():
     with pytest.raises(InstabilityError, match="blow-up|non-finite"):
         sim.run(20_000)
     assert np.isfinite(sim.p.x).all()
+
+
+def falling_grains(**options):
+    """A loose grid of grains, none within reach of another or of the floor, falling under
+    gravity into a heap: the contact network stiffens as they land."""
+    d = 1e-3
+    g = np.arange(3) * 1.6 * d
+    z = 3 * d + np.arange(5) * 1.6 * d
+    x = np.stack(np.meshgrid(g, g, z, indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(2)
+    x[:, :2] += rng.uniform(-0.1, 0.1, (len(x), 2)) * d
+    law = LinearLaw(kn=1e4, mu=0.3)
+    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([-d, 0, 0], [1, 0, 0]), Plane([4.2 * d, 0, 0], [-1, 0, 0]),
+             Plane([0, -d, 0], [0, 1, 0]), Plane([0, 4.2 * d, 0], [0, -1, 0])]
+    return Simulation(Particles(x, 0.5 * d, density=2500.0), law, walls, gravity=(0, 0, -9.81), **options)
+
+
+def test_automatic_step_follows_the_stiffening_network():
+    def fall(safety):
+        sim = falling_grains(dt="auto", local_damping=0.7, safety=safety)
+        first = sim.dt
+        assert sim.auto_dt and first == pytest.approx(safety * sim._lone_contact_dt())
+        steps = []
+        while sim.time < 0.08:
+            sim.run(2000)
+            steps.append(sim.dt)
+        bal = sim.energy_balance()
+        return sim, first, min(steps), bal["created"] / bal["scale"]
+    sim, first, smallest, err = fall(0.8)
+    assert sim.contact_count() > 5               # the grains have landed on each other
+    assert sim.dt_changes >= 3 and smallest < 0.8 * first
+    assert sim.dt == pytest.approx(sim.safety * sim.dt_stable)
+    # the books close across the changes, and to the scheme's own order: half the safety
+    # factor, less than 0.6 of the error (the impacts' leapfrog error, as with a fixed step)
+    _, _, _, err_half = fall(0.4)
+    assert abs(err) < 2e-3 and abs(err_half) < 0.6 * abs(err)
+    # the same fall at the first automatic step, fixed: stopped when the network outgrows it
+    fixed = falling_grains(dt=first, local_damping=0.7)
+    with pytest.raises(InstabilityError, match="stable step fell"):
+        fixed.run(20_000)
+
+
+def test_automatic_step_is_refused_by_the_coupling():
+    from femdem.coupling import Coupling, Overlap, box_core
+    sim = falling_grains(dt="auto")
+    with pytest.raises(InputError, match="automatic"):
+        Coupling(sim, object(), Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=1e-3))
+    with pytest.raises(InputError, match="'auto'"):
+        sim.set_dt("fast")
