@@ -62,7 +62,9 @@ if case.rank == 0:
                    f"{100 * r['relative_error']:>8.3f}%{tag}")
     in_scope = [r for r in rows if r["sliding"] in (None, True)]
     worst = {t: max(r["relative_error"] for r in in_scope if r["test"] == t) for t in sorted({r["test"] for r in in_scope})}
-    write_summary(case.path("summary.json"), {"rows": rows, "worst_relative_error_by_test": worst})
+    write_summary(case.path("summary.json"), {"rows": rows, "worst_relative_error_by_test": worst,
+                                              "timers_s": dict(co.TIMER)})
+    case.print("timing (all the tests' simulations):\n" + co.TIMER.report())
 
     import matplotlib
     matplotlib.use("Agg")

@@ -17,6 +17,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from femdem.bench.wave_bar import reflection  # noqa: E402
 from femdem.io.case import Case  # noqa: E402
 from femdem.io.history import write_summary  # noqa: E402
+from femdem.timing import Timer  # noqa: E402
 
 DIRECTIONS = {"c2d": "continuum -> DEM", "d2c": "DEM -> continuum"}
 
@@ -35,11 +36,13 @@ if args.n_sub < 1 or args.shell < 1:
     case.parser.error("--n-sub and --shell must be positive integers")
 
 rows = []
+timer = Timer()
 for backend in args.backends:
     for hs in args.handshakes:
         for direction in args.directions:
             for lam in args.wavelengths:
-                R, ledger, wall = reflection(lam, args.n_sub, backend, hs, direction, shell=args.shell, comm=case.comm)
+                R, ledger, wall = reflection(lam, args.n_sub, backend, hs, direction, shell=args.shell, comm=case.comm,
+                                            timer=timer)
                 rows.append({"handshake": hs, "backend": backend, "direction": direction, "wavelength_h": lam,
                              "R": R, "ledger_rel_error": ledger, "wall_per_step_s": wall})
                 case.print(f"{hs:8s}/{backend} {direction}  lambda = {lam:5.1f} h  R = {R:.4e}  "
@@ -55,10 +58,13 @@ def at10(hs, backend):
     return (f"{max(rs):.4e}" if rs else "n/a"), (max(rs) if rs else None)
 
 
+spread = timer.over_ranks(case.comm)   # collective
+case.print("timing (all runs; min / max over ranks):\n" + timer.report(comm=case.comm))
 if case.rank == 0:
     r10 = {f"{hs}/{be}": at10(hs, be)[1] for hs in args.handshakes for be in args.backends}
     write_summary(case.path("summary.json"), {"n_sub": args.n_sub, "shell_grains": args.shell,
-                                              "R_10h_worst_direction": r10, "rows": rows})
+                                              "R_10h_worst_direction": r10, "rows": rows, "timers_s": dict(timer),
+                                              "timers_over_ranks_s": spread})
     import matplotlib
     import matplotlib.ticker
     matplotlib.use("Agg")

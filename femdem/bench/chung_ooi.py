@@ -9,6 +9,10 @@ import math
 import numpy as np
 
 from ..dem import FIXED, HertzMindlinLaw, Particles, Plane, Simulation
+from ..timing import Timer
+
+# the phase timer that every simulation of these tests books into (cases/chung_ooi.py prints it)
+TIMER = Timer()
 
 # Hertz contact time: t_c = 2 (delta_max / v) * int_0^1 (1 - x^(5/2))^(-1/2) dx
 HERTZ_TIME_INTEGRAL = 0.4 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)
@@ -71,7 +75,7 @@ def sphere_on_plane(material, R, vel, spin=(0, 0, 0), mu=0.0, e=1.0):
     _, _, tc = hertz(E, nu, math.inf, 0.25, R, math.inf, m, math.inf, abs(vel[2]))
     p = Particles([[0.0, 0.0, R * (1 + 1e-4)]], [R], density=rho, velocities=[vel], spins=[spin])
     law = HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e)
-    return Simulation(p, law, [Plane([0, 0, 0], [0, 0, 1], material={"E": math.inf})],
+    return Simulation(p, law, [Plane([0, 0, 0], [0, 0, 1], material={"E": math.inf})], timer=TIMER,
                       dt=tc / STEPS_PER_CONTACT, skin=0.5 * R)
 
 
@@ -82,7 +86,8 @@ def test1(material):
     m = sphere_mass(R, rho)
     fmax, _, tc = hertz(E, nu, E, nu, R, R, m, m, 2 * v)
     p = Particles([[-R - 1e-5, 0, 0], [R + 1e-5, 0, 0]], [R, R], density=rho, velocities=[[v, 0, 0], [-v, 0, 0]])
-    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu), dt=tc / STEPS_PER_CONTACT, skin=0.2 * R)
+    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu), dt=tc / STEPS_PER_CONTACT, skin=0.2 * R,
+                     timer=TIMER)
     peak, t_contact = run_impact(sim)
     e = -sim.p.v[sim.p.index_of([0])[0], 0] / v
     return {"peak_force": (peak, fmax), "contact_time": (t_contact, tc), "restitution": (e, 1.0)}
@@ -146,7 +151,8 @@ def test7(spin=5.0):
     _, _, tc = hertz(E, nu, E, nu, R, R, m, m, 2 * v)
     p = Particles([[-R - 1e-6, 0, 0], [R + 1e-6, 0, 0]], [R, R], density=rho,
                   velocities=[[v, 0, 0], [-v, 0, 0]], spins=[[0, 0, spin], [0, 0, -spin]])
-    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=0.4, restitution=0.5), dt=tc / STEPS_PER_CONTACT, skin=0.2 * R)
+    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=0.4, restitution=0.5), dt=tc / STEPS_PER_CONTACT, skin=0.2 * R,
+                     timer=TIMER)
     run_impact(sim)
     k = sim.p.index_of([0, 1])
     return sim.p.x[k].copy(), sim.p.v[k].copy(), sim.p.w[k].copy()
@@ -159,7 +165,8 @@ def test8(Vt):
     _, _, tc = hertz(E, nu, E, nu, R1, R2, sphere_mass(R1, rho), math.inf, vn)
     p = Particles([[0, 0, R2 + R1 + 1e-5], [0, 0, 0]], [R1, R2], density=rho,
                   velocities=[[0, 0, -vn], [0, 0, 0]], spins=[[0, -Vt / R1, 0], [0, 0, 0]], flags=[0, FIXED])
-    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e), dt=tc / STEPS_PER_CONTACT, skin=0.1 * R1)
+    sim = Simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e), dt=tc / STEPS_PER_CONTACT, skin=0.1 * R1,
+                     timer=TIMER)
     run_impact(sim)
     k = sim.p.index_of([0])[0]
     beta = -contact_point_tangential(sim.p.v[k], sim.p.w[k], R1) / Vt

@@ -49,11 +49,12 @@ def _dem_pulse_energy(p, x_ref, kn, core):
 
 
 def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction="c2d", shell=4, w_min=0.05,
-               comm=None, **coupling):
+               comm=None, timer=None, **coupling):
     """Send a Gaussian displacement pulse exp(-(s/w)^2) across the overlap, w = lambda / (pi sqrt 2)
     so that its strain spectrum peaks at the central ``wavelength`` lambda (in units of h).
     ``direction`` "c2d" (continuum into DEM) or "d2c"; ``shell`` grains in the bridging shell;
-    further keywords go to Coupling (e.g. tie="penalty").
+    further keywords go to Coupling (e.g. tie="penalty"); ``timer``: a femdem.timing.Timer
+    that the DEM, the continuum and the coupling book their phases into.
     Returns (reflected / incident energy, coupled-ledger relative error, wall s per continuum step)."""
     from mpi4py import MPI
     comm = comm or MPI.COMM_WORLD
@@ -81,9 +82,9 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
     x_ref = grains.x.copy()
     if comm.rank == 0:
         grains.flags[np.argmax(grains.x[:, 0])] |= FIXED
-        sim = Simulation(grains, law, skin=0.1 * D)
+        sim = Simulation(grains, law, skin=0.1 * D, **({"timer": timer} if timer is not None else {}))
     ov = Overlap(halfspace_core([xc, 0, 0], [1, 0, 0]), thickness=t_sh, w_min=w_min)
-    cp = Coupling(sim, c, ov, handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm,
+    cp = Coupling(sim, c, ov, handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm, timer=timer,
                   **coupling)
     dtc = cp.n * cp.dt
     sign = 1.0 if direction == "c2d" else -1.0            # +1: right-going

@@ -76,7 +76,7 @@ class Coupling:
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
                  subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False,
-                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None):
+                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None, timer=None):
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
@@ -107,8 +107,10 @@ class Coupling:
             raise InputError("Coupling: 'fit_dt' needs 'n_sub' (DEM steps per continuum step).")
         self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
-        # one timer with the DEM's on rank 0 (the DEM books its own phases there)
-        self.timers = sim.timers if self.rank0 and isinstance(getattr(sim, "timers", None), Timer) else Timer()
+        # one timer with the DEM's on rank 0 (the DEM books its own phases there); ``timer``:
+        # the one to book into on the other ranks (a case's over several couplings)
+        self.timers = sim.timers if self.rank0 and isinstance(getattr(sim, "timers", None), Timer) else \
+            (timer if timer is not None else Timer())
 
         port = self.port
         x = self.comm.bcast(port.all_positions() if self.rank0 else None, root=0)

@@ -83,3 +83,5 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]   # the dead load works
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()
+    if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
+        assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
