@@ -69,9 +69,14 @@ if args.sizes:
 
 if case.rank == 0:
     import numba
+    # the peak memory is quoted above the interpreter and the compiled code: compile the
+    # stepping variants first on a small deck (both, as the big one may take either)
+    for par in (True, False):
+        box.build(4, 4, threads=args.threads, parallel=par).run(20)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     rates, counts, bytes_pp = [], [], []
     for rep in range(args.repeats):
+        sim = None   # (one deck in memory at a time)
         per_step, sim = time_steps(args.nxy, args.nz)
         n = sim.p.n
         rates.append(n / per_step)
@@ -105,7 +110,8 @@ if case.rank == 0:
         summary["contact_count_difference"] = (counts[-1] - peer["contact_pairs"]) / peer["contact_pairs"]
     write_summary(case.path("summary.json"), summary)
     case.print(f"state memory {bytes_pp[-1]:.0f} B/particle (arrays incl. contacts); "
-               f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle")
+               f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle (above the interpreter and "
+               "the compiled code)")
     if peer:
         case.print(f"contact pairs: femdem {counts[-1]} liggghts {peer['contact_pairs']:.0f} "
                    f"({100 * summary['contact_count_difference']:+.2f} %)")

@@ -276,6 +276,9 @@ class Simulation:
         p = self.p
         n = p.n
         old_row_start, old_nbr, old_hist, old_touch = self.row_start, self.nbr, self.hist, self.touch
+        # what the new list replaces and the history transfer does not read goes first (the
+        # peak memory is at this rebuild, old and new lists side by side)
+        self.cf = self.broke = self.rev_start = self.rev_k = self.x_ref = None
         if reorder:
             order = cell_order(p.x, p.r, self.reach + self.skin)
             p.permute(order)
