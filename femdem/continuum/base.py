@@ -78,11 +78,12 @@ class Continuum(ABC):
     comm = None
 
     @abstractmethod
-    def locate(self, points, previous=None):
+    def locate(self, points, previous=None, pad=0.0):
         """Embedding of points (n, 3), the same array on every rank. With ``previous`` (the
         embedding of the same points earlier), cells are kept while every point is still
-        inside its cell and only the weights are updated; otherwise a full search. Raises
-        InputError naming the points that lie outside the mesh."""
+        inside its cell and only the weights are updated; otherwise a full search. A point
+        outside the mesh by at most ``pad`` (m) is embedded in the nearest cell, the field
+        extrapolated linearly from it. Raises InputError naming the points that lie outside."""
 
     @abstractmethod
     def displacement_at(self, emb):

@@ -356,16 +356,16 @@ class FDMContinuum(Continuum):
         self._setup_masses()
 
     # ------------------------------------------------------------------ points
-    def locate(self, points, previous=None):
+    def locate(self, points, previous=None, pad=0.0):
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         g = self.grid
         if previous is not None and previous.n_points == pts.shape[0]:
             cells = previous.cells
             xi = isoparametric(g.x[self.zone_nodes[cells]], pts, np.full((pts.shape[0], 3), 0.5))
             if np.any((xi < -1e-10) | (xi > 1 + 1e-10)):
-                return self.locate(pts)  # some point left its zone: search again
+                return self.locate(pts, pad=pad)  # some point left its zone: search again
         else:
-            cells, xi = g.locate_cells(pts)
+            cells, xi = g.locate_cells(pts, pad)
             bad = np.flatnonzero(cells < 0)
             if bad.size:
                 raise outside_error(pts, bad)

@@ -100,9 +100,10 @@ class Grid:
     def zone_centres(self):
         return self.x[self.zone_nodes].mean(axis=1)
 
-    def locate_cells(self, pts):
+    def locate_cells(self, pts, pad=0.0):
         """Owning zone (p,) and isoparametric coordinates (p, 3) of each point (in [0, 1] but
-        for points of a curved face just outside its facets); zone -1 for points outside."""
+        for points of a curved face just outside its facets, or outside the grid by at most
+        ``pad`` m: those are extrapolated from the nearest zone); zone -1 for points outside."""
         shape = np.array(self.shape)
         frac = self.param(pts)
         ijk = np.clip(np.floor(frac).astype(np.int64), 0, shape - 1)
@@ -121,8 +122,14 @@ class Grid:
         # a point of the mapped (curved) shape just outside its faceted boundary zone is kept
         # and extrapolated: the grid stands for the curved body
         in_shape = np.all((frac > -1e-9) & (frac < shape + 1e-9), axis=1)
+        near = np.zeros_like(in_zone)
+        if pad > 0:
+            # the nearest point of the zone (xi clipped to it) within pad of the point
+            N, _ = trilinear(np.clip(xi, 0.0, 1.0))
+            X = np.einsum("pl,pla->pa", N, self.x[self.zone_nodes[cells]])
+            near = np.linalg.norm(X - pts, axis=1) <= pad
         xi = np.where(in_zone[:, None], np.clip(xi, 0.0, 1.0), xi)
-        return np.where(in_zone | in_shape, cells, -1), xi
+        return np.where(in_zone | in_shape | near, cells, -1), xi
 
     def write(self, path, point_data, cell_data):
         """VTK structured grid (.vts) with point and zone arrays."""
@@ -183,14 +190,14 @@ class MultiBlockGrid:
     def zone_centres(self):
         return self.x[self.zone_nodes].mean(axis=1)
 
-    def locate_cells(self, pts):
+    def locate_cells(self, pts, pad=0.0):
         cells = np.full(pts.shape[0], -1, np.int64)
         xi = np.full((pts.shape[0], 3), 0.5)
         for b, blk in enumerate(self.blocks):
             todo = np.flatnonzero(cells < 0)
             if todo.size == 0:
                 break
-            c, x = blk.locate_cells(pts[todo])
+            c, x = blk.locate_cells(pts[todo], pad)
             hit = c >= 0
             cells[todo[hit]] = c[hit] + self.zone_offset[b]
             xi[todo[hit]] = x[hit]

@@ -271,7 +271,7 @@ class FEMContinuum(Continuum):
         self._assemble()
 
     # ------------------------------------------------------------------ points
-    def locate(self, points, previous=None):
+    def locate(self, points, previous=None, pad=0.0):
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         if previous is not None and previous.n_points == pts.shape[0]:
             emb = self._embed(pts, previous.owned, previous.cells)
@@ -282,18 +282,33 @@ class FEMContinuum(Continuum):
                 emb.reused = True
                 return emb
         # rank 0 asks for all points; dolfinx sends each to the one rank that owns it
-        ask = pts if self.comm.rank == 0 else np.zeros((0, 3))
-        data = geometry.determine_point_ownership(self.msh, ask, 1e-10)
-        owner = self.comm.bcast(np.asarray(data.src_owner) if self.comm.rank == 0 else None, root=0)
+        owner, owned, cells = self._owners(pts, 1e-10)
         missing = np.flatnonzero(owner < 0)
+        if missing.size and pad > 0:
+            # a second, padded search for the points just outside only (a padded search may
+            # hand a point inside one cell to its neighbour)
+            o2, own2, c2 = self._owners(pts[missing], float(pad))
+            owner[missing] = o2
+            owned, cells = np.concatenate([owned, missing[own2]]), np.concatenate([cells, c2])
+            order = np.argsort(owned, kind="stable")
+            owned, cells = owned[order], cells[order]
+            missing = np.flatnonzero(owner < 0)
         if missing.size:
             raise outside_error(pts, missing)
+        return self._embed(pts, owned, cells)
+
+    def _owners(self, pts, padding):
+        """(owning rank of each point, -1 for none; the points this rank owns; their cells),
+        from rank 0's query (collective)."""
+        ask = pts if self.comm.rank == 0 else np.zeros((0, 3))
+        data = geometry.determine_point_ownership(self.msh, ask, padding)
+        owner = self.comm.bcast(np.asarray(data.src_owner) if self.comm.rank == 0 else None, root=0)
         owned = np.flatnonzero(owner == self.comm.rank)
         cells = np.asarray(data.dest_cells, dtype=np.int32)
         got = np.asarray(data.dest_points).reshape(-1, 3)
         if got.shape[0] != owned.size or not np.allclose(got, pts[owned]):
             raise RuntimeError("locate: dolfinx returned owned points in an unexpected order")
-        return self._embed(pts, owned, cells)
+        return owner.copy(), owned, cells
 
     def _embed(self, pts, owned, cells):
         cmap = self.msh.geometry.cmaps[0]

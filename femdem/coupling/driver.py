@@ -71,12 +71,14 @@ class Coupling:
     hand over shell forces relative to the first step's (a pre-stressed DEM against a
     stress-free continuum). ``relaxation``: factor on the continuum update in quasi-static
     mode (0 < r <= 1). ``solve_options``: passed to the continuum's ``solve()`` (e.g. the
-    FDM's ``tol``).
+    FDM's ``tol``). ``pad`` (m): shell centres outside the continuum by at most this much
+    (a grain of a free surface standing a little above the mesh's top) are tied to the
+    nearest cell, the field extrapolated from it.
     """
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
                  subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False,
-                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None, timer=None):
+                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None, timer=None, pad=0.0):
         self.comm = comm or MPI.COMM_WORLD
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
@@ -126,7 +128,7 @@ class Coupling:
             raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
-        self.emb = continuum.locate(self.X_S)
+        self.emb = continuum.locate(self.X_S, pad=pad)
         self.timers["exchange"] += time.perf_counter() - t0
         if self.rank0 and self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)

@@ -530,7 +530,8 @@ class PileRun:
                 self.sim.remove_wall(self.rock.cylinder)
                 self.sim.remove_wall(self.rock.base)
             from ..coupling import Coupling
-            self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm,
+            # pad: a surface grain of the shell may stand up to a grain above the mesh's top
+            self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm, pad=scene.d50,
                                fit_dt=handshake == "bridging",
                                n_sub=1 if handshake == "bridging" else (scene.n_sub or None))
         elif self.rank0 and scene.outer == "stress":   # the all-DEM chamber wall held at p0
