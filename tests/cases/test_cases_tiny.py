@@ -32,7 +32,7 @@ def test_every_case_has_a_tiny_run():
 
 @pytest.fixture(scope="module")
 def samples(tmp_path_factory):
-    """One sample cache for the module: the pile's variant reuses the smoke's rock."""
+    """One sample cache for the module's element tests."""
     return tmp_path_factory.mktemp("samples")
 
 
@@ -40,8 +40,10 @@ def samples(tmp_path_factory):
 def test_case_runs_tiny(script, args, tmp_path, samples):
     out = tmp_path / script[:-3]
     cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
-    if script in ("isotropic.py", "triaxial.py", "pile.py"):
+    if script in ("isotropic.py", "triaxial.py"):
         cmd += ["--samples", str(samples)]
+    # (the pile keeps the default cache, results/samples: its smoke rock is shared with the
+    # pile's restart tests and the MPI test, built once per checkout)
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())

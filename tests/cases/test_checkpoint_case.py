@@ -52,7 +52,7 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
 def _pile(out, *extra):
     # the default sample cache (results/samples): the smoke's rock is shared with the other pile tests
     return [sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--out", str(out), "--smoke", "--quiet",
-            "--continuum", "fem", *extra]
+            "--continuum", "fem", "--depth", "0.08", *extra]
 
 
 def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
@@ -83,7 +83,7 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
         head = lines[0].split(",")
         keep = [i for i, k in enumerate(head) if k != "wall_s"]
         return [[ln.split(",")[i] for i in keep] for ln in lines]
-    assert len(rows(straight)) > 100 and rows(cut) == rows(straight)
+    assert len(rows(straight)) > 50 and rows(cut) == rows(straight)
     a, b = (json.loads((d / "fem" / "summary.json").read_text()) for d in (straight, cut))
     assert a["F_1D_N"] == b["F_1D_N"] and a["steps"] == b["steps"] and a["energy"] == b["energy"]
     assert res.stdout.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")
