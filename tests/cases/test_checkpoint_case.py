@@ -17,22 +17,26 @@ def _triaxial(out, samples, *extra):
             *ARGS, *extra]
 
 
+def _stopped_after_a_checkpoint(cmd, ckpt, cwd=None):
+    """Start ``cmd``, send SIGTERM once ``ckpt`` exists; returns the stopped run's stderr."""
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
+        time.sleep(0.2)
+    assert ckpt.exists() and proc.poll() is None, "no checkpoint before the run ended"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode != 0 and "SIGTERM" in err and "--resume" in err, err[-2000:]
+    return err
+
+
 def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
     samples = tmp_path / "samples"
     straight = tmp_path / "straight"
     res = subprocess.run(_triaxial(straight, samples), capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     cut = tmp_path / "cut"
-    proc = subprocess.Popen(_triaxial(cut, samples, "--checkpoint-every", "1000"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    ckpt = cut / "checkpoint.pkl"
-    t0 = time.time()
-    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
-        time.sleep(0.2)
-    assert ckpt.exists() and proc.poll() is None, "no checkpoint before the run ended"
-    proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode != 0 and "--resume" in err, err[-2000:]
+    _stopped_after_a_checkpoint(_triaxial(cut, samples, "--checkpoint-every", "1000"), cut / "checkpoint.pkl")
     assert not (cut / "summary.json").exists()
     res = subprocess.run(_triaxial(cut, samples, "--checkpoint-every", "1000", "--resume"), capture_output=True,
                          text=True, timeout=900)
@@ -62,16 +66,7 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     res = subprocess.run(_pile(straight), cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     cut = tmp_path / "cut"
-    proc = subprocess.Popen(_pile(cut, "--checkpoint-every", "3000"), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    ckpt = cut / "fem" / "checkpoint.pkl"
-    t0 = time.time()
-    while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
-        time.sleep(0.2)
-    assert ckpt.exists() and proc.poll() is None, "no checkpoint before the run ended"
-    proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode != 0 and "SIGTERM" in err and "--resume" in err, err[-2000:]
+    _stopped_after_a_checkpoint(_pile(cut, "--checkpoint-every", "3000"), cut / "fem" / "checkpoint.pkl", cwd=ROOT)
     assert not (cut / "fem" / "summary.json").exists()
     res = subprocess.run(_pile(cut, "--checkpoint-every", "3000", "--resume"), cwd=ROOT, capture_output=True,
                          text=True, timeout=900)

@@ -217,15 +217,3 @@ def test_state_resumes_bit_for_bit():
     assert again.energy() == straight.energy()
     with pytest.raises(InputError, match="FDM grid of"):
         again.set_state({**st, "n_nodes": st["n_nodes"] + 1})
-
-
-def test_points_just_outside_are_extrapolated_within_the_pad():
-    c = FDMContinuum(graded_box(), E, NU, mode="dynamic")
-    c.u[:] = affine(c.grid.x.T).T
-    pts = np.array([[0.5, 0.5, 1.0 + 2e-3], [0.3, 0.6, 0.5], [0.7, -1e-3, 0.2]])
-    with pytest.raises(InputError, match=r"2 point\(s\) lie outside"):
-        c.locate(pts)
-    emb = c.locate(pts, pad=5e-3)
-    assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-14)   # trilinear: exact
-    with pytest.raises(InputError, match=r"1 point\(s\) lie outside"):
-        c.locate(pts, pad=1.5e-3)

@@ -223,15 +223,3 @@ def test_state_resumes_bit_for_bit(box):
     assert again.energy() == straight.energy()
     with pytest.raises(InputError, match="degree-2"):
         FEMContinuum(box, E, NU, degree=2, mode="dynamic").set_state(st)
-
-
-def test_points_just_outside_are_extrapolated_within_the_pad(box):
-    c = FEMContinuum(box, E, NU, degree=1, mode="dynamic")
-    c.u.interpolate(affine)
-    pts = np.array([[0.5, 0.5, 1.0 + 2e-3], [0.3, 0.6, 0.5], [0.7, -1e-3, 0.2]])
-    with pytest.raises(InputError, match=r"2 point\(s\) lie outside"):
-        c.locate(pts)
-    emb = c.locate(pts, pad=5e-3)
-    assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-14)   # affine: exact
-    with pytest.raises(InputError, match=r"1 point\(s\) lie outside"):
-        c.locate(pts, pad=1.5e-3)

@@ -1,0 +1,43 @@
+"""What the coupling relies on, tested once for both back-ends."""
+
+import numpy as np
+import pytest
+from meshes import load, prism
+from mpi4py import MPI
+
+from femdem.continuum.fdm import FDMContinuum
+from femdem.continuum.fdm_grid import box_grid
+from femdem.continuum.fem import FEMContinuum
+from femdem.errors import InputError
+
+GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
+
+
+def affine(x):
+    return (GRAD @ x) + np.array([[1e-3], [-2e-3], [0.5e-3]])
+
+
+def unit_cube(backend):
+    """The unit cube in either back-end, dynamic, holding the affine displacement field."""
+    if backend == "fem":
+        c = FEMContinuum(load(prism.build(length=1.0, width=1.0, size=0.3, comm=MPI.COMM_WORLD), MPI.COMM_WORLD),
+                         1e9, 0.3, mode="dynamic")
+        c.u.interpolate(affine)
+    else:
+        c = FDMContinuum(box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3),
+                         1e9, 0.3, mode="dynamic")
+        c.u[:] = affine(c.grid.x.T).T
+    return c
+
+
+@pytest.mark.parametrize("backend", ["fem", "fdm"])
+def test_points_just_outside_are_extrapolated_within_the_pad(backend):
+    c = unit_cube(backend)
+    pts = np.array([[0.5, 0.5, 1.0 + 2e-3], [0.3, 0.6, 0.5], [0.7, -1e-3, 0.2]])
+    with pytest.raises(InputError, match=r"2 point\(s\) lie outside"):
+        c.locate(pts)
+    emb = c.locate(pts, pad=5e-3)
+    # P1 and trilinear fields extrapolate an affine field exactly
+    assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-14)
+    with pytest.raises(InputError, match=r"1 point\(s\) lie outside"):
+        c.locate(pts, pad=1.5e-3)
