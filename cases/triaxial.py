@@ -66,7 +66,13 @@ if case.rank == 0:
 
         def offer(state):
             run["test"] = state
-            ckpt.offer(run, sum(r["steps"] for r in rows) + state["cell"].sim.steps)
+            steps = sum(r["steps"] for r in rows) + state["cell"].sim.steps
+            if state.get("outgrown"):   # the fixed step became unstable: save, and resume with a smaller one
+                ckpt.write(run, steps)
+                ckpt.close()
+                raise SystemExit(f"triaxial: {state['outgrown']} Checkpoint written to {ckpt.path}; run the same "
+                                 "command with --resume to continue with the step re-derived for the stiffer network.")
+            ckpt.offer(run, steps)
 
         t0 = time.perf_counter()
         res = triaxial(cell, s3, args.strain, args.rate, callback=record, state=test, checkpoint=offer)

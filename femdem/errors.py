@@ -14,6 +14,12 @@ class InstabilityError(RuntimeError):
     """A run went unstable (energy created from nothing, or a non-finite state)."""
 
 
+class StepOutgrownError(InstabilityError):
+    """The contact network's stable step fell below a fixed dt (contacts stiffened). Raised
+    at a list rebuild before any step is taken with it, so the state is intact: save it and
+    go on with a smaller step."""
+
+
 def check_known(owner, given, known):
     """Raise InputError if ``given`` (an iterable of names) holds a name not in ``known``."""
     known = list(known)

@@ -22,7 +22,7 @@ import numpy as np
 from ..dem import BondDamageLaw, Plane, Servo, Simulation
 from ..dem.sample import Sample, radius_expansion
 from ..dem.servo import Area, Length
-from ..errors import InputError, positive
+from ..errors import InputError, StepOutgrownError, positive
 
 
 def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None):
@@ -160,7 +160,12 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
 
     Resumable: ``checkpoint(state)``, when given, is called after each recorded row with the
     test's whole state (a dict holding the cell and the rows so far; picklable), and
-    ``state`` — such a dict, loaded back — continues the test where it was saved."""
+    ``state`` — such a dict, loaded back — continues the test where it was saved. When the
+    network outgrows the fixed step (StepOutgrownError), ``checkpoint`` is called with the
+    state marked "outgrown" (the caller saves it and stops; the error is raised again if it
+    returns), and a state so marked resumes with the step re-derived (safety x the new bound)."""
+    if state is not None and state.pop("outgrown", None):
+        state["cell"].sim.set_dt(None)
     if state is None:
         cell.consolidate(confinement)
         cell.set_reference()
@@ -169,7 +174,13 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
     cell, V0, rows = state["cell"], state["V0"], state["rows"]
     while not rows or rows[-1][0] < strain:
         cell.move((2,), rate)
-        cell.sim.run(record_every)
+        try:
+            cell.sim.run(record_every)
+        except StepOutgrownError as e:
+            if checkpoint:
+                state["outgrown"] = str(e)
+                checkpoint(state)
+            raise
         s, e = cell.stresses(), cell.strains()
         ev = 1.0 - float(np.prod(cell.lengths())) / V0
         row = (e[2], s[2] - 0.5 * (s[0] + s[1]), ev, cell.broken(), cell.sim.time)

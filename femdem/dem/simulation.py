@@ -7,7 +7,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from ..errors import InputError, InstabilityError, check_known, finite_array, positive
+from ..errors import InputError, InstabilityError, StepOutgrownError, check_known, finite_array, positive
 from ..timing import Timer
 from . import kernels as K
 from . import stepper as ST
@@ -528,7 +528,7 @@ class Simulation:
             if self.auto_dt:
                 self._auto_step()
             elif self.dt > self.dt_stable and not self.allow_unstable:
-                raise InstabilityError(
+                raise StepOutgrownError(
                     f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                     f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
         return int(k)

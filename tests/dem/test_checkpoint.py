@@ -94,3 +94,36 @@ def test_guard_rearmed_after_petsc_takes_sigterm_over():
             "print('flag', g.stop)\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "flag SIGTERM" in res.stdout, res.stderr[-2000:]
+
+
+def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_step(tmp_path):
+    """The network outgrows the fixed step (here: the bonds made four times stiffer mid-test and
+    the list rebuilt at once): the test hands its state, marked, to the checkpoint and stops;
+    the saved state resumes with the step re-derived and finishes."""
+    import pickle
+    from femdem.bench.element_tests import TriaxialCell, rock_sample, triaxial
+    from femdem.dem.laws.bonded import _E_BOND
+    from femdem.dem.softrock import SoftRock
+    from femdem.errors import StepOutgrownError
+    rock = SoftRock().upscaled(2.0)
+    sample = rock_sample(rock, [0.8e-3, 0.8e-3, 1.6e-3], 0.52, 0, str(tmp_path))
+    cell = TriaxialCell(sample, rock)
+    saved = []
+
+    def stiffen(row):
+        if len(saved) == 0 and row[0] > 0.002:
+            cell.sim.law.params[_E_BOND] *= 4.0
+            cell.sim.skin = 1e-12   # the next step rebuilds the list and re-derives the bound
+
+    def checkpoint(state):
+        if state.get("outgrown"):
+            saved.append(pickle.dumps(state))
+    with pytest.raises(StepOutgrownError, match="stable step fell"):
+        triaxial(cell, 1e6, 0.006, 800.0, callback=stiffen, checkpoint=checkpoint)
+    assert len(saved) == 1
+    state = pickle.loads(saved[0])
+    n_rows, dt_old = len(state["rows"]), state["cell"].sim.dt
+    state["cell"].sim.skin = 0.2 * 2 * float(np.mean(state["cell"].sim.p.r))
+    res = triaxial(state["cell"], 1e6, 0.006, 800.0, state=state)
+    assert res["eps_a"][-1] >= 0.006 and len(res["eps_a"]) > n_rows
+    assert state["cell"].sim.dt < dt_old and "outgrown" not in state
