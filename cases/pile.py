@@ -160,7 +160,7 @@ def jack(backend, tag):
         "bonds_broken": int(col("bonds_broken")[-1]), "shell_disp_max_d50": float(col("shell_disp_d50").max()),
         "free_grains_in_shell_warning": run.warned_shell, "max_pile_overlap_d50": ov,
         "energy": energy, "timers_s": timers, "timers_over_ranks_s": spread, "wall_setup_s": run.t_setup, "wall_jack_s": run.t_jack,
-        "wall_s": run.wall, "coupling_share": coupling / max(run.t_jack, 1e-300),
+        "wall_s": run.wall, "wall_s_before_resume": run.wall_before, "coupling_share": coupling / max(run.t_jack, 1e-300),
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
     }
     if not (args.smoke or args.no_cavity):

@@ -484,11 +484,11 @@ class PileRun:
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
         resuming = self.comm.bcast(resume is not None, root=0)
-        if self.rank0 and resume is not None:
-            saved = (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
-            if saved != (asdict(scene), backend, handshake):
-                raise InputError("pile: the checkpoint is of another run (scene, back-end or handshake differ); "
-                                 "resume with the options the run was started with, or start afresh.")
+        other = self.rank0 and resume is not None and \
+            (resume.get("scene"), resume.get("backend"), resume.get("handshake")) != (asdict(scene), backend, handshake)
+        if self.comm.bcast(other, root=0):   # (refused on every rank)
+            raise InputError("pile: the checkpoint is of another run (scene, back-end or handshake differ); "
+                             "resume with the options the run was started with, or start afresh.")
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir
