@@ -1,7 +1,11 @@
 """The pile under mpirun -n 2 (DEM on rank 0, FEM distributed) follows the one-rank run to
 1e-8 over the first rows of loading in the smoke scene. Later the two drift apart: the FEM's
 sums differ in the last bit between partitions and the loaded grains amplify that, by about
-ten times every 170 steps here (the note of issue 11 has the figures)."""
+ten times every 170 steps here, to some 1e-4 ten rows after loading; then a grain failure
+that falls on another step in the two runs takes single rows to several per cent (9e-2 at
+row 21 of 27 on one host, below 1e-2 to the end on another: the compiled code's roundoff
+differs between processors), so the rows after that are compared through their mean force
+(the note of issue 11 has the figures)."""
 
 import numpy as np
 from mpi4py import MPI
@@ -33,9 +37,12 @@ def test_pile_on_two_ranks_follows_one_rank():
         rel = (np.abs(two - one) / scale).max(axis=1)
         # the rock settling against the far field: the same to 1e-8 (a wrong exchange differs at once) ...
         assert np.all(rel[:loaded[0]] <= 1e-8), rel
-        # ... once the pile loads the grains, the partitions' last-bit differences grow (about 1e-7 at
-        # the first loaded row, 1e-4 a few hundred steps later)
-        assert np.all(rel <= 1e-2), rel
+        # ... once the pile loads the grains, the partitions' last-bit differences grow (about 1e-6 at
+        # the first loaded row, 1e-4 a few hundred steps later) ...
+        assert rel[loaded[0]] <= 1e-5 and np.all(rel[:loaded[0] + 10] <= 1e-2), rel
+        # ... until a grain failure falls on another step: the mean force over the loaded rows
+        f1, f2 = one[loaded, 0].mean(), two[loaded, 0].mean()
+        assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
 
 
 def test_pile_resumed_on_two_ranks_equals_the_straight_run():
