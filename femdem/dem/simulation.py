@@ -193,9 +193,7 @@ class Simulation:
         self.whist = np.ascontiguousarray(np.delete(self.whist, k, axis=0))
         self._wall_arrays()
         self._wall_lists()
-        self.dt_stable = self.stable_dt()
-        if self.auto_dt:
-            self._auto_step()
+        self._restable()
         self.reset_ledger()
 
     def set_dt(self, dt):
@@ -224,6 +222,13 @@ class Simulation:
                 "allow_unstable_dt=True to override (a blow-up is then detected and stopped)."
             )
         self.dt = dt
+
+    def _restable(self):
+        """Re-derive the stable step after the network or the walls changed (and, in automatic
+        mode, the step with it)."""
+        self.dt_stable = self.stable_dt()
+        if self.auto_dt:
+            self._auto_step()
 
     def _auto_step(self):
         """dt = safety * the stable step (automatic mode); the ledger's per-step works use
@@ -310,9 +315,7 @@ class Simulation:
         step and restarts the energy ledger (the change did work the ledger cannot see)."""
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
         self._rebuild(reorder=False)
-        self.dt_stable = self.stable_dt()
-        if self.auto_dt:
-            self._auto_step()
+        self._restable()
         self.reset_ledger()
 
     def stable_dt(self):
@@ -375,9 +378,7 @@ class Simulation:
         np.add.at(self.bond_count, self.nbr[ks].astype(np.int64), 1)
         if self.law.lock_spins:
             self._lock(np.flatnonzero(self.bond_count == 0))
-        self.dt_stable = self.stable_dt()
-        if self.auto_dt:
-            self._auto_step()
+        self._restable()
         self.reset_ledger()
         return int(ks.size)
 
@@ -524,10 +525,8 @@ class Simulation:
         maxd2 = float(self._int_out[:, len(self.walls) * N_REACT + K.MAX_DISP2].max())
         if maxd2 > (0.5 * self.skin) ** 2:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
-            self.dt_stable = self.stable_dt()
-            if self.auto_dt:
-                self._auto_step()
-            elif self.dt > self.dt_stable and not self.allow_unstable:
+            self._restable()
+            if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
                 raise StepOutgrownError(
                     f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                     f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
