@@ -8,6 +8,12 @@ results/bench_dem/summary.json. Repeats the timed part --repeats times and quote
 --sizes: the deck's lattice cut to 64, 512 and 4,096 grains (the box walls one spacing beyond
 it), in femdem and in LIGGGHTS (the same deck with the smaller lattice region), microseconds
 per step of the timed 2000 steps; last line `sizes us/step femdem: <a> <b> <c> liggghts: <a> <b> <c>`.
+
+--bonded: a Maastricht calcarenite cube (S = 2, 2 mm side, porosity 0.52) with its bonds,
+consolidated to 100 kPa, against the linear law with far field on the same grains and the
+same list (stiffness scaled down so the grains stay put and the pairs stay the same); pair
+updates per second of each and the cost ratio of the pair phase; last line
+`bonded pairs/s: <x> linear: <y> cost ratio: <r>`.
 """
 
 import resource
@@ -25,6 +31,8 @@ case.parser.add_argument("--repeats", type=int, default=3, help="timed repetitio
 case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
 case.parser.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
 case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
+case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
+case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples (--bonded)")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (a 6 x 6 x 5 lattice, one repeat)")
 args = case.parse()
 if args.smoke:
@@ -40,6 +48,57 @@ def time_steps(nxy, nz, settle=3000, timed=2000):
     sim.run(timed)
     return (time.perf_counter() - t0) / timed, sim
 
+
+def pair_phase(sim, steps, repeats):
+    """Median seconds per step of the pair phase and of the whole step over ``repeats`` runs."""
+    sim.run(200)
+    pairs, whole = [], []
+    for _ in range(repeats):
+        sim.reset_timers()
+        t0 = time.perf_counter()
+        sim.run(steps)
+        whole.append((time.perf_counter() - t0) / steps)
+        pairs.append(sim.timers["pairs"] / steps)
+    return statistics.median(pairs), statistics.median(whole)
+
+
+if args.bonded:
+    if case.rank == 0:
+        import numba
+        from femdem.bench.element_tests import TriaxialCell, rock_sample
+        from femdem.dem import LinearLaw, Particles, Plane, Simulation
+        from femdem.dem.softrock import SoftRock
+        rock = SoftRock().upscaled(2.0)
+        side = 1.0e-3 if args.smoke else 2.0e-3
+        steps = 200 if args.smoke else 2000
+        cell = TriaxialCell(rock_sample(rock, [side] * 3, 0.52, 0, args.samples), rock)
+        cell.consolidate(1e5)
+        bonded = cell.sim
+        walls = [Plane(w.point, w.normal, material=w.material, name=w.name) for w in cell.walls]
+        # the linear law on the same grains: 1e-6 of the stiffness, so nothing moves in the
+        # timed steps and both laws see the same pairs
+        linear = Simulation(Particles(bonded.p.x, bonded.p.r, density=rock.density),
+                            LinearLaw(E_mod=1e-6 * rock.E_mod, kappa=rock.kappa, mu=rock.mu,
+                                      g_a=cell.law.interaction_range),
+                            walls, local_damping=0.7, dt=bonded.dt, initial_wall_overlap=1.0)
+        rows = {}
+        for name, sim in (("bonded", bonded), ("linear", linear)):
+            per_pair_step, per_step = pair_phase(sim, steps, args.repeats)
+            rows[name] = {"listed_pairs": int(sim.nbr.size), "active_pairs": int(sim.active_pairs),
+                          "pair_phase_s_per_step": per_pair_step, "step_s": per_step,
+                          "pair_updates_per_s": sim.nbr.size / per_pair_step,
+                          "particle_steps_per_s": sim.p.n / per_step}
+            case.print(f"{name:7s}: {sim.p.n} grains, {sim.nbr.size} listed pairs ({sim.active_pairs} active), "
+                       f"pairs {1e6 * per_pair_step:.0f} us/step = {rows[name]['pair_updates_per_s']:.3g} pair updates/s, "
+                       f"whole step {1e6 * per_step:.0f} us")
+        ratio = rows["bonded"]["pair_phase_s_per_step"] / rows["linear"]["pair_phase_s_per_step"]
+        write_summary(case.path("summary.json"), {**rows, "intact_bonds": int(bonded.intact_bonds()),
+                                                  "pair_cost_ratio": ratio, "numba_threads": numba.get_num_threads(),
+                                                  "timing_s": dict(bonded.timers)})
+        case.print(f"bonded pairs/s: {rows['bonded']['pair_updates_per_s']:.4g} "
+                   f"linear: {rows['linear']['pair_updates_per_s']:.4g} cost ratio: {ratio:.2f}")
+    case.comm.Barrier()
+    raise SystemExit(0)
 
 if args.sizes:
     if case.rank == 0:

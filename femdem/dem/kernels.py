@@ -34,9 +34,10 @@ def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
     the velocity of j's contact point relative to i's, v_j + w_j x (-a_j n) - v_i - w_i x (a_i n),
     with its normal part vn (m/s, positive when separating)."""
     d = math.sqrt(dd)
-    n0 = d0 / d
-    n1 = d1 / d
-    n2 = d2 / d
+    inv_d = 1.0 / d
+    n0 = d0 * inv_d
+    n1 = d1 * inv_d
+    n2 = d2 * inv_d
     delta = ri + rj - d
     ai = ri - 0.5 * delta
     aj = rj - 0.5 * delta
@@ -70,17 +71,48 @@ def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
     cf[k, 8] = -aj * c2 - sc * M2
 
 
+# what a touching pair costs in the pair kernel, in listed pairs that do not touch (measured
+# on the box deck: 57 against 3 ns)
+TOUCH_COST = 20.0
+
+
+@njit(cache=True)
+def pair_chunks(row_start, touch, nchunks):
+    """Particle bounds (nchunks + 1,) of chunks of equal pair-kernel work (one unit per
+    particle, one per listed pair, TOUCH_COST per touching pair), so that no thread waits
+    for the one that got the dense part of the packing."""
+    n = row_start.shape[0] - 1
+    cost = np.empty(n + 1)
+    cost[0] = 0.0
+    for i in range(n):
+        c = 1.0 + (row_start[i + 1] - row_start[i])
+        for k in range(row_start[i], row_start[i + 1]):
+            if touch[k]:
+                c += TOUCH_COST
+        cost[i + 1] = cost[i] + c
+    bounds = np.empty(nchunks + 1, np.int64)
+    bounds[0] = 0
+    i = 0
+    for c in range(1, nchunks):
+        goal = cost[n] * c / nchunks
+        while i < n and cost[i] < goal:
+            i += 1
+        bounds[c] = i
+    bounds[nchunks] = n
+    return bounds
+
+
 @njit(**_JIT)
-def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out):
-    """Forces of all listed pairs. ``out[c]`` gets (strain energy, normal and tangential
+def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out):
+    """Forces of all listed pairs, in the chunks of particles ``bounds[c]:bounds[c + 1]``.
+    ``out[c]`` gets (strain energy, normal and tangential
     dissipation, number of active pairs) of chunk c. ``share`` is each particle's DEM share
     (1 - w in a bridging shell, 1 elsewhere); a pair's force, energy and dissipation are
     scaled by the mean share of its two particles (the share at the contact point for a
     linear ramp and equal radii). The law's own state (springs, slip) is kept unscaled."""
-    n = r.shape[0]
-    for c in prange(nchunks):
-        i0 = c * n // nchunks
-        i1 = (c + 1) * n // nchunks
+    for c in prange(bounds.shape[0] - 1):
+        i0 = bounds[c]
+        i1 = bounds[c + 1]
         es = 0.0
         dn = 0.0
         dtg = 0.0
@@ -182,8 +214,9 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
 @njit(**_JIT)
 def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
                 dt, nchunks, out):
-    """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each particle's wall force and
-    torque, ``ncw`` its wall contacts; ``out[c]`` is zeroed and gets, per wall, N_REACT
+    """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each listed particle's wall
+    force and torque, ``ncw`` its wall contacts (the rows of particles on no list must be
+    zero: they are not touched); ``out[c]`` is zeroed and gets, per wall, N_REACT
     reaction values and the wall energy slots (``integrate`` adds the rest). Wall ``wi``
     looks only at its list ``wall_rows[wall_start[wi]:wall_start[wi + 1]]`` (sorted rows
     of the particles near it). Looped wall by wall so each wall kind's contact function runs
@@ -196,14 +229,19 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
         i1 = (c + 1) * n // nchunks
         for s in range(out.shape[1]):
             out[c, s] = 0.0
-        for i in range(i0, i1):
-            fw[i, 0] = 0.0
-            fw[i, 1] = 0.0
-            fw[i, 2] = 0.0
-            tw[i, 0] = 0.0
-            tw[i, 1] = 0.0
-            tw[i, 2] = 0.0
-            ncw[i] = 0
+        # only listed particles can touch a wall: zero their rows (all of them, before any
+        # wall adds to a particle on two lists); the rest stay zero from the list's making
+        for wi in range(nw):
+            lst = wall_rows[wall_start[wi]:wall_start[wi + 1]]
+            for q in range(wall_start[wi] + np.searchsorted(lst, i0), wall_start[wi] + np.searchsorted(lst, i1)):
+                i = wall_rows[q]
+                fw[i, 0] = 0.0
+                fw[i, 1] = 0.0
+                fw[i, 2] = 0.0
+                tw[i, 0] = 0.0
+                tw[i, 1] = 0.0
+                tw[i, 2] = 0.0
+                ncw[i] = 0
         for wi in range(nw):
             g = wgeom[wi]
             wv = wvel[wi]
@@ -235,18 +273,33 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
 
 
 @njit(cache=True, inline="always")
-def _track_displacement(x, x_ref, i, out, c, slot):
-    """Keep in out[c, slot] the largest squared travel since the list was built (inf if NaN)."""
+def _track_displacement(x, x_ref, i, most):
+    """The larger of ``most`` and particle i's squared travel since the list was built (inf if NaN)."""
     e0 = x[i, 0] - x_ref[i, 0]
     e1 = x[i, 1] - x_ref[i, 1]
     e2 = x[i, 2] - x_ref[i, 2]
     disp2 = e0 * e0 + e1 * e1 + e2 * e2
-    if disp2 > out[c, slot] or disp2 != disp2:
-        out[c, slot] = disp2 if disp2 == disp2 else np.inf
+    if disp2 > most or disp2 != disp2:
+        return disp2 if disp2 == disp2 else np.inf
+    return most
+
+
+@njit(cache=True, inline="always")
+def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
+    """One velocity component over a step: (new velocity, mid-step velocity, damping force),
+    under force Fa, local damping alpha |Fa| against the motion and a dashpot c_visc va
+    (inv: inverse mass or inertia)."""
+    fd = 0.0
+    if alpha > 0.0 and va != 0.0:
+        fd = -alpha * abs(Fa) if va > 0.0 else alpha * abs(Fa)
+    if c_visc > 0.0:
+        fd -= c_visc * va
+    vn = va + (Fa + fd) * inv * dt
+    return vn, 0.5 * (va + vn), fd
 
 
 @njit(**_JIT)
-def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
+def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, use_fext, fw, tw, ncw,
               row_start, rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
 
@@ -254,22 +307,49 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, f
     Energies use the mid-step velocity (v(t-dt/2) + v(t+dt/2))/2, so each force's work in a
     step is F(t).v_mid dt and the kinetic energy change equals the total work exactly.
     Adds the energy slots at ``out[c, base:]`` (after ``wall_forces`` zeroed the row).
+    ``fext`` is read only when ``use_fext`` is true and a particle's wall force only when
+    it has wall contacts, and the chunk's sums are kept in registers until its end: the
+    loop is bound by memory traffic, not arithmetic.
     """
     n = r.shape[0]
     for c in prange(nchunks):
         i0 = c * n // nchunks
         i1 = (c + 1) * n // nchunks
+        s_kt = 0.0
+        s_kr = 0.0
+        s_grav = 0.0
+        s_ext = 0.0
+        s_damp = 0.0
+        s_drv = 0.0
+        most = out[c, base + MAX_DISP2]
         for i in range(i0, i1):
             fixed = (flags[i] & 1) != 0
             driven = (flags[i] & 4) != 0
             locked = (flags[i] & 2) != 0
-            F0 = m[i] * g0 + fext[i, 0] + fw[i, 0]
-            F1 = m[i] * g1 + fext[i, 1] + fw[i, 1]
-            F2 = m[i] * g2 + fext[i, 2] + fw[i, 2]
-            T0 = tw[i, 0]
-            T1 = tw[i, 1]
-            T2 = tw[i, 2]
+            F0 = m[i] * g0
+            F1 = m[i] * g1
+            F2 = m[i] * g2
+            e0 = 0.0
+            e1 = 0.0
+            e2 = 0.0
+            if use_fext:
+                e0 = fext[i, 0]
+                e1 = fext[i, 1]
+                e2 = fext[i, 2]
+                F0 += e0
+                F1 += e1
+                F2 += e2
+            T0 = 0.0
+            T1 = 0.0
+            T2 = 0.0
             nc = ncw[i]
+            if nc > 0:
+                F0 += fw[i, 0]
+                F1 += fw[i, 1]
+                F2 += fw[i, 2]
+                T0 = tw[i, 0]
+                T1 = tw[i, 1]
+                T2 = tw[i, 2]
             for k in range(row_start[i], row_start[i + 1]):
                 if touch[k]:
                     F0 -= cf[k, 0]
@@ -307,63 +387,59 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, f
             if driven:
                 # velocity prescribed from outside: only move, doing work -F.v dt on the rest
                 # (contact forces only: weight and applied loads act on the driver)
-                out[c, base + W_DRIVEN] -= ((F0 - m[i] * g0 - fext[i, 0]) * v[i, 0]
-                                            + (F1 - m[i] * g1 - fext[i, 1]) * v[i, 1]
-                                            + (F2 - m[i] * g2 - fext[i, 2]) * v[i, 2]) * dt
+                s_drv -= ((F0 - m[i] * g0 - e0) * v[i, 0]
+                          + (F1 - m[i] * g1 - e1) * v[i, 1]
+                          + (F2 - m[i] * g2 - e2) * v[i, 2]) * dt
                 x[i, 0] += v[i, 0] * dt
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt
                 # a driven grain's travel counts for the list rebuild like any other
-                _track_displacement(x, x_ref, i, out, c, base + MAX_DISP2)
+                most = _track_displacement(x, x_ref, i, most)
                 continue
+            mi = m[i]
             im = inv_m[i]
-            ke = 0.0
-            wg = 0.0
-            we = 0.0
-            dd = 0.0
-            for a in range(3):
-                Fa = F0 if a == 0 else (F1 if a == 1 else F2)
-                va = v[i, a]
-                fd = 0.0
-                if alpha > 0.0 and va != 0.0:
-                    fd = -alpha * abs(Fa) if va > 0.0 else alpha * abs(Fa)
-                fd -= visc * m[i] * va
-                vn_ = va + (Fa + fd) * im * dt
-                vm = 0.5 * (va + vn_)
-                ke += vm * vm
-                ga = g0 if a == 0 else (g1 if a == 1 else g2)
-                wg += m[i] * ga * vm * dt
-                we += fext[i, a] * vm * dt
-                dd -= fd * vm * dt
-                v[i, a] = vn_
-                x[i, a] += vn_ * dt
-            out[c, base + E_KIN_T] += 0.5 * m[i] * ke
-            out[c, base + W_GRAV] += wg
-            out[c, base + W_EXT] += we
+            cm = visc * mi
+            v0, m0, d0 = _leapfrog(v[i, 0], F0, im, alpha, cm, dt)
+            v1, m1, d1 = _leapfrog(v[i, 1], F1, im, alpha, cm, dt)
+            v2, m2, d2 = _leapfrog(v[i, 2], F2, im, alpha, cm, dt)
+            v[i, 0] = v0
+            v[i, 1] = v1
+            v[i, 2] = v2
+            x[i, 0] += v0 * dt
+            x[i, 1] += v1 * dt
+            x[i, 2] += v2 * dt
+            s_kt += 0.5 * mi * (m0 * m0 + m1 * m1 + m2 * m2)
+            s_grav += mi * (g0 * m0 + g1 * m1 + g2 * m2) * dt
+            if use_fext:
+                s_ext += (e0 * m0 + e1 * m1 + e2 * m2) * dt
+            dd = -(d0 * m0 + d1 * m1 + d2 * m2) * dt
             if locked:
                 w[i, 0] = 0.0
                 w[i, 1] = 0.0
                 w[i, 2] = 0.0
             else:
                 ii = inv_i[i]
-                ker = 0.0
-                for a in range(3):
-                    Ta = T0 if a == 0 else (T1 if a == 1 else T2)
-                    wa = w[i, a]
-                    td = 0.0
-                    if alpha > 0.0 and wa != 0.0:
-                        td = -alpha * abs(Ta) if wa > 0.0 else alpha * abs(Ta)
-                    # viscous damping of rotation with the same rate as translation
-                    td -= visc * wa / ii if ii > 0.0 else 0.0
-                    wn_ = wa + (Ta + td) * ii * dt
-                    wm = 0.5 * (wa + wn_)
-                    ker += wm * wm
-                    dd -= td * wm * dt
-                    w[i, a] = wn_
+                # viscous damping of rotation at the rate of translation's (one division per
+                # particle, and none without viscous damping)
+                cv = visc / ii if visc > 0.0 and ii > 0.0 else 0.0
+                w0, q0, t0 = _leapfrog(w[i, 0], T0, ii, alpha, cv, dt)
+                w1, q1, t1 = _leapfrog(w[i, 1], T1, ii, alpha, cv, dt)
+                w2, q2, t2 = _leapfrog(w[i, 2], T2, ii, alpha, cv, dt)
+                w[i, 0] = w0
+                w[i, 1] = w1
+                w[i, 2] = w2
+                dd -= (t0 * q0 + t1 * q1 + t2 * q2) * dt
                 if ii > 0.0:
-                    out[c, base + E_KIN_R] += 0.5 * ker / ii
-            out[c, base + D_DAMP] += dd
-            _track_displacement(x, x_ref, i, out, c, base + MAX_DISP2)
+                    s_kr += 0.5 * (q0 * q0 + q1 * q1 + q2 * q2) / ii
+            s_damp += dd
+            most = _track_displacement(x, x_ref, i, most)
+        out[c, base + E_KIN_T] += s_kt
+        out[c, base + E_KIN_R] += s_kr
+        out[c, base + W_GRAV] += s_grav
+        out[c, base + W_EXT] += s_ext
+        out[c, base + D_DAMP] += s_damp
+        out[c, base + W_DRIVEN] += s_drv
+        out[c, base + MAX_DISP2] = most
 
 
 @njit(**_JIT)

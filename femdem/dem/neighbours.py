@@ -106,8 +106,8 @@ def _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, fill)
 
 
 @njit(cache=True)
-def _reverse(row_start, nbr, n):
-    """For each particle j, the list entries k whose partner is j (CSR)."""
+def _reverse(row_start, nbr, n, rev_k):
+    """For each particle j, the list entries k whose partner is j (CSR), written to ``rev_k``."""
     rev_start = np.zeros(n + 1, np.int64)
     m = nbr.shape[0]
     for k in range(m):
@@ -115,7 +115,6 @@ def _reverse(row_start, nbr, n):
     for j in range(n):
         rev_start[j + 1] += rev_start[j]
     fill = rev_start[:-1].copy()
-    rev_k = np.empty(m, np.int64)
     for i in range(n):
         for k in range(row_start[i], row_start[i + 1]):
             j = nbr[k]
@@ -127,7 +126,8 @@ def _reverse(row_start, nbr, n):
 def build_list(x, r, extra, max_cells_per_particle=4):
     """Half neighbour list of pairs with surface gap < ``extra`` (m).
 
-    Returns (row_start int64[n+1], nbr int32[m], rev_start int64[n+1], rev_k int64[m]).
+    Returns (row_start int64[n+1], nbr int32[m], rev_start int64[n+1], rev_k int32[m]; int64
+    beyond 2**31 entries: the gather reads it every step).
     """
     n = x.shape[0]
     cell = 2.0 * float(r.max()) + float(extra)
@@ -141,7 +141,8 @@ def build_list(x, r, extra, max_cells_per_particle=4):
     np.cumsum(counts, out=row_start[1:])
     nbr = np.empty(int(row_start[-1]), np.int32)
     _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, True)
-    rev_start, rev_k = _reverse(row_start, nbr, n)
+    rev_k = np.empty(nbr.size, np.int32 if nbr.size < 2**31 else np.int64)
+    rev_start, rev_k = _reverse(row_start, nbr, n, rev_k)
     return row_start, nbr, rev_start, rev_k
 
 

@@ -275,6 +275,10 @@ class Simulation:
         self._wall_start[1:] = np.cumsum([q.size for q in rows])
         self._wall_rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
         self._wref = self._wall_geometry()[0]
+        # the wall kernel writes only the listed rows: the others must hold no wall force
+        self._fw[:] = 0.0
+        self._tw[:] = 0.0
+        self._ncw[:] = 0
 
     def _rebuild(self, reorder=False):
         t0 = time.perf_counter()
@@ -300,6 +304,7 @@ class Simulation:
             transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, self.flip, hist, touch)
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
+        self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
         self.cf = np.zeros((nbr.size, K.N_CF))
         self.broke = np.zeros(nbr.size if self.bonded else 0, np.uint8)
         self.x_ref = p.x.copy()
@@ -341,11 +346,11 @@ class Simulation:
         p = self.p
         if self.bonded:
             self.law.kernel(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight, self.row_start, self.nbr,
-                            self.hist, self.touch, self.cf, self.broke, self.reach, dt, self.nchunks, self._pair_out)
+                            self.hist, self.touch, self.cf, self.broke, self.reach, dt, self._pair_bounds, self._pair_out)
         else:
             K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
                           self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
-                          self.nchunks, self._pair_out)
+                          self._pair_bounds, self._pair_out)
 
     # ------------------------------------------------------------------ bonds
     def install_bonds(self, pairs):
@@ -476,6 +481,7 @@ class Simulation:
         scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
         scal[ST.S_DRIVEN], scal[ST.S_LOCK] = self._driven_extra, self._lock_extra
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
+        scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
         fn = ST.advance_function(self.bonded, self.parallel)
         before = self._stats.copy()
@@ -486,7 +492,7 @@ class Simulation:
                        self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
                        p.ncontact, p.f_ext, p.weight, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.broke, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
-                       self.nchunks, self._pair_out, self._int_out)
+                       self.nchunks, self._pair_bounds, self._pair_out, self._int_out)
         wall = time.perf_counter() - t0
         d = self._stats - before
         per_cycle = wall / d[ST.T_CALL] if d[ST.T_CALL] > 0 else 0.0

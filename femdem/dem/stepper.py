@@ -38,8 +38,9 @@ _SCALED = (0, 1, 2, 3, 5)
 
 # scalars handed in: dt, local damping, viscous damping, reach, rebuild distance^2,
 # blow-up factor, roundoff energy floor, driven work and lock energy to book with the first
-# step, the wall travel that calls for new wall lists
-S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, S_WALL_TRAVEL, N_SCAL = range(11)
+# step, the wall travel that calls for new wall lists, 1 if any applied force is set (else 0)
+(S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, S_WALL_TRAVEL, S_FEXT,
+ N_SCAL) = range(12)
 # stats: steps, unconverged return mappings, active pairs at the last step, and cycles spent in
 # pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
 T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
@@ -205,19 +206,19 @@ def advance_function(bonded, parallel):
     if bonded:
         @njit(cache=False)
         def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
-                  nchunks, out):
-            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt, nchunks, out)
+                  bounds, out):
+            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt, bounds, out)
     else:
         @njit(cache=False)
         def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
-                  nchunks, out):
-            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, nchunks, out)
+                  bounds, out):
+            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out)
 
     @njit(cache=False)
     def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
                 x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
                 row_start, nbr, rev_start, rev_k, hist, touch, cf, broke,
-                grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_out, int_out):
+                grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_bounds, pair_out, int_out):
         """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
         the start of the last step] (s)."""
         c_start = cycles()
@@ -228,12 +229,12 @@ def advance_function(bonded, parallel):
         for s in range(nsteps):
             c0 = cycles()
             pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke,
-                  scal[S_REACH], dt, nchunks, pair_out)
+                  scal[S_REACH], dt, pair_bounds, pair_out)
             c1 = cycles()
             wk(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
                nchunks, int_out)
             c2 = cycles()
-            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, fw, tw, ncw,
+            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
                row_start, rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
                scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
             c3 = cycles()

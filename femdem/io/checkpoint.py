@@ -14,7 +14,7 @@ import signal
 
 from ..errors import InputError
 
-FORMAT = 2   # 2: Simulation has auto_dt
+FORMAT = 3   # 2: Simulation has auto_dt; 3: balanced pair chunks
 
 
 def save(path, state):

@@ -60,15 +60,15 @@ def python_steps(sim, nsteps):
         g, wv = sim._wall_geometry()
         if sim.bonded:
             sim.law.kernel(sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start, sim.nbr, sim.hist,
-                           sim.touch, sim.cf, sim.broke, sim.reach, sim.dt, sim.nchunks, sim._pair_out)
+                           sim.touch, sim.cf, sim.broke, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
         else:
             K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start,
-                          sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim.nchunks, sim._pair_out)
+                          sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
         K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                       p.x, p.v, p.w, p.r, sim.inv_m,
                       sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
         K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, sim.x_ref, p.ncontact, p.f_ext,
-                    sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
+                    bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
                     *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
         sums = sim._int_out.sum(axis=0)
         for wi, wl in enumerate(sim.walls):

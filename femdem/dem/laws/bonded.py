@@ -178,16 +178,16 @@ def _basis(n0, n1, n2):
 # that module clear femdem/dem/laws/__pycache__ (the tests of a fresh clone always compile)
 @njit(parallel=True, cache=True)
 def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
-                       nchunks, out):
+                       bounds, out):
     """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
     force on j (3), the torque on i (3) and the torque on j (3). ``broke[k]`` is set to the
     mode (1..4) of a bond that broke this step. ``out[c]`` gets the N_OUT slots of chunk c
     (strain energy, normal/tangential contact dissipation, active pairs, bond dissipation,
-    bonds broken, intact bonds, return mappings that fell back)."""
-    n = r.shape[0]
-    for c in prange(nchunks):
-        i0 = c * n // nchunks
-        i1 = (c + 1) * n // nchunks
+    bonds broken, intact bonds, return mappings that fell back), chunk c being the particles
+    ``bounds[c]:bounds[c + 1]``."""
+    for c in prange(bounds.shape[0] - 1):
+        i0 = bounds[c]
+        i1 = bounds[c + 1]
         acc = np.zeros(N_OUT)
         pb = np.zeros(B.N_P)
         pb[B.P_ST], pb[B.P_SC], pb[B.P_C] = p[_ST], p[_SC], p[_C]
