@@ -95,3 +95,43 @@ def test_step_matches_python_reference():
     np.testing.assert_allclose(P.x, ref[0], rtol=0, atol=1e-15)
     np.testing.assert_allclose(P.v, ref[1], rtol=0, atol=1e-11 * scale_v)
     np.testing.assert_allclose(P.w, ref[2], rtol=0, atol=1e-11 * np.abs(ref[2]).max())
+
+
+def reference_pair_chunks(row_start, touch, nchunks, touch_cost):
+    """Chunk bounds of equal pair-kernel work in plain Python: particle i costs 1 + its
+    listed pairs + touch_cost per touching one; bound c is the first particle whose
+    cumulative cost (work before it) reaches c/nchunks of the total."""
+    n = len(row_start) - 1
+    cum = [0.0]
+    for i in range(n):
+        row = range(row_start[i], row_start[i + 1])
+        cum.append(cum[-1] + 1 + len(row) + touch_cost * sum(1 for k in row if touch[k]))
+    bounds = [0]
+    for c in range(1, nchunks):
+        bounds.append(next((i for i in range(n + 1) if cum[i] >= cum[n] * c / nchunks), n))
+    return bounds + [n]
+
+
+def test_pair_chunks_balance_the_work():
+    """Chunks of a list whose touching pairs crowd into the first particles: the bounds
+    equal the Python reference's, cover every particle once, and no chunk carries more than
+    its share plus one particle's cost."""
+    from femdem.dem import kernels as K
+    rng = np.random.default_rng(4)
+    n = 500
+    counts = rng.integers(0, 8, n)
+    row_start = np.zeros(n + 1, np.int64)
+    row_start[1:] = np.cumsum(counts)
+    m = int(row_start[-1])
+    touch = (rng.random(m) < np.where(np.arange(m) < m // 5, 0.9, 0.02)).astype(np.uint8)
+    cost = np.array([1 + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum() for i in range(n)])
+    for nchunks in (1, 3, 8, 40):
+        bounds = K.pair_chunks(row_start, touch, nchunks)
+        assert bounds.tolist() == reference_pair_chunks(row_start, touch, nchunks, K.TOUCH_COST)
+        assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
+        per_chunk = np.array([cost[a:b].sum() for a, b in zip(bounds[:-1], bounds[1:])])
+        assert per_chunk.max() <= cost.sum() / nchunks + cost.max() + 1e-9
+    balanced = K.pair_chunks(row_start, touch, 8)
+    even = np.linspace(0, n, 9).astype(int)
+    heaviest = lambda b: max(cost[i:j].sum() for i, j in zip(b[:-1], b[1:]))  # noqa: E731
+    assert heaviest(balanced) < 0.7 * heaviest(even), "balanced chunks must beat equal particle counts here"
