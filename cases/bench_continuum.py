@@ -4,9 +4,12 @@ cylinder a = 1, b = 2 under inner pressure, plane strain, quarter symmetry).
 Back-ends and modes: FEM static direct (MUMPS), FEM static iterative (CG + GAMG), FEM
 explicit relaxed to a static state, FDM explicit relaxed to a static state, each at several
 resolutions. Writes results/bench_continuum/summary.json and bench_continuum.png (error
-against wall time, log-log, one curve each); the last line printed is
+against wall time, log-log, one curve each), bench_continuum.csv (one row per back-end, mode
+and resolution) and the phase timer (continuum: building, solves and relaxation; exchange:
+locating the check points and interpolating there); the last line printed is
 `zone-steps/s: <FDM throughput on one thread> fem-resolve: <s per repeated solve on the largest mesh>`.
-Run: .venv/bin/mpirun -n 1 .venv/bin/python cases/bench_continuum.py [--levels 4]
+Run: .venv/bin/mpirun -n 1 .venv/bin/python cases/bench_continuum.py [--levels 4] (--smoke: one level,
+a small throughput grid)
 """
 
 import os
@@ -22,12 +25,17 @@ from femdem.continuum.fdm import FDMContinuum  # noqa: E402
 from femdem.continuum.fdm_grid import annulus_grid  # noqa: E402
 from femdem.continuum.fem import FEMContinuum  # noqa: E402
 from femdem.io.case import Case  # noqa: E402
-from femdem.io.history import write_summary  # noqa: E402
+from femdem.io.history import History, write_summary  # noqa: E402
+from femdem.timing import Timer  # noqa: E402
 
 case = Case("bench_continuum", __doc__.splitlines()[0])
 case.parser.add_argument("--levels", type=int, default=4, help="number of resolutions (each halves h)")
 case.parser.add_argument("--h0", type=float, default=0.2, help="coarsest FEM element size")
+case.parser.add_argument("--smoke", action="store_true", help="the smallest run (one level, a small throughput grid)")
 args = case.parse()
+if args.smoke:
+    args.levels = 1
+timer = Timer()
 
 E, NU, P, A, B, H = 1e9, 0.3, 1e6, 1.0, 2.0, 0.25
 G = E / (2 * (1 + NU))
@@ -38,7 +46,9 @@ EXACT = P * A * A / (B * B - A * A) * ((1 - 2 * NU) * r + B * B / r) / (2 * G)
 
 
 def error(c):
+    t0 = time.perf_counter()
     u = c.displacement_at(c.locate(PTS))
+    timer["exchange"] += time.perf_counter() - t0
     ur = u[:, 0] * np.cos(0.6) + u[:, 1] * np.sin(0.6)
     return float(np.abs(ur - EXACT).max() / EXACT.max())
 
@@ -61,6 +71,7 @@ for lev in range(args.levels):
         if mode != "explicit":
             c.solve()
             resolve = time.perf_counter() - t1
+        timer["continuum"] += time.perf_counter() - t0
         rows.append({"backend": "fem", "mode": mode, "h": h, "dofs": 3 * case.comm.allreduce(c.n_owned),
                      "error": error(c), "wall_s": t1 - t0, "resolve_s": resolve, "steps": steps})
         case.print(f"fem {mode:<9} h={h:.4f} dofs={rows[-1]['dofs']:>7} error={rows[-1]['error']:.3e} "
@@ -71,6 +82,7 @@ for lev in range(args.levels):
     t0 = time.perf_counter()
     steps = c.solve(tol=1e-6)
     t1 = time.perf_counter()
+    timer["continuum"] += t1 - t0
     rows.append({"backend": "fdm", "mode": "explicit", "h": h, "dofs": 3 * c.grid.n_nodes, "zones": c.grid.n_zones,
                  "error": error(c), "wall_s": t1 - t0, "steps": steps,
                  "zone_steps_per_s": c.grid.n_zones * steps / (t1 - t0)})
@@ -83,8 +95,11 @@ if case.rank == 0:
     import numba
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    g = annulus_grid(A, B, H, 64, 96, 4)
-    c = FDMContinuum(g, E, NU, rho=2000.0, mode="dynamic", bcs=BCS)
+    g = annulus_grid(A, B, H, 16, 24, 2) if args.smoke else annulus_grid(A, B, H, 64, 96, 4)
+    # rank 0 alone: the grid's own communicator (the default, COMM_WORLD, would wait for
+    # the other ranks in every step)
+    from mpi4py import MPI
+    c = FDMContinuum(g, E, NU, rho=2000.0, mode="dynamic", bcs=BCS, comm=MPI.COMM_SELF)
     c.advance(0.5 * c.stable_dt())
     rates = []
     for _ in range(3):
@@ -92,15 +107,24 @@ if case.rank == 0:
         for _ in range(50):
             c.advance(0.5 * c.stable_dt())
         rates.append(g.n_zones * 50 / (time.perf_counter() - t0))
+        timer["continuum"] += time.perf_counter() - t0
     zone_rate = float(np.median(rates))
     numba.set_num_threads(threads)
 zone_rate = case.comm.bcast(zone_rate, root=0)
 fem_resolve = [x["resolve_s"] for x in rows if x["backend"] == "fem" and x["mode"] == "direct"][-1]
+spread = timer.over_ranks(case.comm)
+case.print(timer.report(wall=case.elapsed(), comm=case.comm))
 
 if case.rank == 0:
+    hist = History(case.path("bench_continuum.csv"))
+    for x in rows:
+        hist.record(fem=x["backend"] == "fem", mode=("direct", "iterative", "explicit").index(x["mode"]), h=x["h"],
+                    dofs=x["dofs"], error=x["error"], wall_s=x["wall_s"], steps=x["steps"])
+    hist.close()
     write_summary(case.path("summary.json"), {"rows": rows, "fdm_zone_steps_per_s_one_thread": zone_rate,
                                               "fem_direct_resolve_s_largest": fem_resolve,
-                                              "flac3d_vendor_zone_steps_per_s": 1.7e6})
+                                              "flac3d_vendor_zone_steps_per_s": 1.7e6,
+                                              "timers_s": dict(timer), "timers_over_ranks_s": spread})
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

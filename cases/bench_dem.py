@@ -3,7 +3,8 @@
 
 3000 steps to let the lattice collapse, then 2000 timed steps, as in the deck. Prints as its
 last line `particle-steps/s: <femdem> liggghts: <peer> ratio: <femdem/peer>` and writes
-results/bench_dem/summary.json. Repeats the timed part --repeats times and quotes medians.
+results/bench_dem/summary.json, bench_dem.csv (one row per run or size) and bench_dem.png (the
+figures as bars). Repeats the timed part --repeats times and quotes medians.
 
 --sizes: the deck's lattice cut to 64, 512 and 4,096 grains (the box walls one spacing beyond
 it), in femdem and in LIGGGHTS (the same deck with the smaller lattice region), microseconds
@@ -49,6 +50,32 @@ def time_steps(nxy, nz, settle=3000, timed=2000):
     return (time.perf_counter() - t0) / timed, sim
 
 
+def write_figures(rows, columns, labels, ylabel, title):
+    """bench_dem.csv (one row per entry of ``rows``) and bench_dem.png: grouped bars of
+    ``columns`` (None values left out) for each row, labelled by ``labels``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from femdem.io.history import History
+    hist = History(case.path("bench_dem.csv"))
+    for row in rows:
+        hist.record(**{k: (v if v is not None else float("nan")) for k, v in row.items()
+                       if isinstance(v, (int, float)) or v is None})
+    hist.close()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    width = 0.8 / len(columns)
+    for q, col in enumerate(columns):
+        xs = [i + q * width for i, row in enumerate(rows) if row.get(col) is not None]
+        ax.bar(xs, [row[col] for row in rows if row.get(col) is not None], width, label=col.split("_")[0])
+    ax.set_xticks([i + 0.4 - width / 2 for i in range(len(rows))], labels)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if len(columns) > 1:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(case.path("bench_dem.png"), dpi=120)
+
+
 def pair_phase(sim, steps, repeats):
     """Median seconds per step of the pair phase and of the whole step over ``repeats`` runs."""
     sim.run(200)
@@ -92,6 +119,9 @@ if args.bonded:
                        f"pairs {1e6 * per_pair_step:.0f} us/step = {rows[name]['pair_updates_per_s']:.3g} pair updates/s, "
                        f"whole step {1e6 * per_step:.0f} us")
         ratio = rows["bonded"]["pair_phase_s_per_step"] / rows["linear"]["pair_phase_s_per_step"]
+        write_figures([{"law": q, **rows[name]} for q, name in enumerate(("bonded", "linear"))],
+                      ["pair_updates_per_s"], ["bonded", "linear"], "listed pair updates / s",
+                      f"pair phase on a calcarenite sample ({bonded.p.n} grains)")
         write_summary(case.path("summary.json"), {**rows, "intact_bonds": int(bonded.intact_bonds()),
                                                   "pair_cost_ratio": ratio, "numba_threads": numba.get_num_threads(),
                                                   "timing_s": dict(bonded.timers)})
@@ -120,6 +150,8 @@ if args.sizes:
                        + (f"  liggghts {row['liggghts_us_per_step']:8.1f} us/step  time ratio {row['ratio_time']:.2f}"
                           if theirs else "  liggghts n/a"))
         import numba
+        write_figures(rows, ["femdem_us_per_step", "liggghts_us_per_step"], [str(r["particles"]) for r in rows],
+                      "time per step [us]", "box deck cut to fewer grains")
         write_summary(case.path("summary.json"), {"sizes": rows, "numba_threads": numba.get_num_threads()})
         fmt = lambda k: " ".join(f"{r[k]:.1f}" if r[k] is not None else "n/a" for r in rows)  # noqa: E731
         case.print(f"sizes us/step femdem: {fmt('femdem_us_per_step')} liggghts: {fmt('liggghts_us_per_step')}")
@@ -167,6 +199,12 @@ if case.rank == 0:
     if peer:
         summary["ratio"] = femdem_rate / peer["particle_steps_per_s"]
         summary["contact_count_difference"] = (counts[-1] - peer["contact_pairs"]) / peer["contact_pairs"]
+    write_figures([{"run": q, "femdem_particle_steps_per_s": r,
+                    "liggghts_particle_steps_per_s": (peer["runs_particle_steps_per_s"][q]
+                                                      if peer and q < len(peer["runs_particle_steps_per_s"]) else None)}
+                   for q, r in enumerate(rates)],
+                  ["femdem_particle_steps_per_s", "liggghts_particle_steps_per_s"],
+                  [f"run {q + 1}" for q in range(len(rates))], "particle-steps / s", f"box deck, {n} grains")
     write_summary(case.path("summary.json"), summary)
     case.print(f"state memory {bytes_pp[-1]:.0f} B/particle (arrays incl. contacts); "
                f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle (above the interpreter and "

@@ -12,7 +12,7 @@ TINY = {
     "demo_box.py": ["--size", "4", "--strain", "0.05"],
     "bench_dem.py": ["--nxy", "6", "--nz", "5", "--repeats", "1", "--no-peer"],
     "chung_ooi.py": ["--quick"],
-    "bench_continuum.py": ["--levels", "1"],
+    "bench_continuum.py": ["--smoke"],
     "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
     "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
     "isotropic.py": ["--size", "0.5", "--strain", "0.05", "--rate", "800", "--timing-steps", "20"],
@@ -21,7 +21,8 @@ TINY = {
 }
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"]),
-            ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"])]
+            ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"]),
+            ("bench_dem.py", ["--bonded", "--smoke"])]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
 
@@ -40,7 +41,7 @@ def samples(tmp_path_factory):
 def test_case_runs_tiny(script, args, tmp_path, samples):
     out = tmp_path / script[:-3]
     cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
-    if script in ("isotropic.py", "triaxial.py"):
+    if script in ("isotropic.py", "triaxial.py") or "--bonded" in args:
         cmd += ["--samples", str(samples)]
     # (the pile keeps the default cache, results/samples: its smoke rock is shared with the
     # pile's restart tests and the MPI test, built once per checkout)
@@ -52,7 +53,11 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert (out / "demo_box.png").stat().st_size > 1000
         assert (out / "particles.pvd").exists() and (out / "history.csv").exists()
         assert abs(summary["energy_balance_relative_error"]) < 0.05
-    if script == "bench_dem.py":
+    if script == "bench_dem.py" and "--bonded" in args:
+        assert res.stdout.strip().splitlines()[-1].startswith("bonded pairs/s:")
+        assert summary["bonded"]["active_pairs"] > 0 and summary["intact_bonds"] > 0
+        assert summary["pair_cost_ratio"] > 0
+    elif script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
     if script == "coupled_block.py":
         assert abs(summary["settlement_rel_error"]) < 0.05 and (out / "coupled_block.png").stat().st_size > 1000
@@ -64,6 +69,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     if script == "bench_continuum.py":
         assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
+        assert summary["timers_s"]["continuum"] > 0 and summary["timers_s"]["exchange"] > 0
+        assert (out / "bench_continuum.csv").read_text().count("\n") == len(summary["rows"]) + 1
     if script == "isotropic.py":
         assert (out / "isotropic.png").stat().st_size > 1000
         assert summary["far"]["broken"] > 0 and summary["timing"]["ratio"] > 0

@@ -37,6 +37,24 @@ def test_case_runs_with_dem_on_rank_zero(tmp_path_factory):
         assert "summary.json" in files and "particles.pvd" in files and "demo_box.png" in files
 
 
+def test_continuum_benchmark_runs_on_two_ranks(tmp_path_factory):
+    """The FEM distributed, the FDM throughput grid on rank 0 alone (it once waited for rank
+    1 in every step), the timer's spread over ranks in the summary."""
+    out = comm.bcast(str(tmp_path_factory.mktemp("bench_continuum")) if comm.rank == 0 else None, root=0)
+    argv = sys.argv
+    try:
+        sys.argv = ["bench_continuum.py", "--smoke", "--out", out]
+        runpy.run_path(os.path.join(ROOT, "cases", "bench_continuum.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    comm.Barrier()
+    if comm.rank == 0:
+        import json
+        summary = json.load(open(os.path.join(out, "summary.json")))
+        assert summary["timers_over_ranks_s"]["continuum"]["min"] > 0
+        assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
+
+
 def test_dem_result_identical_on_each_rank():
     """The DEM core is deterministic: the same scene stepped on each rank agrees bit for bit."""
     from femdem.bench import liggghts_box as box
