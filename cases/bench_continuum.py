@@ -12,21 +12,17 @@ Run: .venv/bin/mpirun -n 1 .venv/bin/python cases/bench_continuum.py [--levels 4
 a small throughput grid)
 """
 
-import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from meshes import load, thick_cylinder  # noqa: E402
-
-from femdem.continuum.fdm import FDMContinuum  # noqa: E402
-from femdem.continuum.fdm_grid import annulus_grid  # noqa: E402
-from femdem.continuum.fem import FEMContinuum  # noqa: E402
-from femdem.io.case import Case  # noqa: E402
-from femdem.io.history import History, write_summary  # noqa: E402
-from femdem.timing import Timer  # noqa: E402
+from femdem.continuum.fdm import FDMContinuum
+from femdem.continuum.fdm_grid import annulus_grid
+from femdem.continuum.fem import FEMContinuum
+from femdem.io.case import Case
+from femdem.io.history import History, write_summary
+from femdem.timing import Timer
+from meshes import load, thick_cylinder
 
 case = Case("bench_continuum", __doc__.splitlines()[0])
 case.parser.add_argument("--levels", type=int, default=4, help="number of resolutions (each halves h)")

@@ -10,7 +10,8 @@ from femdem.bench import chung_ooi as co
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 
-case = Case("chung_ooi", __doc__.splitlines()[0])
+case = Case("chung_ooi", __doc__.splitlines()[0],
+            smoke={"quick": True})
 case.parser.add_argument("--quick", action="store_true", help="fewer points (used by the tests)")
 args = case.parse()
 

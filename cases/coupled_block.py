@@ -12,23 +12,20 @@ Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum 
 Writes results/coupled_block/summary.json and coupled_block.png.
 """
 
-import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from femdem.continuum.fdm import FDMContinuum
+from femdem.continuum.fdm_grid import box_grid
+from femdem.coupling import Coupling, Overlap, box_core
+from femdem.dem import Simulation
+from femdem.dem.lattice import matched_law, simple_cubic
+from femdem.io.case import Case
+from femdem.io.history import write_summary
 
-from femdem.continuum.fdm import FDMContinuum  # noqa: E402
-from femdem.continuum.fdm_grid import box_grid  # noqa: E402
-from femdem.coupling import Coupling, Overlap, box_core  # noqa: E402
-from femdem.dem import Simulation  # noqa: E402
-from femdem.dem.lattice import matched_law, simple_cubic  # noqa: E402
-from femdem.io.case import Case  # noqa: E402
-from femdem.io.history import write_summary  # noqa: E402
-
-case = Case("coupled_block", __doc__.splitlines()[0])
+case = Case("coupled_block", __doc__.splitlines()[0],
+            smoke={"core": 2, "margin": 1, "n_sub": 50})
 case.parser.add_argument("--continuum", choices=["fdm", "fem"], default="fdm", help="back-end")
 case.parser.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="handshake")
 case.parser.add_argument("--core", type=int, default=4, help="free grains per side of the DEM core")
@@ -59,8 +56,8 @@ def continuum(mode, damping=0.0):
         xs = np.linspace(0.0, L, n + 1)
         return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, bcs=bcs, mode=mode, damping=damping,
                             comm=case.comm)
-    from meshes import load, prism
     from femdem.continuum.fem import FEMContinuum
+    from meshes import load, prism
     mesh = load(prism.build(length=L, width=L, size=D, structured=True, comm=case.comm), case.comm)
     return FEMContinuum(mesh, E, 0.0, rho=RHO, bcs=bcs, mode=mode, damping=damping)
 

@@ -22,7 +22,8 @@ from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 
-case = Case("triaxial", __doc__.splitlines()[0])
+case = Case("triaxial", __doc__.splitlines()[0],
+            smoke={"size": 0.4, "strain": 0.02, "rate": 800.0, "confinements": "0.2,2.5"})
 case.parser.add_argument("--size", type=float, default=1.2, help="prism width in the paper's units (mm); height 2x")
 case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
 case.parser.add_argument("--porosity", type=float, default=0.52)

@@ -9,19 +9,17 @@ Last line printed, R at lambda = 10 h, the larger of the two directions:
 R(10h) bridging/fem: <value> layer/fem: <value> bridging/fdm: <value> layer/fdm: <value>
 """
 
-import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from femdem.bench.wave_bar import reflection  # noqa: E402
-from femdem.io.case import Case  # noqa: E402
-from femdem.io.history import write_summary  # noqa: E402
-from femdem.timing import Timer  # noqa: E402
+from femdem.bench.wave_bar import reflection
+from femdem.io.case import Case
+from femdem.io.history import write_summary
+from femdem.timing import Timer
 
 DIRECTIONS = {"c2d": "continuum -> DEM", "d2c": "DEM -> continuum"}
 
-case = Case("wave_reflection", __doc__.splitlines()[0])
+case = Case("wave_reflection", __doc__.splitlines()[0],
+            smoke={"wavelengths": [10.0], "backends": ["fdm"]})
 case.parser.add_argument("--wavelengths", type=float, nargs="+", default=[2, 4, 6, 10, 20, 40],
                          help="central wavelengths in units of h")
 case.parser.add_argument("--backends", nargs="+", choices=["fem", "fdm"], default=["fem", "fdm"])

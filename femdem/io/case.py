@@ -2,6 +2,7 @@
 
 import argparse
 import os
+import sys
 import time
 
 from mpi4py import MPI
@@ -9,15 +10,21 @@ from mpi4py import MPI
 
 class Case:
     """``Case(name, description)`` parses the common options (``--out``, ``--quiet``) plus any
-    added with ``case.parser.add_argument`` before ``case.parse()``. Only rank 0 prints or writes."""
+    added with ``case.parser.add_argument`` before ``case.parse()``. Only rank 0 prints or writes.
+    ``smoke``: {option dest: value} of the case's smallest run, given by ``--smoke`` (options
+    given beside it still win)."""
 
-    def __init__(self, name, description, comm=None):
+    def __init__(self, name, description, comm=None, smoke=None):
         self.name = name
+        self._smoke = dict(smoke) if smoke is not None else None
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         self.parser = argparse.ArgumentParser(description=description)
         self.parser.add_argument("--out", default=os.path.join("results", name), help="results folder")
         self.parser.add_argument("--quiet", action="store_true", help="no progress bar")
+        if self._smoke is not None:
+            self.parser.add_argument("--smoke", action="store_true", help="the smallest run, the one the tests use ("
+                                     + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in self._smoke.items()) + ")")
         self.t0 = time.perf_counter()
         # one Numba thread pool per rank, sharing the node's cores rather than oversubscribing
         if "NUMBA_NUM_THREADS" not in os.environ:
@@ -43,6 +50,12 @@ class Case:
         return Checkpoints(path, self.args.checkpoint_every), state
 
     def parse(self, argv=None):
+        argv = sys.argv[1:] if argv is None else list(argv)
+        if self._smoke is not None and "--smoke" in argv:
+            unknown = [k for k in self._smoke if k not in {a.dest for a in self.parser._actions}]
+            if unknown:
+                raise ValueError(f"Case {self.name!r}: smoke values for options it does not have: {unknown}")
+            self.parser.set_defaults(**self._smoke)
         self.args = self.parser.parse_args(argv)
         self.out = self.args.out
         if self.rank == 0:

@@ -2,25 +2,27 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# every case's smallest run is its own --smoke (extra arguments where the test needs them)
 TINY = {
-    "demo_box.py": ["--size", "4", "--strain", "0.05"],
-    "bench_dem.py": ["--nxy", "6", "--nz", "5", "--repeats", "1", "--no-peer"],
-    "chung_ooi.py": ["--quick"],
+    "demo_box.py": ["--smoke"],
+    "bench_dem.py": ["--smoke"],
+    "chung_ooi.py": ["--smoke"],
     "bench_continuum.py": ["--smoke"],
-    "coupled_block.py": ["--core", "2", "--margin", "1", "--n-sub", "50"],
-    "wave_reflection.py": ["--wavelengths", "10", "--backends", "fdm"],
-    "isotropic.py": ["--size", "0.5", "--strain", "0.05", "--rate", "800", "--timing-steps", "20"],
+    "coupled_block.py": ["--smoke"],
+    "wave_reflection.py": ["--smoke"],
+    "isotropic.py": ["--smoke"],
     "pile.py": ["--smoke", "--quiet"],
-    "triaxial.py": ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5"],
+    "triaxial.py": ["--smoke"],
 }
 # further variants of a case that take another code path
-VARIANTS = [("coupled_block.py", ["--core", "2", "--margin", "1", "--continuum", "fem", "--handshake", "bridging"]),
+VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
             ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"]),
             ("bench_dem.py", ["--bonded", "--smoke"])]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
@@ -39,13 +41,20 @@ def samples(tmp_path_factory):
 
 @pytest.mark.parametrize("script,args", RUNS, ids=[" ".join([s, *a[-4:]]) for s, a in RUNS])
 def test_case_runs_tiny(script, args, tmp_path, samples):
+    """The case copied out of the checkout and run there (a user's copy must not need the
+    repository around it)."""
+    here = tmp_path / "copy"
+    here.mkdir()
+    shutil.copy(os.path.join(ROOT, "cases", script), here / script)
     out = tmp_path / script[:-3]
-    cmd = [sys.executable, os.path.join(ROOT, "cases", script), "--out", str(out), *args]
+    cmd = [sys.executable, str(here / script), "--out", str(out), *args]
     if script in ("isotropic.py", "triaxial.py") or "--bonded" in args:
         cmd += ["--samples", str(samples)]
-    # (the pile keeps the default cache, results/samples: its smoke rock is shared with the
-    # pile's restart tests and the MPI test, built once per checkout)
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    if script == "pile.py":
+        # the checkout's sample cache: the smoke rock is shared with the pile's restart tests
+        # and the MPI test, built once per checkout
+        cmd += ["--samples", os.path.join(ROOT, "results", "samples")]
+    res = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary

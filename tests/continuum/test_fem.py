@@ -1,19 +1,14 @@
 """The dolfinx FEM back-end against analytical answers (PHYSICS.md section 3)."""
 
-import os
-import sys
 
 import numpy as np
 import pytest
+import waves
 from mpi4py import MPI
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-from meshes import load, prism, sphere_cavity, thick_cylinder  # noqa: E402
-
-from femdem.continuum.fem import FEMContinuum  # noqa: E402
-
-import waves  # noqa: E402
-from femdem.errors import InputError  # noqa: E402
+from femdem.continuum.fem import FEMContinuum
+from femdem.errors import InputError
+from meshes import load, prism, sphere_cavity, thick_cylinder
 
 COMM = MPI.COMM_WORLD
 E, NU = 1.0e9, 0.3
@@ -155,9 +150,10 @@ def test_spherical_cavity_in_a_large_block():
 
 
 def test_pile_chamber_mesh_tags_and_volumes():
-    from meshes import pile_chamber
     import ufl
     from dolfinx import fem
+
+    from meshes import pile_chamber
     R, H, r, d, t = 0.02, 0.03, 0.004, 0.012, 0.002
     md = load(pile_chamber.build(R, H, r, d, t, size=0.0015, growth=0.3, comm=COMM), COMM)
     assert {"dem", "overlap", "far", "outer", "base", "top"} <= set(md.physical_groups)

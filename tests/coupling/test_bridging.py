@@ -2,21 +2,16 @@
 independent computations, then the coupled scheme on waves, a patch test, rigid motion,
 sub-cycling and the energy ledger."""
 
-import os
-import sys
 
 import numpy as np
 import pytest
+from lattices import RHO, D, E, cube, lattice, lattice_sim
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-
-from femdem.bench.wave_bar import reflection  # noqa: E402
-from femdem.continuum.fdm import FDMContinuum  # noqa: E402
-from femdem.continuum.fdm_grid import box_grid  # noqa: E402
-from femdem.coupling import Coupling, Overlap, box_core  # noqa: E402
-from femdem.errors import InputError  # noqa: E402
-
-from lattices import D, E, RHO, cube, lattice, lattice_sim  # noqa: E402
+from femdem.bench.wave_bar import reflection
+from femdem.continuum.fdm import FDMContinuum
+from femdem.continuum.fdm_grid import box_grid
+from femdem.coupling import Coupling, Overlap, box_core
+from femdem.errors import InputError
 
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])
@@ -64,9 +59,10 @@ def test_mobility_is_the_velocity_a_point_force_makes(backend):
     if backend == "fdm":
         make = lambda: _box(bcs=bcs)  # noqa: E731
     else:
-        from meshes import load, prism
         from mpi4py import MPI
+
         from femdem.continuum.fem import FEMContinuum
+        from meshes import load, prism
         mesh = prism.build(length=6 * D, width=6 * D, size=D, structured=True, comm=MPI.COMM_WORLD)
         make = lambda: FEMContinuum(load(mesh, MPI.COMM_WORLD), E, 0.0, rho=RHO, mode="dynamic", bcs=bcs)  # noqa: E731
     rng = np.random.default_rng(3)

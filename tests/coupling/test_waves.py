@@ -1,14 +1,10 @@
 """A pulse from the continuum into a matched DEM chain through the layer handshake: what it
 reflects, that the coupled ledger closes, and that sub-cycling changes little."""
 
-import os
-import sys
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-
-from femdem.bench.wave_bar import reflection  # noqa: E402
+from femdem.bench.wave_bar import reflection
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])

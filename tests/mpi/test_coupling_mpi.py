@@ -2,15 +2,11 @@
 same answers as on one rank: the pulse across the overlap for both handshakes, and the
 static bar by dynamic relaxation."""
 
-import os
-import sys
 
 from mpi4py import MPI
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-
-from femdem.bench.static_bar import static_bar  # noqa: E402
-from femdem.bench.wave_bar import reflection  # noqa: E402
+from femdem.bench.static_bar import static_bar
+from femdem.bench.wave_bar import reflection
 
 
 def test_wave_across_the_overlap_on_two_ranks_equals_one_rank():

@@ -1,15 +1,11 @@
 """FEM under mpirun -n 2 gives the same displacements as on one rank."""
 
-import os
-import sys
 
 import numpy as np
 from mpi4py import MPI
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-from meshes import load, thick_cylinder  # noqa: E402
-
-from femdem.continuum.fem import FEMContinuum  # noqa: E402
+from femdem.continuum.fem import FEMContinuum
+from meshes import load, thick_cylinder
 
 BCS = [("traction", "inner", 1e6), ("roller", "xsym", 0), ("roller", "ysym", 1),
        ("roller", "bottom", 2), ("roller", "top", 2)]
