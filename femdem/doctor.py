@@ -112,12 +112,41 @@ def versions():
     return out
 
 
+def clear_cache(root=None):
+    """Delete Numba's compiled-kernel cache files (.nbi index, .nbc code) under ``root``
+    (default: the installed femdem package, and NUMBA_CACHE_DIR when set). Numba keys a
+    cached kernel on its own file's time stamp only, so a kernel that inlines a function from
+    another module keeps the old code after that module changes. Returns (files, bytes)."""
+    import os
+    import numba
+    roots = [root] if root else [os.path.dirname(os.path.abspath(__file__))]
+    if root is None and numba.config.CACHE_DIR:
+        roots.append(numba.config.CACHE_DIR)
+    files = size = 0
+    for top in roots:
+        for folder, _, names in os.walk(top):
+            for name in names:
+                if name.endswith((".nbi", ".nbc")):
+                    path = os.path.join(folder, name)
+                    size += os.path.getsize(path)
+                    os.remove(path)
+                    files += 1
+    return files, size
+
+
 def main(argv=None):
-    """Print versions and run the checks; exit code 1 if any check failed."""
+    """Print versions and run the checks; exit code 1 if any check failed. ``--clear-cache``
+    first deletes the compiled-kernel cache (see ``clear_cache``)."""
     from mpi4py import MPI
     import numba
     comm = MPI.COMM_WORLD
+    argv = sys.argv[1:] if argv is None else list(argv)
     lines = [f"femdem doctor: {comm.size} MPI rank(s), {numba.get_num_threads()} Numba thread(s) per rank"]
+    if "--clear-cache" in argv:
+        files, size = clear_cache() if comm.rank == 0 else (0, 0)
+        comm.Barrier()
+        lines.append(f"  cleared {files} compiled-kernel cache files ({size / 1e6:.1f} MB); the kernels compile "
+                     "again on first use")
     for k, v in versions().items():
         lines.append(f"  {k:<11} {v}")
     results = [_check("numba", _numba), _check("mpi", lambda: _mpi(comm)), _check("dolfinx", lambda: _dolfinx(comm))]

@@ -16,7 +16,7 @@ continuum solution, then the continuum solves with the shell forces (optionally 
 
 Bridging handshake (bridging domain / Arlequin), dynamic continuum only: the continuum's
 stiffness and mass are scaled by the ramp w (Overlap.ramp), the shell particles' masses and
-their contacts by 1 - w (Particles.weight), and each shell particle's velocity is tied to
+their contacts by 1 - w (Particles.share), and each shell particle's velocity is tied to
 the continuum velocity at its centre, v_i = (G v)_i, by a multiplier Lambda_i (N) that acts
 on the continuum as +G^T Lambda and on the particle as -Lambda. Per continuum step T -> T + Dt
 (Dt = n dt):

@@ -90,16 +90,16 @@ class DEMPort:
         """Bridging: scale the shell's masses and contacts by ``share`` (1 - w). Returns what
         ``restore`` needs to undo it."""
         p, rows = self.sim.p, self.rows()
-        old = (p.m.copy(), p.weight.copy(), self.sim.dt)
+        old = (p.m.copy(), p.share.copy(), self.sim.dt)
         p.m[rows] *= share
-        p.weight[rows] = share
-        self.sim.radii_changed()
+        p.share[rows] = share
+        self.sim.state_changed()
         return old
 
     def restore(self, old):
         p = self.sim.p
-        p.m[:], p.weight[:], self.sim.dt = old
-        self.sim.radii_changed()
+        p.m[:], p.share[:], self.sim.dt = old
+        self.sim.state_changed()
 
     def drive(self):
         """Layer: the shell grains are moved from outside from now on (at rest, DRIVEN)."""
@@ -107,7 +107,7 @@ class DEMPort:
         p.flags[rows] |= DRIVEN
         p.v[rows] = 0.0
         p.w[rows] = 0.0
-        self.sim.radii_changed()  # masses changed meaning: rebuild and restart the ledger
+        self.sim.state_changed()  # masses changed meaning: rebuild and restart the ledger
 
     def set_velocity(self, v):
         self.sim.p.v[self.rows()] = v
@@ -152,7 +152,7 @@ class DEMPort:
         g, v = sim._wall_geometry()
         # the stiffness-row kernel with unit inverse masses and no rotation gives 2 sum k
         rows = K.stiffness_rows(sim.law.pair_stiffness, sim.law.params, sim.wparams, sim.wkind, g, v, p.x, p.r,
-                                np.ones(p.n), np.zeros(p.n), p.weight, sim.row_start, sim.nbr,
+                                np.ones(p.n), np.zeros(p.n), p.share, sim.row_start, sim.nbr,
                                 sim.reach + sim.skin, sim.skin)
         return 0.5 * rows[self.rows()]
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .particles import DRIVEN, FIXED, SPIN_LOCKED
 from .walls import CYLINDER, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
 
 # The three kernels below take the contact law's Numba function as an argument. They are not
@@ -22,6 +23,10 @@ _JIT = dict(parallel=True, cache=False)
 
 # Per-chunk energy slots after the wall reactions.
 E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_DISP2, N_E = range(12)
+# Per-chunk output slots of a pair kernel: strain energy, normal and tangential contact
+# dissipation, active pairs; a bonded kernel adds bond dissipation, bonds broken this step,
+# intact bonds, return mappings that fell back and the energy of forces handed over at a break.
+(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
 # Pair-force record per list entry: force on j (3), torque on i (3), torque on j (3) (a
 # bonded law adds a pair moment, so j's torque is not a multiple of i's).
 N_CF = 9
@@ -149,10 +154,10 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                 dn += sc * edn
                 dtg += sc * edt
                 na += 1.0
-        out[c, 0] = es
-        out[c, 1] = dn
-        out[c, 2] = dtg
-        out[c, 3] = na
+        out[c, O_STRAIN] = es
+        out[c, O_DN] = dn
+        out[c, O_DT] = dtg
+        out[c, O_ACTIVE] = na
 
 
 @njit(cache=True, inline="always")
@@ -323,9 +328,9 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
         s_drv = 0.0
         most = out[c, base + MAX_DISP2]
         for i in range(i0, i1):
-            fixed = (flags[i] & 1) != 0
-            driven = (flags[i] & 4) != 0
-            locked = (flags[i] & 2) != 0
+            fixed = (flags[i] & FIXED) != 0
+            driven = (flags[i] & DRIVEN) != 0
+            locked = (flags[i] & SPIN_LOCKED) != 0
             F0 = m[i] * g0
             F1 = m[i] * g1
             F2 = m[i] * g2

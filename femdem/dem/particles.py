@@ -60,11 +60,11 @@ class Particles:
         self.t = np.zeros((n, 3))       # total torque of the last step, N m
         self.ncontact = np.zeros(n, np.int32)
         self.ids = np.arange(n, dtype=np.int64)
-        self.weight = np.ones(n)        # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
+        self.share = np.ones(n)         # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
         self.f_ext = np.zeros((n, 3))   # applied external force, N (kept between steps; its work is in the ledger)
 
     # Every per-particle array, so that permute() cannot forget one.
-    _fields = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "weight", "f_ext")
+    _fields = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "share", "f_ext")
 
     def __len__(self):
         return self.x.shape[0]

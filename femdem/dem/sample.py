@@ -144,7 +144,7 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
     for k in range(1, stages + 1):
         grains.r[:] = r_full[grains.ids] * (1 / 1.6 + (1 - 1 / 1.6) * k / stages)
         grains.m[:] = density * 4 / 3 * np.pi * grains.r**3
-        sim.radii_changed()
+        sim.state_changed()
         sim.set_dt(None)
         sim.run(steps_per_stage)
     sim.alpha = 0.7   # settle as the authors consolidate

@@ -122,7 +122,7 @@ class Simulation:
         self.bond_events = []
         self._lock_extra = 0.0
         self.unconverged_returns = 0
-        self._pair_out = np.zeros((self.nchunks, 10))
+        self._pair_out = np.zeros((self.nchunks, K.N_OUT))
         self._rebuild(reorder=True)
         self.dt_stable = self.stable_dt()
         self.dt = None
@@ -315,8 +315,8 @@ class Simulation:
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
-    def radii_changed(self):
-        """Call after changing radii, masses or flags by hand: rebuilds the list, re-checks the
+    def state_changed(self):
+        """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks the
         step and restarts the energy ledger (the change did work the ledger cannot see)."""
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
         self._rebuild(reorder=False)
@@ -330,7 +330,7 @@ class Simulation:
         raised by (1 + local_damping)."""
         g, v = self._wall_geometry()
         rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
-                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.weight,
+                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
                                 self.row_start, self.nbr, self.reach + self.skin, self.skin)
         lam = float(rows.max()) if rows.size else 0.0
         # local damping adds alpha |F| to the restoring force when the velocity opposes it
@@ -345,10 +345,10 @@ class Simulation:
     def _pair_kernel(self, dt):
         p = self.p
         if self.bonded:
-            self.law.kernel(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight, self.row_start, self.nbr,
+            self.law.kernel(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr,
                             self.hist, self.touch, self.cf, self.broke, self.reach, dt, self._pair_bounds, self._pair_out)
         else:
-            K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.weight,
+            K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share,
                           self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
                           self._pair_bounds, self._pair_out)
 
@@ -490,7 +490,7 @@ class Simulation:
             self._wall_lists()   # walls moved by hand since their lists were made
         k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self._wref,
                        self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
-                       p.ncontact, p.f_ext, p.weight, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
+                       p.ncontact, p.f_ext, p.share, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.broke, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
                        self.nchunks, self._pair_bounds, self._pair_out, self._int_out)
         wall = time.perf_counter() - t0
@@ -588,7 +588,7 @@ class Simulation:
         forces at a zero step (no spring increments), gathered per particle."""
         p = self.p
         self._pair_kernel(0.0)
-        if self.bonded and self._pair_out[:, 5].sum() > 0:
+        if self.bonded and self._pair_out[:, K.O_BROKEN].sum() > 0:
             self._bonds_broke(self.time)   # a bond found beyond reach breaks here too
         on = self.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]

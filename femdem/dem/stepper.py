@@ -142,13 +142,13 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     inc[2] = e[K.W_DRIVEN] + (scal[S_DRIVEN] if booked == 0 else 0.0)
     inc[3] = e[K.W_EXT]
     inc[4] = 0.0
-    inc[5] = pair[8]
+    inc[5] = pair[K.O_HANDOVER]
     inc[6] = e[K.D_DAMP]
-    inc[7] = pair[1] + e[K.D_WALL_N]
-    inc[8] = pair[2] + e[K.D_WALL_T]
-    inc[9] = pair[4] + (scal[S_LOCK] if booked == 0 else 0.0)
+    inc[7] = pair[K.O_DN] + e[K.D_WALL_N]
+    inc[8] = pair[K.O_DT] + e[K.D_WALL_T]
+    inc[9] = pair[K.O_BOND_DISS] + (scal[S_LOCK] if booked == 0 else 0.0)
     if L[L_COUNT] == 0:
-        L[L_E0] = e[K.E_KIN_T] + e[K.E_KIN_R] + pair[0] + e[K.E_WALL]
+        L[L_E0] = e[K.E_KIN_T] + e[K.E_KIN_R] + pair[K.O_STRAIN] + e[K.E_WALL]
         for q in range(N_INC):
             L[FIRST + q] = inc[q]
             L[ACC + q] = 0.0
@@ -160,18 +160,18 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         L[L_SCALE] += abs(inc[q])
     L[L_NOW] = e[K.E_KIN_T]
     L[L_NOW + 1] = e[K.E_KIN_R]
-    L[L_NOW + 2] = pair[0] + e[K.E_WALL]
+    L[L_NOW + 2] = pair[K.O_STRAIN] + e[K.E_WALL]
     L[L_COUNT] += 1
     stats[T_STEPS] += 1
-    stats[T_UNCONV] += pair[7]
-    stats[T_ACTIVE] = pair[3]
+    stats[T_UNCONV] += pair[K.O_UNCONVERGED]
+    stats[T_ACTIVE] = pair[K.O_ACTIVE]
     created, scale = balance(L)
     maxd2 = 0.0   # the largest over the chunks (a sum would rebuild too early)
     for c in range(nc):
         d2 = int_out[c, base + K.MAX_DISP2]
         if d2 > maxd2 or d2 != d2:
             maxd2 = d2 if d2 == d2 else np.inf
-    if pair[5] > 0 and status == DONE:
+    if pair[K.O_BROKEN] > 0 and status == DONE:
         status = BROKE
     if not math.isfinite(maxd2):
         status = NONFINITE

@@ -14,7 +14,7 @@ import signal
 
 from ..errors import InputError
 
-FORMAT = 3   # 2: Simulation has auto_dt; 3: balanced pair chunks
+FORMAT = 3   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share
 
 
 def save(path, state):

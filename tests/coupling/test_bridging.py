@@ -202,7 +202,7 @@ def test_bridging_needs_a_dynamic_continuum():
     m, dt = sim.p.m.copy(), sim.dt
     with pytest.raises(InputError, match="n_sub <= "):
         Coupling(sim, _box(), ov, handshake="bridging", n_sub=1000)
-    assert np.array_equal(sim.p.m, m) and np.all(sim.p.weight == 1.0) and sim.dt == dt  # left as it was
+    assert np.array_equal(sim.p.m, m) and np.all(sim.p.share == 1.0) and sim.dt == dt  # left as it was
     sim.p.flags[0] |= 1
     with pytest.raises(InputError, match="fixed"):
         Coupling(sim, _box(), Overlap(box_core([2 * D] * 3, [4 * D] * 3), thickness=2 * D), handshake="bridging")

@@ -22,7 +22,7 @@ def block(nf, bcs=(), mode="static", kn_factor=1.0, local_damping=0.7, backend="
     sim = lattice_sim(p, local_damping=local_damping)
     if kn_factor != 1.0:
         sim.law.params[0] *= kn_factor
-        sim.radii_changed()
+        sim.state_changed()
         sim.set_dt(None)
     ov = Overlap(box_core([3 * D] * 3, [(nf + 3) * D] * 3), thickness=D)
     return Coupling(sim, c, ov, **coupling), lattice([2 * D] * 3, (nf + 2,) * 3).x, ov

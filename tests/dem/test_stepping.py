@@ -27,11 +27,12 @@ class PythonLedger:
 
     def book(self, e, pair, lock):
         inc = {"work_gravity": e[K.W_GRAV], "work_walls": e[K.W_WALL], "work_driven": e[K.W_DRIVEN],
-               "work_external": e[K.W_EXT], "work_constraint": 0.0, "work_bond_handover": pair[8],
-               "dissipated_damping": e[K.D_DAMP], "dissipated_contact_normal": pair[1] + e[K.D_WALL_N],
-               "dissipated_contact_tangential": pair[2] + e[K.D_WALL_T], "dissipated_bond": pair[4] + lock}
+               "work_external": e[K.W_EXT], "work_constraint": 0.0, "work_bond_handover": pair[K.O_HANDOVER],
+               "dissipated_damping": e[K.D_DAMP], "dissipated_contact_normal": pair[K.O_DN] + e[K.D_WALL_N],
+               "dissipated_contact_tangential": pair[K.O_DT] + e[K.D_WALL_T],
+               "dissipated_bond": pair[K.O_BOND_DISS] + lock}
         self.now = {"kinetic_translation": e[K.E_KIN_T], "kinetic_rotation": e[K.E_KIN_R],
-                    "strain": pair[0] + e[K.E_WALL]}
+                    "strain": pair[K.O_STRAIN] + e[K.E_WALL]}
         if self.acc is None:
             self.E0 = sum(self.now.values())
             self.first = dict(inc)
@@ -59,10 +60,10 @@ def python_steps(sim, nsteps):
     for _ in range(nsteps):
         g, wv = sim._wall_geometry()
         if sim.bonded:
-            sim.law.kernel(sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start, sim.nbr, sim.hist,
+            sim.law.kernel(sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.share, sim.row_start, sim.nbr, sim.hist,
                            sim.touch, sim.cf, sim.broke, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
         else:
-            K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.weight, sim.row_start,
+            K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.share, sim.row_start,
                           sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
         K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                       p.x, p.v, p.w, p.r, sim.inv_m,
@@ -78,7 +79,7 @@ def python_steps(sim, nsteps):
             s.update(sim.dt)
         pair = sim._pair_out.sum(axis=0)
         lock = 0.0
-        if sim.bonded and pair[5] > 0:
+        if sim.bonded and pair[K.O_BROKEN] > 0:
             before = sim._lock_extra   # sim's own ledger never starts here, so locks land in _lock_extra
             sim._bonds_broke(sim.time)
             lock, sim._lock_extra = sim._lock_extra - before, 0.0

@@ -55,7 +55,8 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
-from ..kernels import contact_kinematics, write_pair_record
+from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
+                       O_UNCONVERGED, contact_kinematics, write_pair_record)
 from . import bond_damage as B
 from .base import ContactLaw, rotate_tangent
 from .linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
@@ -74,8 +75,6 @@ N_HIST = H_OFF + 1      # normal force counts from it (PFC's incremental linear 
 # broken-bond modes
 MODES = ("tension", "compression", "shear", "bending")
 TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
-# per-chunk output slots
-(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
 
 
 class BondDamageLaw(ContactLaw):
@@ -174,8 +173,8 @@ def _basis(n0, n1, n2):
     return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
 
 
-# cached on disk; numba does not see edits to bond_damage.py from here, so after changing
-# that module clear femdem/dem/laws/__pycache__ (the tests of a fresh clone always compile)
+# cached on disk; numba does not see edits to the modules it inlines from (bond_damage.py,
+# kernels.py): after changing one, `python -m femdem doctor --clear-cache`
 @njit(parallel=True, cache=True)
 def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
                        bounds, out):
