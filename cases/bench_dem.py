@@ -21,7 +21,7 @@ import resource
 import statistics
 import time
 
-from femdem.bench import liggghts_box as box
+from femdem.reference import liggghts_box as box
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 
@@ -92,7 +92,7 @@ def pair_phase(sim, steps, repeats):
 if args.bonded:
     if case.rank == 0:
         import numba
-        from femdem.bench.element_tests import TriaxialCell, rock_sample
+        from femdem.problems.element_tests import TriaxialCell, rock_sample
         from femdem.dem import LinearLaw, Particles, Plane, Simulation
         from femdem.dem.softrock import SoftRock
         rock = SoftRock().upscaled(2.0)

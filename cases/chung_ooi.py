@@ -6,7 +6,7 @@ tests over the whole range (sliding and sticking). Run:
 
 import numpy as np
 
-from femdem.bench import chung_ooi as co
+from femdem.reference import chung_ooi as co
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 

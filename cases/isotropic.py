@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from femdem.bench.element_tests import TriaxialCell, isotropic, rock_sample
+from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.dem.softrock import SoftRock
 from femdem.io.case import Case

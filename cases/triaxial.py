@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from femdem.bench.element_tests import TriaxialCell, rock_sample, softening_index, triaxial
+from femdem.problems.element_tests import TriaxialCell, rock_sample, softening_index, triaxial
 from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError
 from femdem.io.case import Case

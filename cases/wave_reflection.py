@@ -1,5 +1,5 @@
 """Reflection at the overlap against wavelength: a pulse across the overlap between a
-continuum bar and a matched DEM chain (femdem.bench.wave_bar), in both directions, for each
+continuum bar and a matched DEM chain (femdem.reference.wave_bar), in both directions, for each
 handshake and back-end, with wall time per continuum step.
 
 Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/wave_reflection.py [--wavelengths 2 4 6 10 20 40]
@@ -11,7 +11,7 @@ R(10h) bridging/fem: <value> layer/fem: <value> bridging/fdm: <value> layer/fdm:
 
 
 
-from femdem.bench.wave_bar import reflection
+from femdem.reference.wave_bar import reflection
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from femdem.timing import Timer

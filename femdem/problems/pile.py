@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..bench.element_tests import TriaxialCell, rock_sample
+from .element_tests import TriaxialCell, rock_sample
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
 from ..dem.servo import Area, Length
@@ -360,7 +360,7 @@ def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
     20 p0 (a prism 7 x 7 x 14 d50 S, frictionless platens, lateral servo, axial strain rate
     ``rate`` 1/s to ``strain``), and the Mohr-Coulomb envelope through the peaks: c (Pa), phi
     (degrees). Cached as JSON beside the samples."""
-    from ..bench.element_tests import triaxial
+    from .element_tests import triaxial
     from .cavity import mohr_coulomb_fit
     rock, e = scene.rock, 7.0 * scene.d50
     confinements = [scene.p0, 5.0 * scene.p0, 20.0 * scene.p0]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from lattices import RHO, D, E, cube, lattice, lattice_sim
 
-from femdem.bench.wave_bar import reflection
+from femdem.reference.wave_bar import reflection
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
 from femdem.coupling import Coupling, Overlap, box_core

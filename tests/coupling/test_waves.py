@@ -4,7 +4,7 @@ reflects, that the coupled ledger closes, and that sub-cycling changes little.""
 
 import pytest
 
-from femdem.bench.wave_bar import reflection
+from femdem.reference.wave_bar import reflection
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
@@ -33,6 +33,6 @@ def test_static_bar_tip_within_one_percent(backend, handshake):
     1 % of F x_tip / (E A). Measured: layer -0.63 % (FDM: the shell force reaches the
     continuum at a zone centre, so the last half zone carries half the load), -0.06 % (FEM);
     bridging +0.18 % (FDM), +0.50 % (FEM)."""
-    from femdem.bench.static_bar import static_bar
+    from femdem.reference.static_bar import static_bar
     err, _ = static_bar(backend, handshake)
     assert abs(err) < 0.01

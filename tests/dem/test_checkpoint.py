@@ -101,7 +101,7 @@ def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_s
     the list rebuilt at once): the test hands its state, marked, to the checkpoint and stops;
     the saved state resumes with the step re-derived and finishes."""
     import pickle
-    from femdem.bench.element_tests import TriaxialCell, rock_sample, triaxial
+    from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
     from femdem.dem.laws.bonded import _E_BOND
     from femdem.dem.softrock import SoftRock
     from femdem.errors import StepOutgrownError

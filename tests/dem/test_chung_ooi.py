@@ -11,7 +11,7 @@ Test 7: exact mirror symmetry.
 import numpy as np
 import pytest
 
-from femdem.bench import chung_ooi as co
+from femdem.reference import chung_ooi as co
 
 
 @pytest.mark.parametrize("test,material,published", [

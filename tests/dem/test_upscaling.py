@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from femdem.bench.element_tests import TriaxialCell, isotropic, rock_sample
+from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 from femdem.dem.softrock import SoftRock
 
 SIZE = 0.6e-3                                   # m, cube edge at S = 1 (about 180 grains)

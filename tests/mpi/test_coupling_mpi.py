@@ -5,8 +5,8 @@ static bar by dynamic relaxation."""
 
 from mpi4py import MPI
 
-from femdem.bench.static_bar import static_bar
-from femdem.bench.wave_bar import reflection
+from femdem.reference.static_bar import static_bar
+from femdem.reference.wave_bar import reflection
 
 
 def test_wave_across_the_overlap_on_two_ranks_equals_one_rank():

@@ -57,7 +57,7 @@ def test_continuum_benchmark_runs_on_two_ranks(tmp_path_factory):
 
 def test_dem_result_identical_on_each_rank():
     """The DEM core is deterministic: the same scene stepped on each rank agrees bit for bit."""
-    from femdem.bench import liggghts_box as box
+    from femdem.reference import liggghts_box as box
     sim = box.build(6, 4)
     sim.run(300)
     x = sim.p.x[np.argsort(sim.p.ids)]
