@@ -29,7 +29,7 @@ case.parser.add_argument("--strain", type=float, default=0.05, help="final volum
 case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
-                         help="when the unbonded contact joins a bond (femdem/dem/laws/bonded.py)")
+                         help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
 case.parser.add_argument("--timing-steps", type=int, default=1000, help="steps per timing repeat (3 repeats)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 args = case.parse()

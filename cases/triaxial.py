@@ -33,7 +33,7 @@ case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
-                         help="when the unbonded contact joins a bond (femdem/dem/laws/bonded.py)")
+                         help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 case.add_checkpoint_options()
 args = case.parse()

@@ -5,12 +5,13 @@ compression; the contact normal n points from particle i to particle j (or to th
 """
 
 from .particles import Particles, FIXED, SPIN_LOCKED, DRIVEN
-from .laws import LinearLaw, HertzMindlinLaw, BondDamageLaw
+from .laws import LinearLaw, HertzMindlinLaw
 from .walls import Plane, Cylinder, Revolution, Wall
 from .servo import Servo
 from .simulation import Simulation
+from .softrock import BondDamageLaw, SoftRock
 
 __all__ = [
     "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",
-    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "Plane", "Cylinder", "Revolution", "Wall", "Servo", "Simulation",
+    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "SoftRock", "Plane", "Cylinder", "Revolution", "Wall", "Servo", "Simulation",
 ]

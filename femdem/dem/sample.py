@@ -19,11 +19,9 @@ from .laws import LinearLaw
 from .neighbours import build_list
 from .particles import Particles
 from .simulation import Simulation
+from .softrock.calibration import MAASTRICHT_PSD
 from .walls import Plane
 
-# Tuffeau de Maastricht (PHYSICS.md): percent passing and diameter (m)
-MAASTRICHT_PSD = (np.arange(0.0, 101.0, 10.0),
-                  1e-6 * np.array([65.5, 77.8, 90.0, 99.5, 107.9, 116.5, 124.7, 135.0, 148.2, 164.8, 180.5]))
 
 
 def draw_diameters(n, psd=MAASTRICHT_PSD, scale=1.0, rng=None):

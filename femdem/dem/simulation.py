@@ -359,11 +359,11 @@ class Simulation:
         locked when the law locks spins. Returns the number of bonds installed."""
         if not self.bonded:
             raise InputError(f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
-                             "use femdem.dem.laws.BondDamageLaw.")
+                             "use femdem.dem.BondDamageLaw.")
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         if pairs.size and (pairs.min() < 0 or pairs.max() >= self.p.n or np.any(pairs[:, 0] == pairs[:, 1])):
             raise InputError("Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 per row.")
-        from .laws.bonded import H_BOND, H_S
+        H_BOND, H_S = self.law.bond_slot, self.law.bond_state_slot
         ij = self.p.index_of(pairs)
         i, j = ij.min(axis=1), ij.max(axis=1)
         ks = _entries(self.row_start, self.nbr, i, j)
@@ -408,7 +408,7 @@ class Simulation:
 
     def _bonds_broke(self, when):
         """Book the bonds the last step broke (``when``: the step's start time, s)."""
-        from .laws.bonded import MODES
+        MODES = self.law.break_modes
         ks = np.flatnonzero(self.broke)
         modes = self.broke[ks].copy()
         self.broke[ks] = 0
@@ -483,7 +483,7 @@ class Simulation:
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
-        fn = ST.advance_function(self.bonded, self.parallel)
+        fn = ST.advance_function(self.law.kernel if self.bonded else None, self.parallel)
         before = self._stats.copy()
         t0 = time.perf_counter()
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
@@ -604,7 +604,7 @@ class Simulation:
         L = self._L
         trap = {k: L[ST.ACC + q] - 0.5 * (L[ST.FIRST + q] + L[ST.LAST + q]) for q, k in enumerate(ST.INC)}
         # a broken bond's pair goes on as an unbonded contact from its actual gap: the strain
-        # energy that contact starts with is put in by the model (laws/bonded.py)
+        # energy that contact starts with is put in by the model (softrock/law.py)
         handover = float(L[ST.ACC + ST.INC.index("work_bond_handover")])
         work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
             + trap["work_constraint"] + handover

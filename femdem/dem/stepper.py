@@ -188,14 +188,15 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
 _CACHE = {}
 
 
-def advance_function(bonded, parallel):
-    """The compiled stepping loop for a plain law (pair kernel taking the law's pair_force)
-    or a bonded one (its own pair kernel), threaded or serial; built once per process."""
-    key = (bonded, parallel)
+def advance_function(kernel, parallel):
+    """The compiled stepping loop for a plain law (``kernel`` None: the pair kernel taking
+    the law's pair_force) or a law with its own pair kernel (a bonded law's ``kernel``),
+    threaded or serial; built once per process and kernel."""
+    key = (kernel, parallel)
     if key in _CACHE:
         return _CACHE[key]
-    from .laws.bonded import bonded_pair_forces
-    pk = bonded_pair_forces if bonded else K.pair_forces
+    bonded = kernel is not None
+    pk = kernel if bonded else K.pair_forces
     wk, ik = K.wall_forces, K.integrate
     if not parallel:
         # serial copies over the same chunks; without reference counting (they allocate

@@ -1,4 +1,4 @@
-"""One soft-rock bond (femdem/dem/laws/bond_damage.py) on prescribed kinematic paths: the
+"""One soft-rock bond (femdem/dem/softrock/bond.py) on prescribed kinematic paths: the
 elastic stiffnesses, the four pure strengths, the return onto the yield surface on mixed
 paths, damage that never decreases, non-negative dissipation equal to the area under the
 force-displacement curve, and a broken bond that stays broken."""
@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from femdem.dem.laws.bond_damage import (P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update,
-                                         new_state)
+from femdem.dem.softrock.bond import P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, new_state
 
 R = 50e-6                                 # m, grain radius (d00-scale grains)
 UC = 0.061 * 100e-6                       # m, softening length

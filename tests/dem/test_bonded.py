@@ -1,4 +1,4 @@
-"""The soft-rock law in the pair kernel (femdem/dem/laws/bonded.py): the Numba kernel against
+"""The soft-rock law in the pair kernel (femdem/dem/softrock/law.py): the Numba kernel against
 a pure-Python reference on a random bonded cluster, the elastic stiffness of each bond mode
 through the kinematics (stretch, shear, bending, twist), a tension break with its event,
 spin locking, history carried through list rebuilds and reordering, and the energy ledger
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from femdem.dem import DRIVEN, SPIN_LOCKED, BondDamageLaw, Particles, Plane, Simulation
-from femdem.dem.laws import bond_damage as B
-from femdem.dem.laws.bonded import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
 from femdem.dem.softrock import SoftRock
+from femdem.dem.softrock import bond as B
+from femdem.dem.softrock.law import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
 from femdem.errors import InputError
 
 R = 50e-6

@@ -9,10 +9,10 @@ import sys
 
 import numpy as np
 import pytest
+from test_stepping import bonded_scene, linear_scene
 
 from femdem.errors import InputError
 from femdem.io import checkpoint
-from test_stepping import bonded_scene, linear_scene
 
 RESUME = """
 import sys, numpy as np
@@ -101,10 +101,11 @@ def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_s
     the list rebuilt at once): the test hands its state, marked, to the checkpoint and stops;
     the saved state resumes with the step re-derived and finishes."""
     import pickle
-    from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
-    from femdem.dem.laws.bonded import _E_BOND
+
     from femdem.dem.softrock import SoftRock
+    from femdem.dem.softrock.law import _E_BOND
     from femdem.errors import StepOutgrownError
+    from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
     rock = SoftRock().upscaled(2.0)
     sample = rock_sample(rock, [0.8e-3, 0.8e-3, 1.6e-3], 0.52, 0, str(tmp_path))
     cell = TriaxialCell(sample, rock)

@@ -21,13 +21,13 @@ Every law is a Python object with
   ``pair_stiffness(p, Ri, Rj, delta)`` returns ``(kn, kt)`` in N/m, for the stable step.
 
 
-A bonded law (``bonded = True``: the soft-rock ``BondDamageLaw``) also passes relative
-rotations and returns pair moments, so it brings its own pair kernel (``law.kernel``, see
-``laws/bonded.py``); its ``pair_force`` serves the particle-wall contacts.
+A bonded law (``bonded = True``: the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``)
+also passes relative rotations and returns pair moments, so it brings its own pair kernel
+(``law.kernel``) and names its bond slots (``bond_slot``, ``bond_state_slot``) and break
+modes (``break_modes``); its ``pair_force`` serves the particle-wall contacts.
 """
 
 from .linear import LinearLaw
 from .hertz import HertzMindlinLaw
-from .bonded import BondDamageLaw
 
-__all__ = ["LinearLaw", "HertzMindlinLaw", "BondDamageLaw"]
+__all__ = ["LinearLaw", "HertzMindlinLaw"]

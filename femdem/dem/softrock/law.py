@@ -57,9 +57,10 @@ from numba import njit, prange
 from ...errors import InputError, check_known, positive
 from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
                        O_UNCONVERGED, contact_kinematics, write_pair_record)
-from . import bond_damage as B
-from .base import ContactLaw, rotate_tangent
-from .linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
+from ..laws.base import ContactLaw, rotate_tangent
+from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
+from . import bond as B
+from .calibration import SoftRock
 
 # parameter layout: the linear law's 8 values, then the bond material
 (_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, _ON_DAMAGE, N_PARAMS) = range(8, 21)
@@ -90,11 +91,13 @@ class BondDamageLaw(ContactLaw):
     name = "bond_damage"
     bonded = True
     n_history = N_HIST
+    bond_slot = H_BOND            # per-pair state: 1 bonded, -1 broken, 0 never bonded
+    bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
+    break_modes = MODES           # names of the break modes 1..4 that ``broke`` reports
     wall_material_keys = LinearLaw.wall_material_keys
     _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover")
 
     def __init__(self, rock=None, **kw):
-        from ..softrock import SoftRock
         check_known("BondDamageLaw", kw.keys(), self._keys)
         rock = SoftRock() if rock is None else rock
         if not isinstance(rock, SoftRock):
@@ -173,7 +176,7 @@ def _basis(n0, n1, n2):
     return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
 
 
-# cached on disk; numba does not see edits to the modules it inlines from (bond_damage.py,
+# cached on disk; numba does not see edits to the modules it inlines from (bond.py,
 # kernels.py): after changing one, `python -m femdem doctor --clear-cache`
 @njit(parallel=True, cache=True)
 def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,

@@ -1,6 +1,6 @@
 """The soft-rock bond of Zheng & Ciantia (damage-plasticity parallel bond): one bond's
 constitutive update (PHYSICS.md section 1): the bond geometry and the return mapping that
-the bonded contact law (``femdem.dem.laws.bonded``) calls for every intact bond.
+the bonded contact law (``femdem.dem.softrock.law``) calls for every intact bond.
 
 Conventions: N > 0 in tension (a bond carries both signs); u_n is the bond's elongation (m),
 u_s its shear displacement (2-vector in the contact plane, m), theta_b its bending rotation

@@ -12,8 +12,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import InputError, positive
-from .sample import MAASTRICHT_PSD
+from ...errors import InputError, positive
+
+# Tuffeau de Maastricht (PHYSICS.md): percent passing and diameter (m)
+MAASTRICHT_PSD = (np.arange(0.0, 101.0, 10.0),
+                  1e-6 * np.array([65.5, 77.8, 90.0, 99.5, 107.9, 116.5, 124.7, 135.0, 148.2, 164.8, 180.5]))
 
 
 @dataclass(frozen=True)
