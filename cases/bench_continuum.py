@@ -15,6 +15,7 @@ a small throughput grid)
 import time
 
 import numpy as np
+from mpi4py import MPI
 
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import annulus_grid
@@ -24,7 +25,7 @@ from femdem.io.history import History, write_summary
 from femdem.timing import Timer
 from meshes import load, thick_cylinder
 
-case = Case("bench_continuum", __doc__.splitlines()[0])
+case = Case("bench_continuum", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument("--levels", type=int, default=4, help="number of resolutions (each halves h)")
 case.parser.add_argument("--h0", type=float, default=0.2, help="coarsest FEM element size")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (one level, a small throughput grid)")
@@ -94,7 +95,6 @@ if case.rank == 0:
     g = annulus_grid(A, B, H, 16, 24, 2) if args.smoke else annulus_grid(A, B, H, 64, 96, 4)
     # rank 0 alone: the grid's own communicator (the default, COMM_WORLD, would wait for
     # the other ranks in every step)
-    from mpi4py import MPI
     c = FDMContinuum(g, E, NU, rho=2000.0, mode="dynamic", bcs=BCS, comm=MPI.COMM_SELF)
     c.advance(0.5 * c.stable_dt())
     rates = []

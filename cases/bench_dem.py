@@ -24,8 +24,9 @@ import time
 from femdem.reference import liggghts_box as box
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from mpi4py import MPI
 
-case = Case("bench_dem", __doc__.splitlines()[0])
+case = Case("bench_dem", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument("--nxy", type=int, default=38, help="lattice points per side (38: the deck)")
 case.parser.add_argument("--nz", type=int, default=32, help="lattice layers (32: the deck)")
 case.parser.add_argument("--repeats", type=int, default=3, help="timed repetitions (median quoted)")

@@ -9,9 +9,10 @@ import numpy as np
 from femdem.reference import chung_ooi as co
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from mpi4py import MPI
 
 case = Case("chung_ooi", __doc__.splitlines()[0],
-            smoke={"quick": True})
+            smoke={"quick": True}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--quick", action="store_true", help="fewer points (used by the tests)")
 args = case.parse()
 

@@ -23,9 +23,10 @@ from femdem.dem import Simulation
 from femdem.dem.lattice import matched_law, simple_cubic
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from mpi4py import MPI
 
 case = Case("coupled_block", __doc__.splitlines()[0],
-            smoke={"core": 2, "margin": 1, "n_sub": 50})
+            smoke={"core": 2, "margin": 1, "n_sub": 50}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--continuum", choices=["fdm", "fem"], default="fdm", help="back-end")
 case.parser.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="handshake")
 case.parser.add_argument("--core", type=int, default=4, help="free grains per side of the DEM core")

@@ -13,9 +13,10 @@ from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
+from mpi4py import MPI
 
 case = Case("demo_box", __doc__.splitlines()[0],
-            smoke={"size": 4, "strain": 0.05})
+            smoke={"size": 4, "strain": 0.05}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=int, default=16, help="grains per box side (N^3 grains)")
 case.parser.add_argument("--strain", type=float, default=0.08, help="platen strain to reach")
 case.parser.add_argument("--seed", type=int, default=1)

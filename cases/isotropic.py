@@ -18,9 +18,10 @@ from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.dem.softrock import SoftRock
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
+from mpi4py import MPI
 
 case = Case("isotropic", __doc__.splitlines()[0],
-            smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20})
+            smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=float, default=1.2, help="cube edge in the paper's units (mm)")
 case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
 case.parser.add_argument("--porosity", type=float, default=0.52)

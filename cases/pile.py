@@ -26,11 +26,12 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
 from femdem.problems.pile import PileRun, PileScene, rock_strength
+from mpi4py import MPI
 
 SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
              velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
-case = Case("pile", __doc__.splitlines()[0])
+case = Case("pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser
 P.add_argument("--continuum", choices=["fem", "fdm"], default="fem", help="far-field back-end")
 P.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="coupling handshake")

@@ -21,9 +21,10 @@ from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
+from mpi4py import MPI
 
 case = Case("triaxial", __doc__.splitlines()[0],
-            smoke={"size": 0.4, "strain": 0.02, "rate": 800.0, "confinements": "0.2,2.5"})
+            smoke={"size": 0.4, "strain": 0.02, "rate": 800.0, "confinements": "0.2,2.5"}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=float, default=1.2, help="prism width in the paper's units (mm); height 2x")
 case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
 case.parser.add_argument("--porosity", type=float, default=0.52)

@@ -15,11 +15,12 @@ from femdem.reference.wave_bar import reflection
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from femdem.timing import Timer
+from mpi4py import MPI
 
 DIRECTIONS = {"c2d": "continuum -> DEM", "d2c": "DEM -> continuum"}
 
 case = Case("wave_reflection", __doc__.splitlines()[0],
-            smoke={"wavelengths": [10.0], "backends": ["fdm"]})
+            smoke={"wavelengths": [10.0], "backends": ["fdm"]}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--wavelengths", type=float, nargs="+", default=[2, 4, 6, 10, 20, 40],
                          help="central wavelengths in units of h")
 case.parser.add_argument("--backends", nargs="+", choices=["fem", "fdm"], default=["fem", "fdm"])

@@ -16,7 +16,6 @@ Small strain and linear elasticity: stresses are computed from the total displac
 import math
 
 import numpy as np
-from mpi4py import MPI
 from numba import njit, prange
 
 from ..errors import InputError, check_known, in_range, positive
@@ -262,7 +261,11 @@ class FDMContinuum(Continuum):
 
     def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, damping=0.0, comm=None,
                  allow_unstable_dt=False):
-        self.comm = comm or MPI.COMM_WORLD
+        if comm is None:
+            raise InputError("FDMContinuum: pass comm=, the ranks that call its steps together (the grid "
+                             "lives on rank 0 of it): MPI.COMM_WORLD beside a distributed scene, "
+                             "MPI.COMM_SELF for a grid of this rank alone.")
+        self.comm = comm
         self.grid = grid
         self.E = positive("FDMContinuum", "E", E)
         self.nu = in_range("FDMContinuum", "nu", nu, -0.99, 0.4999)

@@ -5,7 +5,6 @@ import os
 import sys
 import time
 
-from mpi4py import MPI
 
 
 class Case:
@@ -17,7 +16,9 @@ class Case:
     def __init__(self, name, description, comm=None, smoke=None):
         self.name = name
         self._smoke = dict(smoke) if smoke is not None else None
-        self.comm = comm or MPI.COMM_WORLD
+        if comm is None:
+            raise ValueError(f"Case {name!r}: pass comm= (MPI.COMM_WORLD: every rank mpirun started runs the case).")
+        self.comm = comm
         self.rank = self.comm.rank
         self.parser = argparse.ArgumentParser(description=description)
         self.parser.add_argument("--out", default=os.path.join("results", name), help="results folder")

@@ -477,9 +477,10 @@ class PileRun:
 
     def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
                  log=print, resume=None):
-        from mpi4py import MPI
+        if comm is None:
+            raise InputError("PileRun: pass comm= (the ranks that run the pile together, e.g. MPI.COMM_WORLD).")
         self.scene, self.backend, self.handshake = scene, backend, handshake
-        self.comm = comm or MPI.COMM_WORLD
+        self.comm = comm
         self.rank0 = self.comm.rank == 0
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)

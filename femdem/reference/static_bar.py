@@ -20,8 +20,8 @@ def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, s
     """A bar of ``n_cont`` zones and ``n_dem`` free grains (h = d = 0.01 m) under an end load
     ``force`` (N), relaxed to ``tol``. Returns (tip displacement / (F x_tip / (E A)) - 1, the
     continuum steps the relaxation took)."""
-    from mpi4py import MPI
-    comm = comm or MPI.COMM_WORLD
+    if comm is None:
+        raise ValueError("static_bar: pass comm= (the ranks that run the scene together, e.g. MPI.COMM_WORLD).")
     t_sh = (shell if handshake == "bridging" else 1) * D
     xc = n_cont * D
     L = xc + n_dem * D                       # the chain's far end

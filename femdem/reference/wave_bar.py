@@ -56,8 +56,8 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
     further keywords go to Coupling (e.g. tie="penalty"); ``timer``: a femdem.timing.Timer
     that the DEM, the continuum and the coupling book their phases into.
     Returns (reflected / incident energy, coupled-ledger relative error, wall s per continuum step)."""
-    from mpi4py import MPI
-    comm = comm or MPI.COMM_WORLD
+    if comm is None:
+        raise ValueError("reflection: pass comm= (the ranks that run the scene together, e.g. MPI.COMM_WORLD).")
     if direction not in ("c2d", "d2c"):
         raise ValueError(f"reflection: direction must be 'c2d' or 'd2c', got {direction!r}")
     w = wavelength * D / (math.pi * math.sqrt(2.0))

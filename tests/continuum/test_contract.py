@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from meshes import load, prism
 from mpi4py import MPI
 
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
 from femdem.continuum.fem import FEMContinuum
 from femdem.errors import InputError
+from meshes import load, prism
 
 GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
 
@@ -25,7 +25,7 @@ def unit_cube(backend):
         c.u.interpolate(affine)
     else:
         c = FDMContinuum(box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3),
-                         1e9, 0.3, mode="dynamic")
+                         1e9, 0.3, mode="dynamic", comm=MPI.COMM_WORLD)
         c.u[:] = affine(c.grid.x.T).T
     return c
 

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+import waves
+from mpi4py import MPI
 
 from femdem.continuum import make
 from femdem.continuum.fdm import TETS, FDMContinuum, _zone_forces
 from femdem.continuum.fdm_grid import annulus_grid, box_grid, graded, sphere_shell_grid
 from femdem.errors import InputError
-
-import waves
 
 E, NU = 1.0e9, 0.3
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
@@ -33,7 +33,7 @@ def test_two_overlays_of_five_tets_fill_the_zone():
 
 
 def test_patch_affine_field_reproduced():
-    c = make("fdm", graded_box(), E, NU, bcs=[("displacement", f, affine) for f in FACES])
+    c = make("fdm", graded_box(), E, NU, bcs=[("displacement", f, affine) for f in FACES], comm=MPI.COMM_WORLD)
     c.solve(tol=1e-8)
     pts = np.random.default_rng(0).uniform(0.05, 0.95, (50, 3))
     u = c.displacement_at(c.locate(pts))
@@ -60,7 +60,7 @@ def lame_error(nr):
     G = E / (2 * (1 + NU))
     c = FDMContinuum(annulus_grid(a, b, 0.25, nr, 2 * nr, 1), E, NU,
                      bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
-                          ("roller", "bottom", 2), ("roller", "top", 2)])
+                          ("roller", "bottom", 2), ("roller", "top", 2)], comm=MPI.COMM_WORLD)
     c.solve(tol=1e-8)
     r = np.linspace(a, b, 21)
     pts = np.c_[r * np.cos(0.6), r * np.sin(0.6), np.full_like(r, 0.125)]
@@ -90,7 +90,7 @@ def test_sphere_shell_blocks_are_glued_and_pass_the_patch_test(tmp_path):
     # three blocks, three seams of two blocks, one line shared by all three
     assert g.n_nodes == 3 * (nr + 1) * (nt + 1) ** 2 - 3 * (nr + 1) * (nt + 1) + (nr + 1)
     faces = ["inner", "outer", "xsym", "ysym", "zsym"]
-    c = FDMContinuum(g, E, NU, bcs=[("displacement", f, affine) for f in faces])
+    c = FDMContinuum(g, E, NU, bcs=[("displacement", f, affine) for f in faces], comm=MPI.COMM_WORLD)
     c.solve(tol=1e-9)
     inner = np.setdiff1d(np.arange(g.n_nodes), np.concatenate([g.face_nodes(f) for f in faces]))
     assert inner.size == (nr - 1) * (3 * nt**2 - 3 * nt + 1)  # the same count, off the faces
@@ -109,7 +109,7 @@ def test_spherical_cavity():
     p, a = 1e6, 1.0
     G = E / (2 * (1 + NU))
     c = FDMContinuum(sphere_shell_grid(a, 12 * a, 24, 8, ratio=1.12), E, NU,
-                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "zsym", 2)])
+                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "zsym", 2)], comm=MPI.COMM_WORLD)
     c.solve(tol=1e-8)
     r = np.linspace(a, 3 * a, 9)
     for d in ([1.0, 1.0, 1.0], [1.0, 0.3, 0.1], [0.0, 0.0, 1.0]):
@@ -119,7 +119,7 @@ def test_spherical_cavity():
 
 
 def test_located_point_maps_and_errors():
-    c = FDMContinuum(graded_box(), E, NU, mode="dynamic")
+    c = FDMContinuum(graded_box(), E, NU, mode="dynamic", comm=MPI.COMM_WORLD)
     c.u[:] = affine(c.grid.x.T).T
     pts = np.random.default_rng(1).uniform(0.0, 1.0, (40, 3))
     emb = c.locate(pts)
@@ -134,11 +134,11 @@ def test_located_point_maps_and_errors():
     with pytest.raises(InputError, match="switched-off zones"):
         c.locate(np.array([[0.5, 0.5, 0.5]]))
     with pytest.raises(InputError, match="no face 'base'"):
-        FDMContinuum(graded_box(), E, NU, bcs=[("fixed", "base")])
+        FDMContinuum(graded_box(), E, NU, bcs=[("fixed", "base")], comm=MPI.COMM_WORLD)
 
 
 def test_explicit_step_stability_and_energy():
-    c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic")
+    c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", comm=MPI.COMM_WORLD)
     c.u[:] = 1e-4 * np.sin(np.pi * c.grid.x) * np.array([1.0, 0.5, 0.2])
     dt = c.stable_dt()
     with pytest.raises(InputError, match="exceeds the stable step"):
@@ -160,7 +160,7 @@ def test_p_wave_speed_and_absorbing_end(absorbing):
     bcs = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2)]
     if absorbing:
         bcs.append(("absorbing", "x1"))
-    c = FDMContinuum(g, E, NU, rho=rho, mode="dynamic", bcs=bcs)
+    c = FDMContinuum(g, E, NU, rho=rho, mode="dynamic", bcs=bcs, comm=MPI.COMM_WORLD)
     cp = np.sqrt((E * NU / ((1 + NU) * (1 - 2 * NU)) + E / (1 + NU)) / rho)
     c.u[:, 0], c.v[:, 0] = waves.pulse(g.x[:, 0], cp)
     emb = c.locate(np.array([[p, h / 2, h / 2] for p in waves.PROBES]))
@@ -171,9 +171,9 @@ def test_weight_scales_stiffness_and_output(tmp_path):
     """w = 0.5 everywhere halves the stiffness: the Lame displacement doubles."""
     args = (annulus_grid(1.0, 2.0, 0.25, 6, 12, 1), E, NU)
     bcs = [("traction", "inner", 1e6), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "bottom", 2), ("roller", "top", 2)]
-    full = FDMContinuum(*args, bcs=bcs)
+    full = FDMContinuum(*args, bcs=bcs, comm=MPI.COMM_WORLD)
     full.solve(tol=1e-9)
-    half = FDMContinuum(*args, bcs=bcs)
+    half = FDMContinuum(*args, bcs=bcs, comm=MPI.COMM_WORLD)
     half.set_weight(0.5)
     half.solve(tol=1e-9)
     assert np.abs(half.u - 2 * full.u).max() < 1e-6 * np.abs(full.u).max()
@@ -182,7 +182,7 @@ def test_weight_scales_stiffness_and_output(tmp_path):
 
 
 def test_embedding_is_kept_while_points_stay_in_their_cells():
-    c = FDMContinuum(graded_box(), E, NU, mode="dynamic")
+    c = FDMContinuum(graded_box(), E, NU, mode="dynamic", comm=MPI.COMM_WORLD)
     c.u[:] = affine(c.grid.x.T).T
     pts = np.random.default_rng(2).uniform(0.1, 0.9, (30, 3))
     emb = c.locate(pts)
@@ -199,7 +199,7 @@ def test_embedding_is_kept_while_points_stay_in_their_cells():
 
 def test_state_resumes_bit_for_bit():
     def fresh():
-        c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0)
+        c = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0, comm=MPI.COMM_WORLD)
         c.u[:] = 1e-4 * np.sin(np.pi * c.grid.x) * np.array([1.0, 0.5, 0.2])
         return c
     dt = 0.9 * fresh().stable_dt()
@@ -209,7 +209,7 @@ def test_state_resumes_bit_for_bit():
     for _ in range(20):
         first.advance(dt)
     st = first.state()
-    again = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0)
+    again = FDMContinuum(graded_box(), E, NU, rho=2000.0, mode="dynamic", damping=50.0, comm=MPI.COMM_WORLD)
     again.set_state(st)
     for _ in range(20):
         again.advance(dt)

@@ -1,6 +1,7 @@
 """The matched lattice scenes shared by the coupling tests (femdem.dem.lattice)."""
 
 import numpy as np
+from mpi4py import MPI
 
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
@@ -22,9 +23,9 @@ def cube(n, backend="fdm", **options):
     """A continuum cube of n zones a side (h = d): the FDM grid, or a structured FEM mesh."""
     if backend == "fdm":
         xs = np.linspace(0.0, n * D, n + 1)
-        return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, **options)
-    from meshes import load, prism
-    from mpi4py import MPI
+        return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, **{"comm": MPI.COMM_WORLD, **options})
+
     from femdem.continuum.fem import FEMContinuum
+    from meshes import load, prism
     mesh = prism.build(length=n * D, width=n * D, size=D, structured=True, comm=MPI.COMM_WORLD)
     return FEMContinuum(load(mesh, MPI.COMM_WORLD), E, 0.0, rho=RHO, **options)

@@ -4,14 +4,15 @@ sub-cycling and the energy ledger."""
 
 
 import numpy as np
+from mpi4py import MPI
 import pytest
 from lattices import RHO, D, E, cube, lattice, lattice_sim
 
-from femdem.reference.wave_bar import reflection
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
 from femdem.coupling import Coupling, Overlap, box_core
 from femdem.errors import InputError
+from femdem.reference.wave_bar import reflection
 
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])
@@ -48,7 +49,7 @@ def test_constraint_equals_the_same_impulse_as_an_applied_force():
 
 def _box(**kw):
     xs = np.linspace(0.0, 6 * D, 7)
-    return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="dynamic", **kw)
+    return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="dynamic", **{"comm": MPI.COMM_WORLD, **kw})
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
@@ -162,7 +163,7 @@ def test_undamped_block_ledger_and_subcycling(n_sub):
 def test_bridging_reflects_under_one_percent_at_ten_h(backend, direction):
     """lambda = 10 h through a 4-grain shell: measured R = 0.098 % (FDM) and 0.34 % (FEM)
     continuum -> DEM, 0.085 % and 0.23 % DEM -> continuum; ledger below 1e-6."""
-    R, ledger, _ = reflection(10.0, 1, backend, "bridging", direction)
+    R, ledger, _ = reflection(10.0, 1, backend, "bridging", direction, comm=MPI.COMM_WORLD)
     assert R < 0.01
     assert abs(ledger) < 1e-5
 
@@ -173,7 +174,7 @@ def test_bridging_subcycling_changes_the_reflection_little(direction):
     1 % and within 0.6 % of the incident energy of each other (measured 0.088-0.175 %
     continuum -> DEM, 0.085-0.59 % DEM -> continuum: the finer DEM step changes the chain's
     dispersion against the continuum's)."""
-    Rs = [reflection(10.0, n, "fdm", "bridging", direction)[0] for n in (1, 2, 5, 10)]
+    Rs = [reflection(10.0, n, "fdm", "bridging", direction, comm=MPI.COMM_WORLD)[0] for n in (1, 2, 5, 10)]
     assert all(0.0 <= R < 0.01 for R in Rs), Rs
     assert max(Rs) - min(Rs) < 0.006, Rs
 
@@ -183,14 +184,14 @@ def test_penalty_tie_reflects_under_one_percent_at_ten_h(direction):
     """The penalty option (springs of 0.5 m_d / Dt^2 on the position gap) at lambda = 10 h,
     FDM: measured R = 0.31 % and 0.30 %, against 1.2 % at 0.2 and 19 % at 0.05 (too soft a
     spring lets the grains lag); its springs' energy is in the ledger, which closes."""
-    R, ledger, _ = reflection(10.0, 1, "fdm", "bridging", direction, tie="penalty", penalty=0.5)
+    R, ledger, _ = reflection(10.0, 1, "fdm", "bridging", direction, tie="penalty", penalty=0.5, comm=MPI.COMM_WORLD)
     assert R < 0.01
     assert abs(ledger) < 1e-5
 
 
 def test_bridging_needs_a_dynamic_continuum():
     xs = np.linspace(0.0, 6 * D, 7)
-    c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="static")
+    c = FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="static", comm=MPI.COMM_WORLD)
     sim = lattice_sim(lattice([D] * 3, (4, 4, 4), overlap=2e-3))
     ov = Overlap(box_core([2 * D] * 3, [4 * D] * 3), thickness=D)
     with pytest.raises(InputError, match="dynamic"):

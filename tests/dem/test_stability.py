@@ -3,6 +3,7 @@ override that goes unstable is caught as a blow-up, not left to produce NaNs."""
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.errors import InputError, InstabilityError
@@ -93,6 +94,6 @@ def test_automatic_step_is_refused_by_the_coupling():
     from femdem.coupling import Coupling, Overlap, box_core
     sim = falling_grains(dt="auto")
     with pytest.raises(InputError, match="automatic"):
-        Coupling(sim, object(), Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=1e-3))
+        Coupling(sim, object(), Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=1e-3), comm=MPI.COMM_SELF)
     with pytest.raises(InputError, match="'auto'"):
         sim.set_dt("fast")
