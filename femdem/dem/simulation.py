@@ -87,8 +87,9 @@ class Simulation:
         self.allow_unstable = bool(opt["allow_unstable_dt"])
         self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
         self.reorder_every = int(opt["reorder_every"])
-        if opt["threads"] is not None:
-            numba.set_num_threads(int(opt["threads"]))
+        if opt["threads"] is not None:   # process-wide, as femdem.configure(threads=...)
+            from ..numba_setup import configure
+            configure(threads=opt["threads"], threading_layer=None)
         d_mean = 2.0 * float(np.mean(self.p.r))
         self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
         self.reach = float(law.interaction_range)

@@ -27,10 +27,14 @@ class Case:
             self.parser.add_argument("--smoke", action="store_true", help="the smallest run, the one the tests use ("
                                      + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in self._smoke.items()) + ")")
         self.t0 = time.perf_counter()
-        # one Numba thread pool per rank, sharing the node's cores rather than oversubscribing
+        # Numba configured here, once per case: OpenMP threads, one pool per rank sharing the
+        # node's cores rather than oversubscribing (an explicit NUMBA_NUM_THREADS is kept)
+        import numba
+        from ..numba_setup import configure
+        threads = None
         if "NUMBA_NUM_THREADS" not in os.environ:
-            import numba
-            numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // self.comm.size)))
+            threads = max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // self.comm.size))
+        configure(threads=threads)
 
     def add_checkpoint_options(self):
         """``--checkpoint-every`` (steps) and ``--resume``: the case saves its whole state to
