@@ -15,16 +15,17 @@ def configure(threads=None, threading_layer="omp"):
     {"threads", "threading_layer"}."""
     import numba
     from .errors import InputError
-    if threading_layer is not None and "NUMBA_THREADING_LAYER" not in os.environ:
+    if threading_layer is not None:
         order = {"omp": ["omp", "tbb", "workqueue"], "tbb": ["tbb", "omp", "workqueue"],
                  "workqueue": ["workqueue", "omp", "tbb"]}
         if threading_layer not in order:
             raise InputError(f"configure: 'threading_layer' must be 'omp', 'tbb', 'workqueue' or None, "
                              f"got {threading_layer!r}.")
-        if _done.get("layer", threading_layer) != threading_layer and _layer_in_use() is not None:
-            raise InputError(f"configure: Numba already runs on the {_layer_in_use()!r} layer; choose the "
-                             "threading layer before the first parallel kernel runs.")
-        numba.config.THREADING_LAYER_PRIORITY = order[threading_layer]
+        if "NUMBA_THREADING_LAYER" not in os.environ:
+            if _done.get("layer", threading_layer) != threading_layer and _layer_in_use() is not None:
+                raise InputError(f"configure: Numba already runs on the {_layer_in_use()!r} layer; choose the "
+                                 "threading layer before the first parallel kernel runs.")
+            numba.config.THREADING_LAYER_PRIORITY = order[threading_layer]
         _done["layer"] = threading_layer
     if threads is not None:
         threads = int(threads)
@@ -33,6 +34,15 @@ def configure(threads=None, threading_layer="omp"):
                              f"(NUMBA_NUM_THREADS), got {threads}.")
         numba.set_num_threads(threads)
     return {"threads": numba.get_num_threads(), "threading_layer": _layer_in_use() or _done.get("layer")}
+
+
+def ensure_configured():
+    """``configure()`` with its defaults unless it was called before: the first femdem object
+    that runs a parallel kernel (a Simulation, a neighbour search, an FDM grid) calls this,
+    so a script that never calls ``configure`` gets the same layer as one that does (Numba's
+    own first choice is TBB where its library is found)."""
+    if "layer" not in _done:
+        configure()
 
 
 def _layer_in_use():

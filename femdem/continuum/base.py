@@ -73,9 +73,26 @@ class Continuum(ABC):
     """An elastic continuum that the coupling can drive. All methods are collective over ``comm``.
 
     Units: m, N, Pa, kg, s. ``w`` (set_weight) scales stiffness and mass, in [0, 1].
+    Attributes every back-end sets: ``comm`` (the communicator its calls are collective
+    over) and ``mode`` ("static": ``solve()``; "dynamic": ``advance(dt)``).
     """
 
     comm = None
+    mode = None
+
+    @abstractmethod
+    def set_weight(self, w):
+        """Scale stiffness and mass by w in [0, 1] (a number, or a callable on (3, n) points
+        giving one value per zone or cell); a value outside [0, 1] is refused (InputError)."""
+
+    @abstractmethod
+    def write(self, path):
+        """The displacement field (and what else the back-end holds) to ``path`` for ParaView."""
+
+    def mobility_diagonal(self, emb, dt):
+        """The diagonal of ``mobility`` per point and axis ((n, 3), every rank), for the
+        tie's preconditioner; optional: None when a back-end does not provide it."""
+        return None
 
     @abstractmethod
     def locate(self, points, previous=None, pad=0.0):

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..errors import InputError, check_known, in_range, positive
+from ..numba_setup import ensure_configured
 from .base import Continuum, Embedding, _gather, _scatter, outside_error
 from .fdm_grid import isoparametric, trilinear
 
@@ -261,6 +262,7 @@ class FDMContinuum(Continuum):
 
     def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, damping=0.0, comm=None,
                  allow_unstable_dt=False):
+        ensure_configured()
         if comm is None:
             raise InputError("FDMContinuum: pass comm=, the ranks that call its steps together (the grid "
                              "lives on rank 0 of it): MPI.COMM_WORLD beside a distributed scene, "
@@ -354,8 +356,11 @@ class FDMContinuum(Continuum):
     def set_weight(self, w):
         """Scale zone stiffness and mass by w (callable of (3, n) zone centres, or a number);
         w = 0 switches a zone off (the cavity where the DEM lives)."""
-        self.w = np.clip(np.asarray(w(self.grid.zone_centres().T) if callable(w) else np.full(self.grid.n_zones, w),
-                                    dtype=float), 0.0, 1.0)
+        # a copy: the caller's array (e.g. the overlap's weights) must not alias the grid's
+        w = np.array(w(self.grid.zone_centres().T) if callable(w) else np.full(self.grid.n_zones, w), dtype=float)
+        if w.size and (w.min() < 0.0 or w.max() > 1.0 or not np.all(np.isfinite(w))):
+            raise InputError(f"FDMContinuum.set_weight: w must lie in [0, 1], got {w.min():g} to {w.max():g}.")
+        self.w = w
         self._setup_masses()
 
     # ------------------------------------------------------------------ points

@@ -261,13 +261,17 @@ class FEMContinuum(Continuum):
     def set_weight(self, w):
         """Scale stiffness and mass by w(x) in [0, 1] (callable on (3, n) cell midpoints, or a
         constant). Reassembles the operators."""
+        before = self.w.x.array.copy()
         if callable(w):
             self.w.interpolate(w)
         else:
             self.w.x.array[:] = float(w)
+        lo = self.comm.allreduce(self.w.x.array.min(initial=np.inf), op=MPI.MIN)
+        hi = self.comm.allreduce(self.w.x.array.max(initial=-np.inf), op=MPI.MAX)
+        if not (0.0 <= lo and hi <= 1.0):
+            self.w.x.array[:] = before   # refused: the weights stay as they were
+            raise InputError(f"FEMContinuum.set_weight: w must lie in [0, 1], got {lo:g} to {hi:g}.")
         self._dt_stable = None
-        if self.w.x.array.min() < 0 or self.w.x.array.max() > 1:
-            raise InputError("FEMContinuum.set_weight: w must lie in [0, 1].")
         self._assemble()
 
     # ------------------------------------------------------------------ points

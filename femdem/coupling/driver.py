@@ -296,8 +296,8 @@ class Coupling:
         every rank, so the collective mobility calls match."""
         A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
         if getattr(self, "_pre", None) is None or self._pre[0] != Dt:
-            diag = Dt / md[:, None] + (self.c.mobility_diagonal(self.emb, Dt)
-                                       if hasattr(self.c, "mobility_diagonal") else 0.0)
+            mob = self.c.mobility_diagonal(self.emb, Dt)
+            diag = Dt / md[:, None] + (mob if mob is not None else 0.0)
             self._pre = (Dt, 1.0 / diag)
         pre = self._pre[1]
         stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))

@@ -9,6 +9,8 @@ binary search when the list is rebuilt, also after particles were reordered.
 import numpy as np
 from numba import njit, prange
 
+from ..numba_setup import ensure_configured
+
 
 def cell_grid(x, cell_size, max_cells):
     """Lower corner, cell size and cell counts of a grid covering the points ``x``."""
@@ -129,6 +131,7 @@ def build_list(x, r, extra, max_cells_per_particle=4):
     Returns (row_start int64[n+1], nbr int32[m], rev_start int64[n+1], rev_k int32[m]; int64
     beyond 2**31 entries: the gather reads it every step).
     """
+    ensure_configured()
     n = x.shape[0]
     cell = 2.0 * float(r.max()) + float(extra)
     lo, hcell, ncell = cell_grid(x, cell, max(8, max_cells_per_particle * n))

@@ -8,6 +8,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InputError, InstabilityError, StepOutgrownError, check_known, finite_array, positive
+from ..numba_setup import configure, ensure_configured
 from ..timing import Timer
 from . import kernels as K
 from . import stepper as ST
@@ -87,8 +88,8 @@ class Simulation:
         self.allow_unstable = bool(opt["allow_unstable_dt"])
         self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
         self.reorder_every = int(opt["reorder_every"])
+        ensure_configured()   # femdem.configure()'s defaults unless the script called it
         if opt["threads"] is not None:   # process-wide, as femdem.configure(threads=...)
-            from ..numba_setup import configure
             configure(threads=opt["threads"], threading_layer=None)
         d_mean = 2.0 * float(np.mean(self.p.r))
         self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean

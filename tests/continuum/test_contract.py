@@ -41,3 +41,34 @@ def test_points_just_outside_are_extrapolated_within_the_pad(backend):
     assert np.allclose(c.displacement_at(emb), affine(pts.T).T, rtol=0, atol=1e-14)
     with pytest.raises(InputError, match=r"1 point\(s\) lie outside"):
         c.locate(pts, pad=1.5e-3)
+
+
+@pytest.mark.parametrize("backend", ["fem", "fdm"])
+def test_weights_outside_zero_one_are_refused_alike(backend):
+    """set_weight refuses w outside [0, 1] on both back-ends (the FDM once clipped it), as
+    a number or per zone, and keeps the weights it had."""
+    c = unit_cube(backend)
+    weights = (lambda: c.w.x.array.copy()) if backend == "fem" else (lambda: c.w.copy())  # noqa: E731
+    c.set_weight(lambda x: 0.25 + 0.5 * x[0])
+    kept = weights()
+    assert kept.min() >= 0.25 - 1e-12 and kept.max() > 0.5
+    for w in (1.5, -0.1, lambda x: 2.0 * x[0]):
+        with pytest.raises(InputError, match=r"set_weight: w must lie in \[0, 1\]"):
+            c.set_weight(w)
+        assert np.array_equal(weights(), kept)
+
+
+@pytest.mark.parametrize("backend", ["fem", "fdm"])
+def test_the_interface_declares_what_the_coupling_uses(backend):
+    """Every call the coupling makes is on the interface, and each back-end provides the
+    optional mobility diagonal as (n, 3) positive values."""
+    from femdem.continuum.base import Continuum
+    for name in ("locate", "displacement_at", "velocity_at", "add_point_forces", "clear_point_forces", "solve",
+                 "advance", "mobility", "mobility_diagonal", "stable_dt", "energy", "state", "set_state",
+                 "set_weight", "write"):
+        assert hasattr(Continuum, name), name
+    c = unit_cube(backend)
+    assert c.mode == "dynamic" and c.comm is not None
+    emb = c.locate(np.array([[0.5, 0.5, 0.5], [0.2, 0.3, 0.9]]))
+    d = c.mobility_diagonal(emb, 0.5 * c.stable_dt())
+    assert d.shape == (2, 3) and np.all(d > 0)

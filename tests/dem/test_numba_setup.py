@@ -21,6 +21,17 @@ def test_import_leaves_numba_alone_and_configure_sets_it():
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-2000:]
 
 
+def test_a_script_that_never_configures_gets_the_default_layer():
+    """Numba's own first choice is TBB where its library is found; the first Simulation
+    applies configure()'s defaults (OpenMP), as a case does."""
+    code = ("import numba, numpy as np; from femdem.dem import LinearLaw, Particles, Simulation; "
+            "s = Simulation(Particles(np.random.default_rng(0).random((40, 3)) * 0.01, 4e-4), LinearLaw(kn=1e3), dt=1e-5); "
+            "s.run(3); print(numba.threading_layer())")
+    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_THREADING_LAYER"}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0 and res.stdout.strip() == "omp", res.stderr[-2000:]
+
+
 def test_configure_refuses_bad_values_by_name():
     with pytest.raises(InputError, match="'threads'"):
         femdem.configure(threads=0)
