@@ -86,6 +86,12 @@ class Continuum(ABC):
         giving one value per zone or cell); a value outside [0, 1] is refused (InputError)."""
 
     @abstractmethod
+    def relax(self, tol=1e-7, max_steps=200_000, check_every=50):
+        """The static state for the current loads by damped explicit stepping (a dynamic
+        continuum brought to rest), to ``tol`` times the largest internal force. Returns the
+        number of steps."""
+
+    @abstractmethod
     def write(self, path):
         """The displacement field (and what else the back-end holds) to ``path`` for ParaView."""
 

@@ -537,6 +537,11 @@ class FDMContinuum(Continuum):
         out[self.fixed[nodes]] = 0.0
         return out
 
+    def relax(self, tol=1e-7, max_steps=500_000, check_every=50):
+        """The static state by damped explicit stepping, in either mode: the relaxation of
+        ``solve`` (density-scaled masses, FLAC's local damping). Returns the number of steps."""
+        return self.solve(tol=tol, max_steps=max_steps, check_every=check_every)
+
     def solve(self, tol=1e-7, max_steps=500_000, check_every=50):
         """Static equilibrium by damped explicit stepping (density-scaled, unit step) until the
         largest unbalanced nodal force falls below ``tol`` times the largest internal one.

@@ -72,3 +72,37 @@ def test_the_interface_declares_what_the_coupling_uses(backend):
     emb = c.locate(np.array([[0.5, 0.5, 0.5], [0.2, 0.3, 0.9]]))
     d = c.mobility_diagonal(emb, 0.5 * c.stable_dt())
     assert d.shape == (2, 3) and np.all(d > 0)
+
+
+@pytest.mark.parametrize("backend", ["fem", "fdm"])
+def test_relax_brings_a_loaded_cube_to_the_same_rest(backend):
+    """relax() on both back-ends: a unit cube on rollers at x0, y0, z0 under a traction of
+    1 MPa on z1 comes to rest at the uniaxial strain p/E (with the Poisson expansion free)."""
+    bcs = [("roller", "x0", 0), ("roller", "y0", 1), ("roller", "z0", 2), ("traction", "z1", 1e6)]
+    if backend == "fem":
+        c = FEMContinuum(load(prism.build(length=1.0, width=1.0, size=0.5, comm=MPI.COMM_WORLD), MPI.COMM_WORLD),
+                         1e9, 0.3, rho=2000.0, mode="dynamic", bcs=bcs)
+    else:
+        c = FDMContinuum(box_grid(np.linspace(0, 1, 3), np.linspace(0, 1, 3), np.linspace(0, 1, 3)),
+                         1e9, 0.3, rho=2000.0, mode="dynamic", bcs=bcs, comm=MPI.COMM_WORLD)
+    steps = c.relax(tol=1e-8)
+    assert steps > 0
+    u = c.displacement_at(c.locate(np.array([[1.0, 1.0, 1.0]])))[0]
+    assert u == pytest.approx([0.3e-3, 0.3e-3, -1e-3], rel=1e-4)
+
+
+def test_back_ends_come_from_one_registry():
+    from femdem.continuum import BACKENDS, backend_class, make, register
+    assert backend_class("fem") is FEMContinuum and backend_class("fdm") is FDMContinuum
+    with pytest.raises(InputError, match="choose one of fdm, fem"):
+        make("flac")
+
+    class Echo(FDMContinuum):
+        pass
+
+    register("echo", Echo)
+    try:
+        c = make("echo", box_grid(*[np.linspace(0, 1, 2)] * 3), 1e9, 0.3, comm=MPI.COMM_WORLD)
+        assert isinstance(c, Echo)
+    finally:
+        del BACKENDS["echo"]
