@@ -80,12 +80,12 @@ class Coupling:
                  subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False,
                  cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None, timer=None, pad=0.0):
         # the coupling lives on its continuum's communicator (every rank of it calls step)
-        self.comm = comm if comm is not None else getattr(continuum, "comm", None)
+        own = getattr(continuum, "comm", None)
+        self.comm = comm if comm is not None else own
         if self.comm is None:
             raise InputError("Coupling: no communicator: pass comm= (the ranks that step the coupled scene "
                              "together) or a continuum that has one (its .comm).")
-        if comm is not None and getattr(continuum, "comm", None) is not None and \
-                comm.Compare(continuum.comm) not in (MPI.IDENT, MPI.CONGRUENT):
+        if comm is not None and own is not None and comm.Compare(own) not in (MPI.IDENT, MPI.CONGRUENT):
             raise InputError("Coupling: 'comm' must hold the same ranks as the continuum's communicator; "
                              "leave it out to use the continuum's.")
         self.rank0 = self.comm.rank == 0

@@ -88,7 +88,8 @@ class Simulation:
         self.allow_unstable = bool(opt["allow_unstable_dt"])
         self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
         self.reorder_every = int(opt["reorder_every"])
-        ensure_configured()   # femdem.configure()'s defaults unless the script called it
+        ensure_configured()   # femdem.configure()'s defaults unless the script called it (the
+        # reordering at the first list build runs a parallel kernel before the neighbour search)
         if opt["threads"] is not None:   # process-wide, as femdem.configure(threads=...)
             configure(threads=opt["threads"], threading_layer=None)
         d_mean = 2.0 * float(np.mean(self.p.r))

@@ -5,6 +5,7 @@ import os
 import sys
 import time
 
+from ..errors import InputError
 
 
 class Case:
@@ -17,7 +18,7 @@ class Case:
         self.name = name
         self._smoke = dict(smoke) if smoke is not None else None
         if comm is None:
-            raise ValueError(f"Case {name!r}: pass comm= (MPI.COMM_WORLD: every rank mpirun started runs the case).")
+            raise InputError(f"Case {name!r}: pass comm= (MPI.COMM_WORLD: every rank mpirun started runs the case).")
         self.comm = comm
         self.rank = self.comm.rank
         self.parser = argparse.ArgumentParser(description=description)
@@ -59,7 +60,7 @@ class Case:
         if self._smoke is not None and "--smoke" in argv:
             unknown = [k for k in self._smoke if k not in {a.dest for a in self.parser._actions}]
             if unknown:
-                raise ValueError(f"Case {self.name!r}: smoke values for options it does not have: {unknown}")
+                raise InputError(f"Case {self.name!r}: smoke values for options it does not have: {unknown}")
             self.parser.set_defaults(**self._smoke)
         self.args = self.parser.parse_args(argv)
         self.out = self.args.out

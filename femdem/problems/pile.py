@@ -42,7 +42,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .element_tests import TriaxialCell, rock_sample
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
 from ..dem.servo import Area, Length
@@ -50,6 +49,7 @@ from ..dem.sample import Sample, solid_volume
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
+from .element_tests import TriaxialCell, rock_sample
 
 SECTORS = (90.0, 180.0, 360.0)
 

@@ -65,7 +65,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     if script == "bench_dem.py" and "--bonded" in args:
         assert res.stdout.strip().splitlines()[-1].startswith("bonded pairs/s:")
         assert summary["bonded"]["active_pairs"] > 0 and summary["intact_bonds"] > 0
-        assert summary["pair_cost_ratio"] > 0
+        # both laws ran on the same grains and (to a few pairs at the reach's edge) the same list
+        assert abs(summary["bonded"]["listed_pairs"] - summary["linear"]["listed_pairs"]) <= \
+            0.01 * summary["linear"]["listed_pairs"]
     elif script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
     if script == "coupled_block.py":
