@@ -58,7 +58,7 @@ for lev in range(args.levels):
         t0 = time.perf_counter()
         if mode == "explicit":
             c = FEMContinuum(md, E, NU, rho=2000.0, mode="dynamic", bcs=BCS)
-            steps = c.relax(tol=1e-6)
+            steps = c.relax(tol=1e-6).steps
         else:
             c = FEMContinuum(md, E, NU, solver=solver, rtol=1e-10, bcs=BCS)
             c.solve()
@@ -77,7 +77,7 @@ for lev in range(args.levels):
     c = FDMContinuum(annulus_grid(A, B, H, nr, int(round(np.pi / 2 * 1.5 * A / h)) + 1, 1), E, NU, rho=2000.0, bcs=BCS,
                      comm=case.comm)
     t0 = time.perf_counter()
-    steps = c.solve(tol=1e-6)
+    steps = c.solve(tol=1e-6).steps
     t1 = time.perf_counter()
     timer["continuum"] += t1 - t0
     rows.append({"backend": "fdm", "mode": "explicit", "h": h, "dofs": 3 * c.grid.n_nodes, "zones": c.grid.n_zones,

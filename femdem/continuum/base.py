@@ -1,12 +1,15 @@
 """The interface the coupling uses to talk to a continuum, and nothing else."""
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ..errors import InputError
+
+# relaxations test their unbalanced-force ratio every this many steps
+CHECK_EVERY = 50
 
 
 @njit(cache=True)
@@ -36,7 +39,12 @@ class Embedding:
     ``owned`` are the indices (into the caller's point list) of the points this rank owns;
     row r of G belongs to point ``owned[r]``; ``nodes`` are this rank's local node (block)
     indices and ``weights`` the shape-function values there. Every point is owned by exactly
-    one rank, so sums over ranks of per-rank results give each point once.
+    one rank, so sums over ranks of per-rank results give each point once. ``cells`` are the
+    owning cells (zones); ``reused``: this embedding kept the cells of the one it was located
+    from; ``reference``: the points' reference-cell coordinates (to tell whether a point left
+    its cell; a back-end may leave it None); ``unique_nodes`` and ``local_index``: the nodes
+    the rows touch once each and every entry's place among them (filled by a back-end that
+    needs them, None until then).
     """
 
     n_points: int
@@ -45,6 +53,10 @@ class Embedding:
     nodes: np.ndarray
     weights: np.ndarray
     cells: np.ndarray
+    reused: bool = False
+    reference: np.ndarray | None = None
+    unique_nodes: np.ndarray | None = field(default=None, repr=False)
+    local_index: np.ndarray | None = field(default=None, repr=False)
 
     def apply(self, nodal):
         """G @ nodal for this rank's points: (n_owned, k) from nodal (n_nodes, k)."""
@@ -58,6 +70,18 @@ class Embedding:
         out = np.zeros((n_nodes, values.shape[1]))
         _scatter(self.indptr, self.nodes, self.weights, values, out)
         return out
+
+
+@dataclass(frozen=True)
+class Solved:
+    """What a static solve or a relaxation did. ``steps``: CG iterations (0 for a direct
+    solve) or explicit relaxation steps; ``ratio``: FLAC's unbalanced-force ratio after it,
+    the largest unbalanced force on a free dof over the largest internal one (the same
+    measure on every back-end); ``method``: "lu", "cg" or "relaxation"."""
+
+    steps: int
+    ratio: float
+    method: str
 
 
 def outside_error(points, missing):
@@ -86,10 +110,16 @@ class Continuum(ABC):
         giving one value per zone or cell); a value outside [0, 1] is refused (InputError)."""
 
     @abstractmethod
-    def relax(self, tol=1e-7, max_steps=200_000, check_every=50):
-        """The static state for the current loads by damped explicit stepping (a dynamic
-        continuum brought to rest), to ``tol`` times the largest internal force. Returns the
-        number of steps."""
+    def relax(self, tol=1e-7, max_steps=None):
+        """The static state for the current loads by damped explicit stepping (a continuum
+        brought to rest) until the unbalanced-force ratio is below ``tol``, in at most
+        ``max_steps`` steps (None: the back-end's default); RuntimeError if not reached.
+        Returns a ``Solved``."""
+
+    @abstractmethod
+    def set_fields(self, u=None, v=None):
+        """Nodal displacement (m) and velocity (m/s) from functions of points x ((3, n), m)
+        returning (3, n) (an initial state; a field left None is kept)."""
 
     @abstractmethod
     def write(self, path):
@@ -125,8 +155,11 @@ class Continuum(ABC):
         """Remove the point loads added so far."""
 
     @abstractmethod
-    def solve(self):
-        """Quasi-static: the equilibrium displacement for the current loads."""
+    def solve(self, tol=None, max_steps=None):
+        """Quasi-static: the equilibrium displacement for the current loads, to an
+        unbalanced-force ratio ``tol`` in at most ``max_steps`` iterations or steps (None:
+        what the back-end was built with; a direct solve needs neither). RuntimeError if not
+        reached. Returns a ``Solved``."""
 
     @abstractmethod
     def advance(self, dt, tie=None):

@@ -18,12 +18,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..errors import InputError, check_known, in_range, positive
+from ..errors import InputError, in_range, positive
 from ..numba_setup import ensure_configured
-from .base import Continuum, Embedding, _gather, _scatter, outside_error
+from .base import CHECK_EVERY, Continuum, Embedding, Solved, _gather, _scatter, outside_error
+from .bcs import boundary_conditions
 from .fdm_grid import isoparametric, trilinear
-
-_BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
 
 
 def _tets():
@@ -301,6 +300,7 @@ class FDMContinuum(Continuum):
         self.prescribed = []
         self.work = self.dissipated = self.d_local = 0.0
         self._kin = self._strain = 0.0
+        self._node_zones = None   # the zones around each node, made when first asked
         self._parse_bcs(bcs)
         self._setup_masses()
 
@@ -309,27 +309,25 @@ class FDMContinuum(Continuum):
         lam_mu = (self.E * self.nu / ((1 + self.nu) * (1 - 2 * self.nu)), self.shear)
         cp = math.sqrt((lam_mu[0] + 2 * lam_mu[1]) / self.rho)
         cs = math.sqrt(lam_mu[1] / self.rho)
-        for bc in bcs:
-            kind, name = bc[0], bc[1]
-            check_known("FDMContinuum boundary condition", [kind], _BC_KINDS)
-            nodes = self.grid.face_nodes(name)
-            if kind == "fixed":
+        self.bcs = boundary_conditions(bcs, "FDMContinuum")
+        for bc in self.bcs:
+            nodes = self.grid.face_nodes(bc.where)
+            if bc.kind == "fixed":
                 self.fixed[nodes] = True
-            elif kind == "roller":
-                self.fixed[nodes, int(bc[2])] = True
-            elif kind == "displacement":
-                vals = np.asarray(bc[2](self.grid.x[nodes].T), dtype=float).T
+            elif bc.kind == "roller":
+                self.fixed[nodes, bc.value] = True
+            elif bc.kind == "displacement":
+                vals = np.asarray(bc.value(self.grid.x[nodes].T), dtype=float).T
                 self.fixed[nodes] = True
                 self.u[nodes] = vals
                 self.prescribed.append(nodes)
-            elif kind == "traction":
-                quads, area = self.grid.face_quads(name)
-                t = bc[2]
+            elif bc.kind == "traction":
+                quads, area = self.grid.face_quads(bc.where)
                 for q, A in zip(quads, area):
-                    force = -float(t) * A if np.ndim(t) == 0 else np.asarray(t, float) * np.linalg.norm(A)
+                    force = -bc.value * A if bc.is_pressure else bc.value * np.linalg.norm(A)
                     np.add.at(self.f_bc, q, force / 4.0)
             else:
-                quads, area = self.grid.face_quads(name)
+                quads, area = self.grid.face_quads(bc.where)
                 for q, A in zip(quads, area):
                     a = np.linalg.norm(A)
                     np.add.at(self.cn, q, self.rho * cp * a / 4.0)
@@ -391,14 +389,14 @@ class FDMContinuum(Continuum):
         owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
         if self.comm.rank != 0:
             nodes, N = nodes[:0], N[:0]
-        emb = Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells)
-        emb.reused = previous is not None  # a zone change re-searches above and returns early
-        return emb
+        # (a zone change re-searched above and returned early)
+        return Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells,
+                         reused=previous is not None)
 
     def _on_active_zone(self, support):
         """Whether some active zone holds all these nodes (a point on the face, edge or corner
         of a switched-off zone that an active zone shares)."""
-        if not hasattr(self, "_node_zones"):
+        if self._node_zones is None:
             order = np.argsort(self.zone_nodes.ravel(), kind="stable")
             self._node_zones = (order // 8, np.searchsorted(self.zone_nodes.ravel()[order],
                                                             np.arange(self.grid.n_nodes + 1)))
@@ -505,7 +503,7 @@ class FDMContinuum(Continuum):
     @staticmethod
     def _emb_nodes(emb):
         """The embedding's distinct nodes (cached on it with each entry's index among them)."""
-        if not hasattr(emb, "unique_nodes"):
+        if emb.unique_nodes is None:
             emb.unique_nodes, emb.local_index = np.unique(emb.nodes, return_inverse=True)
         return emb.unique_nodes
 
@@ -518,7 +516,7 @@ class FDMContinuum(Continuum):
 
     def _nodal_solve(self, nodes, rhs, dt):
         """(m I + dt C)^-1 rhs at these nodes, as in the update (dashpots implicit, held dofs 0)."""
-        if getattr(self, "_ns_nodes", None) is not nodes:
+        if self._ns_nodes is not nodes:
             m = self.mass[nodes]
             self._ns_nodes = nodes
             # 1/m with held dofs and massless nodes 0; which nodes carry dashpots
@@ -537,27 +535,30 @@ class FDMContinuum(Continuum):
         out[self.fixed[nodes]] = 0.0
         return out
 
-    def relax(self, tol=1e-7, max_steps=500_000, check_every=50):
+    def relax(self, tol=1e-7, max_steps=None):
         """The static state by damped explicit stepping, in either mode: the relaxation of
-        ``solve`` (density-scaled masses, FLAC's local damping). Returns the number of steps."""
-        return self.solve(tol=tol, max_steps=max_steps, check_every=check_every)
+        ``solve`` (density-scaled masses, FLAC's local damping). Returns a ``Solved``."""
+        return self.solve(tol=tol, max_steps=max_steps)
 
-    def solve(self, tol=1e-7, max_steps=500_000, check_every=50):
+    def solve(self, tol=None, max_steps=None):
         """Static equilibrium by damped explicit stepping (density-scaled, unit step) until the
-        largest unbalanced nodal force falls below ``tol`` times the largest internal one.
-        Returns the number of steps."""
-        steps = 0
+        largest unbalanced nodal force falls below ``tol`` (None: 1e-7) times the largest
+        internal one, in at most ``max_steps`` (None: 500,000). Returns a ``Solved``."""
+        tol = 1e-7 if tol is None else positive("FDMContinuum.solve", "tol", tol)
+        max_steps = 500_000 if max_steps is None else int(positive("FDMContinuum.solve", "max_steps", max_steps))
+        steps, ratio = 0, 0.0
         if self.comm.rank == 0:
             self.v[:] = 0.0
             while steps < max_steps:
-                for _ in range(check_every):
+                for _ in range(CHECK_EVERY):
                     s = self._step(1.0, self.static_mass, self.alpha)[0]
-                steps += check_every
+                steps += CHECK_EVERY
                 # FLAC's ratio: the largest unbalanced force on a free dof over the largest
                 # force the zones carry (reactions included)
                 free = (self.f + self.f_bc + self.f_point)[~self.fixed & (self.static_mass > 0)[:, None]]
                 unbal = np.abs(free).max(initial=0.0)
                 ref = np.abs(self.f).max()
+                ratio = unbal / ref if ref > 0 else 0.0
                 # floor: the forces a roundoff of the displacements makes (a rigid motion
                 # leaves no internal force to compare with)
                 noise = 1e-13 * self.rows.max() * np.abs(self.u).max()
@@ -568,8 +569,13 @@ class FDMContinuum(Continuum):
                                    f"(unbalanced ratio {unbal / max(ref, 1e-300):.2e} > {tol}).")
             self.v[:] = 0.0
             self._strain = s
-        self.steps_last_solve = self.comm.bcast(steps, root=0)
-        return self.steps_last_solve
+        steps, ratio = self.comm.bcast((steps, ratio), root=0)
+        return Solved(steps, ratio, "relaxation")
+
+    def set_fields(self, u=None, v=None):
+        for field, fn in ((self.u, u), (self.v, v)):
+            if fn is not None:
+                field[:] = np.asarray(fn(self.grid.x.T), dtype=float).T
 
     def write(self, path):
         """Grid with displacement, velocity and zone weights for ParaView (rank 0): a structured

@@ -7,11 +7,7 @@ lumped mass (row sums for P1; for P2, whose row sums are not all positive, the d
 the consistent mass scaled to the element mass, i.e. HRZ lumping done globally) and K
 applied as a matrix-vector product. Lysmer-Kuhlemeyer dashpots on ``absorbing`` boundaries.
 
-Boundary conditions are given by physical-group name:
-``("fixed", name)``, ``("roller", name, axis)`` (the displacement component along axis 0/1/2
-held at zero), ``("displacement", name, f)`` with f(x) -> (3, n) array,
-``("traction", name, t)`` with t a 3-vector (Pa) or a number p (pressure: t = -p n),
-``("absorbing", name)``.
+Boundary conditions (``bcs.py``) name gmsh physical groups.
 """
 
 import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads the wheel's PETSc/MPI)
@@ -23,10 +19,9 @@ from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from ..errors import InputError, check_known, positive, in_range
-from .base import Continuum, Embedding, outside_error
-
-_BC_KINDS = ("fixed", "roller", "displacement", "traction", "absorbing")
+from ..errors import InputError, positive, in_range
+from .base import CHECK_EVERY, Continuum, Embedding, Solved, outside_error
+from .bcs import boundary_conditions
 
 
 def lame(E, nu):
@@ -77,6 +72,8 @@ class FEMContinuum(Continuum):
         self.damping = positive("FEMContinuum", "damping", damping, allow_zero=True)
         self.allow_unstable = bool(allow_unstable_dt)
         self._dt_stable = None
+        self._strain_n = self._kin = None   # dynamic: energies at the last step's force evaluation
+        self._mob_dt = None                 # the step mobility()'s cached inverse was made for
         self._assemble()
         if mode == "dynamic":
             # prescribed displacements hold from the start (statics imposes them in solve())
@@ -95,29 +92,26 @@ class FEMContinuum(Continuum):
         fdim = self.msh.topology.dim - 1
         self.msh.topology.create_connectivity(fdim, self.msh.topology.dim)
         self.dirichlet, self.tractions, self.absorbing = [], [], []
-        self._bc_values = []
-        for bc in bcs:
-            kind, name = bc[0], bc[1]
-            check_known("FEMContinuum boundary condition", [kind], _BC_KINDS)
-            facets = self._facets_of(name)
-            if kind == "fixed":
+        self.bcs = boundary_conditions(bcs, "FEMContinuum")
+        for bc in self.bcs:
+            facets = self._facets_of(bc.where)
+            if bc.kind == "fixed":
                 dofs = fem.locate_dofs_topological(self.V, fdim, facets)
                 zero = np.zeros(3, dtype=PETSc.ScalarType)
                 self.dirichlet.append(fem.dirichletbc(zero, dofs, self.V))
-            elif kind == "roller":
-                axis = int(bc[2])
-                Vi = self.V.sub(axis)
+            elif bc.kind == "roller":
+                Vi = self.V.sub(bc.value)
                 dofs = fem.locate_dofs_topological(Vi, fdim, facets)
                 self.dirichlet.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, Vi))
-            elif kind == "displacement":
+            elif bc.kind == "displacement":
                 g = fem.Function(self.V)
-                g.interpolate(bc[2])
+                g.interpolate(bc.value)
                 dofs = fem.locate_dofs_topological(self.V, fdim, facets)
                 self.dirichlet.append(fem.dirichletbc(g, dofs))
-            elif kind == "traction":
-                self.tractions.append((self.groups[name], bc[2]))
+            elif bc.kind == "traction":
+                self.tractions.append((self.groups[bc.where], bc))
             else:
-                self.absorbing.append(self.groups[name])
+                self.absorbing.append(self.groups[bc.where])
 
     def _sigma(self, u):
         lam, mu = lame(self.E, self.nu)
@@ -132,11 +126,11 @@ class FEMContinuum(Continuum):
         n = ufl.FacetNormal(self.msh)
         self.a_form = fem.form(self.w * ufl.inner(self._sigma(u), ufl.sym(ufl.grad(v))) * dx)
         L = ufl.inner(fem.Constant(self.msh, np.zeros(3)), v) * dx
-        for tag, t in self.tractions:
-            if np.ndim(t) == 0:
-                L += -float(t) * ufl.inner(n, v) * ds(tag)
+        for tag, bc in self.tractions:
+            if bc.is_pressure:
+                L += -bc.value * ufl.inner(n, v) * ds(tag)
             else:
-                L += ufl.inner(fem.Constant(self.msh, np.asarray(t, dtype=float)), v) * ds(tag)
+                L += ufl.inner(fem.Constant(self.msh, bc.value), v) * ds(tag)
         self.L_form = fem.form(L)
         bcs = self.dirichlet + self._inactive_bcs()
         self.f_ext = fpetsc.assemble_vector(self.L_form)
@@ -150,8 +144,7 @@ class FEMContinuum(Continuum):
             self.K.assemble()
             self._lump_mass()
             self._assemble_dashpots()
-            self._dirichlet_dofs = np.unique(np.concatenate(
-                [bc.dof_indices()[0] for bc in bcs])) if bcs else np.zeros(0, np.int32)
+            self._dirichlet_dofs = self._held_dofs()
 
     def _inactive_bcs(self):
         """Nodes whose every cell has w = 0 (the cavity where the DEM lives) are held at zero,
@@ -331,10 +324,7 @@ class FEMContinuum(Continuum):
             nodes[r * nd:(r + 1) * nd] = dofmap[c]
             weights[r * nd:(r + 1) * nd] = phi
         indptr = np.arange(owned.size + 1, dtype=np.int64) * nd
-        emb = Embedding(pts.shape[0], owned, indptr, nodes, weights, cells)
-        emb.reference = ref  # reference-cell coordinates, to tell whether a point left its cell
-        emb.reused = False
-        return emb
+        return Embedding(pts.shape[0], owned, indptr, nodes, weights, cells, reference=ref)
 
     def _gather(self, emb, local):
         out = np.zeros((emb.n_points, 3))
@@ -370,10 +360,17 @@ class FEMContinuum(Continuum):
         return vec
 
     # ------------------------------------------------------------------ solving
-    def solve(self):
-        """Equilibrium displacement for tractions, point loads and Dirichlet data. Returns CG iterations (0 for LU)."""
+    def solve(self, tol=None, max_steps=None):
+        """Equilibrium displacement for tractions, point loads and Dirichlet data. ``tol`` and
+        ``max_steps``: CG's relative tolerance and iteration limit for this solve (None: the
+        ``rtol`` built with, PETSc's limit); a direct solve uses neither. Returns a ``Solved``."""
         if self.mode != "static":
             raise InputError("FEMContinuum.solve: built with mode='dynamic'; use advance(dt) or mode='static'.")
+        if self.solver_kind == "iterative":
+            rtol = positive("FEMContinuum.solve", "tol", tol) if tol is not None else self.rtol
+            its = int(positive("FEMContinuum.solve", "max_steps", max_steps)) if max_steps is not None \
+                else PETSc.DEFAULT
+            self.ksp.setTolerances(rtol=rtol, atol=0.0, max_it=its)
         b = self.f_ext.copy()
         b.axpy(1.0, self._point_vec())
         bcs = self.dirichlet + self._inactive
@@ -385,7 +382,23 @@ class FEMContinuum(Continuum):
         if self.ksp.getConvergedReason() < 0:
             raise RuntimeError(f"FEMContinuum.solve: the linear solver failed (reason {self.ksp.getConvergedReason()}).")
         self.u.x.scatter_forward()
-        return self.ksp.getIterationNumber()
+        # FLAC's ratio on the free dofs: |b - K u| against |K u| (b holds the lifted
+        # prescribed displacements, so K u is the internal force a displacement load makes)
+        ku = b.duplicate()
+        self.K.mult(x, ku)
+        free = np.ones(ku.getLocalSize(), bool)
+        held = self._held_dofs()
+        free[held[held < free.size]] = False
+        unbal = self.comm.allreduce(np.abs(b.array - ku.array)[free].max(initial=0.0), op=MPI.MAX)
+        ref = self.comm.allreduce(np.abs(ku.array)[free].max(initial=0.0), op=MPI.MAX)
+        iterative = self.solver_kind == "iterative"
+        return Solved(self.ksp.getIterationNumber() if iterative else 0, unbal / ref if ref > 0 else 0.0,
+                      "cg" if iterative else "lu")
+
+    def _held_dofs(self):
+        """Local indices of the dofs that Dirichlet conditions (and switched-off cells) hold."""
+        bcs = self.dirichlet + self._inactive
+        return np.unique(np.concatenate([bc.dof_indices()[0] for bc in bcs])) if bcs else np.zeros(0, np.int32)
 
     def stable_dt(self):
         """2 / sqrt(lambda_max(M^-1 K)), lambda_max bounded from above by Gershgorin's theorem
@@ -492,7 +505,7 @@ class FEMContinuum(Continuum):
     def mobility(self, emb, f, dt):
         """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
         f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, Dirichlet dofs zero."""
-        if getattr(self, "_mob_dt", None) != dt:
+        if self._mob_dt != dt:
             # dt (M + dt C)^-1 on the owned dofs, held dofs 0, and a work vector (the CG of the
             # bridging tie calls this every iteration)
             m = self.mass.array.copy()
@@ -510,10 +523,11 @@ class FEMContinuum(Continuum):
         w.x.scatter_forward()
         return self._gather(emb, emb.apply(w.x.array.reshape(-1, 3)))
 
-    def relax(self, tol=1e-7, alpha=0.8, max_steps=200_000, check_every=50):
+    def relax(self, tol=1e-7, max_steps=None, alpha=0.8):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):
         steps at 0.9 of the stable step (over sqrt(1 + alpha)) until the largest unbalanced force on a free dof is
-        below ``tol`` times the largest internal one. Returns the number of steps."""
+        below ``tol`` times the largest internal one, in at most ``max_steps`` (None: 200,000).
+        Returns a ``Solved``."""
         if self.mode != "dynamic":
             raise InputError("FEMContinuum.relax: needs mode='dynamic' (it steps the explicit scheme).")
         dt = 0.9 * self.stable_dt() / np.sqrt(1.0 + alpha)  # local damping stiffens the update
@@ -523,9 +537,10 @@ class FEMContinuum(Continuum):
         ku = fe.duplicate()
         free = np.ones(v.getLocalSize(), bool)
         free[self._dirichlet_dofs[self._dirichlet_dofs < free.size]] = False
+        max_steps = 200_000 if max_steps is None else int(positive("FEMContinuum.relax", "max_steps", max_steps))
         steps = 0
         while steps < max_steps:
-            for _ in range(check_every):
+            for _ in range(CHECK_EVERY):
                 self.K.mult(u, ku)
                 f = fe.array - ku.array
                 va = v.array
@@ -533,7 +548,7 @@ class FEMContinuum(Continuum):
                 va += dt * (f + fd) * self.inv_mass.array
                 va[~free] = 0.0
                 u.axpy(dt, v)
-            steps += check_every
+            steps += CHECK_EVERY
             unbal = self.comm.allreduce(np.abs(f[free]).max(initial=0.0), op=MPI.MAX)
             ref = self.comm.allreduce(np.abs(ku.array).max(initial=0.0), op=MPI.MAX)
             if ref > 0 and unbal <= tol * ref:
@@ -543,11 +558,11 @@ class FEMContinuum(Continuum):
         v.set(0.0)
         self.u.x.scatter_forward()
         self.v.x.scatter_forward()
-        return steps
+        return Solved(steps, unbal / ref, "relaxation")
 
     def energy(self):
         """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot dissipation (J)."""
-        if self.mode == "dynamic" and hasattr(self, "_strain_n"):
+        if self.mode == "dynamic" and self._strain_n is not None:
             strain = self._strain_n
         else:
             u = self.u.x.petsc_vec
@@ -557,7 +572,7 @@ class FEMContinuum(Continuum):
         # dynamic: both at the time t of the last force evaluation, the kinetic energy as
         # 1/2 v(t-dt/2).M v(t+dt/2): their sum is what central differences conserve exactly
         # for a linear undamped system
-        kin = getattr(self, "_kin", 0.0)
+        kin = self._kin if self._kin is not None else 0.0
         return {"kinetic": kin, "strain": strain, "work": self.work, "dissipated": self.dissipated}
 
     def _node_keys(self):
@@ -581,7 +596,7 @@ class FEMContinuum(Continuum):
         parts = self.comm.gather((keys, u.copy(), v.copy()), root=0)
         if self.comm.rank != 0:
             return None
-        sums = {k: float(getattr(self, k)) for k in self._SUMS if hasattr(self, k)}
+        sums = {k: float(getattr(self, k)) for k in self._SUMS if getattr(self, k) is not None}
         return {"kind": "fem", "degree": self.degree, "keys": np.concatenate([p[0] for p in parts]),
                 "u": np.concatenate([p[1] for p in parts]), "v": np.concatenate([p[2] for p in parts]), **sums}
 
@@ -603,6 +618,12 @@ class FEMContinuum(Continuum):
             if k in state:
                 setattr(self, k, state[k])
         self.clear_point_forces()   # (the coupling sets them anew every step)
+
+    def set_fields(self, u=None, v=None):
+        for field, fn in ((self.u, u), (self.v, v)):
+            if fn is not None:
+                field.interpolate(fn)
+                field.x.scatter_forward()
 
     def write(self, path):
         """Displacement (interpolated to P1 if P2) to an XDMF file for ParaView."""
