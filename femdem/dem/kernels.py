@@ -7,6 +7,7 @@ wall force; sums over particles (wall reactions, energies) go to per-chunk buffe
 added up afterwards.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -21,12 +22,25 @@ from .walls import CYLINDER, N_REACT, PLANE, cylinder_contact, plane_contact, wa
 # broke `make demo` here. They compile once per process instead (seconds).
 _JIT = dict(parallel=True, cache=False)
 
+
+@functools.cache
+def serial(kernel, nrt=False):
+    """A one-thread copy of a threaded kernel (its prange loops run as range), without
+    reference counting unless it allocates (``nrt``): on small scenes the thread pool and
+    the counting cost more than the contact arithmetic on every call."""
+    return njit(cache=False, _nrt=nrt)(kernel.py_func)
+
 # Per-chunk energy slots after the wall reactions.
 E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_DISP2, N_E = range(12)
 # Per-chunk output slots of a pair kernel: strain energy, normal and tangential contact
-# dissipation, active pairs; a bonded kernel adds bond dissipation, bonds broken this step,
-# intact bonds, return mappings that fell back and the energy of forces handed over at a break.
-(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
+# dissipation, active pairs (every law); bond dissipation, pairs flagged in ``events`` this
+# step (bonds that broke), intact bonds, return mappings that fell back and the energy of
+# forces handed over at a break (a law that declares them in ``output_slots``). The
+# stepper's ledger reads all of them; a law leaves the ones it does not declare zero.
+(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
+OUTPUT_SLOTS = {"strain": O_STRAIN, "dissipated_normal": O_DN, "dissipated_tangential": O_DT, "active": O_ACTIVE,
+                "dissipated_bond": O_BOND_DISS, "events": O_EVENTS, "intact_bonds": O_INTACT,
+                "unconverged": O_UNCONVERGED, "handover": O_HANDOVER}
 # Pair-force record per list entry: force on j (3), torque on i (3), torque on j (3) (a
 # bonded law adds a pair moment, so j's torque is not a multiple of i's).
 N_CF = 9

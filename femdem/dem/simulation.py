@@ -5,7 +5,6 @@ import time
 
 import numba
 import numpy as np
-from numba import njit
 
 from ..errors import InputError, InstabilityError, StepOutgrownError, check_known, finite_array, positive
 from ..numba_setup import configure, ensure_configured
@@ -36,18 +35,6 @@ _DEFAULTS = {
 # below this many particles one thread steps faster than several (thread start-up per kernel
 # outweighs the work; cases/bench_dem.py --sizes measures it)
 PARALLEL_MIN = 2000
-
-
-@njit(cache=True)
-def _entries(row_start, nbr, i, j):
-    """List entry of each pair (i[q] < j[q]), -1 where the pair is not listed."""
-    out = np.full(i.shape[0], -1, np.int64)
-    for q in range(i.shape[0]):
-        for k in range(row_start[i[q]], row_start[i[q] + 1]):
-            if nbr[k] == j[q]:
-                out[q] = k
-                break
-    return out
 
 
 class Simulation:
@@ -118,11 +105,8 @@ class Simulation:
         # per-particle wall force, torque and contact count of the step (scratch)
         self._fw, self._tw, self._ncw = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
         self._wall_arrays()
-        # a bonded law has its own pair kernel (pair moments, bond state, broken-bond events);
-        # scenes without bonds keep the plain kernel and carry no bond arrays
-        self.bonded = bool(getattr(law, "bonded", False))
-        self.bond_count = np.zeros(n, np.int64) if self.bonded else None
-        self.bond_events = []
+        # what the law keeps beside the pair history (a bonded law: its bonds and their events)
+        self.law_state = law.attach(self)
         self._lock_extra = 0.0
         self.unconverged_returns = 0
         self._pair_out = np.zeros((self.nchunks, K.N_OUT))
@@ -290,13 +274,12 @@ class Simulation:
         old_row_start, old_nbr, old_hist, old_touch = self.row_start, self.nbr, self.hist, self.touch
         # what the new list replaces and the history transfer does not read goes first (the
         # peak memory is at this rebuild, old and new lists side by side)
-        self.cf = self.broke = self.rev_start = self.rev_k = self.x_ref = None
+        self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
         if reorder:
             order = cell_order(p.x, p.r, self.reach + self.skin)
             p.permute(order)
             self.whist = np.ascontiguousarray(self.whist[:, order])
-            if self.bonded:
-                self.bond_count = self.bond_count[order]
+            self.law_state.permuted(order)
             old_of_new = order.astype(np.int64)
         else:
             old_of_new = np.arange(n, dtype=np.int64)
@@ -309,7 +292,8 @@ class Simulation:
         self.hist, self.touch = hist, touch
         self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
         self.cf = np.zeros((nbr.size, K.N_CF))
-        self.broke = np.zeros(nbr.size if self.bonded else 0, np.uint8)
+        # one byte per listed pair for a law that flags pairs (a bond that broke: its mode)
+        self.events = np.zeros(nbr.size if self.law.pair_events else 0, np.uint8)
         self.x_ref = p.x.copy()
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
@@ -347,55 +331,34 @@ class Simulation:
 
     def _pair_kernel(self, dt):
         p = self.p
-        if self.bonded:
-            self.law.kernel(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr,
-                            self.hist, self.touch, self.cf, self.broke, self.reach, dt, self._pair_bounds, self._pair_out)
-        else:
-            K.pair_forces(self.law.pair_force, self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share,
-                          self.row_start, self.nbr, self.hist, self.touch, self.cf, self.reach, dt,
-                          self._pair_bounds, self._pair_out)
+        self.law.pair_kernel(self.parallel)(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start,
+                                            self.nbr, self.hist, self.touch, self.cf, self.events, self.reach, dt,
+                                            self._pair_bounds, self._pair_out)
 
-    # ------------------------------------------------------------------ bonds
+    def _after_pair_events(self, when):
+        """Hand the pairs the last pair-kernel call flagged to the law (``when``: s)."""
+        if self._pair_out[:, K.O_EVENTS].sum() > 0:
+            self.law_state.after_events(when)
+
+    # ------------------------------------------------------------------ bonds (the law's)
     def install_bonds(self, pairs):
         """Bond the pairs of particles given by their original ids (``(k, 2)``, e.g.
         ``Sample.bonds``); only with a bonded law. Grains left without a bond get their spin
         locked when the law locks spins. Returns the number of bonds installed."""
-        if not self.bonded:
-            raise InputError(f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
-                             "use femdem.dem.BondDamageLaw.")
-        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-        if pairs.size and (pairs.min() < 0 or pairs.max() >= self.p.n or np.any(pairs[:, 0] == pairs[:, 1])):
-            raise InputError("Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 per row.")
-        H_BOND, H_S = self.law.bond_slot, self.law.bond_state_slot
-        ij = self.p.index_of(pairs)
-        i, j = ij.min(axis=1), ij.max(axis=1)
-        ks = _entries(self.row_start, self.nbr, i, j)
-        far = np.flatnonzero(ks < 0)
-        ks = np.unique(ks)   # a pair given twice is one bond
-        if far.size:
-            a, b = pairs[far[0]]
-            raise InputError(f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are beyond "
-                             f"the law's reach {self.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart than g_b.")
-        self.hist[:, H_BOND] = 0.0   # installing replaces any earlier bonds
-        self.hist[ks, H_BOND] = 1.0
-        self.hist[ks, H_S:] = 0.0
-        self.hist[ks, :3] = 0.0
-        self.bond_count[:] = 0
-        rows = np.searchsorted(self.row_start, ks, side="right") - 1
-        np.add.at(self.bond_count, rows, 1)
-        np.add.at(self.bond_count, self.nbr[ks].astype(np.int64), 1)
-        if self.law.lock_spins:
-            self._lock(np.flatnonzero(self.bond_count == 0))
-        self._restable()
-        self.reset_ledger()
-        return int(ks.size)
+        return self.law_state.install_bonds(pairs)
 
     def intact_bonds(self):
-        """Number of intact bonds."""
-        return int(self.bond_count.sum() // 2) if self.bonded else 0
+        """Number of intact bonds (0 for a law without bonds)."""
+        return self.law_state.intact_bonds()
 
-    def _lock(self, rows):
-        """Lock the spins of particles ``rows``: their rotational energy is booked as dissipated."""
+    def broken_bonds(self):
+        """The broken-bond events so far: a dict of arrays time (s), id_i, id_j (original
+        ids), x (contact point, m, (k, 3)) and mode (tension, compression, shear, bending)."""
+        return self.law_state.broken_bonds()
+
+    def lock_spins(self, rows):
+        """Lock the spins of particles ``rows`` (indices in the current order): their
+        rotational energy is booked as dissipated (with the bonds, whose loss locks them)."""
         p = self.p
         rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
         if rows.size == 0:
@@ -408,32 +371,6 @@ class Simulation:
         p.flags[rows] |= SPIN_LOCKED
         p.w[rows] = 0.0
         self.inv_i[rows] = 0.0
-
-    def _bonds_broke(self, when):
-        """Book the bonds the last step broke (``when``: the step's start time, s)."""
-        MODES = self.law.break_modes
-        ks = np.flatnonzero(self.broke)
-        modes = self.broke[ks].copy()
-        self.broke[ks] = 0
-        i = np.searchsorted(self.row_start, ks, side="right") - 1
-        j = self.nbr[ks].astype(np.int64)
-        p = self.p
-        # position: the contact point on the line of centres (radius-weighted)
-        x = (p.x[i] * p.r[j, None] + p.x[j] * p.r[i, None]) / (p.r[i] + p.r[j])[:, None]
-        for a, b, xx, m in zip(p.ids[i], p.ids[j], x, modes):
-            self.bond_events.append((when, int(a), int(b), *xx, MODES[m - 1]))
-        np.subtract.at(self.bond_count, i, 1)
-        np.subtract.at(self.bond_count, j, 1)
-        if self.law.lock_spins:
-            self._lock(np.unique(np.r_[i, j][self.bond_count[np.r_[i, j]] == 0]))
-
-    def broken_bonds(self):
-        """The broken-bond events so far: a dict of arrays time (s), id_i, id_j (original
-        ids), x (contact point, m, (k, 3)) and mode (tension, compression, shear, bending)."""
-        ev = self.bond_events
-        return {"time": np.array([e[0] for e in ev]), "id_i": np.array([e[1] for e in ev], np.int64),
-                "id_j": np.array([e[2] for e in ev], np.int64),
-                "x": np.array([e[3:6] for e in ev]).reshape(-1, 3), "mode": np.array([e[6] for e in ev], dtype=object)}
 
     def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
         """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar.
@@ -486,7 +423,7 @@ class Simulation:
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
-        fn = ST.advance_function(self.law.kernel if self.bonded else None, self.parallel)
+        fn = ST.advance_function(self.law.pair_kernel(self.parallel), self.parallel)
         before = self._stats.copy()
         t0 = time.perf_counter()
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
@@ -494,7 +431,7 @@ class Simulation:
         k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self._wref,
                        self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
                        p.ncontact, p.f_ext, p.share, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
-                       self.touch, self.cf, self.broke, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
+                       self.touch, self.cf, self.events, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
                        self.nchunks, self._pair_bounds, self._pair_out, self._int_out)
         wall = time.perf_counter() - t0
         d = self._stats - before
@@ -514,8 +451,8 @@ class Simulation:
         if not self._servos_compiled():
             for s in self.servos:
                 s.update(self.dt)
-        if status == ST.BROKE:
-            self._bonds_broke(float(clock[1]))
+        if status == ST.EVENTS:
+            self.law_state.after_events(float(clock[1]))
         elif status == ST.CLOSED:
             wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
             raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
@@ -591,8 +528,7 @@ class Simulation:
         forces at a zero step (no spring increments), gathered per particle."""
         p = self.p
         self._pair_kernel(0.0)
-        if self.bonded and self._pair_out[:, K.O_BROKEN].sum() > 0:
-            self._bonds_broke(self.time)   # a bond found beyond reach breaks here too
+        self._after_pair_events(self.time)   # (a bond found beyond reach breaks here too)
         on = self.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
         f = np.zeros((p.n, 3))
@@ -639,8 +575,8 @@ class Simulation:
         """Bytes held in the particle, list, contact and wall arrays."""
         arrays = [getattr(self.p, f) for f in Particles._fields] + [
             self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist, self.touch, self.cf,
-            self.whist, self.x_ref, self.inv_m, self.inv_i]
-        return int(sum(a.nbytes for a in arrays))
+            self.whist, self.x_ref, self.inv_m, self.inv_i, self.events]
+        return int(sum(a.nbytes for a in arrays)) + self.law_state.nbytes()
 
     def reset_timers(self):
         """Zero the phase timers (e.g. after a warm-up that should not be timed)."""

@@ -3,7 +3,7 @@ motion, servos, the energy ledger and the checks that end a run early (a list re
 bond that broke, non-finite positions, an energy blow-up, a cylinder that closed).
 
 One call advances up to ``nsteps`` steps and returns (steps done, status); Python then does
-what only it can (rebuild the list or the walls' lists, book bond events, raise an error,
+what only it can (rebuild the list or the walls' lists, hand pair events to the law, raise an error,
 call back) and calls again. The kernels come in a threaded and a serial variant over the same chunks, so both
 give the same numbers; small scenes use the serial one (``Simulation`` picks).
 """
@@ -20,7 +20,7 @@ from . import kernels as K
 from .walls import CYLINDER, N_REACT
 
 # what ended a call
-DONE, REBUILD, BROKE, NONFINITE, BLOWUP, CLOSED, WALLS = range(7)
+DONE, REBUILD, EVENTS, NONFINITE, BLOWUP, CLOSED, WALLS = range(7)
 
 # the ledger array: running sums of the per-step increments (works and dissipations, in
 # the order of INC), the first and the last step's increments (the trapezoid rule), the
@@ -84,8 +84,8 @@ def balance(L):
 @njit(cache=True)
 def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked):
     """After the kernels of one step: wall reactions, wall motion, servos, the ledger and the
-    end-of-step checks. ``pair_out`` has the bonded kernel's slots (a plain kernel leaves
-    4.. at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
+    end-of-step checks. ``pair_out`` has every output slot (a law leaves those it does not
+    declare at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
     step). Returns the status (DONE to go on)."""
     dt = scal[S_DT]
     t0 = cycles()
@@ -171,8 +171,8 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         d2 = int_out[c, base + K.MAX_DISP2]
         if d2 > maxd2 or d2 != d2:
             maxd2 = d2 if d2 == d2 else np.inf
-    if pair[K.O_BROKEN] > 0 and status == DONE:
-        status = BROKE
+    if pair[K.O_EVENTS] > 0 and status == DONE:
+        status = EVENTS
     if not math.isfinite(maxd2):
         status = NONFINITE
     elif L[L_COUNT] > 2 and created > scal[S_BLOWUP] * scale + scal[S_NOISE] and status != NONFINITE:
@@ -188,37 +188,20 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
 _CACHE = {}
 
 
-def advance_function(kernel, parallel):
-    """The compiled stepping loop for a plain law (``kernel`` None: the pair kernel taking
-    the law's pair_force) or a law with its own pair kernel (a bonded law's ``kernel``),
+def advance_function(pair_kernel, parallel):
+    """The compiled stepping loop around a law's pair kernel (``law.pair_kernel(parallel)``:
+    the contract's signature, see ``femdem.dem.laws``), with the wall and integration kernels
     threaded or serial; built once per process and kernel."""
-    key = (kernel, parallel)
+    key = (pair_kernel, parallel)
     if key in _CACHE:
         return _CACHE[key]
-    bonded = kernel is not None
-    pk = kernel if bonded else K.pair_forces
-    wk, ik = K.wall_forces, K.integrate
-    if not parallel:
-        # serial copies over the same chunks; without reference counting (they allocate
-        # nothing), which otherwise costs more than the contact arithmetic on every call
-        wk, ik = (njit(cache=False, _nrt=False)(fn.py_func) for fn in (wk, ik))
-        pk = njit(cache=False, _nrt=bonded)(pk.py_func)   # the bonded kernel allocates per chunk
-
-    if bonded:
-        @njit(cache=False)
-        def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
-                  bounds, out):
-            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt, bounds, out)
-    else:
-        @njit(cache=False)
-        def pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
-                  bounds, out):
-            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out)
+    pk = pair_kernel
+    wk, ik = (K.wall_forces, K.integrate) if parallel else (K.serial(K.wall_forces), K.serial(K.integrate))
 
     @njit(cache=False)
     def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
                 x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
-                row_start, nbr, rev_start, rev_k, hist, touch, cf, broke,
+                row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
                 grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_bounds, pair_out, int_out):
         """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
         the start of the last step] (s)."""
@@ -229,8 +212,8 @@ def advance_function(kernel, parallel):
         done = 0
         for s in range(nsteps):
             c0 = cycles()
-            pairs(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke,
-                  scal[S_REACH], dt, pair_bounds, pair_out)
+            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, scal[S_REACH], dt,
+               pair_bounds, pair_out)
             c1 = cycles()
             wk(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
                nchunks, int_out)

@@ -14,7 +14,7 @@ import signal
 
 from ..errors import InputError
 
-FORMAT = 3   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share
+FORMAT = 4   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events
 
 
 def save(path, state):

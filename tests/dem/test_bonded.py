@@ -238,7 +238,7 @@ def test_installing_again_replaces_the_bonds():
     assert sim.intact_bonds() == 2
     assert sim.install_bonds([[1, 2]]) == 1 and sim.intact_bonds() == 1
     assert int(np.sum(sim.hist[:, H_BOND] == 1.0)) == 1
-    assert list(sim.bond_count[p.index_of([0, 1, 2])]) == [0, 1, 1]
+    assert list(sim.law_state.count[p.index_of([0, 1, 2])]) == [0, 1, 1]
 
 
 def test_bad_bond_input_is_refused():

@@ -23,7 +23,7 @@ sim.run(int(sys.argv[3]))
 o = np.argsort(sim.p.ids)
 bal = sim.energy_balance()
 np.savez(sys.argv[2], x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps,
-         time=sim.time, forces=np.array([wl.force for wl in sim.walls]), events=len(getattr(sim, "bond_events", [])),
+         time=sim.time, forces=np.array([wl.force for wl in sim.walls]), events=len(sim.broken_bonds()["time"]),
          ledger=np.array([bal[k] for k in sorted(bal)]), rows=np.array(st["rows"]))
 """
 
@@ -32,7 +32,7 @@ def _arrays(sim):
     o = np.argsort(sim.p.ids)
     bal = sim.energy_balance()
     return dict(x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps, time=sim.time,
-                forces=np.array([wl.force for wl in sim.walls]), events=len(getattr(sim, "bond_events", [])),
+                forces=np.array([wl.force for wl in sim.walls]), events=len(sim.broken_bonds()["time"]),
                 ledger=np.array([bal[k] for k in sorted(bal)]))
 
 
@@ -54,7 +54,7 @@ def test_resumed_in_a_new_process_equals_the_straight_run(scene, n, m, tmp_path)
         assert np.array_equal(got[k], v), k   # bit for bit
     assert list(got["rows"]) == [1.0, 2.0]
     if scene is bonded_scene:
-        assert any(e[0] > sim.time for e in straight.bond_events)   # bonds broke after the restart point too
+        assert np.any(straight.broken_bonds()["time"] > sim.time)   # bonds broke after the restart point too
 
 
 def test_a_failed_write_keeps_the_last_checkpoint(tmp_path):

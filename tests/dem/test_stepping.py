@@ -59,12 +59,7 @@ def python_steps(sim, nsteps):
     every_row = np.tile(np.arange(p.n, dtype=np.int64), nw)
     for _ in range(nsteps):
         g, wv = sim._wall_geometry()
-        if sim.bonded:
-            sim.law.kernel(sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.share, sim.row_start, sim.nbr, sim.hist,
-                           sim.touch, sim.cf, sim.broke, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
-        else:
-            K.pair_forces(sim.law.pair_force, sim.law.params, p.x, p.v, p.w, p.r, sim.inv_m, p.share, sim.row_start,
-                          sim.nbr, sim.hist, sim.touch, sim.cf, sim.reach, sim.dt, sim._pair_bounds, sim._pair_out)
+        sim._pair_kernel(sim.dt)
         K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                       p.x, p.v, p.w, p.r, sim.inv_m,
                       sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
@@ -79,9 +74,9 @@ def python_steps(sim, nsteps):
             s.update(sim.dt)
         pair = sim._pair_out.sum(axis=0)
         lock = 0.0
-        if sim.bonded and pair[K.O_BROKEN] > 0:
+        if pair[K.O_EVENTS] > 0:
             before = sim._lock_extra   # sim's own ledger never starts here, so locks land in _lock_extra
-            sim._bonds_broke(sim.time)
+            sim.law_state.after_events(sim.time)
             lock, sim._lock_extra = sim._lock_extra - before, 0.0
         led.book(sums[nw * N_REACT:], pair, lock)
         sim.time += sim.dt
@@ -158,10 +153,11 @@ def test_compiled_stepping_matches_step_by_step(scene, steps):
     scale = max(abs(want["work"]), abs(want["dissipated"]), 1e-300)
     for k in ("kinetic_translation", "kinetic_rotation", "strain", "work", "dissipated", "created"):
         assert bal[k] == pytest.approx(want[k], rel=0, abs=1e-8 * scale), k
-    if new.bonded:
+    if new.law.pair_events:
         assert new.intact_bonds() == ref.intact_bonds() < new.bonds_installed
-        assert len(new.bond_events) == len(ref.bond_events)
-        np.testing.assert_allclose([e[0] for e in new.bond_events], [e[0] for e in ref.bond_events], rtol=1e-12)
+        a, b = new.broken_bonds(), ref.broken_bonds()
+        assert len(a["time"]) == len(b["time"]) > 0
+        np.testing.assert_allclose(a["time"], b["time"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("scene", [linear_scene, bonded_scene], ids=["linear", "bonded"])

@@ -21,10 +21,18 @@ Every law is a Python object with
   ``pair_stiffness(p, Ri, Rj, delta)`` returns ``(kn, kt)`` in N/m, for the stable step.
 
 
-A bonded law (``bonded = True``: the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``)
-also passes relative rotations and returns pair moments, so it brings its own pair kernel
-(``law.kernel``) and names its bond slots (``bond_slot``, ``bond_state_slot``) and break
-modes (``break_modes``); its ``pair_force`` serves the particle-wall contacts.
+What a law declares beside them, so that the engine has no law-specific branches:
+- ``pair_kernel(parallel)``: the compiled kernel over all listed pairs, with one signature
+  ``(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, reach, dt,
+  bounds, out)``; the base class gives the shared one (``kernels.pair_forces`` around
+  ``pair_force``); a law with pair moments brings its own (the soft-rock ``BondDamageLaw``,
+  ``femdem.dem.softrock``, whose ``pair_force`` then serves the particle-wall contacts);
+- ``output_slots``: the named per-chunk outputs its kernel fills (``kernels.OUTPUT_SLOTS``;
+  the others stay zero);
+- ``pair_events``: whether the kernel flags pairs in ``events`` (then counted in the
+  "events" slot), and ``attach(sim)``: the ``LawState`` that keeps what the law holds per
+  simulation beyond the pair history and handles those events after the step (the soft
+  rock's ``BondBook``: bond counts, broken-bond records, spin locks).
 """
 
 from .linear import LinearLaw

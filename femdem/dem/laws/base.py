@@ -5,20 +5,51 @@ import math
 import numpy as np
 from numba import njit
 
-from ...errors import check_known
+from ...errors import InputError, check_known
+from .. import kernels as K
+
+_PLAIN = {}
+
+
+def plain_pair_kernel(pair_force, parallel):
+    """The shared pair kernel (``kernels.pair_forces``) of a law given by its ``pair_force``,
+    with the contract's signature; threaded or serial, built once per process."""
+    key = (pair_force, bool(parallel))
+    if key not in _PLAIN:
+        pk = K.pair_forces if parallel else K.serial(K.pair_forces)
+
+        @njit(cache=False)
+        def kernel(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, reach, dt, bounds,
+                   out):
+            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out)
+        _PLAIN[key] = kernel
+    return _PLAIN[key]
 
 
 class ContactLaw:
-    """Base class; see ``femdem.dem.laws`` for the calling convention."""
+    """Base class; see ``femdem.dem.laws`` for the contract a law keeps."""
 
     name = "law"
     n_history = 0
     interaction_range = 0.0
     wall_material_keys = ()
+    # the named per-chunk outputs its pair kernel fills (keys of kernels.OUTPUT_SLOTS)
+    output_slots = ("strain", "dissipated_normal", "dissipated_tangential", "active")
+    # whether its pair kernel flags pairs in ``events`` (one byte per listed pair) and counts
+    # them in the "events" slot; the Simulation then hands them to ``attach``'s state
+    pair_events = False
 
     @property
     def history_flip(self):
         return np.ones(self.n_history)
+
+    def pair_kernel(self, parallel=True):
+        """The compiled pair kernel with the contract's signature (``femdem.dem.laws``)."""
+        return plain_pair_kernel(self.pair_force, parallel)
+
+    def attach(self, sim):
+        """What this law keeps per Simulation beyond the per-pair history (a ``LawState``)."""
+        return LawState(self, sim)
 
     def wall_params(self, material=None):
         """Parameters for a particle-wall pair; ``material`` is a dict of wall properties."""
@@ -27,6 +58,38 @@ class ContactLaw:
 
     def describe(self):
         return {"law": self.name}
+
+
+class LawState:
+    """The per-Simulation state of a law beyond its per-pair history, and what the law does
+    between steps. The Simulation calls ``permuted(order)`` after reordering its particles
+    (``order[new] = old``) and ``after_events(when)`` after a step whose pair kernel flagged
+    pairs in ``sim.events`` (``when``: that step's start time, s). This default keeps nothing
+    and has no bonds."""
+
+    def __init__(self, law, sim):
+        self.law, self.sim = law, sim
+
+    def permuted(self, order):
+        pass
+
+    def after_events(self, when):
+        pass
+
+    def install_bonds(self, pairs):
+        raise InputError(f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
+                         "use femdem.dem.BondDamageLaw.")
+
+    def intact_bonds(self):
+        return 0
+
+    def broken_bonds(self):
+        return {"time": np.zeros(0), "id_i": np.zeros(0, np.int64), "id_j": np.zeros(0, np.int64),
+                "x": np.zeros((0, 3)), "mode": np.zeros(0, dtype=object)}
+
+    def nbytes(self):
+        """Bytes this state holds in arrays."""
+        return 0
 
 
 @njit(cache=True, inline="always")

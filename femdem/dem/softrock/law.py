@@ -55,11 +55,12 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
-from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_BROKEN, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
-                       O_UNCONVERGED, contact_kinematics, write_pair_record)
+from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
+                       O_UNCONVERGED, contact_kinematics, serial, write_pair_record)
 from ..laws.base import ContactLaw, rotate_tangent
 from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 from . import bond as B
+from .bonds import BondBook
 from .calibration import SoftRock
 
 # parameter layout: the linear law's 8 values, then the bond material
@@ -86,14 +87,15 @@ class BondDamageLaw(ContactLaw):
     (default: the rock's u_c); ``restitution`` damps the unbonded contacts; ``handover``
     "damage" (default, the authors' model) or "break": when and how the unbonded contact
     joins a bonded pair (module doc).
-    Bonds are installed by ``Simulation.install_bonds``."""
+    Bonds are installed by ``Simulation.install_bonds`` and kept by ``softrock.bonds.BondBook``."""
 
     name = "bond_damage"
-    bonded = True
     n_history = N_HIST
+    output_slots = ContactLaw.output_slots + ("dissipated_bond", "events", "intact_bonds", "unconverged", "handover")
+    pair_events = True            # the bonds that broke, by mode (1..4)
     bond_slot = H_BOND            # per-pair state: 1 bonded, -1 broken, 0 never bonded
     bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
-    break_modes = MODES           # names of the break modes 1..4 that ``broke`` reports
+    break_modes = MODES           # names of the break modes 1..4 that ``events`` reports
     wall_material_keys = LinearLaw.wall_material_keys
     _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover")
 
@@ -131,7 +133,14 @@ class BondDamageLaw(ContactLaw):
         self.kw = dict(kw)
         self.pair_force = _linear_pair_force     # walls: unbonded linear
         self.pair_stiffness = _bonded_pair_stiffness
-        self.kernel = bonded_pair_forces
+
+    def pair_kernel(self, parallel=True):
+        """The soft-rock pair kernel (pair moments, bond state, broken-bond events); its
+        serial copy keeps reference counting (it allocates per chunk)."""
+        return bonded_pair_forces if parallel else serial(bonded_pair_forces, nrt=True)
+
+    def attach(self, sim):
+        return BondBook(self, sim)
 
     @property
     def history_flip(self):
@@ -179,10 +188,10 @@ def _basis(n0, n1, n2):
 # cached on disk; numba does not see edits to the modules it inlines from (bond.py,
 # kernels.py): after changing one, `python -m femdem doctor --clear-cache`
 @njit(parallel=True, cache=True)
-def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, broke, reach, dt,
+def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, reach, dt,
                        bounds, out):
     """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
-    force on j (3), the torque on i (3) and the torque on j (3). ``broke[k]`` is set to the
+    force on j (3), the torque on i (3) and the torque on j (3). ``events[k]`` is set to the
     mode (1..4) of a bond that broke this step. ``out[c]`` gets the N_OUT slots of chunk c
     (strain energy, normal/tangential contact dissipation, active pairs, bond dissipation,
     bonds broken, intact bonds, return mappings that fell back), chunk c being the particles
@@ -318,8 +327,8 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             edn += e
                             e = 0.0
                             fn = f0 = f1 = f2 = M0 = M1 = M2 = 0.0
-                        broke[k] = mode
-                        acc[O_BROKEN] += 1.0
+                        events[k] = mode
+                        acc[O_EVENTS] += 1.0
                     else:
                         acc[O_INTACT] += 1.0
                     acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
