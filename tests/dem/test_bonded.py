@@ -1,5 +1,5 @@
-"""The soft-rock law in the pair kernel (femdem/dem/softrock/law.py): the Numba kernel against
-a pure-Python reference on a random bonded cluster, the elastic stiffness of each bond mode
+"""The soft-rock law in the pair kernel (femdem/dem/softrock/law.py; its pure-Python reference
+is in test_kernels_reference.py): the elastic stiffness of each bond mode
 through the kinematics (stretch, shear, bending, twist), a tension break with its event,
 spin locking, history carried through list rebuilds and reordering, and the energy ledger
 of a bonded sample crushed past failure."""
@@ -12,140 +12,11 @@ import pytest
 from femdem.dem import DRIVEN, SPIN_LOCKED, BondDamageLaw, Particles, Plane, Simulation
 from femdem.dem.softrock import SoftRock
 from femdem.dem.softrock import bond as B
-from femdem.dem.softrock.law import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
+from femdem.dem.softrock.law import H_BOND
 from femdem.errors import InputError
 
 R = 50e-6
 ROCK = SoftRock()
-
-
-# ----------------------------------------------------------------------------- reference
-def _basis(n):
-    sg = 1.0 if n[2] >= 0 else -1.0
-    a = -1.0 / (sg + n[2])
-    b = n[0] * n[1] * a
-    return np.array([1 + sg * n[0] ** 2 * a, sg * b, -sg * n[0]]), np.array([b, sg + n[1] ** 2 * a, -n[1]])
-
-
-def _turn(vec, n):
-    """Project onto the plane normal to n, keeping the length."""
-    t = vec - (vec @ n) * n
-    old, new = np.linalg.norm(vec), np.linalg.norm(t)
-    return t * (old / new) if old > 0 and new > 0 else t
-
-
-def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
-    """Pure-Python twin of bonded_pair_forces for an all-pairs list (i < j); returns the
-    (force on j, torque on i, torque on j) of each pair and updates ``hist``."""
-    p = law.params
-    out = {}
-    n_p = len(r)
-    k = 0
-    for i in range(n_p):
-        for j in range(i + 1, n_p):
-            dvec = x[j] - x[i]
-            d = np.linalg.norm(dvec)
-            n = dvec / d
-            delta = r[i] + r[j] - d
-            ai, aj = r[i] - 0.5 * delta, r[j] - 0.5 * delta
-            vr = v[j] - v[i] - np.cross(aj * w[j] + ai * w[i], n)
-            vn = vr @ n
-            vt = vr - vn * n
-            M = np.zeros(3)
-            if hist[k, H_BOND] == 1.0:
-                bp = B.bond_params(r[i], r[j], ROCK.E_bond, ROCK.kappa_bond, ROCK.sigma_t, ROCK.sigma_c,
-                                   ROCK.cohesion, ROCK.u_c, ROCK.theta_c)
-                t1, t2 = _basis(n)
-                V = _turn(hist[k, H_V:H_V + 3], n)
-                Q = _turn(hist[k, H_M:H_M + 3], n)
-                s = hist[k, H_S:H_S + B.N_S].copy()
-                s_before = s.copy()
-                s[B.S_V0], s[B.S_V1], s[B.S_M0], s[B.S_M1] = V @ t1, V @ t2, Q @ t1, Q @ t2
-                th = (w[j] - w[i]) * dt
-                tht = th @ n
-                thb = th - tht * n
-                res = B.bond_update(bp, s, vn * dt, vt @ t1 * dt, vt @ t2 * dt, thb @ t1, thb @ t2)
-                Nf, Va, Vb, Ma, Mb, D = res[:6]
-                hist[k, H_S:H_S + B.N_S] = s
-                hist[k, H_V:H_V + 3] = s[B.S_V0] * t1 + s[B.S_V1] * t2
-                hist[k, H_M:H_M + 3] = s[B.S_M0] * t1 + s[B.S_M1] * t2
-                ktw = bp[B.P_KS] * 0.5 * bp[B.P_RB] ** 2
-                hist[k, H_T] += ktw * tht
-                F = -Nf * n - (Va * t1 + Vb * t2)
-                M = Ma * t1 + Mb * t2 + B.degradation(D) * hist[k, H_T] * n
-                if (handover == "damage" and D > 0.0) or D > B.D_BREAK:   # the unbonded contact joins
-                    off = 0.0
-                    if handover == "damage":   # from zero force at switch-on, lowered as the pair opens
-                        if s_before[B.S_D] == 0.0:
-                            hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
-                        off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)
-                    fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt,
-                                                        dt, hist, k)[:4]
-                    F = F + fn * n + np.array([f0, f1, f2])
-                if D > B.D_BREAK:
-                    hist[k, H_BOND] = -1.0
-            else:
-                off = hist[k, H_OFF]
-                if off > 0:
-                    off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
-                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
-                                                    hist, k)[:4]
-                F = fn * n + np.array([f0, f1, f2])
-            out[(i, j)] = (F, np.cross(ai * n, -F) + M, np.cross(-aj * n, F) - M)
-            k += 1
-    return out
-
-
-def cluster(seed=3):
-    """Four grains on a perturbed tetrahedron (edge 2R), every pair in reach, to be bonded."""
-    rng = np.random.default_rng(seed)
-    x = 2 * R / math.sqrt(8) * np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]])
-    x += rng.uniform(-0.05, 0.05, x.shape) * R
-    n = len(x)
-    r = R * rng.uniform(0.95, 1.05, n)
-    p = Particles(x, r, density=ROCK.density)
-    p.v[:] = rng.normal(size=(n, 3)) * 10.0   # m/s: past yield within a step or two
-    p.w[:] = rng.normal(size=(n, 3)) * 1e5
-    return p
-
-
-@pytest.mark.parametrize("handover", ["break", "damage"])
-def test_kernel_equals_the_python_reference(handover):
-    """Three steps of the kernel on a bonded cluster (random velocities and spins, the
-    bonds pushed into yield and damage) against the reference, pair by pair."""
-    p = cluster()
-    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
-                     blowup_factor=1e30)
-    n = p.n
-    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    assert sim.nbr.size == len(pairs)   # every pair is listed
-    sim.install_bonds(np.array([p.ids[[a, b]] for a, b in pairs]))
-    # every bond but nearly broken, so that the steps take some of them through the break
-    sim.hist[:, H_S + B.S_KN] = -math.log(1.0 - 0.989)
-    sim.hist[:, H_S + B.S_D] = 0.989
-    hist = sim.hist.copy()
-    order = {(i, int(sim.nbr[k])): k for i in range(n) for k in range(sim.row_start[i], sim.row_start[i + 1])}
-    ref_hist = np.zeros_like(hist)
-    for q, (a, b) in enumerate(pairs):
-        ref_hist[q] = hist[order[(a, b)]]
-    rng = np.random.default_rng(11)
-    for step in range(3):
-        dt = 2e-8
-        sim._pair_kernel(dt)
-        ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
-        for q, (a, b) in enumerate(pairs):
-            k = order[(a, b)]
-            F, Ti, Tj = ref[(a, b)]
-            scale = max(np.abs(F).max(), 1e-12)
-            assert np.allclose(sim.cf[k, 0:3], F, rtol=1e-9, atol=1e-9 * scale)
-            assert np.allclose(sim.cf[k, 3:6], Ti, rtol=1e-9, atol=1e-9 * scale * R)
-            assert np.allclose(sim.cf[k, 6:9], Tj, rtol=1e-9, atol=1e-9 * scale * R)
-            assert np.allclose(sim.hist[k], ref_hist[q], rtol=1e-9, atol=1e-12 * scale)
-        # move the grains by hand so that the normals turn
-        p.x += p.v * dt
-        p.v += rng.normal(size=p.v.shape) * 5.0
-    assert (sim.hist[:, H_BOND] == 1.0).any()    # intact bonds (damaged further)
-    assert (sim.hist[:, H_BOND] == -1.0).any()   # and handovers to the unbonded contact
 
 
 def two_grains(gap=0.0, flags_j=DRIVEN):

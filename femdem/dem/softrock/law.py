@@ -146,7 +146,9 @@ class BondDamageLaw(ContactLaw):
     def history_flip(self):
         f = np.ones(N_HIST)
         f[H_SPRING:H_SPRING + 3] = -1.0
-        for s in (B.S_V0, B.S_V1, B.S_M0, B.S_M1, B.S_USP0, B.S_USP1, B.S_THP0, B.S_THP1):
+        # components on the tangent basis, which turns to (t1, -t2) when i and j swap: the
+        # t1 parts of these relative quantities change sign, the t2 parts keep it
+        for s in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
             f[H_S + s] = -1.0
         f[H_V:H_V + 3] = -1.0
         f[H_M:H_M + 3] = -1.0
@@ -178,8 +180,13 @@ def _bonded_pair_stiffness(p, Ri, Rj, delta):
 
 @njit(cache=True, inline="always")
 def _basis(n0, n1, n2):
-    """An orthonormal tangent basis (t1, t2) for the unit normal n (Duff et al. 2017)."""
-    sg = 1.0 if n2 >= 0.0 else -1.0
+    """An orthonormal tangent basis (t1, t2) for the unit normal n (Duff et al. 2017), with
+    the sign of n2 broken by n1, then n0, where n2 is zero: the basis of -n is then (t1, -t2)
+    for every n, so the components kept in it turn with the pair when i and j swap."""
+    if n2 > 0.0 or (n2 == 0.0 and (n1 > 0.0 or (n1 == 0.0 and n0 >= 0.0))):
+        sg = 1.0
+    else:
+        sg = -1.0
     a = -1.0 / (sg + n2)
     b = n0 * n1 * a
     return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
