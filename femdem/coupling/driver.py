@@ -148,6 +148,7 @@ class Coupling:
                 port.restore(old)
             raise
         # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
+        self.balanced = None   # bridging with subtract_initial: the initial forces balanced out
         if self.rank0:
             if not self.bridging:
                 port.drive()
@@ -161,6 +162,10 @@ class Coupling:
         self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
         self.f0 = None
         self._f_kick = None
+        self._f_last = None     # the shell's last contact forces (layer)
+        self._lambda = None     # bridging: the last step's multipliers, N
+        self._pre = None        # bridging: (Dt, the CG's Jacobi preconditioner)
+        self.change = None      # static: the last cycle's change of the shell displacement, m
         self._carry = np.zeros((shell.size, 3))   # bridging: impulse owed to the continuum, N s
         self.cg_iterations = 0
         self.steps = 0
@@ -295,7 +300,7 @@ class Coupling:
         step's multipliers: they change little from step to step); the same iterations on
         every rank, so the collective mobility calls match."""
         A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
-        if getattr(self, "_pre", None) is None or self._pre[0] != Dt:
+        if self._pre is None or self._pre[0] != Dt:
             mob = self.c.mobility_diagonal(self.emb, Dt)
             diag = Dt / md[:, None] + (mob if mob is not None else 0.0)
             self._pre = (Dt, 1.0 / diag)
@@ -401,7 +406,7 @@ class Coupling:
 
         def tie(vc):
             t1 = time.perf_counter()
-            lam["L"] = self._cg(v_pred - vc, md, Dt, getattr(self, "_lambda", None))
+            lam["L"] = self._cg(v_pred - vc, md, Dt, self._lambda)
             lam["t"] = time.perf_counter() - t1
             return lam["L"]
 
@@ -496,7 +501,7 @@ class Coupling:
 
     def multipliers(self):
         """Bridging: the last step's tie forces on the continuum, N ((n_shell, 3), every rank)."""
-        return getattr(self, "_lambda", np.zeros((self.S.size, 3)))
+        return self._lambda if self._lambda is not None else np.zeros((self.S.size, 3))
 
     def unbalanced_ratio(self):
         """Largest force on a free particle over the largest shell force (rank 0)."""
@@ -512,7 +517,7 @@ class Coupling:
         running values (the initial shell forces, the last forces and multipliers, the shell
         kinematics, the interface work) and the continuum's ``state()``. Rank 0 holds the
         DEM side's values; every rank returns the dict (the continuum's part on rank 0)."""
-        st = {k: getattr(self, k) for k in self._STATE if hasattr(self, k)}
+        st = {k: getattr(self, k) for k in self._STATE}
         st = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in st.items()}
         st["shell_ids"] = self.port.ids.copy() if self.rank0 else None
         st["continuum"] = self.c.state()
