@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from femdem.errors import InputError
+from femdem.errors import InputError, StepOutgrownError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
@@ -129,7 +129,12 @@ def jack(backend, tag):
     def case_state():
         return {"x_start": x_start, "frames": list(frames.entries), "next_frame": nxt[0]}
 
-    run.run(records=args.records, callback=on_row, progress=not args.quiet, checkpoint=ckpt, case_state=case_state)
+    try:
+        run.run(records=args.records, callback=on_row, progress=not args.quiet, checkpoint=ckpt,
+                case_state=case_state)
+    except StepOutgrownError as e:   # (every rank) the state is saved: say how to go on, and stop
+        ckpt.close()
+        raise SystemExit(str(e))
     if args.checkpoint_every:   # the finished run, so a resumed --compare / --all-dem does not redo it
         st = run.state()   # (collective)
         if case.rank == 0:

@@ -141,6 +141,7 @@ class Coupling:
         if self.rank0 and self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)
             old = port.set_shares(1.0 - overlap.ramp(self.X_S))
+        self._fit = (n_sub, bool(fit_dt), float(safety))   # how the steps were chosen (refit_steps)
         try:
             n = self._check_steps(port, continuum, n_sub, fit_dt, safety)
         except InputError:
@@ -207,6 +208,18 @@ class Coupling:
             raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
                              f"step {dt_c:.4g} s; use n_sub <= {most}.")
         return n
+
+    def refit_steps(self):
+        """Choose the DEM step and the sub-cycling again, as at construction, for the network
+        as it is now (collective): after the DEM's fixed step was outgrown, at the end of a
+        coupled step. The DEM step becomes safety x its stable step (fit_dt: also within the
+        continuum's); the continuum's step n dt changes with it (central differences take the
+        new step from here, a first-order error at this one step). Returns (dt, n)."""
+        n_sub, fit_dt, safety = self._fit
+        if self.rank0 and not fit_dt:
+            self.port.set_dt(None)
+        self.n = self._check_steps(self.port, self.c, n_sub, fit_dt, safety)
+        return self.dt, self.n
 
     def _shell_frequency(self, port, dt, iterations=30):
         """Largest angular frequency (1/s) of the shell's contact springs acting on the

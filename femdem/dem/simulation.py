@@ -30,6 +30,9 @@ _DEFAULTS = {
     "threads": None,                # Numba threads (None: all)
     "parallel": None,               # threaded kernels (None: from PARALLEL_MIN particles on, if threads > 1)
     "timer": None,                  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
+    "on_outgrown": "raise",         # a fixed dt above a new stable step: "raise" StepOutgrownError at that
+                                    # rebuild, or "flag" it in sim.outgrown and go on (for a driver that
+                                    # stops at a consistent point: a coupled step's end)
 }
 
 # below this many particles one thread steps faster than several (thread start-up per kernel
@@ -75,6 +78,10 @@ class Simulation:
         self.allow_unstable = bool(opt["allow_unstable_dt"])
         self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
         self.reorder_every = int(opt["reorder_every"])
+        if opt["on_outgrown"] not in ("raise", "flag"):
+            raise InputError(f"Simulation: 'on_outgrown' must be 'raise' or 'flag', got {opt['on_outgrown']!r}.")
+        self.on_outgrown = opt["on_outgrown"]
+        self.outgrown = None   # with on_outgrown="flag": why the fixed step no longer holds (str)
         ensure_configured()   # femdem.configure()'s defaults unless the script called it (the
         # reordering at the first list build runs a parallel kernel before the neighbour search)
         if opt["threads"] is not None:   # process-wide, as femdem.configure(threads=...)
@@ -191,6 +198,7 @@ class Simulation:
         contact on its smallest grain. A number fixes the step: above the stable step it is
         refused unless the simulation was built with allow_unstable_dt=True."""
         self.auto_dt = isinstance(dt, str) and dt == "auto"
+        self.outgrown = None
         if self.auto_dt:
             self._auto_step()
             return
@@ -473,9 +481,12 @@ class Simulation:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self._restable()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
-                raise StepOutgrownError(
-                    f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
-                    f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+                msg = (f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
+                       f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+                if self.on_outgrown == "raise":
+                    raise StepOutgrownError(msg)
+                if self.outgrown is None:
+                    self.outgrown = msg
         return int(k)
 
     # ------------------------------------------------------------------ energy ledger

@@ -523,6 +523,10 @@ class PileRun:
                  f"{self.info['porosity_zone']:.3f} (box sample {self.info['porosity_box']:.3f}), consolidated to "
                  f"p0 in {self.info['consolidation_steps']} steps")
         self.sim = self.rock.sim if self.rank0 else None
+        if self.rank0:
+            # a step outgrown mid-jacking is flagged, and the loop stops at the end of the
+            # coupled step with a checkpoint (run()); a resumed run re-derives the steps
+            self.sim.on_outgrown = "flag"
         self.cp = self.cont = self.overlap = None
         if backend is not None:
             E, nu = self.elastic["E"], self.elastic["nu"]
@@ -568,6 +572,7 @@ class PileRun:
         self._k = 0               # continuum steps (DEM steps all-DEM) done by run()
         self.finished = False     # run() reached the final depth (or max_steps)
         self.wall_before = 0.0    # wall time of the runs this one resumed, s
+        self.refits = 0           # times the steps were chosen again after an outgrown step
         if resuming:
             self._restore(resume)
 
@@ -600,6 +605,18 @@ class PileRun:
         self._k, self.finished = self.comm.bcast((self._k, self.finished), root=0)
         if self.cp is not None:
             self.cp.set_state(st["coupling"] if self.rank0 else None, sim=self.sim)
+        outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
+        if outgrown:   # stopped because the fixed step no longer held: choose the steps again
+            old = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
+            if self.cp is not None:
+                dt, n = self.cp.refit_steps()
+            else:
+                if self.rank0:
+                    self.sim.set_dt(None)
+                dt, n = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0), 1
+            self.refits += 1
+            self.log(f"pile: resuming with the step re-derived for the stiffer network: DEM dt {old:.4g} -> "
+                     f"{dt:.4g} s, {n} DEM step(s) per continuum step")
 
     # ------------------------------------------------------------------ measures (rank 0)
     def shoulder_depth(self):
@@ -706,6 +723,9 @@ class PileRun:
             elif self.rank0:    # all-DEM: the other ranks only take part in the collectives
                 self.sim.run(m)
             k += m
+            outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
+            if outgrown:
+                self._stop_outgrown(outgrown, checkpoint, k, n_sub, case_state, bar)
             if bar is not None:
                 bar.update(n_sub * m)
             if k % every == 0:
@@ -731,6 +751,25 @@ class PileRun:
         self.t_jack = time.perf_counter() - t_loop
         self.wall = time.perf_counter() - self.t_start
         return self.rows
+
+    def _stop_outgrown(self, why, checkpoint, k, n_sub, case_state, bar):
+        """The DEM's fixed step no longer holds: save the run (at the end of a coupled step,
+        so it is consistent) and stop with StepOutgrownError on every rank; a run resumed from
+        that checkpoint re-derives the steps (_restore). Collective."""
+        from ..errors import StepOutgrownError
+        if bar is not None:
+            bar.close()
+        self._k = k
+        where = "no checkpoint (pass a Checkpoints to run())"
+        if checkpoint is not None:
+            st = self.state()
+            if self.rank0:
+                st["case"] = case_state() if case_state else None
+            checkpoint.write(st, k * n_sub)
+            where = f"checkpoint written to {checkpoint.path}; run the same command with --resume to go on " \
+                    "with the step re-derived"
+        raise StepOutgrownError(f"{why.replace(' Restart with a smaller ' + repr('dt') + '.', '')} pile: stopped at "
+                                f"the end of the coupled step, {where}.")
 
     def _offer(self, checkpoint, steps, case_state, t_loop):
         """Save when due on any rank; exit after a signal on any rank (collective)."""

@@ -43,3 +43,37 @@ def test_a_checkpoint_of_another_scene_is_refused():
     st = {"scene": {**vars(scene), "seed": 1}, "backend": "fdm", "handshake": "layer"}
     with pytest.raises(InputError, match="another run"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
+
+
+def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(monkeypatch, tmp_path):
+    """The DEM's stable step halves mid-jacking (the network stiffened; here made so by
+    halving the bound once): the run stops at the end of that coupled step with a checkpoint
+    and StepOutgrownError on every rank, nothing lost; resumed from it, the DEM step and the
+    coupling's sub-cycling are chosen again for the new bound, and the run goes on to its end
+    with the energy still accounted for."""
+    from femdem.dem import Simulation
+    from femdem.errors import StepOutgrownError
+    from femdem.io.checkpoint import Checkpoints, load
+    scene = PileScene(**SMOKE)
+    run = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet)
+    run.run(records=200, max_steps=600)
+    dt0, n0, rows0 = run.sim.dt, run.cp.n, len(run.rows)
+    real = Simulation.stable_dt
+    monkeypatch.setattr(Simulation, "stable_dt", lambda self: 0.5 * real(self))
+    ckpt = Checkpoints(str(tmp_path / "checkpoint.pkl"))
+    with pytest.raises(StepOutgrownError, match="stopped at the end of the coupled step, checkpoint written to .*--resume"):
+        run.run(records=200, max_steps=3000, checkpoint=ckpt)
+    ckpt.close()
+    monkeypatch.undo()
+    saved = load(str(tmp_path / "checkpoint.pkl"))
+    assert saved["rock"].sim.outgrown and saved["k"] == run._k and len(saved["rows"]) >= rows0
+    stopped = saved["rock"].sim.steps
+    logs = []
+    again = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=logs.append, resume=saved)
+    assert again.sim.outgrown is None and again.refits == 1
+    assert again.sim.dt == pytest.approx(again.sim.safety * again.sim.dt_stable) and again.sim.dt < 0.6 * dt0
+    assert again.cp.dt == again.sim.dt and again.cp.n > n0           # more DEM steps per continuum step
+    assert any("step re-derived" in m for m in logs)
+    again.run(records=200, max_steps=3000)
+    assert again.sim.steps > stopped and len(again.rows) > len(saved["rows"])
+    assert abs(again.energy()["relative"]) < 1e-3   # (measured 4.4e-4; 1.9e-4 straight at this depth)
