@@ -31,6 +31,8 @@ case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric s
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
                          help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
+case.parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
+                         help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
 case.parser.add_argument("--timing-steps", type=int, default=1000, help="steps per timing repeat (3 repeats)")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 args = case.parse()
@@ -76,7 +78,7 @@ if case.rank == 0:
     runs = {}
     for far in (True, False):
         tag = "far" if far else "nofar"
-        cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover)
+        cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover, update=args.update)
         hist = History(case.path(f"history_{tag}.csv"))
         t0 = time.perf_counter()
         res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
@@ -100,7 +102,7 @@ if case.rank == 0:
         case.print(cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "p0": args.p0, "rate": args.rate, "handover": args.handover, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
+        "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
         "timing": timing})
 
     import matplotlib

@@ -35,6 +35,8 @@ case.parser.add_argument("--no-far-field", action="store_true", help="drop the f
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
                          help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
+case.parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
+                         help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 case.add_checkpoint_options()
 args = case.parse()
@@ -60,7 +62,7 @@ if case.rank == 0:
     for s3 in confinements[len(rows):]:
         test = run["test"]
         cell = test["cell"] if test else TriaxialCell(sample, rock, far_field=not args.no_far_field,
-                                                      handover=args.handover)
+                                                      handover=args.handover, update=args.update)
         hist = History(case.path(f"history_{s3 / 1e6:g}MPa.csv"))
         record = lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
         for r in test["rows"] if test else []:   # the rows before the checkpoint
@@ -104,7 +106,7 @@ if case.rank == 0:
             break
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "rate": args.rate, "handover": args.handover, "far_field": not args.no_far_field, "rows": rows,
+        "rate": args.rate, "handover": args.handover, "update": args.update, "far_field": not args.no_far_field, "rows": rows,
         "transition_confinement": transition,
         "transition_note": "confinement where (q_peak - q_final)/q_peak falls to 0.05; null when not bracketed"})
     case.print("softening-hardening transition at "

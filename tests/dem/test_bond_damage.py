@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from femdem.dem.softrock.bond import P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, new_state
+from femdem.dem.softrock.bond import (P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, bond_update_authors,
+                                      new_state)
 
 R = 50e-6                                 # m, grain radius (d00-scale grains)
 UC = 0.061 * 100e-6                       # m, softening length
@@ -149,3 +150,88 @@ def test_a_broken_bond_stays_broken():
     assert arr[-1, 5] > 0.99 and arr[-1, 0] == 0.0
     r = bond_update(P, s, -1e-6, 0.0, 0.0, 0.0, 0.0)
     assert r[:5] == (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+# ----------------------------------------------------------------------------- the authors' rule
+def run_with(update, direction, total, steps, p=P):
+    s = new_state()
+    inc = np.asarray(direction, float) * total / steps
+    out = []
+    for _ in range(steps):
+        r = update(p, s, *inc)
+        out.append(r[:8])
+        if r[5] > 0.99:
+            break
+    return np.array(out)
+
+
+def force_and_moment(a):
+    return np.sqrt(a[:, 0]**2 + a[:, 1]**2 + a[:, 2]**2), np.hypot(a[:, 3], a[:, 4])
+
+
+@pytest.mark.parametrize("direction,total", [([1, 0, 0, 0, 0], 6 * UC), ([-1, 0, 0, 0, 0], 6 * UC),
+                                             ([0, 0.6, 0.8, 0, 0], 6 * UC), ([0, 0, 0, 0.8, -0.6], 0.4)],
+                         ids=["tension", "compression", "shear", "bending"])
+def test_the_authors_rule_equals_closest_point_on_pure_paths(direction, total):
+    """On one component the two rules flow alike: the same peak (to 1e-3: the authors' force
+    stays a step's overshoot outside the surface), fracture energy (to 1e-3) and step of the
+    break (to 0.1 %)."""
+    cp = run_with(bond_update, direction, total, 20000)
+    au = run_with(bond_update_authors, direction, total, 20000)
+    (Fc, Mc), (Fa, Ma) = force_and_moment(cp), force_and_moment(au)
+    peak_c, peak_a = max(Fc.max(), Mc.max()), max(Fa.max(), Ma.max())
+    assert peak_a == pytest.approx(peak_c, rel=1e-3)
+    assert au[:, 7].sum() == pytest.approx(cp[:, 7].sum(), rel=1e-3)
+    assert len(au) == pytest.approx(len(cp), rel=1e-3) and au[-1, 5] > 0.99
+
+
+def test_the_authors_caps_lower_the_peak_in_compression_with_shear():
+    """Compression with shear (equal increments) on two 50 um grains: each component's
+    plastic flow capped at its own increment lowers the peak force from closest-point's
+    134 mN to 89 mN (measured; the issue's reading of their code: 122 against ~80 mN), and
+    the force stays outside the surface after a return (f up to 0.14)."""
+    cp = run_with(bond_update, [-1, 1, 0, 0, 0], 6 * UC, 20000)
+    au = run_with(bond_update_authors, [-1, 1, 0, 0, 0], 6 * UC, 20000)
+    peak_c, peak_a = force_and_moment(cp)[0].max(), force_and_moment(au)[0].max()
+    assert peak_c == pytest.approx(0.1343, rel=0.01) and peak_a == pytest.approx(0.0894, rel=0.01)
+    assert np.all(cp[:, 6] <= 1e-8) and au[:, 6].max() > 0.05
+    assert np.all(np.diff(au[:, 5]) >= 0.0) and au[:, 7].sum() > 0
+
+
+def test_the_authors_plastic_increments_are_capped_and_only_on_loading_components():
+    """A step that loads shear hard and unloads the normal force: no normal plastic flow, and
+    the shear plastic displacement grows by no more than the shear increment."""
+    from femdem.dem.softrock.bond import S_UNP, S_USP0, S_USP1
+    s = new_state()
+    for _ in range(400):
+        bond_update_authors(P, s, 1e-10, 2e-9, 0.0, 0.0, 0.0)    # tension with shear, into yield
+    assert s[S_UNP] > 0
+    unp, usp = s[S_UNP], np.hypot(s[S_USP0], s[S_USP1])
+    du = 5e-8
+    bond_update_authors(P, s, -1e-10, du, 0.0, 0.0, 0.0)         # normal unloading, shear loading
+    assert s[S_UNP] == unp
+    assert 0 < np.hypot(s[S_USP0], s[S_USP1]) - usp <= du * (1 + 1e-12)
+
+
+def in_mm(p_si):
+    """The same bond with lengths in mm (forces in N, stresses in N/mm^2, moments in N mm)."""
+    return bond_params(R * 1e3, R * 1e3, 2.5e9 * 1e-6, 2.4, ST * 1e-6, SC * 1e-6, C * 1e-6, UC * 1e3, 0.04)
+
+
+@pytest.mark.parametrize("update,same", [(bond_update, True), (bond_update_authors, False)],
+                         ids=["closest-point", "authors"])
+def test_only_the_authors_rule_depends_on_the_length_unit(update, same):
+    """Shear with bending, once in m and once in mm: closest-point gives the same forces in N
+    (to 1e-9); the authors' bending flow dlambda df/dM̃ lacks the 1 / R̄ that makes it
+    work-conjugate to the rotation, so its forces change with the unit (measured: by up to
+    23 % of the peak along the path, peaks 26.70 against 26.74 mN)."""
+    d = np.array([0.0, 1.0, 0.0, 0.04 / UC, 0.0])
+    a = run_with(update, d, 3 * UC, 4000)
+    b = run_with(update, d * np.array([1e3, 1e3, 1e3, 1, 1]), 3 * UC, 4000, p=in_mm(P))
+    n = min(len(a), len(b))
+    Fa, Fb = force_and_moment(a[:n])[0], force_and_moment(b[:n])[0]
+    diff = np.abs(Fa - Fb).max() / Fa.max()
+    if same:
+        assert diff < 1e-9
+    else:
+        assert diff > 0.01

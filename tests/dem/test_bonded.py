@@ -122,6 +122,8 @@ def test_bad_bond_input_is_refused():
     from femdem.dem import LinearLaw
     with pytest.raises(InputError, match="'handover' must be"):
         BondDamageLaw(ROCK, handover="later")
+    with pytest.raises(InputError, match="'update' must be 'closest-point' .* or 'authors'"):
+        BondDamageLaw(ROCK, update="newton")
     with pytest.raises(InputError, match="has no bonds"):
         Simulation(p, LinearLaw(kn=1e5), dt=1e-9).install_bonds([[0, 1]])
 

@@ -194,7 +194,8 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 th = (w[j] - w[i]) * dt
                 tht = th @ n
                 thb = th - tht * n
-                res = B.bond_update(bp, s, vn * dt, vt @ t1 * dt, vt @ t2 * dt, thb @ t1, thb @ t2)
+                update = B.bond_update_authors if law.update == "authors" else B.bond_update
+                res = update(bp, s, vn * dt, vt @ t1 * dt, vt @ t2 * dt, thb @ t1, thb @ t2)
                 Nf, Va, Vb, Ma, Mb, D = res[:6]
                 hist[k, H_S:H_S + B.N_S] = s
                 hist[k, H_V:H_V + 3] = s[B.S_V0] * t1 + s[B.S_V1] * t2
@@ -239,12 +240,13 @@ def bonded_cluster(seed=3):
     return p
 
 
-@pytest.mark.parametrize("handover", ["break", "damage"])
-def test_kernel_equals_the_python_reference(handover):
+@pytest.mark.parametrize("handover,update", [("break", "closest-point"), ("damage", "closest-point"),
+                                             ("damage", "authors")])
+def test_kernel_equals_the_python_reference(handover, update):
     """Three steps of the kernel on a bonded cluster (random velocities and spins, the
     bonds pushed into yield and damage) against the reference, pair by pair."""
     p = bonded_cluster()
-    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
+    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
                      blowup_factor=1e30)
     n = p.n
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]

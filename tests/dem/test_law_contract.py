@@ -24,6 +24,7 @@ LAWS = {
     "hertz": (lambda: HertzMindlinLaw(E=1e9, nu=0.25, mu=0.5), False),
     "softrock_unbonded": (lambda: BondDamageLaw(ROCK, lock_spins=False), False),
     "softrock_bonded": (lambda: BondDamageLaw(ROCK, lock_spins=False), True),
+    "softrock_bonded_authors": (lambda: BondDamageLaw(ROCK, lock_spins=False, update="authors"), True),
 }
 
 

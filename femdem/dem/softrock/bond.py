@@ -253,3 +253,108 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
                   + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
     diss = work - (g * psi - E0)
     return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, converged, g * psi
+
+
+@njit(cache=True)
+def _f_held(n, v, m):
+    """f, finite beyond the normal strength: there its shear term takes |n| = 0.999999 (the
+    authors' forces can stay outside the surface)."""
+    if abs(n) < 0.999999:
+        return _f(n, v, m)
+    return m**1.001 + n * n + v**4 / (1.0 - 0.999999**2) - 1.0
+
+
+@njit(cache=True)
+def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
+    """``bond_update`` with the plastic update of the authors' PFC model (Zheng's public
+    ContactModelDBondrotation, read, not ported), the same arguments, state and returns:
+
+    - the flow direction is the gradient of f at the trial forces (their closest-point search
+      restarts from the trial point at every iteration, so it never leaves it), with n held
+      inside |n| <= 0.999999 where the trial lies beyond the normal strength (there f's
+      shear term takes that n too);
+    - one multiplier from the consistency condition linearised at the trial point, damage's
+      softening of the forces included (their denominator); a negative one gives no flow
+      (they reuse the previous step's);
+    - plastic flow per component only while that component is loading (normal: an increment
+      in the direction of N; shear and bending: an increment that makes the trial force's
+      magnitude grow), each capped at that component's whole increment in the step, so the
+      forces can stay outside the surface after the return;
+    - the bending plastic rotation is dlambda df/dM̃ (M̃ = M / R̄, in N), without the 1 / R̄
+      that would make it work-conjugate to the rotation: the result depends on the length
+      unit (tests/dem/test_bond_damage.py shows it), which closest-point does not.
+
+    Damage, strengths, the break and the energy books are the closest-point update's."""
+    if s[S_D] > D_BREAK:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
+    D0 = s[S_D]
+    g0 = degradation(D0)
+    rb = p[P_RB]
+    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (rb * rb)
+    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
+    E0 = 0.5 * g0 * (s[S_N]**2 / kn + (s[S_V0]**2 + s[S_V1]**2) / ks + (s[S_M0]**2 + s[S_M1]**2) / kbr)
+    V_old = math.sqrt(s[S_V0]**2 + s[S_V1]**2)
+    M_old = math.sqrt(s[S_M0]**2 + s[S_M1]**2)
+    Nt = s[S_N] + kn * dun
+    Vt0 = s[S_V0] + ks * dus0
+    Vt1 = s[S_V1] + ks * dus1
+    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
+    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
+    Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
+    Vb = p[P_C] * p[P_A]
+    Mb = p[P_ST] * p[P_I] / (rb * rb)
+    Vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1)
+    Mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1)
+    fval = _f(Nt / Nb, Vt / Vb, Mt / Mb)
+    Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
+    if fval > 0.0:
+        # the effective forces are the undamaged ones; in the authors' damaged forces f,
+        # its gradient and the stiffnesses all carry g, which cancels but in the damage term
+        n = max(-0.999999, min(0.999999, Nt / Nb))
+        v, m = Vt / Vb, Mt / Mb
+        q = 1.0 - n * n
+        fn = (2.0 * n + 2.0 * n * v**4 / (q * q)) / Nb    # df/dN, 1/N
+        fv = 4.0 * v**3 / q / Vb                           # df/dV
+        fm = 1.001 * m**0.001 / Mb if m > 0.0 else 0.0     # df/dM̃
+        if not math.isfinite(fval):
+            fval = _f_held(Nt / Nb, v, m)
+        # damage's term: df/dD of the damaged forces (-Ne, -Ve, -M̃e) times the growth of D
+        # along the flow, (1 - D) (|m_n| / u_c + m_s / u_cs + m_m / theta_c); the factors g
+        # of the damaged forces cancel (the multiplier carries one, the flow its inverse)
+        uc_n = p[P_UCT] if Nt >= 0.0 else p[P_UCC]
+        soft = -(fn * Nt + fv * Vt + fm * Mt) * (abs(fn) / uc_n + fv / p[P_UCS] + fm / p[P_THC])
+        denom = -(kn * fn * fn + ks * fv * fv + (p[P_KB] / rb) * fm * fm) + soft
+        dlam = -fval / denom if denom < 0.0 else 0.0
+        dlam = max(dlam, 0.0)
+        dunp = 0.0
+        if Nt != 0.0 and dun * Nt > 0.0:       # loading in the direction of N
+            dunp = math.copysign(min(dlam * abs(fn), abs(dun)), Nt)
+        dus = math.sqrt(dus0 * dus0 + dus1 * dus1)
+        dusp = min(dlam * fv, dus) if Vt > V_old else 0.0
+        dth = math.sqrt(dth0 * dth0 + dth1 * dth1)
+        dthp = min(dlam * fm, dth) if Mt > M_old else 0.0
+        Ne = Nt - kn * dunp
+        sv = max(Vt - ks * dusp, 0.0) / Vt if Vt > 0.0 else 0.0
+        sm = max(Mt - p[P_KB] / rb * dthp, 0.0) / Mt if Mt > 0.0 else 0.0
+        Ve0, Ve1, Me0, Me1 = sv * Vt0, sv * Vt1, sm * Mt0, sm * Mt1
+        dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
+        dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
+        s[S_UNP] += dunp
+        s[S_USP0] += dusp0
+        s[S_USP1] += dusp1
+        s[S_THP0] += dthp0
+        s[S_THP1] += dthp1
+        s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
+        s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
+        s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
+        s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
+        Nb = (p[P_ST] if Ne >= 0.0 else p[P_SC]) * p[P_A]
+        fval = _f_held(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
+    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
+    D = s[S_D]
+    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)
+    g = degradation(D)
+    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
+                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
+    diss = work - (g * psi - E0)
+    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, True, g * psi

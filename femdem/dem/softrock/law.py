@@ -64,7 +64,8 @@ from .bonds import BondBook
 from .calibration import SoftRock
 
 # parameter layout: the linear law's 8 values, then the bond material
-(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, _ON_DAMAGE, N_PARAMS) = range(8, 21)
+(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, _ON_DAMAGE, _AUTHORS,
+ N_PARAMS) = range(8, 22)
 # history layout per list entry
 H_SPRING = 0            # unbonded tangential spring force on j (3), N
 H_BOND = 3              # 1 intact bond, -1 broken bond, 0 never bonded
@@ -86,7 +87,9 @@ class BondDamageLaw(ContactLaw):
     multiplier λ̄; ``u_c_compression`` / ``u_c_shear`` (m) separate softening lengths
     (default: the rock's u_c); ``restitution`` damps the unbonded contacts; ``handover``
     "damage" (default, the authors' model) or "break": when and how the unbonded contact
-    joins a bonded pair (module doc).
+    joins a bonded pair (module doc); ``update`` "closest-point" (default: softrock.bond's
+    bond_update) or "authors" (bond_update_authors: their per-component capped flow, whose
+    bending term depends on the length unit).
     Bonds are installed by ``Simulation.install_bonds`` and kept by ``softrock.bonds.BondBook``."""
 
     name = "bond_damage"
@@ -97,7 +100,7 @@ class BondDamageLaw(ContactLaw):
     bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
     break_modes = MODES           # names of the break modes 1..4 that ``events`` reports
     wall_material_keys = LinearLaw.wall_material_keys
-    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover")
+    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover", "update")
 
     def __init__(self, rock=None, **kw):
         check_known("BondDamageLaw", kw.keys(), self._keys)
@@ -125,6 +128,12 @@ class BondDamageLaw(ContactLaw):
             raise InputError(f"BondDamageLaw: 'handover' must be 'break' (unbonded contact once a bond breaks) or "
                              f"'damage' (beside a damaged bond, as the authors' PFC model), got {handover!r}.")
         p[_ON_DAMAGE] = 1.0 if handover == "damage" else 0.0
+        update = kw.get("update", "closest-point")
+        if update not in ("closest-point", "authors"):
+            raise InputError(f"BondDamageLaw: 'update' must be 'closest-point' (the return onto the yield surface, "
+                             f"the default) or 'authors' (the plastic update of the authors' PFC model), got {update!r}.")
+        p[_AUTHORS] = 1.0 if update == "authors" else 0.0
+        self.update = update
         # a bond breaks in tension after about ln(100) u_c of plastic elongation: a bonded
         # pair stays within g_b + 6 u_c, which the neighbour list must reach
         p[_BOND_REACH] = rock.g_b + 6.0 * max(p[_UCT], p[_UCC], p[_UCS])
@@ -157,7 +166,8 @@ class BondDamageLaw(ContactLaw):
     wall_params = LinearLaw.wall_params   # the linear values come first in params
 
     def describe(self):
-        return {"law": self.name, **{k: v for k, v in vars(self.rock).items() if k != "psd"}, **self.kw}
+        return {"law": self.name, **{k: v for k, v in vars(self.rock).items() if k != "psd"}, "update": self.update,
+                **self.kw}
 
 
 @njit(cache=True)
@@ -264,10 +274,17 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     thb2 = th2 - tht * n2
                     D_before = s[B.S_D]
                     g0 = B.degradation(D_before)
-                    Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update(
-                        pb, s, vn * dt,
-                        (vt0 * t10 + vt1 * t11 + vt2 * t12) * dt, (vt0 * t20 + vt1 * t21 + vt2 * t22) * dt,
-                        thb0 * t10 + thb1 * t11 + thb2 * t12, thb0 * t20 + thb1 * t21 + thb2 * t22)
+                    du_n = vn * dt
+                    du_0 = (vt0 * t10 + vt1 * t11 + vt2 * t12) * dt
+                    du_1 = (vt0 * t20 + vt1 * t21 + vt2 * t22) * dt
+                    dth_0 = thb0 * t10 + thb1 * t11 + thb2 * t12
+                    dth_1 = thb0 * t20 + thb1 * t21 + thb2 * t22
+                    if p[_AUTHORS] != 0.0:
+                        Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update_authors(
+                            pb, s, du_n, du_0, du_1, dth_0, dth_1)
+                    else:
+                        Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update(
+                            pb, s, du_n, du_0, du_1, dth_0, dth_1)
                     for q in range(3):
                         tq1 = t10 if q == 0 else (t11 if q == 1 else t12)
                         tq2 = t20 if q == 0 else (t21 if q == 1 else t22)
