@@ -204,11 +204,13 @@ def test_patch_affine_field_reproduced(be):
     assert np.abs(u - exact).max() < 1e-10 * np.abs(exact).max()
 
 
-def lame_error(c):
+def lame_error(c, tol=1e-8):
+    """The thick cylinder's (LAME_BCS) largest nodal error in u_r after ``c.solve(tol)``
+    (tol None: as the back-end was built), relative to the largest u_r."""
     p, a, b = 1e6, 1.0, 2.0
     G = E / (2 * (1 + NU))
-    res = c.solve(tol=1e-8)
-    assert res.ratio <= 1e-8
+    res = c.solve(tol=tol)
+    assert tol is None or res.ratio <= tol
     r = np.linspace(a, b, 21)
     pts = np.c_[r * np.cos(0.6), r * np.sin(0.6), np.full_like(r, 0.125)]
     u = c.displacement_at(c.locate(pts))

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+import test_contract as contract
+
 from femdem.continuum.fem import FEMContinuum
 from meshes import load, prism, thick_cylinder
 
@@ -55,19 +57,8 @@ def test_rigid_motions_make_no_nodal_forces(box):
 
 
 def lame_error(size, degree, solver="direct"):
-    p, a, b = 1e6, 1.0, 2.0
-    G = E / (2 * (1 + NU))
-    md = load(thick_cylinder.build(a=a, b=b, size=size, order=degree, comm=COMM), COMM)
-    c = FEMContinuum(md, E, NU, degree=degree, solver=solver,
-                     bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
-                          ("roller", "bottom", 2), ("roller", "top", 2)])
-    c.solve()
-    r = np.linspace(a, b, 21)
-    pts = np.c_[r * np.cos(0.6), r * np.sin(0.6), np.full_like(r, 0.125)]
-    u = c.displacement_at(c.locate(pts))
-    ur = u[:, 0] * np.cos(0.6) + u[:, 1] * np.sin(0.6)
-    exact = p * a * a / (b * b - a * a) * ((1 - 2 * NU) * r + b * b / r) / (2 * G)
-    return np.abs(ur - exact).max() / exact.max()
+    md = load(thick_cylinder.build(a=1.0, b=2.0, size=size, order=degree, comm=COMM), COMM)
+    return contract.lame_error(FEMContinuum(md, E, NU, degree=degree, solver=solver, bcs=contract.LAME_BCS), tol=None)
 
 
 def test_lame_p2_beats_p1_and_iterative_equals_direct():

@@ -17,14 +17,14 @@ ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (PHYSICS.
 P = bond_params(R, R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
 
 
-def run(direction, total, steps, p=P):
+def run(direction, total, steps, p=P, update=bond_update):
     """Apply ``total`` x direction (dun, dus0, dus1, dth0, dth1) in equal steps; the records
     (N, V0, V1, M0, M1, D, f, dissipated) of each step, stopping once the bond breaks."""
     s = new_state()
     inc = np.asarray(direction, float) * total / steps
     out = []
     for _ in range(steps):
-        r = bond_update(p, s, *inc)
+        r = update(p, s, *inc)
         out.append(r[:8])
         if r[5] > 0.99:
             break
@@ -154,15 +154,7 @@ def test_a_broken_bond_stays_broken():
 
 # ----------------------------------------------------------------------------- the authors' rule
 def run_with(update, direction, total, steps, p=P):
-    s = new_state()
-    inc = np.asarray(direction, float) * total / steps
-    out = []
-    for _ in range(steps):
-        r = update(p, s, *inc)
-        out.append(r[:8])
-        if r[5] > 0.99:
-            break
-    return np.array(out)
+    return run(direction, total, steps, p, update)[0]
 
 
 def force_and_moment(a):

@@ -187,6 +187,57 @@ def _project(nt, vt, mt, cn, cv, cm):
     return a * nt, a * vt, a * mt, False
 
 
+@njit(cache=True, inline="always")
+def _trial(p, s, dun, dus0, dus1, dth0, dth1):
+    """The elastic trial in effective forces (N, V, M̆ = M / R̄; M̆ grows by k_b0 dth / R̄) and
+    the strengths N̄ (tension or compression, by the trial's sign), V̄ and M̄ (N)."""
+    rb = p[P_RB]
+    Nt = s[S_N] + p[P_KN] * dun
+    Vt0 = s[S_V0] + p[P_KS] * dus0
+    Vt1 = s[S_V1] + p[P_KS] * dus1
+    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
+    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
+    Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
+    return Nt, Vt0, Vt1, Mt0, Mt1, Nb, p[P_C] * p[P_A], p[P_ST] * p[P_I] / (rb * rb)
+
+
+@njit(cache=True, inline="always")
+def _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1):
+    """Book a step's plastic increments (m, m, rad) in the state ``s``: the plastic
+    displacements, the accumulated damage measures and D."""
+    s[S_UNP] += dunp
+    s[S_USP0] += dusp0
+    s[S_USP1] += dusp1
+    s[S_THP0] += dthp0
+    s[S_THP1] += dthp1
+    s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
+    s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
+    s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
+    s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
+
+
+@njit(cache=True, inline="always")
+def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
+    """Store the step's effective forces in ``s`` (which still holds the old ones; D0: the
+    damage before the step) and return (N, V0, V1, M0, M1 handed on, D, dissipated J, stored
+    J). The dissipation is the work of the mean of the old and new forces on the increments
+    less the change of stored energy g psi (g = 0 once broken): zero for an elastic step, and
+    the same trapezoid rule as the DEM ledger, so that ledger closes."""
+    rb = p[P_RB]
+    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (rb * rb)
+    g0 = degradation(D0)
+    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
+    E0 = 0.5 * g0 * (s[S_N]**2 / kn + (s[S_V0]**2 + s[S_V1]**2) / ks + (s[S_M0]**2 + s[S_M1]**2) / kbr)
+    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
+    D = s[S_D]
+    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
+    g = degradation(D)
+    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
+                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
+    diss = work - (g * psi - E0)
+    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, diss, g * psi
+
+
 @njit(cache=True)
 def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
@@ -197,29 +248,15 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     if s[S_D] > D_BREAK:
         return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
-    g0 = degradation(D0)
-    kbr0 = p[P_KB] / (p[P_RB] * p[P_RB])
-    # forces handed on before the step and their stored energy, for the step's work
-    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
-    E0 = 0.5 * g0 * (s[S_N]**2 / p[P_KN] + (s[S_V0]**2 + s[S_V1]**2) / p[P_KS] + (s[S_M0]**2 + s[S_M1]**2) / kbr0)
     kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (p[P_RB] * p[P_RB])   # N/m; kbr: M̆ per (R̄ theta)
     rb = p[P_RB]
-    # elastic trial in effective forces (M̆ = k_b0 theta / R̄: increments k_b0 dth / R̄)
-    Nt = s[S_N] + kn * dun
-    Vt0 = s[S_V0] + ks * dus0
-    Vt1 = s[S_V1] + ks * dus1
-    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
-    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
-    Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
-    Vb = p[P_C] * p[P_A]
-    Mb = p[P_ST] * p[P_I] / (rb * rb)
+    Nt, Vt0, Vt1, Mt0, Mt1, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dth0, dth1)
     nt = Nt / Nb
     vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) / Vb
     mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) / Mb
     converged = True
     fval = _f(nt, vt, mt)
-    plastic_step = fval > 0.0
-    if plastic_step:
+    if fval > 0.0:
         n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))
         Ne = n * Nb
         sv = v / vt if vt > 0.0 else 0.0
@@ -229,30 +266,12 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
         dunp = (Nt - Ne) / kn
         dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
         dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
-        s[S_UNP] += dunp
-        s[S_USP0] += dusp0
-        s[S_USP1] += dusp1
-        s[S_THP0] += dthp0
-        s[S_THP1] += dthp1
-        s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
-        s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
-        s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
-        s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
+        _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1)
+        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
     else:
         Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
-    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
-    D = s[S_D]
-    if plastic_step:
-        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
-    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
-    # dissipation of the step: the work of the mean of the old and new forces on the step's
-    # increments less the change of stored energy g psi (g = 0 once broken): zero for an
-    # elastic step, and the same trapezoid rule as the DEM ledger, so that ledger closes
-    g = degradation(D)
-    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
-                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
-    diss = work - (g * psi - E0)
-    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, converged, g * psi
+    N, V0, V1, M0, M1, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1)
+    return N, V0, V1, M0, M1, D, fval, diss, converged, stored
 
 
 @njit(cache=True)
@@ -288,21 +307,11 @@ def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
     if s[S_D] > D_BREAK:
         return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
-    g0 = degradation(D0)
     rb = p[P_RB]
-    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (rb * rb)
-    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
-    E0 = 0.5 * g0 * (s[S_N]**2 / kn + (s[S_V0]**2 + s[S_V1]**2) / ks + (s[S_M0]**2 + s[S_M1]**2) / kbr)
+    kn, ks = p[P_KN], p[P_KS]
     V_old = math.sqrt(s[S_V0]**2 + s[S_V1]**2)
     M_old = math.sqrt(s[S_M0]**2 + s[S_M1]**2)
-    Nt = s[S_N] + kn * dun
-    Vt0 = s[S_V0] + ks * dus0
-    Vt1 = s[S_V1] + ks * dus1
-    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
-    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
-    Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
-    Vb = p[P_C] * p[P_A]
-    Mb = p[P_ST] * p[P_I] / (rb * rb)
+    Nt, Vt0, Vt1, Mt0, Mt1, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dth0, dth1)
     Vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1)
     Mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1)
     fval = _f(Nt / Nb, Vt / Vb, Mt / Mb)
@@ -339,22 +348,8 @@ def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
         Ve0, Ve1, Me0, Me1 = sv * Vt0, sv * Vt1, sm * Mt0, sm * Mt1
         dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
         dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
-        s[S_UNP] += dunp
-        s[S_USP0] += dusp0
-        s[S_USP1] += dusp1
-        s[S_THP0] += dthp0
-        s[S_THP1] += dthp1
-        s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
-        s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
-        s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
-        s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
+        _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1)
         Nb = (p[P_ST] if Ne >= 0.0 else p[P_SC]) * p[P_A]
         fval = _f_held(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
-    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
-    D = s[S_D]
-    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)
-    g = degradation(D)
-    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
-                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
-    diss = work - (g * psi - E0)
-    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, fval, diss, True, g * psi
+    N, V0, V1, M0, M1, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1)
+    return N, V0, V1, M0, M1, D, fval, diss, True, stored
