@@ -8,8 +8,14 @@ deviatoric stress softens after its peak, at high confinement it hardens. The sa
 results/triaxial/: history_<confinement>.csv, triaxial.png, summary.json (peaks, softening
 index (peak - final)/peak, the confinement where it falls to 0.05, bond breakage).
 Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5]
-With --checkpoint-every N the whole run is saved to <out>/checkpoint.pkl every N steps (and on
-SIGTERM or Ctrl-C, which then stop it); the same command with --resume continues it bit for bit.
+Under mpirun -n k the confinements are shared over the ranks (rank r takes the r-th, the
+(r+k)-th, ...), each rank with a DEM of its own, and rank 0 gathers them and writes the
+summary and figure: each row is the computation one rank alone makes with the same number of
+threads (the pair chunks follow the thread count, so other thread counts differ in roundoff,
+which a sample's failure amplifies).
+With --checkpoint-every N each rank's runs are saved to <out>/checkpoint.pkl (rank 0) or
+checkpoint_rank<r>.pkl every N steps (and on SIGTERM or Ctrl-C, which then stop it); the same
+command with --resume continues it bit for bit.
 """
 
 import time
@@ -47,19 +53,26 @@ except ValueError:
 if not confinements or min(confinements) <= 0:
     raise InputError("triaxial: --confinements must be positive (MPa).")
 
-if case.rank == 0:
-    ckpt, saved = case.checkpoints()
+comm = case.comm
+mine = confinements[comm.rank::comm.size]   # this rank's share
+rock = SoftRock().upscaled(args.scale)
+L = args.size * 1e-3
+if comm.rank == 0:   # generated once (and cached) before the other ranks read it
+    sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
+    case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds; "
+               f"{len(confinements)} confinements over {comm.size} rank(s)")
+comm.Barrier()
+if comm.rank != 0:
+    sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
+if mine:
+    ckpt, saved = case.checkpoints("checkpoint.pkl" if comm.rank == 0 else f"checkpoint_rank{comm.rank}.pkl")
     # the whole run's state: finished confinements, and the test under way
     run = saved or {"args": vars(args), "rows": [], "curves": [], "test": None}
     same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet")}  # noqa: E731
     if saved and same(run["args"]) != same(vars(args)):
         raise InputError("triaxial: --resume with other options than the checkpointed run's; give the same ones.")
-    rock = SoftRock().upscaled(args.scale)
-    L = args.size * 1e-3
-    sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
-    case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
     rows, curves = run["rows"], run["curves"]
-    for s3 in confinements[len(rows):]:
+    for s3 in mine[len(rows):]:
         test = run["test"]
         cell = test["cell"] if test else TriaxialCell(sample, rock, far_field=not args.no_far_field,
                                                       handover=args.handover, update=args.update)
@@ -90,12 +103,27 @@ if case.rank == 0:
                "ledger_relative_error": cell.sim.energy_balance()["relative_error"], "timers_s": dict(cell.sim.timers)}
         rows.append(row)
         curves.append(res)
-        case.print(f"sigma3 {s3 / 1e6:g} MPa: q peak {row['q_peak'] / 1e6:.3f} MPa at eps_a {row['eps_a_at_peak']:.4f}, "
-                   f"final {row['q_final'] / 1e6:.3f} MPa (softening index {row['softening_index']:.3f}), "
-                   f"eps_v {row['eps_v_final']:.4f}, broken {row['broken']}/{row['bonds']}, "
-                   f"{row['steps']} steps in {row['wall_s']:.1f} s")
-        case.print(cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+        row["rank"] = comm.rank
+        row["report"] = (f"sigma3 {s3 / 1e6:g} MPa (rank {comm.rank}): q peak {row['q_peak'] / 1e6:.3f} MPa at eps_a "
+                         f"{row['eps_a_at_peak']:.4f}, final {row['q_final'] / 1e6:.3f} MPa (softening index "
+                         f"{row['softening_index']:.3f}), eps_v {row['eps_v_final']:.4f}, broken "
+                         f"{row['broken']}/{row['bonds']}, {row['steps']} steps in {row['wall_s']:.1f} s\n"
+                         + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+        if comm.size == 1:
+            case.print(row["report"])
     ckpt.close()
+else:
+    rows, curves = [], []
+# rank 0 gathers every rank's confinements (collective) and puts them in order
+parts = comm.gather((rows, curves), root=0)
+if comm.rank == 0:
+    pairs = sorted(((r, c) for rs, cs in parts for r, c in zip(rs, cs)), key=lambda rc: rc[0]["confinement"])
+    rows, curves = [p[0] for p in pairs], [p[1] for p in pairs]
+    if comm.size > 1:
+        for r in rows:
+            case.print(r["report"])
+    for r in rows:
+        r.pop("report")
     # the confinement where the softening index falls to 0.05 (linear between neighbours)
     idx = np.array([r["softening_index"] for r in rows])
     transition = None

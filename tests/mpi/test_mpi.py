@@ -63,3 +63,27 @@ def test_dem_result_identical_on_each_rank():
     x = sim.p.x[np.argsort(sim.p.ids)]
     other = comm.bcast(x if comm.rank == 0 else None, root=0)
     assert np.array_equal(x, other)
+
+
+def test_triaxial_shares_its_confinements_over_the_ranks(tmp_path_factory):
+    """`mpirun -n 2 cases/triaxial.py --smoke`: each rank runs one of the two confinements
+    with a DEM of its own, rank 0 gathers them in order; each row is the very computation
+    of one rank alone with the same threads (recomputed here on the rank that ran it)."""
+    import json
+
+    from femdem.dem.softrock import SoftRock
+    from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
+    out = comm.bcast(str(tmp_path_factory.mktemp("triaxial")) if comm.rank == 0 else None, root=0)
+    argv = sys.argv
+    try:
+        sys.argv = ["triaxial.py", "--smoke", "--out", out, "--samples", os.path.join(out, "samples")]
+        runpy.run_path(os.path.join(ROOT, "cases", "triaxial.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    rows = comm.bcast(json.load(open(os.path.join(out, "summary.json")))["rows"] if comm.rank == 0 else None, root=0)
+    assert [r["confinement"] for r in rows] == [0.2e6, 2.5e6] and [r["rank"] for r in rows] == [0, 1]
+    mine = rows[comm.rank]
+    rock = SoftRock()
+    sample = rock_sample(rock, [0.4e-3, 0.4e-3, 0.8e-3], 0.52, 0, os.path.join(out, "samples"))
+    res = triaxial(TriaxialCell(sample, rock), mine["confinement"], 0.02, 800.0)
+    assert float(res["q"].max()) == mine["q_peak"] and float(res["q"][-1]) == mine["q_final"]
