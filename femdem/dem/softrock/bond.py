@@ -242,7 +242,8 @@ def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
 def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
     rotation dth; m, m, rad). Updates the state ``s`` in place and returns (N, V0, V1, M0, M1,
-    D, f after the return, dissipated energy J, converged, stored energy J): forces in N
+    D, f after the return (an elastic step: an upper bound below 0), dissipated energy J,
+    converged, stored energy J): forces in N
     (N > 0 tension), bending moment in N m. A broken bond (D > 0.99) returns zeros and
     stays broken."""
     if s[S_D] > D_BREAK:
@@ -255,7 +256,13 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) / Vb
     mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) / Mb
     converged = True
-    fval = _f(nt, vt, mt)
+    # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
+    # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
+    q = 1.0 - nt * nt
+    v2 = vt * vt
+    fval = mt + nt * nt + v2 * v2 / q - 1.0 if q > 0.0 else 1.0
+    if mt > 1.0 or fval >= 0.0:
+        fval = _f(nt, vt, mt)
     if fval > 0.0:
         n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))
         Ne = n * Nb
