@@ -6,6 +6,8 @@ strain rate; without the far field the bonds break and the sample loses stress, 
 response stays ductile. Also times a bonded step against a linear-contact step on the same
 sample. Writes results/isotropic/: history_far.csv, history_nofar.csv, isotropic.png,
 summary.json. Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/isotropic.py [--size 1.2 --scale 1]
+Under mpirun -n 2 the two runs go to two ranks (each its own DEM) after rank 0 has timed the
+steps alone; rank 0 gathers them and writes the summary and figure.
 """
 
 import statistics
@@ -51,11 +53,17 @@ def step_rate(sim, steps, repeats=3):
     return statistics.median(per), statistics.median(upd)
 
 
-if case.rank == 0:
-    rock = SoftRock().upscaled(args.scale)
-    L = args.size * 1e-3
+comm = case.comm
+rock = SoftRock().upscaled(args.scale)
+L = args.size * 1e-3
+if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
+comm.Barrier()
+if comm.rank != 0:
+    sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
+timing = None
+if comm.rank == 0:
     # speed: the consolidated sample with its bonds intact, the bonded law against the linear
     # contact law on the same grains, walls and pairs: the linear law's far-field gap is set
     # to the bonded law's reach so that it works on every pair the bonded law works on, and
@@ -75,31 +83,38 @@ if case.rank == 0:
               "listed_pairs_bonded": int(sim.nbr.size), "listed_pairs_linear": int(lin.nbr.size),
               "interacting_pairs_bonded": sim.contact_count(), "interacting_pairs_linear": lin.contact_count(),
               "intact_bonds": sim.intact_bonds(), "grains": int(sim.p.n)}
-    runs = {}
-    for far in (True, False):
-        tag = "far" if far else "nofar"
-        cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover, update=args.update)
-        hist = History(case.path(f"history_{tag}.csv"))
-        t0 = time.perf_counter()
-        res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
-                        callback=lambda r: hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
-        hist.close()
-        bal = cell.sim.energy_balance()
-        p = res["p"]
-        k = int(np.argmax(p))
-        loss = float((p[k] - p[k:].min()) / p[k])
-        modes = cell.sim.broken_bonds()["mode"]
-        runs[tag] = {"p_peak": float(p[k]), "eps_v_at_peak": float(res["eps_v"][k]), "p_final": float(p[-1]),
-                     "stress_loss_after_peak": loss, "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
-                     "broken_by_mode": {m: int(np.sum(modes == m)) for m in ("tension", "compression", "shear", "bending")},
-                     "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
-                     "ledger_relative_error": bal["relative_error"], "return_fallbacks": cell.sim.unconverged_returns,
-                     "timers_s": dict(cell.sim.timers)}
-        runs[tag]["curve"] = res
-        case.print(f"{tag:>5}: peak p {p[k] / 1e6:.3f} MPa at eps_v {res['eps_v'][k]:.4f}, final {p[-1] / 1e6:.3f} MPa, "
-                   f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
-                   f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e}")
-        case.print(cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+comm.Barrier()   # (the other ranks wait: the timing has the machine to itself)
+runs = {}
+for far in (True, False)[comm.rank::comm.size]:
+    tag = "far" if far else "nofar"
+    cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover, update=args.update)
+    hist = History(case.path(f"history_{tag}.csv"))
+    t0 = time.perf_counter()
+    res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
+                    callback=lambda r: hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
+    hist.close()
+    bal = cell.sim.energy_balance()
+    p = res["p"]
+    k = int(np.argmax(p))
+    loss = float((p[k] - p[k:].min()) / p[k])
+    modes = cell.sim.broken_bonds()["mode"]
+    runs[tag] = {"p_peak": float(p[k]), "eps_v_at_peak": float(res["eps_v"][k]), "p_final": float(p[-1]),
+                 "stress_loss_after_peak": loss, "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
+                 "broken_by_mode": {m: int(np.sum(modes == m)) for m in ("tension", "compression", "shear", "bending")},
+                 "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
+                 "ledger_relative_error": bal["relative_error"], "return_fallbacks": cell.sim.unconverged_returns,
+                 "timers_s": dict(cell.sim.timers)}
+    runs[tag]["curve"] = res
+    runs[tag]["report"] = (
+        f"{tag:>5}: peak p {p[k] / 1e6:.3f} MPa at eps_v {res['eps_v'][k]:.4f}, final {p[-1] / 1e6:.3f} MPa, "
+        f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
+        f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e} "
+        f"(rank {comm.rank})\n" + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+parts = comm.gather(runs, root=0)
+if comm.rank == 0:
+    runs = {tag: r for part in parts for tag, r in part.items()}
+    for tag in ("far", "nofar"):
+        case.print(runs[tag].pop("report"))
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
         "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},

@@ -87,3 +87,21 @@ def test_triaxial_shares_its_confinements_over_the_ranks(tmp_path_factory):
     sample = rock_sample(rock, [0.4e-3, 0.4e-3, 0.8e-3], 0.52, 0, os.path.join(out, "samples"))
     res = triaxial(TriaxialCell(sample, rock), mine["confinement"], 0.02, 800.0)
     assert float(res["q"].max()) == mine["q_peak"] and float(res["q"][-1]) == mine["q_final"]
+
+
+def test_isotropic_runs_its_two_cases_on_two_ranks(tmp_path_factory):
+    """`mpirun -n 2 cases/isotropic.py --smoke`: with and without far field on one rank
+    each, gathered on rank 0 into one summary with both."""
+    import json
+    out = comm.bcast(str(tmp_path_factory.mktemp("isotropic")) if comm.rank == 0 else None, root=0)
+    argv = sys.argv
+    try:
+        sys.argv = ["isotropic.py", "--smoke", "--out", out, "--samples", os.path.join(out, "samples")]
+        runpy.run_path(os.path.join(ROOT, "cases", "isotropic.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    if comm.rank == 0:
+        summary = json.load(open(os.path.join(out, "summary.json")))
+        assert summary["far"]["p_peak"] > 0 and summary["nofar"]["p_peak"] > 0
+        assert "report" not in summary["far"] and summary["timing"]["ratio"] > 0
+        assert {"history_far.csv", "history_nofar.csv", "isotropic.png"} <= set(os.listdir(out))
