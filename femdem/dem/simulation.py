@@ -481,12 +481,12 @@ class Simulation:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self._restable()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
-                msg = (f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
-                       f"below dt = {self.dt:.4g} s (contacts stiffened). Restart with a smaller 'dt'.")
+                why = (f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
+                       f"below dt = {self.dt:.4g} s (contacts stiffened).")
                 if self.on_outgrown == "raise":
-                    raise StepOutgrownError(msg)
+                    raise StepOutgrownError(why + " Restart with a smaller 'dt'.")
                 if self.outgrown is None:
-                    self.outgrown = msg
+                    self.outgrown = why
         return int(k)
 
     # ------------------------------------------------------------------ energy ledger

@@ -768,8 +768,7 @@ class PileRun:
             checkpoint.write(st, k * n_sub)
             where = f"checkpoint written to {checkpoint.path}; run the same command with --resume to go on " \
                     "with the step re-derived"
-        raise StepOutgrownError(f"{why.replace(' Restart with a smaller ' + repr('dt') + '.', '')} pile: stopped at "
-                                f"the end of the coupled step, {where}.")
+        raise StepOutgrownError(f"{why} pile: stopped at the end of the coupled step, {where}.")
 
     def _offer(self, checkpoint, steps, case_state, t_loop):
         """Save when due on any rank; exit after a signal on any rank (collective)."""

@@ -14,6 +14,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 comm = MPI.COMM_WORLD
 
 
+def run_case(tmp_path_factory, name, *options):
+    """Run cases/<name>.py on every rank with ``options`` and --out a folder of rank 0's
+    (returned; every rank has it)."""
+    out = comm.bcast(str(tmp_path_factory.mktemp(name)) if comm.rank == 0 else None, root=0)
+    argv = sys.argv
+    try:
+        sys.argv = [f"{name}.py", *options, "--out", out]
+        runpy.run_path(os.path.join(ROOT, "cases", f"{name}.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    comm.Barrier()
+    return out
+
+
 def test_launched_on_two_ranks():
     assert comm.size == 2, "run this file under mpirun -n 2"
 
@@ -24,14 +38,7 @@ def test_distributed_dolfinx_solve_is_exact():
 
 def test_case_runs_with_dem_on_rank_zero(tmp_path_factory):
     # every rank takes part; only rank 0 writes
-    out = comm.bcast(str(tmp_path_factory.mktemp("demo")) if comm.rank == 0 else None, root=0)
-    argv = sys.argv
-    try:
-        sys.argv = ["demo_box.py", "--size", "3", "--strain", "0.03", "--out", out]
-        runpy.run_path(os.path.join(ROOT, "cases", "demo_box.py"), run_name="__main__")
-    finally:
-        sys.argv = argv
-    comm.Barrier()
+    out = run_case(tmp_path_factory, "demo_box", "--size", "3", "--strain", "0.03")
     if comm.rank == 0:
         files = os.listdir(out)
         assert "summary.json" in files and "particles.pvd" in files and "demo_box.png" in files
@@ -40,14 +47,7 @@ def test_case_runs_with_dem_on_rank_zero(tmp_path_factory):
 def test_continuum_benchmark_runs_on_two_ranks(tmp_path_factory):
     """The FEM distributed, the FDM throughput grid on rank 0 alone (it once waited for rank
     1 in every step), the timer's spread over ranks in the summary."""
-    out = comm.bcast(str(tmp_path_factory.mktemp("bench_continuum")) if comm.rank == 0 else None, root=0)
-    argv = sys.argv
-    try:
-        sys.argv = ["bench_continuum.py", "--smoke", "--out", out]
-        runpy.run_path(os.path.join(ROOT, "cases", "bench_continuum.py"), run_name="__main__")
-    finally:
-        sys.argv = argv
-    comm.Barrier()
+    out = run_case(tmp_path_factory, "bench_continuum", "--smoke")
     if comm.rank == 0:
         import json
         summary = json.load(open(os.path.join(out, "summary.json")))
@@ -73,18 +73,13 @@ def test_triaxial_shares_its_confinements_over_the_ranks(tmp_path_factory):
 
     from femdem.dem.softrock import SoftRock
     from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
-    out = comm.bcast(str(tmp_path_factory.mktemp("triaxial")) if comm.rank == 0 else None, root=0)
-    argv = sys.argv
-    try:
-        sys.argv = ["triaxial.py", "--smoke", "--out", out, "--samples", os.path.join(out, "samples")]
-        runpy.run_path(os.path.join(ROOT, "cases", "triaxial.py"), run_name="__main__")
-    finally:
-        sys.argv = argv
+    samples = comm.bcast(str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0)
+    out = run_case(tmp_path_factory, "triaxial", "--smoke", "--samples", samples)
     rows = comm.bcast(json.load(open(os.path.join(out, "summary.json")))["rows"] if comm.rank == 0 else None, root=0)
     assert [r["confinement"] for r in rows] == [0.2e6, 2.5e6] and [r["rank"] for r in rows] == [0, 1]
     mine = rows[comm.rank]
     rock = SoftRock()
-    sample = rock_sample(rock, [0.4e-3, 0.4e-3, 0.8e-3], 0.52, 0, os.path.join(out, "samples"))
+    sample = rock_sample(rock, [0.4e-3, 0.4e-3, 0.8e-3], 0.52, 0, samples)
     res = triaxial(TriaxialCell(sample, rock), mine["confinement"], 0.02, 800.0)
     assert float(res["q"].max()) == mine["q_peak"] and float(res["q"][-1]) == mine["q_final"]
 
@@ -93,13 +88,8 @@ def test_isotropic_runs_its_two_cases_on_two_ranks(tmp_path_factory):
     """`mpirun -n 2 cases/isotropic.py --smoke`: with and without far field on one rank
     each, gathered on rank 0 into one summary with both."""
     import json
-    out = comm.bcast(str(tmp_path_factory.mktemp("isotropic")) if comm.rank == 0 else None, root=0)
-    argv = sys.argv
-    try:
-        sys.argv = ["isotropic.py", "--smoke", "--out", out, "--samples", os.path.join(out, "samples")]
-        runpy.run_path(os.path.join(ROOT, "cases", "isotropic.py"), run_name="__main__")
-    finally:
-        sys.argv = argv
+    samples = comm.bcast(str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0)
+    out = run_case(tmp_path_factory, "isotropic", "--smoke", "--samples", samples)
     if comm.rank == 0:
         summary = json.load(open(os.path.join(out, "summary.json")))
         assert summary["far"]["p_peak"] > 0 and summary["nofar"]["p_peak"] > 0

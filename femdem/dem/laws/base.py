@@ -67,6 +67,8 @@ class LawState:
     pairs in ``sim.events`` (``when``: that step's start time, s). This default keeps nothing
     and has no bonds."""
 
+    events = ()   # one tuple per event: time (s), original ids i and j, contact point (m, 3 values), mode
+
     def __init__(self, law, sim):
         self.law, self.sim = law, sim
 
@@ -84,8 +86,11 @@ class LawState:
         return 0
 
     def broken_bonds(self):
-        return {"time": np.zeros(0), "id_i": np.zeros(0, np.int64), "id_j": np.zeros(0, np.int64),
-                "x": np.zeros((0, 3)), "mode": np.zeros(0, dtype=object)}
+        ev = self.events
+        return {"time": np.array([e[0] for e in ev], float), "id_i": np.array([e[1] for e in ev], np.int64),
+                "id_j": np.array([e[2] for e in ev], np.int64),
+                "x": np.array([e[3:6] for e in ev], float).reshape(-1, 3),
+                "mode": np.array([e[6] for e in ev], dtype=object)}
 
     def nbytes(self):
         """Bytes this state holds in arrays."""

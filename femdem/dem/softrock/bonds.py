@@ -86,11 +86,5 @@ class BondBook(LawState):
             both = np.r_[i, j]
             sim.lock_spins(np.unique(both[self.count[both] == 0]))
 
-    def broken_bonds(self):
-        ev = self.events
-        return {"time": np.array([e[0] for e in ev]), "id_i": np.array([e[1] for e in ev], np.int64),
-                "id_j": np.array([e[2] for e in ev], np.int64),
-                "x": np.array([e[3:6] for e in ev]).reshape(-1, 3), "mode": np.array([e[6] for e in ev], dtype=object)}
-
     def nbytes(self):
         return int(self.count.nbytes)
