@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from .particles import DRIVEN, FIXED, SPIN_LOCKED
-from .walls import CYLINDER, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
+from .walls import CYLINDER, GAP, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
 
 # The three kernels below take the contact law's Numba function as an argument. They are not
 # cached on disk: numba's cache index for such kernels pickles the function type, and once it
@@ -275,18 +275,21 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             elif kind == CYLINDER:
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             else:
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
+                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
 
@@ -509,6 +512,7 @@ def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, 
         sr = acc_r[i]
         for wi in range(wkind.shape[0]):
             delta, n0, n1, n2, a, b, cc, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i])
+            delta += wgeom[wi, GAP]
             if delta <= -wall_reach:
                 continue
             kn, kt = pair_stiffness(wparams[wi], r[i], -1.0, delta)

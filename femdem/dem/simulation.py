@@ -143,7 +143,7 @@ class Simulation:
                 k = bad[np.argmax(over[bad])]
                 raise InputError(
                     f"Simulation: particle {k} (radius {r[k]:.4g} m) overlaps wall '{wl.name}' by "
-                    f"{over[k]:.4g} m {when} ({bad.size} particles overlap more than "
+                    f"{over[k]:.4g} m{' (its activation gap counted)' if wl.gap else ''} {when} ({bad.size} particles overlap more than "
                     f"initial_wall_overlap={tol} of their radius). Move the wall or the particles apart."
                 )
         planes = [wl for wl in self.walls if isinstance(wl, Plane)]

@@ -23,8 +23,10 @@ CYLINDER = 1
 REVOLUTION = 2
 MAX_VERTICES = 8
 # plane/cylinder: point(3) direction(3) radius hmin hmax inside radial_velocity;
-# revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex
-N_GEOM = 8 + 2 * MAX_VERTICES
+# revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex; every kind: its
+# activation gap in the last slot
+N_GEOM = 8 + 2 * MAX_VERTICES + 1
+GAP = N_GEOM - 1
 N_REACT = 12  # force(3) moment(3) normal-force sum, stiffness sum, contact count, force on part 0 (3)
 
 
@@ -37,9 +39,14 @@ def _unit(owner, name, v):
 
 
 class Wall:
+    """Base of the wall kinds. ``gap`` (m, >= 0): the activation gap, the contact acts
+    while the particle's surface is within ``gap`` of the wall, with overlap gap - distance
+    (the soft-rock authors' grain-wall far field); 0: on touch."""
+
     kind = -1
 
-    def __init__(self, velocity, material, name):
+    def __init__(self, velocity, material, name, gap=0.0):
+        self.gap = positive(type(self).__name__, "gap", gap, allow_zero=True)
         self.velocity = finite_array(type(self).__name__, "velocity", np.asarray(velocity, float).reshape(1, 3), (3,))[0].copy()
         self.material = dict(material or {})
         self.name = name or type(self).__name__.lower()
@@ -58,14 +65,20 @@ class Wall:
         self.part_force = react[9:12].copy()
 
     def overlap_check(self, x, r):
-        """Overlap (m, >0 where a particle of centre x and radius r cuts the wall) of every
-        particle, for the start-up checks (Python, vectorised)."""
-        return r - self.signed_distance(x)
+        """Overlap (m, >0 where a particle of centre x and radius r is in contact, the
+        activation gap counted) of every particle, for the start-up checks (Python, vectorised)."""
+        return r + self.gap - self.signed_distance(x)
 
     def near(self, x, r, margin):
-        """Particles whose gap to the wall's (unbounded) surface is under ``margin`` (m): the
-        wall's contact list. A cylinder's height limits are ignored (a superset)."""
-        return self.signed_distance(x) - r < margin
+        """Particles whose gap to the wall's (unbounded) surface is under ``margin`` plus the
+        activation gap (m): the wall's contact list. A cylinder's height limits are ignored (a superset)."""
+        return self.signed_distance(x) - r < margin + self.gap
+
+    def _blank(self):
+        """A geometry row holding only the activation gap."""
+        g = np.zeros(N_GEOM)
+        g[GAP] = self.gap
+        return g
 
     def displacement(self, g, ref):
         """How far the surface of geometry ``g`` may have moved from ``ref`` (m)."""
@@ -81,13 +94,13 @@ class Plane(Wall):
 
     kind = PLANE
 
-    def __init__(self, point, normal, velocity=(0, 0, 0), material=None, name=None):
-        super().__init__(velocity, material, name)
+    def __init__(self, point, normal, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
+        super().__init__(velocity, material, name, gap)
         self.point = finite_array("Plane", "point", np.asarray(point, float).reshape(1, 3), (3,))[0].copy()
         self.normal = _unit("Plane", "normal", normal)
 
     def geometry(self):
-        g = np.zeros(N_GEOM)
+        g = self._blank()
         g[0:3] = self.point
         g[3:6] = self.normal
         return g
@@ -114,8 +127,8 @@ class Cylinder(Wall):
     kind = CYLINDER
 
     def __init__(self, center, axis, radius, hmin, hmax, inside=True, velocity=(0, 0, 0),
-                 radial_velocity=0.0, material=None, name=None):
-        super().__init__(velocity, material, name)
+                 radial_velocity=0.0, material=None, name=None, gap=0.0):
+        super().__init__(velocity, material, name, gap)
         self.center = finite_array("Cylinder", "center", np.asarray(center, float).reshape(1, 3), (3,))[0].copy()
         self.axis = _unit("Cylinder", "axis", axis)
         self.radius = positive("Cylinder", "radius", radius)
@@ -126,7 +139,7 @@ class Cylinder(Wall):
         self.radial_velocity = float(radial_velocity)
 
     def geometry(self):
-        g = np.zeros(N_GEOM)
+        g = self._blank()
         g[0:3] = self.center
         g[3:6] = self.axis
         g[6] = self.radius
@@ -157,7 +170,7 @@ class Cylinder(Wall):
 
     def overlap_check(self, x, r):
         s = (np.asarray(x) - self.center) @ self.axis
-        return np.where((s >= self.hmin) & (s <= self.hmax), r - self.signed_distance(x), -np.inf)
+        return np.where((s >= self.hmin) & (s <= self.hmax), r + self.gap - self.signed_distance(x), -np.inf)
 
     def area(self):
         return 2.0 * math.pi * self.radius * (self.hmax - self.hmin)
@@ -181,8 +194,8 @@ class Revolution(Wall):
 
     kind = REVOLUTION
 
-    def __init__(self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None):
-        super().__init__(velocity, material, name)
+    def __init__(self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
+        super().__init__(velocity, material, name, gap)
         self.point = finite_array("Revolution", "point", np.asarray(point, float).reshape(1, 3), (3,))[0].copy()
         self.axis = _unit("Revolution", "axis", axis)
         prof = np.asarray(profile, float)
@@ -220,7 +233,7 @@ class Revolution(Wall):
         return self.force - self.part_force
 
     def geometry(self):
-        g = np.zeros(N_GEOM)
+        g = self._blank()
         g[0:3] = self.point
         g[3:6] = self.axis
         g[6] = self.profile.shape[0]

@@ -14,7 +14,7 @@ import signal
 
 from ..errors import InputError
 
-FORMAT = 4   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events
+FORMAT = 5   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events; 5: wall gap
 
 
 def save(path, state):

@@ -37,3 +37,39 @@ def test_search_reach_grows_only_with_g_a():
     assert LinearLaw(kn=KN).interaction_range == 0.0
     assert LinearLaw(kn=KN, g_a=GA).interaction_range == GA
     assert pair_force(0.5 * GA, LinearLaw(kn=KN, mu=0.5)) == 0.0  # no far field: a gap carries nothing
+
+
+def wall_force(gap, wall_gap, wall="plane"):
+    """Normal force on a grain at rest ``gap`` (m) from a plane or inside a cylinder with
+    the activation gap ``wall_gap``, after one step."""
+    from femdem.dem import Cylinder, Plane
+    if wall == "plane":
+        w = Plane([0, 0, 0], [1, 0, 0], gap=wall_gap)
+        x = [[R + gap, 0.0, 0.0]]
+    else:
+        w = Cylinder([0, 0, 0], [0, 0, 1], 10 * R, -5 * R, 5 * R, gap=wall_gap)
+        x = [[10 * R - R - gap, 0.0, 0.0]]
+    p = Particles(np.array(x), R, density=2000.0)
+    sim = Simulation(p, LinearLaw(kn=KN, mu=0.0), [w], dt=1e-7, skin=0.1 * R, initial_wall_overlap=1.0)
+    sim.step()
+    return abs(float(p.f[0, 0])), w
+
+
+@pytest.mark.parametrize("wall", ["plane", "cylinder"])
+@pytest.mark.parametrize("gap", [-1e-4, 0.0, 0.5 * GA, 0.999 * GA, 1.001 * GA, 3 * GA])
+def test_wall_activation_gap(gap, wall):
+    f, w = wall_force(gap, GA, wall)
+    assert f == pytest.approx(KN * max(GA - gap, 0.0), rel=1e-6, abs=1e-12)
+    assert w.normal_force == pytest.approx(KN * max(GA - gap, 0.0), rel=1e-6, abs=1e-12)
+    f0, _ = wall_force(gap, 0.0, wall)   # without the gap: touch only
+    assert f0 == pytest.approx(KN * max(-gap, 0.0), rel=1e-6, abs=1e-12)
+
+
+def test_wall_gap_counts_in_the_stable_step():
+    from femdem.dem import Plane
+    p = Particles(np.array([[R + 0.5 * GA, 0, 0]]), R, density=2000.0)
+    far = Simulation(p, LinearLaw(kn=KN, mu=0.0), [Plane([0, 0, 0], [1, 0, 0], gap=GA)], skin=0.01 * R,
+                     initial_wall_overlap=1.0).stable_dt()
+    p = Particles(np.array([[R + 0.5 * GA, 0, 0]]), R, density=2000.0)
+    none = Simulation(p, LinearLaw(kn=KN, mu=0.0), [Plane([0, 0, 0], [1, 0, 0])], skin=0.01 * R, dt=1e-7).stable_dt()
+    assert np.isfinite(far) and not np.isfinite(none)
