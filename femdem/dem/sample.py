@@ -1,5 +1,6 @@
-"""Bonded-rock samples: grain sizes from a size distribution, a box filled to a target
-porosity by radius expansion, bonds installed by gap, and the sample saved and reloaded.
+"""Bonded-rock samples: grain sizes from a size distribution, a box or an upright cylinder
+filled to a target porosity by radius expansion, bonds installed by gap, floating grains
+removed, coordination numbers, and the sample saved and reloaded.
 
 Choices (PHYSICS.md is silent): a PSD is read as percent passing by mass (the usual sieve
 convention), so diameters are drawn from the mass distribution and thinned by (d_min/d)^3
@@ -7,7 +8,11 @@ to number frequencies. Radius expansion follows the authors' workflow: grains pl
 random at 1/1.6 of their size, grown to full size in 10 stages between frictionless walls
 with local damping 0.05, then settled. The solid volume is set by the target porosity, so
 the porosity reached is the target less the overlaps the packing keeps; it is measured
-(sphere volumes minus pair lenses and wall caps) and reported.
+(sphere volumes minus pair lenses and wall caps) and reported. A cylinder (the paper's
+1.2 x 2.4 mm sample) is the box's inscribed upright cylinder: the x and y sides of the box
+are its diameter, a cylindrical wall bounds it, and the part of a grain beyond that wall is
+counted as a plane cap at the grain's distance from it (exact as grain / cylinder radius -> 0;
+at 1 : 8 it errs by under 1 % of the cap, which is itself a small part of the solid).
 """
 
 import json
@@ -20,7 +25,7 @@ from .neighbours import build_list
 from .particles import Particles
 from .simulation import Simulation
 from .softrock.calibration import MAASTRICHT_PSD
-from .walls import Plane
+from .walls import Cylinder, Plane
 
 
 
@@ -62,16 +67,53 @@ def solid_volume(x, r, heights=()):
     return solid
 
 
-def measured_porosity(x, r, lo, hi):
-    """1 - (solid volume in the box) / (box volume): sphere volumes minus pair lenses and
-    the caps that stick out through the box faces."""
+def _cylinder_of(lo, hi):
+    """(centre (2), radius) of the upright cylinder inscribed in the box lo..hi."""
+    return 0.5 * (lo[:2] + hi[:2]), 0.5 * float(hi[0] - lo[0])
+
+
+def measured_porosity(x, r, lo, hi, shape="box"):
+    """1 - (solid volume in the sample) / (sample volume): sphere volumes minus pair lenses
+    and the caps that stick out through the faces; ``shape`` "box" (lo..hi) or "cylinder"
+    (the upright cylinder inscribed in it)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    heights = [h for a in range(3) for h in (x[:, a] - lo[a], hi[a] - x[:, a])]
-    return 1.0 - solid_volume(x, r, heights) / float(np.prod(hi - lo))
+    if shape == "cylinder":
+        c, R = _cylinder_of(lo, hi)
+        heights = [x[:, 2] - lo[2], hi[2] - x[:, 2], R - np.hypot(x[:, 0] - c[0], x[:, 1] - c[1])]
+        volume = np.pi * R * R * float(hi[2] - lo[2])
+    else:
+        heights = [h for a in range(3) for h in (x[:, a] - lo[a], hi[a] - x[:, a])]
+        volume = float(np.prod(hi - lo))
+    return 1.0 - solid_volume(x, r, heights) / volume
+
+
+def coordination(x, r, bonded, g_a):
+    """Mean contacts per grain (2 x pairs / grains) of grains at ``x``, radii ``r`` (m) with
+    the bonded pairs ``bonded`` ((k, 2) rows): "bonds"; "touching", unbonded pairs that
+    overlap; "far_field", unbonded pairs apart by at most ``g_a`` (m) without touching (they
+    carry compression under the soft-rock law); "floating", the fraction of grains with none."""
+    n = r.size
+    row_start, nbr, _, _ = build_list(x, r, g_a + 1e-300)
+    i = np.repeat(np.arange(n), np.diff(row_start))
+    j = nbr.astype(np.int64)
+    gap = np.linalg.norm(x[j] - x[i], axis=1) - r[i] - r[j]
+    bonded = np.asarray(bonded, np.int64).reshape(-1, 2)
+    key = np.minimum(i, j) * n + np.maximum(i, j)
+    is_bond = np.isin(key, np.minimum(bonded[:, 0], bonded[:, 1]) * n + np.maximum(bonded[:, 0], bonded[:, 1]))
+    touching = ~is_bond & (gap <= 0.0)
+    far = ~is_bond & (gap > 0.0) & (gap <= g_a)
+    linked = np.zeros(n, bool)
+    linked[bonded.ravel()] = True
+    linked[i[touching | far]] = True
+    linked[j[touching | far]] = True
+    return {"bonds": 2.0 * len(bonded) / n, "touching": 2.0 * int(touching.sum()) / n,
+            "far_field": 2.0 * int(far.sum()) / n,
+            "floating": float(1.0 - linked.mean())}
 
 
 class Sample:
-    """Grains (positions ``x``, radii ``r``, m) in the box ``lo``..``hi`` with the porosity
+    """Grains (positions ``x``, radii ``r``, m) in the box ``lo``..``hi`` (or, with
+    ``meta["shape"] == "cylinder"``, the upright cylinder inscribed in it) with the porosity
     measured, and the bonded pairs (``bonds``: (k, 2) indices) once installed."""
 
     def __init__(self, x, r, lo, hi, porosity, meta=None, bonds=None):
@@ -80,6 +122,29 @@ class Sample:
         self.porosity = float(porosity)
         self.meta = dict(meta or {})
         self.bonds = np.zeros((0, 2), np.int64) if bonds is None else np.asarray(bonds, np.int64)
+
+    @property
+    def shape(self):
+        """"box" or "cylinder"."""
+        return self.meta.get("shape", "box")
+
+    @property
+    def cylinder(self):
+        """(centre (x, y), radius) in m of a cylinder sample."""
+        return _cylinder_of(self.lo, self.hi)
+
+    def remove_floating(self):
+        """Drop the grains without a bond (after ``install_bonds``: every pair within g_b,
+        so within any contact or far-field reach, is bonded; a grain without one touches
+        nothing), renumber the bonds and re-measure the porosity; returns how many went."""
+        keep = np.zeros(self.r.size, bool)
+        keep[self.bonds.ravel()] = True
+        gone = int(self.r.size - keep.sum())
+        new = np.cumsum(keep) - 1
+        self.x, self.r, self.bonds = self.x[keep], self.r[keep], new[self.bonds]
+        self.porosity = measured_porosity(self.x, self.r, self.lo, self.hi, self.shape)
+        self.meta["floating_removed"] = self.meta.get("floating_removed", 0) + gone
+        return gone
 
     def particles(self, density):
         """Particles of these grains (density kg/m^3)."""
@@ -109,20 +174,27 @@ class Sample:
 
 
 def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_mod=1e8, density=2556.0,
-                     seed=0, tol=0.005, stages=10, steps_per_stage=400, settle_steps=4000):
-    """Fill the box lo..hi (m) with grains of ``psd`` (times ``scale``) to ``porosity`` by
-    radius expansion (module doc). Raises InputError with the porosity reached when that is
-    more than ``tol`` from the target (a packing too dense for this PSD and friction keeps
-    large overlaps). Returns a Sample."""
+                     seed=0, tol=0.005, stages=10, steps_per_stage=400, settle_steps=4000, shape="box"):
+    """Fill the box lo..hi (m), or with ``shape="cylinder"`` the upright cylinder inscribed
+    in it (x and y sides equal: its diameter), with grains of ``psd`` (times ``scale``) to
+    ``porosity`` by radius expansion (module doc). Raises InputError with the porosity
+    reached when that is more than ``tol`` from the target (a packing too dense for this PSD
+    and friction keeps large overlaps). Returns a Sample."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
         raise InputError("radius_expansion: 'lo' and 'hi' must be 3-vectors with hi > lo (m).")
     if not 0.2 < porosity < 0.95:
         raise InputError(f"radius_expansion: 'porosity' must lie in (0.2, 0.95), got {porosity}.")
+    if shape not in ("box", "cylinder"):
+        raise InputError(f"radius_expansion: 'shape' must be 'box' or 'cylinder', got {shape!r}.")
+    if shape == "cylinder" and not np.isclose(hi[0] - lo[0], hi[1] - lo[1], rtol=1e-9):
+        raise InputError("radius_expansion: a cylinder needs equal x and y sides (its diameter); got "
+                         f"{hi[0] - lo[0]:.4g} and {hi[1] - lo[1]:.4g} m.")
     if scale * float(np.max(psd[1])) >= (hi - lo).min():
         raise InputError("radius_expansion: the box is smaller than the largest grain; enlarge it.")
     rng = np.random.default_rng(seed)
-    V = float(np.prod(hi - lo))
+    c, Rc = _cylinder_of(lo, hi)
+    V = float(np.prod(hi - lo)) if shape == "box" else np.pi * Rc * Rc * float(hi[2] - lo[2])
     pool = draw_diameters(20000, psd, scale, rng)
     n = max(2, int(round((1 - porosity) * V / np.mean(np.pi / 6 * pool**3))))
     r_full = 0.5 * draw_diameters(n, psd, scale, rng)
@@ -132,10 +204,19 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
                          f"change by {fit - 1:+.0%}); enlarge the box.")
     r_full *= fit  # the exact solid volume
     x = lo + r_full[:, None] + rng.uniform(size=(n, 3)) * (hi - lo - 2 * r_full[:, None])
+    free = {"mu": 0.0}
+    if shape == "box":
+        walls = [Plane(lo, [1, 0, 0], material=free), Plane(hi, [-1, 0, 0], material=free),
+                 Plane(lo, [0, 1, 0], material=free), Plane(hi, [0, -1, 0], material=free),
+                 Plane(lo, [0, 0, 1], material=free), Plane(hi, [0, 0, -1], material=free)]
+    else:
+        walls = [Plane(lo, [0, 0, 1], material=free), Plane(hi, [0, 0, -1], material=free)]
+        walls.append(Cylinder([c[0], c[1], lo[2]], [0, 0, 1], Rc, -Rc, hi[2] - lo[2] + Rc, material=free))
+        # centres uniform over the disc the grain's full size fits in
+        rho = (Rc - r_full) * np.sqrt(rng.uniform(size=n))
+        phi = rng.uniform(0.0, 2.0 * np.pi, n)
+        x[:, 0], x[:, 1] = c[0] + rho * np.cos(phi), c[1] + rho * np.sin(phi)
     grains = Particles(x, r_full / 1.6, density=density)
-    walls = [Plane(lo, [1, 0, 0], material={"mu": 0.0}), Plane(hi, [-1, 0, 0], material={"mu": 0.0}),
-             Plane(lo, [0, 1, 0], material={"mu": 0.0}), Plane(hi, [0, -1, 0], material={"mu": 0.0}),
-             Plane(lo, [0, 0, 1], material={"mu": 0.0}), Plane(hi, [0, 0, -1], material={"mu": 0.0})]
     law = LinearLaw(E_mod=E_mod, kappa=1.5, mu=mu)
     sim = Simulation(grains, law, walls, local_damping=0.05, initial_wall_overlap=1.0,
                      skin=0.2 * float(np.mean(r_full)), allow_unstable_dt=True)
@@ -150,9 +231,10 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
     sim.run(settle_steps)
     order = np.argsort(grains.ids)
     xs, rs = grains.x[order].copy(), grains.r[order].copy()
-    reached = measured_porosity(xs, rs, lo, hi)
+    reached = measured_porosity(xs, rs, lo, hi, shape)
     if abs(reached - porosity) > tol:
         raise InputError(f"radius_expansion: porosity {porosity} cannot be reached with this PSD and mu = {mu}: "
                          f"the packing settled at {reached:.4f} (overlaps take the rest); aim looser or lower mu.")
-    meta = {"target_porosity": porosity, "scale": scale, "mu": mu, "E_mod": E_mod, "seed": seed, "grains": n}
+    meta = {"target_porosity": porosity, "scale": scale, "mu": mu, "E_mod": E_mod, "seed": seed, "grains": n,
+            "shape": shape}
     return Sample(xs, rs, lo, hi, reached, meta)

@@ -4,7 +4,8 @@ measured, an unreachable porosity refused with what was reached, bonds by gap, s
 import numpy as np
 import pytest
 
-from femdem.dem.sample import MAASTRICHT_PSD, Sample, draw_diameters, measured_porosity, radius_expansion
+from femdem.dem.sample import (MAASTRICHT_PSD, Sample, coordination, draw_diameters, measured_porosity,
+                               radius_expansion)
 from femdem.errors import InputError
 
 BOX = [0.6e-3] * 3  # m: some 180 Maastricht grains at n = 0.52
@@ -36,6 +37,63 @@ def test_measured_porosity_against_monte_carlo():
     pts = np.random.default_rng(0).uniform(lo, hi, (1_000_000, 3))
     inside = (np.linalg.norm(pts[:, None, :] - x[None], axis=2) < r).any(axis=1)
     assert measured_porosity(x, r, lo, hi) == pytest.approx(1 - inside.mean(), abs=2e-3)
+
+
+def test_cylinder_porosity_against_monte_carlo():
+    """A sphere poking out through a cylinder's side and one through its top: the plane-cap
+    reading of the side against random points (grain : cylinder radius 1 : 8)."""
+    lo, hi = np.zeros(3), np.array([2.0, 2.0, 1.5])   # cylinder: centre (1, 1), radius 1
+    x = np.array([[1.0 + 0.95, 1.0, 0.6], [0.8, 1.1, 1.45], [1.0, 1.0, 0.7]])
+    r = np.array([0.125, 0.125, 0.2])
+    pts = np.random.default_rng(1).uniform(lo, hi, (2_000_000, 3))
+    pts = pts[np.hypot(pts[:, 0] - 1.0, pts[:, 1] - 1.0) < 1.0]
+    inside = (np.linalg.norm(pts[:, None, :] - x[None], axis=2) < r).any(axis=1)
+    assert measured_porosity(x, r, lo, hi, "cylinder") == pytest.approx(1 - inside.mean(), abs=2e-4)
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return radius_expansion([0, 0, 0], [0.6e-3, 0.6e-3, 0.9e-3], 0.52, seed=3, shape="cylinder")
+
+
+def test_cylinder_sample(cylinder):
+    c, R = cylinder.cylinder
+    assert cylinder.shape == "cylinder" and abs(cylinder.porosity - 0.52) <= 0.005
+    rho = np.hypot(cylinder.x[:, 0] - c[0], cylinder.x[:, 1] - c[1])
+    assert np.all(rho + cylinder.r <= R + 0.05 * cylinder.r)        # inside the cylindrical wall
+    assert np.all(cylinder.x[:, 2] - cylinder.r >= -0.05 * cylinder.r)
+    solid = np.sum(4 / 3 * np.pi * cylinder.r**3)
+    assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(0.48, rel=0.01)   # the solid of the cylinder
+
+
+def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
+    s = Sample(cylinder.x.copy(), cylinder.r.copy(), cylinder.lo, cylinder.hi, cylinder.porosity, cylinder.meta)
+    g_b, g_a = 0.4 * MAASTRICHT_PSD[1][0], 0.13 * MAASTRICHT_PSD[1][0]
+    lone = s.x.mean(axis=0)
+    s.x = np.vstack([s.x, lone + [0, 0, 2e-3]])   # a grain far from all others
+    s.r = np.r_[s.r, 5e-5]
+    s.install_bonds(g_b)
+    unbonded = np.flatnonzero(np.bincount(s.bonds.ravel(), minlength=s.r.size) == 0)
+    assert s.r.size - 1 in unbonded
+    kept = np.delete(s.x, unbonded, axis=0)
+    assert s.remove_floating() == unbonded.size == s.meta["floating_removed"]
+    assert np.array_equal(s.x, kept) and s.bonds.max() < s.r.size
+    renumbered = {tuple(sorted(b)) for b in s.bonds.tolist()}
+    s.install_bonds(g_b)   # the renumbered bonds are the pairs found again on the kept grains
+    assert {tuple(sorted(b)) for b in s.bonds.tolist()} == renumbered
+    # coordination, with half the bonds dropped so far-field and touching pairs exist
+    half = s.bonds[::2]
+    got = coordination(s.x, s.r, half, g_a)
+    gap = np.linalg.norm(s.x[:, None] - s.x[None], axis=2) - s.r[:, None] - s.r[None]
+    np.fill_diagonal(gap, np.inf)
+    B = np.zeros_like(gap, bool)
+    B[half[:, 0], half[:, 1]] = B[half[:, 1], half[:, 0]] = True
+    n = s.r.size
+    assert got["bonds"] == pytest.approx(2 * len(half) / n)
+    assert got["touching"] == pytest.approx(np.sum(~B & (gap <= 0)) / n)
+    assert got["far_field"] == pytest.approx(np.sum(~B & (gap > 0) & (gap <= g_a)) / n)
+    linked = B.any(axis=1) | (~B & (gap <= g_a)).any(axis=1)
+    assert got["floating"] == pytest.approx(1 - linked.mean())
 
 
 def test_radius_expansion_reaches_the_target(sample):
@@ -76,3 +134,7 @@ def test_bad_input_is_named():
         radius_expansion([0, 0, 0], BOX, 1.2)
     with pytest.raises(InputError, match="smaller than the largest grain"):
         radius_expansion([0, 0, 0], [1e-4] * 3, 0.5)
+    with pytest.raises(InputError, match="'shape'"):
+        radius_expansion([0, 0, 0], BOX, 0.5, shape="sphere")
+    with pytest.raises(InputError, match="equal x and y sides"):
+        radius_expansion([0, 0, 0], [1e-3, 2e-3, 2e-3], 0.5, shape="cylinder")
