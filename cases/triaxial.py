@@ -1,13 +1,20 @@
 """Triaxial compression of bonded Maastricht calcarenite at several confinements.
 
-The paper's Fig. 3: a bonded sample (porosity 0.52, the calibration of PHYSICS.md) is
-consolidated by servo-controlled walls to each confinement, then shortened at a constant
-axial strain rate with the lateral walls under servo control; at low confinement the
-deviatoric stress softens after its peak, at high confinement it hardens. The sample is a
-1.2 x 1.2 x 2.4 prism in the paper's units (mm) times --size / 1.2. Writes
-results/triaxial/: history_<confinement>.csv, triaxial.png, summary.json (peaks, softening
-index (peak - final)/peak, the confinement where it falls to 0.05, bond breakage).
-Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5]
+The paper's Fig. 3: a bonded sample (porosity 0.52, the calibration of PHYSICS.md; floating
+grains removed after bonding) is consolidated by servo-controlled walls to each
+confinement, then shortened at a constant axial strain rate with the lateral wall under
+servo control; at low confinement the deviatoric stress softens after its peak, at high
+confinement it hardens. The sample is the paper's upright cylinder, --size mm across and
+twice as tall (1.2 x 2.4 mm), between frictionless platens inside a cylindrical wall, with
+the authors' grain-wall contacts (--walls plain: the grains' own unbonded contact);
+--shape prism gives a square prism between six plane walls instead.
+Writes results/triaxial/: history_<confinement>[_<rate>].csv, triaxial.png, rate_study.png
+(with --rate-study), summary.json (peaks, softening index (peak - final)/peak, the
+confinement where it falls to 0.05, bond breakage, coordination numbers, inertial numbers).
+Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5,5]
+--rate-study halves the rate from --rate, per confinement, until the peak q changes by under
+3 % of itself and the softening index by under 0.03 (it is a fraction of the peak already),
+down to --min-rate; each confinement's finest rate gives its row.
 Under mpirun -n k the confinements are shared over the ranks (rank r takes the r-th, the
 (r+k)-th, ...), each rank with a DEM of its own, and rank 0 gathers them and writes the
 summary and figure: each row is the computation one rank alone makes with the same number of
@@ -22,7 +29,8 @@ import time
 
 import numpy as np
 
-from femdem.problems.element_tests import TriaxialCell, rock_sample, softening_index, triaxial
+from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, check_cylinder, rock_sample,
+                                           softening_index, triaxial)
 from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError
 from femdem.io.case import Case
@@ -30,13 +38,20 @@ from femdem.io.history import History, write_summary
 from mpi4py import MPI
 
 case = Case("triaxial", __doc__.splitlines()[0],
-            smoke={"size": 0.4, "strain": 0.02, "rate": 800.0, "confinements": "0.2,2.5"}, comm=MPI.COMM_WORLD)
-case.parser.add_argument("--size", type=float, default=1.2, help="prism width in the paper's units (mm); height 2x")
+            smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5"}, comm=MPI.COMM_WORLD)
+case.parser.add_argument("--size", type=float, default=1.2, help="sample diameter (prism: width), mm; height 2x")
+case.parser.add_argument("--shape", choices=("cylinder", "prism"), default="cylinder")
+case.parser.add_argument("--walls", choices=WALLS, default=None,
+                         help="grain-wall contacts: the authors' (cylinder default) or the grains' own (prism default)")
 case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
 case.parser.add_argument("--porosity", type=float, default=0.52)
 case.parser.add_argument("--confinements", default="0.2,1,2.5", help="confining stresses, MPa, comma-separated")
-case.parser.add_argument("--strain", type=float, default=0.05, help="final axial strain")
-case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain rate, 1/s")
+case.parser.add_argument("--strain", type=float, default=0.1, help="final axial strain")
+case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain rate, 1/s (the first of a rate study)")
+case.parser.add_argument("--rate-study", action="store_true", help="halve the rate until peak q and softening converge")
+case.parser.add_argument("--min-rate", type=float, default=25.0, help="the rate study's lowest rate, 1/s")
+case.parser.add_argument("--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go")
+case.parser.add_argument("--g-b", type=float, default=None, help="bond installation gap / d00 (default: the calibration's)")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 case.parser.add_argument("--seed", type=int, default=0)
 case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
@@ -46,114 +61,206 @@ case.parser.add_argument("--update", choices=("closest-point", "authors"), defau
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 case.add_checkpoint_options()
 args = case.parse()
+MAX_INERTIAL = 1e-2   # above it a test is not quasi-static (GDR MiDi's dense-flow bound)
 try:
-    confinements = sorted(float(c) * 1e6 for c in args.confinements.split(","))
+    confinements = [float(c) * 1e6 for c in args.confinements.split(",")]
 except ValueError:
     raise InputError(f"triaxial: --confinements must be numbers in MPa separated by commas, got '{args.confinements}'.")
-if not confinements or min(confinements) <= 0:
-    raise InputError("triaxial: --confinements must be positive (MPa).")
+if not confinements or min(confinements) <= 0 or any(b <= a for a, b in zip(confinements, confinements[1:])):
+    raise InputError(f"triaxial: --confinements must be positive and increasing (MPa), e.g. 0.2,1,2.5; got "
+                     f"'{args.confinements}'.")
+walls = args.walls or ("authors" if args.shape == "cylinder" else "plain")
+rock = SoftRock().upscaled(args.scale)
+if args.g_b is not None:
+    from dataclasses import replace
+    rock = replace(rock, g_b_over_d00=args.g_b)
+L = args.size * 1e-3
+if args.shape == "cylinder":
+    check_cylinder(rock, L, "triaxial: --size")
+# the largest inertial number is at the first (fastest) rate and the lowest confinement
+d_mean = float(np.interp(50.0, *rock.sizes()))   # the median grain before the sample exists
+I_first = args.rate * d_mean * np.sqrt(rock.density / confinements[0])
+if I_first > MAX_INERTIAL:
+    raise InputError(f"triaxial: --rate {args.rate:g}/s at {confinements[0] / 1e6:g} MPa gives an inertial number "
+                     f"{I_first:.3g} > {MAX_INERTIAL:g} (not quasi-static); lower --rate to at most "
+                     f"{args.rate * MAX_INERTIAL / I_first:.3g}/s or raise the lowest confinement.")
+if args.rate_study and not 0 < args.min_rate < args.rate:
+    raise InputError(f"triaxial: --min-rate must lie in (0, --rate = {args.rate:g}); got {args.min_rate:g}.")
+cell_options = {"far_field": not args.no_far_field, "handover": args.handover, "update": args.update,
+                "lock_spins": not args.no_spin_lock, "walls": walls}
+Cell = CylinderCell if args.shape == "cylinder" else TriaxialCell
+size = [L, L, 2 * L]
 
 comm = case.comm
 mine = confinements[comm.rank::comm.size]   # this rank's share
 rock = SoftRock().upscaled(args.scale)
 L = args.size * 1e-3
+shape = "cylinder" if args.shape == "cylinder" else "box"
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
-    sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
-    case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds; "
-               f"{len(confinements)} confinements over {comm.size} rank(s)")
+    sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
+    case.print(f"sample: {args.shape} {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} "
+               f"bonds ({sample.meta.get('floating_removed', 0)} floating grains removed); {len(confinements)} "
+               f"confinements over {comm.size} rank(s)")
 comm.Barrier()
 if comm.rank != 0:
-    sample = rock_sample(rock, [L, L, 2 * L], args.porosity, args.seed, args.samples)
+    sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
+def converged(study):
+    """The last two runs of a rate study agree: peak q within 3 % and softening index within 0.03."""
+    if len(study) < 2:
+        return False
+    a, b = study[-2]["row"], study[-1]["row"]
+    return abs(b["q_peak"] - a["q_peak"]) < 0.03 * abs(b["q_peak"]) and \
+        abs(b["softening_index"] - a["softening_index"]) < 0.03
+
+
 if mine:
     ckpt, saved = case.checkpoints("checkpoint.pkl" if comm.rank == 0 else f"checkpoint_rank{comm.rank}.pkl")
-    # the whole run's state: finished confinements, and the test under way
-    run = saved or {"args": vars(args), "rows": [], "curves": [], "test": None}
+    # the whole run's state: each confinement's runs (one per rate), and the test under way
+    run = saved or {"args": vars(args), "studies": {}, "test": None}
     same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet")}  # noqa: E731
     if saved and same(run["args"]) != same(vars(args)):
         raise InputError("triaxial: --resume with other options than the checkpointed run's; give the same ones.")
-    rows, curves = run["rows"], run["curves"]
-    for s3 in mine[len(rows):]:
-        test = run["test"]
-        cell = test["cell"] if test else TriaxialCell(sample, rock, far_field=not args.no_far_field,
-                                                      handover=args.handover, update=args.update)
-        hist = History(case.path(f"history_{s3 / 1e6:g}MPa.csv"))
-        record = lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
-        for r in test["rows"] if test else []:   # the rows before the checkpoint
-            record(r)
+    done_steps = lambda: sum(e["row"]["steps"] for st in run["studies"].values() for e in st)  # noqa: E731
+    for s3 in mine:
+        study = run["studies"].setdefault(s3, [])
+        while not study or (args.rate_study and not converged(study) and study[-1]["row"]["rate"] / 2 >= args.min_rate):
+            rate = args.rate / 2 ** len(study)
+            test = run["test"]
+            cell = test["cell"] if test else Cell(sample, rock, **cell_options)
+            tag = f"{s3 / 1e6:g}MPa" + (f"_{rate:g}per_s" if args.rate_study else "")
+            hist = History(case.path(f"history_{tag}.csv"))
+            record = lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
+            for r in test["rows"] if test else []:   # the rows before the checkpoint
+                record(r)
 
-        def offer(state):
-            run["test"] = state
-            steps = sum(r["steps"] for r in rows) + state["cell"].sim.steps
-            if state.get("outgrown"):   # the fixed step became unstable: save, and resume with a smaller one
-                ckpt.write(run, steps)
-                ckpt.close()
-                raise SystemExit(f"triaxial: {state['outgrown']} Checkpoint written to {ckpt.path}; run the same "
-                                 "command with --resume to continue with the step re-derived for the stiffer network.")
-            ckpt.offer(run, steps)
+            coord0 = test["coordination0"] if test else cell.coordination()   # at installation
 
-        t0 = time.perf_counter()
-        res = triaxial(cell, s3, args.strain, args.rate, callback=record, state=test, checkpoint=offer)
-        hist.close()
-        run["test"] = None
-        k = int(np.argmax(res["q"]))
-        row = {"confinement": s3, "q_peak": float(res["q"][k]), "eps_a_at_peak": float(res["eps_a"][k]),
-               "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
-               "eps_v_final": float(res["eps_v"][-1]), "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
-               "steps": cell.sim.steps, "wall_s": time.perf_counter() - t0,
-               "ledger_relative_error": cell.sim.energy_balance()["relative_error"], "timers_s": dict(cell.sim.timers)}
-        rows.append(row)
-        curves.append(res)
-        row["rank"] = comm.rank
-        row["report"] = (f"sigma3 {s3 / 1e6:g} MPa (rank {comm.rank}): q peak {row['q_peak'] / 1e6:.3f} MPa at eps_a "
-                         f"{row['eps_a_at_peak']:.4f}, final {row['q_final'] / 1e6:.3f} MPa (softening index "
-                         f"{row['softening_index']:.3f}), eps_v {row['eps_v_final']:.4f}, broken "
-                         f"{row['broken']}/{row['bonds']}, {row['steps']} steps in {row['wall_s']:.1f} s\n"
-                         + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
-        if comm.size == 1:
-            case.print(row["report"])
+            def offer(state):
+                state["coordination0"] = coord0
+                run["test"] = state
+                steps = done_steps() + state["cell"].sim.steps
+                if state.get("outgrown"):   # the fixed step became unstable: save, and resume with a smaller one
+                    ckpt.write(run, steps)
+                    ckpt.close()
+                    raise SystemExit(f"triaxial: {state['outgrown']} Checkpoint written to {ckpt.path}; run the "
+                                     "same command with --resume to continue with the step re-derived for the "
+                                     "stiffer network.")
+                ckpt.offer(run, steps)
+
+            t0 = time.perf_counter()
+            res = triaxial(cell, s3, args.strain, rate, callback=record, state=test, checkpoint=offer)
+            hist.close()
+            run["test"] = None
+            k = int(np.argmax(res["q"]))
+            row = {"confinement": s3, "rate": rate, "inertial_number": cell.inertial_number(rate, s3),
+                   "q_peak": float(res["q"][k]), "eps_a_at_peak": float(res["eps_a"][k]),
+                   "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
+                   "eps_v_final": float(res["eps_v"][-1]), "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
+                   "coordination_start": coord0, "coordination_end": cell.coordination(),
+                   "steps": cell.sim.steps, "dt": cell.sim.dt, "wall_s": time.perf_counter() - t0,
+                   "ledger_relative_error": cell.sim.energy_balance()["relative_error"],
+                   "timers_s": dict(cell.sim.timers)}
+            row["rank"] = comm.rank
+            row["report"] = (f"sigma3 {s3 / 1e6:g} MPa at {rate:g}/s (I {row['inertial_number']:.2e}, rank "
+                             f"{comm.rank}): q peak {row['q_peak'] / 1e6:.3f} MPa at eps_a {row['eps_a_at_peak']:.4f}, "
+                             f"final {row['q_final'] / 1e6:.3f} MPa (softening index {row['softening_index']:.3f}), "
+                             f"eps_v {row['eps_v_final']:.4f}, broken {row['broken']}/{row['bonds']}, "
+                             f"{row['steps']} steps in {row['wall_s']:.1f} s\n"
+                             + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+            study.append({"row": row, "curve": res})
+            if comm.size == 1:
+                case.print(row["report"])
+            ckpt.offer(run, done_steps())
     ckpt.close()
+    studies = {s3: run["studies"][s3] for s3 in mine}
 else:
-    rows, curves = [], []
+    studies = {}
 # rank 0 gathers every rank's confinements (collective) and puts them in order
-parts = comm.gather((rows, curves), root=0)
+parts = comm.gather(studies, root=0)
 if comm.rank == 0:
-    pairs = sorted(((r, c) for rs, cs in parts for r, c in zip(rs, cs)), key=lambda rc: rc[0]["confinement"])
-    rows, curves = [p[0] for p in pairs], [p[1] for p in pairs]
+    studies = {k: v for part in parts for k, v in part.items()}
     if comm.size > 1:
-        for r in rows:
-            case.print(r["report"])
-    for r in rows:
-        r.pop("report")
+        for s3 in confinements:
+            for e in studies[s3]:
+                case.print(e["row"]["report"])
+    for st in studies.values():
+        for e in st:
+            e["row"].pop("report", None)
+            e["row"]["p_at_peak"] = e["row"]["confinement"] + e["row"]["q_peak"] / 3.0
+    rows = [studies[s3][-1]["row"] for s3 in confinements]   # each confinement's finest rate
+    curves = [studies[s3][-1]["curve"] for s3 in confinements]
     # the confinement where the softening index falls to 0.05 (linear between neighbours)
     idx = np.array([r["softening_index"] for r in rows])
-    transition = None
+    transition, bracket = None, None
     for a in range(len(rows) - 1):
         if idx[a] > 0.05 >= idx[a + 1]:
             f = (idx[a] - 0.05) / (idx[a] - idx[a + 1])
             transition = confinements[a] + f * (confinements[a + 1] - confinements[a])
+            bracket = [confinements[a], confinements[a + 1]]
             break
+    rate_study = None
+    if args.rate_study:
+        keep = ("rate", "inertial_number", "q_peak", "softening_index", "eps_a_at_peak", "broken", "steps", "wall_s")
+        rate_study = {
+            "criterion": "halve the rate until peak q changes by < 3 % and the softening index by < 0.03",
+            "converged": {f"{s3 / 1e6:g}": converged(studies[s3]) for s3 in confinements},
+            # the slowest rate any confinement needed (the coarser of its converged pair); null if one did not
+            "converged_rate": min(studies[s3][-2]["row"]["rate"] for s3 in confinements)
+            if all(converged(studies[s3]) for s3 in confinements) else None,
+            "runs": {f"{s3 / 1e6:g}": [{k: e["row"][k] for k in keep} for e in studies[s3]] for s3 in confinements}}
     write_summary(case.path("summary.json"), {
-        "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "rate": args.rate, "handover": args.handover, "update": args.update, "far_field": not args.no_far_field, "rows": rows,
-        "transition_confinement": transition,
-        "transition_note": "confinement where (q_peak - q_final)/q_peak falls to 0.05; null when not bracketed"})
-    case.print("softening-hardening transition at "
-               + (f"{transition / 1e6:.3g} MPa" if transition else "n/a (not bracketed by the confinements)"))
+        "grains": len(sample.r), "porosity": sample.porosity, "floating_removed": sample.meta.get("floating_removed", 0),
+        "shape": args.shape, "walls": walls, "scale": args.scale, "size_mm": args.size, "strain": args.strain,
+        "rate": rows[0]["rate"], "handover": args.handover, "update": args.update, "far_field": not args.no_far_field,
+        "lock_spins": not args.no_spin_lock, "g_b_over_d00": rock.g_b_over_d00, "rows": rows,
+        "transition_confinement": transition, "transition_bracket": bracket,
+        "transition_note": "confinement where (q_peak - q_final)/q_peak falls to 0.05 (linear between the bracket's "
+                           "two confinements); null when not bracketed",
+        "envelope": {"p_at_peak": [r["p_at_peak"] for r in rows], "q_peak": [r["q_peak"] for r in rows]},
+        "rate_study": rate_study})
 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     for s3, c in zip(confinements, curves):
         ax[0].plot(100 * c["eps_a"], c["q"] / 1e6, label=f"{s3 / 1e6:g} MPa")
         ax[1].plot(100 * c["eps_a"], 100 * c["eps_v"], label=f"{s3 / 1e6:g} MPa")
     ax[0].set_ylabel("deviatoric stress q [MPa]")
     ax[1].set_ylabel("volumetric strain [%] (compression +)")
-    for a in ax:
+    for a in ax[:2]:
         a.set_xlabel("axial strain [%]")
         a.legend(title="confinement")
+    pk = np.array([[r["p_at_peak"], r["q_peak"], r["softening_index"]] for r in rows]) / [1e6, 1e6, 1]
+    ax[2].plot(pk[:, 0], pk[:, 1], "o-")
+    for (pp, qq, si) in pk:
+        ax[2].annotate(f"SI {si:.2f}", (pp, qq), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax[2].set_xlabel("mean stress at peak p [MPa]")
+    ax[2].set_ylabel("peak q [MPa]")
+    ax[2].set_title("strength envelope (SI: softening index)")
+    for a in ax:
         a.grid(alpha=0.3)
-    fig.suptitle(f"triaxial compression, {len(sample.r)} grains, n = {sample.porosity:.3f}, S = {args.scale:g}")
+    fig.suptitle(f"triaxial compression, {args.shape} {len(sample.r)} grains, n = {sample.porosity:.3f}, "
+                 f"S = {args.scale:g}, {rows[0]['rate']:g}/s, {args.update}")
     fig.tight_layout()
     fig.savefig(case.path("triaxial.png"), dpi=120)
+    if args.rate_study:
+        fig, ax = plt.subplots(1, len(confinements), figsize=(4 * len(confinements), 3.6), squeeze=False)
+        for a, s3 in zip(ax[0], confinements):
+            for e in studies[s3]:
+                a.plot(100 * e["curve"]["eps_a"], e["curve"]["q"] / 1e6,
+                       label=f"{e['row']['rate']:g}/s (I {e['row']['inertial_number']:.1e})")
+            a.set_title(f"{s3 / 1e6:g} MPa")
+            a.set_xlabel("axial strain [%]")
+            a.set_ylabel("q [MPa]")
+            a.legend(fontsize=7)
+            a.grid(alpha=0.3)
+        fig.suptitle("rate study: the axial rate halved until peak q and softening index settle")
+        fig.tight_layout()
+        fig.savefig(case.path("rate_study.png"), dpi=110)
+    case.print("softening-hardening transition at "
+               + (f"{transition / 1e6:.3g} MPa (between {bracket[0] / 1e6:g} and {bracket[1] / 1e6:g})" if transition
+                  else "n/a (not bracketed by the confinements)")
+               + "; q_peak " + "/".join(f"{r['q_peak'] / 1e6:.2f}" for r in rows) + " MPa; softening index "
+               + "/".join(f"{r['softening_index']:.2f}" for r in rows) + f" at {', '.join(f'{c / 1e6:g}' for c in confinements)} MPa")
 case.comm.Barrier()

@@ -10,23 +10,25 @@ from .walls import Cylinder, Plane
 
 class Length:
     """A length read off the walls as they move (m): a cylinder's radius, or the distance
-    ``b.point[axis] - a.point[axis]`` between two planes. Servo areas are products of
-    these, so the compiled stepping can follow them without calling back into Python."""
+    ``b.point[axis] - a.point[axis]`` between two planes, plus a fixed ``offset`` (m; e.g.
+    less the walls' activation gaps, to measure the sample inside them). Servo areas are
+    products of these, so the compiled stepping can follow them without calling back into Python."""
 
-    def __init__(self, a, slot, b=None, slot_b=0):
+    def __init__(self, a, slot, b=None, slot_b=0, offset=0.0):
         self.a, self.slot, self.b, self.slot_b = a, int(slot), b, int(slot_b)
+        self.offset = float(offset)
 
     @staticmethod
-    def radius(cylinder):
-        return Length(cylinder, 6)
+    def radius(cylinder, offset=0.0):
+        return Length(cylinder, 6, offset=offset)
 
     @staticmethod
-    def gap(a, b, axis):
-        return Length(b, int(axis), a, int(axis))
+    def gap(a, b, axis, offset=0.0):
+        return Length(b, int(axis), a, int(axis), offset)
 
     def __call__(self):
         ga = self.a.geometry()
-        return float(ga[self.slot] - (self.b.geometry()[self.slot_b] if self.b is not None else 0.0))
+        return float(ga[self.slot] - (self.b.geometry()[self.slot_b] if self.b is not None else 0.0) + self.offset)
 
 
 class Area:
@@ -92,7 +94,8 @@ class Servo:
                 ints += [-1, 0, -1, 0]
             else:
                 ints += [index[id(L.a)], L.slot, index[id(L.b)] if L.b is not None else -1, L.slot_b]
-        return ints, [self.target, self.relax, self.vmax, self._area.scale]
+        offsets = [L.offset for L in self._area.lengths] + [0.0, 0.0]
+        return ints, [self.target, self.relax, self.vmax, self._area.scale, offsets[0], offsets[1]]
 
     def update(self, dt):
         """Set the wall velocity from the last step's reaction (the Python path, for a callable area)."""

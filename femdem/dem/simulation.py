@@ -359,6 +359,10 @@ class Simulation:
         """Number of intact bonds (0 for a law without bonds)."""
         return self.law_state.intact_bonds()
 
+    def bonded_pairs(self):
+        """The intact bonds as (k, 2) particle rows in the current order (``p.x[rows]``)."""
+        return self.law_state.bonded_pairs()
+
     def broken_bonds(self):
         """The broken-bond events so far: a dict of arrays time (s), id_i, id_j (original
         ids), x (contact point, m, (k, 3)) and mode (tension, compression, shear, bending)."""

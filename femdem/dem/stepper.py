@@ -45,8 +45,9 @@ _SCALED = (0, 1, 2, 3, 5)
 # pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
 T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
 # servo arrays: wall, then two lengths (wall a, slot i, wall b, slot j; b < 0: zero; a < 0:
-# the length is 1) whose product times the scale is the area; target, relax, vmax, scale
-N_SERVO_I, N_SERVO_F = 9, 4
+# the length is 1) whose product times the scale is the area; target, relax, vmax, scale,
+# and the two lengths' offsets (m)
+N_SERVO_I, N_SERVO_F = 9, 6
 
 
 @intrinsic
@@ -60,10 +61,10 @@ def cycles(typingctx):
 
 
 @njit(cache=True)
-def _length(g, a, i, b, j):
+def _length(g, a, i, b, j, offset):
     if a < 0:
         return 1.0
-    return g[a, i] - (g[b, j] if b >= 0 else 0.0)
+    return g[a, i] - (g[b, j] if b >= 0 else 0.0) + offset
 
 
 @njit(cache=True)
@@ -117,8 +118,8 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
             status = WALLS
     for q in range(sv_i.shape[0]):
         wi = sv_i[q, 0]
-        area = sv_f[q, 3] * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4]) \
-            * _length(wgeom, sv_i[q, 5], sv_i[q, 6], sv_i[q, 7], sv_i[q, 8])
+        area = sv_f[q, 3] * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4], sv_f[q, 4]) \
+            * _length(wgeom, sv_i[q, 5], sv_i[q, 6], sv_i[q, 7], sv_i[q, 8], sv_f[q, 5])
         target, relax, vmax = sv_f[q, 0], sv_f[q, 1], sv_f[q, 2]
         err = target - react[wi, 6] / area
         k = react[wi, 7]

@@ -1,16 +1,21 @@
-"""Element tests of the bonded soft rock (PHYSICS.md section 1): a bonded sample in a cell of
-six frictionless plane walls, consolidated by servo control, then compressed isotropically
-or sheared triaxially. Used by cases/isotropic.py and cases/triaxial.py and by the tests.
+"""Element tests of the bonded soft rock (PHYSICS.md section 1): a bonded sample consolidated
+by servo-controlled walls, then compressed isotropically or sheared triaxially. Two cells:
+the paper's upright cylinder between two platens inside a cylindrical wall
+(``CylinderCell``), and a prism or cube between six plane walls (``TriaxialCell``). Used by
+cases/isotropic.py and cases/triaxial.py and by the tests.
 
 Choices where the issue is silent:
-- The sample is a box (the paper's cylinder 1.2 x 2.4 becomes a 1.2 x 1.2 x 2.4 prism; the
-  isotropic sample a cube): the sample generator fills boxes, and plane walls give the
-  stresses on each axis directly.
+- Grain-wall contacts are either the authors' (``walls="authors"``: linear, E_mod 1e10 Pa,
+  kn/ks = 1, frictionless, acting from a gap of 0.2 d00, as in their PFC decks) or the
+  grains' own unbonded linear contact made frictionless (``walls="plain"``).
 - Isotropic compression after consolidation is strain-controlled (all walls move in at
   the same strain rate): a stress-controlled ramp could not show the stress loss of Fig. 1.
 - Quasi-static loading with PFC's local damping 0.7, the authors' consolidation damping.
 - Stresses are wall normal forces over the current face areas; strains are engineering
-  strains from the wall positions (compression positive).
+  strains from the wall positions (compression positive); a cylinder's radial strain is
+  that of its diameter.
+- The inertial number of a test is I = rate d sqrt(density / sigma), d the mean grain
+  diameter and sigma the confinement (the lowest mean stress of the test, so the largest I).
 """
 
 import hashlib
@@ -19,19 +24,50 @@ import os
 
 import numpy as np
 
-from ..dem import BondDamageLaw, Plane, Servo, Simulation
-from ..dem.sample import Sample, radius_expansion
+from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
+from ..dem.sample import Sample, coordination, radius_expansion
 from ..dem.servo import Area, Length
 from ..errors import InputError, StepOutgrownError, positive
 
+WALLS = ("authors", "plain")
+MIN_GRAINS_ACROSS = 5   # a cylinder narrower than this many median grains is refused
 
-def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None):
-    """A bonded sample of ``rock`` (a SoftRock) filling the box 0..size (m, 3 values) at
-    ``porosity``, bonds installed at gap <= g_b. Kept as .npz in ``cache_dir`` (when given)
-    under a name made from its parameters, so it is generated once."""
+
+def wall_contact(rock, walls):
+    """(material, activation gap m) of the grain-wall contacts: "authors" (linear, E_mod
+    1e10 Pa, kn/ks 1, frictionless, from a gap of 0.2 d00) or "plain" (the grains'
+    unbonded linear contact, frictionless, on touch)."""
+    if walls == "authors":
+        return {"mu": 0.0, "E_mod": 1e10, "kappa": 1.0}, 0.2 * rock.d00
+    if walls == "plain":
+        return {"mu": 0.0}, 0.0
+    raise InputError(f"element tests: 'walls' must be one of {WALLS}, got {walls!r}.")
+
+
+def check_cylinder(rock, diameter, owner="element tests"):
+    """Refuse a cylinder (diameter m) under MIN_GRAINS_ACROSS median grains of ``rock`` across."""
+    pct, d = rock.sizes()
+    d50 = float(np.interp(50.0, pct, d))
+    if diameter < MIN_GRAINS_ACROSS * d50:
+        raise InputError(f"{owner}: a cylinder {diameter * 1e3:.3g} mm across holds {diameter / d50:.1f} median grains "
+                         f"(d50 {d50 * 1e6:.0f} um); give a diameter of at least {MIN_GRAINS_ACROSS * d50 * 1e3:.3g} mm "
+                         f"({MIN_GRAINS_ACROSS} grains) or a smaller upscaling factor.")
+
+
+def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", remove_floating=True):
+    """A bonded sample of ``rock`` (a SoftRock) filling the box 0..size (m, 3 values), or
+    with ``shape="cylinder"`` the upright cylinder inscribed in it, at ``porosity``, bonds
+    installed at gap <= g_b and (``remove_floating``) the grains left without a bond
+    removed. Kept as .npz in ``cache_dir`` (when given) under a name made from its
+    parameters, so it is generated once."""
     size = np.asarray(size, float)
-    key = json.dumps({"size": size.tolist(), "porosity": porosity, "seed": seed, "scale": rock.scale,
-                      "psd": np.asarray(rock.psd, float).tolist(), "g_b": rock.g_b, "mu": rock.mu}, sort_keys=True)
+    if shape == "cylinder":
+        check_cylinder(rock, float(size[0]), "rock_sample")
+    key = {"size": size.tolist(), "porosity": porosity, "seed": seed, "scale": rock.scale,
+           "psd": np.asarray(rock.psd, float).tolist(), "g_b": rock.g_b, "mu": rock.mu}
+    if shape != "box" or remove_floating:   # the keys of the samples made before these options stay
+        key.update(shape=shape, remove_floating=bool(remove_floating))
+    key = json.dumps(key, sort_keys=True)
     path = None
     if cache_dir:
         os.makedirs(cache_dir, exist_ok=True)
@@ -39,41 +75,95 @@ def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None):
         if os.path.exists(path):
             return Sample.load(path)
     s = radius_expansion(np.zeros(3), size, porosity, psd=rock.psd, scale=rock.scale, mu=rock.mu,
-                         density=rock.density, seed=seed)
+                         density=rock.density, seed=seed, shape=shape)
     s.install_bonds(rock.g_b)
+    if remove_floating:
+        s.remove_floating()
     if path:
         s.save(path)
     return s
 
 
-class TriaxialCell:
-    """The sample between six frictionless walls (x0, x1, y0, y1, z0, z1) under the soft-rock
-    law; ``far_field=False`` drops g_a. Stresses and strains are compression positive."""
+class _Cell:
+    """What both cells share: the law and Simulation, consolidation, strains, bond counts."""
 
-    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, **law_options):
+    def _start(self, sample, rock, far_field, local_damping, safety, law_options):
         self.rock = rock
-        lo, hi = sample.lo, sample.hi
-        self.walls = []
-        for a, name in enumerate("xyz"):
-            e = np.eye(3)[a]
-            self.walls += [Plane(lo, e, material={"mu": 0.0}, name=name + "0"),
-                           Plane(hi, -e, material={"mu": 0.0}, name=name + "1")]
         self.law = BondDamageLaw(rock, far_field=far_field, **law_options)
         self.sim = Simulation(sample.particles(rock.density), self.law, self.walls, local_damping=local_damping,
                               safety=safety, initial_wall_overlap=1.0)
         self.bonds0 = self.sim.install_bonds(sample.bonds)
         self.sim.set_dt(None)
         self.L0 = self.lengths()
+        self.d_mean = 2.0 * float(np.mean(sample.r))
+
+    def strains(self):
+        """Engineering strains per axis since the reference lengths (compression positive)."""
+        return 1.0 - self.lengths() / self.L0
+
+    def volume_ratio(self):
+        """Current volume over the reference volume."""
+        return float(np.prod(self.lengths() / self.L0))
+
+    def broken(self):
+        return self.bonds0 - self.sim.intact_bonds()
+
+    def set_reference(self):
+        self.L0 = self.lengths()
+
+    def coordination(self):
+        """Coordination numbers now (``femdem.dem.sample.coordination``): bonds, touching
+        and far-field pairs per grain, and the fraction of grains with none."""
+        p = self.sim.p
+        return coordination(p.x, p.r, self.sim.bonded_pairs(), self.law.linear.interaction_range)
+
+    def inertial_number(self, rate, stress):
+        """I = rate d sqrt(density / stress): rate 1/s, stress Pa, d the mean grain diameter."""
+        return float(rate * self.d_mean * np.sqrt(self.rock.density / stress))
+
+    def consolidate(self, pressure, tol=0.01, max_steps=200000, check=200):
+        """Servo all walls to ``pressure`` (Pa) until every axis is within ``tol`` of it
+        (checked every ``check`` steps); returns the steps taken. Raises InputError when
+        ``max_steps`` do not reach it."""
+        positive("consolidate", "pressure", pressure)
+        vmax = 2e-5 * self.rock.d00 / self.sim.dt   # at most 2e-5 d00 per step: walls that meet
+        # the grains faster make the ledger (and the sample) ring
+        self.servo(range(3), pressure, vmax)
+        for k in range(0, max_steps, check):
+            self.sim.run(check)
+            if np.all(np.abs(self.stresses() / pressure - 1.0) < tol):
+                self.sim.servos = []
+                self.move(range(3), 0.0)
+                return k + check
+        raise InputError(f"consolidate: the walls did not reach {pressure:.4g} Pa within {max_steps} steps "
+                         f"(stresses {self.stresses()} Pa); raise max_steps or lower the pressure.")
+
+
+class TriaxialCell(_Cell):
+    """The sample between six frictionless walls (x0, x1, y0, y1, z0, z1) under the soft-rock
+    law; ``far_field=False`` drops g_a; ``walls`` the grain-wall contact (``wall_contact``).
+    Stresses and strains are compression positive."""
+
+    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="plain", **law_options):
+        material, gap = wall_contact(rock, walls)
+        self.gap = gap   # the walls stand back by their activation gap: contacts start at the sample's faces
+        lo, hi = sample.lo - gap, sample.hi + gap
+        self.walls = []
+        for a, name in enumerate("xyz"):
+            e = np.eye(3)[a]
+            self.walls += [Plane(lo, e, material=material, gap=gap, name=name + "0"),
+                           Plane(hi, -e, material=material, gap=gap, name=name + "1")]
+        self._start(sample, rock, far_field, local_damping, safety, law_options)
 
     def lengths(self):
-        """Current cell dimensions (m, 3)."""
-        return np.array([self.walls[2 * a + 1].point[a] - self.walls[2 * a].point[a] for a in range(3)])
+        """Current sample dimensions (m, 3): between the walls, less their activation gaps."""
+        return np.array([self.walls[2 * a + 1].point[a] - self.walls[2 * a].point[a] - 2 * self.gap for a in range(3)])
 
     def area_of(self, a):
         """The area normal to axis ``a`` as the product of the other two cell lengths, read
         off the walls as they move (a servo Area)."""
         b, c = [q for q in range(3) if q != a]
-        return Area(1.0, *(Length.gap(self.walls[2 * q], self.walls[2 * q + 1], q) for q in (b, c)))
+        return Area(1.0, *(Length.gap(self.walls[2 * q], self.walls[2 * q + 1], q, -2 * self.gap) for q in (b, c)))
 
     def areas(self):
         L = self.lengths()
@@ -84,16 +174,6 @@ class TriaxialCell:
         A = self.areas()
         return np.array([0.5 * (self.walls[2 * a].normal_force + self.walls[2 * a + 1].normal_force) / A[a]
                          for a in range(3)])
-
-    def strains(self):
-        """Engineering strains per axis since the reference lengths (compression positive)."""
-        return 1.0 - self.lengths() / self.L0
-
-    def broken(self):
-        return self.bonds0 - self.sim.intact_bonds()
-
-    def set_reference(self):
-        self.L0 = self.lengths()
 
     def move(self, axes, rate):
         """Walls of ``axes`` move in at the strain rate ``rate`` (1/s, of the current length)."""
@@ -111,23 +191,72 @@ class TriaxialCell:
                 servos.append(Servo(w, target, area=self.area_of(a), relax=0.05, vmax=vmax))
         self.sim.servos = servos
 
-    def consolidate(self, pressure, tol=0.01, max_steps=200000, check=200):
-        """Servo all walls to ``pressure`` (Pa) until every axis is within ``tol`` of it
-        (checked every ``check`` steps); returns the steps taken. Raises InputError when
-        ``max_steps`` do not reach it."""
-        positive("consolidate", "pressure", pressure)
-        vmax = 2e-5 * self.rock.d00 / self.sim.dt   # at most 2e-5 d00 per step: walls that meet
-        # the grains faster make the ledger (and the sample) ring
-        self.servo(range(3), pressure, vmax)
-        for k in range(0, max_steps, check):
-            self.sim.run(check)
-            if np.all(np.abs(self.stresses() / pressure - 1.0) < tol):
-                self.sim.servos = []
-                for w in self.walls:
-                    w.velocity = np.zeros(3)
-                return k + check
-        raise InputError(f"consolidate: the walls did not reach {pressure:.4g} Pa within {max_steps} steps "
-                         f"(stresses {self.stresses()} Pa); raise max_steps or lower the pressure.")
+
+class CylinderCell(_Cell):
+    """The paper's sample: an upright cylinder between two platens (z0, z1) inside a
+    cylindrical wall ("side"), all frictionless, under the soft-rock law. Axes 0 and 1 both
+    stand for the radial direction (the diameter), axis 2 for the axial; stresses and
+    strains are compression positive. ``walls``: the grain-wall contact (``wall_contact``)."""
+
+    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="authors", **law_options):
+        if sample.shape != "cylinder":
+            raise InputError("CylinderCell: the sample must be a cylinder (radius_expansion(..., shape='cylinder')); "
+                             "use TriaxialCell for a box.")
+        (cx, cy), R = sample.cylinder
+        check_cylinder(rock, 2 * R, "CylinderCell")
+        z0, z1 = float(sample.lo[2]), float(sample.hi[2])
+        material, gap = wall_contact(rock, walls)
+        self.gap = gap   # the walls stand back by their activation gap: contacts start at the sample's faces
+        self.walls = [Plane([cx, cy, z0 - gap], [0, 0, 1], material=material, gap=gap, name="z0"),
+                      Plane([cx, cy, z1 + gap], [0, 0, -1], material=material, gap=gap, name="z1"),
+                      Cylinder([cx, cy, z0], [0, 0, 1], R + gap, -R, z1 - z0 + R, material=material, gap=gap,
+                               name="side")]
+        self._start(sample, rock, far_field, local_damping, safety, law_options)
+
+    @property
+    def side(self):
+        return self.walls[2]
+
+    def lengths(self):
+        """Current (diameter, diameter, height) of the sample, m: the walls' less their activation gaps."""
+        D = 2.0 * (self.side.radius - self.gap)
+        return np.array([D, D, self.walls[1].point[2] - self.walls[0].point[2] - 2 * self.gap])
+
+    def areas(self):
+        D, _, H = self.lengths()
+        return np.array([np.pi * D * H, np.pi * D * H, 0.25 * np.pi * D * D])
+
+    def stresses(self):
+        """(radial, radial, axial) stress, Pa: the side's normal forces over its contact
+        area, the platens' mean over the cross-section."""
+        A = self.areas()
+        sr = self.side.normal_force / A[0]
+        return np.array([sr, sr, 0.5 * (self.walls[0].normal_force + self.walls[1].normal_force) / A[2]])
+
+    def move(self, axes, rate):
+        """Platens (axis 2) and the side (axis 0 or 1) move in at the strain rate ``rate``
+        (1/s, of the current height or diameter)."""
+        L = self.lengths()
+        axes = set(axes)
+        if 2 in axes:
+            v = 0.5 * rate * L[2]
+            self.walls[0].velocity = np.array([0.0, 0.0, v])
+            self.walls[1].velocity = np.array([0.0, 0.0, -v])
+        if axes & {0, 1}:
+            self.side.radial_velocity = -0.5 * rate * L[0]
+
+    def servo(self, axes, target, vmax):
+        """Servo control to ``target`` (Pa) of the platens (axis 2) and the side (axis 0 or 1);
+        speed at most vmax (m/s)."""
+        axes = set(axes)
+        radius = Length.radius(self.side, -self.gap)
+        servos = []
+        if 2 in axes:
+            servos += [Servo(w, target, area=Area(np.pi, radius, radius), relax=0.05, vmax=vmax) for w in self.walls[:2]]
+        if axes & {0, 1}:
+            height = Length.gap(self.walls[0], self.walls[1], 2, -2 * self.gap)
+            servos.append(Servo(self.side, target, area=Area(2.0 * np.pi, radius, height), relax=0.05, vmax=vmax))
+        self.sim.servos = servos
 
 
 def isotropic(cell, pressure0, strain, rate, record_every=200, callback=None):
@@ -136,12 +265,11 @@ def isotropic(cell, pressure0, strain, rate, record_every=200, callback=None):
     broken (bonds), time (s)."""
     cell.consolidate(pressure0)
     cell.set_reference()
-    V0 = float(np.prod(cell.lengths()))
     rows = []
     while True:
         cell.move(range(3), rate)
         cell.sim.run(record_every)
-        ev = 1.0 - float(np.prod(cell.lengths())) / V0
+        ev = 1.0 - cell.volume_ratio()
         row = (ev, float(np.mean(cell.stresses())), cell.broken(), cell.sim.time)
         rows.append(row)
         if callback:
@@ -169,9 +297,9 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
     if state is None:
         cell.consolidate(confinement)
         cell.set_reference()
-        state = {"cell": cell, "V0": float(np.prod(cell.lengths())), "rows": []}
+        state = {"cell": cell, "rows": []}
         cell.servo((0, 1), confinement, 10.0 * rate * float(cell.lengths().max()))
-    cell, V0, rows = state["cell"], state["V0"], state["rows"]
+    cell, rows = state["cell"], state["rows"]
     while not rows or rows[-1][0] < strain:
         cell.move((2,), rate)
         try:
@@ -182,7 +310,7 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
                 checkpoint(state)
             raise
         s, e = cell.stresses(), cell.strains()
-        ev = 1.0 - float(np.prod(cell.lengths())) / V0
+        ev = 1.0 - cell.volume_ratio()
         row = (e[2], s[2] - 0.5 * (s[0] + s[1]), ev, cell.broken(), cell.sim.time)
         rows.append(row)
         if callback:

@@ -24,7 +24,8 @@ TINY = {
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
             ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"]),
-            ("bench_dem.py", ["--bonded", "--smoke"])]
+            ("bench_dem.py", ["--bonded", "--smoke"]),
+            ("triaxial.py", ["--smoke", "--confinements", "2.5", "--rate-study", "--min-rate", "400", "--strain", "0.01"])]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
 
@@ -87,10 +88,20 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert summary["far"]["broken"] > 0 and summary["timing"]["ratio"] > 0
         for tag in ("far", "nofar"):
             assert abs(summary[tag]["ledger_relative_error"]) < 1e-3
-    if script == "triaxial.py":
+    if script == "triaxial.py" and "--rate-study" in args:
+        runs = summary["rate_study"]["runs"]["2.5"]
+        assert [r["rate"] for r in runs] == [800.0, 400.0] and runs[1]["inertial_number"] < runs[0]["inertial_number"]
+        assert summary["rows"][0]["rate"] == 400.0 and (out / "rate_study.png").stat().st_size > 1000
+        assert summary["rate_study"]["converged"]["2.5"] == (abs(runs[1]["q_peak"] - runs[0]["q_peak"])
+                                                           < 0.03 * runs[1]["q_peak"] and abs(
+            runs[1]["softening_index"] - runs[0]["softening_index"]) < 0.03)
+    elif script == "triaxial.py":
         assert (out / "triaxial.png").stat().st_size > 1000
-        assert [r["confinement"] for r in summary["rows"]] == [0.2e6, 2.5e6]
-        assert all(r["q_peak"] > 0 for r in summary["rows"])
+        rows = summary["rows"]
+        assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and summary["shape"] == "cylinder"
+        assert all(r["q_peak"] > 0 and abs(r["ledger_relative_error"]) < 1e-4 for r in rows)
+        assert all(r["coordination_start"]["bonds"] > 4 and r["coordination_start"]["floating"] == 0 for r in rows)
+        assert res.stdout.strip().splitlines()[-1].startswith("softening-hardening transition")
     if script == "pile.py":
         run = summary
         assert res.stdout.strip().splitlines()[-1].startswith(f"pile: F(1D) {run['backend']}: ")

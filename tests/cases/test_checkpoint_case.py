@@ -9,7 +9,7 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-ARGS = ["--size", "0.4", "--strain", "0.02", "--rate", "800", "--confinements", "0.2,2.5", "--quiet"]
+ARGS = ["--size", "0.6", "--strain", "0.01", "--rate", "800", "--confinements", "0.5,2.5", "--quiet"]
 
 
 def _triaxial(out, samples, *extra):
@@ -41,7 +41,7 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
     res = subprocess.run(_triaxial(cut, samples, "--checkpoint-every", "1000", "--resume"), capture_output=True,
                          text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
-    for name in ("history_0.2MPa.csv", "history_2.5MPa.csv"):
+    for name in ("history_0.5MPa.csv", "history_2.5MPa.csv"):
         assert (cut / name).read_bytes() == (straight / name).read_bytes(), name
     a, b = (json.loads((d / "summary.json").read_text()) for d in (straight, cut))
     timing = ("wall_s", "timers_s")

@@ -72,15 +72,15 @@ def test_triaxial_shares_its_confinements_over_the_ranks(tmp_path_factory):
     import json
 
     from femdem.dem.softrock import SoftRock
-    from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
+    from femdem.problems.element_tests import CylinderCell, rock_sample, triaxial
     samples = comm.bcast(str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0)
     out = run_case(tmp_path_factory, "triaxial", "--smoke", "--samples", samples)
     rows = comm.bcast(json.load(open(os.path.join(out, "summary.json")))["rows"] if comm.rank == 0 else None, root=0)
-    assert [r["confinement"] for r in rows] == [0.2e6, 2.5e6] and [r["rank"] for r in rows] == [0, 1]
+    assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and [r["rank"] for r in rows] == [0, 1]
     mine = rows[comm.rank]
     rock = SoftRock()
-    sample = rock_sample(rock, [0.4e-3, 0.4e-3, 0.8e-3], 0.52, 0, samples)
-    res = triaxial(TriaxialCell(sample, rock), mine["confinement"], 0.02, 800.0)
+    sample = rock_sample(rock, [0.6e-3, 0.6e-3, 1.2e-3], 0.52, 0, samples, shape="cylinder")
+    res = triaxial(CylinderCell(sample, rock), mine["confinement"], 0.015, 800.0)
     assert float(res["q"].max()) == mine["q_peak"] and float(res["q"][-1]) == mine["q_final"]
 
 

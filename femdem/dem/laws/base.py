@@ -85,6 +85,10 @@ class LawState:
     def intact_bonds(self):
         return 0
 
+    def bonded_pairs(self):
+        """The intact bonds as (k, 2) particle rows in the Simulation's current order."""
+        return np.zeros((0, 2), np.int64)
+
     def broken_bonds(self):
         ev = self.events
         return {"time": np.array([e[0] for e in ev], float), "id_i": np.array([e[1] for e in ev], np.int64),

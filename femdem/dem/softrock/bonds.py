@@ -66,6 +66,11 @@ class BondBook(LawState):
     def intact_bonds(self):
         return int(self.count.sum() // 2)
 
+    def bonded_pairs(self):
+        sim = self.sim
+        ks = np.flatnonzero(sim.hist[:, self.law.bond_slot] == 1.0)
+        return np.c_[np.searchsorted(sim.row_start, ks, side="right") - 1, sim.nbr[ks]].astype(np.int64)
+
     def after_events(self, when):
         """Book the bonds the last step broke: an event each, the counts, the spin lock."""
         sim = self.sim

@@ -1,0 +1,86 @@
+"""The element-test cells (femdem/problems/element_tests.py): the paper's cylinder with the
+authors' grain-wall contacts, the prism, and the case's bad input refused by name."""
+
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from femdem.dem.softrock import SoftRock
+from femdem.errors import InputError
+from femdem.problems.element_tests import CylinderCell, TriaxialCell, check_cylinder, rock_sample, wall_contact
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROCK = SoftRock()
+
+
+@pytest.fixture(scope="module")
+def cylinder(tmp_path_factory):
+    return rock_sample(ROCK, [0.6e-3, 0.6e-3, 1.2e-3], 0.52, 0, str(tmp_path_factory.mktemp("s")), shape="cylinder")
+
+
+def test_authors_walls_stand_back_by_their_gap(cylinder):
+    """The walls are placed their activation gap outside the sample: the bonded sample
+    starts unloaded (an authors' wall at the faces would push with E_mod 1e10 over 0.2 d00)."""
+    cell = CylinderCell(cylinder, ROCK)
+    material, gap = wall_contact(ROCK, "authors")
+    assert gap == pytest.approx(0.2 * ROCK.d00) and material["E_mod"] == 1e10
+    (cx, cy), R = cylinder.cylinder
+    assert cell.side.radius == pytest.approx(R + gap)
+    np.testing.assert_allclose(cell.lengths(), [2 * R, 2 * R, 1.2e-3], rtol=1e-12)
+    cell.sim.run(20)
+    assert max(abs(w.normal_force) for w in cell.walls) < 1e-3 * ROCK.sigma_t * ROCK.d00**2
+    assert cell.broken() == 0
+
+
+def test_cylinder_consolidates_to_its_pressure_and_servo_areas_match(cylinder):
+    cell = CylinderCell(cylinder, ROCK)
+    cell.consolidate(1e6)
+    s = cell.stresses()
+    assert np.all(np.abs(s / 1e6 - 1) < 0.01) and s[0] == s[1]
+    # the servos' areas (compiled Lengths with the gap offsets) are the cell's areas
+    cell.servo(range(3), 1e6, 1.0)
+    areas = [sv.area() for sv in cell.sim.servos]
+    A = cell.areas()
+    assert areas == pytest.approx([A[2], A[2], A[0]], rel=1e-12)
+    # the stresses are the wall normal forces over these areas
+    D, _, H = cell.lengths()
+    assert s[0] == pytest.approx(cell.side.normal_force / (np.pi * D * H), rel=1e-12)
+
+
+def test_prism_keeps_its_plain_walls_and_the_authors_option(cylinder, tmp_path):
+    box = rock_sample(ROCK, [0.6e-3, 0.6e-3, 1.2e-3], 0.52, 0, str(tmp_path))
+    plain = TriaxialCell(box, ROCK)
+    assert plain.gap == 0.0 and plain.walls[0].material == {"mu": 0.0}
+    authors = TriaxialCell(box, ROCK, walls="authors")
+    np.testing.assert_allclose(authors.lengths(), plain.lengths(), rtol=1e-12)
+    assert authors.walls[0].point[0] == pytest.approx(plain.walls[0].point[0] - 0.2 * ROCK.d00)
+    with pytest.raises(InputError, match="'walls'"):
+        TriaxialCell(box, ROCK, walls="rough")
+    with pytest.raises(InputError, match="must be a cylinder"):
+        CylinderCell(box, ROCK)
+
+
+def test_a_cylinder_under_five_grains_across_is_refused():
+    check_cylinder(ROCK, 0.6e-3)
+    with pytest.raises(InputError, match=r"median grains.*at least 0\.58"):
+        check_cylinder(ROCK, 0.4e-3)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--confinements", "2.5,1"], "positive and increasing"),
+    (["--confinements", "0,1"], "positive and increasing"),
+    (["--confinements", "a,b"], "numbers in MPa"),
+    (["--rate", "2000", "--confinements", "0.2"], r"inertial number .* > 0.01.*lower --rate to at most"),
+    (["--size", "0.4"], r"--size: a cylinder 0.4 mm across"),
+    (["--rate-study", "--min-rate", "300", "--rate", "200"], "--min-rate must lie"),
+])
+def test_case_bad_input_is_named_before_work(args, words, tmp_path):
+    res = subprocess.run([sys.executable, os.path.join(ROOT, "cases", "triaxial.py"), "--out", str(tmp_path / "o"),
+                          "--samples", str(tmp_path / "s"), *args], capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0
+    assert re.search(words, res.stderr), res.stderr[-1500:]
+    assert not (tmp_path / "s").exists()   # refused before a sample was made
