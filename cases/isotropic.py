@@ -15,9 +15,8 @@ import time
 
 import numpy as np
 
-from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
+from femdem.problems.element_tests import TriaxialCell, add_rock_options, isotropic, rock_from, rock_sample
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
-from femdem.dem.softrock import SoftRock
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
@@ -25,18 +24,12 @@ from mpi4py import MPI
 case = Case("isotropic", __doc__.splitlines()[0],
             smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=float, default=1.2, help="cube edge in the paper's units (mm)")
-case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
-case.parser.add_argument("--porosity", type=float, default=0.52)
 case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation pressure, Pa")
 case.parser.add_argument("--strain", type=float, default=0.05, help="final volumetric strain")
 case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
-case.parser.add_argument("--seed", type=int, default=0)
-case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
-                         help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
-case.parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
-                         help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
-case.parser.add_argument("--timing-steps", type=int, default=1000, help="steps per timing repeat (3 repeats)")
-case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+add_rock_options(case.parser)
+case.parser.add_argument("--timing-steps", type=int, default=1000,
+                         help="steps per timing repeat (3 repeats; 0: no timing)")
 args = case.parse()
 
 
@@ -54,7 +47,7 @@ def step_rate(sim, steps, repeats=3):
 
 
 comm = case.comm
-rock = SoftRock().upscaled(args.scale)
+rock, law_options = rock_from(args)
 L = args.size * 1e-3
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
@@ -63,7 +56,7 @@ comm.Barrier()
 if comm.rank != 0:
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
 timing = None
-if comm.rank == 0:
+if comm.rank == 0 and args.timing_steps > 0:
     # speed: the consolidated sample with its bonds intact, the bonded law against the linear
     # contact law on the same grains, walls and pairs: the linear law's far-field gap is set
     # to the bonded law's reach so that it works on every pair the bonded law works on, and
@@ -87,7 +80,7 @@ comm.Barrier()   # (the other ranks wait: the timing has the machine to itself)
 runs = {}
 for far in (True, False)[comm.rank::comm.size]:
     tag = "far" if far else "nofar"
-    cell = TriaxialCell(sample, rock, far_field=far, handover=args.handover, update=args.update)
+    cell = TriaxialCell(sample, rock, far_field=far, **law_options)
     hist = History(case.path(f"history_{tag}.csv"))
     t0 = time.perf_counter()
     res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
@@ -117,8 +110,9 @@ if comm.rank == 0:
         case.print(runs[tag].pop("report"))
     write_summary(case.path("summary.json"), {
         "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
-        "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update, **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()},
-        "timing": timing})
+        "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update,
+        "lock_spins": law_options["lock_spins"], "g_b_over_d00": rock.g_b_over_d00,
+        **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()}, "timing": timing})
 
     import matplotlib
     matplotlib.use("Agg")
@@ -138,7 +132,12 @@ if comm.rank == 0:
     fig.suptitle(f"isotropic compression, {len(sample.r)} grains, n = {sample.porosity:.3f}, S = {args.scale:g}")
     fig.tight_layout()
     fig.savefig(case.path("isotropic.png"), dpi=120)
-    case.print(f"bonded step {1e3 * timing['bonded_step_s']:.3f} ms, linear step {1e3 * timing['linear_step_s']:.3f} ms, "
-               f"ratio {timing['ratio']:.2f}; pair updates/s bonded {timing['bonded_pair_updates_per_s']:.3g} "
-               f"linear {timing['linear_pair_updates_per_s']:.3g}")
+    headline = (f"far field: peak p {runs['far']['p_peak'] / 1e6:.3f} MPa, loss after peak "
+                f"{100 * runs['far']['stress_loss_after_peak']:.1f} %; without: {runs['nofar']['p_peak'] / 1e6:.3f} MPa, "
+                f"{100 * runs['nofar']['stress_loss_after_peak']:.1f} %")
+    if timing:
+        headline += (f"; bonded step {1e3 * timing['bonded_step_s']:.3f} ms, linear step "
+                     f"{1e3 * timing['linear_step_s']:.3f} ms, ratio {timing['ratio']:.2f}; pair updates/s bonded "
+                     f"{timing['bonded_pair_updates_per_s']:.3g} linear {timing['linear_pair_updates_per_s']:.3g}")
+    case.print(headline)
 case.comm.Barrier()

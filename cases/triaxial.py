@@ -14,7 +14,9 @@ confinement where it falls to 0.05, bond breakage, coordination numbers, inertia
 Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5,5]
 --rate-study halves the rate from --rate, per confinement, until the peak q changes by under
 3 % of itself and the softening index by under 0.03 (it is a fraction of the peak already),
-down to --min-rate; each confinement's finest rate gives its row.
+down to --min-rate; each confinement's finest rate gives its row. A study checkpointed with
+--checkpoint-every can be resumed with a lower --min-rate: the confinements not yet
+converged go on halving.
 Under mpirun -n k the confinements are shared over the ranks (rank r takes the r-th, the
 (r+k)-th, ...), each rank with a DEM of its own, and rank 0 gathers them and writes the
 summary and figure: each row is the computation one rank alone makes with the same number of
@@ -29,9 +31,8 @@ import time
 
 import numpy as np
 
-from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, check_cylinder, rock_sample,
-                                           softening_index, triaxial)
-from femdem.dem.softrock import SoftRock
+from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
+                                           rock_from, rock_sample, softening_index, triaxial)
 from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
@@ -43,22 +44,13 @@ case.parser.add_argument("--size", type=float, default=1.2, help="sample diamete
 case.parser.add_argument("--shape", choices=("cylinder", "prism"), default="cylinder")
 case.parser.add_argument("--walls", choices=WALLS, default=None,
                          help="grain-wall contacts: the authors' (cylinder default) or the grains' own (prism default)")
-case.parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
-case.parser.add_argument("--porosity", type=float, default=0.52)
 case.parser.add_argument("--confinements", default="0.2,1,2.5", help="confining stresses, MPa, comma-separated")
 case.parser.add_argument("--strain", type=float, default=0.1, help="final axial strain")
 case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain rate, 1/s (the first of a rate study)")
 case.parser.add_argument("--rate-study", action="store_true", help="halve the rate until peak q and softening converge")
 case.parser.add_argument("--min-rate", type=float, default=25.0, help="the rate study's lowest rate, 1/s")
-case.parser.add_argument("--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go")
-case.parser.add_argument("--g-b", type=float, default=None, help="bond installation gap / d00 (default: the calibration's)")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
-case.parser.add_argument("--seed", type=int, default=0)
-case.parser.add_argument("--handover", choices=("break", "damage"), default="damage",
-                         help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
-case.parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
-                         help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
-case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+add_rock_options(case.parser)
 case.add_checkpoint_options()
 args = case.parse()
 MAX_INERTIAL = 1e-2   # above it a test is not quasi-static (GDR MiDi's dense-flow bound)
@@ -70,10 +62,7 @@ if not confinements or min(confinements) <= 0 or any(b <= a for a, b in zip(conf
     raise InputError(f"triaxial: --confinements must be positive and increasing (MPa), e.g. 0.2,1,2.5; got "
                      f"'{args.confinements}'.")
 walls = args.walls or ("authors" if args.shape == "cylinder" else "plain")
-rock = SoftRock().upscaled(args.scale)
-if args.g_b is not None:
-    from dataclasses import replace
-    rock = replace(rock, g_b_over_d00=args.g_b)
+rock, law_options = rock_from(args)
 L = args.size * 1e-3
 if args.shape == "cylinder":
     check_cylinder(rock, L, "triaxial: --size")
@@ -86,15 +75,12 @@ if I_first > MAX_INERTIAL:
                      f"{args.rate * MAX_INERTIAL / I_first:.3g}/s or raise the lowest confinement.")
 if args.rate_study and not 0 < args.min_rate < args.rate:
     raise InputError(f"triaxial: --min-rate must lie in (0, --rate = {args.rate:g}); got {args.min_rate:g}.")
-cell_options = {"far_field": not args.no_far_field, "handover": args.handover, "update": args.update,
-                "lock_spins": not args.no_spin_lock, "walls": walls}
+cell_options = {"far_field": not args.no_far_field, "walls": walls, **law_options}
 Cell = CylinderCell if args.shape == "cylinder" else TriaxialCell
 size = [L, L, 2 * L]
 
 comm = case.comm
 mine = confinements[comm.rank::comm.size]   # this rank's share
-rock = SoftRock().upscaled(args.scale)
-L = args.size * 1e-3
 shape = "cylinder" if args.shape == "cylinder" else "box"
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
@@ -117,7 +103,8 @@ if mine:
     ckpt, saved = case.checkpoints("checkpoint.pkl" if comm.rank == 0 else f"checkpoint_rank{comm.rank}.pkl")
     # the whole run's state: each confinement's runs (one per rate), and the test under way
     run = saved or {"args": vars(args), "studies": {}, "test": None}
-    same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet")}  # noqa: E731
+    # a finished rate study may be resumed with a lower --min-rate: the unconverged confinements go on
+    same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet", "min_rate")}  # noqa: E731
     if saved and same(run["args"]) != same(vars(args)):
         raise InputError("triaxial: --resume with other options than the checkpointed run's; give the same ones.")
     done_steps = lambda: sum(e["row"]["steps"] for st in run["studies"].values() for e in st)  # noqa: E731
@@ -170,6 +157,8 @@ if mine:
             study.append({"row": row, "curve": res})
             if comm.size == 1:
                 case.print(row["report"])
+            if args.checkpoint_every:   # every finished test is kept
+                ckpt.write(run, done_steps())
             ckpt.offer(run, done_steps())
     ckpt.close()
     studies = {s3: run["studies"][s3] for s3 in mine}

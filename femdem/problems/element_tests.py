@@ -54,6 +54,33 @@ def check_cylinder(rock, diameter, owner="element tests"):
                          f"({MIN_GRAINS_ACROSS} grains) or a smaller upscaling factor.")
 
 
+def add_rock_options(parser):
+    """The element cases' rock and law options on an argparse ``parser``: --scale, --porosity,
+    --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
+    parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
+    parser.add_argument("--porosity", type=float, default=0.52)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--handover", choices=("break", "damage"), default="damage",
+                        help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
+    parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
+                        help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
+    parser.add_argument("--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go")
+    parser.add_argument("--g-b", type=float, default=None,
+                        help="bond installation gap / d00 (default: the calibration's 0.4)")
+    parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+
+
+def rock_from(args):
+    """(SoftRock, BondDamageLaw options) from the options of ``add_rock_options``."""
+    from dataclasses import replace
+
+    from ..dem.softrock import SoftRock
+    rock = SoftRock().upscaled(args.scale)
+    if args.g_b is not None:
+        rock = replace(rock, g_b_over_d00=positive("element tests", "--g-b", args.g_b))
+    return rock, {"handover": args.handover, "update": args.update, "lock_spins": not args.no_spin_lock}
+
+
 def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", remove_floating=True):
     """A bonded sample of ``rock`` (a SoftRock) filling the box 0..size (m, 3 values), or
     with ``shape="cylinder"`` the upright cylinder inscribed in it, at ``porosity``, bonds

@@ -20,6 +20,7 @@ TINY = {
     "isotropic.py": ["--smoke"],
     "pile.py": ["--smoke", "--quiet"],
     "triaxial.py": ["--smoke"],
+    "variants.py": ["--smoke"],
 }
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
@@ -49,7 +50,7 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     shutil.copy(os.path.join(ROOT, "cases", script), here / script)
     out = tmp_path / script[:-3]
     cmd = [sys.executable, str(here / script), "--out", str(out), *args]
-    if script in ("isotropic.py", "triaxial.py") or "--bonded" in args:
+    if script in ("isotropic.py", "triaxial.py", "variants.py") or "--bonded" in args:
         cmd += ["--samples", str(samples)]
     if script == "pile.py":
         # the checkout's sample cache: the smoke rock is shared with the pile's restart tests
@@ -114,5 +115,11 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]   # the dead load works
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()
+    if script == "variants.py":
+        rows = {r["variant"]: r for r in summary["rows"]}
+        assert set(rows) == {"baseline", "authors"} and rows["authors"]["update"] == "authors"
+        assert rows["baseline"]["q_peak_MPa"] != rows["authors"]["q_peak_MPa"]
+        assert (out / "comparison.md").read_text().count("\n") == 4 and (out / "comparison.png").exists()
+        assert res.stdout.strip().splitlines()[-1].startswith("variants reproducing both claims:")
     if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
