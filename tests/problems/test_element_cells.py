@@ -84,3 +84,18 @@ def test_case_bad_input_is_named_before_work(args, words, tmp_path):
     assert res.returncode != 0
     assert re.search(words, res.stderr), res.stderr[-1500:]
     assert not (tmp_path / "s").exists()   # refused before a sample was made
+
+
+def test_rock_options_reach_the_rock_and_the_law():
+    import argparse
+
+    from femdem.problems.element_tests import add_rock_options, rock_from
+    parser = argparse.ArgumentParser()
+    add_rock_options(parser)
+    rock, law = rock_from(parser.parse_args(["--g-b", "0.13", "--no-spin-lock", "--update", "authors", "--scale", "2"]))
+    assert rock.g_b_over_d00 == 0.13 and rock.g_b == pytest.approx(0.13 * 2 * ROCK.d00) and rock.scale == 2.0
+    assert law == {"handover": "damage", "update": "authors", "lock_spins": False}
+    rock, law = rock_from(parser.parse_args([]))
+    assert rock == ROCK and law["lock_spins"] and law["update"] == "closest-point"
+    with pytest.raises(InputError, match="--g-b"):
+        rock_from(parser.parse_args(["--g-b", "-1"]))
