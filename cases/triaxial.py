@@ -143,7 +143,8 @@ if mine:
                    "q_peak": float(res["q"][k]), "eps_a_at_peak": float(res["eps_a"][k]),
                    "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
                    "eps_v_final": float(res["eps_v"][-1]), "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
-                   "coordination_start": coord0, "coordination_end": cell.coordination(),
+                   "coordination_installed": coord0, "coordination_consolidated": res.pop("coordination"),
+                   "coordination_end": cell.coordination(),
                    "steps": cell.sim.steps, "dt": cell.sim.dt, "wall_s": time.perf_counter() - t0,
                    "ledger_relative_error": cell.sim.energy_balance()["relative_error"],
                    "timers_s": dict(cell.sim.timers)}

@@ -13,6 +13,7 @@ the comparison can be built up over several sessions. The two claims, as read he
   (peak - final)/peak is above 0.2 at the lowest confinement and at most 0.02 at the highest.
 Writes results/variants/: <variant>/triaxial, <variant>/isotropic (the cases' own output),
 comparison.csv, comparison.md (the table for the README), comparison.png, summary.json.
+It runs the triaxial.py and isotropic.py that sit beside it.
 Run:  .venv/bin/python cases/variants.py [--variants baseline,authors --jobs 2]
 """
 

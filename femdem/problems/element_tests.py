@@ -311,7 +311,7 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
     """Consolidate to ``confinement`` (Pa), then shorten z at the strain rate ``rate`` (1/s)
     to the axial strain ``strain`` with the x and y walls under servo control at the
     confinement. Returns a dict of arrays: eps_a, q = sigma_z - (sigma_x + sigma_y)/2 (Pa),
-    eps_v, broken, time.
+    eps_v, broken, time; and "coordination", the cell's coordination numbers once consolidated.
 
     Resumable: ``checkpoint(state)``, when given, is called after each recorded row with the
     test's whole state (a dict holding the cell and the rows so far; picklable), and
@@ -324,7 +324,7 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
     if state is None:
         cell.consolidate(confinement)
         cell.set_reference()
-        state = {"cell": cell, "rows": []}
+        state = {"cell": cell, "rows": [], "coordination": cell.coordination()}
         cell.servo((0, 1), confinement, 10.0 * rate * float(cell.lengths().max()))
     cell, rows = state["cell"], state["rows"]
     while not rows or rows[-1][0] < strain:
@@ -345,7 +345,8 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
         if checkpoint:
             checkpoint(state)
     a = np.array(rows)
-    return {"eps_a": a[:, 0], "q": a[:, 1], "eps_v": a[:, 2], "broken": a[:, 3], "time": a[:, 4]}
+    return {"eps_a": a[:, 0], "q": a[:, 1], "eps_v": a[:, 2], "broken": a[:, 3], "time": a[:, 4],
+            "coordination": state.get("coordination")}
 
 
 def softening_index(q):

@@ -47,7 +47,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     repository around it)."""
     here = tmp_path / "copy"
     here.mkdir()
-    shutil.copy(os.path.join(ROOT, "cases", script), here / script)
+    # variants.py runs the two element cases beside it: a user copies the three
+    for name in [script] + (["triaxial.py", "isotropic.py"] if script == "variants.py" else []):
+        shutil.copy(os.path.join(ROOT, "cases", name), here / name)
     out = tmp_path / script[:-3]
     cmd = [sys.executable, str(here / script), "--out", str(out), *args]
     if script in ("isotropic.py", "triaxial.py", "variants.py") or "--bonded" in args:
@@ -101,7 +103,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         rows = summary["rows"]
         assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and summary["shape"] == "cylinder"
         assert all(r["q_peak"] > 0 and abs(r["ledger_relative_error"]) < 1e-4 for r in rows)
-        assert all(r["coordination_start"]["bonds"] > 4 and r["coordination_start"]["floating"] == 0 for r in rows)
+        assert all(r["coordination_installed"]["bonds"] > 4 and r["coordination_installed"]["floating"] == 0
+                   and r["coordination_installed"]["far_field"] == 0 for r in rows)   # all within g_b > g_a bond
+        assert all(r["coordination_consolidated"]["bonds"] > 4 for r in rows)
         assert res.stdout.strip().splitlines()[-1].startswith("softening-hardening transition")
     if script == "pile.py":
         run = summary
