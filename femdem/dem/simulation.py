@@ -14,7 +14,7 @@ from . import stepper as ST
 from .neighbours import build_list, cell_order, transfer_history
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
-from .walls import N_GEOM, N_REACT, Cylinder, Plane, Wall
+from .walls import N_GEOM, N_REACT, PREV, Cylinder, Plane, Wall
 
 _DEFAULTS = {
     "gravity": (0.0, 0.0, 0.0),     # m/s^2
@@ -459,6 +459,7 @@ class Simulation:
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
         for wi, wl in enumerate(self.walls):
             wl._set_geometry(g[wi], wv[wi])
+            wl.moved = g[wi, PREV:PREV + 4].copy()
             wl._set_reaction(self._react[wi])
         if not self._servos_compiled():
             for s in self.servos:

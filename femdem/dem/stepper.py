@@ -17,7 +17,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from . import kernels as K
-from .walls import CYLINDER, N_REACT
+from .walls import CYLINDER, N_REACT, PREV
 
 # what ended a call
 DONE, REBUILD, EVENTS, NONFINITE, BLOWUP, CLOSED, WALLS = range(7)
@@ -100,6 +100,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         for s in range(pair_out.shape[1]):
             pair[s] += pair_out[c, s]
     status = DONE
+    wall_fix = 0.0
     for wi in range(nw):
         for s in range(N_REACT):
             react[wi, s] = sums[wi * N_REACT + s]
@@ -109,6 +110,19 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         for a in range(3):
             travel += (wgeom[wi, a] - wref[wi, a]) ** 2
         travel = math.sqrt(travel)
+        # the wall moves over this step at its current velocity, from this step's force to
+        # the next one's: its work is that velocity times the mean of the two, so a velocity
+        # changed since the last step (a servo, or by hand) is booked against this step's
+        # force at the mean of the two velocities (the contact kernel booked the current one)
+        dw = 0.0
+        for a in range(3):
+            dw += react[wi, a] * (wgeom[wi, PREV + a] - wvel[wi, a])
+            wgeom[wi, PREV + a] = wvel[wi, a]
+        if wkind[wi] == CYLINDER:   # the radial part: the normal forces along +-radial
+            side = 1.0 if wgeom[wi, 9] > 0.0 else -1.0
+            dw += side * react[wi, 6] * (wgeom[wi, PREV + 3] - wgeom[wi, 10])
+            wgeom[wi, PREV + 3] = wgeom[wi, 10]
+        wall_fix -= 0.5 * dt * dw
         if wkind[wi] == CYLINDER:
             wgeom[wi, 6] += wgeom[wi, 10] * dt
             travel += abs(wgeom[wi, 6] - wref[wi, 6])
@@ -139,7 +153,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     e = sums[base:]
     inc = np.empty(N_INC)
     inc[0] = e[K.W_GRAV]
-    inc[1] = e[K.W_WALL]
+    inc[1] = e[K.W_WALL] + wall_fix
     inc[2] = e[K.W_DRIVEN] + (scal[S_DRIVEN] if booked == 0 else 0.0)
     inc[3] = e[K.W_EXT]
     inc[4] = 0.0

@@ -23,10 +23,12 @@ CYLINDER = 1
 REVOLUTION = 2
 MAX_VERTICES = 8
 # plane/cylinder: point(3) direction(3) radius hmin hmax inside radial_velocity;
-# revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex; every kind: its
-# activation gap in the last slot
-N_GEOM = 8 + 2 * MAX_VERTICES + 1
-GAP = N_GEOM - 1
+# revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex; every kind, after
+# these: its activation gap, then the velocity (3) and radial velocity it moved with over
+# its last step (the ledger books a wall's work with the force at both ends of its move)
+GAP = 8 + 2 * MAX_VERTICES
+PREV = GAP + 1
+N_GEOM = PREV + 4
 N_REACT = 12  # force(3) moment(3) normal-force sum, stiffness sum, contact count, force on part 0 (3)
 
 
@@ -47,6 +49,7 @@ class Wall:
 
     def __init__(self, velocity, material, name, gap=0.0):
         self.gap = positive(type(self).__name__, "gap", gap, allow_zero=True)
+        self.moved = None   # (velocity (3), radial velocity) of its last step in a Simulation; None before one
         self.velocity = finite_array(type(self).__name__, "velocity", np.asarray(velocity, float).reshape(1, 3), (3,))[0].copy()
         self.material = dict(material or {})
         self.name = name or type(self).__name__.lower()
@@ -74,10 +77,20 @@ class Wall:
         activation gap (m): the wall's contact list. A cylinder's height limits are ignored (a superset)."""
         return self.signed_distance(x) - r < margin + self.gap
 
+    def radial_speed(self):
+        """Rate of change of the wall's radius (m/s; 0 for a wall without one)."""
+        return 0.0
+
     def _blank(self):
-        """A geometry row holding only the activation gap."""
+        """A geometry row holding the activation gap and the last step's motion (the
+        current velocity before the first step)."""
         g = np.zeros(N_GEOM)
         g[GAP] = self.gap
+        if self.moved is None:
+            g[PREV:PREV + 3] = self.velocity
+            g[PREV + 3] = self.radial_speed()
+        else:
+            g[PREV:PREV + 4] = self.moved
         return g
 
     def displacement(self, g, ref):
@@ -154,6 +167,9 @@ class Cylinder(Wall):
         self.radius += self.radial_velocity * dt
         if self.radius <= 0:
             raise InputError(f"Cylinder '{self.name}': radius reached {self.radius:g} m; lower its radial_velocity.")
+
+    def radial_speed(self):
+        return self.radial_velocity
 
     def _set_geometry(self, g, v):
         self.center[:] = g[0:3]

@@ -61,3 +61,31 @@ def test_applied_forces_accelerate_and_their_work_is_booked():
     bal = sim.energy_balance()
     assert bal["work_external"] > 0 and bal["work_external"] == pytest.approx(bal["kinetic_translation"], rel=1e-4)
     assert abs(bal["relative_error"]) < 1e-4  # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
+
+
+@pytest.mark.parametrize("wall", ["plane", "cylinder"])
+def test_servo_wall_work_is_booked_with_the_force_at_both_ends_of_its_moves(wall):
+    """A servo wall (its speed set from the force every step, so speed and force changes are
+    correlated) squeezes a grain elastically onto a fixed wall: the ledger closes to 5e-6 of
+    the wall's work (7e-7 measured). Booked with one end's force (the contact kernel's), it
+    was off by the sum of F dv dt / 2: 9.6e-4 here."""
+    import numpy as np
+    from femdem.dem import Cylinder, Particles, Plane, Servo, Simulation
+    R = 1e-3
+    if wall == "plane":
+        w = Plane([0, 0, 2 * R + 1e-5], [0, 0, -1])
+        fixed = Plane([0, 0, 0], [0, 0, 1])
+        x = [[0.0, 0.0, R]]
+    else:   # a grain between a core (outside) and the servo cylinder (inside)
+        w = Cylinder([0, 0, 0], [0, 0, 1], 3 * R + 1e-5, -5 * R, 5 * R)
+        fixed = Cylinder([0, 0, 0], [0, 0, 1], R, -5 * R, 5 * R, inside=False)
+        x = [[2 * R, 0.0, 0.0]]
+    p = Particles(np.array(x), R, density=2000.0)
+    sim = Simulation(p, LinearLaw(kn=1e4, mu=0.0), [w, fixed], dt=2e-7)
+    # the target as a force: a unit area for the plane, the cylinder's own (lateral) area
+    target = 0.05 if wall == "plane" else 0.05 / w.area()
+    sim.servos = [Servo(w, target, area=1.0 if wall == "plane" else None, relax=0.3, vmax=0.05)]
+    sim.run(20000)
+    bal = sim.energy_balance()
+    assert bal["work_walls"] > 0 and bal["strain"] > 0 and abs(w.normal_force - 0.05) < 0.01
+    assert abs(bal["created"]) < 5e-6 * bal["work_walls"], bal

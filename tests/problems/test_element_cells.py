@@ -49,6 +49,9 @@ def test_cylinder_consolidates_to_its_pressure_and_servo_areas_match(cylinder):
     # the stresses are the wall normal forces over these areas
     D, _, H = cell.lengths()
     assert s[0] == pytest.approx(cell.side.normal_force / (np.pi * D * H), rel=1e-12)
+    # servo walls change speed every step: their work is booked with the force at both ends
+    # of each move (booked with one end's, this consolidation's ledger was 1.5e-3 out)
+    assert abs(cell.sim.energy_balance()["relative_error"]) < 1e-4
 
 
 def test_prism_keeps_its_plain_walls_and_the_authors_option(cylinder, tmp_path):
