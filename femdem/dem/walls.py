@@ -46,10 +46,12 @@ class Wall:
     (the soft-rock authors' grain-wall far field); 0: on touch."""
 
     kind = -1
+    # (velocity (3), radial velocity) of its last step in a Simulation; None before one (a
+    # class default, so walls pickled without it load)
+    moved = None
 
     def __init__(self, velocity, material, name, gap=0.0):
         self.gap = positive(type(self).__name__, "gap", gap, allow_zero=True)
-        self.moved = None   # (velocity (3), radial velocity) of its last step in a Simulation; None before one
         self.velocity = finite_array(type(self).__name__, "velocity", np.asarray(velocity, float).reshape(1, 3), (3,))[0].copy()
         self.material = dict(material or {})
         self.name = name or type(self).__name__.lower()
