@@ -25,8 +25,8 @@ class PythonLedger:
     def __init__(self):
         self.acc = None
 
-    def book(self, e, pair, lock):
-        inc = {"work_gravity": e[K.W_GRAV], "work_walls": e[K.W_WALL], "work_driven": e[K.W_DRIVEN],
+    def book(self, e, pair, lock, wall_fix):
+        inc = {"work_gravity": e[K.W_GRAV], "work_walls": e[K.W_WALL] + wall_fix, "work_driven": e[K.W_DRIVEN],
                "work_external": e[K.W_EXT], "work_constraint": 0.0, "work_bond_handover": pair[K.O_HANDOVER],
                "dissipated_damping": e[K.D_DAMP], "dissipated_contact_normal": pair[K.O_DN] + e[K.D_WALL_N],
                "dissipated_contact_tangential": pair[K.O_DT] + e[K.D_WALL_T],
@@ -67,8 +67,20 @@ def python_steps(sim, nsteps):
                     bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
                     *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
         sums = sim._int_out.sum(axis=0)
+        wall_fix = 0.0
         for wi, wl in enumerate(sim.walls):
-            wl._set_reaction(sums[wi * N_REACT:(wi + 1) * N_REACT])
+            react = sums[wi * N_REACT:(wi + 1) * N_REACT]
+            wl._set_reaction(react)
+            # the wall's work over its move is its velocity times the mean force at the move's
+            # two ends; the kernel booked this step's force at the current velocity, so the
+            # change of velocity since the last move takes half this step's force
+            now = np.r_[wl.velocity, wl.radial_speed()]
+            prev = now if wl.moved is None else wl.moved
+            dw = react[0:3] @ (prev[:3] - now[:3])
+            if isinstance(wl, Cylinder):
+                dw += (1.0 if wl.inside else -1.0) * react[6] * (prev[3] - now[3])
+            wall_fix -= 0.5 * sim.dt * dw
+            wl.moved = now
             wl.advance(sim.dt)
         for s in sim.servos:
             s.update(sim.dt)
@@ -78,7 +90,7 @@ def python_steps(sim, nsteps):
             before = sim._lock_extra   # sim's own ledger never starts here, so locks land in _lock_extra
             sim.law_state.after_events(sim.time)
             lock, sim._lock_extra = sim._lock_extra - before, 0.0
-        led.book(sums[nw * N_REACT:], pair, lock)
+        led.book(sums[nw * N_REACT:], pair, lock, wall_fix)
         sim.time += sim.dt
         sim.steps += 1
         if sim._int_out[:, nw * N_REACT + K.MAX_DISP2].max() > (0.5 * sim.skin) ** 2:
