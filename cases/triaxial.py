@@ -32,7 +32,7 @@ import time
 import numpy as np
 
 from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
-                                           rock_from, rock_sample, softening_index, triaxial)
+                                           rock_from, rock_sample, roughness, softening_index, triaxial)
 from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
@@ -142,6 +142,7 @@ if mine:
             row = {"confinement": s3, "rate": rate, "inertial_number": cell.inertial_number(rate, s3),
                    "q_peak": float(res["q"][k]), "eps_a_at_peak": float(res["eps_a"][k]),
                    "q_final": float(res["q"][-1]), "softening_index": softening_index(res["q"]),
+                   "roughness": roughness(res["eps_a"], res["q"]),
                    "eps_v_final": float(res["eps_v"][-1]), "bonds": cell.bonds0, "broken": int(res["broken"][-1]),
                    "coordination_installed": coord0, "coordination_consolidated": res.pop("coordination"),
                    "coordination_end": cell.coordination(),
@@ -190,7 +191,8 @@ if comm.rank == 0:
             break
     rate_study = None
     if args.rate_study:
-        keep = ("rate", "inertial_number", "q_peak", "softening_index", "eps_a_at_peak", "broken", "steps", "wall_s")
+        keep = ("rate", "inertial_number", "q_peak", "softening_index", "roughness", "eps_a_at_peak", "broken", "steps",
+                "wall_s")
         rate_study = {
             "criterion": "halve the rate until peak q changes by < 3 % and the softening index by < 0.03",
             "converged": {f"{s3 / 1e6:g}": converged(studies[s3]) for s3 in confinements},

@@ -354,3 +354,15 @@ def softening_index(q):
     q = np.asarray(q, float)
     peak = float(q.max())
     return (peak - float(q[-1])) / peak if peak > 0 else 0.0
+
+
+def roughness(eps, q, spacing=1e-3):
+    """How jagged a stress-strain curve is: the RMS second difference of ``q`` resampled at
+    strain ``spacing``, over the peak |q| (0 for a straight or smoothly curved line sampled
+    finely; a curve that jumps by a fraction f of its peak between samples scores about f)."""
+    eps, q = np.asarray(eps, float), np.asarray(q, float)
+    grid = np.arange(eps[0], eps[-1], spacing)
+    if grid.size < 3:
+        return 0.0
+    qq = np.interp(grid, eps, q)
+    return float(np.sqrt(np.mean(np.diff(qq, 2) ** 2)) / np.abs(q).max())
