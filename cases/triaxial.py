@@ -9,12 +9,14 @@ twice as tall (1.2 x 2.4 mm), between frictionless platens inside a cylindrical 
 the authors' grain-wall contacts (--walls plain: the grains' own unbonded contact);
 --shape prism gives a square prism between six plane walls instead.
 Writes results/triaxial/: history_<confinement>[_<rate>].csv, triaxial.png, rate_study.png
-(with --rate-study), summary.json (peaks, softening index (peak - final)/peak, the
+(with the rate study), summary.json (peaks, softening index (peak - final)/peak, the
 confinement where it falls to 0.05, bond breakage, coordination numbers, inertial numbers).
 Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/triaxial.py [--confinements 0.2,1,2.5,5]
---rate-study halves the rate from --rate, per confinement, until the peak q changes by under
-3 % of itself and the softening index by under 0.03 (it is a fraction of the peak already),
-down to --min-rate; each confinement's finest rate gives its row. A study checkpointed with
+The rate study (on by default; --no-rate-study runs --rate alone) halves the rate from
+--rate, per confinement, until the peak q changes by under 3 % of itself and the softening
+index by under 0.03 (it is a fraction of the peak already), down to --min-rate; each
+confinement's finest rate gives its row. The defaults run the last halving of the study
+that chose them (RATE to MIN_RATE below), so their summary holds the evidence. A study checkpointed with
 --checkpoint-every can be resumed with a lower --min-rate: the confinements not yet
 converged go on halving.
 Under mpirun -n k the confinements are shared over the ranks (rank r takes the r-th, the
@@ -27,6 +29,7 @@ checkpoint_rank<r>.pkl every N steps (and on SIGTERM or Ctrl-C, which then stop 
 command with --resume continues it bit for bit.
 """
 
+import argparse
 import time
 
 import numpy as np
@@ -38,17 +41,23 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
 
+# the rate study on the default sample (README): 200 -> 100 -> 50 -> 25/s moved the peak q and
+# the softening index by less than 3 % and 0.03 from RATE to MIN_RATE at every confinement, so
+# a default run is that last halving, its evidence in the summary
+RATE, MIN_RATE = 50.0, 25.0
 case = Case("triaxial", __doc__.splitlines()[0],
-            smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5"}, comm=MPI.COMM_WORLD)
+            smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5", "rate_study": False},
+            comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=float, default=1.2, help="sample diameter (prism: width), mm; height 2x")
 case.parser.add_argument("--shape", choices=("cylinder", "prism"), default="cylinder")
 case.parser.add_argument("--walls", choices=WALLS, default=None,
                          help="grain-wall contacts: the authors' (cylinder default) or the grains' own (prism default)")
-case.parser.add_argument("--confinements", default="0.2,1,2.5", help="confining stresses, MPa, comma-separated")
+case.parser.add_argument("--confinements", default="0.2,1,2.5,5", help="confining stresses, MPa, comma-separated")
 case.parser.add_argument("--strain", type=float, default=0.1, help="final axial strain")
-case.parser.add_argument("--rate", type=float, default=200.0, help="axial strain rate, 1/s (the first of a rate study)")
-case.parser.add_argument("--rate-study", action="store_true", help="halve the rate until peak q and softening converge")
-case.parser.add_argument("--min-rate", type=float, default=25.0, help="the rate study's lowest rate, 1/s")
+case.parser.add_argument("--rate", type=float, default=RATE, help="axial strain rate, 1/s (the first of a rate study)")
+case.parser.add_argument("--rate-study", action=argparse.BooleanOptionalAction, default=True,
+                         help="halve the rate until peak q and softening converge (--no-rate-study: --rate alone)")
+case.parser.add_argument("--min-rate", type=float, default=MIN_RATE, help="the rate study's lowest rate, 1/s")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 add_rock_options(case.parser)
 case.add_checkpoint_options()

@@ -39,7 +39,8 @@ case = Case("variants", __doc__.splitlines()[0], comm=MPI.COMM_WORLD,
             smoke={"variants": "baseline,authors", "smoke_cases": True})
 case.parser.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {list(VARIANTS)}")
 case.parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (one thread each)")
-case.parser.add_argument("--triaxial", default="", help="extra options for cases/triaxial.py (one string)")
+case.parser.add_argument("--triaxial", default="--no-rate-study",
+                         help="extra options for cases/triaxial.py (one string; default: its default rate alone)")
 case.parser.add_argument("--isotropic", default="", help="extra options for cases/isotropic.py (one string)")
 case.parser.add_argument("--smoke-cases", action="store_true", help="run each case at its own --smoke")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")

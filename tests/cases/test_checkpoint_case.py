@@ -9,7 +9,7 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-ARGS = ["--size", "0.6", "--strain", "0.01", "--rate", "800", "--confinements", "0.5,2.5", "--quiet"]
+ARGS = ["--size", "0.6", "--strain", "0.01", "--rate", "800", "--confinements", "0.5,2.5", "--no-rate-study", "--quiet"]
 
 
 def _triaxial(out, samples, *extra):

@@ -78,6 +78,7 @@ def test_a_cylinder_under_five_grains_across_is_refused():
     (["--confinements", "0,1"], "positive and increasing"),
     (["--confinements", "a,b"], "numbers in MPa"),
     (["--rate", "2000", "--confinements", "0.2"], r"inertial number .* > 0.01.*lower --rate to at most"),
+    (["--min-rate", "60"], "--min-rate must lie"),
     (["--size", "0.4"], r"--size: a cylinder 0.4 mm across"),
     (["--rate-study", "--min-rate", "300", "--rate", "200"], "--min-rate must lie"),
 ])
