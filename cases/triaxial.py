@@ -121,7 +121,8 @@ if mine:
         study = run["studies"].setdefault(s3, [])
         while not study or (args.rate_study and not converged(study) and study[-1]["row"]["rate"] / 2 >= args.min_rate):
             rate = args.rate / 2 ** len(study)
-            test = run["test"]
+            # the test under way at the checkpoint, when it is this one
+            test = run["test"] if run["test"] is not None and run["test"].get("for") == (s3, rate) else None
             cell = test["cell"] if test else Cell(sample, rock, **cell_options)
             tag = f"{s3 / 1e6:g}MPa" + (f"_{rate:g}per_s" if args.rate_study else "")
             hist = History(case.path(f"history_{tag}.csv"))
@@ -133,6 +134,7 @@ if mine:
 
             def offer(state):
                 state["coordination0"] = coord0
+                state["for"] = (s3, rate)
                 run["test"] = state
                 steps = done_steps() + state["cell"].sim.steps
                 if state.get("outgrown"):   # the fixed step became unstable: save, and resume with a smaller one
