@@ -41,9 +41,9 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
 
-# the rate study on the default sample (README): 200 -> 100 -> 50 -> 25/s moved the peak q and
-# the softening index by less than 3 % and 0.03 from RATE to MIN_RATE at every confinement, so
-# a default run is that last halving, its evidence in the summary
+# the rate study on the default sample (README): halving 200 -> 25/s, the peak q moved by less
+# than 3 % from RATE to MIN_RATE at every confinement, the softening index too except at 0.2 MPa
+# (0.29 -> 0.41); a default run is that last halving, its evidence in the summary
 RATE, MIN_RATE = 50.0, 25.0
 case = Case("triaxial", __doc__.splitlines()[0],
             smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5", "rate_study": False},
