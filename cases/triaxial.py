@@ -244,7 +244,7 @@ if comm.rank == 0:
     for a in ax:
         a.grid(alpha=0.3)
     fig.suptitle(f"triaxial compression, {args.shape} {len(sample.r)} grains, n = {sample.porosity:.3f}, "
-                 f"S = {args.scale:g}, {rows[0]['rate']:g}/s, {args.update}")
+                 f"S = {args.scale:g}, rates {'/'.join(format(r['rate'], 'g') for r in rows)}/s, {args.update}")
     fig.tight_layout()
     fig.savefig(case.path("triaxial.png"), dpi=120)
     if args.rate_study:
