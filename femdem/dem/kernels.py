@@ -179,7 +179,9 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
                         fw, tw, ncw, out, c, o, base):
     """One particle-wall contact (overlap delta, normal n from the particle to the wall, wall
     velocity vw at the contact): adds the force and torque on particle i to fw, tw, counts
-    it in ncw and adds the reaction and energies to chunk c's row of ``out``."""
+    it in ncw and adds the reaction and energies to chunk c's row of ``out``. ``delta`` is the
+    geometric overlap; the wall's activation gap (``g[GAP]``) is added here."""
+    delta += g[GAP]
     if delta <= 0.0:
         for h in range(wh.shape[1]):  # forget the state of a released contact
             if wh[i, h] != 0.0:
@@ -275,21 +277,18 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             elif kind == CYLINDER:
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
             else:
                 for q in range(q0, q1):
                     i = wall_rows[q]
                     delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    delta += g[GAP]
                     _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
                                         r, inv_m, dt, fw, tw, ncw, out, c, o, base)
 

@@ -92,7 +92,7 @@ def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", 
         check_cylinder(rock, float(size[0]), "rock_sample")
     key = {"size": size.tolist(), "porosity": porosity, "seed": seed, "scale": rock.scale,
            "psd": np.asarray(rock.psd, float).tolist(), "g_b": rock.g_b, "mu": rock.mu}
-    if shape != "box" or remove_floating:   # the keys of the samples made before these options stay
+    if shape != "box" or remove_floating:   # a box kept whole keeps the key it had before these options
         key.update(shape=shape, remove_floating=bool(remove_floating))
     key = json.dumps(key, sort_keys=True)
     path = None
