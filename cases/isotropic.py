@@ -52,7 +52,7 @@ L = args.size * 1e-3
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")
-comm.Barrier()
+case.wait()
 if comm.rank != 0:
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
 timing = None
@@ -76,7 +76,7 @@ if comm.rank == 0 and args.timing_steps > 0:
               "listed_pairs_bonded": int(sim.nbr.size), "listed_pairs_linear": int(lin.nbr.size),
               "interacting_pairs_bonded": sim.contact_count(), "interacting_pairs_linear": lin.contact_count(),
               "intact_bonds": sim.intact_bonds(), "grains": int(sim.p.n)}
-comm.Barrier()   # (the other ranks wait: the timing has the machine to itself)
+case.wait()   # (the other ranks wait: the timing has the machine to itself)
 runs = {}
 for far in (True, False)[comm.rank::comm.size]:
     tag = "far" if far else "nofar"
@@ -103,7 +103,7 @@ for far in (True, False)[comm.rank::comm.size]:
         f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
         f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e} "
         f"(rank {comm.rank})\n" + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
-parts = comm.gather(runs, root=0)
+parts = case.gather(runs)
 if comm.rank == 0:
     runs = {tag: r for part in parts for tag, r in part.items()}
     for tag in ("far", "nofar"):
@@ -140,4 +140,4 @@ if comm.rank == 0:
                      f"{1e3 * timing['linear_step_s']:.3f} ms, ratio {timing['ratio']:.2f}; pair updates/s bonded "
                      f"{timing['bonded_pair_updates_per_s']:.3g} linear {timing['linear_pair_updates_per_s']:.3g}")
     case.print(headline)
-case.comm.Barrier()
+case.wait()

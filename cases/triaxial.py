@@ -96,7 +96,7 @@ if comm.rank == 0:   # generated once (and cached) before the other ranks read i
     case.print(f"sample: {args.shape} {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} "
                f"bonds ({sample.meta.get('floating_removed', 0)} floating grains removed); {len(confinements)} "
                f"confinements over {comm.size} rank(s)")
-comm.Barrier()
+case.wait()
 if comm.rank != 0:
     sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
 def converged(study):
@@ -178,7 +178,7 @@ if mine:
 else:
     studies = {}
 # rank 0 gathers every rank's confinements (collective) and puts them in order
-parts = comm.gather(studies, root=0)
+parts = case.gather(studies)
 if comm.rank == 0:
     studies = {k: v for part in parts for k, v in part.items()}
     if comm.size > 1:
@@ -266,4 +266,4 @@ if comm.rank == 0:
                   else "n/a (not bracketed by the confinements)")
                + "; q_peak " + "/".join(f"{r['q_peak'] / 1e6:.2f}" for r in rows) + " MPa; softening index "
                + "/".join(f"{r['softening_index']:.2f}" for r in rows) + f" at {', '.join(f'{c / 1e6:g}' for c in confinements)} MPa")
-case.comm.Barrier()
+case.wait()

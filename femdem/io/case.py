@@ -69,6 +69,21 @@ class Case:
         self.comm.Barrier()
         return self.args
 
+    def wait(self, poll_s=0.05):
+        """Barrier on every rank that sleeps while it waits (``poll_s``, s): MPICH's blocking
+        collectives spin a core at 100 %, which a rank whose share finished early would take
+        from the ranks still running theirs."""
+        if self.comm.size == 1:
+            return
+        req = self.comm.Ibarrier()
+        while not req.Test():
+            time.sleep(poll_s)
+
+    def gather(self, obj, root=0, poll_s=0.05):
+        """``comm.gather(obj, root)`` (collective) after ``wait``: the idle ranks sleep."""
+        self.wait(poll_s)
+        return self.comm.gather(obj, root=root)
+
     def path(self, name):
         return os.path.join(self.out, name)
 
