@@ -1,10 +1,10 @@
 """The per-step Numba kernels of the DEM: pair forces, wall forces and integration.
 
-Race-free by construction: pair forces are written per list entry; wall forces per
-particle (each chunk works through its own particles of each wall's list); each particle
-then gathers its own entries (as i through its row, as j through the reverse list) and its
-wall force; sums over particles (wall reactions, energies) go to per-chunk buffers that are
-added up afterwards.
+Race-free by construction: a pair kernel sums each particle's own side of the pairs in its
+row (it owns i) and writes the other side per list entry; wall forces per particle (each
+chunk works through its own particles of each wall's list); each particle then gathers the
+entries where it is j (through the reverse list) and its wall force; sums over particles
+(wall reactions, energies) go to per-chunk buffers that are added up afterwards.
 """
 
 import functools
@@ -31,7 +31,8 @@ def serial(kernel, nrt=False):
     return njit(cache=False, _nrt=nrt)(kernel.py_func)
 
 # Per-chunk energy slots after the wall reactions.
-E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_DISP2, N_E = range(12)
+# MAX_SPEED2: the largest squared speed a particle moved at in the step (m^2/s^2; inf if NaN).
+E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_SPEED2, N_E = range(12)
 # Per-chunk output slots of a pair kernel: strain energy, normal and tangential contact
 # dissipation, active pairs (every law); bond dissipation, pairs flagged in ``events`` this
 # step (bonds that broke), intact bonds, return mappings that fell back and the energy of
@@ -41,9 +42,10 @@ E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, 
 OUTPUT_SLOTS = {"strain": O_STRAIN, "dissipated_normal": O_DN, "dissipated_tangential": O_DT, "active": O_ACTIVE,
                 "dissipated_bond": O_BOND_DISS, "events": O_EVENTS, "intact_bonds": O_INTACT,
                 "unconverged": O_UNCONVERGED, "handover": O_HANDOVER}
-# Pair-force record per list entry: force on j (3), torque on i (3), torque on j (3) (a
-# bonded law adds a pair moment, so j's torque is not a multiple of i's).
-N_CF = 9
+# Pair-force record per list entry: force on j (3), torque on j (3) (a bonded law adds a
+# pair moment, so j's torque is not a multiple of i's). The force and torque on i go into
+# i's row sums instead.
+N_CF = 6
 
 
 @njit(cache=True, inline="always")
@@ -71,8 +73,9 @@ def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
 
 @njit(cache=True, inline="always")
 def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2):
-    """Write list entry k's record: the force on j, sc (fn n + f) (N), the torque on i,
-    (ai n) x (-F) + sc M, and on j, (-aj n) x F - sc M (N m); M is a pair moment on i."""
+    """Write list entry k's record: the force on j, F = sc (fn n + f) (N), and the torque on
+    j, (-aj n) x F - sc M (N m); M is a pair moment on i. Returns the torque on i,
+    (ai n) x (-F) + sc M, and F (the force on i is -F)."""
     F0 = sc * (fn * n0 + f0)
     F1 = sc * (fn * n1 + f1)
     F2 = sc * (fn * n2 + f2)
@@ -82,12 +85,22 @@ def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
     c0 = n1 * F2 - n2 * F1
     c1 = n2 * F0 - n0 * F2
     c2 = n0 * F1 - n1 * F0
-    cf[k, 3] = -ai * c0 + sc * M0
-    cf[k, 4] = -ai * c1 + sc * M1
-    cf[k, 5] = -ai * c2 + sc * M2
-    cf[k, 6] = -aj * c0 - sc * M0
-    cf[k, 7] = -aj * c1 - sc * M1
-    cf[k, 8] = -aj * c2 - sc * M2
+    cf[k, 3] = -aj * c0 - sc * M0
+    cf[k, 4] = -aj * c1 - sc * M1
+    cf[k, 5] = -aj * c2 - sc * M2
+    return -ai * c0 + sc * M0, -ai * c1 + sc * M1, -ai * c2 + sc * M2, F0, F1, F2
+
+
+@njit(cache=True, inline="always")
+def write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc):
+    """Particle i's side of the pairs in its row: force (N), torque (N m), touching pairs."""
+    fi[i, 0] = F0
+    fi[i, 1] = F1
+    fi[i, 2] = F2
+    ti[i, 0] = T0
+    ti[i, 1] = T1
+    ti[i, 2] = T2
+    nci[i] = nc
 
 
 # what a touching pair costs in the pair kernel, in listed pairs that do not touch (measured
@@ -122,8 +135,11 @@ def pair_chunks(row_start, touch, nchunks):
 
 
 @njit(**_JIT)
-def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out):
-    """Forces of all listed pairs, in the chunks of particles ``bounds[c]:bounds[c + 1]``.
+def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, reach, dt,
+                bounds, out):
+    """Forces of all listed pairs, in the chunks of particles ``bounds[c]:bounds[c + 1]``:
+    ``cf[k]`` gets j's side of entry k, ``fi``, ``ti`` (n, 3) and ``nci`` (n,) each particle's
+    own side summed over its row (force, torque, touching pairs; every row is written).
     ``out[c]`` gets (strain energy, normal and tangential
     dissipation, number of active pairs) of chunk c. ``share`` is each particle's DEM share
     (1 - w in a bridging shell, 1 elsewhere); a pair's force, energy and dissipation are
@@ -141,6 +157,8 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
             xi1 = x[i, 1]
             xi2 = x[i, 2]
             ri = r[i]
+            F0 = F1 = F2 = T0 = T1 = T2 = 0.0
+            nc = 0
             for k in range(row_start[i], row_start[i + 1]):
                 j = nbr[k]
                 d0 = x[j, 0] - xi0
@@ -162,12 +180,21 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                     p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
                     vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, 0.0, 0.0, 0.0)
+                t0, t1, t2, P0, P1, P2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
+                                                           0.0, 0.0, 0.0)
+                F0 -= P0
+                F1 -= P1
+                F2 -= P2
+                T0 += t0
+                T1 += t1
+                T2 += t2
+                nc += 1
                 touch[k] = 1
                 es += sc * e
                 dn += sc * edn
                 dtg += sc * edt
                 na += 1.0
+            write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc)
         out[c, O_STRAIN] = es
         out[c, O_DN] = dn
         out[c, O_DT] = dtg
@@ -294,14 +321,26 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
 
 
 @njit(cache=True, inline="always")
-def _track_displacement(x, x_ref, i, most):
-    """The larger of ``most`` and particle i's squared travel since the list was built (inf if NaN)."""
-    e0 = x[i, 0] - x_ref[i, 0]
-    e1 = x[i, 1] - x_ref[i, 1]
-    e2 = x[i, 2] - x_ref[i, 2]
-    disp2 = e0 * e0 + e1 * e1 + e2 * e2
-    if disp2 > most or disp2 != disp2:
-        return disp2 if disp2 == disp2 else np.inf
+def _track_speed(v0, v1, v2, most):
+    """The larger of ``most`` and the squared speed |v|^2 (inf if NaN)."""
+    s2 = v0 * v0 + v1 * v1 + v2 * v2
+    if s2 > most or s2 != s2:
+        return s2 if s2 == s2 else np.inf
+    return most
+
+
+@njit(cache=True)
+def max_travel2(x, x_ref):
+    """The largest squared distance (m^2) a particle has moved since the list was built
+    (inf if a position is NaN)."""
+    most = 0.0
+    for i in range(x.shape[0]):
+        e0 = x[i, 0] - x_ref[i, 0]
+        e1 = x[i, 1] - x_ref[i, 1]
+        e2 = x[i, 2] - x_ref[i, 2]
+        d2 = e0 * e0 + e1 * e1 + e2 * e2
+        if d2 > most or d2 != d2:
+            most = d2 if d2 == d2 else np.inf
     return most
 
 
@@ -320,9 +359,11 @@ def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
 
 
 @njit(**_JIT)
-def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, use_fext, fw, tw, ncw,
-              row_start, rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
+def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
+              rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
+    ``f``, ``t``, ``ncontact`` come in holding the pair kernel's row sums (each particle's
+    side of the pairs in its own row) and leave holding its whole force, torque and contacts.
 
     Velocities live at half steps: v(t+dt/2) = v(t-dt/2) + a(t) dt, x(t+dt) = x(t) + v(t+dt/2) dt.
     Energies use the mid-step velocity (v(t-dt/2) + v(t+dt/2))/2, so each force's work in a
@@ -330,7 +371,8 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
     Adds the energy slots at ``out[c, base:]`` (after ``wall_forces`` zeroed the row).
     ``fext`` is read only when ``use_fext`` is true and a particle's wall force only when
     it has wall contacts, and the chunk's sums are kept in registers until its end: the
-    loop is bound by memory traffic, not arithmetic.
+    loop is bound by memory traffic, not arithmetic. The list's rebuild is judged from the
+    largest speed (``out[c, base + MAX_SPEED2]``), not by reading every position's reference.
     """
     n = r.shape[0]
     for c in prange(nchunks):
@@ -342,14 +384,14 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
         s_ext = 0.0
         s_damp = 0.0
         s_drv = 0.0
-        most = out[c, base + MAX_DISP2]
+        most = out[c, base + MAX_SPEED2]
         for i in range(i0, i1):
             fixed = (flags[i] & FIXED) != 0
             driven = (flags[i] & DRIVEN) != 0
             locked = (flags[i] & SPIN_LOCKED) != 0
-            F0 = m[i] * g0
-            F1 = m[i] * g1
-            F2 = m[i] * g2
+            F0 = f[i, 0] + m[i] * g0
+            F1 = f[i, 1] + m[i] * g1
+            F2 = f[i, 2] + m[i] * g2
             e0 = 0.0
             e1 = 0.0
             e2 = 0.0
@@ -360,35 +402,27 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
                 F0 += e0
                 F1 += e1
                 F2 += e2
-            T0 = 0.0
-            T1 = 0.0
-            T2 = 0.0
-            nc = ncw[i]
-            if nc > 0:
+            T0 = t[i, 0]
+            T1 = t[i, 1]
+            T2 = t[i, 2]
+            nc = ncontact[i]
+            if ncw[i] > 0:
+                nc += ncw[i]
                 F0 += fw[i, 0]
                 F1 += fw[i, 1]
                 F2 += fw[i, 2]
-                T0 = tw[i, 0]
-                T1 = tw[i, 1]
-                T2 = tw[i, 2]
-            for k in range(row_start[i], row_start[i + 1]):
-                if touch[k]:
-                    F0 -= cf[k, 0]
-                    F1 -= cf[k, 1]
-                    F2 -= cf[k, 2]
-                    T0 += cf[k, 3]
-                    T1 += cf[k, 4]
-                    T2 += cf[k, 5]
-                    nc += 1
+                T0 += tw[i, 0]
+                T1 += tw[i, 1]
+                T2 += tw[i, 2]
             for q in range(rev_start[i], rev_start[i + 1]):
                 k = rev_k[q]
                 if touch[k]:
                     F0 += cf[k, 0]
                     F1 += cf[k, 1]
                     F2 += cf[k, 2]
-                    T0 += cf[k, 6]
-                    T1 += cf[k, 7]
-                    T2 += cf[k, 8]
+                    T0 += cf[k, 3]
+                    T1 += cf[k, 4]
+                    T2 += cf[k, 5]
                     nc += 1
             ncontact[i] = nc
             f[i, 0] = F0
@@ -415,7 +449,7 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt
                 # a driven grain's travel counts for the list rebuild like any other
-                most = _track_displacement(x, x_ref, i, most)
+                most = _track_speed(v[i, 0], v[i, 1], v[i, 2], most)
                 continue
             mi = m[i]
             im = inv_m[i]
@@ -453,14 +487,14 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, u
                 if ii > 0.0:
                     s_kr += 0.5 * (q0 * q0 + q1 * q1 + q2 * q2) / ii
             s_damp += dd
-            most = _track_displacement(x, x_ref, i, most)
+            most = _track_speed(v0, v1, v2, most)
         out[c, base + E_KIN_T] += s_kt
         out[c, base + E_KIN_R] += s_kr
         out[c, base + W_GRAV] += s_grav
         out[c, base + W_EXT] += s_ext
         out[c, base + D_DAMP] += s_damp
         out[c, base + W_DRIVEN] += s_drv
-        out[c, base + MAX_DISP2] = most
+        out[c, base + MAX_SPEED2] = most
 
 
 @njit(**_JIT)

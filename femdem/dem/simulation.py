@@ -275,6 +275,12 @@ class Simulation:
         self._tw[:] = 0.0
         self._ncw[:] = 0
 
+    def __setstate__(self, state):
+        cf = state.get("cf")
+        if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
+            state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
+        self.__dict__.update(state)
+
     def _rebuild(self, reorder=False):
         t0 = time.perf_counter()
         p = self.p
@@ -337,11 +343,17 @@ class Simulation:
         """Advance one time step."""
         self.run(1)
 
-    def _pair_kernel(self, dt):
+    def _pair_kernel(self, dt, into=None):
+        """One call of the law's pair kernel; each particle's side of its row goes into
+        ``into`` = (force, torque, contacts) arrays, by default new ones (returned), so that
+        ``Particles.f`` keeps the last step's forces."""
         p = self.p
+        if into is None:
+            into = (np.zeros((p.n, 3)), np.zeros((p.n, 3)), np.zeros(p.n, p.ncontact.dtype))
         self.law.pair_kernel(self.parallel)(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start,
-                                            self.nbr, self.hist, self.touch, self.cf, self.events, self.reach, dt,
-                                            self._pair_bounds, self._pair_out)
+                                            self.nbr, self.hist, self.touch, self.cf, *into, self.events, self.reach,
+                                            dt, self._pair_bounds, self._pair_out)
+        return into
 
     def _after_pair_events(self, when):
         """Hand the pairs the last pair-kernel call flagged to the law (``when``: s)."""
@@ -481,8 +493,7 @@ class Simulation:
                 f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
         if status == ST.WALLS:
             self._wall_lists()
-        maxd2 = float(self._int_out[:, len(self.walls) * N_REACT + K.MAX_DISP2].max())
-        if maxd2 > (0.5 * self.skin) ** 2:
+        if status == ST.REBUILD or (status != ST.DONE and K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2):
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self._restable()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
@@ -543,12 +554,9 @@ class Simulation:
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
         forces at a zero step (no spring increments), gathered per particle."""
         p = self.p
-        self._pair_kernel(0.0)
+        f, _, _ = self._pair_kernel(0.0)
         self._after_pair_events(self.time)   # (a bond found beyond reach breaks here too)
         on = self.touch.astype(bool)
-        i = np.repeat(np.arange(p.n), np.diff(self.row_start))[on]
-        f = np.zeros((p.n, 3))
-        np.add.at(f, i, -self.cf[on, :3])
         np.add.at(f, self.nbr[on], self.cf[on, :3])
         return f
 

@@ -38,9 +38,10 @@ _SCALED = (0, 1, 2, 3, 5)
 
 # scalars handed in: dt, local damping, viscous damping, reach, rebuild distance^2,
 # blow-up factor, roundoff energy floor, driven work and lock energy to book with the first
-# step, the wall travel that calls for new wall lists, 1 if any applied force is set (else 0)
+# step, the wall travel that calls for new wall lists, 1 if any applied force is set (else 0),
+# and a bound on the particles' largest travel since the list was built (m; set by ``advance``)
 (S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, S_WALL_TRAVEL, S_FEXT,
- N_SCAL) = range(12)
+ S_TRAVEL, N_SCAL) = range(13)
 # stats: steps, unconverged return mappings, active pairs at the last step, and cycles spent in
 # pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
 T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
@@ -83,11 +84,14 @@ def balance(L):
 
 
 @njit(cache=True)
-def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked):
+def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked, x, x_ref):
     """After the kernels of one step: wall reactions, wall motion, servos, the ledger and the
     end-of-step checks. ``pair_out`` has every output slot (a law leaves those it does not
     declare at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
-    step). Returns the status (DONE to go on)."""
+    step). The list's rebuild: no particle has moved further than the bound ``scal[S_TRAVEL]``
+    plus the step's largest speed times dt; only when that exceeds half the skin are the
+    positions compared with their references (``x_ref``), and the bound becomes the true
+    travel. Returns the status (DONE to go on)."""
     dt = scal[S_DT]
     t0 = cycles()
     nc, ns = int_out.shape[0], int_out.shape[1]
@@ -181,11 +185,16 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     stats[T_UNCONV] += pair[K.O_UNCONVERGED]
     stats[T_ACTIVE] = pair[K.O_ACTIVE]
     created, scale = balance(L)
-    maxd2 = 0.0   # the largest over the chunks (a sum would rebuild too early)
+    maxv2 = 0.0   # the largest over the chunks
     for c in range(nc):
-        d2 = int_out[c, base + K.MAX_DISP2]
-        if d2 > maxd2 or d2 != d2:
-            maxd2 = d2 if d2 == d2 else np.inf
+        v2 = int_out[c, base + K.MAX_SPEED2]
+        if v2 > maxv2 or v2 != v2:
+            maxv2 = v2 if v2 == v2 else np.inf
+    scal[S_TRAVEL] += math.sqrt(maxv2) * dt
+    maxd2 = scal[S_TRAVEL] ** 2
+    if maxd2 > scal[S_REBUILD2] and math.isfinite(maxd2):
+        maxd2 = K.max_travel2(x, x_ref)
+        scal[S_TRAVEL] = math.sqrt(maxd2)
     if pair[K.O_EVENTS] > 0 and status == DONE:
         status = EVENTS
     if not math.isfinite(maxd2):
@@ -221,26 +230,28 @@ def advance_function(pair_kernel, parallel):
         """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
         the start of the last step] (s)."""
         c_start = cycles()
+        scal[S_TRAVEL] = math.sqrt(K.max_travel2(x, x_ref))
         nw = wkind.shape[0]
         dt = scal[S_DT]
         status = DONE
         done = 0
         for s in range(nsteps):
             c0 = cycles()
-            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, scal[S_REACH], dt,
-               pair_bounds, pair_out)
+            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
+               scal[S_REACH], dt, pair_bounds, pair_out)
             c1 = cycles()
             wk(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
                nchunks, int_out)
             c2 = cycles()
-            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
-               row_start, rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
+            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
+               rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
                scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
             c3 = cycles()
             stats[T_PAIRS] += c1 - c0
             stats[T_WALLS] += c2 - c1
             stats[T_INTEGRATE] += c3 - c2
-            status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s)
+            status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s,
+                                 x, x_ref)
             clock[1] = clock[0]
             clock[0] += dt
             done += 1

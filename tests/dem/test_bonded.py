@@ -52,7 +52,8 @@ def test_elastic_stiffness_of_each_mode(mode):
             "bending": ((0, 0, 0), (0, spin, 0)), "twist": ((0, 0, 0), (spin, 0, 0))}[mode]
     drive(p, sim, v, w, steps)   # each step's forces take that step's increment
     u, th = speed * dt * steps, spin * dt * steps
-    F, Ti, Tj = sim.cf[0, 0:3], sim.cf[0, 3:6], sim.cf[0, 6:9]
+    owner = int(np.flatnonzero(np.diff(sim.row_start))[0])   # i of the only listed pair
+    F, Ti, Tj = sim.cf[0, 0:3], p.t[owner], sim.cf[0, 3:6]
     if mode == "stretch":
         assert F[0] == pytest.approx(-bp[B.P_KN] * u, rel=1e-6)
     elif mode == "shear":

@@ -263,16 +263,22 @@ def test_kernel_equals_the_python_reference(handover, update):
     rng = np.random.default_rng(11)
     for step in range(3):
         dt = 2e-8
-        sim._pair_kernel(dt)
+        fi, ti, nci = sim._pair_kernel(dt)
         ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
+        row_f, row_t = np.zeros((n, 3)), np.zeros((n, 3))   # i's side, summed over its row
         for q, (a, b) in enumerate(pairs):
             k = order[(a, b)]
             F, Ti, Tj = ref[(a, b)]
+            row_f[a] -= F
+            row_t[a] += Ti
             scale = max(np.abs(F).max(), 1e-12)
             assert np.allclose(sim.cf[k, 0:3], F, rtol=1e-9, atol=1e-9 * scale)
-            assert np.allclose(sim.cf[k, 3:6], Ti, rtol=1e-9, atol=1e-9 * scale * R)
-            assert np.allclose(sim.cf[k, 6:9], Tj, rtol=1e-9, atol=1e-9 * scale * R)
+            assert np.allclose(sim.cf[k, 3:6], Tj, rtol=1e-9, atol=1e-9 * scale * R)
             assert np.allclose(sim.hist[k], ref_hist[q], rtol=1e-9, atol=1e-12 * scale)
+        scale = max(np.abs(row_f).max(), 1e-12)
+        assert np.allclose(fi, row_f, rtol=1e-9, atol=1e-9 * scale)
+        assert np.allclose(ti, row_t, rtol=1e-9, atol=1e-9 * scale * R)
+        assert nci.tolist() == [int(sim.touch[sim.row_start[i]:sim.row_start[i + 1]].sum()) for i in range(n)]
         # move the grains by hand so that the normals turn
         p.x += p.v * dt
         p.v += rng.normal(size=p.v.shape) * 5.0

@@ -257,16 +257,19 @@ def test_history_when_i_and_j_swap(case):
         nbr = np.array([1], np.int32)
         hist = sim.hist.copy() * (flip if order == (1, 0) else 1.0)
         touch, cf = sim.touch.copy(), np.zeros((1, K.N_CF))
+        fi, ti, nci = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(2, np.int32)
         events, out = np.zeros(1, np.uint8), np.zeros((1, K.N_OUT))
         kernel(law.params, x[o].copy(), v[o].copy(), w[o].copy(), r[o].copy(), inv_m[o].copy(), share, row_start,
-               nbr, hist, touch, cf, events, sim.reach, sim.dt, np.array([0, 2], np.int64), out)
-        results.append((cf[0].copy(), hist[0].copy(), out[0].copy()))
+               nbr, hist, touch, cf, fi, ti, nci, events, sim.reach, sim.dt, np.array([0, 2], np.int64), out)
+        # (force, torque) on the row's owner, then on the other grain
+        results.append((np.concatenate([fi[0], ti[0], cf[0]]), hist[0].copy(), out[0].copy()))
+        assert nci.tolist() == [1, 0]
     (cf_a, h_a, o_a), (cf_b, h_b, o_b) = results
     s = max(np.abs(cf_a).max(), 1e-30)
     assert np.abs(cf_a[0:3]).max() > 0
-    np.testing.assert_allclose(cf_b[0:3], -cf_a[0:3], rtol=0, atol=1e-12 * s)
-    np.testing.assert_allclose(cf_b[3:6], cf_a[6:9], rtol=0, atol=1e-12 * s)
-    np.testing.assert_allclose(cf_b[6:9], cf_a[3:6], rtol=0, atol=1e-12 * s)
+    np.testing.assert_allclose(cf_a[0:3], -cf_a[6:9], rtol=0, atol=1e-12 * s)   # Newton's third law
+    np.testing.assert_allclose(cf_b[0:6], cf_a[6:12], rtol=0, atol=1e-12 * s)
+    np.testing.assert_allclose(cf_b[6:12], cf_a[0:6], rtol=0, atol=1e-12 * s)
     np.testing.assert_allclose(h_b, flip * h_a, rtol=0, atol=1e-12 * max(np.abs(h_a).max(), 1e-300))
     np.testing.assert_allclose(o_b, o_a, rtol=1e-12, atol=1e-30)
 

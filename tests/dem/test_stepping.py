@@ -59,12 +59,12 @@ def python_steps(sim, nsteps):
     every_row = np.tile(np.arange(p.n, dtype=np.int64), nw)
     for _ in range(nsteps):
         g, wv = sim._wall_geometry()
-        sim._pair_kernel(sim.dt)
+        sim._pair_kernel(sim.dt, into=(p.f, p.t, p.ncontact))
         K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                       p.x, p.v, p.w, p.r, sim.inv_m,
                       sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
-        K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, sim.x_ref, p.ncontact, p.f_ext,
-                    bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.row_start, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
+        K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
+                    bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
                     *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
         sums = sim._int_out.sum(axis=0)
         wall_fix = 0.0
@@ -93,7 +93,7 @@ def python_steps(sim, nsteps):
         led.book(sums[nw * N_REACT:], pair, lock, wall_fix)
         sim.time += sim.dt
         sim.steps += 1
-        if sim._int_out[:, nw * N_REACT + K.MAX_DISP2].max() > (0.5 * sim.skin) ** 2:
+        if (((p.x - sim.x_ref) ** 2).sum(axis=1)).max() > (0.5 * sim.skin) ** 2:
             sim._rebuild(reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0)
     return led
 

@@ -19,9 +19,10 @@ def plain_pair_kernel(pair_force, parallel):
         pk = K.pair_forces if parallel else K.serial(K.pair_forces)
 
         @njit(cache=False)
-        def kernel(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, reach, dt, bounds,
-                   out):
-            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, reach, dt, bounds, out)
+        def kernel(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach, dt,
+                   bounds, out):
+            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, reach, dt,
+               bounds, out)
         _PLAIN[key] = kernel
     return _PLAIN[key]
 

@@ -56,7 +56,7 @@ from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
 from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
-                       O_UNCONVERGED, contact_kinematics, serial, write_pair_record)
+                       O_UNCONVERGED, contact_kinematics, serial, write_pair_record, write_row_sums)
 from ..laws.base import ContactLaw, rotate_tangent
 from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 from . import bond as B
@@ -205,10 +205,11 @@ def _basis(n0, n1, n2):
 # cached on disk; numba does not see edits to the modules it inlines from (bond.py,
 # kernels.py): after changing one, `python -m femdem doctor --clear-cache`
 @njit(parallel=True, cache=True)
-def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, events, reach, dt,
-                       bounds, out):
+def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach,
+                       dt, bounds, out):
     """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
-    force on j (3), the torque on i (3) and the torque on j (3). ``events[k]`` is set to the
+    force on j (3) and the torque on j (3), ``fi``, ``ti``, ``nci`` each particle's own side
+    summed over its row (force, torque, touching pairs). ``events[k]`` is set to the
     mode (1..4) of a bond that broke this step. ``out[c]`` gets the N_OUT slots of chunk c
     (strain energy, normal/tangential contact dissipation, active pairs, bond dissipation,
     bonds broken, intact bonds, return mappings that fell back), chunk c being the particles
@@ -222,6 +223,8 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
         pb[B.P_UCT], pb[B.P_UCC], pb[B.P_UCS], pb[B.P_THC] = p[_UCT], p[_UCC], p[_UCS], p[_THC]
         for i in range(i0, i1):
             ri = r[i]
+            Fi0 = Fi1 = Fi2 = Ti0 = Ti1 = Ti2 = 0.0
+            nc = 0
             for k in range(row_start[i], row_start[i + 1]):
                 j = nbr[k]
                 bonded = hist[k, H_BOND] == 1.0
@@ -365,11 +368,19 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
                         p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
+                t0, t1, t2, P0, P1, P2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
+                Fi0 -= P0
+                Fi1 -= P1
+                Fi2 -= P2
+                Ti0 += t0
+                Ti1 += t1
+                Ti2 += t2
+                nc += 1
                 touch[k] = 1
                 acc[O_STRAIN] += sc * e
                 acc[O_DN] += sc * edn
                 acc[O_DT] += sc * edt
                 acc[O_ACTIVE] += 1.0
+            write_row_sums(fi, ti, nci, i, Fi0, Fi1, Fi2, Ti0, Ti1, Ti2, nc)
         for q in range(N_OUT):
             out[c, q] = acc[q]
