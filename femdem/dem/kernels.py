@@ -348,12 +348,11 @@ def max_travel2(x, x_ref):
 def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
     """One velocity component over a step: (new velocity, mid-step velocity, damping force),
     under force Fa, local damping alpha |Fa| against the motion and a dashpot c_visc va
-    (inv: inverse mass or inertia)."""
-    fd = 0.0
-    if alpha > 0.0 and va != 0.0:
-        fd = -alpha * abs(Fa) if va > 0.0 else alpha * abs(Fa)
-    if c_visc > 0.0:
-        fd -= c_visc * va
+    (inv: inverse mass or inertia). Without branches on the sign of va: in a packing the
+    velocities' signs are random, and mispredicted branches made this loop twice as slow."""
+    fd = -alpha * math.copysign(abs(Fa), va) - c_visc * va
+    if va == 0.0:   # (no local damping at rest)
+        fd = -c_visc * va
     vn = va + (Fa + fd) * inv * dt
     return vn, 0.5 * (va + vn), fd
 
