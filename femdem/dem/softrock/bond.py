@@ -192,11 +192,12 @@ def _trial(p, s, dun, dus0, dus1, dth0, dth1):
     """The elastic trial in effective forces (N, V, M̆ = M / R̄; M̆ grows by k_b0 dth / R̄) and
     the strengths N̄ (tension or compression, by the trial's sign), V̄ and M̄ (N)."""
     rb = p[P_RB]
+    kb_rb = p[P_KB] / rb
     Nt = s[S_N] + p[P_KN] * dun
     Vt0 = s[S_V0] + p[P_KS] * dus0
     Vt1 = s[S_V1] + p[P_KS] * dus1
-    Mt0 = s[S_M0] + p[P_KB] * dth0 / rb
-    Mt1 = s[S_M1] + p[P_KB] * dth1 / rb
+    Mt0 = s[S_M0] + kb_rb * dth0
+    Mt1 = s[S_M1] + kb_rb * dth1
     Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
     return Nt, Vt0, Vt1, Mt0, Mt1, Nb, p[P_C] * p[P_A], p[P_ST] * p[P_I] / (rb * rb)
 
@@ -224,13 +225,14 @@ def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
     less the change of stored energy g psi (g = 0 once broken): zero for an elastic step, and
     the same trapezoid rule as the DEM ledger, so that ledger closes."""
     rb = p[P_RB]
-    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (rb * rb)
+    # compliances (one division each, shared by the two energies)
+    cn, cs, cb = 1.0 / p[P_KN], 1.0 / p[P_KS], (rb * rb) / p[P_KB]
     g0 = degradation(D0)
     N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
-    E0 = 0.5 * g0 * (s[S_N]**2 / kn + (s[S_V0]**2 + s[S_V1]**2) / ks + (s[S_M0]**2 + s[S_M1]**2) / kbr)
+    E0 = 0.5 * g0 * (s[S_N]**2 * cn + (s[S_V0]**2 + s[S_V1]**2) * cs + (s[S_M0]**2 + s[S_M1]**2) * cb)
     s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
     D = s[S_D]
-    psi = 0.5 * (Ne**2 / kn + (Ve0**2 + Ve1**2) / ks + (Me0**2 + Me1**2) / kbr)   # undamaged energy
+    psi = 0.5 * (Ne**2 * cn + (Ve0**2 + Ve1**2) * cs + (Me0**2 + Me1**2) * cb)   # undamaged energy
     g = degradation(D)
     work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
                   + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
