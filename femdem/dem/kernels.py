@@ -72,10 +72,10 @@ def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
 
 
 @njit(cache=True, inline="always")
-def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2):
+def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2, F0i, F1i, F2i, T0i, T1i, T2i):
     """Write list entry k's record: the force on j, F = sc (fn n + f) (N), and the torque on
-    j, (-aj n) x F - sc M (N m); M is a pair moment on i. Returns the torque on i,
-    (ai n) x (-F) + sc M, and F (the force on i is -F)."""
+    j, (-aj n) x F - sc M (N m); M is a pair moment on i. Returns i's running row sums
+    (force F0i.., torque T0i..) with this pair's side added: -F and (ai n) x (-F) + sc M."""
     F0 = sc * (fn * n0 + f0)
     F1 = sc * (fn * n1 + f1)
     F2 = sc * (fn * n2 + f2)
@@ -88,12 +88,14 @@ def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
     cf[k, 3] = -aj * c0 - sc * M0
     cf[k, 4] = -aj * c1 - sc * M1
     cf[k, 5] = -aj * c2 - sc * M2
-    return -ai * c0 + sc * M0, -ai * c1 + sc * M1, -ai * c2 + sc * M2, F0, F1, F2
+    return (F0i - F0, F1i - F1, F2i - F2,
+            T0i + (sc * M0 - ai * c0), T1i + (sc * M1 - ai * c1), T2i + (sc * M2 - ai * c2))
 
 
 @njit(cache=True, inline="always")
 def write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc):
-    """Particle i's side of the pairs in its row: force (N), torque (N m), touching pairs."""
+    """Store particle i's force (N), torque (N m) and contact count (a pair kernel: i's side
+    of the pairs in its row; the integration: the whole)."""
     fi[i, 0] = F0
     fi[i, 1] = F1
     fi[i, 2] = F2
@@ -180,14 +182,8 @@ def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, t
                     p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
                     vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                t0, t1, t2, P0, P1, P2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
-                                                           0.0, 0.0, 0.0)
-                F0 -= P0
-                F1 -= P1
-                F2 -= P2
-                T0 += t0
-                T1 += t1
-                T2 += t2
+                F0, F1, F2, T0, T1, T2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
+                                                           0.0, 0.0, 0.0, F0, F1, F2, T0, T1, T2)
                 nc += 1
                 touch[k] = 1
                 es += sc * e
@@ -423,13 +419,7 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
                     T1 += cf[k, 4]
                     T2 += cf[k, 5]
                     nc += 1
-            ncontact[i] = nc
-            f[i, 0] = F0
-            f[i, 1] = F1
-            f[i, 2] = F2
-            t[i, 0] = T0
-            t[i, 1] = T1
-            t[i, 2] = T2
+            write_row_sums(f, t, ncontact, i, F0, F1, F2, T0, T1, T2, nc)
             if fixed:
                 v[i, 0] = 0.0
                 v[i, 1] = 0.0

@@ -553,7 +553,6 @@ class Simulation:
     def contact_forces(self):
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
         forces at a zero step (no spring increments), gathered per particle."""
-        p = self.p
         f, _, _ = self._pair_kernel(0.0)
         self._after_pair_events(self.time)   # (a bond found beyond reach breaks here too)
         on = self.touch.astype(bool)

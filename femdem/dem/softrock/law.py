@@ -368,13 +368,8 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
                         p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
-                t0, t1, t2, P0, P1, P2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2)
-                Fi0 -= P0
-                Fi1 -= P1
-                Fi2 -= P2
-                Ti0 += t0
-                Ti1 += t1
-                Ti2 += t2
+                Fi0, Fi1, Fi2, Ti0, Ti1, Ti2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
+                                                                 M0, M1, M2, Fi0, Fi1, Fi2, Ti0, Ti1, Ti2)
                 nc += 1
                 touch[k] = 1
                 acc[O_STRAIN] += sc * e
