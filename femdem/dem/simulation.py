@@ -2,6 +2,7 @@
 
 import math
 import time
+import weakref
 
 import numba
 import numpy as np
@@ -280,6 +281,8 @@ class Simulation:
         if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
             state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
         self.__dict__.update(state)
+        if getattr(self, "law_state", None) is not None:
+            self.law_state._sim = weakref.ref(self)
 
     def _rebuild(self, reorder=False):
         t0 = time.perf_counter()

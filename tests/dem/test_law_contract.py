@@ -295,3 +295,23 @@ def test_declared_output_slots_are_the_only_ones_filled(case):
     assert set(K.OUTPUT_SLOTS) >= set(sim.law.output_slots)
     assert all(out[q] == 0.0 for q in range(K.N_OUT) if q not in declared)
     assert out[K.O_ACTIVE] > 0 and out[K.O_STRAIN] > 0
+
+
+def test_a_simulation_no_longer_used_is_freed_at_once(case):
+    """No reference cycle through the law's state: dropping the last reference to a
+    Simulation frees its arrays without waiting for Python's cyclic collector (a cycle kept
+    every dropped scene of a study in memory until the collector happened to run)."""
+    import gc
+    import weakref
+    name, make, bonded = case
+    cluster(make, bonded).run(3)   # (the first scene's compilation keeps frames alive)
+    gc.collect()
+    sim = cluster(make, bonded)
+    sim.run(3)
+    ref = weakref.ref(sim)
+    gc.disable()
+    try:
+        del sim
+        assert ref() is None
+    finally:
+        gc.enable()

@@ -1,6 +1,7 @@
 """Shared pieces of the contact laws: the base class and small Numba helpers."""
 
 import math
+import weakref
 
 import numpy as np
 from numba import njit
@@ -71,7 +72,23 @@ class LawState:
     events = ()   # one tuple per event: time (s), original ids i and j, contact point (m, 3 values), mode
 
     def __init__(self, law, sim):
-        self.law, self.sim = law, sim
+        self.law = law
+        # a weak reference: a strong one made every Simulation a reference cycle, whose arrays
+        # stayed in memory after the last use until Python's cyclic collector happened to run
+        self._sim = weakref.ref(sim)
+
+    @property
+    def sim(self):
+        return self._sim()
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_sim")   # (the Simulation links it again when it is unpickled)
+        return state
+
+    def __setstate__(self, state):
+        state.pop("sim", None)   # (a checkpoint from before the weak reference)
+        self.__dict__.update(state)
 
     def permuted(self, order):
         pass
