@@ -365,8 +365,8 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
     step is F(t).v_mid dt and the kinetic energy change equals the total work exactly.
     Adds the energy slots at ``out[c, base:]`` (after ``wall_forces`` zeroed the row).
     ``fext`` is read only when ``use_fext`` is true and a particle's wall force only when
-    it has wall contacts, and the chunk's sums are kept in registers until its end: the
-    loop is bound by memory traffic, not arithmetic. The list's rebuild is judged from the
+    it has wall contacts, and the chunk's sums are kept in registers until its end: memory
+    traffic and branches set this loop's time, not arithmetic. The list's rebuild is judged from the
     largest speed (``out[c, base + MAX_SPEED2]``), not by reading every position's reference.
     """
     n = r.shape[0]
