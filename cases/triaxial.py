@@ -41,9 +41,10 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
 
-# the rate study on the default sample (README): halving 200 -> 25/s, the peak q moved by less
-# than 3 % from RATE to MIN_RATE at every confinement, the softening index too except at 0.2 MPa
-# (0.29 -> 0.41); a default run is that last halving, its evidence in the summary
+# the rate study on the default sample (README): halving 200 -> 12.5/s, peak q and softening
+# index converged at 1, 2.5 and 5 MPa by 25/s; at 0.2 MPa neither did (the peak still -3.3 % from
+# 25 to 12.5/s, the softening index wandering 0.29-0.41, less than two samples differ); a
+# default run is the 50 -> 25/s halving, its evidence in the summary
 RATE, MIN_RATE = 50.0, 25.0
 case = Case("triaxial", __doc__.splitlines()[0],
             smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5", "rate_study": False},
