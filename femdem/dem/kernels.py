@@ -317,12 +317,17 @@ def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall
 
 
 @njit(cache=True, inline="always")
+def larger(most, a):
+    """The larger of ``most`` and ``a``, inf if ``a`` is NaN (a NaN must end the run)."""
+    if a > most or a != a:
+        return a if a == a else np.inf
+    return most
+
+
+@njit(cache=True, inline="always")
 def _track_speed(v0, v1, v2, most):
     """The larger of ``most`` and the squared speed |v|^2 (inf if NaN)."""
-    s2 = v0 * v0 + v1 * v1 + v2 * v2
-    if s2 > most or s2 != s2:
-        return s2 if s2 == s2 else np.inf
-    return most
+    return larger(most, v0 * v0 + v1 * v1 + v2 * v2)
 
 
 @njit(cache=True)
@@ -334,9 +339,7 @@ def max_travel2(x, x_ref):
         e0 = x[i, 0] - x_ref[i, 0]
         e1 = x[i, 1] - x_ref[i, 1]
         e2 = x[i, 2] - x_ref[i, 2]
-        d2 = e0 * e0 + e1 * e1 + e2 * e2
-        if d2 > most or d2 != d2:
-            most = d2 if d2 == d2 else np.inf
+        most = larger(most, e0 * e0 + e1 * e1 + e2 * e2)
     return most
 
 

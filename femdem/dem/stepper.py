@@ -187,9 +187,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     created, scale = balance(L)
     maxv2 = 0.0   # the largest over the chunks
     for c in range(nc):
-        v2 = int_out[c, base + K.MAX_SPEED2]
-        if v2 > maxv2 or v2 != v2:
-            maxv2 = v2 if v2 == v2 else np.inf
+        maxv2 = K.larger(maxv2, int_out[c, base + K.MAX_SPEED2])
     scal[S_TRAVEL] += math.sqrt(maxv2) * dt
     maxd2 = scal[S_TRAVEL] ** 2
     if maxd2 > scal[S_REBUILD2] and math.isfinite(maxd2):
