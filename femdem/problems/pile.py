@@ -255,11 +255,13 @@ class Rock:
         self.cylinder.radial_velocity = 0.0
         self.top.velocity[:] = 0.0
         self.lateral_stress = Servo(self.cylinder, p0).stress()
+        # the rock's plan as consolidated (the wall stays put from here): the surcharge's squares
+        # must cover it, not the nominal radius, whose rim squares looked down the wall's gap
+        self.radius = self.cylinder.radius
         if self.scene.surcharge > 0:
             self.load_surface(self.scene.surcharge)
         sim.remove_wall(self.top)
         sim.run(settle)
-        self.radius = self.cylinder.radius
         x, r = sim.p.x, sim.p.r
         self.porosity = sector_porosity(x, r, self.radius, self.z0, float(np.max(x[:, 2] + r)), self.scene.sector)
         return steps + settle
