@@ -37,8 +37,12 @@ from numba import njit
 
 from ...errors import positive
 
-# parameter layout of one bond
-(P_KN, P_KS, P_KB, P_A, P_I, P_RB, P_ST, P_SC, P_C, P_UCT, P_UCC, P_UCS, P_THC, N_P) = range(14)
+# parameter layout of one bond: stiffnesses and geometry, the material (strengths, their
+# inverses, softening lengths), then derived per-bond values (``set_geometry``): compliances
+# 1/kn, 1/ks, R̄^2/kb and of the twist, M̆'s growth per rotation kb/R̄, the inverse strengths
+# 1/N̄ (tension, compression), 1/V̄, 1/M̄ (1/N). The elastic step then divides by nothing.
+(P_KN, P_KS, P_KB, P_A, P_I, P_RB, P_ST, P_SC, P_C, P_UCT, P_UCC, P_UCS, P_THC, P_IST, P_ISC, P_IC,
+ P_CN, P_CS, P_CB, P_CT, P_KB_RB, P_INT, P_INC, P_IV, P_IM, N_P) = range(26)
 # state layout: effective forces Ne, Ve(2), M̆e(2); accumulated damage measures; D; plastic
 # displacements u_n^p, u_s^p(2), theta_b^p(2)
 (S_N, S_V0, S_V1, S_M0, S_M1, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_THP0, S_THP1, N_S) = range(15)
@@ -66,19 +70,40 @@ def bond_params(R1, R2, E_bond, kappa_bond, sigma_t, sigma_c, cohesion, u_c, the
                       ("sigma_t", sigma_t), ("sigma_c", sigma_c), ("cohesion", cohesion), ("u_c", u_c),
                       ("theta_c", theta_c), ("lam", lam)]:
         positive("bond_params", name, val)
-    rb = lam * min(R1, R2)
-    A = math.pi * rb**2
-    I = 0.25 * math.pi * rb**4
-    kn = E_bond / (R1 + R2)
     p = np.zeros(N_P)
-    p[P_KN], p[P_KS], p[P_KB] = kn * A, kn / kappa_bond * A, kn * I      # N/m, N/m, N m/rad
-    p[P_A], p[P_I], p[P_RB] = A, I, rb
-    p[P_ST], p[P_SC], p[P_C] = sigma_t, sigma_c, cohesion
-    p[P_UCT] = u_c
-    p[P_UCC] = positive("bond_params", "u_c_compression", u_c_compression) if u_c_compression else u_c
-    p[P_UCS] = positive("bond_params", "u_c_shear", u_c_shear) if u_c_shear else u_c
-    p[P_THC] = theta_c
+    set_material(p, sigma_t, sigma_c, cohesion, u_c,
+                 positive("bond_params", "u_c_compression", u_c_compression) if u_c_compression else u_c,
+                 positive("bond_params", "u_c_shear", u_c_shear) if u_c_shear else u_c, theta_c)
+    set_geometry(p, R1, R2, E_bond, kappa_bond, lam)
     return p
+
+
+@njit(cache=True, inline="always")
+def set_material(p, sigma_t, sigma_c, cohesion, u_c_t, u_c_c, u_c_s, theta_c):
+    """Fill a bond's material slots: strengths (Pa), softening lengths (m) and theta_c (rad)."""
+    p[P_ST], p[P_SC], p[P_C] = sigma_t, sigma_c, cohesion
+    p[P_IST], p[P_ISC], p[P_IC] = 1.0 / sigma_t, 1.0 / sigma_c, 1.0 / cohesion
+    p[P_UCT], p[P_UCC], p[P_UCS], p[P_THC] = u_c_t, u_c_c, u_c_s, theta_c
+
+
+@njit(cache=True, inline="always")
+def set_geometry(p, R1, R2, E_bond, kappa_bond, lam):
+    """Fill the per-bond slots of ``p`` (whose material slots are set) for radii R1, R2 (m):
+    R̄ = lam min(R1, R2), A = pi R̄^2, I = pi R̄^4 / 4, k̄n = E_bond / (R1 + R2) per area,
+    kn = k̄n A, ks = kn / kappa_bond, kb = k̄n I (N/m, N/m, N m/rad), and the derived values."""
+    rb = lam * min(R1, R2)
+    A = math.pi * rb * rb
+    kna = E_bond / (R1 + R2)
+    kn = kna * A
+    cn = 1.0 / kn
+    inv_a = cn * kna
+    p[P_KN], p[P_KS], p[P_KB] = kn, kn / kappa_bond, 0.25 * kn * rb * rb
+    p[P_A], p[P_I], p[P_RB] = A, 0.25 * A * rb * rb, rb
+    p[P_CN], p[P_CS], p[P_CB] = cn, kappa_bond * cn, 4.0 * cn    # R̄^2 / kb = 4 / kn
+    p[P_CT] = 2.0 * math.pi * kappa_bond * cn * inv_a            # 1 / (ks R̄^2 / 2)
+    p[P_KB_RB] = 0.25 * kn * rb
+    p[P_INT], p[P_INC], p[P_IV] = inv_a * p[P_IST], inv_a * p[P_ISC], inv_a * p[P_IC]
+    p[P_IM] = 4.0 * inv_a * p[P_IST]                              # R̄^2 / (sigma_t I)
 
 
 def new_state():
@@ -192,7 +217,7 @@ def _trial(p, s, dun, dus0, dus1, dth0, dth1):
     """The elastic trial in effective forces (N, V, M̆ = M / R̄; M̆ grows by k_b0 dth / R̄) and
     the strengths N̄ (tension or compression, by the trial's sign), V̄ and M̄ (N)."""
     rb = p[P_RB]
-    kb_rb = p[P_KB] / rb
+    kb_rb = p[P_KB_RB]
     Nt = s[S_N] + p[P_KN] * dun
     Vt0 = s[S_V0] + p[P_KS] * dus0
     Vt1 = s[S_V1] + p[P_KS] * dus1
@@ -225,8 +250,7 @@ def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
     less the change of stored energy g psi (g = 0 once broken): zero for an elastic step, and
     the same trapezoid rule as the DEM ledger, so that ledger closes."""
     rb = p[P_RB]
-    # compliances (one division each, shared by the two energies)
-    cn, cs, cb = 1.0 / p[P_KN], 1.0 / p[P_KS], (rb * rb) / p[P_KB]
+    cn, cs, cb = p[P_CN], p[P_CS], p[P_CB]
     g0 = degradation(D0)
     N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
     E0 = 0.5 * g0 * (s[S_N]**2 * cn + (s[S_V0]**2 + s[S_V1]**2) * cs + (s[S_M0]**2 + s[S_M1]**2) * cb)
@@ -240,7 +264,7 @@ def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
     return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, diss, g * psi
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
     rotation dth; m, m, rad). Updates the state ``s`` in place and returns (N, V0, V1, M0, M1,
@@ -251,19 +275,20 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
     if s[S_D] > D_BREAK:
         return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
-    kn, ks, kbr = p[P_KN], p[P_KS], p[P_KB] / (p[P_RB] * p[P_RB])   # N/m; kbr: M̆ per (R̄ theta)
+    kn, ks, kbr = p[P_KN], p[P_KS], 0.25 * p[P_KN]   # N/m; kbr = kb / R̄^2: M̆ per (R̄ theta)
     rb = p[P_RB]
     Nt, Vt0, Vt1, Mt0, Mt1, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dth0, dth1)
-    nt = Nt / Nb
-    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) / Vb
-    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) / Mb
+    nt = Nt * (p[P_INT] if Nt >= 0.0 else p[P_INC])
+    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) * p[P_IV]
+    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) * p[P_IM]
     converged = True
     # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
     # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
     q = 1.0 - nt * nt
     v2 = vt * vt
-    fval = mt + nt * nt + v2 * v2 / q - 1.0 if q > 0.0 else 1.0
-    if mt > 1.0 or fval >= 0.0:
+    # (times q > 0, so that it divides by nothing; f q is then the reported bound: f <= f q < 0)
+    fval = (mt + nt * nt - 1.0) * q + v2 * v2
+    if q <= 0.0 or mt > 1.0 or fval >= 0.0:
         fval = _f(nt, vt, mt)
     if fval > 0.0:
         n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))

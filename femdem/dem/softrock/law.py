@@ -217,10 +217,10 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
     for c in prange(bounds.shape[0] - 1):
         i0 = bounds[c]
         i1 = bounds[c + 1]
-        acc = np.zeros(N_OUT)
+        # chunk sums in registers (an array here cost a load and a store per pair and slot)
+        e_strain = d_n = d_t = n_active = d_bond = n_events = n_intact = n_unconv = e_hand = 0.0
         pb = np.zeros(B.N_P)
-        pb[B.P_ST], pb[B.P_SC], pb[B.P_C] = p[_ST], p[_SC], p[_C]
-        pb[B.P_UCT], pb[B.P_UCC], pb[B.P_UCS], pb[B.P_THC] = p[_UCT], p[_UCC], p[_UCS], p[_THC]
+        B.set_material(pb, p[_ST], p[_SC], p[_C], p[_UCT], p[_UCC], p[_UCS], p[_THC])
         for i in range(i0, i1):
             ri = r[i]
             Fi0 = Fi1 = Fi2 = Ti0 = Ti1 = Ti2 = 0.0
@@ -249,16 +249,8 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                 M1 = 0.0
                 M2 = 0.0
                 if bonded:
-                    rb = p[_LAM] * min(ri, r[j])
-                    A = math.pi * rb * rb
-                    I = 0.25 * A * rb * rb
-                    knb = p[_E_BOND] / rsum
-                    pb[B.P_KN] = knb * A
-                    pb[B.P_KS] = knb / p[_KAPPA_BOND] * A
-                    pb[B.P_KB] = knb * I
-                    pb[B.P_A] = A
-                    pb[B.P_I] = I
-                    pb[B.P_RB] = rb
+                    B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
+                    rb = pb[B.P_RB]
                     t10, t11, t12, t20, t21, t22 = _basis(n0, n1, n2)
                     V0, V1, V2 = rotate_tangent(hist[k, H_V], hist[k, H_V + 1], hist[k, H_V + 2], n0, n1, n2)
                     Q0, Q1, Q2 = rotate_tangent(hist[k, H_M], hist[k, H_M + 1], hist[k, H_M + 2], n0, n1, n2)
@@ -298,11 +290,11 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     Te = hist[k, H_T] + ktw * tht
                     hist[k, H_T] = Te
                     g = B.degradation(D)
-                    psi_t = 0.5 * Te * Te / ktw
+                    psi_t = 0.5 * Te * Te * pb[B.P_CT]
                     e += g * psi_t
                     diss += (g0 - g) * psi_t
                     if not conv:
-                        acc[O_UNCONVERGED] += 1.0
+                        n_unconv += 1.0
                     # force on j: tension pulls j back along -n; shear opposes j's slip
                     fn = -Nf
                     f0 = -(Va * t10 + Vb * t20)
@@ -326,13 +318,13 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                         f1 += u1
                         f2 += u2
                         e += eu
-                        acc[O_DN] += 0.5 * (share[i] + share[j]) * dnu
+                        d_n += 0.5 * (share[i] + share[j]) * dnu
                         edt = dtu
                         if first:
                             # a force that appears at once: the leapfrog's work sum books the
                             # new normal spring from k delta(t - dt) delta(t) / 2, i.e. e_u
                             # less half the force times the last overlap increment (-vn dt)
-                            acc[O_HANDOVER] += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
+                            e_hand += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
                     Tt = g * Te
                     M0 = Ma * t10 + Mb * t20 + Tt * n0
                     M1 = Ma * t11 + Mb * t21 + Tt * n1
@@ -355,10 +347,10 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             e = 0.0
                             fn = f0 = f1 = f2 = M0 = M1 = M2 = 0.0
                         events[k] = mode
-                        acc[O_EVENTS] += 1.0
+                        n_events += 1.0
                     else:
-                        acc[O_INTACT] += 1.0
-                    acc[O_BOND_DISS] += 0.5 * (share[i] + share[j]) * edn
+                        n_intact += 1.0
+                    d_bond += 0.5 * (share[i] + share[j]) * edn
                     edn = 0.0
                 else:
                     off = hist[k, H_OFF]
@@ -372,10 +364,19 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                                                                  M0, M1, M2, Fi0, Fi1, Fi2, Ti0, Ti1, Ti2)
                 nc += 1
                 touch[k] = 1
-                acc[O_STRAIN] += sc * e
-                acc[O_DN] += sc * edn
-                acc[O_DT] += sc * edt
-                acc[O_ACTIVE] += 1.0
+                e_strain += sc * e
+                d_n += sc * edn
+                d_t += sc * edt
+                n_active += 1.0
             write_row_sums(fi, ti, nci, i, Fi0, Fi1, Fi2, Ti0, Ti1, Ti2, nc)
         for q in range(N_OUT):
-            out[c, q] = acc[q]
+            out[c, q] = 0.0
+        out[c, O_UNCONVERGED] = n_unconv
+        out[c, O_DN] = d_n
+        out[c, O_HANDOVER] = e_hand
+        out[c, O_EVENTS] = n_events
+        out[c, O_INTACT] = n_intact
+        out[c, O_BOND_DISS] = d_bond
+        out[c, O_STRAIN] = e_strain
+        out[c, O_DT] = d_t
+        out[c, O_ACTIVE] = n_active
