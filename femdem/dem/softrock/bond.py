@@ -216,7 +216,6 @@ def _project(nt, vt, mt, cn, cv, cm):
 def _trial(p, s, dun, dus0, dus1, dth0, dth1):
     """The elastic trial in effective forces (N, V, M̆ = M / R̄; M̆ grows by k_b0 dth / R̄) and
     the strengths N̄ (tension or compression, by the trial's sign), V̄ and M̄ (N)."""
-    rb = p[P_RB]
     kb_rb = p[P_KB_RB]
     Nt = s[S_N] + p[P_KN] * dun
     Vt0 = s[S_V0] + p[P_KS] * dus0
@@ -224,7 +223,7 @@ def _trial(p, s, dun, dus0, dus1, dth0, dth1):
     Mt0 = s[S_M0] + kb_rb * dth0
     Mt1 = s[S_M1] + kb_rb * dth1
     Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
-    return Nt, Vt0, Vt1, Mt0, Mt1, Nb, p[P_C] * p[P_A], p[P_ST] * p[P_I] / (rb * rb)
+    return Nt, Vt0, Vt1, Mt0, Mt1, Nb, p[P_C] * p[P_A], 0.25 * p[P_ST] * p[P_A]   # M̄ = sigma_t I / R̄^2
 
 
 @njit(cache=True, inline="always")

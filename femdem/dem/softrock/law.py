@@ -217,7 +217,7 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
     for c in prange(bounds.shape[0] - 1):
         i0 = bounds[c]
         i1 = bounds[c + 1]
-        # chunk sums in registers (an array here cost a load and a store per pair and slot)
+        # chunk sums in scalars, as in the shared pair kernel (no array per chunk)
         e_strain = d_n = d_t = n_active = d_bond = n_events = n_intact = n_unconv = e_hand = 0.0
         pb = np.zeros(B.N_P)
         B.set_material(pb, p[_ST], p[_SC], p[_C], p[_UCT], p[_UCC], p[_UCS], p[_THC])
