@@ -1,11 +1,15 @@
 """The pile under mpirun -n 2 (DEM on rank 0, FEM distributed) follows the one-rank run to
-1e-8 over the first rows of loading in the smoke scene. Later the two drift apart: the FEM's
-sums differ in the last bit between partitions and the loaded grains amplify that, by about
-ten times every 170 steps here, to some 1e-4 ten rows after loading; then a grain failure
-that falls on another step in the two runs takes single rows to several per cent (9e-2 at
-row 21 of 27 on one host, below 1e-2 to the end on another: the compiled code's roundoff
-differs between processors), so the rows after that are compared through their mean force
-(the note of issue 11 has the figures)."""
+1e-10 over its first rows in the smoke scene, and to 1e-5 up to the row where the pile loads
+the rock. The two runs differ only in the FEM's last bits (its sums differ between
+partitions), and the settling rock amplifies that: the spins of its grains grow
+the difference by about 1.4 decades per row before the pile touches (1e-11 rad/s at row 0.6,
+6e-4 at row 6 on one sample), with a jump of two decades within a tenth of a row that falls
+at row 4.8 on one sample and 6.0 on another (samples that differ in the last bits); so a
+bound much below 1e-5 on the last rows before loading would hold by luck of the sample. After
+loading a grain failure that falls on another step in the two runs takes single rows to
+several per cent (9e-2 at row 21 of 27 on one host, below 1e-2 to the end on another: the
+compiled code's roundoff differs between processors), so the rows after that are compared
+through their mean force (the notes of issues 11 and 15 have the figures)."""
 
 import numpy as np
 from mpi4py import MPI
@@ -35,8 +39,9 @@ def test_pile_on_two_ranks_follows_one_rank():
         assert np.all(one[:loaded[0], 3] > 0) and np.all(one[:loaded[0], 4] > 0)   # the shell and far field move
         scale = np.abs(one).max(axis=0)
         rel = (np.abs(two - one) / scale).max(axis=1)
-        # the rock settling against the far field: the same to 1e-8 (a wrong exchange differs at once) ...
-        assert np.all(rel[:loaded[0]] <= 1e-8), rel
+        # the rock settling against the far field: the same to 1e-10 at first (a wrong exchange
+        # differs at once), then the spins' amplification of the FEM's last bits (the docstring) ...
+        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
         # ... once the pile loads the grains, the partitions' last-bit differences grow (about 1e-6 at
         # the first loaded row, 1e-4 a few hundred steps later) ...
         assert rel[loaded[0]] <= 1e-5 and np.all(rel[:loaded[0] + 10] <= 1e-2), rel
