@@ -17,7 +17,20 @@ ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (PHYSICS.
 P = bond_params(R, R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
 
 
-def run(direction, total, steps, p=P, update=bond_update):
+def in_plane(update):
+    """``update`` with the contact plane as the x-y plane, as the tests below state their paths:
+    increments (dun, dus0, dus1, dth0, dth1), returns (N, V0, V1, M0, M1, D, f, dissipated,
+    converged, stored)."""
+    def step(p, s, dun, dus0, dus1, dth0, dth1):
+        r = update(p, s, dun, dus0, dus1, 0.0, dth0, dth1, 0.0)
+        return r[0], r[1], r[2], r[4], r[5], *r[7:]
+    return step
+
+
+cp_step, au_step = in_plane(bond_update), in_plane(bond_update_authors)
+
+
+def run(direction, total, steps, p=P, update=cp_step):
     """Apply ``total`` x direction (dun, dus0, dus1, dth0, dth1) in equal steps; the records
     (N, V0, V1, M0, M1, D, f, dissipated) of each step, stopping once the bond breaks."""
     s = new_state()
@@ -43,7 +56,7 @@ def test_geometry_follows_the_parallel_bond():
 def test_elastic_response_is_the_stiffness_exactly():
     s = new_state()
     d = np.array([1e-9, 2e-10, -1e-10, 1e-6, -2e-6])
-    N, V0, V1, M0, M1, D, f, diss, _, _ = bond_update(P, s, *d)
+    N, V0, V1, M0, M1, D, f, diss, _, _ = cp_step(P, s, *d)
     assert D == 0.0 and f < 0 and abs(diss) < 1e-12 * abs(N * d[0])
     assert N == pytest.approx(P[P_KN] * d[0], rel=1e-14)
     assert (V0, V1) == pytest.approx((P[P_KS] * d[1], P[P_KS] * d[2]), rel=1e-14)
@@ -89,7 +102,7 @@ def test_mixed_paths_end_on_the_surface_and_dissipate(refine):
         total = 0.0
         for step in range(400 * refine // 20):
             d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
-            N, V0, V1, M0, M1, D, f, diss, _, _ = bond_update(P, s, *d)
+            N, V0, V1, M0, M1, D, f, diss, _, _ = cp_step(P, s, *d)
             assert f <= 1e-8
             assert D >= D_prev
             e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(d[3:]).sum()
@@ -131,7 +144,7 @@ def test_force_is_continuous_at_the_break(direction):
     scale = UC if direction[3] == 0 and direction[4] == 0 else 0.04
     prev, peak, step = None, 0.0, 1e-3
     for _ in range(200000):
-        r = bond_update(P, s, *(inc * scale * step))
+        r = cp_step(P, s, *(inc * scale * step))
         F = np.array(r[:5])
         mag = float(np.abs(F).max())
         peak = max(peak, mag)
@@ -148,7 +161,7 @@ def test_force_is_continuous_at_the_break(direction):
 def test_a_broken_bond_stays_broken():
     arr, s = run([1, 0, 0, 0, 0], 6 * UC, 20000)
     assert arr[-1, 5] > 0.99 and arr[-1, 0] == 0.0
-    r = bond_update(P, s, -1e-6, 0.0, 0.0, 0.0, 0.0)
+    r = cp_step(P, s, -1e-6, 0.0, 0.0, 0.0, 0.0)
     assert r[:5] == (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -168,8 +181,8 @@ def test_the_authors_rule_equals_closest_point_on_pure_paths(direction, total):
     """On one component the two rules flow alike: the same peak (to 1e-3: the authors' force
     stays a step's overshoot outside the surface), fracture energy (to 1e-3) and step of the
     break (to 0.1 %)."""
-    cp = run_with(bond_update, direction, total, 20000)
-    au = run_with(bond_update_authors, direction, total, 20000)
+    cp = run_with(cp_step, direction, total, 20000)
+    au = run_with(au_step, direction, total, 20000)
     (Fc, Mc), (Fa, Ma) = force_and_moment(cp), force_and_moment(au)
     peak_c, peak_a = max(Fc.max(), Mc.max()), max(Fa.max(), Ma.max())
     assert peak_a == pytest.approx(peak_c, rel=1e-3)
@@ -182,8 +195,8 @@ def test_the_authors_caps_lower_the_peak_in_compression_with_shear():
     plastic flow capped at its own increment lowers the peak force from closest-point's
     134 mN to 89 mN (measured; the issue's reading of their code: 122 against ~80 mN), and
     the force stays outside the surface after a return (f up to 0.14)."""
-    cp = run_with(bond_update, [-1, 1, 0, 0, 0], 6 * UC, 20000)
-    au = run_with(bond_update_authors, [-1, 1, 0, 0, 0], 6 * UC, 20000)
+    cp = run_with(cp_step, [-1, 1, 0, 0, 0], 6 * UC, 20000)
+    au = run_with(au_step, [-1, 1, 0, 0, 0], 6 * UC, 20000)
     peak_c, peak_a = force_and_moment(cp)[0].max(), force_and_moment(au)[0].max()
     assert peak_c == pytest.approx(0.1343, rel=0.01) and peak_a == pytest.approx(0.0894, rel=0.01)
     assert np.all(cp[:, 6] <= 1e-8) and au[:, 6].max() > 0.05
@@ -196,11 +209,11 @@ def test_the_authors_plastic_increments_are_capped_and_only_on_loading_component
     from femdem.dem.softrock.bond import S_UNP, S_USP0, S_USP1
     s = new_state()
     for _ in range(400):
-        bond_update_authors(P, s, 1e-10, 2e-9, 0.0, 0.0, 0.0)    # tension with shear, into yield
+        au_step(P, s, 1e-10, 2e-9, 0.0, 0.0, 0.0)    # tension with shear, into yield
     assert s[S_UNP] > 0
     unp, usp = s[S_UNP], np.hypot(s[S_USP0], s[S_USP1])
     du = 5e-8
-    bond_update_authors(P, s, -1e-10, du, 0.0, 0.0, 0.0)         # normal unloading, shear loading
+    au_step(P, s, -1e-10, du, 0.0, 0.0, 0.0)         # normal unloading, shear loading
     assert s[S_UNP] == unp
     assert 0 < np.hypot(s[S_USP0], s[S_USP1]) - usp <= du * (1 + 1e-12)
 
@@ -210,7 +223,7 @@ def in_mm(p_si):
     return bond_params(R * 1e3, R * 1e3, 2.5e9 * 1e-6, 2.4, ST * 1e-6, SC * 1e-6, C * 1e-6, UC * 1e3, 0.04)
 
 
-@pytest.mark.parametrize("update,same", [(bond_update, True), (bond_update_authors, False)],
+@pytest.mark.parametrize("update,same", [(cp_step, True), (au_step, False)],
                          ids=["closest-point", "authors"])
 def test_only_the_authors_rule_depends_on_the_length_unit(update, same):
     """Shear with bending, once in m and once in mm: closest-point gives the same forces in N
@@ -227,3 +240,28 @@ def test_only_the_authors_rule_depends_on_the_length_unit(update, same):
         assert diff < 1e-9
     else:
         assert diff > 0.01
+
+
+@pytest.mark.parametrize("update", [bond_update, bond_update_authors], ids=["closest-point", "authors"])
+def test_the_update_turns_with_its_plane(update):
+    """A mixed path into damage, once in the x-y plane and once turned into another plane
+    (the pair kernel hands the update global components): the same normal force, damage,
+    f and dissipation, and the shear force and moment turned by the same rotation (1e-12)."""
+    rng = np.random.default_rng(5)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    scale = np.array([UC, UC, UC, 0.04, 0.04]) / 50
+    s_flat, s_turned = new_state(), new_state()
+    for _ in range(300):
+        d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
+        us, th = np.array([d[1], d[2], 0.0]), np.array([d[3], d[4], 0.0])
+        a = update(P, s_flat, d[0], *us, *th)
+        b = update(P, s_turned, d[0], *(Q @ us), *(Q @ th))
+        force = max(abs(a[0]), np.abs(a[1:4]).max(), 1e-30)
+        moment = max(np.abs(a[4:7]).max(), 1e-30)
+        assert b[0] == pytest.approx(a[0], rel=1e-12, abs=1e-12 * force)
+        assert np.allclose(b[1:4], Q @ np.array(a[1:4]), rtol=0, atol=1e-12 * force)
+        assert np.allclose(b[4:7], Q @ np.array(a[4:7]), rtol=0, atol=1e-12 * moment)
+        assert b[7] == pytest.approx(a[7], rel=1e-12, abs=1e-15) and b[9] == pytest.approx(a[9], abs=1e-12 * force * UC)
+        if a[7] > 0.99:
+            break
+    assert a[7] > 0.01   # the path went into damage

@@ -11,7 +11,7 @@ import pytest
 from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
 from femdem.dem.softrock import SoftRock
 from femdem.dem.softrock import bond as B
-from femdem.dem.softrock.law import H_BOND, H_M, H_OFF, H_S, H_T, H_V, _linear_pair_force
+from femdem.dem.softrock.law import H_BOND, H_OFF, H_S, H_T, _linear_pair_force
 
 KN, KS, MU, GN, GT, ALPHA = 2e3, 1e3, 0.4, 50.0, 30.0, 0.2
 G = np.array([0.0, 0.0, -9.81])
@@ -185,25 +185,29 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
             if hist[k, H_BOND] == 1.0:
                 bp = B.bond_params(r[i], r[j], ROCK.E_bond, ROCK.kappa_bond, ROCK.sigma_t, ROCK.sigma_c,
                                    ROCK.cohesion, ROCK.u_c, ROCK.theta_c)
+                # the update in the frame (t1, t2, n) of the contact (the kernel's is global):
+                # the bond state's vectors turned onto the plane, then resolved on that frame
                 t1, t2 = _basis(n)
-                V = _turn(hist[k, H_V:H_V + 3], n)
-                Q = _turn(hist[k, H_M:H_M + 3], n)
+                frame = np.array([t1, t2, n])
                 s = hist[k, H_S:H_S + B.N_S].copy()
                 s_before = s.copy()
-                s[B.S_V0], s[B.S_V1], s[B.S_M0], s[B.S_M1] = V @ t1, V @ t2, Q @ t1, Q @ t2
+                for vec in (B.S_V0, B.S_M0):
+                    s[vec:vec + 3] = _turn(s[vec:vec + 3], n)
+                for vec in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
+                    s[vec:vec + 3] = frame @ s[vec:vec + 3]
                 th = (w[j] - w[i]) * dt
                 tht = th @ n
                 thb = th - tht * n
                 update = B.bond_update_authors if law.update == "authors" else B.bond_update
-                res = update(bp, s, vn * dt, vt @ t1 * dt, vt @ t2 * dt, thb @ t1, thb @ t2)
-                Nf, Va, Vb, Ma, Mb, D = res[:6]
+                res = update(bp, s, vn * dt, *(frame @ vt * dt), *(frame @ thb))
+                Nf, V, Mb, D = res[0], np.array(res[1:4]), np.array(res[4:7]), res[7]
+                for vec in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
+                    s[vec:vec + 3] = frame.T @ s[vec:vec + 3]
                 hist[k, H_S:H_S + B.N_S] = s
-                hist[k, H_V:H_V + 3] = s[B.S_V0] * t1 + s[B.S_V1] * t2
-                hist[k, H_M:H_M + 3] = s[B.S_M0] * t1 + s[B.S_M1] * t2
                 ktw = bp[B.P_KS] * 0.5 * bp[B.P_RB] ** 2
                 hist[k, H_T] += ktw * tht
-                F = -Nf * n - (Va * t1 + Vb * t2)
-                M = Ma * t1 + Mb * t2 + B.degradation(D) * hist[k, H_T] * n
+                F = -Nf * n - frame.T @ V
+                M = frame.T @ Mb + B.degradation(D) * hist[k, H_T] * n
                 if (handover == "damage" and D > 0.0) or D > B.D_BREAK:   # the unbonded contact joins
                     off = 0.0
                     if handover == "damage":   # from zero force at switch-on, lowered as the pair opens

@@ -3,8 +3,10 @@ constitutive update (PHYSICS.md section 1): the bond geometry and the return map
 the bonded contact law (``femdem.dem.softrock.law``) calls for every intact bond.
 
 Conventions: N > 0 in tension (a bond carries both signs); u_n is the bond's elongation (m),
-u_s its shear displacement (2-vector in the contact plane, m), theta_b its bending rotation
-(2-vector, rad). M is the bending moment (N m) and M̆ = M / R̄ the moment in force units.
+u_s its shear displacement (m), theta_b its bending rotation (rad), both vectors in the
+contact plane given by their three global components (the update depends on their
+magnitudes and directions only, so it needs no basis of the plane). M is the bending moment
+(N m) and M̆ = M / R̄ the moment in force units.
 
 Choices where PHYSICS.md is silent:
 - Every strength and every force is scaled by the same g(D) (1 - D, see below), so N/N̄, V/V̄
@@ -43,9 +45,10 @@ from ...errors import positive
 # 1/N̄ (tension, compression), 1/V̄, 1/M̄ (1/N). The elastic step then divides by nothing.
 (P_KN, P_KS, P_KB, P_A, P_I, P_RB, P_ST, P_SC, P_C, P_UCT, P_UCC, P_UCS, P_THC, P_IST, P_ISC, P_IC,
  P_CN, P_CS, P_CB, P_CT, P_KB_RB, P_INT, P_INC, P_IV, P_IM, N_P) = range(26)
-# state layout: effective forces Ne, Ve(2), M̆e(2); accumulated damage measures; D; plastic
-# displacements u_n^p, u_s^p(2), theta_b^p(2)
-(S_N, S_V0, S_V1, S_M0, S_M1, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_THP0, S_THP1, N_S) = range(15)
+# state layout: effective forces Ne, Ve(3), M̆e(3); accumulated damage measures; D; plastic
+# displacements u_n^p, u_s^p(3), theta_b^p(3) (vectors: global components)
+(S_N, S_V0, S_V1, S_V2, S_M0, S_M1, S_M2, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_USP2,
+ S_THP0, S_THP1, S_THP2, N_S) = range(19)
 D_BREAK = 0.99
 D_FADE = 0.98   # from here to D_BREAK the remaining force fades linearly to zero
 
@@ -213,73 +216,79 @@ def _project(nt, vt, mt, cn, cv, cm):
 
 
 @njit(cache=True, inline="always")
-def _trial(p, s, dun, dus0, dus1, dth0, dth1):
+def _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     """The elastic trial in effective forces (N, V, M̆ = M / R̄; M̆ grows by k_b0 dth / R̄) and
     the strengths N̄ (tension or compression, by the trial's sign), V̄ and M̄ (N)."""
-    kb_rb = p[P_KB_RB]
+    ks, kb_rb = p[P_KS], p[P_KB_RB]
     Nt = s[S_N] + p[P_KN] * dun
-    Vt0 = s[S_V0] + p[P_KS] * dus0
-    Vt1 = s[S_V1] + p[P_KS] * dus1
+    Vt0 = s[S_V0] + ks * dus0
+    Vt1 = s[S_V1] + ks * dus1
+    Vt2 = s[S_V2] + ks * dus2
     Mt0 = s[S_M0] + kb_rb * dth0
     Mt1 = s[S_M1] + kb_rb * dth1
+    Mt2 = s[S_M2] + kb_rb * dth2
     Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
-    return Nt, Vt0, Vt1, Mt0, Mt1, Nb, p[P_C] * p[P_A], 0.25 * p[P_ST] * p[P_A]   # M̄ = sigma_t I / R̄^2
+    return Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, p[P_C] * p[P_A], 0.25 * p[P_ST] * p[P_A]   # M̄ = sigma_t I / R̄^2
 
 
 @njit(cache=True, inline="always")
-def _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1):
+def _flow(p, s, dunp, dusp0, dusp1, dusp2, dthp0, dthp1, dthp2):
     """Book a step's plastic increments (m, m, rad) in the state ``s``: the plastic
     displacements, the accumulated damage measures and D."""
     s[S_UNP] += dunp
     s[S_USP0] += dusp0
     s[S_USP1] += dusp1
+    s[S_USP2] += dusp2
     s[S_THP0] += dthp0
     s[S_THP1] += dthp1
+    s[S_THP2] += dthp2
     s[S_KN] += abs(dunp) / (p[P_UCT] if dunp >= 0.0 else p[P_UCC])
-    s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1) / p[P_UCS]
-    s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1) / p[P_THC]
+    s[S_KS] += math.sqrt(dusp0 * dusp0 + dusp1 * dusp1 + dusp2 * dusp2) / p[P_UCS]
+    s[S_KB] += math.sqrt(dthp0 * dthp0 + dthp1 * dthp1 + dthp2 * dthp2) / p[P_THC]
     s[S_D] = 1.0 - math.exp(-(s[S_KN] + s[S_KS] + s[S_KB]))
 
 
 @njit(cache=True, inline="always")
-def _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1):
+def _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     """Store the step's effective forces in ``s`` (which still holds the old ones; D0: the
-    damage before the step) and return (N, V0, V1, M0, M1 handed on, D, dissipated J, stored
-    J). The dissipation is the work of the mean of the old and new forces on the increments
-    less the change of stored energy g psi (g = 0 once broken): zero for an elastic step, and
-    the same trapezoid rule as the DEM ledger, so that ledger closes."""
+    damage before the step) and return (N, V0, V1, V2, M0, M1, M2 handed on, D, dissipated J,
+    stored J). The dissipation is the work of the mean of the old and new forces on the
+    increments less the change of stored energy g psi (g = 0 once broken): zero for an
+    elastic step, and the same trapezoid rule as the DEM ledger, so that ledger closes."""
     rb = p[P_RB]
     cn, cs, cb = p[P_CN], p[P_CS], p[P_CB]
     g0 = degradation(D0)
-    N0, V00, V10, M00, M10 = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_M0], g0 * s[S_M1]
-    E0 = 0.5 * g0 * (s[S_N]**2 * cn + (s[S_V0]**2 + s[S_V1]**2) * cs + (s[S_M0]**2 + s[S_M1]**2) * cb)
-    s[S_N], s[S_V0], s[S_V1], s[S_M0], s[S_M1] = Ne, Ve0, Ve1, Me0, Me1
+    N0, V0o, V1o, V2o = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_V2]
+    M0o, M1o, M2o = g0 * s[S_M0], g0 * s[S_M1], g0 * s[S_M2]
+    E0 = 0.5 * g0 * (s[S_N]**2 * cn + (s[S_V0]**2 + s[S_V1]**2 + s[S_V2]**2) * cs
+                     + (s[S_M0]**2 + s[S_M1]**2 + s[S_M2]**2) * cb)
+    s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2
     D = s[S_D]
-    psi = 0.5 * (Ne**2 * cn + (Ve0**2 + Ve1**2) * cs + (Me0**2 + Me1**2) * cb)   # undamaged energy
+    psi = 0.5 * (Ne**2 * cn + (Ve0**2 + Ve1**2 + Ve2**2) * cs + (Me0**2 + Me1**2 + Me2**2) * cb)   # undamaged
     g = degradation(D)
-    work = 0.5 * ((N0 + g * Ne) * dun + (V00 + g * Ve0) * dus0 + (V10 + g * Ve1) * dus1
-                  + ((M00 + g * Me0) * dth0 + (M10 + g * Me1) * dth1) * rb)
+    work = 0.5 * ((N0 + g * Ne) * dun + (V0o + g * Ve0) * dus0 + (V1o + g * Ve1) * dus1 + (V2o + g * Ve2) * dus2
+                  + ((M0o + g * Me0) * dth0 + (M1o + g * Me1) * dth1 + (M2o + g * Me2) * dth2) * rb)
     diss = work - (g * psi - E0)
-    return g * Ne, g * Ve0, g * Ve1, g * Me0 * rb, g * Me1 * rb, D, diss, g * psi
+    return g * Ne, g * Ve0, g * Ve1, g * Ve2, g * Me0 * rb, g * Me1 * rb, g * Me2 * rb, D, diss, g * psi
 
 
 @njit(cache=True, inline="always")
-def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
+def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     """Advance one bond by the kinematic increments (elongation dun, shear dus, bending
-    rotation dth; m, m, rad). Updates the state ``s`` in place and returns (N, V0, V1, M0, M1,
-    D, f after the return (an elastic step: an upper bound below 0), dissipated energy J,
-    converged, stored energy J): forces in N
+    rotation dth; m, m, rad; the vectors in the contact plane). Updates the state ``s`` in
+    place and returns (N, V0, V1, V2, M0, M1, M2, D, f after the return (an elastic step: an
+    upper bound below 0), dissipated energy J, converged, stored energy J): forces in N
     (N > 0 tension), bending moment in N m. A broken bond (D > 0.99) returns zeros and
     stays broken."""
     if s[S_D] > D_BREAK:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
     kn, ks, kbr = p[P_KN], p[P_KS], 0.25 * p[P_KN]   # N/m; kbr = kb / R̄^2: M̆ per (R̄ theta)
     rb = p[P_RB]
-    Nt, Vt0, Vt1, Mt0, Mt1, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dth0, dth1)
+    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
     nt = Nt * (p[P_INT] if Nt >= 0.0 else p[P_INC])
-    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1) * p[P_IV]
-    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1) * p[P_IM]
+    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * p[P_IV]
+    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_IM]
     converged = True
     # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
     # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
@@ -294,17 +303,18 @@ def bond_update(p, s, dun, dus0, dus1, dth0, dth1):
         Ne = n * Nb
         sv = v / vt if vt > 0.0 else 0.0
         sm = m / mt if mt > 0.0 else 0.0
-        Ve0, Ve1, Me0, Me1 = sv * Vt0, sv * Vt1, sm * Mt0, sm * Mt1
+        Ve0, Ve1, Ve2, Me0, Me1, Me2 = sv * Vt0, sv * Vt1, sv * Vt2, sm * Mt0, sm * Mt1, sm * Mt2
         # plastic increments from the force the return took away
-        dunp = (Nt - Ne) / kn
-        dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
-        dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
-        _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1)
-        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
+        cth = rb / p[P_KB]
+        _flow(p, s, (Nt - Ne) / kn, (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks, (Vt2 - Ve2) / ks,
+              (Mt0 - Me0) * cth, (Mt1 - Me1) * cth, (Mt2 - Me2) * cth)
+        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
+                  math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb)
     else:
-        Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
-    N, V0, V1, M0, M1, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1)
-    return N, V0, V1, M0, M1, D, fval, diss, converged, stored
+        Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2 = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
+    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2,
+                                                             dun, dus0, dus1, dus2, dth0, dth1, dth2)
+    return N, V0, V1, V2, M0, M1, M2, D, fval, diss, converged, stored
 
 
 @njit(cache=True)
@@ -317,7 +327,7 @@ def _f_held(n, v, m):
 
 
 @njit(cache=True)
-def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
+def bond_update_authors(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     """``bond_update`` with the plastic update of the authors' PFC model (Zheng's public
     ContactModelDBondrotation, read, not ported), the same arguments, state and returns:
 
@@ -338,17 +348,17 @@ def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
 
     Damage, strengths, the break and the energy books are the closest-point update's."""
     if s[S_D] > D_BREAK:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
     rb = p[P_RB]
     kn, ks = p[P_KN], p[P_KS]
-    V_old = math.sqrt(s[S_V0]**2 + s[S_V1]**2)
-    M_old = math.sqrt(s[S_M0]**2 + s[S_M1]**2)
-    Nt, Vt0, Vt1, Mt0, Mt1, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dth0, dth1)
-    Vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1)
-    Mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1)
+    V_old = math.sqrt(s[S_V0]**2 + s[S_V1]**2 + s[S_V2]**2)
+    M_old = math.sqrt(s[S_M0]**2 + s[S_M1]**2 + s[S_M2]**2)
+    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
+    Vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2)
+    Mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2)
     fval = _f(Nt / Nb, Vt / Vb, Mt / Mb)
-    Ne, Ve0, Ve1, Me0, Me1 = Nt, Vt0, Vt1, Mt0, Mt1
+    Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2 = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
     if fval > 0.0:
         # the effective forces are the undamaged ones; in the authors' damaged forces f,
         # its gradient and the stiffnesses all carry g, which cancels but in the damage term
@@ -371,18 +381,20 @@ def bond_update_authors(p, s, dun, dus0, dus1, dth0, dth1):
         dunp = 0.0
         if Nt != 0.0 and dun * Nt > 0.0:       # loading in the direction of N
             dunp = math.copysign(min(dlam * abs(fn), abs(dun)), Nt)
-        dus = math.sqrt(dus0 * dus0 + dus1 * dus1)
+        dus = math.sqrt(dus0 * dus0 + dus1 * dus1 + dus2 * dus2)
         dusp = min(dlam * fv, dus) if Vt > V_old else 0.0
-        dth = math.sqrt(dth0 * dth0 + dth1 * dth1)
+        dth = math.sqrt(dth0 * dth0 + dth1 * dth1 + dth2 * dth2)
         dthp = min(dlam * fm, dth) if Mt > M_old else 0.0
         Ne = Nt - kn * dunp
         sv = max(Vt - ks * dusp, 0.0) / Vt if Vt > 0.0 else 0.0
         sm = max(Mt - p[P_KB] / rb * dthp, 0.0) / Mt if Mt > 0.0 else 0.0
-        Ve0, Ve1, Me0, Me1 = sv * Vt0, sv * Vt1, sm * Mt0, sm * Mt1
-        dusp0, dusp1 = (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks
-        dthp0, dthp1 = (Mt0 - Me0) * rb / p[P_KB], (Mt1 - Me1) * rb / p[P_KB]
-        _flow(p, s, dunp, dusp0, dusp1, dthp0, dthp1)
+        Ve0, Ve1, Ve2, Me0, Me1, Me2 = sv * Vt0, sv * Vt1, sv * Vt2, sm * Mt0, sm * Mt1, sm * Mt2
+        cth = rb / p[P_KB]
+        _flow(p, s, dunp, (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks, (Vt2 - Ve2) / ks,
+              (Mt0 - Me0) * cth, (Mt1 - Me1) * cth, (Mt2 - Me2) * cth)
         Nb = (p[P_ST] if Ne >= 0.0 else p[P_SC]) * p[P_A]
-        fval = _f_held(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1) / Vb, math.sqrt(Me0 * Me0 + Me1 * Me1) / Mb)
-    N, V0, V1, M0, M1, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Me0, Me1, dun, dus0, dus1, dth0, dth1)
-    return N, V0, V1, M0, M1, D, fval, diss, True, stored
+        fval = _f_held(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
+                       math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb)
+    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2,
+                                                             dun, dus0, dus1, dus2, dth0, dth1, dth2)
+    return N, V0, V1, V2, M0, M1, M2, D, fval, diss, True, stored

@@ -3,8 +3,8 @@ damage-plasticity bonds between grains installed at the start, an unbonded linea
 with Coulomb friction and the far-field activation gap g_a for every other pair (and for a
 pair once its bond has broken), and the spin of a grain locked once it has no intact bond.
 
-A bond carries a normal force, a 2-D shear force, a 2-D bending moment (all through
-``bond_damage.bond_update``) and an elastic twisting moment, so this law needs the
+A bond carries a normal force, a shear force and a bending moment in the contact plane (all
+through ``softrock.bond.bond_update``) and an elastic twisting moment, so this law needs the
 relative rotation of the grains and hands a pair moment back: it has its own pair kernel
 (``bonded_pair_forces``) with the same race-free layout as ``kernels.pair_forces``.
 Particle-wall contacts are the unbonded linear law without far field.
@@ -12,10 +12,10 @@ Particle-wall contacts are the unbonded linear law without far field.
 Kinematics (PFC's incremental parallel bond): per step the elongation increment is
 vn dt, the shear increment the tangential relative velocity of the contact points times
 dt, the bending and twisting increments the tangential and normal parts of (w_j - w_i) dt.
-The shear force and bending moment are kept as global vectors, turned onto the current
-contact plane each step, and resolved on a basis built from the normal for the update
-(the yield function depends on their magnitudes only, so the basis does not matter; the
-plastic-displacement components kept in the bond state are in that basis, diagnostics only).
+The shear force and bending moment are kept as global vectors in the bond state, turned
+onto the current contact plane each step, and updated there with the global components of
+the increments (the update depends on magnitudes and directions only, so it needs no basis
+of the plane); the plastic displacements are global vectors too.
 
 Choices where PHYSICS.md is silent:
 - Twisting: elastic moment k̄s 2I theta_t, degraded with the bond by g(D); its stored
@@ -69,10 +69,8 @@ from .calibration import SoftRock
 # history layout per list entry
 H_SPRING = 0            # unbonded tangential spring force on j (3), N
 H_BOND = 3              # 1 intact bond, -1 broken bond, 0 never bonded
-H_S = 4                 # bond_damage state (N_S values)
-H_V = H_S + B.N_S       # effective shear force, global (3), N
-H_M = H_V + 3           # effective bending moment / R̄, global (3), N
-H_T = H_M + 3           # effective twisting moment, N m
+H_S = 4                 # bond state (softrock.bond's N_S values: forces and moments global)
+H_T = H_S + B.N_S       # effective twisting moment, N m
 H_OFF = H_T + 1         # handover="damage": the overlap (+ g_a) at switch-on, m; the unbonded
 N_HIST = H_OFF + 1      # normal force counts from it (PFC's incremental linear mode)
 # broken-bond modes
@@ -155,12 +153,9 @@ class BondDamageLaw(ContactLaw):
     def history_flip(self):
         f = np.ones(N_HIST)
         f[H_SPRING:H_SPRING + 3] = -1.0
-        # components on the tangent basis, which turns to (t1, -t2) when i and j swap: the
-        # t1 parts of these relative quantities change sign, the t2 parts keep it
+        # the shear force, bending moment and plastic displacements: relative vectors of j on i
         for s in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
-            f[H_S + s] = -1.0
-        f[H_V:H_V + 3] = -1.0
-        f[H_M:H_M + 3] = -1.0
+            f[H_S + s:H_S + s + 3] = -1.0
         return f   # N, damage, u_n^p and the twist keep their sign when i and j swap
 
     wall_params = LinearLaw.wall_params   # the linear values come first in params
@@ -186,20 +181,6 @@ def _bonded_pair_stiffness(p, Ri, Rj, delta):
     bend = knb * rb * rb / (4.0 * rmin * rmin)
     twist = ksb * rb * rb / (2.0 * rmin * rmin)
     return max(kn, knb), max(kt, ksb) + bend + twist
-
-
-@njit(cache=True, inline="always")
-def _basis(n0, n1, n2):
-    """An orthonormal tangent basis (t1, t2) for the unit normal n (Duff et al. 2017), with
-    the sign of n2 broken by n1, then n0, where n2 is zero: the basis of -n is then (t1, -t2)
-    for every n, so the components kept in it turn with the pair when i and j swap."""
-    if n2 > 0.0 or (n2 == 0.0 and (n1 > 0.0 or (n1 == 0.0 and n0 >= 0.0))):
-        sg = 1.0
-    else:
-        sg = -1.0
-    a = -1.0 / (sg + n2)
-    b = n0 * n1 * a
-    return 1.0 + sg * n0 * n0 * a, sg * b, -sg * n0, b, sg + n1 * n1 * a, -n1
 
 
 # cached on disk; numba does not see edits to the modules it inlines from (bond.py,
@@ -251,14 +232,10 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                 if bonded:
                     B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
                     rb = pb[B.P_RB]
-                    t10, t11, t12, t20, t21, t22 = _basis(n0, n1, n2)
-                    V0, V1, V2 = rotate_tangent(hist[k, H_V], hist[k, H_V + 1], hist[k, H_V + 2], n0, n1, n2)
-                    Q0, Q1, Q2 = rotate_tangent(hist[k, H_M], hist[k, H_M + 1], hist[k, H_M + 2], n0, n1, n2)
                     s = hist[k, H_S:H_S + B.N_S]
-                    s[B.S_V0] = V0 * t10 + V1 * t11 + V2 * t12
-                    s[B.S_V1] = V0 * t20 + V1 * t21 + V2 * t22
-                    s[B.S_M0] = Q0 * t10 + Q1 * t11 + Q2 * t12
-                    s[B.S_M1] = Q0 * t20 + Q1 * t21 + Q2 * t22
+                    # the shear force and bending moment turned onto the current contact plane
+                    s[B.S_V0], s[B.S_V1], s[B.S_V2] = rotate_tangent(s[B.S_V0], s[B.S_V1], s[B.S_V2], n0, n1, n2)
+                    s[B.S_M0], s[B.S_M1], s[B.S_M2] = rotate_tangent(s[B.S_M0], s[B.S_M1], s[B.S_M2], n0, n1, n2)
                     # relative rotation increment of j with respect to i
                     th0 = (w[j, 0] - w[i, 0]) * dt
                     th1 = (w[j, 1] - w[i, 1]) * dt
@@ -269,22 +246,12 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                     thb2 = th2 - tht * n2
                     D_before = s[B.S_D]
                     g0 = B.degradation(D_before)
-                    du_n = vn * dt
-                    du_0 = (vt0 * t10 + vt1 * t11 + vt2 * t12) * dt
-                    du_1 = (vt0 * t20 + vt1 * t21 + vt2 * t22) * dt
-                    dth_0 = thb0 * t10 + thb1 * t11 + thb2 * t12
-                    dth_1 = thb0 * t20 + thb1 * t21 + thb2 * t22
                     if p[_AUTHORS] != 0.0:
-                        Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update_authors(
-                            pb, s, du_n, du_0, du_1, dth_0, dth_1)
+                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update_authors(
+                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
                     else:
-                        Nf, Va, Vb, Ma, Mb, D, fval, diss, conv, e = B.bond_update(
-                            pb, s, du_n, du_0, du_1, dth_0, dth_1)
-                    for q in range(3):
-                        tq1 = t10 if q == 0 else (t11 if q == 1 else t12)
-                        tq2 = t20 if q == 0 else (t21 if q == 1 else t22)
-                        hist[k, H_V + q] = s[B.S_V0] * tq1 + s[B.S_V1] * tq2
-                        hist[k, H_M + q] = s[B.S_M0] * tq1 + s[B.S_M1] * tq2
+                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update(
+                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
                     # elastic twist, degraded with the bond; damage releases its energy
                     ktw = pb[B.P_KS] * 0.5 * rb * rb   # k̄s 2I = ks_bond * R̄^2 / 2
                     Te = hist[k, H_T] + ktw * tht
@@ -297,9 +264,9 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                         n_unconv += 1.0
                     # force on j: tension pulls j back along -n; shear opposes j's slip
                     fn = -Nf
-                    f0 = -(Va * t10 + Vb * t20)
-                    f1 = -(Va * t11 + Vb * t21)
-                    f2 = -(Va * t12 + Vb * t22)
+                    f0 = -V0
+                    f1 = -V1
+                    f2 = -V2
                     edt = 0.0
                     on_damage = p[_ON_DAMAGE] > 0.0
                     if (on_damage and D > 0.0) or D > B.D_BREAK:
@@ -326,9 +293,9 @@ def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch,
                             # less half the force times the last overlap increment (-vn dt)
                             e_hand += 0.5 * (share[i] + share[j]) * (eu + 0.5 * fu * vn * dt)
                     Tt = g * Te
-                    M0 = Ma * t10 + Mb * t20 + Tt * n0
-                    M1 = Ma * t11 + Mb * t21 + Tt * n1
-                    M2 = Ma * t12 + Mb * t22 + Tt * n2
+                    M0 = Mb0 + Tt * n0
+                    M1 = Mb1 + Tt * n1
+                    M2 = Mb2 + Tt * n2
                     edn = diss
                     gap = -delta
                     if D > B.D_BREAK or gap > p[_BOND_REACH]:
