@@ -7,28 +7,20 @@ entries where it is j (through the reverse list) and its wall force; sums over p
 (wall reactions, energies) go to per-chunk buffers that are added up afterwards.
 """
 
-import functools
 import math
 
 import numpy as np
 from numba import njit, prange
 
+from .binding import bind, unbound
 from .particles import DRIVEN, FIXED, SPIN_LOCKED
 from .walls import CYLINDER, GAP, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
 
-# The three kernels below take the contact law's Numba function as an argument. They are not
-# cached on disk: numba's cache index for such kernels pickles the function type, and once it
-# holds entries for two laws a later save can fail ("underlying object has vanished"), which
-# broke `make demo` here. They compile once per process instead (seconds).
-_JIT = dict(parallel=True, cache=False)
+# The kernels that call a law's function are templates: ``pair_forces(law.pair_force)`` and the
+# like give their compiled copies with the law's function bound (``binding.bind``: cached on
+# disk, one copy per law and kind). ``pair_force``, ``pair_stiffness``: the names they bind.
+pair_force = pair_stiffness = unbound
 
-
-@functools.cache
-def serial(kernel, nrt=False):
-    """A one-thread copy of a threaded kernel (its prange loops run as range), without
-    reference counting unless it allocates (``nrt``): on small scenes the thread pool and
-    the counting cost more than the contact arithmetic on every call."""
-    return njit(cache=False, _nrt=nrt)(kernel.py_func)
 
 # Per-chunk energy slots after the wall reactions.
 # MAX_SPEED2: the largest squared speed a particle moved at in the step (m^2/s^2; inf if NaN).
@@ -136,9 +128,14 @@ def pair_chunks(row_start, touch, nchunks):
     return bounds
 
 
-@njit(**_JIT)
-def pair_forces(pair_force, p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, reach, dt,
-                bounds, out):
+def pair_forces(pair_force, kind="threaded"):
+    """The shared pair kernel around a law's ``pair_force`` (the contract's signature, see
+    ``femdem.dem.laws``), threaded or serial (``binding.KINDS``)."""
+    return bind(_pair_forces, kind, pair_force=pair_force)
+
+
+def _pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach, dt,
+                 bounds, out):
     """Forces of all listed pairs, in the chunks of particles ``bounds[c]:bounds[c + 1]``:
     ``cf[k]`` gets j's side of entry k, ``fi``, ``ti`` (n, 3) and ``nci`` (n,) each particle's
     own side summed over its row (force, torque, touching pairs; every row is written).
@@ -255,8 +252,12 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
     out[c, o + 7] += max(fn, 0.0) / delta  # secant stiffness, for servo gains
 
 
-@njit(**_JIT)
-def wall_forces(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
+def wall_forces(pair_force, kind="threaded"):
+    """The wall-contact kernel (``_wall_forces``) around a law's ``pair_force``."""
+    return bind(_wall_forces, kind, pair_force=pair_force)
+
+
+def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
                 dt, nchunks, out):
     """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each listed particle's wall
     force and torque, ``ncw`` its wall contacts (the rows of particles on no list must be
@@ -356,7 +357,7 @@ def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
     return vn, 0.5 * (va + vn), fd
 
 
-@njit(**_JIT)
+@njit(parallel=True, cache=True)
 def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
               rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
@@ -489,8 +490,12 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
         out[c, base + MAX_SPEED2] = most
 
 
-@njit(**_JIT)
-def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach, wall_reach):
+def stiffness_rows(pair_stiffness, *args):
+    """``_stiffness_rows(*args)`` (its docstring) with the law's ``pair_stiffness`` bound."""
+    return bind(_stiffness_rows, "threaded", pair_stiffness=pair_stiffness)(*args)
+
+
+def _stiffness_rows(p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach, wall_reach):
     """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
     contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
     translational and rotational degrees of freedom. Pairs within ``reach`` of touching

@@ -20,6 +20,7 @@ import json
 import numpy as np
 
 from ..errors import InputError, positive
+from ..io.atomic import write_atomically
 from .laws import LinearLaw
 from .neighbours import build_list
 from .particles import Particles
@@ -162,9 +163,9 @@ class Sample:
         return len(self.bonds)
 
     def save(self, path):
-        """Write the sample to ``path`` (.npz)."""
-        np.savez(path, x=self.x, r=self.r, lo=self.lo, hi=self.hi, bonds=self.bonds,
-                 porosity=self.porosity, meta=json.dumps(self.meta))
+        """Write the sample to ``path`` (.npz), atomically: runs sharing a cache never read half a file."""
+        write_atomically(path, lambda fh: np.savez(fh, x=self.x, r=self.r, lo=self.lo, hi=self.hi, bonds=self.bonds,
+                                                   porosity=self.porosity, meta=json.dumps(self.meta)))
 
     @classmethod
     def load(cls, path):

@@ -450,12 +450,12 @@ class Simulation:
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
-        fn = ST.advance_function(self.law.pair_kernel(self.parallel), self.parallel)
+        fn = ST.advance_function(self.law, self.parallel)
         before = self._stats.copy()
         t0 = time.perf_counter()
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
             self._wall_lists()   # walls moved by hand since their lists were made
-        k, status = fn(int(nsteps), self.law.pair_force, self.law.params, self.wparams, self.wkind, g, wv, self._wref,
+        k, status = fn(int(nsteps), self.law.params, self.wparams, self.wkind, g, wv, self._wref,
                        self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
                        p.ncontact, p.f_ext, p.share, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.events, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,

@@ -17,6 +17,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from . import kernels as K
+from .binding import bind, serial, unbound
 from .walls import CYLINDER, N_REACT, PREV
 
 # what ended a call
@@ -207,56 +208,54 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     return status
 
 
-_CACHE = {}
+# the names ``advance_function`` binds in ``_advance``: the law's pair kernel, the wall-contact
+# kernel around its pair force and the integration kernel
+pk = wk = ik = unbound
 
 
-def advance_function(pair_kernel, parallel):
+def advance_function(law, parallel):
     """The compiled stepping loop around a law's pair kernel (``law.pair_kernel(parallel)``:
     the contract's signature, see ``femdem.dem.laws``), with the wall and integration kernels
-    threaded or serial; built once per process and kernel."""
-    key = (pair_kernel, parallel)
-    if key in _CACHE:
-        return _CACHE[key]
-    pk = pair_kernel
-    wk, ik = (K.wall_forces, K.integrate) if parallel else (K.serial(K.wall_forces), K.serial(K.integrate))
+    threaded or serial; cached on disk, one per law and kind (``binding``)."""
+    kind = "threaded" if parallel else "serial_nrt_off"
+    return bind(_advance, "serial", pk=law.pair_kernel(parallel), wk=K.wall_forces(law.pair_force, kind),
+                ik=K.integrate if parallel else serial(K.integrate))
 
-    @njit(cache=False)
-    def advance(nsteps, pair_force, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
-                x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
-                row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
-                grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_bounds, pair_out, int_out):
-        """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
-        the start of the last step] (s)."""
-        c_start = cycles()
-        scal[S_TRAVEL] = math.sqrt(K.max_travel2(x, x_ref))
-        nw = wkind.shape[0]
-        dt = scal[S_DT]
-        status = DONE
-        done = 0
-        for s in range(nsteps):
-            c0 = cycles()
-            pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
-               scal[S_REACH], dt, pair_bounds, pair_out)
-            c1 = cycles()
-            wk(pair_force, wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
-               nchunks, int_out)
-            c2 = cycles()
-            ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
-               rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
-               scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
-            c3 = cycles()
-            stats[T_PAIRS] += c1 - c0
-            stats[T_WALLS] += c2 - c1
-            stats[T_INTEGRATE] += c3 - c2
-            status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s,
-                                 x, x_ref)
-            clock[1] = clock[0]
-            clock[0] += dt
-            done += 1
-            if status != DONE:
-                break
-        stats[T_CALL] += cycles() - c_start
-        return done, status
 
-    _CACHE[key] = advance
-    return advance
+def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
+             x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
+             row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
+             grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_bounds, pair_out, int_out):
+    """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
+    the start of the last step] (s)."""
+    c_start = cycles()
+    scal[S_TRAVEL] = math.sqrt(K.max_travel2(x, x_ref))
+    nw = wkind.shape[0]
+    dt = scal[S_DT]
+    status = DONE
+    done = 0
+    for s in range(nsteps):
+        c0 = cycles()
+        pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
+           scal[S_REACH], dt, pair_bounds, pair_out)
+        c1 = cycles()
+        wk(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
+           nchunks, int_out)
+        c2 = cycles()
+        ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
+           rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
+           scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
+        c3 = cycles()
+        stats[T_PAIRS] += c1 - c0
+        stats[T_WALLS] += c2 - c1
+        stats[T_INTEGRATE] += c3 - c2
+        status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s,
+                             x, x_ref)
+        clock[1] = clock[0]
+        clock[0] += dt
+        done += 1
+        if status != DONE:
+            break
+    stats[T_CALL] += cycles() - c_start
+    return done, status
+

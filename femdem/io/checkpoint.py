@@ -13,6 +13,7 @@ import pickle
 import signal
 
 from ..errors import InputError
+from .atomic import write_atomically
 
 FORMAT = 5   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events; 5: wall gap
 
@@ -20,19 +21,8 @@ FORMAT = 5   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.sha
 def save(path, state):
     """Write ``state`` (a dict) to ``path`` atomically. Returns the file size, bytes."""
     from .. import __version__
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            pickle.dump({"format": FORMAT, "femdem": __version__, "state": state}, fh, protocol=5)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return os.path.getsize(path)
+    data = {"format": FORMAT, "femdem": __version__, "state": state}
+    return write_atomically(path, lambda fh: pickle.dump(data, fh, protocol=5))
 
 
 def load(path):

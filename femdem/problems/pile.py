@@ -49,6 +49,7 @@ from ..dem.sample import Sample, solid_volume
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
+from ..io.atomic import write_atomically
 from .element_tests import TriaxialCell, rock_sample
 
 SECTORS = (90.0, 180.0, 360.0)
@@ -343,9 +344,7 @@ def elastic_constants(scene, cache_dir="results/samples"):
         raise RuntimeError(f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too small "
                            "or not at rest (raise S or 'elastic_edge').")
     if path:
-        os.makedirs(cache_dir, exist_ok=True)
-        with open(path, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_atomically(path, lambda fh: json.dump(out, fh, indent=1), binary=False)
     return out
 
 
@@ -383,9 +382,7 @@ def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
     out = {"confinements_Pa": confinements, "q_peak_Pa": q.tolist(), "eps_a_peak": [p[1] for p in peaks],
            "c_Pa": c, "phi_deg": math.degrees(phi), "grains": grains, "strain": strain, "rate_per_s": rate}
     if path:
-        os.makedirs(cache_dir, exist_ok=True)
-        with open(path, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_atomically(path, lambda fh: json.dump(out, fh, indent=1), binary=False)
     return out
 
 

@@ -17,9 +17,23 @@ def _triaxial(out, samples, *extra):
             *ARGS, *extra]
 
 
+# one thread per run: the straight run goes on the other core while the stopped one is cut and resumed
+ENV = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+
+
+def _start(cmd, cwd=None):
+    return subprocess.Popen(cmd, cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finished(proc, timeout=900):
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err[-3000:]
+    return out
+
+
 def _stopped_after_a_checkpoint(cmd, ckpt, cwd=None):
     """Start ``cmd``, send SIGTERM once ``ckpt`` exists; returns the stopped run's stderr."""
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start(cmd, cwd)
     t0 = time.time()
     while not ckpt.exists() and proc.poll() is None and time.time() - t0 < 600:
         time.sleep(0.2)
@@ -31,16 +45,15 @@ def _stopped_after_a_checkpoint(cmd, ckpt, cwd=None):
 
 
 def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
-    samples = tmp_path / "samples"
     straight = tmp_path / "straight"
-    res = subprocess.run(_triaxial(straight, samples), capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
     cut = tmp_path / "cut"
+    # each run makes its own sample (the same one, from the same seed) so the two never share a cache file
+    run = _start(_triaxial(straight, tmp_path / "samples_a"))
+    samples = tmp_path / "samples_b"
     _stopped_after_a_checkpoint(_triaxial(cut, samples, "--checkpoint-every", "1000"), cut / "checkpoint.pkl")
     assert not (cut / "summary.json").exists()
-    res = subprocess.run(_triaxial(cut, samples, "--checkpoint-every", "1000", "--resume"), capture_output=True,
-                         text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
+    _finished(_start(_triaxial(cut, samples, "--checkpoint-every", "1000", "--resume")))
+    _finished(run)
     for name in ("history_0.5MPa.csv", "history_2.5MPa.csv"):
         assert (cut / name).read_bytes() == (straight / name).read_bytes(), name
     a, b = (json.loads((d / "summary.json").read_text()) for d in (straight, cut))
@@ -63,15 +76,13 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     """The coupled pile (DEM, FEM far field, layer handshake) stopped by SIGTERM part-way and
     resumed: the same history and F(1D) as a run never stopped."""
     straight = tmp_path / "straight"
-    res = subprocess.run(_pile(straight), cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
     cut = tmp_path / "cut"
+    run = _start(_pile(straight), cwd=ROOT)
     _stopped_after_a_checkpoint(_pile(cut, "--checkpoint-every", "3000"), cut / "fem" / "checkpoint.pkl", cwd=ROOT)
     assert not (cut / "fem" / "summary.json").exists()
-    res = subprocess.run(_pile(cut, "--checkpoint-every", "3000", "--resume"), cwd=ROOT, capture_output=True,
-                         text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
-    assert "resuming fem" in res.stdout
+    out = _finished(_start(_pile(cut, "--checkpoint-every", "3000", "--resume"), cwd=ROOT))
+    assert "resuming fem" in out
+    _finished(run)
 
     def rows(d):
         lines = (d / "fem" / "history.csv").read_text().splitlines()
@@ -81,4 +92,4 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     assert len(rows(straight)) > 50 and rows(cut) == rows(straight)
     a, b = (json.loads((d / "fem" / "summary.json").read_text()) for d in (straight, cut))
     assert a["F_1D_N"] == b["F_1D_N"] and a["steps"] == b["steps"] and a["energy"] == b["energy"]
-    assert res.stdout.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")
+    assert out.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")

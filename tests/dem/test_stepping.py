@@ -60,9 +60,9 @@ def python_steps(sim, nsteps):
     for _ in range(nsteps):
         g, wv = sim._wall_geometry()
         sim._pair_kernel(sim.dt, into=(p.f, p.t, p.ncontact))
-        K.wall_forces(sim.law.pair_force, sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
-                      p.x, p.v, p.w, p.r, sim.inv_m,
-                      sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
+        K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
+                                          p.x, p.v, p.w, p.r, sim.inv_m,
+                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
         K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
                     bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
                     *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)

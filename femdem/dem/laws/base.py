@@ -9,23 +9,11 @@ from numba import njit
 from ...errors import InputError, check_known
 from .. import kernels as K
 
-_PLAIN = {}
-
 
 def plain_pair_kernel(pair_force, parallel):
     """The shared pair kernel (``kernels.pair_forces``) of a law given by its ``pair_force``,
-    with the contract's signature; threaded or serial, built once per process."""
-    key = (pair_force, bool(parallel))
-    if key not in _PLAIN:
-        pk = K.pair_forces if parallel else K.serial(K.pair_forces)
-
-        @njit(cache=False)
-        def kernel(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach, dt,
-                   bounds, out):
-            pk(pair_force, params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, reach, dt,
-               bounds, out)
-        _PLAIN[key] = kernel
-    return _PLAIN[key]
+    with the contract's signature; threaded or serial, built once per process and law."""
+    return K.pair_forces(pair_force, "threaded" if parallel else "serial_nrt_off")
 
 
 class ContactLaw:

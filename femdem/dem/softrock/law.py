@@ -56,7 +56,8 @@ from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
 from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
-                       O_UNCONVERGED, contact_kinematics, serial, write_pair_record, write_row_sums)
+                       O_UNCONVERGED, contact_kinematics, write_pair_record, write_row_sums)
+from ..binding import serial
 from ..laws.base import ContactLaw, rotate_tangent
 from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 from . import bond as B
