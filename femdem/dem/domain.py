@@ -1,0 +1,158 @@
+"""Spatial decomposition of the grains over MPI ranks: slabs along one axis, migration of grains
+with their pair histories, and the ghost shell each rank needs from its neighbours.
+
+Rank k owns the grains with ``cuts[k] <= x[axis] < cuts[k + 1]`` (the outer cuts are -inf and
++inf). A grain is known everywhere by its id (an int64 that stays with it), a pair by its two
+ids, smaller first, so histories survive moving between ranks and reordering within one.
+Ghosts come from the two neighbouring slabs only, so a slab must be at least as thick as the
+ghost width (``Slabs.check``).
+"""
+
+import numpy as np
+from mpi4py import MPI
+
+from ..errors import InputError
+
+
+class Slabs:
+    """Slabs along ``axis`` (0, 1, 2): rank k of ``comm`` owns ``cuts[k] <= x[axis] < cuts[k+1]``,
+    ``cuts`` (m) of length comm.size + 1 from -inf to +inf."""
+
+    def __init__(self, comm, cuts, axis):
+        cuts = np.asarray(cuts, float)
+        if axis not in (0, 1, 2):
+            raise InputError(f"Slabs: 'axis' must be 0, 1 or 2, got {axis!r}.")
+        if cuts.shape != (comm.size + 1,) or not (cuts[0] == -np.inf and cuts[-1] == np.inf) \
+                or np.any(np.diff(cuts) < 0):
+            raise InputError(f"Slabs: 'cuts' must rise from -inf to +inf with {comm.size + 1} entries "
+                             f"(one slab per rank), got {cuts.tolist()}.")
+        self.comm, self.cuts, self.axis = comm, cuts, int(axis)
+
+    @classmethod
+    def balanced(cls, comm, x_local, axis=None):
+        """Slabs holding equal numbers of grains (within one), cut halfway between grains;
+        ``axis`` None: the longest side of the grains' bounding box. Collective."""
+        x_local = np.asarray(x_local, float).reshape(-1, 3)
+        lo = x_local.min(axis=0) if len(x_local) else np.full(3, np.inf)
+        hi = x_local.max(axis=0) if len(x_local) else np.full(3, -np.inf)
+        comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+        if not np.all(np.isfinite(lo)):
+            raise InputError("Slabs.balanced: no grains on any rank.")
+        if axis is None:
+            axis = int(np.argmax(hi - lo))
+        s = np.sort(np.concatenate(comm.allgather(x_local[:, axis])))
+        n, k = s.size, comm.size
+        cuts = [-np.inf]
+        for q in range(1, k):
+            m = (q * n) // k
+            cuts.append(0.5 * (s[m - 1] + s[m]) if 0 < m < n else (s[-1] if m >= n else s[0]))
+        cuts.append(np.inf)
+        return cls(comm, cuts, axis)
+
+    def owner(self, x):
+        """The rank owning each of the points ``x`` (n, 3)."""
+        return np.searchsorted(self.cuts[1:-1], np.asarray(x, float).reshape(-1, 3)[:, self.axis], side="right")
+
+    def check(self, width):
+        """Refuse slabs thinner than the ghost ``width`` (m): a ghost would then be needed from
+        beyond the neighbouring rank."""
+        inner = np.diff(self.cuts[1:-1])
+        if inner.size and inner.min() < width:
+            k = int(np.argmin(inner)) + 1
+            raise InputError(f"Slabs: rank {k}'s slab is {inner.min():.4g} m thick along axis {self.axis}, thinner "
+                             f"than the ghost width {width:.4g} m (reach + skin + largest diameter); run on fewer "
+                             f"ranks (at most about {int((self.cuts[-2] - self.cuts[1]) / width) + 2} for this scene).")
+
+
+def pair_keys(ids, i, j):
+    """The ids of the pairs of rows ``i``, ``j`` as (m, 2) int64, smaller id first."""
+    a, b = ids[i], ids[j]
+    return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1).astype(np.int64)
+
+
+def migrate(slabs, ids, fields, keys=None, values=None):
+    """Send each grain to the rank that owns it (``slabs.owner``), with its per-grain
+    ``fields`` (dict of arrays, first axis the grain), and each pair history row (``keys``
+    (m, 2) grain ids, ``values`` (m, h)) to every rank that owns one of its two grains after
+    the move: a pair across a cut is kept on both sides. A rank that gets the same pair twice
+    keeps its own row, else the one from the lowest rank. Returns (ids, fields, keys, values),
+    grains ordered by id, pairs by key. Collective."""
+    comm = slabs.comm
+    ids = np.asarray(ids, np.int64)
+    dest = slabs.owner(fields["x"])
+    send = [None] * comm.size
+    for k in range(comm.size):
+        rows = np.flatnonzero(dest == k)
+        send[k] = (ids[rows], {name: a[rows] for name, a in fields.items()})
+    got = comm.alltoall(send)
+    new_ids = np.concatenate([g[0] for g in got])
+    order = np.argsort(new_ids, kind="stable")
+    new_ids = new_ids[order]
+    new_fields = {name: np.concatenate([g[1][name] for g in got])[order] for name in fields}
+    if keys is None:
+        return new_ids, new_fields, None, None
+    keys = np.asarray(keys, np.int64).reshape(-1, 2)
+    values = np.asarray(values)
+    # where each grain lives now, for the grains in this rank's pairs
+    every = comm.allgather(new_ids)
+    where_ids = np.concatenate(every)
+    where_rank = np.repeat(np.arange(comm.size), [a.size for a in every])
+    order = np.argsort(where_ids)
+    where_ids, where_rank = where_ids[order], where_rank[order]
+    if keys.size and not np.all(np.isin(keys, where_ids)):
+        raise ValueError("migrate: a pair names a grain no rank holds")
+    ra = where_rank[np.searchsorted(where_ids, keys[:, 0])] if keys.size else np.zeros(0, np.int64)
+    rb = where_rank[np.searchsorted(where_ids, keys[:, 1])] if keys.size else np.zeros(0, np.int64)
+    send = [(keys[(ra == k) | (rb == k)], values[(ra == k) | (rb == k)]) for k in range(comm.size)]
+    got = comm.alltoall(send)
+    # own rows first, then the others by rank: the first copy of a key is the one kept
+    order_ranks = [comm.rank] + [k for k in range(comm.size) if k != comm.rank]
+    all_keys = np.concatenate([got[k][0] for k in order_ranks]).reshape(-1, 2)
+    all_vals = np.concatenate([got[k][1] for k in order_ranks]).reshape((-1,) + values.shape[1:])
+    if all_keys.size:
+        code = all_keys[:, 0] * (int(all_keys.max()) + 1) + all_keys[:, 1]
+        _, first = np.unique(code, return_index=True)
+        all_keys, all_vals = all_keys[first], all_vals[first]
+    return new_ids, new_fields, all_keys, all_vals
+
+
+class Halo:
+    """The ghost shell of one rank: which of its grains its neighbours need (those within
+    ``width`` (m) of a shared cut), from the owned positions ``x_own`` at a list rebuild;
+    ``exchange(a)`` sends their rows of the owned per-grain array ``a`` and returns the
+    ghosts' rows, the lower neighbour's first. Collective, as is every ``exchange``."""
+
+    def __init__(self, slabs, x_own, width):
+        slabs.check(width)
+        self.comm = comm = slabs.comm
+        c, k = slabs.cuts, comm.rank
+        xa = np.asarray(x_own, float).reshape(-1, 3)[:, slabs.axis]
+        self.lower = k - 1 if k > 0 else MPI.PROC_NULL
+        self.upper = k + 1 if k < comm.size - 1 else MPI.PROC_NULL
+        none = np.zeros(0, np.int64)
+        self.to_lower = np.flatnonzero(xa < c[k] + width) if k > 0 else none
+        self.to_upper = np.flatnonzero(xa >= c[k + 1] - width) if k < comm.size - 1 else none
+        self.n_from_lower = int(self._shift(np.array([self.to_upper.size]), self.upper, self.lower,
+                                            int(k > 0)).sum())
+        self.n_from_upper = int(self._shift(np.array([self.to_lower.size]), self.lower, self.upper,
+                                            int(k < comm.size - 1)).sum())
+        self.n_ghosts = self.n_from_lower + self.n_from_upper
+
+    def _shift(self, send, dest, source, nrecv):
+        recv = np.empty((nrecv,) + send.shape[1:], send.dtype)
+        self.comm.Sendrecv(np.ascontiguousarray(send), dest=dest, recvbuf=recv, source=source)
+        return recv
+
+    def exchange(self, a):
+        """The ghosts' rows of the per-grain array ``a`` (owned rows, first axis the grain)."""
+        a = np.asarray(a)
+        from_lower = self._shift(a[self.to_upper], self.upper, self.lower, self.n_from_lower)
+        from_upper = self._shift(a[self.to_lower], self.lower, self.upper, self.n_from_upper)
+        return np.concatenate([from_lower, from_upper])
+
+    def message_sizes(self, bytes_per_grain):
+        """(messages, bytes) this rank sends per exchange of ``bytes_per_grain`` per ghost."""
+        sent = [n for n, there in ((self.to_lower.size, self.lower), (self.to_upper.size, self.upper))
+                if there != MPI.PROC_NULL]
+        return len(sent), int(sum(sent)) * int(bytes_per_grain)
