@@ -4,8 +4,9 @@ with their pair histories, and the ghost shell each rank needs from its neighbou
 Rank k owns the grains with ``cuts[k] <= x[axis] < cuts[k + 1]`` (the outer cuts are -inf and
 +inf). A grain is known everywhere by its id (an int64 that stays with it), a pair by its two
 ids, smaller first, so histories survive moving between ranks and reordering within one.
-Ghosts come from the two neighbouring slabs only, so a slab must be at least as thick as the
-ghost width (``Slabs.check``).
+A pair across a cut is computed once, by the lower rank, which hands the upper grain's side back
+(LAMMPS' "newton on" over a half shell): a rank's ghosts are the grains of the rank above it
+within the ghost width of their shared cut, so a slab must be at least that thick (``Slabs.check``).
 """
 
 import numpy as np
@@ -74,10 +75,9 @@ def pair_keys(ids, i, j):
 def migrate(slabs, ids, fields, keys=None, values=None):
     """Send each grain to the rank that owns it (``slabs.owner``), with its per-grain
     ``fields`` (dict of arrays, first axis the grain), and each pair history row (``keys``
-    (m, 2) grain ids, ``values`` (m, h)) to every rank that owns one of its two grains after
-    the move: a pair across a cut is kept on both sides. A rank that gets the same pair twice
-    keeps its own row, else the one from the lowest rank. Returns (ids, fields, keys, values),
-    grains ordered by id, pairs by key. Collective."""
+    (m, 2) grain ids, ``values`` (m, ...)) to the lower of the ranks that own its two grains
+    after the move (the rank that computes it). Returns (ids, fields, keys, values), grains
+    ordered by id, pairs by key. Collective."""
     comm = slabs.comm
     ids = np.asarray(ids, np.int64)
     dest = slabs.owner(fields["x"])
@@ -104,55 +104,53 @@ def migrate(slabs, ids, fields, keys=None, values=None):
         raise ValueError("migrate: a pair names a grain no rank holds")
     ra = where_rank[np.searchsorted(where_ids, keys[:, 0])] if keys.size else np.zeros(0, np.int64)
     rb = where_rank[np.searchsorted(where_ids, keys[:, 1])] if keys.size else np.zeros(0, np.int64)
-    send = [(keys[(ra == k) | (rb == k)], values[(ra == k) | (rb == k)]) for k in range(comm.size)]
-    got = comm.alltoall(send)
-    # own rows first, then the others by rank: the first copy of a key is the one kept
-    order_ranks = [comm.rank] + [k for k in range(comm.size) if k != comm.rank]
-    all_keys = np.concatenate([got[k][0] for k in order_ranks]).reshape(-1, 2)
-    all_vals = np.concatenate([got[k][1] for k in order_ranks]).reshape((-1,) + values.shape[1:])
-    if all_keys.size:
-        code = all_keys[:, 0] * (int(all_keys.max()) + 1) + all_keys[:, 1]
-        _, first = np.unique(code, return_index=True)
-        all_keys, all_vals = all_keys[first], all_vals[first]
+    to = np.minimum(ra, rb)
+    got = comm.alltoall([(keys[to == k], values[to == k]) for k in range(comm.size)])
+    all_keys = np.concatenate([g[0] for g in got]).reshape(-1, 2)
+    all_vals = np.concatenate([g[1] for g in got]).reshape((-1,) + values.shape[1:])
+    order = np.lexsort((all_keys[:, 1], all_keys[:, 0]))
+    all_keys, all_vals = all_keys[order], all_vals[order]
+    if len(all_keys) > 1 and np.any(np.all(all_keys[1:] == all_keys[:-1], axis=1)):
+        raise ValueError("migrate: a pair was held by two ranks")
     return new_ids, new_fields, all_keys, all_vals
 
 
 class Halo:
-    """The ghost shell of one rank: which of its grains its neighbours need (those within
-    ``width`` (m) of a shared cut), from the owned positions ``x_own`` at a list rebuild;
-    ``exchange(a)`` sends their rows of the owned per-grain array ``a`` and returns the
-    ghosts' rows, the lower neighbour's first. Collective, as is every ``exchange``."""
+    """The ghost shell between a rank and the one below it, from the owned positions ``x_own``
+    at a list rebuild: ``sent`` are the owned rows within ``width`` (m) above this rank's lower
+    cut, which the lower rank holds as ghosts; ``n_ghosts`` the grains the upper rank sends
+    here. ``forward(a)`` sends the ``sent`` rows of an owned per-grain array down and returns
+    the ghosts' rows from above; ``back(b)`` sends the ghosts' rows of ``b`` up to their owner
+    and returns the values the lower rank sent back for the ``sent`` rows. Collective, as is
+    every call."""
 
     def __init__(self, slabs, x_own, width):
         slabs.check(width)
         self.comm = comm = slabs.comm
-        c, k = slabs.cuts, comm.rank
+        k = comm.rank
         xa = np.asarray(x_own, float).reshape(-1, 3)[:, slabs.axis]
         self.lower = k - 1 if k > 0 else MPI.PROC_NULL
         self.upper = k + 1 if k < comm.size - 1 else MPI.PROC_NULL
-        none = np.zeros(0, np.int64)
-        self.to_lower = np.flatnonzero(xa < c[k] + width) if k > 0 else none
-        self.to_upper = np.flatnonzero(xa >= c[k + 1] - width) if k < comm.size - 1 else none
-        self.n_from_lower = int(self._shift(np.array([self.to_upper.size]), self.upper, self.lower,
-                                            int(k > 0)).sum())
-        self.n_from_upper = int(self._shift(np.array([self.to_lower.size]), self.lower, self.upper,
-                                            int(k < comm.size - 1)).sum())
-        self.n_ghosts = self.n_from_lower + self.n_from_upper
+        self.sent = np.flatnonzero(xa < slabs.cuts[k] + width) if k > 0 else np.zeros(0, np.int64)
+        self.n_ghosts = int(self._shift(np.array([self.sent.size]), self.lower, self.upper,
+                                        int(k < comm.size - 1)).sum())
 
     def _shift(self, send, dest, source, nrecv):
         recv = np.empty((nrecv,) + send.shape[1:], send.dtype)
         self.comm.Sendrecv(np.ascontiguousarray(send), dest=dest, recvbuf=recv, source=source)
         return recv
 
-    def exchange(self, a):
-        """The ghosts' rows of the per-grain array ``a`` (owned rows, first axis the grain)."""
+    def forward(self, a):
+        """The ghosts' rows of the owned per-grain array ``a`` (first axis the grain)."""
         a = np.asarray(a)
-        from_lower = self._shift(a[self.to_upper], self.upper, self.lower, self.n_from_lower)
-        from_upper = self._shift(a[self.to_lower], self.lower, self.upper, self.n_from_upper)
-        return np.concatenate([from_lower, from_upper])
+        return self._shift(a[self.sent], self.lower, self.upper, self.n_ghosts)
+
+    def back(self, b):
+        """Send ``b`` (the ghosts' rows, in the order ``forward`` gave them) to their owner;
+        returns what came back for the ``sent`` rows, in their order."""
+        return self._shift(np.asarray(b), self.upper, self.lower, self.sent.size)
 
     def message_sizes(self, bytes_per_grain):
-        """(messages, bytes) this rank sends per exchange of ``bytes_per_grain`` per ghost."""
-        sent = [n for n, there in ((self.to_lower.size, self.lower), (self.to_upper.size, self.upper))
-                if there != MPI.PROC_NULL]
-        return len(sent), int(sum(sent)) * int(bytes_per_grain)
+        """(messages, bytes) this rank sends per ``forward`` of ``bytes_per_grain`` per ghost."""
+        down = self.lower != MPI.PROC_NULL
+        return int(down), int(self.sent.size * bytes_per_grain) if down else 0

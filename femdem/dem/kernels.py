@@ -490,18 +490,32 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
         out[c, base + MAX_SPEED2] = most
 
 
-def stiffness_rows(pair_stiffness, *args):
-    """``_stiffness_rows(*args)`` (its docstring) with the law's ``pair_stiffness`` bound."""
-    return bind(_stiffness_rows, "threaded", pair_stiffness=pair_stiffness)(*args)
-
-
-def _stiffness_rows(p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach, wall_reach):
+def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach,
+                   wall_reach):
     """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
     contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
     translational and rotational degrees of freedom. Pairs within ``reach`` of touching
-    count as contacts."""
+    count as contacts, walls within ``wall_reach``. (The pair sums, then the walls and the
+    rows: ``stiffness_pair_sums``, ``stiffness_rows_from``.)"""
+    acc_t, acc_r = stiffness_pair_sums(pair_stiffness, p, x, r, inv_m, inv_i, share, row_start, nbr, reach)
+    return stiffness_rows_from(pair_stiffness, acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i,
+                               wall_reach)
+
+
+def stiffness_pair_sums(pair_stiffness, *args):
+    """``_stiffness_pair_sums(*args)`` with the law's ``pair_stiffness`` bound: per particle,
+    the translational and rotational sums over its pairs (a sum over ranks adds up)."""
+    return bind(_stiffness_pair_sums, "threaded", pair_stiffness=pair_stiffness)(*args)
+
+
+def stiffness_rows_from(pair_stiffness, *args):
+    """``_stiffness_rows_from(*args)`` with the law's ``pair_stiffness`` bound: the rows from
+    the pair sums, with the walls' terms."""
+    return bind(_stiffness_rows_from, "threaded", pair_stiffness=pair_stiffness)(*args)
+
+
+def _stiffness_pair_sums(p, x, r, inv_m, inv_i, share, row_start, nbr, reach):
     n = r.shape[0]
-    rows = np.zeros(n)
     acc_t = np.zeros(n)
     acc_r = np.zeros(n)
     # pair contributions, gathered per particle without races: each pair is visited from
@@ -537,6 +551,12 @@ def _stiffness_rows(p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, r
             acc_r[i] += contrib[k, 1]
             acc_t[j] += contrib[k, 0]
             acc_r[j] += contrib[k, 1]
+    return acc_t, acc_r
+
+
+def _stiffness_rows_from(acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, wall_reach):
+    n = r.shape[0]
+    rows = np.zeros(n)
     for i in prange(n):
         st = acc_t[i]
         sr = acc_r[i]
@@ -550,3 +570,31 @@ def _stiffness_rows(p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, r
             sr += kt * (math.sqrt(inv_m[i]) + r[i] * math.sqrt(inv_i[i]))
         rows[i] = max(math.sqrt(inv_m[i]) * st, r[i] * math.sqrt(inv_i[i]) * sr)
     return rows
+
+
+@njit(cache=True)
+def gather_sides(i0, i1, rev_start, rev_k, touch, cf, out):
+    """The force (N), torque (N m) and contact count on particles i0..i1-1 from the touching
+    list entries where they are j (``cf``, j's side of each entry): ``out[i - i0]`` = (F, T, n).
+    Ghost grains have no row of their own, so this is all the pairs put on them."""
+    for i in range(i0, i1):
+        F0 = F1 = F2 = T0 = T1 = T2 = 0.0
+        nc = 0
+        for q in range(rev_start[i], rev_start[i + 1]):
+            k = rev_k[q]
+            if touch[k]:
+                F0 += cf[k, 0]
+                F1 += cf[k, 1]
+                F2 += cf[k, 2]
+                T0 += cf[k, 3]
+                T1 += cf[k, 4]
+                T2 += cf[k, 5]
+                nc += 1
+        o = i - i0
+        out[o, 0] = F0
+        out[o, 1] = F1
+        out[o, 2] = F2
+        out[o, 3] = T0
+        out[o, 4] = T1
+        out[o, 5] = T2
+        out[o, 6] = nc

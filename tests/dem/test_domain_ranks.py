@@ -11,7 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 def test_decomposition_on_three_ranks():
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
     res = subprocess.run([mpirun, "-n", "3", sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q",
-                          os.path.join(ROOT, "tests", "mpi", "test_domain_mpi.py")],
+                          os.path.join(ROOT, "tests", "mpi", "test_domain_mpi.py"),
+                          os.path.join(ROOT, "tests", "mpi", "test_distributed_mpi.py")],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
-    assert "3 passed" in res.stdout
+    assert "6 passed" in res.stdout

@@ -288,3 +288,31 @@ def test_kernel_equals_the_python_reference(handover, update):
         p.v += rng.normal(size=p.v.shape) * 5.0
     assert (sim.hist[:, H_BOND] == 1.0).any()    # intact bonds (damaged further)
     assert (sim.hist[:, H_BOND] == -1.0).any()   # and handovers to the unbonded contact
+
+
+def reference_gather_sides(i0, i1, row_start, nbr, touch, cf):
+    """Pure-Python twin of kernels.gather_sides: for particles i0..i1-1, the sum of j's side of
+    every touching entry where they are j, and the count."""
+    out = np.zeros((i1 - i0, 7))
+    for i in range(len(row_start) - 1):
+        for k in range(row_start[i], row_start[i + 1]):
+            j = nbr[k]
+            if i0 <= j < i1 and touch[k]:
+                out[j - i0, :6] += cf[k]
+                out[j - i0, 6] += 1
+    return out
+
+
+def test_gather_sides_equals_the_python_reference():
+    from femdem.dem import kernels as K
+    from femdem.dem.neighbours import build_list
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0, 1e-2, (300, 3))
+    row_start, nbr, rev_start, rev_k = build_list(x, np.full(300, 6e-4), 0.0)
+    touch = (rng.uniform(size=nbr.size) < 0.7).astype(np.uint8)
+    cf = rng.normal(size=(nbr.size, 6))
+    out = np.zeros((100, 7))
+    K.gather_sides(200, 300, rev_start, rev_k, touch, cf, out)
+    ref = reference_gather_sides(200, 300, row_start, nbr, touch, cf)
+    assert out[:, 6].sum() > 50
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)

@@ -1,6 +1,7 @@
 """The DEM's spatial decomposition on any number of ranks (``make test`` runs it on two;
 ``tests/dem/test_domain_ranks.py`` on three): grains and pair histories are never lost or
-duplicated when they migrate, and the ghost shell holds exactly the grains within its width."""
+duplicated when they migrate, and the ghost shell holds exactly the grains within its width
+above the cut and hands values back to their owners."""
 
 import numpy as np
 import pytest
@@ -53,11 +54,12 @@ def test_grains_and_pairs_survive_migration_every_step():
         # counts and id sums exactly; sums of values up to the order they are added in
         assert np.array_equal(after[:2], start[:2]) and np.isclose(after[2], start[2], rtol=1e-12, atol=0)
         assert np.allclose(after, before, rtol=1e-12, atol=0)
-        # a pair is on every rank that owns one of its grains, with its own values, and nowhere else
+        # a pair is on the lower of its grains' ranks, with its own values, and nowhere else
         owner = dict(zip(every.tolist(), np.concatenate(comm.allgather(np.full(ids.size, comm.rank))).tolist()))
         assert np.array_equal(vals[:, 0], keys[:, 0] * 1000.0 + keys[:, 1]) and np.array_equal(vals[:, 1], -keys[:, 1])
-        want = {tuple(k) for k in keys0.tolist() if comm.rank in (owner[k[0]], owner[k[1]])}
+        want = {tuple(k) for k in keys0.tolist() if comm.rank == min(owner[k[0]], owner[k[1]])}
         assert {tuple(k) for k in keys.tolist()} == want and len(want) == len(keys)
+        assert sum(comm.allgather(len(keys))) == len(keys0)
         # grains wander across the cuts (a tenth of the box per step)
         a = np.abs(fields["x"][:, 0] + rng.normal(0, 0.1, ids.size))
         fields["x"][:, 0] = np.where(a > 1.0, 2.0 - a, a)   # reflected at the ends of the box
@@ -75,17 +77,18 @@ def test_the_halo_holds_the_grains_within_its_width():
                            {"x": x0 if comm.rank == 0 else x0[:0], "q": q0 if comm.rank == 0 else q0[:0]})
     width = 0.05
     halo = Halo(slabs, f["x"], width)
-    ghost_ids = halo.exchange(ids)
-    ghost_x = halo.exchange(f["x"])
-    assert np.array_equal(ghost_x, x0[ghost_ids])
+    ghost_ids = halo.forward(ids)
+    assert np.array_equal(halo.forward(f["x"]), x0[ghost_ids]) and ghost_ids.size == halo.n_ghosts
     k, c = comm.rank, slabs.cuts
     a = x0[:, 0]
-    near = ((a >= c[k] - width) & (a < c[k])) | ((a >= c[k + 1]) & (a < c[k + 1] + width))
-    assert np.array_equal(np.sort(ghost_ids), np.flatnonzero(near))
-    messages, nbytes = halo.message_sizes(8 * 7)
-    assert messages == (comm.size > 1) * (2 if 0 < k < comm.size - 1 else 1)
-    assert nbytes == 56 * (halo.to_lower.size + halo.to_upper.size)
-    assert comm.allreduce(halo.n_ghosts) == comm.allreduce(halo.to_lower.size + halo.to_upper.size)
+    above = (a >= c[k + 1]) & (a < c[k + 1] + width)   # the upper rank's grains near the shared cut
+    assert np.array_equal(np.sort(ghost_ids), np.flatnonzero(above))
+    # values handed back to the owners: each ghost's id times ten
+    back = halo.back(10 * ghost_ids)
+    assert np.array_equal(back, 10 * ids[halo.sent])
+    messages, nbytes = halo.message_sizes(56)
+    assert (messages, nbytes) == ((1, 56 * halo.sent.size) if k > 0 else (0, 0))
+    assert comm.allreduce(halo.n_ghosts) == comm.allreduce(halo.sent.size)
 
 
 def test_slabs_thinner_than_the_ghost_width_are_refused_by_name():

@@ -1,0 +1,367 @@
+"""A DEM scene spread over MPI ranks: ``DistributedSimulation(comm, particles, law, walls, servos)``.
+
+Each rank steps the grains of its slab (``domain.Slabs``) with the ghosts from the slab above
+(``domain.Halo``) appended after them: the local arrays hold the owned grains first, then the
+ghosts. A pair across a cut is computed once, by the lower rank, which hands the ghost's side
+back to its owner before the owners integrate. Wall contacts, integration and the ledger's
+per-grain sums run over owned grains only; the sums (wall reactions, energies, works,
+dissipations) are added over the ranks every step, so walls, servos and the ledger move the
+same on every rank. At a list rebuild the grains migrate to the ranks that own them now, with
+their pair and wall histories (pairs keyed by grain ids), and the ghosts are renewed.
+"""
+
+import math
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from ..errors import InputError, InstabilityError, StepOutgrownError
+from . import kernels as K
+from . import stepper as ST
+from .binding import serial
+from .domain import Halo, Slabs, migrate, pair_keys
+from .neighbours import _reverse, build_list, cell_order
+from .particles import Particles
+from .simulation import Simulation
+from .walls import N_REACT, PREV, Cylinder
+
+# the pair histories' keys: ids below 2**31 pack into one int64
+_SHIFT = np.int64(2**31)
+
+
+def _particles(fields, ids):
+    """A Particles holding ``fields`` (dict of per-grain arrays, names of Particles._fields)."""
+    p = Particles.__new__(Particles)
+    for name in Particles._fields:
+        setattr(p, name, np.ascontiguousarray(ids if name == "ids" else fields[name]))
+    return p
+
+
+class DistributedSimulation(Simulation):
+    """The scene of ``particles`` (on rank 0; the other ranks may pass None) over the ranks
+    of ``comm``, in slabs along ``axis`` (None: the longest side of the grains' box), with a
+    Simulation's walls, servos and options. ``rebalance_every``: list rebuilds between
+    re-cutting the slabs to equal grain counts (0: never). Every call that steps or reports
+    is collective. ``sim.p`` holds this rank's grains (the first ``n_own`` rows) and its ghosts;
+    ``gathered(name)`` gives a per-grain array of the whole scene ordered by id."""
+
+    def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, **options):
+        self.comm = comm
+        root = comm.rank == 0
+        if root and not isinstance(particles, Particles):
+            raise InputError("DistributedSimulation: rank 0 must give the scene's Particles.")
+        if getattr(law, "pair_events", False):
+            raise InputError(f"DistributedSimulation: the {law.name} law keeps per-bond state that does not "
+                             "migrate between ranks yet; run it on one rank (Simulation).")
+        opt = {**Simulation.defaults(), **options}
+        # what every rank must agree on before the set-up: the skin and the ghost width
+        r_stats = comm.bcast((float(2.0 * np.mean(particles.r)), float(particles.r.max()),
+                              int(particles.n)) if root else None, root=0)
+        d_mean, r_max, self.n_total = r_stats
+        skin = float(opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
+        self.ghost_width = 2.0 * r_max + float(law.interaction_range) + skin
+        self.rebalance_every = int(rebalance_every)
+        if root:   # checked on the whole scene, before any rank could stop alone
+            try:
+                probe = Simulation.__new__(Simulation)
+                probe.p, probe.walls = particles, list(walls)
+                probe._check_walls(probe.walls, opt["initial_wall_overlap"])
+                error = None
+            except InputError as e:
+                error = str(e)
+        error = comm.bcast(error if root else None, root=0)
+        if error:
+            raise InputError(error)
+        if root:
+            ids = particles.ids.astype(np.int64)
+            fields = {name: getattr(particles, name) for name in Particles._fields if name != "ids"}
+        # the other ranks start empty, with rank 0's layout
+        layout = comm.bcast({k: (a.shape[1:], a.dtype) for k, a in fields.items()} if root else None, root=0)
+        if not root:
+            ids, fields = np.zeros(0, np.int64), {k: np.zeros((0,) + s, dt) for k, (s, dt) in layout.items()}
+        self.slabs = Slabs.balanced(comm, fields["x"], axis)
+        ids, fields, _, _ = migrate(self.slabs, ids, fields)
+        nw, nh = len(walls), law.n_history
+        fields["whist"] = np.zeros((ids.size, nw, nh))
+        self._pending = None
+        self._compose(ids, fields)
+        options = {**options, "skin": skin}
+        Simulation.__init__(self, self.p, law, walls, servos, **options)
+        self.whist = self._whist0
+        self._built = True
+
+    # ------------------------------------------------------------------ the local arrays
+    def _compose(self, ids, fields):
+        """This rank's arrays from its owned grains (ids, fields, in the order to keep): cell
+        order for locality, then the ghosts from the rank above appended."""
+        order = cell_order(fields["x"], fields["r"], 0.0) if ids.size else np.zeros(0, np.int64)
+        ids = ids[order]
+        fields = {k: np.ascontiguousarray(a[order]) for k, a in fields.items()}
+        self.halo = Halo(self.slabs, fields["x"], self.ghost_width)
+        ghost_ids = self.halo.forward(ids)
+        ghosts = {k: self.halo.forward(a) for k, a in fields.items() if k != "whist"}
+        self.n_own = ids.size
+        local = {k: np.concatenate([fields[k], ghosts[k]]) for k in ghosts}
+        self.p = _particles(local, np.concatenate([ids, ghost_ids]))
+        wh = fields["whist"]
+        whist = np.zeros((self.p.n,) + wh.shape[1:])
+        whist[:self.n_own] = wh
+        self._whist0 = np.ascontiguousarray(whist.transpose(1, 0, 2))
+        self._ghost_sides = np.zeros((self.halo.n_ghosts, 7))
+
+    def _owned_fields(self):
+        n = self.n_own
+        fields = {name: getattr(self.p, name)[:n] for name in Particles._fields if name != "ids"}
+        fields["whist"] = self.whist[:, :n].transpose(1, 0, 2)
+        return self.p.ids[:n].copy(), fields
+
+    def _pair_histories(self):
+        """The histories of the pairs this rank computes: keys (m, 2) of grain ids, smaller
+        first, and rows (history as seen from the smaller id, then touch)."""
+        i = np.repeat(np.arange(self.p.n), np.diff(self.row_start))
+        j = self.nbr.astype(np.int64)
+        keep = (self.touch != 0) | np.any(self.hist != 0.0, axis=1)
+        i, j = i[keep], j[keep]
+        h = self.hist[keep].copy()
+        swap = self.p.ids[i] > self.p.ids[j]
+        h[swap] *= self.flip
+        return pair_keys(self.p.ids, i, j), np.c_[h, self.touch[keep]]
+
+    def _redistribute(self):
+        """Grains to their owners now (their pair and wall histories with them), new ghosts."""
+        keys, vals = self._pair_histories()
+        ids, fields = self._owned_fields()
+        if self.rebalance_every and self.rebuilds % self.rebalance_every == 0:
+            self.slabs = Slabs.balanced(self.comm, fields["x"], self.slabs.axis)
+        ids, fields, keys, vals = migrate(self.slabs, ids, fields, keys, vals)
+        self._pending = (keys, vals)
+        self._compose(ids, fields)
+        self.whist = self._whist0
+        n = self.p.n
+        self._fw, self._tw, self._ncw = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
+
+    def _rebuild(self, reorder=False):
+        """The list over owned grains and ghosts (after the first: the grains migrate first)."""
+        if getattr(self, "_built", False):
+            self._redistribute()
+        t0 = time.perf_counter()
+        p, n = self.p, self.n_own
+        self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
+        row_start, nbr, _, _ = build_list(p.x, p.r, self.reach + self.skin) if p.n else \
+            (np.zeros(1, np.int64), np.zeros(0, np.int32), None, None)
+        # a ghost's row holds only pairs with other ghosts (ghosts come last): nobody's here
+        m = int(row_start[n])
+        row_start[n + 1:] = m
+        nbr = np.ascontiguousarray(nbr[:m])
+        rev_k = np.empty(m, np.int32 if m < 2**31 else np.int64)
+        rev_start, rev_k = _reverse(row_start, nbr, p.n, rev_k)
+        nh = self.law.n_history
+        hist = np.zeros((m, nh))
+        touch = np.zeros(m, np.uint8)
+        if self._pending is not None and len(self._pending[0]) and m:
+            keys, vals = self._pending
+            have = keys[:, 0] * _SHIFT + keys[:, 1]
+            i = np.repeat(np.arange(p.n), np.diff(row_start))
+            new = pair_keys(p.ids, i, nbr)
+            want = new[:, 0] * _SHIFT + new[:, 1]
+            at = np.minimum(np.searchsorted(have, want), have.size - 1)
+            hit = have[at] == want
+            hist[hit] = vals[at[hit], :nh]
+            touch[hit] = vals[at[hit], nh].astype(np.uint8)
+            swap = hit & (p.ids[i] > p.ids[nbr])
+            hist[swap] *= self.flip
+        self._pending = None
+        self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
+        self.hist, self.touch = hist, touch
+        self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
+        self.cf = np.zeros((m, K.N_CF))
+        self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)
+        self.x_ref = p.x.copy()
+        self.inv_m = p.inv_mass()
+        self.inv_i = p.inv_inertia()
+        self._mr2 = self.comm.allreduce(float(np.sum(p.m[:n] * p.r[:n] ** 2)))
+        self._wall_lists()
+        self.rebuilds += 1
+        self.timers["neighbours"] += time.perf_counter() - t0
+
+    def _wall_lists(self):
+        """Each wall's contact list, of owned grains only (a ghost's owner has it on its list)."""
+        x, r = self.p.x[:self.n_own], self.p.r[:self.n_own]
+        rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
+        self._wall_start = np.zeros(len(rows) + 1, np.int64)
+        self._wall_start[1:] = np.cumsum([q.size for q in rows])
+        self._wall_rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
+        self._wref = self._wall_geometry()[0]
+        self._fw[:] = 0.0
+        self._tw[:] = 0.0
+        self._ncw[:] = 0
+
+    # ------------------------------------------------------------------ the step
+    def stable_dt(self):
+        """The critical step (s) of the whole scene's network: the Gershgorin bound over the
+        owned grains of every rank, each row completed with the pairs the rank below holds."""
+        g, v = self._wall_geometry()
+        p, n, ps = self.p, self.n_own, self.law.pair_stiffness
+        inv_m, inv_i = p.inv_mass(), p.inv_inertia()
+        acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
+                                             self.nbr, self.reach + self.skin)
+        back = self.halo.back(np.ascontiguousarray(np.c_[acc_t[n:], acc_r[n:]]))
+        acc_t[self.halo.sent] += back[:, 0]
+        acc_r[self.halo.sent] += back[:, 1]
+        rows = K.stiffness_rows_from(ps, acc_t[:n], acc_r[:n], self.wparams, self.wkind, g, v, p.x[:n], p.r[:n],
+                                     inv_m[:n], inv_i[:n], self.skin)
+        lam = float(rows.max()) if n else 0.0
+        lam = self.comm.allreduce(lam, op=MPI.MAX) * (1.0 + self.alpha)
+        return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+
+    def _lone_contact_dt(self):
+        return self.comm.allreduce(Simulation._lone_contact_dt(self), op=MPI.MIN)
+
+    def _advance(self, nsteps):
+        """``nsteps`` steps (or up to a rebuild or an event), one at a time: the ranks hand
+        ghost forces back and add up the step's sums between the kernels."""
+        p, n, comm = self.p, self.n_own, self.comm
+        if not self._servos_compiled():
+            raise InputError("DistributedSimulation: servos need an area the compiled stepping follows "
+                             "(a number or an Area of Lengths), not a callable.")
+        g, wv = self._wall_geometry()
+        sv_i, sv_f = self._servo_arrays()
+        scal = np.zeros(ST.N_SCAL)
+        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach
+        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
+        scal[ST.S_BLOWUP] = self.blowup_factor
+        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
+        extra = comm.allreduce(np.array([self._driven_extra, self._lock_extra]))
+        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = extra
+        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
+        scal[ST.S_FEXT] = float(comm.allreduce(bool(p.f_ext[:n].any()), op=MPI.LOR))
+        scal[ST.S_TRAVEL] = math.sqrt(K.max_travel2(p.x[:n], self.x_ref[:n]))
+        kind = "threaded" if self.parallel else "serial_nrt_off"
+        pk = self.law.pair_kernel(self.parallel)
+        wk = K.wall_forces(self.law.pair_force, kind)
+        ik = K.integrate if self.parallel else serial(K.integrate)
+        nw = len(self.walls)
+        base = nw * N_REACT
+        own = [a[:n] for a in (p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, p.ncontact,
+                               p.f_ext)]
+        x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o = own
+        sent = self.halo.sent
+        io, po = self._int_out, self._pair_out
+        ns = io.shape[1]
+        sums = np.zeros(ns + po.shape[1])
+        speed = np.zeros(1)
+        flags = np.zeros(2, np.int64)
+        tm = {"pairs": 0.0, "exchange": 0.0, "walls": 0.0, "integrate": 0.0, "ledger": 0.0}
+        status, done = ST.DONE, 0
+        for s in range(int(nsteps)):
+            t0 = time.perf_counter()
+            pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
+               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, self._pair_bounds, po)
+            t1 = time.perf_counter()
+            K.gather_sides(n, p.n, self.rev_start, self.rev_k, self.touch, self.cf, self._ghost_sides)
+            back = self.halo.back(self._ghost_sides)
+            if sent.size:
+                p.f[sent] += back[:, 0:3]
+                p.t[sent] += back[:, 3:6]
+                p.ncontact[sent] += back[:, 6].astype(p.ncontact.dtype)
+            t2 = time.perf_counter()
+            wk(self.wparams, self.wkind, g, wv, self.whist, self._wall_start, self._wall_rows, p.x, p.v, p.w, p.r,
+               self.inv_m, self._fw, self._tw, self._ncw, self.dt, self.nchunks, io)
+            t3 = time.perf_counter()
+            ik(x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o, scal[ST.S_FEXT] != 0.0,
+               self._fw, self._tw, self._ncw, self.rev_start, self.rev_k, self.touch, self.cf,
+               self.gravity[0], self.gravity[1], self.gravity[2], self.dt, self.alpha, self.visc, base,
+               self.nchunks, io)
+            t4 = time.perf_counter()
+            # the step's sums over every rank: reactions, energies, works, dissipations
+            sums[:ns] = io.sum(axis=0)
+            sums[ns:] = po.sum(axis=0)
+            speed[0] = io[:, base + K.MAX_SPEED2].max()
+            comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
+            comm.Allreduce(MPI.IN_PLACE, speed, op=MPI.MAX)
+            io[:] = 0.0
+            po[:] = 0.0
+            io[0] = sums[:ns]
+            io[0, base + K.MAX_SPEED2] = speed[0]
+            po[0] = sums[ns:]
+            t5 = time.perf_counter()
+            c_walls, c_ledger = self._stats[ST.T_WALLS], self._stats[ST.T_LEDGER]
+            status = ST.finish_step(self.wkind, g, wv, self._wref, self._react, sv_i, sv_f, self._L, scal,
+                                    self._stats, io, po, nw, s, x_o, self.x_ref[:n])
+            t6 = time.perf_counter()
+            # wall motion and servos, then the ledger, in the shares the cycle counter gives
+            cw, cl = self._stats[ST.T_WALLS] - c_walls, self._stats[ST.T_LEDGER] - c_ledger
+            share = cw / (cw + cl) if cw + cl > 0 else 0.0
+            # a rebuild or a non-finite position on one rank is one for all
+            flags[0], flags[1] = status == ST.REBUILD, status == ST.NONFINITE
+            comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+            if flags[1]:
+                status = ST.NONFINITE
+            elif flags[0] and status in (ST.DONE, ST.WALLS):
+                status = ST.REBUILD
+            self.time += self.dt
+            done += 1
+            # the ghosts follow their owners
+            if self.halo.n_ghosts or sent.size:
+                moved = self.halo.forward(np.hstack([x_o, v_o, w_o]))
+                p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+            t7 = time.perf_counter()
+            tm["pairs"] += t1 - t0
+            tm["exchange"] += (t2 - t1) + (t5 - t4) + (t7 - t6)
+            tm["walls"] += t3 - t2 + share * (t6 - t5)
+            tm["integrate"] += t4 - t3
+            tm["ledger"] += (1.0 - share) * (t6 - t5)
+            if status != ST.DONE:
+                break
+        for name, v in tm.items():
+            self.timers[name] += v
+        self.steps += done
+        self._driven_extra = 0.0
+        self._lock_extra = 0.0
+        self.active_pairs = int(self._stats[ST.T_ACTIVE])
+        for wi, wl in enumerate(self.walls):
+            wl._set_geometry(g[wi], wv[wi])
+            wl.moved = g[wi, PREV:PREV + 4].copy()
+            wl._set_reaction(self._react[wi])
+        if status == ST.CLOSED:
+            wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
+            raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
+        if status == ST.NONFINITE:
+            raise InstabilityError(f"DistributedSimulation: non-finite positions at step {self.steps} "
+                                   f"(t = {self.time:.6g} s); dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s.")
+        if status == ST.BLOWUP:
+            bal = self.energy_balance()
+            raise InstabilityError(f"DistributedSimulation: energy blow-up at step {self.steps}: {bal['created']:.4g} J "
+                                   f"created against an energy scale of {bal['scale']:.4g} J; lower 'dt'.")
+        if status == ST.WALLS:
+            self._wall_lists()
+        if status == ST.REBUILD:
+            self._rebuild()
+            self._restable()
+            if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
+                why = (f"DistributedSimulation: at t = {self.time:.6g} s the stable step fell to "
+                       f"{self.dt_stable:.4g} s, below dt = {self.dt:.4g} s (contacts stiffened).")
+                if self.on_outgrown == "raise":
+                    raise StepOutgrownError(why + " Restart with a smaller 'dt'.")
+                if self.outgrown is None:
+                    self.outgrown = why
+        return done
+
+    # ------------------------------------------------------------------ the whole scene
+    def gathered(self, name):
+        """The per-grain array ``name`` (a Particles field) of the whole scene, ordered by id,
+        on every rank. Collective; for output and checks, not for every step."""
+        n = self.n_own
+        ids = np.concatenate(self.comm.allgather(self.p.ids[:n]))
+        vals = np.concatenate(self.comm.allgather(getattr(self.p, name)[:n]))
+        return vals[np.argsort(ids)]
+
+    def contact_forces(self):
+        raise InputError("DistributedSimulation.contact_forces: not available on a distributed scene yet; "
+                         "use the particles' forces of the last step (sim.p.f, owned rows).")
+
+    def timing_report(self, wall=None):
+        return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.n_total,
+                                  comm=self.comm)
+

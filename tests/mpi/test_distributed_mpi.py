@@ -1,0 +1,133 @@
+"""The DEM spread over ranks (``DistributedSimulation``) on any number of ranks (``make test``
+runs it on two, ``tests/dem/test_domain_ranks.py`` on three): the same run as on one rank to
+roundoff, and no grain lost or doubled while grains cross the cuts."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Servo, Simulation
+from femdem.dem.distributed import DistributedSimulation
+from femdem.dem.softrock import SoftRock
+from femdem.errors import InputError
+
+comm = MPI.COMM_WORLD
+OPTS = dict(gravity=(0, 0, -50.0), local_damping=0.0, viscous_damping=5.0, skin=5e-5, safety=0.4)
+
+
+def box_scene(spacing=0.98e-3, jitter=5e-6, r_lo=0.495e-3):
+    """224 grains (14 x 4 x 4) of a cubic lattice pressed 2 % into each other in a long box of
+    six walls, squeezed along the slabs by an end wall moving in, under gravity with a
+    servo-held lid, small random start velocities, viscous damping: some 540 contacts, 30 to
+    50 across each cut, rebuilds, slip and spin. Local damping is left out: its switch on the
+    velocity's sign turns roundoff into differences of alpha |F| and the runs part within a
+    few hundred steps; without it the 1- and k-rank runs stay within 1e-11 over 1,000 steps."""
+    rng = np.random.default_rng(3)
+    gx = 0.5e-3 + np.arange(14) * spacing
+    g = 0.5e-3 + np.arange(4) * spacing
+    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, jitter, (224, 3))
+    r = rng.uniform(r_lo, 0.5e-3, len(x))
+    p = Particles(x, r, density=2500.0, velocities=rng.normal(0, 0.01, x.shape))
+    hx, hy = gx[-1] + 0.5e-3, g[-1] + 0.5e-3
+    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([hx, 0, 0], [-1, 0, 0], velocity=(-0.05, 0, 0), name="x1"),
+             Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, hy, 0], [0, -1, 0], name="y1"),
+             Plane([0, 0, 0], [0, 0, 1], name="floor"), Plane([0, 0, hy], [0, 0, -1], name="lid")]
+    law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=20.0, gamma_t=10.0)
+    return p, law, walls, [Servo(walls[5], 2e4, area=hx * hy, relax=0.1, vmax=0.05)]
+
+
+def _histories(sim):
+    """Every computed pair's history over all ranks, {(id, id): (history from the smaller id, touch)}."""
+    keys, vals = sim._pair_histories()
+    keys = np.concatenate(sim.comm.allgather(keys))
+    vals = np.concatenate(sim.comm.allgather(vals))
+    return {tuple(k): v for k, v in zip(keys.tolist(), vals)}
+
+
+def _run(c, steps):
+    p, law, walls, servos = box_scene()
+    sim = DistributedSimulation(c, p if c.rank == 0 else None, law, walls, servos, **OPTS)
+    sim.run(steps)
+    out = {k: sim.gathered(k) for k in ("x", "v", "w")}
+    out["hist"] = _histories(sim)
+    out["ledger"] = sim.energy_balance()
+    out["lid"] = walls[5].point.copy()
+    out["rebuilds"] = sim.rebuilds
+    return sim, out
+
+
+def _rel(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def test_a_linear_scene_with_walls_runs_the_same_on_any_number_of_ranks():
+    steps = 1000
+    sim, here = _run(comm, steps)
+    assert comm.allreduce(sim.n_own) == 224 and (comm.size == 1 or sim.n_own < 224)
+    one = None
+    if comm.rank == 0:
+        _, one = _run(MPI.COMM_SELF, steps)
+        # 1,000 steps of a dynamic scene: roundoff from the sums' order grows, but stays below 1e-10
+        for k in ("x", "v", "w"):
+            assert _rel(here[k], one[k]) < 1e-10, k
+        assert here["hist"].keys() == one["hist"].keys() and len(one["hist"]) > 10
+        h1 = np.array([one["hist"][k] for k in one["hist"]])
+        h2 = np.array([here["hist"][k] for k in one["hist"]])
+        assert np.array_equal(h1[:, -1], h2[:, -1]) and _rel(h2[:, :-1], h1[:, :-1]) < 1e-10
+        for k in ("energy", "work", "dissipated", "created", "dissipated_contact_tangential"):
+            assert abs(here["ledger"][k] - one["ledger"][k]) <= 1e-10 * one["ledger"]["scale"], k
+        assert _rel(here["lid"], one["lid"]) < 1e-12 and here["rebuilds"] == one["rebuilds"] > 10
+    # one rank against the plain Simulation (which orders its grains otherwise): the same to
+    # roundoff grown over the run
+    if comm.rank == 0:
+        p, law, walls, servos = box_scene()
+        ref = Simulation(p, law, walls, servos, **OPTS)
+        ref.run(steps)
+        by_id = np.argsort(ref.p.ids)
+        assert _rel(one["x"], ref.p.x[by_id]) < 1e-9 and _rel(one["v"], ref.p.v[by_id]) < 1e-7
+        assert abs(one["ledger"]["created"] - ref.energy_balance()["created"]) < 1e-9 * ref.energy_balance()["scale"]
+
+
+def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
+    """A gas of grains shooting along the slabs between two end walls, the slabs re-cut at
+    every rebuild: after every step each grain is owned once, and it and its ghosts carry
+    their own radii."""
+    rng = np.random.default_rng(9)
+    n = 300
+    x = np.c_[rng.uniform(0.5e-3, 9.5e-3, n), rng.uniform(0.5e-3, 2.5e-3, n), rng.uniform(0.5e-3, 2.5e-3, n)]
+    x = x[np.argsort(x[:, 0])]
+    keep = [0]
+    for k in range(1, n):   # no initial overlaps
+        if np.min(np.linalg.norm(x[keep] - x[k], axis=1)) > 0.45e-3:
+            keep.append(k)
+    x = x[keep]
+    r = np.full(len(x), 0.2e-3) + 0.02e-3 * np.arange(len(x)) / len(x)
+    p = Particles(x, r, density=2500.0, velocities=np.c_[rng.normal(0, 5.0, len(x)), rng.normal(0, 0.5, (len(x), 2))])
+    walls = [Plane([0, 0, 0], [1, 0, 0]), Plane([10e-3, 0, 0], [-1, 0, 0]), Plane([0, 0, 0], [0, 1, 0]),
+             Plane([0, 3e-3, 0], [0, -1, 0]), Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, 3e-3], [0, 0, -1])]
+    law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=0.0, gamma_t=0.0)
+    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, rebalance_every=1, skin=2e-5, dt="auto",
+                                safety=0.5)
+    total, ids_sum = len(x), len(x) * (len(x) - 1) // 2
+    r_of = r.copy()
+    rebuilds0 = sim.rebuilds
+    mine = set(sim.p.ids[:sim.n_own].tolist())
+    arrived = 0
+    for step in range(400):
+        sim.run(1)
+        n_own = sim.n_own
+        assert comm.allreduce(n_own) == total, f"step {step}"
+        assert comm.allreduce(int(sim.p.ids[:n_own].sum())) == ids_sum, f"step {step}"
+        assert np.array_equal(sim.p.r[:n_own], r_of[sim.p.ids[:n_own]])
+        assert np.array_equal(sim.p.r[n_own:], r_of[sim.p.ids[n_own:]])   # ghosts too
+        now = set(sim.p.ids[:n_own].tolist())
+        arrived += len(now - mine)
+        mine = now
+    # a rebuild, and so a migration, at nearly every step, and the grains did cross the cuts
+    assert sim.rebuilds - rebuilds0 > 300 and (comm.size == 1 or comm.allreduce(arrived) > 20)
+
+
+def test_a_law_with_bond_state_is_refused_by_name():
+    p, _, walls, _ = box_scene()
+    with pytest.raises(InputError, match="does not migrate"):
+        DistributedSimulation(comm, p, BondDamageLaw(SoftRock()), walls)
