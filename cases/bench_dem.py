@@ -15,6 +15,13 @@ consolidated to 100 kPa, against the linear law with far field on the same grain
 same list (stiffness scaled down so the grains stay put and the pairs stay the same); pair
 updates per second of each and the cost ratio of the pair phase; last line
 `bonded pairs/s: <x> linear: <y> cost ratio: <r>`.
+
+--mpi-scaling (under `mpirun -n 2`): the deck on one rank and one thread (the plain
+Simulation) and spread over the ranks (DistributedSimulation, one thread each), the same
+steps; particle-steps/s of each, the parallel efficiency (rate on k ranks / (k x rate on one)),
+the ghost shell's messages and bytes per step per rank, and the largest difference between the
+two runs' final positions (relative to the box); last line
+`mpi scaling: 1 rank <ps/s> 2 ranks <ps/s> efficiency <e> max difference <d>`.
 """
 
 import resource
@@ -35,6 +42,7 @@ case.parser.add_argument("--threads", type=int, default=None, help="Numba thread
 case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
 case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples (--bonded)")
+case.parser.add_argument("--mpi-scaling", action="store_true", help="one rank against all the ranks of mpirun, one thread each")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (a 6 x 6 x 5 lattice, one repeat)")
 args = case.parse()
 if args.smoke:
@@ -157,6 +165,88 @@ if args.sizes:
         fmt = lambda k: " ".join(f"{r[k]:.1f}" if r[k] is not None else "n/a" for r in rows)  # noqa: E731
         case.print(f"sizes us/step femdem: {fmt('femdem_us_per_step')} liggghts: {fmt('liggghts_us_per_step')}")
     case.comm.Barrier()
+    raise SystemExit(0)
+
+if args.mpi_scaling:
+    import numpy as np
+    from femdem.numba_setup import configure
+    configure(threads=1)
+    comm = case.comm
+    settle, timed = (200, 200) if args.smoke else (3000, 2000)
+
+    def timed_run(c):
+        sim = box.build(args.nxy, args.nz, threads=1, parallel=False, comm=c)
+        sim.run(settle)
+        sim.reset_timers()
+        if c is not None:
+            c.Barrier()
+        t0 = time.perf_counter()
+        sim.run(timed)
+        wall = time.perf_counter() - t0
+        if c is not None:
+            wall = c.allreduce(wall, op=MPI.MAX)
+        return sim, wall
+    one_rate, x_one = None, None
+    if case.rank == 0:
+        box.build(4, 4, threads=1, parallel=False).run(20)   # compiled before timing
+        runs = [timed_run(None) for _ in range(args.repeats)]
+        one = runs[-1][0]
+        n = one.p.n
+        one_rate = statistics.median(n * timed / w for _, w in runs)
+        x_one = one.p.x[np.argsort(one.p.ids)]
+        case.print(f"1 rank x 1 thread: {one_rate:.4g} particle-steps/s (median of {args.repeats})")
+    case.wait()
+    rates = []
+    for _ in range(args.repeats):
+        dist, wall = timed_run(comm)
+        rates.append(dist.n_total * timed / wall)
+    rate = statistics.median(rates)
+    x_k = dist.gathered("x")
+    # the ghost shell: what each rank sends per step, 8 bytes a number: positions, velocities
+    # and spins of the grains the rank below holds as ghosts, down; forces, torques and contact
+    # counts of its own ghosts, back up (and three small sums over all ranks)
+    down, up = int(comm.rank > 0), int(comm.rank < comm.size - 1)
+    mine = {"rank": comm.rank, "owned": dist.n_own, "ghosts": dist.halo.n_ghosts, "messages_per_step": down + up,
+            "bytes_per_step": 72 * int(dist.halo.sent.size) * down + 56 * dist.halo.n_ghosts * up}
+    per_rank = comm.gather(mine, root=0)
+    report = dist.timing_report()
+    axis, width = dist.slabs.axis, dist.ghost_width
+    if case.rank == 0:
+        # the model: grains spread evenly along the slab axis (extent L), so a cut has
+        # N w / L grains within the ghost width w above it; an inner rank sends two messages
+        # per step (72 B a grain down, 56 B a ghost back) and takes part in three sums
+        extent = float(np.ptp(x_k[:, axis]))
+        per_cut = dist.n_total * width / extent
+        measured = [row["bytes_per_step"] for row in per_rank]
+        model = [{"ranks": k, "grains_per_rank": dist.n_total / k, "ghosts_per_rank": per_cut,
+                  "messages_per_step_inner_rank": 2, "sums_per_step": 3,
+                  "bytes_per_step_inner_rank": 128 * per_cut, "ghosts_per_owned": k * width / extent,
+                  "slabs_fit": extent / k >= width} for k in (8, 16, 32, 64, 128, 256)]
+        eff = rate / (comm.size * one_rate)
+        diff = float(np.abs(x_k - x_one).max() / box.box_size(args.nxy))
+        case.print(report)
+        for row in per_rank:
+            case.print(f"rank {row['rank']}: {row['owned']} grains, {row['ghosts']} ghosts; sends "
+                       f"{row['messages_per_step']} messages, {row['bytes_per_step']} B per step")
+        case.print(f"model: {per_cut:.0f} grains within w = {1e3 * width:.3f} mm of a cut (N w / L, L = "
+                   f"{1e3 * extent:.1f} mm); measured at the cuts: "
+                   + ", ".join(f"{row['ghosts']}" for row in per_rank[:-1]))
+        for row in model:
+            case.print(f"  {row['ranks']:4d} ranks: {row['grains_per_rank']:9.0f} grains, {row['ghosts_per_rank']:6.0f} ghosts "
+                       f"and {row['bytes_per_step_inner_rank'] / 1e3:6.1f} kB in 2 messages per step per inner rank"
+                       + ("" if row["slabs_fit"] else " (slabs thinner than w: needs a 3-D split)"))
+        write_figures([{"ranks": 1, "particle_steps_per_s": one_rate}, {"ranks": comm.size, "particle_steps_per_s": rate}],
+                      ["particle_steps_per_s"], ["1 rank", f"{comm.size} ranks"], "particle-steps / s",
+                      f"box deck, {n} grains, one thread per rank")
+        write_summary(case.path("summary.json"), {
+            "particles": n, "steps_timed": timed, "ranks": comm.size, "one_rank_particle_steps_per_s": one_rate,
+            "ranks_particle_steps_per_s": rate, "ranks_runs": rates, "efficiency": eff,
+            "max_position_difference_relative_to_box": diff, "per_rank": per_rank,
+            "ghost_width_m": width, "slab_axis": axis, "extent_m": extent, "model_ghosts_per_cut": per_cut,
+            "measured_bytes_per_step": measured, "model": model,
+            "timing_s": dict(dist.timers)})
+        case.print(f"mpi scaling: 1 rank {one_rate:.4g} {comm.size} ranks {rate:.4g} efficiency {eff:.3f} "
+                   f"max difference {diff:.3g}")
     raise SystemExit(0)
 
 if case.rank == 0:

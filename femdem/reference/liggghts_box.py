@@ -28,8 +28,9 @@ def lattice(n_xy=38, n_z=32):
     return np.c_[X.ravel(), Y.ravel(), Z.ravel()]
 
 
-def build(n_xy=38, n_z=32, threads=None, parallel=None):
-    """The femdem Simulation of the deck (full size by default); ``parallel`` as Simulation's."""
+def build(n_xy=38, n_z=32, threads=None, parallel=None, comm=None):
+    """The femdem Simulation of the deck (full size by default); ``parallel`` as Simulation's;
+    with ``comm``, a DistributedSimulation over its ranks."""
     x = lattice(n_xy, n_z)
     p = Particles(x, 0.0005, density=2500.0)
     law = LinearLaw(kn=200.0, ks=200.0, gamma_n=2000.0, gamma_t=2000.0, mu=0.5)
@@ -37,8 +38,11 @@ def build(n_xy=38, n_z=32, threads=None, parallel=None):
     walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([L, 0, 0], [-1, 0, 0], name="x1"),
              Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, L, 0], [0, -1, 0], name="y1"),
              Plane([0, 0, 0], [0, 0, 1], name="floor")]
-    return Simulation(p, law, walls, gravity=(0, 0, -9.81), dt=1e-5, skin=0.0002, threads=threads,
-                      parallel=parallel)
+    opts = dict(gravity=(0, 0, -9.81), dt=1e-5, skin=0.0002, threads=threads, parallel=parallel)
+    if comm is not None:
+        from ..dem.distributed import DistributedSimulation
+        return DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, **opts)
+    return Simulation(p, law, walls, **opts)
 
 
 def find_deck():
