@@ -99,8 +99,19 @@ class DistributedSimulation(Simulation):
         ids = ids[order]
         fields = {k: np.ascontiguousarray(a[order]) for k, a in fields.items()}
         self.halo = Halo(self.slabs, fields["x"], self.ghost_width)
-        ghost_ids = self.halo.forward(ids)
-        ghosts = {k: self.halo.forward(a) for k, a in fields.items() if k != "whist"}
+        # the ghosts' fields in one message: every field as float64 columns (flags, counts and
+        # ids below 2**53 are exact)
+        names = [k for k in fields if k != "whist"]
+        sent = self.halo.sent
+        cols = [np.asarray(fields[k][sent], np.float64).reshape(sent.size, int(np.prod(fields[k].shape[1:])))
+                for k in names]
+        widths = [c.shape[1] for c in cols]
+        got = self.halo.down(np.hstack(cols + [ids[sent].astype(np.float64)[:, None]]))
+        ghosts, at = {}, 0
+        for k, w in zip(names, widths):
+            ghosts[k] = got[:, at:at + w].reshape((-1,) + fields[k].shape[1:]).astype(fields[k].dtype)
+            at += w
+        ghost_ids = got[:, at].astype(np.int64)
         self.n_own = ids.size
         local = {k: np.concatenate([fields[k], ghosts[k]]) for k in ghosts}
         self.p = _particles(local, np.concatenate([ids, ghost_ids]))
@@ -116,9 +127,11 @@ class DistributedSimulation(Simulation):
         fields["whist"] = self.whist[:, :n].transpose(1, 0, 2)
         return self.p.ids[:n].copy(), fields
 
-    def _pair_histories(self):
+    def _pair_histories(self, slabs=None):
         """The histories of the pairs this rank computes: keys (m, 2) of grain ids, smaller
-        first, and rows (history as seen from the smaller id, then touch)."""
+        first, and rows (history as seen from the smaller id, then touch); with ``slabs``, also
+        the rank that computes each after the grains move to their owners under them (a
+        ghost sits where its owner has it, so both ranks judge it alike)."""
         i = np.repeat(np.arange(self.p.n), np.diff(self.row_start))
         j = self.nbr.astype(np.int64)
         keep = (self.touch != 0) | np.any(self.hist != 0.0, axis=1)
@@ -126,15 +139,18 @@ class DistributedSimulation(Simulation):
         h = self.hist[keep].copy()
         swap = self.p.ids[i] > self.p.ids[j]
         h[swap] *= self.flip
-        return pair_keys(self.p.ids, i, j), np.c_[h, self.touch[keep]]
+        keys, vals = pair_keys(self.p.ids, i, j), np.c_[h, self.touch[keep]]
+        if slabs is None:
+            return keys, vals
+        return keys, vals, np.minimum(slabs.owner(self.p.x[i]), slabs.owner(self.p.x[j]))
 
     def _redistribute(self):
         """Grains to their owners now (their pair and wall histories with them), new ghosts."""
-        keys, vals = self._pair_histories()
         ids, fields = self._owned_fields()
         if self.rebalance_every and self.rebuilds % self.rebalance_every == 0:
             self.slabs = Slabs.balanced(self.comm, fields["x"], self.slabs.axis)
-        ids, fields, keys, vals = migrate(self.slabs, ids, fields, keys, vals)
+        keys, vals, dest = self._pair_histories(self.slabs)
+        ids, fields, keys, vals = migrate(self.slabs, ids, fields, keys, vals, dest)
         self._pending = (keys, vals)
         self._compose(ids, fields)
         self.whist = self._whist0
@@ -143,9 +159,9 @@ class DistributedSimulation(Simulation):
 
     def _rebuild(self, reorder=False):
         """The list over owned grains and ghosts (after the first: the grains migrate first)."""
+        t0 = time.perf_counter()
         if getattr(self, "_built", False):
             self._redistribute()
-        t0 = time.perf_counter()
         p, n = self.p, self.n_own
         self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
         row_start, nbr, _, _ = build_list(p.x, p.r, self.reach + self.skin) if p.n else \
@@ -247,11 +263,12 @@ class DistributedSimulation(Simulation):
                                p.f_ext)]
         x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o = own
         sent = self.halo.sent
+        pack = np.empty((sent.size, 9))
         io, po = self._int_out, self._pair_out
         ns = io.shape[1]
-        sums = np.zeros(ns + po.shape[1])
-        speed = np.zeros(1)
-        flags = np.zeros(2, np.int64)
+        npo = po.shape[1]
+        sums = np.zeros(ns + npo + 2)   # and two flags: a rank whose grains call for a rebuild, or went non-finite
+        rebuild2 = scal[ST.S_REBUILD2]
         tm = {"pairs": 0.0, "exchange": 0.0, "walls": 0.0, "integrate": 0.0, "ledger": 0.0}
         status, done = ST.DONE, 0
         for s in range(int(nsteps)):
@@ -274,17 +291,24 @@ class DistributedSimulation(Simulation):
                self.gravity[0], self.gravity[1], self.gravity[2], self.dt, self.alpha, self.visc, base,
                self.nchunks, io)
             t4 = time.perf_counter()
-            # the step's sums over every rank: reactions, energies, works, dissipations
+            # the step's sums over every rank (reactions, energies, works, dissipations) and, in
+            # the same call, whether any rank's grains need a new list: finish_step's own test
+            # on this rank's travel bound (the largest speed stays this rank's: its bound covers
+            # its own grains, a ghost's owner covers the ghost)
+            speed2 = io[:, base + K.MAX_SPEED2].max()
+            bound2 = (scal[ST.S_TRAVEL] + math.sqrt(speed2) * self.dt) ** 2
+            if bound2 > rebuild2 and math.isfinite(bound2):
+                bound2 = K.max_travel2(x_o, self.x_ref[:n])
             sums[:ns] = io.sum(axis=0)
-            sums[ns:] = po.sum(axis=0)
-            speed[0] = io[:, base + K.MAX_SPEED2].max()
+            sums[ns:ns + npo] = po.sum(axis=0)
+            sums[-2] = float(bound2 > rebuild2)
+            sums[-1] = float(not math.isfinite(bound2))
             comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
-            comm.Allreduce(MPI.IN_PLACE, speed, op=MPI.MAX)
             io[:] = 0.0
             po[:] = 0.0
             io[0] = sums[:ns]
-            io[0, base + K.MAX_SPEED2] = speed[0]
-            po[0] = sums[ns:]
+            io[0, base + K.MAX_SPEED2] = speed2
+            po[0] = sums[ns:ns + npo]
             t5 = time.perf_counter()
             c_walls, c_ledger = self._stats[ST.T_WALLS], self._stats[ST.T_LEDGER]
             status = ST.finish_step(self.wkind, g, wv, self._wref, self._react, sv_i, sv_f, self._L, scal,
@@ -294,18 +318,18 @@ class DistributedSimulation(Simulation):
             cw, cl = self._stats[ST.T_WALLS] - c_walls, self._stats[ST.T_LEDGER] - c_ledger
             share = cw / (cw + cl) if cw + cl > 0 else 0.0
             # a rebuild or a non-finite position on one rank is one for all
-            flags[0], flags[1] = status == ST.REBUILD, status == ST.NONFINITE
-            comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
-            if flags[1]:
+            if sums[-1] > 0:
                 status = ST.NONFINITE
-            elif flags[0] and status in (ST.DONE, ST.WALLS):
+            elif sums[-2] > 0 and status in (ST.DONE, ST.WALLS):
                 status = ST.REBUILD
             self.time += self.dt
             done += 1
             # the ghosts follow their owners
-            if self.halo.n_ghosts or sent.size:
-                moved = self.halo.forward(np.hstack([x_o, v_o, w_o]))
-                p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+            pack[:, 0:3] = x_o[sent]
+            pack[:, 3:6] = v_o[sent]
+            pack[:, 6:9] = w_o[sent]
+            moved = self.halo.down(pack)
+            p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
             t7 = time.perf_counter()
             tm["pairs"] += t1 - t0
             tm["exchange"] += (t2 - t1) + (t5 - t4) + (t7 - t6)

@@ -72,40 +72,50 @@ def pair_keys(ids, i, j):
     return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1).astype(np.int64)
 
 
-def migrate(slabs, ids, fields, keys=None, values=None):
+def _exchange(comm, dest, payload):
+    """Send row subsets of the arrays in ``payload`` (a tuple) to the ranks in ``dest`` (one
+    per row); rows staying here are not sent. Returns the received tuples, this rank's own
+    rows in its place."""
+    order = np.argsort(dest, kind="stable")
+    edges = np.searchsorted(dest[order], np.arange(comm.size + 1))
+    rows = [order[edges[k]:edges[k + 1]] for k in range(comm.size)]
+    got = comm.alltoall([None if k == comm.rank else tuple(a[rows[k]] for a in payload) for k in range(comm.size)])
+    got[comm.rank] = tuple(a[rows[comm.rank]] for a in payload)
+    return got
+
+
+def migrate(slabs, ids, fields, keys=None, values=None, pair_dest=None):
     """Send each grain to the rank that owns it (``slabs.owner``), with its per-grain
     ``fields`` (dict of arrays, first axis the grain), and each pair history row (``keys``
     (m, 2) grain ids, ``values`` (m, ...)) to the lower of the ranks that own its two grains
-    after the move (the rank that computes it). Returns (ids, fields, keys, values), grains
-    ordered by id, pairs by key. Collective."""
+    after the move (the rank that computes it; ``pair_dest``, one rank per pair, when the
+    caller knows it, else found from every rank's grains). Returns (ids, fields, keys,
+    values), grains ordered by id, pairs by key. Collective."""
     comm = slabs.comm
     ids = np.asarray(ids, np.int64)
-    dest = slabs.owner(fields["x"])
-    send = [None] * comm.size
-    for k in range(comm.size):
-        rows = np.flatnonzero(dest == k)
-        send[k] = (ids[rows], {name: a[rows] for name, a in fields.items()})
-    got = comm.alltoall(send)
+    names = list(fields)
+    got = _exchange(comm, slabs.owner(fields["x"]), (ids, *(fields[k] for k in names)))
     new_ids = np.concatenate([g[0] for g in got])
     order = np.argsort(new_ids, kind="stable")
     new_ids = new_ids[order]
-    new_fields = {name: np.concatenate([g[1][name] for g in got])[order] for name in fields}
+    new_fields = {k: np.concatenate([g[1 + q] for g in got])[order] for q, k in enumerate(names)}
     if keys is None:
         return new_ids, new_fields, None, None
     keys = np.asarray(keys, np.int64).reshape(-1, 2)
     values = np.asarray(values)
-    # where each grain lives now, for the grains in this rank's pairs
-    every = comm.allgather(new_ids)
-    where_ids = np.concatenate(every)
-    where_rank = np.repeat(np.arange(comm.size), [a.size for a in every])
-    order = np.argsort(where_ids)
-    where_ids, where_rank = where_ids[order], where_rank[order]
-    if keys.size and not np.all(np.isin(keys, where_ids)):
-        raise ValueError("migrate: a pair names a grain no rank holds")
-    ra = where_rank[np.searchsorted(where_ids, keys[:, 0])] if keys.size else np.zeros(0, np.int64)
-    rb = where_rank[np.searchsorted(where_ids, keys[:, 1])] if keys.size else np.zeros(0, np.int64)
-    to = np.minimum(ra, rb)
-    got = comm.alltoall([(keys[to == k], values[to == k]) for k in range(comm.size)])
+    if pair_dest is None:
+        # where each grain lives now, for the grains in this rank's pairs
+        every = comm.allgather(new_ids)
+        where_ids = np.concatenate(every)
+        where_rank = np.repeat(np.arange(comm.size), [a.size for a in every])
+        order = np.argsort(where_ids)
+        where_ids, where_rank = where_ids[order], where_rank[order]
+        if keys.size and not np.all(np.isin(keys, where_ids)):
+            raise ValueError("migrate: a pair names a grain no rank holds")
+        pair_dest = np.minimum(where_rank[np.searchsorted(where_ids, keys[:, 0])],
+                               where_rank[np.searchsorted(where_ids, keys[:, 1])]) if keys.size \
+            else np.zeros(0, np.int64)
+    got = _exchange(comm, np.asarray(pair_dest), (keys, values))
     all_keys = np.concatenate([g[0] for g in got]).reshape(-1, 2)
     all_vals = np.concatenate([g[1] for g in got]).reshape((-1,) + values.shape[1:])
     order = np.lexsort((all_keys[:, 1], all_keys[:, 0]))
@@ -142,8 +152,12 @@ class Halo:
 
     def forward(self, a):
         """The ghosts' rows of the owned per-grain array ``a`` (first axis the grain)."""
-        a = np.asarray(a)
-        return self._shift(a[self.sent], self.lower, self.upper, self.n_ghosts)
+        return self.down(np.asarray(a)[self.sent])
+
+    def down(self, rows):
+        """Send ``rows`` (the values of the ``sent`` grains, in their order) to the lower rank;
+        returns the ghosts' values from the upper one."""
+        return self._shift(rows, self.lower, self.upper, self.n_ghosts)
 
     def back(self, b):
         """Send ``b`` (the ghosts' rows, in the order ``forward`` gave them) to their owner;
