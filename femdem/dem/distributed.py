@@ -201,17 +201,8 @@ class DistributedSimulation(Simulation):
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
-    def _wall_lists(self):
-        """Each wall's contact list, of owned grains only (a ghost's owner has it on its list)."""
-        x, r = self.p.x[:self.n_own], self.p.r[:self.n_own]
-        rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
-        self._wall_start = np.zeros(len(rows) + 1, np.int64)
-        self._wall_start[1:] = np.cumsum([q.size for q in rows])
-        self._wall_rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
-        self._wref = self._wall_geometry()[0]
-        self._fw[:] = 0.0
-        self._tw[:] = 0.0
-        self._ncw[:] = 0
+    def _walled_rows(self):
+        return self.n_own   # a ghost's owner has it on its wall lists
 
     # ------------------------------------------------------------------ the step
     def stable_dt(self):

@@ -264,8 +264,10 @@ class Simulation:
     def _wall_lists(self):
         """Each wall's contact list: the particles whose gap to it is under 1.5 skins (until
         the next list rebuild a particle moves at most one skin from here, counting what it
-        moved since the last one, and a wall half a skin before its list is renewed)."""
-        x, r = self.p.x, self.p.r
+        moved since the last one, and a wall half a skin before its list is renewed). Only the
+        first ``_walled_rows()`` particles are listed."""
+        n = self._walled_rows()
+        x, r = self.p.x[:n], self.p.r[:n]
         rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
         self._wall_start = np.zeros(len(rows) + 1, np.int64)
         self._wall_start[1:] = np.cumsum([q.size for q in rows])
@@ -275,6 +277,10 @@ class Simulation:
         self._fw[:] = 0.0
         self._tw[:] = 0.0
         self._ncw[:] = 0
+
+    def _walled_rows(self):
+        """How many particles (the first ones) take wall contacts: all of them here."""
+        return self.p.n
 
     def __setstate__(self, state):
         cf = state.get("cf")
