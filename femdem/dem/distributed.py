@@ -49,8 +49,12 @@ class DistributedSimulation(Simulation):
     def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, **options):
         self.comm = comm
         root = comm.rank == 0
-        if root and not isinstance(particles, Particles):
-            raise InputError("DistributedSimulation: rank 0 must give the scene's Particles.")
+        # refused on every rank together (a rank stopping alone would leave the others waiting)
+        bad = comm.bcast(None if not root else
+                         "rank 0 must give the scene's Particles" if not isinstance(particles, Particles) else
+                         "grain ids must lie below 2**31" if particles.ids.max() >= 2**31 else None, root=0)
+        if bad:
+            raise InputError(f"DistributedSimulation: {bad}.")
         if getattr(law, "pair_events", False):
             raise InputError(f"DistributedSimulation: the {law.name} law keeps per-bond state that does not "
                              "migrate between ranks yet; run it on one rank (Simulation).")

@@ -127,7 +127,12 @@ def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
     assert sim.rebuilds - rebuilds0 > 300 and (comm.size == 1 or comm.allreduce(arrived) > 20)
 
 
-def test_a_law_with_bond_state_is_refused_by_name():
-    p, _, walls, _ = box_scene()
+def test_bad_input_is_refused_by_name_on_every_rank():
+    p, law, walls, _ = box_scene()
     with pytest.raises(InputError, match="does not migrate"):
         DistributedSimulation(comm, p, BondDamageLaw(SoftRock()), walls)
+    with pytest.raises(InputError, match="rank 0 must give"):
+        DistributedSimulation(comm, None, law, walls)
+    bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]   # a floor cutting the lowest layer
+    with pytest.raises(InputError, match="overlaps wall"):
+        DistributedSimulation(comm, p if comm.rank == 0 else None, law, bad)
