@@ -16,7 +16,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import InputError, InstabilityError, StepOutgrownError
+from ..errors import InputError
 from . import kernels as K
 from . import stepper as ST
 from .binding import serial
@@ -24,7 +24,7 @@ from .domain import Halo, Slabs, migrate, pair_keys
 from .neighbours import _reverse, build_list, cell_order
 from .particles import Particles
 from .simulation import Simulation
-from .walls import N_REACT, PREV, Cylinder
+from .walls import N_REACT
 
 # the pair histories' keys: ids below 2**31 pack into one int64
 _SHIFT = np.int64(2**31)
@@ -91,8 +91,7 @@ class DistributedSimulation(Simulation):
         self._pending = None
         self._compose(ids, fields)
         options = {**options, "skin": skin}
-        Simulation.__init__(self, self.p, law, walls, servos, **options)
-        self.whist = self._whist0
+        Simulation.__init__(self, self.p, law, walls, servos, **options)   # (its whist: zeros, as composed)
         self._built = True
 
     # ------------------------------------------------------------------ the local arrays
@@ -122,7 +121,7 @@ class DistributedSimulation(Simulation):
         wh = fields["whist"]
         whist = np.zeros((self.p.n,) + wh.shape[1:])
         whist[:self.n_own] = wh
-        self._whist0 = np.ascontiguousarray(whist.transpose(1, 0, 2))
+        self.whist = np.ascontiguousarray(whist.transpose(1, 0, 2))
         self._ghost_sides = np.zeros((self.halo.n_ghosts, 7))
 
     def _owned_fields(self):
@@ -157,7 +156,6 @@ class DistributedSimulation(Simulation):
         ids, fields, keys, vals = migrate(self.slabs, ids, fields, keys, vals, dest)
         self._pending = (keys, vals)
         self._compose(ids, fields)
-        self.whist = self._whist0
         n = self.p.n
         self._fw, self._tw, self._ncw = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
 
@@ -339,32 +337,7 @@ class DistributedSimulation(Simulation):
         self._driven_extra = 0.0
         self._lock_extra = 0.0
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
-        for wi, wl in enumerate(self.walls):
-            wl._set_geometry(g[wi], wv[wi])
-            wl.moved = g[wi, PREV:PREV + 4].copy()
-            wl._set_reaction(self._react[wi])
-        if status == ST.CLOSED:
-            wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
-            raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
-        if status == ST.NONFINITE:
-            raise InstabilityError(f"DistributedSimulation: non-finite positions at step {self.steps} "
-                                   f"(t = {self.time:.6g} s); dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s.")
-        if status == ST.BLOWUP:
-            bal = self.energy_balance()
-            raise InstabilityError(f"DistributedSimulation: energy blow-up at step {self.steps}: {bal['created']:.4g} J "
-                                   f"created against an energy scale of {bal['scale']:.4g} J; lower 'dt'.")
-        if status == ST.WALLS:
-            self._wall_lists()
-        if status == ST.REBUILD:
-            self._rebuild()
-            self._restable()
-            if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
-                why = (f"DistributedSimulation: at t = {self.time:.6g} s the stable step fell to "
-                       f"{self.dt_stable:.4g} s, below dt = {self.dt:.4g} s (contacts stiffened).")
-                if self.on_outgrown == "raise":
-                    raise StepOutgrownError(why + " Restart with a smaller 'dt'.")
-                if self.outgrown is None:
-                    self.outgrown = why
+        self._end_call(status, g, wv, status == ST.REBUILD)
         return done
 
     # ------------------------------------------------------------------ the whole scene

@@ -413,16 +413,7 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
                 T0 += tw[i, 0]
                 T1 += tw[i, 1]
                 T2 += tw[i, 2]
-            for q in range(rev_start[i], rev_start[i + 1]):
-                k = rev_k[q]
-                if touch[k]:
-                    F0 += cf[k, 0]
-                    F1 += cf[k, 1]
-                    F2 += cf[k, 2]
-                    T0 += cf[k, 3]
-                    T1 += cf[k, 4]
-                    T2 += cf[k, 5]
-                    nc += 1
+            F0, F1, F2, T0, T1, T2, nc = add_sides(rev_start, rev_k, touch, cf, i, F0, F1, F2, T0, T1, T2, nc)
             write_row_sums(f, t, ncontact, i, F0, F1, F2, T0, T1, T2, nc)
             if fixed:
                 v[i, 0] = 0.0
@@ -572,24 +563,29 @@ def _stiffness_rows_from(acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m,
     return rows
 
 
+@njit(cache=True, inline="always")
+def add_sides(rev_start, rev_k, touch, cf, i, F0, F1, F2, T0, T1, T2, nc):
+    """(F, T, n) plus particle i's side of the touching list entries where it is j (``cf``)."""
+    for q in range(rev_start[i], rev_start[i + 1]):
+        k = rev_k[q]
+        if touch[k]:
+            F0 += cf[k, 0]
+            F1 += cf[k, 1]
+            F2 += cf[k, 2]
+            T0 += cf[k, 3]
+            T1 += cf[k, 4]
+            T2 += cf[k, 5]
+            nc += 1
+    return F0, F1, F2, T0, T1, T2, nc
+
+
 @njit(cache=True)
 def gather_sides(i0, i1, rev_start, rev_k, touch, cf, out):
     """The force (N), torque (N m) and contact count on particles i0..i1-1 from the touching
     list entries where they are j (``cf``, j's side of each entry): ``out[i - i0]`` = (F, T, n).
     Ghost grains have no row of their own, so this is all the pairs put on them."""
     for i in range(i0, i1):
-        F0 = F1 = F2 = T0 = T1 = T2 = 0.0
-        nc = 0
-        for q in range(rev_start[i], rev_start[i + 1]):
-            k = rev_k[q]
-            if touch[k]:
-                F0 += cf[k, 0]
-                F1 += cf[k, 1]
-                F2 += cf[k, 2]
-                T0 += cf[k, 3]
-                T1 += cf[k, 4]
-                T2 += cf[k, 5]
-                nc += 1
+        F0, F1, F2, T0, T1, T2, nc = add_sides(rev_start, rev_k, touch, cf, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
         o = i - i0
         out[o, 0] = F0
         out[o, 1] = F1

@@ -478,41 +478,50 @@ class Simulation:
         self._lock_extra = 0.0
         self.unconverged_returns = int(self._stats[ST.T_UNCONV])
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
-        for wi, wl in enumerate(self.walls):
-            wl._set_geometry(g[wi], wv[wi])
-            wl.moved = g[wi, PREV:PREV + 4].copy()
-            wl._set_reaction(self._react[wi])
         if not self._servos_compiled():
             for s in self.servos:
                 s.update(self.dt)
         if status == ST.EVENTS:
             self.law_state.after_events(float(clock[1]))
-        elif status == ST.CLOSED:
+        self._end_call(status, g, wv,
+                       status == ST.REBUILD or (status != ST.DONE and
+                                                K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2))
+        return int(k)
+
+    def _end_call(self, status, g, wv, rebuild):
+        """After a call of the compiled stepping: the walls take their new geometry and
+        reactions, a failed call raises, then the wall lists or (``rebuild``) the whole list
+        and the stable step are renewed."""
+        for wi, wl in enumerate(self.walls):
+            wl._set_geometry(g[wi], wv[wi])
+            wl.moved = g[wi, PREV:PREV + 4].copy()
+            wl._set_reaction(self._react[wi])
+        who = type(self).__name__
+        if status == ST.CLOSED:
             wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
             raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
-        elif status == ST.NONFINITE:
+        if status == ST.NONFINITE:
             raise InstabilityError(
-                f"Simulation: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
+                f"{who}: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
                 f"dt = {self.dt:.4g} s against a stable step of {self.dt_stable:.4g} s.")
-        elif status == ST.BLOWUP:
+        if status == ST.BLOWUP:
             bal = self.energy_balance()
             raise InstabilityError(
-                f"Simulation: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
+                f"{who}: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
                 f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
                 f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
         if status == ST.WALLS:
             self._wall_lists()
-        if status == ST.REBUILD or (status != ST.DONE and K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2):
+        if rebuild:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self._restable()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
-                why = (f"Simulation: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
+                why = (f"{who}: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                        f"below dt = {self.dt:.4g} s (contacts stiffened).")
                 if self.on_outgrown == "raise":
                     raise StepOutgrownError(why + " Restart with a smaller 'dt'.")
                 if self.outgrown is None:
                     self.outgrown = why
-        return int(k)
 
     # ------------------------------------------------------------------ energy ledger
     def reset_ledger(self):
