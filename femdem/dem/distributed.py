@@ -19,7 +19,6 @@ from mpi4py import MPI
 from ..errors import InputError
 from . import kernels as K
 from . import stepper as ST
-from .binding import serial
 from .domain import Halo, Slabs, migrate, pair_keys
 from .neighbours import _reverse, build_list, cell_order
 from .particles import Particles
@@ -249,7 +248,7 @@ class DistributedSimulation(Simulation):
         kind = "threaded" if self.parallel else "serial_nrt_off"
         pk = self.law.pair_kernel(self.parallel)
         wk = K.wall_forces(self.law.pair_force, kind)
-        ik = K.integrate if self.parallel else serial(K.integrate)
+        ik = K.integrate(self._damped(), kind)
         nw = len(self.walls)
         base = nw * N_REACT
         own = [a[:n] for a in (p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, p.ncontact,

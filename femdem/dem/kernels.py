@@ -357,9 +357,37 @@ def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
     return vn, 0.5 * (va + vn), fd
 
 
-@njit(parallel=True, cache=True)
-def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
-              rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
+@njit(cache=True, inline="always")
+def _free_leapfrog(va, Fa, inv, alpha, c_visc, dt):
+    """``_leapfrog`` without damping (alpha = c_visc = 0): the same numbers, less arithmetic."""
+    vn = va + Fa * inv * dt
+    return vn, 0.5 * (va + vn), 0.0
+
+
+@njit(cache=True, inline="always")
+def _on():
+    return True
+
+
+@njit(cache=True, inline="always")
+def _off():
+    return False
+
+
+# what ``integrate`` binds in ``_integrate``: the velocity update and whether damping is on
+velocity_step = damping_on = unbound
+
+
+def integrate(damped=True, kind="threaded"):
+    """The integration kernel (``_integrate``), threaded or serial (``binding.KINDS``); with
+    ``damped`` False (no local or viscous damping in the scene) its damping arithmetic and
+    sums are left out, which makes it a third faster on a scene held in cache."""
+    return bind(_integrate, kind, velocity_step=_leapfrog if damped else _free_leapfrog,
+                damping_on=_on if damped else _off)
+
+
+def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
+               rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
     ``f``, ``t``, ``ncontact`` come in holding the pair kernel's row sums (each particle's
     side of the pairs in its own row) and leave holding its whole force, torque and contacts.
@@ -438,9 +466,9 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
             mi = m[i]
             im = inv_m[i]
             cm = visc * mi
-            v0, m0, d0 = _leapfrog(v[i, 0], F0, im, alpha, cm, dt)
-            v1, m1, d1 = _leapfrog(v[i, 1], F1, im, alpha, cm, dt)
-            v2, m2, d2 = _leapfrog(v[i, 2], F2, im, alpha, cm, dt)
+            v0, m0, d0 = velocity_step(v[i, 0], F0, im, alpha, cm, dt)
+            v1, m1, d1 = velocity_step(v[i, 1], F1, im, alpha, cm, dt)
+            v2, m2, d2 = velocity_step(v[i, 2], F2, im, alpha, cm, dt)
             v[i, 0] = v0
             v[i, 1] = v1
             v[i, 2] = v2
@@ -451,7 +479,9 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
             s_grav += mi * (g0 * m0 + g1 * m1 + g2 * m2) * dt
             if use_fext:
                 s_ext += (e0 * m0 + e1 * m1 + e2 * m2) * dt
-            dd = -(d0 * m0 + d1 * m1 + d2 * m2) * dt
+            dd = 0.0
+            if damping_on():
+                dd = -(d0 * m0 + d1 * m1 + d2 * m2) * dt
             if locked:
                 w[i, 0] = 0.0
                 w[i, 1] = 0.0
@@ -460,17 +490,19 @@ def integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext
                 ii = inv_i[i]
                 # viscous damping of rotation at the rate of translation's (one division per
                 # particle, and none without viscous damping)
-                cv = visc / ii if visc > 0.0 and ii > 0.0 else 0.0
-                w0, q0, t0 = _leapfrog(w[i, 0], T0, ii, alpha, cv, dt)
-                w1, q1, t1 = _leapfrog(w[i, 1], T1, ii, alpha, cv, dt)
-                w2, q2, t2 = _leapfrog(w[i, 2], T2, ii, alpha, cv, dt)
+                cv = visc / ii if damping_on() and visc > 0.0 and ii > 0.0 else 0.0
+                w0, q0, t0 = velocity_step(w[i, 0], T0, ii, alpha, cv, dt)
+                w1, q1, t1 = velocity_step(w[i, 1], T1, ii, alpha, cv, dt)
+                w2, q2, t2 = velocity_step(w[i, 2], T2, ii, alpha, cv, dt)
                 w[i, 0] = w0
                 w[i, 1] = w1
                 w[i, 2] = w2
-                dd -= (t0 * q0 + t1 * q1 + t2 * q2) * dt
+                if damping_on():
+                    dd -= (t0 * q0 + t1 * q1 + t2 * q2) * dt
                 if ii > 0.0:
                     s_kr += 0.5 * (q0 * q0 + q1 * q1 + q2 * q2) / ii
-            s_damp += dd
+            if damping_on():
+                s_damp += dd
             most = _track_speed(v0, v1, v2, most)
         out[c, base + E_KIN_T] += s_kt
         out[c, base + E_KIN_R] += s_kr

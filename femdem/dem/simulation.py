@@ -278,6 +278,10 @@ class Simulation:
         self._tw[:] = 0.0
         self._ncw[:] = 0
 
+    def _damped(self):
+        """Whether the scene has local or viscous damping (without, the integration skips it)."""
+        return self.alpha > 0.0 or self.visc > 0.0
+
     def _walled_rows(self):
         """How many particles (the first ones) take wall contacts: all of them here."""
         return self.p.n
@@ -456,7 +460,7 @@ class Simulation:
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
-        fn = ST.advance_function(self.law, self.parallel)
+        fn = ST.advance_function(self.law, self.parallel, self._damped())
         before = self._stats.copy()
         t0 = time.perf_counter()
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):

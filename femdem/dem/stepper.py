@@ -17,7 +17,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from . import kernels as K
-from .binding import bind, serial, unbound
+from .binding import bind, unbound
 from .walls import CYLINDER, N_REACT, PREV
 
 # what ended a call
@@ -213,13 +213,14 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
 pk = wk = ik = unbound
 
 
-def advance_function(law, parallel):
+def advance_function(law, parallel, damped=True):
     """The compiled stepping loop around a law's pair kernel (``law.pair_kernel(parallel)``:
     the contract's signature, see ``femdem.dem.laws``), with the wall and integration kernels
-    threaded or serial; cached on disk, one per law and kind (``binding``)."""
+    threaded or serial, the integration with or without damping (``kernels.integrate``);
+    cached on disk, one per law, kind and damping (``binding``)."""
     kind = "threaded" if parallel else "serial_nrt_off"
     return bind(_advance, "serial", pk=law.pair_kernel(parallel), wk=K.wall_forces(law.pair_force, kind),
-                ik=K.integrate if parallel else serial(K.integrate))
+                ik=K.integrate(damped, kind))
 
 
 def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,

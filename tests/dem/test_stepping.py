@@ -63,7 +63,7 @@ def python_steps(sim, nsteps):
         K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                                           p.x, p.v, p.w, p.r, sim.inv_m,
                                           sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
-        K.integrate(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
+        K.integrate()(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
                     bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
                     *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
         sums = sim._int_out.sum(axis=0)
@@ -98,7 +98,7 @@ def python_steps(sim, nsteps):
     return led
 
 
-def linear_scene(parallel=None):
+def linear_scene(parallel=None, local_damping=0.1, viscous_damping=5.0):
     """Grains in a cylinder under a servo-held cylinder wall and a servo-held platen, with
     gravity, local and viscous damping."""
     rng = np.random.default_rng(3)
@@ -112,7 +112,8 @@ def linear_scene(parallel=None):
     floor = Plane([0, 0, 0], [0, 0, 1], name="floor")
     top = Plane([0, 0, 6.3e-3], [0, 0, -1], name="platen")
     law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=20.0, gamma_t=10.0)
-    sim = Simulation(p, law, [cyl, floor, top], gravity=(0, 0, -9.81), local_damping=0.1, viscous_damping=5.0,
+    sim = Simulation(p, law, [cyl, floor, top], gravity=(0, 0, -9.81), local_damping=local_damping,
+                     viscous_damping=viscous_damping,
                      skin=5e-5, safety=0.4, parallel=parallel)
     sim.servos = [Servo(cyl, 50.0, relax=0.1, vmax=0.05),
                   Servo(top, 50.0, area=Area(np.pi, Length.radius(cyl), Length.radius(cyl)), relax=0.1, vmax=0.05)]
@@ -189,3 +190,17 @@ def test_callbacks_and_chunks_do_not_change_the_run():
     b.run(700)
     assert seen == list(range(7, 701, 7))
     compare(a, b, 0.0)
+
+
+@pytest.mark.parametrize("parallel", [True, False], ids=["threaded", "serial"])
+def test_undamped_integration_is_the_damped_one_at_zero_damping(parallel):
+    """A scene without damping steps with the integration that leaves damping out; it gives
+    the damped kernel's numbers at zero damping bit for bit."""
+    a, b = linear_scene(parallel, 0.0, 0.0), linear_scene(parallel, 0.0, 0.0)
+    assert not a._damped()
+    b._damped = lambda: True
+    a.run(1500)
+    b.run(1500)
+    assert a.rebuilds > 2
+    compare(a, b, 0.0)
+    assert a.energy_balance() == b.energy_balance()
