@@ -1,5 +1,6 @@
 """Benchmark: the LIGGGHTS box scene (shared/peers/liggghts_box.in) in femdem and, where the
-`liggghts` binary is installed, in LIGGGHTS on the same machine, same number of cores.
+`liggghts` binary is installed, in LIGGGHTS on the same machine (on its best of one and two
+MPI ranks, taking turns with femdem's runs).
 
 3000 steps to let the lattice collapse, then 2000 timed steps, as in the deck. Prints as its
 last line `particle-steps/s: <femdem> liggghts: <peer> ratio: <femdem/peer>` and writes
@@ -255,8 +256,12 @@ if case.rank == 0:
     # stepping variants first on a small deck (both, as the big one may take either)
     for par in (True, False):
         box.build(4, 4, threads=args.threads, parallel=par).run(20)
+    deck = box.find_deck()
+    full = args.nxy == 38 and args.nz == 32
+    with_peer = not args.no_peer and deck is not None and full
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    rates, counts, bytes_pp = [], [], []
+    rates, counts, bytes_pp, peer_runs = [], [], [], []
+    # femdem and LIGGGHTS take turns, so both see the same spells of this machine's speed
     for rep in range(args.repeats):
         sim = None   # (one deck in memory at a time)
         per_step, sim = time_steps(args.nxy, args.nz)
@@ -264,20 +269,26 @@ if case.rank == 0:
         rates.append(n / per_step)
         counts.append(sim.contact_count())
         bytes_pp.append(sim.state_bytes() / n)
-        case.print(f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts")
+        line = f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts"
+        if with_peer:
+            # LIGGGHTS on its best of one and two MPI ranks
+            by_procs = [box.run_liggghts(deck, nprocs=k) for k in (1, 2)]
+            if by_procs[0] is not None:
+                best = max(by_procs, key=lambda r: r["particle_steps_per_s"])
+                peer_runs.append({**best, "by_procs": {r["procs"]: r["particle_steps_per_s"] for r in by_procs}})
+                line += (f"; liggghts {' / '.join(f'{r['particle_steps_per_s']:.3g}' for r in by_procs)} "
+                         "on 1 / 2 ranks")
+        case.print(line)
     femdem_rate = statistics.median(rates)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     case.print(sim.timing_report())
 
     peer = None
-    deck = box.find_deck()
-    full = args.nxy == 38 and args.nz == 32
-    if not args.no_peer and deck and full:
-        peer_runs = [box.run_liggghts(deck) for _ in range(args.repeats)]
-        if peer_runs[0] is not None:
-            peer = dict(peer_runs[0])
-            peer["particle_steps_per_s"] = statistics.median(r["particle_steps_per_s"] for r in peer_runs)
-            peer["runs_particle_steps_per_s"] = [r["particle_steps_per_s"] for r in peer_runs]
+    if peer_runs:
+        peer = dict(peer_runs[0])
+        peer["particle_steps_per_s"] = statistics.median(r["particle_steps_per_s"] for r in peer_runs)
+        peer["runs_particle_steps_per_s"] = [r["particle_steps_per_s"] for r in peer_runs]
+        peer["runs_by_procs"] = [r["by_procs"] for r in peer_runs]
     summary = {
         "particles": n, "steps_timed": 2000, "numba_threads": numba.get_num_threads(),
         "femdem_particle_steps_per_s": femdem_rate, "femdem_runs": rates,

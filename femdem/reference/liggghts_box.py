@@ -91,8 +91,10 @@ def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32):
         path = os.path.join(tmp, "in.box")
         open(path, "w").write(text)
         cmd = [exe, "-in", path, "-log", os.path.join(tmp, "log")]
-        if nprocs > 1 and shutil.which("mpirun"):
-            cmd = ["mpirun", "--allow-run-as-root", "-np", str(nprocs)] + cmd
+        # the launcher of the MPI LIGGGHTS was built with (not a venv's mpirun that may come first)
+        mpirun = os.path.join(os.path.dirname(exe), "mpirun")
+        if nprocs > 1 and os.path.exists(mpirun):
+            cmd = [mpirun, "--allow-run-as-root", "-np", str(nprocs)] + cmd
         subprocess.run(cmd, cwd=tmp, check=True, capture_output=True, text=True)
         log = open(os.path.join(tmp, "log")).read()
     loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", log)

@@ -126,9 +126,10 @@ def rotate_tangent(s0, s1, s2, n0, n1, n2):
 def tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt):
     """Incremental tangential spring with a dashpot and a Coulomb cap on the total force.
 
-    ``hist[k, 0:3]`` holds the spring force on j (N). Returns the total tangential force on j
-    and the energy dissipated this step by slip and the dashpot (J). The work uses the mean
-    of the old and new spring forces, so a purely elastic step dissipates exactly nothing.
+    ``hist[k, 0:3]`` holds the spring force on j (N). Returns the total tangential force on j,
+    the energy dissipated this step by slip and the dashpot and the energy the spring stores
+    now, |t|^2 / 2 kt (J). The work uses the mean of the old and new spring forces, so a purely
+    elastic step dissipates exactly nothing.
     """
     s0, s1, s2 = rotate_tangent(hist[k, 0], hist[k, 1], hist[k, 2], n0, n1, n2)
     du0 = vt0 * dt
@@ -141,6 +142,10 @@ def tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt):
     f1 = t1 - c_t * vt1
     f2 = t2 - c_t * vt2
     fmag2 = f0 * f0 + f1 * f1 + f2 * f2
+    # a spring that sticks dissipates nothing: the energy it takes from the particles, -(s +
+    # t)/2 . du, is the change of its stored energy (t.t - s.s) / 2 kt exactly, as t - s =
+    # -kt du (the rotation keeps |s|); so only a slip needs the sum and its division
+    d_spring = 0.0
     if fmag2 > mu_fn * mu_fn:
         sc = mu_fn / math.sqrt(fmag2) if fmag2 > 0.0 else 0.0
         f0 *= sc
@@ -149,18 +154,19 @@ def tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt):
         t0 = f0 + c_t * vt0
         t1 = f1 + c_t * vt1
         t2 = f2 + c_t * vt2
+        if kt > 0.0:
+            # energy taken by the spring (mean force), less the change of its stored energy
+            taken = -0.5 * ((s0 + t0) * du0 + (s1 + t1) * du1 + (s2 + t2) * du2)
+            d_spring = taken - 0.5 * ((t0 * t0 + t1 * t1 + t2 * t2) - (s0 * s0 + s1 * s1 + s2 * s2)) / kt
     hist[k, 0] = t0
     hist[k, 1] = t1
     hist[k, 2] = t2
-    # Energy taken from the particles by the spring (mean force), less the change of
-    # stored spring energy: what slip dissipated.
-    taken = -0.5 * ((s0 + t0) * du0 + (s1 + t1) * du1 + (s2 + t2) * du2)
-    d_spring = 0.0
-    if kt > 0.0:
-        d_spring = taken - 0.5 * ((t0 * t0 + t1 * t1 + t2 * t2) - (s0 * s0 + s1 * s1 + s2 * s2)) / kt
     # Dashpot: the part of the total force beyond the spring, times the displacement.
     d_dash = -((f0 - t0) * du0 + (f1 - t1) * du1 + (f2 - t2) * du2)
-    return f0, f1, f2, d_spring + d_dash
+    # (from the registers: read back from ``hist``, the stored energy cost a fifth of the
+    # linear pair kernel's time)
+    stored = 0.5 * (t0 * t0 + t1 * t1 + t2 * t2) / kt if kt > 0.0 else 0.0
+    return f0, f1, f2, d_spring + d_dash, stored
 
 
 def effective(a, b):

@@ -161,6 +161,6 @@ def _hertz_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1
     c_n = p[_ALPHA] * math.sqrt(meff * K) * delta**0.25
     fn = max(fel - c_n * vn, 0.0)  # no tension: friction then equals mu times the normal impulse
     kt = 8.0 * p[_GSTAR] * math.sqrt(rs * delta)
-    f0, f1, f2, d_t = tangential_spring(hist, k, kt, 0.0, p[_MU] * max(fn, 0.0), vt0, vt1, vt2, n0, n1, n2, dt)
-    e = 0.4 * fel * delta + 0.5 * (hist[k, 0] ** 2 + hist[k, 1] ** 2 + hist[k, 2] ** 2) / kt
+    f0, f1, f2, d_t, e_t = tangential_spring(hist, k, kt, 0.0, p[_MU] * max(fn, 0.0), vt0, vt1, vt2, n0, n1, n2, dt)
+    e = 0.4 * fel * delta + e_t
     return fn, f0, f1, f2, e, (fel - fn) * vn * dt, d_t

@@ -142,8 +142,6 @@ def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt
     if ga > 0.0 and fn < 0.0:
         fn = 0.0   # the far field never pulls
     mu_fn = p[_MU] * max(fn, 0.0)
-    f0, f1, f2, d_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
-    e = 0.5 * kn * delta * delta
-    if kt > 0.0:
-        e += 0.5 * (hist[k, 0] ** 2 + hist[k, 1] ** 2 + hist[k, 2] ** 2) / kt
+    f0, f1, f2, d_t, e_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
+    e = 0.5 * kn * delta * delta + e_t
     return fn, f0, f1, f2, e, -(fn - kn * delta) * vn * dt, d_t
