@@ -261,7 +261,9 @@ def test_the_update_turns_with_its_plane(update):
         assert b[0] == pytest.approx(a[0], rel=1e-12, abs=1e-12 * force)
         assert np.allclose(b[1:4], Q @ np.array(a[1:4]), rtol=0, atol=1e-12 * force)
         assert np.allclose(b[4:7], Q @ np.array(a[4:7]), rtol=0, atol=1e-12 * moment)
-        assert b[7] == pytest.approx(a[7], rel=1e-12, abs=1e-15) and b[9] == pytest.approx(a[9], abs=1e-12 * force * UC)
+        assert b[7] == pytest.approx(a[7], rel=1e-12, abs=1e-15)
+        # (relative too: once the bond is spent its forces are nil but its dissipation is not)
+        assert b[9] == pytest.approx(a[9], rel=1e-12, abs=1e-12 * force * UC)
         if a[7] > 0.99:
             break
     assert a[7] > 0.01   # the path went into damage

@@ -316,3 +316,46 @@ def test_gather_sides_equals_the_python_reference():
     ref = reference_gather_sides(200, 300, row_start, nbr, touch, cf)
     assert out[:, 6].sum() > 50
     np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+
+
+def reference_tangential_spring(s_old, kt, c_t, mu_fn, vt, n, dt):
+    """The tangential spring in plain Python: (force on j, new spring, dissipated, stored),
+    the dissipation from the general energy sum (work taken less the stored energy's change)
+    plus the dashpot's."""
+    s = rotate(np.asarray(s_old, float), n)
+    du = vt * dt
+    t = s - kt * du
+    f = t - c_t * vt
+    if np.linalg.norm(f) > mu_fn:
+        f = f * mu_fn / np.linalg.norm(f)
+        t = f + c_t * vt
+    taken = -0.5 * np.dot(s + t, du)
+    d_spring = taken - 0.5 * (np.dot(t, t) - np.dot(s, s)) / kt
+    return f, t, d_spring - np.dot(f - t, du), 0.5 * np.dot(t, t) / kt
+
+
+@pytest.mark.parametrize("mu_fn", [1e3, 2e-3], ids=["sticks", "slips"])
+def test_tangential_spring_matches_python_reference(mu_fn):
+    """Sticking, the spring books the dashpot's dissipation only (the general sum is zero to
+    roundoff); slipping, the slip's too; the stored energy is |t|^2 / 2 kt."""
+    from femdem.dem.laws.base import tangential_spring
+    rng = np.random.default_rng(11)
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    s_old = rng.normal(size=3) * 1e-2
+    vt = rng.normal(size=3)
+    vt -= np.dot(vt, n) * n
+    kt, c_t, dt = 2e3, 1e-3, 1e-6
+    hist = np.zeros((1, 3))
+    hist[0] = s_old
+    f0, f1, f2, d, stored = tangential_spring(hist, 0, kt, c_t, mu_fn, *vt, *n, dt)
+    f, t, d_ref, stored_ref = reference_tangential_spring(s_old, kt, c_t, mu_fn, vt, n, dt)
+    np.testing.assert_allclose([f0, f1, f2], f, rtol=1e-12)
+    np.testing.assert_allclose(hist[0], t, rtol=1e-12)
+    assert stored == pytest.approx(stored_ref, rel=1e-12)
+    scale = abs(np.dot(t, vt * dt)) + 1e-300   # the spring's work in the step
+    assert d == pytest.approx(d_ref, rel=0, abs=1e-10 * scale)
+    if mu_fn > 1.0:   # sticking: the dashpot's c_t |vt|^2 dt, and nothing else
+        assert d == pytest.approx(-np.dot(f - t, vt * dt), rel=1e-14)
+    else:
+        assert d - (-np.dot(f - t, vt * dt)) > 1e-3 * scale

@@ -57,7 +57,7 @@ from numba import njit, prange
 from ...errors import InputError, check_known, positive
 from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
                        O_UNCONVERGED, contact_kinematics, write_pair_record, write_row_sums)
-from ..binding import serial
+from ..binding import bind
 from ..laws.base import ContactLaw, rotate_tangent
 from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
 from . import bond as B
@@ -145,7 +145,7 @@ class BondDamageLaw(ContactLaw):
     def pair_kernel(self, parallel=True):
         """The soft-rock pair kernel (pair moments, bond state, broken-bond events); its
         serial copy keeps reference counting (it allocates per chunk)."""
-        return bonded_pair_forces if parallel else serial(bonded_pair_forces, nrt=True)
+        return bonded_pair_forces("threaded" if parallel else "serial")
 
     def attach(self, sim):
         return BondBook(self, sim)
@@ -184,11 +184,16 @@ def _bonded_pair_stiffness(p, Ri, Rj, delta):
     return max(kn, knb), max(kt, ksb) + bend + twist
 
 
-# cached on disk; numba does not see edits to the modules it inlines from (bond.py,
-# kernels.py): after changing one, `python -m femdem doctor --clear-cache`
-@njit(parallel=True, cache=True)
-def bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach,
-                       dt, bounds, out):
+def bonded_pair_forces(kind="threaded"):
+    """The soft-rock pair kernel (``_bonded_pair_forces``), threaded or serial; cached on disk
+    under a name that changes with any edit of ``femdem.dem``'s sources (``binding.bind``),
+    as Numba's own cache does not see edits of the modules it inlines from (bond.py, the
+    linear law, kernels.py)."""
+    return bind(_bonded_pair_forces, kind)
+
+
+def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach,
+                        dt, bounds, out):
     """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
     force on j (3) and the torque on j (3), ``fi``, ``ti``, ``nci`` each particle's own side
     summed over its row (force, torque, touching pairs). ``events[k]`` is set to the
