@@ -276,8 +276,8 @@ if case.rank == 0:
             if by_procs[0] is not None:
                 best = max(by_procs, key=lambda r: r["particle_steps_per_s"])
                 peer_runs.append({**best, "by_procs": {r["procs"]: r["particle_steps_per_s"] for r in by_procs}})
-                line += (f"; liggghts {' / '.join(f'{r['particle_steps_per_s']:.3g}' for r in by_procs)} "
-                         "on 1 / 2 ranks")
+                line += "; liggghts " + ", ".join(f"{r['particle_steps_per_s']:.3g} on {r['procs']} rank(s)"
+                                                  for r in by_procs)
         case.print(line)
     femdem_rate = statistics.median(rates)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
