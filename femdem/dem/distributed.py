@@ -29,6 +29,11 @@ from .walls import N_REACT
 _SHIFT = np.int64(2**31)
 
 
+def rank_file(path, rank, ranks):
+    """The file of rank ``rank``'s part of a distributed checkpoint ``path`` saved on ``ranks``."""
+    return f"{path}.rank{rank}of{ranks}"
+
+
 def _particles(fields, ids):
     """A Particles holding ``fields`` (dict of per-grain arrays, names of Particles._fields)."""
     p = Particles.__new__(Particles)
@@ -340,6 +345,47 @@ class DistributedSimulation(Simulation):
         return done
 
     # ------------------------------------------------------------------ the whole scene
+    # ------------------------------------------------------------------ checkpoints
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["comm"] = None   # (a communicator does not pickle: ``resume`` hands in the new one)
+        return state
+
+    def save(self, path):
+        """Write this rank's part of the scene (its grains, ghosts, list with the contact
+        histories, walls, servos, ledger, slabs) to ``rank_file(path, rank, ranks)``, each rank
+        its own file, atomically; ``resume(comm, path)`` continues it bit for bit on as many
+        ranks. Collective. Returns the bytes written by this rank."""
+        from ..io import checkpoint
+        comm = self.comm
+        nbytes = checkpoint.save(rank_file(path, comm.rank, comm.size),
+                                 {"distributed": self, "rank": comm.rank, "ranks": comm.size})
+        comm.Barrier()   # every part written before any rank goes on
+        return nbytes
+
+    @classmethod
+    def resume(cls, comm, path):
+        """The scene ``save(path)`` wrote, on the ranks of ``comm``, which must be as many as
+        saved it (a missing or foreign part is refused on every rank by name). Collective."""
+        from ..io import checkpoint
+        error, sim = None, None
+        try:
+            state = checkpoint.load(rank_file(path, comm.rank, comm.size))
+            sim = state.get("distributed") if isinstance(state, dict) else None
+            if not isinstance(sim, cls) or state.get("ranks") != comm.size or state.get("rank") != comm.rank:
+                error = f"{rank_file(path, comm.rank, comm.size)!r} is not this rank's part of a distributed scene"
+        except InputError as e:
+            error = str(e)
+        errors = [e for e in comm.allgather(error) if e]
+        if errors:
+            import glob
+            saved = sorted(glob.glob(glob.escape(path) + ".rank0of*"))
+            hint = (f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with that many "
+                    "(mpirun -n ...)") if saved else ""
+            raise InputError(f"DistributedSimulation.resume: {errors[0]}{hint}.")
+        sim.comm = sim.slabs.comm = sim.halo.comm = comm
+        return sim
+
     def gathered(self, name):
         """The per-grain array ``name`` (a Particles field) of the whole scene, ordered by id,
         on every rank. Collective; for output and checks, not for every step."""

@@ -51,6 +51,9 @@ class Slabs:
         cuts.append(np.inf)
         return cls(comm, cuts, axis)
 
+    def __getstate__(self):
+        return {**self.__dict__, "comm": None}   # (the scene that holds it hands the new one in)
+
     def owner(self, x):
         """The rank owning each of the points ``x`` (n, 3)."""
         return np.searchsorted(self.cuts[1:-1], np.asarray(x, float).reshape(-1, 3)[:, self.axis], side="right")
@@ -144,6 +147,9 @@ class Halo:
         self.sent = np.flatnonzero(xa < slabs.cuts[k] + width) if k > 0 else np.zeros(0, np.int64)
         self.n_ghosts = int(self._shift(np.array([self.sent.size]), self.lower, self.upper,
                                         int(k < comm.size - 1)).sum())
+
+    def __getstate__(self):
+        return {**self.__dict__, "comm": None}   # (the scene that holds it hands the new one in)
 
     def _shift(self, send, dest, source, nrecv):
         recv = np.empty((nrecv,) + send.shape[1:], send.dtype)

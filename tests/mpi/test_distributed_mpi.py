@@ -136,3 +136,33 @@ def test_bad_input_is_refused_by_name_on_every_rank():
     bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]   # a floor cutting the lowest layer
     with pytest.raises(InputError, match="overlaps wall"):
         DistributedSimulation(comm, p if comm.rank == 0 else None, law, bad)
+
+
+def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
+    """400 steps, each rank's part saved, 400 more; the scene resumed from the parts runs the
+    same 400 steps to the same bits (positions, velocities, histories, ledger, the servo-held
+    lid), rebuilds and migrations included. Resuming on another number of ranks is refused,
+    naming the count it was saved on."""
+    import os
+    folder = comm.bcast(str(tmp_path_factory.mktemp("parts")) if comm.rank == 0 else None, root=0)
+    path = os.path.join(folder, "scene.pkl")
+    p, law, walls, servos = box_scene()
+    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, servos, **OPTS)
+    sim.run(400)
+    rebuilds = sim.rebuilds
+    assert sim.save(path) > 0
+    sim.run(400)
+    back = DistributedSimulation.resume(comm, path)
+    assert back.steps == 400 and back.rebuilds == rebuilds
+    back.run(400)
+    assert back.rebuilds > rebuilds + 2   # the resumed steps rebuilt and migrated
+    for k in ("x", "v", "w"):
+        assert np.array_equal(back.gathered(k), sim.gathered(k)), k
+    a, b = _histories(back), _histories(sim)
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in b)
+    assert back.energy_balance() == sim.energy_balance()
+    assert np.array_equal(back.walls[5].point, sim.walls[5].point)
+    if comm.size > 1 and comm.rank == 0:
+        with pytest.raises(InputError, match=f"saved on {comm.size} ranks"):
+            DistributedSimulation.resume(MPI.COMM_SELF, path)
+    comm.Barrier()
