@@ -358,9 +358,15 @@ class DistributedSimulation(Simulation):
         ranks. Collective. Returns the bytes written by this rank."""
         from ..io import checkpoint
         comm = self.comm
-        nbytes = checkpoint.save(rank_file(path, comm.rank, comm.size),
-                                 {"distributed": self, "rank": comm.rank, "ranks": comm.size})
-        comm.Barrier()   # every part written before any rank goes on
+        nbytes, error = 0, None
+        try:
+            nbytes = checkpoint.save(rank_file(path, comm.rank, comm.size),
+                                     {"distributed": self, "rank": comm.rank, "ranks": comm.size})
+        except Exception as e:   # (on every rank together: one rank failing alone would leave the rest waiting)
+            error = f"rank {comm.rank} could not write its part: {e}"
+        errors = [e for e in comm.allgather(error) if e]   # every part written before any rank goes on
+        if errors:
+            raise InputError(f"DistributedSimulation.save: {errors[0]}.")
         return nbytes
 
     @classmethod
@@ -374,7 +380,7 @@ class DistributedSimulation(Simulation):
             sim = state.get("distributed") if isinstance(state, dict) else None
             if not isinstance(sim, cls) or state.get("ranks") != comm.size or state.get("rank") != comm.rank:
                 error = f"{rank_file(path, comm.rank, comm.size)!r} is not this rank's part of a distributed scene"
-        except InputError as e:
+        except Exception as e:   # (refused on every rank together)
             error = str(e)
         errors = [e for e in comm.allgather(error) if e]
         if errors:

@@ -141,8 +141,8 @@ def test_bad_input_is_refused_by_name_on_every_rank():
 def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
     """400 steps, each rank's part saved, 400 more; the scene resumed from the parts runs the
     same 400 steps to the same bits (positions, velocities, histories, ledger, the servo-held
-    lid), rebuilds and migrations included. Resuming on another number of ranks is refused,
-    naming the count it was saved on."""
+    lid), rebuilds and migrations included. A part that cannot be written, or resuming on
+    another number of ranks, is refused on every rank (the latter naming the count saved on)."""
     import os
     folder = comm.bcast(str(tmp_path_factory.mktemp("parts")) if comm.rank == 0 else None, root=0)
     path = os.path.join(folder, "scene.pkl")
@@ -150,6 +150,14 @@ def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
     sim = DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, servos, **OPTS)
     sim.run(400)
     rebuilds = sim.rebuilds
+    # the last rank's part cannot be written (a folder stands where its file goes): refused on every rank
+    from femdem.dem.distributed import rank_file
+    taken = os.path.join(folder, "taken.pkl")
+    if comm.rank == comm.size - 1:
+        os.makedirs(rank_file(taken, comm.rank, comm.size))
+    comm.Barrier()
+    with pytest.raises(InputError, match=f"rank {comm.size - 1} could not write its part"):
+        sim.save(taken)
     assert sim.save(path) > 0
     sim.run(400)
     back = DistributedSimulation.resume(comm, path)
