@@ -344,7 +344,6 @@ class DistributedSimulation(Simulation):
         self._end_call(status, g, wv, status == ST.REBUILD)
         return done
 
-    # ------------------------------------------------------------------ the whole scene
     # ------------------------------------------------------------------ checkpoints
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -392,6 +391,7 @@ class DistributedSimulation(Simulation):
         sim.comm = sim.slabs.comm = sim.halo.comm = comm
         return sim
 
+    # ------------------------------------------------------------------ the whole scene
     def gathered(self, name):
         """The per-grain array ``name`` (a Particles field) of the whole scene, ordered by id,
         on every rank. Collective; for output and checks, not for every step."""
