@@ -1,6 +1,7 @@
 """Benchmark: the LIGGGHTS box scene (shared/peers/liggghts_box.in) in femdem and, where the
 `liggghts` binary is installed, in LIGGGHTS on the same machine (on its best of one and two
-MPI ranks, taking turns with femdem's runs).
+MPI ranks, the two on a 2 x 1 x 1 processor grid across the lattice, taking turns with
+femdem's runs).
 
 3000 steps to let the lattice collapse, then 2000 timed steps, as in the deck. Prints as its
 last line `particle-steps/s: <femdem> liggghts: <peer> ratio: <femdem/peer>` and writes
@@ -271,8 +272,9 @@ if case.rank == 0:
         bytes_pp.append(sim.state_bytes() / n)
         line = f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts"
         if with_peer:
-            # LIGGGHTS on its best of one and two MPI ranks
-            by_procs = [box.run_liggghts(deck, nprocs=k) for k in (1, 2)]
+            # LIGGGHTS on its best of one and two MPI ranks, the two split across the lattice
+            # (its default grid cuts the tall box along z: all the grains on one rank)
+            by_procs = [box.run_liggghts(deck, nprocs=1), box.run_liggghts(deck, nprocs=2, grid=(2, 1, 1))]
             if by_procs[0] is not None:
                 best = max(by_procs, key=lambda r: r["particle_steps_per_s"])
                 peer_runs.append({**best, "by_procs": {r["procs"]: r["particle_steps_per_s"] for r in by_procs}})

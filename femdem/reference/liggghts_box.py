@@ -73,9 +73,10 @@ def sized_deck(text, n_xy, n_z):
     return text.replace("region box block 0 0.04 0 0.04 0 0.08", f"region box block 0 {L:.6g} 0 {L:.6g} 0 0.08")
 
 
-def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32):
+def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32, grid=None):
     """Run the deck with LIGGGHTS (its lattice cut to n_xy x n_xy x n_z points), adding a
-    contact count to its thermo output.
+    contact count to its thermo output; ``grid`` (e.g. (2, 1, 1)): LIGGGHTS' processor grid
+    (its default splits the 80 mm tall box along z, leaving the upper rank without grains).
 
     Returns a dict with the timed (second) run's loop time (s), particle-steps/s and the
     final number of touching particle pairs, or None when the binary is not installed.
@@ -84,6 +85,8 @@ def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32):
     if exe is None:
         return None
     text = sized_deck(open(deck).read(), n_xy, n_z)
+    if grid is not None:
+        text = text.replace("boundary f f f", "boundary f f f\nprocessors " + " ".join(str(int(g)) for g in grid))
     text = text.replace("thermo_style custom step atoms c_ke",
                         "compute cc all contact/atom\ncompute csum all reduce sum c_cc\n"
                         "thermo_style custom step atoms c_ke c_csum")
