@@ -10,6 +10,7 @@ same on every rank. At a list rebuild the grains migrate to the ranks that own t
 their pair and wall histories (pairs keyed by grain ids), and the ghosts are renewed.
 """
 
+import glob
 import math
 import time
 
@@ -383,7 +384,6 @@ class DistributedSimulation(Simulation):
             error = str(e)
         errors = [e for e in comm.allgather(error) if e]
         if errors:
-            import glob
             saved = sorted(glob.glob(glob.escape(path) + ".rank0of*"))
             hint = (f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with that many "
                     "(mpirun -n ...)") if saved else ""
