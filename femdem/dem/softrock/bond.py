@@ -287,16 +287,17 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     rb = p[P_RB]
     Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
     nt = Nt * (p[P_INT] if Nt >= 0.0 else p[P_INC])
-    vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * p[P_IV]
+    vt2 = Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2
     mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_IM]
     converged = True
     # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
     # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
     q = 1.0 - nt * nt
-    v2 = vt * vt
+    v2 = vt2 * (p[P_IV] * p[P_IV])   # v^2: the elastic test needs no root of it
     # (times q > 0, so that it divides by nothing; f q is then the reported bound: f <= f q < 0)
     fval = (mt + nt * nt - 1.0) * q + v2 * v2
     if q <= 0.0 or mt > 1.0 or fval >= 0.0:
+        vt = math.sqrt(vt2) * p[P_IV]
         fval = _f(nt, vt, mt)
     if fval > 0.0:
         n, v, m, converged = _project(nt, vt, mt, kn / (Nb * Nb), ks / (Vb * Vb), kbr / (Mb * Mb))
@@ -311,7 +312,14 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
                   math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb)
     else:
-        Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2 = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
+        # elastic: the trapezoid work equals the change of stored energy exactly (D is
+        # unchanged), so nothing is dissipated and the sums are not needed
+        s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
+        g = degradation(D0)
+        psi = 0.5 * (Nt * Nt * p[P_CN] + (Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * p[P_CS]
+                     + (Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_CB])
+        return (g * Nt, g * Vt0, g * Vt1, g * Vt2, g * Mt0 * rb, g * Mt1 * rb, g * Mt2 * rb, D0, fval, 0.0, True,
+                g * psi)
     N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2,
                                                              dun, dus0, dus1, dus2, dth0, dth1, dth2)
     return N, V0, V1, V2, M0, M1, M2, D, fval, diss, converged, stored
