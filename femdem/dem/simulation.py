@@ -485,8 +485,8 @@ class Simulation:
         if not self._servos_compiled():
             for s in self.servos:
                 s.update(self.dt)
-        if status == ST.EVENTS:
-            self.law_state.after_events(float(clock[1]))
+        # (a step that broke bonds may also have ended the call for a rebuild or the walls)
+        self._after_pair_events(float(clock[1]))
         self._end_call(status, g, wv,
                        status == ST.REBUILD or (status != ST.DONE and
                                                 K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2))

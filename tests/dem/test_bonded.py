@@ -199,3 +199,21 @@ def test_crushed_bonded_block_keeps_its_energy_ledger(handover, depth):
         assert errs[1] < errs[0] / 2.5
     else:
         assert errs[0] < 1e-4
+
+
+def test_breaks_in_a_step_that_also_renews_lists_are_booked():
+    """A skin so thin that every step renews the wall lists or the whole list: a bond that
+    breaks in such a step is still booked (event, count, spin lock), so the bonds counted per
+    grain stay the intact bonds of the pair history."""
+    p = bonded_block(seed=1)
+    top = p.x[:, 2].max() + R
+    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -2.0))]
+    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5), walls, safety=0.5, skin=1e-9)
+    rows = np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1))
+    n_bonds = sim.install_bonds(p.ids[rows])   # (bonds are given by grain ids)
+    assert 2.0 * sim.dt > 0.5e-9   # the plate alone travels half the skin in every step
+    sim.run(int(1.6 * R / (2.0 * sim.dt)))
+    intact = int(np.sum(sim.hist[:, H_BOND] == 1.0))
+    assert n_bonds - intact > 0.1 * n_bonds
+    assert sim.intact_bonds() == intact
+    assert len(sim.broken_bonds()["time"]) == n_bonds - intact
