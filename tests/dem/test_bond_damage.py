@@ -267,3 +267,48 @@ def test_the_update_turns_with_its_plane(update):
         if a[7] > 0.99:
             break
     assert a[7] > 0.01   # the path went into damage
+
+
+def _closest_by_search(nt, vt, mt, cn, cv, cm):
+    """The point of f = 0 nearest the trial in the metric diag(1/cn, 1/cv, 1/cm), by a grid
+    search refined ten times over (an independent method: the surface as v = (q (q -
+    m^1.001))^(1/4), q = 1 - n^2 > m^1.001, over its parameters n and m). Returns the squared
+    distance."""
+    lo_n, hi_n, lo_m, hi_m = -1.0, 1.0, 0.0, 1.0
+    for _ in range(12):
+        n = np.linspace(lo_n, hi_n, 161)[:, None]
+        m = np.linspace(lo_m, hi_m, 161)[None, :]
+        q = (1.0 - n) * (1.0 + n)
+        room = q - m**1.001
+        v = np.abs(q * room) ** 0.25
+        d = np.where((q > 0) & (room >= 0), (n - nt) ** 2 / cn + (v - vt) ** 2 / cv + (m - mt) ** 2 / cm, np.inf)
+        a, b = np.unravel_index(np.argmin(d), d.shape)
+        best = d[a, b]
+        wn, wm = (hi_n - lo_n) / 8, (hi_m - lo_m) / 8
+        lo_n, hi_n = max(-1.0, n[a, 0] - wn), min(1.0, n[a, 0] + wn)
+        lo_m, hi_m = max(0.0, m[0, b] - wm), min(1.0, m[0, b] + wm)
+    return best
+
+
+def test_the_return_is_the_closest_point_of_the_surface():
+    """Trials outside the surface, in the bond's own metric (tension and compression), many
+    near the tips |n| = 1 with little shear or with bending whose closest point has small
+    m > 0: the return converges and lands no farther than the nearest point a grid search
+    finds (within its resolution), and on the surface."""
+    from femdem.dem.softrock.bond import _f, _project
+    rng = np.random.default_rng(0)
+    kn, ks, kbr = P[P_KN], P[P_KS], 0.25 * P[P_KN]
+    A, done = P[P_A], 0
+    while done < 120:
+        nt, vt, mt = rng.uniform(-1.5, 1.5), abs(rng.normal(0, 0.7)), abs(rng.normal(0, 0.7))
+        if done % 3 == 0:
+            vt = abs(rng.normal(0, 0.02))
+        if _f(nt, vt, mt) <= 0.0:
+            continue
+        Nb = (ST if nt >= 0 else SC) * A
+        c = (kn / Nb**2, ks / (C * A) ** 2, kbr / (0.25 * ST * A) ** 2)
+        n, v, m, converged = _project(nt, vt, mt, *c)
+        d = (n - nt) ** 2 / c[0] + (v - vt) ** 2 / c[1] + (m - mt) ** 2 / c[2]
+        assert converged and abs(_f(n, v, m)) < 1e-11, (nt, vt, mt)
+        assert d <= _closest_by_search(nt, vt, mt, *c) * (1.0 + 1e-6), (nt, vt, mt)
+        done += 1

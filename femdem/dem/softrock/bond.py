@@ -117,10 +117,10 @@ def new_state():
 @njit(cache=True)
 def _f(n, v, m):
     """Yield function in normalised forces (n signed, v, m >= 0); +inf outside |n| < 1."""
-    q = 1.0 - n * n
+    q = (1.0 - n) * (1.0 + n)   # 1 - n^2 without its cancellation near |n| = 1
     if q <= 0.0:
         return np.inf
-    return m**1.001 + n * n + v**4 / q - 1.0
+    return m**1.001 + v**4 / q - q
 
 
 @njit(cache=True)
@@ -138,6 +138,20 @@ def _radial(nt, vt, mt, tol=1e-16):
     return lo
 
 
+@njit(cache=True, inline="always")
+def _corner_holds(mt, cm, dl, free_m, released):
+    """Whether a point found with m held at 0 is the closest one: m^1.001 has slope 1.001
+    m^0.001, so the closest point's m solves m + cm dl 1.001 m^0.001 = mt, which is below
+    1e-13 (0.97^1000) while mt < 0.97 (1.001 cm dl); above, m is let go once."""
+    return free_m or released or mt == 0.0 or mt < 0.97 * 1.001 * cm * dl
+
+
+@njit(cache=True, inline="always")
+def _released_m(mt, cm, dl):
+    """A start for m let go from the corner: its residual's root with the slope taken as 1.001."""
+    return max(mt - 1.001 * cm * dl, 1e-3 * mt)
+
+
 @njit(cache=True)
 def _project(nt, vt, mt, cn, cv, cm):
     """Closest point on f = 0 to the trial (nt, vt, mt) in the metric diag(1/cn, 1/cv, 1/cm):
@@ -150,8 +164,9 @@ def _project(nt, vt, mt, cn, cv, cm):
     n, v, m, dl = a * nt, a * vt, a * mt, 0.0
     free_v = vt > 0.0
     free_m = mt > 0.0
+    released = False
     for _ in range(60):
-        q = 1.0 - n * n
+        q = (1.0 - n) * (1.0 + n)
         if q <= 0.0 or v < 0.0 or m < 0.0:
             break
         fn = 2.0 * n + 2.0 * n * v**4 / (q * q)
@@ -167,7 +182,10 @@ def _project(nt, vt, mt, cn, cv, cm):
         r3 = _f(n, v, m)
         if abs(r3) < 1e-12 and abs(r0) < 1e-14 + 1e-12 * abs(nt) and abs(r1) < 1e-14 + 1e-12 * vt \
                 and abs(r2) < 1e-14 + 1e-12 * mt:
-            return n, v, m, True
+            if _corner_holds(mt, cm, dl, free_m, released):
+                return n, v, m, True
+            free_m, released, m = True, True, _released_m(mt, cm, dl)
+            continue
         # Newton step on [[A, c], [g^T, 0]] (A: the (n, v) block and the m diagonal) by the
         # Schur complement on dl, in scalars (no allocation in the inner loop of the kernel)
         a00 = 1.0 + cn * dl * fnn
@@ -207,9 +225,16 @@ def _project(nt, vt, mt, cn, cv, cm):
             if abs(n + step * dx0) < 1.0 and v + step * dx1 >= 0.0 and m + step * dx2 >= 0.0:
                 break
             step *= 0.5
-        n += step * dx0
-        v += step * dx1
-        m += step * dx2
+        n1, v1, m1 = n + step * dx0, v + step * dx1, m + step * dx2
+        if abs(r3) < 1e-12 and abs(n1 - n) <= 1e-15 * abs(n) and abs(v1 - v) <= 1e-15 * v \
+                and abs(m1 - m) <= 1e-15 * m:
+            # the step no longer moves the point: converged to roundoff (near the tips |n| = 1
+            # the residuals of the forces cannot reach their tolerance, as q = 1 - n^2 has
+            # only the few digits of n that differ from 1)
+            if _corner_holds(mt, cm, dl, free_m, released):
+                return n1, v1, m1, True
+            free_m, released, m1 = True, True, _released_m(mt, cm, dl)
+        n, v, m = n1, v1, m1
         dl += step * ddl
     a = _radial(nt, vt, mt)
     return a * nt, a * vt, a * mt, False
@@ -292,10 +317,10 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     converged = True
     # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
     # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
-    q = 1.0 - nt * nt
+    q = (1.0 - nt) * (1.0 + nt)
     v2 = vt2 * (p[P_IV] * p[P_IV])   # v^2: the elastic test needs no root of it
     # (times q > 0, so that it divides by nothing; f q is then the reported bound: f <= f q < 0)
-    fval = (mt + nt * nt - 1.0) * q + v2 * v2
+    fval = (mt - q) * q + v2 * v2
     if q <= 0.0 or mt > 1.0 or fval >= 0.0:
         vt = math.sqrt(vt2) * p[P_IV]
         fval = _f(nt, vt, mt)
