@@ -28,6 +28,8 @@ from .walls import N_REACT
 
 # the pair histories' keys: ids below 2**31 pack into one int64
 _SHIFT = np.int64(2**31)
+# the prefix of a law state's per-grain fields among the migrating fields
+_LAW = "law."
 
 
 def rank_file(path, rank, ranks):
@@ -60,9 +62,6 @@ class DistributedSimulation(Simulation):
                          "grain ids must lie below 2**31" if particles.ids.max() >= 2**31 else None, root=0)
         if bad:
             raise InputError(f"DistributedSimulation: {bad}.")
-        if getattr(law, "pair_events", False):
-            raise InputError(f"DistributedSimulation: the {law.name} law keeps per-bond state that does not "
-                             "migrate between ranks yet; run it on one rank (Simulation).")
         opt = {**Simulation.defaults(), **options}
         # what every rank must agree on before the set-up: the skin and the ghost width
         r_stats = comm.bcast((float(2.0 * np.mean(particles.r)), float(particles.r.max()),
@@ -123,6 +122,8 @@ class DistributedSimulation(Simulation):
         self.n_own = ids.size
         local = {k: np.concatenate([fields[k], ghosts[k]]) for k in ghosts}
         self.p = _particles(local, np.concatenate([ids, ghost_ids]))
+        if getattr(self, "law_state", None) is not None:
+            self.law_state.take_grain_fields({k[len(_LAW):]: a for k, a in local.items() if k.startswith(_LAW)})
         wh = fields["whist"]
         whist = np.zeros((self.p.n,) + wh.shape[1:])
         whist[:self.n_own] = wh
@@ -133,6 +134,7 @@ class DistributedSimulation(Simulation):
         n = self.n_own
         fields = {name: getattr(self.p, name)[:n] for name in Particles._fields if name != "ids"}
         fields["whist"] = self.whist[:, :n].transpose(1, 0, 2)
+        fields.update({_LAW + k: a for k, a in self.law_state.grain_fields().items()})
         return self.p.ids[:n].copy(), fields
 
     def _pair_histories(self, slabs=None):
@@ -208,8 +210,49 @@ class DistributedSimulation(Simulation):
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
-    def _walled_rows(self):
-        return self.n_own   # a ghost's owner has it on its wall lists
+    # ------------------------------------------------------------------ the scene over ranks
+    def _owned_rows(self):
+        return self.n_own   # (a ghost's owner lists it on its walls and books its bonds)
+
+    def _scene_size(self):
+        return self.n_total
+
+    def _from_root(self, value):
+        return self.comm.bcast(value if self.comm.rank == 0 else None, root=0)
+
+    def _rows_of_ids(self, ids):
+        ids = np.asarray(ids, np.int64)
+        order = np.argsort(self.p.ids)
+        have = self.p.ids[order]   # (a grain is here once: owned, or a ghost from above)
+        if have.size == 0:
+            return np.full(ids.shape, -1, np.int64)
+        at = np.minimum(np.searchsorted(have, ids), have.size - 1)
+        return np.where(have[at] == ids, order[at], -1)
+
+    def _to_owners(self, per_row):
+        n = self.n_own
+        out = np.array(per_row[:n])
+        back = self.halo.back(np.ascontiguousarray(per_row[n:], np.float64).reshape(-1, 1))
+        out[self.halo.sent] += back[:, 0].astype(out.dtype)   # (counts below 2**53 are exact)
+        return out
+
+    def _rank_sum(self, value):
+        if isinstance(value, np.ndarray):
+            out = np.empty_like(value)
+            self.comm.Allreduce(np.ascontiguousarray(value), out, op=MPI.SUM)
+            return out
+        return self.comm.allreduce(value)
+
+    def _rank_gather(self, items):
+        joined = [e for part in self.comm.allgather(list(items)) for e in part]
+        return sorted(joined, key=lambda e: (e[0], min(e[1], e[2]), max(e[1], e[2])))
+
+    def _spins_changed(self):
+        n, p = self.n_own, self.p
+        moved = self.halo.forward(np.c_[p.w[:n], p.flags[:n].astype(np.float64)])
+        p.w[n:] = moved[:, 0:3]
+        p.flags[n:] = moved[:, 3].astype(p.flags.dtype)
+        self.inv_i[n:] = p.inv_inertia()[n:]
 
     # ------------------------------------------------------------------ the step
     def stable_dt(self):
@@ -320,6 +363,7 @@ class DistributedSimulation(Simulation):
                 status = ST.NONFINITE
             elif sums[-2] > 0 and status in (ST.DONE, ST.WALLS):
                 status = ST.REBUILD
+            started = self.time
             self.time += self.dt
             done += 1
             # the ghosts follow their owners
@@ -342,6 +386,9 @@ class DistributedSimulation(Simulation):
         self._driven_extra = 0.0
         self._lock_extra = 0.0
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
+        self.unconverged_returns = int(self._stats[ST.T_UNCONV])
+        if done:
+            self._after_pair_events(started)   # (the step's outputs are the scene's sums: every rank books)
         self._end_call(status, g, wv, status == ST.REBUILD)
         return done
 

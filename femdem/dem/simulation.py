@@ -265,8 +265,8 @@ class Simulation:
         """Each wall's contact list: the particles whose gap to it is under 1.5 skins (until
         the next list rebuild a particle moves at most one skin from here, counting what it
         moved since the last one, and a wall half a skin before its list is renewed). Only the
-        first ``_walled_rows()`` particles are listed."""
-        n = self._walled_rows()
+        particles this scene owns (``_owned_rows()``) are listed."""
+        n = self._owned_rows()
         x, r = self.p.x[:n], self.p.r[:n]
         rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
         self._wall_start = np.zeros(len(rows) + 1, np.int64)
@@ -282,9 +282,41 @@ class Simulation:
         """Whether the scene has local or viscous damping (without, the integration skips it)."""
         return self.alpha > 0.0 or self.visc > 0.0
 
-    def _walled_rows(self):
-        """How many particles (the first ones) take wall contacts: all of them here."""
+    # ------------------------------------------------------------------ the scene over ranks
+    # (what wall lists and a law's state ask of the scene; on one rank the identity,
+    # ``DistributedSimulation`` spreads them over its ranks)
+    def _owned_rows(self):
+        """How many particles (the first rows) this scene owns and steps: all of them here."""
         return self.p.n
+
+    def _scene_size(self):
+        """Number of grains in the whole scene."""
+        return self.p.n
+
+    def _from_root(self, value):
+        """``value`` as rank 0 gave it."""
+        return value
+
+    def _rows_of_ids(self, ids):
+        """Rows of the grains of original ``ids`` (any shape, ids in 0..n-1); -1 where a grain
+        is not among this scene's rows."""
+        return self.p.index_of(ids)
+
+    def _to_owners(self, per_row):
+        """A count or sum per row (owned rows, then any ghosts) as totals on the owned rows,
+        each ghost's value added into its owner's."""
+        return per_row
+
+    def _rank_sum(self, value):
+        """``value`` (a number or an array) summed over the ranks."""
+        return value
+
+    def _rank_gather(self, items):
+        """The lists ``items`` of every rank joined (sorted, on more than one rank)."""
+        return list(items)
+
+    def _spins_changed(self):
+        """After spins were locked here: ghosts take their owners' new spins and flags."""
 
     def __setstate__(self, state):
         cf = state.get("cf")
@@ -394,20 +426,20 @@ class Simulation:
         return self.law_state.broken_bonds()
 
     def lock_spins(self, rows):
-        """Lock the spins of particles ``rows`` (indices in the current order): their
-        rotational energy is booked as dissipated (with the bonds, whose loss locks them)."""
+        """Lock the spins of particles ``rows`` (indices in the current order; on a distributed
+        scene owned rows, and collective): their rotational energy is booked as dissipated
+        (with the bonds, whose loss locks them)."""
         p = self.p
         rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
-        if rows.size == 0:
-            return
         e = 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
-        if self._L[ST.L_COUNT] > 0:
-            self._book("dissipated_bond", e)   # with the step that broke the bond
+        if self._L[ST.L_COUNT] > 0:   # (the same on every rank: the ledger is the scene's)
+            self._book("dissipated_bond", self._rank_sum(e))   # with the step that broke the bond
         else:
-            self._lock_extra += e
+            self._lock_extra += e   # (added over the ranks with the next step)
         p.flags[rows] |= SPIN_LOCKED
         p.w[rows] = 0.0
         self.inv_i[rows] = 0.0
+        self._spins_changed()
 
     def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
         """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar.

@@ -1,6 +1,7 @@
 """The DEM spread over ranks (``DistributedSimulation``) on any number of ranks (``make test``
 runs it on two, ``tests/dem/test_domain_ranks.py`` on three): the same run as on one rank to
-roundoff, and no grain lost or doubled while grains cross the cuts."""
+roundoff, plain and bonded (with breaks and spin locks), and no grain lost or doubled while
+grains cross the cuts."""
 
 import numpy as np
 import pytest
@@ -88,6 +89,81 @@ def test_a_linear_scene_with_walls_runs_the_same_on_any_number_of_ranks():
         assert abs(one["ledger"]["created"] - ref.energy_balance()["created"]) < 1e-9 * ref.energy_balance()["scale"]
 
 
+R = 50e-6
+# the calcarenite's bonds with a softening length 30 times shorter: they break within 1,000 steps
+WEAK = SoftRock(u_c_over_d00=0.002)
+BONDED_OPTS = dict(local_damping=0.0, safety=0.5, skin=2e-6)
+
+
+def bonded_bar():
+    """192 bonded grains (12 x 4 x 4, lattice jittered, radii 0.97-1 R) between two end walls,
+    pulled apart along the slabs (start velocities 40,000 /s times x): within 1,000 steps 40 %
+    of the 464 bonds break, in tension, compression and shear, two grains lose all their
+    bonds and lock their spins, and the list is rebuilt some 20 times. (Faster or slower
+    pulls, or an end wall running in, part the runs sooner: where bonds fail, roundoff grows
+    some tenfold in 50 steps.) Returns the grains, walls and bonds (pairs of ids)."""
+    rng = np.random.default_rng(5)
+    gx, g = R + np.arange(12) * 2 * R, R + np.arange(4) * 2 * R
+    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, 0.01 * R, (192, 3))
+    r = R * rng.uniform(0.97, 1.0, len(x))
+    v = np.c_[4e4 * (x[:, 0] - x[:, 0].mean()), np.zeros((len(x), 2))] + rng.normal(0, 0.01, x.shape)
+    p = Particles(x, r, density=WEAK.density, velocities=v)
+    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([gx[-1] + R, 0, 0], [-1, 0, 0], name="x1")]
+    return p, walls, np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
+
+
+def _run_bonded(c, steps):
+    p, walls, bonds = bonded_bar()
+    sim = DistributedSimulation(c, p if c.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls,
+                                **BONDED_OPTS)
+    n_bonds = sim.install_bonds(bonds if c.rank == 0 else None)
+    sim.run(steps)
+    out = {k: sim.gathered(k) for k in ("x", "v", "w", "flags")}
+    out.update(hist=_histories(sim), ledger=sim.energy_balance(), bonds=n_bonds, intact=sim.intact_bonds(),
+               broken=sim.broken_bonds(), rebuilds=sim.rebuilds)
+    return sim, out
+
+
+def _events(ev):
+    """Broken bonds as a sorted list of (time, smaller id, larger id, mode)."""
+    return sorted((t, min(a, b), max(a, b), m) for t, a, b, m in zip(ev["time"], ev["id_i"], ev["id_j"], ev["mode"]))
+
+
+def test_a_bonded_scene_with_breaks_runs_the_same_on_any_number_of_ranks():
+    """Bonds across the cuts break on the rank that computes them: the owners' bond counts,
+    spin locks and the lock's energy, the events and the ledger come out as on one rank."""
+    from femdem.dem import SPIN_LOCKED
+    steps = 1000
+    _, here = _run_bonded(comm, steps)
+    if comm.rank == 0:
+        _, one = _run_bonded(MPI.COMM_SELF, steps)
+        assert here["bonds"] == one["bonds"] == 464
+        broken = one["bonds"] - one["intact"]
+        assert 0.3 * one["bonds"] < broken == len(one["broken"]["time"]) and one["rebuilds"] > 10
+        assert set(one["broken"]["mode"]) >= {"tension", "compression", "shear"}
+        assert (one["flags"] & SPIN_LOCKED).any() and not (one["flags"] & SPIN_LOCKED).all()
+        assert here["intact"] == one["intact"] and _events(here["broken"]) == _events(one["broken"])
+        assert np.array_equal(here["flags"], one["flags"])
+        for k in ("x", "v", "w"):
+            assert _rel(here[k], one[k]) < 1e-10, k
+        assert here["hist"].keys() == one["hist"].keys()
+        h1 = np.array([one["hist"][k] for k in one["hist"]])
+        h2 = np.array([here["hist"][k] for k in one["hist"]])
+        assert np.array_equal(h1[:, -1], h2[:, -1])
+        assert np.all(np.abs(h2[:, :-1] - h1[:, :-1]) <= 1e-10 * np.abs(h1[:, :-1]).max(axis=0) + 1e-300)
+        for k in ("energy", "work", "dissipated_bond", "created"):
+            assert abs(here["ledger"][k] - one["ledger"][k]) <= 1e-10 * one["ledger"]["scale"], k
+        # one rank against the plain Simulation (its grains in another order)
+        p, walls, bonds = bonded_bar()
+        ref = Simulation(p, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS)
+        ref.install_bonds(bonds)
+        ref.run(steps)
+        by_id = np.argsort(ref.p.ids)
+        assert ref.intact_bonds() == one["intact"] and _events(ref.broken_bonds()) == _events(one["broken"])
+        assert _rel(one["x"], ref.p.x[by_id]) < 1e-9
+        assert abs(one["ledger"]["created"] - ref.energy_balance()["created"]) < 1e-9 * ref.energy_balance()["scale"]
+
+
 def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
     """A gas of grains shooting along the slabs between two end walls, the slabs re-cut at
     every rebuild: after every step each grain is owned once, and it and its ghosts carry
@@ -129,8 +205,6 @@ def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
 
 def test_bad_input_is_refused_by_name_on_every_rank():
     p, law, walls, _ = box_scene()
-    with pytest.raises(InputError, match="does not migrate"):
-        DistributedSimulation(comm, p, BondDamageLaw(SoftRock()), walls)
     with pytest.raises(InputError, match="rank 0 must give"):
         DistributedSimulation(comm, None, law, walls)
     bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]   # a floor cutting the lowest layer

@@ -96,15 +96,29 @@ class LawState:
         return np.zeros((0, 2), np.int64)
 
     def broken_bonds(self):
-        ev = self.events
-        return {"time": np.array([e[0] for e in ev], float), "id_i": np.array([e[1] for e in ev], np.int64),
-                "id_j": np.array([e[2] for e in ev], np.int64),
-                "x": np.array([e[3:6] for e in ev], float).reshape(-1, 3),
-                "mode": np.array([e[6] for e in ev], dtype=object)}
+        return event_table(self.events)
+
+    def grain_fields(self):
+        """Per-grain arrays of this state (owned rows) that travel with their grains between
+        ranks, by name; ``take_grain_fields`` gets them back in the new rows (owned, then
+        ghosts)."""
+        return {}
+
+    def take_grain_fields(self, fields):
+        pass
 
     def nbytes(self):
         """Bytes this state holds in arrays."""
         return 0
+
+
+def event_table(ev):
+    """Events (tuples: time (s), original ids i and j, contact point (m, 3 values), mode) as a
+    dict of arrays time, id_i, id_j, x ((k, 3)) and mode."""
+    return {"time": np.array([e[0] for e in ev], float), "id_i": np.array([e[1] for e in ev], np.int64),
+            "id_j": np.array([e[2] for e in ev], np.int64),
+            "x": np.array([e[3:6] for e in ev], float).reshape(-1, 3),
+            "mode": np.array([e[6] for e in ev], dtype=object)}
 
 
 @njit(cache=True, inline="always")
