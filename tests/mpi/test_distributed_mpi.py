@@ -97,9 +97,10 @@ BONDED_OPTS = dict(local_damping=0.0, safety=0.5, skin=2e-6)
 
 def bonded_bar():
     """192 bonded grains (12 x 4 x 4, lattice jittered, radii 0.97-1 R) between two end walls,
-    pulled apart along the slabs (start velocities 40,000 /s times x): within 1,000 steps 40 %
+    pulled apart along the slabs (start velocities 40,000 /s times x): in steps 15 to 50, 40 %
     of the 464 bonds break, in tension, compression and shear, two grains lose all their
-    bonds and lock their spins, and the list is rebuilt some 20 times. (Faster or slower
+    bonds and lock their spins; the pieces then fly and ring, and the list is rebuilt some
+    20 times in 1,000 steps. (Faster or slower
     pulls, or an end wall running in, part the runs sooner: where bonds fail, roundoff grows
     some tenfold in 50 steps.) Returns the grains, walls and bonds (pairs of ids)."""
     rng = np.random.default_rng(5)
@@ -248,3 +249,30 @@ def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
         with pytest.raises(InputError, match=f"saved on {comm.size} ranks"):
             DistributedSimulation.resume(MPI.COMM_SELF, path)
     comm.Barrier()
+
+
+def test_a_saved_bonded_scene_resumes_bit_for_bit(tmp_path_factory):
+    """The pulled bonded bar saved at step 20, amid its breaks (steps 15 to 50), and resumed:
+    the next 300 steps, with their breaks and spin locks, give the same bits as the run that
+    went on (the bond counts and events are saved with each rank's part)."""
+    import os
+    folder = comm.bcast(str(tmp_path_factory.mktemp("bonded")) if comm.rank == 0 else None, root=0)
+    path = os.path.join(folder, "bar.pkl")
+    p, walls, bonds = bonded_bar()
+    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls,
+                                **BONDED_OPTS)
+    sim.install_bonds(bonds if comm.rank == 0 else None)
+    sim.run(20)
+    sim.save(path)
+    intact = sim.intact_bonds()
+    sim.run(300)
+    back = DistributedSimulation.resume(comm, path)
+    assert back.intact_bonds() == intact
+    back.run(300)
+    assert back.intact_bonds() == sim.intact_bonds() < intact
+    for k in ("x", "v", "w", "flags"):
+        assert np.array_equal(back.gathered(k), sim.gathered(k)), k
+    a, b = _histories(back), _histories(sim)
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in b)
+    assert back.energy_balance() == sim.energy_balance()
+    assert _events(back.broken_bonds()) == _events(sim.broken_bonds())
