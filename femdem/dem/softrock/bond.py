@@ -19,9 +19,11 @@ Choices where PHYSICS.md is silent:
   k_b = sum |dtheta_b^p| / theta_c, so that D never decreases (|u^p| itself can shrink when
   the flow reverses).
 - Closest-point projection in the metric of the elastic stiffness, by damped Newton on the
-  normalised forces (n, v, m) and the plastic multiplier; if Newton does not converge, a
-  radial return (bisection along the ray from the origin, on which f increases
-  monotonically) always ends on the surface.
+  normalised forces (n, v, m) and the plastic multiplier, m held at 0 where the closest
+  point's m is negligible (``_corner_holds``), converged when the residuals meet their
+  tolerance or the step no longer moves the point; if Newton does not converge, a radial
+  return (bisection along the ray from the origin, on which f increases monotonically)
+  always ends on the surface.
 - Force continuity at the break: forces and strengths carry g(D) = 1 - D up to D = 0.98;
   over the last percent before the break (D = 0.99) g falls linearly from 0.02 to 0, so the
   bond hands over no force jump when it breaks (with a bare 1 - D the last 1 % of the
