@@ -447,6 +447,17 @@ class DistributedSimulation(Simulation):
         vals = np.concatenate(self.comm.allgather(getattr(self.p, name)[:n]))
         return vals[np.argsort(ids)]
 
+    def scene_particles(self):
+        """The whole scene's grains as one Particles, ordered by id, on every rank (their
+        fields as of the last step). Collective; for output, not for every step."""
+        n = self.n_own
+        parts = self.comm.allgather((self.p.ids[:n], {f: getattr(self.p, f)[:n] for f in Particles._fields
+                                                      if f != "ids"}))
+        ids = np.concatenate([q[0] for q in parts])
+        order = np.argsort(ids)
+        fields = {f: np.concatenate([q[1][f] for q in parts])[order] for f in parts[0][1]}
+        return _particles(fields, ids[order])
+
     def contact_forces(self):
         raise InputError("DistributedSimulation.contact_forces: not available on a distributed scene yet; "
                          "use the particles' forces of the last step (sim.p.f, owned rows).")

@@ -640,6 +640,11 @@ class Simulation:
                 "created": float(created), "scale": float(scale), "relative_error": float(created / scale)}
 
     # ------------------------------------------------------------------ reporting
+    def scene_particles(self):
+        """The whole scene's grains (here ``self.p``, in its current order; a distributed
+        scene gathers them, by id, on every rank)."""
+        return self.p
+
     def kinetic_energy(self):
         """Kinetic energy at the last step (J)."""
         return float(self._L[ST.L_NOW] + self._L[ST.L_NOW + 1])

@@ -127,3 +127,28 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert res.stdout.strip().splitlines()[-1].startswith("variants reproducing both claims:")
     if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
+
+
+def test_demo_box_spreads_its_dem_over_two_ranks(tmp_path):
+    """``mpirun -n 2 demo_box.py --smoke``: the DEM over two ranks settles the 64 grains to the
+    one-rank run's bed (height and porosity within 1 %; the platen's stick-slip on 64 grains
+    is chaotic, so its stresses are not compared), closes its ledger, and writes every grain
+    in every snapshot."""
+    import re
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    shutil.copy(os.path.join(ROOT, "cases", "demo_box.py"), tmp_path / "demo_box.py")
+    summaries = {}
+    for ranks in (1, 2):
+        out = tmp_path / f"ranks{ranks}"
+        res = subprocess.run([mpirun, "-n", str(ranks), sys.executable, str(tmp_path / "demo_box.py"), "--smoke",
+                              "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        summaries[ranks] = json.loads((out / "summary.json").read_text())
+    one, two = summaries[1], summaries[2]
+    assert two["ranks"] == 2 and two["grains"] == one["grains"] == 64
+    for key in ("settled_height_m", "settled_porosity"):
+        assert abs(two[key] - one[key]) < 0.01 * one[key], key
+    assert abs(two["energy_balance_relative_error"]) < 0.05
+    snapshots = sorted((tmp_path / "ranks2").glob("particles_*.vtu"))
+    assert len(snapshots) > 3
+    assert all(re.search(r'NumberOfPoints="64"', f.read_text()) for f in snapshots)
