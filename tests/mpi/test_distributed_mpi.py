@@ -211,6 +211,14 @@ def test_bad_input_is_refused_by_name_on_every_rank():
     bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]   # a floor cutting the lowest layer
     with pytest.raises(InputError, match="overlaps wall"):
         DistributedSimulation(comm, p if comm.rank == 0 else None, law, bad)
+    # bonds: a pair far apart (the bar's two ends) is listed on no rank, and ids out of range
+    p, walls, bonds = bonded_bar()
+    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK), walls, **BONDED_OPTS)
+    with pytest.raises(InputError, match="particles 0 and 191 .* beyond the law's reach"):
+        sim.install_bonds(np.array([[0, 191]]) if comm.rank == 0 else None)
+    with pytest.raises(InputError, match="ids in 0..n-1"):
+        sim.install_bonds(np.array([[0, 192]]) if comm.rank == 0 else None)
+    assert sim.install_bonds(bonds if comm.rank == 0 else None) == 464
 
 
 def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
