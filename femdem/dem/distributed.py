@@ -243,6 +243,9 @@ class DistributedSimulation(Simulation):
             return out
         return self.comm.allreduce(value)
 
+    def _rank_concat(self, a):
+        return np.concatenate(self.comm.allgather(np.asarray(a)))
+
     def _rank_gather(self, items):
         joined = [e for part in self.comm.allgather(list(items)) for e in part]
         return sorted(joined, key=lambda e: (e[0], min(e[1], e[2]), max(e[1], e[2])))

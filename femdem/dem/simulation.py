@@ -311,6 +311,10 @@ class Simulation:
         """``value`` (a number or an array) summed over the ranks."""
         return value
 
+    def _rank_concat(self, a):
+        """The arrays ``a`` of every rank joined along their first axis."""
+        return a
+
     def _rank_gather(self, items):
         """The lists ``items`` of every rank joined (sorted, on more than one rank)."""
         return list(items)

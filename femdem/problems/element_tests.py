@@ -114,11 +114,16 @@ def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", 
 class _Cell:
     """What both cells share: the law and Simulation, consolidation, strains, bond counts."""
 
-    def _start(self, sample, rock, far_field, local_damping, safety, law_options):
+    def _start(self, sample, rock, far_field, local_damping, safety, law_options, comm):
         self.rock = rock
         self.law = BondDamageLaw(rock, far_field=far_field, **law_options)
-        self.sim = Simulation(sample.particles(rock.density), self.law, self.walls, local_damping=local_damping,
-                              safety=safety, initial_wall_overlap=1.0)
+        options = dict(local_damping=local_damping, safety=safety, initial_wall_overlap=1.0)
+        if comm is None or comm.size == 1:
+            self.sim = Simulation(sample.particles(rock.density), self.law, self.walls, **options)
+        else:   # the DEM over the ranks of comm (rank 0's sample; every call below is collective)
+            from ..dem.distributed import DistributedSimulation
+            self.sim = DistributedSimulation(comm, sample.particles(rock.density) if comm.rank == 0 else None,
+                                             self.law, self.walls, **options)
         self.bonds0 = self.sim.install_bonds(sample.bonds)
         self.sim.set_dt(None)
         self.L0 = self.lengths()
@@ -141,8 +146,10 @@ class _Cell:
     def coordination(self):
         """Coordination numbers now (``femdem.dem.sample.coordination``): bonds, touching
         and far-field pairs per grain, and the fraction of grains with none."""
-        p = self.sim.p
-        return coordination(p.x, p.r, self.sim.bonded_pairs(), self.law.linear.interaction_range)
+        sim = self.sim
+        p = sim.scene_particles()
+        bonds = sim._rank_concat(sim.p.ids[sim.bonded_pairs()])   # by grain id, from every rank
+        return coordination(p.x, p.r, p.index_of(bonds), self.law.linear.interaction_range)
 
     def inertial_number(self, rate, stress):
         """I = rate d sqrt(density / stress): rate 1/s, stress Pa, d the mean grain diameter."""
@@ -168,10 +175,12 @@ class _Cell:
 
 class TriaxialCell(_Cell):
     """The sample between six frictionless walls (x0, x1, y0, y1, z0, z1) under the soft-rock
-    law; ``far_field=False`` drops g_a; ``walls`` the grain-wall contact (``wall_contact``).
+    law; ``far_field=False`` drops g_a; ``walls`` the grain-wall contact (``wall_contact``);
+    ``comm``: with more than one rank, the DEM is spread over them (DistributedSimulation).
     Stresses and strains are compression positive."""
 
-    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="plain", **law_options):
+    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="plain", comm=None,
+                 **law_options):
         material, gap = wall_contact(rock, walls)
         self.gap = gap   # the walls stand back by their activation gap: contacts start at the sample's faces
         lo, hi = sample.lo - gap, sample.hi + gap
@@ -180,7 +189,7 @@ class TriaxialCell(_Cell):
             e = np.eye(3)[a]
             self.walls += [Plane(lo, e, material=material, gap=gap, name=name + "0"),
                            Plane(hi, -e, material=material, gap=gap, name=name + "1")]
-        self._start(sample, rock, far_field, local_damping, safety, law_options)
+        self._start(sample, rock, far_field, local_damping, safety, law_options, comm)
 
     def lengths(self):
         """Current sample dimensions (m, 3): between the walls, less their activation gaps."""
@@ -223,9 +232,11 @@ class CylinderCell(_Cell):
     """The paper's sample: an upright cylinder between two platens (z0, z1) inside a
     cylindrical wall ("side"), all frictionless, under the soft-rock law. Axes 0 and 1 both
     stand for the radial direction (the diameter), axis 2 for the axial; stresses and
-    strains are compression positive. ``walls``: the grain-wall contact (``wall_contact``)."""
+    strains are compression positive. ``walls``: the grain-wall contact (``wall_contact``);
+    ``comm``: with more than one rank, the DEM is spread over them (DistributedSimulation)."""
 
-    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="authors", **law_options):
+    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="authors", comm=None,
+                 **law_options):
         if sample.shape != "cylinder":
             raise InputError("CylinderCell: the sample must be a cylinder (radius_expansion(..., shape='cylinder')); "
                              "use TriaxialCell for a box.")
@@ -238,7 +249,7 @@ class CylinderCell(_Cell):
                       Plane([cx, cy, z1 + gap], [0, 0, -1], material=material, gap=gap, name="z1"),
                       Cylinder([cx, cy, z0], [0, 0, 1], R + gap, -R, z1 - z0 + R, material=material, gap=gap,
                                name="side")]
-        self._start(sample, rock, far_field, local_damping, safety, law_options)
+        self._start(sample, rock, far_field, local_damping, safety, law_options, comm)
 
     @property
     def side(self):
