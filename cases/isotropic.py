@@ -7,7 +7,9 @@ response stays ductile. Also times a bonded step against a linear-contact step o
 sample. Writes results/isotropic/: history_far.csv, history_nofar.csv, isotropic.png,
 summary.json. Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/isotropic.py [--size 1.2 --scale 1]
 Under mpirun -n 2 the two runs go to two ranks (each its own DEM) after rank 0 has timed the
-steps alone; rank 0 gathers them and writes the summary and figure.
+steps alone; rank 0 gathers them and writes the summary and figure. With --spread-dem each
+run's DEM is spread over all the ranks instead, the runs one after the other (for samples too
+big for one core; slabs must stay thicker than the ghost width, about 2.5 d00).
 """
 
 import statistics
@@ -30,6 +32,8 @@ case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric s
 add_rock_options(case.parser)
 case.parser.add_argument("--timing-steps", type=int, default=1000,
                          help="steps per timing repeat (3 repeats; 0: no timing)")
+case.parser.add_argument("--spread-dem", action="store_true",
+                         help="each run's DEM over all the ranks, the runs in turn (default: a run per rank)")
 args = case.parse()
 
 
@@ -78,14 +82,17 @@ if comm.rank == 0 and args.timing_steps > 0:
               "intact_bonds": sim.intact_bonds(), "grains": int(sim.p.n)}
 case.wait()   # (the other ranks wait: the timing has the machine to itself)
 runs = {}
-for far in (True, False)[comm.rank::comm.size]:
+spread = args.spread_dem and comm.size > 1
+writes = comm.rank == 0 or not spread   # (a spread run's rows and report come from rank 0)
+for far in (True, False) if spread else (True, False)[comm.rank::comm.size]:
     tag = "far" if far else "nofar"
-    cell = TriaxialCell(sample, rock, far_field=far, **law_options)
-    hist = History(case.path(f"history_{tag}.csv"))
+    cell = TriaxialCell(sample, rock, far_field=far, comm=comm if spread else None, **law_options)
+    hist = History(case.path(f"history_{tag}.csv")) if writes else None
     t0 = time.perf_counter()
     res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
-                    callback=lambda r: hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
-    hist.close()
+                    callback=lambda r: hist and hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
+    if hist:
+        hist.close()
     bal = cell.sim.energy_balance()
     p = res["p"]
     k = int(np.argmax(p))
@@ -102,14 +109,14 @@ for far in (True, False)[comm.rank::comm.size]:
         f"{tag:>5}: peak p {p[k] / 1e6:.3f} MPa at eps_v {res['eps_v'][k]:.4f}, final {p[-1] / 1e6:.3f} MPa, "
         f"loss after peak {100 * loss:.1f} %, broken {runs[tag]['broken']}/{cell.bonds0} bonds, "
         f"{cell.sim.steps} steps in {runs[tag]['wall_s']:.1f} s, ledger {bal['relative_error']:.2e} "
-        f"(rank {comm.rank})\n" + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
-parts = case.gather(runs)
+        f"({f'{comm.size} ranks' if spread else f'rank {comm.rank}'})\n" + cell.sim.timing_report())
+parts = case.gather(runs if writes else {})
 if comm.rank == 0:
     runs = {tag: r for part in parts for tag, r in part.items()}
     for tag in ("far", "nofar"):
         case.print(runs[tag].pop("report"))
     write_summary(case.path("summary.json"), {
-        "grains": len(sample.r), "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
+        "grains": len(sample.r), "dem_ranks": comm.size if spread else 1, "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
         "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update,
         "lock_spins": law_options["lock_spins"], "g_b_over_d00": rock.g_b_over_d00,
         **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()}, "timing": timing})

@@ -152,3 +152,25 @@ def test_demo_box_spreads_its_dem_over_two_ranks(tmp_path):
     snapshots = sorted((tmp_path / "ranks2").glob("particles_*.vtu"))
     assert len(snapshots) > 3
     assert all(re.search(r'NumberOfPoints="64"', f.read_text()) for f in snapshots)
+
+
+def test_isotropic_spreads_its_dem_over_two_ranks(tmp_path):
+    """``mpirun -n 2 isotropic.py --spread-dem``: both runs (with and without far field), each
+    with its DEM over the two ranks, give the one-rank runs' peaks and breaks (a 426-grain cube,
+    0.8 mm: slabs of 0.4 mm stay thicker than the ghost width)."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    shutil.copy(os.path.join(ROOT, "cases", "isotropic.py"), tmp_path / "isotropic.py")
+    common = ["--smoke", "--size", "0.8", "--timing-steps", "0", "--samples", str(tmp_path / "samples")]
+    summaries = {}
+    for ranks, extra in ((1, []), (2, ["--spread-dem"])):
+        out = tmp_path / f"ranks{ranks}"
+        res = subprocess.run([mpirun, "-n", str(ranks), sys.executable, str(tmp_path / "isotropic.py"), *common,
+                              *extra, "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        summaries[ranks] = json.loads((out / "summary.json").read_text())
+    one, two = summaries[1], summaries[2]
+    assert two["dem_ranks"] == 2 and one["dem_ranks"] == 1
+    for tag in ("far", "nofar"):
+        assert abs(two[tag]["p_peak"] - one[tag]["p_peak"]) < 0.01 * one[tag]["p_peak"], tag
+        assert one[tag]["broken"] > 50 and abs(two[tag]["broken"] - one[tag]["broken"]) <= 0.05 * one[tag]["broken"]
+    assert (tmp_path / "ranks2" / "isotropic.png").stat().st_size > 1000
