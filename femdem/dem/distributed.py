@@ -103,6 +103,12 @@ class DistributedSimulation(Simulation):
         """This rank's arrays from its owned grains (ids, fields, in the order to keep): cell
         order for locality, then the ghosts from the rank above appended."""
         order = cell_order(fields["x"], fields["r"], 0.0) if ids.size else np.zeros(0, np.int64)
+        k = self.comm.rank
+        if k < self.comm.size - 1 and order.size:
+            # the grains that may pair with ghosts last: the pairs of the rows before them go on
+            # while the ghosts' new positions are on their way
+            near = fields["x"][order, self.slabs.axis] >= self.slabs.cuts[k + 1] - self.ghost_width
+            order = np.concatenate([order[~near], order[near]])
         ids = ids[order]
         fields = {k: np.ascontiguousarray(a[order]) for k, a in fields.items()}
         self.halo = Halo(self.slabs, fields["x"], self.ghost_width)
@@ -199,7 +205,16 @@ class DistributedSimulation(Simulation):
         self._pending = None
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
-        self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
+        # rows before n_inner have no ghost among their pairs; the pair kernel takes them while
+        # the ghosts' positions travel, then the rest (chunks of each part, outputs in one array)
+        ghostly = np.flatnonzero(np.asarray(nbr) >= n)
+        rows = np.searchsorted(row_start, ghostly, side="right") - 1
+        self._n_inner = int(rows.min()) if rows.size else n
+        a = K.pair_chunks(row_start[:self._n_inner + 1], touch, self.nchunks)
+        b = K.pair_chunks(row_start[self._n_inner:], touch, self.nchunks) + self._n_inner
+        self._pair_parts = (a, b)
+        self._pair_bounds = np.concatenate([a, b[1:]])
+        self._pair_out = np.zeros((2 * self.nchunks, K.N_OUT))
         self.cf = np.zeros((m, K.N_CF))
         self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)
         self.x_ref = p.x.copy()
@@ -315,10 +330,22 @@ class DistributedSimulation(Simulation):
         rebuild2 = scal[ST.S_REBUILD2]
         tm = {"pairs": 0.0, "exchange": 0.0, "walls": 0.0, "integrate": 0.0, "ledger": 0.0}
         status, done = ST.DONE, 0
+        inner, outer = self._pair_parts
+        nc = inner.size - 1
+        po_inner, po_outer = po[:nc], po[nc:]
+        moving = None   # the ghosts' new positions on their way (the last step's forward)
         for s in range(int(nsteps)):
             t0 = time.perf_counter()
             pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
-               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, self._pair_bounds, po)
+               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, inner, po_inner)
+            ta = time.perf_counter()
+            if moving is not None:
+                moved = self.halo.down_finish(moving)
+                p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+                moving = None
+            tb = time.perf_counter()
+            pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
+               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, outer, po_outer)
             t1 = time.perf_counter()
             K.gather_sides(n, p.n, self.rev_start, self.rev_k, self.touch, self.cf, self._ghost_sides)
             back = self.halo.back(self._ghost_sides)
@@ -369,20 +396,24 @@ class DistributedSimulation(Simulation):
             started = self.time
             self.time += self.dt
             done += 1
-            # the ghosts follow their owners
+            # the ghosts follow their owners: sent now, waited for after the next step's inner pairs
             pack[:, 0:3] = x_o[sent]
             pack[:, 3:6] = v_o[sent]
             pack[:, 6:9] = w_o[sent]
-            moved = self.halo.down(pack)
-            p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+            moving = self.halo.down_start(pack)
             t7 = time.perf_counter()
-            tm["pairs"] += t1 - t0
-            tm["exchange"] += (t2 - t1) + (t5 - t4) + (t7 - t6)
+            tm["pairs"] += (ta - t0) + (t1 - tb)
+            tm["exchange"] += (tb - ta) + (t2 - t1) + (t5 - t4) + (t7 - t6)
             tm["walls"] += t3 - t2 + share * (t6 - t5)
             tm["integrate"] += t4 - t3
             tm["ledger"] += (1.0 - share) * (t6 - t5)
             if status != ST.DONE:
                 break
+        if moving is not None:   # (the ghosts are where their owners are between calls)
+            t0 = time.perf_counter()
+            moved = self.halo.down_finish(moving)
+            p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+            tm["exchange"] += time.perf_counter() - t0
         for name, v in tm.items():
             self.timers[name] += v
         self.steps += done

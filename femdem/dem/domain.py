@@ -165,6 +165,18 @@ class Halo:
         returns the ghosts' values from the upper one."""
         return self._shift(rows, self.lower, self.upper, self.n_ghosts)
 
+    def down_start(self, rows):
+        """``down`` without waiting: the sending and receiving start now; ``down_finish`` of
+        what this returns waits for them and gives the ghosts' values."""
+        recv = np.empty((self.n_ghosts,) + rows.shape[1:], rows.dtype)
+        send = np.array(rows)   # (a copy: the caller may refill its array before the send ends)
+        return [self.comm.Irecv(recv, source=self.upper), self.comm.Isend(send, dest=self.lower)], recv, send
+
+    def down_finish(self, started):
+        requests, recv, _ = started
+        MPI.Request.Waitall(requests)
+        return recv
+
     def back(self, b):
         """Send ``b`` (the ghosts' rows, in the order ``forward`` gave them) to their owner;
         returns what came back for the ``sent`` rows, in their order."""
