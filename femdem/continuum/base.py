@@ -4,6 +4,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
+from mpi4py import MPI
 from numba import njit
 
 from ..errors import InputError
@@ -32,23 +33,76 @@ def _scatter(indptr, nodes, weights, values, out):
                 out[nodes[k], a] += weights[k] * values[r, a]
 
 
+class Route:
+    """The way between this rank's points and the ranks that hold them: ``dest`` gives the
+    holding rank of each point. ``forward`` sends per-point values to the holders, where they
+    arrive as rows grouped by source rank, each source's points in its order; ``backward``
+    returns per-row values to the points that asked. Both are collective over ``comm``."""
+
+    def __init__(self, comm, dest):
+        dest = np.asarray(dest, np.int64).ravel()
+        self.comm = comm
+        self.n_points = dest.size
+        self.order = np.argsort(dest, kind="stable")
+        self.send = np.bincount(dest, minlength=comm.size).astype(np.int64)
+        self.recv = np.asarray(comm.alltoall(self.send.tolist()), np.int64) if comm.size > 1 else self.send.copy()
+        self.n_rows = int(self.recv.sum())
+        self.source = np.repeat(np.arange(comm.size), self.recv)   # the asking rank of each row
+        self._identity = comm.size == 1 and bool(np.all(self.order == np.arange(dest.size)))
+
+    def _exchange(self, values, sent, got, n_out, width):
+        """``values`` grouped by destination (``sent`` rows to each rank) for ``got`` rows from each."""
+        if self.comm.size == 1:
+            return values.copy()
+        out = np.empty((n_out, width))
+        self.comm.Alltoallv([values, (sent * width, _starts(sent) * width), MPI.DOUBLE],
+                            [out, (got * width, _starts(got) * width), MPI.DOUBLE])
+        return out
+
+    def forward(self, values, width=3):
+        """Per-point values ((n_points, width), or (n_points,) for width 1) to the holders:
+        (n_rows, width) on each rank."""
+        v = np.asarray(values, np.float64).reshape(self.n_points, width)
+        v = np.ascontiguousarray(v if self._identity else v[self.order])
+        return self._exchange(v, self.send, self.recv, self.n_rows, width)
+
+    def backward(self, rows, width=3):
+        """Per-row values ((n_rows, width)) back to the points that asked: (n_points, width)."""
+        r = np.ascontiguousarray(np.asarray(rows, np.float64).reshape(self.n_rows, width))
+        got = self._exchange(r, self.recv, self.send, self.n_points, width)
+        if self._identity:
+            return got
+        out = np.empty_like(got)
+        out[self.order] = got
+        return out
+
+
+def _starts(counts):
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
+def local_route(comm, n_points):
+    """A route that keeps every point on its own rank (each rank holds what it asks)."""
+    return Route(comm, np.full(n_points, comm.rank, np.int64))
+
+
 @dataclass
 class Embedding:
-    """Points located in a continuum: the interpolation operator G, stored sparse (CSR).
+    """Points located in a continuum: each rank's own points (``route.n_points`` of them, the
+    ones it passed to ``locate``) and, on the ranks holding their cells, the interpolation
+    operator G, stored sparse (CSR) over rows.
 
-    ``owned`` are the indices (into the caller's point list) of the points this rank owns;
-    row r of G belongs to point ``owned[r]``; ``nodes`` are this rank's local node (block)
-    indices and ``weights`` the shape-function values there. Every point is owned by exactly
-    one rank, so sums over ranks of per-rank results give each point once. ``cells`` are the
-    owning cells (zones); ``reused``: this embedding kept the cells of the one it was located
-    from; ``reference``: the points' reference-cell coordinates (to tell whether a point left
-    its cell; a back-end may leave it None); ``unique_nodes`` and ``local_index``: the nodes
-    the rows touch once each and every entry's place among them (filled by a back-end that
-    needs them, None until then).
+    Row r is the r-th point that ``route`` brings to this rank; ``nodes`` are this rank's
+    local node (block) indices and ``weights`` the shape-function values there. Every point
+    is held by exactly one rank, so what the rows give goes back to the one rank that asked.
+    ``cells`` are the rows' cells (zones); ``reused``: this embedding kept the cells of the
+    one it was located from; ``reference``: the rows' reference-cell coordinates (to tell
+    whether a point left its cell; a back-end may leave it None); ``unique_nodes`` and
+    ``local_index``: the nodes the rows touch once each and every entry's place among them
+    (filled by a back-end that needs them, None until then).
     """
 
-    n_points: int
-    owned: np.ndarray
+    route: Route
     indptr: np.ndarray
     nodes: np.ndarray
     weights: np.ndarray
@@ -58,18 +112,36 @@ class Embedding:
     unique_nodes: np.ndarray | None = field(default=None, repr=False)
     local_index: np.ndarray | None = field(default=None, repr=False)
 
+    @property
+    def n_points(self):
+        """This rank's points (the ones it asked for)."""
+        return self.route.n_points
+
+    @property
+    def n_rows(self):
+        """The points whose cells this rank holds."""
+        return self.indptr.size - 1
+
     def apply(self, nodal):
-        """G @ nodal for this rank's points: (n_owned, k) from nodal (n_nodes, k)."""
-        out = np.empty((self.owned.size, nodal.shape[1]))
+        """G @ nodal on this rank's rows: (n_rows, k) from nodal (n_nodes, k)."""
+        out = np.empty((self.n_rows, nodal.shape[1]))
         _gather(self.indptr, self.nodes, self.weights, np.ascontiguousarray(nodal, dtype=np.float64), out)
         return out
 
     def apply_transpose(self, values, n_nodes):
-        """G^T @ values: nodal (n_nodes, k) from values at this rank's points (n_owned, k)."""
+        """G^T @ values: nodal (n_nodes, k) from values on this rank's rows (n_rows, k)."""
         values = np.ascontiguousarray(values, dtype=np.float64)
         out = np.zeros((n_nodes, values.shape[1]))
         _scatter(self.indptr, self.nodes, self.weights, values, out)
         return out
+
+    def to_rows(self, values):
+        """Values at this rank's points ((n_points, 3)) to the rows that hold them (collective)."""
+        return self.route.forward(values)
+
+    def to_points(self, rows):
+        """Values on this rank's rows back to the points that asked ((n_points, 3), collective)."""
+        return self.route.backward(rows)
 
 
 @dataclass(frozen=True)
@@ -84,12 +156,19 @@ class Solved:
     method: str
 
 
-def outside_error(points, missing):
-    """The error for points that no cell of the mesh contains."""
-    idx = np.asarray(missing)
-    shown = ", ".join(f"{i}: {np.round(points[i], 6).tolist()}" for i in idx[:5])
+def outside_error(comm, points, missing):
+    """The error for points that no cell of the mesh contains, the same on every rank of
+    ``comm`` (collective; None when no rank has such points): ``missing`` are the indices
+    of this rank's ``points`` that lie outside."""
+    idx = np.asarray(missing, np.int64)
+    mine = [(comm.rank, int(i), np.round(points[i], 6).tolist()) for i in idx[:5]]
+    parts = comm.allgather((int(idx.size), mine)) if comm.size > 1 else [(int(idx.size), mine)]
+    total = sum(n for n, _ in parts)
+    if total == 0:
+        return None
+    named = [f"{i}: {x}" if comm.size == 1 else f"{i} of rank {r}: {x}" for _, some in parts for r, i, x in some][:5]
     return InputError(
-        f"locate: {idx.size} point(s) lie outside the continuum mesh ({shown}{' ...' if idx.size > 5 else ''}); "
+        f"locate: {total} point(s) lie outside the continuum mesh ({', '.join(named)}{' ...' if total > 5 else ''}); "
         "move them inside or enlarge the mesh.")
 
 
@@ -126,29 +205,33 @@ class Continuum(ABC):
         """The displacement field (and what else the back-end holds) to ``path`` for ParaView."""
 
     def mobility_diagonal(self, emb, dt):
-        """The diagonal of ``mobility`` per point and axis ((n, 3), every rank), for the
-        tie's preconditioner; optional: None when a back-end does not provide it."""
+        """The diagonal of ``mobility`` at this rank's points ((n, 3)), for the tie's
+        preconditioner; optional: None when a back-end does not provide it."""
         return None
 
     @abstractmethod
     def locate(self, points, previous=None, pad=0.0):
-        """Embedding of points (n, 3), the same array on every rank. With ``previous`` (the
-        embedding of the same points earlier), cells are kept while every point is still
-        inside its cell and only the weights are updated; otherwise a full search. A point
-        outside the mesh by at most ``pad`` (m) is embedded in the nearest cell, the field
-        extrapolated linearly from it. Raises InputError naming the points that lie outside."""
+        """Embedding of this rank's points (n, 3; each rank passes its own, n may differ and be
+        0; a point two ranks pass is two points). The ranks holding their cells keep the
+        interpolation; the values below come back to the rank that passed the point. With
+        ``previous`` (the embedding of the same points earlier, each rank's in the same
+        order), cells are kept while every point is still inside its cell and only the
+        weights are updated; otherwise a full search. A point outside the mesh by at most
+        ``pad`` (m) is embedded in the nearest cell, the field extrapolated linearly from it.
+        Raises InputError on every rank naming the points that lie outside."""
 
     @abstractmethod
     def displacement_at(self, emb):
-        """Displacement (n, 3) at the embedded points, on every rank."""
+        """Displacement (n, 3) at this rank's embedded points."""
 
     @abstractmethod
     def velocity_at(self, emb):
-        """Velocity (n, 3) at the embedded points, on every rank."""
+        """Velocity (n, 3) at this rank's embedded points."""
 
     @abstractmethod
     def add_point_forces(self, emb, f):
-        """Add G^T f (f: (n, 3) N, the same on every rank) to the nodal loads."""
+        """Add G^T f to the nodal loads (f: (n, 3) N at this rank's points; the loads of all
+        ranks' points add up)."""
 
     @abstractmethod
     def clear_point_forces(self):
@@ -164,15 +247,17 @@ class Continuum(ABC):
     @abstractmethod
     def advance(self, dt, tie=None):
         """Dynamic: one explicit central-difference step of dt (s). ``tie = (emb, fn)``: before
-        the update, ``fn`` is given the trial velocity at the embedded points (the velocity
-        this step makes without the tie, (n, 3), on every rank) and returns point forces
-        (n, 3) N that act during this step only; their work is booked as external."""
+        the update, ``fn`` is given the trial velocity at this rank's embedded points (the
+        velocity this step makes without the tie, (n, 3)) and returns point forces (n, 3) N
+        there that act during this step only; their work is booked as external. ``fn`` is
+        called on every rank (it may call collectives)."""
 
     @abstractmethod
     def mobility(self, emb, f, dt):
-        """The velocity change (m/s, (n, 3), every rank) at the embedded points that point
-        forces f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, with the
-        held dofs fixed. Linear, symmetric, positive semi-definite in f."""
+        """The velocity change (m/s, (n, 3)) at this rank's embedded points that the point
+        forces of all ranks (f: N, (n, 3) at this rank's points) acting for one step dt make:
+        G (M + dt C)^-1 G^T f dt, with the held dofs fixed. Linear, symmetric, positive
+        semi-definite in f (over all ranks' points together)."""
 
     @abstractmethod
     def stable_dt(self):

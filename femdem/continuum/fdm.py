@@ -9,18 +9,20 @@ Nodal masses are lumped. Statics: local non-viscous damping (FLAC's alpha = 0.8)
 density scaling, stepped until the unbalanced-force ratio is small. Dynamics: central
 differences with real masses; Lysmer dashpots on absorbing faces.
 
-Runs on MPI rank 0; the other ranks receive the results (the interface stays collective).
+Runs on MPI rank 0; every rank's points go there and their values come back (the interface
+stays collective).
 Small strain and linear elasticity: stresses are computed from the total displacement.
 """
 
 import math
 
 import numpy as np
+from mpi4py import MPI
 from numba import njit, prange
 
 from ..errors import InputError, in_range, positive
 from ..numba_setup import ensure_configured
-from .base import CHECK_EVERY, Continuum, Embedding, Solved, _gather, _scatter, outside_error
+from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, _gather, _scatter, outside_error
 from .bcs import boundary_conditions
 from .fdm_grid import isoparametric, trilinear
 
@@ -364,34 +366,43 @@ class FDMContinuum(Continuum):
     # ------------------------------------------------------------------ points
     def locate(self, points, previous=None, pad=0.0):
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        g = self.grid
-        if previous is not None and previous.n_points == pts.shape[0]:
-            cells = previous.cells
-            xi = isoparametric(g.x[self.zone_nodes[cells]], pts, np.full((pts.shape[0], 3), 0.5))
-            if np.any((xi < -1e-10) | (xi > 1 + 1e-10)):
-                return self.locate(pts, pad=pad)  # some point left its zone: search again
-        else:
-            cells, xi = g.locate_cells(pts, pad)
-            bad = np.flatnonzero(cells < 0)
-            if bad.size:
-                raise outside_error(pts, bad)
-        nodes = self.zone_nodes[cells]
-        N, _ = trilinear(xi)
-        # a point on the face of an active zone may be found in the switched-off zone beside
-        # it: the weights are the same; only weight on a node of no active zone is refused
-        off = self.w[cells] <= 0
-        for q in np.flatnonzero(off):
-            off[q] = not self._on_active_zone(nodes[q][np.abs(N[q]) > 1e-12])
-        if off.any():
-            raise InputError(f"locate: {int(off.sum())} point(s) lie in switched-off zones (e.g. point "
-                             f"{int(np.flatnonzero(off)[0])}); they cannot be tied to the continuum there.")
-        n = pts.shape[0]
-        owned = np.arange(n) if self.comm.rank == 0 else np.zeros(0, np.int64)
-        if self.comm.rank != 0:
-            nodes, N = nodes[:0], N[:0]
-        # (a zone change re-searched above and returned early)
-        return Embedding(n, owned, np.arange(owned.size + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells,
-                         reused=previous is not None)
+        comm, g = self.comm, self.grid
+        keep = previous is not None and comm.allreduce(previous.n_points == pts.shape[0], op=MPI.LAND)
+        # the grid lives on rank 0: every rank's points go there
+        route = previous.route if keep else Route(comm, np.zeros(pts.shape[0], np.int64))
+        rows = route.forward(pts)
+        cells = np.zeros(0, np.int64)
+        reused = False
+        if comm.rank == 0:
+            if keep:
+                cells = previous.cells
+                xi = isoparametric(g.x[self.zone_nodes[cells]], rows, np.full((rows.shape[0], 3), 0.5))
+                reused = not np.any((xi < -1e-10) | (xi > 1 + 1e-10))
+            if not reused:   # some point left its zone (or a first search)
+                cells, xi = g.locate_cells(rows, pad)
+        out = route.backward((cells < 0).astype(np.float64), width=1)[:, 0]
+        error = outside_error(comm, pts, np.flatnonzero(out > 0))
+        if error is not None:
+            raise error
+        off = None
+        if comm.rank == 0:
+            nodes = self.zone_nodes[cells]
+            N, _ = trilinear(xi)
+            # a point on the face of an active zone may be found in the switched-off zone beside
+            # it: the weights are the same; only weight on a node of no active zone is refused
+            off = self.w[cells] <= 0
+            for q in np.flatnonzero(off):
+                off[q] = not self._on_active_zone(nodes[q][np.abs(N[q]) > 1e-12])
+            off = [np.round(rows[q], 6).tolist() for q in np.flatnonzero(off)]
+        off = comm.bcast(off, root=0)
+        if off:
+            raise InputError(f"locate: {len(off)} point(s) lie in switched-off zones (e.g. {off[0]}); they cannot "
+                             "be tied to the continuum there.")
+        if comm.rank != 0:
+            nodes, N = np.zeros((0, 8), np.int64), np.zeros((0, 8))
+        n = cells.size
+        return Embedding(route, np.arange(n + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells,
+                         reused=comm.bcast(reused, root=0))
 
     def _on_active_zone(self, support):
         """Whether some active zone holds all these nodes (a point on the face, edge or corner
@@ -408,8 +419,7 @@ class FDMContinuum(Continuum):
         return common is not None and bool(np.any(self.w[common] > 0))
 
     def _gather(self, emb, field):
-        out = emb.apply(field) if self.comm.rank == 0 else None
-        return self.comm.bcast(out, root=0)
+        return emb.to_points(emb.apply(field) if self.comm.rank == 0 else np.zeros((0, 3)))
 
     def displacement_at(self, emb):
         return self._gather(emb, self.u)
@@ -418,8 +428,9 @@ class FDMContinuum(Continuum):
         return self._gather(emb, self.v)
 
     def add_point_forces(self, emb, f):
+        rows = emb.to_rows(f)
         if self.comm.rank == 0:
-            self.f_point += emb.apply_transpose(np.asarray(f, float).reshape(-1, 3), self.grid.n_nodes)
+            self.f_point += emb.apply_transpose(rows, self.grid.n_nodes)
 
     def clear_point_forces(self):
         self.f_point[:] = 0.0
@@ -440,8 +451,8 @@ class FDMContinuum(Continuum):
 
     def advance(self, dt, tie=None):
         """One central-difference step (dynamic mode) on rank 0. ``tie = (emb, fn)``: before
-        the update, ``fn`` gets the trial velocity at the embedded points (the velocity this
-        step would give without it, (n, 3) on every rank) and returns point forces (n, 3) N
+        the update, ``fn`` gets the trial velocity at this rank's embedded points (the velocity
+        this step would give without it, (n, 3)) and returns point forces (n, 3) N there
         that act during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
             raise InputError("FDMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
@@ -455,14 +466,14 @@ class FDMContinuum(Continuum):
         extra = None
         if tie is not None:
             emb, fn = tie
-            trial = None
+            trial = np.zeros((0, 3))
             if rank0:
                 nodes = self._emb_nodes(emb)
                 m = self.mass[nodes][:, None]
                 rhs = m * (1.0 - dt * self.damping) * self.v[nodes] \
                     + dt * (self.f[nodes] + self.f_bc[nodes] + self.f_point[nodes])
                 trial = self._at_points(emb, nodes, self._nodal_solve(nodes, rhs, dt))
-            lam = np.asarray(fn(self.comm.bcast(trial, root=0)), float)
+            lam = emb.to_rows(np.asarray(fn(emb.to_points(trial)), float))
             if rank0:
                 extra = emb.apply_transpose(lam, self.grid.n_nodes)
                 self.f_point += extra
@@ -477,28 +488,28 @@ class FDMContinuum(Continuum):
         self.comm.Barrier()
 
     def mobility(self, emb, f, dt):
-        """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
-        f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, held dofs zero."""
-        out = None
+        """Velocity change at this rank's embedded points (m/s, (n, 3)) that point forces f
+        (N, (n, 3) there) acting for one step dt make: G (M + dt C)^-1 G^T f dt, held dofs zero."""
+        f = emb.to_rows(f)
+        out = np.zeros((0, 3))
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
-            f = np.ascontiguousarray(np.asarray(f, float).reshape(-1, 3))
             g = np.zeros((nodes.size, 3))
             _scatter(emb.indptr, emb.local_index, emb.weights, f, g)
             out = self._at_points(emb, nodes, self._nodal_solve(nodes, dt * g, dt))
-        return self.comm.bcast(out, root=0)
+        return emb.to_points(out)
 
     def mobility_diagonal(self, emb, dt):
-        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), every
-        rank): sum over the point's nodes of N^2 dt / m (held dofs 0), a preconditioner."""
-        out = None
+        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), at this
+        rank's points): sum over the point's nodes of N^2 dt / m (held dofs 0), a preconditioner."""
+        out = np.zeros((0, 3))
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
             inv = np.where(self.mass[nodes] > 0, dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0), 0.0)
             inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
-            out = np.empty((emb.owned.size, 3))
+            out = np.empty((emb.n_rows, 3))
             _gather(emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out)
-        return self.comm.bcast(out, root=0)
+        return emb.to_points(out)
 
     @staticmethod
     def _emb_nodes(emb):
@@ -510,7 +521,7 @@ class FDMContinuum(Continuum):
     @staticmethod
     def _at_points(emb, nodes, values):
         """G applied to values given at the embedding's distinct nodes."""
-        out = np.empty((emb.owned.size, 3))
+        out = np.empty((emb.n_rows, 3))
         _gather(emb.indptr, emb.local_index, emb.weights, np.ascontiguousarray(values), out)
         return out
 

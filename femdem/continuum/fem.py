@@ -10,6 +10,8 @@ applied as a matrix-vector product. Lysmer-Kuhlemeyer dashpots on ``absorbing`` 
 Boundary conditions (``bcs.py``) name gmsh physical groups.
 """
 
+import dataclasses
+
 import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads the wheel's PETSc/MPI)
 
 import numpy as np
@@ -20,7 +22,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from ..errors import InputError, positive, in_range
-from .base import CHECK_EVERY, Continuum, Embedding, Solved, outside_error
+from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, outside_error
 from .bcs import boundary_conditions
 
 
@@ -270,76 +272,79 @@ class FEMContinuum(Continuum):
     # ------------------------------------------------------------------ points
     def locate(self, points, previous=None, pad=0.0):
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        if previous is not None and previous.n_points == pts.shape[0]:
-            emb = self._embed(pts, previous.owned, previous.cells)
+        if previous is not None and self.comm.allreduce(previous.n_points == pts.shape[0], op=MPI.LAND):
+            emb = self._embed(previous.route, previous.to_rows(pts), previous.cells)
             inside = bool(np.all(emb.weights >= -1e-10)) if self.degree == 1 else \
                 bool(np.all(emb.reference.min(axis=1, initial=0.0) >= -1e-10)
                      and np.all(emb.reference.sum(axis=1) <= 1 + 1e-10))
             if self.comm.allreduce(inside, op=MPI.LAND):
                 emb.reused = True
                 return emb
-        # rank 0 asks for all points; dolfinx sends each to the one rank that owns it
-        owner, owned, cells = self._owners(pts, 1e-10)
-        missing = np.flatnonzero(owner < 0)
-        if missing.size and pad > 0:
+        # each rank asks for its own points; dolfinx finds the one rank that owns each
+        owner = np.full(pts.shape[0], -1, np.int64)
+        search = np.zeros(pts.shape[0], np.int64)   # which search found each point
+        found = [self._owners(pts, np.arange(pts.shape[0]), 1e-10, owner)]
+        if self.comm.allreduce(bool(np.any(owner < 0)) and pad > 0, op=MPI.LOR):
             # a second, padded search for the points just outside only (a padded search may
             # hand a point inside one cell to its neighbour)
-            o2, own2, c2 = self._owners(pts[missing], float(pad))
-            owner[missing] = o2
-            owned, cells = np.concatenate([owned, missing[own2]]), np.concatenate([cells, c2])
-            order = np.argsort(owned, kind="stable")
-            owned, cells = owned[order], cells[order]
             missing = np.flatnonzero(owner < 0)
-        if missing.size:
-            raise outside_error(pts, missing)
-        return self._embed(pts, owned, cells)
+            found.append(self._owners(pts, missing, float(pad), owner))
+            search[missing] = 1
+        error = outside_error(self.comm, pts, np.flatnonzero(owner < 0))
+        if error is not None:
+            raise error
+        route = Route(self.comm, owner)
+        rows = route.forward(np.c_[pts, search], width=4)
+        # dolfinx hands each owner its points grouped by asking rank, in the asker's order,
+        # search by search: give each routed row its cell from the search that found it
+        cells = np.empty(route.n_rows, np.int32)
+        for k, (src, got, got_cells) in enumerate(found):
+            mine = np.flatnonzero(rows[:, 3] == k)
+            order = np.argsort(src, kind="stable")
+            if order.size != mine.size or not np.array_equal(route.source[mine], src[order]) \
+                    or not np.allclose(got[order], rows[mine, :3], rtol=0, atol=1e-12 * (1 + np.abs(got).max(initial=0))):
+                raise RuntimeError("locate: dolfinx returned owned points in an unexpected order")
+            cells[mine] = got_cells[order]
+        return self._embed(route, rows[:, :3], cells)
 
-    def _owners(self, pts, padding):
-        """(owning rank of each point, -1 for none; the points this rank owns; their cells),
-        from rank 0's query (collective)."""
-        ask = pts if self.comm.rank == 0 else np.zeros((0, 3))
-        data = geometry.determine_point_ownership(self.msh, ask, padding)
-        owner = self.comm.bcast(np.asarray(data.src_owner) if self.comm.rank == 0 else None, root=0)
-        owned = np.flatnonzero(owner == self.comm.rank)
-        cells = np.asarray(data.dest_cells, dtype=np.int32)
-        got = np.asarray(data.dest_points).reshape(-1, 3)
-        if got.shape[0] != owned.size or not np.allclose(got, pts[owned]):
-            raise RuntimeError("locate: dolfinx returned owned points in an unexpected order")
-        return owner.copy(), owned, cells
+    def _owners(self, pts, which, padding, owner):
+        """One search (collective) for this rank's points ``pts[which]``: their owning ranks
+        go into ``owner`` (-1: none); returns, for the points this rank owns, their asking
+        ranks, coordinates and cells."""
+        data = geometry.determine_point_ownership(self.msh, np.ascontiguousarray(pts[which]), padding)
+        owner[which] = np.asarray(data.src_owner)
+        return (np.asarray(data.dest_owner, np.int64), np.asarray(data.dest_points).reshape(-1, 3),
+                np.asarray(data.dest_cells, np.int32))
 
-    def _embed(self, pts, owned, cells):
+    def _embed(self, route, pts, cells):
+        """The embedding of the rows ``pts`` (this rank's, in ``cells``) reached by ``route``."""
         cmap = self.msh.geometry.cmaps[0]
         gx = self.msh.geometry.x
         gdofs = self.msh.geometry.dofmaps[0]
         elem = self.V.element.basix_element
         dofmap = self.V.dofmap.list
         nd = dofmap.shape[1]
-        nodes = np.empty(owned.size * nd, np.int32)
-        weights = np.empty(owned.size * nd)
-        ref = np.empty((owned.size, 3))
-        for r, (p, c) in enumerate(zip(pts[owned], cells)):
+        n = pts.shape[0]
+        nodes = np.empty(n * nd, np.int32)
+        weights = np.empty(n * nd)
+        ref = np.empty((n, 3))
+        for r, (p, c) in enumerate(zip(pts, cells)):
             X = cmap.pull_back(p.reshape(1, 3), gx[gdofs[c]])
             ref[r] = X[0]
             phi = elem.tabulate(0, X)[0, 0, :, 0]
             nodes[r * nd:(r + 1) * nd] = dofmap[c]
             weights[r * nd:(r + 1) * nd] = phi
-        indptr = np.arange(owned.size + 1, dtype=np.int64) * nd
-        return Embedding(pts.shape[0], owned, indptr, nodes, weights, cells, reference=ref)
-
-    def _gather(self, emb, local):
-        out = np.zeros((emb.n_points, 3))
-        out[emb.owned] = local
-        return self.comm.allreduce(out, op=MPI.SUM)
+        indptr = np.arange(n + 1, dtype=np.int64) * nd
+        return Embedding(route, indptr, nodes, weights, np.asarray(cells, np.int32), reference=ref)
 
     def displacement_at(self, emb):
-        return self._gather(emb, emb.apply(self.u.x.array.reshape(-1, 3)))
+        return emb.to_points(emb.apply(self.u.x.array.reshape(-1, 3)))
 
     def velocity_at(self, emb):
-        return self._gather(emb, emb.apply(self.v.x.array.reshape(-1, 3)))
+        return emb.to_points(emb.apply(self.v.x.array.reshape(-1, 3)))
 
     def add_point_forces(self, emb, f):
-        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
-        nodal = emb.apply_transpose(f[emb.owned], self.n_nodes)
+        nodal = emb.apply_transpose(emb.to_rows(f), self.n_nodes)
         self._point.x.array[:] += nodal.ravel()
 
     def clear_point_forces(self):
@@ -413,7 +418,7 @@ class FEMContinuum(Continuum):
     def advance(self, dt, tie=None):
         """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C v), u += dt v.
         ``tie = (emb, fn)``: before the update, ``fn`` gets the trial velocity at the embedded
-        points (what this step gives without it, (n, 3) on every rank) and returns point
+        points (what this step gives without it, (n, 3) at this rank's points) and returns point
         forces (n, 3) N acting during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
             raise InputError("FEMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
@@ -442,7 +447,7 @@ class FEMContinuum(Continuum):
             trial = fem.Function(self.V)
             trial.x.petsc_vec.array[:] = self._velocity_update(vold, f, dt).array
             trial.x.scatter_forward()
-            lam = np.asarray(fn(self._gather(emb, emb.apply(trial.x.array.reshape(-1, 3)))), float)
+            lam = np.asarray(fn(emb.to_points(emb.apply(trial.x.array.reshape(-1, 3)))), float)
             fe.axpy(1.0, self._nodal_vec(emb, lam))
         f = fe.copy()
         f.axpy(-1.0, ku)
@@ -486,24 +491,23 @@ class FEMContinuum(Continuum):
         return v
 
     def _nodal_vec(self, emb, f):
-        """G^T f as an owned-dof PETSc vector (f: (n, 3) at the embedded points, every rank)."""
-        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
-        return self._owned_sum(emb.apply_transpose(f[emb.owned], self.n_nodes).ravel())
+        """G^T f as an owned-dof PETSc vector (f: (n, 3) at this rank's embedded points)."""
+        return self._owned_sum(emb.apply_transpose(emb.to_rows(f), self.n_nodes).ravel())
 
     def mobility_diagonal(self, emb, dt):
-        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), every
-        rank): sum over the point's nodes of N^2 dt / m (Dirichlet dofs 0), a preconditioner."""
+        """The diagonal of the mobility per point and direction (m/s per N, (n, 3), at this
+        rank's points): sum over the point's nodes of N^2 dt / m (Dirichlet dofs 0), a preconditioner."""
         inv = fem.Function(self.V)
         inv.x.petsc_vec.array[:] = dt * self.inv_mass.array
         if self._dirichlet_dofs.size:
             arr = inv.x.petsc_vec.array
             arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
         inv.x.scatter_forward()
-        squared = Embedding(emb.n_points, emb.owned, emb.indptr, emb.nodes, emb.weights**2, emb.cells)
-        return self._gather(emb, squared.apply(inv.x.array.reshape(-1, 3)))
+        squared = dataclasses.replace(emb, weights=emb.weights**2)
+        return emb.to_points(squared.apply(inv.x.array.reshape(-1, 3)))
 
     def mobility(self, emb, f, dt):
-        """Velocity change at the embedded points (m/s, (n, 3), every rank) that point forces
+        """Velocity change at this rank's embedded points (m/s, (n, 3)) that point forces
         f (N, (n, 3)) acting for one step dt make: G (M + dt C)^-1 G^T f dt, Dirichlet dofs zero."""
         if self._mob_dt != dt:
             # dt (M + dt C)^-1 on the owned dofs, held dofs 0, and a work vector (the CG of the
@@ -515,13 +519,12 @@ class FEMContinuum(Continuum):
             inv[self._dirichlet_dofs[self._dirichlet_dofs < inv.size]] = 0.0
             self._mob_dt, self._mob_inv, self._mob_work = dt, inv, fem.Function(self.V)
         w = self._mob_work
-        f = np.asarray(f, dtype=float).reshape(emb.n_points, 3)
-        w.x.array[:] = emb.apply_transpose(f[emb.owned], self.n_nodes).ravel()
+        w.x.array[:] = emb.apply_transpose(emb.to_rows(f), self.n_nodes).ravel()
         w.x.scatter_reverse(la.InsertMode.add)
         n = self._mob_inv.size
         w.x.array[:n] *= self._mob_inv
         w.x.scatter_forward()
-        return self._gather(emb, emb.apply(w.x.array.reshape(-1, 3)))
+        return emb.to_points(emb.apply(w.x.array.reshape(-1, 3)))
 
     def relax(self, tol=1e-7, max_steps=None, alpha=0.8):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):

@@ -35,8 +35,10 @@ k_i = penalty m_d,i / Dt^2 on the position gap g_i = x_i - X_i - (G u)_i (explic
 impulse bookkeeping); the springs' energy is part of the coupled ledger.
 
 MPI: the DEM lives on rank 0 (``sim`` may be None elsewhere); the continuum is collective.
-Each continuum step broadcasts the shell forces once; the interpolated displacements and
-velocities come back through the back-end's collective point evaluation.
+Each rank hands the continuum the points of the shell grains it holds (rank 0: all of them)
+and gets back their displacements and velocities: the back-end routes each point to the rank
+holding its cell, so no shell array is the same on every rank; sums over the shell (works,
+the multiplier solve's products) are added over the ranks.
 """
 
 import time
@@ -47,7 +49,7 @@ from mpi4py import MPI
 from ..errors import InputError, check_known, positive
 from ..timing import Timer
 from .overlap import Overlap
-from .port import DEMPort
+from .port import DEMPort, EmptyPort
 
 _HANDSHAKES = ("layer", "bridging")
 _EXCHANGES = ("sample", "average")
@@ -105,7 +107,7 @@ class Coupling:
             raise InputError("Coupling: the DEM's step is automatic (dt='auto') and would change under the "
                              "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value).")
         self.sim, self.c, self.overlap = sim, continuum, overlap   # sim: the caller's; the coupling uses the port
-        self.port = DEMPort(sim) if self.rank0 else None
+        self.port = DEMPort(sim) if self.rank0 else EmptyPort()
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
         self.dynamic = continuum.mode == "dynamic"
@@ -123,41 +125,38 @@ class Coupling:
             (timer if timer is not None else Timer())
 
         port = self.port
-        x = self.comm.bcast(port.all_positions() if self.rank0 else None, root=0)
+        x = port.all_positions()
         shell = np.flatnonzero(overlap.in_shell(x))
-        if shell.size == 0:
+        self.n_shell = self.comm.allreduce(int(shell.size))
+        if self.n_shell == 0:
             raise InputError("Coupling: no particle centre lies in the overlap shell; thicken the shell "
                              "(Overlap 'thickness') or move the core boundary.")
-        self.S = shell
+        self.S = shell          # this rank's shell grains (rows when attached)
         self.X_S = x[shell].copy()
-        if self.rank0:
-            port.attach(shell)
+        port.attach(shell)
         if self.comm.bcast(port.any_held() if self.rank0 else None, root=0):
             raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S, pad=pad)
         self.timers["exchange"] += time.perf_counter() - t0
-        if self.rank0 and self.bridging:
+        if self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)
             old = port.set_shares(1.0 - overlap.ramp(self.X_S))
         self._fit = (n_sub, bool(fit_dt), float(safety))   # how the steps were chosen (refit_steps)
         try:
             n = self._check_steps(port, continuum, n_sub, fit_dt, safety)
         except InputError:
-            if self.rank0 and self.bridging:
+            if self.bridging:
                 port.restore(old)
             raise
         # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
         self.balanced = None   # bridging with subtract_initial: the initial forces balanced out
-        if self.rank0:
-            if not self.bridging:
-                port.drive()
-            self._shell_mass = port.masses()
-            if self.bridging and subtract_initial:
-                self.balanced = port.balance_initial_forces()
-        # the multiplier solve runs on every rank: each needs the shell's (scaled) masses
-        self._shell_mass = self.comm.bcast(self._shell_mass if self.rank0 else None, root=0)
+        if not self.bridging:
+            port.drive()
+        self._shell_mass = port.masses()
+        if self.bridging and subtract_initial:
+            self.balanced = self.comm.allreduce(port.balance_initial_forces())
         self.n = n
         self.uS = continuum.displacement_at(self.emb)   # G u at the current time
         self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
@@ -226,19 +225,27 @@ class Coupling:
         continuum: sqrt of the top eigenvalue of K_s^1/2 G M^-1 G^T K_s^1/2 (K_s the shell
         grains' contact stiffness sums), by power iteration through the mobility (collective),
         raised by 10 % for the iteration's shortfall."""
-        k = self.comm.bcast(port.shell_stiffness() if self.rank0 else None, root=0)
+        k = port.shell_stiffness()
         sk = np.sqrt(k)[:, None]
-        if not np.any(sk):
+        if not self.comm.allreduce(bool(np.any(sk)), op=MPI.LOR):
             return 0.0
         x = np.random.default_rng(0).standard_normal((k.size, 3))
         lam = 0.0
         for _ in range(iterations):
             y = sk * self.c.mobility(self.emb, sk * x, dt) / dt
-            lam = float(np.sum(x * y) / np.sum(x * x))
-            x = y / max(float(np.sqrt(np.sum(y * y))), 1e-300)
+            lam = self._dot(x, y) / self._dot(x, x)
+            x = y / max(float(np.sqrt(self._dot(y, y))), 1e-300)
         return float(np.sqrt(1.1 * max(lam, 0.0)))
 
-    # ------------------------------------------------------------------ DEM side (rank 0)
+    def _dot(self, a, b):
+        """Sum over the shell of a * b, added over the ranks (each holds its own grains)."""
+        return self.comm.allreduce(float(np.sum(a * b)))
+
+    def _largest(self, a):
+        """Largest |a| over the shell of every rank (0 for none)."""
+        return self.comm.allreduce(float(np.abs(a).max(initial=0.0)), op=MPI.MAX)
+
+    # ------------------------------------------------------------------ DEM side (its shell grains)
     def _dem_step(self):
         """One DEM step (the shell moves at its prescribed velocity); returns the shell's
         contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
@@ -276,10 +283,7 @@ class Coupling:
 
     def _step_dynamic(self):
         n, dt = self.n, self.dt
-        f = self._dem_step() if self.rank0 else None
-        t0 = time.perf_counter()
-        f = self.comm.bcast(f, root=0)
-        self.timers["exchange"] += time.perf_counter() - t0
+        f = self._dem_step()
         if self.exchange == "sample" or self._f_kick is None:
             kick = f
         else:
@@ -293,17 +297,14 @@ class Coupling:
         self.uS = self.c.displacement_at(self.emb)
         self.vS = self.c.velocity_at(self.emb)
         self.timers["continuum"] += time.perf_counter() - t0
-        self.W_point += float(np.sum(kick * 0.5 * (v_old + self.vS))) * n * dt
+        self.W_point += self._dot(kick, 0.5 * (v_old + self.vS)) * n * dt
         total = f.copy()
-        if self.rank0:
-            # the first DEM step moved the shell at the old velocity: put it on the new path
-            self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
-            for j in range(1, n):
-                total += self._dem_step()
+        # the first DEM step moved the shell at the old velocity: put it on the new path
+        self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
+        for j in range(1, n):
+            total += self._dem_step()
         if self.exchange == "average":
-            t0 = time.perf_counter()
-            self._f_kick = self.comm.bcast(total / n if self.rank0 else None, root=0)
-            self.timers["exchange"] += time.perf_counter() - t0
+            self._f_kick = total / n
         self.steps += 1
         self.time += n * dt
 
@@ -318,43 +319,41 @@ class Coupling:
             diag = Dt / md[:, None] + (mob if mob is not None else 0.0)
             self._pre = (Dt, 1.0 / diag)
         pre = self._pre[1]
-        stop = self.cg_tol * float(np.sqrt(np.sum(b * b)))
+        dot = self._dot
+        stop = self.cg_tol * float(np.sqrt(dot(b, b)))
         if stop == 0.0:
             return np.zeros_like(b)  # both sides already move together
-        if x0 is not None and np.any(x0):
+        if x0 is not None and self.comm.allreduce(bool(np.any(x0)), op=MPI.LOR):
             x = x0.copy()
             r = b - A(x)
             self.cg_iterations += 1
-            if float(np.sqrt(np.sum(r * r))) <= stop:
+            if float(np.sqrt(dot(r, r))) <= stop:
                 return x
         else:
             x = np.zeros_like(b)
             r = b.copy()
         z = pre * r
         d = z.copy()
-        rz = float(np.sum(r * z))
-        for k in range(1, 10 * b.size + 1):
+        rz = dot(r, z)
+        for k in range(1, 30 * self.n_shell + 1):
             Ad = A(d)
-            alpha = rz / float(np.sum(d * Ad))
+            alpha = rz / dot(d, Ad)
             x += alpha * d
             r -= alpha * Ad
             self.cg_iterations += 1
-            if float(np.sqrt(np.sum(r * r))) <= stop:
+            if float(np.sqrt(dot(r, r))) <= stop:
                 return x
             z = pre * r
-            rz, rz_old = float(np.sum(r * z)), rz
+            rz, rz_old = dot(r, z), rz
             d = z + (rz / rz_old) * d
         raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
-                           f"(residual {np.sqrt(np.sum(r * r)):.3e} against {stop:.3e}).")
+                           f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e}).")
 
     def _step_penalty(self):
         n, dt = self.n, self.dt
         Dt = n * dt
         k = self.penalty * self._shell_mass / Dt**2           # N/m per grain
-        gap = None
-        if self.rank0:
-            gap = self.port.positions() - self.X_S - self.uS
-        gap = self.comm.bcast(gap, root=0)
+        gap = self.port.positions() - self.X_S - self.uS
         f = k[:, None] * gap                                   # on the continuum; -f on the grains
         carry = self._carry / Dt
         t0 = time.perf_counter()
@@ -365,16 +364,12 @@ class Coupling:
         self.uS = self.c.displacement_at(self.emb)
         self.vS = self.c.velocity_at(self.emb)
         self.timers["continuum"] += time.perf_counter() - t0
-        self.W_point += float(np.sum((f + carry) * 0.5 * (v_old + self.vS))) * Dt
-        impulse = None
-        if self.rank0:
-            t0 = time.perf_counter()
-            md = self._shell_mass[:, None]
-            impulse = np.zeros_like(gap)
-            for j in range(n):
-                g = self.port.positions() - self.X_S - (u_T + j * dt * self.vS)
-                impulse += self._tied_substep(lambda v: -dt * k[:, None] * g / md)
-        impulse = self.comm.bcast(impulse, root=0)
+        self.W_point += self._dot(f + carry, 0.5 * (v_old + self.vS)) * Dt
+        md = self._shell_mass[:, None]
+        impulse = np.zeros_like(gap)
+        for j in range(n):
+            g = self.port.positions() - self.X_S - (u_T + j * dt * self.vS)
+            impulse += self._tied_substep(lambda v: -dt * k[:, None] * g / md)
         self._carry = -impulse - Dt * f
         self._lambda = f
         self.steps += 1
@@ -394,26 +389,19 @@ class Coupling:
         """Energy in the penalty springs now (J; 0 for the multiplier tie)."""
         if not (self.bridging and self.tie == "penalty"):
             return 0.0
-        gap = self.comm.bcast(self.port.positions() - self.X_S - self.uS if self.rank0 else None, root=0)
-        return 0.5 * float(np.sum(self.penalty * self._shell_mass / (self.n * self.dt) ** 2 * np.sum(gap**2, axis=1)))
+        gap = self.port.positions() - self.X_S - self.uS
+        return 0.5 * self._dot(self.penalty * self._shell_mass / (self.n * self.dt) ** 2, np.sum(gap**2, axis=1))
 
     def _step_bridging(self):
         if self.tie == "penalty":
             return self._step_penalty()
         n, dt = self.n, self.dt
         Dt = n * dt
-        vd = None
-        if self.rank0:
-            t0 = time.perf_counter()
-            vb = self.port.velocities()
-            self.port.step()
-            vd = self.port.velocities()
-            v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
-        t0 = time.perf_counter()
-        vd = self.comm.bcast(vd, root=0)
-        v_pred = self.comm.bcast(v_pred if self.rank0 else None, root=0)
+        vb = self.port.velocities()
+        self.port.step()
+        vd = self.port.velocities()
+        v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
         md = self._shell_mass
-        self.timers["exchange"] += time.perf_counter() - t0
         carry = self._carry / Dt   # the force that pays back last step's impulse difference
         lam = {}
 
@@ -433,16 +421,12 @@ class Coupling:
         self.timers["continuum"] += time.perf_counter() - t0 - lam["t"]
         self.timers["multipliers"] += lam["t"]
         L = lam["L"]
-        self.W_point += float(np.sum((L + carry) * 0.5 * (v_old + self.vS))) * Dt
-        impulse = None
-        if self.rank0:
-            t0 = time.perf_counter()
-            dv = self.vS - vd
-            self.port.constrain(dv, vb)
-            impulse = md[:, None] * dv
-            for j in range(1, n):
-                impulse += self._tied_substep(lambda v: self.vS - v)
-        impulse = self.comm.bcast(impulse, root=0)
+        self.W_point += self._dot(L + carry, 0.5 * (v_old + self.vS)) * Dt
+        dv = self.vS - vd
+        self.port.constrain(dv, vb)
+        impulse = md[:, None] * dv
+        for j in range(1, n):
+            impulse += self._tied_substep(lambda v: self.vS - v)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
         self._carry = -impulse - Dt * L
         self._lambda = L
@@ -453,22 +437,17 @@ class Coupling:
         """n DEM steps with the shell moving linearly onto the last continuum solution, then a
         continuum solve for the shell forces of the last DEM step."""
         n, dt = self.n, self.dt
-        f = None
-        if self.rank0:
-            start = self.port.positions() - self.X_S
-            self._set_shell((self.uS - start) / (n * dt))
-            for j in range(n):
-                f = self._dem_step()
-        t0 = time.perf_counter()
-        f = self.comm.bcast(f, root=0)
-        self.timers["exchange"] += time.perf_counter() - t0
+        start = self.port.positions() - self.X_S
+        self._set_shell((self.uS - start) / (n * dt))
+        for j in range(n):
+            f = self._dem_step()
         t0 = time.perf_counter()
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, f)
         self.c.solve(**self.solve_options)
         new = self.c.displacement_at(self.emb)
         self.timers["continuum"] += time.perf_counter() - t0
-        self.change = float(np.abs(new - self.uS).max())
+        self.change = self._largest(new - self.uS)
         self.uS = self.uS + self.relaxation * (new - self.uS)
         self.steps += 1
         self.time += n * dt
@@ -482,8 +461,8 @@ class Coupling:
             raise InputError("Coupling.solve_static: the continuum is in dynamic mode; build it with mode='static'.")
         for k in range(1, max_cycles + 1):
             self.step()
-            scale = max(float(np.abs(self.uS).max()), 1e-300)
-            ratio = self.comm.bcast(self.unbalanced_ratio() if self.rank0 else None, root=0)
+            scale = max(self._largest(self.uS), 1e-300)
+            ratio = self.unbalanced_ratio()
             if self.change <= tol * scale and ratio <= force_tol:
                 return k
         raise RuntimeError(f"Coupling.solve_static: shell displacement still changing by {self.change / scale:.2e} "
@@ -504,8 +483,8 @@ class Coupling:
             if k % every:
                 continue
             x = self.comm.bcast(self.port.positions_by_id() if self.rank0 else None, root=0)
-            scale = max(float(np.abs(x - x_ref).max()), float(np.abs(self.uS).max()), 1e-300)
-            change = max(float(np.abs(x - x_prev).max()), float(np.abs(self.uS - u_prev).max()))
+            scale = max(float(np.abs(x - x_ref).max()), self._largest(self.uS), 1e-300)
+            change = max(float(np.abs(x - x_prev).max()), self._largest(self.uS - u_prev))
             if change <= tol * scale:
                 return k
             x_prev, u_prev = x, self.uS.copy()
@@ -513,24 +492,26 @@ class Coupling:
                            f"{every} steps after {max_steps} steps; raise the damping or max_steps.")
 
     def multipliers(self):
-        """Bridging: the last step's tie forces on the continuum, N ((n_shell, 3), every rank)."""
+        """Bridging: the last step's tie forces on the continuum at this rank's shell grains, N ((k, 3))."""
         return self._lambda if self._lambda is not None else np.zeros((self.S.size, 3))
 
     def unbalanced_ratio(self):
-        """Largest force on a free particle over the largest shell force (rank 0)."""
-        top = max(float(np.abs(self._f_last + self.f0).max()), 1e-300)
-        return self.port.largest_free_force() / top
+        """Largest force on a free particle over the largest shell force (collective)."""
+        top = max(self._largest(self._f_last + self.f0), 1e-300)
+        return self.comm.bcast(self.port.largest_free_force() if self.rank0 else None, root=0) / top
 
     # ------------------------------------------------------------------ restart
-    _STATE = ("f0", "_f_kick", "_f_last", "_carry", "_lambda", "uS", "vS", "cg_iterations", "steps", "time",
-              "W_point", "_e_c0", "change", "balanced")
+    _STATE = ("cg_iterations", "steps", "time", "W_point", "_e_c0", "change", "balanced")
+    # per shell grain, each rank its own
+    _SHELL = ("f0", "_f_kick", "_f_last", "_carry", "_lambda", "uS", "vS")
 
     def state(self):
         """What a restart needs besides the DEM's Simulation (collective): the exchange's
         running values (the initial shell forces, the last forces and multipliers, the shell
         kinematics, the interface work) and the continuum's ``state()``. Rank 0 holds the
-        DEM side's values; every rank returns the dict (the continuum's part on rank 0)."""
-        st = {k: getattr(self, k) for k in self._STATE}
+        DEM side's values (all the shell grains: the DEM lives there); every rank returns
+        the dict (the continuum's part on rank 0)."""
+        st = {k: getattr(self, k) for k in self._STATE + self._SHELL}
         st = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in st.items()}
         st["shell_ids"] = self.port.ids.copy() if self.rank0 else None
         st["continuum"] = self.c.state()
@@ -540,29 +521,34 @@ class Coupling:
         """Put back ``state()`` on a coupling built as the saved one was (same scene, same
         initial DEM); ``sim`` (rank 0): the restored Simulation, which the port then drives
         instead of the one the coupling was built on. Collective; ``state`` is read on rank 0
-        (the others may pass None): the exchange's values are the same on every rank."""
+        (the others may pass None)."""
         cont = state["continuum"] if self.rank0 else None
-        state = self.comm.bcast({k: v for k, v in state.items() if k != "continuum"} if self.rank0 else None, root=0)
-        if self.rank0:
-            if sim is not None:
-                self.sim, self.port = sim, DEMPort(sim)
-                if isinstance(getattr(sim, "timers", None), Timer):
-                    self.timers = sim.timers
-            ids = np.asarray(state["shell_ids"], np.int64)
-            if ids.size != self.S.size:
-                raise InputError(f"Coupling.set_state: the state has {ids.size} shell grains, this coupling "
-                                 f"{self.S.size}; resume on the scene the run was started on.")
-            self.port.attach_ids(ids)
-        for k in self._STATE:
-            if k in state:
-                v = state[k]
-                setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
+        # the running values to every rank; the shell grains' values stay with rank 0's DEM
+        shared = self.comm.bcast({k: v for k, v in state.items() if k in self._STATE} if self.rank0 else None,
+                                 root=0)
+        given = self.comm.bcast({k: state[k] is not None for k in self._SHELL if k in state} if self.rank0 else None,
+                                root=0)
+        ids = np.asarray(state["shell_ids"], np.int64) if self.rank0 else np.zeros(0, np.int64)
+        if self.comm.bcast(ids.size != self.S.size if self.rank0 else None, root=0):
+            raise InputError(f"Coupling.set_state: the state has {self.comm.bcast(ids.size)} shell grains, this "
+                             f"coupling {self.n_shell}; resume on the scene the run was started on.")
+        if self.rank0 and sim is not None:
+            self.sim, self.port = sim, DEMPort(sim)
+            if isinstance(getattr(sim, "timers", None), Timer):
+                self.timers = sim.timers
+        self.port.attach_ids(ids)
+        for k, v in shared.items():
+            setattr(self, k, v)
+        for k, has in given.items():
+            v = state[k] if self.rank0 else (np.zeros((0, 3)) if has else None)
+            setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
         self.c.set_state(cont)
 
     # ------------------------------------------------------------------ reporting
     def shell_forces(self):
-        """The last shell forces handed over (N, (n_shell, 3)), relative to the first step's."""
-        return self.comm.bcast(self._f_last if self.rank0 else None, root=0)
+        """The last shell forces handed over at this rank's shell grains (N, (k, 3)), relative
+        to the first step's."""
+        return self._f_last
 
     def energy_balance(self):
         """The ledger of the coupled system (J): DEM and continuum energies, their external
@@ -577,8 +563,7 @@ class Coupling:
         # continuum books W_point in its "work": both are interface work here. With
         # subtract_initial the first step's shell forces f0 act as a fixed external load (an
         # in-situ stress): their work -f0 . (x_S - X_S) is external.
-        W_pre = self.comm.bcast(-float(np.sum(self.f0 * (self.port.positions() - self.X_S)))
-                                if self.rank0 and self.f0 is not None else 0.0, root=0)
+        W_pre = -self._dot(self.f0, self.port.positions() - self.X_S) if self.f0 is not None else 0.0
         W_shell = d["work_driven"] - W_pre + d["work_constraint"]
         created = d["created"] + c_created + W_shell + self.W_point + self.penalty_energy()
         scale = d["scale"] + abs(ec["work"] - self.W_point) + abs(ec["strain"]) + abs(ec["kinetic"]) + 1e-300

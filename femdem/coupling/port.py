@@ -161,3 +161,62 @@ class DEMPort:
         p = self.sim.p
         free = (p.flags & DRIVEN) == 0
         return float(np.abs(p.f[free]).max(initial=0.0))
+
+
+class EmptyPort:
+    """The DEM side on a rank that holds no grains (the DEM lives on rank 0): no shell
+    grains, so its arrays are empty and its steps and changes do nothing; the scene's own
+    values (step, ledger) come from rank 0's port."""
+
+    ids = np.zeros(0, np.int64)
+
+    def all_positions(self):
+        return np.zeros((0, 3))
+
+    def attach(self, rows):
+        if len(rows):
+            raise ValueError("EmptyPort: a rank without grains has no shell grains to attach")
+
+    def attach_ids(self, ids):
+        self.attach(ids)
+
+    def step(self):
+        pass
+
+    def masses(self):
+        return np.zeros(0)
+
+    def positions(self):
+        return np.zeros((0, 3))
+
+    velocities = positions
+
+    def contact_forces(self, masses):
+        return np.zeros((0, 3))
+
+    def shell_stiffness(self):
+        return np.zeros(0)
+
+    def set_shares(self, share):
+        return None
+
+    def restore(self, old):
+        pass
+
+    def drive(self):
+        pass
+
+    def set_velocity(self, v):
+        pass
+
+    def move_to(self, x, forces):
+        pass
+
+    def constrain(self, dv, v_before):
+        pass
+
+    def balance_initial_forces(self):
+        return 0
+
+    def set_dt(self, dt):
+        pass
