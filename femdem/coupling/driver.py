@@ -103,11 +103,18 @@ class Coupling:
             raise InputError(f"Coupling: 'relaxation' must lie in (0, 1], got {relaxation}.")
         if self.rank0 and sim is None:
             raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
+        # a DistributedSimulation over the same ranks: each rank's port holds its own shell grains
+        self.spread = self.comm.bcast(hasattr(sim, "n_own") if self.rank0 else None, root=0)
+        if self.spread and not self.comm.allreduce(getattr(sim, "comm", None) is not None and
+                                                   sim.comm.Compare(self.comm) in (MPI.IDENT, MPI.CONGRUENT),
+                                                   op=MPI.LAND):
+            raise InputError("Coupling: a DistributedSimulation must be spread over the coupling's ranks "
+                             "(the continuum's communicator), each rank passing its part.")
         if self.comm.bcast(bool(getattr(sim, "auto_dt", False)) if self.rank0 else None, root=0):
             raise InputError("Coupling: the DEM's step is automatic (dt='auto') and would change under the "
                              "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value).")
         self.sim, self.c, self.overlap = sim, continuum, overlap   # sim: the caller's; the coupling uses the port
-        self.port = DEMPort(sim) if self.rank0 else EmptyPort()
+        self.port = DEMPort(sim) if self.rank0 or self.spread else EmptyPort()
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
         self.dynamic = continuum.mode == "dynamic"
@@ -121,7 +128,7 @@ class Coupling:
         self.solve_options = dict(solve_options or {})
         # one timer with the DEM's on rank 0 (the DEM books its own phases there); ``timer``:
         # the one to book into on the other ranks (a case's over several couplings)
-        self.timers = sim.timers if self.rank0 and isinstance(getattr(sim, "timers", None), Timer) else \
+        self.timers = sim.timers if (self.rank0 or self.spread) and isinstance(getattr(sim, "timers", None), Timer) else \
             (timer if timer is not None else Timer())
 
         port = self.port
@@ -133,8 +140,16 @@ class Coupling:
                              "(Overlap 'thickness') or move the core boundary.")
         self.S = shell          # this rank's shell grains (rows when attached)
         self.X_S = x[shell].copy()
-        port.attach(shell)
-        if self.comm.bcast(port.any_held() if self.rank0 else None, root=0):
+        port.attach(shell, first_key=self.comm.exscan(int(shell.size)) or 0)
+        # the per-shell values move with their grains (a spread DEM hands grains between ranks)
+        self._shell_mass = self.uS = self.vS = self.f0 = self._f_kick = self._f_last = self._lambda = None
+        self._carry = None
+        self._vb = self._gap = self._impulse = self._total = self._u_T = None   # (within a step)
+        port.carry(self, self._CARRIED)
+        self._pad = float(pad)
+        self._seen = self._rebuilds()
+        if self._scene(lambda: port.any_held(), MPI.LOR):
+            port.detach()
             raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
@@ -149,11 +164,13 @@ class Coupling:
         except InputError:
             if self.bridging:
                 port.restore(old)
+            port.detach()
             raise
         # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
         self.balanced = None   # bridging with subtract_initial: the initial forces balanced out
         if not self.bridging:
             port.drive()
+        self._follow()
         self._shell_mass = port.masses()
         if self.bridging and subtract_initial:
             self.balanced = self.comm.allreduce(port.balance_initial_forces())
@@ -166,7 +183,7 @@ class Coupling:
         self._lambda = None     # bridging: the last step's multipliers, N
         self._pre = None        # bridging: (Dt, the CG's Jacobi preconditioner)
         self.change = None      # static: the last cycle's change of the shell displacement, m
-        self._carry = np.zeros((shell.size, 3))   # bridging: impulse owed to the continuum, N s
+        self._carry = np.zeros((self.X_S.shape[0], 3))   # bridging: impulse owed to the continuum, N s
         self.cg_iterations = 0
         self.steps = 0
         self.time = 0.0
@@ -181,10 +198,10 @@ class Coupling:
             raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
         if fit_dt:
             dt_c = continuum.stable_dt() if self.dynamic else np.inf
-            if self.rank0:
+            if self.rank0 or self.spread:
                 port.set_dt(safety * min(port.dt_stable, dt_c / int(n_sub)))
-        dt_dem = self.comm.bcast(port.dt if self.rank0 else None, root=0)
-        if self.comm.bcast(bool(port.dt > port.dt_stable) if self.rank0 else None, root=0):
+        dt_dem = self._scene(lambda: port.dt)
+        if self._scene(lambda: bool(port.dt > port.dt_stable)):
             raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
                              f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
         self.dt = dt_dem
@@ -215,7 +232,7 @@ class Coupling:
         continuum's); the continuum's step n dt changes with it (central differences take the
         new step from here, a first-order error at this one step). Returns (dt, n)."""
         n_sub, fit_dt, safety = self._fit
-        if self.rank0 and not fit_dt:
+        if (self.rank0 or self.spread) and not fit_dt:
             self.port.set_dt(None)
         self.n = self._check_steps(self.port, self.c, n_sub, fit_dt, safety)
         return self.dt, self.n
@@ -225,6 +242,7 @@ class Coupling:
         continuum: sqrt of the top eigenvalue of K_s^1/2 G M^-1 G^T K_s^1/2 (K_s the shell
         grains' contact stiffness sums), by power iteration through the mobility (collective),
         raised by 10 % for the iteration's shortfall."""
+        self._follow()
         k = port.shell_stiffness()
         sk = np.sqrt(k)[:, None]
         if not self.comm.allreduce(bool(np.any(sk)), op=MPI.LOR):
@@ -236,6 +254,31 @@ class Coupling:
             lam = self._dot(x, y) / self._dot(x, x)
             x = y / max(float(np.sqrt(self._dot(y, y))), 1e-300)
         return float(np.sqrt(1.1 * max(lam, 0.0)))
+
+    def _scene(self, value, op=None):
+        """A value of the whole DEM scene on every rank: ``value()`` on each rank of a spread
+        DEM (combined by ``op`` over the ranks when given: each rank's is its part), else
+        rank 0's, sent to the others."""
+        if self.spread:
+            v = value()
+            return self.comm.allreduce(v, op=op) if op is not None else v
+        return self.comm.bcast(value() if self.rank0 else None, root=0)
+
+    def _rebuilds(self):
+        return self.sim.rebuilds if self.spread else 0
+
+    def _follow(self):
+        """After DEM steps of a spread scene: when its list was rebuilt and a shell grain went
+        to another rank, every rank locates its shell again (collective)."""
+        if not self.spread or self.sim.rebuilds == self._seen:
+            return
+        self._seen = self.sim.rebuilds
+        if self.comm.allreduce(bool(self.port.moved), op=MPI.LOR):
+            t0 = time.perf_counter()
+            self.emb = self.c.locate(self.X_S, pad=self._pad)
+            self._pre = None
+            self.timers["exchange"] += time.perf_counter() - t0
+        self.port.moved = False
 
     def _dot(self, a, b):
         """Sum over the shell of a * b, added over the ranks (each holds its own grains)."""
@@ -284,6 +327,7 @@ class Coupling:
     def _step_dynamic(self):
         n, dt = self.n, self.dt
         f = self._dem_step()
+        self._follow()
         if self.exchange == "sample" or self._f_kick is None:
             kick = f
         else:
@@ -298,13 +342,17 @@ class Coupling:
         self.vS = self.c.velocity_at(self.emb)
         self.timers["continuum"] += time.perf_counter() - t0
         self.W_point += self._dot(kick, 0.5 * (v_old + self.vS)) * n * dt
-        total = f.copy()
+        # (what spans DEM steps is kept among the carried per-shell values: a spread DEM may
+        # hand shell grains to other ranks at any step)
+        self._total = f.copy()
         # the first DEM step moved the shell at the old velocity: put it on the new path
         self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
         for j in range(1, n):
-            total += self._dem_step()
+            f = self._dem_step()
+            self._total += f
         if self.exchange == "average":
-            self._f_kick = total / n
+            self._f_kick = self._total / n
+        self._total = None
         self.steps += 1
         self.time += n * dt
 
@@ -355,6 +403,7 @@ class Coupling:
         k = self.penalty * self._shell_mass / Dt**2           # N/m per grain
         gap = self.port.positions() - self.X_S - self.uS
         f = k[:, None] * gap                                   # on the continuum; -f on the grains
+        self._lambda = f
         carry = self._carry / Dt
         t0 = time.perf_counter()
         self.c.clear_point_forces()
@@ -365,13 +414,13 @@ class Coupling:
         self.vS = self.c.velocity_at(self.emb)
         self.timers["continuum"] += time.perf_counter() - t0
         self.W_point += self._dot(f + carry, 0.5 * (v_old + self.vS)) * Dt
-        md = self._shell_mass[:, None]
-        impulse = np.zeros_like(gap)
+        self._impulse, self._u_T = np.zeros_like(gap), u_T
         for j in range(n):
-            g = self.port.positions() - self.X_S - (u_T + j * dt * self.vS)
-            impulse += self._tied_substep(lambda v: -dt * k[:, None] * g / md)
-        self._carry = -impulse - Dt * f
-        self._lambda = f
+            self._gap = self.port.positions() - self.X_S - (self._u_T + j * dt * self.vS)
+            self._impulse += self._tied_substep(
+                lambda v: -dt * (self.penalty * self._shell_mass / Dt**2)[:, None] * self._gap / self._shell_mass[:, None])
+        self._carry = -self._impulse - Dt * self._lambda
+        self._impulse = self._gap = self._u_T = None
         self.steps += 1
         self.time += Dt
 
@@ -379,10 +428,12 @@ class Coupling:
         """One DEM step, then the shell's velocities changed by ``change(v_after_step)`` as a
         tie impulse (Simulation.constrain); returns that impulse (N s, (n_shell, 3))."""
         port = self.port
-        vb = port.velocities()
+        self._vb = port.velocities()
         port.step()
+        self._follow()
         dv = change(port.velocities())
-        port.constrain(dv, vb)
+        port.constrain(dv, self._vb)
+        self._vb = None
         return self._shell_mass[:, None] * dv
 
     def penalty_energy(self):
@@ -397,9 +448,11 @@ class Coupling:
             return self._step_penalty()
         n, dt = self.n, self.dt
         Dt = n * dt
-        vb = self.port.velocities()
+        self._vb = self.port.velocities()   # (carried: the step may hand shell grains to other ranks)
         self.port.step()
-        vd = self.port.velocities()
+        self._follow()
+        vb, vd = self._vb, self.port.velocities()
+        self._vb = None
         v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
         md = self._shell_mass
         carry = self._carry / Dt   # the force that pays back last step's impulse difference
@@ -424,12 +477,12 @@ class Coupling:
         self.W_point += self._dot(L + carry, 0.5 * (v_old + self.vS)) * Dt
         dv = self.vS - vd
         self.port.constrain(dv, vb)
-        impulse = md[:, None] * dv
+        self._impulse, self._lambda = md[:, None] * dv, L
         for j in range(1, n):
-            impulse += self._tied_substep(lambda v: self.vS - v)
+            self._impulse += self._tied_substep(lambda v: self.vS - v)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
-        self._carry = -impulse - Dt * L
-        self._lambda = L
+        self._carry = -self._impulse - Dt * self._lambda
+        self._impulse = None
         self.steps += 1
         self.time += Dt
 
@@ -441,6 +494,7 @@ class Coupling:
         self._set_shell((self.uS - start) / (n * dt))
         for j in range(n):
             f = self._dem_step()
+        self._follow()
         t0 = time.perf_counter()
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, f)
@@ -476,13 +530,13 @@ class Coupling:
         so far. Returns the number of continuum steps."""
         if not self.dynamic:
             raise InputError("Coupling.relax: needs a dynamic continuum; with mode='static' use solve_static().")
-        x_ref = self.comm.bcast(self.port.positions_by_id() if self.rank0 else None, root=0)
+        x_ref = self._scene(lambda: self.port.positions_by_id())
         x_prev, u_prev = x_ref, self.uS.copy()
         for k in range(1, int(max_steps) + 1):
             self.step()
             if k % every:
                 continue
-            x = self.comm.bcast(self.port.positions_by_id() if self.rank0 else None, root=0)
+            x = self._scene(lambda: self.port.positions_by_id())
             scale = max(float(np.abs(x - x_ref).max()), self._largest(self.uS), 1e-300)
             change = max(float(np.abs(x - x_prev).max()), self._largest(self.uS - u_prev))
             if change <= tol * scale:
@@ -493,55 +547,66 @@ class Coupling:
 
     def multipliers(self):
         """Bridging: the last step's tie forces on the continuum at this rank's shell grains, N ((k, 3))."""
-        return self._lambda if self._lambda is not None else np.zeros((self.S.size, 3))
+        return self._lambda if self._lambda is not None else np.zeros((self.X_S.shape[0], 3))
 
     def unbalanced_ratio(self):
         """Largest force on a free particle over the largest shell force (collective)."""
         top = max(self._largest(self._f_last + self.f0), 1e-300)
-        return self.comm.bcast(self.port.largest_free_force() if self.rank0 else None, root=0) / top
+        return self._scene(lambda: self.port.largest_free_force(), MPI.MAX) / top
 
     # ------------------------------------------------------------------ restart
     _STATE = ("cg_iterations", "steps", "time", "W_point", "_e_c0", "change", "balanced")
     # per shell grain, each rank its own
-    _SHELL = ("f0", "_f_kick", "_f_last", "_carry", "_lambda", "uS", "vS")
+    _SHELL = ("X_S", "_shell_mass", "f0", "_f_kick", "_f_last", "_carry", "_lambda", "uS", "vS")
+    # what moves with the shell grains: those and the values that span DEM steps within a step
+    _CARRIED = _SHELL + ("_vb", "_gap", "_impulse", "_total", "_u_T")
 
     def state(self):
         """What a restart needs besides the DEM's Simulation (collective): the exchange's
         running values (the initial shell forces, the last forces and multipliers, the shell
-        kinematics, the interface work) and the continuum's ``state()``. Rank 0 holds the
-        DEM side's values (all the shell grains: the DEM lives there); every rank returns
-        the dict (the continuum's part on rank 0)."""
+        kinematics, the interface work) and the continuum's ``state()`` (on rank 0). Each
+        rank's dict holds the values of the shell grains it holds (a DEM on rank 0: all on
+        rank 0; spread: each rank its own, saved with its part of the DEM)."""
         st = {k: getattr(self, k) for k in self._STATE + self._SHELL}
         st = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in st.items()}
-        st["shell_ids"] = self.port.ids.copy() if self.rank0 else None
+        st["shell_ids"] = self.port.ids.copy()
+        st["shell_keys"] = self.port.keys.copy()
         st["continuum"] = self.c.state()
         return st
 
     def set_state(self, state, sim=None):
         """Put back ``state()`` on a coupling built as the saved one was (same scene, same
-        initial DEM); ``sim`` (rank 0): the restored Simulation, which the port then drives
-        instead of the one the coupling was built on. Collective; ``state`` is read on rank 0
-        (the others may pass None)."""
+        initial DEM); ``sim``: the restored Simulation (rank 0; spread: each rank's part),
+        which the port then drives instead of the one the coupling was built on. Collective;
+        ``state`` is read on rank 0 (the others may pass None), spread on every rank (each
+        its own)."""
+        mine = self.spread or self.rank0   # this rank's state holds shell grains
         cont = state["continuum"] if self.rank0 else None
-        # the running values to every rank; the shell grains' values stay with rank 0's DEM
         shared = self.comm.bcast({k: v for k, v in state.items() if k in self._STATE} if self.rank0 else None,
                                  root=0)
         given = self.comm.bcast({k: state[k] is not None for k in self._SHELL if k in state} if self.rank0 else None,
                                 root=0)
-        ids = np.asarray(state["shell_ids"], np.int64) if self.rank0 else np.zeros(0, np.int64)
-        if self.comm.bcast(ids.size != self.S.size if self.rank0 else None, root=0):
-            raise InputError(f"Coupling.set_state: the state has {self.comm.bcast(ids.size)} shell grains, this "
-                             f"coupling {self.n_shell}; resume on the scene the run was started on.")
-        if self.rank0 and sim is not None:
+        ids = np.asarray(state["shell_ids"], np.int64) if mine else np.zeros(0, np.int64)
+        saved = self.comm.allreduce(int(ids.size))
+        if saved != self.n_shell:
+            raise InputError(f"Coupling.set_state: the state has {saved} shell grains, this coupling "
+                             f"{self.n_shell}; resume on the scene the run was started on.")
+        if sim is not None and mine:
+            self.port.detach()
             self.sim, self.port = sim, DEMPort(sim)
+            self.port.carry(self, self._CARRIED)
             if isinstance(getattr(sim, "timers", None), Timer):
                 self.timers = sim.timers
-        self.port.attach_ids(ids)
+        self.port.attach_ids(ids, state.get("shell_keys") if mine else None)
         for k, v in shared.items():
             setattr(self, k, v)
         for k, has in given.items():
-            v = state[k] if self.rank0 else (np.zeros((0, 3)) if has else None)
+            v = state[k] if mine else (np.zeros((0,) + ((3,) if k != "_shell_mass" else ())) if has else None)
             setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
+        self._seen, self.port.moved = self._rebuilds(), False
+        if self.spread:   # (the saved run's grains may sit on other ranks than the fresh scene's)
+            self.emb = self.c.locate(self.X_S, pad=self._pad)
+            self._pre = None
         self.c.set_state(cont)
 
     # ------------------------------------------------------------------ reporting
@@ -558,7 +623,7 @@ class Coupling:
         the interface neither makes nor destroys energy."""
         ec = self.c.energy()
         c_created = ec["kinetic"] + ec["strain"] - ec["work"] + ec["dissipated"] - self._e_c0
-        d = self.comm.bcast(self.port.energy_balance() if self.rank0 else None, root=0)
+        d = self._scene(lambda: self.port.energy_balance())
         # the DEM books the driven shell's work on it as external ("work_driven") and the
         # continuum books W_point in its "work": both are interface work here. With
         # subtract_initial the first step's shell forces f0 act as a fixed external load (an

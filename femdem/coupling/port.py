@@ -13,12 +13,28 @@ from ..dem.particles import DRIVEN, FIXED
 
 
 class DEMPort:
-    """Shell grains of ``sim`` (a femdem.dem.Simulation), attached by ``attach(rows)``."""
+    """Shell grains of ``sim`` (a femdem.dem.Simulation, or a DistributedSimulation: then
+    each rank's port holds the shell grains that rank owns), attached by ``attach(rows)``.
+
+    Each shell grain has a key, its place in the shell (0 .. n_shell - 1 over all ranks);
+    the port keeps its grains in key order. ``carry(owner, names)``: per-shell arrays of
+    ``owner`` (attributes in the port's order) that move with the grains when the DEM
+    reorders its rows or hands grains to other ranks; ``moved`` is set when this rank's
+    shell changed so (the coupling then locates it again)."""
 
     def __init__(self, sim):
         self.sim = sim
+        self.spread = hasattr(sim, "n_own")   # a DistributedSimulation: every rank holds a part
         self.ids = np.zeros(0, np.int64)
+        self.keys = np.zeros(0, np.int64)
         self._index = np.zeros(0, np.int64)
+        self._carried = (None, ())
+        self.moved = False
+
+    def detach(self):
+        """Stop following the DEM's reordering (a port replaced by another)."""
+        if self in self.sim.carriers:
+            self.sim.carriers.remove(self)
 
     # ------------------------------------------------------------------ the scene
     @property
@@ -33,12 +49,18 @@ class DEMPort:
     def set_dt(self, dt):
         self.sim.set_dt(dt)
 
+    def _n(self):
+        return self.sim._owned_rows()
+
     def all_positions(self):
-        """Every grain's centre (m, (n, 3), by current row)."""
-        return self.sim.p.x.copy()
+        """The centres of the grains this rank owns (m, (n, 3), by current row)."""
+        return self.sim.p.x[:self._n()].copy()
 
     def positions_by_id(self):
-        """Every grain's centre (m, (n, 3)) in the order of the original ids."""
+        """Every grain's centre (m, (n, 3)) in the order of the original ids (collective
+        when spread)."""
+        if self.spread:
+            return self.sim.gathered("x")
         p = self.sim.p
         return p.x[np.argsort(p.ids)].copy()
 
@@ -50,25 +72,68 @@ class DEMPort:
         self.sim.step()
 
     # ------------------------------------------------------------------ the shell
-    def attach(self, rows):
-        """Take the grains at ``rows`` (current row indices) as the shell."""
+    def attach(self, rows, first_key=0):
+        """Take the owned grains at ``rows`` (current row indices) as the shell, with keys
+        ``first_key``, ``first_key + 1``, ... in that order."""
         self._index = np.asarray(rows, np.int64).copy()
         self.ids = self.sim.p.ids[self._index].copy()
+        self.keys = first_key + np.arange(self._index.size, dtype=np.int64)
 
-    def attach_ids(self, ids):
-        """Take the grains of these original ids as the shell (a restart)."""
+    def attach_ids(self, ids, keys=None):
+        """Take the grains of these original ids as the shell (a restart), with these keys
+        (None: 0, 1, ... in the order given)."""
         self.ids = np.asarray(ids, np.int64).copy()
-        self._index = self.sim.p.index_of(self.ids)
+        rows = self.sim._rows_of_ids(self.ids)
+        if np.any((rows < 0) | (rows >= self._n())):
+            raise ValueError("DEMPort.attach_ids: some shell grains are not among this rank's grains")
+        self._index = rows
+        self.keys = np.arange(self.ids.size, dtype=np.int64) if keys is None else np.asarray(keys, np.int64).copy()
+
+    def carry(self, owner, names):
+        """Move ``owner``'s per-shell arrays ``names`` (None allowed) with the shell grains
+        (the port becomes one of the DEM's carriers until ``detach``)."""
+        self._carried = (owner, tuple(names))
+        if self not in self.sim.carriers:
+            self.sim.carriers.append(self)
+
+    def fields(self):
+        """(The DEM's carrier call) this rank's shell as per-row arrays over the owned rows:
+        the key (-1 off the shell) and the carried arrays."""
+        n = self._n()
+        key = np.full(n, -1.0)
+        key[self._index] = self.keys
+        out = {"key": key}
+        owner, names = self._carried
+        for name in names:
+            v = getattr(owner, name)
+            if v is None:
+                continue
+            a = np.zeros((n,) + v.shape[1:])
+            a[self._index] = v
+            out[name] = a
+        return out
+
+    def take(self, fields):
+        """(The DEM's carrier call) the shell back from per-row arrays over the new owned
+        rows: the rows with a key, in key order; the carried arrays set on their owner."""
+        key = fields["key"]
+        rows = np.flatnonzero(key >= 0)
+        rows = rows[np.argsort(key[rows], kind="stable")]
+        keys = key[rows].astype(np.int64)
+        self.moved = self.moved or not np.array_equal(keys, self.keys)
+        self._index, self.keys = rows, keys
+        self.ids = self.sim.p.ids[rows].copy()
+        owner, names = self._carried
+        for name in names:
+            if name in fields:
+                setattr(owner, name, np.ascontiguousarray(fields[name][rows]))
 
     def rows(self):
         """Current rows of the shell grains (the DEM reorders its arrays by cell)."""
-        p = self.sim.p
-        if not np.array_equal(p.ids[self._index], self.ids):
-            self._index = p.index_of(self.ids)
         return self._index
 
     def any_held(self):
-        """True when a shell grain is fixed or already driven."""
+        """True when a shell grain of this rank is fixed or already driven."""
         return bool(np.any(self.sim.p.flags[self.rows()] & (DRIVEN | FIXED)))
 
     def masses(self):
@@ -88,7 +153,7 @@ class DEMPort:
 
     def set_shares(self, share):
         """Bridging: scale the shell's masses and contacts by ``share`` (1 - w). Returns what
-        ``restore`` needs to undo it."""
+        ``restore`` needs to undo it. Collective when spread."""
         p, rows = self.sim.p, self.rows()
         old = (p.m.copy(), p.share.copy(), self.sim.dt)
         p.m[rows] *= share
@@ -98,7 +163,13 @@ class DEMPort:
 
     def restore(self, old):
         p = self.sim.p
-        p.m[:], p.share[:], self.sim.dt = old
+        if self.spread:   # (the shares' rebuild may have moved grains between ranks: undo by row)
+            rows = self.rows()
+            p.m[rows] /= p.share[rows]
+            p.share[rows] = 1.0
+            self.sim.dt = old[2]
+        else:
+            p.m[:], p.share[:], self.sim.dt = old
         self.sim.state_changed()
 
     def drive(self):
@@ -111,6 +182,7 @@ class DEMPort:
 
     def set_velocity(self, v):
         self.sim.p.v[self.rows()] = v
+        self.sim.grains_moved()
 
     def move_to(self, x, forces):
         """Move the driven shell to ``x`` now, booking in the DEM's ledger the work of that
@@ -128,39 +200,35 @@ class DEMPort:
         """Bridging with a pre-stressed DEM: the net force that the shares (and the cut at the
         shell's outer edge) leave on shell grains and on the grains touching them becomes a
         constant applied load (an in-situ stress), so the coupled start is in equilibrium.
-        Returns the number of grains so loaded."""
+        Returns the number of this rank's grains so loaded (collective when spread)."""
         sim = self.sim
-        p = sim.p
+        p, n = sim.p, self._n()
         shell = self.rows()
-        f = sim.contact_forces() + p.m[:, None] * sim.gravity + p.f_ext
+        f = sim.contact_forces()[:n] + p.m[:n, None] * sim.gravity + p.f_ext[:n]
         on = sim.touch.astype(bool)
         i = np.repeat(np.arange(p.n), np.diff(sim.row_start))[on]
         j = sim.nbr[on]
-        in_s = np.zeros(p.n, bool)
-        in_s[shell] = True
+        in_s = np.zeros(n)
+        in_s[shell] = 1.0
+        in_s = sim._to_ghosts(in_s) > 0   # (a ghost is in the shell when its owner says so)
         rows = np.unique(np.concatenate([shell, j[in_s[i]], i[in_s[j]]]))
+        rows = rows[rows < n]         # (each rank loads its own grains)
         rows = rows[(p.flags[rows] & (FIXED | DRIVEN)) == 0]
         p.f_ext[rows] -= f[rows]
         return int(rows.size)
 
     def shell_stiffness(self):
         """Sum over each shell grain's contacts (pairs within reach and walls) of the larger
-        of the normal and tangential stiffness, N/m ((k,))."""
-        sim = self.sim
-        p = sim.p
-        from ..dem import kernels as K
-        g, v = sim._wall_geometry()
-        # the stiffness-row kernel with unit inverse masses and no rotation gives 2 sum k
-        rows = K.stiffness_rows(sim.law.pair_stiffness, sim.law.params, sim.wparams, sim.wkind, g, v, p.x, p.r,
-                                np.ones(p.n), np.zeros(p.n), p.share, sim.row_start, sim.nbr,
-                                sim.reach + sim.skin, sim.skin)
-        return 0.5 * rows[self.rows()]
+        of the normal and tangential stiffness, N/m ((k,)). Collective when spread."""
+        p = self.sim.p
+        # the stiffness rows with unit inverse masses and no rotation give 2 sum k
+        return 0.5 * self.sim.stiffness_rows(np.ones(p.n), np.zeros(p.n))[self.rows()]
 
     def largest_free_force(self):
-        """Largest net force on a grain that is not driven, N."""
-        p = self.sim.p
-        free = (p.flags & DRIVEN) == 0
-        return float(np.abs(p.f[free]).max(initial=0.0))
+        """Largest net force on a grain of this rank that is not driven, N."""
+        p, n = self.sim.p, self._n()
+        free = (p.flags[:n] & DRIVEN) == 0
+        return float(np.abs(p.f[:n][free]).max(initial=0.0))
 
 
 class EmptyPort:
@@ -168,16 +236,23 @@ class EmptyPort:
     grains, so its arrays are empty and its steps and changes do nothing; the scene's own
     values (step, ledger) come from rank 0's port."""
 
-    ids = np.zeros(0, np.int64)
+    ids = keys = np.zeros(0, np.int64)
+    spread, moved = False, False
+
+    def carry(self, owner, names):
+        pass
+
+    def detach(self):
+        pass
 
     def all_positions(self):
         return np.zeros((0, 3))
 
-    def attach(self, rows):
+    def attach(self, rows, first_key=0):
         if len(rows):
             raise ValueError("EmptyPort: a rank without grains has no shell grains to attach")
 
-    def attach_ids(self, ids):
+    def attach_ids(self, ids, keys=None):
         self.attach(ids)
 
     def step(self):

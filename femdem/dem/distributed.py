@@ -28,8 +28,9 @@ from .walls import N_REACT
 
 # the pair histories' keys: ids below 2**31 pack into one int64
 _SHIFT = np.int64(2**31)
-# the prefix of a law state's per-grain fields among the migrating fields
+# the prefix of a law state's per-grain fields among the migrating fields, and of the carriers'
 _LAW = "law."
+_CARRY = "carry."
 
 
 def rank_file(path, rank, ranks):
@@ -130,6 +131,10 @@ class DistributedSimulation(Simulation):
         self.p = _particles(local, np.concatenate([ids, ghost_ids]))
         if getattr(self, "law_state", None) is not None:
             self.law_state.take_grain_fields({k[len(_LAW):]: a for k, a in local.items() if k.startswith(_LAW)})
+        carried = [{k.split(".", 2)[2]: a[:self.n_own] for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
+                   for c in range(len(getattr(self, "carriers", ())))]
+        if carried:
+            self._carried_back(carried)
         wh = fields["whist"]
         whist = np.zeros((self.p.n,) + wh.shape[1:])
         whist[:self.n_own] = wh
@@ -141,6 +146,8 @@ class DistributedSimulation(Simulation):
         fields = {name: getattr(self.p, name)[:n] for name in Particles._fields if name != "ids"}
         fields["whist"] = self.whist[:, :n].transpose(1, 0, 2)
         fields.update({_LAW + k: a for k, a in self.law_state.grain_fields().items()})
+        for c, f in enumerate(self._carried_fields()):
+            fields.update({f"{_CARRY}{c}.{k}": a for k, a in f.items()})
         return self.p.ids[:n].copy(), fields
 
     def _pair_histories(self, slabs=None):
@@ -264,6 +271,11 @@ class DistributedSimulation(Simulation):
     def _rank_gather(self, items):
         joined = [e for part in self.comm.allgather(list(items)) for e in part]
         return sorted(joined, key=lambda e: (e[0], min(e[1], e[2]), max(e[1], e[2])))
+
+    def grains_moved(self):
+        n, p = self.n_own, self.p
+        moved = self.halo.forward(np.ascontiguousarray(np.c_[p.x[:n], p.v[:n], p.w[:n]]))
+        p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
 
     def _spins_changed(self):
         n, p = self.n_own, self.p
@@ -428,7 +440,7 @@ class DistributedSimulation(Simulation):
 
     # ------------------------------------------------------------------ checkpoints
     def __getstate__(self):
-        state = dict(self.__dict__)
+        state = Simulation.__getstate__(self)
         state["comm"] = None   # (a communicator does not pickle: ``resume`` hands in the new one)
         return state
 
@@ -493,8 +505,18 @@ class DistributedSimulation(Simulation):
         return _particles(fields, ids[order])
 
     def contact_forces(self):
-        raise InputError("DistributedSimulation.contact_forces: not available on a distributed scene yet; "
-                         "use the particles' forces of the last step (sim.p.f, owned rows).")
+        """Net contact force on every owned grain now (N, (n_own, 3)) without stepping: the
+        pair forces at a zero step, the sides of pairs held on the rank below handed back.
+        Collective."""
+        f = Simulation.contact_forces(self)
+        n = self.n_own
+        out = f[:n].copy()
+        out[self.halo.sent] += self.halo.back(np.ascontiguousarray(f[n:]))
+        return out
+
+    def _to_ghosts(self, owned):
+        n = self.n_own
+        return np.concatenate([owned[:n], self.halo.forward(np.ascontiguousarray(owned[:n]))])
 
     def timing_report(self, wall=None):
         return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.n_total,

@@ -115,6 +115,10 @@ class Simulation:
         self._wall_arrays()
         # what the law keeps beside the pair history (a bonded law: its bonds and their events)
         self.law_state = law.attach(self)
+        # objects keeping per-grain values of their own (a coupling's shell): ``fields()`` gives
+        # them over the owned rows, ``take(fields)`` gets them back after the rows were
+        # reordered or the grains moved between ranks (not pickled: their owners attach again)
+        self.carriers = []
         self._lock_extra = 0.0
         self.unconverged_returns = 0
         self._pair_out = np.zeros((self.nchunks, K.N_OUT))
@@ -322,6 +326,40 @@ class Simulation:
     def _spins_changed(self):
         """After spins were locked here: ghosts take their owners' new spins and flags."""
 
+    def stiffness_rows(self, inv_m, inv_i):
+        """Per owned grain, the Gershgorin row sum (1/s^2) of the contact network with these
+        inverse masses and inertias (per row, owned then ghosts): pairs within reach of
+        touching, walls within the skin; each grain's pairs completed over the ranks."""
+        g, v = self._wall_geometry()
+        p, ps, n = self.p, self.law.pair_stiffness, self._owned_rows()
+        acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
+                                             self.nbr, self.reach + self.skin)
+        acc_t, acc_r = self._to_owners(acc_t), self._to_owners(acc_r)
+        return K.stiffness_rows_from(ps, acc_t[:n], acc_r[:n], self.wparams, self.wkind, g, v, p.x[:n], p.r[:n],
+                                     inv_m[:n], inv_i[:n], self.skin)
+
+    def _to_ghosts(self, owned):
+        """A per-grain array of the owned rows extended over every row (ghosts take their
+        owners' values)."""
+        return owned
+
+    def grains_moved(self):
+        """After positions or velocities of owned grains were set by hand between steps (a
+        coupling's shell): their copies on other ranks follow (collective when spread)."""
+
+    def _carried_fields(self):
+        """The carriers' per-grain values over the owned rows, one dict per carrier."""
+        return [c.fields() for c in self.carriers]
+
+    def _carried_back(self, fields):
+        for c, f in zip(self.carriers, fields):
+            c.take(f)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["carriers"] = []
+        return state
+
     def __setstate__(self, state):
         cf = state.get("cf")
         if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
@@ -340,9 +378,11 @@ class Simulation:
         self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
         if reorder:
             order = cell_order(p.x, p.r, self.reach + self.skin)
+            carried = self._carried_fields()
             p.permute(order)
             self.whist = np.ascontiguousarray(self.whist[:, order])
             self.law_state.permuted(order)
+            self._carried_back([{k: a[order] for k, a in f.items()} for f in carried])
             old_of_new = order.astype(np.int64)
         else:
             old_of_new = np.arange(n, dtype=np.int64)
@@ -597,16 +637,23 @@ class Simulation:
         vm = 0.5 * (v_before + v_new)
         dvm = 0.5 * dv
         fd = -self.alpha * np.abs(p.f[rows]) * np.sign(v_before) - self.visc * m * v_before
-        self._book("work_gravity", dt * float(np.sum(m * self.gravity * dvm)))
-        self._book("work_external", dt * float(np.sum(p.f_ext[rows] * dvm)))
-        self._book("dissipated_damping", -dt * float(np.sum(fd * dvm)))
-        self._book("work_constraint", float(np.sum(m * dv * (vm + dvm))))
-        dke = 0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm ** 2)))
+        # (spread over ranks: every rank its own rows, the ledger's the sums)
+        books = self._rank_sum(np.array([dt * float(np.sum(m * self.gravity * dvm)),
+                                         dt * float(np.sum(p.f_ext[rows] * dvm)),
+                                         -dt * float(np.sum(fd * dvm)),
+                                         float(np.sum(m * dv * (vm + dvm))),
+                                         0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm ** 2)))]))
+        self._book("work_gravity", float(books[0]))
+        self._book("work_external", float(books[1]))
+        self._book("dissipated_damping", float(books[2]))
+        self._book("work_constraint", float(books[3]))
+        dke = float(books[4])
         self._L[ST.L_NOW] += dke
         if self._L[ST.L_COUNT] == 1:
             self._L[ST.L_E0] += dke  # the ledger starts from the constrained state
         p.v[rows] = v_new + dv
         p.x[rows] += dt * dv
+        self.grains_moved()
 
     def contact_forces(self):
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
