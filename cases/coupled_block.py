@@ -9,6 +9,7 @@ same back-end; the case compares the settlement of the DEM core's top and the di
 field outside the shell, and prints the timing breakdown with the coupling's share.
 
 Run:  .venv/bin/mpirun -n 2 .venv/bin/python cases/coupled_block.py --continuum fdm|fem --handshake layer|bridging [--core 4]
+      [--spread-dem]   (the DEM spread over the ranks too, each rank handing over its own shell grains)
 Writes results/coupled_block/summary.json and coupled_block.png.
 """
 
@@ -20,6 +21,7 @@ from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
 from femdem.coupling import Coupling, Overlap, box_core
 from femdem.dem import Simulation
+from femdem.dem.distributed import DistributedSimulation
 from femdem.dem.lattice import matched_law, simple_cubic
 from femdem.io.case import Case
 from femdem.io.history import write_summary
@@ -35,6 +37,8 @@ case.parser.add_argument("--margin", type=int, default=2, help="continuum zones 
 case.parser.add_argument("--n-sub", type=int, default=None,
                          help="DEM steps per continuum step/cycle (default: 100 for layer, 1 for bridging)")
 case.parser.add_argument("--pressure", type=float, default=1e4, help="top traction, Pa")
+case.parser.add_argument("--spread-dem", action="store_true",
+                         help="spread the DEM over the ranks (slabs along x) instead of running it on rank 0")
 args = case.parse()
 if args.core < 1 or args.margin < 1 or args.shell < 1:
     case.parser.error("--core, --shell and --margin must be at least 1")
@@ -66,11 +70,13 @@ def continuum(mode, damping=0.0):
 t0 = time.perf_counter()
 cont = continuum("dynamic", rate) if bridging else continuum("static")
 sim = None
-if case.rank == 0:
-    p = simple_cubic([lo] * 3, (args.core + 2 * m,) * 3, D, RHO, overlap=2e-3)
-    x_ref = p.x.copy()   # by id (the DEM reorders its arrays)
-    sim = Simulation(p, matched_law(E, D), skin=0.1 * D,
-                     **({"viscous_damping": rate} if bridging else {"local_damping": 0.7}))
+p = simple_cubic([lo] * 3, (args.core + 2 * m,) * 3, D, RHO, overlap=2e-3)
+x_ref = p.x.copy()   # by id (the DEM reorders its arrays)
+options = dict(skin=0.1 * D, **({"viscous_damping": rate} if bridging else {"local_damping": 0.7}))
+if args.spread_dem and case.comm.size > 1:
+    sim = DistributedSimulation(case.comm, p if case.rank == 0 else None, matched_law(E, D), axis=0, **options)
+elif case.rank == 0:
+    sim = Simulation(p, matched_law(E, D), **options)
 cp = Coupling(sim, cont, overlap, handshake=args.handshake, n_sub=n_sub, fit_dt=bridging, comm=case.comm)
 cycles = cp.relax(tol=1e-8) if bridging else cp.solve_static(tol=1e-7)
 t_coupled = time.perf_counter() - t0
@@ -81,16 +87,18 @@ ref = continuum("static")
 ref.solve()
 t_ref = time.perf_counter() - t1
 
-# point evaluation is collective: every rank takes part
-x0 = case.comm.bcast(x_ref[sim.p.ids] if case.rank == 0 else None, root=0)
+# point evaluation is collective: every rank takes part (the grains by id, gathered when spread)
+grains = sim.scene_particles() if cp.spread else sim.p if case.rank == 0 else None
+x0 = case.comm.bcast(x_ref[grains.ids] if case.rank == 0 else None, root=0)
 u_ref = ref.displacement_at(ref.locate(x0))
 zc = np.linspace(0.0, L, 4 * n + 1)
 u_line = ref.displacement_at(ref.locate(np.c_[np.full_like(zc, L / 2), np.full_like(zc, L / 2), zc]))
 g = np.stack(np.meshgrid(*[np.linspace(0.0, L, n + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
 far = g[overlap.depth(g) > overlap.thickness + 1e-9 * D]   # grid points outside the shell
 u_far, u_far_ref = cont.displacement_at(cont.locate(far)), ref.displacement_at(ref.locate(far))
+report = cp.timing_report(comm=case.comm) if cp.spread else cp.timing_report() if case.rank == 0 else None
 if case.rank == 0:
-    p = sim.p
+    p = grains
     u = p.x - x0
     core = overlap.in_core(x0)
     top = core & (x0[:, 2] > x0[core, 2].max() - 1e-9)
@@ -100,8 +108,8 @@ if case.rank == 0:
     core_err = np.abs(u[core] - u_ref[core]).max() / scale
     share = 100 * (cp.timers["exchange"] + cp.timers["multipliers"]) / max(cp.timers.total(), 1e-300)
     summary = {"continuum": args.continuum, "handshake": args.handshake, "core": args.core,
-               "shell": m, "n_sub": cp.n, "ranks": case.comm.size,
-               "grains": int(p.n), "shell_grains": int(cp.S.size), "shell_fraction": cp.S.size / p.n,
+               "shell": m, "n_sub": cp.n, "ranks": case.comm.size, "dem_spread": bool(cp.spread),
+               "grains": int(p.n), "shell_grains": int(cp.n_shell), "shell_fraction": cp.n_shell / p.n,
                "steps_or_cycles": cycles,
                "settlement_dem_m": settle, "settlement_continuum_m": settle_ref,
                "settlement_rel_error": settle / settle_ref - 1, "outside_max_rel_diff": diff,
@@ -121,8 +129,9 @@ if case.rank == 0:
     ax.legend()
     fig.tight_layout()
     fig.savefig(case.path("coupled_block.png"), dpi=120)
-    case.print(cp.timing_report())
+    case.print(report)
     case.print(f"coupling share (exchange, incl. locating, + multipliers): {share:.2f} % of the coupled time, "
-               f"shell {cp.S.size} of {p.n} grains ({cp.S.size / p.n:.0%})")
+               f"shell {cp.n_shell} of {p.n} grains ({cp.n_shell / p.n:.0%})"
+               + (f", the DEM spread over {case.comm.size} ranks" if cp.spread else ""))
     case.print(f"settlement DEM core top {settle:.4e} m, all-continuum {settle_ref:.4e} m, "
                f"relative {settle / settle_ref - 1:+.3%}; field outside the shell differs by {diff:.3%}")

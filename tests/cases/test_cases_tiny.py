@@ -174,3 +174,24 @@ def test_isotropic_spreads_its_dem_over_two_ranks(tmp_path):
         assert abs(two[tag]["p_peak"] - one[tag]["p_peak"]) < 0.01 * one[tag]["p_peak"], tag
         assert one[tag]["broken"] > 50 and abs(two[tag]["broken"] - one[tag]["broken"]) <= 0.05 * one[tag]["broken"]
     assert (tmp_path / "ranks2" / "isotropic.png").stat().st_size > 1000
+
+
+def test_coupled_block_spreads_its_dem_over_two_ranks(tmp_path):
+    """``mpirun -n 2 coupled_block.py --spread-dem``: the DEM core over both ranks, each handing
+    the continuum its own shell grains, settles as with the DEM on rank 0 (the bridging
+    relaxation within 1e-9, the layer's cycles stop at their tolerance: within 1e-6)."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    shutil.copy(os.path.join(ROOT, "cases", "coupled_block.py"), tmp_path / "coupled_block.py")
+    for handshake, tol in (("layer", 1e-6), ("bridging", 1e-9)):
+        summaries = []
+        for extra in ([], ["--spread-dem"]):
+            out = tmp_path / f"{handshake}{len(extra)}"
+            res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / "coupled_block.py"), "--smoke",
+                                  "--continuum", "fem", "--handshake", handshake, *extra, "--out", str(out)],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=900)
+            assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+            summaries.append(json.loads((out / "summary.json").read_text()))
+        one, two = summaries
+        assert two["dem_spread"] and not one["dem_spread"] and two["shell_grains"] == one["shell_grains"]
+        assert abs(two["settlement_dem_m"] / one["settlement_dem_m"] - 1) < tol, handshake
+        assert two["steps_or_cycles"] == one["steps_or_cycles"]
