@@ -54,7 +54,8 @@ class DistributedSimulation(Simulation):
     is collective. ``sim.p`` holds this rank's grains (the first ``n_own`` rows) and its ghosts;
     ``gathered(name)`` gives a per-grain array of the whole scene ordered by id."""
 
-    def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, **options):
+    def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, _live=None,
+                 **options):
         self.comm = comm
         root = comm.rank == 0
         # refused on every rank together (a rank stopping alone would leave the others waiting)
@@ -82,22 +83,70 @@ class DistributedSimulation(Simulation):
         error = comm.bcast(error if root else None, root=0)
         if error:
             raise InputError(error)
+        nw, nh = len(walls), law.n_history
+        keys, vals, dest = np.zeros((0, 2), np.int64), np.zeros((0, nh + 1)), np.zeros(0, np.int64)
         if root:
             ids = particles.ids.astype(np.int64)
             fields = {name: getattr(particles, name) for name in Particles._fields if name != "ids"}
+            # a live scene's wall histories and law fields travel with its grains
+            fields["whist"] = _live["whist"] if _live is not None else np.zeros((ids.size, nw, nh))
+            if _live is not None:
+                fields.update({_LAW + k: a for k, a in _live["law"].items()})
         # the other ranks start empty, with rank 0's layout
         layout = comm.bcast({k: (a.shape[1:], a.dtype) for k, a in fields.items()} if root else None, root=0)
         if not root:
             ids, fields = np.zeros(0, np.int64), {k: np.zeros((0,) + s, dt) for k, (s, dt) in layout.items()}
         self.slabs = Slabs.balanced(comm, fields["x"], axis)
-        ids, fields, _, _ = migrate(self.slabs, ids, fields)
-        nw, nh = len(walls), law.n_history
-        fields["whist"] = np.zeros((ids.size, nw, nh))
-        self._pending = None
+        if root and _live is not None:   # each pair's history to the rank that will compute it
+            keys, vals = _live["pairs"]
+            at = np.argsort(ids)
+            xi, xj = (fields["x"][at[np.searchsorted(ids[at], keys[:, c])]] for c in (0, 1))
+            dest = np.minimum(self.slabs.owner(xi), self.slabs.owner(xj))
+        ids, fields, keys, vals = migrate(self.slabs, ids, fields, keys, vals, dest)
+        self._pending = (keys, vals) if comm.bcast(_live is not None, root=0) else None
         self._compose(ids, fields)
         options = {**options, "skin": skin}
-        Simulation.__init__(self, self.p, law, walls, servos, **options)   # (its whist: zeros, as composed)
+        whist = self.whist
+        Simulation.__init__(self, self.p, law, walls, servos, **options)
+        self.whist = whist   # (as composed: a live scene's, or zeros)
+        if self._law_fields:
+            self.law_state.take_grain_fields(self._law_fields)
+        self._law_fields = None
         self._built = True
+
+    @classmethod
+    def spread(cls, comm, sim, axis=None, rebalance_every=10):
+        """The live scene ``sim`` (a Simulation on rank 0; None elsewhere) spread over the
+        ranks of ``comm`` with its whole state: grains, contact and bond histories (keyed by
+        grain ids), wall histories, walls and servos as they are, the law's per-grain values
+        and events, the step, the time and the ledger, so that it steps on as ``sim`` would.
+        Collective."""
+        root = comm.rank == 0
+        live, what = None, None
+        if root:
+            keys, vals = cls._pair_histories(sim)
+            live = {"pairs": (keys, vals), "whist": np.ascontiguousarray(sim.whist.transpose(1, 0, 2)),
+                    "law": {k: np.asarray(a) for k, a in sim.law_state.grain_fields().items()}}
+            what = {"law": sim.law, "walls": sim.walls, "servos": sim.servos,
+                    "options": {"gravity": sim.gravity, "safety": sim.safety, "local_damping": sim.alpha,
+                                "viscous_damping": sim.visc, "skin": sim.skin, "reorder_every": sim.reorder_every,
+                                "allow_unstable_dt": sim.allow_unstable, "initial_wall_overlap": sim.wall_tol,
+                                "blowup_factor": sim.blowup_factor, "on_outgrown": sim.on_outgrown,
+                                "dt": "auto" if sim.auto_dt else sim.dt},
+                    "ledger": (sim._L.copy(), sim._driven_extra, sim._lock_extra), "time": (sim.time, sim.steps),
+                    "counts": (sim.dt_changes, sim.unconverged_returns, sim.active_pairs, sim.outgrown)}
+        what = comm.bcast(what, root=0)
+        out = cls(comm, sim.p if root else None, what["law"], what["walls"], what["servos"], axis=axis,
+                  rebalance_every=rebalance_every, _live=live,
+                  **{**what["options"], "allow_unstable_dt": True, "initial_wall_overlap": 1e300})
+        # (the step and the walls were checked on one rank: a running scene may press a wall deeper)
+        out.allow_unstable, out.wall_tol = what["options"]["allow_unstable_dt"], what["options"]["initial_wall_overlap"]
+        out._L, out._driven_extra, out._lock_extra = what["ledger"]
+        out.time, out.steps = what["time"]
+        out.dt_changes, out.unconverged_returns, out.active_pairs, out.outgrown = what["counts"]
+        if root:
+            out.law_state.events = list(sim.law_state.events)   # (rank 0 holds the scene's events so far)
+        return out
 
     # ------------------------------------------------------------------ the local arrays
     def _compose(self, ids, fields):
@@ -129,8 +178,11 @@ class DistributedSimulation(Simulation):
         self.n_own = ids.size
         local = {k: np.concatenate([fields[k], ghosts[k]]) for k in ghosts}
         self.p = _particles(local, np.concatenate([ids, ghost_ids]))
+        law_fields = {k[len(_LAW):]: a for k, a in local.items() if k.startswith(_LAW)}
         if getattr(self, "law_state", None) is not None:
-            self.law_state.take_grain_fields({k[len(_LAW):]: a for k, a in local.items() if k.startswith(_LAW)})
+            self.law_state.take_grain_fields(law_fields)
+        else:   # (a live scene's, composed before the law's state exists: taken after it does)
+            self._law_fields = {k: a[:self.n_own] for k, a in law_fields.items()}
         carried = [{k.split(".", 2)[2]: a[:self.n_own] for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
                    for c in range(len(getattr(self, "carriers", ())))]
         if carried:

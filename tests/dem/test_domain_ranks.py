@@ -15,4 +15,4 @@ def test_decomposition_on_three_ranks():
                           os.path.join(ROOT, "tests", "mpi", "test_distributed_mpi.py")],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
-    assert "9 passed" in res.stdout
+    assert "10 passed" in res.stdout

@@ -284,3 +284,43 @@ def test_a_saved_bonded_scene_resumes_bit_for_bit(tmp_path_factory):
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in b)
     assert back.energy_balance() == sim.energy_balance()
     assert _events(back.broken_bonds()) == _events(sim.broken_bonds())
+
+
+def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
+    """``DistributedSimulation.spread(comm, sim)``: a Simulation stepped on rank 0, spread
+    amid its breaks (and a linear scene amid its settling, walls and servo moving), steps on
+    as the Simulation does: the same breaks and spin locks, positions and ledger to roundoff
+    (the sums run in another order; within 1e-9, as one rank against the Simulation above)."""
+    import pickle
+    p, walls, bonds = bonded_bar()
+    scenes = [("bonded", lambda: Simulation(p, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS), 30, 300)]
+    q, law, qwalls, servos = box_scene()
+    scenes.append(("linear", lambda: Simulation(q, law, qwalls, servos, **OPTS), 300, 300))
+    for name, build, before, after in scenes:
+        ref = None
+        if comm.rank == 0:
+            ref = build()
+            if name == "bonded":
+                ref.install_bonds(bonds)
+            ref.run(before)
+        copy = pickle.loads(pickle.dumps(ref)) if comm.rank == 0 else None
+        spread = DistributedSimulation.spread(comm, copy)
+        assert spread.time == comm.bcast(ref.time if comm.rank == 0 else None) and spread.n_total == comm.bcast(
+            ref.p.n if comm.rank == 0 else None)
+        spread.run(after)
+        x = spread.gathered("x")
+        ledger, intact, broken = spread.energy_balance(), spread.intact_bonds(), spread.broken_bonds()
+        flags = spread.gathered("flags")
+        if comm.rank == 0:
+            ref.run(after)
+            by_id = np.argsort(ref.p.ids)
+            assert _rel(x, ref.p.x[by_id]) < 1e-9, name
+            assert np.array_equal(flags, ref.p.flags[by_id]), name
+            bal = ref.energy_balance()
+            for k in ("energy", "work", "dissipated", "created"):
+                assert abs(ledger[k] - bal[k]) <= 1e-9 * bal["scale"], (name, k)
+            if name == "bonded":
+                assert intact == ref.intact_bonds() < 464 - 100   # (most of the breaks come after the spread)
+                assert _events(broken) == _events(ref.broken_bonds())
+            else:
+                assert np.abs(qwalls[5].point - ref.walls[5].point).max() <= 1e-9 * abs(ref.walls[5].point).max()
