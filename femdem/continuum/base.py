@@ -1,5 +1,6 @@
 """The interface the coupling uses to talk to a continuum, and nothing else."""
 
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -50,13 +51,18 @@ class Route:
         self.source = np.repeat(np.arange(comm.size), self.recv)   # the asking rank of each row
         self._identity = comm.size == 1 and bool(np.all(self.order == np.arange(dest.size)))
 
+    # wall seconds spent in the exchanges of every route (a coupling books them as its exchange)
+    seconds = 0.0
+
     def _exchange(self, values, sent, got, n_out, width):
         """``values`` grouped by destination (``sent`` rows to each rank) for ``got`` rows from each."""
         if self.comm.size == 1:
             return values.copy()
+        t0 = time.perf_counter()
         out = np.empty((n_out, width))
         self.comm.Alltoallv([values, (sent * width, _starts(sent) * width), MPI.DOUBLE],
                             [out, (got * width, _starts(got) * width), MPI.DOUBLE])
+        Route.seconds += time.perf_counter() - t0
         return out
 
     def forward(self, values, width=3):

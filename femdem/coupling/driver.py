@@ -46,6 +46,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from ..continuum.base import Route
 from ..errors import InputError, check_known, positive
 from ..timing import Timer
 from .overlap import Overlap
@@ -280,6 +281,13 @@ class Coupling:
             self.timers["exchange"] += time.perf_counter() - t0
         self.port.moved = False
 
+    def _book_continuum(self, t0, r0):
+        """The time since ``t0`` as the continuum's, less the shell values' travel between
+        ranks since the routes' clock read ``r0``, which is the exchange's."""
+        moved = Route.seconds - r0
+        self.timers["continuum"] += time.perf_counter() - t0 - moved
+        self.timers["exchange"] += moved
+
     def _dot(self, a, b):
         """Sum over the shell of a * b, added over the ranks (each holds its own grains)."""
         return self.comm.allreduce(float(np.sum(a * b)))
@@ -332,7 +340,7 @@ class Coupling:
             kick = f
         else:
             kick = self._f_kick  # the mean over the previous continuum step's DEM steps
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), Route.seconds
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, kick)
         v_old = self.vS
@@ -340,7 +348,7 @@ class Coupling:
         u_T = self.uS
         self.uS = self.c.displacement_at(self.emb)
         self.vS = self.c.velocity_at(self.emb)
-        self.timers["continuum"] += time.perf_counter() - t0
+        self._book_continuum(t0, r0)
         self.W_point += self._dot(kick, 0.5 * (v_old + self.vS)) * n * dt
         # (what spans DEM steps is kept among the carried per-shell values: a spread DEM may
         # hand shell grains to other ranks at any step)
@@ -405,14 +413,14 @@ class Coupling:
         f = k[:, None] * gap                                   # on the continuum; -f on the grains
         self._lambda = f
         carry = self._carry / Dt
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), Route.seconds
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, f + carry)
         v_old, u_T = self.vS, self.uS
         self.c.advance(Dt)
         self.uS = self.c.displacement_at(self.emb)
         self.vS = self.c.velocity_at(self.emb)
-        self.timers["continuum"] += time.perf_counter() - t0
+        self._book_continuum(t0, r0)
         self.W_point += self._dot(f + carry, 0.5 * (v_old + self.vS)) * Dt
         self._impulse, self._u_T = np.zeros_like(gap), u_T
         for j in range(n):
@@ -459,19 +467,20 @@ class Coupling:
         lam = {}
 
         def tie(vc):
-            t1 = time.perf_counter()
+            t1, r1 = time.perf_counter(), Route.seconds
             lam["L"] = self._cg(v_pred - vc, md, Dt, self._lambda)
-            lam["t"] = time.perf_counter() - t1
+            lam["r"] = Route.seconds - r1   # (the mobility's routing: exchange)
+            lam["t"] = time.perf_counter() - t1 - lam["r"]
             return lam["L"]
 
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), Route.seconds
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, carry)
         v_old = self.vS
         self.c.advance(Dt, tie=(self.emb, tie))
         self.uS = self.c.displacement_at(self.emb)
         self.vS = self.c.velocity_at(self.emb)
-        self.timers["continuum"] += time.perf_counter() - t0 - lam["t"]
+        self._book_continuum(t0 + lam["t"], r0)
         self.timers["multipliers"] += lam["t"]
         L = lam["L"]
         self.W_point += self._dot(L + carry, 0.5 * (v_old + self.vS)) * Dt
@@ -495,12 +504,12 @@ class Coupling:
         for j in range(n):
             f = self._dem_step()
         self._follow()
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), Route.seconds
         self.c.clear_point_forces()
         self.c.add_point_forces(self.emb, f)
         self.c.solve(**self.solve_options)
         new = self.c.displacement_at(self.emb)
-        self.timers["continuum"] += time.perf_counter() - t0
+        self._book_continuum(t0, r0)
         self.change = self._largest(new - self.uS)
         self.uS = self.uS + self.relaxation * (new - self.uS)
         self.steps += 1
