@@ -92,3 +92,32 @@ def test_a_spread_dem_couples_as_one_on_rank_zero(backend, handshake, n_sub):
     for k in ("dem_energy", "continuum_energy", "W_point", "W_shell", "created"):
         assert abs(e2[k] - e1[k]) <= 1e-10 * e1["scale"], (k, e1[k], e2[k])
     assert abs(e2["relative_error"]) < 0.01
+
+
+@pytest.mark.parametrize("backend,handshake", [("fem", "bridging"), ("fdm", "layer")])
+def test_a_spread_coupled_scene_resumes_bit_for_bit(tmp_path_factory, backend, handshake):
+    """Each rank saves its part of the DEM (DistributedSimulation.save) and its shell's
+    coupling values (Coupling.state: each rank its own); a scene built afresh takes them back
+    (the continuum's part from rank 0) and runs on with the same bits as the straight run,
+    across a cut moved before the save (the grains sit on other ranks than the fresh scene's)."""
+    import pickle
+    folder = WORLD.bcast(str(tmp_path_factory.mktemp("spread")) if WORLD.rank == 0 else None)
+    path = os.path.join(folder, "dem")
+    straight = scene(True, backend, handshake, 1)
+    straight.run(10)
+    shift_a_cut(straight)
+    straight.run(30)
+    first = scene(True, backend, handshake, 1)
+    first.run(10)
+    shift_a_cut(first)
+    first.run(15)
+    first.sim.save(path)
+    saved = pickle.dumps(first.state())
+    again = scene(True, backend, handshake, 1)
+    sim = DistributedSimulation.resume(WORLD, path)
+    again.set_state(pickle.loads(saved), sim=sim)
+    again.run(15)
+    for name in ("x", "v", "w"):
+        assert np.array_equal(again.sim.gathered(name), straight.sim.gathered(name)), name
+    assert np.array_equal(again.uS, straight.uS) and np.array_equal(again.port.ids, straight.port.ids)
+    assert again.energy_balance() == straight.energy_balance()
