@@ -60,6 +60,8 @@ P.add_argument("--far-nu", type=float, default=None, help="the far field's Poiss
 P.add_argument("--n-sub", type=int, default=None,
                help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
 P.add_argument("--seed", type=int, default=0)
+P.add_argument("--spread-dem", action="store_true",
+               help="consolidate the rock on rank 0, then jack with the DEM spread over all the ranks")
 P.add_argument("--compare", action="store_true", help="both back-ends on the same sample, one plot")
 P.add_argument("--all-dem", action="store_true",
                help="also the same scene with the DEM filling the chamber (the chamber then defaults to "
@@ -95,6 +97,9 @@ try:
     scene.check(all_dem=False)
 except InputError as e:
     case.parser.error(str(e))
+if args.spread_dem and (args.checkpoint_every or args.resume):
+    case.parser.error("--spread-dem: checkpoints of a run with its DEM spread are not written yet; "
+                      "drop --checkpoint-every / --resume, or run without --spread-dem.")
 
 
 def jack(backend, tag):
@@ -107,11 +112,14 @@ def jack(backend, tag):
         case.print(f"pile: resuming {tag} from {ckpt.path} (shoulder at "
                    f"{saved['rows'][-1]['shoulder_depth_D'] if saved['rows'] else 0.0:.3f} D)")
     run = PileRun(scene, backend=backend, handshake=args.handshake, comm=case.comm, cache_dir=args.samples,
-                  log=case.print, resume=saved)
+                  log=case.print, resume=saved, spread_dem=args.spread_dem)
     hist = History(os.path.join(out, "history.csv")) if case.rank == 0 else None
     frames = ParticleSeries(out) if case.rank == 0 else None
     mine = saved["case"] if saved is not None else None
-    x_start = (mine["x_start"] if mine else run.sim.p.x[np.argsort(run.sim.p.ids)].copy()) if case.rank == 0 else None
+    if run.spread:   # (the start positions by id, gathered: collective)
+        x_start = mine["x_start"] if mine else run.sim.gathered("x")
+    else:
+        x_start = (mine["x_start"] if mine else run.sim.p.x[np.argsort(run.sim.p.ids)].copy()) if case.rank == 0 else None
     marks = list(np.linspace(0.0, scene.depth, max(args.frames, 1)))
     nxt = [mine["next_frame"] if mine else 0]
     if case.rank == 0 and mine:
@@ -119,11 +127,13 @@ def jack(backend, tag):
             hist.record(**row)
         frames.entries = list(mine["frames"])
 
-    def on_row(r, row):
-        hist.record(**row)
+    def on_row(r, row):   # (on rank 0; with the DEM spread, on every rank)
+        if case.rank == 0:
+            hist.record(**row)
         if nxt[0] < len(marks) and row["shoulder_depth_D"] >= marks[nxt[0]]:
-            p = r.sim.p
-            frames.write(r.sim.time, p, {"displacement": p.x - x_start[p.ids]})
+            p = r.sim.scene_particles() if r.spread else r.sim.p
+            if case.rank == 0:
+                frames.write(r.sim.time, p, {"displacement": p.x - x_start[p.ids]})
             nxt[0] += 1
 
     def case_state():
@@ -145,6 +155,9 @@ def jack(backend, tag):
     spread = run.cp.timers.over_ranks(case.comm) if run.cp is not None else None   # collective
     if run.cont is not None:
         run.cont.write(os.path.join(out, "continuum.xdmf" if backend == "fem" else "continuum.vtu"))
+    # the whole rock (gathered by id when spread: collective) and its broken bonds
+    grains = run.sim.scene_particles() if run.spread else run.sim.p if case.rank == 0 else None
+    events = run.sim.broken_bonds() if run.spread or case.rank == 0 else None
     if case.rank != 0:
         return run, None
     hist.close()
@@ -157,7 +170,7 @@ def jack(backend, tag):
     summary = {
         "backend": backend or "all-DEM", "handshake": args.handshake if backend else None,
         "scene": dataclasses.asdict(scene), "d50_m": scene.d50, "rock_elastic": run.elastic, **run.info,
-        "ranks": case.comm.size, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
+        "ranks": case.comm.size, "dem_spread": run.spread, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
         "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
         "F_mean_0_1D_N": run.mean_force(0.0, 1.0),
         "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),
@@ -179,9 +192,9 @@ def jack(backend, tag):
                    f"{cav['q_b_measured_Pa'] / 1e6:.3g} MPa against cavity expansion {cav['q_b_cavity_Pa'] / 1e6:.3g} "
                    f"MPa: ratio {cav['ratio']:.2f}")
     write_summary(os.path.join(out, "summary.json"), summary)
-    slice_png(run, x_start, os.path.join(out, "slice.png"))
+    slice_png(run, x_start, os.path.join(out, "slice.png"), grains, events)
     case.print(f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s, rank 0):\n"
-               + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=run.sim.p.n))
+               + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=grains.n))
     case.print(f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the work done on the rock "
                f"{energy['boundary_work_J']:.3e} J")
     if abs(energy["relative"]) > 1e-3:
@@ -190,14 +203,14 @@ def jack(backend, tag):
     return run, summary
 
 
-def slice_png(run, x_start, path):
+def slice_png(run, x_start, path, p, ev):
     """Grains cut by the vertical plane through the axis at the sector's middle angle (the
     symmetry planes are walls: grains sit one radius off them), coloured by displacement,
     with the broken bonds near that plane and the pile's outline."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    p, d = run.sim.p, scene.d50
+    d = scene.d50
     ids = p.ids
     th = np.radians(0.5 * scene.sector) if scene.sector < 360.0 else 0.0
     e, m = np.array([np.cos(th), np.sin(th), 0.0]), np.array([-np.sin(th), np.cos(th), 0.0])
@@ -215,7 +228,6 @@ def slice_png(run, x_start, path):
     disks.set_clim(0.0, float(np.percentile(u[near], 98)) if near.any() else 1.0)
     ax.add_collection(disks)
     fig.colorbar(disks, ax=ax, label="grain displacement / D")
-    ev = run.sim.broken_bonds()
     if ev["x"].size:
         b = np.abs(ev["x"] @ m) < 0.5 * d
         ax.plot((ev["x"][b] @ e) * 1e3, ev["x"][b, 2] * 1e3, "r.", ms=2, alpha=0.7, label="broken bonds")

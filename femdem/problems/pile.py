@@ -41,6 +41,7 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from mpi4py import MPI
 
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
@@ -475,12 +476,17 @@ class PileRun:
     """
 
     def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
-                 log=print, resume=None):
+                 log=print, resume=None, spread_dem=False):
         if comm is None:
             raise InputError("PileRun: pass comm= (the ranks that run the pile together, e.g. MPI.COMM_WORLD).")
         self.scene, self.backend, self.handshake = scene, backend, handshake
         self.comm = comm
         self.rank0 = self.comm.rank == 0
+        # the DEM consolidated on rank 0, then spread over the ranks for the jacking
+        self.spread = bool(spread_dem) and comm.size > 1
+        if self.spread and comm.bcast(resume is not None, root=0):
+            raise InputError("pile: a run with its DEM spread over the ranks cannot resume from a checkpoint yet; "
+                             "resume without --spread-dem (as it was started) or start afresh.")
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
         resuming = self.comm.bcast(resume is not None, root=0)
@@ -503,6 +509,7 @@ class PileRun:
                      f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)")
         self.rock = None
         self._rock0 = None
+        self._z_top = Hc   # the rock's initial top (Rock's z_top)
         info = None
         if self.rank0 and resume is not None:
             self._rock0 = resume["rock0"]
@@ -533,36 +540,26 @@ class PileRun:
             if self.rank0:
                 self.sim.remove_wall(self.rock.cylinder)
                 self.sim.remove_wall(self.rock.base)
+            if self.spread:
+                self._spread_dem()
             from ..coupling import Coupling
             # pad: a surface grain of the shell may stand up to a grain above the mesh's top
             self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm, pad=scene.d50,
                                fit_dt=handshake == "bridging",
                                n_sub=1 if handshake == "bridging" else (scene.n_sub or None))
-        elif self.rank0 and scene.outer == "stress":   # the all-DEM chamber wall held at p0
-            self.sim.servos = [Servo(self.rock.cylinder, scene.p0, relax=0.05,
-                                     vmax=2e-5 * scene.rock.d00 / self.sim.dt)]
+        else:
+            if self.rank0 and scene.outer == "stress":   # the all-DEM chamber wall held at p0
+                self.sim.servos = [Servo(self.rock.cylinder, scene.p0, relax=0.05,
+                                         vmax=2e-5 * scene.rock.d00 / self.sim.dt)]
+            if self.spread:
+                self._spread_dem()
         self.surface0 = None
         self.pile = None
-        if self.rank0:
-            D, d = scene.diameter, scene.d50
-            self.surface0 = self.rock.surface(0.5 * D + 2 * d)
-            mat = {"E_mod": scene.pile_E, "kappa": 1.0, "mu": scene.pile_mu}
-            self.pile = cone_pile(D, self.surface0 + 0.02 * D, scene.apex_angle, length=4 * D + H, material=mat)
-            # lower it until a grain is 0.01 D from its surface (no travel through air): the
-            # clearance shrinks as the pile goes down, so bisect on the drop
-            p = self.sim.p
-            x = p.x.copy()
-
-            def clear(drop):
-                x[:, 2] = p.x[:, 2] + drop   # the grains raised = the pile lowered
-                return float(np.min(self.pile.signed_distance(x) - p.r))
-
-            lo, hi = 0.0, self.surface0 + 0.02 * D - float(np.min(p.x[:, 2]))
-            for _ in range(50):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if clear(mid) > 0.01 * D else (lo, mid)
+        if self.rank0 or self.spread:
+            self.surface0, lo = self._placement if self.spread else self._place()
+            self.pile = self._pile()
             self.pile.point[2] -= lo
-            self.sim.add_wall(self.pile)
+            self.sim.add_wall(self.pile)   # (collective when spread: every rank its own copy of the pile)
             self.tip0 = float(self.pile.point[2])
         self.t_setup = time.perf_counter() - self.t_start
         self.rows = []
@@ -575,12 +572,60 @@ class PileRun:
         if resuming:
             self._restore(resume)
 
+    def _pile(self):
+        """The pile wall with its tip 0.02 D above the surface."""
+        sc = self.scene
+        D, H = sc.diameter, sc.lengths()[1]
+        mat = {"E_mod": sc.pile_E, "kappa": 1.0, "mu": sc.pile_mu}
+        return cone_pile(D, self.surface0 + 0.02 * D, sc.apex_angle, length=4 * D + H, material=mat)
+
+    def _place(self):
+        """(The surface, the pile's drop): lowered until a grain is 0.01 D from its surface (no
+        travel through air); the clearance shrinks as the pile goes down, so bisect on the
+        drop (rank 0, on the whole rock)."""
+        D, d = self.scene.diameter, self.scene.d50
+        self.surface0 = self.rock.surface(0.5 * D + 2 * d)
+        pile = self._pile()
+        p = self.sim.p
+        x = p.x.copy()
+
+        def clear(drop):
+            x[:, 2] = p.x[:, 2] + drop   # the grains raised = the pile lowered
+            return float(np.min(pile.signed_distance(x) - p.r))
+
+        lo, hi = 0.0, self.surface0 + 0.02 * D - float(np.min(p.x[:, 2]))
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if clear(mid) > 0.01 * D else (lo, mid)
+        return self.surface0, lo
+
+    def _spread_dem(self):
+        """The consolidated rock (rank 0's Simulation) spread over the ranks; the pile placed
+        on the whole rock first (collective)."""
+        from ..dem.distributed import DistributedSimulation
+        self._placement = self.comm.bcast(self._place() if self.rank0 else None, root=0)
+        self.sim = DistributedSimulation.spread(self.comm, self.sim if self.rank0 else None)
+        self.sim.on_outgrown = "flag"
+
+    def _owned(self):
+        """This rank's grains (rows) of the DEM."""
+        return self.sim._owned_rows()
+
+    def _max(self, v):
+        return self.comm.allreduce(v, op=MPI.MAX) if self.spread else v
+
+    def _sum(self, v):
+        return self.comm.allreduce(v) if self.spread else v
+
     # ------------------------------------------------------------------ restart
     def state(self):
         """The whole run as a picklable dict (collective; rank 0's is complete, the others
         None): the scene, the consolidated rock as the run started from it, the rock now (its
         Simulation with walls, pile, bonds, contact history and ledger), the coupling's and
         the continuum's state, the history rows and the loop's position."""
+        if self.spread:
+            raise InputError("pile: checkpoints of a run with its DEM spread over the ranks are not written yet; "
+                             "run without --checkpoint-every, or without --spread-dem.")
         cp = self.cp.state() if self.cp is not None else None
         if not self.rank0:
             return None
@@ -626,7 +671,8 @@ class PileRun:
         """Largest displacement of a shell grain since the coupling started, in d50 S."""
         if self.cp is None:
             return 0.0
-        return float(np.linalg.norm(self.cp.port.positions() - self.cp.X_S, axis=1).max()) / self.scene.d50
+        most = float(np.linalg.norm(self.cp.port.positions() - self.cp.X_S, axis=1).max(initial=0.0))
+        return self._max(most) / self.scene.d50
 
     def free_grains_in_shell(self):
         """Free grains whose centre is more than half-way into the shell (the DEM zone is too
@@ -634,13 +680,14 @@ class PileRun:
         the rock's initial top (a grain thrown up over the shell is in the air, not in it)."""
         if self.overlap is None:
             return 0
-        p = self.sim.p
-        free = (p.flags & DRIVEN) == 0
-        inside = (self.overlap.depth(p.x) > 0.5 * self.overlap.thickness) & (p.x[:, 2] < self.rock.z_top)
-        return int(np.sum(free & inside))
+        p, n = self.sim.p, self.sim._owned_rows()
+        free = (p.flags[:n] & DRIVEN) == 0
+        inside = (self.overlap.depth(p.x[:n]) > 0.5 * self.overlap.thickness) & (p.x[:n, 2] < self._z_top)
+        return self._sum(int(np.sum(free & inside)))
 
     def record(self, cont_energy=0.0):
-        """One history row (rank 0); ``cont_energy``: the far field's kinetic + strain energy (J)."""
+        """One history row (rank 0; spread: every rank, collective); ``cont_energy``: the far
+        field's kinetic + strain energy (J)."""
         sc, sim, pile = self.scene, self.sim, self.pile
         full = 1.0 / sc.fraction
         tip, total = full * pile.tip_force[2], full * pile.force[2]
@@ -650,15 +697,16 @@ class PileRun:
                "shoulder_depth_D": self.shoulder_depth() / sc.diameter,
                "F_tip_N": tip, "F_shaft_N": total - tip, "F_total_N": total, "q_b_Pa": qb,
                "F_radial_N": float(np.hypot(pile.force[0], pile.force[1])),
-               "bonds_broken": self.rock.bonds0 - sim.intact_bonds(),
+               "bonds_broken": self.info["bonds"] - sim.intact_bonds(),
                "inertial_number": sc.inertial_number(max(qb, sc.p0)),
                "kinetic_J": L["kinetic_translation"] + L["kinetic_rotation"], "strain_J": L["strain"],
                "dissipated_J": L["dissipated"], "pile_work_J": L["work_walls"], "continuum_J": cont_energy,
                "shell_disp_d50": self.shell_displacement(), "contacts_pile": pile.contacts,
                "wall_s": time.perf_counter() - self.t_start}
         self.rows.append(row)
+        n = self._owned()
         self._overlap_max = max(self._overlap_max,
-                                float(np.max(pile.overlap_check(sim.p.x, sim.p.r), initial=0.0)))
+                                self._max(float(np.max(pile.overlap_check(sim.p.x[:n], sim.p.r[:n]), initial=0.0))))
         n_in = self.free_grains_in_shell()
         if n_in and not self.warned_shell:
             self.warned_shell = True
@@ -685,6 +733,7 @@ class PileRun:
             self.t_jack = 0.0
             self.wall = time.perf_counter() - self.t_start
             return self.rows
+        dem = self.rank0 or self.spread   # this rank steps (part of) the DEM
         dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
         n_sub = self.cp.n if self.cp is not None else 1
         travel = self.comm.bcast((self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
@@ -701,7 +750,7 @@ class PileRun:
         if bar is not None and k:
             bar.update(k * n_sub)
         if k == 0:   # (a resumed run keeps the timers of the part before)
-            if self.rank0:
+            if dem:
                 self.sim.reset_timers()
             if self.cp is not None:
                 self.cp.timers.reset()   # (the DEM's timer on rank 0)
@@ -711,7 +760,7 @@ class PileRun:
         while True:
             done = None
             m = 1
-            if self.rank0:
+            if dem:
                 v = sc.velocity * min(1.0, self.sim.time / t_ramp) if t_ramp > 0 else sc.velocity
                 v = max(v, 0.01 * sc.velocity) if self.sim.time == 0 else v
                 self.pile.velocity[:] = (0.0, 0.0, -v)
@@ -719,7 +768,7 @@ class PileRun:
                     m = every - k % every   # past the ramp: straight on to the next record
             if self.cp is not None:
                 self.cp.step()
-            elif self.rank0:    # all-DEM: the other ranks only take part in the collectives
+            elif dem:    # all-DEM on rank 0: the other ranks only take part in the collectives
                 self.sim.run(m)
             k += m
             outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
@@ -732,11 +781,11 @@ class PileRun:
                 if self.cont is not None:
                     e = self.cont.energy()   # collective
                     ce = e["kinetic"] + e["strain"]
-                if self.rank0:
+                if dem:
                     t0 = time.perf_counter()
                     row = self.record(ce)
                     done = row["shoulder_depth_D"] >= sc.depth or (max_steps is not None and k * n_sub >= max_steps)
-                    if callback:
+                    if callback:   # (spread: on every rank, which may gather the scene)
                         callback(self, row)
                     self.sim.timers["output"] += time.perf_counter() - t0
                 done = self.comm.bcast(done, root=0)
@@ -823,8 +872,8 @@ class PileRun:
     def energy(self):
         """Energy closure (collective): created / pile work, and the pieces (J)."""
         # the scale: the work done on the rock by walls (the pile; a chamber servo) and the surcharge
-        dem = self.sim.energy_balance() if self.rank0 else None
-        work = (dem["work_walls"], dem["work_walls"] + dem["work_external"]) if self.rank0 else None
+        dem = self.sim.energy_balance() if self.rank0 or self.spread else None
+        work = (dem["work_walls"], dem["work_walls"] + dem["work_external"]) if dem is not None else None
         if self.cp is not None:
             bal = self.cp.energy_balance()
             work = self.comm.bcast(work, root=0)
@@ -838,7 +887,8 @@ class PileRun:
 
     def timers(self):
         """Wall time by phase (s) on this rank: the DEM's, the continuum's and the coupling's
-        (one femdem.timing.Timer; on ranks other than 0 only the continuum and exchange)."""
-        if self.rank0:
+        (one femdem.timing.Timer; on ranks other than 0 only the continuum and exchange, unless
+        the DEM is spread)."""
+        if self.rank0 or self.spread:
             return dict(self.sim.timers)
         return dict(self.cp.timers) if self.cp is not None else {}

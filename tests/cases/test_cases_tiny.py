@@ -195,3 +195,25 @@ def test_coupled_block_spreads_its_dem_over_two_ranks(tmp_path):
         assert two["dem_spread"] and not one["dem_spread"] and two["shell_grains"] == one["shell_grains"]
         assert abs(two["settlement_dem_m"] / one["settlement_dem_m"] - 1) < tol, handshake
         assert two["steps_or_cycles"] == one["steps_or_cycles"]
+
+
+def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
+    """``mpirun -n 2 pile.py --smoke --spread-dem``: the rock consolidated on rank 0 is spread
+    over both ranks for the jacking; the case gathers the grains for its frames and slice and
+    writes what the one-rank case writes (the curve against the DEM on rank 0:
+    tests/mpi/test_pile_mpi.py)."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    out = tmp_path / "out"
+    res = subprocess.run([mpirun, "-n", "2", sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--smoke",
+                          "--quiet", "--spread-dem", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                         timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    run = json.loads((out / "fem" / "summary.json").read_text())
+    assert run["dem_spread"] and run["ranks"] == 2 and run["F_1D_N"] > 0 and run["bonds_broken"] > 0
+    assert abs(run["energy"]["relative"]) < 1e-3
+    for name in ("history.csv", "slice.png", "particles.pvd"):
+        assert (out / "fem" / name).exists()
+    res = subprocess.run([mpirun, "-n", "2", sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--smoke",
+                          "--spread-dem", "--checkpoint-every", "100", "--out", str(out)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode != 0 and "--spread-dem: checkpoints" in res.stderr   # refused before any work

@@ -20,8 +20,9 @@ SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamb
              velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
 
-def _curve(comm, steps):
-    run = PileRun(PileScene(**SMOKE), backend="fem", comm=comm, log=lambda *a: None)
+def _curve(comm, steps, spread=False):
+    run = PileRun(PileScene(**SMOKE), backend="fem", comm=comm, log=lambda *a: None, spread_dem=spread)
+    assert run.spread == spread
     rows = run.run(records=200, max_steps=steps)
     keys = ("F_total_N", "F_tip_N", "bonds_broken", "shell_disp_d50", "continuum_J", "strain_J")
     return np.array([[r[k] for k in keys] for r in rows]) if comm.rank == 0 else None
@@ -70,3 +71,23 @@ def test_pile_resumed_on_two_ranks_equals_the_straight_run():
         assert np.array_equal(again.sim.p.x, run.sim.p.x)
     e1, e2 = run.energy(), again.energy()
     assert e1 == e2
+
+
+def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero():
+    """The rock consolidated on rank 0, then spread over both ranks for the jacking
+    (DistributedSimulation.spread, the coupling's shell handed over by the ranks that own its
+    grains), against the same run with the DEM on rank 0 (the FEM partitioned alike): the
+    two differ in the DEM's sums only, by the bounds of the test above."""
+    world = MPI.COMM_WORLD
+    here = _curve(world, 4000)
+    spread = _curve(world, 4000, spread=True)
+    if world.rank == 0:
+        assert spread.shape == here.shape and here.shape[0] > 10
+        loaded = np.flatnonzero(here[:, 0] > 0.0)
+        assert loaded.size > 3 and 2 < loaded[0] < 10
+        rel = (np.abs(spread - here) / np.abs(here).max(axis=0)).max(axis=1)
+        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
+        assert rel[loaded[0]] <= 1e-5 and np.all(rel[:loaded[0] + 10] <= 1e-2), rel
+        f1, f2 = here[loaded, 0].mean(), spread[loaded, 0].mean()
+        assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
+        assert np.array_equal(spread[:, 2], here[:, 2]) or abs(spread[-1, 2] - here[-1, 2]) <= 2   # breaks
