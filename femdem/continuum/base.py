@@ -49,7 +49,7 @@ class Route:
         self.recv = np.asarray(comm.alltoall(self.send.tolist()), np.int64) if comm.size > 1 else self.send.copy()
         self.n_rows = int(self.recv.sum())
         self.source = np.repeat(np.arange(comm.size), self.recv)   # the asking rank of each row
-        self._identity = comm.size == 1 and bool(np.all(self.order == np.arange(dest.size)))
+        self._identity = comm.size == 1   # (every point stays, in its order: the stable sort of one rank)
 
     # wall seconds spent in the exchanges of every route (a coupling books them as its exchange)
     seconds = 0.0
@@ -85,11 +85,6 @@ class Route:
 
 def _starts(counts):
     return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-
-
-def local_route(comm, n_points):
-    """A route that keeps every point on its own rank (each rank holds what it asks)."""
-    return Route(comm, np.full(n_points, comm.rank, np.int64))
 
 
 @dataclass

@@ -139,7 +139,6 @@ class Coupling:
         if self.n_shell == 0:
             raise InputError("Coupling: no particle centre lies in the overlap shell; thicken the shell "
                              "(Overlap 'thickness') or move the core boundary.")
-        self.S = shell          # this rank's shell grains (rows when attached)
         self.X_S = x[shell].copy()
         port.attach(shell, first_key=self.comm.exscan(int(shell.size)) or 0)
         # the per-shell values move with their grains (a spread DEM hands grains between ranks)

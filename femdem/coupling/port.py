@@ -292,6 +292,3 @@ class EmptyPort:
 
     def balance_initial_forces(self):
         return 0
-
-    def set_dt(self, dt):
-        pass

@@ -164,7 +164,7 @@ class DistributedSimulation(Simulation):
         self.halo = Halo(self.slabs, fields["x"], self.ghost_width)
         # the ghosts' fields in one message: every field as float64 columns (flags, counts and
         # ids below 2**53 are exact)
-        names = [k for k in fields if k != "whist"]
+        names = [k for k in fields if k != "whist" and not k.startswith(_CARRY)]   # (carriers keep owned rows only)
         sent = self.halo.sent
         cols = [np.asarray(fields[k][sent], np.float64).reshape(sent.size, int(np.prod(fields[k].shape[1:])))
                 for k in names]
@@ -183,7 +183,7 @@ class DistributedSimulation(Simulation):
             self.law_state.take_grain_fields(law_fields)
         else:   # (a live scene's, composed before the law's state exists: taken after it does)
             self._law_fields = {k: a[:self.n_own] for k, a in law_fields.items()}
-        carried = [{k.split(".", 2)[2]: a[:self.n_own] for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
+        carried = [{k.split(".", 2)[2]: a for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
                    for c in range(len(getattr(self, "carriers", ())))]
         if carried:
             self._carried_back(carried)
