@@ -13,7 +13,9 @@ continuum's ParaView file. The last line gives F(1D), the total force when the s
 diameter below the initial surface (or at the deepest point reached).
 With --checkpoint-every N each run is saved to results/pile/<run>/checkpoint.pkl every N DEM
 steps (at the next history row) and on SIGTERM or Ctrl-C, which then stop it; the same command
-with --resume continues it bit for bit (a finished run of --compare / --all-dem is not redone).
+with --resume continues it bit for bit (a finished run of --compare / --all-dem is not redone);
+with --spread-dem each rank saves its part beside it (checkpoint.pkl.<set>.rank<r>of<k>), and the
+run resumes on as many ranks.
 """
 
 import dataclasses
@@ -97,9 +99,6 @@ try:
     scene.check(all_dem=False)
 except InputError as e:
     case.parser.error(str(e))
-if args.spread_dem and (args.checkpoint_every or args.resume):
-    case.parser.error("--spread-dem: checkpoints of a run with its DEM spread are not written yet; "
-                      "drop --checkpoint-every / --resume, or run without --spread-dem.")
 
 
 def jack(backend, tag):
@@ -146,10 +145,7 @@ def jack(backend, tag):
         ckpt.close()
         raise SystemExit(str(e))
     if args.checkpoint_every:   # the finished run, so a resumed --compare / --all-dem does not redo it
-        st = run.state()   # (collective)
-        if case.rank == 0:
-            st["case"] = case_state()
-        ckpt.write(st, 0)
+        run.save(ckpt, 0, case_state)   # (collective)
     ckpt.close()
     energy = run.energy()
     spread = run.cp.timers.over_ranks(case.comm) if run.cp is not None else None   # collective

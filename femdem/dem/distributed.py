@@ -533,8 +533,13 @@ class DistributedSimulation(Simulation):
             hint = (f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with that many "
                     "(mpirun -n ...)") if saved else ""
             raise InputError(f"DistributedSimulation.resume: {errors[0]}{hint}.")
-        sim.comm = sim.slabs.comm = sim.halo.comm = comm
-        return sim
+        return sim.attach(comm)
+
+    def attach(self, comm):
+        """This rank's part, unpickled, put on the ranks of ``comm`` (as many as saved it, this
+        rank at the saved rank): a communicator does not pickle. Returns self."""
+        self.comm = self.slabs.comm = self.halo.comm = comm
+        return self
 
     # ------------------------------------------------------------------ the whole scene
     def gathered(self, name):

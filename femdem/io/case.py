@@ -49,10 +49,12 @@ class Case:
         """The case's Checkpoints for <out>/``name`` from --checkpoint-every; with --resume,
         the saved state as well (else None; also None for a missing file with
         ``missing_ok``: a run of the case that had not started). Returns (checkpoints, state)."""
-        from .checkpoint import Checkpoints, load
+        from .checkpoint import Checkpoints, load, load_part
         path = self.path(name)
         resume = self.args.resume and not (missing_ok and not os.path.exists(path))
         state = load(path) if resume else None
+        if state is not None and "parts" in state:   # a run spread over the ranks: each rank its own part too
+            state["part"] = load_part(self.comm, path, state)
         return Checkpoints(path, self.args.checkpoint_every), state
 
     def parse(self, argv=None):

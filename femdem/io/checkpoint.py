@@ -6,11 +6,17 @@ walls, servos, ledger, law and neighbour list with the contact and bond history;
 compiled stepping is rebuilt on first use). It is written to a temporary file beside the
 target, flushed to disk and renamed over it, so a run killed while writing leaves the last
 complete checkpoint in place.
+
+A run spread over MPI ranks saves a set: each rank its own part (``<path>.<token>.rank<r>of<k>``),
+then rank 0 the main file naming the set's token; the older parts go only after that, so a
+run killed at any point leaves one complete set that the main file names.
 """
 
+import glob
 import os
 import pickle
 import signal
+import uuid
 
 from ..errors import InputError
 from .atomic import write_atomically
@@ -39,6 +45,65 @@ def load(path):
         raise InputError(f"checkpoint: {path!r} has format {data.get('format') if isinstance(data, dict) else '?'}, "
                          f"this femdem reads format {FORMAT}; rerun from the start.")
     return data["state"]
+
+
+def part_file(path, token, rank, ranks):
+    """The file of rank ``rank``'s part (of ``ranks``) of the checkpoint set ``token`` at ``path``."""
+    return f"{path}.{token}.rank{rank}of{ranks}"
+
+
+def _together(comm, error, what):
+    """Raise on every rank when any rank's ``error`` is set (one rank stopping alone would
+    leave the others waiting)."""
+    errors = [e for e in comm.allgather(error) if e]
+    if errors:
+        raise InputError(f"checkpoint: {what}: {errors[0]}.")
+
+
+def save_parts(comm, path, main, part):
+    """Save a set (collective): every rank's ``part`` to its own file, then ``main`` (rank 0's
+    dict; the others pass None) to ``path`` with the set's token under "parts", then remove
+    this rank's parts of older sets. Returns the bytes this rank wrote."""
+    token = comm.bcast(uuid.uuid4().hex[:12] if comm.rank == 0 else None, root=0)
+    mine = part_file(path, token, comm.rank, comm.size)
+    nbytes, error = 0, None
+    try:
+        nbytes = save(mine, {"part": part, "token": token, "rank": comm.rank, "ranks": comm.size})
+    except Exception as e:
+        error = f"rank {comm.rank} could not write {mine!r} ({e})"
+    _together(comm, error, "the parts were not all written, the last complete set is kept")
+    error = None
+    if comm.rank == 0:
+        try:
+            nbytes += save(path, {**main, "parts": {"token": token, "ranks": comm.size}})
+        except Exception as e:
+            error = f"rank 0 could not write {path!r} ({e})"
+    _together(comm, error, "the main file was not written, the last complete set is kept")
+    for old in glob.glob(glob.escape(path) + f".*.rank{comm.rank}of*"):
+        if old != mine:
+            os.remove(old)
+    return nbytes
+
+
+def load_part(comm, path, main):
+    """This rank's part of the set that ``main`` (the dict saved at ``path``, read on every
+    rank) names; a set saved on another number of ranks, or a missing part, is refused on
+    every rank by name. Collective."""
+    ranks, token = main["parts"]["ranks"], main["parts"]["token"]
+    if ranks != comm.size:
+        raise InputError(f"checkpoint: {path!r} was saved by a run spread over {ranks} ranks, this one has "
+                         f"{comm.size}; resume with mpirun -n {ranks}.")
+    mine = part_file(path, token, comm.rank, comm.size)
+    part, error = None, None
+    try:
+        data = load(mine)
+        if data.get("token") != token or data.get("rank") != comm.rank:
+            error = f"{mine!r} is not rank {comm.rank}'s part of the set {path!r} names"
+        part = data["part"]
+    except InputError as e:
+        error = str(e)
+    _together(comm, error, f"cannot resume from {path!r}")
+    return part
 
 
 class StopGuard:
@@ -115,6 +180,12 @@ class Checkpoints:
         """Save ``state`` now (None: this rank writes nothing, under MPI only rank 0 writes)."""
         if state is not None:
             save(self.path, state)
+        self.last, self.saved = steps, self.saved + 1
+
+    def write_parts(self, comm, main, part, steps):
+        """Save a set of per-rank parts (``save_parts``; collective): ``main`` on rank 0
+        (None elsewhere), ``part`` on every rank."""
+        save_parts(comm, self.path, main, part)
         self.last, self.saved = steps, self.saved + 1
 
     def exit_if_stopped(self, steps, stop=None):

@@ -469,10 +469,11 @@ class PileRun:
     shares). Collective over ``comm``; the DEM lives on rank 0.
 
     ``resume``: a ``state()`` saved by an earlier run of the same scene, back-end and
-    handshake (on rank 0; None elsewhere): the consolidated rock is taken from it instead of
-    being built again, the far field, coupling and pile are set up as that run set them up,
-    and the run's DEM, continuum, coupling and history continue from where it was saved
-    (bit for bit on the same number of threads).
+    handshake (on rank 0; None elsewhere; with the DEM spread, every rank its own, which holds
+    its part under "part"): the consolidated rock is taken from it instead of being built
+    again, the far field, coupling and pile are set up as that run set them up, and the run's
+    DEM, continuum, coupling and history continue from where it was saved (bit for bit on the
+    same number of ranks and threads).
     """
 
     def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
@@ -484,9 +485,6 @@ class PileRun:
         self.rank0 = self.comm.rank == 0
         # the DEM consolidated on rank 0, then spread over the ranks for the jacking
         self.spread = bool(spread_dem) and comm.size > 1
-        if self.spread and comm.bcast(resume is not None, root=0):
-            raise InputError("pile: a run with its DEM spread over the ranks cannot resume from a checkpoint yet; "
-                             "resume without --spread-dem (as it was started) or start afresh.")
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
         resuming = self.comm.bcast(resume is not None, root=0)
@@ -495,6 +493,17 @@ class PileRun:
         if self.comm.bcast(other, root=0):   # (refused on every rank)
             raise InputError("pile: the checkpoint is of another run (scene, back-end or handshake differ); "
                              "resume with the options the run was started with, or start afresh.")
+        was = self.comm.bcast(resume.get("spread", 0) if self.rank0 and resume is not None else 0, root=0)
+        if resuming and was != (comm.size if self.spread else 0):
+            raise InputError(f"pile: the checkpoint was saved by a run with its DEM "
+                             f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
+                             f"{f'spread over {comm.size} ranks' if self.spread else 'on rank 0'}; resume "
+                             f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}.")
+        if resuming and self.spread:
+            has = isinstance(resume, dict) and isinstance(resume.get("part"), dict)
+            if not all(self.comm.allgather(has)):
+                raise InputError("pile: resuming a spread run needs every rank's own part of the checkpoint under "
+                                 "'part' (femdem.io.checkpoint.load_part, or this rank's state()).")
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir
@@ -622,40 +631,65 @@ class PileRun:
         """The whole run as a picklable dict (collective; rank 0's is complete, the others
         None): the scene, the consolidated rock as the run started from it, the rock now (its
         Simulation with walls, pile, bonds, contact history and ledger), the coupling's and
-        the continuum's state, the history rows and the loop's position."""
-        if self.spread:
-            raise InputError("pile: checkpoints of a run with its DEM spread over the ranks are not written yet; "
-                             "run without --checkpoint-every, or without --spread-dem.")
+        the continuum's state, the history rows and the loop's position. With the DEM spread,
+        every rank's dict holds its own part under "part" (its DistributedSimulation and its
+        shell's coupling state) and rank 0's the rest ("rock" is then None)."""
         cp = self.cp.state() if self.cp is not None else None
+        part = {"dem": self.sim, "coupling": cp} if self.spread else None
         if not self.rank0:
-            return None
-        return {"scene": asdict(self.scene), "backend": self.backend, "handshake": self.handshake,
-                "rock0": self._rock0, "info": self.info, "rock": self.rock, "coupling": cp,
-                "rows": [dict(r) for r in self.rows], "k": self._k, "finished": self.finished,
-                "warned_shell": self.warned_shell,
-                "overlap_max": self._overlap_max, "wall_s": self.wall_before + time.perf_counter() - self.t_start}
+            return {"part": part} if self.spread else None
+        st = {"scene": asdict(self.scene), "backend": self.backend, "handshake": self.handshake,
+              "rock0": self._rock0, "info": self.info, "rock": None if self.spread else self.rock,
+              "coupling": None if self.spread else cp, "spread": self.comm.size if self.spread else 0,
+              "rows": [dict(r) for r in self.rows], "k": self._k, "finished": self.finished,
+              "warned_shell": self.warned_shell,
+              "overlap_max": self._overlap_max, "wall_s": self.wall_before + time.perf_counter() - self.t_start}
+        if self.spread:
+            st["part"] = part
+        return st
+
+    def save(self, checkpoint, steps, case_state=None):
+        """Write ``state()`` with ``case_state()`` (rank 0) under "case" to ``checkpoint`` (a
+        femdem.io.checkpoint.Checkpoints; collective): one file, or with the DEM spread a set
+        of per-rank parts and rank 0's main file."""
+        st = self.state()
+        if self.rank0:
+            st["case"] = case_state() if case_state else None
+        if self.spread:
+            part = st.pop("part")
+            checkpoint.write_parts(self.comm, st if self.rank0 else None, part, steps)
+        else:
+            checkpoint.write(st, steps)
 
     def _restore(self, st):
-        if self.rank0:
+        if self.spread:   # each rank its part of the DEM; the rows on every rank (records are collective)
+            self.sim = st["part"]["dem"].attach(self.comm)
+            self.sim.on_outgrown = "flag"
+            loop = self.comm.bcast({k: st[k] for k in ("rows", "warned_shell", "overlap_max", "k", "wall_s",
+                                                        "finished")} if self.rank0 else None, root=0)
+        elif self.rank0:
             self.rock = st["rock"]
             self.sim = self.rock.sim
+        if self.rank0 or self.spread:
             piles = [w for w in self.sim.walls if w.name == self.pile.name]
             if len(piles) != 1:
                 raise InputError("pile: the checkpoint's DEM has no pile wall; start afresh.")
             self.pile = piles[0]
-            self.rows = [dict(r) for r in st["rows"]]
-            self.warned_shell, self._overlap_max = st["warned_shell"], st["overlap_max"]
-            self._k, self.wall_before, self.finished = st["k"], st["wall_s"], st["finished"]
+            loop = st if not self.spread else loop
+            self.rows = [dict(r) for r in loop["rows"]]
+            self.warned_shell, self._overlap_max = loop["warned_shell"], loop["overlap_max"]
+            self._k, self.wall_before, self.finished = loop["k"], loop["wall_s"], loop["finished"]
         self._k, self.finished = self.comm.bcast((self._k, self.finished), root=0)
         if self.cp is not None:
-            self.cp.set_state(st["coupling"] if self.rank0 else None, sim=self.sim)
+            mine = st["part"]["coupling"] if self.spread else st["coupling"] if self.rank0 else None
+            self.cp.set_state(mine, sim=self.sim)
         outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
         if outgrown:   # stopped because the fixed step no longer held: choose the steps again
             old = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
             if self.cp is not None:
                 dt, n = self.cp.refit_steps()
             else:
-                if self.rank0:
+                if self.rank0 or self.spread:
                     self.sim.set_dt(None)
                 dt, n = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0), 1
             self.refits += 1
@@ -810,10 +844,7 @@ class PileRun:
         self._k = k
         where = "no checkpoint (pass a Checkpoints to run())"
         if checkpoint is not None:
-            st = self.state()
-            if self.rank0:
-                st["case"] = case_state() if case_state else None
-            checkpoint.write(st, k * n_sub)
+            self.save(checkpoint, k * n_sub, case_state)
             where = f"checkpoint written to {checkpoint.path}; run the same command with --resume to go on " \
                     "with the step re-derived"
         raise StepOutgrownError(f"{why} pile: stopped at the end of the coupled step, {where}.")
@@ -824,10 +855,7 @@ class PileRun:
         if not due:
             return
         t0 = time.perf_counter()
-        st = self.state()
-        if self.rank0:
-            st["case"] = case_state() if case_state else None
-        checkpoint.write(st, steps)
+        self.save(checkpoint, steps, case_state)
         if self.rank0:
             self.sim.timers["output"] += time.perf_counter() - t0
         stop = self.comm.allreduce(int(checkpoint.stopping()))

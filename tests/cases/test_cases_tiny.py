@@ -204,16 +204,22 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     tests/mpi/test_pile_mpi.py)."""
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
     out = tmp_path / "out"
-    res = subprocess.run([mpirun, "-n", "2", sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--smoke",
-                          "--quiet", "--spread-dem", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                         timeout=900)
+    pile = [os.path.join(ROOT, "cases", "pile.py"), "--smoke", "--quiet", "--out", str(out)]
+    two = [mpirun, "-n", "2", sys.executable] + pile + ["--spread-dem", "--checkpoint-every", "2000"]
+    res = subprocess.run(two, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     run = json.loads((out / "fem" / "summary.json").read_text())
     assert run["dem_spread"] and run["ranks"] == 2 and run["F_1D_N"] > 0 and run["bonds_broken"] > 0
     assert abs(run["energy"]["relative"]) < 1e-3
-    for name in ("history.csv", "slice.png", "particles.pvd"):
+    for name in ("history.csv", "slice.png", "particles.pvd", "checkpoint.pkl"):
         assert (out / "fem" / name).exists()
-    res = subprocess.run([mpirun, "-n", "2", sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--smoke",
-                          "--spread-dem", "--checkpoint-every", "100", "--out", str(out)], cwd=ROOT,
-                         capture_output=True, text=True, timeout=900)
-    assert res.returncode != 0 and "--spread-dem: checkpoints" in res.stderr   # refused before any work
+    assert len(list((out / "fem").glob("checkpoint.pkl.*.rank*of2"))) == 2   # the last set's parts only
+    # resumed from its parts, the finished run is not redone and reports the same
+    res = subprocess.run(two + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    again = json.loads((out / "fem" / "summary.json").read_text())
+    assert again["F_1D_N"] == run["F_1D_N"] and again["bonds_broken"] == run["bonds_broken"]
+    # on another number of ranks the set is refused by name, before any work
+    res = subprocess.run([sys.executable] + pile + ["--resume"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=900)
+    assert res.returncode != 0 and "spread over 2 ranks" in res.stderr and "mpirun -n 2" in res.stderr, res.stderr

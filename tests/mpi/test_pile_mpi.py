@@ -20,12 +20,14 @@ SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamb
              velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
 
+KEYS = ("F_total_N", "F_tip_N", "bonds_broken", "shell_disp_d50", "continuum_J", "strain_J")
+
+
 def _curve(comm, steps, spread=False):
     run = PileRun(PileScene(**SMOKE), backend="fem", comm=comm, log=lambda *a: None, spread_dem=spread)
     assert run.spread == spread
     rows = run.run(records=200, max_steps=steps)
-    keys = ("F_total_N", "F_tip_N", "bonds_broken", "shell_disp_d50", "continuum_J", "strain_J")
-    return np.array([[r[k] for k in keys] for r in rows]) if comm.rank == 0 else None
+    return np.array([[r[k] for k in KEYS] for r in rows]) if comm.rank == 0 else None
 
 
 def test_pile_on_two_ranks_follows_one_rank():
@@ -73,14 +75,37 @@ def test_pile_resumed_on_two_ranks_equals_the_straight_run():
     assert e1 == e2
 
 
-def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero():
+def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero(tmp_path_factory):
     """The rock consolidated on rank 0, then spread over both ranks for the jacking
     (DistributedSimulation.spread, the coupling's shell handed over by the ranks that own its
     grains), against the same run with the DEM on rank 0 (the FEM partitioned alike): the
-    two differ in the DEM's sums only, by the bounds of the test above."""
+    two differ in the DEM's sums only, by the bounds of the test above. The spread run is
+    saved part-way (each rank its part, then the main file) and resumed from the files in a
+    fresh run, which must give the straight run's rows bit for bit."""
+    from femdem.io.checkpoint import Checkpoints, load, load_part
     world = MPI.COMM_WORLD
     here = _curve(world, 4000)
-    spread = _curve(world, 4000, spread=True)
+    path = world.bcast(str(tmp_path_factory.mktemp("spread") / "checkpoint.pkl") if world.rank == 0 else None)
+    scene = PileScene(**SMOKE)
+    run = PileRun(scene, backend="fem", comm=world, log=lambda *a: None, spread_dem=True)
+    run.run(records=200, max_steps=1500)
+    ckpt = Checkpoints(path)
+    run.save(ckpt, 1500)
+    run.save(ckpt, 1500)   # a second set replaces the first: one part per rank left
+    ckpt.close()
+    rows = run.run(records=200, max_steps=4000)
+    spread = np.array([[r[k] for k in KEYS] for r in rows]) if world.rank == 0 else None
+    import glob
+    assert len(glob.glob(path + ".*.rank*of2")) == 2
+    saved = load(path)
+    saved["part"] = load_part(world, path, saved)
+    again = PileRun(scene, backend="fem", comm=world, log=lambda *a: None, spread_dem=True, resume=saved)
+    assert again.spread and 0 < len(again.rows) < len(rows)
+    again.run(records=200, max_steps=4000)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(again.rows) == strip(run.rows)   # (on every rank: the records are collective)
+    assert np.array_equal(again.sim.gathered("x"), run.sim.gathered("x"))
+    assert again.energy() == run.energy()
     if world.rank == 0:
         assert spread.shape == here.shape and here.shape[0] > 10
         loaded = np.flatnonzero(here[:, 0] > 0.0)
