@@ -24,9 +24,13 @@ Under mpirun -n k the confinements are shared over the ranks (rank r takes the r
 summary and figure: each row is the computation one rank alone makes with the same number of
 threads (the pair chunks follow the thread count, so other thread counts differ in roundoff,
 which a sample's failure amplifies).
+With --spread-dem every confinement runs in turn on all the ranks, its DEM spread over them
+(DistributedSimulation): the way to a sample too big for one machine.
 With --checkpoint-every N each rank's runs are saved to <out>/checkpoint.pkl (rank 0) or
 checkpoint_rank<r>.pkl every N steps (and on SIGTERM or Ctrl-C, which then stop it); the same
-command with --resume continues it bit for bit.
+command with --resume continues it bit for bit. With --spread-dem each rank saves its part of
+the cell beside checkpoint.pkl (checkpoint.pkl.<set>.rank<r>of<k>), and the run resumes on as
+many ranks.
 """
 
 import argparse
@@ -60,6 +64,8 @@ case.parser.add_argument("--rate-study", action=argparse.BooleanOptionalAction, 
                          help="halve the rate until peak q and softening converge (--no-rate-study: --rate alone)")
 case.parser.add_argument("--min-rate", type=float, default=MIN_RATE, help="the rate study's lowest rate, 1/s")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
+case.parser.add_argument("--spread-dem", action="store_true",
+                         help="under mpirun -n k, run each confinement on all k ranks with its DEM spread over them")
 add_rock_options(case.parser)
 case.add_checkpoint_options()
 args = case.parse()
@@ -90,13 +96,17 @@ Cell = CylinderCell if args.shape == "cylinder" else TriaxialCell
 size = [L, L, 2 * L]
 
 comm = case.comm
-mine = confinements[comm.rank::comm.size]   # this rank's share
+spread = args.spread_dem and comm.size > 1
+mine = confinements if spread else confinements[comm.rank::comm.size]   # this rank's share
+if spread:
+    cell_options["comm"] = comm
 shape = "cylinder" if args.shape == "cylinder" else "box"
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
     case.print(f"sample: {args.shape} {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} "
                f"bonds ({sample.meta.get('floating_removed', 0)} floating grains removed); {len(confinements)} "
-               f"confinements over {comm.size} rank(s)")
+               + (f"each with its DEM spread over {comm.size} ranks" if args.spread_dem and comm.size > 1
+                  else f"confinements over {comm.size} rank(s)"))
 case.wait()
 if comm.rank != 0:
     sample = rock_sample(rock, size, args.porosity, args.seed, args.samples, shape=shape)
@@ -110,9 +120,25 @@ def converged(study):
 
 
 if mine:
-    ckpt, saved = case.checkpoints("checkpoint.pkl" if comm.rank == 0 else f"checkpoint_rank{comm.rank}.pkl")
-    # the whole run's state: each confinement's runs (one per rate), and the test under way
-    run = saved or {"args": vars(args), "studies": {}, "test": None}
+    ckpt, saved = case.checkpoints("checkpoint.pkl" if comm.rank == 0 or spread else f"checkpoint_rank{comm.rank}.pkl")
+    if saved is not None and ("parts" in saved) != spread:
+        raise InputError("triaxial: --resume with other options than the checkpointed run's (--spread-dem differs); "
+                         "give the same ones.")
+    # the whole run's state: each confinement's runs (one per rate), and the test under way (spread:
+    # every rank's own, whose cell holds its part of the DEM, saved as its part of a set)
+    run = (saved["part"] if spread else saved) if saved is not None else {"args": vars(args), "studies": {}, "test": None}
+
+    def save(steps):
+        if spread:
+            ckpt.write_parts(comm, {"args": vars(args)} if comm.rank == 0 else None, run, steps)
+        else:
+            ckpt.write(run, steps)
+
+    def offer_save(steps):
+        if spread:
+            ckpt.offer_parts(comm, {"args": vars(args)} if comm.rank == 0 else None, run, steps)
+        else:
+            ckpt.offer(run, steps)
     # a finished rate study may be resumed with a lower --min-rate: the unconverged confinements go on
     same = lambda a: {k: v for k, v in a.items() if k not in ("resume", "checkpoint_every", "quiet", "min_rate")}  # noqa: E731
     if saved and same(run["args"]) != same(vars(args)):
@@ -125,9 +151,11 @@ if mine:
             # the test under way at the checkpoint, when it is this one
             test = run["test"] if run["test"] is not None and run["test"].get("for") == (s3, rate) else None
             cell = test["cell"] if test else Cell(sample, rock, **cell_options)
+            if test and spread:
+                cell.sim.attach(comm)
             tag = f"{s3 / 1e6:g}MPa" + (f"_{rate:g}per_s" if args.rate_study else "")
-            hist = History(case.path(f"history_{tag}.csv"))
-            record = lambda r: hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
+            hist = History(case.path(f"history_{tag}.csv")) if comm.rank == 0 or not spread else None
+            record = lambda r: hist and hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
             for r in test["rows"] if test else []:   # the rows before the checkpoint
                 record(r)
 
@@ -139,16 +167,17 @@ if mine:
                 run["test"] = state
                 steps = done_steps() + state["cell"].sim.steps
                 if state.get("outgrown"):   # the fixed step became unstable: save, and resume with a smaller one
-                    ckpt.write(run, steps)
+                    save(steps)
                     ckpt.close()
                     raise SystemExit(f"triaxial: {state['outgrown']} Checkpoint written to {ckpt.path}; run the "
                                      "same command with --resume to continue with the step re-derived for the "
                                      "stiffer network.")
-                ckpt.offer(run, steps)
+                offer_save(steps)
 
             t0 = time.perf_counter()
             res = triaxial(cell, s3, args.strain, rate, callback=record, state=test, checkpoint=offer)
-            hist.close()
+            if hist:
+                hist.close()
             run["test"] = None
             k = int(np.argmax(res["q"]))
             row = {"confinement": s3, "rate": rate, "inertial_number": cell.inertial_number(rate, s3),
@@ -167,22 +196,22 @@ if mine:
                              f"final {row['q_final'] / 1e6:.3f} MPa (softening index {row['softening_index']:.3f}), "
                              f"eps_v {row['eps_v_final']:.4f}, broken {row['broken']}/{row['bonds']}, "
                              f"{row['steps']} steps in {row['wall_s']:.1f} s\n"
-                             + cell.sim.timers.report(steps=cell.sim.steps, particles=cell.sim.p.n))
+                             + cell.sim.timers.report(steps=cell.sim.steps, particles=len(sample.r) if spread else cell.sim.p.n))
             study.append({"row": row, "curve": res})
-            if comm.size == 1:
+            if comm.size == 1 or spread:
                 case.print(row["report"])
             if args.checkpoint_every:   # every finished test is kept
-                ckpt.write(run, done_steps())
-            ckpt.offer(run, done_steps())
+                save(done_steps())
+            offer_save(done_steps())
     ckpt.close()
-    studies = {s3: run["studies"][s3] for s3 in mine}
+    studies = {s3: run["studies"][s3] for s3 in mine} if comm.rank == 0 or not spread else {}
 else:
     studies = {}
 # rank 0 gathers every rank's confinements (collective) and puts them in order
 parts = case.gather(studies)
 if comm.rank == 0:
     studies = {k: v for part in parts for k, v in part.items()}
-    if comm.size > 1:
+    if comm.size > 1 and not spread:
         for s3 in confinements:
             for e in studies[s3]:
                 case.print(e["row"]["report"])

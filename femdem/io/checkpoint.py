@@ -188,13 +188,23 @@ class Checkpoints:
         save_parts(comm, self.path, main, part)
         self.last, self.saved = steps, self.saved + 1
 
-    def exit_if_stopped(self, steps, stop=None):
+    def offer_parts(self, comm, main, part, steps):
+        """``offer`` for a set of per-rank parts (collective): saved when due on any rank;
+        after a signal on any rank, saved and every rank exits."""
+        if comm.allreduce(int(self.due(steps))):
+            self.write_parts(comm, main, part, steps)
+        stop = comm.allreduce(int(self.stopping()))
+        self.exit_if_stopped(steps, (self.guard.stop or "a signal on another rank") if stop else None,
+                             quiet=comm.rank != 0)
+
+    def exit_if_stopped(self, steps, stop=None, quiet=False):
         """After a signal (or ``stop``: a signal on another rank), release the guard and exit
-        with a message saying how to resume."""
+        with a message saying how to resume (``quiet``: exit code 1 without it, for ranks
+        other than 0)."""
         stop = stop or self.guard.stop
         if stop:
             self.close()
-            raise SystemExit(f"stopped by {stop} at step {steps}: checkpoint written to {self.path}; "
+            raise SystemExit(1 if quiet else f"stopped by {stop} at step {steps}: checkpoint written to {self.path}; "
                              "run the same command with --resume to continue.")
 
     def close(self):

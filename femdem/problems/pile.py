@@ -859,7 +859,8 @@ class PileRun:
         if self.rank0:
             self.sim.timers["output"] += time.perf_counter() - t0
         stop = self.comm.allreduce(int(checkpoint.stopping()))
-        checkpoint.exit_if_stopped(steps, (checkpoint.guard.stop or "a signal on another rank") if stop else None)
+        checkpoint.exit_if_stopped(steps, (checkpoint.guard.stop or "a signal on another rank") if stop else None,
+                                   quiet=not self.rank0)
 
     # ------------------------------------------------------------------ results
     def force_at(self, depth_D=1.0):

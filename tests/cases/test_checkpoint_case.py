@@ -93,3 +93,24 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     a, b = (json.loads((d / "fem" / "summary.json").read_text()) for d in (straight, cut))
     assert a["F_1D_N"] == b["F_1D_N"] and a["steps"] == b["steps"] and a["energy"] == b["energy"]
     assert out.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")
+
+
+def test_triaxial_spread_over_two_ranks_sigterm_then_resume_equals_a_straight_run(tmp_path):
+    """``mpirun -n 2 triaxial.py --spread-dem``: each confinement's DEM over both ranks. Cut by
+    SIGTERM (mpirun hands it to both ranks; each saves its part of the cell, rank 0 the main
+    file) and resumed, it writes the straight spread run's history byte for byte; against one
+    rank, the same peak to 1 % and the same breaks to 5 % (the DEM's sums differ in order)."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    one = ["--confinements", "0.5", "--spread-dem"]
+    spread = lambda out, *extra: [mpirun, "-n", "2"] + _triaxial(out, tmp_path / "samples", *one, *extra)  # noqa: E731
+    subprocess.run(_triaxial(tmp_path / "serial", tmp_path / "samples", *one), env=ENV, check=True, timeout=600)
+    straight, cut = tmp_path / "straight", tmp_path / "cut"
+    run = _start(spread(straight))
+    _stopped_after_a_checkpoint(spread(cut, "--checkpoint-every", "600"), cut / "checkpoint.pkl")
+    assert not (cut / "summary.json").exists() and len(list(cut.glob("checkpoint.pkl.*.rank*of2"))) == 2
+    _finished(_start(spread(cut, "--checkpoint-every", "600", "--resume")))
+    _finished(run)
+    assert (cut / "history_0.5MPa.csv").read_bytes() == (straight / "history_0.5MPa.csv").read_bytes()
+    s, c, r = (json.loads((d / "summary.json").read_text())["rows"][0] for d in (tmp_path / "serial", cut, straight))
+    assert c["q_peak"] == r["q_peak"] and c["broken"] == r["broken"]
+    assert abs(c["q_peak"] / s["q_peak"] - 1) < 0.01 and abs(c["broken"] - s["broken"]) <= 0.05 * s["broken"], (c, s)
