@@ -804,8 +804,9 @@ class PileRun:
                 self.cp.step()
             elif dem:    # all-DEM on rank 0: the other ranks only take part in the collectives
                 self.sim.run(m)
+            # (the steps taken, from rank 0: the ranks without DEM keep the same count)
+            outgrown, m = self.comm.bcast((self.sim.outgrown, m) if self.rank0 else None, root=0)
             k += m
-            outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
             if outgrown:
                 self._stop_outgrown(outgrown, checkpoint, k, n_sub, case_state, bar)
             if bar is not None:

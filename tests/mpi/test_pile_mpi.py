@@ -116,3 +116,34 @@ def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero(tmp_path_factory)
         f1, f2 = here[loaded, 0].mean(), spread[loaded, 0].mean()
         assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
         assert np.array_equal(spread[:, 2], here[:, 2]) or abs(spread[-1, 2] - here[-1, 2]) <= 2   # breaks
+
+
+def test_the_all_dem_pile_on_two_ranks_follows_one_rank():
+    """The all-DEM reference (the chamber all DEM, its wall a servo at p0) under two ranks.
+    With its DEM on rank 0 the other rank only takes part in the collectives, and must keep
+    the step count as rank 0 jumps from record to record past the ramp (it once fell out of
+    step and hung): the same rows, bit for bit, as one rank. Spread over both ranks, the rows
+    follow within the bounds of the coupled runs above (the DEM's sums differ in order)."""
+    world = MPI.COMM_WORLD
+    scene = PileScene(**{**SMOKE, "chamber_radius": 1.6, "chamber_height": 2.5, "outer": "stress"})
+
+    def rows(comm, spread=False):
+        run = PileRun(scene, backend=None, comm=comm, log=lambda *a: None, spread_dem=spread)
+        assert run.spread == spread and run.sim.servos if comm.rank == 0 else True
+        out = run.run(records=200, max_steps=8000)
+        return run, np.array([[r[k] for k in ("F_total_N", "F_tip_N", "bonds_broken", "kinetic_J", "strain_J")]
+                              for r in out]) if comm.rank == 0 else None
+
+    run2, two = rows(world)          # first: its rank 0 makes the sample the others reuse
+    ramp = run2.comm.bcast(run2.sim.time if world.rank == 0 else None) > 2 * scene.ramp * scene.diameter / scene.velocity
+    assert ramp   # past the ramp: the records were jumped to
+    _, spread = rows(world, spread=True)
+    if world.rank == 0:
+        _, one = rows(MPI.COMM_SELF)
+        assert one.shape[0] > 10 and np.array_equal(two, one)
+        loaded = np.flatnonzero(one[:, 0] > 0.0)
+        assert loaded.size > 3
+        rel = (np.abs(spread - one) / np.abs(one).max(axis=0)).max(axis=1)
+        assert spread.shape == one.shape and np.all(rel[:loaded[0] + 1] <= 1e-5), rel
+        assert abs(spread[loaded, 0].mean() - one[loaded, 0].mean()) <= 0.05 * one[loaded, 0].mean(), rel
+    world.barrier()
