@@ -20,7 +20,9 @@ updates per second of each and the cost ratio of the pair phase; last line
 
 --mpi-scaling (under `mpirun -n 2`): the deck on one rank and one thread (the plain
 Simulation) and spread over the ranks (DistributedSimulation, one thread each), the same
-steps; particle-steps/s of each, the parallel efficiency (rate on k ranks / (k x rate on one)),
+steps, alternating with k whole decks run at once, one per rank (what the machine gives k busy
+cores: its ceiling); particle-steps/s of each (medians), the parallel efficiency (rate on k
+ranks / (k x rate on one)) and the same against the ceiling,
 the ghost shell's messages and bytes per step per rank, and the largest difference between the
 two runs' final positions (relative to the box); last line
 `mpi scaling: 1 rank <ps/s> 2 ranks <ps/s> efficiency <e> max difference <d>`.
@@ -188,21 +190,29 @@ if args.mpi_scaling:
         if c is not None:
             wall = c.allreduce(wall, op=MPI.MAX)
         return sim, wall
-    one_rate, x_one = None, None
-    if case.rank == 0:
-        box.build(4, 4, threads=1, parallel=False).run(20)   # compiled before timing
-        runs = [timed_run(None) for _ in range(args.repeats)]
-        one = runs[-1][0]
-        n = one.p.n
-        one_rate = statistics.median(n * timed / w for _, w in runs)
-        x_one = one.p.x[np.argsort(one.p.ids)]
-        case.print(f"1 rank x 1 thread: {one_rate:.4g} particle-steps/s (median of {args.repeats})")
-    case.wait()
-    rates = []
+    # the machine's speed drifts within minutes (a lone core also runs faster than two busy
+    # ones): the three kinds of run alternate, and each ratio is of medians
+    box.build(4, 4, threads=1, parallel=False).run(20)   # compiled before timing
+    ones, rates, alone = [], [], []
     for _ in range(args.repeats):
-        dist, wall = timed_run(comm)
+        if case.rank == 0:   # one rank, the others asleep
+            one, wall = timed_run(None)
+            ones.append(one.p.n * timed / wall)
+        case.wait()
+        dist, wall = timed_run(comm)   # spread over the ranks
         rates.append(dist.n_total * timed / wall)
-    rate = statistics.median(rates)
+        case.wait()
+        comm.Barrier()   # every rank its own whole deck at once: what the machine gives k busy cores
+        lone, wall = timed_run(None)
+        alone.append(comm.allreduce(lone.p.n * timed / wall))
+        del lone
+    one_rate, rate, ceiling = (statistics.median(v) if v else None for v in (ones, rates, alone))
+    if case.rank == 0:
+        n = one.p.n
+        x_one = one.p.x[np.argsort(one.p.ids)]
+        case.print(f"1 rank x 1 thread: {one_rate:.4g} particle-steps/s (median of {args.repeats}); {comm.size} "
+                   f"independent decks at once: {ceiling:.4g} in all (the machine's ceiling "
+                   f"{ceiling / (comm.size * one_rate):.3f} of {comm.size} lone runs)")
     x_k = dist.gathered("x")
     # the ghost shell: what each rank sends per step, 8 bytes a number: positions, velocities
     # and spins of the grains the rank below holds as ghosts, down; forces, torques and contact
@@ -225,6 +235,8 @@ if args.mpi_scaling:
                   "bytes_per_step_inner_rank": 128 * per_cut, "ghosts_per_owned": k * width / extent,
                   "slabs_fit": extent / k >= width} for k in (8, 16, 32, 64, 128, 256)]
         eff = rate / (comm.size * one_rate)
+        # the decomposition's own loss: the spread run against k whole decks run at once
+        eff_machine = rate / ceiling
         diff = float(np.abs(x_k - x_one).max() / box.box_size(args.nxy))
         case.print(report)
         for row in per_rank:
@@ -242,11 +254,14 @@ if args.mpi_scaling:
                       f"box deck, {n} grains, one thread per rank")
         write_summary(case.path("summary.json"), {
             "particles": n, "steps_timed": timed, "ranks": comm.size, "one_rank_particle_steps_per_s": one_rate,
-            "ranks_particle_steps_per_s": rate, "ranks_runs": rates, "efficiency": eff,
+            "ranks_particle_steps_per_s": rate, "ranks_runs": rates, "efficiency": eff, "one_rank_runs": ones,
+            "independent_decks_particle_steps_per_s": ceiling, "independent_runs": alone,
+            "machine_ceiling": ceiling / (comm.size * one_rate), "efficiency_against_ceiling": eff_machine,
             "max_position_difference_relative_to_box": diff, "per_rank": per_rank,
             "ghost_width_m": width, "slab_axis": axis, "extent_m": extent, "model_ghosts_per_cut": per_cut,
             "measured_bytes_per_step": measured, "model": model,
             "timing_s": dict(dist.timers)})
+        case.print(f"spread over {comm.size} ranks against {comm.size} independent decks at once: {eff_machine:.3f}")
         case.print(f"mpi scaling: 1 rank {one_rate:.4g} {comm.size} ranks {rate:.4g} efficiency {eff:.3f} "
                    f"max difference {diff:.3g}")
     raise SystemExit(0)

@@ -404,8 +404,7 @@ class DistributedSimulation(Simulation):
                self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, inner, po_inner)
             ta = time.perf_counter()
             if moving is not None:
-                moved = self.halo.down_finish(moving)
-                p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+                K.unpack_rows(self.halo.down_finish(moving), n, p.x, p.v, p.w)
                 moving = None
             tb = time.perf_counter()
             pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
@@ -413,10 +412,7 @@ class DistributedSimulation(Simulation):
             t1 = time.perf_counter()
             K.gather_sides(n, p.n, self.rev_start, self.rev_k, self.touch, self.cf, self._ghost_sides)
             back = self.halo.back(self._ghost_sides)
-            if sent.size:
-                p.f[sent] += back[:, 0:3]
-                p.t[sent] += back[:, 3:6]
-                p.ncontact[sent] += back[:, 6].astype(p.ncontact.dtype)
+            K.add_rows(sent, back, p.f, p.t, p.ncontact)
             t2 = time.perf_counter()
             wk(self.wparams, self.wkind, g, wv, self.whist, self._wall_start, self._wall_rows, p.x, p.v, p.w, p.r,
                self.inv_m, self._fw, self._tw, self._ncw, self.dt, self.nchunks, io)
@@ -461,9 +457,7 @@ class DistributedSimulation(Simulation):
             self.time += self.dt
             done += 1
             # the ghosts follow their owners: sent now, waited for after the next step's inner pairs
-            pack[:, 0:3] = x_o[sent]
-            pack[:, 3:6] = v_o[sent]
-            pack[:, 6:9] = w_o[sent]
+            K.pack_rows(sent, x_o, v_o, w_o, pack)
             moving = self.halo.down_start(pack)
             t7 = time.perf_counter()
             tm["pairs"] += (ta - t0) + (t1 - tb)
@@ -475,8 +469,7 @@ class DistributedSimulation(Simulation):
                 break
         if moving is not None:   # (the ghosts are where their owners are between calls)
             t0 = time.perf_counter()
-            moved = self.halo.down_finish(moving)
-            p.x[n:], p.v[n:], p.w[n:] = moved[:, 0:3], moved[:, 3:6], moved[:, 6:9]
+            K.unpack_rows(self.halo.down_finish(moving), n, p.x, p.v, p.w)
             tm["exchange"] += time.perf_counter() - t0
         for name, v in tm.items():
             self.timers[name] += v

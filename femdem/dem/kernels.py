@@ -612,6 +612,43 @@ def add_sides(rev_start, rev_k, touch, cf, i, F0, F1, F2, T0, T1, T2, nc):
 
 
 @njit(cache=True)
+def pack_rows(rows, x, v, w, out):
+    """``out[k]`` = (x, v, w) of grain ``rows[k]`` (9 numbers a row: m, m/s, rad/s): what a
+    rank lends to the rank below as ghosts each step (numpy's fancy indexing costs ~0.1 ms
+    per thousand grains here, on the path every rank waits along)."""
+    for k in range(rows.size):
+        i = rows[k]
+        for c in range(3):
+            out[k, c] = x[i, c]
+            out[k, 3 + c] = v[i, c]
+            out[k, 6 + c] = w[i, c]
+
+
+@njit(cache=True)
+def unpack_rows(rows_in, i0, x, v, w):
+    """Rows ``i0``.. of x, v, w set from ``rows_in`` (the ``pack_rows`` layout): the ghosts
+    taking their owners' new kinematics."""
+    for k in range(rows_in.shape[0]):
+        i = i0 + k
+        for c in range(3):
+            x[i, c] = rows_in[k, c]
+            v[i, c] = rows_in[k, 3 + c]
+            w[i, c] = rows_in[k, 6 + c]
+
+
+@njit(cache=True)
+def add_rows(rows, back, f, t, nc):
+    """Grain ``rows[k]`` takes ``back[k]`` = (F (N), T (N m), contact count): the pairs a lower
+    rank computed on this rank's lent grains (``gather_sides``' layout)."""
+    for k in range(rows.size):
+        i = rows[k]
+        for c in range(3):
+            f[i, c] += back[k, c]
+            t[i, c] += back[k, 3 + c]
+        nc[i] += int(back[k, 6])
+
+
+@njit(cache=True)
 def gather_sides(i0, i1, rev_start, rev_k, touch, cf, out):
     """The force (N), torque (N m) and contact count on particles i0..i1-1 from the touching
     list entries where they are j (``cf``, j's side of each entry): ``out[i - i0]`` = (F, T, n).

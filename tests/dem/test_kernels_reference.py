@@ -359,3 +359,28 @@ def test_tangential_spring_matches_python_reference(mu_fn):
         assert d == pytest.approx(-np.dot(f - t, vt * dt), rel=1e-14)
     else:
         assert d - (-np.dot(f - t, vt * dt)) > 1e-3 * scale
+
+
+def test_the_ghost_shell_kernels_equal_numpys_fancy_indexing():
+    """kernels.pack_rows / unpack_rows / add_rows (the ghost shell's per-step copies) against
+    the numpy they replace, bit for bit."""
+    from femdem.dem import kernels as K
+    rng = np.random.default_rng(4)
+    n, g = 300, 40
+    x, v, w = (rng.normal(size=(n + g, 3)) for _ in range(3))
+    rows = np.sort(rng.choice(n, 50, replace=False))
+    pack = np.empty((rows.size, 9))
+    K.pack_rows(rows, x, v, w, pack)
+    assert np.array_equal(pack, np.hstack([x[rows], v[rows], w[rows]]))
+    moved = rng.normal(size=(g, 9))
+    K.unpack_rows(moved, n, x, v, w)
+    assert np.array_equal(np.hstack([x[n:], v[n:], w[n:]]), moved)
+    f, t = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    nc = rng.integers(0, 9, n).astype(np.int32)
+    back = np.hstack([rng.normal(size=(rows.size, 6)), rng.integers(0, 5, (rows.size, 1))])
+    f1, t1, nc1 = f.copy(), t.copy(), nc.copy()
+    f1[rows] += back[:, 0:3]
+    t1[rows] += back[:, 3:6]
+    nc1[rows] += back[:, 6].astype(np.int32)
+    K.add_rows(rows, back, f, t, nc)
+    assert np.array_equal(f, f1) and np.array_equal(t, t1) and np.array_equal(nc, nc1)
