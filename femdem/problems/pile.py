@@ -570,6 +570,7 @@ class PileRun:
             self.pile.point[2] -= lo
             self.sim.add_wall(self.pile)   # (collective when spread: every rank its own copy of the pile)
             self.tip0 = float(self.pile.point[2])
+            self.t_jack0 = self.sim.time   # the ramp counts from here (the rock's consolidation took time too)
         self.t_setup = time.perf_counter() - self.t_start
         self.rows = []
         self.warned_shell = False
@@ -795,8 +796,9 @@ class PileRun:
             done = None
             m = 1
             if dem:
-                v = sc.velocity * min(1.0, self.sim.time / t_ramp) if t_ramp > 0 else sc.velocity
-                v = max(v, 0.01 * sc.velocity) if self.sim.time == 0 else v
+                elapsed = self.sim.time - self.t_jack0
+                v = sc.velocity * min(1.0, elapsed / t_ramp) if t_ramp > 0 else sc.velocity
+                v = max(v, 0.01 * sc.velocity) if elapsed == 0 else v
                 self.pile.velocity[:] = (0.0, 0.0, -v)
                 if self.cp is None and v == sc.velocity:
                     m = every - k % every   # past the ramp: straight on to the next record

@@ -62,7 +62,7 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     monkeypatch.setattr(Simulation, "stable_dt", lambda self: 0.5 * real(self))
     ckpt = Checkpoints(str(tmp_path / "checkpoint.pkl"))
     with pytest.raises(StepOutgrownError, match="stopped at the end of the coupled step, checkpoint written to .*--resume"):
-        run.run(records=200, max_steps=3000, checkpoint=ckpt)
+        run.run(records=200, max_steps=6000, checkpoint=ckpt)
     ckpt.close()
     monkeypatch.undo()
     saved = load(str(tmp_path / "checkpoint.pkl"))
