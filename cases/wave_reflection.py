@@ -3,6 +3,7 @@ continuum bar and a matched DEM chain (femdem.reference.wave_bar), in both direc
 handshake and back-end, with wall time per continuum step.
 
 Run:  .venv/bin/mpirun -n 1 .venv/bin/python cases/wave_reflection.py [--wavelengths 2 4 6 10 20 40]
+      [--spread-dem]   (under mpirun -n k: the chain spread over the k ranks, slabs along it)
 Writes results/wave_reflection/summary.json and wave_reflection.png (R against lambda/h, one
 panel per direction) and speed_error.png (wall time per step against R at each lambda).
 Last line printed, R at lambda = 10 h, the larger of the two directions:
@@ -28,6 +29,8 @@ case.parser.add_argument("--handshakes", nargs="+", choices=["bridging", "layer"
 case.parser.add_argument("--directions", nargs="+", choices=list(DIRECTIONS), default=list(DIRECTIONS))
 case.parser.add_argument("--n-sub", type=int, default=1, help="DEM steps per continuum step")
 case.parser.add_argument("--shell", type=int, default=4, help="bridging shell thickness, grains")
+case.parser.add_argument("--spread-dem", action="store_true",
+                         help="spread the DEM chain over the ranks instead of running it on rank 0")
 args = case.parse()
 if min(args.wavelengths) <= 0:
     case.parser.error("--wavelengths must be positive")
@@ -41,7 +44,7 @@ for backend in args.backends:
         for direction in args.directions:
             for lam in args.wavelengths:
                 R, ledger, wall = reflection(lam, args.n_sub, backend, hs, direction, shell=args.shell, comm=case.comm,
-                                            timer=timer)
+                                            timer=timer, spread=args.spread_dem)
                 rows.append({"handshake": hs, "backend": backend, "direction": direction, "wavelength_h": lam,
                              "R": R, "ledger_rel_error": ledger, "wall_per_step_s": wall})
                 case.print(f"{hs:8s}/{backend} {direction}  lambda = {lam:5.1f} h  R = {R:.4e}  "
@@ -62,6 +65,8 @@ case.print("timing (all runs; min / max over ranks):\n" + timer.report(comm=case
 if case.rank == 0:
     r10 = {f"{hs}/{be}": at10(hs, be)[1] for hs in args.handshakes for be in args.backends}
     write_summary(case.path("summary.json"), {"n_sub": args.n_sub, "shell_grains": args.shell,
+                                              "ranks": case.comm.size,
+                                              "dem_spread": bool(args.spread_dem and case.comm.size > 1),
                                               "R_10h_worst_direction": r10, "rows": rows, "timers_s": dict(timer),
                                               "timers_over_ranks_s": spread})
     import matplotlib

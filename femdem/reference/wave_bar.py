@@ -16,6 +16,7 @@ import numpy as np
 
 from ..coupling import Coupling, Overlap, halfspace_core
 from ..dem import Simulation
+from ..dem.distributed import DistributedSimulation
 from ..dem.lattice import matched_law, simple_cubic
 from ..dem.particles import FIXED
 
@@ -49,12 +50,13 @@ def _dem_pulse_energy(p, x_ref, kn, core):
 
 
 def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction="c2d", shell=4, w_min=0.05,
-               comm=None, timer=None, **coupling):
+               comm=None, timer=None, spread=False, **coupling):
     """Send a Gaussian displacement pulse exp(-(s/w)^2) across the overlap, w = lambda / (pi sqrt 2)
     so that its strain spectrum peaks at the central ``wavelength`` lambda (in units of h).
     ``direction`` "c2d" (continuum into DEM) or "d2c"; ``shell`` grains in the bridging shell;
     further keywords go to Coupling (e.g. tie="penalty"); ``timer``: a femdem.timing.Timer
-    that the DEM, the continuum and the coupling book their phases into.
+    that the DEM, the continuum and the coupling book their phases into; ``spread``: the chain
+    spread over the ranks of ``comm`` in slabs along it (on one rank, the plain Simulation).
     Returns (reflected / incident energy, coupled-ledger relative error, wall s per continuum step)."""
     if comm is None:
         raise ValueError("reflection: pass comm= (the ranks that run the scene together, e.g. MPI.COMM_WORLD).")
@@ -80,9 +82,13 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
     lo = [xc - t_sh, 0, 0]
     grains = simple_cubic(lo, (nd, 1, 1), D, RHO, overlap=2e-3)
     x_ref = grains.x.copy()
-    if comm.rank == 0:
-        grains.flags[np.argmax(grains.x[:, 0])] |= FIXED
-        sim = Simulation(grains, law, skin=0.1 * D, **({"timer": timer} if timer is not None else {}))
+    grains.flags[np.argmax(grains.x[:, 0])] |= FIXED
+    options = dict(skin=0.1 * D, **({"timer": timer} if timer is not None else {}))
+    spread = spread and comm.size > 1
+    if spread:
+        sim = DistributedSimulation(comm, grains if comm.rank == 0 else None, law, axis=0, **options)
+    elif comm.rank == 0:
+        sim = Simulation(grains, law, **options)
     ov = Overlap(halfspace_core([xc, 0, 0], [1, 0, 0]), thickness=t_sh, w_min=w_min)
     cp = Coupling(sim, c, ov, handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm, timer=timer,
                   **coupling)
@@ -104,12 +110,14 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
             c.u.x.array.reshape(-1, 3)[:n, 0] = g[:n]
             c.v.x.array.reshape(-1, 3)[:n, 0] = v[:n]
         cp.uS, cp.vS = c.displacement_at(cp.emb), c.velocity_at(cp.emb)
-    elif comm.rank == 0:
+    elif spread or comm.rank == 0:
         p = sim.p
-        g, _ = pulse(x_ref[p.ids, 0], 0.0)
-        _, v = pulse(x_ref[p.ids, 0], -cp.dt / 2)
-        p.x[:, 0] = x_ref[p.ids, 0] + g
-        p.v[:, 0] = v
+        n = sim.n_own if spread else p.n   # (a spread chain: this rank's grains, then its ghosts follow)
+        g, _ = pulse(x_ref[p.ids[:n], 0], 0.0)
+        _, v = pulse(x_ref[p.ids[:n], 0], -cp.dt / 2)
+        p.x[:n, 0] = x_ref[p.ids[:n], 0] + g
+        p.v[:n, 0] = v
+        sim.grains_moved()
         sim.reset_ledger()
     core = ov.in_core(x_ref)
 
@@ -117,7 +125,8 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
         if direction == "c2d":
             e = c.energy()
             return e["kinetic"] + e["strain"]
-        return comm.bcast(_dem_pulse_energy(sim.p, x_ref, law.params[0], core) if comm.rank == 0 else None, root=0)
+        p = sim.scene_particles() if spread else sim.p if comm.rank == 0 else None   # (collective when spread)
+        return comm.bcast(_dem_pulse_energy(p, x_ref, law.params[0], core) if comm.rank == 0 else None, root=0)
 
     cp.step()
     e0 = sender()

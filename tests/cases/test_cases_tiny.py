@@ -197,6 +197,26 @@ def test_coupled_block_spreads_its_dem_over_two_ranks(tmp_path):
         assert two["steps_or_cycles"] == one["steps_or_cycles"]
 
 
+def test_wave_reflection_spreads_its_chain_over_two_ranks(tmp_path):
+    """``mpirun -n 2 wave_reflection.py --smoke --spread-dem``: the chain in slabs over both
+    ranks reflects what the chain on rank 0 does (a linear chain: to roundoff)."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    shutil.copy(os.path.join(ROOT, "cases", "wave_reflection.py"), tmp_path / "wave_reflection.py")
+    summaries = []
+    for extra in ([], ["--spread-dem"]):
+        out = tmp_path / f"run{len(extra)}"
+        res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / "wave_reflection.py"), "--smoke",
+                              *extra, "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        summaries.append(json.loads((out / "summary.json").read_text()))
+    one, two = summaries
+    assert two["dem_spread"] and not one["dem_spread"] and two["ranks"] == 2
+    assert len(two["rows"]) == len(one["rows"]) == 4
+    for a, b in zip(one["rows"], two["rows"]):
+        assert (a["handshake"], a["direction"]) == (b["handshake"], b["direction"])
+        assert abs(b["R"] - a["R"]) <= 1e-10 * a["R"], (a, b)
+
+
 def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     """``mpirun -n 2 pile.py --smoke --spread-dem``: the rock consolidated on rank 0 is spread
     over both ranks for the jacking; the case gathers the grains for its frames and slice and

@@ -2,14 +2,15 @@
 1e-10 over its first rows in the smoke scene, and to 1e-5 up to the row where the pile loads
 the rock. The two runs differ only in the FEM's last bits (its sums differ between
 partitions), and the settling rock amplifies that: the spins of its grains grow
-the difference by about 1.4 decades per row before the pile touches (1e-11 rad/s at row 0.6,
-6e-4 at row 6 on one sample), with a jump of two decades within a tenth of a row that falls
-at row 4.8 on one sample and 6.0 on another (samples that differ in the last bits); so a
-bound much below 1e-5 on the last rows before loading would hold by luck of the sample. After
-loading a grain failure that falls on another step in the two runs takes single rows to
-several per cent (9e-2 at row 21 of 27 on one host, below 1e-2 to the end on another: the
-compiled code's roundoff differs between processors), so the rows after that are compared
-through their mean force (the notes of issues 11 and 15 have the figures)."""
+the difference by about 1.4 decades per row at first (2e-11 at row 3, 1e-9 at row 4, 1e-6 at
+row 6), and it then stays near 1e-6 while the pile speeds up from rest over its ramp (the pile
+reaches the rock at row 16 of 27). The pile meets grains whose positions differ that much, and
+its first loaded row differs by some 3e-4 of the largest force (2026-12-22; before the ramp
+counted from the jacking's start the pile came down at full speed and met the rock at row 5,
+at 1e-6). After loading a grain failure that falls on another step in the two runs takes
+single rows to several per cent (9e-2 at row 21 of 27 on one host, below 1e-2 to the end on
+another: the compiled code's roundoff differs between processors), so the rows after that
+are compared through their mean force (the notes of issues 11, 12 and 15 have the figures)."""
 
 import numpy as np
 from mpi4py import MPI
@@ -38,16 +39,16 @@ def test_pile_on_two_ranks_follows_one_rank():
     if world.rank == 0:
         assert two.shape == one.shape and two.shape[0] > 10
         loaded = np.flatnonzero(one[:, 0] > 0.0)
-        assert loaded.size > 3 and 2 < loaded[0] < 10   # the pile starts just above the rock
+        assert loaded.size > 3 and 5 < loaded[0] < 20   # from rest 0.01 D above the rock, over its ramp
         assert np.all(one[:loaded[0], 3] > 0) and np.all(one[:loaded[0], 4] > 0)   # the shell and far field move
         scale = np.abs(one).max(axis=0)
         rel = (np.abs(two - one) / scale).max(axis=1)
         # the rock settling against the far field: the same to 1e-10 at first (a wrong exchange
         # differs at once), then the spins' amplification of the FEM's last bits (the docstring) ...
-        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
-        # ... once the pile loads the grains, the partitions' last-bit differences grow (about 1e-6 at
-        # the first loaded row, 1e-4 a few hundred steps later) ...
-        assert rel[loaded[0]] <= 1e-5 and np.all(rel[:loaded[0] + 10] <= 1e-2), rel
+        assert np.all(rel[:4] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
+        # ... once the pile loads the grains, the differences in where they were grow (some 3e-4 at
+        # the first loaded row) ...
+        assert np.all(rel[:loaded[0] + 10] <= 1e-2), rel
         # ... until a grain failure falls on another step: the mean force over the loaded rows
         f1, f2 = one[loaded, 0].mean(), two[loaded, 0].mean()
         assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
@@ -109,10 +110,10 @@ def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero(tmp_path_factory)
     if world.rank == 0:
         assert spread.shape == here.shape and here.shape[0] > 10
         loaded = np.flatnonzero(here[:, 0] > 0.0)
-        assert loaded.size > 3 and 2 < loaded[0] < 10
+        assert loaded.size > 3 and 5 < loaded[0] < 20
         rel = (np.abs(spread - here) / np.abs(here).max(axis=0)).max(axis=1)
-        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
-        assert rel[loaded[0]] <= 1e-5 and np.all(rel[:loaded[0] + 10] <= 1e-2), rel
+        assert np.all(rel[:4] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
+        assert np.all(rel[:loaded[0] + 10] <= 1e-2), rel
         f1, f2 = here[loaded, 0].mean(), spread[loaded, 0].mean()
         assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
         assert np.array_equal(spread[:, 2], here[:, 2]) or abs(spread[-1, 2] - here[-1, 2]) <= 2   # breaks
