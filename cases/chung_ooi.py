@@ -2,6 +2,8 @@
 relative errors against the closed-form answers, summary.json and a plot of the oblique
 tests over the whole range (sliding and sticking). Run:
   .venv/bin/mpirun -n 1 .venv/bin/python cases/chung_ooi.py
+  [--spread-dem]   (under mpirun -n k: each scene's grains spread over the k ranks; the answers
+                    are the same to the last bit, and slower: one or two grains per scene)
 """
 
 import numpy as np
@@ -14,9 +16,13 @@ from mpi4py import MPI
 case = Case("chung_ooi", __doc__.splitlines()[0],
             smoke={"quick": True}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--quick", action="store_true", help="fewer points (used by the tests)")
+case.parser.add_argument("--spread-dem", action="store_true",
+                         help="spread each scene over the ranks instead of running it on rank 0")
 args = case.parse()
+spread = args.spread_dem and case.comm.size > 1
+dem = {"comm": case.comm} if spread else {}   # every rank takes part in every scene then
 
-if case.rank == 0:
+if spread or case.rank == 0:
     rows = []
 
     def add(test, label, result):
@@ -26,37 +32,41 @@ if case.rank == 0:
                              "relative_error": co.rel_err(val), "sliding": result.get("sliding")})
 
     for mat in ("glass", "limestone"):
-        add(1, mat, co.test1(mat))
+        add(1, mat, co.test1(mat, **dem))
     for mat in ("al_alloy", "mg_alloy"):
-        add(2, mat, co.test2(mat))
+        add(2, mat, co.test2(mat, **dem))
     es = [0.5] if args.quick else [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0]
     for mat in ("al_oxide", "cast_iron"):
         for e in es:
-            add(3, f"{mat} e={e}", co.test3(mat, e))
+            add(3, f"{mat} e={e}", co.test3(mat, e, **dem))
     angles = [60.0] if args.quick else [5.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 85.0]
     t4 = []
     for a in angles:
-        r = co.test4(a)
+        r = co.test4(a, **dem)
         add(4, f"{a:g} deg", r)
         t4.append((a, *r["tangential_restitution"]))
     psis = [14.0] if args.quick else [2.0, 5.0, 8.0, 10.0, 14.0, 20.0]
     for mat in ("steel", "polyethylene"):
         for psi in psis:
-            add(5, f"{mat} psi1={psi:g}", co.test5(mat, psi))
+            add(5, f"{mat} psi1={psi:g}", co.test5(mat, psi, **dem))
     vts = [2.0] if args.quick else [0.2, 0.42, 0.6, 1.0, 2.0, 4.0]
     t6 = []
     for mat in ("al_alloy_6", "nylon"):
         for vt in vts:
-            r = co.test6(mat, vt)
+            r = co.test6(mat, vt, **dem)
             add(6, f"{mat} Vt={vt:g}", r)
             t6.append((mat, vt, *r["beta"]))
-    x, v, w = co.test7()
+    x, v, w = co.test7(**dem)
     rows.append({"test": 7, "case": "opposite spins", "quantity": "asymmetry",
                  "femdem": float(np.abs(v[0] + v[1]).max() + np.abs(w[0] + w[1]).max()), "analytical": 0.0,
                  "relative_error": float(np.abs(v[0] + v[1]).max()), "sliding": None})
     for vt in vts:
-        add(8, f"Vt={vt:g}", co.test8(vt))
+        add(8, f"Vt={vt:g}", co.test8(vt, **dem))
 
+# the phase timer, min / max over the ranks when they shared the scenes (collective)
+timing = co.TIMER.report(comm=case.comm) if spread else co.TIMER.report()
+over_ranks = co.TIMER.over_ranks(case.comm) if spread else None
+if case.rank == 0:
     case.print(f"{'test':>4} {'case':<26}{'quantity':<24}{'femdem':>12}{'analytical':>12}{'error':>9}")
     for r in rows:
         tag = "" if r["sliding"] in (None, True) else "  (not sliding: formula n/a)"
@@ -65,8 +75,9 @@ if case.rank == 0:
     in_scope = [r for r in rows if r["sliding"] in (None, True)]
     worst = {t: max(r["relative_error"] for r in in_scope if r["test"] == t) for t in sorted({r["test"] for r in in_scope})}
     write_summary(case.path("summary.json"), {"rows": rows, "worst_relative_error_by_test": worst,
-                                              "timers_s": dict(co.TIMER)})
-    case.print("timing (all the tests' simulations):\n" + co.TIMER.report())
+                                              "ranks": case.comm.size, "dem_spread": spread,
+                                              "timers_s": dict(co.TIMER), "timers_over_ranks_s": over_ranks})
+    case.print("timing (all the tests' simulations):\n" + timing)
 
     import matplotlib
     matplotlib.use("Agg")

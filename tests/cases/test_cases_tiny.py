@@ -197,24 +197,38 @@ def test_coupled_block_spreads_its_dem_over_two_ranks(tmp_path):
         assert two["steps_or_cycles"] == one["steps_or_cycles"]
 
 
-def test_wave_reflection_spreads_its_chain_over_two_ranks(tmp_path):
-    """``mpirun -n 2 wave_reflection.py --smoke --spread-dem``: the chain in slabs over both
-    ranks reflects what the chain on rank 0 does (a linear chain: to roundoff)."""
+def _smoke_on_two_ranks_with_and_without_spread(tmp_path, script):
+    """The summaries of ``mpirun -n 2 <script> --smoke`` with the DEM on rank 0 and with
+    ``--spread-dem``."""
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
-    shutil.copy(os.path.join(ROOT, "cases", "wave_reflection.py"), tmp_path / "wave_reflection.py")
+    shutil.copy(os.path.join(ROOT, "cases", script), tmp_path / script)
     summaries = []
     for extra in ([], ["--spread-dem"]):
         out = tmp_path / f"run{len(extra)}"
-        res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / "wave_reflection.py"), "--smoke",
+        res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / script), "--smoke",
                               *extra, "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=900)
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
         summaries.append(json.loads((out / "summary.json").read_text()))
-    one, two = summaries
+    return summaries
+
+
+def test_wave_reflection_spreads_its_chain_over_two_ranks(tmp_path):
+    """``mpirun -n 2 wave_reflection.py --smoke --spread-dem``: the chain in slabs over both
+    ranks reflects what the chain on rank 0 does (a linear chain: to roundoff)."""
+    one, two = _smoke_on_two_ranks_with_and_without_spread(tmp_path, "wave_reflection.py")
     assert two["dem_spread"] and not one["dem_spread"] and two["ranks"] == 2
     assert len(two["rows"]) == len(one["rows"]) == 4
     for a, b in zip(one["rows"], two["rows"]):
         assert (a["handshake"], a["direction"]) == (b["handshake"], b["direction"])
         assert abs(b["R"] - a["R"]) <= 1e-10 * a["R"], (a, b)
+
+
+def test_chung_ooi_spreads_its_scenes_over_two_ranks(tmp_path):
+    """``mpirun -n 2 chung_ooi.py --smoke --spread-dem``: every scene on both ranks gives the
+    table of the scenes on rank 0, to the last bit (one or two grains: sums of one term)."""
+    one, two = _smoke_on_two_ranks_with_and_without_spread(tmp_path, "chung_ooi.py")
+    assert two["dem_spread"] and not one["dem_spread"] and len(one["rows"]) > 10
+    assert two["rows"] == one["rows"] and two["timers_over_ranks_s"]
 
 
 def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
