@@ -97,21 +97,25 @@ def write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc):
     nci[i] = nc
 
 
-# what a touching pair costs in the pair kernel, in listed pairs that do not touch (measured
-# on the box deck: 57 against 3 ns)
-TOUCH_COST = 20.0
+# what a particle's row (its sums and their stores) and a touching pair cost in the pair
+# kernel, in listed pairs that do not touch: a least-squares fit over 16 chunks of the box
+# deck (one thread, 2026-12-22) gave 7.8 ns a row, 3.8 ns a listed pair, 41.6 ns more a
+# touching one. (Rows had been left at the cost of one listed pair: on the settling deck the
+# thread holding its sparse upper part then worked 2.2 times as long as the other.)
+ROW_COST = 2.0
+TOUCH_COST = 11.0
 
 
 @njit(cache=True)
 def pair_chunks(row_start, touch, nchunks):
-    """Particle bounds (nchunks + 1,) of chunks of equal pair-kernel work (one unit per
+    """Particle bounds (nchunks + 1,) of chunks of equal pair-kernel work (ROW_COST units per
     particle, one per listed pair, TOUCH_COST per touching pair), so that no thread waits
     for the one that got the dense part of the packing."""
     n = row_start.shape[0] - 1
     cost = np.empty(n + 1)
     cost[0] = 0.0
     for i in range(n):
-        c = 1.0 + (row_start[i + 1] - row_start[i])
+        c = ROW_COST + (row_start[i + 1] - row_start[i])
         for k in range(row_start[i], row_start[i + 1]):
             if touch[k]:
                 c += TOUCH_COST

@@ -39,6 +39,10 @@ _DEFAULTS = {
 # below this many particles one thread steps faster than several (thread start-up per kernel
 # outweighs the work; cases/bench_dem.py --sizes measures it)
 PARALLEL_MIN = 2000
+# steps between re-cuts of the threaded pair kernel's chunks to the contacts of the moment
+# (they form and open between list rebuilds: on the settling box deck chunks cut at the last
+# rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
+RECHUNK_STEPS = 100
 
 
 class Simulation:
@@ -364,6 +368,7 @@ class Simulation:
         cf = state.get("cf")
         if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
             state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
+        state.setdefault("_chunked_at", state.get("steps", 0))   # (a checkpoint from before the re-cuts)
         self.__dict__.update(state)
         if getattr(self, "law_state", None) is not None:
             self.law_state._sim = weakref.ref(self)
@@ -394,6 +399,7 @@ class Simulation:
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
         self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
+        self._chunked_at = self.steps
         self.cf = np.zeros((nbr.size, K.N_CF))
         # one byte per listed pair for a law that flags pairs (a bond that broke: its mode)
         self.events = np.zeros(nbr.size if self.law.pair_events else 0, np.uint8)
@@ -523,6 +529,11 @@ class Simulation:
         p = self.p
         if not self._servos_compiled():
             nsteps = 1   # a servo with a callable area is updated here after every step
+        if self.parallel:   # (at fixed step counts: a run cut into other calls sums in the same chunks)
+            if self.steps - self._chunked_at >= RECHUNK_STEPS:
+                self._pair_bounds = K.pair_chunks(self.row_start, self.touch, self.nchunks)
+                self._chunked_at = self.steps
+            nsteps = min(nsteps, self._chunked_at + RECHUNK_STEPS - self.steps)
         g, wv = self._wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)

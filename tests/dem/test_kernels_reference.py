@@ -105,15 +105,15 @@ def test_step_matches_python_reference():
     np.testing.assert_allclose(P.w, ref[2], rtol=0, atol=1e-11 * np.abs(ref[2]).max())
 
 
-def reference_pair_chunks(row_start, touch, nchunks, touch_cost):
-    """Chunk bounds of equal pair-kernel work in plain Python: particle i costs 1 + its
+def reference_pair_chunks(row_start, touch, nchunks, row_cost, touch_cost):
+    """Chunk bounds of equal pair-kernel work in plain Python: particle i costs row_cost + its
     listed pairs + touch_cost per touching one; bound c is the first particle whose
     cumulative cost (work before it) reaches c/nchunks of the total."""
     n = len(row_start) - 1
     cum = [0.0]
     for i in range(n):
         row = range(row_start[i], row_start[i + 1])
-        cum.append(cum[-1] + 1 + len(row) + touch_cost * sum(1 for k in row if touch[k]))
+        cum.append(cum[-1] + row_cost + len(row) + touch_cost * sum(1 for k in row if touch[k]))
     bounds = [0]
     for c in range(1, nchunks):
         bounds.append(next((i for i in range(n + 1) if cum[i] >= cum[n] * c / nchunks), n))
@@ -132,10 +132,11 @@ def test_pair_chunks_balance_the_work():
     row_start[1:] = np.cumsum(counts)
     m = int(row_start[-1])
     touch = (rng.random(m) < np.where(np.arange(m) < m // 5, 0.9, 0.02)).astype(np.uint8)
-    cost = np.array([1 + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum() for i in range(n)])
+    cost = np.array([K.ROW_COST + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum()
+                     for i in range(n)])
     for nchunks in (1, 3, 8, 40):
         bounds = K.pair_chunks(row_start, touch, nchunks)
-        assert bounds.tolist() == reference_pair_chunks(row_start, touch, nchunks, K.TOUCH_COST)
+        assert bounds.tolist() == reference_pair_chunks(row_start, touch, nchunks, K.ROW_COST, K.TOUCH_COST)
         assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
         per_chunk = np.array([cost[a:b].sum() for a, b in zip(bounds[:-1], bounds[1:])])
         assert per_chunk.max() <= cost.sum() / nchunks + cost.max() + 1e-9

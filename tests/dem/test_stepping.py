@@ -182,14 +182,26 @@ def test_threaded_and_serial_kernels_agree(scene):
     assert a.energy_balance()["created"] == pytest.approx(b.energy_balance()["created"], abs=1e-12 * a.energy_balance()["scale"])
 
 
-def test_callbacks_and_chunks_do_not_change_the_run():
-    """Stopping every 7 steps for a callback gives the run of one call."""
-    a, b = linear_scene(), linear_scene()
+@pytest.mark.parametrize("parallel", [None, True], ids=["default", "threaded"])
+def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
+    """Stopping every 7 steps for a callback gives the run of one call; on threads the pair
+    kernel's chunks are also re-cut between list rebuilds, at the same steps either way."""
+    from femdem.dem import kernels as K
+    from femdem.dem import simulation
+    cuts = []
+    real = K.pair_chunks
+    monkeypatch.setattr(simulation.K, "pair_chunks", lambda *a: cuts.append(1) or real(*a))
+    monkeypatch.setattr(simulation, "RECHUNK_STEPS", 4)   # (this scene rebuilds its list every ten steps or so)
+    a, b = linear_scene(parallel), linear_scene(parallel)
     seen = []
     a.run(700, callback=lambda s: seen.append(s.steps), every=7)
     b.run(700)
     assert seen == list(range(7, 701, 7))
     compare(a, b, 0.0)
+    assert a.energy_balance() == b.energy_balance()
+    if parallel:
+        assert len(cuts) > 2 * (a.rebuilds + 1), "chunks re-cut between the rebuilds too"
+        assert a._chunked_at == b._chunked_at and np.array_equal(a._pair_bounds, b._pair_bounds)
 
 
 @pytest.mark.parametrize("parallel", [True, False], ids=["threaded", "serial"])
