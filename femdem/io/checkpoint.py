@@ -191,8 +191,15 @@ class Checkpoints:
     def offer_parts(self, comm, main, part, steps):
         """``offer`` for a set of per-rank parts (collective): saved when due on any rank;
         after a signal on any rank, saved and every rank exits."""
-        if comm.allreduce(int(self.due(steps))):
-            self.write_parts(comm, main, part, steps)
+        self.offer_together(comm, steps, lambda: self.write_parts(comm, main, part, steps))
+
+    def offer_together(self, comm, steps, save):
+        """``offer`` for a run on the ranks of ``comm`` (collective): when a save is due on any
+        rank, every rank calls ``save()`` (which writes through this object); after a signal on
+        any rank (which makes a save due there), every rank then exits."""
+        if not comm.allreduce(int(self.due(steps))):
+            return
+        save()
         stop = comm.allreduce(int(self.stopping()))
         self.exit_if_stopped(steps, (self.guard.stop or "a signal on another rank") if stop else None,
                              quiet=comm.rank != 0)

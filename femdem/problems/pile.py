@@ -828,7 +828,7 @@ class PileRun:
                 done = self.comm.bcast(done, root=0)
                 self._k, self.finished = k, bool(done)
                 if checkpoint is not None and not done:
-                    self._offer(checkpoint, k * n_sub, case_state, t_loop)
+                    self._offer(checkpoint, k * n_sub, case_state)
                 if done:
                     break
         if bar is not None:
@@ -852,18 +852,14 @@ class PileRun:
                     "with the step re-derived"
         raise StepOutgrownError(f"{why} pile: stopped at the end of the coupled step, {where}.")
 
-    def _offer(self, checkpoint, steps, case_state, t_loop):
+    def _offer(self, checkpoint, steps, case_state):
         """Save when due on any rank; exit after a signal on any rank (collective)."""
-        due = self.comm.allreduce(int(checkpoint.due(steps)))
-        if not due:
-            return
-        t0 = time.perf_counter()
-        self.save(checkpoint, steps, case_state)
-        if self.rank0:
-            self.sim.timers["output"] += time.perf_counter() - t0
-        stop = self.comm.allreduce(int(checkpoint.stopping()))
-        checkpoint.exit_if_stopped(steps, (checkpoint.guard.stop or "a signal on another rank") if stop else None,
-                                   quiet=not self.rank0)
+        def save():
+            t0 = time.perf_counter()
+            self.save(checkpoint, steps, case_state)
+            if self.rank0:
+                self.sim.timers["output"] += time.perf_counter() - t0
+        checkpoint.offer_together(self.comm, steps, save)
 
     # ------------------------------------------------------------------ results
     def force_at(self, depth_D=1.0):
