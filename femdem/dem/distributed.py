@@ -272,7 +272,7 @@ class DistributedSimulation(Simulation):
         a = K.pair_chunks(row_start[:self._n_inner + 1], touch, self.nchunks)
         b = K.pair_chunks(row_start[self._n_inner:], touch, self.nchunks) + self._n_inner
         self._pair_parts = (a, b)
-        self._pair_bounds = np.concatenate([a, b[1:]])
+        self._chunks = np.concatenate([a, b[1:]])
         self._pair_out = np.zeros((2 * self.nchunks, K.N_OUT))
         self.cf = np.zeros((m, K.N_CF))
         self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)
@@ -385,6 +385,8 @@ class DistributedSimulation(Simulation):
         own = [a[:n] for a in (p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, p.ncontact,
                                p.f_ext)]
         x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o = own
+        # (equal chunks: the walls over every row, as before, the integration over the owned ones)
+        wall_chunks, own_chunks = K.equal_chunks(p.n, self.nchunks), K.equal_chunks(n, self.nchunks)
         sent = self.halo.sent
         pack = np.empty((sent.size, 9))
         io, po = self._int_out, self._pair_out
@@ -415,12 +417,12 @@ class DistributedSimulation(Simulation):
             K.add_rows(sent, back, p.f, p.t, p.ncontact)
             t2 = time.perf_counter()
             wk(self.wparams, self.wkind, g, wv, self.whist, self._wall_start, self._wall_rows, p.x, p.v, p.w, p.r,
-               self.inv_m, self._fw, self._tw, self._ncw, self.dt, self.nchunks, io)
+               self.inv_m, self._fw, self._tw, self._ncw, self.dt, wall_chunks, io)
             t3 = time.perf_counter()
             ik(x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o, scal[ST.S_FEXT] != 0.0,
                self._fw, self._tw, self._ncw, self.rev_start, self.rev_k, self.touch, self.cf,
                self.gravity[0], self.gravity[1], self.gravity[2], self.dt, self.alpha, self.visc, base,
-               self.nchunks, io)
+               own_chunks, io)
             t4 = time.perf_counter()
             # the step's sums over every rank (reactions, energies, works, dissipations) and, in
             # the same call, whether any rank's grains need a new list: finish_step's own test

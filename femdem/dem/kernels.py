@@ -104,13 +104,18 @@ def write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc):
 # thread holding its sparse upper part then worked 2.2 times as long as the other.)
 ROW_COST = 2.0
 TOUCH_COST = 11.0
+# what a particle and each touching entry it gathers (where it is j) cost in the integration,
+# in the same units (the box deck's chunks timed alone: 23 ns a particle, 3.5 ns an entry)
+INT_ROW_COST = 6.0
+INT_TOUCH_COST = 1.0
+# weights of the integration's cost against the pair kernel's that ``step_chunks`` tries
+_INT_WEIGHTS = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 
 
 @njit(cache=True)
-def pair_chunks(row_start, touch, nchunks):
-    """Particle bounds (nchunks + 1,) of chunks of equal pair-kernel work (ROW_COST units per
-    particle, one per listed pair, TOUCH_COST per touching pair), so that no thread waits
-    for the one that got the dense part of the packing."""
+def pair_costs(row_start, touch):
+    """Cumulative pair-kernel cost (n + 1,) over the particles: ROW_COST a row, one a listed
+    pair, TOUCH_COST more a touching one (units of a listed pair that does not touch)."""
     n = row_start.shape[0] - 1
     cost = np.empty(n + 1)
     cost[0] = 0.0
@@ -120,16 +125,90 @@ def pair_chunks(row_start, touch, nchunks):
             if touch[k]:
                 c += TOUCH_COST
         cost[i + 1] = cost[i] + c
+    return cost
+
+
+@njit(cache=True)
+def _cut(cost, i_lo, i_hi, pieces, bounds, at):
+    """``bounds[at + 1 .. at + pieces - 1]``: the first particles of ``pieces`` runs of equal
+    cost between i_lo and i_hi (``cost`` cumulative); ``bounds[at + pieces]`` = i_hi."""
+    i = i_lo
+    for c in range(1, pieces):
+        goal = cost[i_lo] + (cost[i_hi] - cost[i_lo]) * c / pieces
+        while i < i_hi and cost[i] < goal:
+            i += 1
+        bounds[at + c] = i
+    bounds[at + pieces] = i_hi
+
+
+@njit(cache=True)
+def pair_chunks(row_start, touch, nchunks):
+    """Particle bounds (nchunks + 1,) of chunks of equal pair-kernel work (``pair_costs``),
+    so that no thread waits for the one that got the dense part of the packing."""
+    cost = pair_costs(row_start, touch)
+    n = row_start.shape[0] - 1
     bounds = np.empty(nchunks + 1, np.int64)
     bounds[0] = 0
-    i = 0
-    for c in range(1, nchunks):
-        goal = cost[n] * c / nchunks
-        while i < n and cost[i] < goal:
-            i += 1
-        bounds[c] = i
-    bounds[nchunks] = n
+    _cut(cost, 0, n, nchunks, bounds, 0)
     return bounds
+
+
+@njit(cache=True)
+def step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads):
+    """Particle bounds (nchunks + 1,) of the chunks that the pair, wall and integration
+    kernels of a step all use. Numba hands each of ``nthreads`` threads the same run of
+    nchunks / nthreads consecutive chunks in every kernel, so each thread integrates the
+    grains whose pairs it summed and finds them in its own cache (other threads' runs cost
+    the box deck's pair kernel half as much again). The threads' runs balance the pair
+    cost plus a weight times the integration's (INT_ROW_COST a grain, INT_TOUCH_COST a
+    touching entry it gathers); of the weights tried, the one whose slowest pair run plus
+    slowest integration run is least. Chunks within a run share its cost equally. With
+    nchunks not a multiple of nthreads, ``pair_chunks``."""
+    n = row_start.shape[0] - 1
+    if nthreads <= 1 or nchunks % nthreads != 0:
+        return pair_chunks(row_start, touch, nchunks)
+    pcost = pair_costs(row_start, touch)
+    icost = np.empty(n + 1)
+    icost[0] = 0.0
+    for i in range(n):
+        c = INT_ROW_COST
+        for q in range(rev_start[i], rev_start[i + 1]):
+            if touch[rev_k[q]]:
+                c += INT_TOUCH_COST
+        icost[i + 1] = icost[i] + c
+    runs = np.empty(nthreads + 1, np.int64)
+    best = np.empty(nthreads + 1, np.int64)
+    cost = np.empty(n + 1)
+    best_time = np.inf
+    best_weight = 0.0
+    for lam in _INT_WEIGHTS:
+        for i in range(n + 1):
+            cost[i] = pcost[i] + lam * icost[i]
+        runs[0] = 0
+        _cut(cost, 0, n, nthreads, runs, 0)
+        slowest_p = 0.0
+        slowest_i = 0.0
+        for t in range(nthreads):
+            slowest_p = max(slowest_p, pcost[runs[t + 1]] - pcost[runs[t]])
+            slowest_i = max(slowest_i, icost[runs[t + 1]] - icost[runs[t]])
+        if slowest_p + slowest_i < best_time:
+            best_time = slowest_p + slowest_i
+            best_weight = lam
+            best[:] = runs
+    for i in range(n + 1):
+        cost[i] = pcost[i] + best_weight * icost[i]
+    per = nchunks // nthreads
+    bounds = np.empty(nchunks + 1, np.int64)
+    bounds[0] = 0
+    for t in range(nthreads):
+        bounds[t * per] = best[t]
+        _cut(cost, best[t], best[t + 1], per, bounds, t * per)
+    return bounds
+
+
+def equal_chunks(n, nchunks):
+    """Bounds (nchunks + 1,) of chunks of equal particle counts: ``c n // nchunks``."""
+    return (np.arange(nchunks + 1, dtype=np.int64) * n) // nchunks
 
 
 def pair_forces(pair_force, kind="threaded"):
@@ -262,7 +341,7 @@ def wall_forces(pair_force, kind="threaded"):
 
 
 def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
-                dt, nchunks, out):
+                dt, bounds, out):
     """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each listed particle's wall
     force and torque, ``ncw`` its wall contacts (the rows of particles on no list must be
     zero: they are not touched); ``out[c]`` is zeroed and gets, per wall, N_REACT
@@ -270,12 +349,11 @@ def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v
     looks only at its list ``wall_rows[wall_start[wi]:wall_start[wi + 1]]`` (sorted rows
     of the particles near it). Looped wall by wall so each wall kind's contact function runs
     in a loop of its own."""
-    n = r.shape[0]
     nw = wkind.shape[0]
     base = nw * N_REACT
-    for c in prange(nchunks):
-        i0 = c * n // nchunks
-        i1 = (c + 1) * n // nchunks
+    for c in prange(bounds.shape[0] - 1):
+        i0 = bounds[c]
+        i1 = bounds[c + 1]
         for s in range(out.shape[1]):
             out[c, s] = 0.0
         # only listed particles can touch a wall: zero their rows (all of them, before any
@@ -391,7 +469,7 @@ def integrate(damped=True, kind="threaded"):
 
 
 def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
-               rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, nchunks, out):
+               rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, bounds, out):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
     ``f``, ``t``, ``ncontact`` come in holding the pair kernel's row sums (each particle's
     side of the pairs in its own row) and leave holding its whole force, torque and contacts.
@@ -405,10 +483,9 @@ def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fex
     traffic and branches set this loop's time, not arithmetic. The list's rebuild is judged from the
     largest speed (``out[c, base + MAX_SPEED2]``), not by reading every position's reference.
     """
-    n = r.shape[0]
-    for c in prange(nchunks):
-        i0 = c * n // nchunks
-        i1 = (c + 1) * n // nchunks
+    for c in prange(bounds.shape[0] - 1):
+        i0 = bounds[c]
+        i1 = bounds[c + 1]
         s_kt = 0.0
         s_kr = 0.0
         s_grav = 0.0

@@ -109,7 +109,9 @@ class Simulation:
         self.rebuilds = 0
         self.timers = opt["timer"] if opt["timer"] is not None else Timer()
         self._timed_from = 0
-        self.nchunks = max(1, min(n, 4 * numba.get_num_threads()))
+        # the threads the chunks are cut for (kept, so a resumed run cuts the same chunks)
+        self.nthreads = numba.get_num_threads()
+        self.nchunks = max(1, min(n, 4 * self.nthreads))
         par = opt["parallel"]
         self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and numba.get_num_threads() > 1)
         self._stats = np.zeros(ST.N_STATS)
@@ -369,6 +371,9 @@ class Simulation:
         if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
             state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
         state.setdefault("_chunked_at", state.get("steps", 0))   # (a checkpoint from before the re-cuts)
+        if "_pair_bounds" in state:   # (a checkpoint whose walls and integration cut equal chunks)
+            state["_chunks"] = state.pop("_pair_bounds")
+        state.setdefault("nthreads", max(1, state["nchunks"] // 4))
         self.__dict__.update(state)
         if getattr(self, "law_state", None) is not None:
             self.law_state._sim = weakref.ref(self)
@@ -398,7 +403,7 @@ class Simulation:
             transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, self.flip, hist, touch)
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
-        self._pair_bounds = K.pair_chunks(row_start, touch, self.nchunks)
+        self._chunks = self._cut_chunks()
         self._chunked_at = self.steps
         self.cf = np.zeros((nbr.size, K.N_CF))
         # one byte per listed pair for a law that flags pairs (a bond that broke: its mode)
@@ -410,6 +415,11 @@ class Simulation:
         self._wall_lists()
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
+
+    def _cut_chunks(self):
+        """The chunks of the step's kernels (``kernels.step_chunks``; one run per thread)."""
+        return K.step_chunks(self.row_start, self.touch, self.rev_start, self.rev_k, self.nchunks,
+                             self.nthreads if self.parallel else 1)
 
     def state_changed(self):
         """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks the
@@ -447,7 +457,7 @@ class Simulation:
             into = (np.zeros((p.n, 3)), np.zeros((p.n, 3)), np.zeros(p.n, p.ncontact.dtype))
         self.law.pair_kernel(self.parallel)(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start,
                                             self.nbr, self.hist, self.touch, self.cf, *into, self.events, self.reach,
-                                            dt, self._pair_bounds, self._pair_out)
+                                            dt, self._chunks, self._pair_out)
         return into
 
     def _after_pair_events(self, when):
@@ -531,7 +541,7 @@ class Simulation:
             nsteps = 1   # a servo with a callable area is updated here after every step
         if self.parallel:   # (at fixed step counts: a run cut into other calls sums in the same chunks)
             if self.steps - self._chunked_at >= RECHUNK_STEPS:
-                self._pair_bounds = K.pair_chunks(self.row_start, self.touch, self.nchunks)
+                self._chunks = self._cut_chunks()
                 self._chunked_at = self.steps
             nsteps = min(nsteps, self._chunked_at + RECHUNK_STEPS - self.steps)
         g, wv = self._wall_geometry()
@@ -556,7 +566,7 @@ class Simulation:
                        self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
                        p.ncontact, p.f_ext, p.share, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.events, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
-                       self.nchunks, self._pair_bounds, self._pair_out, self._int_out)
+                       self._chunks, self._pair_out, self._int_out)
         wall = time.perf_counter() - t0
         d = self._stats - before
         per_cycle = wall / d[ST.T_CALL] if d[ST.T_CALL] > 0 else 0.0

@@ -226,9 +226,10 @@ def advance_function(law, parallel, damped=True):
 def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
              row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
-             grav, scal, sv_i, sv_f, L, clock, stats, nchunks, pair_bounds, pair_out, int_out):
+             grav, scal, sv_i, sv_f, L, clock, stats, bounds, pair_out, int_out):
     """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
-    the start of the last step] (s)."""
+    the start of the last step] (s). ``bounds``: the chunks of all three kernels
+    (``kernels.step_chunks``)."""
     c_start = cycles()
     scal[S_TRAVEL] = math.sqrt(K.max_travel2(x, x_ref))
     nw = wkind.shape[0]
@@ -238,14 +239,14 @@ def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_star
     for s in range(nsteps):
         c0 = cycles()
         pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
-           scal[S_REACH], dt, pair_bounds, pair_out)
+           scal[S_REACH], dt, bounds, pair_out)
         c1 = cycles()
         wk(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
-           nchunks, int_out)
+           bounds, int_out)
         c2 = cycles()
         ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
            rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
-           scal[S_ALPHA], scal[S_VISC], nw * N_REACT, nchunks, int_out)
+           scal[S_ALPHA], scal[S_VISC], nw * N_REACT, bounds, int_out)
         c3 = cycles()
         stats[T_PAIRS] += c1 - c0
         stats[T_WALLS] += c2 - c1

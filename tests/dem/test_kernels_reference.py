@@ -146,6 +146,101 @@ def test_pair_chunks_balance_the_work():
     assert heaviest(balanced) < 0.7 * heaviest(even), "balanced chunks must beat equal particle counts here"
 
 
+def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, K):
+    """The step's chunks in plain Python: per-grain pair cost p (as ``reference_pair_chunks``)
+    and integration cost q (INT_ROW_COST + INT_TOUCH_COST per touching entry where the grain
+    is j); for each weight, thread runs of equal p + weight q; the weight whose slowest pair
+    run plus slowest integration run is least (the first on a tie); each run cut into
+    nchunks / nthreads chunks of equal p + weight q."""
+    n = len(row_start) - 1
+    p = [K.ROW_COST + (row_start[i + 1] - row_start[i])
+         + K.TOUCH_COST * sum(1 for k in range(row_start[i], row_start[i + 1]) if touch[k]) for i in range(n)]
+    q = [K.INT_ROW_COST + K.INT_TOUCH_COST * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
+         for i in range(n)]
+
+    def cumulative(c):
+        out = [0.0]
+        for a in c:
+            out.append(out[-1] + a)
+        return out
+
+    def cut(cum, lo, hi, pieces):
+        cuts, i = [], lo
+        for c in range(1, pieces):
+            goal = cum[lo] + (cum[hi] - cum[lo]) * c / pieces
+            while i < hi and cum[i] < goal:
+                i += 1
+            cuts.append(i)
+        return cuts + [hi]
+
+    P, Q = cumulative(p), cumulative(q)
+    best = None
+    for lam in K._INT_WEIGHTS:
+        C = cumulative([a + lam * b for a, b in zip(p, q)])
+        runs = [0] + cut(C, 0, n, nthreads)
+        t = (max(P[b] - P[a] for a, b in zip(runs[:-1], runs[1:]))
+             + max(Q[b] - Q[a] for a, b in zip(runs[:-1], runs[1:])))
+        if best is None or t < best[0]:
+            best = (t, C, runs)
+    _, C, runs = best
+    bounds = [0]
+    for a, b in zip(runs[:-1], runs[1:]):
+        bounds += cut(C, a, b, nchunks // nthreads)
+    return bounds
+
+
+def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
+    """The chunks the pair, wall and integration kernels share, on a list whose touching pairs
+    crowd into the first grains: equal to the Python reference; each thread's run (the
+    nchunks / nthreads consecutive chunks Numba gives it) has the modelled time (slowest pair
+    run plus slowest integration run) of the best weight, no worse than the runs balanced for
+    either kernel alone; with one thread, or chunks that do not share out evenly, the pair
+    kernel's chunks."""
+    from femdem.dem import kernels as K
+    from femdem.dem.neighbours import _reverse
+    rng = np.random.default_rng(5)
+    n = 400
+    counts = rng.integers(0, 5, n)   # (few pairs a grain: the integration's cost counts)
+    row_start = np.zeros(n + 1, np.int64)
+    row_start[1:] = np.cumsum(counts)
+    m = int(row_start[-1])
+    rows = np.repeat(np.arange(n), counts)
+    nbr = np.minimum(rows + 1 + rng.integers(0, 40, m), n - 1).astype(np.int32)
+    rev_start, rev_k = _reverse(row_start, nbr, n, np.empty(m, np.int32))
+    touch = (rng.random(m) < np.where(np.arange(m) < m // 4, 0.9, 0.05)).astype(np.uint8)
+    p = np.array([K.ROW_COST + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum() for i in range(n)])
+    q = np.array([K.INT_ROW_COST + K.INT_TOUCH_COST * touch[rev_k[rev_start[i]:rev_start[i + 1]]].sum()
+                  for i in range(n)])
+
+    def modelled(runs):
+        return max(p[a:b].sum() for a, b in zip(runs[:-1], runs[1:])) + max(q[a:b].sum() for a, b in zip(runs[:-1], runs[1:]))
+
+    for nthreads, nchunks in ((2, 8), (3, 12), (4, 4)):
+        bounds = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads)
+        assert bounds.tolist() == reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, K)
+        assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0) and bounds.size == nchunks + 1
+        runs = bounds[::nchunks // nthreads]
+        for alone in (K.pair_chunks(row_start, touch, nthreads), (np.arange(nthreads + 1) * n) // nthreads):
+            assert modelled(runs) <= modelled(alone) + 1e-9
+    # a dense packing under a cloud of free grains (the box deck's collapse): the pair kernel's
+    # own balance leaves the thread with the cloud most of the grains to integrate
+    counts = np.r_[np.full(100, 4), np.zeros(3000, np.int64)]
+    row_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
+    nbr = (np.repeat(np.arange(100), 4) + np.tile(np.arange(1, 5), 100)).astype(np.int32)
+    rev_start, rev_k = _reverse(row_start, nbr, counts.size, np.empty(nbr.size, np.int32))
+    touch = np.ones(nbr.size, np.uint8)
+    p = K.ROW_COST + counts + K.TOUCH_COST * np.add.reduceat(np.r_[touch, 0], row_start[:-1]) * (counts > 0)
+    q = K.INT_ROW_COST + K.INT_TOUCH_COST * np.diff(rev_start)
+    runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2)[::4]
+    optimum = min(modelled([0, b, counts.size]) for b in range(counts.size + 1))
+    assert modelled(K.pair_chunks(row_start, touch, 2)) > 1.2 * optimum   # (the scene is as meant)
+    assert modelled(runs) < 1.05 * optimum, "the weights tried must come near the best split"
+    for nthreads, nchunks in ((1, 8), (3, 8)):
+        assert np.array_equal(K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads),
+                              K.pair_chunks(row_start, touch, nchunks))
+    assert K.equal_chunks(10, 4).tolist() == [0, 2, 5, 7, 10]
+
+
 # ----------------------------------------------------------------------------- the soft-rock pair kernel
 R = 50e-6
 ROCK = SoftRock()

@@ -62,10 +62,10 @@ def python_steps(sim, nsteps):
         sim._pair_kernel(sim.dt, into=(p.f, p.t, p.ncontact))
         K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                                           p.x, p.v, p.w, p.r, sim.inv_m,
-                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim.nchunks, sim._int_out)
+                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim._chunks, sim._int_out)
         K.integrate()(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
                     bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
-                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim.nchunks, sim._int_out)
+                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim._chunks, sim._int_out)
         sums = sim._int_out.sum(axis=0)
         wall_fix = 0.0
         for wi, wl in enumerate(sim.walls):
@@ -184,13 +184,13 @@ def test_threaded_and_serial_kernels_agree(scene):
 
 @pytest.mark.parametrize("parallel", [None, True], ids=["default", "threaded"])
 def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
-    """Stopping every 7 steps for a callback gives the run of one call; on threads the pair
-    kernel's chunks are also re-cut between list rebuilds, at the same steps either way."""
+    """Stopping every 7 steps for a callback gives the run of one call; on threads the step's
+    chunks are also re-cut between list rebuilds, at the same steps either way."""
     from femdem.dem import kernels as K
     from femdem.dem import simulation
     cuts = []
-    real = K.pair_chunks
-    monkeypatch.setattr(simulation.K, "pair_chunks", lambda *a: cuts.append(1) or real(*a))
+    real = K.step_chunks
+    monkeypatch.setattr(simulation.K, "step_chunks", lambda *a: cuts.append(1) or real(*a))
     monkeypatch.setattr(simulation, "RECHUNK_STEPS", 4)   # (this scene rebuilds its list every ten steps or so)
     a, b = linear_scene(parallel), linear_scene(parallel)
     seen = []
@@ -201,7 +201,7 @@ def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
     assert a.energy_balance() == b.energy_balance()
     if parallel:
         assert len(cuts) > 2 * (a.rebuilds + 1), "chunks re-cut between the rebuilds too"
-        assert a._chunked_at == b._chunked_at and np.array_equal(a._pair_bounds, b._pair_bounds)
+        assert a._chunked_at == b._chunked_at and np.array_equal(a._chunks, b._chunks)
 
 
 @pytest.mark.parametrize("parallel", [True, False], ids=["threaded", "serial"])
