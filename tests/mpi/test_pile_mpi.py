@@ -1,16 +1,20 @@
 """The pile under mpirun -n 2 (DEM on rank 0, FEM distributed) follows the one-rank run to
-1e-10 over its first rows in the smoke scene, and to 1e-5 up to the row where the pile loads
-the rock. The two runs differ only in the FEM's last bits (its sums differ between
-partitions), and the settling rock amplifies that: the spins of its grains grow
-the difference by about 1.4 decades per row at first (2e-11 at row 3, 1e-9 at row 4, 1e-6 at
-row 6), and it then stays near 1e-6 while the pile speeds up from rest over its ramp (the pile
-reaches the rock at row 16 of 27). The pile meets grains whose positions differ that much, and
-its first loaded row differs by some 3e-4 of the largest force (2026-12-22; before the ramp
-counted from the jacking's start the pile came down at full speed and met the rock at row 5,
-at 1e-6). After loading a grain failure that falls on another step in the two runs takes
-single rows to several per cent (9e-2 at row 21 of 27 on one host, below 1e-2 to the end on
-another: the compiled code's roundoff differs between processors), so the rows after that
-are compared through their mean force (the notes of issues 11, 12 and 15 have the figures)."""
+1e-10 over its first three rows in the smoke scene, and to 1e-4 up to the row where the pile
+loads the rock. The two runs differ only in the FEM's last bits (its sums differ between
+partitions), and the settling rock amplifies that: the spins of its grains grow the
+difference by one and a half to two decades per row at first, by up to five and a half where
+a contact forms, and how fast depends on the realization. The bounds come from eighteen
+(2026-12-22), each the FEM partitioned and the DEM spread against one rank, the far field's E
+and nu given (``far_E``, ``far_nu``) as calibrated by the code before and after the step's
+kernels shared one set of chunks (2.656456e8 and 2.656458e8 Pa, apart by 9e-7 relative: the
+calibration's wall reactions are summed in other chunks), with E 2e-6 above and 4e-6 below the
+latter, nu 0.0047 and nu 0: rows 0 to 2 at most 1.0e-12, row 3 from 3e-12 to 5e-8, up to
+loading 1.1e-6 to 1.6e-5, ten rows after it at most 5e-3, mean force over the loaded rows
+within 6.6e-4 (the pile reaches the rock at row 16 of 27, after its ramp from rest). After
+loading a grain failure that falls on another step in the two runs takes single rows to
+several per cent (9e-2 at row 21 of 27 on one host, below 1e-2 to the end on another: the
+compiled code's roundoff differs between processors), so the rows after that are compared
+through their mean force (the notes of issues 11, 12 and 15 have the figures)."""
 
 import numpy as np
 from mpi4py import MPI
@@ -45,7 +49,7 @@ def test_pile_on_two_ranks_follows_one_rank():
         rel = (np.abs(two - one) / scale).max(axis=1)
         # the rock settling against the far field: the same to 1e-10 at first (a wrong exchange
         # differs at once), then the spins' amplification of the FEM's last bits (the docstring) ...
-        assert np.all(rel[:4] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
+        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-4), rel
         # ... once the pile loads the grains, the differences in where they were grow (some 3e-4 at
         # the first loaded row) ...
         assert np.all(rel[:loaded[0] + 10] <= 1e-2), rel
@@ -112,7 +116,7 @@ def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero(tmp_path_factory)
         loaded = np.flatnonzero(here[:, 0] > 0.0)
         assert loaded.size > 3 and 5 < loaded[0] < 20
         rel = (np.abs(spread - here) / np.abs(here).max(axis=0)).max(axis=1)
-        assert np.all(rel[:4] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-5), rel
+        assert np.all(rel[:3] <= 1e-10) and np.all(rel[:loaded[0]] <= 1e-4), rel
         assert np.all(rel[:loaded[0] + 10] <= 1e-2), rel
         f1, f2 = here[loaded, 0].mean(), spread[loaded, 0].mean()
         assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
