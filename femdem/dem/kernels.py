@@ -129,6 +129,22 @@ def pair_costs(row_start, touch):
 
 
 @njit(cache=True)
+def integration_costs(rev_start, rev_k, touch):
+    """Cumulative integration cost (n + 1,) over the particles, in ``pair_costs``' units:
+    INT_ROW_COST a particle, INT_TOUCH_COST a touching entry it gathers (where it is j)."""
+    n = rev_start.shape[0] - 1
+    cost = np.empty(n + 1)
+    cost[0] = 0.0
+    for i in range(n):
+        c = INT_ROW_COST
+        for q in range(rev_start[i], rev_start[i + 1]):
+            if touch[rev_k[q]]:
+                c += INT_TOUCH_COST
+        cost[i + 1] = cost[i] + c
+    return cost
+
+
+@njit(cache=True)
 def _cut(cost, i_lo, i_hi, pieces, bounds, at):
     """``bounds[at + 1 .. at + pieces - 1]``: the first particles of ``pieces`` runs of equal
     cost between i_lo and i_hi (``cost`` cumulative); ``bounds[at + pieces]`` = i_hi."""
@@ -168,14 +184,7 @@ def step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads):
     if nthreads <= 1 or nchunks % nthreads != 0:
         return pair_chunks(row_start, touch, nchunks)
     pcost = pair_costs(row_start, touch)
-    icost = np.empty(n + 1)
-    icost[0] = 0.0
-    for i in range(n):
-        c = INT_ROW_COST
-        for q in range(rev_start[i], rev_start[i + 1]):
-            if touch[rev_k[q]]:
-                c += INT_TOUCH_COST
-        icost[i + 1] = icost[i] + c
+    icost = integration_costs(rev_start, rev_k, touch)
     runs = np.empty(nthreads + 1, np.int64)
     best = np.empty(nthreads + 1, np.int64)
     cost = np.empty(n + 1)

@@ -113,7 +113,7 @@ class Simulation:
         self.nthreads = numba.get_num_threads()
         self.nchunks = max(1, min(n, 4 * self.nthreads))
         par = opt["parallel"]
-        self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and numba.get_num_threads() > 1)
+        self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and self.nthreads > 1)
         self._stats = np.zeros(ST.N_STATS)
         self.active_pairs = 0
         # per-particle wall force, torque and contact count of the step (scratch)

@@ -105,15 +105,22 @@ def test_step_matches_python_reference():
     np.testing.assert_allclose(P.w, ref[2], rtol=0, atol=1e-11 * np.abs(ref[2]).max())
 
 
+def reference_pair_costs(row_start, touch, row_cost, touch_cost):
+    """Each particle's pair-kernel cost in plain Python: row_cost + its listed pairs +
+    touch_cost per touching one."""
+    return [row_cost + (row_start[i + 1] - row_start[i])
+            + touch_cost * sum(1 for k in range(row_start[i], row_start[i + 1]) if touch[k])
+            for i in range(len(row_start) - 1)]
+
+
 def reference_pair_chunks(row_start, touch, nchunks, row_cost, touch_cost):
-    """Chunk bounds of equal pair-kernel work in plain Python: particle i costs row_cost + its
-    listed pairs + touch_cost per touching one; bound c is the first particle whose
-    cumulative cost (work before it) reaches c/nchunks of the total."""
+    """Chunk bounds of equal pair-kernel work in plain Python (``reference_pair_costs``):
+    bound c is the first particle whose cumulative cost (work before it) reaches c/nchunks of
+    the total."""
     n = len(row_start) - 1
     cum = [0.0]
-    for i in range(n):
-        row = range(row_start[i], row_start[i + 1])
-        cum.append(cum[-1] + row_cost + len(row) + touch_cost * sum(1 for k in row if touch[k]))
+    for c in reference_pair_costs(row_start, touch, row_cost, touch_cost):
+        cum.append(cum[-1] + c)
     bounds = [0]
     for c in range(1, nchunks):
         bounds.append(next((i for i in range(n + 1) if cum[i] >= cum[n] * c / nchunks), n))
@@ -147,14 +154,13 @@ def test_pair_chunks_balance_the_work():
 
 
 def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, K):
-    """The step's chunks in plain Python: per-grain pair cost p (as ``reference_pair_chunks``)
+    """The step's chunks in plain Python: per-grain pair cost p (``reference_pair_costs``)
     and integration cost q (INT_ROW_COST + INT_TOUCH_COST per touching entry where the grain
     is j); for each weight, thread runs of equal p + weight q; the weight whose slowest pair
     run plus slowest integration run is least (the first on a tie); each run cut into
     nchunks / nthreads chunks of equal p + weight q."""
     n = len(row_start) - 1
-    p = [K.ROW_COST + (row_start[i + 1] - row_start[i])
-         + K.TOUCH_COST * sum(1 for k in range(row_start[i], row_start[i + 1]) if touch[k]) for i in range(n)]
+    p = reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)
     q = [K.INT_ROW_COST + K.INT_TOUCH_COST * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
          for i in range(n)]
 

@@ -4,8 +4,8 @@ loads the rock. The two runs differ only in the FEM's last bits (its sums differ
 partitions), and the settling rock amplifies that: the spins of its grains grow the
 difference by one and a half to two decades per row at first, by up to five and a half where
 a contact forms, and how fast depends on the realization. The bounds come from eighteen
-(2026-12-22), each the FEM partitioned and the DEM spread against one rank, the far field's E
-and nu given (``far_E``, ``far_nu``) as calibrated by the code before and after the step's
+(2026-12-22), each the FEM partitioned and the DEM spread against one rank (``_curve``'s runs with
+``PileScene(**SMOKE, far_E=E, far_nu=nu)``), the far field's E and nu given as calibrated by the code before and after the step's
 kernels shared one set of chunks (2.656456e8 and 2.656458e8 Pa, apart by 9e-7 relative: the
 calibration's wall reactions are summed in other chunks), with E 2e-6 above and 4e-6 below the
 latter, nu 0.0047 and nu 0: rows 0 to 2 at most 1.0e-12, row 3 from 3e-12 to 5e-8, up to
