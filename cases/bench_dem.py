@@ -26,6 +26,14 @@ ranks / (k x rate on one)) and the same against the ceiling,
 the ghost shell's messages and bytes per step per rank, and the largest difference between the
 two runs' final positions (relative to the box); last line
 `mpi scaling: 1 rank <ps/s> 2 ranks <ps/s> efficiency <e> max difference <d>`.
+
+--floor: what this design's step costs on one core, per particle-step, against the budget that
+2.0x LIGGGHTS leaves (its best of one and two ranks, the same run; the machine's cores shared
+out evenly). The settled deck (one thread) is stepped from one saved state with the deck's
+law and again with the law cut to its normal spring-dashpot (no tangential spring, friction
+or energies: what the kinematics, the list and the force records cost alone), the two taking
+turns; each phase in ns per particle-step; last line
+`floor ns/particle-step: law <a> normal only <b> budget for 2x liggghts <c>`.
 """
 
 import resource
@@ -47,6 +55,8 @@ case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096
 case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples (--bonded)")
 case.parser.add_argument("--mpi-scaling", action="store_true", help="one rank against all the ranks of mpirun, one thread each")
+case.parser.add_argument("--floor", action="store_true", help="one core's cost per particle-step, phase by phase, "
+                         "with the deck's law and with its normal force alone, against 2x LIGGGHTS' budget")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (a 6 x 6 x 5 lattice, one repeat)")
 args = case.parse()
 if args.smoke:
@@ -63,9 +73,10 @@ def time_steps(nxy, nz, settle=3000, timed=2000):
     return (time.perf_counter() - t0) / timed, sim
 
 
-def write_figures(rows, columns, labels, ylabel, title):
+def write_figures(rows, columns, labels, ylabel, title, line=None):
     """bench_dem.csv (one row per entry of ``rows``) and bench_dem.png: grouped bars of
-    ``columns`` (None values left out) for each row, labelled by ``labels``."""
+    ``columns`` (None values left out) for each row, labelled by ``labels``; ``line`` = (value,
+    label) adds a dashed level across them."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -80,10 +91,12 @@ def write_figures(rows, columns, labels, ylabel, title):
     for q, col in enumerate(columns):
         xs = [i + q * width for i, row in enumerate(rows) if row.get(col) is not None]
         ax.bar(xs, [row[col] for row in rows if row.get(col) is not None], width, label=col.split("_")[0])
+    if line is not None:
+        ax.axhline(line[0], color="k", ls="--", lw=1, label=line[1])
     ax.set_xticks([i + 0.4 - width / 2 for i in range(len(rows))], labels)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    if len(columns) > 1:
+    if len(columns) > 1 or line is not None:
         ax.legend()
     fig.tight_layout()
     fig.savefig(case.path("bench_dem.png"), dpi=120)
@@ -168,6 +181,75 @@ if args.sizes:
         write_summary(case.path("summary.json"), {"sizes": rows, "numba_threads": numba.get_num_threads()})
         fmt = lambda k: " ".join(f"{r[k]:.1f}" if r[k] is not None else "n/a" for r in rows)  # noqa: E731
         case.print(f"sizes us/step femdem: {fmt('femdem_us_per_step')} liggghts: {fmt('liggghts_us_per_step')}")
+    case.comm.Barrier()
+    raise SystemExit(0)
+
+if args.floor:
+    if case.rank == 0:
+        import os
+        import pickle
+        import numba
+        from numba import njit
+        from femdem.dem.laws import linear
+
+        @njit(cache=True, inline="always")
+        def normal_only(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
+            """The linear law's normal spring-dashpot alone (N): no tangential force, no energies."""
+            inv_sum = inv_mi + inv_mj
+            meff = 1.0 / inv_sum if inv_sum > 0.0 else 0.0
+            return linear._linear_kn(p, Ri, Rj) * delta - p[linear._GN] * meff * vn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+        settle, timed = (200, 200) if args.smoke else (3000, 2000)
+        sim = box.build(args.nxy, args.nz, threads=1, parallel=False)
+        sim.run(settle)
+        state, n = pickle.dumps(sim), sim.p.n
+        phases = ("neighbours", "pairs", "walls", "integrate", "ledger")
+        laws = {"law": sim.law.pair_force, "normal only": normal_only}
+        runs = {name: [] for name in laws}
+        deck = box.find_deck()
+        with_peer = not args.no_peer and deck is not None and args.nxy == 38 and args.nz == 32
+        peer = []
+        for rep in range(args.repeats):
+            for name, fn in laws.items():   # the two take turns: both see the machine's same spells
+                sim = pickle.loads(state)
+                sim.law.pair_force = fn
+                sim.run(20)   # (compiled before the clock starts)
+                sim.reset_timers()
+                t0 = time.perf_counter()
+                sim.run(timed)
+                wall = time.perf_counter() - t0
+                runs[name].append({"step": wall, **{q: sim.timers.get(q, 0.0) for q in phases}})
+                if name == "law":
+                    listed, touching = sim.nbr.size / n, float(sim.touch.sum()) / n
+            if with_peer:
+                got = [r for r in (box.run_liggghts(deck, nprocs=1), box.run_liggghts(deck, nprocs=2, grid=(2, 1, 1)))
+                       if r is not None]
+                if got:
+                    peer.append(max(r["particle_steps_per_s"] for r in got))
+        ns = {name: {q: 1e9 * statistics.median(r[q] for r in rs) / (timed * n) for q in ("step", *phases)}
+              for name, rs in runs.items()}
+        cores = os.cpu_count()
+        # 2.0x LIGGGHTS' best on all the cores, as one core's share of a particle-step (femdem's
+        # threads taken as scaling perfectly, which favours femdem)
+        budget = cores * 1e9 / (2.0 * statistics.median(peer)) if peer else None
+        for name, row in ns.items():
+            case.print(f"{name:11s}: " + "  ".join(f"{q} {row[q]:.1f}" for q in ("step", *phases))
+                       + " ns/particle-step on one core")
+        case.print(f"per grain (the law's last run): {listed:.2f} listed pairs, {touching:.2f} touching")
+        if budget:
+            case.print(f"liggghts best {statistics.median(peer):.4g} particle-steps/s on {cores} cores: 2.0x leaves "
+                       f"{budget:.1f} ns of one core a particle-step; the law's step takes {ns['law']['step'] / budget:.2f}x "
+                       f"that, its pairs and integration alone {(ns['law']['pairs'] + ns['law']['integrate']) / budget:.2f}x")
+        write_figures([{"law": q, **{f"{p}_ns": ns[name][p] for p in ("step", *phases)}} for q, name in enumerate(ns)],
+                      [f"{p}_ns" for p in ("step", "pairs", "integrate")], list(ns),
+                      "ns of one core per particle-step", f"box deck, {n} grains, one thread",
+                      line=(budget, "2.0x LIGGGHTS' budget") if budget else None)
+        write_summary(case.path("summary.json"), {
+            "particles": n, "steps_timed": timed, "cores": cores, "ns_per_particle_step": ns, "runs_s": runs,
+            "listed_pairs_per_particle": listed, "touching_pairs_per_particle": touching,
+            "liggghts_best_particle_steps_per_s": peer, "budget_ns_for_2x_liggghts": budget})
+        case.print(f"floor ns/particle-step: law {ns['law']['step']:.1f} normal only {ns['normal only']['step']:.1f} "
+                   "budget for 2x liggghts " + (f"{budget:.1f}" if budget else "n/a"))
     case.comm.Barrier()
     raise SystemExit(0)
 

@@ -26,6 +26,7 @@ TINY = {
 VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
             ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"]),
             ("bench_dem.py", ["--bonded", "--smoke"]),
+            ("bench_dem.py", ["--floor", "--smoke"]),
             ("triaxial.py", ["--smoke", "--confinements", "2.5", "--rate-study", "--min-rate", "400", "--strain", "0.01"])]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
@@ -72,6 +73,12 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         # both laws ran on the same grains and (to a few pairs at the reach's edge) the same list
         assert abs(summary["bonded"]["listed_pairs"] - summary["linear"]["listed_pairs"]) <= \
             0.01 * summary["linear"]["listed_pairs"]
+    elif script == "bench_dem.py" and "--floor" in args:
+        assert res.stdout.strip().splitlines()[-1].startswith("floor ns/particle-step: law ")
+        ns = summary["ns_per_particle_step"]
+        assert set(ns) == {"law", "normal only"}
+        # the phases are parts of the step, each timed
+        assert all(0 < row["pairs"] + row["integrate"] < row["step"] for row in ns.values())
     elif script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
     if script == "coupled_block.py":
