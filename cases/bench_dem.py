@@ -188,7 +188,6 @@ if args.floor:
     if case.rank == 0:
         import os
         import pickle
-        import numba
         from numba import njit
         from femdem.dem.laws import linear
 
@@ -229,16 +228,16 @@ if args.floor:
         ns = {name: {q: 1e9 * statistics.median(r[q] for r in rs) / (timed * n) for q in ("step", *phases)}
               for name, rs in runs.items()}
         cores = os.cpu_count()
-        # 2.0x LIGGGHTS' best on all the cores, as one core's share of a particle-step (femdem's
-        # threads taken as scaling perfectly, which favours femdem)
+        # 2.0x LIGGGHTS' best with femdem on all the cores (its default), as one core's share of
+        # a particle-step (femdem's threads taken as scaling perfectly, which favours femdem)
         budget = cores * 1e9 / (2.0 * statistics.median(peer)) if peer else None
         for name, row in ns.items():
             case.print(f"{name:11s}: " + "  ".join(f"{q} {row[q]:.1f}" for q in ("step", *phases))
                        + " ns/particle-step on one core")
         case.print(f"per grain (the law's last run): {listed:.2f} listed pairs, {touching:.2f} touching")
         if budget:
-            case.print(f"liggghts best {statistics.median(peer):.4g} particle-steps/s on {cores} cores: 2.0x leaves "
-                       f"{budget:.1f} ns of one core a particle-step; the law's step takes {ns['law']['step'] / budget:.2f}x "
+            case.print(f"liggghts best {statistics.median(peer):.4g} particle-steps/s: 2.0x that on femdem's {cores} cores "
+                       f"leaves {budget:.1f} ns of one core a particle-step; the law's step takes {ns['law']['step'] / budget:.2f}x "
                        f"that, its pairs and integration alone {(ns['law']['pairs'] + ns['law']['integrate']) / budget:.2f}x")
         write_figures([{"law": q, **{f"{p}_ns": ns[name][p] for p in ("step", *phases)}} for q, name in enumerate(ns)],
                       [f"{p}_ns" for p in ("step", "pairs", "integrate")], list(ns),
