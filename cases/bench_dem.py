@@ -73,6 +73,14 @@ def time_steps(nxy, nz, settle=3000, timed=2000):
     return (time.perf_counter() - t0) / timed, sim
 
 
+def liggghts_runs(deck):
+    """The full deck in LIGGGHTS on one and on two MPI ranks (``run_liggghts``' results; none
+    where the binary is missing). The two split across the lattice: its default grid cuts the
+    tall box along z and leaves all the grains on one rank."""
+    runs = [box.run_liggghts(deck, nprocs=1), box.run_liggghts(deck, nprocs=2, grid=(2, 1, 1))]
+    return [r for r in runs if r is not None]
+
+
 def write_figures(rows, columns, labels, ylabel, title, line=None):
     """bench_dem.csv (one row per entry of ``rows``) and bench_dem.png: grouped bars of
     ``columns`` (None values left out) for each row, labelled by ``labels``; ``line`` = (value,
@@ -221,8 +229,7 @@ if args.floor:
                 if name == "law":
                     listed, touching = sim.nbr.size / n, float(sim.touch.sum()) / n
             if with_peer:
-                got = [r for r in (box.run_liggghts(deck, nprocs=1), box.run_liggghts(deck, nprocs=2, grid=(2, 1, 1)))
-                       if r is not None]
+                got = liggghts_runs(deck)
                 if got:
                     peer.append(max(r["particle_steps_per_s"] for r in got))
         ns = {name: {q: 1e9 * statistics.median(r[q] for r in rs) / (timed * n) for q in ("step", *phases)}
@@ -368,10 +375,8 @@ if case.rank == 0:
         bytes_pp.append(sim.state_bytes() / n)
         line = f"run {rep + 1}: {rates[-1]:.3g} particle-steps/s, {counts[-1]} contacts"
         if with_peer:
-            # LIGGGHTS on its best of one and two MPI ranks, the two split across the lattice
-            # (its default grid cuts the tall box along z: all the grains on one rank)
-            by_procs = [box.run_liggghts(deck, nprocs=1), box.run_liggghts(deck, nprocs=2, grid=(2, 1, 1))]
-            if by_procs[0] is not None:
+            by_procs = liggghts_runs(deck)
+            if by_procs:
                 best = max(by_procs, key=lambda r: r["particle_steps_per_s"])
                 peer_runs.append({**best, "by_procs": {r["procs"]: r["particle_steps_per_s"] for r in by_procs}})
                 line += "; liggghts " + ", ".join(f"{r['particle_steps_per_s']:.3g} on {r['procs']} rank(s)"

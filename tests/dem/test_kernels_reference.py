@@ -113,6 +113,13 @@ def reference_pair_costs(row_start, touch, row_cost, touch_cost):
             for i in range(len(row_start) - 1)]
 
 
+def reference_integration_costs(rev_start, rev_k, touch, K):
+    """Each particle's integration cost in plain Python: INT_ROW_COST + INT_TOUCH_COST per
+    touching entry where it is j."""
+    return [K.INT_ROW_COST + K.INT_TOUCH_COST * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
+            for i in range(len(rev_start) - 1)]
+
+
 def reference_pair_chunks(row_start, touch, nchunks, row_cost, touch_cost):
     """Chunk bounds of equal pair-kernel work in plain Python (``reference_pair_costs``):
     bound c is the first particle whose cumulative cost (work before it) reaches c/nchunks of
@@ -161,8 +168,7 @@ def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
     nchunks / nthreads chunks of equal p + weight q."""
     n = len(row_start) - 1
     p = reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)
-    q = [K.INT_ROW_COST + K.INT_TOUCH_COST * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
-         for i in range(n)]
+    q = reference_integration_costs(rev_start, rev_k, touch, K)
 
     def cumulative(c):
         out = [0.0]
@@ -214,9 +220,13 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     nbr = np.minimum(rows + 1 + rng.integers(0, 40, m), n - 1).astype(np.int32)
     rev_start, rev_k = _reverse(row_start, nbr, n, np.empty(m, np.int32))
     touch = (rng.random(m) < np.where(np.arange(m) < m // 4, 0.9, 0.05)).astype(np.uint8)
-    p = np.array([K.ROW_COST + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum() for i in range(n)])
-    q = np.array([K.INT_ROW_COST + K.INT_TOUCH_COST * touch[rev_k[rev_start[i]:rev_start[i + 1]]].sum()
-                  for i in range(n)])
+    def costs(row_start, rev_start, rev_k, touch):
+        return (np.array(reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)),
+                np.array(reference_integration_costs(rev_start, rev_k, touch, K)))
+
+    p, q = costs(row_start, rev_start, rev_k, touch)
+    np.testing.assert_allclose(np.diff(K.pair_costs(row_start, touch)), p, rtol=1e-12)
+    np.testing.assert_allclose(np.diff(K.integration_costs(rev_start, rev_k, touch)), q, rtol=1e-12)
 
     def modelled(runs):
         return max(p[a:b].sum() for a, b in zip(runs[:-1], runs[1:])) + max(q[a:b].sum() for a, b in zip(runs[:-1], runs[1:]))
@@ -235,8 +245,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     nbr = (np.repeat(np.arange(100), 4) + np.tile(np.arange(1, 5), 100)).astype(np.int32)
     rev_start, rev_k = _reverse(row_start, nbr, counts.size, np.empty(nbr.size, np.int32))
     touch = np.ones(nbr.size, np.uint8)
-    p = K.ROW_COST + counts + K.TOUCH_COST * np.add.reduceat(np.r_[touch, 0], row_start[:-1]) * (counts > 0)
-    q = K.INT_ROW_COST + K.INT_TOUCH_COST * np.diff(rev_start)
+    p, q = costs(row_start, rev_start, rev_k, touch)
     runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2)[::4]
     optimum = min(modelled([0, b, counts.size]) for b in range(counts.size + 1))
     assert modelled(K.pair_chunks(row_start, touch, 2)) > 1.2 * optimum   # (the scene is as meant)
