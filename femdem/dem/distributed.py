@@ -272,7 +272,7 @@ class DistributedSimulation(Simulation):
         a = K.pair_chunks(row_start[:self._n_inner + 1], touch, self.nchunks)
         b = K.pair_chunks(row_start[self._n_inner:], touch, self.nchunks) + self._n_inner
         self._pair_parts = (a, b)
-        self._chunks = np.concatenate([a, b[1:]])
+        self._chunks = np.stack([np.concatenate([a, b[1:]])] * 2)   # (for the inherited _pair_kernel)
         self._pair_out = np.zeros((2 * self.nchunks, K.N_OUT))
         self.cf = np.zeros((m, K.N_CF))
         self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)

@@ -170,21 +170,35 @@ def pair_chunks(row_start, touch, nchunks):
 
 
 @njit(cache=True)
-def step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads):
-    """Particle bounds (nchunks + 1,) of the chunks that the pair, wall and integration
-    kernels of a step all use. Numba hands each of ``nthreads`` threads the same run of
-    nchunks / nthreads consecutive chunks in every kernel, so each thread integrates the
-    grains whose pairs it summed and finds them in its own cache (other threads' runs cost
-    the box deck's pair kernel half as much again). The threads' runs balance the pair
-    cost plus a weight times the integration's (INT_ROW_COST a grain, INT_TOUCH_COST a
-    touching entry it gathers); of the weights tried, the one whose slowest pair run plus
-    slowest integration run is least. Chunks within a run share its cost equally. With
-    nchunks not a multiple of nthreads, ``pair_chunks``."""
+def step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, shared):
+    """Particle bounds (2, nchunks + 1) of a step's chunks: row 0 the pair kernel's, row 1 the
+    wall and integration kernels'. Numba hands each of ``nthreads`` threads the same run of
+    nchunks / nthreads consecutive chunks in every kernel.
+
+    ``shared`` (a scene whose arrays do not fit in the cache): one set for all three kernels,
+    so each thread integrates the grains whose pairs it summed and finds them in its own
+    cache (other threads' runs cost the box deck's pair kernel half as much again). The
+    threads' runs balance the pair cost plus a weight times the integration's; of the
+    weights tried, the one whose slowest pair run plus slowest integration run is least.
+    Chunks within a run share its cost equally.
+
+    Not shared (a scene held in the cache, where a grain changing thread costs little): each
+    kernel's own balance, ``pair_chunks`` and chunks of equal integration cost
+    (``integration_costs``). One thread, or nchunks not a multiple of nthreads: ``pair_chunks``
+    in both rows."""
     n = row_start.shape[0] - 1
-    if nthreads <= 1 or nchunks % nthreads != 0:
-        return pair_chunks(row_start, touch, nchunks)
+    bounds = np.empty((2, nchunks + 1), np.int64)
+    bounds[:, 0] = 0
     pcost = pair_costs(row_start, touch)
+    if nthreads <= 1 or nchunks % nthreads != 0:
+        _cut(pcost, 0, n, nchunks, bounds[0], 0)
+        bounds[1] = bounds[0]
+        return bounds
     icost = integration_costs(rev_start, rev_k, touch)
+    if not shared:
+        _cut(pcost, 0, n, nchunks, bounds[0], 0)
+        _cut(icost, 0, n, nchunks, bounds[1], 0)
+        return bounds
     runs = np.empty(nthreads + 1, np.int64)
     best = np.empty(nthreads + 1, np.int64)
     cost = np.empty(n + 1)
@@ -207,11 +221,10 @@ def step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads):
     for i in range(n + 1):
         cost[i] = pcost[i] + best_weight * icost[i]
     per = nchunks // nthreads
-    bounds = np.empty(nchunks + 1, np.int64)
-    bounds[0] = 0
     for t in range(nthreads):
-        bounds[t * per] = best[t]
-        _cut(cost, best[t], best[t + 1], per, bounds, t * per)
+        bounds[0, t * per] = best[t]
+        _cut(cost, best[t], best[t + 1], per, bounds[0], t * per)
+    bounds[1] = bounds[0]
     return bounds
 
 

@@ -1,6 +1,8 @@
 """The DEM driver: owns the contact state, rebuilds neighbours, steps, keeps the energy ledger."""
 
+import functools
 import math
+import os
 import time
 import weakref
 
@@ -43,6 +45,32 @@ PARALLEL_MIN = 2000
 # (they form and open between list rebuilds: on the settling box deck chunks cut at the last
 # rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
 RECHUNK_STEPS = 100
+# a threaded scene whose arrays (``state_bytes``) exceed this many last-level caches gives its
+# pair, wall and integration kernels one set of chunks, so a grain stays on one thread through
+# the step; a smaller one balances each kernel on its own (``kernels.step_chunks``). The box
+# deck's lattice on two threads (16 MB cache): each kernel its own chunks 4-7 % faster at 4,096
+# to 28,672 grains (2.5-17 MB), the shared ones faster at 34,680 (21 MB) and 46,208 (28 MB)
+SHARED_CHUNKS_CACHES = 1.2
+
+
+@functools.cache
+def last_level_cache_bytes():
+    """The size of this machine's largest CPU cache (bytes, from Linux's sysfs; 32 MiB where
+    it cannot be read)."""
+    root = "/sys/devices/system/cpu/cpu0/cache"
+    try:
+        entries = [e for e in os.listdir(root) if e.startswith("index")]
+    except OSError:
+        entries = []
+    sizes = []
+    for entry in entries:
+        try:
+            with open(os.path.join(root, entry, "size")) as fh:
+                text = fh.read().strip().upper()
+            sizes.append(int(text.rstrip("KMG")) * {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1))
+        except (OSError, ValueError):
+            continue
+    return max(sizes) if sizes else 32 << 20
 
 
 class Simulation:
@@ -109,8 +137,9 @@ class Simulation:
         self.rebuilds = 0
         self.timers = opt["timer"] if opt["timer"] is not None else Timer()
         self._timed_from = 0
-        # the threads the chunks are cut for (kept, so a resumed run cuts the same chunks)
+        # the threads and the cache the chunks are cut for (kept, so a resumed run cuts the same chunks)
         self.nthreads = numba.get_num_threads()
+        self.cache_bytes = last_level_cache_bytes()
         self.nchunks = max(1, min(n, 4 * self.nthreads))
         par = opt["parallel"]
         self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and self.nthreads > 1)
@@ -372,8 +401,12 @@ class Simulation:
             state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
         state.setdefault("_chunked_at", state.get("steps", 0))   # (a checkpoint from before the re-cuts)
         if "_pair_bounds" in state:   # (a checkpoint whose walls and integration cut equal chunks)
-            state["_chunks"] = state.pop("_pair_bounds")
+            pb = state.pop("_pair_bounds")
+            state["_chunks"] = np.stack([pb, K.equal_chunks(int(pb[-1]), pb.size - 1)])
+        elif state.get("_chunks") is not None and state["_chunks"].ndim == 1:   # (one set for all kernels)
+            state["_chunks"] = np.stack([state["_chunks"]] * 2)
         state.setdefault("nthreads", max(1, state["nchunks"] // 4))
+        state.setdefault("cache_bytes", last_level_cache_bytes())
         self.__dict__.update(state)
         if getattr(self, "law_state", None) is not None:
             self.law_state._sim = weakref.ref(self)
@@ -403,23 +436,25 @@ class Simulation:
             transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, self.flip, hist, touch)
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
-        self._chunks = self._cut_chunks()
-        self._chunked_at = self.steps
         self.cf = np.zeros((nbr.size, K.N_CF))
         # one byte per listed pair for a law that flags pairs (a bond that broke: its mode)
         self.events = np.zeros(nbr.size if self.law.pair_events else 0, np.uint8)
         self.x_ref = p.x.copy()
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
+        self._chunks = self._cut_chunks()   # (after the arrays whose bytes decide the kind)
+        self._chunked_at = self.steps
         self._mr2 = float(np.sum(p.m * p.r**2))
         self._wall_lists()
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
 
     def _cut_chunks(self):
-        """The chunks of the step's kernels (``kernels.step_chunks``; one run per thread)."""
+        """The chunks of the step's kernels (``kernels.step_chunks``; one run per thread; shared
+        by the kernels when the scene outgrows the cache, SHARED_CHUNKS_CACHES)."""
         return K.step_chunks(self.row_start, self.touch, self.rev_start, self.rev_k, self.nchunks,
-                             self.nthreads if self.parallel else 1)
+                             self.nthreads if self.parallel else 1,
+                             self.state_bytes() > SHARED_CHUNKS_CACHES * self.cache_bytes)
 
     def state_changed(self):
         """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks the
@@ -457,7 +492,7 @@ class Simulation:
             into = (np.zeros((p.n, 3)), np.zeros((p.n, 3)), np.zeros(p.n, p.ncontact.dtype))
         self.law.pair_kernel(self.parallel)(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start,
                                             self.nbr, self.hist, self.touch, self.cf, *into, self.events, self.reach,
-                                            dt, self._chunks, self._pair_out)
+                                            dt, self._chunks[0], self._pair_out)
         return into
 
     def _after_pair_events(self, when):

@@ -226,10 +226,12 @@ def advance_function(law, parallel, damped=True):
 def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
              x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
              row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
-             grav, scal, sv_i, sv_f, L, clock, stats, bounds, pair_out, int_out):
+             grav, scal, sv_i, sv_f, L, clock, stats, chunks, pair_out, int_out):
     """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
-    the start of the last step] (s). ``bounds``: the chunks of all three kernels
-    (``kernels.step_chunks``)."""
+    the start of the last step] (s). ``chunks``: the pair kernel's bounds and the wall and
+    integration kernels' (``kernels.step_chunks``)."""
+    pair_bounds = chunks[0]
+    bounds = chunks[1]
     c_start = cycles()
     scal[S_TRAVEL] = math.sqrt(K.max_travel2(x, x_ref))
     nw = wkind.shape[0]
@@ -239,7 +241,7 @@ def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_star
     for s in range(nsteps):
         c0 = cycles()
         pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
-           scal[S_REACH], dt, bounds, pair_out)
+           scal[S_REACH], dt, pair_bounds, pair_out)
         c1 = cycles()
         wk(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
            bounds, int_out)

@@ -160,12 +160,14 @@ def test_pair_chunks_balance_the_work():
     assert heaviest(balanced) < 0.7 * heaviest(even), "balanced chunks must beat equal particle counts here"
 
 
-def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, K):
-    """The step's chunks in plain Python: per-grain pair cost p (``reference_pair_costs``)
-    and integration cost q (INT_ROW_COST + INT_TOUCH_COST per touching entry where the grain
-    is j); for each weight, thread runs of equal p + weight q; the weight whose slowest pair
-    run plus slowest integration run is least (the first on a tie); each run cut into
-    nchunks / nthreads chunks of equal p + weight q."""
+def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, shared, K):
+    """The step's chunks in plain Python, [pair kernel's bounds, wall and integration
+    kernels' bounds]: per-grain pair cost p (``reference_pair_costs``) and integration cost q
+    (``reference_integration_costs``). Shared: for each weight, thread runs of equal
+    p + weight q; the weight whose slowest pair run plus slowest integration run is least (the
+    first on a tie); each run cut into nchunks / nthreads chunks of equal p + weight q, both
+    rows the same. Not shared: chunks of equal p and chunks of equal q. One thread, or chunks
+    that do not share out evenly: chunks of equal p in both rows."""
     n = len(row_start) - 1
     p = reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)
     q = reference_integration_costs(rev_start, rev_k, touch, K)
@@ -186,6 +188,10 @@ def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
         return cuts + [hi]
 
     P, Q = cumulative(p), cumulative(q)
+    if nthreads <= 1 or nchunks % nthreads:
+        return [[0] + cut(P, 0, n, nchunks)] * 2
+    if not shared:
+        return [[0] + cut(P, 0, n, nchunks), [0] + cut(Q, 0, n, nchunks)]
     best = None
     for lam in K._INT_WEIGHTS:
         C = cumulative([a + lam * b for a, b in zip(p, q)])
@@ -198,16 +204,16 @@ def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
     bounds = [0]
     for a, b in zip(runs[:-1], runs[1:]):
         bounds += cut(C, a, b, nchunks // nthreads)
-    return bounds
+    return [bounds, bounds]
 
 
 def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
-    """The chunks the pair, wall and integration kernels share, on a list whose touching pairs
-    crowd into the first grains: equal to the Python reference; each thread's run (the
-    nchunks / nthreads consecutive chunks Numba gives it) has the modelled time (slowest pair
-    run plus slowest integration run) of the best weight, no worse than the runs balanced for
-    either kernel alone; with one thread, or chunks that do not share out evenly, the pair
-    kernel's chunks."""
+    """The step's chunks on a list whose touching pairs crowd into the first grains: equal to
+    the Python reference, shared or not; shared, each thread's run (the nchunks / nthreads
+    consecutive chunks Numba gives it) has the modelled time (slowest pair run plus slowest
+    integration run) of the best weight, no worse than the runs balanced for either kernel
+    alone; not shared, each kernel's own balance; with one thread, or chunks that do not
+    share out evenly, the pair kernel's chunks in both rows."""
     from femdem.dem import kernels as K
     from femdem.dem.neighbours import _reverse
     rng = np.random.default_rng(5)
@@ -220,6 +226,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     nbr = np.minimum(rows + 1 + rng.integers(0, 40, m), n - 1).astype(np.int32)
     rev_start, rev_k = _reverse(row_start, nbr, n, np.empty(m, np.int32))
     touch = (rng.random(m) < np.where(np.arange(m) < m // 4, 0.9, 0.05)).astype(np.uint8)
+
     def costs(row_start, rev_start, rev_k, touch):
         return (np.array(reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)),
                 np.array(reference_integration_costs(rev_start, rev_k, touch, K)))
@@ -231,13 +238,24 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     def modelled(runs):
         return max(p[a:b].sum() for a, b in zip(runs[:-1], runs[1:])) + max(q[a:b].sum() for a, b in zip(runs[:-1], runs[1:]))
 
-    for nthreads, nchunks in ((2, 8), (3, 12), (4, 4)):
-        bounds = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads)
-        assert bounds.tolist() == reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, K)
-        assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0) and bounds.size == nchunks + 1
-        runs = bounds[::nchunks // nthreads]
-        for alone in (K.pair_chunks(row_start, touch, nthreads), (np.arange(nthreads + 1) * n) // nthreads):
-            assert modelled(runs) <= modelled(alone) + 1e-9
+    for nthreads, nchunks in ((2, 8), (3, 12), (4, 4), (1, 8), (3, 8)):
+        for shared in (True, False):
+            both = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, shared)
+            assert both.tolist() == reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
+                                                          shared, K)
+            assert both.shape == (2, nchunks + 1) and np.all(both[:, 0] == 0) and np.all(both[:, -1] == n)
+            assert np.all(np.diff(both, axis=1) >= 0)
+        if nthreads > 1 and nchunks % nthreads == 0:
+            shared = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, True)
+            assert np.array_equal(shared[0], shared[1])
+            runs = shared[0, ::nchunks // nthreads]
+            for alone in (K.pair_chunks(row_start, touch, nthreads), (np.arange(nthreads + 1) * n) // nthreads):
+                assert modelled(runs) <= modelled(alone) + 1e-9
+            apart = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, False)
+            assert np.array_equal(apart[0], K.pair_chunks(row_start, touch, nchunks))
+            # (each kernel its own balance: the integration's chunks no heavier than equal counts')
+            heaviest = lambda b: max(q[a:c].sum() for a, c in zip(b[:-1], b[1:]))  # noqa: E731
+            assert heaviest(apart[1]) <= heaviest(K.equal_chunks(n, nchunks))
     # a dense packing under a cloud of free grains (the box deck's collapse): the pair kernel's
     # own balance leaves the thread with the cloud most of the grains to integrate
     counts = np.r_[np.full(100, 4), np.zeros(3000, np.int64)]
@@ -246,13 +264,14 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     rev_start, rev_k = _reverse(row_start, nbr, counts.size, np.empty(nbr.size, np.int32))
     touch = np.ones(nbr.size, np.uint8)
     p, q = costs(row_start, rev_start, rev_k, touch)
-    runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2)[::4]
+    runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2, True)[0, ::4]
     optimum = min(modelled([0, b, counts.size]) for b in range(counts.size + 1))
     assert modelled(K.pair_chunks(row_start, touch, 2)) > 1.2 * optimum   # (the scene is as meant)
     assert modelled(runs) < 1.05 * optimum, "the weights tried must come near the best split"
     for nthreads, nchunks in ((1, 8), (3, 8)):
-        assert np.array_equal(K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads),
-                              K.pair_chunks(row_start, touch, nchunks))
+        for shared in (True, False):
+            both = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, shared)
+            assert np.array_equal(both, [K.pair_chunks(row_start, touch, nchunks)] * 2)
     assert K.equal_chunks(10, 4).tolist() == [0, 2, 5, 7, 10]
 
 

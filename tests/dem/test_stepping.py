@@ -62,10 +62,10 @@ def python_steps(sim, nsteps):
         sim._pair_kernel(sim.dt, into=(p.f, p.t, p.ncontact))
         K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                                           p.x, p.v, p.w, p.r, sim.inv_m,
-                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim._chunks, sim._int_out)
+                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim._chunks[1], sim._int_out)
         K.integrate()(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
                     bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
-                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim._chunks, sim._int_out)
+                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim._chunks[1], sim._int_out)
         sums = sim._int_out.sum(axis=0)
         wall_fix = 0.0
         for wi, wl in enumerate(sim.walls):
@@ -202,6 +202,34 @@ def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
     if parallel:
         assert len(cuts) > 2 * (a.rebuilds + 1), "chunks re-cut between the rebuilds too"
         assert a._chunked_at == b._chunked_at and np.array_equal(a._chunks, b._chunks)
+
+
+def test_chunks_are_shared_only_by_a_scene_that_outgrows_the_cache(monkeypatch):
+    """A threaded scene whose arrays exceed SHARED_CHUNKS_CACHES caches gives its three kernels
+    one set of chunks, a smaller one each kernel its own; the cache size is kept through a
+    checkpoint (a resumed run cuts the same chunks), and the run's positions do not depend on
+    the kind."""
+    import pickle
+    from femdem.dem import kernels as K
+    from femdem.dem import simulation
+    kinds = []
+    real = K.step_chunks
+    monkeypatch.setattr(simulation.K, "step_chunks", lambda *a: kinds.append(a[-1]) or real(*a))
+    a, b = linear_scene(True), linear_scene(True)
+    a.cache_bytes = 10 * a.state_bytes()
+    b.cache_bytes = 1
+    for sim, shared in ((a, False), (b, True)):
+        kinds.clear()
+        sim.run(300)
+        assert kinds and set(kinds) == {shared}
+    if a.nthreads > 1 and a.nchunks % a.nthreads == 0:
+        assert np.array_equal(b._chunks[0], b._chunks[1])
+        apart = a._cut_chunks()   # (the chunks kept were cut at the last re-cut, for the contacts then)
+        assert np.array_equal(apart[0], K.pair_chunks(a.row_start, a.touch, a.nchunks))
+        assert not np.array_equal(apart[0], apart[1])
+    # (the wall reactions a servo reads are summed in other chunks: roundoff apart)
+    compare(a, b, 1e-9)
+    assert pickle.loads(pickle.dumps(b)).cache_bytes == 1
 
 
 @pytest.mark.parametrize("parallel", [True, False], ids=["threaded", "serial"])
