@@ -48,8 +48,9 @@ RECHUNK_STEPS = 100
 # a threaded scene whose arrays (``state_bytes``) exceed this many last-level caches gives its
 # pair, wall and integration kernels one set of chunks, so a grain stays on one thread through
 # the step; a smaller one balances each kernel on its own (``kernels.step_chunks``). The box
-# deck's lattice on two threads (16 MB cache): each kernel its own chunks 4-7 % faster at 4,096
-# to 28,672 grains (2.5-17 MB), the shared ones faster at 34,680 (21 MB) and 46,208 (28 MB)
+# deck's lattice on two threads (16 MB cache): each kernel its own chunks 3-7 % faster at 4,096
+# to 28,672 grains (2.3-16.4 MiB), mixed at 34,680 (19.9 MiB), the shared ones faster at 46,208
+# (26.5 MiB: 1.12x)
 SHARED_CHUNKS_CACHES = 1.2
 
 
