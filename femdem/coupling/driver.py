@@ -296,10 +296,13 @@ class Coupling:
         return self.comm.allreduce(float(np.abs(a).max(initial=0.0)), op=MPI.MAX)
 
     # ------------------------------------------------------------------ DEM side (its shell grains)
-    def _dem_step(self):
-        """One DEM step (the shell moves at its prescribed velocity); returns the shell's
-        contact forces at the step's start, relative to the first step's if ``subtract_initial``."""
-        self.port.step()
+    def _dem_step(self, steps=1):
+        """DEM steps (the shell moves at its prescribed velocity); returns the shell's contact
+        forces at the last step's start, relative to the first step's if ``subtract_initial``."""
+        if self.f0 is None and steps > 1:   # (the first step's forces are the reference)
+            self._dem_step()
+            steps -= 1
+        self.port.run(steps)
         f = self.port.contact_forces(self._shell_mass)
         if self.f0 is None:
             self.f0 = f.copy() if self.subtract_initial else np.zeros_like(f)
@@ -324,12 +327,24 @@ class Coupling:
         else:
             self._step_static()
 
-    def run(self, nsteps, callback=None, every=1):
-        """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them."""
+    def run(self, nsteps, callback=None, every=1, until=None):
+        """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them. ``until``: a
+        function of no arguments read after each step on rank 0 (the value is sent to the
+        other ranks, so every rank stops together); the run stops at the end of the first
+        step after which it is true. Returns the steps taken (collective)."""
         for k in range(int(nsteps)):
             self.step()
             if callback is not None and (k + 1) % every == 0:
                 callback(self)
+            if until is not None and self._rank0_says(until):
+                return k + 1
+        return int(nsteps)
+
+    def _rank0_says(self, flag):
+        """``bool(flag())`` as rank 0 reads it, on every rank (one broadcast on more ranks)."""
+        if self.comm.size == 1:
+            return bool(flag())
+        return bool(self.comm.bcast(bool(flag()) if self.rank0 else None, root=0))
 
     def _step_dynamic(self):
         n, dt = self.n, self.dt
@@ -354,11 +369,13 @@ class Coupling:
         self._total = f.copy()
         # the first DEM step moved the shell at the old velocity: put it on the new path
         self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
-        for j in range(1, n):
-            f = self._dem_step()
-            self._total += f
         if self.exchange == "average":
+            for j in range(1, n):
+                self._total += self._dem_step()
             self._f_kick = self._total / n
+        elif n > 1:
+            # only the last sub-step's forces are read: the n - 1 steps in one compiled call
+            self._dem_step(n - 1)
         self._total = None
         self.steps += 1
         self.time += n * dt
@@ -500,8 +517,7 @@ class Coupling:
         n, dt = self.n, self.dt
         start = self.port.positions() - self.X_S
         self._set_shell((self.uS - start) / (n * dt))
-        for j in range(n):
-            f = self._dem_step()
+        f = self._dem_step(n)
         self._follow()
         t0, r0 = time.perf_counter(), Route.seconds
         self.c.clear_point_forces()

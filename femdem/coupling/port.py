@@ -71,6 +71,10 @@ class DEMPort:
         """One DEM step."""
         self.sim.step()
 
+    def run(self, steps):
+        """``steps`` DEM steps (in compiled code, as Simulation.run takes them)."""
+        self.sim.run(steps)
+
     # ------------------------------------------------------------------ the shell
     def attach(self, rows, first_key=0):
         """Take the owned grains at ``rows`` (current row indices) as the shell, with keys
@@ -256,6 +260,9 @@ class EmptyPort:
         self.attach(ids)
 
     def step(self):
+        pass
+
+    def run(self, steps):
         pass
 
     def masses(self):

@@ -45,6 +45,8 @@ PARALLEL_MIN = 2000
 # (they form and open between list rebuilds: on the settling box deck chunks cut at the last
 # rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
 RECHUNK_STEPS = 100
+# the servo arrays of a scene without servos (read-only in the stepping)
+_NO_SERVOS = (np.zeros((0, ST.N_SERVO_I), np.int64), np.zeros((0, ST.N_SERVO_F)))
 # a threaded scene whose arrays (``state_bytes``) exceed this many last-level caches gives its
 # pair, wall and integration kernels one set of chunks, so a grain stays on one thread through
 # the step; a smaller one balances each kernel on its own (``kernels.step_chunks``). The box
@@ -394,6 +396,7 @@ class Simulation:
     def __getstate__(self):
         state = dict(self.__dict__)
         state["carriers"] = []
+        state.pop("_stepping", None)   # (compiled functions: looked up again after a restart)
         return state
 
     def __setstate__(self, state):
@@ -561,7 +564,20 @@ class Simulation:
         if bar is not None:
             bar.close()
 
+    def _stepping_function(self):
+        """The compiled stepping loop for this scene's law, threads and damping (looked up
+        once per combination: the look-up costs more than a small scene's step)."""
+        key = (self.parallel, self._damped())
+        cache = self.__dict__.get("_stepping")
+        if cache is None or cache["law"] is not self.law:   # (a law swapped in by hand)
+            cache = self._stepping = {"law": self.law}
+        if key not in cache:
+            cache[key] = ST.advance_function(self.law, *key)
+        return cache[key]
+
     def _servo_arrays(self):
+        if not self.servos:
+            return _NO_SERVOS
         rows = [s.arrays(self.walls) for s in self.servos] if self._servos_compiled() else []
         return (np.array([r[0] for r in rows], np.int64).reshape(-1, ST.N_SERVO_I),
                 np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F))
@@ -593,7 +609,7 @@ class Simulation:
         scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
         scal[ST.S_FEXT] = float(p.f_ext.any())
         clock = np.array([self.time, self.time])
-        fn = ST.advance_function(self.law, self.parallel, self._damped())
+        fn = self._stepping_function()
         before = self._stats.copy()
         t0 = time.perf_counter()
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):

@@ -62,12 +62,13 @@ class Wall:
         self.contacts = 0
 
     def _set_reaction(self, react):
-        self.force = react[0:3].copy()
-        self.moment = react[3:6].copy()
-        self.normal_force = float(react[6])
-        self.stiffness = float(react[7])
-        self.contacts = int(round(react[8]))
-        self.part_force = react[9:12].copy()
+        r = react.copy()   # (one copy; the attributes are views of it)
+        self.force = r[0:3]
+        self.moment = r[3:6]
+        self.normal_force = float(r[6])
+        self.stiffness = float(r[7])
+        self.contacts = int(r[8] + 0.5)   # (a count, held as a float)
+        self.part_force = r[9:12]
 
     def overlap_check(self, x, r):
         """Overlap (m, >0 where a particle of centre x and radius r is in contact, the
@@ -97,7 +98,7 @@ class Wall:
 
     def displacement(self, g, ref):
         """How far the surface of geometry ``g`` may have moved from ``ref`` (m)."""
-        return float(np.linalg.norm(g[0:3] - ref[0:3]))
+        return math.sqrt((g[0] - ref[0]) ** 2 + (g[1] - ref[1]) ** 2 + (g[2] - ref[2]) ** 2)
 
 
 class Plane(Wall):
@@ -194,7 +195,7 @@ class Cylinder(Wall):
         return 2.0 * math.pi * self.radius * (self.hmax - self.hmin)
 
     def displacement(self, g, ref):
-        return float(np.linalg.norm(g[0:3] - ref[0:3]) + abs(g[6] - ref[6]))
+        return super().displacement(g, ref) + abs(g[6] - ref[6])
 
 
 class Revolution(Wall):

@@ -800,14 +800,15 @@ class PileRun:
                 v = sc.velocity * min(1.0, elapsed / t_ramp) if t_ramp > 0 else sc.velocity
                 v = max(v, 0.01 * sc.velocity) if elapsed == 0 else v
                 self.pile.velocity[:] = (0.0, 0.0, -v)
-                if self.cp is None and v == sc.velocity:
+                if v == sc.velocity:
                     m = every - k % every   # past the ramp: straight on to the next record
-            if self.cp is not None:
-                self.cp.step()
+            m = self.comm.bcast(m if self.rank0 else None, root=0)
+            if self.cp is not None:   # (stops early, at the end of a coupled step, if the DEM step is outgrown)
+                m = self.cp.run(m, until=lambda: self.sim.outgrown is not None)
             elif dem:    # all-DEM on rank 0: the other ranks only take part in the collectives
                 self.sim.run(m)
-            # (the steps taken, from rank 0: the ranks without DEM keep the same count)
-            outgrown, m = self.comm.bcast((self.sim.outgrown, m) if self.rank0 else None, root=0)
+            # (from rank 0: the ranks without DEM keep the same count)
+            outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
             k += m
             if outgrown:
                 self._stop_outgrown(outgrown, checkpoint, k, n_sub, case_state, bar)
