@@ -710,13 +710,15 @@ class PileRun:
         return self._max(most) / self.scene.d50
 
     def free_grains_in_shell(self):
-        """Free grains whose centre is more than half-way into the shell (the DEM zone is too
+        """Free grains other than the shell's own whose centre is more than half-way into the shell (the DEM zone is too
         small; grains at the core's edge step over its boundary by a hair all the time), below
         the rock's initial top (a grain thrown up over the shell is in the air, not in it)."""
         if self.overlap is None:
             return 0
         p, n = self.sim.p, self.sim._owned_rows()
         free = (p.flags[:n] & DRIVEN) == 0
+        if self.cp is not None:   # (the bridging shell's own grains are free too: tied, not driven)
+            free[self.cp.port.rows()] = False
         inside = (self.overlap.depth(p.x[:n]) > 0.5 * self.overlap.thickness) & (p.x[:n, 2] < self._z_top)
         return self._sum(int(np.sum(free & inside)))
 
