@@ -16,6 +16,7 @@ import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads t
 
 import numpy as np
 import ufl
+from numba import njit
 from dolfinx import fem, geometry, la
 from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
@@ -31,17 +32,65 @@ def lame(E, nu):
     return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
+@njit(cache=True)
+def _central_difference(ai, aj, av, u, v, fe, mass, inv_mass, C, held, damping, dt, sums):
+    """One step of ``FEMContinuum.advance`` on one rank over the assembled K (CSR ``ai``,
+    ``aj``, ``av``), in place on u and v (owned dofs: all of them on one rank), with the same
+    operations in the same order as the PETSc vector calls (the reference): f = fe - K u (less
+    the mass-proportional damping force), v from the lumped mass (dashpots ``C`` implicit if
+    ``C.size``), held dofs zero, u += dt v. ``sums`` gets [1/2 u.K u, the external work's
+    increment, 1/2 v_old.M v_new, the dissipation's increment] (J)."""
+    n = u.size
+    dashpots = C.size > 0
+    ku = np.empty(n)
+    vn = np.empty(n)
+    strain = 0.0
+    for i in range(n):
+        acc = 0.0
+        for k in range(ai[i], ai[i + 1]):
+            acc += av[k] * u[aj[k]]
+        ku[i] = acc
+        strain += u[i] * acc
+    for i in range(n):
+        vo = v[i]
+        f = fe[i] - (ku[i] - (vo * mass[i]) * (-damping) if damping > 0 else ku[i])
+        if dashpots:
+            vn[i] = (vo * mass[i] + dt * f) / (mass[i] + dt * C[i])
+        else:
+            vn[i] = vo + dt * (f * inv_mass[i])
+    for d in held:
+        vn[d] = 0.0
+    work = kin = diss = 0.0
+    for i in range(n):
+        vo = v[i]
+        vm = 0.5 * (vo + vn[i])
+        work += fe[i] * vm
+        kin += (vo * mass[i]) * vn[i]
+        if dashpots:
+            diss += (vm * C[i]) * vm
+        if damping > 0:
+            diss -= ((vo * mass[i]) * (-damping)) * vm
+        u[i] += dt * vn[i]
+        v[i] = vn[i]
+    sums[0] = 0.5 * strain
+    sums[1] = dt * work
+    sums[2] = 0.5 * kin
+    sums[3] = dt * diss
+
+
 class FEMContinuum(Continuum):
     """Elastic continuum on a gmsh mesh read by ``dolfinx.io.gmsh`` (a MeshData).
 
     Parameters: ``mesh_data`` (MeshData with facet tags and physical groups), ``E`` (Pa),
     ``nu``, ``rho`` (kg/m^3), ``degree`` 1 or 2, ``bcs`` (see module doc), ``mode``
     "static" or "dynamic", ``solver`` "direct" or "iterative", ``rtol`` for CG, ``damping``
-    (mass-proportional damping rate in dynamic mode, 1/s: dynamic relaxation).
+    (mass-proportional damping rate in dynamic mode, 1/s: dynamic relaxation), ``compiled``
+    (dynamic mode on one rank: explicit steps in compiled code over the assembled operators;
+    False: PETSc's vector operations, the reference they are tested against).
     """
 
     def __init__(self, mesh_data, E, nu, rho=1.0, degree=1, bcs=(), mode="static", solver="direct", rtol=1e-12,
-                 damping=0.0, allow_unstable_dt=False):
+                 damping=0.0, allow_unstable_dt=False, compiled=True):
         self.msh = mesh_data.mesh
         self.comm = self.msh.comm
         self.facets = mesh_data.facet_tags
@@ -75,6 +124,8 @@ class FEMContinuum(Continuum):
         self.allow_unstable = bool(allow_unstable_dt)
         self._dt_stable = None
         self._strain_n = self._kin = None   # dynamic: energies at the last step's force evaluation
+        self._serial = None                 # one rank, dynamic: the operators as arrays for the compiled step
+        self.compiled = bool(compiled) and self.comm.size == 1
         self._mob_dt = None                 # the step mobility()'s cached inverse was made for
         self._assemble()
         if mode == "dynamic":
@@ -135,6 +186,7 @@ class FEMContinuum(Continuum):
                 L += ufl.inner(fem.Constant(self.msh, bc.value), v) * ds(tag)
         self.L_form = fem.form(L)
         bcs = self.dirichlet + self._inactive_bcs()
+        self._serial = None
         self.f_ext = fpetsc.assemble_vector(self.L_form)
         self.f_ext.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.mode == "static":
@@ -205,6 +257,7 @@ class FEMContinuum(Continuum):
 
     def _lump_mass(self):
         self._mob_dt = None  # the mobility's cached inverse masses are stale now
+        self._serial = None
         v = ufl.TestFunction(self.V)
         dx = ufl.Measure("dx", domain=self.msh)
         if self.degree == 1:
@@ -427,6 +480,8 @@ class FEMContinuum(Continuum):
         if dt > self._dt_stable and not self.allow_unstable:
             raise InputError(f"FEMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt_stable:.4g} s; "
                              "use a smaller dt or build with allow_unstable_dt=True.")
+        if tie is None and self.compiled:
+            return self._advance_serial(dt)
         u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
         fe = self.f_ext.copy()
         fe.axpy(1.0, self._point_vec())
@@ -468,7 +523,26 @@ class FEMContinuum(Continuum):
         u.axpy(dt, v)
         self.u.x.scatter_forward()
         self.v.x.scatter_forward()
-        self._vmid = vm
+
+    def _advance_serial(self, dt):
+        """``advance`` without a tie on one rank: the compiled step over K's arrays (made once
+        per assembly: the PETSc calls cost more than the arithmetic on a far field of a few
+        thousand dofs)."""
+        if self._serial is None:
+            ai, aj, av = self.K.getValuesCSR()
+            C = self.C.array.copy() if self.C is not None else np.zeros(0)
+            held = np.asarray(self._dirichlet_dofs, np.int64)
+            self._serial = (ai.astype(np.int64), aj.astype(np.int64), av.copy(), self.f_ext.array.copy(),
+                            self.mass.array.copy(), self.inv_mass.array.copy(), C, held, np.zeros(4))
+        ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial
+        n = f_ext.size
+        fe = f_ext + self._point.x.array[:n]
+        _central_difference(ai, aj, av, self.u.x.array[:n], self.v.x.array[:n], fe, mass, inv_mass, C, held,
+                            float(self.damping), float(dt), sums)
+        self._strain_n = float(sums[0])
+        self.work += float(sums[1])
+        self._kin = float(sums[2])
+        self.dissipated += float(sums[3])
 
     def _velocity_update(self, vold, f, dt):
         """The new half-step velocity (owned dofs) from the old one and the force f: diagonal

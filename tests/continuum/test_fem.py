@@ -88,3 +88,33 @@ def test_pile_chamber_mesh_tags_and_volumes():
     assert uz < 0  # the pressed top goes down
 
 
+
+
+@pytest.mark.parametrize("absorbing, damping", [(False, 0.0), (True, 0.0), (False, 300.0)])
+def test_compiled_explicit_step_equals_petscs(box, absorbing, damping):
+    """On one rank the dynamic step runs compiled over the assembled K; PETSc's vector calls
+    (compiled=False) are its reference: the same fields and energy books to roundoff over 200
+    steps with a fixed face, a traction, point loads that change every step, and dashpots or
+    mass-proportional damping."""
+    if COMM.size > 1:
+        pytest.skip("the compiled step is the one-rank path")
+    bcs = [("fixed", "z0"), ("traction", "z1", [0.0, 2e5, -1e6])] + ([("absorbing", "x1")] if absorbing else [])
+    runs = [FEMContinuum(box, E, NU, rho=2000.0, degree=1, mode="dynamic", bcs=bcs, damping=damping, compiled=flag)
+            for flag in (True, False)]
+    pts = np.random.default_rng(1).uniform(0.1, 0.9, (7, 3))
+    embs = [c.locate(pts) for c in runs]
+    dt = 0.5 * runs[0].stable_dt()
+    for k in range(200):
+        f = np.outer(np.sin(0.1 * k + np.arange(7)), [1e3, -2e3, 5e2])
+        for c, emb in zip(runs, embs):
+            c.clear_point_forces()
+            c.add_point_forces(emb, f)
+            c.advance(dt)
+    a, b = runs
+    scale_u = np.abs(b.u.x.array).max()
+    assert scale_u > 0 and np.abs(a.u.x.array - b.u.x.array).max() < 1e-12 * scale_u
+    assert np.abs(a.v.x.array - b.v.x.array).max() < 1e-12 * np.abs(b.v.x.array).max()
+    ea, eb = a.energy(), b.energy()
+    for key in ("kinetic", "strain", "work", "dissipated"):
+        assert ea[key] == pytest.approx(eb[key], rel=1e-11, abs=1e-12 * abs(eb["work"]))
+    assert (eb["dissipated"] > 0) == (absorbing or damping > 0)
