@@ -117,6 +117,8 @@ class FEMContinuum(Continuum):
         self.n_nodes = imap.size_local + imap.num_ghosts
         self._parse_bcs(bcs)
         self._point = fem.Function(self.V)  # nodal point loads (local incl. ghosts, summed on assemble)
+        # numpy views of the fields' local arrays (dolfinx makes a new view at every .x.array)
+        self._u_local, self._v_local, self._point_local = self.u.x.array, self.v.x.array, self._point.x.array
         self.work = 0.0
         self.dissipated = 0.0
         self.rtol = positive("FEMContinuum", "rtol", rtol)
@@ -391,17 +393,17 @@ class FEMContinuum(Continuum):
         return Embedding(route, indptr, nodes, weights, np.asarray(cells, np.int32), reference=ref)
 
     def displacement_at(self, emb):
-        return emb.to_points(emb.apply(self.u.x.array.reshape(-1, 3)))
+        return emb.to_points(emb.apply(self._u_local.reshape(-1, 3)))
 
     def velocity_at(self, emb):
-        return emb.to_points(emb.apply(self.v.x.array.reshape(-1, 3)))
+        return emb.to_points(emb.apply(self._v_local.reshape(-1, 3)))
 
     def add_point_forces(self, emb, f):
         nodal = emb.apply_transpose(emb.to_rows(f), self.n_nodes)
-        self._point.x.array[:] += nodal.ravel()
+        self._point_local[:] += nodal.ravel()
 
     def clear_point_forces(self):
-        self._point.x.array[:] = 0.0
+        self._point_local[:] = 0.0
 
     def _point_vec(self):
         """Point loads as an owned-dof PETSc vector (ghost contributions summed to owners)."""
@@ -536,8 +538,8 @@ class FEMContinuum(Continuum):
                             self.mass.array.copy(), self.inv_mass.array.copy(), C, held, np.zeros(4))
         ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial
         n = f_ext.size
-        fe = f_ext + self._point.x.array[:n]
-        _central_difference(ai, aj, av, self.u.x.array[:n], self.v.x.array[:n], fe, mass, inv_mass, C, held,
+        fe = f_ext + self._point_local[:n]
+        _central_difference(ai, aj, av, self._u_local[:n], self._v_local[:n], fe, mass, inv_mass, C, held,
                             float(self.damping), float(dt), sums)
         self._strain_n = float(sums[0])
         self.work += float(sums[1])

@@ -289,11 +289,13 @@ class Coupling:
 
     def _dot(self, a, b):
         """Sum over the shell of a * b, added over the ranks (each holds its own grains)."""
-        return self.comm.allreduce(float(np.sum(a * b)))
+        mine = float(np.sum(a * b))
+        return self.comm.allreduce(mine) if self.comm.size > 1 else mine
 
     def _largest(self, a):
         """Largest |a| over the shell of every rank (0 for none)."""
-        return self.comm.allreduce(float(np.abs(a).max(initial=0.0)), op=MPI.MAX)
+        mine = float(np.abs(a).max(initial=0.0))
+        return self.comm.allreduce(mine, op=MPI.MAX) if self.comm.size > 1 else mine
 
     # ------------------------------------------------------------------ DEM side (its shell grains)
     def _dem_step(self, steps=1):
