@@ -119,3 +119,38 @@ def test_restart_continues_bit_for_bit(backend, handshake):
     assert np.array_equal(again.uS, straight.uS) and np.array_equal(again.vS, straight.vS)
     ea, eb = again.energy_balance(), straight.energy_balance()
     assert ea == eb
+
+
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+@pytest.mark.parametrize("mode", ["dynamic", "static"])
+def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, backend, mode):
+    """The layer's DEM sub-steps run as one Simulation.run(k) call; the reference takes them
+    one Simulation.step() at a time, the way the coupled loop did before (the port's run made
+    k single steps): the same grains, shell kinematics and energy books bit for bit, through
+    list rebuilds (a wave through the block, or the static cycles of a squeezed one)."""
+    from femdem.coupling.port import DEMPort
+    if mode == "dynamic":
+        bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
+        opts = dict(mode="dynamic", kn_factor=30.0, local_damping=0.0, n_sub=5)
+    else:
+        bcs = [("displacement", f, lambda X: GRAD @ X) for f in FACES]
+        opts = dict(n_sub=20)
+
+    def run():
+        cp, _, _ = block(2, bcs, backend=backend, **opts)
+        calls = []
+        real = cp.sim.run
+        cp.sim.run = lambda k, *a, **kw: (calls.append(k), real(k, *a, **kw))[1]
+        cp.run(30)
+        return cp, calls
+
+    fused, calls = run()
+    assert max(calls) > 1   # the sub-steps did go as one call
+    monkeypatch.setattr(DEMPort, "run", lambda port, steps: [port.sim.step() for _ in range(steps)])
+    single, single_calls = run()
+    assert max(single_calls) == 1
+    assert fused.sim.rebuilds > 1 and fused.sim.rebuilds == single.sim.rebuilds
+    a, b = fused.sim.p, single.sim.p
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v) and np.array_equal(a.w, b.w)
+    assert np.array_equal(fused.uS, single.uS) and np.array_equal(fused.vS, single.vS)
+    assert fused.energy_balance() == single.energy_balance()
