@@ -31,7 +31,7 @@ _DEFAULTS = {
     "initial_wall_overlap": 0.05,   # largest initial particle-wall overlap, fraction of the radius
     "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
     "threads": None,                # Numba threads (None: all)
-    "parallel": None,               # threaded kernels (None: from PARALLEL_MIN particles on, if threads > 1)
+    "parallel": None,               # threaded kernels (None: from the law's parallel_min particles on, if threads > 1)
     "timer": None,                  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
     "on_outgrown": "raise",         # a fixed dt above a new stable step: "raise" StepOutgrownError at that
                                     # rebuild, or "flag" it in sim.outgrown and go on (for a driver that
@@ -40,7 +40,6 @@ _DEFAULTS = {
 
 # below this many particles one thread steps faster than several (thread start-up per kernel
 # outweighs the work; cases/bench_dem.py --sizes measures it)
-PARALLEL_MIN = 2000
 # steps between re-cuts of the threaded pair kernel's chunks to the contacts of the moment
 # (they form and open between list rebuilds: on the settling box deck chunks cut at the last
 # rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
@@ -145,7 +144,7 @@ class Simulation:
         self.cache_bytes = last_level_cache_bytes()
         self.nchunks = max(1, min(n, 4 * self.nthreads))
         par = opt["parallel"]
-        self.parallel = bool(par) if par is not None else (n >= PARALLEL_MIN and self.nthreads > 1)
+        self.parallel = bool(par) if par is not None else (n >= law.parallel_min and self.nthreads > 1)
         self._stats = np.zeros(ST.N_STATS)
         self.active_pairs = 0
         # per-particle wall force, torque and contact count of the step (scratch)
