@@ -132,6 +132,7 @@ class DistributedSimulation(Simulation):
                                 "viscous_damping": sim.visc, "skin": sim.skin, "reorder_every": sim.reorder_every,
                                 "allow_unstable_dt": sim.allow_unstable, "initial_wall_overlap": sim.wall_tol,
                                 "blowup_factor": sim.blowup_factor, "on_outgrown": sim.on_outgrown,
+                                "step_bound": sim.step_bound,
                                 "dt": "auto" if sim.auto_dt else sim.dt},
                     "ledger": (sim._L.copy(), sim._driven_extra, sim._lock_extra), "time": (sim.time, sim.steps),
                     "counts": (sim.dt_changes, sim.unconverged_returns, sim.active_pairs, sim.outgrown)}
@@ -305,9 +306,12 @@ class DistributedSimulation(Simulation):
 
     def _to_owners(self, per_row):
         n = self.n_own
+        per_row = np.asarray(per_row)
         out = np.array(per_row[:n])
-        back = self.halo.back(np.ascontiguousarray(per_row[n:], np.float64).reshape(-1, 1))
-        out[self.halo.sent] += back[:, 0].astype(out.dtype)   # (counts below 2**53 are exact)
+        ghosts = per_row[n:]
+        width = int(np.prod(per_row.shape[1:]))
+        back = self.halo.back(np.ascontiguousarray(ghosts, np.float64).reshape(ghosts.shape[0], width))
+        out[self.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(out.dtype)   # (counts below 2**53 are exact)
         return out
 
     def _rank_sum(self, value):
@@ -339,7 +343,11 @@ class DistributedSimulation(Simulation):
     # ------------------------------------------------------------------ the step
     def stable_dt(self):
         """The critical step (s) of the whole scene's network: the Gershgorin bound over the
-        owned grains of every rank, each row completed with the pairs the rank below holds."""
+        owned grains of every rank, each row completed with the pairs the rank below holds
+        (``step_bound="eigen"``: the network's largest eigenvalue over the ranks instead)."""
+        if self.step_bound == "eigen":
+            lam = self.network_eigenvalue() * (1.0 + self.alpha)
+            return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
         g, v = self._wall_geometry()
         p, n, ps = self.p, self.n_own, self.law.pair_stiffness
         inv_m, inv_i = p.inv_mass(), p.inv_inertia()

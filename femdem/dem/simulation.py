@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import InputError, InstabilityError, StepOutgrownError, check_known, finite_array, positive
 from ..numba_setup import configure, ensure_configured
 from ..timing import Timer
+from . import eigen_step as EIG
 from . import kernels as K
 from . import stepper as ST
 from .neighbours import build_list, cell_order, transfer_history
@@ -33,6 +34,9 @@ _DEFAULTS = {
     "threads": None,                # Numba threads (None: all)
     "parallel": None,               # threaded kernels (None: from the law's parallel_min particles on, if threads > 1)
     "timer": None,                  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
+    "step_bound": "gershgorin",     # the stable step's bound on the network's largest eigenvalue: "gershgorin"
+                                    # (row sums: guaranteed, and well below the limit) or "eigen" (power
+                                    # iteration on the same network, +10 %: femdem.dem.eigen_step)
     "on_outgrown": "raise",         # a fixed dt above a new stable step: "raise" StepOutgrownError at that
                                     # rebuild, or "flag" it in sim.outgrown and go on (for a driver that
                                     # stops at a consistent point: a coupled step's end)
@@ -116,6 +120,9 @@ class Simulation:
         if opt["on_outgrown"] not in ("raise", "flag"):
             raise InputError(f"Simulation: 'on_outgrown' must be 'raise' or 'flag', got {opt['on_outgrown']!r}.")
         self.on_outgrown = opt["on_outgrown"]
+        if opt["step_bound"] not in ("gershgorin", "eigen"):
+            raise InputError(f"Simulation: 'step_bound' must be 'gershgorin' or 'eigen', got {opt['step_bound']!r}.")
+        self.step_bound = opt["step_bound"]
         self.outgrown = None   # with on_outgrown="flag": why the fixed step no longer holds (str)
         ensure_configured()   # femdem.configure()'s defaults unless the script called it (the
         # reordering at the first list build runs a parallel kernel before the neighbour search)
@@ -410,6 +417,7 @@ class Simulation:
             state["_chunks"] = np.stack([state["_chunks"]] * 2)
         state.setdefault("nthreads", max(1, state["nchunks"] // 4))
         state.setdefault("cache_bytes", last_level_cache_bytes())
+        state.setdefault("step_bound", "gershgorin")   # (a checkpoint from before the eigenvalue bound)
         self.__dict__.update(state)
         if getattr(self, "law_state", None) is not None:
             self.law_state._sim = weakref.ref(self)
@@ -473,13 +481,40 @@ class Simulation:
         rotational degrees of freedom, counting pairs within the skin as contacts, and
         raised by (1 + local_damping)."""
         g, v = self._wall_geometry()
-        rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
-                                self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
-                                self.row_start, self.nbr, self.reach + self.skin, self.skin)
-        lam = float(rows.max()) if rows.size else 0.0
+        if self.step_bound == "eigen":
+            lam = self.network_eigenvalue()
+        else:
+            rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
+                                    self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
+                                    self.row_start, self.nbr, self.reach + self.skin, self.skin)
+            lam = float(rows.max()) if rows.size else 0.0
         # local damping adds alpha |F| to the restoring force when the velocity opposes it
         lam *= 1.0 + self.alpha
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+
+    def network_eigenvalue(self, iterations=EIG.ITERATIONS, margin=EIG.MARGIN):
+        """The largest eigenvalue (1/s^2) of M^-1/2 K M^-1/2 over the network the Gershgorin
+        bound covers (pairs within the list's reach and walls within the skin, each with the
+        largest stiffness its law may give it before the next rebuild): the Rayleigh quotient
+        after ``iterations`` of power iteration, times 1 + ``margin``."""
+        p, n = self.p, self._owned_rows()
+        g, v = self._wall_geometry()
+        sm, si = np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia())
+        apply = EIG.network_operator(self.law)
+        args = (self.law.params, self.wparams, self.wkind, g, v, p.x, p.r, sm, si, p.share, self.row_start, self.nbr,
+                self.reach + self.skin, self.skin, n)
+        full = np.empty((p.n, 6))
+
+        def operator(X, Y):   # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
+            full[:] = self._to_ghosts(X)
+            apply(*args, full, full_y)
+            Y[:] = self._to_owners(full_y)
+
+        full_y = np.empty((p.n, 6))
+        active = np.concatenate([np.repeat(sm[:n, None] > 0, 3, axis=1), np.repeat(si[:n, None] > 0, 3, axis=1)], axis=1)
+        lam, _ = EIG.largest_eigenvalue(operator, EIG.start_vector(p.ids[:n]), active, iterations,
+                                        dot=lambda a, b: self._rank_sum(float(np.sum(a * b))))
+        return lam * (1.0 + margin)
 
     # ------------------------------------------------------------------ stepping
     def step(self):

@@ -83,6 +83,8 @@ class PileScene:
     seed: int = 0
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
     safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
+    step_bound: str = "eigen"       # the stable step: the network's largest eigenvalue ("eigen", 1.9x the
+                                    # step of "gershgorin" on the default rock), or Gershgorin's bound
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
     elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged
@@ -120,6 +122,8 @@ class PileScene:
 
     def check(self, all_dem=False):
         """Refuse bad input before any long work (InputError names the parameter)."""
+        if self.step_bound not in ("eigen", "gershgorin"):
+            raise InputError(f"pile: 'step_bound' must be 'eigen' or 'gershgorin', got {self.step_bound!r}.")
         if self.sector not in SECTORS:
             raise InputError(f"pile: 'sector' must be 90, 180 or 360 degrees, got {self.sector:g}.")
         D, d = self.diameter, self.d50
@@ -227,7 +231,8 @@ class Rock:
         self.law = BondDamageLaw(rock)
         walls = [self.cylinder, self.base, self.top, *self.symmetry]
         self.sim = Simulation(self.sample.particles(rock.density), self.law, walls,
-                              local_damping=scene.local_damping, safety=scene.safety, initial_wall_overlap=1.0)
+                              local_damping=scene.local_damping, safety=scene.safety, initial_wall_overlap=1.0,
+                              step_bound=scene.step_bound)
         self.bonds0 = self.sim.install_bonds(bonds)
         self.sim.set_dt(None)
 

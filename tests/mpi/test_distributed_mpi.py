@@ -324,3 +324,38 @@ def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
                 assert _events(broken) == _events(ref.broken_bonds())
             else:
                 assert np.abs(qwalls[5].point - ref.walls[5].point).max() <= 1e-9 * abs(ref.walls[5].point).max()
+
+
+@pytest.mark.mpi
+def test_the_eigen_step_bound_is_the_same_spread_and_on_one_rank():
+    """``step_bound="eigen"`` on a spread scene: the power iteration runs over the ranks (the
+    grains' values to their ghosts, the ghosts' sums back to the owners, the products summed)
+    from a start drawn per grain id, so the bound equals the one-rank Simulation's to roundoff,
+    for the bonded bar (spin springs, walls) and the linear box (walls, servo lid)."""
+    p, walls, bonds = bonded_bar()
+    q, law, qwalls, servos = box_scene()
+    for name, build, spread in (
+            ("bonded", lambda: Simulation(p, BondDamageLaw(WEAK), walls, **{**BONDED_OPTS, "step_bound": "eigen"}),
+             lambda: DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK), walls,
+                                           **{**BONDED_OPTS, "step_bound": "eigen"})),
+            ("linear", lambda: Simulation(q, law, qwalls, servos, **{**OPTS, "step_bound": "eigen"}),
+             lambda: DistributedSimulation(comm, q if comm.rank == 0 else None, law, qwalls, servos,
+                                           **{**OPTS, "step_bound": "eigen"}))):
+        sim = spread()
+        if name == "bonded":
+            sim.install_bonds(bonds if comm.rank == 0 else None)
+        lam = sim.network_eigenvalue()
+        ref = None
+        if comm.rank == 0:
+            one = build()
+            if name == "bonded":
+                one.install_bonds(bonds)
+            ref = one.network_eigenvalue()
+            gersh = Simulation(p, BondDamageLaw(WEAK), walls, **BONDED_OPTS) if name == "bonded" else \
+                Simulation(q, law, qwalls, servos, **OPTS)
+            if name == "bonded":
+                gersh.install_bonds(bonds)
+            assert one.dt_stable > gersh.dt_stable, name
+        ref = comm.bcast(ref, root=0)
+        assert lam == pytest.approx(ref, rel=1e-10), name
+        assert sim.dt_stable == pytest.approx(2.0 / np.sqrt(ref * (1.0 + sim.alpha)), rel=1e-9), name

@@ -145,6 +145,7 @@ class BondDamageLaw(ContactLaw):
         self.kw = dict(kw)
         self.pair_force = _linear_pair_force     # walls: unbonded linear
         self.pair_stiffness = _bonded_pair_stiffness
+        self.pair_springs = _bonded_pair_springs
 
     def pair_kernel(self, parallel=True):
         """The soft-rock pair kernel (pair moments, bond state, broken-bond events); its
@@ -186,6 +187,20 @@ def _bonded_pair_stiffness(p, Ri, Rj, delta):
     bend = knb * rb * rb / (4.0 * rmin * rmin)
     twist = ksb * rb * rb / (2.0 * rmin * rmin)
     return max(kn, knb), max(kt, ksb) + bend + twist
+
+
+@njit(cache=True)
+def _bonded_pair_springs(p, Ri, Rj, delta):
+    """The springs a pair within reach may have before the next list rebuild (for the
+    eigenvalue step bound, ``femdem.dem.eigen_step``): the larger of the bond's and the
+    unbonded contact's normal and shear stiffness (N/m), and the bond's bending and twisting
+    stiffness (N m / rad): kb = k̄n I = kn_b R̄^2 / 4, ktw = k̄s 2I = ks_b R̄^2 / 2."""
+    kn = _linear_kn(p, Ri, Rj)
+    kt = kn * p[_KS_RATIO]
+    rb = p[_LAM] * min(Ri, Rj)
+    knb = p[_E_BOND] / (Ri + Rj) * math.pi * rb * rb
+    ksb = knb / p[_KAPPA_BOND]
+    return max(kn, knb), max(kt, ksb), 0.25 * knb * rb * rb, 0.5 * ksb * rb * rb
 
 
 def bonded_pair_forces(kind="threaded"):
