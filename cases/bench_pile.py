@@ -11,9 +11,10 @@ rate in particle-steps per second of jacking. Then:
   this machine in this hour, which the pile's rates are divided by;
 - a probe of the paper scene's size: a bonded Maastricht sample of --probe-grains grains at
   S = 1 (a cached cube tiled to that count, bonds installed over the whole), stepped
-  --probe-steps steps; its rate, with the coupled / dem-alone ratio measured above, and the
-  paper scene's step count (5 D of shoulder depth at v = 1 m/s, the DEM step 0.7 of the
-  probe's stable one) give the paper scene's wall time on this machine.
+  --probe-steps steps with the pile's step bound and damping; its rate, with the coupled /
+  dem-alone ratio measured above, and the paper scene's step count (5 D of shoulder depth at
+  v = 1 m/s, the DEM step 0.7 of the probe's stable one) give the paper scene's wall time on
+  this machine.
 
 Writes results/bench_pile/summary.json, bench_pile.csv (a row per run) and bench_pile.png
 (bars of microseconds per grain-step by phase). Last line:
@@ -71,11 +72,13 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
     phases["other"] = max(run.t_jack - sum(phases.values()), 0.0)
     per = 1e6 / (grains * taken)
     name = "dem-alone" if hold_shell else (backend if handshake == "layer" else "bridging")
-    row = {"run": name, "grains": grains, "steps": taken, "n_sub": run.cp.n if run.cp else 1,
-           "wall_jack_s": run.t_jack, "particle_steps_per_s": grains * taken / run.t_jack,
+    travelled = (run.tip0 - float(run.pile.point[2])) / scene.diameter
+    row = {"run": name, "grains": grains, "steps": taken, "n_sub": run.cp.n if run.cp else 1, "dt_s": run.sim.dt,
+           "travel_D": travelled, "wall_s_per_D": run.t_jack / travelled, "wall_jack_s": run.t_jack, "particle_steps_per_s": grains * taken / run.t_jack,
            "us_per_grain_step": run.t_jack * per, **{f"{k}_us": v * per for k, v in phases.items()},
            "share": {k: v / run.t_jack for k, v in phases.items()}}
-    case.print(f"{name}: {grains} grains, {taken} steps (n_sub {row['n_sub']}) in {run.t_jack:.1f} s: "
+    case.print(f"{name}: {grains} grains, {taken} steps of {run.sim.dt:.3g} s (n_sub {row['n_sub']}) in "
+               f"{run.t_jack:.1f} s, {row['wall_s_per_D']:.0f} s per D of travel: "
                f"{row['particle_steps_per_s']:.3e} particle-steps/s\n"
                + timers.report(wall=run.t_jack, steps=taken, particles=grains))
     return row
@@ -112,7 +115,8 @@ def probe():
     r = np.tile(cube.r, len(shifts))
     s = Sample(x, r, np.zeros(3), np.array([nx, ny, nz]) * edge, cube.porosity)
     s.install_bonds(rock.g_b)
-    sim = Simulation(s.particles(rock.density), BondDamageLaw(rock), local_damping=PileScene.local_damping)
+    sim = Simulation(s.particles(rock.density), BondDamageLaw(rock), local_damping=PileScene.local_damping,
+                     step_bound=PileScene.step_bound)
     sim.install_bonds(s.bonds)
     sim.set_dt(PileScene.safety * sim.dt_stable)
     sim.run(20)
@@ -170,7 +174,8 @@ if case.rank == 0:
     fig.savefig(case.path("bench_pile.png"), dpi=120)
     plt.close(fig)
 for r in rows:
-    case.print(f"{r['run']}: ratio to the box deck {r['particle_steps_per_s'] / deck_rate:.3f}, "
+    case.print(f"{r['run']}: {r['wall_s_per_D']:.0f} s per D, ratio to the box deck "
+               f"{r['particle_steps_per_s'] / deck_rate:.3f}, "
                f"over dem-alone {r['particle_steps_per_s'] / by['dem-alone']['particle_steps_per_s']:.2f}, "
                f"other {100 * r['share']['other']:.1f} %, coupling (multipliers, exchange, continuum) "
                f"{100 * (r['share']['multipliers'] + r['share']['exchange'] + r['share']['continuum']):.1f} %")

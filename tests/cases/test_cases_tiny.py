@@ -13,6 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 TINY = {
     "demo_box.py": ["--smoke"],
     "bench_dem.py": ["--smoke"],
+    "bench_pile.py": ["--smoke", "--quiet"],
     "chung_ooi.py": ["--smoke"],
     "bench_continuum.py": ["--smoke"],
     "coupled_block.py": ["--smoke"],
@@ -55,7 +56,7 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     cmd = [sys.executable, str(here / script), "--out", str(out), *args]
     if script in ("isotropic.py", "triaxial.py", "variants.py") or "--bonded" in args:
         cmd += ["--samples", str(samples)]
-    if script == "pile.py":
+    if script in ("pile.py", "bench_pile.py"):
         # the checkout's sample cache: the smoke rock is shared with the pile's restart tests
         # and the MPI test, built once per checkout
         cmd += ["--samples", os.path.join(ROOT, "results", "samples")]
@@ -81,6 +82,15 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert all(0 < row["pairs"] + row["integrate"] < row["step"] for row in ns.values())
     elif script == "bench_dem.py":
         assert res.stdout.strip().splitlines()[-1].startswith("particle-steps/s:")
+    if script == "bench_pile.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("pile particle-steps/s: fem ")
+        runs = {r["run"]: r for r in summary["runs"]}
+        assert set(runs) == {"fem", "fdm", "bridging", "dem-alone"}
+        for r in runs.values():   # the timed phases lie within the jacking's wall time
+            timed = sum(v for k, v in r.items() if k.endswith("_us") and k not in ("us_per_grain_step", "other_us"))
+            assert r["steps"] > 0 and 0 < timed <= 1.01 * r["us_per_grain_step"]
+        assert runs["dem-alone"]["continuum_us"] == 0 < runs["fem"]["continuum_us"]
+        assert summary["paper_scene"]["hours"] > 0 and (out / "bench_pile.png").stat().st_size > 1000
     if script == "coupled_block.py":
         assert abs(summary["settlement_rel_error"]) < 0.05 and (out / "coupled_block.png").stat().st_size > 1000
         assert summary["outside_max_rel_diff"] < 0.05
