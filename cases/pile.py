@@ -64,6 +64,13 @@ P.add_argument("--n-sub", type=int, default=None,
 P.add_argument("--seed", type=int, default=0)
 P.add_argument("--spread-dem", action="store_true",
                help="consolidate the rock on rank 0, then jack with the DEM spread over all the ranks")
+P.add_argument("--layout", choices=["rank0", "split"], default="rank0",
+               help="under mpirun: the whole pile on rank 0 with every core as a DEM thread, the other ranks asleep "
+                    "(rank0, the default: the fastest measured), or the DEM on rank 0 and the far field split over "
+                    "the ranks (split; implied by --spread-dem)")
+P.add_argument("--step-bound", choices=["eigen", "gershgorin"], default=None,
+               help="the DEM's stable step: the contact network's largest eigenvalue (default) or Gershgorin's "
+                    "bound on it (1.9x smaller on the default rock)")
 P.add_argument("--compare", action="store_true", help="both back-ends on the same sample, one plot")
 P.add_argument("--all-dem", action="store_true",
                help="also the same scene with the DEM filling the chamber (the chamber then defaults to "
@@ -82,7 +89,7 @@ over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.d
                                sample_depth=args.sample_depth, p0=args.p0,
                                chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
                                n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer,
-                               far_E=args.far_E, far_nu=args.far_nu).items()
+                               far_E=args.far_E, far_nu=args.far_nu, step_bound=args.step_bound).items()
         if v is not None}
 base = dict(SMOKE) if args.smoke else {}
 if args.all_dem and not args.smoke:
@@ -101,6 +108,17 @@ except InputError as e:
     case.parser.error(str(e))
 
 
+# who runs the pile: with --layout rank0 (and no --spread-dem) rank 0 alone, with all the
+# machine's cores as DEM threads (a far field of a thousand nodes does not pay for being split,
+# and a rank that only waits in MPI's collectives spins a core), the other ranks asleep until it ends
+alone = args.layout == "rank0" and not args.spread_dem and case.comm.size > 1
+comm = MPI.COMM_SELF if alone else case.comm
+if alone and case.rank == 0:
+    import numba
+    from femdem.numba_setup import configure
+    configure(threads=min(numba.config.NUMBA_NUM_THREADS, os.cpu_count() or 1))
+
+
 def jack(backend, tag):
     """One run; returns (PileRun, run summary) and writes its history, frames and fields."""
     out = case.path(tag)
@@ -110,7 +128,7 @@ def jack(backend, tag):
     if saved is not None:
         case.print(f"pile: resuming {tag} from {ckpt.path} (shoulder at "
                    f"{saved['rows'][-1]['shoulder_depth_D'] if saved['rows'] else 0.0:.3f} D)")
-    run = PileRun(scene, backend=backend, handshake=args.handshake, comm=case.comm, cache_dir=args.samples,
+    run = PileRun(scene, backend=backend, handshake=args.handshake, comm=comm, cache_dir=args.samples,
                   log=case.print, resume=saved, spread_dem=args.spread_dem)
     hist = History(os.path.join(out, "history.csv")) if case.rank == 0 else None
     frames = ParticleSeries(out) if case.rank == 0 else None
@@ -148,7 +166,7 @@ def jack(backend, tag):
         run.save(ckpt, 0, case_state)   # (collective)
     ckpt.close()
     energy = run.energy()
-    spread = run.cp.timers.over_ranks(case.comm) if run.cp is not None else None   # collective
+    spread = run.cp.timers.over_ranks(comm) if run.cp is not None else None   # collective
     if run.cont is not None:
         run.cont.write(os.path.join(out, "continuum.xdmf" if backend == "fem" else "continuum.vtu"))
     # the whole rock (gathered by id when spread: collective) and its broken bonds
@@ -166,7 +184,7 @@ def jack(backend, tag):
     summary = {
         "backend": backend or "all-DEM", "handshake": args.handshake if backend else None,
         "scene": dataclasses.asdict(scene), "d50_m": scene.d50, "rock_elastic": run.elastic, **run.info,
-        "ranks": case.comm.size, "dem_spread": run.spread, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
+        "ranks": comm.size, "layout": "rank0" if alone else "split", "dem_spread": run.spread, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
         "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
         "F_mean_0_1D_N": run.mean_force(0.0, 1.0),
         "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),
@@ -263,6 +281,11 @@ def plot(runs, path):
     plt.close(fig)
 
 
+if alone and case.rank != 0:   # (asleep till rank 0 is done; a signal is rank 0's to act on)
+    from femdem.io.checkpoint import StopGuard
+    with StopGuard():
+        case.wait()
+    raise SystemExit(0)
 if args.compare:
     runs = [(b, jack(b, b)) for b in ("fem", "fdm")]
 elif args.all_dem:
@@ -298,3 +321,5 @@ if case.rank == 0:
         b = args.continuum
         write_summary(case.path("summary.json"), s[b])
         case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s")
+if alone:
+    case.wait()   # (the other ranks sleep until here)

@@ -333,14 +333,28 @@ class Coupling:
         """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them. ``until``: a
         function of no arguments read after each step on rank 0 (the value is sent to the
         other ranks, so every rank stops together); the run stops at the end of the first
-        step after which it is true. Returns the steps taken (collective)."""
-        for k in range(int(nsteps)):
-            self.step()
-            if callback is not None and (k + 1) % every == 0:
+        step after which it is true, or of the one after it where that step's last DEM
+        sub-steps ran with the next one's first. Returns the steps taken (collective).
+
+        The layer's dynamic steps with the sampled exchange run their DEM steps from one
+        exchange to the next as one compiled call: the sub-steps after a step's exchange and
+        the first of the next step (whose forces that exchange hands over) together."""
+        fuse = callback is None and self.dynamic and not self.bridging and self.exchange == "sample"
+        total, k, first, stop = int(nsteps), 0, None, False
+        while k < total:
+            ahead = fuse and k + 1 < total
+            if fuse:
+                self._step_dynamic(first, ahead)
+                first = self._f_last if ahead else None
+            else:
+                self.step()
+            k += 1
+            if callback is not None and k % every == 0:
                 callback(self)
-            if until is not None and self._rank0_says(until):
-                return k + 1
-        return int(nsteps)
+            if until is not None and not stop and self._rank0_says(until):
+                stop = True
+                total = k + 1 if ahead else k   # (a step begun is finished)
+        return k
 
     def _rank0_says(self, flag):
         """``bool(flag())`` as rank 0 reads it, on every rank (one broadcast on more ranks)."""
@@ -348,9 +362,11 @@ class Coupling:
             return bool(flag())
         return bool(self.comm.bcast(bool(flag()) if self.rank0 else None, root=0))
 
-    def _step_dynamic(self):
+    def _step_dynamic(self, first=None, ahead=False):
+        """One layer step; ``first``: the shell forces of its first DEM step when the last call
+        took it already; ``ahead``: take the next step's first DEM step with this one's last."""
         n, dt = self.n, self.dt
-        f = self._dem_step()
+        f = self._dem_step() if first is None else first
         self._follow()
         if self.exchange == "sample" or self._f_kick is None:
             kick = f
@@ -375,9 +391,10 @@ class Coupling:
             for j in range(1, n):
                 self._total += self._dem_step()
             self._f_kick = self._total / n
-        elif n > 1:
-            # only the last sub-step's forces are read: the n - 1 steps in one compiled call
-            self._dem_step(n - 1)
+        elif n > 1 or ahead:
+            # only the last sub-step's forces are read: the n - 1 steps (and the next step's
+            # first) in one compiled call
+            self._dem_step(n - 1 + int(ahead))
         self._total = None
         self.steps += 1
         self.time += n * dt

@@ -72,6 +72,32 @@ def _pile(out, *extra):
             "--continuum", "fem", "--depth", "0.08", *extra]
 
 
+def _rows(d):
+    """A pile run's history rows without the wall-clock column."""
+    lines = (d / "fem" / "history.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    keep = [i for i, k in enumerate(head) if k != "wall_s"]
+    return [[ln.split(",")[i] for i in keep] for ln in lines]
+
+
+def test_pile_under_mpirun_runs_on_rank_zero_and_a_sigterm_resumes(tmp_path):
+    """``mpirun -n 2 pile.py`` (--layout rank0, the default): rank 0 runs the whole pile with the
+    cores as DEM threads while rank 1 sleeps, so the history is the one process's; SIGTERM to
+    mpirun: rank 0 writes its checkpoint and the job stops (rank 1 does not die first), and the
+    same command with --resume finishes with the same rows."""
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    alone = tmp_path / "alone"
+    _finished(_start(_pile(alone), cwd=ROOT))
+    cut = tmp_path / "cut"
+    two = lambda out, *extra: [mpirun, "-n", "2"] + _pile(out, *extra)  # noqa: E731
+    _stopped_after_a_checkpoint(two(cut, "--checkpoint-every", "3000"), cut / "fem" / "checkpoint.pkl", cwd=ROOT)
+    out = _finished(_start(two(cut, "--checkpoint-every", "3000", "--resume"), cwd=ROOT))
+    assert "resuming fem" in out and out.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")
+    assert len(_rows(alone)) > 50 and _rows(cut) == _rows(alone)
+    summary = json.loads((cut / "fem" / "summary.json").read_text())
+    assert summary["layout"] == "rank0" and summary["ranks"] == 1
+
+
 def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     """The coupled pile (DEM, FEM far field, layer handshake) stopped by SIGTERM part-way and
     resumed: the same history and F(1D) as a run never stopped."""
@@ -84,12 +110,7 @@ def test_pile_sigterm_then_resume_equals_a_straight_run(tmp_path):
     assert "resuming fem" in out
     _finished(run)
 
-    def rows(d):
-        lines = (d / "fem" / "history.csv").read_text().splitlines()
-        head = lines[0].split(",")
-        keep = [i for i, k in enumerate(head) if k != "wall_s"]
-        return [[ln.split(",")[i] for i in keep] for ln in lines]
-    assert len(rows(straight)) > 50 and rows(cut) == rows(straight)
+    assert len(_rows(straight)) > 50 and _rows(cut) == _rows(straight)
     a, b = (json.loads((d / "fem" / "summary.json").read_text()) for d in (straight, cut))
     assert a["F_1D_N"] == b["F_1D_N"] and a["steps"] == b["steps"] and a["energy"] == b["energy"]
     assert out.strip().splitlines()[-1].startswith("pile: F(1D) fem: ")

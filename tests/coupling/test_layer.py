@@ -124,10 +124,11 @@ def test_restart_continues_bit_for_bit(backend, handshake):
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
 @pytest.mark.parametrize("mode", ["dynamic", "static"])
 def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, backend, mode):
-    """The layer's DEM sub-steps run as one Simulation.run(k) call; the reference takes them
-    one Simulation.step() at a time, the way the coupled loop did before (the port's run made
-    k single steps): the same grains, shell kinematics and energy books bit for bit, through
-    list rebuilds (a wave through the block, or the static cycles of a squeezed one)."""
+    """The layer's DEM sub-steps run as one Simulation.run(k) call, and Coupling.run takes a
+    step's last sub-steps with the next step's first; the reference takes them one
+    Simulation.step() at a time and one Coupling.step() at a time, the way the coupled loop
+    did before: the same grains, shell kinematics and energy books bit for bit, through list
+    rebuilds (a wave through the block, or the static cycles of a squeezed one)."""
     from femdem.coupling.port import DEMPort
     if mode == "dynamic":
         bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
@@ -136,18 +137,24 @@ def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, 
         bcs = [("displacement", f, lambda X: GRAD @ X) for f in FACES]
         opts = dict(n_sub=20)
 
-    def run():
+    def run(stepwise=False):
         cp, _, _ = block(2, bcs, backend=backend, **opts)
         calls = []
         real = cp.sim.run
         cp.sim.run = lambda k, *a, **kw: (calls.append(k), real(k, *a, **kw))[1]
-        cp.run(30)
+        if stepwise:
+            for _ in range(30):
+                cp.step()
+        else:
+            assert cp.run(30) == 30
         return cp, calls
 
     fused, calls = run()
     assert max(calls) > 1   # the sub-steps did go as one call
+    if mode == "dynamic":   # (one call from exchange to exchange, and the last step's own)
+        assert len(calls) == 30 + 1
     monkeypatch.setattr(DEMPort, "run", lambda port, steps: [port.sim.step() for _ in range(steps)])
-    single, single_calls = run()
+    single, single_calls = run(stepwise=True)
     assert max(single_calls) == 1
     assert fused.sim.rebuilds > 1 and fused.sim.rebuilds == single.sim.rebuilds
     a, b = fused.sim.p, single.sim.p
