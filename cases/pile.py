@@ -113,6 +113,10 @@ except InputError as e:
 # and a rank that only waits in MPI's collectives spins a core), the other ranks asleep until it ends
 alone = args.layout == "rank0" and not args.spread_dem and case.comm.size > 1
 comm = MPI.COMM_SELF if alone else case.comm
+if alone:
+    # PETSc starts up collectively over all of mpirun's ranks: every rank loads it, the far
+    # field's ranks and the sleeping ones alike
+    import femdem.continuum.fem  # noqa: F401
 if alone and case.rank == 0:
     import numba
     from femdem.numba_setup import configure
@@ -286,40 +290,49 @@ if alone and case.rank != 0:   # (asleep till rank 0 is done; a signal is rank 0
     with StopGuard():
         case.wait()
     raise SystemExit(0)
-if args.compare:
-    runs = [(b, jack(b, b)) for b in ("fem", "fdm")]
-elif args.all_dem:
-    runs = [(args.continuum, jack(args.continuum, args.continuum)), ("all-DEM", jack(None, "all_dem"))]
-else:
-    runs = [(args.continuum, jack(args.continuum, args.continuum))]
 
-if case.rank == 0:
-    plot([(label, run) for label, (run, _) in runs], case.path("pile.png"))
-    s = {label: summ for label, (_, summ) in runs}
-    top = {"runs": s}
+
+def main():
+    """The runs the options ask for, then their plot, summary and headline (rank 0)."""
     if args.compare:
-        f, g = s["fem"]["F_1D_N"], s["fdm"]["F_1D_N"]
-        top["difference_percent"] = 100 * (g - f) / f
-        fm, gm = s["fem"]["F_mean_0_1D_N"], s["fdm"]["F_mean_0_1D_N"]
-        top["mean_force_difference_percent"] = 100 * (gm - fm) / fm
-        write_summary(case.path("summary.json"), top)
-        case.print(f"pile: mean force over the first diameter fem {fm:.4g} N fdm {gm:.4g} N: "
-                   f"{top['mean_force_difference_percent']:+.2f} %")
-        case.print(f"pile: F(1D) fem: {f:.4g} N fdm: {g:.4g} N difference: {top['difference_percent']:.2f} % "
-                   f"wall: fem {s['fem']['wall_s']:.0f} s fdm {s['fdm']['wall_s']:.0f} s")
+        runs = [(b, jack(b, b)) for b in ("fem", "fdm")]
     elif args.all_dem:
-        c, a = s[args.continuum], s["all-DEM"]
-        top["difference_percent"] = 100 * (c["F_1D_N"] - a["F_1D_N"]) / a["F_1D_N"]
-        top["speed_up"] = a["wall_jack_s"] / c["wall_jack_s"]
-        top["mean_force_difference_percent"] = 100 * (c["F_mean_0_1D_N"] - a["F_mean_0_1D_N"]) / a["F_mean_0_1D_N"]
-        write_summary(case.path("summary.json"), top)
-        case.print(f"pile: mean force over the first diameter coupled {c['F_mean_0_1D_N']:.4g} N all-DEM "
-                   f"{a['F_mean_0_1D_N']:.4g} N: {top['mean_force_difference_percent']:+.2f} %")
-        case.print(f"coupled vs all-DEM: F(1D) difference {top['difference_percent']:.2f} % "
-                   f"speed-up {top['speed_up']:.2f}")
+        runs = [(args.continuum, jack(args.continuum, args.continuum)), ("all-DEM", jack(None, "all_dem"))]
     else:
-        b = args.continuum
-        write_summary(case.path("summary.json"), s[b])
-        case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s")
-if alone:
-    case.wait()   # (the other ranks sleep until here)
+        runs = [(args.continuum, jack(args.continuum, args.continuum))]
+
+    if case.rank == 0:
+        plot([(label, run) for label, (run, _) in runs], case.path("pile.png"))
+        s = {label: summ for label, (_, summ) in runs}
+        top = {"runs": s}
+        if args.compare:
+            f, g = s["fem"]["F_1D_N"], s["fdm"]["F_1D_N"]
+            top["difference_percent"] = 100 * (g - f) / f
+            fm, gm = s["fem"]["F_mean_0_1D_N"], s["fdm"]["F_mean_0_1D_N"]
+            top["mean_force_difference_percent"] = 100 * (gm - fm) / fm
+            write_summary(case.path("summary.json"), top)
+            case.print(f"pile: mean force over the first diameter fem {fm:.4g} N fdm {gm:.4g} N: "
+                       f"{top['mean_force_difference_percent']:+.2f} %")
+            case.print(f"pile: F(1D) fem: {f:.4g} N fdm: {g:.4g} N difference: {top['difference_percent']:.2f} % "
+                       f"wall: fem {s['fem']['wall_s']:.0f} s fdm {s['fdm']['wall_s']:.0f} s")
+        elif args.all_dem:
+            c, a = s[args.continuum], s["all-DEM"]
+            top["difference_percent"] = 100 * (c["F_1D_N"] - a["F_1D_N"]) / a["F_1D_N"]
+            top["speed_up"] = a["wall_jack_s"] / c["wall_jack_s"]
+            top["mean_force_difference_percent"] = 100 * (c["F_mean_0_1D_N"] - a["F_mean_0_1D_N"]) / a["F_mean_0_1D_N"]
+            write_summary(case.path("summary.json"), top)
+            case.print(f"pile: mean force over the first diameter coupled {c['F_mean_0_1D_N']:.4g} N all-DEM "
+                       f"{a['F_mean_0_1D_N']:.4g} N: {top['mean_force_difference_percent']:+.2f} %")
+            case.print(f"coupled vs all-DEM: F(1D) difference {top['difference_percent']:.2f} % "
+                       f"speed-up {top['speed_up']:.2f}")
+        else:
+            b = args.continuum
+            write_summary(case.path("summary.json"), s[b])
+            case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s")
+
+
+try:
+    main()
+finally:
+    if alone:
+        case.wait()   # (the other ranks sleep until here; also when rank 0 stops after a signal)
