@@ -74,7 +74,8 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
     name = "dem-alone" if hold_shell else (backend if handshake == "layer" else "bridging")
     travelled = (run.tip0 - float(run.pile.point[2])) / scene.diameter
     row = {"run": name, "grains": grains, "steps": taken, "n_sub": run.cp.n if run.cp else 1, "dt_s": run.sim.dt,
-           "travel_D": travelled, "wall_s_per_D": run.t_jack / travelled, "wall_jack_s": run.t_jack, "particle_steps_per_s": grains * taken / run.t_jack,
+           "travel_D": travelled, "wall_s_per_D": run.t_jack / travelled, "wall_jack_s": run.t_jack,
+           "particle_steps_per_s": grains * taken / run.t_jack,
            "us_per_grain_step": run.t_jack * per, **{f"{k}_us": v * per for k, v in phases.items()},
            "share": {k: v / run.t_jack for k, v in phases.items()}}
     case.print(f"{name}: {grains} grains, {taken} steps of {run.sim.dt:.3g} s (n_sub {row['n_sub']}) in "
@@ -126,7 +127,8 @@ def probe():
 
 
 t0 = time.perf_counter()
-rows = [jack("fem"), jack("fdm"), jack("fem", handshake="bridging", travel=args.bridging_travel), jack("fem", hold_shell=True)]
+rows = [jack("fem"), jack("fdm"), jack("fem", handshake="bridging", travel=args.bridging_travel),
+        jack("fem", hold_shell=True)]
 deck_rate, deck_grains = box_deck()
 case.print(f"box deck: {deck_grains} grains, {deck_rate:.3e} particle-steps/s")
 probe_rate, probe_grains, probe_dt = probe()

@@ -188,7 +188,8 @@ def jack(backend, tag):
     summary = {
         "backend": backend or "all-DEM", "handshake": args.handshake if backend else None,
         "scene": dataclasses.asdict(scene), "d50_m": scene.d50, "rock_elastic": run.elastic, **run.info,
-        "ranks": comm.size, "layout": "rank0" if alone else "split", "dem_spread": run.spread, "dt_s": run.sim.dt, "n_sub": run.cp.n if run.cp else 1,
+        "ranks": comm.size, "layout": "rank0" if alone else "split", "dem_spread": run.spread, "dt_s": run.sim.dt,
+        "n_sub": run.cp.n if run.cp else 1,
         "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
         "F_mean_0_1D_N": run.mean_force(0.0, 1.0),
         "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),

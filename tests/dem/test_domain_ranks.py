@@ -15,4 +15,7 @@ def test_decomposition_on_three_ranks():
                           os.path.join(ROOT, "tests", "mpi", "test_distributed_mpi.py")],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
-    assert "10 passed" in res.stdout
+    # every test of the two files ran and passed on each rank (none skipped for the rank count)
+    files = [os.path.join(ROOT, "tests", "mpi", f) for f in ("test_domain_mpi.py", "test_distributed_mpi.py")]
+    tests = sum(open(f).read().count("\ndef test_") for f in files)
+    assert f"{tests} passed" in res.stdout and "failed" not in res.stdout
