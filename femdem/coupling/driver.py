@@ -384,7 +384,7 @@ class Coupling:
         self.W_point += self._dot(kick, 0.5 * (v_old + self.vS)) * n * dt
         # (what spans DEM steps is kept among the carried per-shell values: a spread DEM may
         # hand shell grains to other ranks at any step)
-        self._total = f.copy()
+        self._total = f.copy() if self.exchange == "average" else None
         # the first DEM step moved the shell at the old velocity: put it on the new path
         self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
         if self.exchange == "average":

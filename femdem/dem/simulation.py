@@ -42,8 +42,6 @@ _DEFAULTS = {
                                     # stops at a consistent point: a coupled step's end)
 }
 
-# below this many particles one thread steps faster than several (thread start-up per kernel
-# outweighs the work; cases/bench_dem.py --sizes measures it)
 # steps between re-cuts of the threaded pair kernel's chunks to the contacts of the moment
 # (they form and open between list rebuilds: on the settling box deck chunks cut at the last
 # rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
@@ -478,12 +476,13 @@ class Simulation:
     def stable_dt(self):
         """Critical time step (s) of the current contact network: 2 / sqrt(lambda_max), with
         lambda_max bounded from above by Gershgorin's theorem over translational and
-        rotational degrees of freedom, counting pairs within the skin as contacts, and
+        rotational degrees of freedom, counting pairs within the skin as contacts (with
+        ``step_bound="eigen"`` the largest eigenvalue itself, ``network_eigenvalue``), and
         raised by (1 + local_damping)."""
-        g, v = self._wall_geometry()
         if self.step_bound == "eigen":
             lam = self.network_eigenvalue()
         else:
+            g, v = self._wall_geometry()
             rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
                                     self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
                                     self.row_start, self.nbr, self.reach + self.skin, self.skin)
@@ -503,14 +502,13 @@ class Simulation:
         apply = EIG.network_operator(self.law)
         args = (self.law.params, self.wparams, self.wkind, g, v, p.x, p.r, sm, si, p.share, self.row_start, self.nbr,
                 self.reach + self.skin, self.skin, n)
-        full = np.empty((p.n, 6))
+        full, full_y = np.empty((p.n, 6)), np.empty((p.n, 6))
 
         def operator(X, Y):   # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
             full[:] = self._to_ghosts(X)
             apply(*args, full, full_y)
             Y[:] = self._to_owners(full_y)
 
-        full_y = np.empty((p.n, 6))
         active = np.concatenate([np.repeat(sm[:n, None] > 0, 3, axis=1), np.repeat(si[:n, None] > 0, 3, axis=1)], axis=1)
         lam, _ = EIG.largest_eigenvalue(operator, EIG.start_vector(p.ids[:n]), active, iterations,
                                         dot=lambda a, b: self._rank_sum(float(np.sum(a * b))))
