@@ -99,10 +99,6 @@ class BondDamageLaw(ContactLaw):
     bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
     break_modes = MODES           # names of the break modes 1..4 that ``events`` reports
     wall_material_keys = LinearLaw.wall_material_keys
-    # a bonded rock lists about 7 pairs a grain at about 3x a linear pair's cost: threads pay
-    # from the smallest scenes (the pile's 231 and 1,034-grain rocks ran 1.2x and 1.4x faster
-    # on two threads than on one)
-    parallel_min = 200
     _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover", "update")
 
     def __init__(self, rock=None, **kw):
