@@ -32,8 +32,13 @@ two runs' final positions (relative to the box); last line
 out evenly). The settled deck (one thread) is stepped from one saved state with the deck's
 law and again with the law cut to its normal spring-dashpot (no tangential spring, friction
 or energies: what the kinematics, the list and the force records cost alone), the two taking
-turns; each phase in ns per particle-step; last line
-`floor ns/particle-step: law <a> normal only <b> budget for 2x liggghts <c>`.
+turns; each phase in ns per particle-step. Beside it, the memory limit: one core's
+bandwidth by a STREAM triad (a = b + s c over three 128 MiB arrays, best of the repeats, 24
+bytes an element as STREAM counts them) run in the same process, and the bytes the step
+would move per particle if every array its kernels touch were streamed once (a lower bound:
+the neighbours' gathers and the caches' write-allocates are not counted); their quotient is
+the step's time at the memory limit. Last line
+`floor ns/particle-step: law <a> normal only <b> budget for 2x liggghts <c> memory limit <m> (<GB/s> GB/s, <B> B)`.
 """
 
 import resource
@@ -234,6 +239,11 @@ if args.floor:
                     peer.append(max(r["particle_steps_per_s"] for r in got))
         ns = {name: {q: 1e9 * statistics.median(r[q] for r in rs) / (timed * n) for q in ("step", *phases)}
               for name, rs in runs.items()}
+        from femdem.dem.traffic import step_bytes, triad_bandwidth
+        sim = pickle.loads(state)
+        moved = step_bytes(sim)
+        bandwidth = triad_bandwidth(1 << 16 if args.smoke else 1 << 24, repeats=max(args.repeats, 2))
+        limit = 1e9 * moved / bandwidth   # ns a particle-step at one core's streaming rate
         cores = os.cpu_count()
         # 2.0x LIGGGHTS' best with femdem on all the cores (its default), as one core's share of
         # a particle-step (femdem's threads taken as scaling perfectly, which favours femdem)
@@ -242,6 +252,8 @@ if args.floor:
             case.print(f"{name:11s}: " + "  ".join(f"{q} {row[q]:.1f}" for q in ("step", *phases))
                        + " ns/particle-step on one core")
         case.print(f"per grain (the law's last run): {listed:.2f} listed pairs, {touching:.2f} touching")
+        case.print(f"memory: triad {bandwidth / 1e9:.2f} GB/s on one core; the step streams at least {moved:.0f} B "
+                   f"a particle: {limit:.1f} ns at that rate, {limit / ns['law']['step']:.2f} of the law's step")
         if budget:
             case.print(f"liggghts best {statistics.median(peer):.4g} particle-steps/s: 2.0x that on femdem's {cores} cores "
                        f"leaves {budget:.1f} ns of one core a particle-step; the law's step takes {ns['law']['step'] / budget:.2f}x "
@@ -253,9 +265,11 @@ if args.floor:
         write_summary(case.path("summary.json"), {
             "particles": n, "steps_timed": timed, "cores": cores, "ns_per_particle_step": ns, "runs_s": runs,
             "listed_pairs_per_particle": listed, "touching_pairs_per_particle": touching,
-            "liggghts_best_particle_steps_per_s": peer, "budget_ns_for_2x_liggghts": budget})
+            "liggghts_best_particle_steps_per_s": peer, "budget_ns_for_2x_liggghts": budget,
+            "triad_bytes_per_s": bandwidth, "step_bytes_per_particle": moved, "memory_limit_ns": limit})
         case.print(f"floor ns/particle-step: law {ns['law']['step']:.1f} normal only {ns['normal only']['step']:.1f} "
-                   "budget for 2x liggghts " + (f"{budget:.1f}" if budget else "n/a"))
+                   "budget for 2x liggghts " + (f"{budget:.1f}" if budget else "n/a")
+                   + f" memory limit {limit:.1f} ({bandwidth / 1e9:.2f} GB/s, {moved:.0f} B)")
     case.comm.Barrier()
     raise SystemExit(0)
 
