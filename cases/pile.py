@@ -69,8 +69,9 @@ P.add_argument("--layout", choices=["rank0", "split"], default="rank0",
                     "(rank0, the default: the fastest measured), or the DEM on rank 0 and the far field split over "
                     "the ranks (split; implied by --spread-dem)")
 P.add_argument("--step-bound", choices=["eigen", "gershgorin"], default=None,
-               help="the DEM's stable step: the contact network's largest eigenvalue (default) or Gershgorin's "
-                    "bound on it (1.9x smaller on the default rock)")
+               help="the DEM's stable step: Gershgorin's bound on the contact network (default) or its largest "
+                    "eigenvalue (eigen: a 1.9x step on the default rock, stable, but the smoke pile's mean force "
+                    "came 10 %% lower at it than at the default step; docs/performance.md)")
 P.add_argument("--compare", action="store_true", help="both back-ends on the same sample, one plot")
 P.add_argument("--all-dem", action="store_true",
                help="also the same scene with the DEM filling the chamber (the chamber then defaults to "

@@ -83,8 +83,9 @@ class PileScene:
     seed: int = 0
     mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
     safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
-    step_bound: str = "eigen"       # the stable step: the network's largest eigenvalue ("eigen", 1.9x the
-                                    # step of "gershgorin" on the default rock), or Gershgorin's bound
+    step_bound: str = "gershgorin"  # the stable step: Gershgorin's bound, or the network's largest eigenvalue
+                                    # ("eigen": 1.9x the step on the default rock, stable, but the smoke
+                                    # pile's mean force came 10 % lower at it: docs/performance.md)
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
     elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged

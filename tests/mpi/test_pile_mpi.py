@@ -128,10 +128,10 @@ def test_the_all_dem_pile_on_two_ranks_follows_one_rank():
     With its DEM on rank 0 the other rank only takes part in the collectives, and must keep
     the step count as rank 0 jumps from record to record past the ramp (it once fell out of
     step and hung): the same rows, bit for bit, as one rank. Spread over both ranks, the rows
-    follow within the bounds of the coupled runs above (the DEM's sums differ in order). With
-    the eigenvalue step (2026-12-23, six runs at velocities apart by up to 3e-7, spread
-    against one rank): rows before loading 1.178e-6 to 1.181e-6, the first loaded row (a
-    contact forms) 1.132e-4 to 1.136e-4, the mean force over the loaded rows 0.13 % to 1.9 %."""
+    follow within the bounds of the coupled runs above (the DEM's sums differ in order), at
+    the pile's default (Gershgorin) step. (At step_bound="eigen" the first loaded row, where a
+    contact forms, differed by 1.13e-4 in six runs at velocities apart by up to 3e-7: the rows
+    before it by 1.18e-6, the mean force by 0.13 % to 1.9 %.)"""
     world = MPI.COMM_WORLD
     scene = PileScene(**{**SMOKE, "chamber_radius": 1.6, "chamber_height": 2.5, "outer": "stress"})
 
@@ -153,7 +153,7 @@ def test_the_all_dem_pile_on_two_ranks_follows_one_rank():
             loaded = np.flatnonzero(one[:, 0] > 0.0)
             assert loaded.size > 3
             rel = (np.abs(spread - one) / np.abs(one).max(axis=0)).max(axis=1)
-            assert spread.shape == one.shape and np.all(rel[:loaded[0]] <= 1e-5) and rel[loaded[0]] <= 1e-3, rel
+            assert spread.shape == one.shape and np.all(rel[:loaded[0] + 1] <= 1e-5), rel
             assert abs(spread[loaded, 0].mean() - one[loaded, 0].mean()) <= 0.05 * one[loaded, 0].mean(), rel
     finally:
         world.barrier()   # a failure on rank 0 must not leave rank 1 here while rank 0 goes on
