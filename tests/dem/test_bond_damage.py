@@ -313,33 +313,3 @@ def test_the_return_is_the_closest_point_of_the_surface():
         assert d <= _closest_by_search(nt, vt, mt, *c) * (1.0 + 1e-6), (nt, vt, mt)
         done += 1
 
-
-def test_the_scalar_elastic_step_is_bond_updates_to_the_bit():
-    """``bond_elastic`` (the pair kernel's hot path) on random bonds of unequal grains, loaded
-    from random states: where it takes the step, the forces, bound, stored energy and state
-    are bond_update's bit for bit; where it declines (a step that yields, a broken bond), the
-    state is untouched for bond_update to take."""
-    from femdem.dem.softrock.bond import N_S, P_IC, P_ISC, P_IST, S_D, bond_elastic
-    rng = np.random.default_rng(11)
-    taken = declined = 0
-    for trial in range(400):
-        R1, R2 = R * rng.uniform(0.5, 1.5, 2)
-        p = bond_params(R1, R2, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
-        s = new_state()
-        # effective N, V (N) about 0.2 of the tensile strength, M̆ (N) of the bending one
-        s[:7] = rng.normal(0.0, 0.2, 7) * np.array([p[P_A] * ST] * 4 + [0.25 * p[P_A] * ST] * 3)
-        s[S_D] = rng.choice([0.0, 0.3, 0.995]) if trial % 4 == 0 else 0.0
-        inc = rng.normal(0.0, 1.0, 7) * np.array([UC * 0.02] * 4 + [0.002] * 3)
-        s_fast, s_ref = s.copy(), s.copy()
-        fast = bond_elastic(s_fast, R1, R2, 2.5e9, 2.4, 1.0, p[P_IST], p[P_ISC], p[P_IC], *inc)
-        if not fast[0]:
-            declined += 1
-            assert np.array_equal(s_fast, s)
-            continue
-        taken += 1
-        ref = bond_update(p, s_ref, *inc)
-        N, V0, V1, V2, M0, M1, M2, D, f, diss, conv, stored = ref
-        assert diss == 0.0 and conv and D == s[S_D]
-        assert fast[1:] == (N, V0, V1, V2, M0, M1, M2, f, stored)
-        assert np.array_equal(s_fast, s_ref) and s_fast.shape == (N_S,)
-    assert taken > 100 and declined > 50, (taken, declined)   # both branches seen

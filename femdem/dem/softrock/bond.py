@@ -352,48 +352,6 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     return N, V0, V1, V2, M0, M1, M2, D, fval, diss, converged, stored
 
 
-@njit(cache=True, inline="always")
-def bond_elastic(s, R1, R2, E_bond, kappa_bond, lam, ist, isc, ic, dun, dus0, dus1, dus2, dth0, dth1, dth2):
-    """``bond_update``'s elastic step in scalars, for the pair kernel's hot loop: the bond's
-    geometry from the radii R1, R2 (m), E_bond (Pa), kappa_bond and lam as ``set_geometry``
-    makes it and the inverse strengths ist, isc, ic (1/Pa) as ``set_material`` does, with
-    no parameter array filled, and the same operations in the same order, so the numbers are
-    ``bond_update``'s to the bit. Returns (elastic, N, V0, V1, V2, M0, M1, M2, f bound, stored
-    J). Where the step is not elastic (or the bond is broken) it returns elastic False and
-    leaves ``s`` as it was, for ``bond_update`` to take the step."""
-    if s[S_D] > D_BREAK:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    rb = lam * min(R1, R2)
-    A = math.pi * rb * rb
-    kna = E_bond / (R1 + R2)
-    kn = kna * A
-    cn = 1.0 / kn
-    inv_a = cn * kna
-    ks = kn / kappa_bond
-    kb_rb = 0.25 * kn * rb
-    Nt = s[S_N] + kn * dun
-    Vt0 = s[S_V0] + ks * dus0
-    Vt1 = s[S_V1] + ks * dus1
-    Vt2 = s[S_V2] + ks * dus2
-    Mt0 = s[S_M0] + kb_rb * dth0
-    Mt1 = s[S_M1] + kb_rb * dth1
-    Mt2 = s[S_M2] + kb_rb * dth2
-    nt = Nt * (inv_a * ist if Nt >= 0.0 else inv_a * isc)
-    vt2 = Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2
-    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * (4.0 * inv_a * ist)
-    q = (1.0 - nt) * (1.0 + nt)
-    iv = inv_a * ic
-    v2 = vt2 * (iv * iv)
-    fval = (mt - q) * q + v2 * v2
-    if q <= 0.0 or mt > 1.0 or fval >= 0.0:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
-    g = degradation(s[S_D])
-    psi = 0.5 * (Nt * Nt * cn + (Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * (kappa_bond * cn)
-                 + (Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * (4.0 * cn))
-    return (True, g * Nt, g * Vt0, g * Vt1, g * Vt2, g * Mt0 * rb, g * Mt1 * rb, g * Mt2 * rb, fval, g * psi)
-
-
 @njit(cache=True)
 def _f_held(n, v, m):
     """f, finite beyond the normal strength: there its shear term takes |n| = 0.999999 (the

@@ -251,6 +251,8 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                 M1 = 0.0
                 M2 = 0.0
                 if bonded:
+                    B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
+                    rb = pb[B.P_RB]
                     s = hist[k, H_S:H_S + B.N_S]
                     # the shear force and bending moment turned onto the current contact plane
                     s[B.S_V0], s[B.S_V1], s[B.S_V2] = rotate_tangent(s[B.S_V0], s[B.S_V1], s[B.S_V2], n0, n1, n2)
@@ -265,32 +267,18 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                     thb2 = th2 - tht * n2
                     D_before = s[B.S_D]
                     g0 = B.degradation(D_before)
-                    elastic = False
-                    if p[_AUTHORS] == 0.0:
-                        # most bonds stay elastic: that step in scalars, without the bond's
-                        # parameter array (the same numbers as bond_update's)
-                        elastic, Nf, V0, V1, V2, Mb0, Mb1, Mb2, fval, e = B.bond_elastic(
-                            s, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM], pb[B.P_IST], pb[B.P_ISC], pb[B.P_IC],
-                            vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
-                        D, diss, conv = D_before, 0.0, True
-                    if not elastic:
-                        B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
-                        if p[_AUTHORS] != 0.0:
-                            Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update_authors(
-                                pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
-                        else:
-                            Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update(
-                                pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
-                    # elastic twist, degraded with the bond; damage releases its energy (its
-                    # stiffness and compliance as set_geometry's P_KS and P_CT)
-                    rb = p[_LAM] * min(ri, r[j])
-                    kna = p[_E_BOND] / (ri + r[j])
-                    cn = 1.0 / (kna * (math.pi * rb * rb))
-                    ktw = (kna * (math.pi * rb * rb)) / p[_KAPPA_BOND] * 0.5 * rb * rb   # k̄s 2I = ks_bond R̄^2 / 2
+                    if p[_AUTHORS] != 0.0:
+                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update_authors(
+                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
+                    else:
+                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update(
+                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
+                    # elastic twist, degraded with the bond; damage releases its energy
+                    ktw = pb[B.P_KS] * 0.5 * rb * rb   # k̄s 2I = ks_bond * R̄^2 / 2
                     Te = hist[k, H_T] + ktw * tht
                     hist[k, H_T] = Te
                     g = B.degradation(D)
-                    psi_t = 0.5 * Te * Te * (2.0 * math.pi * p[_KAPPA_BOND] * cn * (cn * kna))
+                    psi_t = 0.5 * Te * Te * pb[B.P_CT]
                     e += g * psi_t
                     diss += (g0 - g) * psi_t
                     if not conv:
