@@ -17,8 +17,10 @@ import time
 
 import numpy as np
 
-from femdem.problems.element_tests import TriaxialCell, add_rock_options, isotropic, rock_from, rock_sample
+from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_sample_size, isotropic, rock_from,
+                                           rock_sample)
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
+from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
@@ -51,8 +53,15 @@ def step_rate(sim, steps, repeats=3):
 
 
 comm = case.comm
+for flag, value in (("--size", args.size), ("--p0", args.p0), ("--strain", args.strain), ("--rate", args.rate),
+                    ("--scale", args.scale)):
+    if not (value > 0 and np.isfinite(value)):
+        raise InputError(f"isotropic: {flag} must be a finite number > 0, got {value:g}.")
+if args.strain >= 1:
+    raise InputError(f"isotropic: --strain (the final volumetric strain) must be below 1, got {args.strain:g}.")
 rock, law_options = rock_from(args)
 L = args.size * 1e-3
+check_sample_size(rock, L**3, args.porosity, "isotropic", "a larger --scale or a smaller --size")
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")

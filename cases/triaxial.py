@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
-                                           rock_from, rock_sample, roughness, softening_index, triaxial)
+                                           check_sample_size, rock_from, rock_sample, roughness, softening_index, triaxial)
 from femdem.errors import InputError
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
@@ -78,10 +78,20 @@ if not confinements or min(confinements) <= 0 or any(b <= a for a, b in zip(conf
     raise InputError(f"triaxial: --confinements must be positive and increasing (MPa), e.g. 0.2,1,2.5; got "
                      f"'{args.confinements}'.")
 walls = args.walls or ("authors" if args.shape == "cylinder" else "plain")
+for flag, value in (("--size", args.size), ("--rate", args.rate), ("--scale", args.scale)):
+    if not (value > 0 and np.isfinite(value)):
+        raise InputError(f"triaxial: {flag} must be a finite number > 0, got {value:g}.")
+if not 0 < args.strain < 1:
+    raise InputError(f"triaxial: --strain (the final axial strain, shortening positive) must lie in (0, 1), got "
+                     f"{args.strain:g}; e.g. --strain 0.1.")
+if not 0 < args.porosity < 1:
+    raise InputError(f"triaxial: --porosity must lie in (0, 1), got {args.porosity:g}.")
 rock, law_options = rock_from(args)
 L = args.size * 1e-3
 if args.shape == "cylinder":
     check_cylinder(rock, L, "triaxial: --size")
+check_sample_size(rock, L * L * 2 * L * (np.pi / 4 if args.shape == "cylinder" else 1.0), args.porosity,
+                  "triaxial", "a larger --scale or a smaller --size")
 # the largest inertial number is at the first (fastest) rate and the lowest confinement
 d_mean = float(np.interp(50.0, *rock.sizes()))   # the median grain before the sample exists
 I_first = args.rate * d_mean * np.sqrt(rock.density / confinements[0])

@@ -28,6 +28,7 @@ class Case:
             self.parser.add_argument("--smoke", action="store_true", help="the smallest run, the one the tests use ("
                                      + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in self._smoke.items()) + ")")
         self.t0 = time.perf_counter()
+        _report_input_errors_by_name(name, self.rank)
         # Numba configured here, once per case: OpenMP threads, one pool per rank sharing the
         # node's cores rather than oversubscribing (an explicit NUMBA_NUM_THREADS is kept)
         import numba
@@ -66,9 +67,17 @@ class Case:
             self.parser.set_defaults(**self._smoke)
         self.args = self.parser.parse_args(argv)
         self.out = self.args.out
+        problem = None
         if self.rank == 0:
-            os.makedirs(self.out, exist_ok=True)
-        self.comm.Barrier()
+            try:
+                os.makedirs(self.out, exist_ok=True)
+                if not os.access(self.out, os.W_OK | os.X_OK):
+                    problem = "it cannot be written"
+            except OSError as e:
+                problem = f"it cannot be made ({e.strerror or e})"
+        problem = self.comm.bcast(problem, root=0)
+        if problem:
+            raise InputError(f"{self.name}: --out {self.out!r}: {problem}; give a folder you can write.")
         return self.args
 
     def wait(self, poll_s=0.05):
@@ -95,3 +104,20 @@ class Case:
 
     def elapsed(self):
         return time.perf_counter() - self.t0
+
+
+def _report_input_errors_by_name(name, rank):
+    """A case refused by an InputError ends with its message and exit status 1, not a
+    traceback: the message names the parameter and the fix, the traceback would bury it
+    (on rank 0 only; every rank exits). Any other error keeps its traceback."""
+    previous = sys.excepthook
+
+    def hook(kind, value, tb):
+        if issubclass(kind, InputError):
+            if rank == 0:
+                text = str(value)
+                print(text if text.startswith(f"{name}:") else f"{name}: {text}", file=sys.stderr, flush=True)
+            return
+        previous(kind, value, tb)
+
+    sys.excepthook = hook

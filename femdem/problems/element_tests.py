@@ -54,6 +54,38 @@ def check_cylinder(rock, diameter, owner="element tests"):
                          f"({MIN_GRAINS_ACROSS} grains) or a smaller upscaling factor.")
 
 
+# what a bonded grain holds in memory, its own arrays and its listed pairs' histories and
+# records (about 7 to 14 pairs of 25 + 6 values), rounded up
+GRAIN_BYTES = 4096
+
+
+def grain_count(rock, volume, porosity):
+    """About how many grains of ``rock`` fill ``volume`` (m^3) at ``porosity``: the solid
+    volume over the grains' volume, the PSD read as mass fractions between its points (827
+    a mm^3 for the Maastricht rock at S = 1 and n = 0.52)."""
+    pct, d = rock.sizes()
+    mid = 0.5 * (d[1:] + d[:-1])
+    return float(volume * (1.0 - porosity) * np.sum(np.diff(pct) / 100.0 / (np.pi * mid**3 / 6.0)))
+
+
+def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger upscaling S or a smaller sample"):
+    """Refuse, before anything is allocated, a sample whose grains would take more than half
+    of this machine's memory (``GRAIN_BYTES`` a grain); ``owner`` and ``fix`` name the
+    parameters as the caller's user typed them. Returns the estimated grain count."""
+    if not 0.0 < porosity < 1.0:
+        raise InputError(f"{owner}: the porosity must lie in (0, 1), got {porosity:g}.")
+    n = grain_count(rock, volume, porosity)
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        memory = None
+    if memory and n * GRAIN_BYTES > 0.5 * memory:
+        raise InputError(f"{owner}: the sample would hold about {n:.3g} grains, about {n * GRAIN_BYTES / 2**30:.3g} GiB "
+                         f"at {GRAIN_BYTES} B a grain, more than half of this machine's {memory / 2**30:.3g} GiB; "
+                         f"give {fix}.")
+    return n
+
+
 def add_rock_options(parser):
     """The element cases' rock and law options on an argparse ``parser``: --scale, --porosity,
     --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
@@ -90,6 +122,7 @@ def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", 
     size = np.asarray(size, float)
     if shape == "cylinder":
         check_cylinder(rock, float(size[0]), "rock_sample")
+    check_sample_size(rock, float(np.prod(size)) * (np.pi / 4.0 if shape == "cylinder" else 1.0), porosity)
     key = {"size": size.tolist(), "porosity": porosity, "seed": seed, "scale": rock.scale,
            "psd": np.asarray(rock.psd, float).tolist(), "g_b": rock.g_b, "mu": rock.mu}
     if shape != "box" or remove_floating:   # a box kept whole keeps the key it had before these options

@@ -146,15 +146,17 @@ class PileScene:
         if not all_dem and (Rc <= R + t or Hc <= H + t):
             raise InputError(f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be larger "
                              f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D).")
-        if self.velocity <= 0 or self.depth <= 0:
-            raise InputError("pile: 'velocity' and 'depth' must be positive.")
+        if not (self.velocity > 0 and self.depth > 0 and math.isfinite(self.velocity) and math.isfinite(self.depth)):
+            raise InputError(f"pile: 'velocity' (--rate, m/s) and 'depth' (--depth, D) must be finite and > 0, got "
+                             f"{self.velocity:g} and {self.depth:g}.")
+        if not (self.p0 > 0 and math.isfinite(self.p0)):
+            raise InputError(f"pile: 'p0' (--p0, the in-situ stress) must be a finite number of Pa > 0, got {self.p0:g}; "
+                             "e.g. 1e5.")
         I0 = self.inertial_number(self.p0)
         if I0 > 0.1:
             raise InputError(f"pile: the rate {self.velocity:g} m/s gives an inertial number {I0:.3g} at p0 "
                              f"(above 0.1: not quasi-static); lower 'velocity' below "
                              f"{0.1 * self.velocity / I0:.3g} m/s.")
-        if self.p0 <= 0:
-            raise InputError("pile: 'p0' must be positive.")
         if not self.surcharge >= 0:
             raise InputError(f"pile: 'surcharge' must be >= 0 Pa (0: a free surface), got {self.surcharge:g}.")
         if self.elastic_axes not in (1, 2, 3) or self.elastic_edge < 4:

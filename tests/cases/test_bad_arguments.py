@@ -1,0 +1,47 @@
+"""Arguments a user may mistype are refused by name before any work: a non-zero exit, a
+message naming the flag, no traceback, and an existing results folder left as it was."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+REFUSED = [
+    ("pile.py", ["--smoke", "--p0", "-5"], "--p0"),
+    ("pile.py", ["--smoke", "--p0", "nan"], "--p0"),
+    ("pile.py", ["--smoke", "--depth", "inf"], "--depth"),
+    ("triaxial.py", ["--smoke", "--strain", "-0.1"], "--strain"),
+    ("triaxial.py", ["--scale", "0.01"], "--scale"),          # 2e9 grains: refused before allocating
+    ("triaxial.py", ["--rate", "0"], "--rate"),
+    ("triaxial.py", ["--smoke", "--porosity", "1.2"], "--porosity"),
+    ("isotropic.py", ["--smoke", "--scale", "0.001"], "--scale"),
+    ("isotropic.py", ["--smoke", "--p0", "-1"], "--p0"),
+]
+
+
+def _run(script, args, out):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "cases", script), *args, "--out", out],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+
+
+@pytest.mark.parametrize("script,args,flag", REFUSED, ids=[f"{s}{' '.join(a)}" for s, a, _ in REFUSED])
+def test_a_bad_argument_is_refused_by_name_and_nothing_written_is_lost(tmp_path, script, args, flag):
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "summary.json").write_text('{"kept": true}')
+    res = _run(script, args, str(out))
+    assert res.returncode != 0, res.stdout[-2000:]
+    assert "Traceback" not in res.stderr, res.stderr[-3000:]
+    assert flag in res.stderr, res.stderr[-2000:]
+    assert sorted(os.listdir(out)) == ["summary.json"] and (out / "summary.json").read_text() == '{"kept": true}'
+
+
+def test_an_out_folder_that_cannot_be_made_is_named(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    res = _run("demo_box.py", ["--smoke"], str(blocker / "results"))
+    assert res.returncode != 0 and "Traceback" not in res.stderr
+    assert "--out" in res.stderr and "cannot be made" in res.stderr, res.stderr[-2000:]
