@@ -111,6 +111,8 @@ def _report_input_errors_by_name(name, rank):
     traceback: the message names the parameter and the fix, the traceback would bury it
     (on rank 0 only; every rank exits). Any other error keeps its traceback."""
     previous = sys.excepthook
+    if getattr(previous, "femdem_case", None) is not None:   # one hook, however many cases a process makes
+        previous = previous.femdem_case
 
     def hook(kind, value, tb):
         if issubclass(kind, InputError):
@@ -120,4 +122,5 @@ def _report_input_errors_by_name(name, rank):
             return
         previous(kind, value, tb)
 
+    hook.femdem_case = previous
     sys.excepthook = hook
