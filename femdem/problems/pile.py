@@ -127,6 +127,12 @@ class PileScene:
             raise InputError(f"pile: 'step_bound' must be 'eigen' or 'gershgorin', got {self.step_bound!r}.")
         if self.sector not in SECTORS:
             raise InputError(f"pile: 'sector' must be 90, 180 or 360 degrees, got {self.sector:g}.")
+        if not (self.velocity > 0 and self.depth > 0 and math.isfinite(self.velocity) and math.isfinite(self.depth)):
+            raise InputError(f"pile: 'velocity' (--rate, m/s) and 'depth' (--depth, D) must be finite and > 0, got "
+                             f"{self.velocity:g} and {self.depth:g}.")
+        if not (self.p0 > 0 and math.isfinite(self.p0)):
+            raise InputError(f"pile: 'p0' (--p0, the in-situ stress) must be a finite number of Pa > 0, got {self.p0:g}; "
+                             "e.g. 1e5.")
         D, d = self.diameter, self.d50
         R, H, t, Rc, Hc = self.lengths()
         if R < 0.5 * D + 3 * d:
@@ -146,12 +152,6 @@ class PileScene:
         if not all_dem and (Rc <= R + t or Hc <= H + t):
             raise InputError(f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be larger "
                              f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D).")
-        if not (self.velocity > 0 and self.depth > 0 and math.isfinite(self.velocity) and math.isfinite(self.depth)):
-            raise InputError(f"pile: 'velocity' (--rate, m/s) and 'depth' (--depth, D) must be finite and > 0, got "
-                             f"{self.velocity:g} and {self.depth:g}.")
-        if not (self.p0 > 0 and math.isfinite(self.p0)):
-            raise InputError(f"pile: 'p0' (--p0, the in-situ stress) must be a finite number of Pa > 0, got {self.p0:g}; "
-                             "e.g. 1e5.")
         I0 = self.inertial_number(self.p0)
         if I0 > 0.1:
             raise InputError(f"pile: the rate {self.velocity:g} m/s gives an inertial number {I0:.3g} at p0 "

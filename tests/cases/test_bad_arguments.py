@@ -35,7 +35,7 @@ def test_a_bad_argument_is_refused_by_name_and_nothing_written_is_lost(tmp_path,
     res = _run(script, args, str(out))
     assert res.returncode != 0, res.stdout[-2000:]
     assert "Traceback" not in res.stderr, res.stderr[-3000:]
-    assert flag in res.stderr, res.stderr[-2000:]
+    assert flag in res.stderr.strip().splitlines()[-1], res.stderr[-2000:]   # the message, not the usage above it
     assert sorted(os.listdir(out)) == ["summary.json"] and (out / "summary.json").read_text() == '{"kept": true}'
 
 
