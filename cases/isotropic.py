@@ -20,7 +20,7 @@ import numpy as np
 from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_sample_size, isotropic, rock_from,
                                            rock_sample)
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
-from femdem.errors import InputError
+from femdem.errors import InputError, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
@@ -55,8 +55,7 @@ def step_rate(sim, steps, repeats=3):
 comm = case.comm
 for flag, value in (("--size", args.size), ("--p0", args.p0), ("--strain", args.strain), ("--rate", args.rate),
                     ("--scale", args.scale)):
-    if not (value > 0 and np.isfinite(value)):
-        raise InputError(f"isotropic: {flag} must be a finite number > 0, got {value:g}.")
+    positive("isotropic", flag, value)
 if args.strain >= 1:
     raise InputError(f"isotropic: --strain (the final volumetric strain) must be below 1, got {args.strain:g}.")
 rock, law_options = rock_from(args)

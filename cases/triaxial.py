@@ -40,7 +40,7 @@ import numpy as np
 
 from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
                                            check_sample_size, rock_from, rock_sample, roughness, softening_index, triaxial)
-from femdem.errors import InputError
+from femdem.errors import InputError, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
@@ -79,8 +79,7 @@ if not confinements or min(confinements) <= 0 or any(b <= a for a, b in zip(conf
                      f"'{args.confinements}'.")
 walls = args.walls or ("authors" if args.shape == "cylinder" else "plain")
 for flag, value in (("--size", args.size), ("--rate", args.rate), ("--scale", args.scale)):
-    if not (value > 0 and np.isfinite(value)):
-        raise InputError(f"triaxial: {flag} must be a finite number > 0, got {value:g}.")
+    positive("triaxial", flag, value)
 if not 0 < args.strain < 1:
     raise InputError(f"triaxial: --strain (the final axial strain, shortening positive) must lie in (0, 1), got "
                      f"{args.strain:g}; e.g. --strain 0.1.")
