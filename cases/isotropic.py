@@ -1,6 +1,6 @@
 """Isotropic compression of bonded Maastricht calcarenite with and without far-field interaction.
 
-The paper's Fig. 1: a bonded sample (porosity 0.52, the calibration of PHYSICS.md) is
+The paper's Fig. 1: a bonded sample (porosity 0.52, the calibration of docs/theory.md) is
 consolidated by servo-controlled walls to --p0, then compressed at a constant volumetric
 strain rate; without the far field the bonds break and the sample loses stress, with it the
 response stays ductile. Also times a bonded step against a linear-contact step on the same

@@ -1,6 +1,6 @@
 """Triaxial compression of bonded Maastricht calcarenite at several confinements.
 
-The paper's Fig. 3: a bonded sample (porosity 0.52, the calibration of PHYSICS.md; floating
+The paper's Fig. 3: a bonded sample (porosity 0.52, the calibration of docs/theory.md; floating
 grains removed after bonding) is consolidated by servo-controlled walls to each
 confinement, then shortened at a constant axial strain rate with the lateral wall under
 servo control; at low confinement the deviatoric stress softens after its peak, at high

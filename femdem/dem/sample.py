@@ -2,7 +2,7 @@
 filled to a target porosity by radius expansion, bonds installed by gap, floating grains
 removed, coordination numbers, and the sample saved and reloaded.
 
-Choices (PHYSICS.md is silent): a PSD is read as percent passing by mass (the usual sieve
+Choices (the paper is silent): a PSD is read as percent passing by mass (the usual sieve
 convention), so diameters are drawn from the mass distribution and thinned by (d_min/d)^3
 to number frequencies. Radius expansion follows the authors' workflow: grains placed at
 random at 1/1.6 of their size, grown to full size in 10 stages between frictionless walls

@@ -1,4 +1,4 @@
-"""Element tests of the bonded soft rock (PHYSICS.md section 1): a bonded sample consolidated
+"""Element tests of the bonded soft rock (docs/theory.md, section 2): a bonded sample consolidated
 by servo-controlled walls, then compressed isotropically or sheared triaxially. Two cells:
 the paper's upright cylinder between two platens inside a cylindrical wall
 (``CylinderCell``), and a prism or cube between six plane walls (``TriaxialCell``). Used by

@@ -1,4 +1,4 @@
-"""The cone-ended pile jacked into bonded soft rock (PHYSICS.md section 4): the rock near the
+"""The cone-ended pile jacked into bonded soft rock (docs/theory.md, section 5): the rock near the
 pile in the soft-rock DEM, the far field an elastic continuum (dolfinx FEM or the FDM grid)
 coupled through an overlap shell, or the DEM alone filling the chamber (the reference).
 

@@ -1,4 +1,4 @@
-"""Chung & Ooi (2011) particle-impact tests 1-8 (PHYSICS.md section 2), as functions that
+"""Chung & Ooi (2011) particle-impact tests 1-8 (docs/theory.md, section 1), as functions that
 run the scene with the Hertz-Mindlin law and return what was measured next to the
 closed-form answer. ``tests/dem/test_chung_ooi.py`` asserts on them; ``cases/chung_ooi.py``
 tabulates the errors. Each takes ``comm``: None (or one rank) runs the scene as a Simulation,

@@ -2,7 +2,7 @@
 DEM chain (femdem.dem.lattice), a Gaussian pulse sent across the overlap from the continuum
 into the DEM ("c2d") or back ("d2c"). Lateral faces on rollers and nu = 0 make both sides
 one-dimensional with the same impedance, so whatever energy stays on the sending side once
-the pulse has crossed is made by the handshake (PHYSICS.md section 3).
+the pulse has crossed is made by the handshake (docs/theory.md, section 4).
 
 Geometry: the continuum spans 0 <= x <= xc, the DEM core is x > xc; the shell is one grain
 (layer) or ``shell`` grains (bridging) on the continuum side of xc, h = d, grain centres at

@@ -13,7 +13,7 @@ from femdem.dem.softrock.bond import (P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_par
 
 R = 50e-6                                 # m, grain radius (d00-scale grains)
 UC = 0.061 * 100e-6                       # m, softening length
-ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (PHYSICS.md)
+ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (docs/theory.md)
 P = bond_params(R, R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
 
 

@@ -40,7 +40,7 @@ def drive(p, sim, v=(0, 0, 0), w=(0, 0, 0), steps=1):
 @pytest.mark.parametrize("mode", ["stretch", "shear", "bending", "twist"])
 def test_elastic_stiffness_of_each_mode(mode):
     """Small motions of j: N = k̄n A u_n, V = k̄s A u_s, M = k̄n I theta_b, T = k̄s 2I theta_t
-    (PHYSICS.md), read from the pair record."""
+    (docs/theory.md), read from the pair record."""
     p = two_grains()
     sim = Simulation(p, BondDamageLaw(ROCK), dt=1e-9)
     sim.install_bonds([[0, 1]])

@@ -1,4 +1,4 @@
-"""Chung & Ooi (2011) tests 1-8 against their closed-form answers (PHYSICS.md section 2).
+"""Chung & Ooi (2011) tests 1-8 against their closed-form answers (docs/theory.md, section 1).
 
 Normal impacts (1-3): Hertz peak force, contact time and restitution within 1 %.
 Oblique impacts (4, 5, 6, 8): rigid-body sliding-regime formulas within 2 %, at points in

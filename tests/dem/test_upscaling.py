@@ -1,4 +1,4 @@
-"""The particle-upscaling law (PHYSICS.md: radii, u_c, g_a, g_b times S; moduli, strengths,
+"""The particle-upscaling law (docs/theory.md: radii, u_c, g_a, g_b times S; moduli, strengths,
 theta_c kept): a tiny bonded sample under isotropic compression gives the same mean stress
 against volumetric strain at S = 1 and S = 4, within the scatter between random samples;
 scaling the radii but not u_c and g_a (the law broken on purpose) moves the curve further.

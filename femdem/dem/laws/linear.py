@@ -36,7 +36,7 @@ class LinearLaw(ContactLaw):
     Parameters: ``kn`` (N/m) or ``E_mod`` (Pa); ``kappa`` = kn/ks (default 1) or ``ks`` (N/m,
     with ``kn``); ``mu``; damping by ``restitution`` or by ``gamma_n``/``gamma_t`` (1/s,
     times the pair's effective mass); ``g_a`` (m): the far-field activation gap of the
-    soft-rock model (PHYSICS.md): a pair whose surface gap is at most g_a carries the
+    soft-rock model (docs/theory.md): a pair whose surface gap is at most g_a carries the
     compressive force kn (g_a - gap), never tension, with Coulomb friction; the neighbour
     search grows by g_a (particle-wall contacts keep g_a = 0).
     Wall material keys: ``mu`` (wall friction; default the particles'), ``E_mod`` (Pa: the

@@ -1,4 +1,4 @@
-"""The soft-rock model of Zheng, Previtali, Ciantia & Knappett (PHYSICS.md section 1), in one
+"""The soft-rock model of Zheng, Previtali, Ciantia & Knappett (docs/theory.md, section 2), in one
 place: the calibration data (``calibration``: the Maastricht PSD and ``SoftRock``), one bond's
 damage-plasticity update (``bond``) and the contact law with its pair kernel (``law``). Imports
 go one way: law -> bond, calibration; nothing here imports the sample generator or the

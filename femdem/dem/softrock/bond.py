@@ -1,5 +1,5 @@
 """The soft-rock bond of Zheng & Ciantia (damage-plasticity parallel bond): one bond's
-constitutive update (PHYSICS.md section 1): the bond geometry and the return mapping that
+constitutive update (docs/theory.md, section 2): the bond geometry and the return mapping that
 the bonded contact law (``femdem.dem.softrock.law``) calls for every intact bond.
 
 Conventions: N > 0 in tension (a bond carries both signs); u_n is the bond's elongation (m),
@@ -8,7 +8,7 @@ contact plane given by their three global components (the update depends on thei
 magnitudes and directions only, so it needs no basis of the plane). M is the bending moment
 (N m) and M̆ = M / R̄ the moment in force units.
 
-Choices where PHYSICS.md is silent:
+Choices where the paper is silent:
 - Every strength and every force is scaled by the same g(D) (1 - D, see below), so N/N̄, V/V̄
   and M̆/M̃ do not depend on D: the yield surface is fixed in the undamaged ("effective")
   forces Ne = N / g(D),

@@ -1,7 +1,7 @@
 """The soft-rock model's parameters in one object, with the particle-upscaling rule.
 
 Defaults: the Maastricht calcarenite calibration of Zheng, Previtali, Ciantia & Knappett
-(PHYSICS.md section 1). Lengths tied to the grain size (u_c, g_a, g_b) are given as
+(docs/theory.md, section 2). Lengths tied to the grain size (u_c, g_a, g_b) are given as
 fractions of d00, the smallest diameter of the PSD, as the paper gives them.
 
 Upscaling by S (the authors' user guide): radii, u_c, g_a and g_b are multiplied by S; the
@@ -14,7 +14,7 @@ import numpy as np
 
 from ...errors import InputError, positive
 
-# Tuffeau de Maastricht (PHYSICS.md): percent passing and diameter (m)
+# Tuffeau de Maastricht (docs/theory.md): percent passing and diameter (m)
 MAASTRICHT_PSD = (np.arange(0.0, 101.0, 10.0),
                   1e-6 * np.array([65.5, 77.8, 90.0, 99.5, 107.9, 116.5, 124.7, 135.0, 148.2, 164.8, 180.5]))
 
