@@ -20,18 +20,27 @@ from mpi4py import MPI
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import annulus_grid
 from femdem.continuum.fem import FEMContinuum
+from femdem.io.arguments import count, number
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.timing import Timer
 from meshes import load, thick_cylinder
 
 case = Case("bench_continuum", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
-case.parser.add_argument("--levels", type=int, default=4, help="number of resolutions (each halves h)")
-case.parser.add_argument("--h0", type=float, default=0.2, help="coarsest FEM element size")
+case.parser.add_argument("--levels", type=count(1, 8), default=4, help="number of resolutions (each halves h)")
+case.parser.add_argument("--h0", type=number(float, lo=0.01, hi=1.0, hint="the cylinder is 1 m thick and 0.25 m tall; "
+                                                "0.01 m makes some 3.5e6 tetrahedra"), default=0.2,
+                         help="coarsest FEM element size, m")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (one level, a small throughput grid)")
 args = case.parse()
 if args.smoke:
     args.levels = 1
+H_MIN = 0.01   # the finest mesh the machine holds in minutes: some 3.5e6 tetrahedra of the 0.59 m^3 quarter
+if args.h0 / 2 ** (args.levels - 1) < H_MIN:
+    case.parser.error(f"--h0 {args.h0:g} with --levels {args.levels} makes a finest element of "
+                      f"{args.h0 / 2 ** (args.levels - 1):.3g} m, under {H_MIN:g} m (some "
+                      f"{6 * 0.589 / (args.h0 / 2 ** (args.levels - 1)) ** 3:.2g} tetrahedra); give fewer --levels "
+                      "or a larger --h0.")
 timer = Timer()
 
 E, NU, P, A, B, H = 1e9, 0.3, 1e6, 1.0, 2.0, 0.25

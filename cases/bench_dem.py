@@ -45,17 +45,20 @@ import resource
 import statistics
 import time
 
+import numba
 from femdem.reference import liggghts_box as box
+from femdem.io.arguments import count, fits_in_memory
+from femdem.problems.element_tests import GRAIN_BYTES
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from mpi4py import MPI
 
 case = Case("bench_dem", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
-case.parser.add_argument("--nxy", type=int, default=38, help="lattice points per side (38: the deck)")
-case.parser.add_argument("--nz", type=int, default=32, help="lattice layers (32: the deck)")
-case.parser.add_argument("--repeats", type=int, default=3, help="timed repetitions (median quoted)")
+case.parser.add_argument("--nxy", type=count(2), default=38, help="lattice points per side (38: the deck)")
+case.parser.add_argument("--nz", type=count(2), default=32, help="lattice layers (32: the deck)")
+case.parser.add_argument("--repeats", type=count(1, 100), default=3, help="timed repetitions (median quoted)")
 case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
-case.parser.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
+case.parser.add_argument("--threads", type=count(1, numba.config.NUMBA_NUM_THREADS), default=None, help="Numba threads (default: all cores)")
 case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
 case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
 case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples (--bonded)")
@@ -66,6 +69,10 @@ case.parser.add_argument("--smoke", action="store_true", help="the smallest run 
 args = case.parse()
 if args.smoke:
     args.nxy, args.nz, args.repeats = 6, 5, 1
+ok, memory = fits_in_memory(args.nxy**2 * args.nz, GRAIN_BYTES)
+if not ok:
+    case.parser.error(f"--nxy {args.nxy} --nz {args.nz} make {args.nxy**2 * args.nz:.3g} grains, over half of this "
+                      f"machine's {memory / 2**30:.3g} GiB at {GRAIN_BYTES} B a grain; give a smaller lattice.")
 
 
 def time_steps(nxy, nz, settle=3000, timed=2000):

@@ -29,6 +29,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from femdem.io.arguments import count, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.problems.pile import PileRun, PileScene
@@ -40,12 +41,12 @@ PAPER = dict(grains=4.3e4, depth=5.0, velocity=1.0)   # the paper scene: S = 1, 
 
 case = Case("bench_pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser
-P.add_argument("--travel", type=float, default=0.3, help="pile travel jacked in each run, D (default 0.3)")
-P.add_argument("--bridging-travel", type=float, default=0.1,
+P.add_argument("--travel", type=positive(hi=1.0, hint="the DEM zone is 3.5 D deep"), default=0.3, help="pile travel jacked in each run, D (default 0.3)")
+P.add_argument("--bridging-travel", type=positive(hi=1.0, hint="the DEM zone is 3.5 D deep"), default=0.1,
                help="pile travel of the bridging run, D (default 0.1: it steps the continuum at every DEM step)")
-P.add_argument("--probe-grains", type=int, default=int(PAPER["grains"]),
+P.add_argument("--probe-grains", type=count(100, 2_000_000), default=int(PAPER["grains"]),
                help="grains of the paper-scene probe (default 43,000)")
-P.add_argument("--probe-steps", type=int, default=300, help="steps the probe is timed over")
+P.add_argument("--probe-steps", type=count(1, 100_000), default=300, help="steps the probe is timed over")
 P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 P.add_argument("--smoke", action="store_true", help="the smallest run (the smoke pile, a small probe and deck)")
 args = case.parse()

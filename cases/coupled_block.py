@@ -23,6 +23,7 @@ from femdem.coupling import Coupling, Overlap, box_core
 from femdem.dem import Simulation
 from femdem.dem.distributed import DistributedSimulation
 from femdem.dem.lattice import matched_law, simple_cubic
+from femdem.io.arguments import count, positive
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from mpi4py import MPI
@@ -31,17 +32,17 @@ case = Case("coupled_block", __doc__.splitlines()[0],
             smoke={"core": 2, "margin": 1, "n_sub": 50}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--continuum", choices=["fdm", "fem"], default="fdm", help="back-end")
 case.parser.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="handshake")
-case.parser.add_argument("--core", type=int, default=4, help="free grains per side of the DEM core")
-case.parser.add_argument("--shell", type=int, default=2, help="bridging shell thickness, grains (layer: 1)")
-case.parser.add_argument("--margin", type=int, default=2, help="continuum zones between shell and box face")
-case.parser.add_argument("--n-sub", type=int, default=None,
+case.parser.add_argument("--core", type=count(1, 60), default=4, help="free grains per side of the DEM core")
+case.parser.add_argument("--shell", type=count(1, 10), default=2, help="bridging shell thickness, grains (layer: 1)")
+case.parser.add_argument("--margin", type=count(1, 30), default=2, help="continuum zones between shell and box face")
+case.parser.add_argument("--n-sub", type=count(1, 100_000), default=None,
                          help="DEM steps per continuum step/cycle (default: 100 for layer, 1 for bridging)")
-case.parser.add_argument("--pressure", type=float, default=1e4, help="top traction, Pa")
+case.parser.add_argument("--pressure", type=positive(hi=1e6, hint="at 1e6 Pa the strain p/E is already 1 %, the "
+                                                      "edge of the small strains the comparison is made in"),
+                         default=1e4, help="top traction (compression), Pa")
 case.parser.add_argument("--spread-dem", action="store_true",
                          help="spread the DEM over the ranks (slabs along x) instead of running it on rank 0")
 args = case.parse()
-if args.core < 1 or args.margin < 1 or args.shell < 1:
-    case.parser.error("--core, --shell and --margin must be at least 1")
 bridging = args.handshake == "bridging"
 m = args.shell if bridging else 1
 n_sub = args.n_sub or (1 if bridging else 100)

@@ -12,17 +12,25 @@ import numpy as np
 
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.dem.distributed import DistributedSimulation
+from femdem.io.arguments import count, fits_in_memory, number
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
+from femdem.problems.element_tests import GRAIN_BYTES
 from mpi4py import MPI
 
 case = Case("demo_box", __doc__.splitlines()[0],
             smoke={"size": 4, "strain": 0.05}, comm=MPI.COMM_WORLD)
-case.parser.add_argument("--size", type=int, default=16, help="grains per box side (N^3 grains)")
-case.parser.add_argument("--strain", type=float, default=0.08, help="platen strain to reach")
-case.parser.add_argument("--seed", type=int, default=1)
+case.parser.add_argument("--size", type=count(2), default=16, help="grains per box side (N^3 grains)")
+case.parser.add_argument("--strain", type=number(float, lo=0.0, hi=0.3, lo_open=True,
+                                                 hint="a bed near porosity 0.4 locks up long before"),
+                         default=0.08, help="platen strain to reach")
+case.parser.add_argument("--seed", type=count(0), default=1)
 args = case.parse()
+ok, memory = fits_in_memory(args.size**3, GRAIN_BYTES)
+if not ok:
+    case.parser.error(f"--size {args.size} makes {args.size**3:.3g} grains, over half of this machine's "
+                      f"{memory / 2**30:.3g} GiB at {GRAIN_BYTES} B a grain; give a smaller --size.")
 comm, root = case.comm, case.rank == 0
 
 n = args.size

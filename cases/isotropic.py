@@ -17,22 +17,25 @@ import time
 
 import numpy as np
 
-from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_sample_size, isotropic, rock_from,
-                                           rock_sample)
+from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_cylinder, check_sample_size, isotropic,
+                                           rock_from, rock_sample)
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
-from femdem.errors import InputError, positive
+from femdem.io.arguments import count, number, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
 
 case = Case("isotropic", __doc__.splitlines()[0],
             smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20}, comm=MPI.COMM_WORLD)
-case.parser.add_argument("--size", type=float, default=1.2, help="cube edge in the paper's units (mm)")
-case.parser.add_argument("--p0", type=float, default=100e3, help="consolidation pressure, Pa")
-case.parser.add_argument("--strain", type=float, default=0.05, help="final volumetric strain")
-case.parser.add_argument("--rate", type=float, default=400.0, help="volumetric strain rate, 1/s")
+case.parser.add_argument("--size", type=positive(hi=100.0), default=1.2, help="cube edge in the paper's units (mm)")
+case.parser.add_argument("--p0", type=positive(hi=50e6, hint="the rock crushes at some 7 MPa isotropic"), default=100e3,
+                         help="consolidation pressure, Pa")
+case.parser.add_argument("--strain", type=number(float, lo=0.0, hi=0.5, lo_open=True), default=0.05,
+                         help="final volumetric strain")
+case.parser.add_argument("--rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days; faster is not "
+                                               "quasi-static"), default=400.0, help="volumetric strain rate, 1/s")
 add_rock_options(case.parser)
-case.parser.add_argument("--timing-steps", type=int, default=1000,
+case.parser.add_argument("--timing-steps", type=count(0, 1_000_000), default=1000,
                          help="steps per timing repeat (3 repeats; 0: no timing)")
 case.parser.add_argument("--spread-dem", action="store_true",
                          help="each run's DEM over all the ranks, the runs in turn (default: a run per rank)")
@@ -53,13 +56,9 @@ def step_rate(sim, steps, repeats=3):
 
 
 comm = case.comm
-for flag, value in (("--size", args.size), ("--p0", args.p0), ("--strain", args.strain), ("--rate", args.rate),
-                    ("--scale", args.scale)):
-    positive("isotropic", flag, value)
-if args.strain >= 1:
-    raise InputError(f"isotropic: --strain (the final volumetric strain) must be below 1, got {args.strain:g}.")
 rock, law_options = rock_from(args)
 L = args.size * 1e-3
+check_cylinder(rock, L, "isotropic: --size", "a cube", grains=3)   # (the smoke cube: 4.3 grains)
 check_sample_size(rock, L**3, args.porosity, "isotropic", "a larger --scale or a smaller --size")
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)

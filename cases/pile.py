@@ -20,10 +20,12 @@ run resumes on as many ranks.
 
 import dataclasses
 import os
+import re
 
 import numpy as np
 
 from femdem.errors import InputError, StepOutgrownError
+from femdem.io.arguments import count, number, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
@@ -33,35 +35,41 @@ from mpi4py import MPI
 SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
              velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
+# the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
+# relations between them are PileScene.check's
+SCALE = number(float, lo=0.25, hi=20.0, hint="the paper's S is 1; the sample's grains are checked next")
+RATE = number(float, lo=1e-3, hi=100.0, hint="at 1e-3 m/s the default pile takes days")
+P0 = positive(hi=50e6, hint="the rock crushes at some 7 MPa isotropic")
+NU = number(float, lo=-1.0, hi=0.5, lo_open=True, hi_open=True)
 case = Case("pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser
 P.add_argument("--continuum", choices=["fem", "fdm"], default="fem", help="far-field back-end")
 P.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="coupling handshake")
-P.add_argument("--scale", type=float, default=None, help="particle upscaling S (default 2)")
-P.add_argument("--sector", type=float, default=None, help="sector angle, degrees: 90, 180 or 360 (default 90)")
-P.add_argument("--depth", type=float, default=None, help="final shoulder depth below the surface, D (default 1)")
-P.add_argument("--rate", type=float, default=None, help="jacking velocity, m/s (default 0.5)")
-P.add_argument("--dem-radius", type=float, default=None, help="DEM zone radius, D (default 2)")
-P.add_argument("--sample-radius", type=float, default=None,
+P.add_argument("--scale", type=SCALE, default=None, help="particle upscaling S (default 2)")
+P.add_argument("--sector", type=number(float), default=None, help="sector angle, degrees: 90, 180 or 360 (default 90)")
+P.add_argument("--depth", type=positive(hi=50.0), default=None, help="final shoulder depth below the surface, D (default 1)")
+P.add_argument("--rate", type=RATE, default=None, help="jacking velocity, m/s (default 0.5)")
+P.add_argument("--dem-radius", type=positive(hi=100.0), default=None, help="DEM zone radius, D (default 2)")
+P.add_argument("--sample-radius", type=number(float, lo=0.0, hi=100.0), default=None,
                help="carve the DEM zone from a box sample of this radius, D (default: the zone's own), so that zones "
                     "of several radii share the grains near the pile")
-P.add_argument("--sample-depth", type=float, default=None,
+P.add_argument("--sample-depth", type=number(float, lo=0.0, hi=100.0), default=None,
                help="depth of that box sample, D (default: the zone's own)")
-P.add_argument("--dem-depth", type=float, default=None, help="DEM zone depth, D (default 3.5)")
-P.add_argument("--chamber-radius", type=float, default=None, help="chamber radius, D (default 15)")
-P.add_argument("--chamber-height", type=float, default=None, help="chamber height, D (default 15)")
-P.add_argument("--p0", type=float, default=None, help="in-situ stress, Pa (default 1e5)")
-P.add_argument("--surcharge", type=float, default=None,
+P.add_argument("--dem-depth", type=positive(hi=100.0), default=None, help="DEM zone depth, D (default 3.5)")
+P.add_argument("--chamber-radius", type=positive(hi=1000.0), default=None, help="chamber radius, D (default 15)")
+P.add_argument("--chamber-height", type=positive(hi=1000.0), default=None, help="chamber height, D (default 15)")
+P.add_argument("--p0", type=P0, default=None, help="in-situ stress, Pa (default 1e5)")
+P.add_argument("--surcharge", type=number(float, lo=0.0, hi=50e6), default=None,
                help="dead load on the DEM zone's top surface, Pa (default 0: free surface; the far field's top "
                     "keeps p0)")
 P.add_argument("--outer", choices=["fixed", "stress"], default=None,
                help="chamber's outer boundary: radially fixed (default) or at constant radial stress p0")
-P.add_argument("--far-E", type=float, default=None,
+P.add_argument("--far-E", type=number(float, lo=0.0, hi=1e12, hint="0: measured on the rock"), default=None,
                help="the far field's Young's modulus, Pa (default: measured on the rock by small-strain tests)")
-P.add_argument("--far-nu", type=float, default=None, help="the far field's Poisson's ratio with --far-E")
-P.add_argument("--n-sub", type=int, default=None,
+P.add_argument("--far-nu", type=NU, default=None, help="the far field's Poisson's ratio with --far-E")
+P.add_argument("--n-sub", type=count(1, 100_000), default=None,
                help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
-P.add_argument("--seed", type=int, default=0)
+P.add_argument("--seed", type=count(0), default=0)
 P.add_argument("--spread-dem", action="store_true",
                help="consolidate the rock on rank 0, then jack with the DEM spread over all the ranks")
 P.add_argument("--layout", choices=["rank0", "split"], default="rank0",
@@ -76,8 +84,8 @@ P.add_argument("--compare", action="store_true", help="both back-ends on the sam
 P.add_argument("--all-dem", action="store_true",
                help="also the same scene with the DEM filling the chamber (the chamber then defaults to "
                     "2 x dem-radius by 1.7 x dem-depth), coupled against all-DEM")
-P.add_argument("--records", type=int, default=200, help="history rows along the curve")
-P.add_argument("--frames", type=int, default=5, help="ParaView snapshots of the grains along the run")
+P.add_argument("--records", type=count(2, 100_000), default=200, help="history rows along the curve")
+P.add_argument("--frames", type=count(0, 1000), default=5, help="ParaView snapshots of the grains along the run")
 P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 P.add_argument("--no-cavity", action="store_true",
                help="skip the tip-resistance check against cavity expansion (triaxial tests of the rock, cached)")
@@ -106,8 +114,21 @@ try:
         scene = dataclasses.replace(scene, sample_radius=scene.chamber_radius, sample_depth=scene.chamber_height)
     scene.check(all_dem=False)
 except InputError as e:
-    case.parser.error(str(e))
+    # the scene names its fields; the user typed flags
+    flags = {**{f.name: "--" + f.name.replace("_", "-") for f in dataclasses.fields(PileScene)
+                if f.name.replace("_", "-") in {a.dest.replace("_", "-") for a in P._actions}}, "velocity": "--rate"}
+    case.parser.error(re.sub(r"'(\w+)'", lambda m: f"'{m[1]}' ({flags[m[1]]})" if m[1] in flags else m[0], str(e)))
 
+# a run of more than an hour says so, and how to shorten it, before it starts (then runs)
+cost = scene.estimate()
+hours = cost["hours"] * (2 if args.compare else 1) + (scene.estimate(all_dem=True)["hours"] if args.all_dem else 0.0)
+if hours > 1.0:
+    case.print(f"pile: this run is estimated at {hours:.1f} h of jacking ({cost['grains']:.3g} grains x "
+               f"{cost['steps']:.3g} DEM steps{' per run' if args.compare or args.all_dem else ''}, at "
+               f"{PileScene.PARTICLE_STEPS_PER_S:.1g} particle-steps/s, the default pile's rate on a 2-core machine); "
+               "to shorten it: a larger --scale, a smaller --depth, a narrower --dem-radius or shallower --dem-depth, "
+               "or a faster --rate (its inertial number must stay under 0.1). Use --checkpoint-every for a run "
+               "this long.")
 
 # who runs the pile: with --layout rank0 (and no --spread-dem) rank 0 alone, with all the
 # machine's cores as DEM threads (a far field of a thousand nodes does not pay for being split,

@@ -40,7 +40,8 @@ import numpy as np
 
 from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
                                            check_sample_size, rock_from, rock_sample, roughness, softening_index, triaxial)
-from femdem.errors import InputError, positive
+from femdem.errors import InputError
+from femdem.io.arguments import number, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from mpi4py import MPI
@@ -53,16 +54,18 @@ RATE, MIN_RATE = 50.0, 25.0
 case = Case("triaxial", __doc__.splitlines()[0],
             smoke={"size": 0.6, "strain": 0.015, "rate": 800.0, "confinements": "0.5,2.5", "rate_study": False},
             comm=MPI.COMM_WORLD)
-case.parser.add_argument("--size", type=float, default=1.2, help="sample diameter (prism: width), mm; height 2x")
+case.parser.add_argument("--size", type=positive(hi=100.0), default=1.2, help="sample diameter (prism: width), mm; height 2x")
 case.parser.add_argument("--shape", choices=("cylinder", "prism"), default="cylinder")
 case.parser.add_argument("--walls", choices=WALLS, default=None,
                          help="grain-wall contacts: the authors' (cylinder default) or the grains' own (prism default)")
 case.parser.add_argument("--confinements", default="0.2,1,2.5,5", help="confining stresses, MPa, comma-separated")
-case.parser.add_argument("--strain", type=float, default=0.1, help="final axial strain")
-case.parser.add_argument("--rate", type=float, default=RATE, help="axial strain rate, 1/s (the first of a rate study)")
+case.parser.add_argument("--strain", type=number(float, lo=0.0, hi=0.5, lo_open=True, hint="shortening positive, "
+                                                 "e.g. 0.1"), default=0.1, help="final axial strain")
+case.parser.add_argument("--rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days; faster is "
+                                               "not quasi-static"), default=RATE, help="axial strain rate, 1/s (the first of a rate study)")
 case.parser.add_argument("--rate-study", action=argparse.BooleanOptionalAction, default=True,
                          help="halve the rate until peak q and softening converge (--no-rate-study: --rate alone)")
-case.parser.add_argument("--min-rate", type=float, default=MIN_RATE, help="the rate study's lowest rate, 1/s")
+case.parser.add_argument("--min-rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days"), default=MIN_RATE, help="the rate study's lowest rate, 1/s")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 case.parser.add_argument("--spread-dem", action="store_true",
                          help="under mpirun -n k, run each confinement on all k ranks with its DEM spread over them")
@@ -74,17 +77,11 @@ try:
     confinements = [float(c) * 1e6 for c in args.confinements.split(",")]
 except ValueError:
     raise InputError(f"triaxial: --confinements must be numbers in MPa separated by commas, got '{args.confinements}'.")
-if not confinements or min(confinements) <= 0 or any(b <= a for a, b in zip(confinements, confinements[1:])):
-    raise InputError(f"triaxial: --confinements must be positive and increasing (MPa), e.g. 0.2,1,2.5; got "
+if (not confinements or not all(0 < c <= 100e6 for c in confinements)
+        or any(b <= a for a, b in zip(confinements, confinements[1:]))):
+    raise InputError(f"triaxial: --confinements must be increasing numbers in (0, 100] MPa, e.g. 0.2,1,2.5; got "
                      f"'{args.confinements}'.")
 walls = args.walls or ("authors" if args.shape == "cylinder" else "plain")
-for flag, value in (("--size", args.size), ("--rate", args.rate), ("--scale", args.scale)):
-    positive("triaxial", flag, value)
-if not 0 < args.strain < 1:
-    raise InputError(f"triaxial: --strain (the final axial strain, shortening positive) must lie in (0, 1), got "
-                     f"{args.strain:g}; e.g. --strain 0.1.")
-if not 0 < args.porosity < 1:
-    raise InputError(f"triaxial: --porosity must lie in (0, 1), got {args.porosity:g}.")
 rock, law_options = rock_from(args)
 L = args.size * 1e-3
 if args.shape == "cylinder":

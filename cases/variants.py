@@ -25,6 +25,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 
 from femdem.errors import InputError
+from femdem.io.arguments import count
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from mpi4py import MPI
@@ -38,7 +39,7 @@ SOFTENING, HARDENING = 0.2, 0.02          # softening index at the lowest / high
 case = Case("variants", __doc__.splitlines()[0], comm=MPI.COMM_WORLD,
             smoke={"variants": "baseline,authors", "smoke_cases": True})
 case.parser.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {list(VARIANTS)}")
-case.parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (one thread each)")
+case.parser.add_argument("--jobs", type=count(1, 256), default=os.cpu_count() or 1, help="runs at a time (one thread each)")
 case.parser.add_argument("--triaxial", default="--no-rate-study",
                          help="extra options for cases/triaxial.py (one string; default: its default rate alone)")
 case.parser.add_argument("--isotropic", default="", help="extra options for cases/isotropic.py (one string)")
@@ -49,8 +50,6 @@ names = [v for v in args.variants.split(",") if v]
 bad = [v for v in names if v not in VARIANTS]
 if bad or not names:
     raise InputError(f"variants: unknown --variants {bad or args.variants!r}; choose among {list(VARIANTS)}.")
-if args.jobs < 1:
-    raise InputError(f"variants: --jobs must be at least 1, got {args.jobs}.")
 if case.comm.size > 1:
     raise InputError("variants: run it on one rank (it starts its runs as processes of their own, --jobs at a time).")
 

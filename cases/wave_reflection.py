@@ -13,6 +13,7 @@ R(10h) bridging/fem: <value> layer/fem: <value> bridging/fdm: <value> layer/fdm:
 
 
 from femdem.reference.wave_bar import reflection
+from femdem.io.arguments import count, number
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from femdem.timing import Timer
@@ -22,20 +23,17 @@ DIRECTIONS = {"c2d": "continuum -> DEM", "d2c": "DEM -> continuum"}
 
 case = Case("wave_reflection", __doc__.splitlines()[0],
             smoke={"wavelengths": [10.0], "backends": ["fdm"]}, comm=MPI.COMM_WORLD)
-case.parser.add_argument("--wavelengths", type=float, nargs="+", default=[2, 4, 6, 10, 20, 40],
+case.parser.add_argument("--wavelengths", type=number(float, lo=1.0, hi=200.0, hint="the chain grows with the "
+                                                      "longest wavelength"), nargs="+", default=[2, 4, 6, 10, 20, 40],
                          help="central wavelengths in units of h")
 case.parser.add_argument("--backends", nargs="+", choices=["fem", "fdm"], default=["fem", "fdm"])
 case.parser.add_argument("--handshakes", nargs="+", choices=["bridging", "layer"], default=["bridging", "layer"])
 case.parser.add_argument("--directions", nargs="+", choices=list(DIRECTIONS), default=list(DIRECTIONS))
-case.parser.add_argument("--n-sub", type=int, default=1, help="DEM steps per continuum step")
-case.parser.add_argument("--shell", type=int, default=4, help="bridging shell thickness, grains")
+case.parser.add_argument("--n-sub", type=count(1, 1000), default=1, help="DEM steps per continuum step")
+case.parser.add_argument("--shell", type=count(1, 20), default=4, help="bridging shell thickness, grains")
 case.parser.add_argument("--spread-dem", action="store_true",
                          help="spread the DEM chain over the ranks instead of running it on rank 0")
 args = case.parse()
-if min(args.wavelengths) <= 0:
-    case.parser.error("--wavelengths must be positive")
-if args.n_sub < 1 or args.shell < 1:
-    case.parser.error("--n-sub and --shell must be positive integers")
 
 rows = []
 timer = Timer()

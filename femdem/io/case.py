@@ -1,6 +1,7 @@
 """What every case script shares: the MPI communicator, rank-0-only output, the results folder."""
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -65,6 +66,12 @@ class Case:
             if unknown:
                 raise InputError(f"Case {self.name!r}: smoke values for options it does not have: {unknown}")
             self.parser.set_defaults(**self._smoke)
+        listing = os.environ.get("FEMDEM_LIST_ARGUMENTS")
+        if listing:   # the property test's question: which arguments, of which types (then stop)
+            if self.rank == 0:
+                with open(listing, "w") as fh:
+                    json.dump(self.arguments(), fh)
+            sys.exit(0)
         self.args = self.parser.parse_args(argv)
         self.out = self.args.out
         problem = None
@@ -79,6 +86,21 @@ class Case:
         if problem:
             raise InputError(f"{self.name}: --out {self.out!r}: {problem}; give a folder you can write.")
         return self.args
+
+    def arguments(self):
+        """The case's options as records {flag, type ("int", "float", "str" or None for a
+        switch), nargs, choices, default}: what tests/cases/test_argument_properties.py feeds
+        bad values to."""
+        rows = []
+        for a in self.parser._actions:
+            if not a.option_strings or a.dest in ("help",):
+                continue
+            kind = getattr(a.type, "__name__", None) if a.type is not None else (
+                None if a.nargs == 0 else "str")
+            rows.append({"flag": max(a.option_strings, key=len), "type": kind, "nargs": a.nargs,
+                         "choices": list(a.choices) if a.choices is not None else None,
+                         "default": a.default if isinstance(a.default, (int, float, str, list, type(None))) else None})
+        return rows
 
     def wait(self, poll_s=0.05):
         """Barrier on every rank that sleeps while it waits (``poll_s``, s): MPICH's blocking

@@ -44,14 +44,16 @@ def wall_contact(rock, walls):
     raise InputError(f"element tests: 'walls' must be one of {WALLS}, got {walls!r}.")
 
 
-def check_cylinder(rock, diameter, owner="element tests"):
-    """Refuse a cylinder (diameter m) under MIN_GRAINS_ACROSS median grains of ``rock`` across."""
+def check_cylinder(rock, diameter, owner="element tests", what="a cylinder", grains=None):
+    """Refuse a cylinder (``what``: or another sample) of ``diameter`` m under ``grains``
+    (default MIN_GRAINS_ACROSS) median grains of ``rock`` across."""
     pct, d = rock.sizes()
     d50 = float(np.interp(50.0, pct, d))
-    if diameter < MIN_GRAINS_ACROSS * d50:
-        raise InputError(f"{owner}: a cylinder {diameter * 1e3:.3g} mm across holds {diameter / d50:.1f} median grains "
-                         f"(d50 {d50 * 1e6:.0f} um); give a diameter of at least {MIN_GRAINS_ACROSS * d50 * 1e3:.3g} mm "
-                         f"({MIN_GRAINS_ACROSS} grains) or a smaller upscaling factor.")
+    grains = MIN_GRAINS_ACROSS if grains is None else grains
+    if diameter < grains * d50:
+        raise InputError(f"{owner}: {what} {diameter * 1e3:.3g} mm across holds {diameter / d50:.1f} median grains "
+                         f"(d50 {d50 * 1e6:.0f} um); give at least {grains * d50 * 1e3:.3g} mm across "
+                         f"({grains} grains) or a smaller upscaling factor.")
 
 
 # what a bonded grain holds in memory, its own arrays and its listed pairs' histories and
@@ -89,15 +91,20 @@ def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger
 def add_rock_options(parser):
     """The element cases' rock and law options on an argparse ``parser``: --scale, --porosity,
     --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
-    parser.add_argument("--scale", type=float, default=1.0, help="particle upscaling factor S")
-    parser.add_argument("--porosity", type=float, default=0.52)
-    parser.add_argument("--seed", type=int, default=0)
+    from ..io.arguments import count, number
+    parser.add_argument("--scale", type=number(float, lo=0.25, hi=50.0, hint="S below 1 makes grains finer than the "
+                                               "rock's; the sample's size is checked against S next"),
+                        default=1.0, help="particle upscaling factor S")
+    parser.add_argument("--porosity", type=number(float, lo=0.36, hi=0.9, hint="radius expansion packs spheres no "
+                                                  "denser than about 0.36"), default=0.52)
+    parser.add_argument("--seed", type=count(0), default=0)
     parser.add_argument("--handover", choices=("break", "damage"), default="damage",
                         help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
     parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
                         help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
     parser.add_argument("--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go")
-    parser.add_argument("--g-b", type=float, default=None,
+    parser.add_argument("--g-b", type=number(float, lo=0.05, hi=2.0, hint="below it most grains are left without a "
+                                             "bond"), default=None,
                         help="bond installation gap / d00 (default: the calibration's 0.4)")
     parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 

@@ -117,6 +117,25 @@ class PileScene:
     def cone_height(self):
         return 0.5 * self.diameter / math.tan(math.radians(0.5 * self.apex_angle))
 
+    # what the run-time estimate stands on, measured on the default scene (docs/performance.md):
+    # its DEM step at S = 1 (the step grows as S: masses as S^3, stiffnesses as S), and the
+    # coupled pile's particle-steps per second on the project's 2-core machine
+    DT_AT_S1 = 6.2e-9               # s
+    PARTICLE_STEPS_PER_S = 2.0e6
+
+    def estimate(self, all_dem=False):
+        """What the run will cost before anything is built: {"grains": the DEM zone's (or with
+        ``all_dem`` the chamber's) estimated grain count, "steps": DEM steps to the final depth,
+        "hours": wall time at PARTICLE_STEPS_PER_S, "bytes": memory at GRAIN_BYTES a grain}."""
+        from .element_tests import GRAIN_BYTES, grain_count
+        R, H, _, Rc, Hc = self.lengths()
+        r, h = (Rc, Hc) if all_dem else (R, H)
+        grains = grain_count(self.rock, self.fraction * math.pi * r * r * h, self.porosity)
+        travel = 0.02 * self.diameter + self.cone_height() + self.depth * self.diameter
+        steps = travel / (self.velocity * self.DT_AT_S1 * self.scale)
+        return {"grains": grains, "steps": steps, "hours": grains * steps / self.PARTICLE_STEPS_PER_S / 3600.0,
+                "bytes": grains * GRAIN_BYTES}
+
     def inertial_number(self, p):
         """I = (v / D) d50 S / sqrt(p / rho_s) at the mean stress p (Pa)."""
         return self.velocity / self.diameter * self.d50 / math.sqrt(p / self.rock.density)
@@ -162,9 +181,17 @@ class PileScene:
         if self.elastic_axes not in (1, 2, 3) or self.elastic_edge < 4:
             raise InputError(f"pile: 'elastic_axes' must be 1, 2 or 3 and 'elastic_edge' at least 4 grains, got "
                              f"{self.elastic_axes} and {self.elastic_edge:g}.")
-        if self.far_E < 0 or not -1.0 < self.far_nu < 0.5:
-            raise InputError(f"pile: 'far_E' must be > 0 Pa (0: measured) and 'far_nu' in (-1, 0.5), got "
-                             f"{self.far_E:g} and {self.far_nu:g}.")
+        if not (self.far_E == 0 or 1e6 <= self.far_E <= 1e12) or not -1.0 < self.far_nu < 0.5:
+            raise InputError(f"pile: 'far_E' must be 0 (measured on the rock) or in [1e6, 1e12] Pa and 'far_nu' in "
+                             f"(-1, 0.5), got {self.far_E:g} and {self.far_nu:g}.")
+        cost = self.estimate(all_dem)
+        from ..io.arguments import machine_memory
+        memory = machine_memory()
+        if memory and cost["bytes"] > 0.5 * memory:
+            raise InputError(f"pile: the {'chamber' if all_dem else 'DEM zone'} would hold about {cost['grains']:.3g} "
+                             f"grains, {cost['bytes'] / 2**30:.3g} GiB, over half of this machine's "
+                             f"{memory / 2**30:.3g} GiB; give a larger 'scale', a narrower 'dem_radius' or "
+                             f"'dem_depth', or a 'sector' of 90.")
         if self.outer not in ("fixed", "stress"):
             raise InputError(f"pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial stress "
                              f"p0), got {self.outer!r}.")

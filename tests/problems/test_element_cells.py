@@ -74,8 +74,8 @@ def test_a_cylinder_under_five_grains_across_is_refused():
 
 
 @pytest.mark.parametrize("args,words", [
-    (["--confinements", "2.5,1"], "positive and increasing"),
-    (["--confinements", "0,1"], "positive and increasing"),
+    (["--confinements", "2.5,1"], r"increasing numbers in \(0, 100\] MPa"),
+    (["--confinements", "0,1"], r"increasing numbers in \(0, 100\] MPa"),
     (["--confinements", "a,b"], "numbers in MPa"),
     (["--rate", "2000", "--confinements", "0.2"], r"inertial number .* > 0.01.*lower --rate to at most"),
     (["--min-rate", "60"], "--min-rate must lie"),
@@ -101,8 +101,12 @@ def test_rock_options_reach_the_rock_and_the_law():
     assert law == {"handover": "damage", "update": "authors", "lock_spins": False}
     rock, law = rock_from(parser.parse_args([]))
     assert rock == ROCK and law["lock_spins"] and law["update"] == "closest-point"
+    with pytest.raises(SystemExit):   # argparse refuses it by name (the property test reads the message)
+        parser.parse_args(["--g-b", "-1"])
+    args = parser.parse_args([])
+    args.g_b = -1.0   # as a script that fills the options itself would
     with pytest.raises(InputError, match="--g-b"):
-        rock_from(parser.parse_args(["--g-b", "-1"]))
+        rock_from(args)
 
 
 def test_roughness_scores_jumps_not_smooth_curves():

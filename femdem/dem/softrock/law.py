@@ -1,4 +1,4 @@
-"""The soft-rock contact law of Zheng, Previtali, Ciantia & Knappett (PHYSICS.md section 1):
+"""The soft-rock contact law of Zheng, Previtali, Ciantia & Knappett (docs/theory.md, section 2):
 damage-plasticity bonds between grains installed at the start, an unbonded linear contact
 with Coulomb friction and the far-field activation gap g_a for every other pair (and for a
 pair once its bond has broken), and the spin of a grain locked once it has no intact bond.
@@ -17,10 +17,10 @@ onto the current contact plane each step, and updated there with the global comp
 the increments (the update depends on magnitudes and directions only, so it needs no basis
 of the plane); the plastic displacements are global vectors too.
 
-Choices where PHYSICS.md is silent:
+Choices where the paper is silent:
 - Twisting: elastic moment k̄s 2I theta_t, degraded with the bond by g(D); its stored
   energy is released as the bond is damaged. Not in the yield function.
-- The unbonded contact and the bond, ``handover=``: PHYSICS.md says "while a bond is intact
+- The unbonded contact and the bond, ``handover=``: the paper says "while a bond is intact
   and undamaged there is no extra unbonded force" and "the bond breaks when D > 0.99 ...
   the pair continues as an unbonded linear contact". ``"break"``: a bonded pair
   has only its bond; in the step it breaks the unbonded linear contact with far field
@@ -98,6 +98,9 @@ class BondDamageLaw(ContactLaw):
     bond_slot = H_BOND            # per-pair state: 1 bonded, -1 broken, 0 never bonded
     bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
     break_modes = MODES           # names of the break modes 1..4 that ``events`` reports
+    # a bonded pair costs some seven linear ones, so threads pay from a tenth of the linear
+    # law's scene size (docs/performance.md: the default pile's jacking)
+    parallel_min = 200
     wall_material_keys = LinearLaw.wall_material_keys
     _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover", "update")
 
