@@ -201,9 +201,9 @@ class Coupling:
             if self.rank0 or self.spread:
                 port.set_dt(safety * min(port.dt_stable, dt_c / int(n_sub)))
         dt_dem = self._scene(lambda: port.dt)
-        if self._scene(lambda: bool(port.dt > port.dt_stable)):
-            raise InputError(f"Coupling: the bridging shares (masses and contacts scaled by 1 - w) lower the DEM's stable "
-                             f"step below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
+        if self._scene(lambda: bool(port.dt > port.dt_stable and not port.allows_unstable_dt)):
+            raise InputError(f"Coupling: the DEM's stable step (with the bridging shares, masses and contacts scaled by "
+                             f"1 - w) lies below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
         self.dt = dt_dem
         if not self.dynamic:
             return int(n_sub) if n_sub is not None else 50

@@ -46,6 +46,12 @@ class DEMPort:
     def dt_stable(self):
         return self.sim.dt_stable
 
+    @property
+    def allows_unstable_dt(self):
+        """Whether the DEM was built to step above its stable step (allow_unstable_dt: its
+        blow-up check then stops the run)."""
+        return self.sim.allow_unstable
+
     def set_dt(self, dt):
         self.sim.set_dt(dt)
 

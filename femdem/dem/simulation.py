@@ -673,6 +673,26 @@ class Simulation:
                                                 K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2))
         return int(k)
 
+    def _culprit(self):
+        """Which grain went first, where, and the likely cause, for an instability's message."""
+        p = self.p
+        bad = ~np.isfinite(p.x).all(axis=1) | ~np.isfinite(p.v).all(axis=1)
+        speed = np.linalg.norm(np.where(bad[:, None], 0.0, p.v), axis=1)
+        i = int(np.argmax(bad)) if bad.any() else int(np.argmax(speed))
+        where = (f"grain id {int(p.ids[i])} (non-finite)" if bad[i] else
+                 f"grain id {int(p.ids[i])} at ({', '.join(f'{c:.4g}' for c in p.x[i])}) m, {speed[i]:.3g} m/s")
+        walls = max((float(np.linalg.norm(w.velocity)) for w in self.walls if hasattr(w, "velocity")), default=0.0)
+        if self.dt > self.dt_stable:
+            cause = (f"the step: dt = {self.dt:.4g} s is above the stable step {self.dt_stable:.4g} s; lower 'dt' "
+                     "(or drop allow_unstable_dt)")
+        elif walls * self.dt > 0.05 * float(p.r.min()):
+            cause = (f"the rate: a wall moves {walls:.3g} m/s, {walls * self.dt / p.r.min():.2g} of the smallest "
+                     "radius a step; slow it")
+        else:
+            cause = (f"a stiffness the stable step ({self.dt_stable:.4g} s, dt = {self.dt:.4g} s) does not cover: a "
+                     "wall's or an outside force's; lower 'safety' or the wall's stiffness")
+        return f"first {where}; likely cause {cause}."
+
     def _end_call(self, status, g, wv, rebuild):
         """After a call of the compiled stepping: the walls take their new geometry and
         reactions, a failed call raises, then the wall lists or (``rebuild``) the whole list
@@ -688,13 +708,13 @@ class Simulation:
         if status == ST.NONFINITE:
             raise InstabilityError(
                 f"{who}: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
-                f"dt = {self.dt:.4g} s against a stable step of {self.dt_stable:.4g} s.")
+                f"{self._culprit()}")
         if status == ST.BLOWUP:
             bal = self.energy_balance()
             raise InstabilityError(
                 f"{who}: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
-                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J. "
-                f"dt = {self.dt:.4g} s, stable step {self.dt_stable:.4g} s: lower 'dt'.")
+                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J; "
+                f"{self._culprit()}")
         if status == ST.WALLS:
             self._wall_lists()
         if rebuild:

@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from ..errors import InputError
+from ..errors import InputError, InstabilityError
 
 
 class Case:
@@ -129,18 +129,26 @@ class Case:
 
 
 def _report_input_errors_by_name(name, rank):
-    """A case refused by an InputError ends with its message and exit status 1, not a
-    traceback: the message names the parameter and the fix, the traceback would bury it
-    (on rank 0 only; every rank exits). Any other error keeps its traceback."""
+    """A case refused by an InputError, or stopped by an InstabilityError (a blow-up, with the
+    checkpoint it leaves), ends with its message and exit status 1, not a traceback: the
+    message names the parameter or the grain and the fix, the traceback would bury it (on
+    rank 0 only; every rank exits). Any other error keeps its traceback."""
     previous = sys.excepthook
     if getattr(previous, "femdem_case", None) is not None:   # one hook, however many cases a process makes
         previous = previous.femdem_case
 
     def hook(kind, value, tb):
-        if issubclass(kind, InputError):
+        if issubclass(kind, (InputError, InstabilityError)):
             if rank == 0:
                 text = str(value)
                 print(text if text.startswith(f"{name}:") else f"{name}: {text}", file=sys.stderr, flush=True)
+                if issubclass(kind, InstabilityError):
+                    from .checkpoint import Checkpoints
+                    kept = Checkpoints.latest
+                    print(f"{name}: " + (f"the last checkpoint, from step {kept[1]} before the blow-up, is kept at "
+                                         f"{kept[0]}: resume from it with --resume once the cause is mended."
+                                         if kept else "no checkpoint was written before it (--checkpoint-every N "
+                                         "keeps one)."), file=sys.stderr, flush=True)
             return
         previous(kind, value, tb)
 

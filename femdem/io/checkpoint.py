@@ -176,17 +176,23 @@ class Checkpoints:
     def stopping(self):
         return self.guard.stop is not None
 
+    # the last checkpoint any case wrote in this process, (path, steps): what a run that blows up
+    # tells its user to resume from (femdem.io.case)
+    latest = None
+
     def write(self, state, steps):
         """Save ``state`` now (None: this rank writes nothing, under MPI only rank 0 writes)."""
         if state is not None:
             save(self.path, state)
         self.last, self.saved = steps, self.saved + 1
+        Checkpoints.latest = (self.path, steps)
 
     def write_parts(self, comm, main, part, steps):
         """Save a set of per-rank parts (``save_parts``; collective): ``main`` on rank 0
         (None elsewhere), ``part`` on every rank."""
         save_parts(comm, self.path, main, part)
         self.last, self.saved = steps, self.saved + 1
+        Checkpoints.latest = (self.path, steps)
 
     def offer_parts(self, comm, main, part, steps):
         """``offer`` for a set of per-rank parts (collective): saved when due on any rank;

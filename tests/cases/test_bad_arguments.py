@@ -45,3 +45,33 @@ def test_an_out_folder_that_cannot_be_made_is_named(tmp_path):
     res = _run("demo_box.py", ["--smoke"], str(blocker / "results"))
     assert res.returncode != 0 and "Traceback" not in res.stderr
     assert "--out" in res.stderr and "cannot be made" in res.stderr, res.stderr[-2000:]
+
+
+BLOW_UP = """
+import sys
+sys.path.insert(0, {tests!r})
+from mpi4py import MPI
+from femdem.io.case import Case
+from test_stability import settled_column
+case = Case("unstable", "a scene stepped at 4x its stable step", comm=MPI.COMM_WORLD)
+case.add_checkpoint_options()
+args = case.parse()
+probe = settled_column()
+sim = settled_column(dt=4.0 * probe.dt_stable, allow_unstable_dt=True)
+ckpt, _ = case.checkpoints()
+ckpt.write({{"sim": sim}}, sim.steps)   # a checkpoint before the run goes wrong
+sim.run(20_000)
+"""
+
+
+def test_a_blow_up_ends_a_case_with_the_grain_the_cause_and_the_checkpoint_kept(tmp_path):
+    script = tmp_path / "unstable.py"
+    script.write_text(BLOW_UP.format(tests=os.path.join(ROOT, "tests", "dem")))
+    res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         timeout=300, cwd=ROOT)
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert "energy blow-up at step" in res.stderr and "first grain id" in res.stderr and "likely cause the step" in res.stderr
+    kept = tmp_path / "out" / "checkpoint.pkl"
+    assert f"from step 0 before the blow-up, is kept at {kept}" in res.stderr
+    from femdem.io.checkpoint import load
+    assert load(str(kept))["sim"].steps == 0

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from femdem.coupling import Coupling, Overlap, box_core
-from femdem.errors import InputError
+from femdem.errors import InputError, InstabilityError
 
 from lattices import D, cube, lattice, lattice_sim
 
@@ -161,3 +161,22 @@ def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, 
     assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v) and np.array_equal(a.w, b.w)
     assert np.array_equal(fused.uS, single.uS) and np.array_equal(fused.vS, single.vS)
     assert fused.energy_balance() == single.energy_balance()
+
+
+@pytest.mark.parametrize("backend", ["fdm", "fem"])
+def test_a_coupled_blow_up_names_the_grain_and_the_cause(backend):
+    """A DEM side stepped at 4x its stable step inside a coupled block, on each back-end: the
+    run stops with the grain that went first, where it was, and the step named as the cause,
+    before any position turns non-finite."""
+    c = cube(8, backend, bcs=[("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)],
+             mode="dynamic")
+    sim = lattice_sim(lattice([2 * D] * 3, (4,) * 3, overlap=2e-3), allow_unstable_dt=True)
+    sim.law.params[0] *= 30.0   # (stiffer grains: 4x their stable step stays within the continuum's)
+    sim.state_changed()
+    sim.set_dt(None)
+    sim.set_dt(4.0 * sim.dt_stable)
+    cp = Coupling(sim, c, Overlap(box_core([3 * D] * 3, [5 * D] * 3), thickness=D), handshake="layer", n_sub=1)
+    with pytest.raises(InstabilityError, match=r"first grain id \d+ at \(.*likely cause the step") as err:
+        cp.run(2000)
+    assert "lower 'dt'" in str(err.value)
+    assert np.isfinite(sim.p.x).all()

@@ -45,9 +45,13 @@ def test_step_above_critical_is_refused_with_the_stable_value():
 def test_unstable_override_is_stopped_before_nans():
     probe = settled_column()
     sim = settled_column(dt=4.0 * probe.dt_stable, allow_unstable_dt=True)
-    with pytest.raises(InstabilityError, match="blow-up|non-finite"):
+    with pytest.raises(InstabilityError, match="blow-up|non-finite") as err:
         sim.run(20_000)
     assert np.isfinite(sim.p.x).all()
+    # the message names the grain that went first, where, and the likely cause with its fix
+    fastest = int(sim.p.ids[np.argmax(np.linalg.norm(sim.p.v, axis=1))])
+    assert f"first grain id {fastest} at (" in str(err.value)
+    assert "likely cause the step" in str(err.value) and "lower 'dt'" in str(err.value)
 
 
 def falling_grains(**options):
