@@ -38,7 +38,7 @@ import math
 import os
 import pickle
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 from mpi4py import MPI
@@ -93,6 +93,36 @@ class PileScene:
     far_nu: float = 0.0             # the far field's nu when far_E is given
     surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
     outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
+
+    # each field's allowed range, checked when the scene is made (lo, hi, whether lo is open);
+    # the relations between fields are check()'s
+    RANGES = {"diameter": (0, 1.0, True), "apex_angle": (0, 180.0, True), "sector": (0, 360.0, True), "scale": (0, 100.0, True),
+              "dem_radius": (0, 1e3, True), "dem_depth": (0, 1e3, True), "sample_radius": (0, 1e3, False),
+              "sample_depth": (0, 1e3, False), "shell": (0, 100.0, True), "chamber_radius": (0, 1e4, True),
+              "chamber_height": (0, 1e4, True), "p0": (0, 1e9, True), "depth": (0, 1e3, True),
+              "velocity": (0, 1e3, True), "ramp": (0, 1e3, False), "pile_E": (0, 1e13, True), "pile_mu": (0, 10.0, False),
+              "local_damping": (0, 0.99, False), "porosity": (0, 1.0, True), "seed": (0, 2**63 - 1, False),
+              "mesh_size": (0, 100.0, True), "safety": (0, 1.0, True), "n_sub": (0, 10**6, False),
+              "elastic_edge": (4, 100.0, False), "elastic_axes": (1, 3, False), "far_E": (0, 1e13, False),
+              "far_nu": (-1, 0.5, True), "surcharge": (0, 1e9, False)}
+
+    def __post_init__(self):
+        """Every field a number of its kind, finite and in its range (RANGES), or one of its
+        words, before anything is built; InputError names the field and what it allows."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type is str:
+                if not isinstance(v, str):
+                    raise InputError(f"pile: '{f.name}' must be a word, got {v!r}.")
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise InputError(f"pile: '{f.name}' must be a number, got {v!r}.")
+            if f.type is int and (not math.isfinite(v) or int(v) != v):
+                raise InputError(f"pile: '{f.name}' must be a whole number, got {v!r}.")
+            lo, hi, lo_open = self.RANGES[f.name]
+            if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+                raise InputError(f"pile: '{f.name}' must be a finite number in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+                                 f", got {v!r}.")
 
     @property
     def rock(self):

@@ -170,3 +170,14 @@ def test_given_far_field_constants_skip_the_measurement():
     from femdem.problems.pile import far_field_constants
     el = far_field_constants(PileScene(far_E=3e8, far_nu=0.2), cache_dir=None)
     assert el == {"E": 3e8, "nu": 0.2, "given": True}
+
+
+def test_every_field_is_checked_when_the_scene_is_made():
+    """NaN, inf and a value below its range in any numeric field, or a number for a word, are
+    refused by the field's name at construction, before check() or any build."""
+    import dataclasses
+    for f in dataclasses.fields(PileScene):
+        bad = [3] if f.type is str else [float("nan"), float("inf"), PileScene.RANGES[f.name][0] - 1.0, "2"]
+        for v in bad:
+            with pytest.raises(InputError, match=f"'{f.name}'"):
+                PileScene(**{f.name: v})
