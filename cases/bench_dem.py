@@ -41,6 +41,7 @@ the step's time at the memory limit. Last line
 `floor ns/particle-step: law <a> normal only <b> budget for 2x liggghts <c> memory limit <m> (<GB/s> GB/s, <B> B)`.
 """
 
+import os
 import resource
 import statistics
 import time
@@ -50,7 +51,7 @@ from femdem.reference import liggghts_box as box
 from femdem.io.arguments import count, fits_in_memory
 from femdem.problems.element_tests import GRAIN_BYTES
 from femdem.io.case import Case
-from femdem.io.history import write_summary
+from femdem.io.history import append_benchmark, write_summary
 from mpi4py import MPI
 
 case = Case("bench_dem", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
@@ -66,6 +67,9 @@ case.parser.add_argument("--mpi-scaling", action="store_true", help="one rank ag
 case.parser.add_argument("--floor", action="store_true", help="one core's cost per particle-step, phase by phase, "
                          "with the deck's law and with its normal force alone, against 2x LIGGGHTS' budget")
 case.parser.add_argument("--smoke", action="store_true", help="the smallest run (a 6 x 6 x 5 lattice, one repeat)")
+case.parser.add_argument("--log", default="docs/results/benchmarks.csv",
+                         help="the benchmarks' history CSV the default deck's run appends to (default "
+                              "docs/results/benchmarks.csv, where that folder exists; '' for none)")
 args = case.parse()
 if args.smoke:
     args.nxy, args.nz, args.repeats = 6, 5, 1
@@ -432,6 +436,12 @@ if case.rank == 0:
                   ["femdem_particle_steps_per_s", "liggghts_particle_steps_per_s"],
                   [f"run {q + 1}" for q in range(len(rates))], "particle-steps / s", f"box deck, {n} grains")
     write_summary(case.path("summary.json"), summary)
+    if (args.log and not args.smoke and (args.nxy, args.nz) == (38, 32)
+            and os.path.isdir(os.path.dirname(os.path.abspath(args.log)))):
+        append_benchmark(args.log, "bench_dem", {
+            "box_deck_particle_steps_per_s": (femdem_rate, "1/s"),
+            **({"liggghts_particle_steps_per_s": (peer["particle_steps_per_s"], "1/s"),
+                "ratio_to_liggghts": (summary["ratio"], "1")} if peer else {})}, box_deck=femdem_rate)
     case.print(f"state memory {bytes_pp[-1]:.0f} B/particle (arrays incl. contacts); "
                f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle (above the interpreter and "
                "the compiled code)")

@@ -24,6 +24,7 @@ Run:   .venv/bin/python cases/bench_pile.py        (the pile on one rank; about 
 """
 
 import math
+import os
 import time
 
 import numpy as np
@@ -31,7 +32,7 @@ from mpi4py import MPI
 
 from femdem.io.arguments import count, positive
 from femdem.io.case import Case
-from femdem.io.history import History, write_summary
+from femdem.io.history import History, append_benchmark, write_summary
 from femdem.problems.pile import PileRun, PileScene
 from femdem.timing import PHASES
 
@@ -49,6 +50,9 @@ P.add_argument("--probe-grains", type=count(100, 2_000_000), default=int(PAPER["
 P.add_argument("--probe-steps", type=count(1, 100_000), default=300, help="steps the probe is timed over")
 P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
 P.add_argument("--smoke", action="store_true", help="the smallest run (the smoke pile, a small probe and deck)")
+P.add_argument("--log", default="docs/results/benchmarks.csv",
+               help="the benchmarks' history CSV a full run appends its figures to (default docs/results/benchmarks.csv, "
+                    "where that folder exists; '' for none)")
 args = case.parse()
 if case.comm.size > 1:
     case.parser.error("bench_pile runs the pile on one rank (mpirun -n 1); the ranks' layouts are cases/pile.py's")
@@ -155,6 +159,13 @@ summary = {
 }
 if case.rank == 0:
     write_summary(case.path("summary.json"), summary)
+    if args.log and not args.smoke and os.path.isdir(os.path.dirname(os.path.abspath(args.log))):
+        append_benchmark(args.log, "bench_pile", {
+            **{f"{r['run']}_particle_steps_per_s": (r["particle_steps_per_s"], "1/s") for r in rows},
+            **{f"{r['run']}_other_share": (r["share"]["other"], "1") for r in rows},
+            "fem_over_box_deck": (summary["ratio_to_box_deck"]["fem"], "1"),
+            "paper_scene_hours": (paper_h, "h"), "paper_scene_hours_at_2.1e7": (paper_h * deck_rate / 2.1e7, "h")},
+            box_deck=deck_rate)
     hist = History(case.path("bench_pile.csv"))
     for r in rows:
         hist.record(**{k: v for k, v in r.items() if isinstance(v, (int, float))})

@@ -54,3 +54,31 @@ def write_summary(path, summary):
     with open(path, "w") as fh:
         json.dump(_plain(summary), fh, indent=2, sort_keys=False)
         fh.write("\n")
+
+
+BENCHMARK_FIELDS = ("date", "commit", "case", "figure", "value", "unit", "box_deck_particle_steps_per_s", "command")
+
+
+def append_benchmark(path, case, figures, box_deck=None, command=None):
+    """Append one row per figure to the benchmarks' history CSV ``path`` (made with its header
+    if missing): the date (UTC), the code's commit (where git knows it), the case, the figure's
+    name, value and unit (``figures``: {name: (value, unit)}), the machine's box-deck rate that
+    hour and the command. docs/performance.md keeps the current figures; this file keeps them
+    all, so that a figure's history can be plotted against the machine's speed."""
+    import subprocess
+    import sys
+    import time
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
+                                cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    new = not os.path.exists(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "a", newline="") as fh:
+        w = csv.writer(fh)
+        if new:
+            w.writerow(BENCHMARK_FIELDS)
+        for name, (value, unit) in figures.items():
+            w.writerow([time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), commit, case, name, f"{value:.6g}", unit,
+                        "" if box_deck is None else f"{box_deck:.6g}", command or " ".join(sys.argv)])
