@@ -98,14 +98,12 @@ def write_row_sums(fi, ti, nci, i, F0, F1, F2, T0, T1, T2, nc):
 
 
 # what a particle's row (its sums and their stores) and a touching pair cost in the pair
-# kernel, in listed pairs that do not touch: a least-squares fit over 16 chunks of the box
-# deck (one thread, 2026-12-22) gave 7.8 ns a row, 3.8 ns a listed pair, 41.6 ns more a
-# touching one. (Rows had been left at the cost of one listed pair: on the settling deck the
-# thread holding its sparse upper part then worked 2.2 times as long as the other.)
+# kernel, in listed pairs that do not touch, fitted on chunks of the box deck (the fit and
+# why rows are not costed as one pair: docs/performance.md, the design measurements)
 ROW_COST = 2.0
 TOUCH_COST = 11.0
 # what a particle and each touching entry it gathers (where it is j) cost in the integration,
-# in the same units (the box deck's chunks timed alone: 23 ns a particle, 3.5 ns an entry)
+# in the same units (the box deck's chunks timed alone, same section)
 INT_ROW_COST = 6.0
 INT_TOUCH_COST = 1.0
 # weights of the integration's cost against the pair kernel's that ``step_chunks`` tries

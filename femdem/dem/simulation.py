@@ -43,8 +43,8 @@ _DEFAULTS = {
 }
 
 # steps between re-cuts of the threaded pair kernel's chunks to the contacts of the moment
-# (they form and open between list rebuilds: on the settling box deck chunks cut at the last
-# rebuild left the pair phase some 7 % slower; a cut costs some 4 ns per listed pair)
+# (they form and open between list rebuilds, so chunks cut at the last rebuild drift out of
+# balance; a cut costs a few ns a listed pair: docs/performance.md, the design measurements)
 RECHUNK_STEPS = 100
 # the servo arrays of a scene without servos (read-only in the stepping)
 _NO_SERVOS = (np.zeros((0, ST.N_SERVO_I), np.int64), np.zeros((0, ST.N_SERVO_F)))
