@@ -28,7 +28,8 @@ from mpi4py import MPI
 case = Case("isotropic", __doc__.splitlines()[0],
             smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--size", type=positive(hi=100.0), default=1.2, help="cube edge in the paper's units (mm)")
-case.parser.add_argument("--p0", type=positive(hi=50e6, hint="the rock crushes at some 7 MPa isotropic"), default=100e3,
+case.parser.add_argument("--p0", type=number(float, lo=1e3, hi=50e6, hint="under 1 kPa the servo walls cannot hold a "
+                                             "loose sample; the rock crushes at some 7 MPa isotropic"), default=100e3,
                          help="consolidation pressure, Pa")
 case.parser.add_argument("--strain", type=number(float, lo=0.0, hi=0.5, lo_open=True), default=0.05,
                          help="final volumetric strain")

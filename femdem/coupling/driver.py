@@ -320,14 +320,19 @@ class Coupling:
         self.port.set_velocity(v)
 
     # ------------------------------------------------------------------ stepping
+    @property
+    def scheme(self):
+        """The strategy that takes this coupling's steps (the schemes at the end of this module), chosen by
+        its handshake, continuum mode and tie (made on first use, so an older pickled
+        coupling gets one too)."""
+        s = self.__dict__.get("_scheme")
+        if s is None:
+            s = self.__dict__["_scheme"] = scheme_for(self)
+        return s
+
     def step(self):
         """One continuum step (n DEM steps)."""
-        if self.bridging:
-            self._step_bridging()
-        elif self.dynamic:
-            self._step_dynamic()
-        else:
-            self._step_static()
+        self.scheme.step()
 
     def run(self, nsteps, callback=None, every=1, until=None):
         """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them. ``until``: a
@@ -339,12 +344,12 @@ class Coupling:
         The layer's dynamic steps with the sampled exchange run their DEM steps from one
         exchange to the next as one compiled call: the sub-steps after a step's exchange and
         the first of the next step (whose forces that exchange hands over) together."""
-        fuse = callback is None and self.dynamic and not self.bridging and self.exchange == "sample"
+        fuse = callback is None and self.scheme.fuses and self.exchange == "sample"
         total, k, first, stop = int(nsteps), 0, None, False
         while k < total:
             ahead = fuse and k + 1 < total
             if fuse:
-                self._step_dynamic(first, ahead)
+                self.scheme.step(first, ahead)
                 first = self._f_last if ahead else None
             else:
                 self.step()
@@ -362,192 +367,12 @@ class Coupling:
             return bool(flag())
         return bool(self.comm.bcast(bool(flag()) if self.rank0 else None, root=0))
 
-    def _step_dynamic(self, first=None, ahead=False):
-        """One layer step; ``first``: the shell forces of its first DEM step when the last call
-        took it already; ``ahead``: take the next step's first DEM step with this one's last."""
-        n, dt = self.n, self.dt
-        f = self._dem_step() if first is None else first
-        self._follow()
-        if self.exchange == "sample" or self._f_kick is None:
-            kick = f
-        else:
-            kick = self._f_kick  # the mean over the previous continuum step's DEM steps
-        t0, r0 = time.perf_counter(), Route.seconds
-        self.c.clear_point_forces()
-        self.c.add_point_forces(self.emb, kick)
-        v_old = self.vS
-        self.c.advance(n * dt)
-        u_T = self.uS
-        self.uS = self.c.displacement_at(self.emb)
-        self.vS = self.c.velocity_at(self.emb)
-        self._book_continuum(t0, r0)
-        self.W_point += self._dot(kick, 0.5 * (v_old + self.vS)) * n * dt
-        # (what spans DEM steps is kept among the carried per-shell values: a spread DEM may
-        # hand shell grains to other ranks at any step)
-        self._total = f.copy() if self.exchange == "average" else None
-        # the first DEM step moved the shell at the old velocity: put it on the new path
-        self._set_shell(self.vS, self.X_S + u_T + dt * self.vS)
-        if self.exchange == "average":
-            for j in range(1, n):
-                self._total += self._dem_step()
-            self._f_kick = self._total / n
-        elif n > 1 or ahead:
-            # only the last sub-step's forces are read: the n - 1 steps (and the next step's
-            # first) in one compiled call
-            self._dem_step(n - 1 + int(ahead))
-        self._total = None
-        self.steps += 1
-        self.time += n * dt
-
-    def _cg(self, b, md, Dt, x0=None):
-        """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients, Jacobi-
-        preconditioned (the back-end's mobility diagonal where it has one), from x0 (the last
-        step's multipliers: they change little from step to step); the same iterations on
-        every rank, so the collective mobility calls match."""
-        A = lambda L: Dt * L / md[:, None] + self.c.mobility(self.emb, L, Dt)  # noqa: E731
-        if self._pre is None or self._pre[0] != Dt:
-            mob = self.c.mobility_diagonal(self.emb, Dt)
-            diag = Dt / md[:, None] + (mob if mob is not None else 0.0)
-            self._pre = (Dt, 1.0 / diag)
-        pre = self._pre[1]
-        dot = self._dot
-        stop = self.cg_tol * float(np.sqrt(dot(b, b)))
-        if stop == 0.0:
-            return np.zeros_like(b)  # both sides already move together
-        if x0 is not None and self.comm.allreduce(bool(np.any(x0)), op=MPI.LOR):
-            x = x0.copy()
-            r = b - A(x)
-            self.cg_iterations += 1
-            if float(np.sqrt(dot(r, r))) <= stop:
-                return x
-        else:
-            x = np.zeros_like(b)
-            r = b.copy()
-        z = pre * r
-        d = z.copy()
-        rz = dot(r, z)
-        for k in range(1, 30 * self.n_shell + 1):
-            Ad = A(d)
-            alpha = rz / dot(d, Ad)
-            x += alpha * d
-            r -= alpha * Ad
-            self.cg_iterations += 1
-            if float(np.sqrt(dot(r, r))) <= stop:
-                return x
-            z = pre * r
-            rz, rz_old = dot(r, z), rz
-            d = z + (rz / rz_old) * d
-        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
-                           f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e}).")
-
-    def _step_penalty(self):
-        n, dt = self.n, self.dt
-        Dt = n * dt
-        k = self.penalty * self._shell_mass / Dt**2           # N/m per grain
-        gap = self.port.positions() - self.X_S - self.uS
-        f = k[:, None] * gap                                   # on the continuum; -f on the grains
-        self._lambda = f
-        carry = self._carry / Dt
-        t0, r0 = time.perf_counter(), Route.seconds
-        self.c.clear_point_forces()
-        self.c.add_point_forces(self.emb, f + carry)
-        v_old, u_T = self.vS, self.uS
-        self.c.advance(Dt)
-        self.uS = self.c.displacement_at(self.emb)
-        self.vS = self.c.velocity_at(self.emb)
-        self._book_continuum(t0, r0)
-        self.W_point += self._dot(f + carry, 0.5 * (v_old + self.vS)) * Dt
-        self._impulse, self._u_T = np.zeros_like(gap), u_T
-        for j in range(n):
-            self._gap = self.port.positions() - self.X_S - (self._u_T + j * dt * self.vS)
-            self._impulse += self._tied_substep(
-                lambda v: -dt * (self.penalty * self._shell_mass / Dt**2)[:, None] * self._gap / self._shell_mass[:, None])
-        self._carry = -self._impulse - Dt * self._lambda
-        self._impulse = self._gap = self._u_T = None
-        self.steps += 1
-        self.time += Dt
-
-    def _tied_substep(self, change):
-        """One DEM step, then the shell's velocities changed by ``change(v_after_step)`` as a
-        tie impulse (Simulation.constrain); returns that impulse (N s, (n_shell, 3))."""
-        port = self.port
-        self._vb = port.velocities()
-        port.step()
-        self._follow()
-        dv = change(port.velocities())
-        port.constrain(dv, self._vb)
-        self._vb = None
-        return self._shell_mass[:, None] * dv
-
     def penalty_energy(self):
         """Energy in the penalty springs now (J; 0 for the multiplier tie)."""
         if not (self.bridging and self.tie == "penalty"):
             return 0.0
         gap = self.port.positions() - self.X_S - self.uS
         return 0.5 * self._dot(self.penalty * self._shell_mass / (self.n * self.dt) ** 2, np.sum(gap**2, axis=1))
-
-    def _step_bridging(self):
-        if self.tie == "penalty":
-            return self._step_penalty()
-        n, dt = self.n, self.dt
-        Dt = n * dt
-        self._vb = self.port.velocities()   # (carried: the step may hand shell grains to other ranks)
-        self.port.step()
-        self._follow()
-        vb, vd = self._vb, self.port.velocities()
-        self._vb = None
-        v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
-        md = self._shell_mass
-        carry = self._carry / Dt   # the force that pays back last step's impulse difference
-        lam = {}
-
-        def tie(vc):
-            t1, r1 = time.perf_counter(), Route.seconds
-            lam["L"] = self._cg(v_pred - vc, md, Dt, self._lambda)
-            lam["r"] = Route.seconds - r1   # (the mobility's routing: exchange)
-            lam["t"] = time.perf_counter() - t1 - lam["r"]
-            return lam["L"]
-
-        t0, r0 = time.perf_counter(), Route.seconds
-        self.c.clear_point_forces()
-        self.c.add_point_forces(self.emb, carry)
-        v_old = self.vS
-        self.c.advance(Dt, tie=(self.emb, tie))
-        self.uS = self.c.displacement_at(self.emb)
-        self.vS = self.c.velocity_at(self.emb)
-        self._book_continuum(t0 + lam["t"], r0)
-        self.timers["multipliers"] += lam["t"]
-        L = lam["L"]
-        self.W_point += self._dot(L + carry, 0.5 * (v_old + self.vS)) * Dt
-        dv = self.vS - vd
-        self.port.constrain(dv, vb)
-        self._impulse, self._lambda = md[:, None] * dv, L
-        for j in range(1, n):
-            self._impulse += self._tied_substep(lambda v: self.vS - v)
-        # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
-        self._carry = -self._impulse - Dt * self._lambda
-        self._impulse = None
-        self.steps += 1
-        self.time += Dt
-
-    def _step_static(self):
-        """n DEM steps with the shell moving linearly onto the last continuum solution, then a
-        continuum solve for the shell forces of the last DEM step."""
-        n, dt = self.n, self.dt
-        start = self.port.positions() - self.X_S
-        self._set_shell((self.uS - start) / (n * dt))
-        f = self._dem_step(n)
-        self._follow()
-        t0, r0 = time.perf_counter(), Route.seconds
-        self.c.clear_point_forces()
-        self.c.add_point_forces(self.emb, f)
-        self.c.solve(**self.solve_options)
-        new = self.c.displacement_at(self.emb)
-        self._book_continuum(t0, r0)
-        self.change = self._largest(new - self.uS)
-        self.uS = self.uS + self.relaxation * (new - self.uS)
-        self.steps += 1
-        self.time += n * dt
 
     def solve_static(self, tol=1e-6, force_tol=1e-4, max_cycles=500):
         """Quasi-static coupled equilibrium: cycles of ``step()`` until the shell displacement
@@ -683,3 +508,240 @@ class Coupling:
         """Wall time by phase (s and %; the DEM's phases too, on rank 0): ``Timer.report``;
         with ``comm`` the min / max over its ranks (collective then)."""
         return self.timers.report(wall=wall, comm=comm)
+
+# ---------------------------------------------------------------------- the schemes
+# The coupling's four schemes, each a strategy behind one step interface: ``step()`` takes one
+# continuum step (n DEM steps) of its Coupling, through the coupling's DEM port and continuum
+# (the equations are in this module's docstring): LayerExplicit (layer, dynamic continuum),
+# LayerStatic (layer, quasi-static continuum: DEM cycles and solves), BridgingMultipliers
+# (velocities tied by multipliers, CG) and BridgingPenalty (the shell held by penalty springs).
+# A scheme keeps no state of its own: what spans steps is the coupling's (its per-shell values
+# move with their grains when the DEM is spread), so a checkpoint of the coupling is one of its
+# scheme. They live here, beside the Coupling whose books they keep.
+
+
+class Scheme:
+    """One continuum step of ``cp`` (a Coupling): ``step()``. ``fuses``: whether the run may
+    take the DEM sub-steps after one step's exchange together with the next step's first."""
+
+    name = ""
+    fuses = False
+
+    def __init__(self, cp):
+        self.cp = cp
+
+    def step(self):
+        raise NotImplementedError
+
+
+class LayerExplicit(Scheme):
+    name = "layer, explicit continuum"
+    fuses = True
+
+    def step(self, first=None, ahead=False):
+        """One layer step; ``first``: the shell forces of its first DEM step when the last call
+        took it already; ``ahead``: take the next step's first DEM step with this one's last."""
+        cp = self.cp
+        n, dt = cp.n, cp.dt
+        f = cp._dem_step() if first is None else first
+        cp._follow()
+        if cp.exchange == "sample" or cp._f_kick is None:
+            kick = f
+        else:
+            kick = cp._f_kick  # the mean over the previous continuum step's DEM steps
+        t0, r0 = time.perf_counter(), Route.seconds
+        cp.c.clear_point_forces()
+        cp.c.add_point_forces(cp.emb, kick)
+        v_old = cp.vS
+        cp.c.advance(n * dt)
+        u_T = cp.uS
+        cp.uS = cp.c.displacement_at(cp.emb)
+        cp.vS = cp.c.velocity_at(cp.emb)
+        cp._book_continuum(t0, r0)
+        cp.W_point += cp._dot(kick, 0.5 * (v_old + cp.vS)) * n * dt
+        # (what spans DEM steps is kept among the carried per-shell values: a spread DEM may
+        # hand shell grains to other ranks at any step)
+        cp._total = f.copy() if cp.exchange == "average" else None
+        # the first DEM step moved the shell at the old velocity: put it on the new path
+        cp._set_shell(cp.vS, cp.X_S + u_T + dt * cp.vS)
+        if cp.exchange == "average":
+            for j in range(1, n):
+                cp._total += cp._dem_step()
+            cp._f_kick = cp._total / n
+        elif n > 1 or ahead:
+            # only the last sub-step's forces are read: the n - 1 steps (and the next step's
+            # first) in one compiled call
+            cp._dem_step(n - 1 + int(ahead))
+        cp._total = None
+        cp.steps += 1
+        cp.time += n * dt
+
+
+class LayerStatic(Scheme):
+    name = "layer, quasi-static continuum"
+
+    def step(self):
+        """n DEM steps with the shell moving linearly onto the last continuum solution, then a
+        continuum solve for the shell forces of the last DEM step."""
+        cp = self.cp
+        n, dt = cp.n, cp.dt
+        start = cp.port.positions() - cp.X_S
+        cp._set_shell((cp.uS - start) / (n * dt))
+        f = cp._dem_step(n)
+        cp._follow()
+        t0, r0 = time.perf_counter(), Route.seconds
+        cp.c.clear_point_forces()
+        cp.c.add_point_forces(cp.emb, f)
+        cp.c.solve(**cp.solve_options)
+        new = cp.c.displacement_at(cp.emb)
+        cp._book_continuum(t0, r0)
+        cp.change = cp._largest(new - cp.uS)
+        cp.uS = cp.uS + cp.relaxation * (new - cp.uS)
+        cp.steps += 1
+        cp.time += n * dt
+
+
+class Bridging(Scheme):
+    """What the two bridging ties share: a DEM sub-step with the shell's velocities changed
+    after it as a tie impulse."""
+
+    def tied_substep(self, change):
+        """One DEM step, then the shell's velocities changed by ``change(v_after_step)`` as a
+        tie impulse (Simulation.constrain); returns that impulse (N s, (n_shell, 3))."""
+        cp = self.cp
+        port = cp.port
+        cp._vb = port.velocities()
+        port.step()
+        cp._follow()
+        dv = change(port.velocities())
+        port.constrain(dv, cp._vb)
+        cp._vb = None
+        return cp._shell_mass[:, None] * dv
+
+
+class BridgingMultipliers(Bridging):
+    name = "bridging, multipliers"
+
+    def step(self):
+        cp = self.cp
+        n, dt = cp.n, cp.dt
+        Dt = n * dt
+        cp._vb = cp.port.velocities()   # (carried: the step may hand shell grains to other ranks)
+        cp.port.step()
+        cp._follow()
+        vb, vd = cp._vb, cp.port.velocities()
+        cp._vb = None
+        v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
+        md = cp._shell_mass
+        carry = cp._carry / Dt   # the force that pays back last step's impulse difference
+        lam = {}
+
+        def tie(vc):
+            t1, r1 = time.perf_counter(), Route.seconds
+            lam["L"] = self.cg(v_pred - vc, md, Dt, cp._lambda)
+            lam["r"] = Route.seconds - r1   # (the mobility's routing: exchange)
+            lam["t"] = time.perf_counter() - t1 - lam["r"]
+            return lam["L"]
+
+        t0, r0 = time.perf_counter(), Route.seconds
+        cp.c.clear_point_forces()
+        cp.c.add_point_forces(cp.emb, carry)
+        v_old = cp.vS
+        cp.c.advance(Dt, tie=(cp.emb, tie))
+        cp.uS = cp.c.displacement_at(cp.emb)
+        cp.vS = cp.c.velocity_at(cp.emb)
+        cp._book_continuum(t0 + lam["t"], r0)
+        cp.timers["multipliers"] += lam["t"]
+        L = lam["L"]
+        cp.W_point += cp._dot(L + carry, 0.5 * (v_old + cp.vS)) * Dt
+        dv = cp.vS - vd
+        cp.port.constrain(dv, vb)
+        cp._impulse, cp._lambda = md[:, None] * dv, L
+        for j in range(1, n):
+            cp._impulse += self.tied_substep(lambda v: cp.vS - v)
+        # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
+        cp._carry = -cp._impulse - Dt * cp._lambda
+        cp._impulse = None
+        cp.steps += 1
+        cp.time += Dt
+
+    def cg(self, b, md, Dt, x0=None):
+        """Solve (Dt / m_d + mobility over Dt) Lambda = b by conjugate gradients, Jacobi-
+        preconditioned (the back-end's mobility diagonal where it has one), from x0 (the last
+        step's multipliers: they change little from step to step); the same iterations on
+        every rank, so the collective mobility calls match."""
+        cp = self.cp
+        A = lambda L: Dt * L / md[:, None] + cp.c.mobility(cp.emb, L, Dt)  # noqa: E731
+        if cp._pre is None or cp._pre[0] != Dt:
+            mob = cp.c.mobility_diagonal(cp.emb, Dt)
+            diag = Dt / md[:, None] + (mob if mob is not None else 0.0)
+            cp._pre = (Dt, 1.0 / diag)
+        pre = cp._pre[1]
+        dot = cp._dot
+        stop = cp.cg_tol * float(np.sqrt(dot(b, b)))
+        if stop == 0.0:
+            return np.zeros_like(b)  # both sides already move together
+        if x0 is not None and cp.comm.allreduce(bool(np.any(x0)), op=MPI.LOR):
+            x = x0.copy()
+            r = b - A(x)
+            cp.cg_iterations += 1
+            if float(np.sqrt(dot(r, r))) <= stop:
+                return x
+        else:
+            x = np.zeros_like(b)
+            r = b.copy()
+        z = pre * r
+        d = z.copy()
+        rz = dot(r, z)
+        for k in range(1, 30 * cp.n_shell + 1):
+            Ad = A(d)
+            alpha = rz / dot(d, Ad)
+            x += alpha * d
+            r -= alpha * Ad
+            cp.cg_iterations += 1
+            if float(np.sqrt(dot(r, r))) <= stop:
+                return x
+            z = pre * r
+            rz, rz_old = dot(r, z), rz
+            d = z + (rz / rz_old) * d
+        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
+                           f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e}).")
+
+
+class BridgingPenalty(Bridging):
+    name = "bridging, penalty"
+
+    def step(self):
+        cp = self.cp
+        n, dt = cp.n, cp.dt
+        Dt = n * dt
+        k = cp.penalty * cp._shell_mass / Dt**2           # N/m per grain
+        gap = cp.port.positions() - cp.X_S - cp.uS
+        f = k[:, None] * gap                                   # on the continuum; -f on the grains
+        cp._lambda = f
+        carry = cp._carry / Dt
+        t0, r0 = time.perf_counter(), Route.seconds
+        cp.c.clear_point_forces()
+        cp.c.add_point_forces(cp.emb, f + carry)
+        v_old, u_T = cp.vS, cp.uS
+        cp.c.advance(Dt)
+        cp.uS = cp.c.displacement_at(cp.emb)
+        cp.vS = cp.c.velocity_at(cp.emb)
+        cp._book_continuum(t0, r0)
+        cp.W_point += cp._dot(f + carry, 0.5 * (v_old + cp.vS)) * Dt
+        cp._impulse, cp._u_T = np.zeros_like(gap), u_T
+        for j in range(n):
+            cp._gap = cp.port.positions() - cp.X_S - (cp._u_T + j * dt * cp.vS)
+            cp._impulse += self.tied_substep(
+                lambda v: -dt * (cp.penalty * cp._shell_mass / Dt**2)[:, None] * cp._gap / cp._shell_mass[:, None])
+        cp._carry = -cp._impulse - Dt * cp._lambda
+        cp._impulse = cp._gap = cp._u_T = None
+        cp.steps += 1
+        cp.time += Dt
+
+
+def scheme_for(cp):
+    """The scheme of a coupling's handshake, continuum mode and tie."""
+    if cp.bridging:
+        return (BridgingPenalty if cp.tie == "penalty" else BridgingMultipliers)(cp)
+    return (LayerExplicit if cp.dynamic else LayerStatic)(cp)
