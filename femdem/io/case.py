@@ -54,10 +54,18 @@ class Case:
         from .checkpoint import Checkpoints, load, load_part
         path = self.path(name)
         resume = self.args.resume and not (missing_ok and not os.path.exists(path))
-        state = load(path) if resume else None
+        state = load(path, self.command()) if resume else None
         if state is not None and "parts" in state:   # a run spread over the ranks: each rank its own part too
             state["part"] = load_part(self.comm, path, state)
-        return Checkpoints(path, self.args.checkpoint_every), state
+        return Checkpoints(path, self.args.checkpoint_every, self.command()), state
+
+    # options that may change between a run and its resumption
+    RESUMABLE = ("resume", "checkpoint_every", "quiet", "out")
+
+    def command(self):
+        """The parsed options that make a run what it is ({dest: value}, without RESUMABLE):
+        what a checkpoint records, and what --resume must repeat."""
+        return {k: v for k, v in sorted(vars(self.args).items()) if k not in self.RESUMABLE}
 
     def parse(self, argv=None):
         argv = sys.argv[1:] if argv is None else list(argv)
@@ -85,6 +93,13 @@ class Case:
         problem = self.comm.bcast(problem, root=0)
         if problem:
             raise InputError(f"{self.name}: --out {self.out!r}: {problem}; give a folder you can write.")
+        if getattr(self.args, "resume", False):   # before any work: is there anything to resume?
+            import glob
+            found = self.comm.bcast(bool(glob.glob(os.path.join(glob.escape(self.out), "**", "checkpoint.pkl"),
+                                                   recursive=True)) if self.rank == 0 else None, root=0)
+            if not found:
+                raise InputError(f"{self.name}: --resume: no checkpoint under --out {self.out!r}; run without --resume "
+                                 "first (with --checkpoint-every N), or give the --out of the run to resume.")
         return self.args
 
     def arguments(self):

@@ -24,15 +24,18 @@ from .atomic import write_atomically
 FORMAT = 5   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events; 5: wall gap
 
 
-def save(path, state):
-    """Write ``state`` (a dict) to ``path`` atomically. Returns the file size, bytes."""
+def save(path, state, command=None):
+    """Write ``state`` (a dict) to ``path`` atomically, with the ``command`` that made it (a
+    case's options, for ``load`` to compare). Returns the file size, bytes."""
     from .. import __version__
-    data = {"format": FORMAT, "femdem": __version__, "state": state}
+    data = {"format": FORMAT, "femdem": __version__, "state": state, "command": command}
     return write_atomically(path, lambda fh: pickle.dump(data, fh, protocol=5))
 
 
-def load(path):
-    """The state dict saved at ``path``; a missing, foreign or truncated file is refused by name."""
+def load(path, command=None):
+    """The state dict saved at ``path``; a missing, foreign or truncated file is refused by name,
+    and so is one made by another command than ``command`` (a case's options; None: not
+    compared, nor for a file saved without one)."""
     if not os.path.exists(path):
         raise InputError(f"checkpoint: no file {path!r} to resume from; run without --resume first "
                          "(with --checkpoint-every) or give the right --out.")
@@ -44,6 +47,12 @@ def load(path):
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(f"checkpoint: {path!r} has format {data.get('format') if isinstance(data, dict) else '?'}, "
                          f"this femdem reads format {FORMAT}; rerun from the start.")
+    saved = data.get("command")
+    if command is not None and saved is not None and saved != command:
+        differ = sorted(k for k in set(saved) | set(command) if saved.get(k) != command.get(k))
+        raise InputError(f"checkpoint: {path!r} was made with other options: "
+                         + ", ".join(f"--{k.replace('_', '-')} {saved.get(k)!r} there, {command.get(k)!r} here"
+                                     for k in differ) + "; resume with the same options as the run that made it.")
     return data["state"]
 
 
@@ -60,7 +69,7 @@ def _together(comm, error, what):
         raise InputError(f"checkpoint: {what}: {errors[0]}.")
 
 
-def save_parts(comm, path, main, part):
+def save_parts(comm, path, main, part, command=None):
     """Save a set (collective): every rank's ``part`` to its own file, then ``main`` (rank 0's
     dict; the others pass None) to ``path`` with the set's token under "parts", then remove
     this rank's parts of older sets. Returns the bytes this rank wrote."""
@@ -75,7 +84,7 @@ def save_parts(comm, path, main, part):
     error = None
     if comm.rank == 0:
         try:
-            nbytes += save(path, {**main, "parts": {"token": token, "ranks": comm.size}})
+            nbytes += save(path, {**main, "parts": {"token": token, "ranks": comm.size}}, command)
         except Exception as e:
             error = f"rank 0 could not write {path!r} ({e})"
     _together(comm, error, "the main file was not written, the last complete set is kept")
@@ -151,10 +160,10 @@ class Checkpoints:
     SIGTERM or Ctrl-C came meanwhile (a StopGuard is held from construction to ``close``) —
     saves and exits with a message saying how to resume."""
 
-    def __init__(self, path, every=0):
+    def __init__(self, path, every=0, command=None):
         if int(every) < 0:
             raise InputError(f"checkpoint: '--checkpoint-every' must be >= 0 steps (0: none), got {every}.")
-        self.path, self.every = path, int(every)
+        self.path, self.every, self.command = path, int(every), command
         self.guard = StopGuard().__enter__()
         self.last = None
         self.saved = 0
@@ -183,14 +192,14 @@ class Checkpoints:
     def write(self, state, steps):
         """Save ``state`` now (None: this rank writes nothing, under MPI only rank 0 writes)."""
         if state is not None:
-            save(self.path, state)
+            save(self.path, state, self.__dict__.get("command"))
         self.last, self.saved = steps, self.saved + 1
         Checkpoints.latest = (self.path, steps)
 
     def write_parts(self, comm, main, part, steps):
         """Save a set of per-rank parts (``save_parts``; collective): ``main`` on rank 0
         (None elsewhere), ``part`` on every rank."""
-        save_parts(comm, self.path, main, part)
+        save_parts(comm, self.path, main, part, self.__dict__.get("command"))
         self.last, self.saved = steps, self.saved + 1
         Checkpoints.latest = (self.path, steps)
 

@@ -75,3 +75,20 @@ def test_a_blow_up_ends_a_case_with_the_grain_the_cause_and_the_checkpoint_kept(
     assert f"from step 0 before the blow-up, is kept at {kept}" in res.stderr
     from femdem.io.checkpoint import load
     assert load(str(kept))["sim"].steps == 0
+
+
+def test_resume_with_nothing_to_resume_is_refused_first(tmp_path):
+    res = _run("pile.py", ["--smoke", "--resume"], str(tmp_path / "empty"))
+    assert res.returncode != 0 and "Traceback" not in res.stderr
+    assert "--resume: no checkpoint under --out" in res.stderr
+    assert not (tmp_path / "empty" / "fem").exists()   # refused before the run's folder was made
+
+
+def test_a_checkpoint_resumes_only_under_the_options_that_made_it(tmp_path):
+    from femdem.errors import InputError
+    from femdem.io.checkpoint import load, save
+    path = str(tmp_path / "checkpoint.pkl")
+    save(path, {"steps": 3}, {"rate": 50.0, "size": 1.2})
+    assert load(path, {"rate": 50.0, "size": 1.2}) == {"steps": 3} and load(path) == {"steps": 3}
+    with pytest.raises(InputError, match=r"--rate 50.0 there, 25.0 here; resume with the same options"):
+        load(path, {"rate": 25.0, "size": 1.2})

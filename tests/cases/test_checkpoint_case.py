@@ -63,7 +63,7 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
     # resuming with other options is refused by name
     res = subprocess.run(_triaxial(cut, samples, "--resume", "--seed", "3"), capture_output=True, text=True,
                          timeout=300)
-    assert res.returncode != 0 and "same ones" in res.stderr
+    assert res.returncode != 0 and "--seed 0 there, 3 here" in res.stderr, res.stderr[-2000:]
 
 
 def _pile(out, *extra):
