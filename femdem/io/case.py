@@ -160,8 +160,9 @@ def _report_input_errors_by_name(name, rank):
                 if issubclass(kind, InstabilityError):
                     from .checkpoint import Checkpoints
                     kept = Checkpoints.latest
-                    print(f"{name}: " + (f"the last checkpoint, from step {kept[1]} before the blow-up, is kept at "
-                                         f"{kept[0]}: resume from it with --resume once the cause is mended."
+                    print(f"{name}: " + (f"the last checkpoint, from step {kept[1]} before it, is kept at {kept[0]} "
+                                         "(--resume continues it under the same options; a mended option starts "
+                                         "afresh)."
                                          if kept else "no checkpoint was written before it (--checkpoint-every N "
                                          "keeps one)."), file=sys.stderr, flush=True)
             return

@@ -72,7 +72,7 @@ def test_a_blow_up_ends_a_case_with_the_grain_the_cause_and_the_checkpoint_kept(
     assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr[-2000:]
     assert "energy blow-up at step" in res.stderr and "first grain id" in res.stderr and "likely cause the step" in res.stderr
     kept = tmp_path / "out" / "checkpoint.pkl"
-    assert f"from step 0 before the blow-up, is kept at {kept}" in res.stderr
+    assert f"from step 0 before it, is kept at {kept}" in res.stderr
     from femdem.io.checkpoint import load
     assert load(str(kept))["sim"].steps == 0
 
