@@ -11,7 +11,7 @@ rate in particle-steps per second of jacking. Then:
   this machine in this hour, which the pile's rates are divided by;
 - a probe of the paper scene's size: a bonded Maastricht sample of --probe-grains grains at
   S = 1 (a cached cube tiled to that count, bonds installed over the whole), stepped
-  --probe-steps steps with the pile's step bound and damping; its rate, with the coupled /
+  --probe-steps steps three times with the pile's step bound and damping; its median rate, with the coupled /
   dem-alone ratio measured above, and the paper scene's step count (5 D of shoulder depth at
   v = 1 m/s, the DEM step 0.7 of the probe's stable one) give the paper scene's wall time on
   this machine.
@@ -126,9 +126,12 @@ def probe():
     sim.install_bonds(s.bonds)
     sim.set_dt(PileScene.safety * sim.dt_stable)
     sim.run(20)
-    t0 = time.perf_counter()
-    sim.run(args.probe_steps)
-    return sim.p.n * args.probe_steps / (time.perf_counter() - t0), sim.p.n, sim.dt
+    rates = []
+    for _ in range(3):   # the median of three: one run of a few hundred steps moved by 30 % with the machine
+        t0 = time.perf_counter()
+        sim.run(args.probe_steps)
+        rates.append(sim.p.n * args.probe_steps / (time.perf_counter() - t0))
+    return float(np.median(rates)), sim.p.n, sim.dt
 
 
 t0 = time.perf_counter()
