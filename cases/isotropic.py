@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_cylinder, check_sample_size, isotropic,
-                                           rock_from, rock_sample)
+                                           rock_from, rock_sample, run_hours)
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.io.arguments import count, number, positive
 from femdem.io.case import Case
@@ -60,7 +60,12 @@ comm = case.comm
 rock, law_options = rock_from(args)
 L = args.size * 1e-3
 check_cylinder(rock, L, "isotropic: --size", "a cube", grains=3)   # (the smoke cube: 4.3 grains)
-check_sample_size(rock, L**3, args.porosity, "isotropic", "a larger --scale or a smaller --size")
+grains = check_sample_size(rock, L**3, args.porosity, "isotropic", "a larger --scale or a smaller --size")
+hours = run_hours(rock, grains, args.strain, [args.rate], 2 if comm.size == 1 or args.spread_dem else 1)
+if hours > 1.0:   # said before it starts (then runs)
+    case.print(f"isotropic: this run is estimated at up to {hours:.1f} h ({grains:.3g} grains, two tests to "
+               f"{args.strain:g} at {args.rate:g}/s, at one thread's rate); to shorten it: a smaller --size, a larger "
+               "--scale or a faster --rate.")
 if comm.rank == 0:   # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)
     case.print(f"sample: {len(sample.r)} grains, porosity {sample.porosity:.4f}, {len(sample.bonds)} bonds")

@@ -39,7 +39,8 @@ import time
 import numpy as np
 
 from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
-                                           check_sample_size, rock_from, rock_sample, roughness, softening_index, triaxial)
+                                           check_sample_size, rock_from, rock_sample, roughness, run_hours,
+                                           softening_index, triaxial)
 from femdem.errors import InputError
 from femdem.io.arguments import number, positive
 from femdem.io.case import Case
@@ -62,10 +63,12 @@ case.parser.add_argument("--confinements", default="0.2,1,2.5,5", help="confinin
 case.parser.add_argument("--strain", type=number(float, lo=0.0, hi=0.5, lo_open=True, hint="shortening positive, "
                                                  "e.g. 0.1"), default=0.1, help="final axial strain")
 case.parser.add_argument("--rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days; faster is "
-                                               "not quasi-static"), default=RATE, help="axial strain rate, 1/s (the first of a rate study)")
+                                               "not quasi-static"), default=RATE,
+                         help="axial strain rate, 1/s (the first of a rate study)")
 case.parser.add_argument("--rate-study", action=argparse.BooleanOptionalAction, default=True,
                          help="halve the rate until peak q and softening converge (--no-rate-study: --rate alone)")
-case.parser.add_argument("--min-rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days"), default=MIN_RATE, help="the rate study's lowest rate, 1/s")
+case.parser.add_argument("--min-rate", type=number(float, lo=0.1, hi=1e4, hint="slower takes days"), default=MIN_RATE,
+                         help="the rate study's lowest rate, 1/s")
 case.parser.add_argument("--no-far-field", action="store_true", help="drop the far-field interaction")
 case.parser.add_argument("--spread-dem", action="store_true",
                          help="under mpirun -n k, run each confinement on all k ranks with its DEM spread over them")
@@ -86,8 +89,8 @@ rock, law_options = rock_from(args)
 L = args.size * 1e-3
 if args.shape == "cylinder":
     check_cylinder(rock, L, "triaxial: --size")
-check_sample_size(rock, L * L * 2 * L * (np.pi / 4 if args.shape == "cylinder" else 1.0), args.porosity,
-                  "triaxial", "a larger --scale or a smaller --size")
+grains = check_sample_size(rock, L * L * 2 * L * (np.pi / 4 if args.shape == "cylinder" else 1.0), args.porosity,
+                           "triaxial", "a larger --scale or a smaller --size")
 # the largest inertial number is at the first (fastest) rate and the lowest confinement
 d_mean = float(np.interp(50.0, *rock.sizes()))   # the median grain before the sample exists
 I_first = args.rate * d_mean * np.sqrt(rock.density / confinements[0])
@@ -97,6 +100,19 @@ if I_first > MAX_INERTIAL:
                      f"{args.rate * MAX_INERTIAL / I_first:.3g}/s or raise the lowest confinement.")
 if args.rate_study and not 0 < args.min_rate < args.rate:
     raise InputError(f"triaxial: --min-rate must lie in (0, --rate = {args.rate:g}); got {args.min_rate:g}.")
+# a run of more than an hour says so before it starts (then runs): every rate of the study, at
+# the worst (no early convergence), the confinements shared over the ranks or each spread
+rates = [args.rate]
+while args.rate_study and rates[-1] / 2 >= args.min_rate * (1 - 1e-12):
+    rates.append(rates[-1] / 2)
+per_rank = (len(confinements) / (0.8 * case.comm.size) if args.spread_dem
+            else -(-len(confinements) // case.comm.size))
+hours = run_hours(rock, grains, args.strain, rates, per_rank)
+if hours > 1.0:
+    case.print(f"triaxial: this run is estimated at up to {hours:.1f} h ({grains:.3g} grains, {len(confinements)} "
+               f"confinement(s) at {len(rates)} rate(s) from {rates[0]:g}/s, {case.comm.size} rank(s) at one thread's "
+               f"rate); to shorten it: a smaller --size, a larger --scale, a higher --min-rate or --no-rate-study, "
+               f"fewer --confinements, or more ranks. Use --checkpoint-every for a run this long.")
 cell_options = {"far_field": not args.no_far_field, "walls": walls, **law_options}
 Cell = CylinderCell if args.shape == "cylinder" else TriaxialCell
 size = [L, L, 2 * L]

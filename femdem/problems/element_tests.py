@@ -88,6 +88,20 @@ def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger
     return n
 
 
+# what an element test's run-time estimate stands on, measured on the paper's 1.2 x 2.4 mm
+# cylinder (docs/element_tests.md: 2 million steps for 10 % axial strain at 12.5/s): the
+# bonded rock's DEM step at S = 1 (it grows as S), and one thread's bonded particle-steps per second
+STEP_AT_S1 = 4.0e-9        # s
+PARTICLE_STEPS_PER_S = 1.5e6
+
+
+def run_hours(rock, grains, strain, rates, tests):
+    """Estimated wall time (h) of ``tests`` tests in turn on one thread, each of ``grains``
+    grains loaded to ``strain`` at every rate of ``rates`` (1/s) in turn."""
+    steps = sum(strain / (r * STEP_AT_S1 * rock.scale) for r in rates)
+    return tests * steps * grains / PARTICLE_STEPS_PER_S / 3600.0
+
+
 def add_rock_options(parser):
     """The element cases' rock and law options on an argparse ``parser``: --scale, --porosity,
     --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
