@@ -169,6 +169,12 @@ class _Cell:
     """What both cells share: the law and Simulation, consolidation, strains, bond counts."""
 
     def _start(self, sample, rock, far_field, local_damping, safety, law_options, comm):
+        name = type(self).__name__
+        if not isinstance(far_field, (bool, np.bool_)):
+            raise InputError(f"{name}: 'far_field' must be True or False, got {far_field!r}.")
+        for key, value, lo, hi in (("local_damping", local_damping, 0.0, 0.99), ("safety", safety, 1e-3, 1.0)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+                raise InputError(f"{name}: '{key}' must be a number in [{lo:g}, {hi:g}], got {value!r}.")
         self.rock = rock
         self.law = BondDamageLaw(rock, far_field=far_field, **law_options)
         options = dict(local_damping=local_damping, safety=safety, initial_wall_overlap=1.0)

@@ -270,7 +270,8 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     again = json.loads((out / "fem" / "summary.json").read_text())
     assert again["F_1D_N"] == run["F_1D_N"] and again["bonds_broken"] == run["bonds_broken"]
-    # on another number of ranks the set is refused by name, before any work
+    # on one rank without --spread-dem the set is refused by name, before any work (the checkpoint
+    # names the option that differs; the pile's own check names the ranks when the options agree)
     res = subprocess.run([sys.executable] + pile + ["--resume"], cwd=ROOT, capture_output=True, text=True,
                          timeout=900)
-    assert res.returncode != 0 and "spread over 2 ranks" in res.stderr and "mpirun -n 2" in res.stderr, res.stderr
+    assert res.returncode != 0 and "--spread-dem True there, False here" in res.stderr, res.stderr

@@ -116,3 +116,11 @@ def test_roughness_scores_jumps_not_smooth_curves():
     assert roughness(eps, smooth) < 3e-3   # its curvature at the start: 1.1e-3
     jagged = smooth + 0.05 * smooth.max() * np.sign(np.sin(2 * np.pi * eps / 2e-3))   # +-5 % each 1e-3 of strain
     assert 0.05 < roughness(eps, jagged) < 0.25
+
+
+@pytest.mark.parametrize("option,value", [("far_field", "yes"), ("local_damping", 1.5), ("local_damping", float("nan")),
+                                          ("safety", 0.0), ("safety", 2.0)])
+def test_a_cell_checks_its_options_when_it_is_made(option, value, tmp_path_factory):
+    box = rock_sample(ROCK, [0.6e-3, 0.6e-3, 1.2e-3], 0.52, 0, str(tmp_path_factory.getbasetemp() / "cells_box"))
+    with pytest.raises(InputError, match=f"TriaxialCell: '{option}'"):
+        TriaxialCell(box, ROCK, **{option: value})
