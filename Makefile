@@ -12,9 +12,13 @@ venv:
 demo: venv
 	$(MPIRUN) -n 1 $(PY) cases/demo_box.py
 
+# one temporary cache (FEMDEM_CACHE: samples, calibrations, meshes) for both suites, so the MPI
+# suite reuses what the serial one made and neither writes into the checkout's results/
 test: venv
-	$(MAKE) --no-print-directory test-serial
-	$(MAKE) --no-print-directory test-mpi
+	@cache="$${FEMDEM_CACHE:-$$(mktemp -d)}"; \
+	FEMDEM_CACHE="$$cache" $(MAKE) --no-print-directory test-serial && \
+	FEMDEM_CACHE="$$cache" $(MAKE) --no-print-directory test-mpi; rc=$$?; \
+	[ -n "$$FEMDEM_CACHE" ] || rm -rf "$$cache"; exit $$rc
 
 test-serial:
 	$(PYTEST) -q -m "not mpi" tests

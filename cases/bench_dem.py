@@ -50,6 +50,7 @@ import numba
 from femdem.reference import liggghts_box as box
 from femdem.io.arguments import count, fits_in_memory
 from femdem.problems.element_tests import GRAIN_BYTES
+from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import append_benchmark, write_summary
 from mpi4py import MPI
@@ -62,7 +63,7 @@ case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
 case.parser.add_argument("--threads", type=count(1, numba.config.NUMBA_NUM_THREADS), default=None, help="Numba threads (default: all cores)")
 case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
 case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
-case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples (--bonded)")
+case.parser.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples (--bonded)")
 case.parser.add_argument("--mpi-scaling", action="store_true", help="one rank against all the ranks of mpirun, one thread each")
 case.parser.add_argument("--floor", action="store_true", help="one core's cost per particle-step, phase by phase, "
                          "with the deck's law and with its normal force alone, against 2x LIGGGHTS' budget")

@@ -31,6 +31,7 @@ import numpy as np
 from mpi4py import MPI
 
 from femdem.io.arguments import count, positive
+from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, append_benchmark, write_summary
 from femdem.problems.pile import PileRun, PileScene
@@ -48,7 +49,7 @@ P.add_argument("--bridging-travel", type=positive(hi=1.0, hint="the DEM zone is 
 P.add_argument("--probe-grains", type=count(100, 2_000_000), default=int(PAPER["grains"]),
                help="grains of the paper-scene probe (default 43,000)")
 P.add_argument("--probe-steps", type=count(1, 100_000), default=300, help="steps the probe is timed over")
-P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+P.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples")
 P.add_argument("--smoke", action="store_true", help="the smallest run (the smoke pile, a small probe and deck)")
 P.add_argument("--log", default="docs/results/benchmarks.csv",
                help="the benchmarks' history CSV a full run appends its figures to (default docs/results/benchmarks.csv, "

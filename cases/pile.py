@@ -26,6 +26,7 @@ import numpy as np
 
 from femdem.errors import InputError, StepOutgrownError
 from femdem.io.arguments import count, number, positive
+from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
@@ -86,7 +87,7 @@ P.add_argument("--all-dem", action="store_true",
                     "2 x dem-radius by 1.7 x dem-depth), coupled against all-DEM")
 P.add_argument("--records", type=count(2, 100_000), default=200, help="history rows along the curve")
 P.add_argument("--frames", type=count(0, 1000), default=5, help="ParaView snapshots of the grains along the run")
-P.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+P.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples")
 P.add_argument("--no-cavity", action="store_true",
                help="skip the tip-resistance check against cavity expansion (triaxial tests of the rock, cached)")
 P.add_argument("--smoke", action="store_true", help="the smallest run (under a minute of jacking; the tests use it)")

@@ -26,6 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from femdem.errors import InputError
 from femdem.io.arguments import count
+from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from mpi4py import MPI
@@ -44,7 +45,7 @@ case.parser.add_argument("--triaxial", default="--no-rate-study",
                          help="extra options for cases/triaxial.py (one string; default: its default rate alone)")
 case.parser.add_argument("--isotropic", default="", help="extra options for cases/isotropic.py (one string)")
 case.parser.add_argument("--smoke-cases", action="store_true", help="run each case at its own --smoke")
-case.parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+case.parser.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples")
 args = case.parse()
 names = [v for v in args.variants.split(",") if v]
 bad = [v for v in names if v not in VARIANTS]

@@ -5,11 +5,11 @@ import hashlib
 import json
 import os
 
-DEFAULT_DIR = os.path.join("results", "meshes")
-
-
-def mesh_path(name, params, folder=DEFAULT_DIR):
-    """A file name that changes whenever a parameter does."""
+def mesh_path(name, params, folder=None):
+    """A file name that changes whenever a parameter does, in ``folder`` (default: the meshes
+    folder of femdem's cache, ``$FEMDEM_CACHE/meshes``, results/meshes without it)."""
+    if folder is None:
+        folder = os.path.join(os.environ.get("FEMDEM_CACHE") or "results", "meshes")
     key = hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:10]
     return os.path.join(folder, f"{name}_{key}.msh")
 

@@ -6,6 +6,17 @@ os.environ.setdefault("FEMDEM_PROGRESS", "0")
 
 
 def pytest_configure(config):
+    # samples, calibrations and meshes go to a temporary cache, never the checkout's results/
+    # (`make test` passes one FEMDEM_CACHE to both suites, so the MPI suite reuses the serial
+    # suite's samples); under mpirun every rank gets rank 0's folder
+    if not os.environ.get("FEMDEM_CACHE"):
+        import tempfile
+
+        from mpi4py import MPI
+        world = MPI.COMM_WORLD
+        folder = world.bcast(tempfile.mkdtemp(prefix="femdem_cache_") if world.rank == 0 else None, root=0)
+        os.environ["FEMDEM_CACHE"] = folder
+        config._femdem_cache = folder if world.rank == 0 else None
     # under mpirun the ranks share the cores as a case's do (femdem.io.case.Case): one pool of
     # cores // ranks threads each, or the threaded kernels (the bonded law's from 200 grains)
     # of every rank oversubscribe the machine, and a rank spinning in a collective starves them
@@ -21,3 +32,10 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "tests/mpi/" in str(item.fspath).replace(os.sep, "/"):
             item.add_marker(pytest.mark.mpi)
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_femdem_cache", None)
+    if folder:
+        import shutil
+        shutil.rmtree(folder, ignore_errors=True)

@@ -106,6 +106,7 @@ def add_rock_options(parser):
     """The element cases' rock and law options on an argparse ``parser``: --scale, --porosity,
     --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
     from ..io.arguments import count, number
+    from ..io.cache import cache_folder
     parser.add_argument("--scale", type=number(float, lo=0.25, hi=50.0, hint="S below 1 makes grains finer than the "
                                                "rock's; the sample's size is checked against S next"),
                         default=1.0, help="particle upscaling factor S")
@@ -120,7 +121,7 @@ def add_rock_options(parser):
     parser.add_argument("--g-b", type=number(float, lo=0.05, hi=2.0, hint="below it most grains are left without a "
                                              "bond"), default=None,
                         help="bond installation gap / d00 (default: the calibration's 0.4)")
-    parser.add_argument("--samples", default="results/samples", help="folder that caches generated samples")
+    parser.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples")
 
 
 def rock_from(args):

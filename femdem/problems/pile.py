@@ -51,6 +51,7 @@ from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
 from ..io.atomic import write_atomically
+from ..io.cache import SAMPLES, samples_dir
 from .element_tests import TriaxialCell, rock_sample
 
 SECTORS = (90.0, 180.0, 360.0)
@@ -263,7 +264,8 @@ class Rock:
     platen while consolidating), on rank 0. ``radius``, ``depth`` (m) of the zone whose top
     is at ``z_top``."""
 
-    def __init__(self, scene, radius, depth, z_top, cache_dir="results/samples"):
+    def __init__(self, scene, radius, depth, z_top, cache_dir=SAMPLES):
+        cache_dir = samples_dir(cache_dir)
         self.scene = scene
         rock = scene.rock
         R, H = radius, depth
@@ -370,13 +372,14 @@ class Rock:
         return float(np.max((x[:, 2] + r)[near]))
 
 
-def elastic_constants(scene, cache_dir="results/samples"):
+def elastic_constants(scene, cache_dir=SAMPLES):
     """Young's modulus (Pa) and Poisson's ratio of the bonded rock, measured by small-strain
     triaxial tests on a cube of it (edge ``scene.elastic_edge`` d50 S) consolidated to p0:
     axial strain 2e-4 with the lateral walls under servo at p0, along each of the first
     ``scene.elastic_axes`` of z, x, y, averaged (one axis of a 450-grain cube scatters by a
     factor 2 between samples; the mean of three on 1300 grains by a few per cent). Cached as
     JSON beside the samples."""
+    cache_dir = samples_dir(cache_dir)
     rock = scene.rock
     edge = scene.elastic_edge * scene.d50
     key = scene.key("scale", "porosity", "seed", "p0", "elastic_edge", "elastic_axes")
@@ -414,7 +417,7 @@ def elastic_constants(scene, cache_dir="results/samples"):
     return out
 
 
-def far_field_constants(scene, cache_dir="results/samples"):
+def far_field_constants(scene, cache_dir=SAMPLES):
     """The far field's E (Pa) and nu: ``scene.far_E``, ``far_nu`` when given, else measured
     on the rock (``elastic_constants``)."""
     if scene.far_E > 0:
@@ -422,11 +425,12 @@ def far_field_constants(scene, cache_dir="results/samples"):
     return elastic_constants(scene, cache_dir)
 
 
-def rock_strength(scene, strain=0.04, rate=200.0, cache_dir="results/samples"):
+def rock_strength(scene, strain=0.04, rate=200.0, cache_dir=SAMPLES):
     """Peak strength of the bonded rock in triaxial compression at confinements p0, 5 p0 and
     20 p0 (a prism 7 x 7 x 14 d50 S, frictionless platens, lateral servo, axial strain rate
     ``rate`` 1/s to ``strain``), and the Mohr-Coulomb envelope through the peaks: c (Pa), phi
     (degrees). Cached as JSON beside the samples."""
+    cache_dir = samples_dir(cache_dir)
     from .element_tests import triaxial
     from .cavity import mohr_coulomb_fit
     rock, e = scene.rock, 7.0 * scene.d50
@@ -541,7 +545,7 @@ class PileRun:
     same number of ranks and threads).
     """
 
-    def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir="results/samples",
+    def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir=SAMPLES,
                  log=print, resume=None, spread_dem=False):
         if comm is None:
             raise InputError("PileRun: pass comm= (the ranks that run the pile together, e.g. MPI.COMM_WORLD).")
@@ -571,7 +575,7 @@ class PileRun:
                                  "'part' (femdem.io.checkpoint.load_part, or this rank's state()).")
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
-        self.cache_dir = cache_dir
+        self.cache_dir = cache_dir = samples_dir(cache_dir)
         self.elastic = None
         if backend is not None and scene.far_E > 0:
             self.elastic = far_field_constants(scene, cache_dir)

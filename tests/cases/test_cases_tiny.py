@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from femdem.io.cache import cache_folder
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # every case's smallest run is its own --smoke (extra arguments where the test needs them)
 TINY = {
@@ -57,9 +59,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     if script in ("isotropic.py", "triaxial.py", "variants.py") or "--bonded" in args:
         cmd += ["--samples", str(samples)]
     if script in ("pile.py", "bench_pile.py"):
-        # the checkout's sample cache: the smoke rock is shared with the pile's restart tests
-        # and the MPI test, built once per checkout
-        cmd += ["--samples", os.path.join(ROOT, "results", "samples")]
+        # the suite's sample cache (FEMDEM_CACHE): the smoke rock is shared with the pile's
+        # restart tests and the MPI test, built once per run of the suite
+        cmd += ["--samples", cache_folder("samples")]
     res = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())

@@ -67,7 +67,7 @@ def test_sigterm_then_resume_equals_a_straight_run(tmp_path):
 
 
 def _pile(out, *extra):
-    # the default sample cache (results/samples): the smoke's rock is shared with the other pile tests
+    # the default sample cache (the suite's FEMDEM_CACHE): the smoke's rock is shared with the other pile tests
     return [sys.executable, os.path.join(ROOT, "cases", "pile.py"), "--out", str(out), "--smoke", "--quiet",
             "--continuum", "fem", "--depth", "0.08", *extra]
 

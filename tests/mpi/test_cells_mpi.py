@@ -3,15 +3,13 @@ calcarenite cube consolidated and compressed isotropically on every rank of the 
 one-rank cell's response. Local damping (0.7, the authors' consolidation damping) parts the two
 runs grain by grain in time, so the cell's measures are compared, not its grains."""
 
-import os
-
 import numpy as np
 from mpi4py import MPI
 
 from femdem.dem.softrock import SoftRock
+from femdem.io.cache import cache_folder
 from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ROCK = SoftRock().upscaled(2.0)
 
 
@@ -24,7 +22,7 @@ def _isotropic(comm, sample):
 
 def test_an_isotropic_test_with_its_dem_over_the_ranks_follows_one_rank():
     world = MPI.COMM_WORLD
-    cache = os.path.join(ROOT, "results", "samples")
+    cache = cache_folder("samples")   # (the suite's FEMDEM_CACHE, the same folder on every rank)
     sample = rock_sample(ROCK, [2e-3] * 3, 0.52, 0, cache) if world.rank == 0 else None
     world.Barrier()
     if world.rank != 0:

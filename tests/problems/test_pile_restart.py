@@ -1,6 +1,6 @@
 """A pile run saved part-way and resumed in a fresh PileRun continues bit for bit, on both
 far-field back-ends and for the all-DEM reference (the smoke scene; the samples are cached
-in results/samples, which the MPI pile test reuses)."""
+in the suite's FEMDEM_CACHE, which the MPI pile test reuses)."""
 
 import pickle
 
