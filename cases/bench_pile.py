@@ -34,16 +34,15 @@ from femdem.io.arguments import count, positive
 from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, append_benchmark, write_summary
-from femdem.problems.pile import PileRun, PileScene
+from femdem.problems.pile import SMOKE, PileRun, PileScene
 from femdem.timing import PHASES
 
-SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 PAPER = dict(grains=4.3e4, depth=5.0, velocity=1.0)   # the paper scene: S = 1, quarter of 3 D x 8 D, 5 D deep
 
 case = Case("bench_pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser
-P.add_argument("--travel", type=positive(hi=1.0, hint="the DEM zone is 3.5 D deep"), default=0.3, help="pile travel jacked in each run, D (default 0.3)")
+P.add_argument("--travel", type=positive(hi=1.0, hint="the DEM zone is 3.5 D deep"), default=0.3,
+               help="pile travel jacked in each run, D (default 0.3)")
 P.add_argument("--bridging-travel", type=positive(hi=1.0, hint="the DEM zone is 3.5 D deep"), default=0.1,
                help="pile travel of the bridging run, D (default 0.1: it steps the continuum at every DEM step)")
 P.add_argument("--probe-grains", type=count(100, 2_000_000), default=int(PAPER["grains"]),

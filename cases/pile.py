@@ -30,11 +30,9 @@ from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
-from femdem.problems.pile import PileRun, PileScene, rock_strength
+from femdem.problems.pile import SMOKE, PileRun, PileScene, rock_strength
 from mpi4py import MPI
 
-SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
 
 # the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
 # relations between them are PileScene.check's

@@ -232,6 +232,12 @@ class PileScene:
         return hashlib.sha1(json.dumps({k: d[k] for k in names}, sort_keys=True).encode()).hexdigest()[:12]
 
 
+# the smoke pile: the smallest scene that still jacks a pile into bonded rock (231 grains at
+# S = 2.5, under a minute of jacking), the one the cases' --smoke and the tests run
+SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
+             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
+
+
 # ---------------------------------------------------------------------- the rock
 def carve(sample, radius, sector, lo, z0=-np.inf):
     """The grains of a box ``sample`` (shifted by ``lo``) wholly inside the vertical cylinder

@@ -19,10 +19,7 @@ through their mean force (the notes of issues 11, 12 and 15 have the figures).""
 import numpy as np
 from mpi4py import MPI
 
-from femdem.problems.pile import PileRun, PileScene
-
-SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
+from femdem.problems.pile import SMOKE, PileRun, PileScene
 
 
 KEYS = ("F_total_N", "F_tip_N", "bonds_broken", "shell_disp_d50", "continuum_J", "strain_J")

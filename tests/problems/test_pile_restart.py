@@ -9,10 +9,7 @@ import pytest
 from mpi4py import MPI
 
 from femdem.errors import InputError
-from femdem.problems.pile import PileRun, PileScene
-
-SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
+from femdem.problems.pile import SMOKE, PileRun, PileScene
 
 
 def quiet(*a, **k):
