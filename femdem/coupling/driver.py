@@ -190,6 +190,9 @@ class Coupling:
         self.W_point = 0.0    # work of the shell forces on the continuum
         e = continuum.energy()
         self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
+        # the strategy that takes this coupling's steps (the schemes at the end of this
+        # module), chosen by its handshake, continuum mode and tie
+        self.scheme = scheme_for(self)
 
     def _check_steps(self, port, continuum, n_sub, fit_dt, safety):
         """Set self.dt (the DEM step; chosen here with ``fit_dt``) and return n, the DEM steps
@@ -320,16 +323,6 @@ class Coupling:
         self.port.set_velocity(v)
 
     # ------------------------------------------------------------------ stepping
-    @property
-    def scheme(self):
-        """The strategy that takes this coupling's steps (the schemes at the end of this module), chosen by
-        its handshake, continuum mode and tie (made on first use, so an older pickled
-        coupling gets one too)."""
-        s = self.__dict__.get("_scheme")
-        if s is None:
-            s = self.__dict__["_scheme"] = scheme_for(self)
-        return s
-
     def step(self):
         """One continuum step (n DEM steps)."""
         self.scheme.step()

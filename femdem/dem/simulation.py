@@ -681,7 +681,7 @@ class Simulation:
         i = int(np.argmax(bad)) if bad.any() else int(np.argmax(speed))
         where = (f"grain id {int(p.ids[i])} (non-finite)" if bad[i] else
                  f"grain id {int(p.ids[i])} at ({', '.join(f'{c:.4g}' for c in p.x[i])}) m, {speed[i]:.3g} m/s")
-        walls = max((float(np.linalg.norm(w.velocity)) for w in self.walls if hasattr(w, "velocity")), default=0.0)
+        walls = max((float(np.linalg.norm(w.velocity)) for w in self.walls), default=0.0)
         if self.dt > self.dt_stable:
             cause = (f"the step: dt = {self.dt:.4g} s is above the stable step {self.dt_stable:.4g} s; lower 'dt' "
                      "(or drop allow_unstable_dt)")

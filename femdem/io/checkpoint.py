@@ -192,14 +192,14 @@ class Checkpoints:
     def write(self, state, steps):
         """Save ``state`` now (None: this rank writes nothing, under MPI only rank 0 writes)."""
         if state is not None:
-            save(self.path, state, self.__dict__.get("command"))
+            save(self.path, state, self.command)
         self.last, self.saved = steps, self.saved + 1
         Checkpoints.latest = (self.path, steps)
 
     def write_parts(self, comm, main, part, steps):
         """Save a set of per-rank parts (``save_parts``; collective): ``main`` on rank 0
         (None elsewhere), ``part`` on every rank."""
-        save_parts(comm, self.path, main, part, self.__dict__.get("command"))
+        save_parts(comm, self.path, main, part, self.command)
         self.last, self.saved = steps, self.saved + 1
         Checkpoints.latest = (self.path, steps)
 

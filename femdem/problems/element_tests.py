@@ -28,6 +28,7 @@ from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.sample import Sample, coordination, radius_expansion
 from ..dem.servo import Area, Length
 from ..errors import InputError, StepOutgrownError, positive
+from ..io.arguments import fits_in_memory
 
 WALLS = ("authors", "plain")
 MIN_GRAINS_ACROSS = 5   # a cylinder narrower than this many median grains is refused
@@ -77,11 +78,8 @@ def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger
     if not 0.0 < porosity < 1.0:
         raise InputError(f"{owner}: the porosity must lie in (0, 1), got {porosity:g}.")
     n = grain_count(rock, volume, porosity)
-    try:
-        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        memory = None
-    if memory and n * GRAIN_BYTES > 0.5 * memory:
+    fits, memory = fits_in_memory(n, GRAIN_BYTES)
+    if not fits:
         raise InputError(f"{owner}: the sample would hold about {n:.3g} grains, about {n * GRAIN_BYTES / 2**30:.3g} GiB "
                          f"at {GRAIN_BYTES} B a grain, more than half of this machine's {memory / 2**30:.3g} GiB; "
                          f"give {fix}.")

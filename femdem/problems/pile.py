@@ -50,9 +50,10 @@ from ..dem.sample import Sample, solid_volume
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
+from ..io.arguments import fits_in_memory
 from ..io.atomic import write_atomically
 from ..io.cache import SAMPLES, samples_dir
-from .element_tests import TriaxialCell, rock_sample
+from .element_tests import GRAIN_BYTES, TriaxialCell, grain_count, rock_sample
 
 SECTORS = (90.0, 180.0, 360.0)
 
@@ -158,7 +159,6 @@ class PileScene:
         """What the run will cost before anything is built: {"grains": the DEM zone's (or with
         ``all_dem`` the chamber's) estimated grain count, "steps": DEM steps to the final depth,
         "hours": wall time at PARTICLE_STEPS_PER_S, "bytes": memory at GRAIN_BYTES a grain}."""
-        from .element_tests import GRAIN_BYTES, grain_count
         R, H, _, Rc, Hc = self.lengths()
         r, h = (Rc, Hc) if all_dem else (R, H)
         grains = grain_count(self.rock, self.fraction * math.pi * r * r * h, self.porosity)
@@ -216,9 +216,8 @@ class PileScene:
             raise InputError(f"pile: 'far_E' must be 0 (measured on the rock) or in [1e6, 1e12] Pa and 'far_nu' in "
                              f"(-1, 0.5), got {self.far_E:g} and {self.far_nu:g}.")
         cost = self.estimate(all_dem)
-        from ..io.arguments import machine_memory
-        memory = machine_memory()
-        if memory and cost["bytes"] > 0.5 * memory:
+        fits, memory = fits_in_memory(cost["grains"], GRAIN_BYTES)
+        if not fits:
             raise InputError(f"pile: the {'chamber' if all_dem else 'DEM zone'} would hold about {cost['grains']:.3g} "
                              f"grains, {cost['bytes'] / 2**30:.3g} GiB, over half of this machine's "
                              f"{memory / 2**30:.3g} GiB; give a larger 'scale', a narrower 'dem_radius' or "

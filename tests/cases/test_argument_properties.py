@@ -13,6 +13,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -40,7 +41,7 @@ def numeric_arguments():
     (Case.arguments through FEMDEM_LIST_ARGUMENTS)."""
     rows = []
     for name in CASES:
-        path = os.path.join(os.environ.get("PYTEST_TMP", "/tmp"), f"femdem_args_{os.getpid()}_{name}.json")
+        path = os.path.join(tempfile.gettempdir(), f"femdem_args_{os.getpid()}_{name}.json")
         res = subprocess.run([sys.executable, os.path.join(ROOT, "cases", f"{name}.py")], cwd=ROOT,
                              env=dict(env(), FEMDEM_LIST_ARGUMENTS=path), capture_output=True, text=True, timeout=120)
         assert res.returncode == 0, (name, res.stderr[-2000:])
