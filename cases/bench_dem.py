@@ -154,11 +154,14 @@ if args.bonded:
         bonded = cell.sim
         walls = [Plane(w.point, w.normal, material=w.material, name=w.name) for w in cell.walls]
         # the linear law on the same grains: 1e-6 of the stiffness, so nothing moves in the
-        # timed steps and both laws see the same pairs
+        # timed steps and both laws see the same pairs, on the same threads (the bonded law
+        # threads from 200 grains, the linear one from 2,000: left to each, the ratio would
+        # compare two threads with one)
         linear = Simulation(Particles(bonded.p.x, bonded.p.r, density=rock.density),
                             LinearLaw(E_mod=1e-6 * rock.E_mod, kappa=rock.kappa, mu=rock.mu,
                                       g_a=cell.law.interaction_range),
-                            walls, local_damping=0.7, dt=bonded.dt, initial_wall_overlap=1.0)
+                            walls, local_damping=0.7, dt=bonded.dt, initial_wall_overlap=1.0,
+                            parallel=bonded.parallel)
         rows = {}
         for name, sim in (("bonded", bonded), ("linear", linear)):
             per_pair_step, per_step = pair_phase(sim, steps, args.repeats)
@@ -176,6 +179,7 @@ if args.bonded:
         write_summary(case.path("summary.json"), {**rows, "intact_bonds": int(bonded.intact_bonds()),
                                                   "pair_cost_ratio": ratio, "numba_threads": numba.get_num_threads(),
                                                   "timing_s": dict(bonded.timers)})
+        case.print(f"both laws {'threaded' if bonded.parallel else 'serial'}, {numba.get_num_threads()} thread(s)")
         case.print(f"bonded pairs/s: {rows['bonded']['pair_updates_per_s']:.4g} "
                    f"linear: {rows['linear']['pair_updates_per_s']:.4g} cost ratio: {ratio:.2f}")
     case.comm.Barrier()
