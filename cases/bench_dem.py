@@ -225,7 +225,7 @@ if args.floor:
             """The linear law's normal spring-dashpot alone (N): no tangential force, no energies."""
             inv_sum = inv_mi + inv_mj
             meff = 1.0 / inv_sum if inv_sum > 0.0 else 0.0
-            return linear._linear_kn(p, Ri, Rj) * delta - p[linear._GN] * meff * vn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            return linear.linear_kn(p, Ri, Rj) * delta - p[linear.P_GN] * meff * vn, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 
         settle, timed = (200, 200) if args.smoke else (3000, 2000)
         sim = box.build(args.nxy, args.nz, threads=1, parallel=False)

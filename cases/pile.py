@@ -115,7 +115,7 @@ try:
 except InputError as e:
     # the scene names its fields; the user typed flags
     flags = {**{f.name: "--" + f.name.replace("_", "-") for f in dataclasses.fields(PileScene)
-                if f.name.replace("_", "-") in {a.dest.replace("_", "-") for a in P._actions}}, "velocity": "--rate"}
+                if f.name.replace("_", "-") in {a.dest.replace("_", "-") for a in P.options}}, "velocity": "--rate"}
     case.parser.error(re.sub(r"'(\w+)'", lambda m: f"'{m[1]}' ({flags[m[1]]})" if m[1] in flags else m[0], str(e)))
 
 # a run of more than an hour says so, and how to shorten it, before it starts (then runs)

@@ -15,7 +15,7 @@ CHECK_EVERY = 50
 
 
 @njit(cache=True)
-def _gather(indptr, nodes, weights, nodal, out):
+def gather_nodes(indptr, nodes, weights, nodal, out):
     """out[r] = sum over row r's entries of weight * nodal[node] (G applied)."""
     for r in range(indptr.size - 1):
         for a in range(out.shape[1]):
@@ -26,7 +26,7 @@ def _gather(indptr, nodes, weights, nodal, out):
 
 
 @njit(cache=True)
-def _scatter(indptr, nodes, weights, values, out):
+def scatter_nodes(indptr, nodes, weights, values, out):
     """out[node] += weight * values[r] over every entry (G^T applied); serial: nodes repeat."""
     for r in range(indptr.size - 1):
         for k in range(indptr[r], indptr[r + 1]):
@@ -126,14 +126,14 @@ class Embedding:
     def apply(self, nodal):
         """G @ nodal on this rank's rows: (n_rows, k) from nodal (n_nodes, k)."""
         out = np.empty((self.n_rows, nodal.shape[1]))
-        _gather(self.indptr, self.nodes, self.weights, np.ascontiguousarray(nodal, dtype=np.float64), out)
+        gather_nodes(self.indptr, self.nodes, self.weights, np.ascontiguousarray(nodal, dtype=np.float64), out)
         return out
 
     def apply_transpose(self, values, n_nodes):
         """G^T @ values: nodal (n_nodes, k) from values on this rank's rows (n_rows, k)."""
         values = np.ascontiguousarray(values, dtype=np.float64)
         out = np.zeros((n_nodes, values.shape[1]))
-        _scatter(self.indptr, self.nodes, self.weights, values, out)
+        scatter_nodes(self.indptr, self.nodes, self.weights, values, out)
         return out
 
     def to_rows(self, values):

@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from ..errors import InputError, in_range, positive
 from ..numba_setup import ensure_configured
-from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, _gather, _scatter, outside_error
+from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, gather_nodes, outside_error, scatter_nodes
 from .bcs import boundary_conditions
 from .fdm_grid import isoparametric, trilinear
 
@@ -495,7 +495,7 @@ class FDMContinuum(Continuum):
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
             g = np.zeros((nodes.size, 3))
-            _scatter(emb.indptr, emb.local_index, emb.weights, f, g)
+            scatter_nodes(emb.indptr, emb.local_index, emb.weights, f, g)
             out = self._at_points(emb, nodes, self._nodal_solve(nodes, dt * g, dt))
         return emb.to_points(out)
 
@@ -508,7 +508,7 @@ class FDMContinuum(Continuum):
             inv = np.where(self.mass[nodes] > 0, dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0), 0.0)
             inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
             out = np.empty((emb.n_rows, 3))
-            _gather(emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out)
+            gather_nodes(emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out)
         return emb.to_points(out)
 
     @staticmethod
@@ -522,7 +522,7 @@ class FDMContinuum(Continuum):
     def _at_points(emb, nodes, values):
         """G applied to values given at the embedding's distinct nodes."""
         out = np.empty((emb.n_rows, 3))
-        _gather(emb.indptr, emb.local_index, emb.weights, np.ascontiguousarray(values), out)
+        gather_nodes(emb.indptr, emb.local_index, emb.weights, np.ascontiguousarray(values), out)
         return out
 
     def _nodal_solve(self, nodes, rhs, dt):

@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import InputError
-from ..io.vtk import _data_array
+from ..io.vtk import data_array
 
 
 class Grid:
@@ -340,15 +340,15 @@ def sphere_shell_grid(a, b, nr, nt, ratio=1.0):
 def _write_vtk(path, kind, head, x, point_data, cell_data, cells):
     parts = ['<?xml version="1.0"?>\n', f'<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" '
              'header_type="UInt64">\n', head, "<PointData>\n"]
-    parts += [_data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in point_data.items()]
+    parts += [data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in point_data.items()]
     parts += ["</PointData>\n<CellData>\n"]
-    parts += [_data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in cell_data.items()]
-    parts += ["</CellData>\n<Points>\n", _data_array("Points", x, 3), "</Points>\n"]
+    parts += [data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in cell_data.items()]
+    parts += ["</CellData>\n<Points>\n", data_array("Points", x, 3), "</Points>\n"]
     if cells is not None:
         vtk_order = cells[:, [0, 1, 3, 2, 4, 5, 7, 6]]  # VTK_HEXAHEDRON walks each face round
-        parts += ["<Cells>\n", _data_array("connectivity", vtk_order.ravel().astype(np.int64)),
-                  _data_array("offsets", 8 * np.arange(1, cells.shape[0] + 1, dtype=np.int64)),
-                  _data_array("types", np.full(cells.shape[0], 12, np.uint8)), "</Cells>\n"]
+        parts += ["<Cells>\n", data_array("connectivity", vtk_order.ravel().astype(np.int64)),
+                  data_array("offsets", 8 * np.arange(1, cells.shape[0] + 1, dtype=np.int64)),
+                  data_array("types", np.full(cells.shape[0], 12, np.uint8)), "</Cells>\n"]
     parts += [f"</Piece></{kind}>\n</VTKFile>\n"]
     with open(path, "w") as fh:
         fh.write("".join(parts))

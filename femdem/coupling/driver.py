@@ -105,7 +105,7 @@ class Coupling:
         if self.rank0 and sim is None:
             raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
         # a DistributedSimulation over the same ranks: each rank's port holds its own shell grains
-        self.spread = self.comm.bcast(hasattr(sim, "n_own") if self.rank0 else None, root=0)
+        self.spread = self.comm.bcast(sim.domain.spread if self.rank0 else None, root=0)
         if self.spread and not self.comm.allreduce(getattr(sim, "comm", None) is not None and
                                                    sim.comm.Compare(self.comm) in (MPI.IDENT, MPI.CONGRUENT),
                                                    op=MPI.LAND):

@@ -24,7 +24,7 @@ class DEMPort:
 
     def __init__(self, sim):
         self.sim = sim
-        self.spread = hasattr(sim, "n_own")   # a DistributedSimulation: every rank holds a part
+        self.spread = sim.domain.spread   # a DistributedSimulation: every rank holds a part
         self.ids = np.zeros(0, np.int64)
         self.keys = np.zeros(0, np.int64)
         self._index = np.zeros(0, np.int64)
@@ -56,7 +56,7 @@ class DEMPort:
         self.sim.set_dt(dt)
 
     def _n(self):
-        return self.sim._owned_rows()
+        return self.sim.domain.owned_rows()
 
     def all_positions(self):
         """The centres of the grains this rank owns (m, (n, 3), by current row)."""
@@ -93,7 +93,7 @@ class DEMPort:
         """Take the grains of these original ids as the shell (a restart), with these keys
         (None: 0, 1, ... in the order given)."""
         self.ids = np.asarray(ids, np.int64).copy()
-        rows = self.sim._rows_of_ids(self.ids)
+        rows = self.sim.domain.rows_of_ids(self.ids)
         if np.any((rows < 0) | (rows >= self._n())):
             raise ValueError("DEMPort.attach_ids: some shell grains are not among this rank's grains")
         self._index = rows
@@ -220,7 +220,7 @@ class DEMPort:
         j = sim.nbr[on]
         in_s = np.zeros(n)
         in_s[shell] = 1.0
-        in_s = sim._to_ghosts(in_s) > 0   # (a ghost is in the shell when its owner says so)
+        in_s = sim.domain.to_ghosts(in_s) > 0   # (a ghost is in the shell when its owner says so)
         rows = np.unique(np.concatenate([shell, j[in_s[i]], i[in_s[j]]]))
         rows = rows[rows < n]         # (each rank loads its own grains)
         rows = rows[(p.flags[rows] & (FIXED | DRIVEN)) == 0]

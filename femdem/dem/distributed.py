@@ -1,7 +1,7 @@
 """A DEM scene spread over MPI ranks: ``DistributedSimulation(comm, particles, law, walls, servos)``.
 
-Each rank steps the grains of its slab (``domain.Slabs``) with the ghosts from the slab above
-(``domain.Halo``) appended after them: the local arrays hold the owned grains first, then the
+Each rank steps the grains of its slab (``slabs.Slabs``) with the ghosts from the slab above
+(``slabs.Halo``) appended after them: the local arrays hold the owned grains first, then the
 ghosts. A pair across a cut is computed once, by the lower rank, which hands the ghost's side
 back to its owner before the owners integrate. Wall contacts, integration and the ledger's
 per-grain sums run over owned grains only; the sums (wall reactions, energies, works,
@@ -20,8 +20,9 @@ from mpi4py import MPI
 from ..errors import InputError
 from . import kernels as K
 from . import stepper as ST
-from .domain import Halo, Slabs, migrate, pair_keys
-from .neighbours import _reverse, build_list, cell_order
+from .domain import SlabDomain
+from .slabs import Halo, Slabs, migrate, pair_keys
+from .neighbours import reverse_list, build_list, cell_order
 from .particles import Particles
 from .simulation import Simulation
 from .walls import N_REACT
@@ -39,9 +40,9 @@ def rank_file(path, rank, ranks):
 
 
 def _particles(fields, ids):
-    """A Particles holding ``fields`` (dict of per-grain arrays, names of Particles._fields)."""
+    """A Particles holding ``fields`` (dict of per-grain arrays, names of Particles.FIELDS)."""
     p = Particles.__new__(Particles)
-    for name in Particles._fields:
+    for name in Particles.FIELDS:
         setattr(p, name, np.ascontiguousarray(ids if name == "ids" else fields[name]))
     return p
 
@@ -53,6 +54,8 @@ class DistributedSimulation(Simulation):
     re-cutting the slabs to equal grain counts (0: never). Every call that steps or reports
     is collective. ``sim.p`` holds this rank's grains (the first ``n_own`` rows) and its ghosts;
     ``gathered(name)`` gives a per-grain array of the whole scene ordered by id."""
+
+    _domain_kind = SlabDomain
 
     def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, _live=None,
                  **options):
@@ -76,7 +79,7 @@ class DistributedSimulation(Simulation):
             try:
                 probe = Simulation.__new__(Simulation)
                 probe.p, probe.walls = particles, list(walls)
-                probe._check_walls(probe.walls, opt["initial_wall_overlap"])
+                probe.check_walls(probe.walls, opt["initial_wall_overlap"])
                 error = None
             except InputError as e:
                 error = str(e)
@@ -87,7 +90,7 @@ class DistributedSimulation(Simulation):
         keys, vals, dest = np.zeros((0, 2), np.int64), np.zeros((0, nh + 1)), np.zeros(0, np.int64)
         if root:
             ids = particles.ids.astype(np.int64)
-            fields = {name: getattr(particles, name) for name in Particles._fields if name != "ids"}
+            fields = {name: getattr(particles, name) for name in Particles.FIELDS if name != "ids"}
             # a live scene's wall histories and law fields travel with its grains
             fields["whist"] = _live["whist"] if _live is not None else np.zeros((ids.size, nw, nh))
             if _live is not None:
@@ -134,7 +137,7 @@ class DistributedSimulation(Simulation):
                                 "blowup_factor": sim.blowup_factor, "on_outgrown": sim.on_outgrown,
                                 "step_bound": sim.step_bound,
                                 "dt": "auto" if sim.auto_dt else sim.dt},
-                    "ledger": (sim._L.copy(), sim._driven_extra, sim._lock_extra), "time": (sim.time, sim.steps),
+                    "ledger": sim.ledger_state(), "time": (sim.time, sim.steps),
                     "counts": (sim.dt_changes, sim.unconverged_returns, sim.active_pairs, sim.outgrown)}
         what = comm.bcast(what, root=0)
         out = cls(comm, sim.p if root else None, what["law"], what["walls"], what["servos"], axis=axis,
@@ -142,7 +145,7 @@ class DistributedSimulation(Simulation):
                   **{**what["options"], "allow_unstable_dt": True, "initial_wall_overlap": 1e300})
         # (the step and the walls were checked on one rank: a running scene may press a wall deeper)
         out.allow_unstable, out.wall_tol = what["options"]["allow_unstable_dt"], what["options"]["initial_wall_overlap"]
-        out._L, out._driven_extra, out._lock_extra = what["ledger"]
+        out.take_ledger(what["ledger"])
         out.time, out.steps = what["time"]
         out.dt_changes, out.unconverged_returns, out.active_pairs, out.outgrown = what["counts"]
         if root:
@@ -196,7 +199,7 @@ class DistributedSimulation(Simulation):
 
     def _owned_fields(self):
         n = self.n_own
-        fields = {name: getattr(self.p, name)[:n] for name in Particles._fields if name != "ids"}
+        fields = {name: getattr(self.p, name)[:n] for name in Particles.FIELDS if name != "ids"}
         fields["whist"] = self.whist[:, :n].transpose(1, 0, 2)
         fields.update({_LAW + k: a for k, a in self.law_state.grain_fields().items()})
         for c, f in enumerate(self._carried_fields()):
@@ -246,7 +249,7 @@ class DistributedSimulation(Simulation):
         row_start[n + 1:] = m
         nbr = np.ascontiguousarray(nbr[:m])
         rev_k = np.empty(m, np.int32 if m < 2**31 else np.int64)
-        rev_start, rev_k = _reverse(row_start, nbr, p.n, rev_k)
+        rev_start, rev_k = reverse_list(row_start, nbr, p.n, rev_k)
         nh = self.law.n_history
         hist = np.zeros((m, nh))
         touch = np.zeros(m, np.uint8)
@@ -286,48 +289,6 @@ class DistributedSimulation(Simulation):
         self.timers["neighbours"] += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ the scene over ranks
-    def _owned_rows(self):
-        return self.n_own   # (a ghost's owner lists it on its walls and books its bonds)
-
-    def _scene_size(self):
-        return self.n_total
-
-    def _from_root(self, value):
-        return self.comm.bcast(value if self.comm.rank == 0 else None, root=0)
-
-    def _rows_of_ids(self, ids):
-        ids = np.asarray(ids, np.int64)
-        order = np.argsort(self.p.ids)
-        have = self.p.ids[order]   # (a grain is here once: owned, or a ghost from above)
-        if have.size == 0:
-            return np.full(ids.shape, -1, np.int64)
-        at = np.minimum(np.searchsorted(have, ids), have.size - 1)
-        return np.where(have[at] == ids, order[at], -1)
-
-    def _to_owners(self, per_row):
-        n = self.n_own
-        per_row = np.asarray(per_row)
-        out = np.array(per_row[:n])
-        ghosts = per_row[n:]
-        width = int(np.prod(per_row.shape[1:]))
-        back = self.halo.back(np.ascontiguousarray(ghosts, np.float64).reshape(ghosts.shape[0], width))
-        out[self.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(out.dtype)   # (counts below 2**53 are exact)
-        return out
-
-    def _rank_sum(self, value):
-        if isinstance(value, np.ndarray):
-            out = np.empty_like(value)
-            self.comm.Allreduce(np.ascontiguousarray(value), out, op=MPI.SUM)
-            return out
-        return self.comm.allreduce(value)
-
-    def _rank_concat(self, a):
-        return np.concatenate(self.comm.allgather(np.asarray(a)))
-
-    def _rank_gather(self, items):
-        joined = [e for part in self.comm.allgather(list(items)) for e in part]
-        return sorted(joined, key=lambda e: (e[0], min(e[1], e[2]), max(e[1], e[2])))
-
     def grains_moved(self):
         n, p = self.n_own, self.p
         moved = self.halo.forward(np.ascontiguousarray(np.c_[p.x[:n], p.v[:n], p.w[:n]]))
@@ -363,7 +324,7 @@ class DistributedSimulation(Simulation):
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
     def _lone_contact_dt(self):
-        return self.comm.allreduce(Simulation._lone_contact_dt(self), op=MPI.MIN)
+        return self.comm.allreduce(super()._lone_contact_dt(), op=MPI.MIN)
 
     def _advance(self, nsteps):
         """``nsteps`` steps (or up to a rebuild or an event), one at a time: the ranks hand
@@ -557,7 +518,7 @@ class DistributedSimulation(Simulation):
         """The whole scene's grains as one Particles, ordered by id, on every rank (their
         fields as of the last step). Collective; for output, not for every step."""
         n = self.n_own
-        parts = self.comm.allgather((self.p.ids[:n], {f: getattr(self.p, f)[:n] for f in Particles._fields
+        parts = self.comm.allgather((self.p.ids[:n], {f: getattr(self.p, f)[:n] for f in Particles.FIELDS
                                                       if f != "ids"}))
         ids = np.concatenate([q[0] for q in parts])
         order = np.argsort(ids)
@@ -573,10 +534,6 @@ class DistributedSimulation(Simulation):
         out = f[:n].copy()
         out[self.halo.sent] += self.halo.back(np.ascontiguousarray(f[n:]))
         return out
-
-    def _to_ghosts(self, owned):
-        n = self.n_own
-        return np.concatenate([owned[:n], self.halo.forward(np.ascontiguousarray(owned[:n]))])
 
     def timing_report(self, wall=None):
         return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.n_total,

@@ -108,7 +108,7 @@ def _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, fill)
 
 
 @njit(cache=True)
-def _reverse(row_start, nbr, n, rev_k):
+def reverse_list(row_start, nbr, n, rev_k):
     """For each particle j, the list entries k whose partner is j (CSR), written to ``rev_k``."""
     rev_start = np.zeros(n + 1, np.int64)
     m = nbr.shape[0]
@@ -145,7 +145,7 @@ def build_list(x, r, extra, max_cells_per_particle=4):
     nbr = np.empty(int(row_start[-1]), np.int32)
     _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, True)
     rev_k = np.empty(nbr.size, np.int32 if nbr.size < 2**31 else np.int64)
-    rev_start, rev_k = _reverse(row_start, nbr, n, rev_k)
+    rev_start, rev_k = reverse_list(row_start, nbr, n, rev_k)
     return row_start, nbr, rev_start, rev_k
 
 

@@ -64,7 +64,7 @@ class Particles:
         self.f_ext = np.zeros((n, 3))   # applied external force, N (kept between steps; its work is in the ledger)
 
     # Every per-particle array, so that permute() cannot forget one.
-    _fields = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "share", "f_ext")
+    FIELDS = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "share", "f_ext")
 
     def __len__(self):
         return self.x.shape[0]
@@ -87,7 +87,7 @@ class Particles:
 
     def permute(self, order):
         """Reorder all per-particle arrays so that new index k holds old particle order[k]."""
-        for name in self._fields:
+        for name in self.FIELDS:
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
 
     def index_of(self, ids):

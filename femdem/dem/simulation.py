@@ -4,7 +4,6 @@ import functools
 import math
 import os
 import time
-import weakref
 
 import numba
 import numpy as np
@@ -16,6 +15,7 @@ from . import eigen_step as EIG
 from . import kernels as K
 from . import stepper as ST
 from .neighbours import build_list, cell_order, transfer_history
+from .domain import SerialDomain
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
 from .walls import N_GEOM, N_REACT, PREV, Cylinder, Plane, Wall
@@ -130,7 +130,7 @@ class Simulation:
         self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
         self.reach = float(law.interaction_range)
         self.wall_tol = positive("Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True)
-        self._check_walls(self.walls, self.wall_tol)
+        self.check_walls(self.walls, self.wall_tol)
 
         n, nh = self.p.n, law.n_history
         self.flip = np.asarray(law.history_flip, dtype=np.float64)
@@ -181,7 +181,7 @@ class Simulation:
         self._int_out = np.zeros((self.nchunks, nw * N_REACT + K.N_E))
         self._react = np.zeros((nw, N_REACT))
 
-    def _check_walls(self, walls, tol, when="at the start"):
+    def check_walls(self, walls, tol, when="at the start"):
         x, r = self.p.x, self.p.r
         for wl in walls:
             over = wl.overlap_check(x, r)
@@ -215,7 +215,7 @@ class Simulation:
             raise InputError(f"Simulation.add_wall: expected a femdem.dem wall, got {type(wall).__name__}.")
         if any(wl is wall for wl in self.walls):
             raise InputError(f"Simulation.add_wall: wall '{wall.name}' is already in the scene.")
-        self._check_walls([wall], tol, when="where it is put in")
+        self.check_walls([wall], tol, when="where it is put in")
         self.walls.append(wall)
         self.whist = np.concatenate([self.whist, np.zeros((1,) + self.whist.shape[1:])])
         self._wall_arrays()
@@ -234,7 +234,7 @@ class Simulation:
         self.whist = np.ascontiguousarray(np.delete(self.whist, k, axis=0))
         self._wall_arrays()
         self._wall_lists()
-        self._restable()
+        self.refresh_stable_step()
         self.reset_ledger()
 
     def set_dt(self, dt):
@@ -265,7 +265,7 @@ class Simulation:
             )
         self.dt = dt
 
-    def _restable(self):
+    def refresh_stable_step(self):
         """Re-derive the stable step after the network or the walls changed (and, in automatic
         mode, the step with it)."""
         self.dt_stable = self.stable_dt()
@@ -311,8 +311,8 @@ class Simulation:
         """Each wall's contact list: the particles whose gap to it is under 1.5 skins (until
         the next list rebuild a particle moves at most one skin from here, counting what it
         moved since the last one, and a wall half a skin before its list is renewed). Only the
-        particles this scene owns (``_owned_rows()``) are listed."""
-        n = self._owned_rows()
+        particles this scene owns (``domain.owned_rows()``) are listed."""
+        n = self.domain.owned_rows()
         x, r = self.p.x[:n], self.p.r[:n]
         rows = [np.flatnonzero(wl.near(x, r, 1.5 * self.skin)) for wl in self.walls]
         self._wall_start = np.zeros(len(rows) + 1, np.int64)
@@ -329,41 +329,17 @@ class Simulation:
         return self.alpha > 0.0 or self.visc > 0.0
 
     # ------------------------------------------------------------------ the scene over ranks
-    # (what wall lists and a law's state ask of the scene; on one rank the identity,
-    # ``DistributedSimulation`` spreads them over its ranks)
-    def _owned_rows(self):
-        """How many particles (the first rows) this scene owns and steps: all of them here."""
-        return self.p.n
+    @property
+    def domain(self):
+        """Where this scene's grains live (``femdem.dem.domain.SerialDomain``: one process holds
+        them all): owned rows, sums over ranks, the halo's two directions. A
+        ``DistributedSimulation`` hands out its ``SlabDomain``."""
+        d = self.__dict__.get("_domain")
+        if d is None:
+            d = self._domain = self._domain_kind(self)
+        return d
 
-    def _scene_size(self):
-        """Number of grains in the whole scene."""
-        return self.p.n
-
-    def _from_root(self, value):
-        """``value`` as rank 0 gave it."""
-        return value
-
-    def _rows_of_ids(self, ids):
-        """Rows of the grains of original ``ids`` (any shape, ids in 0..n-1); -1 where a grain
-        is not among this scene's rows."""
-        return self.p.index_of(ids)
-
-    def _to_owners(self, per_row):
-        """A count or sum per row (owned rows, then any ghosts) as totals on the owned rows,
-        each ghost's value added into its owner's."""
-        return per_row
-
-    def _rank_sum(self, value):
-        """``value`` (a number or an array) summed over the ranks."""
-        return value
-
-    def _rank_concat(self, a):
-        """The arrays ``a`` of every rank joined along their first axis."""
-        return a
-
-    def _rank_gather(self, items):
-        """The lists ``items`` of every rank joined (sorted, on more than one rank)."""
-        return list(items)
+    _domain_kind = SerialDomain
 
     def _spins_changed(self):
         """After spins were locked here: ghosts take their owners' new spins and flags."""
@@ -373,17 +349,12 @@ class Simulation:
         inverse masses and inertias (per row, owned then ghosts): pairs within reach of
         touching, walls within the skin; each grain's pairs completed over the ranks."""
         g, v = self._wall_geometry()
-        p, ps, n = self.p, self.law.pair_stiffness, self._owned_rows()
+        p, ps, n = self.p, self.law.pair_stiffness, self.domain.owned_rows()
         acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
                                              self.nbr, self.reach + self.skin)
-        acc_t, acc_r = self._to_owners(acc_t), self._to_owners(acc_r)
+        acc_t, acc_r = self.domain.to_owners(acc_t), self.domain.to_owners(acc_r)
         return K.stiffness_rows_from(ps, acc_t[:n], acc_r[:n], self.wparams, self.wkind, g, v, p.x[:n], p.r[:n],
                                      inv_m[:n], inv_i[:n], self.skin)
-
-    def _to_ghosts(self, owned):
-        """A per-grain array of the owned rows extended over every row (ghosts take their
-        owners' values)."""
-        return owned
 
     def grains_moved(self):
         """After positions or velocities of owned grains were set by hand between steps (a
@@ -401,6 +372,7 @@ class Simulation:
         state = dict(self.__dict__)
         state["carriers"] = []
         state.pop("_stepping", None)   # (compiled functions: looked up again after a restart)
+        state.pop("_domain", None)   # (made again on first use)
         return state
 
     def __setstate__(self, state):
@@ -418,7 +390,7 @@ class Simulation:
         state.setdefault("step_bound", "gershgorin")   # (a checkpoint from before the eigenvalue bound)
         self.__dict__.update(state)
         if getattr(self, "law_state", None) is not None:
-            self.law_state._sim = weakref.ref(self)
+            self.law_state.link(self)
 
     def _rebuild(self, reorder=False):
         t0 = time.perf_counter()
@@ -470,7 +442,7 @@ class Simulation:
         step and restarts the energy ledger (the change did work the ledger cannot see)."""
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
         self._rebuild(reorder=False)
-        self._restable()
+        self.refresh_stable_step()
         self.reset_ledger()
 
     def stable_dt(self):
@@ -496,7 +468,7 @@ class Simulation:
         bound covers (pairs within the list's reach and walls within the skin, each with the
         largest stiffness its law may give it before the next rebuild): the Rayleigh quotient
         after ``iterations`` of power iteration, times 1 + ``margin``."""
-        p, n = self.p, self._owned_rows()
+        p, n = self.p, self.domain.owned_rows()
         g, v = self._wall_geometry()
         sm, si = np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia())
         apply = EIG.network_operator(self.law)
@@ -505,13 +477,13 @@ class Simulation:
         full, full_y = np.empty((p.n, 6)), np.empty((p.n, 6))
 
         def operator(X, Y):   # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
-            full[:] = self._to_ghosts(X)
+            full[:] = self.domain.to_ghosts(X)
             apply(*args, full, full_y)
-            Y[:] = self._to_owners(full_y)
+            Y[:] = self.domain.to_owners(full_y)
 
         active = np.concatenate([np.repeat(sm[:n, None] > 0, 3, axis=1), np.repeat(si[:n, None] > 0, 3, axis=1)], axis=1)
         lam, _ = EIG.largest_eigenvalue(operator, EIG.start_vector(p.ids[:n]), active, iterations,
-                                        dot=lambda a, b: self._rank_sum(float(np.sum(a * b))))
+                                        dot=lambda a, b: self.domain.sum(float(np.sum(a * b))))
         return lam * (1.0 + margin)
 
     # ------------------------------------------------------------------ stepping
@@ -564,7 +536,7 @@ class Simulation:
         rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
         e = 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
         if self._L[ST.L_COUNT] > 0:   # (the same on every rank: the ledger is the scene's)
-            self._book("dissipated_bond", self._rank_sum(e))   # with the step that broke the bond
+            self._book("dissipated_bond", self.domain.sum(e))   # with the step that broke the bond
         else:
             self._lock_extra += e   # (added over the ranks with the next step)
         p.flags[rows] |= SPIN_LOCKED
@@ -698,9 +670,9 @@ class Simulation:
         reactions, a failed call raises, then the wall lists or (``rebuild``) the whole list
         and the stable step are renewed."""
         for wi, wl in enumerate(self.walls):
-            wl._set_geometry(g[wi], wv[wi])
+            wl.set_geometry(g[wi], wv[wi])
             wl.moved = g[wi, PREV:PREV + 4].copy()
-            wl._set_reaction(self._react[wi])
+            wl.set_reaction(self._react[wi])
         who = type(self).__name__
         if status == ST.CLOSED:
             wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
@@ -719,7 +691,7 @@ class Simulation:
             self._wall_lists()
         if rebuild:
             self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
-            self._restable()
+            self.refresh_stable_step()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
                 why = (f"{who}: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
                        f"below dt = {self.dt:.4g} s (contacts stiffened).")
@@ -734,6 +706,17 @@ class Simulation:
         self._L = np.zeros(ST.N_LEDGER)
         self._driven_extra = 0.0
         self._lock_extra = 0.0
+
+    def ledger_state(self):
+        """The energy ledger as it stands: its running sums (a copy) and the driven and lock
+        energies waiting to be booked with the next step. A scene rebuilt from this one (spread
+        over ranks) carries its books on with ``take_ledger``."""
+        return self._L.copy(), self._driven_extra, self._lock_extra
+
+    def take_ledger(self, state):
+        """Go on with the books ``state`` of ``ledger_state()``."""
+        L, driven, lock = state
+        self._L, self._driven_extra, self._lock_extra = np.array(L, float), float(driven), float(lock)
 
     def _book(self, name, amount):
         """Add ``amount`` (J) to the last step's increment ``name`` (and its running sum)."""
@@ -763,7 +746,7 @@ class Simulation:
         dvm = 0.5 * dv
         fd = -self.alpha * np.abs(p.f[rows]) * np.sign(v_before) - self.visc * m * v_before
         # (spread over ranks: every rank its own rows, the ledger's the sums)
-        books = self._rank_sum(np.array([dt * float(np.sum(m * self.gravity * dvm)),
+        books = self.domain.sum(np.array([dt * float(np.sum(m * self.gravity * dvm)),
                                          dt * float(np.sum(p.f_ext[rows] * dvm)),
                                          -dt * float(np.sum(fd * dvm)),
                                          float(np.sum(m * dv * (vm + dvm))),
@@ -831,7 +814,7 @@ class Simulation:
 
     def state_bytes(self):
         """Bytes held in the particle, list, contact and wall arrays."""
-        arrays = [getattr(self.p, f) for f in Particles._fields] + [
+        arrays = [getattr(self.p, f) for f in Particles.FIELDS] + [
             self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist, self.touch, self.cf,
             self.whist, self.x_ref, self.inv_m, self.inv_i, self.events]
         return int(sum(a.nbytes for a in arrays)) + self.law_state.nbytes()

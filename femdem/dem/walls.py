@@ -61,7 +61,14 @@ class Wall:
         self.stiffness = 0.0
         self.contacts = 0
 
-    def _set_reaction(self, react):
+    def set_geometry(self, g, v):
+        """Take the geometry row ``g`` (N_GEOM values) and velocity ``v`` (m/s) that the
+        Simulation's compiled stepping moved this wall to."""
+        raise NotImplementedError
+
+    def set_reaction(self, react):
+        """Take the reaction the Simulation's last call summed for this wall (N_REACT values:
+        force N, moment N m about the origin, normal force N, stiffness N/m, contacts)."""
         r = react.copy()   # (one copy; the attributes are views of it)
         self.force = r[0:3]
         self.moment = r[3:6]
@@ -124,7 +131,7 @@ class Plane(Wall):
     def advance(self, dt):
         self.point += self.velocity * dt
 
-    def _set_geometry(self, g, v):
+    def set_geometry(self, g, v):
         self.point[:] = g[0:3]
         self.velocity[:] = v
 
@@ -174,7 +181,7 @@ class Cylinder(Wall):
     def radial_speed(self):
         return self.radial_velocity
 
-    def _set_geometry(self, g, v):
+    def set_geometry(self, g, v):
         self.center[:] = g[0:3]
         self.radius = float(g[6])
         self.radial_velocity = float(g[10])
@@ -263,7 +270,7 @@ class Revolution(Wall):
     def advance(self, dt):
         self.point += self.velocity * dt
 
-    def _set_geometry(self, g, v):
+    def set_geometry(self, g, v):
         self.point[:] = g[0:3]
         self.velocity[:] = v
 

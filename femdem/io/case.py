@@ -9,6 +9,16 @@ import time
 from ..errors import InputError, InstabilityError
 
 
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser that keeps the options it was given as ``options`` (argparse's
+    actions: flags, dest, type, default), which argparse itself keeps only privately."""
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        self.__dict__.setdefault("options", []).append(action)
+        return action
+
+
 class Case:
     """``Case(name, description)`` parses the common options (``--out``, ``--quiet``) plus any
     added with ``case.parser.add_argument`` before ``case.parse()``. Only rank 0 prints or writes.
@@ -22,7 +32,7 @@ class Case:
             raise InputError(f"Case {name!r}: pass comm= (MPI.COMM_WORLD: every rank mpirun started runs the case).")
         self.comm = comm
         self.rank = self.comm.rank
-        self.parser = argparse.ArgumentParser(description=description)
+        self.parser = Parser(description=description)
         self.parser.add_argument("--out", default=os.path.join("results", name), help="results folder")
         self.parser.add_argument("--quiet", action="store_true", help="no progress bar")
         if self._smoke is not None:
@@ -70,7 +80,7 @@ class Case:
     def parse(self, argv=None):
         argv = sys.argv[1:] if argv is None else list(argv)
         if self._smoke is not None and "--smoke" in argv:
-            unknown = [k for k in self._smoke if k not in {a.dest for a in self.parser._actions}]
+            unknown = [k for k in self._smoke if k not in {a.dest for a in self.parser.options}]
             if unknown:
                 raise InputError(f"Case {self.name!r}: smoke values for options it does not have: {unknown}")
             self.parser.set_defaults(**self._smoke)
@@ -107,7 +117,7 @@ class Case:
         switch), nargs, choices, default}: what tests/cases/test_argument_properties.py feeds
         bad values to."""
         rows = []
-        for a in self.parser._actions:
+        for a in self.parser.options:
             if not a.option_strings or a.dest in ("help",):
                 continue
             kind = getattr(a.type, "__name__", None) if a.type is not None else (

@@ -12,7 +12,7 @@ _VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32",
               np.dtype(np.int32): "Int32", np.dtype(np.int64): "Int64", np.dtype(np.uint8): "UInt8"}
 
 
-def _data_array(name, arr, ncomp=None):
+def data_array(name, arr, ncomp=None):
     arr = np.ascontiguousarray(arr)
     if arr.dtype not in _VTK_TYPES:
         arr = arr.astype(np.float64)
@@ -32,11 +32,11 @@ def write_points_vtu(path, points, point_data):
              f'<UnstructuredGrid><Piece NumberOfPoints="{n}" NumberOfCells="{n}">\n', "<PointData>\n"]
     for name, arr in point_data.items():
         arr = np.asarray(arr)
-        parts.append(_data_array(name, arr, arr.shape[1] if arr.ndim == 2 else None))
-    parts += ["</PointData>\n", "<Points>\n", _data_array("Points", points, 3), "</Points>\n", "<Cells>\n",
-              _data_array("connectivity", np.arange(n, dtype=np.int64)),
-              _data_array("offsets", np.arange(1, n + 1, dtype=np.int64)),
-              _data_array("types", np.ones(n, dtype=np.uint8)),  # VTK_VERTEX
+        parts.append(data_array(name, arr, arr.shape[1] if arr.ndim == 2 else None))
+    parts += ["</PointData>\n", "<Points>\n", data_array("Points", points, 3), "</Points>\n", "<Cells>\n",
+              data_array("connectivity", np.arange(n, dtype=np.int64)),
+              data_array("offsets", np.arange(1, n + 1, dtype=np.int64)),
+              data_array("types", np.ones(n, dtype=np.uint8)),  # VTK_VERTEX
               "</Cells>\n</Piece></UnstructuredGrid>\n</VTKFile>\n"]
     with open(path, "w") as fh:
         fh.write("".join(parts))

@@ -207,7 +207,7 @@ class _Cell:
         and far-field pairs per grain, and the fraction of grains with none."""
         sim = self.sim
         p = sim.scene_particles()
-        bonds = sim._rank_concat(sim.p.ids[sim.bonded_pairs()])   # by grain id, from every rank
+        bonds = sim.domain.concat(sim.p.ids[sim.bonded_pairs()])   # by grain id, from every rank
         return coordination(p.x, p.r, p.index_of(bonds), self.law.linear.interaction_range)
 
     def inertial_number(self, rate, stress):

@@ -693,7 +693,7 @@ class PileRun:
 
     def _owned(self):
         """This rank's grains (rows) of the DEM."""
-        return self.sim._owned_rows()
+        return self.sim.domain.owned_rows()
 
     def _max(self, v):
         return self.comm.allreduce(v, op=MPI.MAX) if self.spread else v
@@ -789,7 +789,7 @@ class PileRun:
         the rock's initial top (a grain thrown up over the shell is in the air, not in it)."""
         if self.overlap is None:
             return 0
-        p, n = self.sim.p, self.sim._owned_rows()
+        p, n = self.sim.p, self.sim.domain.owned_rows()
         free = (p.flags[:n] & DRIVEN) == 0
         if self.cp is not None:   # (the bridging shell's own grains are free too: tied, not driven)
             free[self.cp.port.rows()] = False

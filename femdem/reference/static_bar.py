@@ -12,7 +12,7 @@ import numpy as np
 from ..coupling import Coupling, Overlap, halfspace_core
 from ..dem import Simulation
 from ..dem.lattice import matched_law, simple_cubic
-from .wave_bar import D, E, RHO, _continuum
+from .wave_bar import D, E, RHO, bar_continuum
 
 
 def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, shell=4, force=1.0,
@@ -27,7 +27,7 @@ def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, s
     L = xc + n_dem * D                       # the chain's far end
     c0 = math.sqrt(E / RHO)
     rate = 2.0 * (math.pi * c0 / (2.0 * L))  # critical for the fundamental fixed-free mode
-    c, _ = _continuum(backend, n_cont, comm, extra_bcs=[("roller", "x0", 0)], damping=rate)
+    c, _ = bar_continuum(backend, n_cont, comm, extra_bcs=[("roller", "x0", 0)], damping=rate)
     grains = simple_cubic([xc - t_sh, 0, 0], (n_dem + int(round(t_sh / D)), 1, 1), D, RHO)
     tip = int(np.argmax(grains.x[:, 0]))
     x_tip = float(grains.x[tip, 0])

@@ -23,7 +23,7 @@ from ..dem.particles import FIXED
 E, RHO, D = 1.0e8, 2000.0, 0.01   # Pa, kg/m^3, m (h = d)
 
 
-def _continuum(backend, nc, comm, extra_bcs=(), damping=0.0):
+def bar_continuum(backend, nc, comm, extra_bcs=(), damping=0.0):
     """A dynamic continuum bar of nc zones (h = d, cross-section d x d, lateral rollers) and
     its node coordinates."""
     rollers = [("roller", "y0", 1), ("roller", "y1", 1), ("roller", "z0", 2), ("roller", "z1", 2), *extra_bcs]
@@ -76,7 +76,7 @@ def reflection(wavelength, n_sub=1, backend="fdm", handshake="layer", direction=
         nd = int(math.ceil((t_sh + 2 * run) / D)) + 3
     nc = int(round(xc / D))
     c0 = math.sqrt(E / RHO)
-    c, X = _continuum(backend, nc, comm)
+    c, X = bar_continuum(backend, nc, comm)
     law = matched_law(E, D)
     sim = None
     lo = [xc - t_sh, 0, 0]

@@ -11,7 +11,7 @@ import pytest
 from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
 from femdem.dem.softrock import SoftRock
 from femdem.dem.softrock import bond as B
-from femdem.dem.softrock.law import H_BOND, H_OFF, H_S, H_T, _linear_pair_force
+from femdem.dem.softrock.law import H_BOND, H_OFF, H_S, H_T, linear_pair_force
 
 KN, KS, MU, GN, GT, ALPHA = 2e3, 1e3, 0.4, 50.0, 30.0, 0.2
 G = np.array([0.0, 0.0, -9.81])
@@ -215,7 +215,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     alone; not shared, each kernel's own balance; with one thread, or chunks that do not
     share out evenly, the pair kernel's chunks in both rows."""
     from femdem.dem import kernels as K
-    from femdem.dem.neighbours import _reverse
+    from femdem.dem.neighbours import reverse_list
     rng = np.random.default_rng(5)
     n = 400
     counts = rng.integers(0, 5, n)   # (few pairs a grain: the integration's cost counts)
@@ -224,7 +224,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     m = int(row_start[-1])
     rows = np.repeat(np.arange(n), counts)
     nbr = np.minimum(rows + 1 + rng.integers(0, 40, m), n - 1).astype(np.int32)
-    rev_start, rev_k = _reverse(row_start, nbr, n, np.empty(m, np.int32))
+    rev_start, rev_k = reverse_list(row_start, nbr, n, np.empty(m, np.int32))
     touch = (rng.random(m) < np.where(np.arange(m) < m // 4, 0.9, 0.05)).astype(np.uint8)
 
     def costs(row_start, rev_start, rev_k, touch):
@@ -261,7 +261,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     counts = np.r_[np.full(100, 4), np.zeros(3000, np.int64)]
     row_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
     nbr = (np.repeat(np.arange(100), 4) + np.tile(np.arange(1, 5), 100)).astype(np.int32)
-    rev_start, rev_k = _reverse(row_start, nbr, counts.size, np.empty(nbr.size, np.int32))
+    rev_start, rev_k = reverse_list(row_start, nbr, counts.size, np.empty(nbr.size, np.int32))
     touch = np.ones(nbr.size, np.uint8)
     p, q = costs(row_start, rev_start, rev_k, touch)
     runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2, True)[0, ::4]
@@ -344,7 +344,7 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                         if s_before[B.S_D] == 0.0:
                             hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
                         off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)
-                    fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt,
+                    fn, f0, f1, f2 = linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt,
                                                         dt, hist, k)[:4]
                     F = F + fn * n + np.array([f0, f1, f2])
                 if D > B.D_BREAK:
@@ -353,7 +353,7 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 off = hist[k, H_OFF]
                 if off > 0:
                     off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
-                fn, f0, f1, f2 = _linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
+                fn, f0, f1, f2 = linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
                                                     hist, k)[:4]
                 F = fn * n + np.array([f0, f1, f2])
             out[(i, j)] = (F, np.cross(ai * n, -F) + M, np.cross(-aj * n, F) - M)

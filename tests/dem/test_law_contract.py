@@ -15,7 +15,7 @@ import pytest
 
 from femdem.dem import DRIVEN, BondDamageLaw, HertzMindlinLaw, LinearLaw, Particles, Plane, Simulation
 from femdem.dem import kernels as K
-from femdem.dem.laws.linear import _GA
+from femdem.dem.laws.linear import P_GA
 from femdem.dem.softrock import SoftRock
 
 R = 50e-6
@@ -40,7 +40,7 @@ def onset_gap(law, bonded):
     the linear layout (which the soft rock's starts with), 0 for Hertz and for a bond."""
     if bonded or isinstance(law, HertzMindlinLaw):
         return 0.0
-    return float(law.params[_GA])
+    return float(law.params[P_GA])
 
 
 def friction(law):

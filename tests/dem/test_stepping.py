@@ -70,7 +70,7 @@ def python_steps(sim, nsteps):
         wall_fix = 0.0
         for wi, wl in enumerate(sim.walls):
             react = sums[wi * N_REACT:(wi + 1) * N_REACT]
-            wl._set_reaction(react)
+            wl.set_reaction(react)
             # the wall's work over its move is its velocity times the mean force at the move's
             # two ends; the kernel booked this step's force at the current velocity, so the
             # change of velocity since the last move takes half this step's force

@@ -144,7 +144,7 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
                   [1.25e-3, 0.0, 5e-3],    # over the shell, in the air: does not
                   [0.5e-3, 0.0, 2e-3]])    # in the core
     p = SimpleNamespace(x=x, flags=np.zeros(3, np.int64))
-    fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p, _owned_rows=lambda: 3), _z_top=3e-3, _sum=lambda v: v,
+    fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p, domain=SimpleNamespace(owned_rows=lambda: 3)), _z_top=3e-3, _sum=lambda v: v,
                            cp=None)
     assert PileRun.free_grains_in_shell(fake) == 1
     # the bridging handshake ties its shell grains without driving them: they are the shell, not intruders

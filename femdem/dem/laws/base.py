@@ -72,6 +72,10 @@ class LawState:
     def sim(self):
         return self._sim()
 
+    def link(self, sim):
+        """Belong to ``sim`` (a Simulation unpickled from a checkpoint links its state again)."""
+        self._sim = weakref.ref(sim)
+
     def __getstate__(self):
         state = dict(self.__dict__)
         state.pop("_sim")   # (the Simulation links it again when it is unpickled)

@@ -17,7 +17,7 @@ from ...errors import InputError, check_known, positive, in_range
 from .base import ContactLaw, tangential_spring
 
 # Layout of the parameter array.
-_KN, _KS_RATIO, _EMOD, _MU, _BETA, _GN, _GT, _GA = range(8)
+P_KN, P_KS_RATIO, P_EMOD, P_MU, P_BETA, P_GN, P_GT, P_GA = range(8)
 
 
 def beta_from_restitution(e):
@@ -54,30 +54,30 @@ class LinearLaw(ContactLaw):
         if ("kn" in kw) == ("E_mod" in kw):
             raise InputError("LinearLaw: give exactly one of 'kn' (N/m) or 'E_mod' (Pa).")
         if "kn" in kw:
-            p[_KN] = positive("LinearLaw", "kn", kw["kn"])
+            p[P_KN] = positive("LinearLaw", "kn", kw["kn"])
             if "ks" in kw and "kappa" in kw:
                 raise InputError("LinearLaw: give 'ks' or 'kappa', not both.")
             if "ks" in kw:
-                p[_KS_RATIO] = positive("LinearLaw", "ks", kw["ks"], allow_zero=True) / p[_KN]
+                p[P_KS_RATIO] = positive("LinearLaw", "ks", kw["ks"], allow_zero=True) / p[P_KN]
             else:
-                p[_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
+                p[P_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
         else:
             if "ks" in kw:
                 raise InputError("LinearLaw: with 'E_mod' give 'kappa' (kn/ks), not 'ks'.")
-            p[_EMOD] = positive("LinearLaw", "E_mod", kw["E_mod"])
-            p[_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
-        p[_MU] = positive("LinearLaw", "mu", kw.get("mu", 0.0), allow_zero=True)
+            p[P_EMOD] = positive("LinearLaw", "E_mod", kw["E_mod"])
+            p[P_KS_RATIO] = 1.0 / positive("LinearLaw", "kappa", kw.get("kappa", 1.0))
+        p[P_MU] = positive("LinearLaw", "mu", kw.get("mu", 0.0), allow_zero=True)
         if "restitution" in kw and ("gamma_n" in kw or "gamma_t" in kw):
             raise InputError("LinearLaw: give 'restitution' or 'gamma_n'/'gamma_t', not both.")
         if "restitution" in kw:
-            p[_BETA] = beta_from_restitution(in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0))
-        p[_GN] = positive("LinearLaw", "gamma_n", kw.get("gamma_n", 0.0), allow_zero=True)
-        p[_GT] = positive("LinearLaw", "gamma_t", kw.get("gamma_t", 0.0), allow_zero=True)
-        p[_GA] = positive("LinearLaw", "g_a", kw.get("g_a", 0.0), allow_zero=True)
-        self.interaction_range = float(p[_GA])   # the list pays for g_a only when it is set
+            p[P_BETA] = beta_from_restitution(in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0))
+        p[P_GN] = positive("LinearLaw", "gamma_n", kw.get("gamma_n", 0.0), allow_zero=True)
+        p[P_GT] = positive("LinearLaw", "gamma_t", kw.get("gamma_t", 0.0), allow_zero=True)
+        p[P_GA] = positive("LinearLaw", "g_a", kw.get("g_a", 0.0), allow_zero=True)
+        self.interaction_range = float(p[P_GA])   # the list pays for g_a only when it is set
         self.params = p
         self.kw = dict(kw)
-        self.pair_force = _linear_pair_force
+        self.pair_force = linear_pair_force
         self.pair_stiffness = _linear_pair_stiffness
 
     @property
@@ -91,14 +91,14 @@ class LinearLaw(ContactLaw):
         owner = f"{type(self).__name__} wall material"
         check_known(owner, material.keys(), self.wall_material_keys)
         p = self.params.copy()
-        p[_GA] = 0.0
+        p[P_GA] = 0.0
         if "mu" in material:
-            p[_MU] = positive(owner, "mu", material["mu"], allow_zero=True)
+            p[P_MU] = positive(owner, "mu", material["mu"], allow_zero=True)
         if "E_mod" in material:
-            p[_EMOD] = positive(owner, "E_mod", material["E_mod"])
-            p[_KN] = 0.0
+            p[P_EMOD] = positive(owner, "E_mod", material["E_mod"])
+            p[P_KN] = 0.0
         if "kappa" in material:
-            p[_KS_RATIO] = 1.0 / positive(owner, "kappa", material["kappa"])
+            p[P_KS_RATIO] = 1.0 / positive(owner, "kappa", material["kappa"])
         return p
 
     def describe(self):
@@ -106,42 +106,42 @@ class LinearLaw(ContactLaw):
 
 
 @njit(cache=True, inline="always")
-def _linear_kn(p, Ri, Rj):
-    if p[_EMOD] == 0.0:
-        return p[_KN]
+def linear_kn(p, Ri, Rj):
+    if p[P_EMOD] == 0.0:
+        return p[P_KN]
     if Rj <= 0.0:  # wall
-        return math.pi * p[_EMOD] * Ri
+        return math.pi * p[P_EMOD] * Ri
     rmin = min(Ri, Rj)
-    return math.pi * p[_EMOD] * rmin * rmin / (Ri + Rj)
+    return math.pi * p[P_EMOD] * rmin * rmin / (Ri + Rj)
 
 
 @njit(cache=True)
 def _linear_pair_stiffness(p, Ri, Rj, delta):
-    kn = _linear_kn(p, Ri, Rj)
-    return kn, kn * p[_KS_RATIO]
+    kn = linear_kn(p, Ri, Rj)
+    return kn, kn * p[P_KS_RATIO]
 
 
 @njit(cache=True, inline="always")
-def _linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
-    ga = p[_GA]
+def linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
+    ga = p[P_GA]
     delta = delta + ga   # far field: the spring starts at gap = g_a
     if delta <= 0.0:
         hist[k, 0] = 0.0
         hist[k, 1] = 0.0
         hist[k, 2] = 0.0
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    kn = _linear_kn(p, Ri, Rj)
-    kt = kn * p[_KS_RATIO]
+    kn = linear_kn(p, Ri, Rj)
+    kt = kn * p[P_KS_RATIO]
     inv_sum = inv_mi + inv_mj
     meff = 1.0 / inv_sum if inv_sum > 0.0 else 0.0
-    c_n = p[_GN] * meff
-    if p[_BETA] > 0.0:
-        c_n += 2.0 * p[_BETA] * math.sqrt(meff * kn)
-    c_t = p[_GT] * meff
+    c_n = p[P_GN] * meff
+    if p[P_BETA] > 0.0:
+        c_n += 2.0 * p[P_BETA] * math.sqrt(meff * kn)
+    c_t = p[P_GT] * meff
     fn = kn * delta - c_n * vn
     if ga > 0.0 and fn < 0.0:
         fn = 0.0   # the far field never pulls
-    mu_fn = p[_MU] * max(fn, 0.0)
+    mu_fn = p[P_MU] * max(fn, 0.0)
     f0, f1, f2, d_t, e_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
     e = 0.5 * kn * delta * delta + e_t
     return fn, f0, f1, f2, e, -(fn - kn * delta) * vn * dt, d_t

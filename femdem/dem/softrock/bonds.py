@@ -36,24 +36,24 @@ class BondBook(LawState):
         self.count = self.count[order]
 
     def grain_fields(self):   # (a grain's count moves with it between ranks)
-        return {"bond_count": self.count[:self.sim._owned_rows()]}
+        return {"bond_count": self.count[:self.sim.domain.owned_rows()]}
 
     def take_grain_fields(self, fields):
         self.count = np.ascontiguousarray(fields["bond_count"], np.int64)
 
     def install_bonds(self, pairs):
         sim, law = self.sim, self.law
-        p, n = sim.p, sim._owned_rows()
-        pairs = np.asarray(sim._from_root(pairs), np.int64).reshape(-1, 2)
-        if pairs.size and (pairs.min() < 0 or pairs.max() >= sim._scene_size() or np.any(pairs[:, 0] == pairs[:, 1])):
+        p, n = sim.p, sim.domain.owned_rows()
+        pairs = np.asarray(sim.domain.from_root(pairs), np.int64).reshape(-1, 2)
+        if pairs.size and (pairs.min() < 0 or pairs.max() >= sim.domain.scene_size() or np.any(pairs[:, 0] == pairs[:, 1])):
             raise InputError("Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 per row.")
-        ij = sim._rows_of_ids(pairs)
+        ij = sim.domain.rows_of_ids(pairs)
         i, j = ij.min(axis=1), ij.max(axis=1)
         # listed here: both grains here and the first owned (a ghost comes after the owned rows)
         here = np.flatnonzero((i >= 0) & (i < n))
         ks = np.full(len(pairs), -1, np.int64)
         ks[here] = _entries(sim.row_start, sim.nbr, i[here], j[here])
-        far = np.flatnonzero(sim._rank_sum((ks >= 0).astype(np.int64)) == 0)   # listed on no rank
+        far = np.flatnonzero(sim.domain.sum((ks >= 0).astype(np.int64)) == 0)   # listed on no rank
         ks = np.unique(ks[ks >= 0])   # a pair given twice is one bond
         if far.size:
             a, b = pairs[far[0]]
@@ -67,16 +67,16 @@ class BondBook(LawState):
         np.add.at(count, rows, 1)
         np.add.at(count, sim.nbr[ks].astype(np.int64), 1)
         self.count = np.zeros(p.n, np.int64)
-        self.count[:n] = sim._to_owners(count)
+        self.count[:n] = sim.domain.to_owners(count)
         if law.lock_spins:
             sim.lock_spins(np.flatnonzero(self.count[:n] == 0))
-        sim._restable()
+        sim.refresh_stable_step()
         sim.reset_ledger()
-        return int(sim._rank_sum(ks.size))
+        return int(sim.domain.sum(ks.size))
 
     def intact_bonds(self):
         sim = self.sim
-        return int(sim._rank_sum(int(self.count[:sim._owned_rows()].sum()))) // 2
+        return int(sim.domain.sum(int(self.count[:sim.domain.owned_rows()].sum()))) // 2
 
     def bonded_pairs(self):
         sim = self.sim
@@ -84,7 +84,7 @@ class BondBook(LawState):
         return np.c_[np.searchsorted(sim.row_start, ks, side="right") - 1, sim.nbr[ks]].astype(np.int64)
 
     def broken_bonds(self):
-        return event_table(self.sim._rank_gather(self.events))
+        return event_table(self.sim.domain.gather_events(self.events))
 
     def after_events(self, when):
         """Book the bonds the last step broke: an event each, the counts, the spin lock
@@ -95,7 +95,7 @@ class BondBook(LawState):
         sim.events[ks] = 0
         i = np.searchsorted(sim.row_start, ks, side="right") - 1
         j = sim.nbr[ks].astype(np.int64)
-        p, n = sim.p, sim._owned_rows()
+        p, n = sim.p, sim.domain.owned_rows()
         # position: the contact point on the line of centres (radius-weighted)
         x = (p.x[i] * p.r[j, None] + p.x[j] * p.r[i, None]) / (p.r[i] + p.r[j])[:, None]
         names = self.law.break_modes
@@ -104,7 +104,7 @@ class BondBook(LawState):
         lost = np.zeros(p.n, np.int64)
         np.add.at(lost, i, 1)
         np.add.at(lost, j, 1)
-        lost = sim._to_owners(lost)
+        lost = sim.domain.to_owners(lost)
         self.count[:n] -= lost
         if self.law.lock_spins:
             sim.lock_spins(np.flatnonzero((lost > 0) & (self.count[:n] == 0)))

@@ -59,7 +59,7 @@ from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HAN
                        O_UNCONVERGED, contact_kinematics, write_pair_record, write_row_sums)
 from ..binding import bind
 from ..laws.base import ContactLaw, rotate_tangent
-from ..laws.linear import _GA, _KS_RATIO, LinearLaw, _linear_kn, _linear_pair_force
+from ..laws.linear import P_GA, P_KS_RATIO, LinearLaw, linear_kn, linear_pair_force
 from . import bond as B
 from .bonds import BondBook
 from .calibration import SoftRock
@@ -140,9 +140,9 @@ class BondDamageLaw(ContactLaw):
         # pair stays within g_b + 6 u_c, which the neighbour list must reach
         p[_BOND_REACH] = rock.g_b + 6.0 * max(p[_UCT], p[_UCC], p[_UCS])
         self.params = p
-        self.interaction_range = float(max(p[_GA], p[_BOND_REACH]))
+        self.interaction_range = float(max(p[P_GA], p[_BOND_REACH]))
         self.kw = dict(kw)
-        self.pair_force = _linear_pair_force     # walls: unbonded linear
+        self.pair_force = linear_pair_force     # walls: unbonded linear
         self.pair_stiffness = _bonded_pair_stiffness
         self.pair_springs = _bonded_pair_springs
 
@@ -175,8 +175,8 @@ def _bonded_pair_stiffness(p, Ri, Rj, delta):
     """Bounds for the stable step: a pair within reach may be bonded, so it counts with the
     larger of the bond's and the unbonded contact's normal stiffness, and its bending
     spring (k̄n I per R̄^2 of lever, at most kn/4) adds to the tangential one."""
-    kn = _linear_kn(p, Ri, Rj)
-    kt = kn * p[_KS_RATIO]
+    kn = linear_kn(p, Ri, Rj)
+    kt = kn * p[P_KS_RATIO]
     if Rj <= 0.0:
         return kn, kt
     rb = p[_LAM] * min(Ri, Rj)
@@ -194,8 +194,8 @@ def _bonded_pair_springs(p, Ri, Rj, delta):
     eigenvalue step bound, ``femdem.dem.eigen_step``): the larger of the bond's and the
     unbonded contact's normal and shear stiffness (N/m), and the bond's bending and twisting
     stiffness (N m / rad): kb = k̄n I = kn_b R̄^2 / 4, ktw = k̄s 2I = ks_b R̄^2 / 2."""
-    kn = _linear_kn(p, Ri, Rj)
-    kt = kn * p[_KS_RATIO]
+    kn = linear_kn(p, Ri, Rj)
+    kt = kn * p[P_KS_RATIO]
     rb = p[_LAM] * min(Ri, Rj)
     knb = p[_E_BOND] / (Ri + Rj) * math.pi * rb * rb
     ksb = knb / p[_KAPPA_BOND]
@@ -299,9 +299,9 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                         first = not (on_damage and D_before > 0.0)
                         if on_damage:
                             if first:
-                                hist[k, H_OFF] = max(delta + p[_GA], 0.0)   # starts from zero force
-                            hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + p[_GA]), 0.0)
-                        fu, u0, u1, u2, eu, dnu, dtu = _linear_pair_force(
+                                hist[k, H_OFF] = max(delta + p[P_GA], 0.0)   # starts from zero force
+                            hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + p[P_GA]), 0.0)
+                        fu, u0, u1, u2, eu, dnu, dtu = linear_pair_force(
                             p, ri, r[j], inv_m[i], inv_m[j], delta - hist[k, H_OFF], n0, n1, n2, vn, vt0, vt1, vt2,
                             dt, hist, k)
                         fn += fu
@@ -346,9 +346,9 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                 else:
                     off = hist[k, H_OFF]
                     if off > 0.0:   # an ex-bond under handover="damage": lowered as the pair opens
-                        off = max(min(off, delta + p[_GA]), 0.0)
+                        off = max(min(off, delta + p[P_GA]), 0.0)
                         hist[k, H_OFF] = off
-                    fn, f0, f1, f2, e, edn, edt = _linear_pair_force(
+                    fn, f0, f1, f2, e, edn, edt = linear_pair_force(
                         p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
                 sc = 0.5 * (share[i] + share[j])
                 Fi0, Fi1, Fi2, Ti0, Ti1, Ti2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from femdem.dem.domain import Halo, Slabs, migrate, pair_keys
+from femdem.dem.slabs import Halo, Slabs, migrate, pair_keys
 from femdem.errors import InputError
 
 comm = MPI.COMM_WORLD
