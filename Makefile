@@ -21,6 +21,7 @@ test: venv
 	[ -n "$$FEMDEM_CACHE" ] || rm -rf "$$cache"; exit $$rc
 
 test-serial:
+	$(PY) -m ruff check femdem cases tests meshes
 	$(PYTEST) -q -m "not mpi" tests
 
 test-mpi:

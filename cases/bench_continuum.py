@@ -134,7 +134,8 @@ if case.rank == 0:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    for be, mode, mk in (("fem", "direct", "o-"), ("fem", "iterative", "s-"), ("fem", "explicit", "^-"), ("fdm", "explicit", "d-")):
+    for be, mode, mk in (("fem", "direct", "o-"), ("fem", "iterative", "s-"), ("fem", "explicit", "^-"),
+                         ("fdm", "explicit", "d-")):
         sel = [x for x in rows if x["backend"] == be and x["mode"] == mode]
         ax.loglog([x["wall_s"] for x in sel], [x["error"] for x in sel], mk, label=f"{be} {mode}")
     ax.set_xlabel("wall time [s]")

@@ -47,20 +47,22 @@ import statistics
 import time
 
 import numba
-from femdem.reference import liggghts_box as box
+from mpi4py import MPI
+
 from femdem.io.arguments import count, fits_in_memory
-from femdem.problems.element_tests import GRAIN_BYTES
 from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import append_benchmark, write_summary
-from mpi4py import MPI
+from femdem.problems.element_tests import GRAIN_BYTES
+from femdem.reference import liggghts_box as box
 
 case = Case("bench_dem", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument("--nxy", type=count(2), default=38, help="lattice points per side (38: the deck)")
 case.parser.add_argument("--nz", type=count(2), default=32, help="lattice layers (32: the deck)")
 case.parser.add_argument("--repeats", type=count(1, 100), default=3, help="timed repetitions (median quoted)")
 case.parser.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
-case.parser.add_argument("--threads", type=count(1, numba.config.NUMBA_NUM_THREADS), default=None, help="Numba threads (default: all cores)")
+case.parser.add_argument("--threads", type=count(1, numba.config.NUMBA_NUM_THREADS), default=None,
+                         help="Numba threads (default: all cores)")
 case.parser.add_argument("--sizes", action="store_true", help="64, 512 and 4,096 grains against LIGGGHTS")
 case.parser.add_argument("--bonded", action="store_true", help="the bonded law against the linear one on a calcarenite sample")
 case.parser.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples (--bonded)")
@@ -105,6 +107,7 @@ def write_figures(rows, columns, labels, ylabel, title, line=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from femdem.io.history import History
     hist = History(case.path("bench_dem.csv"))
     for row in rows:
@@ -143,9 +146,10 @@ def pair_phase(sim, steps, repeats):
 if args.bonded:
     if case.rank == 0:
         import numba
-        from femdem.problems.element_tests import TriaxialCell, rock_sample
+
         from femdem.dem import LinearLaw, Particles, Plane, Simulation
         from femdem.dem.softrock import SoftRock
+        from femdem.problems.element_tests import TriaxialCell, rock_sample
         rock = SoftRock().upscaled(2.0)
         side = 1.0e-3 if args.smoke else 2.0e-3
         steps = 200 if args.smoke else 2000
@@ -217,7 +221,9 @@ if args.floor:
     if case.rank == 0:
         import os
         import pickle
+
         from numba import njit
+
         from femdem.dem.laws import linear
 
         @njit(cache=True, inline="always")
@@ -237,7 +243,7 @@ if args.floor:
         deck = box.find_deck()
         with_peer = not args.no_peer and deck is not None and args.nxy == 38 and args.nz == 32
         peer = []
-        for rep in range(args.repeats):
+        for _ in range(args.repeats):
             for name, fn in laws.items():   # the two take turns: both see the machine's same spells
                 sim = pickle.loads(state)
                 sim.law.pair_force = fn
@@ -272,7 +278,8 @@ if args.floor:
                    f"a particle: {limit:.1f} ns at that rate, {limit / ns['law']['step']:.2f} of the law's step")
         if budget:
             case.print(f"liggghts best {statistics.median(peer):.4g} particle-steps/s: 2.0x that on femdem's {cores} cores "
-                       f"leaves {budget:.1f} ns of one core a particle-step; the law's step takes {ns['law']['step'] / budget:.2f}x "
+                       f"leaves {budget:.1f} ns of one core a particle-step; the law's step takes "
+                       f"{ns['law']['step'] / budget:.2f}x "
                        f"that, its pairs and integration alone {(ns['law']['pairs'] + ns['law']['integrate']) / budget:.2f}x")
         write_figures([{"law": q, **{f"{p}_ns": ns[name][p] for p in ("step", *phases)}} for q, name in enumerate(ns)],
                       [f"{p}_ns" for p in ("step", "pairs", "integrate")], list(ns),
@@ -291,6 +298,7 @@ if args.floor:
 
 if args.mpi_scaling:
     import numpy as np
+
     from femdem.numba_setup import configure
     configure(threads=1)
     comm = case.comm

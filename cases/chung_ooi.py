@@ -7,11 +7,11 @@ tests over the whole range (sliding and sticking). Run:
 """
 
 import numpy as np
+from mpi4py import MPI
 
-from femdem.reference import chung_ooi as co
 from femdem.io.case import Case
 from femdem.io.history import write_summary
-from mpi4py import MPI
+from femdem.reference import chung_ooi as co
 
 case = Case("chung_ooi", __doc__.splitlines()[0],
             smoke={"quick": True}, comm=MPI.COMM_WORLD)

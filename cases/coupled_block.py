@@ -16,6 +16,7 @@ Writes results/coupled_block/summary.json and coupled_block.png.
 import time
 
 import numpy as np
+from mpi4py import MPI
 
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid
@@ -26,7 +27,6 @@ from femdem.dem.lattice import matched_law, simple_cubic
 from femdem.io.arguments import count, positive
 from femdem.io.case import Case
 from femdem.io.history import write_summary
-from mpi4py import MPI
 
 case = Case("coupled_block", __doc__.splitlines()[0],
             smoke={"core": 2, "margin": 1, "n_sub": 50}, comm=MPI.COMM_WORLD)

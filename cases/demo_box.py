@@ -9,6 +9,7 @@ Writes results/demo_box/: history.csv, summary.json, demo_box.png and ParaView f
 import math
 
 import numpy as np
+from mpi4py import MPI
 
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.dem.distributed import DistributedSimulation
@@ -17,7 +18,6 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
 from femdem.problems.element_tests import GRAIN_BYTES
-from mpi4py import MPI
 
 case = Case("demo_box", __doc__.splitlines()[0],
             smoke={"size": 4, "strain": 0.05}, comm=MPI.COMM_WORLD)

@@ -16,14 +16,22 @@ import statistics
 import time
 
 import numpy as np
+from mpi4py import MPI
 
-from femdem.problems.element_tests import (TriaxialCell, add_rock_options, check_cylinder, check_sample_size, isotropic,
-                                           rock_from, rock_sample, run_hours)
 from femdem.dem import LinearLaw, Particles, Plane, Simulation
 from femdem.io.arguments import count, number, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
-from mpi4py import MPI
+from femdem.problems.element_tests import (
+    TriaxialCell,
+    add_rock_options,
+    check_cylinder,
+    check_sample_size,
+    isotropic,
+    rock_from,
+    rock_sample,
+    run_hours,
+)
 
 case = Case("isotropic", __doc__.splitlines()[0],
             smoke={"size": 0.5, "strain": 0.05, "rate": 800.0, "timing_steps": 20}, comm=MPI.COMM_WORLD)
@@ -103,7 +111,7 @@ for far in (True, False) if spread else (True, False)[comm.rank::comm.size]:
     hist = History(case.path(f"history_{tag}.csv")) if writes else None
     t0 = time.perf_counter()
     res = isotropic(cell, args.p0, args.strain, args.rate / 3.0,
-                    callback=lambda r: hist and hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
+                    callback=lambda r, hist=hist: hist and hist.record(eps_v=r[0], p=r[1], broken=r[2], time=r[3]))
     if hist:
         hist.close()
     bal = cell.sim.energy_balance()
@@ -129,7 +137,8 @@ if comm.rank == 0:
     for tag in ("far", "nofar"):
         case.print(runs[tag].pop("report"))
     write_summary(case.path("summary.json"), {
-        "grains": len(sample.r), "dem_ranks": comm.size if spread else 1, "porosity": sample.porosity, "scale": args.scale, "size_mm": args.size,
+        "grains": len(sample.r), "dem_ranks": comm.size if spread else 1, "porosity": sample.porosity,
+        "scale": args.scale, "size_mm": args.size,
         "p0": args.p0, "rate": args.rate, "handover": args.handover, "update": args.update,
         "lock_spins": law_options["lock_spins"], "g_b_over_d00": rock.g_b_over_d00,
         **{k: {q: v for q, v in r.items() if q != "curve"} for k, r in runs.items()}, "timing": timing})

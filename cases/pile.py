@@ -23,6 +23,7 @@ import os
 import re
 
 import numpy as np
+from mpi4py import MPI
 
 from femdem.errors import InputError, StepOutgrownError
 from femdem.io.arguments import count, number, positive
@@ -31,8 +32,6 @@ from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
 from femdem.problems.pile import SMOKE, PileRun, PileScene, rock_strength
-from mpi4py import MPI
-
 
 # the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
 # relations between them are PileScene.check's
@@ -140,6 +139,7 @@ if alone:
     import femdem.continuum.fem  # noqa: F401
 if alone and case.rank == 0:
     import numba
+
     from femdem.numba_setup import configure
     configure(threads=min(numba.config.NUMBA_NUM_THREADS, os.cpu_count() or 1))
 
@@ -186,7 +186,7 @@ def jack(backend, tag):
                 case_state=case_state)
     except StepOutgrownError as e:   # (every rank) the state is saved: say how to go on, and stop
         ckpt.close()
-        raise SystemExit(str(e))
+        raise SystemExit(str(e)) from None
     if args.checkpoint_every:   # the finished run, so a resumed --compare / --all-dem does not redo it
         run.save(ckpt, 0, case_state)   # (collective)
     ckpt.close()
@@ -218,7 +218,8 @@ def jack(backend, tag):
         if np.any(col("F_tip_N") > 0) else None,
         "bonds_broken": int(col("bonds_broken")[-1]), "shell_disp_max_d50": float(col("shell_disp_d50").max()),
         "free_grains_in_shell_warning": run.warned_shell, "max_pile_overlap_d50": ov,
-        "energy": energy, "timers_s": timers, "timers_over_ranks_s": spread, "wall_setup_s": run.t_setup, "wall_jack_s": run.t_jack,
+        "energy": energy, "timers_s": timers, "timers_over_ranks_s": spread, "wall_setup_s": run.t_setup,
+        "wall_jack_s": run.t_jack,
         "wall_s": run.wall, "wall_s_before_resume": run.wall_before, "coupling_share": coupling / max(run.t_jack, 1e-300),
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
     }

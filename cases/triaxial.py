@@ -37,15 +37,26 @@ import argparse
 import time
 
 import numpy as np
+from mpi4py import MPI
 
-from femdem.problems.element_tests import (WALLS, CylinderCell, TriaxialCell, add_rock_options, check_cylinder,
-                                           check_sample_size, rock_from, rock_sample, roughness, run_hours,
-                                           softening_index, triaxial)
 from femdem.errors import InputError
 from femdem.io.arguments import number, positive
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
-from mpi4py import MPI
+from femdem.problems.element_tests import (
+    WALLS,
+    CylinderCell,
+    TriaxialCell,
+    add_rock_options,
+    check_cylinder,
+    check_sample_size,
+    rock_from,
+    rock_sample,
+    roughness,
+    run_hours,
+    softening_index,
+    triaxial,
+)
 
 # the rate study on the default sample (README): halving 200 -> 12.5/s, peak q and softening
 # index converged at 1, 2.5 and 5 MPa by 25/s; at 0.2 MPa neither did (the peak still -3.3 % from
@@ -79,7 +90,7 @@ MAX_INERTIAL = 1e-2   # above it a test is not quasi-static (GDR MiDi's dense-fl
 try:
     confinements = [float(c) * 1e6 for c in args.confinements.split(",")]
 except ValueError:
-    raise InputError(f"triaxial: --confinements must be numbers in MPa separated by commas, got '{args.confinements}'.")
+    raise InputError(f"triaxial: --confinements must be numbers in MPa separated by commas, got '{args.confinements}'.") from None
 if (not confinements or not all(0 < c <= 100e6 for c in confinements)
         or any(b <= a for a, b in zip(confinements, confinements[1:]))):
     raise InputError(f"triaxial: --confinements must be increasing numbers in (0, 100] MPa, e.g. 0.2,1,2.5; got "
@@ -177,13 +188,13 @@ if mine:
                 cell.sim.attach(comm)
             tag = f"{s3 / 1e6:g}MPa" + (f"_{rate:g}per_s" if args.rate_study else "")
             hist = History(case.path(f"history_{tag}.csv")) if comm.rank == 0 or not spread else None
-            record = lambda r: hist and hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
+            record = lambda r, hist=hist: hist and hist.record(eps_a=r[0], q=r[1], eps_v=r[2], broken=r[3], time=r[4])  # noqa: E731
             for r in test["rows"] if test else []:   # the rows before the checkpoint
                 record(r)
 
             coord0 = test["coordination0"] if test else cell.coordination()   # at installation
 
-            def offer(state):
+            def offer(state, coord0=coord0, s3=s3, rate=rate):
                 state["coordination0"] = coord0
                 state["for"] = (s3, rate)
                 run["test"] = state
@@ -317,5 +328,6 @@ if comm.rank == 0:
                + (f"{transition / 1e6:.3g} MPa (between {bracket[0] / 1e6:g} and {bracket[1] / 1e6:g})" if transition
                   else "n/a (not bracketed by the confinements)")
                + "; q_peak " + "/".join(f"{r['q_peak'] / 1e6:.2f}" for r in rows) + " MPa; softening index "
-               + "/".join(f"{r['softening_index']:.2f}" for r in rows) + f" at {', '.join(f'{c / 1e6:g}' for c in confinements)} MPa")
+               + "/".join(f"{r['softening_index']:.2f}" for r in rows)
+               + f" at {', '.join(f'{c / 1e6:g}' for c in confinements)} MPa")
 case.wait()

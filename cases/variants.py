@@ -24,12 +24,13 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
+from mpi4py import MPI
+
 from femdem.errors import InputError
 from femdem.io.arguments import count
 from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import write_summary
-from mpi4py import MPI
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 VARIANTS = {"baseline": [], "authors": ["--update", "authors"], "no-spin-lock": ["--no-spin-lock"],
@@ -141,9 +142,11 @@ write_summary(case.path("summary.json"), {
                "fig3": f"softening index > {SOFTENING:g} at the lowest confinement and <= {HARDENING:g} at the highest"}})
 
 import matplotlib  # noqa: E402
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 fig, ax = plt.subplots(1, 3, figsize=(15, 4))
 width = 0.8 / len(rows)
 for k, r in enumerate(rows):

@@ -12,12 +12,13 @@ R(10h) bridging/fem: <value> layer/fem: <value> bridging/fdm: <value> layer/fdm:
 
 
 
-from femdem.reference.wave_bar import reflection
+from mpi4py import MPI
+
 from femdem.io.arguments import count, number
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from femdem.reference.wave_bar import reflection
 from femdem.timing import Timer
-from mpi4py import MPI
 
 DIRECTIONS = {"c2d": "continuum -> DEM", "d2c": "DEM -> continuum"}
 

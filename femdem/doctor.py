@@ -17,9 +17,9 @@ def _check(name, fn):
 
 
 def _numba():
+    import numba
     import numpy as np
     from numba import njit, prange
-    import numba
 
     @njit(parallel=True)
     def total(a):
@@ -97,8 +97,8 @@ def versions():
         except Exception as exc:
             out[mod] = f"missing ({type(exc).__name__})"
     try:
-        import dolfinx_solver  # noqa: F401
         import dolfinx
+        import dolfinx_solver  # noqa: F401
         from petsc4py import PETSc
         out["dolfinx"] = dolfinx.__version__
         out["petsc"] = ".".join(map(str, PETSc.Sys.getVersion()))
@@ -118,6 +118,7 @@ def clear_cache(root=None):
     cached kernel on its own file's time stamp only, so a kernel that inlines a function from
     another module keeps the old code after that module changes. Returns (files, bytes)."""
     import os
+
     import numba
     roots = [root] if root else [os.path.dirname(os.path.abspath(__file__))]
     if root is None and numba.config.CACHE_DIR:
@@ -137,8 +138,8 @@ def clear_cache(root=None):
 def main(argv=None):
     """Print versions and run the checks; exit code 1 if any check failed. ``--clear-cache``
     first deletes the compiled-kernel cache (see ``clear_cache``)."""
-    from mpi4py import MPI
     import numba
+    from mpi4py import MPI
     comm = MPI.COMM_WORLD
     argv = sys.argv[1:] if argv is None else list(argv)
     lines = [f"femdem doctor: {comm.size} MPI rank(s), {numba.get_num_threads()} Numba thread(s) per rank"]

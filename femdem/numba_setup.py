@@ -14,6 +14,7 @@ def configure(threads=None, threading_layer="omp"):
     a later different choice is refused. Returns the settings in force
     {"threads", "threading_layer"}."""
     import numba
+
     from .errors import InputError
     if threading_layer is not None:
         order = {"omp": ["omp", "tbb", "workqueue"], "tbb": ["tbb", "omp", "workqueue"],

@@ -5,6 +5,7 @@ import hashlib
 import json
 import os
 
+
 def mesh_path(name, params, folder=None):
     """A file name that changes whenever a parameter does, in ``folder`` (default: the meshes
     folder of femdem's cache, ``$FEMDEM_CACHE/meshes``, results/meshes without it)."""

@@ -34,13 +34,13 @@ def build(length=1.0, width=1.0, size=0.25, order=1, structured=False, path=None
             gmsh.option.setNumber("Mesh.MeshSizeMax", size)
             gmsh.option.setNumber("Mesh.MeshSizeMin", size)
             if structured:
-                for dim, tag in gmsh.model.getEntities(1):
+                for _dim, tag in gmsh.model.getEntities(1):
                     a, b = gmsh.model.getParametrizationBounds(1, tag)
                     p0 = gmsh.model.getValue(1, tag, [a[0]])
                     p1 = gmsh.model.getValue(1, tag, [b[0]])
                     n = max(1, round(sum((u - v) ** 2 for u, v in zip(p0, p1)) ** 0.5 / size))
                     gmsh.model.mesh.setTransfiniteCurve(tag, n + 1)
-                for dim, tag in gmsh.model.getEntities(2):
+                for _dim, tag in gmsh.model.getEntities(2):
                     gmsh.model.mesh.setTransfiniteSurface(tag)
                 gmsh.model.mesh.setTransfiniteVolume(vol)
             finish(gmsh, p, order)

@@ -158,7 +158,7 @@ class MultiBlockGrid:
         self.remap = inverse.ravel()
         self.zone_nodes = np.concatenate([self.remap[b.zone_nodes + o] for b, o in zip(self.blocks, self.node_offset)])
         self.zone_colors = np.concatenate([b.zone_colors + 8 * k for k, b in enumerate(self.blocks)])
-        for name, parts in self.faces.items():
+        for _name, parts in self.faces.items():
             for b, f in parts:
                 self.blocks[b]._face(f)
 

@@ -13,16 +13,15 @@ Boundary conditions (``bcs.py``) name gmsh physical groups.
 import dataclasses
 
 import dolfinx_solver  # noqa: F401  (must come before dolfinx/petsc4py: loads the wheel's PETSc/MPI)
-
 import numpy as np
 import ufl
-from numba import njit
 from dolfinx import fem, geometry, la
 from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
+from numba import njit
 from petsc4py import PETSc
 
-from ..errors import InputError, positive, in_range
+from ..errors import InputError, in_range, positive
 from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, outside_error
 from .bcs import boundary_conditions
 

@@ -558,7 +558,7 @@ class LayerExplicit(Scheme):
         # the first DEM step moved the shell at the old velocity: put it on the new path
         cp._set_shell(cp.vS, cp.X_S + u_T + dt * cp.vS)
         if cp.exchange == "average":
-            for j in range(1, n):
+            for _j in range(1, n):
                 cp._total += cp._dem_step()
             cp._f_kick = cp._total / n
         elif n > 1 or ahead:
@@ -650,7 +650,7 @@ class BridgingMultipliers(Bridging):
         dv = cp.vS - vd
         cp.port.constrain(dv, vb)
         cp._impulse, cp._lambda = md[:, None] * dv, L
-        for j in range(1, n):
+        for _j in range(1, n):
             cp._impulse += self.tied_substep(lambda v: cp.vS - v)
         # momentum: the continuum is owed what the DEM shell took beyond -Dt Lambda
         cp._carry = -cp._impulse - Dt * cp._lambda
@@ -686,7 +686,8 @@ class BridgingMultipliers(Bridging):
         z = pre * r
         d = z.copy()
         rz = dot(r, z)
-        for k in range(1, 30 * cp.n_shell + 1):
+        most = 30 * cp.n_shell
+        for _ in range(most):
             Ad = A(d)
             alpha = rz / dot(d, Ad)
             x += alpha * d
@@ -697,7 +698,7 @@ class BridgingMultipliers(Bridging):
             z = pre * r
             rz, rz_old = dot(r, z), rz
             d = z + (rz / rz_old) * d
-        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {k} CG iterations "
+        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {most} CG iterations "
                            f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e}).")
 
 

@@ -4,12 +4,12 @@ Conventions for the whole package: SI units; contact normal forces are positive 
 compression; the contact normal n points from particle i to particle j (or to the wall).
 """
 
-from .particles import Particles, FIXED, SPIN_LOCKED, DRIVEN
-from .laws import LinearLaw, HertzMindlinLaw
-from .walls import Plane, Cylinder, Revolution, Wall
+from .laws import HertzMindlinLaw, LinearLaw
+from .particles import DRIVEN, FIXED, SPIN_LOCKED, Particles
 from .servo import Servo
 from .simulation import Simulation
 from .softrock import BondDamageLaw, SoftRock
+from .walls import Cylinder, Plane, Revolution, Wall
 
 __all__ = [
     "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",

@@ -21,10 +21,10 @@ from ..errors import InputError
 from . import kernels as K
 from . import stepper as ST
 from .domain import SlabDomain
-from .slabs import Halo, Slabs, migrate, pair_keys
-from .neighbours import reverse_list, build_list, cell_order
+from .neighbours import build_list, cell_order, reverse_list
 from .particles import Particles
 from .simulation import Simulation
+from .slabs import Halo, Slabs, migrate, pair_keys
 from .walls import N_REACT
 
 # the pair histories' keys: ids below 2**31 pack into one int64

@@ -125,7 +125,7 @@ class SlabDomain(SerialDomain):
         comm = self.sim.comm
         if isinstance(value, np.ndarray):
             out = np.empty_like(value)
-            from mpi4py import MPI   # (not at the top: a serial scene never loads MPI)
+            from mpi4py import MPI  # (not at the top: a serial scene never loads MPI)
             comm.Allreduce(np.ascontiguousarray(value), out, op=MPI.SUM)
             return out
         return comm.allreduce(value)

@@ -29,7 +29,6 @@ from .softrock.calibration import MAASTRICHT_PSD
 from .walls import Cylinder, Plane
 
 
-
 def draw_diameters(n, psd=MAASTRICHT_PSD, scale=1.0, rng=None):
     """``n`` diameters (m) whose mass distribution follows ``psd`` = (percent passing,
     diameters), every diameter times ``scale`` (the upscaling factor S)."""

@@ -14,8 +14,8 @@ from ..timing import Timer
 from . import eigen_step as EIG
 from . import kernels as K
 from . import stepper as ST
-from .neighbours import build_list, cell_order, transfer_history
 from .domain import SerialDomain
+from .neighbours import build_list, cell_order, transfer_history
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
 from .walls import N_GEOM, N_REACT, PREV, Cylinder, Plane, Wall
@@ -190,7 +190,8 @@ class Simulation:
                 k = bad[np.argmax(over[bad])]
                 raise InputError(
                     f"Simulation: particle {k} (radius {r[k]:.4g} m) overlaps wall '{wl.name}' by "
-                    f"{over[k]:.4g} m{' (its activation gap counted)' if wl.gap else ''} {when} ({bad.size} particles overlap more than "
+                    f"{over[k]:.4g} m{' (its activation gap counted)' if wl.gap else ''} {when} "
+                    f"({bad.size} particles overlap more than "
                     f"initial_wall_overlap={tol} of their radius). Move the wall or the particles apart."
                 )
         planes = [wl for wl in self.walls if isinstance(wl, Plane)]
@@ -619,8 +620,9 @@ class Simulation:
         if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
             self._wall_lists()   # walls moved by hand since their lists were made
         k, status = fn(int(nsteps), self.law.params, self.wparams, self.wkind, g, wv, self._wref,
-                       self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, self.x_ref,
-                       p.ncontact, p.f_ext, p.share, self._fw, self._tw, self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
+                       self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m,
+                       self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact, p.f_ext, p.share, self._fw, self._tw,
+                       self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
                        self.touch, self.cf, self.events, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
                        self._chunks, self._pair_out, self._int_out)
         wall = time.perf_counter() - t0

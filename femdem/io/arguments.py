@@ -18,7 +18,7 @@ def number(kind=float, lo=None, hi=None, lo_open=False, hi_open=False, hint=""):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
         if kind is float and not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
         low = lo is not None and (value <= lo if lo_open else value < lo)

@@ -43,6 +43,7 @@ class Case:
         # Numba configured here, once per case: OpenMP threads, one pool per rank sharing the
         # node's cores rather than oversubscribing (an explicit NUMBA_NUM_THREADS is kept)
         import numba
+
         from ..numba_setup import configure
         threads = None
         if "NUMBA_NUM_THREADS" not in os.environ:

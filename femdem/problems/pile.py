@@ -45,8 +45,8 @@ from mpi4py import MPI
 
 from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
 from ..dem.particles import DRIVEN
-from ..dem.servo import Area, Length
 from ..dem.sample import Sample, solid_volume
+from ..dem.servo import Area, Length
 from ..dem.softrock import SoftRock
 from ..dem.walls import cone_pile
 from ..errors import InputError
@@ -436,8 +436,8 @@ def rock_strength(scene, strain=0.04, rate=200.0, cache_dir=SAMPLES):
     ``rate`` 1/s to ``strain``), and the Mohr-Coulomb envelope through the peaks: c (Pa), phi
     (degrees). Cached as JSON beside the samples."""
     cache_dir = samples_dir(cache_dir)
-    from .element_tests import triaxial
     from .cavity import mohr_coulomb_fit
+    from .element_tests import triaxial
     rock, e = scene.rock, 7.0 * scene.d50
     confinements = [scene.p0, 5.0 * scene.p0, 20.0 * scene.p0]
     key = scene.key("scale", "porosity", "seed", "p0") + f"_{strain:g}_{rate:g}"
@@ -489,6 +489,7 @@ def far_field(scene, backend, E, nu, comm):
     overlap = Overlap(cylinder_core(rc, zb), thickness=t)
     if backend == "fem":
         from meshes import load, pile_chamber
+
         from ..continuum.fem import FEMContinuum
         path = pile_chamber.build(R=Rc, H=Hc, r_dem=rc, d_dem=Hc - zb, t=t, size=h, growth=0.25,
                                   comm=comm, angle=scene.sector)

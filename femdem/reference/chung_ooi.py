@@ -8,7 +8,6 @@ more ranks spread it over them (DistributedSimulation; every call is then collec
 import math
 
 import numpy as np
-
 from mpi4py import MPI
 
 from ..dem import FIXED, HertzMindlinLaw, Particles, Plane, Simulation

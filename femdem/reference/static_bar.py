@@ -12,7 +12,7 @@ import numpy as np
 from ..coupling import Coupling, Overlap, halfspace_core
 from ..dem import Simulation
 from ..dem.lattice import matched_law, simple_cubic
-from .wave_bar import D, E, RHO, bar_continuum
+from .wave_bar import RHO, D, E, bar_continuum
 
 
 def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, shell=4, force=1.0,

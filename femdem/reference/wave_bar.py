@@ -34,6 +34,7 @@ def bar_continuum(backend, nc, comm, extra_bcs=(), damping=0.0):
                          mode="dynamic", bcs=rollers, damping=damping, comm=comm)
         return c, c.grid.x
     from meshes import load, prism
+
     from ..continuum.fem import FEMContinuum
     c = FEMContinuum(load(prism.build(length=nc * D, width=D, size=D, structured=True, comm=comm), comm), E, 0.0, rho=RHO,
                      mode="dynamic", bcs=rollers, damping=damping)

@@ -4,9 +4,8 @@
 
 import numpy as np
 import pytest
-from mpi4py import MPI
-
 import test_contract as contract
+from mpi4py import MPI
 
 from femdem.continuum.fem import FEMContinuum
 from meshes import load, prism, thick_cylinder

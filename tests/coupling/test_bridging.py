@@ -4,9 +4,9 @@ sub-cycling and the energy ledger."""
 
 
 import numpy as np
-from mpi4py import MPI
 import pytest
 from lattices import RHO, D, E, cube, lattice, lattice_sim
+from mpi4py import MPI
 
 from femdem.continuum.fdm import FDMContinuum
 from femdem.continuum.fdm_grid import box_grid

@@ -3,11 +3,10 @@ motions, the coupled energy ledger and sub-cycling, on a matched simple-cubic la
 
 import numpy as np
 import pytest
+from lattices import D, cube, lattice, lattice_sim
 
 from femdem.coupling import Coupling, Overlap, box_core
 from femdem.errors import InputError, InstabilityError
-
-from lattices import D, cube, lattice, lattice_sim
 
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[-1e-4, 0.2e-4, 0.0], [0.2e-4, -2e-4, 0.1e-4], [0.0, 0.1e-4, -1.5e-4]])

@@ -3,9 +3,9 @@ reflects, that the coupled ledger closes, and that sub-cycling changes little.""
 
 
 import pytest
+from mpi4py import MPI
 
 from femdem.reference.wave_bar import reflection
-from mpi4py import MPI
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])

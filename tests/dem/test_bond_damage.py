@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from femdem.dem.softrock.bond import (P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, bond_update_authors,
-                                      new_state)
+from femdem.dem.softrock.bond import P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, bond_update_authors, new_state
 
 R = 50e-6                                 # m, grain radius (d00-scale grains)
 UC = 0.061 * 100e-6                       # m, softening length
@@ -100,7 +99,7 @@ def test_mixed_paths_end_on_the_surface_and_dissipate(refine):
         s = new_state()
         D_prev = 0.0
         total = 0.0
-        for step in range(400 * refine // 20):
+        for _step in range(400 * refine // 20):
             d = rng.normal(size=5) * scale + np.array([0.3, 0.2, 0.0, 0.1, 0.0]) * scale
             N, V0, V1, M0, M1, D, f, diss, _, _ = cp_step(P, s, *d)
             assert f <= 1e-8

@@ -73,7 +73,7 @@ def test_tension_break_records_the_event_locks_spins_and_hands_over_smoothly():
     sim.install_bonds([[0, 1]])
     assert not (p.flags & SPIN_LOCKED).any()
     peak, prev, jump = 0.0, 0.0, 0.0
-    for k in range(20000):
+    for _k in range(20000):
         drive(p, sim, (0.1, 0, 0))
         fx = -sim.cf[0, 0]
         peak = max(peak, fx)

@@ -6,13 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from test_stability import falling_grains, settled_column
 
 from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
 from femdem.dem import eigen_step as EIG
 from femdem.dem.softrock import SoftRock
 from femdem.errors import InputError, InstabilityError
-
-from test_stability import falling_grains, settled_column
 
 
 def bonded_lattice(n=3, seed=0, **options):

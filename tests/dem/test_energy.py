@@ -1,9 +1,9 @@
 """Energy conservation and the energy ledger."""
 
 import pytest
+from scenes import gas_in_box
 
 from femdem.dem import LinearLaw
-from scenes import gas_in_box
 
 
 def test_undamped_elastic_scene_conserves_energy():
@@ -50,6 +50,7 @@ def test_applied_forces_accelerate_and_their_work_is_booked():
     """Loads on two free grains: each gains F t / m of velocity, the ledger books F.v dt, and
     a load on a fixed grain moves nothing and does no work."""
     import numpy as np
+
     from femdem.dem import FIXED, Particles, Simulation
     p = Particles([[0, 0, 0], [1, 0, 0], [2, 0, 0]], 0.01, density=1000.0, flags=[0, 0, FIXED])
     sim = Simulation(p, LinearLaw(kn=1e3), dt=1e-3)
@@ -70,6 +71,7 @@ def test_servo_wall_work_is_booked_with_the_force_at_both_ends_of_its_moves(wall
     the wall's work (7e-7 measured). Booked with one end's force (the contact kernel's), it
     was off by the sum of F dv dt / 2: 9.6e-4 here."""
     import numpy as np
+
     from femdem.dem import Cylinder, Particles, Plane, Servo, Simulation
     R = 1e-3
     if wall == "plane":

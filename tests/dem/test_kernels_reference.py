@@ -380,7 +380,8 @@ def test_kernel_equals_the_python_reference(handover, update):
     """Three steps of the kernel on a bonded cluster (random velocities and spins, the
     bonds pushed into yield and damage) against the reference, pair by pair."""
     p = bonded_cluster()
-    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update), dt=1e-8, reorder_every=0, allow_unstable_dt=True,
+    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update), dt=1e-8,
+                     reorder_every=0, allow_unstable_dt=True,
                      blowup_factor=1e30)
     n = p.n
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
@@ -395,7 +396,7 @@ def test_kernel_equals_the_python_reference(handover, update):
     for q, (a, b) in enumerate(pairs):
         ref_hist[q] = hist[order[(a, b)]]
     rng = np.random.default_rng(11)
-    for step in range(3):
+    for _step in range(3):
         dt = 2e-8
         fi, ti, nci = sim._pair_kernel(dt)
         ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)

@@ -239,7 +239,7 @@ def test_history_when_i_and_j_swap(case):
     law0 = make()
     p, law, sim = two_grains(make, bonded, onset_gap(law0, bonded) - 4e-3 * R)
     j = p.index_of([1])[0]
-    for k in range(40):                   # a history with a tangential spring and a bond state
+    for _k in range(40):                   # a history with a tangential spring and a bond state
         p.v[j] = (-1e-3, 2e-3, 0.5e-3)
         p.w[j] = (30.0, -20.0, 10.0)
         sim.step()

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from scenes import gas_in_box, random_packing
 
 from femdem.dem import LinearLaw
 from femdem.dem.neighbours import build_list
-from scenes import gas_in_box, random_packing
 
 
 def brute_pairs(x, r, extra):

@@ -4,8 +4,7 @@ measured, an unreachable porosity refused with what was reached, bonds by gap, s
 import numpy as np
 import pytest
 
-from femdem.dem.sample import (MAASTRICHT_PSD, Sample, coordination, draw_diameters, measured_porosity,
-                               radius_expansion)
+from femdem.dem.sample import MAASTRICHT_PSD, Sample, coordination, draw_diameters, measured_porosity, radius_expansion
 from femdem.errors import InputError
 
 BOX = [0.6e-3] * 3  # m: some 180 Maastricht grains at n = 0.52

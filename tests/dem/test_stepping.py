@@ -210,6 +210,7 @@ def test_chunks_are_shared_only_by_a_scene_that_outgrows_the_cache(monkeypatch):
     checkpoint (a resumed run cuts the same chunks), and the run's positions do not depend on
     the kind."""
     import pickle
+
     from femdem.dem import kernels as K
     from femdem.dem import simulation
     kinds = []

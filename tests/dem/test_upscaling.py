@@ -15,8 +15,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 from femdem.dem.softrock import SoftRock
+from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 
 SIZE = 0.6e-3                                   # m, cube edge at S = 1 (about 180 grains)
 GRID = np.linspace(0.005, 0.035, 13)            # volumetric strains compared

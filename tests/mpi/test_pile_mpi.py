@@ -21,7 +21,6 @@ from mpi4py import MPI
 
 from femdem.problems.pile import SMOKE, PileRun, PileScene
 
-
 KEYS = ("F_total_N", "F_tip_N", "bonds_broken", "shell_disp_d50", "continuum_J", "strain_J")
 
 

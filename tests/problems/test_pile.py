@@ -93,8 +93,8 @@ def test_sector_porosity_of_a_single_sphere():
 
 
 def test_mesh_whose_tags_do_not_match_is_refused(tmp_path):
-    from meshes import load, pile_chamber
     from femdem.coupling import Overlap, cylinder_core
+    from meshes import load, pile_chamber
     comm = MPI.COMM_SELF
     md = load(pile_chamber.build(R=0.01, H=0.01, r_dem=0.002, d_dem=0.004, t=0.001, size=0.001, angle=90.0,
                                  path=str(tmp_path / "c.msh"), comm=comm), comm)
@@ -144,7 +144,8 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
                   [1.25e-3, 0.0, 5e-3],    # over the shell, in the air: does not
                   [0.5e-3, 0.0, 2e-3]])    # in the core
     p = SimpleNamespace(x=x, flags=np.zeros(3, np.int64))
-    fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p, domain=SimpleNamespace(owned_rows=lambda: 3)), _z_top=3e-3, _sum=lambda v: v,
+    fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p, domain=SimpleNamespace(owned_rows=lambda: 3)),
+                           _z_top=3e-3, _sum=lambda v: v,
                            cp=None)
     assert PileRun.free_grains_in_shell(fake) == 1
     # the bridging handshake ties its shell grains without driving them: they are the shell, not intruders

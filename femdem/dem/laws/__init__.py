@@ -27,8 +27,8 @@ What a law declares beside them, so that the engine has no law-specific branches
   reach, dt, bounds, out)``: j's side of each listed pair in ``cf[k]`` (``kernels.N_CF``,
   written with ``write_pair_record``), i's side summed over its row into ``fi``, ``ti``,
   ``nci`` (``write_row_sums``, for every particle of the chunk); the base class gives the
-  shared one (``kernels.pair_forces`` around ``pair_force``); a law with pair moments brings its own (the soft-rock ``BondDamageLaw``,
-  ``femdem.dem.softrock``, whose ``pair_force`` then serves the particle-wall contacts);
+  shared one (``kernels.pair_forces`` around ``pair_force``); a law with pair moments brings
+  its own (the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``, whose ``pair_force`` then serves the particle-wall contacts);
 - ``output_slots``: the named per-chunk outputs its kernel fills (``kernels.OUTPUT_SLOTS``;
   the others stay zero);
 - ``pair_events``: whether the kernel flags pairs in ``events`` (then counted in the
@@ -37,7 +37,7 @@ What a law declares beside them, so that the engine has no law-specific branches
   rock's ``BondBook``: bond counts, broken-bond records, spin locks).
 """
 
-from .linear import LinearLaw
 from .hertz import HertzMindlinLaw
+from .linear import LinearLaw
 
 __all__ = ["LinearLaw", "HertzMindlinLaw"]

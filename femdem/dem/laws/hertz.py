@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ...errors import check_known, positive, in_range
+from ...errors import check_known, in_range, positive
 from .base import ContactLaw, tangential_spring
 
 _ESTAR, _GSTAR, _MU, _ALPHA, _DREF = range(5)

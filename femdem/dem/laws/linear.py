@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ...errors import InputError, check_known, positive, in_range
+from ...errors import InputError, check_known, in_range, positive
 from .base import ContactLaw, tangential_spring
 
 # Layout of the parameter array.

@@ -55,9 +55,22 @@ import numpy as np
 from numba import njit, prange
 
 from ...errors import InputError, check_known, positive
-from ..kernels import (N_OUT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_DN, O_DT, O_HANDOVER, O_INTACT, O_STRAIN,
-                       O_UNCONVERGED, contact_kinematics, write_pair_record, write_row_sums)
 from ..binding import bind
+from ..kernels import (
+    N_OUT,
+    O_ACTIVE,
+    O_BOND_DISS,
+    O_DN,
+    O_DT,
+    O_EVENTS,
+    O_HANDOVER,
+    O_INTACT,
+    O_STRAIN,
+    O_UNCONVERGED,
+    contact_kinematics,
+    write_pair_record,
+    write_row_sums,
+)
 from ..laws.base import ContactLaw, rotate_tangent
 from ..laws.linear import P_GA, P_KS_RATIO, LinearLaw, linear_kn, linear_pair_force
 from . import bond as B
