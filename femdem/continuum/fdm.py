@@ -255,10 +255,28 @@ class FDMContinuum(Continuum):
     """Elastic continuum on a hexahedral grid (``fdm_grid.box_grid`` / ``annulus_grid`` /
     ``sphere_shell_grid``).
 
-    Parameters as the FEM back-end: ``E``, ``nu``, ``rho``, ``bcs`` (by face name; rollers
-    and tractions on any face, dashpots on absorbing faces), ``mode`` "static"/"dynamic",
-    ``alpha`` (local damping for statics), ``damping`` (mass-proportional damping rate in
-    dynamic mode, 1/s: dynamic relaxation), ``comm``, ``allow_unstable_dt``.
+    Parameters
+    ----------
+    grid : femdem.continuum.fdm_grid grid
+        Nodes, zones and named faces.
+    E : float
+        Young's modulus, Pa.
+    nu : float
+        Poisson ratio.
+    rho : float, optional
+        Density, kg/m^3 (default 1).
+    bcs : sequence, optional
+        By face name: rollers and tractions (Pa) on any face, dashpots on absorbing faces.
+    mode : "static" or "dynamic", optional
+        Static: stepped to equilibrium with local damping ``alpha``; dynamic: explicit steps.
+    alpha : float, optional
+        Local damping of the static mode (default 0.8).
+    damping : float, optional
+        Mass-proportional damping rate in dynamic mode, 1/s (dynamic relaxation; default 0).
+    comm : MPI communicator
+        The ranks that call its steps together (the grid lives on rank 0 of it).
+    allow_unstable_dt : bool, optional
+        Accept a step above the stable one (default False).
     """
 
     def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, damping=0.0, comm=None,

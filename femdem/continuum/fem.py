@@ -80,12 +80,31 @@ def _central_difference(ai, aj, av, u, v, fe, mass, inv_mass, C, held, damping, 
 class FEMContinuum(Continuum):
     """Elastic continuum on a gmsh mesh read by ``dolfinx.io.gmsh`` (a MeshData).
 
-    Parameters: ``mesh_data`` (MeshData with facet tags and physical groups), ``E`` (Pa),
-    ``nu``, ``rho`` (kg/m^3), ``degree`` 1 or 2, ``bcs`` (see module doc), ``mode``
-    "static" or "dynamic", ``solver`` "direct" or "iterative", ``rtol`` for CG, ``damping``
-    (mass-proportional damping rate in dynamic mode, 1/s: dynamic relaxation), ``compiled``
-    (dynamic mode on one rank: explicit steps in compiled code over the assembled operators;
-    False: PETSc's vector operations, the reference they are tested against).
+    Parameters
+    ----------
+    mesh_data : dolfinx.io.gmsh.MeshData
+        The mesh with its facet tags and physical groups (``meshes/``).
+    E : float
+        Young's modulus, Pa.
+    nu : float
+        Poisson ratio, -0.99 < nu < 0.5.
+    rho : float, optional
+        Density, kg/m^3 (default 1).
+    degree : 1 or 2, optional
+        Lagrange element degree (default 1).
+    bcs : sequence, optional
+        Boundary conditions by physical group (module doc): rollers, tractions (Pa), dashpots.
+    mode : "static" or "dynamic", optional
+        Solved for equilibrium, or stepped explicitly with a lumped mass (default "static").
+    solver : "direct" or "iterative", optional
+        The static solve (default "direct"); ``rtol`` is CG's relative tolerance.
+    damping : float, optional
+        Mass-proportional damping rate in dynamic mode, 1/s (dynamic relaxation; default 0).
+    allow_unstable_dt : bool, optional
+        Accept a step above the stable one (default False).
+    compiled : bool, optional
+        Dynamic mode on one rank: explicit steps in compiled code over the assembled operators
+        (default True); False: PETSc's vector operations, the reference they are tested against.
     """
 
     def __init__(self, mesh_data, E, nu, rho=1.0, degree=1, bcs=(), mode="static", solver="direct", rtol=1e-12,

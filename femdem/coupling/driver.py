@@ -58,25 +58,54 @@ _TIES = ("multiplier", "penalty")
 
 
 class Coupling:
-    """A DEM ``sim`` (on rank 0) coupled to a ``continuum`` through an ``overlap``.
+    """A DEM ``sim`` coupled to a ``continuum`` through an ``overlap``.
 
-    ``handshake``: "layer" or "bridging" (dynamic continuum only; see the module doc).
-    ``tie`` (bridging): "multiplier" (exact velocity ties) or "penalty" (position springs of
-    stiffness ``penalty`` m_d / Dt^2 per grain; 0 < penalty <= 0.5).
-    ``fit_dt``: set the DEM step to ``safety`` times the smaller of its stable step (after the
-    bridging shares are applied) and the continuum's stable step over ``n_sub``.
-    ``n_sub``: DEM steps per continuum step (None: the largest integer that keeps the
-    continuum step below ``safety`` times its stable step; for the layer handshake the
-    stable step of the continuum with the shell's contact springs on it, ``omega_shell``). ``cg_tol``: relative residual
-    of the multiplier solve (the tie holds to that fraction of the velocity gap it closes).
-    ``exchange``: "sample" (the shell force at the continuum step's start) or "average" (the
-    mean over its n DEM steps, handed to the next continuum step). ``subtract_initial``:
-    hand over shell forces relative to the first step's (a pre-stressed DEM against a
-    stress-free continuum). ``relaxation``: factor on the continuum update in quasi-static
-    mode (0 < r <= 1). ``solve_options``: passed to the continuum's ``solve()`` (e.g. the
-    FDM's ``tol``). ``pad`` (m): shell centres outside the continuum by at most this much
-    (a grain of a free surface standing a little above the mesh's top) are tied to the
-    nearest cell, the field extrapolated from it.
+    Parameters
+    ----------
+    sim : femdem.dem.Simulation or DistributedSimulation
+        The DEM zone (on rank 0; a DistributedSimulation spread over the coupling's ranks).
+    continuum : femdem.continuum.Continuum
+        The far field (``FEMContinuum`` or ``FDMContinuum``).
+    overlap : femdem.coupling.Overlap
+        The shell where the two meet.
+    handshake : "layer" or "bridging", optional
+        Forces one way and displacements the other, or blended energies tied in the shell
+        (dynamic continuum only; module doc). Default "layer".
+    n_sub : int, optional
+        DEM steps per continuum step (None: the largest integer that keeps the continuum step
+        below ``safety`` times its stable step; for the layer handshake the stable step of the
+        continuum with the shell's contact springs on it, ``omega_shell``).
+    exchange : "sample" or "average", optional
+        The shell force at the continuum step's start, or the mean over its n DEM steps handed
+        to the next continuum step (default "sample").
+    subtract_initial : bool, optional
+        Hand over shell forces relative to the first step's (a pre-stressed DEM against a
+        stress-free continuum; default True).
+    relaxation : float, optional
+        Factor on the continuum update in quasi-static mode, 0 < r <= 1 (default 1).
+    safety : float, optional
+        Fraction of the stable steps taken (default 0.9).
+    solve_options : dict, optional
+        Passed to the continuum's ``solve()`` (e.g. the FDM's ``tol``).
+    fit_dt : bool, optional
+        Set the DEM step to ``safety`` times the smaller of its stable step (after the
+        bridging shares are applied) and the continuum's stable step over ``n_sub``.
+    cg_tol : float, optional
+        Relative residual of the multiplier solve (the tie holds to that fraction of the
+        velocity gap it closes; default 1e-9).
+    tie : "multiplier" or "penalty", optional
+        Bridging: exact velocity ties, or position springs of stiffness ``penalty`` m_d / Dt^2
+        per grain.
+    penalty : float, optional
+        0 < penalty <= 0.5 (default 0.5).
+    comm : MPI communicator, optional
+        The ranks that step the coupled scene together (default the continuum's).
+    timer : femdem.timing.Timer, optional
+        A timer to book the phases into (default its own).
+    pad : float, optional
+        Shell centres outside the continuum by at most this much, m (a grain of a free surface
+        standing a little above the mesh's top), are tied to the nearest cell, the field
+        extrapolated from it (default 0).
     """
 
     def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",

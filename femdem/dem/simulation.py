@@ -80,10 +80,38 @@ def last_level_cache_bytes():
 class Simulation:
     """A DEM scene: particles, one contact law, walls, gravity, damping, time stepping.
 
-    ``Simulation(particles, law, walls=[...], servos=[...], **options)``; options and their
-    defaults are in ``Simulation.defaults()`` (unknown names are refused with a suggestion).
     Time is in s, energies in J. After each step, walls carry their reactions, particles
-    their forces, torques and contact counts, and ``ledger`` the energy balance.
+    their forces, torques and contact counts, and ``energy_balance()`` the ledger.
+
+    Parameters
+    ----------
+    particles : femdem.dem.Particles
+        The grains (positions m, radii m, masses kg, ...).
+    law : femdem.dem.laws.ContactLaw
+        The contact law: ``LinearLaw``, ``HertzMindlinLaw`` or the soft rock's ``BondDamageLaw``.
+    walls : sequence of femdem.dem.Wall, optional
+        ``Plane``, ``Cylinder`` or ``Revolution`` walls.
+    servos : sequence of femdem.dem.Servo, optional
+        Servos that move walls to hold a stress.
+    gravity : 3 floats, optional
+        m/s^2 (default none).
+    dt : float, None or "auto", optional
+        The step, s; None (default): ``safety`` times the stable step; "auto": that, derived
+        again at every list rebuild.
+    safety : float, optional
+        Fraction of the stable step taken when ``dt`` is None or "auto" (default 0.8).
+    local_damping : float, optional
+        PFC's local damping coefficient alpha, 0 <= alpha < 1 (default 0; 0.7 for statics).
+    viscous_damping : float, optional
+        Mass-proportional damping rate, 1/s (default 0).
+    skin : float, optional
+        Neighbour-list skin, m (default 0.2 mean diameters).
+    step_bound : "gershgorin" or "eigen", optional
+        The bound on the network's largest eigenvalue behind the stable step (docs/dem.md).
+    threads, parallel, timer, reorder_every, allow_unstable_dt, initial_wall_overlap,
+    blowup_factor, on_outgrown : optional
+        The rest of ``Simulation.defaults()``, each explained there. Unknown names are refused
+        with a suggestion.
     """
 
     @staticmethod

@@ -109,10 +109,23 @@ class Wall:
 
 
 class Plane(Wall):
-    """Infinite plane through ``point`` (m); ``normal`` points towards the particles.
+    """Infinite plane through ``point``; ``normal`` points towards the particles.
 
-    ``velocity`` (m/s) translates the plane; ``material`` is a dict for the contact law's
-    wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for Hertz-Mindlin).
+    Parameters
+    ----------
+    point : 3 floats
+        A point of the plane, m.
+    normal : 3 floats
+        Its normal towards the particles (normalised here).
+    velocity : 3 floats, optional
+        Translation velocity, m/s (default at rest).
+    material : dict, optional
+        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
+        Hertz-Mindlin; the law's ``wall_material_keys``).
+    name : str, optional
+        Its name in reports and errors (default the kind's).
+    gap : float, optional
+        The activation gap, m (default 0: contact on touch; ``Wall``).
     """
 
     kind = PLANE
@@ -141,10 +154,31 @@ class Plane(Wall):
 
 
 class Cylinder(Wall):
-    """Finite cylindrical wall: axis through ``center`` along ``axis``, radius ``radius`` (m),
-    extent ``hmin`` <= (x - center).axis <= ``hmax``. Particles ``inside`` (default) or outside.
+    """Finite cylindrical wall: axis through ``center`` along ``axis``.
 
-    ``velocity`` translates it; ``radial_velocity`` (m/s, positive outwards) changes the radius.
+    Parameters
+    ----------
+    center : 3 floats
+        A point of the axis, m.
+    axis : 3 floats
+        The axis direction (normalised here).
+    radius : float
+        m.
+    hmin, hmax : float
+        Its extent along the axis from ``center``, m: hmin <= (x - center).axis <= hmax.
+    inside : bool, optional
+        Particles inside (default) or outside.
+    radial_velocity : float, optional
+        Rate of change of the radius, m/s, positive outwards (default 0).
+    velocity : 3 floats, optional
+        Translation velocity, m/s (default at rest).
+    material : dict, optional
+        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
+        Hertz-Mindlin; the law's ``wall_material_keys``).
+    name : str, optional
+        Its name in reports and errors (default the kind's).
+    gap : float, optional
+        The activation gap, m (default 0: contact on touch; ``Wall``).
     """
 
     kind = CYLINDER
@@ -216,6 +250,26 @@ class Revolution(Wall):
     first or last vertex lies off the axis is closed there by a flat cap to the axis (a cap
     before the first vertex belongs to the tip), so every point is inside or outside a
     closed solid and a grain that travels past an end meets the cap.
+
+    Parameters
+    ----------
+    point : 3 floats
+        The origin of the axis, m.
+    axis : 3 floats
+        The axis direction (normalised here).
+    profile : sequence of (rho, s)
+        2 to 8 vertices, m.
+    n_tip : int, optional
+        The profile's first segments that make the tip (default 1).
+    velocity : 3 floats, optional
+        Translation velocity, m/s (default at rest).
+    material : dict, optional
+        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
+        Hertz-Mindlin; the law's ``wall_material_keys``).
+    name : str, optional
+        Its name in reports and errors (default the kind's).
+    gap : float, optional
+        The activation gap, m (default 0: contact on touch; ``Wall``).
     """
 
     kind = REVOLUTION

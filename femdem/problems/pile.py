@@ -60,8 +60,14 @@ SECTORS = (90.0, 180.0, 360.0)
 
 @dataclass
 class PileScene:
-    """The pile problem's parameters. Lengths given "in D" are multiples of the pile
-    diameter; ``shell`` is in mean grain diameters (d50 S)."""
+    """The pile problem's parameters.
+
+    Parameters
+    ----------
+    Every field below, each with its unit in its comment: lengths "in D" are multiples of the
+    pile diameter, ``shell``, ``elastic_edge`` in mean grain diameters (d50 S), stresses in Pa,
+    angles in degrees. ``RANGES`` holds each field's allowed range, checked when the scene is
+    made; ``check()`` the relations between fields. docs/pile.md explains each choice."""
 
     diameter: float = 1e-3          # m, the pile D
     apex_angle: float = 60.0        # degrees, full cone angle

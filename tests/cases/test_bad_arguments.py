@@ -48,27 +48,28 @@ def test_an_out_folder_that_cannot_be_made_is_named(tmp_path):
 
 
 BLOW_UP = """
-import sys
-sys.path.insert(0, {tests!r})
 from mpi4py import MPI
 from femdem.io.case import Case
-from test_stability import settled_column
+from stepping_scenes import settled_column
 case = Case("unstable", "a scene stepped at 4x its stable step", comm=MPI.COMM_WORLD)
 case.add_checkpoint_options()
 args = case.parse()
 probe = settled_column()
 sim = settled_column(dt=4.0 * probe.dt_stable, allow_unstable_dt=True)
 ckpt, _ = case.checkpoints()
-ckpt.write({{"sim": sim}}, sim.steps)   # a checkpoint before the run goes wrong
+ckpt.write({"sim": sim}, sim.steps)   # a checkpoint before the run goes wrong
 sim.run(20_000)
 """
 
 
 def test_a_blow_up_ends_a_case_with_the_grain_the_cause_and_the_checkpoint_kept(tmp_path):
     script = tmp_path / "unstable.py"
-    script.write_text(BLOW_UP.format(tests=os.path.join(ROOT, "tests", "dem")))
+    script.write_text(BLOW_UP)
+    # (the shared test scenes, as pytest's pythonpath gives them to the tests)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.path.join(ROOT, "tests", "shared"),
+                                                        os.environ.get("PYTHONPATH", "")])}
     res = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "out")], capture_output=True, text=True,
-                         timeout=300, cwd=ROOT)
+                         timeout=300, cwd=ROOT, env=env)
     assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr[-2000:]
     assert "energy blow-up at step" in res.stderr and "first grain id" in res.stderr and "likely cause the step" in res.stderr
     kept = tmp_path / "out" / "checkpoint.pkl"

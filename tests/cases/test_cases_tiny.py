@@ -24,6 +24,7 @@ TINY = {
     "pile.py": ["--smoke", "--quiet"],
     "triaxial.py": ["--smoke"],
     "variants.py": ["--smoke"],
+    "validation.py": ["--smoke", "--only", "chung_ooi,coupled_block_fem_layer"],
 }
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
@@ -51,8 +52,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     repository around it)."""
     here = tmp_path / "copy"
     here.mkdir()
-    # variants.py runs the two element cases beside it: a user copies the three
-    for name in [script] + (["triaxial.py", "isotropic.py"] if script == "variants.py" else []):
+    # variants.py runs the two element cases beside it, validation.py the verifications it names
+    beside = {"variants.py": ["triaxial.py", "isotropic.py"], "validation.py": ["chung_ooi.py", "coupled_block.py"]}
+    for name in [script] + beside.get(script, []):
         shutil.copy(os.path.join(ROOT, "cases", name), here / name)
     out = tmp_path / script[:-3]
     cmd = [sys.executable, str(here / script), "--out", str(out), *args]
@@ -144,6 +146,12 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert rows["baseline"]["q_peak_MPa"] != rows["authors"]["q_peak_MPa"]
         assert (out / "comparison.md").read_text().count("\n") == 4 and (out / "comparison.png").exists()
         assert res.stdout.strip().splitlines()[-1].startswith("variants reproducing both claims:")
+    elif script == "validation.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("validation: ")
+        assert summary["runs"] == ["chung_ooi", "coupled_block_fem_layer"] and summary["total"] == len(summary["checks"]) > 8
+        assert {r["run"] for r in summary["checks"]} == set(summary["runs"])
+        assert (out / "validation.md").read_text().count("| chung_ooi | test ") == 8
+        assert (out / "validation.png").stat().st_size > 1000
     if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
 

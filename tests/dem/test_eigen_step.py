@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_stability import falling_grains, settled_column
+from stepping_scenes import falling_grains, settled_column
 
 from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
 from femdem.dem import eigen_step as EIG

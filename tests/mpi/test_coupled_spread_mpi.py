@@ -6,19 +6,16 @@ handshakes, also when shell grains change rank in the middle of the run (their v
 with them and the shell is located again)."""
 
 import os
-import sys
 
 import numpy as np
 import pytest
+from lattices import D, E, cube, lattice
 from mpi4py import MPI
 
 from femdem.coupling import Coupling, Overlap, box_core
 from femdem.dem import Simulation
 from femdem.dem.distributed import DistributedSimulation
 from femdem.dem.lattice import matched_law
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "coupling"))   # the coupling tests' scenes
-from lattices import D, E, cube, lattice  # noqa: E402
 
 WORLD = MPI.COMM_WORLD
 NF = 4   # free grains a side in a one-grain shell: 6^3 grains, 152 in the shell

@@ -87,9 +87,20 @@ def _gstar(E1, nu1, E2, nu2):
 class HertzMindlinLaw(ContactLaw):
     """Hertz-Mindlin law for particles of Young's modulus ``E`` (Pa) and Poisson ratio ``nu``.
 
-    Parameters: ``E``, ``nu``, ``mu`` (friction), ``restitution`` (0..1, default 1),
-    ``ref_overlap`` (overlap / R* used for the stable-step estimate of contacts not yet
-    loaded, default 0.01). Wall material keys: ``E``, ``nu`` (default rigid), ``mu``.
+    Parameters
+    ----------
+    E : float
+        The particles' Young's modulus, Pa.
+    nu : float
+        Their Poisson ratio.
+    mu : float, optional
+        Coulomb friction coefficient (default 0).
+    restitution : float, optional
+        Normal restitution coefficient, 0..1 (default 1).
+    ref_overlap : float, optional
+        Overlap / R* taken for the stable step of contacts not yet loaded (default 0.01).
+
+    Wall material keys: ``E``, ``nu`` (default rigid), ``mu``.
     """
 
     name = "hertz_mindlin"

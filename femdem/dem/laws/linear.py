@@ -33,12 +33,26 @@ def beta_from_restitution(e):
 class LinearLaw(ContactLaw):
     """Linear contact law (N/m stiffnesses), Coulomb friction ``mu``.
 
-    Parameters: ``kn`` (N/m) or ``E_mod`` (Pa); ``kappa`` = kn/ks (default 1) or ``ks`` (N/m,
-    with ``kn``); ``mu``; damping by ``restitution`` or by ``gamma_n``/``gamma_t`` (1/s,
-    times the pair's effective mass); ``g_a`` (m): the far-field activation gap of the
-    soft-rock model (docs/theory.md): a pair whose surface gap is at most g_a carries the
-    compressive force kn (g_a - gap), never tension, with Coulomb friction; the neighbour
-    search grows by g_a (particle-wall contacts keep g_a = 0).
+    Parameters
+    ----------
+    kn : float
+        Normal stiffness, N/m; or
+    E_mod : float
+        Pa, for a pair's kn = pi E_mod R (R the smaller radius; PFC's linear model).
+    kappa : float, optional
+        kn / ks (default 1); or ``ks`` (N/m, with ``kn``).
+    mu : float, optional
+        Coulomb friction coefficient (default 0).
+    restitution : float, optional
+        Normal restitution coefficient, 0 < e <= 1; or
+    gamma_n, gamma_t : float, optional
+        Dashpot rates, 1/s, times the pair's effective mass.
+    g_a : float, optional
+        The far-field activation gap of the soft-rock model, m (docs/theory.md): a pair whose
+        surface gap is at most g_a carries the compressive force kn (g_a - gap), never tension,
+        with Coulomb friction; the neighbour search grows by g_a (particle-wall contacts keep
+        g_a = 0).
+
     Wall material keys: ``mu`` (wall friction; default the particles'), ``E_mod`` (Pa: the
     wall contact's kn = pi E_mod R, R the particle radius) and ``kappa`` (its kn/ks).
     """

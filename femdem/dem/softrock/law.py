@@ -93,15 +93,30 @@ TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
 
 
 class BondDamageLaw(ContactLaw):
-    """The soft-rock law from a ``femdem.dem.softrock.SoftRock`` (default: the Maastricht
-    calibration). ``far_field=False`` drops g_a (the paper's Fig. 1 comparison);
-    ``lock_spins=False`` lets grains without bonds rotate; ``lam`` is the bond radius
-    multiplier λ̄; ``u_c_compression`` / ``u_c_shear`` (m) separate softening lengths
-    (default: the rock's u_c); ``restitution`` damps the unbonded contacts; ``handover``
-    "damage" (default, the authors' model) or "break": when and how the unbonded contact
-    joins a bonded pair (module doc); ``update`` "closest-point" (default: softrock.bond's
-    bond_update) or "authors" (bond_update_authors: their per-component capped flow, whose
-    bending term depends on the length unit).
+    """The soft-rock law of bonds that damage and break, with far-field interaction.
+
+    Parameters
+    ----------
+    rock : femdem.dem.softrock.SoftRock, optional
+        The rock's parameters (default: the Maastricht calcarenite calibration).
+    far_field : bool, optional
+        False drops the activation gap g_a (the paper's Fig. 1 comparison; default True).
+    lock_spins : bool, optional
+        False lets grains without bonds rotate (default True: locked).
+    lam : float, optional
+        The bond radius multiplier λ̄ (default 1).
+    u_c_compression, u_c_shear : float, optional
+        Softening lengths of compression and shear, m (default: the rock's u_c).
+    restitution : float, optional
+        Normal restitution of the unbonded contacts (default: undamped).
+    handover : "damage" or "break", optional
+        When and how the unbonded contact joins a bonded pair (module doc; default "damage",
+        the authors' model).
+    update : "closest-point" or "authors", optional
+        The plastic update: the return onto the yield surface (default, softrock.bond's
+        bond_update) or the authors' per-component capped flow (bond_update_authors, whose
+        bending term depends on the length unit).
+
     Bonds are installed by ``Simulation.install_bonds`` and kept by ``softrock.bonds.BondBook``."""
 
     name = "bond_damage"

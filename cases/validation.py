@@ -1,0 +1,218 @@
+"""The verifications a user can rerun, and the page that reports them (docs/validation.md).
+
+Runs the cases that check femdem against an analytical answer, a conservation law or an
+independent computation, each as a subprocess at its default size (--smoke: each at its
+smoke size), reads each case's summary.json and judges each figure against its criterion:
+- chung_ooi: the eight impact tests of Chung & Ooi (2011) against their formulas, the worst
+  relative error of each test (tests 1-3 within 1 %, the sliding regime of 4-6 and 8 within
+  2 %, test 7's two spinning spheres symmetric to the last bit; as tests/dem/test_chung_ooi.py);
+- bench_continuum: the thick-walled cylinder (Lamé) with each back-end and mode, the largest
+  relative error of u_r on the finest mesh within 1 % and below the coarsest mesh's;
+- wave_reflection: a pulse of ten mesh sizes crossing the overlap both ways, its reflection
+  coefficient with each handshake and back-end under 5 %;
+- coupled_block: a DEM core in an elastic box, with each back-end and handshake, against the
+  box all in continuum: the settlement within 5 %, the far field within 5 %;
+- isotropic: the bonded rock under isotropic load (the paper's Fig. 1 claim): the stress lost
+  after the peak under 5 % with far field and at least 10 % without, both ledgers closed
+  within 1e-3 of the work;
+- pile: the default pile jacked 1 D, its coupled energy books closed within 1e-5 of the pile's
+  work (its force is reported, not judged: the pile study compares forces against their
+  noise floor, docs/pile.md).
+The triaxial calibration (Fig. 3) takes hours and is not rerun here: docs/element_tests.md
+has its figures and its command.
+
+Writes under --out each case's own folder, validation.csv (one row a check), validation.png
+(each figure over its criterion), validation.md and summary.json; --docs also writes
+docs/validation.md and the cases' summaries under docs/results/validation/.
+Run:  .venv/bin/python cases/validation.py [--only chung_ooi,pile] [--docs]
+"""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+from mpi4py import MPI
+
+from femdem.errors import InputError
+from femdem.io.case import Case
+from femdem.io.history import write_summary
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+MPIRUN = os.path.join(os.path.dirname(sys.executable), "mpirun")
+
+# each verification: its command (script, arguments, ranks) and what to read from its summary
+RUNS = {
+    "chung_ooi": ("chung_ooi.py", [], 1),
+    "bench_continuum": ("bench_continuum.py", [], 1),
+    "wave_reflection": ("wave_reflection.py", [], 1),
+    "coupled_block_fem_layer": ("coupled_block.py", ["--continuum", "fem", "--handshake", "layer"], 1),
+    "coupled_block_fem_bridging": ("coupled_block.py", ["--continuum", "fem", "--handshake", "bridging"], 1),
+    "coupled_block_fdm_layer": ("coupled_block.py", ["--continuum", "fdm", "--handshake", "layer"], 1),
+    "coupled_block_fdm_bridging": ("coupled_block.py", ["--continuum", "fdm", "--handshake", "bridging"], 1),
+    "isotropic": ("isotropic.py", [], 2),
+    "pile": ("pile.py", [], 1),
+}
+
+case = Case("validation", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
+case.parser.add_argument("--only", default=None,
+                         help=f"comma-separated runs to do (default all: {','.join(RUNS)})")
+case.parser.add_argument("--docs", action="store_true",
+                         help="also write docs/validation.md and the summaries under docs/results/validation/")
+case.parser.add_argument("--smoke", action="store_true", help="each case at its smoke size (the page says so)")
+args = case.parse()
+names = list(RUNS) if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+unknown = [n for n in names if n not in RUNS]
+if unknown or not names:
+    case.parser.error(f"--only: unknown runs {unknown}; choose from {','.join(RUNS)}" if unknown
+                      else "--only: name at least one run")
+
+
+def check(rows, name, what, measured, criterion, ok, reference=None):
+    rows.append({"run": name, "check": what, "measured": measured, "reference": reference,
+                 "criterion": criterion, "ok": bool(ok)})
+
+
+def judge_chung_ooi(s, name, rows):
+    limits = {1: 0.01, 2: 0.01, 3: 0.01, 4: 0.02, 5: 0.02, 6: 0.02, 7: 0.0, 8: 0.02}
+    for t, err in sorted(((int(k), v) for k, v in s["worst_relative_error_by_test"].items())):
+        lim = limits[t]
+        check(rows, name, f"test {t}: worst relative error", err,
+              "exactly 0 (symmetry)" if lim == 0 else f"< {100 * lim:g} %", err <= lim if lim == 0 else err < lim)
+
+
+def judge_bench_continuum(s, name, rows):
+    for be, mode in sorted({(r["backend"], r["mode"]) for r in s["rows"]}):
+        sel = [r for r in s["rows"] if r["backend"] == be and r["mode"] == mode]
+        fine = min(sel, key=lambda r: r["h"]) if "h" in sel[0] else sel[-1]
+        coarse = max(sel, key=lambda r: r["h"]) if "h" in sel[0] else sel[0]
+        check(rows, name, f"Lamé cylinder, {be} {mode}: max relative error of u_r, finest mesh", fine["error"],
+              "< 1 % and below the coarsest mesh's", fine["error"] < 0.01 and fine["error"] < coarse["error"],
+              reference=coarse["error"])
+
+
+def judge_wave_reflection(s, name, rows):
+    for key, R in sorted(s["R_10h_worst_direction"].items()):
+        check(rows, name, f"reflection of a 10 h pulse, {key}, worse direction", R, "< 5 %", R is not None and R < 0.05)
+
+
+def judge_coupled_block(s, name, rows):
+    tag = f"{s['continuum']} {s['handshake']}"
+    check(rows, name, f"{tag}: settlement against the all-continuum box", s["settlement_rel_error"], "below 5 % either way",
+          abs(s["settlement_rel_error"]) < 0.05, reference=s["settlement_continuum_m"])
+    check(rows, name, f"{tag}: far field against the all-continuum box (max relative)", s["outside_max_rel_diff"],
+          "< 5 %", s["outside_max_rel_diff"] < 0.05)
+
+
+def judge_isotropic(s, name, rows):
+    far, nofar = s["far"]["stress_loss_after_peak"], s["nofar"]["stress_loss_after_peak"]
+    check(rows, name, "Fig. 1: stress lost after the peak, with far field", far, "< 5 % (ductile)", far < 0.05)
+    check(rows, name, "Fig. 1: stress lost after the peak, without far field", nofar, ">= 10 % (collapse)",
+          nofar >= 0.10)
+    for tag in ("far", "nofar"):
+        e = s[tag]["ledger_relative_error"]
+        check(rows, name, f"energy ledger ({tag})", e, "below 1e-3 of the work either way", abs(e) < 1e-3)
+
+
+def judge_pile(s, name, rows):
+    e = s["energy"]["relative"]
+    check(rows, name, "coupled energy books, created over the pile's work", e, "below 1e-5 either way", abs(e) < 1e-5)
+    check(rows, name, "pile force at 1 D (reported, not judged)", s["F_1D_N"], "-", True)
+
+
+JUDGES = {"chung_ooi": judge_chung_ooi, "bench_continuum": judge_bench_continuum,
+          "wave_reflection": judge_wave_reflection, "isotropic": judge_isotropic, "pile": judge_pile}
+
+
+def judge(name, summary, rows):
+    fn = JUDGES.get(name) or (judge_coupled_block if name.startswith("coupled_block") else None)
+    fn(summary, name, rows)
+
+
+def run(name):
+    """Run one verification case into its folder; returns (summary, wall s, command)."""
+    script, extra, ranks = RUNS[name]
+    out = case.path(name)
+    cmd = [sys.executable, os.path.join(HERE, script), "--out", out, "--quiet", *extra] + (["--smoke"] if args.smoke else [])
+    if ranks > 1:
+        cmd = [MPIRUN, "-n", str(ranks), *cmd]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise InputError(f"validation: {name} failed (exit {res.returncode}):\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
+    with open(os.path.join(out, "summary.json")) as fh:
+        return json.load(fh), wall, (f"mpirun -n {ranks} " if ranks > 1 else "") + " ".join([f"cases/{script}", *extra])
+
+
+def fmt(v):
+    if isinstance(v, bool) or v is None:
+        return "" if v is None else str(v)
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def page(rows, commands):
+    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime())
+    size = "each case at its smoke size (`--smoke`)" if args.smoke else "each case at its default size"
+    lines = ["# Validation", "",
+             f"Generated by `.venv/bin/python cases/validation.py{' --smoke' if args.smoke else ''}` on {when} "
+             f"UTC, {size}; do not edit by hand. The criteria and why: the docstring of `cases/validation.py`; "
+             "the formulas: `docs/theory.md`. With `--docs` it writes this page as `docs/validation.md` and the "
+             "cases' summaries under `docs/results/validation/`.", "",
+             f"**{sum(r['ok'] for r in rows)} of {len(rows)} checks pass.**", "",
+             "| run | check | measured | reference | criterion | passes |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['run']} | {r['check']} | {fmt(r['measured'])} | {fmt(r['reference'])} | {r['criterion']} | "
+                     f"{'yes' if r['ok'] else '**no**'} |")
+    lines += ["", "Commands and wall times on this machine:", ""]
+    lines += [f"- `{c}`: {w:.0f} s" for c, w in commands]
+    lines += ["", "Not rerun here: the triaxial calibration (the paper's Fig. 3; 1 to 3 hours): "
+              "`docs/element_tests.md` has its figures and its command.", ""]
+    return "\n".join(lines)
+
+
+if case.rank == 0:
+    rows, commands, summaries = [], [], {}
+    for name in names:
+        summary, wall, command = run(name)
+        summaries[name] = summary
+        judge(name, summary, rows)
+        commands.append((command, wall))
+        case.print(f"{name}: {wall:.0f} s, " + ", ".join(f"{fmt(r['measured'])} ({'ok' if r['ok'] else 'FAILS'})"
+                                                         for r in rows if r["run"] == name))
+    with open(case.path("validation.csv"), "w", newline="") as fh:   # (History holds numbers only)
+        w = csv.DictWriter(fh, ["run", "check", "measured", "reference", "criterion", "ok"])
+        w.writeheader()
+        w.writerows(rows)
+    text = page(rows, commands)
+    with open(case.path("validation.md"), "w") as fh:
+        fh.write(text)
+    write_summary(case.path("summary.json"), {"smoke": args.smoke, "runs": names, "checks": rows,
+                                              "passed": sum(r["ok"] for r in rows), "total": len(rows),
+                                              "commands": [{"command": c, "wall_s": w} for c, w in commands]})
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    judged = [r for r in rows if r["criterion"] != "-"]
+    fig, ax = plt.subplots(figsize=(8, 0.3 * len(judged) + 1.5))
+    ax.barh(range(len(judged)), [max(abs(r["measured"]), 1e-17) for r in judged],
+            color=["tab:green" if r["ok"] else "tab:red" for r in judged])
+    ax.set_yticks(range(len(judged)), [f"{r['run']}: {r['check']}"[:70] for r in judged], fontsize=6)
+    ax.set_xscale("log")
+    ax.invert_yaxis()
+    ax.set_xlabel("measured (error or loss; green: within its criterion)")
+    fig.tight_layout()
+    fig.savefig(case.path("validation.png"), dpi=120)
+    if args.docs:
+        with open(os.path.join(ROOT, "docs", "validation.md"), "w") as fh:
+            fh.write(text)
+        folder = os.path.join(ROOT, "docs", "results", "validation")
+        os.makedirs(folder, exist_ok=True)
+        for name in names:
+            shutil.copyfile(os.path.join(case.path(name), "summary.json"), os.path.join(folder, f"{name}.json"))
+    case.print(f"validation: {sum(r['ok'] for r in rows)} of {len(rows)} checks pass"
+               + (" (smoke sizes)" if args.smoke else ""))
