@@ -31,7 +31,7 @@ from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
-from femdem.problems.pile import SMOKE, PileRun, PileScene, rock_strength
+from femdem.problems.pile import PAPER, SMOKE, STEADY_D, PileRun, PileScene, rock_strength
 
 # the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
 # relations between them are PileScene.check's
@@ -41,6 +41,9 @@ P0 = positive(hi=50e6, hint="the rock crushes at some 7 MPa isotropic")
 NU = number(float, lo=-1.0, hi=0.5, lo_open=True, hi_open=True)
 case = Case("pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser
+P.add_argument("--preset", choices=["paper"], default=None,
+               help="paper: the paper's scene (S = 1, a 3 D x 8 D zone in a 15 D x 20 D chamber, 5 D deep at 1 m/s; "
+                    "about 5 h on a 2-core machine: use --checkpoint-every); the flags below override its values")
 P.add_argument("--continuum", choices=["fem", "fdm"], default="fem", help="far-field back-end")
 P.add_argument("--handshake", choices=["layer", "bridging"], default="layer", help="coupling handshake")
 P.add_argument("--scale", type=SCALE, default=None, help="particle upscaling S (default 2)")
@@ -98,7 +101,9 @@ over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.d
                                n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer,
                                far_E=args.far_E, far_nu=args.far_nu, step_bound=args.step_bound).items()
         if v is not None}
-base = dict(SMOKE) if args.smoke else {}
+if args.smoke and args.preset:
+    case.parser.error("--smoke and --preset: choose one (the smoke run is the smallest scene, a preset a real one)")
+base = dict(SMOKE) if args.smoke else dict(PAPER) if args.preset == "paper" else {}
 if args.all_dem and not args.smoke:
     dr, dd = over.get("dem_radius", PileScene.dem_radius), over.get("dem_depth", PileScene.dem_depth)
     base.update(chamber_radius=2.0 * dr, chamber_height=1.7 * dd)
@@ -214,6 +219,14 @@ def jack(backend, tag):
         "steps": int(run.sim.steps), "F_1D_N": F1, "F_1D_at_depth_D": at,
         "F_mean_0_1D_N": run.mean_force(0.0, 1.0),
         "F_max_N": float(col("F_total_N").max()), "q_b_1D_Pa": float(np.interp(at, col("shoulder_depth_D"), col("q_b_Pa"))),
+        "F_tip_final_N": float(col("F_tip_N")[-1]), "F_shaft_final_N": float(col("F_shaft_N")[-1]),
+        "depth_reached_D": float(col("shoulder_depth_D").max()),
+        # a deep run's steady tip resistance and its split, over STEADY_D (None short of its end)
+        **({"q_b_steady_Pa": run.mean_force(*STEADY_D, column="q_b_Pa"),
+            "F_tip_steady_N": run.mean_force(*STEADY_D, column="F_tip_N"),
+            "F_shaft_steady_N": run.mean_force(*STEADY_D, column="F_shaft_N"), "steady_over_D": list(STEADY_D)}
+           if col("shoulder_depth_D").max() >= STEADY_D[1] else
+           {"q_b_steady_Pa": None, "F_tip_steady_N": None, "F_shaft_steady_N": None, "steady_over_D": list(STEADY_D)}),
         "inertial_number_median": float(np.median(col("inertial_number")[col("F_tip_N") > 0]))
         if np.any(col("F_tip_N") > 0) else None,
         "bonds_broken": int(col("bonds_broken")[-1]), "shell_disp_max_d50": float(col("shell_disp_d50").max()),
@@ -226,7 +239,9 @@ def jack(backend, tag):
     if not (args.smoke or args.no_cavity):
         strength = rock_strength(scene, cache_dir=args.samples)
         summary["rock_strength"] = strength
-        summary["cavity_check"] = cav = run.cavity_check(strength)
+        # at depth where the run went deep enough, else over the first diameter's second half
+        window = STEADY_D if summary["q_b_steady_Pa"] is not None else (0.5, 1.0)
+        summary["cavity_check"] = cav = run.cavity_check(strength, *window)
         case.print(f"pile: rock c = {cav['c_Pa'] / 1e6:.3g} MPa, phi = {cav['phi_deg']:.1f} deg (triaxial peaks "
                    + ", ".join(f"{q / 1e6:.3g}" for q in strength["q_peak_Pa"]) + " MPa at confinements "
                    + ", ".join(f"{c / 1e6:.3g}" for c in strength["confinements_Pa"]) + " MPa); tip resistance "
@@ -351,7 +366,9 @@ def main():
         else:
             b = args.continuum
             write_summary(case.path("summary.json"), s[b])
-            case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s")
+            steady = s[b]["q_b_steady_Pa"]
+            case.print(f"pile: F(1D) {b}: {s[b]['F_1D_N']:.4g} N wall: {s[b]['wall_s']:.0f} s"
+                       + (f" q_b({STEADY_D[0]:g}-{STEADY_D[1]:g} D): {steady / 1e6:.4g} MPa" if steady is not None else ""))
 
 
 try:

@@ -3,9 +3,11 @@
 Runs the cases that check femdem against an analytical answer, a conservation law or an
 independent computation, each as a subprocess at its default size (--smoke: each at its
 smoke size), reads each case's summary.json and judges each figure against its criterion:
-- chung_ooi: the eight impact tests of Chung & Ooi (2011) against their formulas, the worst
-  relative error of each test (tests 1-3 within 1 %, the sliding regime of 4-6 and 8 within
-  2 %, test 7's two spinning spheres symmetric to the last bit; as tests/dem/test_chung_ooi.py);
+- chung_ooi: the eight impact tests of Chung & Ooi (2011) against their formulas: tests 1-3
+  within 1 % and test 4 within 2 % (relative, as tests/dem/test_chung_ooi.py); tests 5, 6 and 8
+  in the sliding regime by the absolute error (psi2 within 0.1 deg, beta within 0.02), since
+  both fall towards zero at the regime's edge, where the worst relative error (5 % of a 1 deg
+  psi2) says nothing; test 7's two spinning spheres symmetric to the last bit;
 - bench_continuum: the thick-walled cylinder (Lamé) with each back-end and mode, the largest
   relative error of u_r on the finest mesh within 1 % and below the coarsest mesh's;
 - wave_reflection: a pulse of ten mesh sizes crossing the overlap both ways, its reflection
@@ -78,11 +80,27 @@ def check(rows, name, what, measured, criterion, ok, reference=None):
 
 
 def judge_chung_ooi(s, name, rows):
-    limits = {1: 0.01, 2: 0.01, 3: 0.01, 4: 0.02, 5: 0.02, 6: 0.02, 7: 0.0, 8: 0.02}
-    for t, err in sorted(((int(k), v) for k, v in s["worst_relative_error_by_test"].items())):
-        lim = limits[t]
-        check(rows, name, f"test {t}: worst relative error", err,
-              "exactly 0 (symmetry)" if lim == 0 else f"< {100 * lim:g} %", err <= lim if lim == 0 else err < lim)
+    # tests 1-4 by the relative error; 5, 6 and 8 by the absolute one: psi2 = psi1 - 7 deg and
+    # beta fall towards zero at the edge of the sliding regime, where a relative error says
+    # nothing (psi2 = 1 deg at psi1 = 8 deg); test 7 must be symmetric to the last bit
+    relative = {1: 0.01, 2: 0.01, 3: 0.01, 4: 0.02}
+    absolute = {5: (0.1, "deg"), 6: (0.02, ""), 8: (0.02, "")}
+    in_scope = [r for r in s["rows"] if r["sliding"] in (None, True)]
+    for t in sorted({r["test"] for r in in_scope}):
+        mine = [r for r in in_scope if r["test"] == t]
+        worst = max(mine, key=lambda r: r["relative_error"])
+        where = f"{worst['case']}, {worst['quantity']}"
+        if t in relative:
+            check(rows, name, f"test {t}: worst relative error of {len(mine)} ({where})", worst["relative_error"],
+                  f"< {100 * relative[t]:g} %", worst["relative_error"] < relative[t])
+        elif t in absolute:
+            lim, unit = absolute[t]
+            err = max(abs(r["femdem"] - r["analytical"]) for r in mine)
+            check(rows, name, f"test {t}: worst absolute error of {len(mine)} in the sliding regime "
+                  f"(worst relative {100 * worst['relative_error']:.2g} % at {where})", err,
+                  f"< {lim:g}{' ' + unit if unit else ''}", err < lim)
+        else:
+            check(rows, name, f"test {t}: {where}", worst["femdem"], "exactly 0 (symmetry)", worst["femdem"] == 0.0)
 
 
 def judge_bench_continuum(s, name, rows):

@@ -241,6 +241,13 @@ class PileScene:
 # S = 2.5, under a minute of jacking), the one the cases' --smoke and the tests run
 SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
              velocity=1.5, elastic_edge=7.0, elastic_axes=1)
+# the paper's scene (docs/pile.md): the experiment's grain scale S = 1 (D / d50 about 8.6), a
+# quarter of a 3 D x 8 D DEM zone in a 15 D x 20 D chamber, the shoulder jacked to 5 D at
+# 1 m/s (an inertial number about 1e-3 at S = 1); about 4.3e4 grains and 9.4e5 DEM steps
+PAPER = dict(scale=1.0, sector=90.0, dem_radius=3.0, dem_depth=8.0, chamber_radius=15.0, chamber_height=20.0,
+             depth=5.0, velocity=1.0)
+# where the tip resistance counts as steady in a deep run (D below the surface)
+STEADY_D = (3.0, 5.0)
 
 
 # ---------------------------------------------------------------------- the rock

@@ -13,6 +13,7 @@ REFUSED = [
     ("pile.py", ["--smoke", "--p0", "-5"], "--p0"),
     ("pile.py", ["--smoke", "--p0", "nan"], "--p0"),
     ("pile.py", ["--smoke", "--depth", "inf"], "--depth"),
+    ("pile.py", ["--smoke", "--preset", "paper"], "--preset"),
     ("triaxial.py", ["--smoke", "--strain", "-0.1"], "--strain"),
     ("triaxial.py", ["--scale", "0.01"], "--scale"),          # 2e9 grains: refused before allocating
     ("triaxial.py", ["--rate", "0"], "--rate"),

@@ -10,7 +10,7 @@ from mpi4py import MPI
 from femdem.continuum.fdm_grid import sector_grid
 from femdem.dem.sample import Sample
 from femdem.errors import InputError
-from femdem.problems.pile import PileScene, carve, check_mesh_tags, sector_porosity
+from femdem.problems.pile import PAPER, PileScene, carve, check_mesh_tags, sector_porosity
 
 
 @pytest.mark.parametrize("change,match", [
@@ -182,3 +182,14 @@ def test_every_field_is_checked_when_the_scene_is_made():
         for v in bad:
             with pytest.raises(InputError, match=f"'{f.name}'"):
                 PileScene(**{f.name: v})
+
+
+def test_the_paper_preset_is_the_papers_scene():
+    """S = 1 (D / d50 about 8.6), a quarter of a 3 D x 8 D zone, 5 D deep: about 4.3e4 grains and
+    9.4e5 DEM steps at 1 m/s, the figures the pile study plans with."""
+    scene = PileScene(**PAPER)
+    scene.check(all_dem=False)
+    cost = scene.estimate()
+    assert 8.0 < scene.diameter / scene.d50 < 9.0
+    assert (scene.sector, scene.dem_radius, scene.dem_depth, scene.depth) == (90.0, 3.0, 8.0, 5.0)
+    assert 3.5e4 < cost["grains"] < 5.5e4 and 8e5 < cost["steps"] < 1.1e6
