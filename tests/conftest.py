@@ -16,7 +16,7 @@ def pytest_configure(config):
         world = MPI.COMM_WORLD
         folder = world.bcast(tempfile.mkdtemp(prefix="femdem_cache_") if world.rank == 0 else None, root=0)
         os.environ["FEMDEM_CACHE"] = folder
-        config._femdem_cache = folder if world.rank == 0 else None
+        config.femdem_cache = folder if world.rank == 0 else None
     # under mpirun the ranks share the cores as a case's do (femdem.io.case.Case): one pool of
     # cores // ranks threads each, or the threaded kernels (the bonded law's from 200 grains)
     # of every rank oversubscribe the machine, and a rank spinning in a collective starves them
@@ -35,7 +35,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_unconfigure(config):
-    folder = getattr(config, "_femdem_cache", None)
+    folder = getattr(config, "femdem_cache", None)
     if folder:
         import shutil
         shutil.rmtree(folder, ignore_errors=True)

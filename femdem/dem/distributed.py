@@ -235,7 +235,7 @@ class DistributedSimulation(Simulation):
         n = self.p.n
         self._fw, self._tw, self._ncw = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
 
-    def _rebuild(self, reorder=False):
+    def rebuild_list(self, reorder=False):
         """The list over owned grains and ghosts (after the first: the grains migrate first)."""
         t0 = time.perf_counter()
         if getattr(self, "_built", False):
@@ -309,7 +309,7 @@ class DistributedSimulation(Simulation):
         if self.step_bound == "eigen":
             lam = self.network_eigenvalue() * (1.0 + self.alpha)
             return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
-        g, v = self._wall_geometry()
+        g, v = self.wall_geometry()
         p, n, ps = self.p, self.n_own, self.law.pair_stiffness
         inv_m, inv_i = p.inv_mass(), p.inv_inertia()
         acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
@@ -333,7 +333,7 @@ class DistributedSimulation(Simulation):
         if not self._servos_compiled():
             raise InputError("DistributedSimulation: servos need an area the compiled stepping follows "
                              "(a number or an Area of Lengths), not a callable.")
-        g, wv = self._wall_geometry()
+        g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)
         scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach

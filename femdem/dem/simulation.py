@@ -192,7 +192,7 @@ class Simulation:
         self._lock_extra = 0.0
         self.unconverged_returns = 0
         self._pair_out = np.zeros((self.nchunks, K.N_OUT))
-        self._rebuild(reorder=True)
+        self.rebuild_list(reorder=True)
         self.dt_stable = self.stable_dt()
         self.dt = None
         self.auto_dt = False
@@ -327,7 +327,9 @@ class Simulation:
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
     # ------------------------------------------------------------------ neighbours
-    def _wall_geometry(self):
+    def wall_geometry(self):
+        """The walls as the compiled stepping reads them: (geometry rows (n_walls, N_GEOM),
+        velocities (n_walls, 3), m/s)."""
         nw = len(self.walls)
         g = np.zeros((nw, N_GEOM))
         v = np.zeros((nw, 3))
@@ -347,7 +349,7 @@ class Simulation:
         self._wall_start = np.zeros(len(rows) + 1, np.int64)
         self._wall_start[1:] = np.cumsum([q.size for q in rows])
         self._wall_rows = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
-        self._wref = self._wall_geometry()[0]
+        self._wref = self.wall_geometry()[0]
         # the wall kernel writes only the listed rows: the others must hold no wall force
         self._fw[:] = 0.0
         self._tw[:] = 0.0
@@ -377,7 +379,7 @@ class Simulation:
         """Per owned grain, the Gershgorin row sum (1/s^2) of the contact network with these
         inverse masses and inertias (per row, owned then ghosts): pairs within reach of
         touching, walls within the skin; each grain's pairs completed over the ranks."""
-        g, v = self._wall_geometry()
+        g, v = self.wall_geometry()
         p, ps, n = self.p, self.law.pair_stiffness, self.domain.owned_rows()
         acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
                                              self.nbr, self.reach + self.skin)
@@ -421,7 +423,10 @@ class Simulation:
         if getattr(self, "law_state", None) is not None:
             self.law_state.link(self)
 
-    def _rebuild(self, reorder=False):
+    def rebuild_list(self, reorder=False):
+        """Build the neighbour list now, carrying every pair's history over (``reorder``: sort
+        the particles by cell first). Stepping does this by itself when a grain has moved half
+        the skin."""
         t0 = time.perf_counter()
         p = self.p
         n = p.n
@@ -470,7 +475,7 @@ class Simulation:
         """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks the
         step and restarts the energy ledger (the change did work the ledger cannot see)."""
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
-        self._rebuild(reorder=False)
+        self.rebuild_list(reorder=False)
         self.refresh_stable_step()
         self.reset_ledger()
 
@@ -483,7 +488,7 @@ class Simulation:
         if self.step_bound == "eigen":
             lam = self.network_eigenvalue()
         else:
-            g, v = self._wall_geometry()
+            g, v = self.wall_geometry()
             rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
                                     self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
                                     self.row_start, self.nbr, self.reach + self.skin, self.skin)
@@ -498,7 +503,7 @@ class Simulation:
         largest stiffness its law may give it before the next rebuild): the Rayleigh quotient
         after ``iterations`` of power iteration, times 1 + ``margin``."""
         p, n = self.p, self.domain.owned_rows()
-        g, v = self._wall_geometry()
+        g, v = self.wall_geometry()
         sm, si = np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia())
         apply = EIG.network_operator(self.law)
         args = (self.law.params, self.wparams, self.wkind, g, v, p.x, p.r, sm, si, p.share, self.row_start, self.nbr,
@@ -520,8 +525,9 @@ class Simulation:
         """Advance one time step."""
         self.run(1)
 
-    def _pair_kernel(self, dt, into=None):
-        """One call of the law's pair kernel; each particle's side of its row goes into
+    def pair_forces(self, dt, into=None):
+        """One call of the law's pair kernel over a step ``dt`` (s; 0: the forces at the present
+        positions with no increment of the springs); each particle's side of its row goes into
         ``into`` = (force, torque, contacts) arrays, by default new ones (returned), so that
         ``Particles.f`` keeps the last step's forces."""
         p = self.p
@@ -629,7 +635,7 @@ class Simulation:
                 self._chunks = self._cut_chunks()
                 self._chunked_at = self.steps
             nsteps = min(nsteps, self._chunked_at + RECHUNK_STEPS - self.steps)
-        g, wv = self._wall_geometry()
+        g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)
         scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach
@@ -720,7 +726,7 @@ class Simulation:
         if status == ST.WALLS:
             self._wall_lists()
         if rebuild:
-            self._rebuild(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
+            self.rebuild_list(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
             self.refresh_stable_step()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
                 why = (f"{who}: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
@@ -796,7 +802,7 @@ class Simulation:
     def contact_forces(self):
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
         forces at a zero step (no spring increments), gathered per particle."""
-        f, _, _ = self._pair_kernel(0.0)
+        f, _, _ = self.pair_forces(0.0)
         self._after_pair_events(self.time)   # (a bond found beyond reach breaks here too)
         on = self.touch.astype(bool)
         np.add.at(f, self.nbr[on], self.cf[on, :3])

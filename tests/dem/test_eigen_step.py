@@ -67,7 +67,7 @@ def reference_matrix(sim):
         block = B.T @ Kc @ B + R.T @ Kr @ R
         idx = np.r_[6 * i:6 * i + 6, 6 * j:6 * j + 6]
         K[np.ix_(idx, idx)] += block
-    g, v = sim._wall_geometry()
+    g, v = sim.wall_geometry()
     for wi, wall in enumerate(sim.walls):
         for i in range(n):
             dist = float(wall.signed_distance(p.x[i:i + 1])[0])
@@ -88,7 +88,7 @@ def reference_matrix(sim):
 def operator_matrix(sim):
     """The compiled operator applied to each unit vector: its dense matrix."""
     p = sim.p
-    g, v = sim._wall_geometry()
+    g, v = sim.wall_geometry()
     apply = EIG.network_operator(sim.law)
     args = (sim.law.params, sim.wparams, sim.wkind, g, v, p.x, p.r, np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia()),
             p.share, sim.row_start, sim.nbr, sim.reach + sim.skin, sim.skin, p.n)

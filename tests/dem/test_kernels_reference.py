@@ -398,7 +398,7 @@ def test_kernel_equals_the_python_reference(handover, update):
     rng = np.random.default_rng(11)
     for _step in range(3):
         dt = 2e-8
-        fi, ti, nci = sim._pair_kernel(dt)
+        fi, ti, nci = sim.pair_forces(dt)
         ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
         row_f, row_t = np.zeros((n, 3)), np.zeros((n, 3))   # i's side, summed over its row
         for q, (a, b) in enumerate(pairs):

@@ -289,7 +289,7 @@ def test_declared_output_slots_are_the_only_ones_filled(case):
     """A law fills the output slots it declares and leaves the others zero."""
     name, make, bonded = case
     sim = cluster(make, bonded)
-    sim._pair_kernel(sim.dt)
+    sim.pair_forces(sim.dt)
     out = np.abs(sim._pair_out).sum(axis=0)
     declared = {K.OUTPUT_SLOTS[s] for s in sim.law.output_slots}
     assert set(K.OUTPUT_SLOTS) >= set(sim.law.output_slots)

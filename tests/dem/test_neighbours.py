@@ -80,7 +80,7 @@ def test_history_survives_rebuild_and_reorder():
 
     before = history_by_ids()
     assert any(np.abs(h).sum() > 0 for h in before.values())
-    sim._rebuild(reorder=True)
+    sim.rebuild_list(reorder=True)
     ids = sim.p.ids
     after = history_by_ids()
     assert before.keys() == after.keys()

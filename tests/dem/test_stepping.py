@@ -58,8 +58,8 @@ def python_steps(sim, nsteps):
     every_start = np.arange(nw + 1, dtype=np.int64) * p.n
     every_row = np.tile(np.arange(p.n, dtype=np.int64), nw)
     for _ in range(nsteps):
-        g, wv = sim._wall_geometry()
-        sim._pair_kernel(sim.dt, into=(p.f, p.t, p.ncontact))
+        g, wv = sim.wall_geometry()
+        sim.pair_forces(sim.dt, into=(p.f, p.t, p.ncontact))
         K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
                                           p.x, p.v, p.w, p.r, sim.inv_m,
                                           sim._fw, sim._tw, sim._ncw, sim.dt, sim._chunks[1], sim._int_out)
@@ -94,7 +94,7 @@ def python_steps(sim, nsteps):
         sim.time += sim.dt
         sim.steps += 1
         if (((p.x - sim.x_ref) ** 2).sum(axis=1)).max() > (0.5 * sim.skin) ** 2:
-            sim._rebuild(reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0)
+            sim.rebuild_list(reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0)
     return led
 
 
