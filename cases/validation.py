@@ -66,6 +66,8 @@ case.parser.add_argument("--only", default=None,
 case.parser.add_argument("--docs", action="store_true",
                          help="also write docs/validation.md and the summaries under docs/results/validation/")
 case.parser.add_argument("--smoke", action="store_true", help="each case at its smoke size (the page says so)")
+case.parser.add_argument("--reuse", action="store_true",
+                         help="judge the summaries an earlier run left under --out instead of running the cases again")
 args = case.parse()
 names = list(RUNS) if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
 unknown = [n for n in names if n not in RUNS]
@@ -74,9 +76,11 @@ if unknown or not names:
                       else "--only: name at least one run")
 
 
-def check(rows, name, what, measured, criterion, ok, reference=None):
+def check(rows, name, what, measured, criterion, ok, reference=None, limit=None, above=False):
+    """One judged figure; ``limit``: the number its criterion names (``above``: it must reach
+    it, else stay under it), for the plot of each figure over its limit."""
     rows.append({"run": name, "check": what, "measured": measured, "reference": reference,
-                 "criterion": criterion, "ok": bool(ok)})
+                 "criterion": criterion, "ok": bool(ok), "limit": limit, "above": above})
 
 
 def judge_chung_ooi(s, name, rows):
@@ -92,13 +96,13 @@ def judge_chung_ooi(s, name, rows):
         where = f"{worst['case']}, {worst['quantity']}"
         if t in relative:
             check(rows, name, f"test {t}: worst relative error of {len(mine)} ({where})", worst["relative_error"],
-                  f"< {100 * relative[t]:g} %", worst["relative_error"] < relative[t])
+                  f"< {100 * relative[t]:g} %", worst["relative_error"] < relative[t], limit=relative[t])
         elif t in absolute:
             lim, unit = absolute[t]
             err = max(abs(r["femdem"] - r["analytical"]) for r in mine)
             check(rows, name, f"test {t}: worst absolute error of {len(mine)} in the sliding regime "
                   f"(worst relative {100 * worst['relative_error']:.2g} % at {where})", err,
-                  f"< {lim:g}{' ' + unit if unit else ''}", err < lim)
+                  f"< {lim:g}{' ' + unit if unit else ''}", err < lim, limit=lim)
         else:
             check(rows, name, f"test {t}: {where}", worst["femdem"], "exactly 0 (symmetry)", worst["femdem"] == 0.0)
 
@@ -110,35 +114,36 @@ def judge_bench_continuum(s, name, rows):
         coarse = max(sel, key=lambda r: r["h"]) if "h" in sel[0] else sel[0]
         check(rows, name, f"Lamé cylinder, {be} {mode}: max relative error of u_r, finest mesh", fine["error"],
               "< 1 % and below the coarsest mesh's", fine["error"] < 0.01 and fine["error"] < coarse["error"],
-              reference=coarse["error"])
+              reference=coarse["error"], limit=0.01)
 
 
 def judge_wave_reflection(s, name, rows):
     for key, R in sorted(s["R_10h_worst_direction"].items()):
-        check(rows, name, f"reflection of a 10 h pulse, {key}, worse direction", R, "< 5 %", R is not None and R < 0.05)
+        check(rows, name, f"reflection of a 10 h pulse, {key}, worse direction", R, "< 5 %", R is not None and R < 0.05,
+              limit=0.05)
 
 
 def judge_coupled_block(s, name, rows):
     tag = f"{s['continuum']} {s['handshake']}"
     check(rows, name, f"{tag}: settlement against the all-continuum box", s["settlement_rel_error"], "below 5 % either way",
-          abs(s["settlement_rel_error"]) < 0.05, reference=s["settlement_continuum_m"])
+          abs(s["settlement_rel_error"]) < 0.05, reference=s["settlement_continuum_m"], limit=0.05)
     check(rows, name, f"{tag}: far field against the all-continuum box (max relative)", s["outside_max_rel_diff"],
-          "< 5 %", s["outside_max_rel_diff"] < 0.05)
+          "< 5 %", s["outside_max_rel_diff"] < 0.05, limit=0.05)
 
 
 def judge_isotropic(s, name, rows):
     far, nofar = s["far"]["stress_loss_after_peak"], s["nofar"]["stress_loss_after_peak"]
-    check(rows, name, "Fig. 1: stress lost after the peak, with far field", far, "< 5 % (ductile)", far < 0.05)
+    check(rows, name, "Fig. 1: stress lost after the peak, with far field", far, "< 5 % (ductile)", far < 0.05, limit=0.05)
     check(rows, name, "Fig. 1: stress lost after the peak, without far field", nofar, ">= 10 % (collapse)",
-          nofar >= 0.10)
+          nofar >= 0.10, limit=0.10, above=True)
     for tag in ("far", "nofar"):
         e = s[tag]["ledger_relative_error"]
-        check(rows, name, f"energy ledger ({tag})", e, "below 1e-3 of the work either way", abs(e) < 1e-3)
+        check(rows, name, f"energy ledger ({tag})", e, "below 1e-3 of the work either way", abs(e) < 1e-3, limit=1e-3)
 
 
 def judge_pile(s, name, rows):
     e = s["energy"]["relative"]
-    check(rows, name, "coupled energy books, created over the pile's work", e, "below 1e-5 either way", abs(e) < 1e-5)
+    check(rows, name, "coupled energy books, created over the pile's work", e, "below 1e-5 either way", abs(e) < 1e-5, limit=1e-5)
     check(rows, name, "pile force at 1 D (reported, not judged)", s["F_1D_N"], "-", True)
 
 
@@ -151,10 +156,18 @@ def judge(name, summary, rows):
     fn(summary, name, rows)
 
 
-def run(name):
-    """Run one verification case into its folder; returns (summary, wall s, command)."""
+def run(name, earlier):
+    """Run one verification case into its folder (``--reuse``: read what an earlier run left
+    there, its wall time from ``earlier``); returns (summary, wall s, command)."""
     script, extra, ranks = RUNS[name]
     out = case.path(name)
+    command = (f"mpirun -n {ranks} " if ranks > 1 else "") + " ".join([f"cases/{script}", *extra])
+    if args.reuse:
+        path = os.path.join(out, "summary.json")
+        if not os.path.exists(path):
+            raise InputError(f"validation: --reuse: no {path}; run without --reuse first.")
+        with open(path) as fh:
+            return json.load(fh), earlier.get(command, float("nan")), command
     cmd = [sys.executable, os.path.join(HERE, script), "--out", out, "--quiet", *extra] + (["--smoke"] if args.smoke else [])
     if ranks > 1:
         cmd = [MPIRUN, "-n", str(ranks), *cmd]
@@ -164,13 +177,21 @@ def run(name):
     if res.returncode != 0:
         raise InputError(f"validation: {name} failed (exit {res.returncode}):\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
     with open(os.path.join(out, "summary.json")) as fh:
-        return json.load(fh), wall, (f"mpirun -n {ranks} " if ranks > 1 else "") + " ".join([f"cases/{script}", *extra])
+        return json.load(fh), wall, command
 
 
 def fmt(v):
     if isinstance(v, bool) or v is None:
         return "" if v is None else str(v)
     return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def judged(rows):
+    return sum(r["criterion"] != "-" for r in rows)
+
+
+def passed(rows):
+    return sum(r["ok"] for r in rows if r["criterion"] != "-")
 
 
 def page(rows, commands):
@@ -181,11 +202,13 @@ def page(rows, commands):
              f"UTC, {size}; do not edit by hand. The criteria and why: the docstring of `cases/validation.py`; "
              "the formulas: `docs/theory.md`. With `--docs` it writes this page as `docs/validation.md` and the "
              "cases' summaries under `docs/results/validation/`.", "",
-             f"**{sum(r['ok'] for r in rows)} of {len(rows)} checks pass.**", "",
+             f"**{passed(rows)} of {judged(rows)} checks pass.**", "",
+             "![each figure over its criterion's limit](results/validation/validation.png)", "",
              "| run | check | measured | reference | criterion | passes |", "|---|---|---|---|---|---|"]
     for r in rows:
+        verdict = "-" if r["criterion"] == "-" else "yes" if r["ok"] else "**no**"
         lines.append(f"| {r['run']} | {r['check']} | {fmt(r['measured'])} | {fmt(r['reference'])} | {r['criterion']} | "
-                     f"{'yes' if r['ok'] else '**no**'} |")
+                     f"{verdict} |")
     lines += ["", "Commands and wall times on this machine:", ""]
     lines += [f"- `{c}`: {w:.0f} s" for c, w in commands]
     lines += ["", "Not rerun here: the triaxial calibration (the paper's Fig. 3; 1 to 3 hours): "
@@ -195,34 +218,43 @@ def page(rows, commands):
 
 if case.rank == 0:
     rows, commands, summaries = [], [], {}
+    earlier = {}
+    if args.reuse and os.path.exists(case.path("summary.json")):
+        with open(case.path("summary.json")) as fh:
+            earlier = {c["command"]: c["wall_s"] for c in json.load(fh).get("commands", [])}
     for name in names:
-        summary, wall, command = run(name)
+        summary, wall, command = run(name, earlier)
         summaries[name] = summary
         judge(name, summary, rows)
         commands.append((command, wall))
         case.print(f"{name}: {wall:.0f} s, " + ", ".join(f"{fmt(r['measured'])} ({'ok' if r['ok'] else 'FAILS'})"
                                                          for r in rows if r["run"] == name))
     with open(case.path("validation.csv"), "w", newline="") as fh:   # (History holds numbers only)
-        w = csv.DictWriter(fh, ["run", "check", "measured", "reference", "criterion", "ok"])
+        w = csv.DictWriter(fh, ["run", "check", "measured", "reference", "criterion", "limit", "above", "ok"])
         w.writeheader()
         w.writerows(rows)
     text = page(rows, commands)
     with open(case.path("validation.md"), "w") as fh:
         fh.write(text)
     write_summary(case.path("summary.json"), {"smoke": args.smoke, "runs": names, "checks": rows,
-                                              "passed": sum(r["ok"] for r in rows), "total": len(rows),
+                                              "passed": passed(rows), "total": judged(rows),
                                               "commands": [{"command": c, "wall_s": w} for c, w in commands]})
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    judged = [r for r in rows if r["criterion"] != "-"]
-    fig, ax = plt.subplots(figsize=(8, 0.3 * len(judged) + 1.5))
-    ax.barh(range(len(judged)), [max(abs(r["measured"]), 1e-17) for r in judged],
-            color=["tab:green" if r["ok"] else "tab:red" for r in judged])
-    ax.set_yticks(range(len(judged)), [f"{r['run']}: {r['check']}"[:70] for r in judged], fontsize=6)
+    # each figure over its limit (under 1 passes; a figure that must reach its limit, the limit
+    # over it), on a log scale: how much room each check has
+    plotted = [r for r in rows if r["limit"]]
+    share = [max(r["limit"] / max(abs(r["measured"]), 1e-300) if r["above"] else abs(r["measured"]) / r["limit"], 1e-8)
+             for r in plotted]
+    fig, ax = plt.subplots(figsize=(9, 0.28 * len(plotted) + 1.5))
+    ax.barh(range(len(plotted)), share, color=["tab:green" if r["ok"] else "tab:red" for r in plotted])
+    ax.axvline(1.0, color="k", lw=1)
+    ax.set_yticks(range(len(plotted)), [f"{r['run']}: {r['check']}"[:80] for r in plotted], fontsize=6)
     ax.set_xscale("log")
     ax.invert_yaxis()
-    ax.set_xlabel("measured (error or loss; green: within its criterion)")
+    ax.set_xlabel("figure / its criterion's limit (under 1 passes)")
+    ax.set_title(f"validation: {passed(rows)} of {judged(rows)} checks pass" + (" (smoke sizes)" if args.smoke else ""))
     fig.tight_layout()
     fig.savefig(case.path("validation.png"), dpi=120)
     if args.docs:
@@ -232,5 +264,6 @@ if case.rank == 0:
         os.makedirs(folder, exist_ok=True)
         for name in names:
             shutil.copyfile(os.path.join(case.path(name), "summary.json"), os.path.join(folder, f"{name}.json"))
-    case.print(f"validation: {sum(r['ok'] for r in rows)} of {len(rows)} checks pass"
+        shutil.copyfile(case.path("validation.png"), os.path.join(folder, "validation.png"))
+    case.print(f"validation: {passed(rows)} of {judged(rows)} checks pass"
                + (" (smoke sizes)" if args.smoke else ""))

@@ -148,7 +148,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert res.stdout.strip().splitlines()[-1].startswith("variants reproducing both claims:")
     elif script == "validation.py":
         assert res.stdout.strip().splitlines()[-1].startswith("validation: ")
-        assert summary["runs"] == ["chung_ooi", "coupled_block_fem_layer"] and summary["total"] == len(summary["checks"]) > 8
+        assert summary["runs"] == ["chung_ooi", "coupled_block_fem_layer"] and summary["total"] == len(summary["checks"]) > 8 \
+            and summary["passed"] <= summary["total"]
         assert {r["run"] for r in summary["checks"]} == set(summary["runs"])
         assert (out / "validation.md").read_text().count("| chung_ooi | test ") == 8
         assert (out / "validation.png").stat().st_size > 1000
