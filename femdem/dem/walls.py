@@ -41,9 +41,22 @@ def _unit(owner, name, v):
 
 
 class Wall:
-    """Base of the wall kinds. ``gap`` (m, >= 0): the activation gap, the contact acts
-    while the particle's surface is within ``gap`` of the wall, with overlap gap - distance
-    (the soft-rock authors' grain-wall far field); 0: on touch."""
+    """Base of the wall kinds, and the parameters every kind takes.
+
+    Parameters
+    ----------
+    velocity : 3 floats, optional
+        Translation velocity, m/s (default at rest).
+    material : dict, optional
+        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
+        Hertz-Mindlin; the law's ``wall_material_keys``).
+    name : str, optional
+        Its name in reports and errors (default the kind's).
+    gap : float, optional
+        The activation gap, m, >= 0: the contact acts while the particle's surface is within
+        ``gap`` of the wall, with overlap gap - distance (the soft-rock authors' grain-wall far
+        field); 0 (default): on touch.
+    """
 
     kind = -1
     # (velocity (3), radial velocity) of its last step in a Simulation; None before one (a
@@ -117,15 +130,8 @@ class Plane(Wall):
         A point of the plane, m.
     normal : 3 floats
         Its normal towards the particles (normalised here).
-    velocity : 3 floats, optional
-        Translation velocity, m/s (default at rest).
-    material : dict, optional
-        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
-        Hertz-Mindlin; the law's ``wall_material_keys``).
-    name : str, optional
-        Its name in reports and errors (default the kind's).
-    gap : float, optional
-        The activation gap, m (default 0: contact on touch; ``Wall``).
+    velocity, material, name, gap : optional
+        As every wall's (``Wall``).
     """
 
     kind = PLANE
@@ -170,15 +176,8 @@ class Cylinder(Wall):
         Particles inside (default) or outside.
     radial_velocity : float, optional
         Rate of change of the radius, m/s, positive outwards (default 0).
-    velocity : 3 floats, optional
-        Translation velocity, m/s (default at rest).
-    material : dict, optional
-        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
-        Hertz-Mindlin; the law's ``wall_material_keys``).
-    name : str, optional
-        Its name in reports and errors (default the kind's).
-    gap : float, optional
-        The activation gap, m (default 0: contact on touch; ``Wall``).
+    velocity, material, name, gap : optional
+        As every wall's (``Wall``).
     """
 
     kind = CYLINDER
@@ -261,15 +260,8 @@ class Revolution(Wall):
         2 to 8 vertices, m.
     n_tip : int, optional
         The profile's first segments that make the tip (default 1).
-    velocity : 3 floats, optional
-        Translation velocity, m/s (default at rest).
-    material : dict, optional
-        The contact law's wall parameters (e.g. ``{"mu": 0.0}``, or ``E``, ``nu`` for
-        Hertz-Mindlin; the law's ``wall_material_keys``).
-    name : str, optional
-        Its name in reports and errors (default the kind's).
-    gap : float, optional
-        The activation gap, m (default 0: contact on touch; ``Wall``).
+    velocity, material, name, gap : optional
+        As every wall's (``Wall``).
     """
 
     kind = REVOLUTION
