@@ -149,7 +149,10 @@ if args.bonded:
 
         from femdem.dem import LinearLaw, Particles, Plane, Simulation
         from femdem.dem.softrock import SoftRock
+        from femdem.numba_setup import configure
         from femdem.problems.element_tests import TriaxialCell, rock_sample
+        if args.threads:   # (process-wide: the cell's Simulation and the linear one both take it)
+            configure(threads=args.threads)
         rock = SoftRock().upscaled(2.0)
         side = 1.0e-3 if args.smoke else 2.0e-3
         steps = 200 if args.smoke else 2000
