@@ -68,6 +68,7 @@ P.add_argument("--outer", choices=["fixed", "stress"], default=None,
 P.add_argument("--far-E", type=number(float, lo=0.0, hi=1e12, hint="0: measured on the rock"), default=None,
                help="the far field's Young's modulus, Pa (default: measured on the rock by small-strain tests)")
 P.add_argument("--far-nu", type=NU, default=None, help="the far field's Poisson's ratio with --far-E")
+P.add_argument("--pile-E", type=positive(hi=1e13), default=None, help="pile-grain contact modulus, Pa (default 2.5e9)")
 P.add_argument("--n-sub", type=count(1, 100_000), default=None,
                help="DEM steps per continuum step (default: the largest the continuum's stable step allows)")
 P.add_argument("--seed", type=count(0), default=0)
@@ -99,7 +100,7 @@ over = {k: v for k, v in dict(scale=args.scale, sector=args.sector, depth=args.d
                                sample_depth=args.sample_depth, p0=args.p0,
                                chamber_radius=args.chamber_radius, chamber_height=args.chamber_height,
                                n_sub=args.n_sub, surcharge=args.surcharge, outer=args.outer,
-                               far_E=args.far_E, far_nu=args.far_nu, step_bound=args.step_bound).items()
+                               far_E=args.far_E, far_nu=args.far_nu, step_bound=args.step_bound, pile_E=args.pile_E).items()
         if v is not None}
 if args.smoke and args.preset:
     case.parser.error("--smoke and --preset: choose one (the smoke run is the smallest scene, a preset a real one)")

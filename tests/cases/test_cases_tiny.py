@@ -25,6 +25,7 @@ TINY = {
     "triaxial.py": ["--smoke"],
     "variants.py": ["--smoke"],
     "validation.py": ["--smoke", "--only", "chung_ooi,coupled_block_fem_layer"],
+    "pile_study.py": ["--smoke"],
 }
 # further variants of a case that take another code path
 VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
@@ -53,7 +54,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     here = tmp_path / "copy"
     here.mkdir()
     # variants.py runs the two element cases beside it, validation.py the verifications it names
-    beside = {"variants.py": ["triaxial.py", "isotropic.py"], "validation.py": ["chung_ooi.py", "coupled_block.py"]}
+    beside = {"variants.py": ["triaxial.py", "isotropic.py"], "validation.py": ["chung_ooi.py", "coupled_block.py"],
+              "pile_study.py": ["pile.py"]}
     for name in [script] + beside.get(script, []):
         shutil.copy(os.path.join(ROOT, "cases", name), here / name)
     out = tmp_path / script[:-3]
@@ -153,6 +155,16 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert {r["run"] for r in summary["checks"]} == set(summary["runs"])
         assert (out / "validation.md").read_text().count("| chung_ooi | test ") == 8
         assert (out / "validation.png").stat().st_size > 1000
+    elif script == "pile_study.py":
+        store = here.parent / "docs" / "results" / "pile"   # (the copy's own store: nothing goes into the checkout)
+        assert res.stdout.strip().splitlines()[-1].startswith("pile study: 2 configurations x 1 seed(s)")
+        assert [r["config"] for r in summary["configs"]] == ["reference", "fdm"] and summary["runs_made"] == 2
+        fdm = summary["configs"][1]
+        assert fdm["error"] is not None and abs(fdm["error"]) < 0.5 and fdm["wall_s"] > 0
+        assert (store / "study.md").read_text().count("| fdm |") == 1 and (store / "study.png").stat().st_size > 1000
+        assert (store / "fdm_seed0" / "history.csv").exists()
+        again = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=300)   # the stored runs are kept
+        assert again.returncode == 0 and json.loads((out / "summary.json").read_text())["runs_made"] == 0
     if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
 

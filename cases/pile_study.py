@@ -1,0 +1,221 @@
+"""The pile's speed against its error: configurations of the pile over seeds, against a reference.
+
+Each configuration is the reference scene with a few flags of cases/pile.py changed; each runs
+on --seeds samples (a seed is a sample: its scatter is the study's noise floor). A run is a
+subprocess of cases/pile.py with --checkpoint-every, so a stopped study resumes where it was
+(--resume is passed for a run whose checkpoint is there); a run whose summary is already under
+--store (committed, by default docs/results/pile/) is not run again, so the study survives a
+new machine. After the runs, for every configuration:
+- the curves' mean and standard deviation over the seeds, and the mean force in 0.5 D windows;
+- its error against the reference: the mean total force over the study window (1-5 D, or as
+  deep as the runs went), relative to the reference's, with the reference's own seed scatter
+  beside it (an error below that scatter cannot be told from noise);
+- its wall time (jacking and set-up), mean over the seeds.
+Writes <store>/study.md (the table), study.png (error against wall time: the pile's
+speed-against-error figure), curves.png (the curves with their seed bands) and, under --out,
+summary.json and study.csv. The configurations, in the order a partial study is still worth
+reading: the reference (S = 1, 3 D zone, quarter sector, FEM, layer: the paper preset), uniform
+S = 1.5 and S = 2, the pile contact modulus 10 GPa, the rate halved, the FDM far field, the
+bridging handshake. (The graded zones need the graded sample, which is not built yet.)
+--smoke runs the smoke pile as the reference and the FDM far field beside it, one seed each.
+Run:   .venv/bin/python cases/pile_study.py [--only reference,scale-2] [--seeds 0,1,2]
+"""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from femdem.errors import InputError
+from femdem.io.arguments import count
+from femdem.io.case import Case
+from femdem.io.history import write_summary
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+WINDOW = (1.0, 5.0)   # D: the shoulder depths whose mean force the errors compare
+BIN = 0.5             # D: the windows of the mean-force table
+
+# name: (the flags of cases/pile.py, what it changes); the reference first
+CONFIGS = {
+    "reference": (["--preset", "paper"], "S = 1, 3 D x 8 D zone, quarter sector, FEM, layer (the paper preset)"),
+    "scale-1.5": (["--preset", "paper", "--scale", "1.5"], "uniform S = 1.5"),
+    "scale-2": (["--preset", "paper", "--scale", "2"], "uniform S = 2"),
+    "pile-E-10GPa": (["--preset", "paper", "--pile-E", "1e10"], "pile contact modulus 2.5 -> 10 GPa"),
+    "rate-half": (["--preset", "paper", "--rate", "0.5"], "jacking rate halved"),
+    "fdm": (["--preset", "paper", "--continuum", "fdm"], "FDM far field"),
+    "bridging": (["--preset", "paper", "--handshake", "bridging"], "bridging handshake"),
+}
+SMOKE_CONFIGS = {   # (jacked a third of the smoke pile's depth: the study's machinery, not an answer)
+    "reference": (["--smoke", "--depth", "0.05"], "the smoke pile (FEM, layer)"),
+    "fdm": (["--smoke", "--depth", "0.05", "--continuum", "fdm"], "the smoke pile, FDM far field"),
+}
+
+case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
+case.parser.add_argument("--only", default=None, help="comma-separated configurations (default all, in order)")
+case.parser.add_argument("--seeds", default="0,1,2", help="comma-separated sample seeds (default 0,1,2)")
+case.parser.add_argument("--store", default=os.path.join(ROOT, "docs", "results", "pile"),
+                         help="where each finished run's summary and history are kept (committed), and the study's "
+                              "table and plots")
+case.parser.add_argument("--checkpoint-every", type=count(1), default=50_000,
+                         help="DEM steps between a run's checkpoints (default 50,000)")
+case.parser.add_argument("--smoke", action="store_true", help="the smoke pile and its FDM twin, one seed")
+args = case.parse()
+configs = SMOKE_CONFIGS if args.smoke else CONFIGS
+names = list(configs) if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+unknown = [n for n in names if n not in configs]
+if unknown or not names:
+    case.parser.error(f"--only: unknown configurations {unknown}; choose from {','.join(configs)}" if unknown
+                      else "--only: name at least one configuration")
+try:
+    seeds = sorted({int(s) for s in args.seeds.split(",") if s.strip()})
+except ValueError:
+    case.parser.error(f"--seeds: comma-separated integers, got {args.seeds!r}")
+if args.smoke and args.seeds == "0,1,2":
+    seeds = [0]
+if not seeds or min(seeds) < 0:
+    case.parser.error(f"--seeds: at least one seed, none negative, got {args.seeds!r}")
+
+
+def stored(name, seed):
+    return os.path.join(args.store, f"{name}_seed{seed}")
+
+
+def run(name, seed):
+    """Run one configuration on one seed unless its results are stored; returns its folder."""
+    keep = stored(name, seed)
+    if os.path.exists(os.path.join(keep, "summary.json")):
+        return keep, False
+    flags, _ = configs[name]
+    out = case.path(f"{name}_seed{seed}")
+    backend = "fdm" if "fdm" in flags else "fem"
+    resume = os.path.exists(os.path.join(out, backend, "checkpoint.pkl"))
+    cmd = [sys.executable, os.path.join(HERE, "pile.py"), *flags, "--seed", str(seed), "--out", out, "--quiet",
+           "--checkpoint-every", str(args.checkpoint_every)] + (["--resume"] if resume else [])
+    case.print(f"pile_study: {name}, seed {seed}: {' '.join(cmd[2:])}")
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise InputError(f"pile_study: {name} seed {seed} stopped (exit {res.returncode}); its checkpoint is kept: "
+                         f"run the study again to resume it.\n{res.stdout[-1500:]}{res.stderr[-1500:]}")
+    os.makedirs(keep, exist_ok=True)
+    for f in ("summary.json", os.path.join(backend, "history.csv")):
+        shutil.copyfile(os.path.join(out, f), os.path.join(keep, os.path.basename(f)))
+    return keep, True
+
+
+def load(folder):
+    with open(os.path.join(folder, "summary.json")) as fh:
+        summary = json.load(fh)
+    with open(os.path.join(folder, "history.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    z = np.array([float(r["shoulder_depth_D"]) for r in rows])
+    F = np.array([float(r["F_total_N"]) for r in rows])
+    return summary, z, F
+
+
+def mean_over(z, F, lo, hi):
+    """The mean of F over shoulder depths lo..hi (D), interpolated on a uniform grid (None
+    where the run did not reach lo)."""
+    hi = min(hi, float(z.max()))
+    if hi <= lo:
+        return None
+    grid = np.linspace(lo, hi, 201)
+    return float(np.mean(np.interp(grid, z, F)))
+
+
+if case.rank == 0:
+    t0 = time.perf_counter()
+    results = {}
+    for name in names:
+        for seed in seeds:
+            folder, ran = run(name, seed)
+            summary, z, F = load(folder)
+            results.setdefault(name, []).append({"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran})
+    deepest = min(float(r["z"].max()) for rs in results.values() for r in rs)
+    lo, hi = (WINDOW[0], min(WINDOW[1], deepest)) if deepest > WINDOW[0] else (0.0, deepest)
+    rows = []
+    for name, rs in results.items():
+        means = [mean_over(r["z"], r["F"], lo, hi) for r in rs]
+        walls = [r["summary"]["wall_s"] for r in rs]
+        rows.append({"config": name, "what": configs[name][1], "seeds": [r["seed"] for r in rs],
+                     "mean_force_N": float(np.mean(means)), "sd_N": float(np.std(means, ddof=1)) if len(means) > 1 else None,
+                     "wall_s": float(np.mean(walls)), "grains": rs[0]["summary"].get("grains"),
+                     "windows": {f"{a:g}-{a + BIN:g}": float(np.mean([mean_over(r["z"], r["F"], a, a + BIN) or np.nan
+                                                                          for r in rs]))
+                                 for a in np.arange(0.0, deepest, BIN)}})
+    ref = next((r for r in rows if r["config"] == "reference"), None)
+    for r in rows:
+        r["error"] = (r["mean_force_N"] / ref["mean_force_N"] - 1.0) if ref else None
+        r["speed_up"] = (ref["wall_s"] / r["wall_s"]) if ref else None
+    scatter = (ref["sd_N"] / ref["mean_force_N"]) if ref and ref["sd_N"] else None
+    # the table
+    lines = ["# The pile study: speed against error", "",
+             f"Generated by `.venv/bin/python cases/pile_study.py{' --smoke' if args.smoke else ''}`; do not edit by "
+             f"hand. Mean total force over shoulder depths {lo:g}-{hi:g} D (mean over the seeds), its error against "
+             "the reference, and the wall time of one run (jacking and set-up).", "",
+             f"The reference's seed scatter (SD over its seeds / mean): "
+             f"{'%.1f %%' % (100 * scatter) if scatter is not None else 'one seed: not measured'}; an error "
+             "below it cannot be told from noise.", "",
+             "| configuration | what changes | seeds | mean force, N | SD, N | error | wall, s | speed-up |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['config']} | {r['what']} | {len(r['seeds'])} | {r['mean_force_N']:.4g} | "
+                     f"{'%.3g' % r['sd_N'] if r['sd_N'] is not None else '-'} | "
+                     f"{'%+.1f %%' % (100 * r['error']) if r['error'] is not None else '-'} | {r['wall_s']:.0f} | "
+                     f"{'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |")
+    missing = [n for n in configs if n not in results]
+    if missing:
+        lines += ["", "Not run yet: " + ", ".join(missing) + "."]
+    os.makedirs(args.store, exist_ok=True)
+    with open(os.path.join(args.store, "study.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    with open(case.path("study.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["config", "seeds", "mean_force_N", "sd_N", "error", "wall_s", "speed_up"])
+        for r in rows:
+            w.writerow([r["config"], len(r["seeds"]), r["mean_force_N"], r["sd_N"], r["error"], r["wall_s"], r["speed_up"]])
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for r in rows:
+        if r["error"] is not None:
+            ax.plot(r["wall_s"], 100 * abs(r["error"]), "o")
+            ax.annotate(r["config"], (r["wall_s"], 100 * abs(r["error"])), fontsize=7)
+    if scatter is not None:
+        ax.axhline(100 * scatter, color="k", ls="--", lw=1, label="reference's seed scatter")
+        ax.legend()
+    ax.set_xlabel("wall time of one run [s]")
+    ax.set_ylabel(f"|error| of the mean force over {lo:g}-{hi:g} D [%]")
+    ax.set_title("the pile: speed against error")
+    fig.tight_layout()
+    fig.savefig(os.path.join(args.store, "study.png"), dpi=120)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name, rs in results.items():
+        grid = np.linspace(0.0, deepest, 200)
+        curves = np.array([np.interp(grid, r["z"], r["F"]) for r in rs])
+        m = curves.mean(axis=0)
+        ax.plot(grid, m, label=name)
+        if len(rs) > 1:
+            s = curves.std(axis=0, ddof=1)
+            ax.fill_between(grid, m - s, m + s, alpha=0.2)
+    ax.set_xlabel("shoulder depth [D]")
+    ax.set_ylabel("total pile force [N]")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(args.store, "curves.png"), dpi=120)
+    write_summary(case.path("summary.json"), {"configs": rows, "window_D": [lo, hi], "reference_scatter": scatter,
+                                              "seeds": seeds, "smoke": args.smoke, "store": args.store,
+                                              "runs_made": sum(r["ran"] for rs in results.values() for r in rs),
+                                              "wall_s": time.perf_counter() - t0})
+    for r in rows:
+        if r["error"] is not None and r["config"] != "reference":
+            case.print(f"{r['config']}: error {100 * r['error']:+.2f} %, speed-up {r['speed_up']:.2f}")
+    case.print(f"pile study: {len(rows)} configurations x {len(seeds)} seed(s) over {lo:g}-{hi:g} D; reference "
+               f"{ref['mean_force_N']:.4g} N" if ref else f"pile study: {len(rows)} configurations, no reference run")
