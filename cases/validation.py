@@ -3,11 +3,12 @@
 Runs the cases that check femdem against an analytical answer, a conservation law or an
 independent computation, each as a subprocess at its default size (--smoke: each at its
 smoke size), reads each case's summary.json and judges each figure against its criterion:
-- chung_ooi: the eight impact tests of Chung & Ooi (2011) against their formulas: tests 1-3
-  within 1 % and test 4 within 2 % (relative, as tests/dem/test_chung_ooi.py); tests 5, 6 and 8
-  in the sliding regime by the absolute error (psi2 within 0.1 deg, beta within 0.02), since
-  both fall towards zero at the regime's edge, where the worst relative error (5 % of a 1 deg
-  psi2) says nothing; test 7's two spinning spheres symmetric to the last bit;
+- chung_ooi: the eight impact tests of Chung & Ooi (2011) against their formulas, over the
+  whole sweep of each (the unit tests, tests/dem/test_chung_ooi.py, take one point each):
+  tests 1-3 within 1 % and 4, 6 and 8 within 2 % (relative); test 5 by the absolute error,
+  psi2 within 0.1 deg, since psi2 = psi1 - 7 deg crosses zero at the sliding regime's edge,
+  where a relative error says nothing (5 % of a 1 deg psi2); test 7's two spinning spheres
+  symmetric to the last bit;
 - bench_continuum: the thick-walled cylinder (Lamé) with each back-end and mode, the largest
   relative error of u_r on the finest mesh within 1 % and below the coarsest mesh's;
 - wave_reflection: a pulse of ten mesh sizes crossing the overlap both ways, its reflection
@@ -84,11 +85,11 @@ def check(rows, name, what, measured, criterion, ok, reference=None, limit=None,
 
 
 def judge_chung_ooi(s, name, rows):
-    # tests 1-4 by the relative error; 5, 6 and 8 by the absolute one: psi2 = psi1 - 7 deg and
-    # beta fall towards zero at the edge of the sliding regime, where a relative error says
-    # nothing (psi2 = 1 deg at psi1 = 8 deg); test 7 must be symmetric to the last bit
-    relative = {1: 0.01, 2: 0.01, 3: 0.01, 4: 0.02}
-    absolute = {5: (0.1, "deg"), 6: (0.02, ""), 8: (0.02, "")}
+    # the relative error, as the tests judge it, but for test 5: psi2 = psi1 - 7 deg crosses zero
+    # at the sliding regime's edge, where a relative error says nothing (psi2 = 1 deg at
+    # psi1 = 8 deg), so it is judged by the absolute one; test 7 must be symmetric to the bit
+    relative = {1: 0.01, 2: 0.01, 3: 0.01, 4: 0.02, 6: 0.02, 8: 0.02}
+    absolute = {5: (0.1, "deg")}
     in_scope = [r for r in s["rows"] if r["sliding"] in (None, True)]
     for t in sorted({r["test"] for r in in_scope}):
         mine = [r for r in in_scope if r["test"] == t]
