@@ -65,7 +65,8 @@ class Case:
         from .checkpoint import Checkpoints, load, load_part
         path = self.path(name)
         resume = self.args.resume and not (missing_ok and not os.path.exists(path))
-        state = load(path, self.command()) if resume else None
+        defaults = {a.dest: a.default for a in self.parser.options}
+        state = load(path, self.command(), defaults) if resume else None
         if state is not None and "parts" in state:   # a run spread over the ranks: each rank its own part too
             state["part"] = load_part(self.comm, path, state)
         return Checkpoints(path, self.args.checkpoint_every, self.command()), state

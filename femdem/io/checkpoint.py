@@ -32,10 +32,11 @@ def save(path, state, command=None):
     return write_atomically(path, lambda fh: pickle.dump(data, fh, protocol=5))
 
 
-def load(path, command=None):
+def load(path, command=None, defaults=None):
     """The state dict saved at ``path``; a missing, foreign or truncated file is refused by name,
     and so is one made by another command than ``command`` (a case's options; None: not
-    compared, nor for a file saved without one)."""
+    compared, nor for a file saved without one). An option the saved command lacks (one added
+    to the case since) counts as its value in ``defaults`` ({dest: default})."""
     if not os.path.exists(path):
         raise InputError(f"checkpoint: no file {path!r} to resume from; run without --resume first "
                          "(with --checkpoint-every) or give the right --out.")
@@ -48,10 +49,12 @@ def load(path, command=None):
         raise InputError(f"checkpoint: {path!r} has format {data.get('format') if isinstance(data, dict) else '?'}, "
                          f"this femdem reads format {FORMAT}; rerun from the start.")
     saved = data.get("command")
-    if command is not None and saved is not None and saved != command:
-        differ = sorted(k for k in set(saved) | set(command) if saved.get(k) != command.get(k))
+    defaults = defaults or {}
+    differ = [] if command is None or saved is None else \
+        sorted(k for k in set(saved) | set(command) if saved.get(k, defaults.get(k)) != command.get(k))
+    if differ:
         raise InputError(f"checkpoint: {path!r} was made with other options: "
-                         + ", ".join(f"--{k.replace('_', '-')} {saved.get(k)!r} there, {command.get(k)!r} here"
+                         + ", ".join(f"--{k.replace('_', '-')} {saved.get(k, defaults.get(k))!r} there, {command.get(k)!r} here"
                                      for k in differ) + "; resume with the same options as the run that made it.")
     return data["state"]
 

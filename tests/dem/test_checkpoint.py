@@ -128,3 +128,17 @@ def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_s
     res = triaxial(state["cell"], 1e6, 0.006, 800.0, state=state)
     assert res["eps_a"][-1] >= 0.006 and len(res["eps_a"]) > n_rows
     assert state["cell"].sim.dt < dt_old and "outgrown" not in state
+
+
+def test_an_option_added_since_the_checkpoint_counts_at_its_default(tmp_path):
+    """A checkpoint written before a case gained an option resumes when that option is left at
+    its default, and is refused by name when it is not (it was refused with an empty list of
+    differences before)."""
+    path = tmp_path / "c.ckpt"
+    checkpoint.save(path, {"step": 1}, command={"seed": 0})
+    defaults = {"seed": 0, "pile_E": None}
+    assert checkpoint.load(path, {"seed": 0, "pile_E": None}, defaults) == {"step": 1}
+    with pytest.raises(InputError, match="--pile-E None there, 10000000000.0 here"):
+        checkpoint.load(path, {"seed": 0, "pile_E": 1e10}, defaults)
+    with pytest.raises(InputError, match="--seed 0 there, 3 here"):
+        checkpoint.load(path, {"seed": 3, "pile_E": None}, defaults)
