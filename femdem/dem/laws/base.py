@@ -136,10 +136,18 @@ def rotate_tangent(s0, s1, s2, n0, n1, n2):
     r0 = s0 - sn * n0
     r1 = s1 - sn * n1
     r2 = s2 - sn * n2
-    new2 = r0 * r0 + r1 * r1 + r2 * r2
-    if new2 > 0.0 and old2 > 0.0:
-        sc = math.sqrt(old2 / new2)
-        return r0 * sc, r1 * sc, r2 * sc
+    if old2 > 0.0:
+        # the length is kept by |s| / |r| = (1 - eps)^(-1/2), eps = (s.n)^2 / |s|^2; a step turns
+        # the plane by a tiny angle (eps ~ angle^2), where two terms of its series leave an
+        # error below 4e-19 and save a root
+        eps = sn * sn / old2
+        if eps < 1e-6:
+            sc = 1.0 + eps * (0.5 + 0.375 * eps)
+            return r0 * sc, r1 * sc, r2 * sc
+        new2 = r0 * r0 + r1 * r1 + r2 * r2
+        if new2 > 0.0:
+            sc = math.sqrt(old2 / new2)
+            return r0 * sc, r1 * sc, r2 * sc
     return r0, r1, r2
 
 

@@ -315,15 +315,21 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
     nt = Nt * (p[P_INT] if Nt >= 0.0 else p[P_INC])
     vt2 = Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2
-    mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_IM]
+    mt2 = Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2
     converged = True
-    # m^1.001 <= m for m <= 1: a trial inside with m in place of m^1.001 is elastic, and the
-    # power (a log and an exp) is not needed; f is then reported by that bound (< 0)
+    # m^1.001 <= m for m <= 1: a trial with m in place of m^1.001 inside is elastic, and the
+    # power (a log and an exp) is not needed. Times q = 1 - n^2 > 0 that bound is
+    # f q <= m q - a, a = q^2 - v^4, below 0 when a > 0 and m^2 q^2 < a^2 (so m < q <= 1):
+    # the test needs no root of v^2 nor of m^2, and divides by nothing
     q = (1.0 - nt) * (1.0 + nt)
-    v2 = vt2 * (p[P_IV] * p[P_IV])   # v^2: the elastic test needs no root of it
-    # (times q > 0, so that it divides by nothing; f q is then the reported bound: f <= f q < 0)
-    fval = (mt - q) * q + v2 * v2
-    if q <= 0.0 or mt > 1.0 or fval >= 0.0:
+    v2 = vt2 * (p[P_IV] * p[P_IV])
+    a = q * q - v2 * v2
+    mq2 = mt2 * (p[P_IM] * p[P_IM]) * (q * q)
+    if q > 0.0 and a > 0.0 and mq2 < a * a:
+        # the reported f: m q <= (m^2 q^2 / a + a) / 2 bounds f q, hence f (< 0, q <= 1)
+        fval = 0.5 * (mq2 - a * a) / a
+    else:
+        mt = math.sqrt(mt2) * p[P_IM]
         vt = math.sqrt(vt2) * p[P_IV]
         fval = _f(nt, vt, mt)
     if fval > 0.0:
