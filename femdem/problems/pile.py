@@ -390,9 +390,53 @@ class Rock:
         return float(np.max((x[:, 2] + r)[near]))
 
 
+# 2 (2026-12-24): the cube held at p0 until at rest before the test; the first method tested it
+# as soon as its stresses were within 1 % of p0, while it still crept by as much as the lateral
+# strain it measured (the paper scene's cube: nu -0.07 then)
+ELASTIC_METHOD = 2
+
+
+def settle_at_rest(cell, p0, tol, chunk=500, max_chunks=60):
+    """Hold every wall of a consolidated TriaxialCell under servo at ``p0`` (Pa) until no axis
+    strains by more than ``tol`` over ``chunk`` steps; returns the steps taken. A sample whose
+    stresses have just reached p0 within 1 % still creeps: the paper scene's 10 d50 cube by 4e-5
+    laterally over the next 2,000 steps, as much as a small-strain test's lateral strain."""
+    cell.servo(range(3), p0, vmax=2e-5 * cell.rock.d00 / cell.sim.dt)   # consolidate's speed
+    cell.set_reference()
+    last = cell.strains()
+    for k in range(max_chunks):
+        cell.sim.run(chunk)
+        e = cell.strains()
+        if np.max(np.abs(e - last)) < tol:
+            return (k + 1) * chunk
+        last = e
+    raise RuntimeError(f"pile: the small-strain cube did not come to rest at {p0:.4g} Pa within {max_chunks * chunk} "
+                       f"steps (it still strains by {np.max(np.abs(e - last)):.2e} per {chunk} steps); raise S or "
+                       "'elastic_edge'.")
+
+
+def small_strain_test(cell, axis, p0, strain, steps=4000):
+    """Young's modulus (Pa) and Poisson's ratio of a TriaxialCell at rest at ``p0`` from an axial
+    strain ``strain`` (negative: extension) along ``axis`` in ``steps`` steps, the other walls
+    under servo at p0, then a quarter as many steps for the servo to settle."""
+    edge = float(np.mean(cell.lengths()))
+    cell.set_reference()
+    s0 = cell.stresses()
+    rate = strain / (steps * cell.sim.dt)
+    lateral = tuple(a for a in range(3) if a != axis)
+    cell.servo(lateral, p0, vmax=10.0 * abs(rate) * edge)
+    cell.move((axis,), rate)
+    cell.sim.run(steps)
+    cell.move((axis,), 0.0)
+    cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
+    e, s = cell.strains(), cell.stresses()
+    return float((s[axis] - s0[axis]) / e[axis]), float(-0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis])
+
+
 def elastic_constants(scene, cache_dir=SAMPLES):
     """Young's modulus (Pa) and Poisson's ratio of the bonded rock, measured by small-strain
-    triaxial tests on a cube of it (edge ``scene.elastic_edge`` d50 S) consolidated to p0:
+    triaxial tests on a cube of it (edge ``scene.elastic_edge`` d50 S) consolidated to p0 and held
+    there until at rest (``settle_at_rest``):
     axial strain 2e-4 with the lateral walls under servo at p0, along each of the first
     ``scene.elastic_axes`` of z, x, y, averaged (one axis of a 450-grain cube scatters by a
     factor 2 between samples; the mean of three on 1300 grains by a few per cent). Cached as
@@ -401,32 +445,24 @@ def elastic_constants(scene, cache_dir=SAMPLES):
     rock = scene.rock
     edge = scene.elastic_edge * scene.d50
     key = scene.key("scale", "porosity", "seed", "p0", "elastic_edge", "elastic_axes")
-    path = os.path.join(cache_dir, f"elastic_{key}.json") if cache_dir else None
+    path = os.path.join(cache_dir, f"elastic{ELASTIC_METHOD}_{key}.json") if cache_dir else None
     if path and os.path.exists(path):
         with open(path) as fh:
             return json.load(fh)
-    Es, nus, broken = [], [], 0
+    Es, nus, broken, rest = [], [], 0, []
+    strain = 2e-4
     for axis in (2, 0, 1)[:scene.elastic_axes]:
         sample = rock_sample(rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
         cell = TriaxialCell(sample, rock, local_damping=0.7)
         cell.consolidate(scene.p0)
-        cell.set_reference()
-        s0 = cell.stresses()
-        strain, steps = 2e-4, 4000
-        rate = strain / (steps * cell.sim.dt)
-        lateral = tuple(a for a in range(3) if a != axis)
-        cell.servo(lateral, scene.p0, vmax=10.0 * rate * edge)
-        cell.move((axis,), rate)
-        cell.sim.run(steps)
-        cell.move((axis,), 0.0)
-        cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
-        e, s = cell.strains(), cell.stresses()
-        Es.append(float((s[axis] - s0[axis]) / e[axis]))
-        nus.append(float(-0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis]))
+        rest.append(settle_at_rest(cell, scene.p0, tol=2.5e-4 * strain))
+        E, nu = small_strain_test(cell, axis, scene.p0, strain)
+        Es.append(E)
+        nus.append(nu)
         broken += int(cell.broken())
     E, nu = float(np.mean(Es)), float(np.mean(nus))
     out = {"E": E, "nu": nu, "E_per_axis": Es, "nu_per_axis": nus, "grains": int(sample.r.size), "edge_m": edge,
-           "axial_strain": strain, "broken_bonds": broken}
+           "axial_strain": strain, "broken_bonds": broken, "steps_to_rest": rest, "method": ELASTIC_METHOD}
     if not (E > 0 and -0.5 < nu < 0.5):
         raise RuntimeError(f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too small "
                            "or not at rest (raise S or 'elastic_edge').")
