@@ -173,6 +173,25 @@ class Sample:
             return cls(f["x"], f["r"], f["lo"], f["hi"], float(f["porosity"]), json.loads(str(f["meta"])), f["bonds"])
 
 
+def inside_faces(x, r, lo, hi, shape="box"):
+    """Centres ``x`` (m, (n, 3)) moved just inside the faces of the box lo..hi (or of its
+    inscribed upright cylinder) where a grain of radius ``r`` sticks out: the generation's soft
+    walls leave a grain pressed into one up to its overlap outside (a nanometre in a 0.6 mm
+    cylinder), and a wall placed at the face, as the cells place theirs, would push it from
+    the first step. Returns a new array."""
+    x = np.array(x, float)
+    axes = range(3) if shape == "box" else (2,)
+    for a in axes:
+        x[:, a] = np.clip(x[:, a], lo[a] + r, hi[a] - r)
+    if shape == "cylinder":
+        c, R = _cylinder_of(lo, hi)
+        d = x[:, :2] - c
+        rho = np.hypot(d[:, 0], d[:, 1])
+        out = rho + r > R
+        x[out, :2] = c + d[out] * ((R - r[out]) / rho[out])[:, None]
+    return x
+
+
 def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_mod=1e8, density=2556.0,
                      seed=0, tol=0.005, stages=10, steps_per_stage=400, settle_steps=4000, shape="box"):
     """Fill the box lo..hi (m), or with ``shape="cylinder"`` the upright cylinder inscribed
@@ -230,7 +249,7 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
     sim.set_dt(None)
     sim.run(settle_steps)
     order = np.argsort(grains.ids)
-    xs, rs = grains.x[order].copy(), grains.r[order].copy()
+    xs, rs = inside_faces(grains.x[order], grains.r[order], lo, hi, shape), grains.r[order].copy()
     reached = measured_porosity(xs, rs, lo, hi, shape)
     if abs(reached - porosity) > tol:
         raise InputError(f"radius_expansion: porosity {porosity} cannot be reached with this PSD and mu = {mu}: "

@@ -4,7 +4,15 @@ measured, an unreachable porosity refused with what was reached, bonds by gap, s
 import numpy as np
 import pytest
 
-from femdem.dem.sample import MAASTRICHT_PSD, Sample, coordination, draw_diameters, measured_porosity, radius_expansion
+from femdem.dem.sample import (
+    MAASTRICHT_PSD,
+    Sample,
+    coordination,
+    draw_diameters,
+    inside_faces,
+    measured_porosity,
+    radius_expansion,
+)
 from femdem.errors import InputError
 
 BOX = [0.6e-3] * 3  # m: some 180 Maastricht grains at n = 0.52
@@ -59,8 +67,8 @@ def test_cylinder_sample(cylinder):
     c, R = cylinder.cylinder
     assert cylinder.shape == "cylinder" and abs(cylinder.porosity - 0.52) <= 0.005
     rho = np.hypot(cylinder.x[:, 0] - c[0], cylinder.x[:, 1] - c[1])
-    assert np.all(rho + cylinder.r <= R + 0.05 * cylinder.r)        # inside the cylindrical wall
-    assert np.all(cylinder.x[:, 2] - cylinder.r >= -0.05 * cylinder.r)
+    assert np.all(rho + cylinder.r <= R * (1 + 1e-12))        # within the cylindrical face (inside_faces)
+    assert np.all(cylinder.x[:, 2] - cylinder.r >= -1e-18) and np.all(cylinder.x[:, 2] + cylinder.r <= 0.9e-3 + 1e-18)
     solid = np.sum(4 / 3 * np.pi * cylinder.r**3)
     assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(0.48, rel=0.01)   # the solid of the cylinder
 
@@ -98,8 +106,8 @@ def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
 def test_radius_expansion_reaches_the_target(sample):
     assert abs(sample.porosity - 0.52) <= 0.005
     assert sample.porosity == pytest.approx(measured_porosity(sample.x, sample.r, sample.lo, sample.hi))
-    assert np.all(sample.x - sample.r[:, None] >= -0.05 * sample.r[:, None])  # inside the walls
-    assert np.all(sample.x + sample.r[:, None] <= np.array(BOX) + 0.05 * sample.r[:, None])
+    assert np.all(sample.x - sample.r[:, None] >= -1e-18)  # within the faces (inside_faces)
+    assert np.all(sample.x + sample.r[:, None] <= np.array(BOX) + 1e-18)
 
 
 def test_unreachable_porosity_says_what_was_reached():
@@ -137,3 +145,18 @@ def test_bad_input_is_named():
         radius_expansion([0, 0, 0], BOX, 0.5, shape="sphere")
     with pytest.raises(InputError, match="equal x and y sides"):
         radius_expansion([0, 0, 0], [1e-3, 2e-3, 2e-3], 0.5, shape="cylinder")
+
+
+def test_inside_faces_moves_only_the_grains_that_stick_out():
+    lo, hi = np.zeros(3), np.array([1.0, 1.0, 2.0])
+    r = np.array([0.1, 0.1, 0.2, 0.1])
+    x = np.array([[0.5, 0.5, 1.0], [0.95, 0.5, 1.0], [0.5, 0.5, 1.9], [0.05, 0.99, -0.3]])
+    box = inside_faces(x, r, lo, hi)
+    assert np.array_equal(box[0], x[0]) and np.allclose(box[1], [0.9, 0.5, 1.0])
+    assert np.allclose(box[2], [0.5, 0.5, 1.8]) and np.allclose(box[3], [0.1, 0.9, 0.1])
+    cyl = inside_faces(x, r, lo, hi, "cylinder")   # radius 0.5 about (0.5, 0.5)
+    rho = np.hypot(cyl[:, 0] - 0.5, cyl[:, 1] - 0.5)
+    assert np.array_equal(cyl[0], x[0]) and np.all(rho + r <= 0.5 + 1e-15)
+    assert cyl[1, 0] == pytest.approx(0.9) and cyl[1, 1] == 0.5   # moved along its radius only
+    assert cyl[3, 2] == pytest.approx(0.1) and np.allclose(np.arctan2(cyl[3, 1] - 0.5, cyl[3, 0] - 0.5),
+                                                             np.arctan2(0.49, -0.45))
