@@ -176,9 +176,8 @@ class Sample:
 def inside_faces(x, r, lo, hi, shape="box"):
     """Centres ``x`` (m, (n, 3)) moved just inside the faces of the box lo..hi (or of its
     inscribed upright cylinder) where a grain of radius ``r`` sticks out: the generation's soft
-    walls leave a grain pressed into one up to its overlap outside (a nanometre in a 0.6 mm
-    cylinder), and a wall placed at the face, as the cells place theirs, would push it from
-    the first step. Returns a new array."""
+    walls leave a grain pressed into one up to its overlap outside, and a wall placed at the
+    face, as the cells place theirs, would push it from the first step. Returns a new array."""
     x = np.array(x, float)
     axes = range(3) if shape == "box" else (2,)
     for a in axes:

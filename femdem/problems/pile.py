@@ -390,17 +390,16 @@ class Rock:
         return float(np.max((x[:, 2] + r)[near]))
 
 
-# 2 (2026-12-24): the cube held at p0 until at rest before the test; the first method tested it
-# as soon as its stresses were within 1 % of p0, while it still crept by as much as the lateral
-# strain it measured (the paper scene's cube: nu -0.07 then)
+# the cached constants' method: 2 holds the cube at p0 until at rest before the test; 1 tested
+# it as soon as its stresses were within 1 % of p0, while it still crept (docs/pile.md)
 ELASTIC_METHOD = 2
 
 
 def settle_at_rest(cell, p0, tol, chunk=500, max_chunks=60):
     """Hold every wall of a consolidated TriaxialCell under servo at ``p0`` (Pa) until no axis
     strains by more than ``tol`` over ``chunk`` steps; returns the steps taken. A sample whose
-    stresses have just reached p0 within 1 % still creeps: the paper scene's 10 d50 cube by 4e-5
-    laterally over the next 2,000 steps, as much as a small-strain test's lateral strain."""
+    stresses have just reached p0 within 1 % still creeps, by as much as a small-strain test's
+    lateral strain (docs/pile.md)."""
     cell.servo(range(3), p0, vmax=2e-5 * cell.rock.d00 / cell.sim.dt)   # consolidate's speed
     cell.set_reference()
     last = cell.strains()
