@@ -36,6 +36,7 @@ from femdem.errors import InputError
 from femdem.io.arguments import count
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from femdem.problems.pile import mean_over_depth
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -59,7 +60,7 @@ SMOKE_CONFIGS = {   # (jacked a third of the smoke pile's depth: the study's mac
 
 case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument("--only", default=None, help="comma-separated configurations (default all, in order)")
-case.parser.add_argument("--seeds", default="0,1,2", help="comma-separated sample seeds (default 0,1,2)")
+case.parser.add_argument("--seeds", default=None, help="comma-separated sample seeds (default 0,1,2; with --smoke 0)")
 case.parser.add_argument("--store", default=os.path.join(ROOT, "docs", "results", "pile"),
                          help="where each finished run's summary and history are kept (committed), and the study's "
                               "table and plots")
@@ -73,12 +74,11 @@ unknown = [n for n in names if n not in configs]
 if unknown or not names:
     case.parser.error(f"--only: unknown configurations {unknown}; choose from {','.join(configs)}" if unknown
                       else "--only: name at least one configuration")
+seed_list = args.seeds if args.seeds is not None else ("0" if args.smoke else "0,1,2")
 try:
-    seeds = sorted({int(s) for s in args.seeds.split(",") if s.strip()})
+    seeds = sorted({int(s) for s in seed_list.split(",") if s.strip()})
 except ValueError:
     case.parser.error(f"--seeds: comma-separated integers, got {args.seeds!r}")
-if args.smoke and args.seeds == "0,1,2":
-    seeds = [0]
 if not seeds or min(seeds) < 0:
     case.parser.error(f"--seeds: at least one seed, none negative, got {args.seeds!r}")
 
@@ -123,10 +123,7 @@ def mean_over(z, F, lo, hi):
     """The mean of F over shoulder depths lo..hi (D), interpolated on a uniform grid (None
     where the run did not reach lo)."""
     hi = min(hi, float(z.max()))
-    if hi <= lo:
-        return None
-    grid = np.linspace(lo, hi, 201)
-    return float(np.mean(np.interp(grid, z, F)))
+    return mean_over_depth(z, F, lo, hi) if hi > lo else None
 
 
 if case.rank == 0:
@@ -146,8 +143,9 @@ if case.rank == 0:
         rows.append({"config": name, "what": configs[name][1], "seeds": [r["seed"] for r in rs],
                      "mean_force_N": float(np.mean(means)), "sd_N": float(np.std(means, ddof=1)) if len(means) > 1 else None,
                      "wall_s": float(np.mean(walls)), "grains": rs[0]["summary"].get("grains"),
-                     "windows": {f"{a:g}-{a + BIN:g}": float(np.mean([mean_over(r["z"], r["F"], a, a + BIN) or np.nan
-                                                                          for r in rs]))
+                     "windows": {f"{a:g}-{a + BIN:g}": float(np.mean([np.nan if m is None else m for m in
+                                                                          (mean_over(r["z"], r["F"], a, a + BIN)
+                                                                           for r in rs)]))
                                  for a in np.arange(0.0, deepest, BIN)}})
     ref = next((r for r in rows if r["config"] == "reference"), None)
     for r in rows:

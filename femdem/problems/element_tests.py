@@ -214,14 +214,17 @@ class _Cell:
         """I = rate d sqrt(density / stress): rate 1/s, stress Pa, d the mean grain diameter."""
         return float(rate * self.d_mean * np.sqrt(self.rock.density / stress))
 
+    def consolidation_speed(self):
+        """The servos' top speed while the sample is brought to a pressure, m/s: at most 2e-5
+        d00 per step (walls that meet the grains faster make the ledger, and the sample, ring)."""
+        return 2e-5 * self.rock.d00 / self.sim.dt
+
     def consolidate(self, pressure, tol=0.01, max_steps=200000, check=200):
         """Servo all walls to ``pressure`` (Pa) until every axis is within ``tol`` of it
         (checked every ``check`` steps); returns the steps taken. Raises InputError when
         ``max_steps`` do not reach it."""
         positive("consolidate", "pressure", pressure)
-        vmax = 2e-5 * self.rock.d00 / self.sim.dt   # at most 2e-5 d00 per step: walls that meet
-        # the grains faster make the ledger (and the sample) ring
-        self.servo(range(3), pressure, vmax)
+        self.servo(range(3), pressure, self.consolidation_speed())
         for k in range(0, max_steps, check):
             self.sim.run(check)
             if np.all(np.abs(self.stresses() / pressure - 1.0) < tol):

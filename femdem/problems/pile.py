@@ -400,7 +400,7 @@ def settle_at_rest(cell, p0, tol, chunk=500, max_chunks=60):
     strains by more than ``tol`` over ``chunk`` steps; returns the steps taken. A sample whose
     stresses have just reached p0 within 1 % still creeps, by as much as a small-strain test's
     lateral strain (docs/pile.md)."""
-    cell.servo(range(3), p0, vmax=2e-5 * cell.rock.d00 / cell.sim.dt)   # consolidate's speed
+    cell.servo(range(3), p0, vmax=cell.consolidation_speed())
     cell.set_reference()
     last = cell.strains()
     for k in range(max_chunks):
@@ -430,6 +430,12 @@ def small_strain_test(cell, axis, p0, strain, steps=4000):
     cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
     e, s = cell.strains(), cell.stresses()
     return float((s[axis] - s0[axis]) / e[axis]), float(-0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis])
+
+
+def mean_over_depth(z, F, lo, hi):
+    """The mean of a history column ``F`` over shoulder depths lo..hi (D; ``z`` the rows'
+    depths), from the history interpolated on a uniform depth grid."""
+    return float(np.mean(np.interp(np.linspace(lo, hi, 201), z, F)))
 
 
 def elastic_constants(scene, cache_dir=SAMPLES):
@@ -1004,9 +1010,7 @@ class PileRun:
         diameter does not."""
         z = np.array([r["shoulder_depth_D"] for r in self.rows])
         F = np.array([r[column] for r in self.rows])
-        hi_D = min(hi_D, float(z.max()))
-        zz = np.linspace(lo_D, hi_D, 201)
-        return float(np.mean(np.interp(zz, z, F)))
+        return mean_over_depth(z, F, lo_D, min(hi_D, float(z.max())))
 
     def cavity_check(self, strength, lo_D=0.5, hi_D=1.0):
         """The tip resistance q_b = F_tip / (pi D^2 / 4), averaged over shoulder depths

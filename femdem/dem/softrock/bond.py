@@ -326,8 +326,9 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     a = q * q - v2 * v2
     mq2 = mt2 * (p[P_IM] * p[P_IM]) * (q * q)
     if q > 0.0 and a > 0.0 and mq2 < a * a:
-        # the reported f: m q <= (m^2 q^2 / a + a) / 2 bounds f q, hence f (< 0, q <= 1)
-        fval = 0.5 * (mq2 - a * a) / a
+        # the reported f: m q <= (m^2 q^2 / a + a) / 2 bounds f q, hence f (q <= 1), and as
+        # 0 < a <= 1 so does (m^2 q^2 - a^2) / 2 (< 0), which divides by nothing
+        fval = 0.5 * (mq2 - a * a)
     else:
         mt = math.sqrt(mt2) * p[P_IM]
         vt = math.sqrt(vt2) * p[P_IV]
