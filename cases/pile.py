@@ -31,7 +31,8 @@ from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
-from femdem.problems.pile import PAPER, SMOKE, STEADY_D, PileRun, PileScene, rock_strength
+from femdem.problems.calibration import Calibration
+from femdem.problems.pile import PAPER, SMOKE, STEADY_D, PileRun, PileScene
 
 # the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
 # relations between them are PileScene.check's
@@ -238,7 +239,7 @@ def jack(backend, tag):
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
     }
     if not (args.smoke or args.no_cavity):
-        strength = rock_strength(scene, cache_dir=args.samples)
+        strength = Calibration(scene, args.samples).strength()
         summary["rock_strength"] = strength
         # at depth where the run went deep enough, else over the first diameter's second half
         window = STEADY_D if summary["q_b_steady_Pa"] is not None else (0.5, 1.0)

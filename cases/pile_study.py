@@ -36,7 +36,7 @@ from femdem.errors import InputError
 from femdem.io.arguments import count
 from femdem.io.case import Case
 from femdem.io.history import write_summary
-from femdem.problems.pile import mean_over_depth
+from femdem.problems.pile_scene import mean_over_depth
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)

@@ -352,9 +352,13 @@ class Coupling:
         self.port.set_velocity(v)
 
     # ------------------------------------------------------------------ stepping
-    def step(self):
-        """One continuum step (n DEM steps)."""
-        self.scheme.step()
+    def step(self, n=1, until=None):
+        """``n`` continuum steps (each n_sub DEM steps), stopping early as ``run`` does with
+        ``until``; returns the continuum steps taken (collective)."""
+        if n == 1 and until is None:
+            self.scheme.step()
+            return 1
+        return self.run(n, until=until)
 
     def run(self, nsteps, callback=None, every=1, until=None):
         """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them. ``until``: a
@@ -374,7 +378,7 @@ class Coupling:
                 self.scheme.step(first, ahead)
                 first = self._f_last if ahead else None
             else:
-                self.step()
+                self.scheme.step()
             k += 1
             if callback is not None and k % every == 0:
                 callback(self)

@@ -521,9 +521,10 @@ class Simulation:
         return lam * (1.0 + margin)
 
     # ------------------------------------------------------------------ stepping
-    def step(self):
-        """Advance one time step."""
-        self.run(1)
+    def step(self, n=1):
+        """Advance ``n`` time steps (``run(n)``); returns the steps taken."""
+        self.run(n)
+        return int(n)
 
     def pair_forces(self, dt, into=None):
         """One call of the law's pair kernel over a step ``dt`` (s; 0: the forces at the present

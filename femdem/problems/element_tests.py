@@ -29,6 +29,7 @@ from ..dem.sample import Sample, coordination, radius_expansion
 from ..dem.servo import Area, Length
 from ..errors import InputError, StepOutgrownError, positive
 from ..io.arguments import fits_in_memory
+from .runner import run_records
 
 WALLS = ("authors", "plain")
 MIN_GRAINS_ACROSS = 5   # a cylinder narrower than this many median grains is refused
@@ -366,16 +367,21 @@ def isotropic(cell, pressure0, strain, rate, record_every=200, callback=None):
     cell.consolidate(pressure0)
     cell.set_reference()
     rows = []
-    while True:
+
+    def advance(k):
         cell.move(range(3), rate)
-        cell.sim.run(record_every)
+        cell.sim.step(record_every)
+        return 1
+
+    def record(k):
         ev = 1.0 - cell.volume_ratio()
         row = (ev, float(np.mean(cell.stresses())), cell.broken(), cell.sim.time)
         rows.append(row)
         if callback:
             callback(row)
-        if ev >= strain:
-            break
+        return ev >= strain
+
+    run_records(advance, record)
     a = np.array(rows)
     return {"eps_v": a[:, 0], "p": a[:, 1], "broken": a[:, 2], "time": a[:, 3]}
 
@@ -400,23 +406,31 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
         state = {"cell": cell, "rows": [], "coordination": cell.coordination()}
         cell.servo((0, 1), confinement, 10.0 * rate * float(cell.lengths().max()))
     cell, rows = state["cell"], state["rows"]
-    while not rows or rows[-1][0] < strain:
+
+    def advance(k):
         cell.move((2,), rate)
         try:
-            cell.sim.run(record_every)
+            cell.sim.step(record_every)
         except StepOutgrownError as e:
             if checkpoint:
                 state["outgrown"] = str(e)
                 checkpoint(state)
             raise
+        return 1
+
+    def record(k):
         s, e = cell.stresses(), cell.strains()
         ev = 1.0 - cell.volume_ratio()
         row = (e[2], s[2] - 0.5 * (s[0] + s[1]), ev, cell.broken(), cell.sim.time)
         rows.append(row)
         if callback:
             callback(row)
-        if checkpoint:
+        if checkpoint:   # (after every row, the last too: the case keeps what it saves)
             checkpoint(state)
+        return rows[-1][0] >= strain
+
+    if not rows or rows[-1][0] < strain:
+        run_records(advance, record)
     a = np.array(rows)
     return {"eps_a": a[:, 0], "q": a[:, 1], "eps_v": a[:, 2], "broken": a[:, 3], "time": a[:, 4],
             "coordination": state.get("coordination")}

@@ -10,7 +10,9 @@ from mpi4py import MPI
 from femdem.continuum.fdm_grid import sector_grid
 from femdem.dem.sample import Sample
 from femdem.errors import InputError
-from femdem.problems.pile import PAPER, PileScene, carve, check_mesh_tags, sector_porosity
+from femdem.problems.calibration import Calibration
+from femdem.problems.pile_build import carve, chamber_bcs, check_mesh_tags, sector_porosity
+from femdem.problems.pile_scene import PAPER, PileScene
 
 
 @pytest.mark.parametrize("change,match", [
@@ -104,7 +106,6 @@ def test_mesh_whose_tags_do_not_match_is_refused(tmp_path):
 
 
 def test_outer_stress_frees_the_outer_face():
-    from femdem.problems.pile import chamber_bcs
     assert ("fixed", "outer") in chamber_bcs(90.0, "base")
     bcs = chamber_bcs(90.0, "base", outer="stress")
     assert [b for b in bcs if b[1] == "outer"] == [] and ("fixed", "base") in bcs
@@ -114,7 +115,7 @@ def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
     """The surcharge replaces the platen by constant forces summing to q times the top area,
     on grains of the top layer (each seen from above), and the consolidated rock stays at
     rest under it."""
-    from femdem.problems.pile import Rock
+    from femdem.problems.pile_build import Rock
     sc = PileScene(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0,
                    surcharge=1e5)
     R, H, t, Rc, Hc = sc.lengths()
@@ -137,20 +138,22 @@ def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
 def test_a_grain_thrown_over_the_shell_is_not_in_it():
     from types import SimpleNamespace
 
+    from mpi4py import MPI
+
     from femdem.coupling import Overlap, cylinder_core
-    from femdem.problems.pile import PileRun
+    from femdem.problems.pile_record import PileRecorder
     ov = Overlap(cylinder_core(1e-3, 0.0), thickness=0.3e-3)
     x = np.array([[1.25e-3, 0.0, 2e-3],    # in the shell, below the top: counts
                   [1.25e-3, 0.0, 5e-3],    # over the shell, in the air: does not
                   [0.5e-3, 0.0, 2e-3]])    # in the core
-    p = SimpleNamespace(x=x, flags=np.zeros(3, np.int64))
-    fake = SimpleNamespace(overlap=ov, sim=SimpleNamespace(p=p, domain=SimpleNamespace(owned_rows=lambda: 3)),
-                           _z_top=3e-3, _sum=lambda v: v,
-                           cp=None)
-    assert PileRun.free_grains_in_shell(fake) == 1
+    # (the rock: its positions, flags and owned rows are all the check reads)
+    sim = SimpleNamespace(p=SimpleNamespace(x=x, flags=np.zeros(3, np.int64)),
+                          domain=SimpleNamespace(owned_rows=lambda: 3))
+    rec = PileRecorder(PileScene(), bonds0=0, tip0=0.0, surface0=0.0, z_top=3e-3, comm=MPI.COMM_SELF, overlap=ov)
+    assert rec.free_grains_in_shell(sim) == 1
     # the bridging handshake ties its shell grains without driving them: they are the shell, not intruders
-    fake.cp = SimpleNamespace(port=SimpleNamespace(rows=lambda: np.array([0])))
-    assert PileRun.free_grains_in_shell(fake) == 0
+    rec.cp = SimpleNamespace(port=SimpleNamespace(rows=lambda: np.array([0])))
+    assert rec.free_grains_in_shell(sim) == 0
 
 
 def test_bad_elastic_test_size_is_named():
@@ -168,8 +171,7 @@ def test_bad_given_far_field_is_named():
 
 
 def test_given_far_field_constants_skip_the_measurement():
-    from femdem.problems.pile import far_field_constants
-    el = far_field_constants(PileScene(far_E=3e8, far_nu=0.2), cache_dir=None)
+    el = Calibration(PileScene(far_E=3e8, far_nu=0.2), cache_dir=None).far_field()
     assert el == {"E": 3e8, "nu": 0.2, "given": True}
 
 

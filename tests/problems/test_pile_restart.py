@@ -9,7 +9,7 @@ import pytest
 from mpi4py import MPI
 
 from femdem.errors import InputError
-from femdem.problems.pile import SMOKE, PileRun, PileScene
+from femdem.problems.pile import RUN_STATE_VERSION, SMOKE, PileRun, PileScene
 
 
 def quiet(*a, **k):
@@ -40,6 +40,17 @@ def test_a_checkpoint_of_another_scene_is_refused():
     st = {"scene": {**vars(scene), "seed": 1}, "backend": "fdm", "handshake": "layer"}
     with pytest.raises(InputError, match="another run"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
+
+
+def test_a_run_state_of_another_version_is_refused_by_its_version():
+    """Refused before the scene is compared or anything is built; a state saved before states
+    had versions (no "version") reads as version 1, the one of today."""
+    scene = PileScene(**SMOKE)
+    st = {"version": RUN_STATE_VERSION + 1, "scene": vars(scene), "backend": "fdm", "handshake": "layer"}
+    with pytest.raises(InputError, match=f"version {RUN_STATE_VERSION + 1}; this femdem reads version "
+                                         f"{RUN_STATE_VERSION} only"):
+        PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
+    assert RUN_STATE_VERSION == 1
 
 
 def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(monkeypatch, tmp_path):

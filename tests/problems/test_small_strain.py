@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from femdem.numba_setup import configure
+from femdem.problems.calibration import settle_at_rest, small_strain_test
 from femdem.problems.element_tests import TriaxialCell, rock_sample
-from femdem.problems.pile import SMOKE, PileScene, settle_at_rest, small_strain_test
+from femdem.problems.pile_scene import SMOKE, PileScene
 
 
 @pytest.fixture(scope="module")
