@@ -22,8 +22,10 @@ import types
 from numba import njit
 
 # kinds of copy: threaded (prange runs on the thread pool), serial (prange as range, with
-# reference counting), serial without it (a kernel that allocates nothing: cheaper calls)
-KINDS = {"threaded": dict(parallel=True), "serial": dict(), "serial_nrt_off": dict(_nrt=False)}
+# reference counting), serial without it (a kernel that allocates nothing: cheaper calls),
+# and a helper inlined where it is called (a dispatcher over other functions)
+KINDS = {"threaded": dict(parallel=True), "serial": dict(), "serial_nrt_off": dict(_nrt=False),
+         "inline": dict(inline="always")}
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
 

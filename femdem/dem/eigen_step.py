@@ -22,14 +22,15 @@ import numpy as np
 from numba import njit
 
 from .binding import bind, unbound
-from .walls import GAP, wall_contact
+from .walls import GAP, wall_contact_function
 
 ITERATIONS = 40
 MARGIN = 0.1    # the Rayleigh quotient after ITERATIONS, raised by this fraction
 
 # the names ``bind`` gives ``_network_apply``: the law's springs of a pair (kn, kt, kb, ktw)
-# and its ``pair_stiffness`` (kn, kt; a grain against a wall with Rj = -1)
-pair_springs = pair_stiffness = unbound
+# and its ``pair_stiffness`` (kn, kt; a grain against a wall with Rj = -1), and the walls'
+# ``wall_contact`` (walls.wall_contact_function)
+pair_springs = pair_stiffness = wall_contact = unbound
 
 
 @njit(cache=True)
@@ -119,7 +120,8 @@ def network_operator(law):
     springs = getattr(law, "pair_springs", None)
     if springs is None:
         springs = bind(springs_from_stiffness, "serial", pair_stiffness=law.pair_stiffness)
-    return bind(_network_apply, "serial", pair_springs=springs, pair_stiffness=law.pair_stiffness)
+    return bind(_network_apply, "serial", pair_springs=springs, pair_stiffness=law.pair_stiffness,
+                wall_contact=wall_contact_function())
 
 
 def largest_eigenvalue(apply, start, active, iterations=ITERATIONS, dot=None):

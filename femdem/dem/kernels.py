@@ -14,12 +14,13 @@ from numba import njit, prange
 
 from .binding import bind, unbound
 from .particles import DRIVEN, FIXED, SPIN_LOCKED
-from .walls import CYLINDER, GAP, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact
+from .walls import CYLINDER, GAP, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact_function
 
 # The kernels that call a law's function are templates: ``pair_forces(law.pair_force)`` and the
 # like give their compiled copies with the law's function bound (``binding.bind``: cached on
-# disk, one copy per law and kind). ``pair_force``, ``pair_stiffness``: the names they bind.
-pair_force = pair_stiffness = unbound
+# disk, one copy per law and kind). ``pair_force``, ``pair_stiffness``, ``wall_contact`` (the
+# walls' dispatcher, ``walls.wall_contact_function``): the names they bind.
+pair_force = pair_stiffness = wall_contact = unbound
 
 
 # Per-chunk energy slots after the wall reactions.
@@ -357,7 +358,7 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
 
 def wall_forces(pair_force, kind="threaded"):
     """The wall-contact kernel (``_wall_forces``) around a law's ``pair_force``."""
-    return bind(_wall_forces, kind, pair_force=pair_force)
+    return bind(_wall_forces, kind, pair_force=pair_force, wall_contact=wall_contact_function())
 
 
 def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
@@ -635,7 +636,8 @@ def stiffness_pair_sums(pair_stiffness, *args):
 def stiffness_rows_from(pair_stiffness, *args):
     """``_stiffness_rows_from(*args)`` with the law's ``pair_stiffness`` bound: the rows from
     the pair sums, with the walls' terms."""
-    return bind(_stiffness_rows_from, "threaded", pair_stiffness=pair_stiffness)(*args)
+    return bind(_stiffness_rows_from, "threaded", pair_stiffness=pair_stiffness,
+                wall_contact=wall_contact_function())(*args)
 
 
 def _stiffness_pair_sums(p, x, r, inv_m, inv_i, share, row_start, nbr, reach):

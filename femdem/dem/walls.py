@@ -7,20 +7,29 @@ is the wall stress a servo holds), the sum of contact normal stiffnesses (N/m), 
 force on its first part (a body of revolution: the segments of its tip; other walls have
 one part).
 
-A wall kind is a Wall subclass (geometry packing, motion, signed distance for the start-up
-checks) plus one Numba contact function; ``wall_contact`` picks it by ``kind``.
+A wall kind is a plug-in: a Wall subclass (its geometry row, its motion, the signed distance
+for the start-up checks and the wall lists) and one compiled contact function, registered
+together by ``register_kind``. The three built-in kinds register themselves below; a kind of
+one's own is registered the same way from its own module (docs/dem.md), and the
+compiled kernels then reach it through ``wall_contact_function()``, the dispatcher over every
+registered kind. Walls move rigidly at their velocity; the built-in cylinder also changes its
+radius.
 """
 
+import functools
 import math
 
 import numpy as np
 from numba import njit
 
 from ..errors import InputError, finite_array, positive
+from .binding import bind, unbound
 
+# the built-in kinds' numbers (registered in this order at the end of this module)
 PLANE = 0
 CYLINDER = 1
 REVOLUTION = 2
+MAX_KINDS = 8          # kinds the dispatcher holds, the built-in ones included
 MAX_VERTICES = 8
 # plane/cylinder: point(3) direction(3) radius hmin hmax inside radial_velocity;
 # revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex; every kind, after
@@ -134,7 +143,6 @@ class Plane(Wall):
         As every wall's (``Wall``).
     """
 
-    kind = PLANE
 
     def __init__(self, point, normal, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
         super().__init__(velocity, material, name, gap)
@@ -180,7 +188,6 @@ class Cylinder(Wall):
         As every wall's (``Wall``).
     """
 
-    kind = CYLINDER
 
     def __init__(self, center, axis, radius, hmin, hmax, inside=True, velocity=(0, 0, 0),
                  radial_velocity=0.0, material=None, name=None, gap=0.0):
@@ -264,7 +271,6 @@ class Revolution(Wall):
         As every wall's (``Wall``).
     """
 
-    kind = REVOLUTION
 
     def __init__(self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
         super().__init__(velocity, material, name, gap)
@@ -434,15 +440,90 @@ def revolution_contact(g, wv, x0, x1, x2, r):
     return r - side * best, n0, n1, n2, wv[0], wv[1], wv[2], part
 
 
+# ---------------------------------------------------------------------- the kinds' registry
+_KINDS = []     # (Wall subclass, its compiled contact function), by kind number
+
+
+def register_kind(cls, contact):
+    """Make the Wall subclass ``cls`` a wall kind whose contacts ``contact`` computes, and
+    set ``cls.kind`` to its number (the next free one; a class registered before keeps its
+    own). Returns the number.
+
+    Parameters
+    ----------
+    cls : type
+        A subclass of ``Wall`` with ``geometry()`` (its row of N_GEOM values, from
+        ``Wall._blank()``: the slots before GAP are the kind's own), ``set_geometry(g, v)``,
+        ``signed_distance(x)`` (m, positive on the particles' side) and, if it is not a
+        plain translation, ``displacement(g, ref)``.
+    contact : Numba function
+        ``contact(g, wv, x0, x1, x2, r)`` of the geometry row ``g``, the wall's velocity
+        ``wv`` (m/s) and a particle's centre and radius (m): (overlap (m; not positive: out
+        of reach), the unit normal from the particle to the wall (3), the wall's velocity at
+        the contact point (3, m/s), the part hit (0 or 1)), compiled with
+        ``@njit(cache=True, inline="always")`` in a module of its own (so that the kernels
+        bound to it are cached on disk)."""
+    if not (isinstance(cls, type) and issubclass(cls, Wall)):
+        raise InputError(f"register_kind: 'cls' must be a subclass of femdem.dem.walls.Wall, got {cls!r}.")
+    for k, (c, _) in enumerate(_KINDS):
+        if c is cls:
+            return k
+    if not hasattr(contact, "py_func"):
+        raise InputError("register_kind: 'contact' must be a Numba function (@njit(cache=True, inline=\"always\")).")
+    if len(_KINDS) >= MAX_KINDS:
+        raise InputError(f"register_kind: {MAX_KINDS} wall kinds are registered already ("
+                         f"{', '.join(c.__name__ for c, _ in _KINDS)}); that is as many as the kernels hold.")
+    cls.kind = len(_KINDS)
+    _KINDS.append((cls, contact))
+    return cls.kind
+
+
+def kinds():
+    """The registered wall kinds' classes, by kind number."""
+    return [c for c, _ in _KINDS]
+
+
 @njit(cache=True, inline="always")
-def wall_contact(kind, g, wv, x0, x1, x2, r):
+def _no_contact(g, wv, x0, x1, x2, r):
+    """A slot no kind holds: out of reach."""
+    return -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0
+
+
+# the slots of the dispatcher, which ``wall_contact_function`` binds
+contact0 = contact1 = contact2 = contact3 = contact4 = contact5 = contact6 = contact7 = unbound
+
+
+def _wall_contact(kind, g, wv, x0, x1, x2, r):
     """Overlap (m), unit normal from the particle to the wall, the wall's velocity at the
-    contact point (m/s) and the part hit (0 or 1). A non-positive overlap: out of reach."""
-    if kind == PLANE:
-        return plane_contact(g, wv, x0, x1, x2, r)
-    if kind == CYLINDER:
-        return cylinder_contact(g, wv, x0, x1, x2, r)
-    return revolution_contact(g, wv, x0, x1, x2, r)
+    contact point (m/s) and the part hit (0 or 1) of a wall of ``kind``. A non-positive
+    overlap: out of reach."""
+    if kind == 0:
+        return contact0(g, wv, x0, x1, x2, r)
+    if kind == 1:
+        return contact1(g, wv, x0, x1, x2, r)
+    if kind == 2:
+        return contact2(g, wv, x0, x1, x2, r)
+    if kind == 3:
+        return contact3(g, wv, x0, x1, x2, r)
+    if kind == 4:
+        return contact4(g, wv, x0, x1, x2, r)
+    if kind == 5:
+        return contact5(g, wv, x0, x1, x2, r)
+    if kind == 6:
+        return contact6(g, wv, x0, x1, x2, r)
+    return contact7(g, wv, x0, x1, x2, r)
+
+
+@functools.cache
+def _dispatcher(contacts):
+    slots = {f"contact{k}": contacts[k] if k < len(contacts) else _no_contact for k in range(MAX_KINDS)}
+    return bind(_wall_contact, "inline", **slots)
+
+
+def wall_contact_function():
+    """The compiled ``wall_contact(kind, g, wv, x0, x1, x2, r)`` over the kinds registered
+    now (``_wall_contact``; inlined where it is called). Kernels that meet walls bind it."""
+    return _dispatcher(tuple(c for _, c in _KINDS))
 
 
 def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0), velocity=(0, 0, 0),
@@ -463,3 +544,8 @@ def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0),
                       velocity=velocity, material=material, name=name)
     pile.diameter, pile.cone_height = float(diameter), float(h)
     return pile
+
+
+for _cls, _contact in ((Plane, plane_contact), (Cylinder, cylinder_contact), (Revolution, revolution_contact)):
+    register_kind(_cls, _contact)
+assert (Plane.kind, Cylinder.kind, Revolution.kind) == (PLANE, CYLINDER, REVOLUTION)

@@ -26,7 +26,7 @@ Choices where the issue and the paper are silent, and why:
 - The far field is explicit (mode "dynamic") on both back-ends, mass-proportionally damped at
   the rate that critically damps the chamber's lowest mode, so both back-ends run the same
   scheme and the DEM's steps set the pace; its E and nu are measured on the same rock by a
-  small-strain triaxial test (``elastic_constants``), its density is rho_s (1 - n).
+  small-strain triaxial test (``Calibration.elastic``), its density is rho_s (1 - n).
 - The far field's outer boundary (r = R) is fixed in the continuum (radially fixed and held
   vertically: a roller on a curved face is not available on both back-ends); in the all-DEM
   reference the chamber wall and base are rigid and frictionless.

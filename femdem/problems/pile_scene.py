@@ -56,7 +56,7 @@ class PileScene:
     n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
     elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged
-    far_E: float = 0.0              # Pa, the far field's E if given (0: measured on the rock, elastic_constants)
+    far_E: float = 0.0              # Pa, the far field's E if given (0: measured on the rock, Calibration.elastic)
     far_nu: float = 0.0             # the far field's nu when far_E is given
     surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
     outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
