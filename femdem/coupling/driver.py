@@ -355,9 +355,6 @@ class Coupling:
     def step(self, n=1, until=None):
         """``n`` continuum steps (each n_sub DEM steps), stopping early as ``run`` does with
         ``until``; returns the continuum steps taken (collective)."""
-        if n == 1 and until is None:
-            self.scheme.step()
-            return 1
         return self.run(n, until=until)
 
     def run(self, nsteps, callback=None, every=1, until=None):

@@ -273,14 +273,6 @@ class PileRun:
         """Depth of the cone shoulder below the initial surface, m (negative above it)."""
         return self.recorder.shoulder_depth(self.pile)
 
-    def shell_displacement(self):
-        """Largest displacement of a shell grain since the coupling started, in d50 S."""
-        return self.recorder.shell_displacement()
-
-    def free_grains_in_shell(self):
-        """Free grains that entered the coupling shell (``PileRecorder.free_grains_in_shell``)."""
-        return self.recorder.free_grains_in_shell(self.sim)
-
     def record(self, cont_energy=0.0):
         """One history row (rank 0; spread: every rank, collective); ``cont_energy``: the far
         field's kinetic + strain energy (J)."""
