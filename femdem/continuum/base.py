@@ -272,8 +272,9 @@ class Continuum(ABC):
     def state(self):
         """The fields and running sums that a restart needs (displacement, velocity, energy
         books; not the point loads, which the coupling sets anew every step), as a dict of numpy
-        arrays and floats on rank 0 (None on the other ranks). Keyed so that ``set_state`` can
-        read it back on a continuum built the same way, on any number of ranks."""
+        arrays and floats on rank 0 (None on the other ranks), as a versioned record
+        (femdem.io.records). Keyed so that ``set_state`` can read it back on a continuum built
+        the same way, on any number of ranks."""
 
     @abstractmethod
     def set_state(self, state):

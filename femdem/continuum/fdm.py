@@ -21,6 +21,7 @@ from mpi4py import MPI
 from numba import njit, prange
 
 from ..errors import InputError, in_range, positive
+from ..io import records
 from ..numba_setup import ensure_configured
 from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, gather_nodes, outside_error, scatter_nodes
 from .bcs import boundary_conditions
@@ -620,14 +621,17 @@ class FDMContinuum(Continuum):
         """The fields and energy books (rank 0 holds the grid's; None on the other ranks)."""
         if self.comm.rank != 0:
             return None
-        return {"kind": "fdm", "n_nodes": self.grid.n_nodes, **{k: getattr(self, k).copy() for k in self._STATE},
-                **{k: float(getattr(self, k)) for k in self._SUMS}}
+        return records.make("continuum.fdm", 1, {
+            "kind": "fdm", "n_nodes": self.grid.n_nodes, **{k: getattr(self, k).copy() for k in self._STATE},
+            **{k: float(getattr(self, k)) for k in self._SUMS}})
 
     def set_state(self, state):
         if self.comm.rank == 0:
             if not state or state.get("kind") != "fdm" or state["n_nodes"] != self.grid.n_nodes:
                 raise InputError("FDMContinuum.set_state: the state is not from an FDM grid of "
                                  f"{self.grid.n_nodes} nodes; resume on the grid the run was started on.")
+            state = records.read(state, "continuum.fdm", 1, ("kind", "n_nodes") + self._STATE + self._SUMS,
+                                 "FDMContinuum.set_state")
             for k in self._STATE:
                 getattr(self, k)[:] = state[k]
             for k in self._SUMS:

@@ -22,6 +22,7 @@ from numba import njit
 from petsc4py import PETSc
 
 from ..errors import InputError, in_range, positive
+from ..io import records
 from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, outside_error
 from .bcs import boundary_conditions
 
@@ -694,8 +695,9 @@ class FEMContinuum(Continuum):
         if self.comm.rank != 0:
             return None
         sums = {k: float(getattr(self, k)) for k in self._SUMS if getattr(self, k) is not None}
-        return {"kind": "fem", "degree": self.degree, "keys": np.concatenate([p[0] for p in parts]),
-                "u": np.concatenate([p[1] for p in parts]), "v": np.concatenate([p[2] for p in parts]), **sums}
+        return records.make("continuum.fem", 1, {
+            "kind": "fem", "degree": self.degree, "keys": np.concatenate([p[0] for p in parts]),
+            "u": np.concatenate([p[1] for p in parts]), "v": np.concatenate([p[2] for p in parts]), **sums})
 
     def set_state(self, state):
         state = self.comm.bcast(state if self.comm.rank == 0 else None, root=0)
@@ -703,6 +705,7 @@ class FEMContinuum(Continuum):
         if not state or state.get("kind") != "fem" or state["degree"] != self.degree or len(state["keys"]) != n_global:
             raise InputError(f"FEMContinuum.set_state: the state is not from a degree-{self.degree} field on this "
                              f"mesh ({n_global} nodes); resume on the mesh and degree the run was started on.")
+        state = records.read(state, "continuum.fem", 1, where="FEMContinuum.set_state")
         where = {tuple(k): i for i, k in enumerate(state["keys"])}
         rows = np.array([where.get(tuple(k), -1) for k in self._node_keys()], np.int64)
         if self.comm.allreduce(int(np.sum(rows < 0))):

@@ -48,6 +48,7 @@ from mpi4py import MPI
 
 from ..continuum.base import Route
 from ..errors import InputError, check_known, positive
+from ..io import records
 from ..timing import Timer
 from .overlap import Overlap
 from .port import DEMPort, EmptyPort
@@ -452,6 +453,8 @@ class Coupling:
     # what moves with the shell grains: those and the values that span DEM steps within a step
     _CARRIED = _SHELL + ("_vb", "_gap", "_impulse", "_total", "_u_T")
 
+    STATE_VERSION = 1   # the layout of ``state()``'s record (femdem.io.records)
+
     def state(self):
         """What a restart needs besides the DEM's Simulation (collective): the exchange's
         running values (the initial shell forces, the last forces and multipliers, the shell
@@ -463,7 +466,7 @@ class Coupling:
         st["shell_ids"] = self.port.ids.copy()
         st["shell_keys"] = self.port.keys.copy()
         st["continuum"] = self.c.state()
-        return st
+        return records.make("coupling", self.STATE_VERSION, st)
 
     def set_state(self, state, sim=None):
         """Put back ``state()`` on a coupling built as the saved one was (same scene, same
@@ -472,6 +475,9 @@ class Coupling:
         ``state`` is read on rank 0 (the others may pass None), spread on every rank (each
         its own)."""
         mine = self.spread or self.rank0   # this rank's state holds shell grains
+        if mine:
+            state = records.read(state, "coupling", self.STATE_VERSION, self._STATE + self._SHELL
+                                 + ("shell_ids", "shell_keys", "continuum"), "Coupling.set_state")
         cont = state["continuum"] if self.rank0 else None
         shared = self.comm.bcast({k: v for k, v in state.items() if k in self._STATE} if self.rank0 else None,
                                  root=0)

@@ -455,9 +455,16 @@ class DistributedSimulation(Simulation):
         return done
 
     # ------------------------------------------------------------------ checkpoints
+    # the records of a Simulation and this rank's part of the spread: its slabs, halo and counts
+    RESTART = {**Simulation.RESTART,
+               # (its chunks are cut at its own list rebuilds only, with no count of steps since)
+               "list": (1, tuple(a for a in Simulation.RESTART["list"][1] if a != "_chunked_at")),
+               "domain": (1, ("comm", "slabs", "halo", "n_own", "n_total", "ghost_width", "rebalance_every",
+                              "_built", "_ghost_sides", "_law_fields", "_n_inner", "_pair_parts", "_pending"))}
+
     def __getstate__(self):
         state = Simulation.__getstate__(self)
-        state["comm"] = None   # (a communicator does not pickle: ``resume`` hands in the new one)
+        state["domain"]["comm"] = None   # (a communicator does not pickle: ``resume`` hands in the new one)
         return state
 
     def save(self, path):

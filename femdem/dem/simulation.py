@@ -399,29 +399,49 @@ class Simulation:
         for c, f in zip(self.carriers, fields):
             c.take(f)
 
+    # The restart records of a Simulation: each component, its layout version and its
+    # attributes (femdem.io.records). Raise a component's version when its fields change.
+    RESTART = {
+        "particles": (1, ("p", "inv_m", "inv_i", "_mr2")),
+        "list": (1, ("row_start", "nbr", "rev_start", "rev_k", "hist", "touch", "cf", "events", "flip", "x_ref",
+                     "reach", "skin", "rebuilds", "reorder_every", "_chunks", "_chunked_at")),
+        "walls": (1, ("walls", "wparams", "wkind", "whist", "_wall_rows", "_wall_start", "_wref", "_fw", "_tw",
+                      "_ncw", "_react", "wall_tol")),
+        "servos": (1, ("servos",)),
+        "ledger": (1, ("_L", "_driven_extra", "_lock_extra")),
+        "law": (1, ("law", "law_state")),
+        "run": (1, ("steps", "time", "dt", "dt_stable", "dt_changes", "auto_dt", "safety", "step_bound", "alpha",
+                    "visc", "gravity", "allow_unstable", "blowup_factor", "on_outgrown", "outgrown", "timers",
+                    "_timed_from", "nchunks", "nthreads", "parallel", "cache_bytes", "_pair_out", "_int_out",
+                    "_stats", "active_pairs", "unconverged_returns")),
+    }
+    # made again after a restart: the compiled stepping, the domain, the carriers (their
+    # owners register them again)
+    TRANSIENT = ("_stepping", "_domain", "carriers")
+
     def __getstate__(self):
-        state = dict(self.__dict__)
-        state["carriers"] = []
-        state.pop("_stepping", None)   # (compiled functions: looked up again after a restart)
-        state.pop("_domain", None)   # (made again on first use)
-        return state
+        """The Simulation as restart records, one per component of ``RESTART``; attributes a
+        script set on it travel in a "script" dict as they are."""
+        from ..io import records
+        state = {k: v for k, v in self.__dict__.items() if k not in self.TRANSIENT}
+        out = {}
+        for name, (version, attrs) in self.RESTART.items():
+            out[name] = records.make(name, version, {a: state.pop(a) for a in attrs if a in state})
+        out["script"] = state
+        return out
 
     def __setstate__(self, state):
-        cf = state.get("cf")
-        if cf is not None and cf.shape[1] == 9:   # (a checkpoint whose records held i's torque too)
-            state["cf"] = np.ascontiguousarray(cf[:, [0, 1, 2, 6, 7, 8]])
-        state.setdefault("_chunked_at", state.get("steps", 0))   # (a checkpoint from before the re-cuts)
-        if "_pair_bounds" in state:   # (a checkpoint whose walls and integration cut equal chunks)
-            pb = state.pop("_pair_bounds")
-            state["_chunks"] = np.stack([pb, K.equal_chunks(int(pb[-1]), pb.size - 1)])
-        elif state.get("_chunks") is not None and state["_chunks"].ndim == 1:   # (one set for all kernels)
-            state["_chunks"] = np.stack([state["_chunks"]] * 2)
-        state.setdefault("nthreads", max(1, state["nchunks"] // 4))
-        state.setdefault("cache_bytes", last_level_cache_bytes())
-        state.setdefault("step_bound", "gershgorin")   # (a checkpoint from before the eigenvalue bound)
-        self.__dict__.update(state)
-        if getattr(self, "law_state", None) is not None:
-            self.law_state.link(self)
+        from ..io import records
+        where = f"{type(self).__name__} checkpoint"
+        if "script" not in state:   # (saved before the records: one dict of every attribute, version 1's)
+            flat = {k: v for k, v in state.items() if k not in self.TRANSIENT}
+            state = {name: {a: flat.pop(a) for a in attrs if a in flat} for name, (_, attrs) in self.RESTART.items()}
+            state["script"] = flat
+        for name, (version, attrs) in self.RESTART.items():
+            self.__dict__.update(records.read(state.get(name), name, version, attrs, where))
+        self.__dict__.update(state["script"])
+        self.carriers = []
+        self.law_state.link(self)
 
     def rebuild_list(self, reorder=False):
         """Build the neighbour list now, carrying every pair's history over (``reorder``: sort

@@ -1,11 +1,12 @@
 """Checkpoints: a run's whole state in one file, written atomically, and a guard that turns
 SIGTERM or Ctrl-C into a last checkpoint and a clean exit.
 
-A checkpoint is a pickle of a dict of picklable objects (a ``Simulation`` is one: its arrays,
-walls, servos, ledger, law and neighbour list with the contact and bond history; the
-compiled stepping is rebuilt on first use). It is written to a temporary file beside the
-target, flushed to disk and renamed over it, so a run killed while writing leaves the last
-complete checkpoint in place.
+A checkpoint is a pickle of a dict of picklable objects. Each component saves itself as a
+versioned record (``femdem.io.records``): a ``Simulation`` as its particles, neighbour list
+with the contact and bond history, walls, servos, ledger, law state and clock (the compiled
+stepping is rebuilt on first use); a continuum, a coupling and a pile run each as one.
+It is written to a temporary file beside the target, flushed to disk and renamed over it,
+so a run killed while writing leaves the last complete checkpoint in place.
 
 A run spread over MPI ranks saves a set: each rank its own part (``<path>.<token>.rank<r>of<k>``),
 then rank 0 the main file naming the set's token; the older parts go only after that, so a
@@ -21,7 +22,9 @@ import uuid
 from ..errors import InputError
 from .atomic import write_atomically
 
-FORMAT = 5   # 2: Simulation has auto_dt; 3: balanced pair chunks, Particles.share; 4: law_state, events; 5: wall gap
+# the envelope's format (format, femdem, state, command); what the state holds is versioned
+# per component (femdem.io.records). Formats 1 to 4 held Simulations of older layouts.
+FORMAT = 5
 
 
 def save(path, state, command=None):

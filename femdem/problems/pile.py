@@ -39,6 +39,7 @@ from dataclasses import asdict
 
 from ..dem import Servo
 from ..errors import InputError
+from ..io import records
 from ..io.cache import SAMPLES, samples_dir
 from .calibration import Calibration
 
@@ -83,7 +84,7 @@ class PileRun:
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
         resuming = self.comm.bcast(resume is not None, root=0)
-        version = self.comm.bcast(resume.get("version", 1) if self.rank0 and resume is not None else None, root=0)
+        version = self.comm.bcast(records.version_of(resume) if self.rank0 and resume is not None else None, root=0)
         if resuming and version != RUN_STATE_VERSION:
             raise InputError(f"pile: the checkpoint holds a run state of version {version}; this femdem reads "
                              f"version {RUN_STATE_VERSION} only: start afresh (or resume with the femdem that "
@@ -203,11 +204,11 @@ class PileRun:
         part = {"dem": self.sim, "coupling": cp} if self.spread else None
         if not self.rank0:
             return {"part": part} if self.spread else None
-        st = {"version": RUN_STATE_VERSION, "scene": asdict(self.scene), "backend": self.backend,
-              "handshake": self.handshake, "rock0": self._rock0, "info": self.info,
-              "rock": None if self.spread else self.rock, "coupling": None if self.spread else cp,
-              "spread": self.comm.size if self.spread else 0, **self.recorder.state(), "k": self._k,
-              "finished": self.finished, "wall_s": self.wall_before + time.perf_counter() - self.t_start}
+        st = records.make("pile run", RUN_STATE_VERSION, {
+            "scene": asdict(self.scene), "backend": self.backend, "handshake": self.handshake, "rock0": self._rock0,
+            "info": self.info, "rock": None if self.spread else self.rock, "coupling": None if self.spread else cp,
+            "spread": self.comm.size if self.spread else 0, **self.recorder.state(), "k": self._k,
+            "finished": self.finished, "wall_s": self.wall_before + time.perf_counter() - self.t_start})
         if self.spread:
             st["part"] = part
         return st

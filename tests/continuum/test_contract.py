@@ -392,3 +392,7 @@ def test_state_resumes_bit_for_bit(be):
     assert again.energy() == straight.energy()
     with pytest.raises(InputError, match="set_state: the state is not from"):
         be.other_cube(mode="dynamic").set_state(st)
+    later = {**st, "version": st["version"] + 1}   # (a record of a layout this femdem does not know)
+    with pytest.raises(InputError, match=f"continuum.{st['kind']} record is version {later['version']}, this "
+                                         f"femdem reads version {st['version']}"):
+        be.cube(rho=2000.0, mode="dynamic", damping=50.0).set_state(later)

@@ -272,6 +272,7 @@ def test_a_saved_bonded_scene_resumes_bit_for_bit(tmp_path_factory):
     sim.install_bonds(bonds if comm.rank == 0 else None)
     sim.run(20)
     sim.save(path)
+    assert sim.__getstate__()["script"] == {}   # every attribute of a part is in a restart component
     intact = sim.intact_bonds()
     sim.run(300)
     back = DistributedSimulation.resume(comm, path)

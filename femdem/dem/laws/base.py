@@ -81,10 +81,6 @@ class LawState:
         state.pop("_sim")   # (the Simulation links it again when it is unpickled)
         return state
 
-    def __setstate__(self, state):
-        state.pop("sim", None)   # (a checkpoint from before the weak reference)
-        self.__dict__.update(state)
-
     def permuted(self, order):
         pass
 
