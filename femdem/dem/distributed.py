@@ -23,6 +23,7 @@ from . import stepper as ST
 from .domain import SlabDomain
 from .neighbours import build_list, cell_order, reverse_list
 from .particles import Particles
+from .servo import Servo
 from .simulation import Simulation
 from .slabs import Halo, Slabs, migrate, pair_keys
 from .walls import N_REACT
@@ -117,6 +118,21 @@ class DistributedSimulation(Simulation):
         self._law_fields = None
         self._built = True
 
+    def add_fix(self, fix):
+        """As ``Simulation.add_fix``, for servos: a fix that sets values on grains (a
+        ``DeadLoad``) goes on the Simulation before it is spread, where its grains are in
+        one place (``spread`` carries it over)."""
+        if not isinstance(fix, Servo):
+            raise InputError(f"DistributedSimulation.add_fix: put the {getattr(fix, 'name', 'fix')} on the "
+                             "Simulation before spreading it (DistributedSimulation.spread carries it over).")
+        Simulation.add_fix(self, fix)
+
+    def remove_fix(self, fix):
+        if not isinstance(fix, Servo):
+            raise InputError(f"DistributedSimulation.remove_fix: a {getattr(fix, 'name', 'fix')} is taken off the "
+                             "Simulation before it is spread; here only servos come and go.")
+        Simulation.remove_fix(self, fix)
+
     @classmethod
     def spread(cls, comm, sim, axis=None, rebalance_every=10):
         """The live scene ``sim`` (a Simulation on rank 0; None elsewhere) spread over the
@@ -131,6 +147,7 @@ class DistributedSimulation(Simulation):
             live = {"pairs": (keys, vals), "whist": np.ascontiguousarray(sim.whist.transpose(1, 0, 2)),
                     "law": {k: np.asarray(a) for k, a in sim.law_state.grain_fields().items()}}
             what = {"law": sim.law, "walls": sim.walls, "servos": sim.servos,
+                    "fixes": [f for f in sim.fixes if not isinstance(f, Servo)],
                     "options": {"gravity": sim.gravity, "safety": sim.safety, "local_damping": sim.alpha,
                                 "viscous_damping": sim.visc, "skin": sim.skin, "reorder_every": sim.reorder_every,
                                 "allow_unstable_dt": sim.allow_unstable, "initial_wall_overlap": sim.wall_tol,
@@ -146,6 +163,7 @@ class DistributedSimulation(Simulation):
         # (the step and the walls were checked on one rank: a running scene may press a wall deeper)
         out.allow_unstable, out.wall_tol = what["options"]["allow_unstable_dt"], what["options"]["initial_wall_overlap"]
         out.take_ledger(what["ledger"])
+        out.fixes += what["fixes"]   # (installed already: what they set, the grains carried over)
         out.time, out.steps = what["time"]
         out.dt_changes, out.unconverged_returns, out.active_pairs, out.outgrown = what["counts"]
         if root:
@@ -330,9 +348,9 @@ class DistributedSimulation(Simulation):
         """``nsteps`` steps (or up to a rebuild or an event), one at a time: the ranks hand
         ghost forces back and add up the step's sums between the kernels."""
         p, n, comm = self.p, self.n_own, self.comm
-        if not self._servos_compiled():
-            raise InputError("DistributedSimulation: servos need an area the compiled stepping follows "
-                             "(a number or an Area of Lengths), not a callable.")
+        if self._between_steps():
+            raise InputError("DistributedSimulation: a fix that needs Python after every step (a servo with a "
+                             "callable area) cannot run spread; give the servo a number or an Area of Lengths.")
         g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)
@@ -469,7 +487,7 @@ class DistributedSimulation(Simulation):
 
     def save(self, path):
         """Write this rank's part of the scene (its grains, ghosts, list with the contact
-        histories, walls, servos, ledger, slabs) to ``rank_file(path, rank, ranks)``, each rank
+        histories, walls, fixes, ledger, slabs) to ``rank_file(path, rank, ranks)``, each rank
         its own file, atomically; ``resume(comm, path)`` continues it bit for bit on as many
         ranks. Collective. Returns the bytes written by this rank."""
         from ..io import checkpoint

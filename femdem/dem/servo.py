@@ -1,10 +1,11 @@
-"""Servo control of a wall to hold a target stress (PFC's servo mechanism)."""
+"""Servo control of a wall to hold a target stress (PFC's servo mechanism): a fix."""
 
 import math
 
 import numpy as np
 
 from ..errors import InputError, positive
+from .fixes import Fix
 from .walls import Cylinder, Plane
 
 
@@ -44,7 +45,7 @@ class Area:
         return self.scale * math.prod(L() for L in self.lengths)
 
 
-class Servo:
+class Servo(Fix):
     """Moves ``wall`` so that the particles' stress on it approaches ``target`` (Pa, compression positive).
 
     The wall velocity is v = G (target - sigma) along the wall normal (towards the particles),
@@ -68,10 +69,28 @@ class Servo:
             area = Area(positive("Servo", "area", area))
         self._area = area
 
+    name = "servo"
+
     @property
     def compiled(self):
         """True when the area is an Area (the compiled stepping can follow it)."""
         return isinstance(self._area, Area)
+
+    @property
+    def between_steps(self):
+        return not self.compiled   # (a callable area is read in Python after every step)
+
+    def walls(self):
+        lengths = self._area.lengths if self.compiled else []
+        return [self.wall] + [w for L in lengths for w in (L.a, L.b) if w is not None]
+
+    def install(self, sim):
+        if not any(w is self.wall for w in sim.walls):
+            raise InputError(f"Servo: its wall '{self.wall.name}' is not in the scene; add the wall first "
+                             "(Simulation walls= or add_wall).")
+
+    def end_of_step(self, sim):
+        self.update(sim.dt)
 
     def area(self):
         return float(self._area())
@@ -83,8 +102,7 @@ class Servo:
     def arrays(self, walls):
         """(ints, floats) rows of this servo for the compiled stepping, ``walls`` the scene's list."""
         index = {id(w): k for k, w in enumerate(walls)}
-        used = [self.wall] + [w for L in self._area.lengths for w in (L.a, L.b) if w is not None]
-        missing = [w.name for w in used if id(w) not in index]
+        missing = [w.name for w in self.walls() if id(w) not in index]
         if missing:
             raise InputError(f"Servo: wall(s) {missing} of the servo or its area are not in the scene; "
                              "add them to the Simulation's walls.")

@@ -15,6 +15,7 @@ from . import eigen_step as EIG
 from . import kernels as K
 from . import stepper as ST
 from .domain import SerialDomain
+from .fixes import Fix
 from .neighbours import build_list, cell_order, transfer_history
 from .particles import SPIN_LOCKED, Particles
 from .servo import Servo
@@ -92,7 +93,10 @@ class Simulation:
     walls : sequence of femdem.dem.Wall, optional
         ``Plane``, ``Cylinder`` or ``Revolution`` walls.
     servos : sequence of femdem.dem.Servo, optional
-        Servos that move walls to hold a stress.
+        Servos that move walls to hold a stress (fixes; ``sim.servos`` lists them).
+    fixes : sequence of femdem.dem.fixes.Fix, optional
+        Other fixes: dead loads (``femdem.dem.DeadLoad``) or a kind of your own
+        (``femdem.dem.fixes``: one class, three hooks).
     gravity : 3 floats, optional
         m/s^2 (default none).
     dt : float, None or "auto", optional
@@ -118,7 +122,7 @@ class Simulation:
     def defaults():
         return dict(_DEFAULTS)
 
-    def __init__(self, particles, law, walls=(), servos=(), **options):
+    def __init__(self, particles, law, walls=(), servos=(), fixes=(), **options):
         check_known("Simulation", options.keys(), _DEFAULTS.keys())
         opt = {**_DEFAULTS, **options}
         if not isinstance(particles, Particles):
@@ -130,10 +134,11 @@ class Simulation:
             if not isinstance(wall, Wall):
                 raise InputError(f"Simulation: walls must be femdem.dem walls (Plane, Cylinder, Revolution), "
                                  f"got {type(wall).__name__}.")
-        self.servos = list(servos)
-        for s in self.servos:
-            if not isinstance(s, Servo) or s.wall not in self.walls:
-                raise InputError("Simulation: each servo must be a Servo on one of the scene's walls.")
+        self.fixes = []
+        if any(not isinstance(s, Servo) for s in servos):
+            raise InputError("Simulation: each of 'servos' must be a femdem.dem.Servo (other fixes go in 'fixes').")
+        for fix in list(servos) + list(fixes):
+            self.add_fix(fix)
         self.gravity = finite_array("Simulation", "gravity", np.asarray(opt["gravity"], float).reshape(1, 3), (3,))[0]
         self.safety = positive("Simulation", "safety", opt["safety"])
         self.alpha = positive("Simulation", "local_damping", opt["local_damping"], allow_zero=True)
@@ -259,12 +264,49 @@ class Simulation:
         if k is None:
             raise InputError(f"Simulation.remove_wall: wall '{getattr(wall, 'name', wall)}' is not in the scene.")
         del self.walls[k]
-        self.servos = [s for s in self.servos if s.wall is not wall]
+        for fix in [f for f in self.fixes if any(w is wall for w in f.walls())]:
+            self.remove_fix(fix)
         self.whist = np.ascontiguousarray(np.delete(self.whist, k, axis=0))
         self._wall_arrays()
         self._wall_lists()
         self.refresh_stable_step()
         self.reset_ledger()
+
+    # ------------------------------------------------------------------ fixes
+    def add_fix(self, fix):
+        """Put ``fix`` (a femdem.dem.fixes.Fix: a servo, a dead load, ...) into the scene; its
+        ``install`` hook checks that it fits and applies what it sets once."""
+        if not isinstance(fix, Fix):
+            raise InputError(f"Simulation.add_fix: expected a femdem.dem.fixes.Fix (a Servo, a DeadLoad, ...), got "
+                             f"{type(fix).__name__}.")
+        if any(f is fix for f in self.fixes):
+            raise InputError(f"Simulation.add_fix: this {fix.name} is already in the scene.")
+        fix.install(self)
+        self.fixes.append(fix)
+
+    def remove_fix(self, fix):
+        """Take ``fix`` out of the scene; its ``uninstall`` hook undoes what it set."""
+        k = next((i for i, f in enumerate(self.fixes) if f is fix), None)
+        if k is None:
+            raise InputError(f"Simulation.remove_fix: this {getattr(fix, 'name', fix)} is not in the scene.")
+        fix.uninstall(self)
+        del self.fixes[k]
+
+    @property
+    def servos(self):
+        """The scene's servos (its fixes that are Servos); assigning a list puts those in the
+        place of the servos there were."""
+        return [f for f in self.fixes if isinstance(f, Servo)]
+
+    @servos.setter
+    def servos(self, servos):
+        servos = list(servos)
+        if any(not isinstance(s, Servo) for s in servos):
+            raise InputError("Simulation.servos: each must be a femdem.dem.Servo (other fixes: add_fix).")
+        for s in self.servos:
+            self.remove_fix(s)
+        for s in servos:
+            self.add_fix(s)
 
     def set_dt(self, dt):
         """Set the time step (s). None: safety * stable step. "auto": the same, re-derived at
@@ -407,7 +449,7 @@ class Simulation:
                      "reach", "skin", "rebuilds", "reorder_every", "_chunks", "_chunked_at")),
         "walls": (1, ("walls", "wparams", "wkind", "whist", "_wall_rows", "_wall_start", "_wref", "_fw", "_tw",
                       "_ncw", "_react", "wall_tol")),
-        "servos": (1, ("servos",)),
+        "fixes": (1, ("fixes",)),
         "ledger": (1, ("_L", "_driven_extra", "_lock_extra")),
         "law": (1, ("law", "law_state")),
         "run": (1, ("steps", "time", "dt", "dt_stable", "dt_changes", "auto_dt", "safety", "step_bound", "alpha",
@@ -433,10 +475,9 @@ class Simulation:
     def __setstate__(self, state):
         from ..io import records
         where = f"{type(self).__name__} checkpoint"
-        if "script" not in state:   # (saved before the records: one dict of every attribute, version 1's)
-            flat = {k: v for k, v in state.items() if k not in self.TRANSIENT}
-            state = {name: {a: flat.pop(a) for a in attrs if a in flat} for name, (_, attrs) in self.RESTART.items()}
-            state["script"] = flat
+        if "script" not in state:
+            raise InputError(f"{where}: saved before the restart records (by a femdem of before 2026-12-24, "
+                             "commit b7c47e3 or older); start the run afresh, or resume with that femdem.")
         for name, (version, attrs) in self.RESTART.items():
             self.__dict__.update(records.read(state.get(name), name, version, attrs, where))
         self.__dict__.update(state["script"])
@@ -636,21 +677,25 @@ class Simulation:
         return cache[key]
 
     def _servo_arrays(self):
-        if not self.servos:
+        """The servos' rows for the compiled stepping (none when a fix is stepped in Python:
+        every fix's end of step is then taken there)."""
+        servos = self.servos
+        if not servos or self._between_steps():
             return _NO_SERVOS
-        rows = [s.arrays(self.walls) for s in self.servos] if self._servos_compiled() else []
+        rows = [s.arrays(self.walls) for s in servos]
         return (np.array([r[0] for r in rows], np.int64).reshape(-1, ST.N_SERVO_I),
                 np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F))
 
-    def _servos_compiled(self):
-        return all(s.compiled for s in self.servos)
+    def _between_steps(self):
+        """Whether a fix needs Python after every step."""
+        return any(f.between_steps for f in self.fixes)
 
     def _advance(self, nsteps):
         """Up to ``nsteps`` steps in compiled code, then what only Python does (rebuild, bond
         events, errors). Returns the steps taken."""
         p = self.p
-        if not self._servos_compiled():
-            nsteps = 1   # a servo with a callable area is updated here after every step
+        if self._between_steps():
+            nsteps = 1   # (a fix is then called here after every step)
         if self.parallel:   # (at fixed step counts: a run cut into other calls sums in the same chunks)
             if self.steps - self._chunked_at >= RECHUNK_STEPS:
                 self._chunks = self._cut_chunks()
@@ -692,9 +737,9 @@ class Simulation:
         self._lock_extra = 0.0
         self.unconverged_returns = int(self._stats[ST.T_UNCONV])
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
-        if not self._servos_compiled():
-            for s in self.servos:
-                s.update(self.dt)
+        if self._between_steps():
+            for fix in self.fixes:
+                fix.end_of_step(self)
         # (a step that broke bonds may also have ended the call for a rebuild or the walls)
         self._after_pair_events(float(clock[1]))
         self._end_call(status, g, wv,

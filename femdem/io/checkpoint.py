@@ -3,8 +3,9 @@ SIGTERM or Ctrl-C into a last checkpoint and a clean exit.
 
 A checkpoint is a pickle of a dict of picklable objects. Each component saves itself as a
 versioned record (``femdem.io.records``): a ``Simulation`` as its particles, neighbour list
-with the contact and bond history, walls, servos, ledger, law state and clock (the compiled
-stepping is rebuilt on first use); a continuum, a coupling and a pile run each as one.
+with the contact and bond history, walls, fixes (servos, loads), ledger, law state and clock
+(the compiled stepping is rebuilt on first use); a continuum, a coupling and a pile run each
+as one.
 It is written to a temporary file beside the target, flushed to disk and renamed over it,
 so a run killed while writing leaves the last complete checkpoint in place.
 

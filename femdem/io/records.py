@@ -7,9 +7,9 @@ two more keys, ``component`` (its name) and ``version`` (its layout). The reader
 versions it knows and refuses any other by name, with the version, instead of patching old
 fields into new ones. Whoever changes a component's fields raises its version.
 
-The records were given versions on 2026-12-24. A dict saved before then has no version:
-it reads as version 1 when its fields are exactly version 1's, since that is what the
-component wrote then.
+The records were given versions on 2026-12-24. A dict saved before then has none; it counts
+as version 0, which no reader takes (a Simulation saved then is refused by name as it is
+unpickled), so a checkpoint of before then is refused, never patched.
 """
 
 from ..errors import InputError
@@ -26,8 +26,8 @@ def make(component, version, fields):
 
 
 def version_of(record):
-    """The layout version of ``record`` (1 for a dict saved before the records had one)."""
-    return int(record.get("version", 1)) if isinstance(record, dict) else None
+    """The layout version of ``record`` (0 for a dict saved before the records had one)."""
+    return int(record.get("version", 0)) if isinstance(record, dict) else None
 
 
 def read(record, component, version, names=None, where="checkpoint"):

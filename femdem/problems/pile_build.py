@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ..dem import BondDamageLaw, Cylinder, Plane, Servo, Simulation
+from ..dem import BondDamageLaw, Cylinder, DeadLoad, Plane, Servo, Simulation
 from ..dem.sample import Sample, solid_volume
 from ..dem.servo import Area, Length
 from ..dem.walls import cone_pile
@@ -146,8 +146,11 @@ class Rock:
             hit = (d2 < (p.r[i] + reach) ** 2) & (z > top)
             top[hit], who[hit] = z[hit], i
         seen = who[who >= 0]   # squares at the walls, where grains sit a radius off, see none
-        p.f_ext[:, 2] -= q * self.area_top() * np.bincount(seen, minlength=p.n) / seen.size
-        self.surcharge_grains = int(np.unique(seen).size)
+        rows, squares = np.unique(seen, return_counts=True)
+        forces = np.zeros((rows.size, 3))
+        forces[:, 2] = -q * self.area_top() * squares / seen.size
+        self.sim.add_fix(DeadLoad(p.ids[rows], forces, name="surcharge"))
+        self.surcharge_grains = int(rows.size)
         return self.surcharge_grains
 
     def surface(self, within):

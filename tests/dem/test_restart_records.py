@@ -1,6 +1,6 @@
-"""The restart format: every component of a Simulation saves a versioned record, a record of
-another version (or with other fields) is refused by name, and a state saved before the
-records (one dict of every attribute) reads as version 1 and resumes bit for bit."""
+"""The restart format: every component of a Simulation saves a versioned record, and a record
+of another version (or with other fields), or a state saved before the records (one dict of
+every attribute), is refused by name; a state of this version resumes bit for bit."""
 
 import pickle
 
@@ -15,7 +15,7 @@ from femdem.io import records
 
 def test_a_record_reads_back_and_other_versions_or_fields_are_refused_by_name():
     rec = records.make("walls", 2, {"a": 1, "b": np.arange(3)})
-    assert records.version_of(rec) == 2 and records.version_of({"a": 1}) == 1
+    assert records.version_of(rec) == 2 and records.version_of({"a": 1}) == 0
     got = records.read(rec, "walls", 2, ("a", "b"))
     assert sorted(got) == ["a", "b"] and np.array_equal(got["b"], np.arange(3))
     with pytest.raises(InputError, match="walls record is version 2, this femdem reads version 3"):
@@ -49,7 +49,7 @@ def _resumed(state, n):
     return sim
 
 
-def test_a_component_of_another_version_is_refused_by_name_and_a_flat_state_resumes():
+def test_a_component_of_another_version_or_a_state_before_the_records_is_refused_by_name():
     ref, sim = bonded_scene(), bonded_scene()
     ref.run(700)
     sim.run(400)
@@ -58,12 +58,14 @@ def test_a_component_of_another_version_is_refused_by_name_and_a_flat_state_resu
     with pytest.raises(InputError, match="Simulation checkpoint: its walls record is version 2, this femdem "
                                          "reads version 1"):
         _resumed(later, 1)
-    # the layout before the records: one dict of every attribute, read as version 1
+    less = {**state, "list": {k: v for k, v in state["list"].items() if k != "_chunks"}}
+    with pytest.raises(InputError, match=r"its list record \(version 1\) lacks _chunks"):
+        _resumed(less, 1)   # (a field renamed or dropped since: refused, not patched)
+    # the layout before the records: one dict of every attribute
     flat = {k: v for name, rec in state.items() for k, v in rec.items() if k not in records.RESERVED}
-    got = _resumed(flat, 300)
+    with pytest.raises(InputError, match="saved before the restart records"):
+        _resumed(flat, 1)
+    got = _resumed(state, 300)
     for k in ("x", "v", "w"):
         assert np.array_equal(getattr(got.p, k), getattr(ref.p, k)), k
     assert np.array_equal(got.hist, ref.hist) and got.energy_balance() == ref.energy_balance()
-    del flat["_chunks"]   # (a field renamed or dropped since: refused, not patched)
-    with pytest.raises(InputError, match=r"its list record \(version 1\) lacks _chunks"):
-        _resumed(flat, 1)

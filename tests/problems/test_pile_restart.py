@@ -44,15 +44,14 @@ def test_a_checkpoint_of_another_scene_is_refused():
 
 def test_a_run_state_of_another_version_is_refused_by_its_version():
     """Refused before the scene is compared or anything is built; a state saved before states
-    had versions (no "version") reads as version 1 and passes on to the next check."""
+    had versions (no "version") is version 0, refused too."""
     scene = PileScene(**SMOKE)
     st = {"version": RUN_STATE_VERSION + 1, "scene": vars(scene), "backend": "fdm", "handshake": "layer"}
     with pytest.raises(InputError, match=f"version {RUN_STATE_VERSION + 1}; this femdem reads version "
                                          f"{RUN_STATE_VERSION} only"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
-    versionless = {"scene": vars(scene), "backend": "fem", "handshake": "layer"}   # (of another back-end)
-    with pytest.raises(InputError, match="another run") if RUN_STATE_VERSION == 1 else \
-            pytest.raises(InputError, match="version 1;"):
+    versionless = {"scene": vars(scene), "backend": "fdm", "handshake": "layer"}
+    with pytest.raises(InputError, match="version 0;"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=versionless)
 
 
