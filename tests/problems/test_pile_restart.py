@@ -37,7 +37,7 @@ def test_resumed_pile_run_equals_the_straight_one(backend):
 
 def test_a_checkpoint_of_another_scene_is_refused():
     scene = PileScene(**SMOKE)
-    st = {"scene": {**vars(scene), "seed": 1}, "backend": "fdm", "handshake": "layer"}
+    st = {"version": RUN_STATE_VERSION, "scene": {**vars(scene), "seed": 1}, "backend": "fdm", "handshake": "layer"}
     with pytest.raises(InputError, match="another run"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
 
