@@ -22,6 +22,7 @@ test: venv
 
 test-serial:
 	$(PY) -m ruff check femdem cases tests meshes
+	$(PY) -m ruff format --check --quiet femdem cases tests meshes
 	$(PYTEST) -q -m "not mpi" tests
 
 test-mpi:

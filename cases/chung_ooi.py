@@ -13,14 +13,16 @@ from femdem.io.case import Case
 from femdem.io.history import write_summary
 from femdem.reference import chung_ooi as co
 
-case = Case("chung_ooi", __doc__.splitlines()[0],
-            smoke={"quick": True}, comm=MPI.COMM_WORLD)
+case = Case("chung_ooi", __doc__.splitlines()[0], smoke={"quick": True}, comm=MPI.COMM_WORLD)
 case.parser.add_argument("--quick", action="store_true", help="fewer points (used by the tests)")
-case.parser.add_argument("--spread-dem", action="store_true",
-                         help="spread each scene over the ranks instead of running it on rank 0")
+case.parser.add_argument(
+    "--spread-dem",
+    action="store_true",
+    help="spread each scene over the ranks instead of running it on rank 0",
+)
 args = case.parse()
 spread = args.spread_dem and case.comm.size > 1
-dem = {"comm": case.comm} if spread else {}   # every rank takes part in every scene then
+dem = {"comm": case.comm} if spread else {}  # every rank takes part in every scene then
 
 if spread or case.rank == 0:
     rows = []
@@ -28,8 +30,17 @@ if spread or case.rank == 0:
     def add(test, label, result):
         for key, val in result.items():
             if isinstance(val, tuple):
-                rows.append({"test": test, "case": label, "quantity": key, "femdem": val[0], "analytical": val[1],
-                             "relative_error": co.rel_err(val), "sliding": result.get("sliding")})
+                rows.append(
+                    {
+                        "test": test,
+                        "case": label,
+                        "quantity": key,
+                        "femdem": val[0],
+                        "analytical": val[1],
+                        "relative_error": co.rel_err(val),
+                        "sliding": result.get("sliding"),
+                    }
+                )
 
     for mat in ("glass", "limestone"):
         add(1, mat, co.test1(mat, **dem))
@@ -57,9 +68,17 @@ if spread or case.rank == 0:
             add(6, f"{mat} Vt={vt:g}", r)
             t6.append((mat, vt, *r["beta"]))
     x, v, w = co.test7(**dem)
-    rows.append({"test": 7, "case": "opposite spins", "quantity": "asymmetry",
-                 "femdem": float(np.abs(v[0] + v[1]).max() + np.abs(w[0] + w[1]).max()), "analytical": 0.0,
-                 "relative_error": float(np.abs(v[0] + v[1]).max()), "sliding": None})
+    rows.append(
+        {
+            "test": 7,
+            "case": "opposite spins",
+            "quantity": "asymmetry",
+            "femdem": float(np.abs(v[0] + v[1]).max() + np.abs(w[0] + w[1]).max()),
+            "analytical": 0.0,
+            "relative_error": float(np.abs(v[0] + v[1]).max()),
+            "sliding": None,
+        }
+    )
     for vt in vts:
         add(8, f"Vt={vt:g}", co.test8(vt, **dem))
 
@@ -67,21 +86,39 @@ if spread or case.rank == 0:
 timing = co.TIMER.report(comm=case.comm) if spread else co.TIMER.report()
 over_ranks = co.TIMER.over_ranks(case.comm) if spread else None
 if case.rank == 0:
-    case.print(f"{'test':>4} {'case':<26}{'quantity':<24}{'femdem':>12}{'analytical':>12}{'error':>9}")
+    case.print(
+        f"{'test':>4} {'case':<26}{'quantity':<24}{'femdem':>12}{'analytical':>12}{'error':>9}"
+    )
     for r in rows:
         tag = "" if r["sliding"] in (None, True) else "  (not sliding: formula n/a)"
-        case.print(f"{r['test']:>4} {r['case']:<26}{r['quantity']:<24}{r['femdem']:>12.5g}{r['analytical']:>12.5g}"
-                   f"{100 * r['relative_error']:>8.3f}%{tag}")
+        case.print(
+            f"{r['test']:>4} "
+            f"{r['case']:<26}{r['quantity']:<24}{r['femdem']:>12.5g}{r['analytical']:>12.5g}"
+            f"{100 * r['relative_error']:>8.3f}%{tag}"
+        )
     in_scope = [r for r in rows if r["sliding"] in (None, True)]
-    worst = {t: max(r["relative_error"] for r in in_scope if r["test"] == t) for t in sorted({r["test"] for r in in_scope})}
-    write_summary(case.path("summary.json"), {"rows": rows, "worst_relative_error_by_test": worst,
-                                              "ranks": case.comm.size, "dem_spread": spread,
-                                              "timers_s": dict(co.TIMER), "timers_over_ranks_s": over_ranks})
+    worst = {
+        t: max(r["relative_error"] for r in in_scope if r["test"] == t)
+        for t in sorted({r["test"] for r in in_scope})
+    }
+    write_summary(
+        case.path("summary.json"),
+        {
+            "rows": rows,
+            "worst_relative_error_by_test": worst,
+            "ranks": case.comm.size,
+            "dem_spread": spread,
+            "timers_s": dict(co.TIMER),
+            "timers_over_ranks_s": over_ranks,
+        },
+    )
     case.print("timing (all the tests' simulations):\n" + timing)
 
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     a = np.array(t4)
     ax[0].plot(a[:, 0], a[:, 1], "ko", label="femdem")
@@ -102,6 +139,8 @@ if case.rank == 0:
     ax[1].legend()
     fig.tight_layout()
     fig.savefig(case.path("chung_ooi.png"), dpi=120)
-    case.print("worst error in the formulas' range, by test: " +
-               " ".join(f"{t}: {100 * e:.2f}%" for t, e in worst.items()))
+    case.print(
+        "worst error in the formulas' range, by test: "
+        + " ".join(f"{t}: {100 * e:.2f}%" for t, e in worst.items())
+    )
 case.comm.Barrier()

@@ -40,40 +40,65 @@ from femdem.problems.pile_scene import mean_over_depth
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-WINDOW = (1.0, 5.0)   # D: the shoulder depths whose mean force the errors compare
-BIN = 0.5             # D: the windows of the mean-force table
+WINDOW = (1.0, 5.0)  # D: the shoulder depths whose mean force the errors compare
+BIN = 0.5  # D: the windows of the mean-force table
 
 # name: (the flags of cases/pile.py, what it changes); the reference first
 CONFIGS = {
-    "reference": (["--preset", "paper"], "S = 1, 3 D x 8 D zone, quarter sector, FEM, layer (the paper preset)"),
+    "reference": (
+        ["--preset", "paper"],
+        "S = 1, 3 D x 8 D zone, quarter sector, FEM, layer (the paper preset)",
+    ),
     "scale-1.5": (["--preset", "paper", "--scale", "1.5"], "uniform S = 1.5"),
     "scale-2": (["--preset", "paper", "--scale", "2"], "uniform S = 2"),
-    "pile-E-10GPa": (["--preset", "paper", "--pile-E", "1e10"], "pile contact modulus 2.5 -> 10 GPa"),
+    "pile-E-10GPa": (
+        ["--preset", "paper", "--pile-E", "1e10"],
+        "pile contact modulus 2.5 -> 10 GPa",
+    ),
     "rate-half": (["--preset", "paper", "--rate", "0.5"], "jacking rate halved"),
     "fdm": (["--preset", "paper", "--continuum", "fdm"], "FDM far field"),
     "bridging": (["--preset", "paper", "--handshake", "bridging"], "bridging handshake"),
 }
-SMOKE_CONFIGS = {   # (jacked a third of the smoke pile's depth: the study's machinery, not an answer)
+# (jacked a third of the smoke pile's depth: the study's machinery, not an answer)
+SMOKE_CONFIGS = {
     "reference": (["--smoke", "--depth", "0.05"], "the smoke pile (FEM, layer)"),
     "fdm": (["--smoke", "--depth", "0.05", "--continuum", "fdm"], "the smoke pile, FDM far field"),
 }
 
 case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
-case.parser.add_argument("--only", default=None, help="comma-separated configurations (default all, in order)")
-case.parser.add_argument("--seeds", default=None, help="comma-separated sample seeds (default 0,1,2; with --smoke 0)")
-case.parser.add_argument("--store", default=os.path.join(ROOT, "docs", "results", "pile"),
-                         help="where each finished run's summary and history are kept (committed), and the study's "
-                              "table and plots")
-case.parser.add_argument("--checkpoint-every", type=count(1), default=50_000,
-                         help="DEM steps between a run's checkpoints (default 50,000)")
-case.parser.add_argument("--smoke", action="store_true", help="the smoke pile and its FDM twin, one seed")
+case.parser.add_argument(
+    "--only", default=None, help="comma-separated configurations (default all, in order)"
+)
+case.parser.add_argument(
+    "--seeds", default=None, help="comma-separated sample seeds (default 0,1,2; with --smoke 0)"
+)
+case.parser.add_argument(
+    "--store",
+    default=os.path.join(ROOT, "docs", "results", "pile"),
+    help="where each finished run's summary and history are kept (committed), and the study's "
+    "table and plots",
+)
+case.parser.add_argument(
+    "--checkpoint-every",
+    type=count(1),
+    default=50_000,
+    help="DEM steps between a run's checkpoints (default 50,000)",
+)
+case.parser.add_argument(
+    "--smoke", action="store_true", help="the smoke pile and its FDM twin, one seed"
+)
 args = case.parse()
 configs = SMOKE_CONFIGS if args.smoke else CONFIGS
-names = list(configs) if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+names = (
+    list(configs) if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+)
 unknown = [n for n in names if n not in configs]
 if unknown or not names:
-    case.parser.error(f"--only: unknown configurations {unknown}; choose from {','.join(configs)}" if unknown
-                      else "--only: name at least one configuration")
+    case.parser.error(
+        f"--only: unknown configurations {unknown}; choose from {','.join(configs)}"
+        if unknown
+        else "--only: name at least one configuration"
+    )
 seed_list = args.seeds if args.seeds is not None else ("0" if args.smoke else "0,1,2")
 try:
     seeds = sorted({int(s) for s in seed_list.split(",") if s.strip()})
@@ -96,13 +121,26 @@ def run(name, seed):
     out = case.path(f"{name}_seed{seed}")
     backend = "fdm" if "fdm" in flags else "fem"
     resume = os.path.exists(os.path.join(out, backend, "checkpoint.pkl"))
-    cmd = [sys.executable, os.path.join(HERE, "pile.py"), *flags, "--seed", str(seed), "--out", out, "--quiet",
-           "--checkpoint-every", str(args.checkpoint_every)] + (["--resume"] if resume else [])
+    cmd = [
+        sys.executable,
+        os.path.join(HERE, "pile.py"),
+        *flags,
+        "--seed",
+        str(seed),
+        "--out",
+        out,
+        "--quiet",
+        "--checkpoint-every",
+        str(args.checkpoint_every),
+    ] + (["--resume"] if resume else [])
     case.print(f"pile_study: {name}, seed {seed}: {' '.join(cmd[2:])}")
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
-        raise InputError(f"pile_study: {name} seed {seed} stopped (exit {res.returncode}); its checkpoint is kept: "
-                         f"run the study again to resume it.\n{res.stdout[-1500:]}{res.stderr[-1500:]}")
+        raise InputError(
+            f"pile_study: {name} seed {seed} stopped (exit {res.returncode}); its checkpoint is "
+            "kept: "
+            f"run the study again to resume it.\n{res.stdout[-1500:]}{res.stderr[-1500:]}"
+        )
     os.makedirs(keep, exist_ok=True)
     for f in ("summary.json", os.path.join(backend, "history.csv")):
         shutil.copyfile(os.path.join(out, f), os.path.join(keep, os.path.basename(f)))
@@ -133,40 +171,69 @@ if case.rank == 0:
         for seed in seeds:
             folder, ran = run(name, seed)
             summary, z, F = load(folder)
-            results.setdefault(name, []).append({"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran})
+            results.setdefault(name, []).append(
+                {"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran}
+            )
     deepest = min(float(r["z"].max()) for rs in results.values() for r in rs)
     lo, hi = (WINDOW[0], min(WINDOW[1], deepest)) if deepest > WINDOW[0] else (0.0, deepest)
     rows = []
     for name, rs in results.items():
         means = [mean_over(r["z"], r["F"], lo, hi) for r in rs]
         walls = [r["summary"]["wall_s"] for r in rs]
-        rows.append({"config": name, "what": configs[name][1], "seeds": [r["seed"] for r in rs],
-                     "mean_force_N": float(np.mean(means)), "sd_N": float(np.std(means, ddof=1)) if len(means) > 1 else None,
-                     "wall_s": float(np.mean(walls)), "grains": rs[0]["summary"].get("grains"),
-                     "windows": {f"{a:g}-{a + BIN:g}": float(np.mean([np.nan if m is None else m for m in
-                                                                          (mean_over(r["z"], r["F"], a, a + BIN)
-                                                                           for r in rs)]))
-                                 for a in np.arange(0.0, deepest, BIN)}})
+        rows.append(
+            {
+                "config": name,
+                "what": configs[name][1],
+                "seeds": [r["seed"] for r in rs],
+                "mean_force_N": float(np.mean(means)),
+                "sd_N": float(np.std(means, ddof=1)) if len(means) > 1 else None,
+                "wall_s": float(np.mean(walls)),
+                "grains": rs[0]["summary"].get("grains"),
+                "windows": {
+                    f"{a:g}-{a + BIN:g}": float(
+                        np.mean(
+                            [
+                                np.nan if m is None else m
+                                for m in (mean_over(r["z"], r["F"], a, a + BIN) for r in rs)
+                            ]
+                        )
+                    )
+                    for a in np.arange(0.0, deepest, BIN)
+                },
+            }
+        )
     ref = next((r for r in rows if r["config"] == "reference"), None)
     for r in rows:
         r["error"] = (r["mean_force_N"] / ref["mean_force_N"] - 1.0) if ref else None
         r["speed_up"] = (ref["wall_s"] / r["wall_s"]) if ref else None
     scatter = (ref["sd_N"] / ref["mean_force_N"]) if ref and ref["sd_N"] else None
     # the table
-    lines = ["# The pile study: speed against error", "",
-             f"Generated by `.venv/bin/python cases/pile_study.py{' --smoke' if args.smoke else ''}`; do not edit by "
-             f"hand. Mean total force over shoulder depths {lo:g}-{hi:g} D (mean over the seeds), its error against "
-             "the reference, and the wall time of one run (jacking and set-up).", "",
-             f"The reference's seed scatter (SD over its seeds / mean): "
-             f"{'%.1f %%' % (100 * scatter) if scatter is not None else 'one seed: not measured'}; an error "
-             "below it cannot be told from noise.", "",
-             "| configuration | what changes | seeds | mean force, N | SD, N | error | wall, s | speed-up |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# The pile study: speed against error",
+        "",
+        f"Generated by `.venv/bin/python cases/pile_study.py{' --smoke' if args.smoke else ''}`; "
+        "do not edit by "
+        f"hand. Mean total force over shoulder depths {lo:g}-{hi:g} D (mean over the seeds), its "
+        "error against "
+        "the reference, and the wall time of one run (jacking and set-up).",
+        "",
+        f"The reference's seed scatter (SD over its seeds / mean): "
+        f"{'%.1f %%' % (100 * scatter) if scatter is not None else 'one seed: not measured'}; an "
+        "error "
+        "below it cannot be told from noise.",
+        "",
+        "| configuration | what changes | seeds | mean force, N | SD, N | error | wall, s | "
+        "speed-up |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['config']} | {r['what']} | {len(r['seeds'])} | {r['mean_force_N']:.4g} | "
-                     f"{'%.3g' % r['sd_N'] if r['sd_N'] is not None else '-'} | "
-                     f"{'%+.1f %%' % (100 * r['error']) if r['error'] is not None else '-'} | {r['wall_s']:.0f} | "
-                     f"{'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |")
+        lines.append(
+            f"| {r['config']} | {r['what']} | {len(r['seeds'])} | {r['mean_force_N']:.4g} | "
+            f"{'%.3g' % r['sd_N'] if r['sd_N'] is not None else '-'} | "
+            f"{'%+.1f %%' % (100 * r['error']) if r['error'] is not None else '-'} | "
+            f"{r['wall_s']:.0f} | "
+            f"{'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |"
+        )
     missing = [n for n in configs if n not in results]
     if missing:
         lines += ["", "Not run yet: " + ", ".join(missing) + "."]
@@ -177,10 +244,22 @@ if case.rank == 0:
         w = csv.writer(fh)
         w.writerow(["config", "seeds", "mean_force_N", "sd_N", "error", "wall_s", "speed_up"])
         for r in rows:
-            w.writerow([r["config"], len(r["seeds"]), r["mean_force_N"], r["sd_N"], r["error"], r["wall_s"], r["speed_up"]])
+            w.writerow(
+                [
+                    r["config"],
+                    len(r["seeds"]),
+                    r["mean_force_N"],
+                    r["sd_N"],
+                    r["error"],
+                    r["wall_s"],
+                    r["speed_up"],
+                ]
+            )
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for r in rows:
         if r["error"] is not None:
@@ -208,12 +287,28 @@ if case.rank == 0:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(args.store, "curves.png"), dpi=120)
-    write_summary(case.path("summary.json"), {"configs": rows, "window_D": [lo, hi], "reference_scatter": scatter,
-                                              "seeds": seeds, "smoke": args.smoke, "store": args.store,
-                                              "runs_made": sum(r["ran"] for rs in results.values() for r in rs),
-                                              "wall_s": time.perf_counter() - t0})
+    write_summary(
+        case.path("summary.json"),
+        {
+            "configs": rows,
+            "window_D": [lo, hi],
+            "reference_scatter": scatter,
+            "seeds": seeds,
+            "smoke": args.smoke,
+            "store": args.store,
+            "runs_made": sum(r["ran"] for rs in results.values() for r in rs),
+            "wall_s": time.perf_counter() - t0,
+        },
+    )
     for r in rows:
         if r["error"] is not None and r["config"] != "reference":
-            case.print(f"{r['config']}: error {100 * r['error']:+.2f} %, speed-up {r['speed_up']:.2f}")
-    case.print(f"pile study: {len(rows)} configurations x {len(seeds)} seed(s) over {lo:g}-{hi:g} D; reference "
-               f"{ref['mean_force_N']:.4g} N" if ref else f"pile study: {len(rows)} configurations, no reference run")
+            case.print(
+                f"{r['config']}: error {100 * r['error']:+.2f} %, speed-up {r['speed_up']:.2f}"
+            )
+    case.print(
+        f"pile study: {len(rows)} configurations x {len(seeds)} seed(s) over {lo:g}-{hi:g} D; "
+        "reference "
+        f"{ref['mean_force_N']:.4g} N"
+        if ref
+        else f"pile study: {len(rows)} configurations, no reference run"
+    )

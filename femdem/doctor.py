@@ -35,6 +35,7 @@ def _numba():
 
 def _gmsh():
     import gmsh
+
     gmsh.initialize(["-noenv"], readConfigFiles=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
@@ -67,9 +68,13 @@ def dolfinx_poisson(comm, n=8):
     bc = fem.dirichletbc(exact, fem.locate_dofs_topological(V, msh.topology.dim - 1, facets))
     u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
     zero = fem.Constant(msh, 0.0)
-    problem = LinearProblem(ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx, zero * v * ufl.dx, bcs=[bc],
-                            petsc_options={"ksp_type": "preonly", "pc_type": "lu"},
-                            petsc_options_prefix="femdem_doctor_")
+    problem = LinearProblem(
+        ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx,
+        zero * v * ufl.dx,
+        bcs=[bc],
+        petsc_options={"ksp_type": "preonly", "pc_type": "lu"},
+        petsc_options_prefix="femdem_doctor_",
+    )
     uh = problem.solve()
     err = np.abs(uh.x.array - exact.x.array).max(initial=0.0)
     return comm.allreduce(err, op=__import__("mpi4py").MPI.MAX)
@@ -100,12 +105,14 @@ def versions():
         import dolfinx
         import dolfinx_solver  # noqa: F401
         from petsc4py import PETSc
+
         out["dolfinx"] = dolfinx.__version__
         out["petsc"] = ".".join(map(str, PETSc.Sys.getVersion()))
     except Exception as exc:
         out["dolfinx"] = f"missing ({type(exc).__name__}: {exc})"
     try:
         from mpi4py import MPI
+
         out["mpi"] = MPI.Get_library_version().splitlines()[0].strip()
     except Exception as exc:
         out["mpi"] = f"missing ({exc})"
@@ -120,6 +127,7 @@ def clear_cache(root=None):
     import os
 
     import numba
+
     roots = [root] if root else [os.path.dirname(os.path.abspath(__file__))]
     if root is None and numba.config.CACHE_DIR:
         roots.append(numba.config.CACHE_DIR)
@@ -140,17 +148,28 @@ def main(argv=None):
     first deletes the compiled-kernel cache (see ``clear_cache``)."""
     import numba
     from mpi4py import MPI
+
     comm = MPI.COMM_WORLD
     argv = sys.argv[1:] if argv is None else list(argv)
-    lines = [f"femdem doctor: {comm.size} MPI rank(s), {numba.get_num_threads()} Numba thread(s) per rank"]
+    lines = [
+        f"femdem doctor: {comm.size} MPI rank(s), {numba.get_num_threads()} Numba thread(s) per "
+        "rank"
+    ]
     if "--clear-cache" in argv:
         files, size = clear_cache() if comm.rank == 0 else (0, 0)
         comm.Barrier()
-        lines.append(f"  cleared {files} compiled-kernel cache files ({size / 1e6:.1f} MB); the kernels compile "
-                     "again on first use")
+        lines.append(
+            f"  cleared {files} compiled-kernel cache files ({size / 1e6:.1f} MB); the kernels "
+            "compile "
+            "again on first use"
+        )
     for k, v in versions().items():
         lines.append(f"  {k:<11} {v}")
-    results = [_check("numba", _numba), _check("mpi", lambda: _mpi(comm)), _check("dolfinx", lambda: _dolfinx(comm))]
+    results = [
+        _check("numba", _numba),
+        _check("mpi", lambda: _mpi(comm)),
+        _check("dolfinx", lambda: _dolfinx(comm)),
+    ]
     if comm.rank == 0:
         results.append(_check("gmsh", _gmsh))
     ok = comm.allreduce(all(r[0] for r in results), op=MPI.LAND)

@@ -28,7 +28,8 @@ def check_known(owner, given, known):
             close = difflib.get_close_matches(name, known, n=1)
             hint = f" Did you mean '{close[0]}'?" if close else ""
             raise InputError(
-                f"{owner}: unknown parameter '{name}'.{hint} Known parameters: {', '.join(sorted(known))}."
+                f"{owner}: unknown parameter '{name}'.{hint} Known parameters: "
+                f"{', '.join(sorted(known))}."
             )
 
 
@@ -55,13 +56,21 @@ def in_range(owner, name, value, lo, hi):
 
 
 def finite_array(owner, name, arr, shape_tail=None):
-    """Return ``arr`` as a C-contiguous float64 array, raising InputError on NaN/inf or a wrong shape."""
+    """Return ``arr`` as a C-contiguous float64 array, raising InputError on NaN/inf or a wrong
+    shape."""
     a = np.ascontiguousarray(arr, dtype=np.float64)
     if shape_tail is not None and a.shape[1:] != tuple(shape_tail):
-        raise InputError(f"{owner}: '{name}' must have shape (N, {', '.join(map(str, shape_tail))}), got {a.shape}.")
+        raise InputError(
+            f"{owner}: '{name}' must have shape (N, {', '.join(map(str, shape_tail))}), got "
+            f"{a.shape}."
+        )
     bad = ~np.isfinite(a)
     if bad.any():
-        idx = np.argwhere(bad.reshape(a.shape[0], -1).any(axis=1)).ravel() if a.ndim > 1 else np.argwhere(bad).ravel()
+        idx = (
+            np.argwhere(bad.reshape(a.shape[0], -1).any(axis=1)).ravel()
+            if a.ndim > 1
+            else np.argwhere(bad).ravel()
+        )
         raise InputError(
             f"{owner}: '{name}' holds NaN or infinite values at index {idx[:5].tolist()}"
             f"{' ...' if idx.size > 5 else ''}; fix the input that produced them."

@@ -16,25 +16,41 @@ def configure(threads=None, threading_layer="omp"):
     import numba
 
     from .errors import InputError
+
     if threading_layer is not None:
-        order = {"omp": ["omp", "tbb", "workqueue"], "tbb": ["tbb", "omp", "workqueue"],
-                 "workqueue": ["workqueue", "omp", "tbb"]}
+        order = {
+            "omp": ["omp", "tbb", "workqueue"],
+            "tbb": ["tbb", "omp", "workqueue"],
+            "workqueue": ["workqueue", "omp", "tbb"],
+        }
         if threading_layer not in order:
-            raise InputError(f"configure: 'threading_layer' must be 'omp', 'tbb', 'workqueue' or None, "
-                             f"got {threading_layer!r}.")
+            raise InputError(
+                f"configure: 'threading_layer' must be 'omp', 'tbb', 'workqueue' or None, "
+                f"got {threading_layer!r}."
+            )
         if "NUMBA_THREADING_LAYER" not in os.environ:
-            if _done.get("layer", threading_layer) != threading_layer and _layer_in_use() is not None:
-                raise InputError(f"configure: Numba already runs on the {_layer_in_use()!r} layer; choose the "
-                                 "threading layer before the first parallel kernel runs.")
+            if (
+                _done.get("layer", threading_layer) != threading_layer
+                and _layer_in_use() is not None
+            ):
+                raise InputError(
+                    f"configure: Numba already runs on the {_layer_in_use()!r} layer; choose the "
+                    "threading layer before the first parallel kernel runs."
+                )
             numba.config.THREADING_LAYER_PRIORITY = order[threading_layer]
         _done["layer"] = threading_layer
     if threads is not None:
         threads = int(threads)
         if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-            raise InputError(f"configure: 'threads' must lie in 1..{numba.config.NUMBA_NUM_THREADS} "
-                             f"(NUMBA_NUM_THREADS), got {threads}.")
+            raise InputError(
+                f"configure: 'threads' must lie in 1..{numba.config.NUMBA_NUM_THREADS} "
+                f"(NUMBA_NUM_THREADS), got {threads}."
+            )
         numba.set_num_threads(threads)
-    return {"threads": numba.get_num_threads(), "threading_layer": _layer_in_use() or _done.get("layer")}
+    return {
+        "threads": numba.get_num_threads(),
+        "threading_layer": _layer_in_use() or _done.get("layer"),
+    }
 
 
 def ensure_configured():
@@ -48,7 +64,8 @@ def ensure_configured():
 
 def _layer_in_use():
     import numba
+
     try:
         return numba.threading_layer()
-    except ValueError:   # no parallel kernel has run yet
+    except ValueError:  # no parallel kernel has run yet
         return None

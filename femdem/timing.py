@@ -9,7 +9,17 @@ from .errors import InputError
 # continuum: the far field's steps and solves; exchange: locating shell points and handing
 # forces and displacements across; multipliers: the bridging tie's solve; output: history
 # rows, snapshots, fields
-PHASES = ("neighbours", "pairs", "walls", "integrate", "ledger", "continuum", "exchange", "multipliers", "output")
+PHASES = (
+    "neighbours",
+    "pairs",
+    "walls",
+    "integrate",
+    "ledger",
+    "continuum",
+    "exchange",
+    "multipliers",
+    "output",
+)
 
 
 class Timer(dict):
@@ -34,8 +44,14 @@ class Timer(dict):
     def over_ranks(self, comm):
         """{phase: {"min", "mean", "max"}} over the ranks of ``comm`` (collective)."""
         rows = comm.allgather(dict(self))
-        return {k: {"min": min(r[k] for r in rows), "mean": statistics.fmean(r[k] for r in rows),
-                    "max": max(r[k] for r in rows)} for k in PHASES}
+        return {
+            k: {
+                "min": min(r[k] for r in rows),
+                "mean": statistics.fmean(r[k] for r in rows),
+                "max": max(r[k] for r in rows),
+            }
+            for k in PHASES
+        }
 
     def report(self, wall=None, comm=None, steps=None, particles=None):
         """A table: seconds and share per phase (of ``wall`` if given, with the time no phase
@@ -44,7 +60,9 @@ class Timer(dict):
         spread = self.over_ranks(comm) if comm is not None and comm.size > 1 else None
         total = self.total()
         ref = wall if wall else (total or 1e-300)
-        head = f"{'phase':<12}{'time [s]':>10}{'share':>8}" + ("   min / max over ranks [s]" if spread else "")
+        head = f"{'phase':<12}{'time [s]':>10}{'share':>8}" + (
+            "   min / max over ranks [s]" if spread else ""
+        )
         lines = [head]
         for k in PHASES:
             if self[k] == 0.0 and not (spread and spread[k]["max"] > 0):
@@ -57,6 +75,7 @@ class Timer(dict):
             lines.append(f"{'other':<12}{wall - total:>10.3f}{100 * (wall - total) / ref:>7.1f}%")
         tail = f"{'total':<12}{(wall or total):>10.3f}"
         if steps and particles:
-            tail += f"   {steps} steps, {particles * steps / (wall or total or 1e-300):.3g} particle-steps/s"
+            rate = particles * steps / (wall or total or 1e-300)
+            tail += f"   {steps} steps, {rate:.3g} particle-steps/s"
         lines.append(tail)
         return "\n".join(lines)

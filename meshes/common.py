@@ -18,6 +18,7 @@ def mesh_path(name, params, folder=None):
 @contextlib.contextmanager
 def gmsh_model(name):
     import gmsh
+
     gmsh.initialize(["-noenv"], readConfigFiles=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
@@ -63,7 +64,9 @@ def build_once(path, make, comm=None):
 
 
 def load(path, comm):
-    """Read a .msh into dolfinx on ``comm``: a MeshData (mesh, cell_tags, facet_tags, physical_groups)."""
+    """Read a .msh into dolfinx on ``comm``: a MeshData (mesh, cell_tags, facet_tags,
+    physical_groups)."""
     import dolfinx_solver  # noqa: F401
     from dolfinx.io import gmsh as dgmsh
+
     return dgmsh.read_from_msh(path, comm, rank=0, gdim=3)

@@ -12,16 +12,29 @@ import math
 from meshes.common import add_groups, build_once, finish, gmsh_model, mesh_path, size_field
 
 
-def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3, order=1, path=None, comm=None,
-          angle=360.0):
+def build(
+    R=0.02,
+    H=0.03,
+    r_dem=0.004,
+    d_dem=0.012,
+    t=0.002,
+    size=0.001,
+    growth=0.3,
+    order=1,
+    path=None,
+    comm=None,
+    angle=360.0,
+):
     """Write the mesh and return its path (lengths in m, angle in degrees)."""
     if not (0 < r_dem < r_dem + t < R and 0 < d_dem < d_dem + t < H):
-        raise ValueError("pile_chamber: need 0 < r_dem < r_dem + t < R and 0 < d_dem < d_dem + t < H")
+        raise ValueError(
+            "pile_chamber: need 0 < r_dem < r_dem + t < R and 0 < d_dem < d_dem + t < H"
+        )
     if angle not in (90.0, 180.0, 360.0):
         raise ValueError(f"pile_chamber: 'angle' must be 90, 180 or 360 degrees, got {angle}")
     params = dict(R=R, H=H, r_dem=r_dem, d_dem=d_dem, t=t, size=size, growth=growth, order=order)
     if angle != 360.0:
-        params["angle"] = angle   # keeps the full chamber's file name as it was
+        params["angle"] = angle  # keeps the full chamber's file name as it was
     a = math.radians(angle)
     path = path or mesh_path("pile_chamber", params)
 
@@ -39,12 +52,16 @@ def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=
             groups = {"dem": [], "overlap": [], "far": []}
             for dim, tag in out:
                 if dim == 3:
-                    groups["dem" if tag in core_tags else "overlap" if tag in shell_tags else "far"].append(tag)
+                    groups[
+                        "dem" if tag in core_tags else "overlap" if tag in shell_tags else "far"
+                    ].append(tag)
             add_groups(gmsh, 3, groups)
             faces = {"outer": [], "base": [], "top": []}
             if angle != 360.0:
                 faces.update({"ysym": [], "sym2": []})
-            for dim, tag in gmsh.model.getBoundary([(3, v) for v in sum(groups.values(), [])], oriented=False):
+            for dim, tag in gmsh.model.getBoundary(
+                [(3, v) for v in sum(groups.values(), [])], oriented=False
+            ):
                 x, y, z = occ.getCenterOfMass(dim, tag)
                 if abs(z) < 1e-9 * H:
                     faces["base"].append(tag)
@@ -71,10 +88,16 @@ def build(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for k, v in dict(R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3).items():
+    for k, v in dict(
+        R=0.02, H=0.03, r_dem=0.004, d_dem=0.012, t=0.002, size=0.001, growth=0.3
+    ).items():
         ap.add_argument(f"--{k}", type=float, default=v)
     ap.add_argument("--order", type=int, default=1)
-    ap.add_argument("--angle", type=float, default=360.0, help="sector angle, degrees (90, 180, 360)")
+    ap.add_argument(
+        "--angle", type=float, default=360.0, help="sector angle, degrees (90, 180, 360)"
+    )
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    print(build(a.R, a.H, a.r_dem, a.d_dem, a.t, a.size, a.growth, a.order, path=a.out, angle=a.angle))
+    print(
+        build(a.R, a.H, a.r_dem, a.d_dem, a.t, a.size, a.growth, a.order, path=a.out, angle=a.angle)
+    )

@@ -35,7 +35,9 @@ def build(a=1.0, b=8.0, size=0.2, growth=0.25, order=1, path=None, comm=None):
                     tags["cavity"].append(tag)
             add_groups(gmsh, 3, {"solid": [v[1] for v in vol]})
             add_groups(gmsh, 2, tags)
-            size_field(gmsh, lambda x, y, z: size + growth * max(math.sqrt(x * x + y * y + z * z) - a, 0.0))
+            size_field(
+                gmsh, lambda x, y, z: size + growth * max(math.sqrt(x * x + y * y + z * z) - a, 0.0)
+            )
             finish(gmsh, p, order)
 
     return build_once(path, make, comm)

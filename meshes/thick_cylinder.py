@@ -9,7 +9,8 @@ from meshes.common import add_groups, build_once, finish, gmsh_model, mesh_path,
 
 
 def build(a=1.0, b=2.0, h=0.25, size=0.2, order=1, path=None, comm=None):
-    """Write the mesh (element size ``size`` m at the inner radius, graded to 2x at the outer) and return its path."""
+    """Write the mesh (element size ``size`` m at the inner radius, graded to 2x at the outer) and
+    return its path."""
     params = dict(a=a, b=b, h=h, size=size, order=order)
     path = path or mesh_path("thick_cylinder", params)
 

@@ -52,11 +52,15 @@ def foreign_private_uses(path):
 
 def test_the_check_finds_what_it_looks_for(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text("from femdem.dem.kernels import _hidden\n"
-                   "def f(sim):\n    return sim._owned_rows() + sim._mine\n"
-                   "class A:\n    def __init__(self):\n        self._mine = 1\n")
-    assert [text for _, text in foreign_private_uses(bad)] == ["from femdem.dem.kernels import _hidden",
-                                                              "sim._owned_rows"]
+    bad.write_text(
+        "from femdem.dem.kernels import _hidden\n"
+        "def f(sim):\n    return sim._owned_rows() + sim._mine\n"
+        "class A:\n    def __init__(self):\n        self._mine = 1\n"
+    )
+    assert [text for _, text in foreign_private_uses(bad)] == [
+        "from femdem.dem.kernels import _hidden",
+        "sim._owned_rows",
+    ]
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))

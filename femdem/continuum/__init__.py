@@ -20,8 +20,11 @@ def backend_class(name):
     """The class registered under ``name`` (InputError naming the known ones otherwise)."""
     if name not in BACKENDS:
         from ..errors import InputError
-        raise InputError(f"unknown continuum back-end {name!r}; choose one of {', '.join(sorted(BACKENDS))} "
-                         "(or add one with femdem.continuum.register)")
+
+        raise InputError(
+            f"unknown continuum back-end {name!r}; choose one of {', '.join(sorted(BACKENDS))} "
+            "(or add one with femdem.continuum.register)"
+        )
     cls = BACKENDS[name]
     if isinstance(cls, str):
         module, attr = cls.split(":")

@@ -46,22 +46,31 @@ class Route:
         self.n_points = dest.size
         self.order = np.argsort(dest, kind="stable")
         self.send = np.bincount(dest, minlength=comm.size).astype(np.int64)
-        self.recv = np.asarray(comm.alltoall(self.send.tolist()), np.int64) if comm.size > 1 else self.send.copy()
+        self.recv = (
+            np.asarray(comm.alltoall(self.send.tolist()), np.int64)
+            if comm.size > 1
+            else self.send.copy()
+        )
         self.n_rows = int(self.recv.sum())
-        self.source = np.repeat(np.arange(comm.size), self.recv)   # the asking rank of each row
-        self._identity = comm.size == 1   # (every point stays, in its order: the stable sort of one rank)
+        self.source = np.repeat(np.arange(comm.size), self.recv)  # the asking rank of each row
+        self._identity = (
+            comm.size == 1
+        )  # (every point stays, in its order: the stable sort of one rank)
 
     # wall seconds spent in the exchanges of every route (a coupling books them as its exchange)
     seconds = 0.0
 
     def _exchange(self, values, sent, got, n_out, width):
-        """``values`` grouped by destination (``sent`` rows to each rank) for ``got`` rows from each."""
+        """``values`` grouped by destination (``sent`` rows to each rank) for ``got`` rows from
+        each."""
         if self.comm.size == 1:
             return values.copy()
         t0 = time.perf_counter()
         out = np.empty((n_out, width))
-        self.comm.Alltoallv([values, (sent * width, _starts(sent) * width), MPI.DOUBLE],
-                            [out, (got * width, _starts(got) * width), MPI.DOUBLE])
+        self.comm.Alltoallv(
+            [values, (sent * width, _starts(sent) * width), MPI.DOUBLE],
+            [out, (got * width, _starts(got) * width), MPI.DOUBLE],
+        )
         Route.seconds += time.perf_counter() - t0
         return out
 
@@ -126,7 +135,13 @@ class Embedding:
     def apply(self, nodal):
         """G @ nodal on this rank's rows: (n_rows, k) from nodal (n_nodes, k)."""
         out = np.empty((self.n_rows, nodal.shape[1]))
-        gather_nodes(self.indptr, self.nodes, self.weights, np.ascontiguousarray(nodal, dtype=np.float64), out)
+        gather_nodes(
+            self.indptr,
+            self.nodes,
+            self.weights,
+            np.ascontiguousarray(nodal, dtype=np.float64),
+            out,
+        )
         return out
 
     def apply_transpose(self, values, n_nodes):
@@ -167,10 +182,16 @@ def outside_error(comm, points, missing):
     total = sum(n for n, _ in parts)
     if total == 0:
         return None
-    named = [f"{i}: {x}" if comm.size == 1 else f"{i} of rank {r}: {x}" for _, some in parts for r, i, x in some][:5]
+    named = [
+        f"{i}: {x}" if comm.size == 1 else f"{i} of rank {r}: {x}"
+        for _, some in parts
+        for r, i, x in some
+    ][:5]
     return InputError(
-        f"locate: {total} point(s) lie outside the continuum mesh ({', '.join(named)}{' ...' if total > 5 else ''}); "
-        "move them inside or enlarge the mesh.")
+        f"locate: {total} point(s) lie outside the continuum mesh "
+        f"({', '.join(named)}{' ...' if total > 5 else ''}); "
+        "move them inside or enlarge the mesh."
+    )
 
 
 class Continuum(ABC):

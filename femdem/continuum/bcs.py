@@ -40,45 +40,66 @@ class BoundaryCondition:
 def boundary_conditions(bcs, owner):
     """The conditions ``bcs`` (tuples ``(kind, name[, value])`` or BoundaryCondition) checked
     and normalised, or an InputError naming the entry, what is wrong and the accepted form."""
-    if isinstance(bcs, (str, BoundaryCondition)) or (isinstance(bcs, tuple) and bcs and isinstance(bcs[0], str)):
-        raise InputError(f"{owner}: 'bcs' must be a list of conditions, e.g. [(\"fixed\", \"base\")], "
-                         f"got the single entry {bcs!r}; wrap it in a list.")
+    if isinstance(bcs, (str, BoundaryCondition)) or (
+        isinstance(bcs, tuple) and bcs and isinstance(bcs[0], str)
+    ):
+        raise InputError(
+            f'{owner}: \'bcs\' must be a list of conditions, e.g. [("fixed", "base")], '
+            f"got the single entry {bcs!r}; wrap it in a list."
+        )
     out = []
     for k, bc in enumerate(bcs):
         if isinstance(bc, BoundaryCondition):
             bc = (bc.kind, bc.where) + (() if bc.value is None else (bc.value,))
         if not isinstance(bc, (tuple, list)) or len(bc) < 2:
-            raise InputError(f"{owner}: boundary condition {k} ({bc!r}) must be a tuple (kind, name[, value]).")
+            raise InputError(
+                f"{owner}: boundary condition {k} ({bc!r}) must be a tuple (kind, name[, value])."
+            )
         kind, where, rest = bc[0], bc[1], tuple(bc[2:])
         if kind not in KINDS:
-            raise InputError(f"{owner}: boundary condition {k} has unknown kind {kind!r}; kinds are "
-                             f"{', '.join(KINDS)}.")
+            raise InputError(
+                f"{owner}: boundary condition {k} has unknown kind {kind!r}; kinds are "
+                f"{', '.join(KINDS)}."
+            )
         form = _FORMS[kind]
         if not isinstance(where, str):
-            raise InputError(f"{owner}: boundary condition {k} ({kind}) names its boundary by a string, got "
-                             f"{where!r}; write {form}.")
+            raise InputError(
+                f"{owner}: boundary condition {k} ({kind}) names its boundary by a string, got "
+                f"{where!r}; write {form}."
+            )
         wants_value = kind in ("roller", "displacement", "traction")
         if len(rest) != int(wants_value):
-            raise InputError(f"{owner}: boundary condition {k} ({kind} on '{where}') has {len(rest)} value(s); "
-                             f"write {form}.")
+            raise InputError(
+                f"{owner}: boundary condition {k} ({kind} on '{where}') has {len(rest)} value(s); "
+                f"write {form}."
+            )
         value = rest[0] if rest else None
         if kind == "roller":
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value not in (0, 1, 2):
-                raise InputError(f"{owner}: boundary condition {k} (roller on '{where}') has axis {value!r}; "
-                                 f"write {form}.")
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, np.integer))
+                or value not in (0, 1, 2)
+            ):
+                raise InputError(
+                    f"{owner}: boundary condition {k} (roller on '{where}') has axis {value!r}; "
+                    f"write {form}."
+                )
             value = int(value)
         elif kind == "displacement" and not callable(value):
-            raise InputError(f"{owner}: boundary condition {k} (displacement on '{where}') needs a function, "
-                             f"got {value!r}; write {form}.")
+            raise InputError(
+                f"{owner}: boundary condition {k} (displacement on '{where}') needs a function, "
+                f"got {value!r}; write {form}."
+            )
         elif kind == "traction":
             try:
                 t = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
                 t = None
             if t is None or t.shape not in ((), (3,)) or not np.all(np.isfinite(t)):
-                raise InputError(f"{owner}: boundary condition {k} (traction on '{where}') has value {value!r}; "
-                                 f"write {form}.")
+                raise InputError(
+                    f"{owner}: boundary condition {k} (traction on '{where}') has value {value!r}; "
+                    f"write {form}."
+                )
             value = float(t) if t.ndim == 0 else t
         out.append(BoundaryCondition(kind, where, value))
     return out
-

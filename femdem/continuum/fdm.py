@@ -23,7 +23,16 @@ from numba import njit, prange
 from ..errors import InputError, in_range, positive
 from ..io import records
 from ..numba_setup import ensure_configured
-from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, gather_nodes, outside_error, scatter_nodes
+from .base import (
+    CHECK_EVERY,
+    Continuum,
+    Embedding,
+    Route,
+    Solved,
+    gather_nodes,
+    outside_error,
+    scatter_nodes,
+)
 from .bcs import boundary_conditions
 from .fdm_grid import isoparametric, trilinear
 
@@ -56,7 +65,11 @@ def _tet_gradients(X, tet, grads):
     a20 = X[tet[3], 0] - X[p0, 0]
     a21 = X[tet[3], 1] - X[p0, 1]
     a22 = X[tet[3], 2] - X[p0, 2]
-    det = a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
+    det = (
+        a00 * (a11 * a22 - a12 * a21)
+        - a01 * (a10 * a22 - a12 * a20)
+        + a02 * (a10 * a21 - a11 * a20)
+    )
     d = 1.0 / det
     # barycentric coordinates: x - p0 = A^T lambda, so grad lambda_r is column r of A^-1
     grads[1, 0] = (a11 * a22 - a12 * a21) * d
@@ -96,7 +109,14 @@ def _zone_forces(X, U, tets, bulk, shear, F, grads, vol, eps):
                 e01 += 0.5 * (u0 * g1 + u1 * g0)
                 e02 += 0.5 * (u0 * g2 + u2 * g0)
                 e12 += 0.5 * (u1 * g2 + u2 * g1)
-            eps[t, 0], eps[t, 1], eps[t, 2], eps[t, 3], eps[t, 4], eps[t, 5] = e00, e11, e22, e01, e02, e12
+            eps[t, 0], eps[t, 1], eps[t, 2], eps[t, 3], eps[t, 4], eps[t, 5] = (
+                e00,
+                e11,
+                e22,
+                e01,
+                e02,
+                e12,
+            )
             vsum += vt
             evsum += vt * (e00 + e11 + e22)
         ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
@@ -280,13 +300,26 @@ class FDMContinuum(Continuum):
         Accept a step above the stable one (default False).
     """
 
-    def __init__(self, grid, E, nu, rho=1.0, bcs=(), mode="static", alpha=0.8, damping=0.0, comm=None,
-                 allow_unstable_dt=False):
+    def __init__(
+        self,
+        grid,
+        E,
+        nu,
+        rho=1.0,
+        bcs=(),
+        mode="static",
+        alpha=0.8,
+        damping=0.0,
+        comm=None,
+        allow_unstable_dt=False,
+    ):
         ensure_configured()
         if comm is None:
-            raise InputError("FDMContinuum: pass comm=, the ranks that call its steps together (the grid "
-                             "lives on rank 0 of it): MPI.COMM_WORLD beside a distributed scene, "
-                             "MPI.COMM_SELF for a grid of this rank alone.")
+            raise InputError(
+                "FDMContinuum: pass comm=, the ranks that call its steps together (the grid "
+                "lives on rank 0 of it): MPI.COMM_WORLD beside a distributed scene, "
+                "MPI.COMM_SELF for a grid of this rank alone."
+            )
         self.comm = comm
         self.grid = grid
         self.E = positive("FDMContinuum", "E", E)
@@ -307,6 +340,7 @@ class FDMContinuum(Continuum):
         self.color_start = np.searchsorted(col[order], np.arange(col.max() + 2)).astype(np.int64)
         self.w = np.ones(grid.n_zones)
         import numba
+
         self.nchunks = 4 * numba.get_num_threads()
         n = grid.n_nodes
         self.u = np.zeros((n, 3))
@@ -321,7 +355,7 @@ class FDMContinuum(Continuum):
         self.prescribed = []
         self.work = self.dissipated = self.d_local = 0.0
         self._kin = self._strain = 0.0
-        self._node_zones = None   # the zones around each node, made when first asked
+        self._node_zones = None  # the zones around each node, made when first asked
         self._parse_bcs(bcs)
         self._setup_masses()
 
@@ -362,23 +396,41 @@ class FDMContinuum(Continuum):
         n = self.grid.n_nodes
         self.rows = np.zeros((n, 3))
         self.mass = np.zeros(n)
-        _row_bounds_and_mass(self.grid.x, self.zone_nodes, self.w, TETS, self.bulk, self.shear, self.rho,
-                             self.rows, self.mass)
+        _row_bounds_and_mass(
+            self.grid.x,
+            self.zone_nodes,
+            self.w,
+            TETS,
+            self.bulk,
+            self.shear,
+            self.rho,
+            self.rows,
+            self.mass,
+        )
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0)
+            lam = np.where(
+                self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0
+            )
         self._dt = 2.0 / math.sqrt(lam.max())
         # statics: density scaling, every node at the same unit step. Local damping adds
         # alpha |F| to the restoring force whenever the velocity opposes it, so the masses
         # carry a factor (1 + alpha) as well (without it alpha = 0.8 blew up a fine grid)
-        self.static_mass = np.where(self.mass > 0, 1.1 * (1.0 + self.alpha) * self.rows.max(axis=1) / 4.0, 0.0)
+        self.static_mass = np.where(
+            self.mass > 0, 1.1 * (1.0 + self.alpha) * self.rows.max(axis=1) / 4.0, 0.0
+        )
 
     def set_weight(self, w):
         """Scale zone stiffness and mass by w (callable of (3, n) zone centres, or a number);
         w = 0 switches a zone off (the cavity where the DEM lives)."""
         # a copy: the caller's array (e.g. the overlap's weights) must not alias the grid's
-        w = np.array(w(self.grid.zone_centres().T) if callable(w) else np.full(self.grid.n_zones, w), dtype=float)
+        w = np.array(
+            w(self.grid.zone_centres().T) if callable(w) else np.full(self.grid.n_zones, w),
+            dtype=float,
+        )
         if w.size and (w.min() < 0.0 or w.max() > 1.0 or not np.all(np.isfinite(w))):
-            raise InputError(f"FDMContinuum.set_weight: w must lie in [0, 1], got {w.min():g} to {w.max():g}.")
+            raise InputError(
+                f"FDMContinuum.set_weight: w must lie in [0, 1], got {w.min():g} to {w.max():g}."
+            )
         self.w = w
         self._setup_masses()
 
@@ -386,7 +438,9 @@ class FDMContinuum(Continuum):
     def locate(self, points, previous=None, pad=0.0):
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         comm, g = self.comm, self.grid
-        keep = previous is not None and comm.allreduce(previous.n_points == pts.shape[0], op=MPI.LAND)
+        keep = previous is not None and comm.allreduce(
+            previous.n_points == pts.shape[0], op=MPI.LAND
+        )
         # the grid lives on rank 0: every rank's points go there
         route = previous.route if keep else Route(comm, np.zeros(pts.shape[0], np.int64))
         rows = route.forward(pts)
@@ -395,9 +449,11 @@ class FDMContinuum(Continuum):
         if comm.rank == 0:
             if keep:
                 cells = previous.cells
-                xi = isoparametric(g.x[self.zone_nodes[cells]], rows, np.full((rows.shape[0], 3), 0.5))
+                xi = isoparametric(
+                    g.x[self.zone_nodes[cells]], rows, np.full((rows.shape[0], 3), 0.5)
+                )
                 reused = not np.any((xi < -1e-10) | (xi > 1 + 1e-10))
-            if not reused:   # some point left its zone (or a first search)
+            if not reused:  # some point left its zone (or a first search)
                 cells, xi = g.locate_cells(rows, pad)
         out = route.backward((cells < 0).astype(np.float64), width=1)[:, 0]
         error = outside_error(comm, pts, np.flatnonzero(out > 0))
@@ -415,25 +471,36 @@ class FDMContinuum(Continuum):
             off = [np.round(rows[q], 6).tolist() for q in np.flatnonzero(off)]
         off = comm.bcast(off, root=0)
         if off:
-            raise InputError(f"locate: {len(off)} point(s) lie in switched-off zones (e.g. {off[0]}); they cannot "
-                             "be tied to the continuum there.")
+            raise InputError(
+                f"locate: {len(off)} point(s) lie in switched-off zones (e.g. {off[0]}); they "
+                "cannot "
+                "be tied to the continuum there."
+            )
         if comm.rank != 0:
             nodes, N = np.zeros((0, 8), np.int64), np.zeros((0, 8))
         n = cells.size
-        return Embedding(route, np.arange(n + 1, dtype=np.int64) * 8, nodes.ravel(), N.ravel(), cells,
-                         reused=comm.bcast(reused, root=0))
+        return Embedding(
+            route,
+            np.arange(n + 1, dtype=np.int64) * 8,
+            nodes.ravel(),
+            N.ravel(),
+            cells,
+            reused=comm.bcast(reused, root=0),
+        )
 
     def _on_active_zone(self, support):
         """Whether some active zone holds all these nodes (a point on the face, edge or corner
         of a switched-off zone that an active zone shares)."""
         if self._node_zones is None:
             order = np.argsort(self.zone_nodes.ravel(), kind="stable")
-            self._node_zones = (order // 8, np.searchsorted(self.zone_nodes.ravel()[order],
-                                                            np.arange(self.grid.n_nodes + 1)))
+            self._node_zones = (
+                order // 8,
+                np.searchsorted(self.zone_nodes.ravel()[order], np.arange(self.grid.n_nodes + 1)),
+            )
         zones, start = self._node_zones
         common = None
         for n in support:
-            z = zones[start[n]:start[n + 1]]
+            z = zones[start[n] : start[n + 1]]
             common = z if common is None else np.intersect1d(common, z)
         return common is not None and bool(np.any(self.w[common] > 0))
 
@@ -461,11 +528,34 @@ class FDMContinuum(Continuum):
         return self._dt
 
     def _step(self, dt, mass, alpha):
-        s = _internal_forces(self.grid.x, self.u, self.zone_nodes, self.colors, self.color_start, self.w, TETS,
-                             self.bulk, self.shear, self.f, self.nchunks)
+        s = _internal_forces(
+            self.grid.x,
+            self.u,
+            self.zone_nodes,
+            self.colors,
+            self.color_start,
+            self.w,
+            TETS,
+            self.bulk,
+            self.shear,
+            self.f,
+            self.nchunks,
+        )
         fext = self.f_bc + self.f_point
-        work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, fext, mass, self.fixed, self.cn, self.ct,
-                                            self.nrm, alpha, 0.0, dt)
+        work, d_loc, d_dash, kin2 = _update(
+            self.u,
+            self.v,
+            self.f,
+            fext,
+            mass,
+            self.fixed,
+            self.cn,
+            self.ct,
+            self.nrm,
+            alpha,
+            0.0,
+            dt,
+        )
         return s, work, d_loc, d_dash, kin2
 
     def advance(self, dt, tie=None):
@@ -474,14 +564,29 @@ class FDMContinuum(Continuum):
         this step would give without it, (n, 3)) and returns point forces (n, 3) N there
         that act during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
-            raise InputError("FDMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
+            raise InputError(
+                "FDMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'."
+            )
         if dt > self._dt and not self.allow_unstable:
-            raise InputError(f"FDMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt:.4g} s; "
-                             "use a smaller dt or build with allow_unstable_dt=True.")
+            raise InputError(
+                f"FDMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt:.4g} s; "
+                "use a smaller dt or build with allow_unstable_dt=True."
+            )
         rank0 = self.comm.rank == 0
         if rank0:
-            s = _internal_forces(self.grid.x, self.u, self.zone_nodes, self.colors, self.color_start, self.w, TETS,
-                                 self.bulk, self.shear, self.f, self.nchunks)
+            s = _internal_forces(
+                self.grid.x,
+                self.u,
+                self.zone_nodes,
+                self.colors,
+                self.color_start,
+                self.w,
+                TETS,
+                self.bulk,
+                self.shear,
+                self.f,
+                self.nchunks,
+            )
         extra = None
         if tie is not None:
             emb, fn = tie
@@ -489,16 +594,29 @@ class FDMContinuum(Continuum):
             if rank0:
                 nodes = self._emb_nodes(emb)
                 m = self.mass[nodes][:, None]
-                rhs = m * (1.0 - dt * self.damping) * self.v[nodes] \
-                    + dt * (self.f[nodes] + self.f_bc[nodes] + self.f_point[nodes])
+                rhs = m * (1.0 - dt * self.damping) * self.v[nodes] + dt * (
+                    self.f[nodes] + self.f_bc[nodes] + self.f_point[nodes]
+                )
                 trial = self._at_points(emb, nodes, self._nodal_solve(nodes, rhs, dt))
             lam = emb.to_rows(np.asarray(fn(emb.to_points(trial)), float))
             if rank0:
                 extra = emb.apply_transpose(lam, self.grid.n_nodes)
                 self.f_point += extra
         if rank0:
-            work, d_loc, d_dash, kin2 = _update(self.u, self.v, self.f, self.f_bc + self.f_point, self.mass,
-                                                self.fixed, self.cn, self.ct, self.nrm, 0.0, self.damping, dt)
+            work, d_loc, d_dash, kin2 = _update(
+                self.u,
+                self.v,
+                self.f,
+                self.f_bc + self.f_point,
+                self.mass,
+                self.fixed,
+                self.cn,
+                self.ct,
+                self.nrm,
+                0.0,
+                self.damping,
+                dt,
+            )
             self._strain, self._kin = s, 0.5 * kin2
             self.work += work
             self.dissipated += d_dash + d_loc
@@ -524,10 +642,16 @@ class FDMContinuum(Continuum):
         out = np.zeros((0, 3))
         if self.comm.rank == 0:
             nodes = self._emb_nodes(emb)
-            inv = np.where(self.mass[nodes] > 0, dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0), 0.0)
+            inv = np.where(
+                self.mass[nodes] > 0,
+                dt / np.where(self.mass[nodes] > 0, self.mass[nodes], 1.0),
+                0.0,
+            )
             inv = np.where(self.fixed[nodes], 0.0, inv[:, None])
             out = np.empty((emb.n_rows, 3))
-            gather_nodes(emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out)
+            gather_nodes(
+                emb.indptr, emb.local_index, emb.weights**2, np.ascontiguousarray(inv), out
+            )
         return emb.to_points(out)
 
     @staticmethod
@@ -561,7 +685,10 @@ class FDMContinuum(Continuum):
             n = self.nrm[k]
             r = rhs[dash]
             rn = np.sum(r * n, axis=1, keepdims=True)
-            out[dash] = rn * n / (m[dash] + dt * self.cn[k])[:, None] + (r - rn * n) / (m[dash] + dt * self.ct[k])[:, None]
+            out[dash] = (
+                rn * n / (m[dash] + dt * self.cn[k])[:, None]
+                + (r - rn * n) / (m[dash] + dt * self.ct[k])[:, None]
+            )
         out[self.fixed[nodes]] = 0.0
         return out
 
@@ -575,7 +702,11 @@ class FDMContinuum(Continuum):
         largest unbalanced nodal force falls below ``tol`` (None: 1e-7) times the largest
         internal one, in at most ``max_steps`` (None: 500,000). Returns a ``Solved``."""
         tol = 1e-7 if tol is None else positive("FDMContinuum.solve", "tol", tol)
-        max_steps = 500_000 if max_steps is None else int(positive("FDMContinuum.solve", "max_steps", max_steps))
+        max_steps = (
+            500_000
+            if max_steps is None
+            else int(positive("FDMContinuum.solve", "max_steps", max_steps))
+        )
         steps, ratio = 0, 0.0
         if self.comm.rank == 0:
             self.v[:] = 0.0
@@ -585,7 +716,9 @@ class FDMContinuum(Continuum):
                 steps += CHECK_EVERY
                 # FLAC's ratio: the largest unbalanced force on a free dof over the largest
                 # force the zones carry (reactions included)
-                free = (self.f + self.f_bc + self.f_point)[~self.fixed & (self.static_mass > 0)[:, None]]
+                free = (self.f + self.f_bc + self.f_point)[
+                    ~self.fixed & (self.static_mass > 0)[:, None]
+                ]
                 unbal = np.abs(free).max(initial=0.0)
                 ref = np.abs(self.f).max()
                 ratio = unbal / ref if ref > 0 else 0.0
@@ -595,8 +728,10 @@ class FDMContinuum(Continuum):
                 if unbal <= max(tol * ref, noise) and (ref > 0 or noise > 0):
                     break
             else:
-                raise RuntimeError(f"FDMContinuum.solve: not in equilibrium after {max_steps} steps "
-                                   f"(unbalanced ratio {unbal / max(ref, 1e-300):.2e} > {tol}).")
+                raise RuntimeError(
+                    f"FDMContinuum.solve: not in equilibrium after {max_steps} steps "
+                    f"(unbalanced ratio {unbal / max(ref, 1e-300):.2e} > {tol})."
+                )
             self.v[:] = 0.0
             self._strain = s
         steps, ratio = self.comm.bcast((steps, ratio), root=0)
@@ -621,24 +756,43 @@ class FDMContinuum(Continuum):
         """The fields and energy books (rank 0 holds the grid's; None on the other ranks)."""
         if self.comm.rank != 0:
             return None
-        return records.make("continuum.fdm", 1, {
-            "kind": "fdm", "n_nodes": self.grid.n_nodes, **{k: getattr(self, k).copy() for k in self._STATE},
-            **{k: float(getattr(self, k)) for k in self._SUMS}})
+        return records.make(
+            "continuum.fdm",
+            1,
+            {
+                "kind": "fdm",
+                "n_nodes": self.grid.n_nodes,
+                **{k: getattr(self, k).copy() for k in self._STATE},
+                **{k: float(getattr(self, k)) for k in self._SUMS},
+            },
+        )
 
     def set_state(self, state):
         if self.comm.rank == 0:
             if not state or state.get("kind") != "fdm" or state["n_nodes"] != self.grid.n_nodes:
-                raise InputError("FDMContinuum.set_state: the state is not from an FDM grid of "
-                                 f"{self.grid.n_nodes} nodes; resume on the grid the run was started on.")
-            state = records.read(state, "continuum.fdm", 1, ("kind", "n_nodes") + self._STATE + self._SUMS,
-                                 "FDMContinuum.set_state")
+                raise InputError(
+                    "FDMContinuum.set_state: the state is not from an FDM grid of "
+                    f"{self.grid.n_nodes} nodes; resume on the grid the run was started on."
+                )
+            state = records.read(
+                state,
+                "continuum.fdm",
+                1,
+                ("kind", "n_nodes") + self._STATE + self._SUMS,
+                "FDMContinuum.set_state",
+            )
             for k in self._STATE:
                 getattr(self, k)[:] = state[k]
             for k in self._SUMS:
                 setattr(self, k, state[k])
-        self.clear_point_forces()   # (the coupling sets them anew every step)
+        self.clear_point_forces()  # (the coupling sets them anew every step)
         self.comm.Barrier()
 
     def energy(self):
-        e = {"kinetic": self._kin, "strain": self._strain, "work": self.work, "dissipated": self.dissipated}
+        e = {
+            "kinetic": self._kin,
+            "strain": self._strain,
+            "work": self.work,
+            "dissipated": self.dissipated,
+        }
         return self.comm.bcast(e, root=0)

@@ -52,8 +52,10 @@ class Grid:
     def zone_nodes(self):
         """(Z, 8) node indices of each zone, corner l = di + 2 dj + 4 dk."""
         I, J, K = self._zone_ijk()
-        return np.stack([self.node(I + (l & 1), J + ((l >> 1) & 1), K + ((l >> 2) & 1))
-                         for l in range(8)], axis=1).astype(np.int64)
+        return np.stack(
+            [self.node(I + (l & 1), J + ((l >> 1) & 1), K + ((l >> 2) & 1)) for l in range(8)],
+            axis=1,
+        ).astype(np.int64)
 
     @cached_property
     def zone_colors(self):
@@ -64,7 +66,9 @@ class Grid:
     def _face(self, name):
         face = self.aliases.get(name, name)
         if face not in ("i0", "i1", "j0", "j1", "k0", "k1"):
-            raise InputError(f"FDM grid: no face '{name}'; faces are {sorted(self.aliases)} or i0..k1.")
+            raise InputError(
+                f"FDM grid: no face '{name}'; faces are {sorted(self.aliases)} or i0..k1."
+            )
         return face
 
     @property
@@ -81,7 +85,9 @@ class Grid:
         axis = "ijk".index(face[0])
         hi = face[1] == "1"
         others = [a for a in range(3) if a != axis]
-        P, Q = np.meshgrid(np.arange(self.shape[others[0]]), np.arange(self.shape[others[1]]), indexing="ij")
+        P, Q = np.meshgrid(
+            np.arange(self.shape[others[0]]), np.arange(self.shape[others[1]]), indexing="ij"
+        )
         P, Q = P.ravel(), Q.ravel()
         corners = []
         for dp, dq in ((0, 0), (1, 0), (1, 1), (0, 1)):
@@ -135,8 +141,15 @@ class Grid:
         """VTK structured grid (.vts) with point and zone arrays."""
         ni, nj, nk = self.shape
         ext = f"0 {ni} 0 {nj} 0 {nk}"
-        _write_vtk(path, "StructuredGrid", f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">\n',
-                   self.x, point_data, cell_data, cells=None)
+        _write_vtk(
+            path,
+            "StructuredGrid",
+            f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">\n',
+            self.x,
+            point_data,
+            cell_data,
+            cells=None,
+        )
 
 
 class MultiBlockGrid:
@@ -149,15 +162,22 @@ class MultiBlockGrid:
         self.blocks = list(blocks)
         self.faces = {k: list(v) for k, v in faces.items()}
         xs = np.concatenate([b.x for b in self.blocks])
-        edge = min(np.linalg.norm(np.diff(b.x[b.zone_nodes[:, :2]], axis=1), axis=2).min() for b in self.blocks)
+        edge = min(
+            np.linalg.norm(np.diff(b.x[b.zone_nodes[:, :2]], axis=1), axis=2).min()
+            for b in self.blocks
+        )
         key = np.round(xs / (tol * edge)).astype(np.int64)
         _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
         self.x = np.ascontiguousarray(xs[first])
         self.node_offset = np.cumsum([0] + [b.n_nodes for b in self.blocks])
         self.zone_offset = np.cumsum([0] + [b.n_zones for b in self.blocks])
         self.remap = inverse.ravel()
-        self.zone_nodes = np.concatenate([self.remap[b.zone_nodes + o] for b, o in zip(self.blocks, self.node_offset)])
-        self.zone_colors = np.concatenate([b.zone_colors + 8 * k for k, b in enumerate(self.blocks)])
+        self.zone_nodes = np.concatenate(
+            [self.remap[b.zone_nodes + o] for b, o in zip(self.blocks, self.node_offset)]
+        )
+        self.zone_colors = np.concatenate(
+            [b.zone_colors + 8 * k for k, b in enumerate(self.blocks)]
+        )
         for _name, parts in self.faces.items():
             for b, f in parts:
                 self.blocks[b]._face(f)
@@ -205,14 +225,21 @@ class MultiBlockGrid:
 
     def write(self, path, point_data, cell_data):
         """VTK unstructured grid (.vtu) of hexahedra with point and zone arrays."""
-        head = f'<UnstructuredGrid><Piece NumberOfPoints="{self.n_nodes}" NumberOfCells="{self.n_zones}">\n'
-        _write_vtk(path, "UnstructuredGrid", head, self.x, point_data, cell_data, cells=self.zone_nodes)
+        head = (
+            f'<UnstructuredGrid><Piece NumberOfPoints="{self.n_nodes}" '
+            f'NumberOfCells="{self.n_zones}">\n'
+        )
+        _write_vtk(
+            path, "UnstructuredGrid", head, self.x, point_data, cell_data, cells=self.zone_nodes
+        )
 
 
 def _check_coords(name, c):
     c = np.asarray(c, dtype=np.float64)
     if c.ndim != 1 or c.size < 2 or np.any(np.diff(c) <= 0):
-        raise InputError(f"FDM grid: '{name}' must be an increasing array of at least 2 coordinates.")
+        raise InputError(
+            f"FDM grid: '{name}' must be an increasing array of at least 2 coordinates."
+        )
     return c
 
 
@@ -259,7 +286,14 @@ def annulus_grid(a, b, h, nr, nt, nz, ratio=1.0):
             out[:, a_] = k + (v - c[k]) / (c[k + 1] - c[k])
         return out
 
-    aliases = {"inner": "i0", "outer": "i1", "ysym": "j0", "xsym": "j1", "bottom": "k0", "top": "k1"}
+    aliases = {
+        "inner": "i0",
+        "outer": "i1",
+        "ysym": "j0",
+        "xsym": "j1",
+        "bottom": "k0",
+        "top": "k1",
+    }
     return Grid(x, (nr, nt, nz), aliases, param)
 
 
@@ -276,17 +310,19 @@ def sector_grid(rs, zs, angle=90.0, nt=8):
         raise InputError(f"sector_grid: 'angle' must be 90, 180 or 360 degrees, got {angle}.")
     full = angle == 360.0
     if full and nt % 2:
-        raise InputError("sector_grid: the full circle needs an even 'nt' (zone colours across the seam).")
+        raise InputError(
+            "sector_grid: the full circle needs an even 'nt' (zone colours across the seam)."
+        )
     ts = np.linspace(0.0, np.radians(angle), nt + 1)
     Z, T, R = np.meshgrid(zs, ts, rs, indexing="ij")
     x = np.c_[(R * np.cos(T)).ravel(), (R * np.sin(T)).ravel(), Z.ravel()]
-    if full:   # the seam's nodes exactly where the first ones are, so they are merged
+    if full:  # the seam's nodes exactly where the first ones are, so they are merged
         x[np.isclose(T.ravel(), 2 * np.pi)] = x[np.isclose(T.ravel(), 0.0)]
 
     def param(p):
         r = np.hypot(p[:, 0], p[:, 1])
         t = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
-        if not full:   # points a hair below theta = 0 belong at the start, not the end
+        if not full:  # points a hair below theta = 0 belong at the start, not the end
             t = np.where(t > np.radians(0.5 * (angle + 360.0)), t - 2 * np.pi, t)
         out = np.empty_like(p)
         for a_, (c, v) in enumerate(((rs, r), (ts, t), (zs, p[:, 2]))):
@@ -327,35 +363,52 @@ def sphere_shell_grid(a, b, nr, nt, ratio=1.0):
             m = np.sqrt(1 + u * u + v * v)
             sr = (np.linalg.norm(p, axis=1) - a) / (b * m - a)
             k = np.clip(np.searchsorted(s, sr) - 1, 0, nr - 1)
-            out = np.c_[k + (sr - s[k]) / (s[k + 1] - s[k]), np.arctan(u) / (np.pi / 4) * nt,
-                        np.arctan(v) / (np.pi / 4) * nt]
-            return np.where(p[:, A:A + 1] > 0, out, -1.0)
+            out = np.c_[
+                k + (sr - s[k]) / (s[k + 1] - s[k]),
+                np.arctan(u) / (np.pi / 4) * nt,
+                np.arctan(v) / (np.pi / 4) * nt,
+            ]
+            return np.where(p[:, A : A + 1] > 0, out, -1.0)
 
         blocks.append(Grid(x.reshape(-1, 3), (nr, nt, nt), {}, param))
-    faces = {"inner": [(k, "i0") for k in range(3)], "outer": [(k, "i1") for k in range(3)],
-             "xsym": [(1, "j0"), (2, "j0")], "ysym": [(0, "j0"), (2, "k0")], "zsym": [(0, "k0"), (1, "k0")]}
+    faces = {
+        "inner": [(k, "i0") for k in range(3)],
+        "outer": [(k, "i1") for k in range(3)],
+        "xsym": [(1, "j0"), (2, "j0")],
+        "ysym": [(0, "j0"), (2, "k0")],
+        "zsym": [(0, "k0"), (1, "k0")],
+    }
     return MultiBlockGrid(blocks, faces)
 
 
 def _write_vtk(path, kind, head, x, point_data, cell_data, cells):
-    parts = ['<?xml version="1.0"?>\n', f'<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" '
-             'header_type="UInt64">\n', head, "<PointData>\n"]
+    parts = [
+        '<?xml version="1.0"?>\n',
+        f'<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n',
+        head,
+        "<PointData>\n",
+    ]
     parts += [data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in point_data.items()]
     parts += ["</PointData>\n<CellData>\n"]
     parts += [data_array(k, v, v.shape[1] if v.ndim == 2 else None) for k, v in cell_data.items()]
     parts += ["</CellData>\n<Points>\n", data_array("Points", x, 3), "</Points>\n"]
     if cells is not None:
         vtk_order = cells[:, [0, 1, 3, 2, 4, 5, 7, 6]]  # VTK_HEXAHEDRON walks each face round
-        parts += ["<Cells>\n", data_array("connectivity", vtk_order.ravel().astype(np.int64)),
-                  data_array("offsets", 8 * np.arange(1, cells.shape[0] + 1, dtype=np.int64)),
-                  data_array("types", np.full(cells.shape[0], 12, np.uint8)), "</Cells>\n"]
+        parts += [
+            "<Cells>\n",
+            data_array("connectivity", vtk_order.ravel().astype(np.int64)),
+            data_array("offsets", 8 * np.arange(1, cells.shape[0] + 1, dtype=np.int64)),
+            data_array("types", np.full(cells.shape[0], 12, np.uint8)),
+            "</Cells>\n",
+        ]
     parts += [f"</Piece></{kind}>\n</VTKFile>\n"]
     with open(path, "w") as fh:
         fh.write("".join(parts))
 
 
 def trilinear(xi):
-    """Trilinear shape functions (p, 8) and their derivatives (p, 8, 3) at xi (p, 3); corner l = di + 2 dj + 4 dk."""
+    """Trilinear shape functions (p, 8) and their derivatives (p, 8, 3) at xi (p, 3); corner l = di
+    + 2 dj + 4 dk."""
     p = xi.shape[0]
     N = np.empty((p, 8))
     dN = np.empty((p, 8, 3))

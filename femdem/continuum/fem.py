@@ -108,8 +108,21 @@ class FEMContinuum(Continuum):
         (default True); False: PETSc's vector operations, the reference they are tested against.
     """
 
-    def __init__(self, mesh_data, E, nu, rho=1.0, degree=1, bcs=(), mode="static", solver="direct", rtol=1e-12,
-                 damping=0.0, allow_unstable_dt=False, compiled=True):
+    def __init__(
+        self,
+        mesh_data,
+        E,
+        nu,
+        rho=1.0,
+        degree=1,
+        bcs=(),
+        mode="static",
+        solver="direct",
+        rtol=1e-12,
+        damping=0.0,
+        allow_unstable_dt=False,
+        compiled=True,
+    ):
         self.msh = mesh_data.mesh
         self.comm = self.msh.comm
         self.facets = mesh_data.facet_tags
@@ -122,32 +135,40 @@ class FEMContinuum(Continuum):
         if mode not in ("static", "dynamic"):
             raise InputError(f"FEMContinuum: 'mode' must be 'static' or 'dynamic', got {mode!r}.")
         if solver not in ("direct", "iterative"):
-            raise InputError(f"FEMContinuum: 'solver' must be 'direct' or 'iterative', got {solver!r}.")
+            raise InputError(
+                f"FEMContinuum: 'solver' must be 'direct' or 'iterative', got {solver!r}."
+            )
         self.degree, self.mode, self.solver_kind = degree, mode, solver
         self.V = fem.functionspace(self.msh, ("Lagrange", degree, (3,)))
         self.W = fem.functionspace(self.msh, ("DG", 0))
-        self.w = fem.Function(self.W)   # stiffness and mass weight in [0, 1]
+        self.w = fem.Function(self.W)  # stiffness and mass weight in [0, 1]
         self.w.x.array[:] = 1.0
         self.u = fem.Function(self.V, name="displacement")
-        self.v = fem.Function(self.V, name="velocity")   # dynamic: at half steps
+        self.v = fem.Function(self.V, name="velocity")  # dynamic: at half steps
         self.bs = 3
         imap = self.V.dofmap.index_map
         self.n_owned = imap.size_local
         self.n_nodes = imap.size_local + imap.num_ghosts
         self._parse_bcs(bcs)
-        self._point = fem.Function(self.V)  # nodal point loads (local incl. ghosts, summed on assemble)
+        self._point = fem.Function(
+            self.V
+        )  # nodal point loads (local incl. ghosts, summed on assemble)
         # numpy views of the fields' local arrays (dolfinx makes a new view at every .x.array)
-        self._u_local, self._v_local, self._point_local = self.u.x.array, self.v.x.array, self._point.x.array
+        self._u_local, self._v_local, self._point_local = (
+            self.u.x.array,
+            self.v.x.array,
+            self._point.x.array,
+        )
         self.work = 0.0
         self.dissipated = 0.0
         self.rtol = positive("FEMContinuum", "rtol", rtol)
         self.damping = positive("FEMContinuum", "damping", damping, allow_zero=True)
         self.allow_unstable = bool(allow_unstable_dt)
         self._dt_stable = None
-        self._strain_n = self._kin = None   # dynamic: energies at the last step's force evaluation
-        self._serial = None                 # one rank, dynamic: the operators as arrays for the compiled step
+        self._strain_n = self._kin = None  # dynamic: energies at the last step's force evaluation
+        self._serial = None  # one rank, dynamic: the operators as arrays for the compiled step
         self.compiled = bool(compiled) and self.comm.size == 1
-        self._mob_dt = None                 # the step mobility()'s cached inverse was made for
+        self._mob_dt = None  # the step mobility()'s cached inverse was made for
         self._assemble()
         if mode == "dynamic":
             # prescribed displacements hold from the start (statics imposes them in solve())
@@ -158,8 +179,10 @@ class FEMContinuum(Continuum):
     # ------------------------------------------------------------------ set-up
     def _facets_of(self, name):
         if name not in self.groups:
-            raise InputError(f"FEMContinuum: the mesh has no physical group '{name}'; it has "
-                             f"{sorted(self.groups)}. Tag it in the gmsh script.")
+            raise InputError(
+                f"FEMContinuum: the mesh has no physical group '{name}'; it has "
+                f"{sorted(self.groups)}. Tag it in the gmsh script."
+            )
         return self.facets.find(self.groups[name])
 
     def _parse_bcs(self, bcs):
@@ -232,7 +255,11 @@ class FEMContinuum(Continuum):
         touched.x.scatter_forward()
         idle = np.flatnonzero(touched.x.array.reshape(-1, 3)[:, 0] == 0).astype(np.int32)
         self.n_inactive = self.comm.allreduce(int(np.sum(idle < self.n_owned)))
-        self._inactive = [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), idle, self.V)] if self.n_inactive else []
+        self._inactive = (
+            [fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), idle, self.V)]
+            if self.n_inactive
+            else []
+        )
         self._idle_nodes = idle
         return self._inactive
 
@@ -282,13 +309,17 @@ class FEMContinuum(Continuum):
         v = ufl.TestFunction(self.V)
         dx = ufl.Measure("dx", domain=self.msh)
         if self.degree == 1:
-            m = fpetsc.assemble_vector(fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx))
+            m = fpetsc.assemble_vector(
+                fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx)
+            )
         else:
             u = ufl.TrialFunction(self.V)
             M = fpetsc.assemble_matrix(fem.form(self.rho * self.w * ufl.inner(u, v) * dx))
             M.assemble()
             m = M.getDiagonal()
-            total = fpetsc.assemble_vector(fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx))
+            total = fpetsc.assemble_vector(
+                fem.form(self.rho * self.w * ufl.inner(fem.Constant(self.msh, np.ones(3)), v) * dx)
+            )
             total.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
             m.scale(total.sum() / m.sum())
         m.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
@@ -299,8 +330,11 @@ class FEMContinuum(Continuum):
             m.array[:] = arr.ravel()
         self.mass = m
         if m.min()[1] <= 0:
-            raise InputError("FEMContinuum: a lumped nodal mass is not positive; check 'rho' and the weight w(x) "
-                             "(use a floor w_min > 0 in dynamic mode).")
+            raise InputError(
+                "FEMContinuum: a lumped nodal mass is not positive; check 'rho' and the weight "
+                "w(x) "
+                "(use a floor w_min > 0 in dynamic mode)."
+            )
         self.inv_mass = m.copy()
         self.inv_mass.reciprocal()
 
@@ -317,7 +351,9 @@ class FEMContinuum(Continuum):
         un = ufl.inner(u, n) * n
         form = 0
         for tag in self.absorbing:
-            form += self.rho * self.w * (cp * ufl.inner(un, v) + cs * ufl.inner(u - un, v)) * ds(tag)
+            form += (
+                self.rho * self.w * (cp * ufl.inner(un, v) + cs * ufl.inner(u - un, v)) * ds(tag)
+            )
         # lumped (row sums), so the explicit update stays diagonal
         C = fpetsc.assemble_matrix(fem.form(form))
         C.assemble()
@@ -338,25 +374,34 @@ class FEMContinuum(Continuum):
         lo = self.comm.allreduce(self.w.x.array.min(initial=np.inf), op=MPI.MIN)
         hi = self.comm.allreduce(self.w.x.array.max(initial=-np.inf), op=MPI.MAX)
         if not (0.0 <= lo and hi <= 1.0):
-            self.w.x.array[:] = before   # refused: the weights stay as they were
-            raise InputError(f"FEMContinuum.set_weight: w must lie in [0, 1], got {lo:g} to {hi:g}.")
+            self.w.x.array[:] = before  # refused: the weights stay as they were
+            raise InputError(
+                f"FEMContinuum.set_weight: w must lie in [0, 1], got {lo:g} to {hi:g}."
+            )
         self._dt_stable = None
         self._assemble()
 
     # ------------------------------------------------------------------ points
     def locate(self, points, previous=None, pad=0.0):
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        if previous is not None and self.comm.allreduce(previous.n_points == pts.shape[0], op=MPI.LAND):
+        if previous is not None and self.comm.allreduce(
+            previous.n_points == pts.shape[0], op=MPI.LAND
+        ):
             emb = self._embed(previous.route, previous.to_rows(pts), previous.cells)
-            inside = bool(np.all(emb.weights >= -1e-10)) if self.degree == 1 else \
-                bool(np.all(emb.reference.min(axis=1, initial=0.0) >= -1e-10)
-                     and np.all(emb.reference.sum(axis=1) <= 1 + 1e-10))
+            inside = (
+                bool(np.all(emb.weights >= -1e-10))
+                if self.degree == 1
+                else bool(
+                    np.all(emb.reference.min(axis=1, initial=0.0) >= -1e-10)
+                    and np.all(emb.reference.sum(axis=1) <= 1 + 1e-10)
+                )
+            )
             if self.comm.allreduce(inside, op=MPI.LAND):
                 emb.reused = True
                 return emb
         # each rank asks for its own points; dolfinx finds the one rank that owns each
         owner = np.full(pts.shape[0], -1, np.int64)
-        search = np.zeros(pts.shape[0], np.int64)   # which search found each point
+        search = np.zeros(pts.shape[0], np.int64)  # which search found each point
         found = [self._owners(pts, np.arange(pts.shape[0]), 1e-10, owner)]
         if self.comm.allreduce(bool(np.any(owner < 0)) and pad > 0, op=MPI.LOR):
             # a second, padded search for the points just outside only (a padded search may
@@ -375,8 +420,16 @@ class FEMContinuum(Continuum):
         for k, (src, got, got_cells) in enumerate(found):
             mine = np.flatnonzero(rows[:, 3] == k)
             order = np.argsort(src, kind="stable")
-            if order.size != mine.size or not np.array_equal(route.source[mine], src[order]) \
-                    or not np.allclose(got[order], rows[mine, :3], rtol=0, atol=1e-12 * (1 + np.abs(got).max(initial=0))):
+            if (
+                order.size != mine.size
+                or not np.array_equal(route.source[mine], src[order])
+                or not np.allclose(
+                    got[order],
+                    rows[mine, :3],
+                    rtol=0,
+                    atol=1e-12 * (1 + np.abs(got).max(initial=0)),
+                )
+            ):
                 raise RuntimeError("locate: dolfinx returned owned points in an unexpected order")
             cells[mine] = got_cells[order]
         return self._embed(route, rows[:, :3], cells)
@@ -385,10 +438,15 @@ class FEMContinuum(Continuum):
         """One search (collective) for this rank's points ``pts[which]``: their owning ranks
         go into ``owner`` (-1: none); returns, for the points this rank owns, their asking
         ranks, coordinates and cells."""
-        data = geometry.determine_point_ownership(self.msh, np.ascontiguousarray(pts[which]), padding)
+        data = geometry.determine_point_ownership(
+            self.msh, np.ascontiguousarray(pts[which]), padding
+        )
         owner[which] = np.asarray(data.src_owner)
-        return (np.asarray(data.dest_owner, np.int64), np.asarray(data.dest_points).reshape(-1, 3),
-                np.asarray(data.dest_cells, np.int32))
+        return (
+            np.asarray(data.dest_owner, np.int64),
+            np.asarray(data.dest_points).reshape(-1, 3),
+            np.asarray(data.dest_cells, np.int32),
+        )
 
     def _embed(self, route, pts, cells):
         """The embedding of the rows ``pts`` (this rank's, in ``cells``) reached by ``route``."""
@@ -406,8 +464,8 @@ class FEMContinuum(Continuum):
             X = cmap.pull_back(p.reshape(1, 3), gx[gdofs[c]])
             ref[r] = X[0]
             phi = elem.tabulate(0, X)[0, 0, :, 0]
-            nodes[r * nd:(r + 1) * nd] = dofmap[c]
-            weights[r * nd:(r + 1) * nd] = phi
+            nodes[r * nd : (r + 1) * nd] = dofmap[c]
+            weights[r * nd : (r + 1) * nd] = phi
         indptr = np.arange(n + 1, dtype=np.int64) * nd
         return Embedding(route, indptr, nodes, weights, np.asarray(cells, np.int32), reference=ref)
 
@@ -444,11 +502,16 @@ class FEMContinuum(Continuum):
         ``max_steps``: CG's relative tolerance and iteration limit for this solve (None: the
         ``rtol`` built with, PETSc's limit); a direct solve uses neither. Returns a ``Solved``."""
         if self.mode != "static":
-            raise InputError("FEMContinuum.solve: built with mode='dynamic'; use advance(dt) or mode='static'.")
+            raise InputError(
+                "FEMContinuum.solve: built with mode='dynamic'; use advance(dt) or mode='static'."
+            )
         if self.solver_kind == "iterative":
             rtol = positive("FEMContinuum.solve", "tol", tol) if tol is not None else self.rtol
-            its = int(positive("FEMContinuum.solve", "max_steps", max_steps)) if max_steps is not None \
+            its = (
+                int(positive("FEMContinuum.solve", "max_steps", max_steps))
+                if max_steps is not None
                 else PETSc.DEFAULT
+            )
             self.ksp.setTolerances(rtol=rtol, atol=0.0, max_it=its)
         b = self.f_ext.copy()
         b.axpy(1.0, self._point_vec())
@@ -459,7 +522,10 @@ class FEMContinuum(Continuum):
         x = self.u.x.petsc_vec
         self.ksp.solve(b, x)
         if self.ksp.getConvergedReason() < 0:
-            raise RuntimeError(f"FEMContinuum.solve: the linear solver failed (reason {self.ksp.getConvergedReason()}).")
+            raise RuntimeError(
+                "FEMContinuum.solve: the linear solver failed (reason "
+                f"{self.ksp.getConvergedReason()})."
+            )
         self.u.x.scatter_forward()
         # FLAC's ratio on the free dofs: |b - K u| against |K u| (b holds the lifted
         # prescribed displacements, so K u is the internal force a displacement load makes)
@@ -471,13 +537,20 @@ class FEMContinuum(Continuum):
         unbal = self.comm.allreduce(np.abs(b.array - ku.array)[free].max(initial=0.0), op=MPI.MAX)
         ref = self.comm.allreduce(np.abs(ku.array)[free].max(initial=0.0), op=MPI.MAX)
         iterative = self.solver_kind == "iterative"
-        return Solved(self.ksp.getIterationNumber() if iterative else 0, unbal / ref if ref > 0 else 0.0,
-                      "cg" if iterative else "lu")
+        return Solved(
+            self.ksp.getIterationNumber() if iterative else 0,
+            unbal / ref if ref > 0 else 0.0,
+            "cg" if iterative else "lu",
+        )
 
     def _held_dofs(self):
         """Local indices of the dofs that Dirichlet conditions (and switched-off cells) hold."""
         bcs = self.dirichlet + self._inactive
-        return np.unique(np.concatenate([bc.dof_indices()[0] for bc in bcs])) if bcs else np.zeros(0, np.int32)
+        return (
+            np.unique(np.concatenate([bc.dof_indices()[0] for bc in bcs]))
+            if bcs
+            else np.zeros(0, np.int32)
+        )
 
     def stable_dt(self):
         """2 / sqrt(lambda_max(M^-1 K)), lambda_max bounded from above by Gershgorin's theorem
@@ -490,17 +563,22 @@ class FEMContinuum(Continuum):
         return 2.0 / np.sqrt(lam)
 
     def advance(self, dt, tie=None):
-        """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C v), u += dt v.
-        ``tie = (emb, fn)``: before the update, ``fn`` gets the trial velocity at the embedded
-        points (what this step gives without it, (n, 3) at this rank's points) and returns point
-        forces (n, 3) N acting during this step only (the bridging multipliers)."""
+        """One central-difference step: v(t+dt/2) = v(t-dt/2) + dt M^-1 (f_ext + f_point - K u - C
+        v), u += dt v. ``tie = (emb, fn)``: before the update, ``fn`` gets the trial velocity at the
+        embedded points (what this step gives without it, (n, 3) at this rank's points) and returns
+        point forces (n, 3) N acting during this step only (the bridging multipliers)."""
         if self.mode != "dynamic":
-            raise InputError("FEMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'.")
+            raise InputError(
+                "FEMContinuum.advance: built with mode='static'; use solve() or mode='dynamic'."
+            )
         if self._dt_stable is None:
             self._dt_stable = self.stable_dt()
         if dt > self._dt_stable and not self.allow_unstable:
-            raise InputError(f"FEMContinuum.advance: dt = {dt:.4g} s exceeds the stable step {self._dt_stable:.4g} s; "
-                             "use a smaller dt or build with allow_unstable_dt=True.")
+            raise InputError(
+                f"FEMContinuum.advance: dt = {dt:.4g} s exceeds the stable step "
+                f"{self._dt_stable:.4g} s; "
+                "use a smaller dt or build with allow_unstable_dt=True."
+            )
         if tie is None and self.compiled:
             return self._advance_serial(dt)
         u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
@@ -514,8 +592,10 @@ class FEMContinuum(Continuum):
         if self.damping > 0:
             fdamp = vold.copy()
             fdamp.pointwiseMult(fdamp, self.mass)
-            fdamp.scale(-self.damping)  # explicit on the old velocity: linear, so the tie stays exact
-            ku.axpy(-1.0, fdamp)        # carried with the internal force (not external work)
+            fdamp.scale(
+                -self.damping
+            )  # explicit on the old velocity: linear, so the tie stays exact
+            ku.axpy(-1.0, fdamp)  # carried with the internal force (not external work)
         if tie is not None:
             emb, fn = tie
             f = fe.copy()
@@ -553,13 +633,35 @@ class FEMContinuum(Continuum):
             ai, aj, av = self.K.getValuesCSR()
             C = self.C.array.copy() if self.C is not None else np.zeros(0)
             held = np.asarray(self._dirichlet_dofs, np.int64)
-            self._serial = (ai.astype(np.int64), aj.astype(np.int64), av.copy(), self.f_ext.array.copy(),
-                            self.mass.array.copy(), self.inv_mass.array.copy(), C, held, np.zeros(4))
+            self._serial = (
+                ai.astype(np.int64),
+                aj.astype(np.int64),
+                av.copy(),
+                self.f_ext.array.copy(),
+                self.mass.array.copy(),
+                self.inv_mass.array.copy(),
+                C,
+                held,
+                np.zeros(4),
+            )
         ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial
         n = f_ext.size
         fe = f_ext + self._point_local[:n]
-        _central_difference(ai, aj, av, self._u_local[:n], self._v_local[:n], fe, mass, inv_mass, C, held,
-                            float(self.damping), float(dt), sums)
+        _central_difference(
+            ai,
+            aj,
+            av,
+            self._u_local[:n],
+            self._v_local[:n],
+            fe,
+            mass,
+            inv_mass,
+            C,
+            held,
+            float(self.damping),
+            float(dt),
+            sums,
+        )
         self._strain_n = float(sums[0])
         self.work += float(sums[1])
         self._kin = float(sums[2])
@@ -591,7 +693,8 @@ class FEMContinuum(Continuum):
 
     def mobility_diagonal(self, emb, dt):
         """The diagonal of the mobility per point and direction (m/s per N, (n, 3), at this
-        rank's points): sum over the point's nodes of N^2 dt / m (Dirichlet dofs 0), a preconditioner."""
+        rank's points): sum over the point's nodes of N^2 dt / m (Dirichlet dofs 0), a
+        preconditioner."""
         inv = fem.Function(self.V)
         inv.x.petsc_vec.array[:] = dt * self.inv_mass.array
         if self._dirichlet_dofs.size:
@@ -623,11 +726,13 @@ class FEMContinuum(Continuum):
 
     def relax(self, tol=1e-7, max_steps=None, alpha=0.8):
         """Static state by explicit stepping with FLAC's local damping (dynamic mode only):
-        steps at 0.9 of the stable step (over sqrt(1 + alpha)) until the largest unbalanced force on a free dof is
-        below ``tol`` times the largest internal one, in at most ``max_steps`` (None: 200,000).
-        Returns a ``Solved``."""
+        steps at 0.9 of the stable step (over sqrt(1 + alpha)) until the largest unbalanced force on
+        a free dof is below ``tol`` times the largest internal one, in at most ``max_steps`` (None:
+        200,000). Returns a ``Solved``."""
         if self.mode != "dynamic":
-            raise InputError("FEMContinuum.relax: needs mode='dynamic' (it steps the explicit scheme).")
+            raise InputError(
+                "FEMContinuum.relax: needs mode='dynamic' (it steps the explicit scheme)."
+            )
         dt = 0.9 * self.stable_dt() / np.sqrt(1.0 + alpha)  # local damping stiffens the update
         u, v = self.u.x.petsc_vec, self.v.x.petsc_vec
         fe = self.f_ext.copy()
@@ -635,7 +740,11 @@ class FEMContinuum(Continuum):
         ku = fe.duplicate()
         free = np.ones(v.getLocalSize(), bool)
         free[self._dirichlet_dofs[self._dirichlet_dofs < free.size]] = False
-        max_steps = 200_000 if max_steps is None else int(positive("FEMContinuum.relax", "max_steps", max_steps))
+        max_steps = (
+            200_000
+            if max_steps is None
+            else int(positive("FEMContinuum.relax", "max_steps", max_steps))
+        )
         steps = 0
         while steps < max_steps:
             for _ in range(CHECK_EVERY):
@@ -659,7 +768,8 @@ class FEMContinuum(Continuum):
         return Solved(steps, unbal / ref, "relaxation")
 
     def energy(self):
-        """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot dissipation (J)."""
+        """Kinetic, strain 1/2 u.K u (K assembled with the weight w), external work, dashpot
+        dissipation (J)."""
         if self.mode == "dynamic" and self._strain_n is not None:
             strain = self._strain_n
         else:
@@ -695,29 +805,49 @@ class FEMContinuum(Continuum):
         if self.comm.rank != 0:
             return None
         sums = {k: float(getattr(self, k)) for k in self._SUMS if getattr(self, k) is not None}
-        return records.make("continuum.fem", 1, {
-            "kind": "fem", "degree": self.degree, "keys": np.concatenate([p[0] for p in parts]),
-            "u": np.concatenate([p[1] for p in parts]), "v": np.concatenate([p[2] for p in parts]), **sums})
+        return records.make(
+            "continuum.fem",
+            1,
+            {
+                "kind": "fem",
+                "degree": self.degree,
+                "keys": np.concatenate([p[0] for p in parts]),
+                "u": np.concatenate([p[1] for p in parts]),
+                "v": np.concatenate([p[2] for p in parts]),
+                **sums,
+            },
+        )
 
     def set_state(self, state):
         state = self.comm.bcast(state if self.comm.rank == 0 else None, root=0)
         n_global = self.comm.allreduce(self.n_owned)
-        if not state or state.get("kind") != "fem" or state["degree"] != self.degree or len(state["keys"]) != n_global:
-            raise InputError(f"FEMContinuum.set_state: the state is not from a degree-{self.degree} field on this "
-                             f"mesh ({n_global} nodes); resume on the mesh and degree the run was started on.")
+        if (
+            not state
+            or state.get("kind") != "fem"
+            or state["degree"] != self.degree
+            or len(state["keys"]) != n_global
+        ):
+            raise InputError(
+                f"FEMContinuum.set_state: the state is not from a degree-{self.degree} field on "
+                "this "
+                f"mesh ({n_global} nodes); resume on the mesh and degree the run was started on."
+            )
         state = records.read(state, "continuum.fem", 1, where="FEMContinuum.set_state")
         where = {tuple(k): i for i, k in enumerate(state["keys"])}
         rows = np.array([where.get(tuple(k), -1) for k in self._node_keys()], np.int64)
         if self.comm.allreduce(int(np.sum(rows < 0))):
-            raise InputError("FEMContinuum.set_state: nodes of this mesh are not in the state; resume on the mesh "
-                             "the run was started on.")
+            raise InputError(
+                "FEMContinuum.set_state: nodes of this mesh are not in the state; resume on the "
+                "mesh "
+                "the run was started on."
+            )
         for f, name in ((self.u, "u"), (self.v, "v")):
             f.x.array.reshape(-1, 3)[: self.n_nodes] = state[name][rows]
             f.x.scatter_forward()
         for k in self._SUMS:
             if k in state:
                 setattr(self, k, state[k])
-        self.clear_point_forces()   # (the coupling sets them anew every step)
+        self.clear_point_forces()  # (the coupling sets them anew every step)
 
     def set_fields(self, u=None, v=None):
         for field, fn in ((self.u, u), (self.v, v)):
@@ -728,6 +858,7 @@ class FEMContinuum(Continuum):
     def write(self, path):
         """Displacement (interpolated to P1 if P2) to an XDMF file for ParaView."""
         from dolfinx.io import XDMFFile
+
         out = self.u
         if self.degree != 1:
             V1 = fem.functionspace(self.msh, ("Lagrange", 1, (3,)))

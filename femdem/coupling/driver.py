@@ -109,24 +109,52 @@ class Coupling:
         extrapolated from it (default 0).
     """
 
-    def __init__(self, sim, continuum, overlap, handshake="layer", n_sub=None, exchange="sample",
-                 subtract_initial=True, relaxation=1.0, safety=0.9, solve_options=None, fit_dt=False,
-                 cg_tol=1e-9, tie="multiplier", penalty=0.5, comm=None, timer=None, pad=0.0):
+    def __init__(
+        self,
+        sim,
+        continuum,
+        overlap,
+        handshake="layer",
+        n_sub=None,
+        exchange="sample",
+        subtract_initial=True,
+        relaxation=1.0,
+        safety=0.9,
+        solve_options=None,
+        fit_dt=False,
+        cg_tol=1e-9,
+        tie="multiplier",
+        penalty=0.5,
+        comm=None,
+        timer=None,
+        pad=0.0,
+    ):
         # the coupling lives on its continuum's communicator (every rank of it calls step)
         own = getattr(continuum, "comm", None)
         self.comm = comm if comm is not None else own
         if self.comm is None:
-            raise InputError("Coupling: no communicator: pass comm= (the ranks that step the coupled scene "
-                             "together) or a continuum that has one (its .comm).")
-        if comm is not None and own is not None and comm.Compare(own) not in (MPI.IDENT, MPI.CONGRUENT):
-            raise InputError("Coupling: 'comm' must hold the same ranks as the continuum's communicator; "
-                             "leave it out to use the continuum's.")
+            raise InputError(
+                "Coupling: no communicator: pass comm= (the ranks that step the coupled scene "
+                "together) or a continuum that has one (its .comm)."
+            )
+        if (
+            comm is not None
+            and own is not None
+            and comm.Compare(own) not in (MPI.IDENT, MPI.CONGRUENT)
+        ):
+            raise InputError(
+                "Coupling: 'comm' must hold the same ranks as the continuum's communicator; "
+                "leave it out to use the continuum's."
+            )
         self.rank0 = self.comm.rank == 0
         check_known("Coupling handshake", [handshake], _HANDSHAKES)
         check_known("Coupling exchange", [exchange], _EXCHANGES)
         check_known("Coupling tie", [tie], _TIES)
         if not 0.0 < penalty <= 0.5:
-            raise InputError(f"Coupling: 'penalty' must lie in (0, 0.5] (spring stiffness over m_d / Dt^2), got {penalty}.")
+            raise InputError(
+                "Coupling: 'penalty' must lie in (0, 0.5] (spring stiffness over m_d / Dt^2), got "
+                f"{penalty}."
+            )
         self.tie, self.penalty = tie, float(penalty)
         if not isinstance(overlap, Overlap):
             raise InputError("Coupling: 'overlap' must be a femdem.coupling.Overlap.")
@@ -136,51 +164,73 @@ class Coupling:
             raise InputError("Coupling: rank 0 must hold the DEM Simulation.")
         # a DistributedSimulation over the same ranks: each rank's port holds its own shell grains
         self.spread = self.comm.bcast(sim.domain.spread if self.rank0 else None, root=0)
-        if self.spread and not self.comm.allreduce(getattr(sim, "comm", None) is not None and
-                                                   sim.comm.Compare(self.comm) in (MPI.IDENT, MPI.CONGRUENT),
-                                                   op=MPI.LAND):
-            raise InputError("Coupling: a DistributedSimulation must be spread over the coupling's ranks "
-                             "(the continuum's communicator), each rank passing its part.")
+        if self.spread and not self.comm.allreduce(
+            getattr(sim, "comm", None) is not None
+            and sim.comm.Compare(self.comm) in (MPI.IDENT, MPI.CONGRUENT),
+            op=MPI.LAND,
+        ):
+            raise InputError(
+                "Coupling: a DistributedSimulation must be spread over the coupling's ranks "
+                "(the continuum's communicator), each rank passing its part."
+            )
         if self.comm.bcast(bool(getattr(sim, "auto_dt", False)) if self.rank0 else None, root=0):
-            raise InputError("Coupling: the DEM's step is automatic (dt='auto') and would change under the "
-                             "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value).")
-        self.sim, self.c, self.overlap = sim, continuum, overlap   # sim: the caller's; the coupling uses the port
+            raise InputError(
+                "Coupling: the DEM's step is automatic (dt='auto') and would change under the "
+                "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value)."
+            )
+        self.sim, self.c, self.overlap = (
+            sim,
+            continuum,
+            overlap,
+        )  # sim: the caller's; the coupling uses the port
         self.port = DEMPort(sim) if self.rank0 or self.spread else EmptyPort()
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
         self.dynamic = continuum.mode == "dynamic"
         self.bridging = handshake == "bridging"
         if self.bridging and not self.dynamic:
-            raise InputError("Coupling: the 'bridging' handshake ties velocities and needs a continuum in "
-                             "mode='dynamic'; use handshake='layer' for a quasi-static continuum.")
+            raise InputError(
+                "Coupling: the 'bridging' handshake ties velocities and needs a continuum in "
+                "mode='dynamic'; use handshake='layer' for a quasi-static continuum."
+            )
         if fit_dt and n_sub is None:
             raise InputError("Coupling: 'fit_dt' needs 'n_sub' (DEM steps per continuum step).")
         self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
         # one timer with the DEM's on rank 0 (the DEM books its own phases there); ``timer``:
         # the one to book into on the other ranks (a case's over several couplings)
-        self.timers = sim.timers if (self.rank0 or self.spread) and isinstance(getattr(sim, "timers", None), Timer) else \
-            (timer if timer is not None else Timer())
+        self.timers = (
+            sim.timers
+            if (self.rank0 or self.spread) and isinstance(getattr(sim, "timers", None), Timer)
+            else (timer if timer is not None else Timer())
+        )
 
         port = self.port
         x = port.all_positions()
         shell = np.flatnonzero(overlap.in_shell(x))
         self.n_shell = self.comm.allreduce(int(shell.size))
         if self.n_shell == 0:
-            raise InputError("Coupling: no particle centre lies in the overlap shell; thicken the shell "
-                             "(Overlap 'thickness') or move the core boundary.")
+            raise InputError(
+                "Coupling: no particle centre lies in the overlap shell; thicken the shell "
+                "(Overlap 'thickness') or move the core boundary."
+            )
         self.X_S = x[shell].copy()
         port.attach(shell, first_key=self.comm.exscan(int(shell.size)) or 0)
         # the per-shell values move with their grains (a spread DEM hands grains between ranks)
-        self._shell_mass = self.uS = self.vS = self.f0 = self._f_kick = self._f_last = self._lambda = None
+        self._shell_mass = self.uS = self.vS = self.f0 = self._f_kick = self._f_last = (
+            self._lambda
+        ) = None
         self._carry = None
-        self._vb = self._gap = self._impulse = self._total = self._u_T = None   # (within a step)
+        self._vb = self._gap = self._impulse = self._total = self._u_T = None  # (within a step)
         port.carry(self, self._CARRIED)
         self._pad = float(pad)
         self._seen = self._rebuilds()
         if self._scene(lambda: port.any_held(), MPI.LOR):
             port.detach()
-            raise InputError("Coupling: some shell particles are fixed or already driven; free them or move the shell.")
+            raise InputError(
+                "Coupling: some shell particles are fixed or already driven; free them or move the "
+                "shell."
+            )
         continuum.set_weight(lambda X: (overlap.ramp if self.bridging else overlap.step)(X.T))
         t0 = time.perf_counter()
         self.emb = continuum.locate(self.X_S, pad=pad)
@@ -188,7 +238,7 @@ class Coupling:
         if self.bridging:
             # the DEM's stable step with the shares applied (undone if a check below refuses)
             old = port.set_shares(1.0 - overlap.ramp(self.X_S))
-        self._fit = (n_sub, bool(fit_dt), float(safety))   # how the steps were chosen (refit_steps)
+        self._fit = (n_sub, bool(fit_dt), float(safety))  # how the steps were chosen (refit_steps)
         try:
             n = self._check_steps(port, continuum, n_sub, fit_dt, safety)
         except InputError:
@@ -196,8 +246,9 @@ class Coupling:
                 port.restore(old)
             port.detach()
             raise
-        # checks done: now mark the shell (nothing above but the bridging shares has changed the DEM)
-        self.balanced = None   # bridging with subtract_initial: the initial forces balanced out
+        # checks done: now mark the shell (nothing above
+        # but the bridging shares has changed the DEM)
+        self.balanced = None  # bridging with subtract_initial: the initial forces balanced out
         if not self.bridging:
             port.drive()
         self._follow()
@@ -205,19 +256,21 @@ class Coupling:
         if self.bridging and subtract_initial:
             self.balanced = self.comm.allreduce(port.balance_initial_forces())
         self.n = n
-        self.uS = continuum.displacement_at(self.emb)   # G u at the current time
-        self.vS = continuum.velocity_at(self.emb)       # G v at the last half step
+        self.uS = continuum.displacement_at(self.emb)  # G u at the current time
+        self.vS = continuum.velocity_at(self.emb)  # G v at the last half step
         self.f0 = None
         self._f_kick = None
-        self._f_last = None     # the shell's last contact forces (layer)
-        self._lambda = None     # bridging: the last step's multipliers, N
-        self._pre = None        # bridging: (Dt, the CG's Jacobi preconditioner)
-        self.change = None      # static: the last cycle's change of the shell displacement, m
-        self._carry = np.zeros((self.X_S.shape[0], 3))   # bridging: impulse owed to the continuum, N s
+        self._f_last = None  # the shell's last contact forces (layer)
+        self._lambda = None  # bridging: the last step's multipliers, N
+        self._pre = None  # bridging: (Dt, the CG's Jacobi preconditioner)
+        self.change = None  # static: the last cycle's change of the shell displacement, m
+        self._carry = np.zeros(
+            (self.X_S.shape[0], 3)
+        )  # bridging: impulse owed to the continuum, N s
         self.cg_iterations = 0
         self.steps = 0
         self.time = 0.0
-        self.W_point = 0.0    # work of the shell forces on the continuum
+        self.W_point = 0.0  # work of the shell forces on the continuum
         e = continuum.energy()
         self._e_c0 = e["kinetic"] + e["strain"] - e["work"] + e["dissipated"]
         # the strategy that takes this coupling's steps (the schemes at the end of this
@@ -235,16 +288,22 @@ class Coupling:
                 port.set_dt(safety * min(port.dt_stable, dt_c / int(n_sub)))
         dt_dem = self._scene(lambda: port.dt)
         if self._scene(lambda: bool(port.dt > port.dt_stable and not port.allows_unstable_dt)):
-            raise InputError(f"Coupling: the DEM's stable step (with the bridging shares, masses and contacts scaled by "
-                             f"1 - w) lies below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass fit_dt=True.")
+            raise InputError(
+                "Coupling: the DEM's stable step (with the bridging shares, masses and contacts "
+                "scaled by "
+                f"1 - w) lies below its dt {dt_dem:.4g} s; lower dt (Simulation.set_dt) or pass "
+                "fit_dt=True."
+            )
         self.dt = dt_dem
         if not self.dynamic:
             return int(n_sub) if n_sub is not None else 50
         dt_c = continuum.stable_dt()
         most = int(np.floor(dt_c / dt_dem))
         if most < 1:
-            raise InputError(f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
-                             f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that.")
+            raise InputError(
+                f"Coupling: the DEM step {dt_dem:.4g} s exceeds the continuum's stable step "
+                f"{dt_c:.4g} s; set the DEM's dt (Simulation.set_dt) to at most that."
+            )
         if n_sub is None and not self.bridging:
             # the layer's shell forces are explicit over the whole continuum step, so the
             # shell's contact stiffness adds to the continuum's: the step must resolve both
@@ -254,8 +313,10 @@ class Coupling:
         else:
             n = int(n_sub) if n_sub is not None else max(1, int(np.floor(safety * dt_c / dt_dem)))
         if n > most:
-            raise InputError(f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
-                             f"step {dt_c:.4g} s; use n_sub <= {most}.")
+            raise InputError(
+                f"Coupling: n_sub = {n} DEM steps of {dt_dem:.4g} s exceed the continuum's stable "
+                f"step {dt_c:.4g} s; use n_sub <= {most}."
+            )
         return n
 
     def refit_steps(self):
@@ -334,7 +395,7 @@ class Coupling:
     def _dem_step(self, steps=1):
         """DEM steps (the shell moves at its prescribed velocity); returns the shell's contact
         forces at the last step's start, relative to the first step's if ``subtract_initial``."""
-        if self.f0 is None and steps > 1:   # (the first step's forces are the reference)
+        if self.f0 is None and steps > 1:  # (the first step's forces are the reference)
             self._dem_step()
             steps -= 1
         self.port.run(steps)
@@ -382,7 +443,7 @@ class Coupling:
                 callback(self)
             if until is not None and not stop and self._rank0_says(until):
                 stop = True
-                total = k + 1 if ahead else k   # (a step begun is finished)
+                total = k + 1 if ahead else k  # (a step begun is finished)
         return k
 
     def _rank0_says(self, flag):
@@ -396,7 +457,9 @@ class Coupling:
         if not (self.bridging and self.tie == "penalty"):
             return 0.0
         gap = self.port.positions() - self.X_S - self.uS
-        return 0.5 * self._dot(self.penalty * self._shell_mass / (self.n * self.dt) ** 2, np.sum(gap**2, axis=1))
+        return 0.5 * self._dot(
+            self.penalty * self._shell_mass / (self.n * self.dt) ** 2, np.sum(gap**2, axis=1)
+        )
 
     def solve_static(self, tol=1e-6, force_tol=1e-4, max_cycles=500):
         """Quasi-static coupled equilibrium: cycles of ``step()`` until the shell displacement
@@ -404,16 +467,22 @@ class Coupling:
         force on a free particle is below ``force_tol`` times the largest shell force.
         Returns the cycle count."""
         if self.dynamic:
-            raise InputError("Coupling.solve_static: the continuum is in dynamic mode; build it with mode='static'.")
+            raise InputError(
+                "Coupling.solve_static: the continuum is in dynamic mode; build it with "
+                "mode='static'."
+            )
         for k in range(1, max_cycles + 1):
             self.step()
             scale = max(self._largest(self.uS), 1e-300)
             ratio = self.unbalanced_ratio()
             if self.change <= tol * scale and ratio <= force_tol:
                 return k
-        raise RuntimeError(f"Coupling.solve_static: shell displacement still changing by {self.change / scale:.2e} "
-                           f"(relative), unbalanced-force ratio {ratio:.2e}, after {max_cycles} cycles; raise "
-                           "max_cycles or n_sub, or lower 'relaxation'.")
+        raise RuntimeError(
+            "Coupling.solve_static: shell displacement still changing by "
+            f"{self.change / scale:.2e} "
+            f"(relative), unbalanced-force ratio {ratio:.2e}, after {max_cycles} cycles; raise "
+            "max_cycles or n_sub, or lower 'relaxation'."
+        )
 
     def relax(self, tol=1e-8, every=50, max_steps=200_000):
         """Dynamic relaxation of a damped coupled system (dynamic continuum with ``damping``,
@@ -421,7 +490,9 @@ class Coupling:
         particle and no shell point moves by more than ``tol`` times the largest displacement
         so far. Returns the number of continuum steps."""
         if not self.dynamic:
-            raise InputError("Coupling.relax: needs a dynamic continuum; with mode='static' use solve_static().")
+            raise InputError(
+                "Coupling.relax: needs a dynamic continuum; with mode='static' use solve_static()."
+            )
         x_ref = self._scene(lambda: self.port.positions_by_id())
         x_prev, u_prev = x_ref, self.uS.copy()
         for k in range(1, int(max_steps) + 1):
@@ -434,11 +505,14 @@ class Coupling:
             if change <= tol * scale:
                 return k
             x_prev, u_prev = x, self.uS.copy()
-        raise RuntimeError(f"Coupling.relax: still moving by {change / scale:.2e} of the largest displacement per "
-                           f"{every} steps after {max_steps} steps; raise the damping or max_steps.")
+        raise RuntimeError(
+            f"Coupling.relax: still moving by {change / scale:.2e} of the largest displacement per "
+            f"{every} steps after {max_steps} steps; raise the damping or max_steps."
+        )
 
     def multipliers(self):
-        """Bridging: the last step's tie forces on the continuum at this rank's shell grains, N ((k, 3))."""
+        """Bridging: the last step's tie forces on the continuum at this rank's shell grains, N ((k,
+        3))."""
         return self._lambda if self._lambda is not None else np.zeros((self.X_S.shape[0], 3))
 
     def unbalanced_ratio(self):
@@ -453,7 +527,7 @@ class Coupling:
     # what moves with the shell grains: those and the values that span DEM steps within a step
     _CARRIED = _SHELL + ("_vb", "_gap", "_impulse", "_total", "_u_T")
 
-    STATE_VERSION = 1   # the layout of ``state()``'s record (femdem.io.records)
+    STATE_VERSION = 1  # the layout of ``state()``'s record (femdem.io.records)
 
     def state(self):
         """What a restart needs besides the DEM's Simulation (collective): the exchange's
@@ -474,20 +548,30 @@ class Coupling:
         which the port then drives instead of the one the coupling was built on. Collective;
         ``state`` is read on rank 0 (the others may pass None), spread on every rank (each
         its own)."""
-        mine = self.spread or self.rank0   # this rank's state holds shell grains
+        mine = self.spread or self.rank0  # this rank's state holds shell grains
         if mine:
-            state = records.read(state, "coupling", self.STATE_VERSION, self._STATE + self._SHELL
-                                 + ("shell_ids", "shell_keys", "continuum"), "Coupling.set_state")
+            state = records.read(
+                state,
+                "coupling",
+                self.STATE_VERSION,
+                self._STATE + self._SHELL + ("shell_ids", "shell_keys", "continuum"),
+                "Coupling.set_state",
+            )
         cont = state["continuum"] if self.rank0 else None
-        shared = self.comm.bcast({k: v for k, v in state.items() if k in self._STATE} if self.rank0 else None,
-                                 root=0)
-        given = self.comm.bcast({k: state[k] is not None for k in self._SHELL if k in state} if self.rank0 else None,
-                                root=0)
+        shared = self.comm.bcast(
+            {k: v for k, v in state.items() if k in self._STATE} if self.rank0 else None, root=0
+        )
+        given = self.comm.bcast(
+            {k: state[k] is not None for k in self._SHELL if k in state} if self.rank0 else None,
+            root=0,
+        )
         ids = np.asarray(state["shell_ids"], np.int64) if mine else np.zeros(0, np.int64)
         saved = self.comm.allreduce(int(ids.size))
         if saved != self.n_shell:
-            raise InputError(f"Coupling.set_state: the state has {saved} shell grains, this coupling "
-                             f"{self.n_shell}; resume on the scene the run was started on.")
+            raise InputError(
+                f"Coupling.set_state: the state has {saved} shell grains, this coupling "
+                f"{self.n_shell}; resume on the scene the run was started on."
+            )
         if sim is not None and mine:
             self.port.detach()
             self.sim, self.port = sim, DEMPort(sim)
@@ -498,10 +582,14 @@ class Coupling:
         for k, v in shared.items():
             setattr(self, k, v)
         for k, has in given.items():
-            v = state[k] if mine else (np.zeros((0,) + ((3,) if k != "_shell_mass" else ())) if has else None)
+            v = (
+                state[k]
+                if mine
+                else (np.zeros((0,) + ((3,) if k != "_shell_mass" else ())) if has else None)
+            )
             setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
         self._seen, self.port.moved = self._rebuilds(), False
-        if self.spread:   # (the saved run's grains may sit on other ranks than the fresh scene's)
+        if self.spread:  # (the saved run's grains may sit on other ranks than the fresh scene's)
             self.emb = self.c.locate(self.X_S, pad=self._pad)
             self._pre = None
         self.c.set_state(cont)
@@ -525,18 +613,34 @@ class Coupling:
         # continuum books W_point in its "work": both are interface work here. With
         # subtract_initial the first step's shell forces f0 act as a fixed external load (an
         # in-situ stress): their work -f0 . (x_S - X_S) is external.
-        W_pre = -self._dot(self.f0, self.port.positions() - self.X_S) if self.f0 is not None else 0.0
+        W_pre = (
+            -self._dot(self.f0, self.port.positions() - self.X_S) if self.f0 is not None else 0.0
+        )
         W_shell = d["work_driven"] - W_pre + d["work_constraint"]
         created = d["created"] + c_created + W_shell + self.W_point + self.penalty_energy()
-        scale = d["scale"] + abs(ec["work"] - self.W_point) + abs(ec["strain"]) + abs(ec["kinetic"]) + 1e-300
-        return {"dem_energy": d["energy"], "continuum_energy": ec["kinetic"] + ec["strain"],
-                "W_point": self.W_point, "W_shell": W_shell, "interface_work": self.W_point + W_shell,
-                "created": created, "scale": scale, "relative_error": created / scale}
+        scale = (
+            d["scale"]
+            + abs(ec["work"] - self.W_point)
+            + abs(ec["strain"])
+            + abs(ec["kinetic"])
+            + 1e-300
+        )
+        return {
+            "dem_energy": d["energy"],
+            "continuum_energy": ec["kinetic"] + ec["strain"],
+            "W_point": self.W_point,
+            "W_shell": W_shell,
+            "interface_work": self.W_point + W_shell,
+            "created": created,
+            "scale": scale,
+            "relative_error": created / scale,
+        }
 
     def timing_report(self, wall=None, comm=None):
         """Wall time by phase (s and %; the DEM's phases too, on rank 0): ``Timer.report``;
         with ``comm`` the min / max over its ranks (collective then)."""
         return self.timers.report(wall=wall, comm=comm)
+
 
 # ---------------------------------------------------------------------- the schemes
 # The coupling's four schemes, each a strategy behind one step interface: ``step()`` takes one
@@ -655,20 +759,20 @@ class BridgingMultipliers(Bridging):
         cp = self.cp
         n, dt = cp.n, cp.dt
         Dt = n * dt
-        cp._vb = cp.port.velocities()   # (carried: the step may hand shell grains to other ranks)
+        cp._vb = cp.port.velocities()  # (carried: the step may hand shell grains to other ranks)
         cp.port.step()
         cp._follow()
         vb, vd = cp._vb, cp.port.velocities()
         cp._vb = None
-        v_pred = vb + n * (vd - vb)   # the shell's trial velocity over the whole continuum step
+        v_pred = vb + n * (vd - vb)  # the shell's trial velocity over the whole continuum step
         md = cp._shell_mass
-        carry = cp._carry / Dt   # the force that pays back last step's impulse difference
+        carry = cp._carry / Dt  # the force that pays back last step's impulse difference
         lam = {}
 
         def tie(vc):
             t1, r1 = time.perf_counter(), Route.seconds
             lam["L"] = self.cg(v_pred - vc, md, Dt, cp._lambda)
-            lam["r"] = Route.seconds - r1   # (the mobility's routing: exchange)
+            lam["r"] = Route.seconds - r1  # (the mobility's routing: exchange)
             lam["t"] = time.perf_counter() - t1 - lam["r"]
             return lam["L"]
 
@@ -734,8 +838,10 @@ class BridgingMultipliers(Bridging):
             z = pre * r
             rz, rz_old = dot(r, z), rz
             d = z + (rz / rz_old) * d
-        raise RuntimeError(f"Coupling: the multiplier solve did not converge in {most} CG iterations "
-                           f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e}).")
+        raise RuntimeError(
+            f"Coupling: the multiplier solve did not converge in {most} CG iterations "
+            f"(residual {np.sqrt(dot(r, r)):.3e} against {stop:.3e})."
+        )
 
 
 class BridgingPenalty(Bridging):
@@ -745,9 +851,9 @@ class BridgingPenalty(Bridging):
         cp = self.cp
         n, dt = cp.n, cp.dt
         Dt = n * dt
-        k = cp.penalty * cp._shell_mass / Dt**2           # N/m per grain
+        k = cp.penalty * cp._shell_mass / Dt**2  # N/m per grain
         gap = cp.port.positions() - cp.X_S - cp.uS
-        f = k[:, None] * gap                                   # on the continuum; -f on the grains
+        f = k[:, None] * gap  # on the continuum; -f on the grains
         cp._lambda = f
         carry = cp._carry / Dt
         t0, r0 = time.perf_counter(), Route.seconds
@@ -763,7 +869,13 @@ class BridgingPenalty(Bridging):
         for j in range(n):
             cp._gap = cp.port.positions() - cp.X_S - (cp._u_T + j * dt * cp.vS)
             cp._impulse += self.tied_substep(
-                lambda v: -dt * (cp.penalty * cp._shell_mass / Dt**2)[:, None] * cp._gap / cp._shell_mass[:, None])
+                lambda v: (
+                    -dt
+                    * (cp.penalty * cp._shell_mass / Dt**2)[:, None]
+                    * cp._gap
+                    / cp._shell_mass[:, None]
+                )
+            )
         cp._carry = -cp._impulse - Dt * cp._lambda
         cp._impulse = cp._gap = cp._u_T = None
         cp.steps += 1

@@ -35,6 +35,7 @@ def cylinder_core(radius, z_bottom, z_top=np.inf, axis_xy=(0.0, 0.0)):
     def depth(x):
         r = np.hypot(x[:, 0] - cx, x[:, 1] - cy)
         return np.maximum(np.maximum(r - radius, z_bottom - x[:, 2]), x[:, 2] - z_top)
+
     return depth
 
 
@@ -45,7 +46,9 @@ class Overlap:
 
     def __init__(self, depth, thickness, w_min=0.0):
         if not callable(depth):
-            raise InputError("Overlap: 'depth' must be a function of points (n, 3), e.g. box_core(lo, hi).")
+            raise InputError(
+                "Overlap: 'depth' must be a function of points (n, 3), e.g. box_core(lo, hi)."
+            )
         self.depth = depth
         self.thickness = positive("Overlap", "thickness", thickness)
         if not 0.0 <= w_min < 1.0:

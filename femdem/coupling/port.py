@@ -24,7 +24,7 @@ class DEMPort:
 
     def __init__(self, sim):
         self.sim = sim
-        self.spread = sim.domain.spread   # a DistributedSimulation: every rank holds a part
+        self.spread = sim.domain.spread  # a DistributedSimulation: every rank holds a part
         self.ids = np.zeros(0, np.int64)
         self.keys = np.zeros(0, np.int64)
         self._index = np.zeros(0, np.int64)
@@ -60,7 +60,7 @@ class DEMPort:
 
     def all_positions(self):
         """The centres of the grains this rank owns (m, (n, 3), by current row)."""
-        return self.sim.p.x[:self._n()].copy()
+        return self.sim.p.x[: self._n()].copy()
 
     def positions_by_id(self):
         """Every grain's centre (m, (n, 3)) in the order of the original ids (collective
@@ -95,9 +95,15 @@ class DEMPort:
         self.ids = np.asarray(ids, np.int64).copy()
         rows = self.sim.domain.rows_of_ids(self.ids)
         if np.any((rows < 0) | (rows >= self._n())):
-            raise ValueError("DEMPort.attach_ids: some shell grains are not among this rank's grains")
+            raise ValueError(
+                "DEMPort.attach_ids: some shell grains are not among this rank's grains"
+            )
         self._index = rows
-        self.keys = np.arange(self.ids.size, dtype=np.int64) if keys is None else np.asarray(keys, np.int64).copy()
+        self.keys = (
+            np.arange(self.ids.size, dtype=np.int64)
+            if keys is None
+            else np.asarray(keys, np.int64).copy()
+        )
 
     def carry(self, owner, names):
         """Move ``owner``'s per-shell arrays ``names`` (None allowed) with the shell grains
@@ -173,7 +179,7 @@ class DEMPort:
 
     def restore(self, old):
         p = self.sim.p
-        if self.spread:   # (the shares' rebuild may have moved grains between ranks: undo by row)
+        if self.spread:  # (the shares' rebuild may have moved grains between ranks: undo by row)
             rows = self.rows()
             p.m[rows] /= p.share[rows]
             p.share[rows] = 1.0
@@ -220,9 +226,9 @@ class DEMPort:
         j = sim.nbr[on]
         in_s = np.zeros(n)
         in_s[shell] = 1.0
-        in_s = sim.domain.to_ghosts(in_s) > 0   # (a ghost is in the shell when its owner says so)
+        in_s = sim.domain.to_ghosts(in_s) > 0  # (a ghost is in the shell when its owner says so)
         rows = np.unique(np.concatenate([shell, j[in_s[i]], i[in_s[j]]]))
-        rows = rows[rows < n]         # (each rank loads its own grains)
+        rows = rows[rows < n]  # (each rank loads its own grains)
         rows = rows[(p.flags[rows] & (FIXED | DRIVEN)) == 0]
         p.f_ext[rows] -= f[rows]
         return int(rows.size)

@@ -13,7 +13,20 @@ from .softrock import BondDamageLaw, SoftRock
 from .walls import Cylinder, Plane, Revolution, Wall
 
 __all__ = [
-    "Particles", "FIXED", "SPIN_LOCKED", "DRIVEN",
-    "LinearLaw", "HertzMindlinLaw", "BondDamageLaw", "SoftRock", "Plane", "Cylinder", "Revolution", "Wall",
-    "Servo", "DeadLoad", "Fix", "Simulation",
+    "Particles",
+    "FIXED",
+    "SPIN_LOCKED",
+    "DRIVEN",
+    "LinearLaw",
+    "HertzMindlinLaw",
+    "BondDamageLaw",
+    "SoftRock",
+    "Plane",
+    "Cylinder",
+    "Revolution",
+    "Wall",
+    "Servo",
+    "DeadLoad",
+    "Fix",
+    "Simulation",
 ]

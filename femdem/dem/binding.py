@@ -24,14 +24,20 @@ from numba import njit
 # kinds of copy: threaded (prange runs on the thread pool), serial (prange as range, with
 # reference counting), serial without it (a kernel that allocates nothing: cheaper calls),
 # and a helper inlined where it is called (a dispatcher over other functions)
-KINDS = {"threaded": dict(parallel=True), "serial": dict(), "serial_nrt_off": dict(_nrt=False),
-         "inline": dict(inline="always")}
+KINDS = {
+    "threaded": dict(parallel=True),
+    "serial": dict(),
+    "serial_nrt_off": dict(_nrt=False),
+    "inline": dict(inline="always"),
+}
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
 
 def unbound(*args):
     """Stands for a name a template leaves to ``bind``; calling it unbound is an error."""
-    raise RuntimeError("a kernel template was called without its functions bound (femdem.dem.binding.bind)")
+    raise RuntimeError(
+        "a kernel template was called without its functions bound (femdem.dem.binding.bind)"
+    )
 
 
 @functools.cache
@@ -73,7 +79,9 @@ def _bind(template, kind, functions):
     fn.__doc__ = py.__doc__
     fn.__module__ = py.__module__
     if cache:
-        key = repr((kind, [(k, n) for (k, _), n in zip(functions, names[1:])], names[0], _package_hash()))
+        key = repr(
+            (kind, [(k, n) for (k, _), n in zip(functions, names[1:])], names[0], _package_hash())
+        )
         # the qualified name picks Numba's cache file: one per binding and source state
         fn.__qualname__ = f"{py.__name__}__{kind}_{hashlib.sha1(key.encode()).hexdigest()[:16]}"
     return njit(cache=cache, **KINDS[kind])(fn)

@@ -1,4 +1,5 @@
-"""A DEM scene spread over MPI ranks: ``DistributedSimulation(comm, particles, law, walls, servos)``.
+"""A DEM scene spread over MPI ranks: ``DistributedSimulation(comm, particles, law, walls,
+servos)``.
 
 Each rank steps the grains of its slab (``slabs.Slabs``) with the ghosts from the slab above
 (``slabs.Halo``) appended after them: the local arrays hold the owned grains first, then the
@@ -58,25 +59,46 @@ class DistributedSimulation(Simulation):
 
     _domain_kind = SlabDomain
 
-    def __init__(self, comm, particles, law, walls=(), servos=(), axis=None, rebalance_every=10, _live=None,
-                 **options):
+    def __init__(
+        self,
+        comm,
+        particles,
+        law,
+        walls=(),
+        servos=(),
+        axis=None,
+        rebalance_every=10,
+        _live=None,
+        **options,
+    ):
         self.comm = comm
         root = comm.rank == 0
         # refused on every rank together (a rank stopping alone would leave the others waiting)
-        bad = comm.bcast(None if not root else
-                         "rank 0 must give the scene's Particles" if not isinstance(particles, Particles) else
-                         "grain ids must lie below 2**31" if particles.ids.max() >= 2**31 else None, root=0)
+        bad = comm.bcast(
+            None
+            if not root
+            else "rank 0 must give the scene's Particles"
+            if not isinstance(particles, Particles)
+            else "grain ids must lie below 2**31"
+            if particles.ids.max() >= 2**31
+            else None,
+            root=0,
+        )
         if bad:
             raise InputError(f"DistributedSimulation: {bad}.")
         opt = {**Simulation.defaults(), **options}
         # what every rank must agree on before the set-up: the skin and the ghost width
-        r_stats = comm.bcast((float(2.0 * np.mean(particles.r)), float(particles.r.max()),
-                              int(particles.n)) if root else None, root=0)
+        r_stats = comm.bcast(
+            (float(2.0 * np.mean(particles.r)), float(particles.r.max()), int(particles.n))
+            if root
+            else None,
+            root=0,
+        )
         d_mean, r_max, self.n_total = r_stats
         skin = float(opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
         self.ghost_width = 2.0 * r_max + float(law.interaction_range) + skin
         self.rebalance_every = int(rebalance_every)
-        if root:   # checked on the whole scene, before any rank could stop alone
+        if root:  # checked on the whole scene, before any rank could stop alone
             try:
                 probe = Simulation.__new__(Simulation)
                 probe.p, probe.walls = particles, list(walls)
@@ -97,11 +119,16 @@ class DistributedSimulation(Simulation):
             if _live is not None:
                 fields.update({_LAW + k: a for k, a in _live["law"].items()})
         # the other ranks start empty, with rank 0's layout
-        layout = comm.bcast({k: (a.shape[1:], a.dtype) for k, a in fields.items()} if root else None, root=0)
+        layout = comm.bcast(
+            {k: (a.shape[1:], a.dtype) for k, a in fields.items()} if root else None, root=0
+        )
         if not root:
-            ids, fields = np.zeros(0, np.int64), {k: np.zeros((0,) + s, dt) for k, (s, dt) in layout.items()}
+            ids, fields = (
+                np.zeros(0, np.int64),
+                {k: np.zeros((0,) + s, dt) for k, (s, dt) in layout.items()},
+            )
         self.slabs = Slabs.balanced(comm, fields["x"], axis)
-        if root and _live is not None:   # each pair's history to the rank that will compute it
+        if root and _live is not None:  # each pair's history to the rank that will compute it
             keys, vals = _live["pairs"]
             at = np.argsort(ids)
             xi, xj = (fields["x"][at[np.searchsorted(ids[at], keys[:, c])]] for c in (0, 1))
@@ -112,7 +139,7 @@ class DistributedSimulation(Simulation):
         options = {**options, "skin": skin}
         whist = self.whist
         Simulation.__init__(self, self.p, law, walls, servos, **options)
-        self.whist = whist   # (as composed: a live scene's, or zeros)
+        self.whist = whist  # (as composed: a live scene's, or zeros)
         if self._law_fields:
             self.law_state.take_grain_fields(self._law_fields)
         self._law_fields = None
@@ -123,14 +150,19 @@ class DistributedSimulation(Simulation):
         ``DeadLoad``) goes on the Simulation before it is spread, where its grains are in
         one place (``spread`` carries it over)."""
         if not isinstance(fix, Servo):
-            raise InputError(f"DistributedSimulation.add_fix: put the {getattr(fix, 'name', 'fix')} on the "
-                             "Simulation before spreading it (DistributedSimulation.spread carries it over).")
+            raise InputError(
+                f"DistributedSimulation.add_fix: put the {getattr(fix, 'name', 'fix')} on the "
+                "Simulation before spreading it (DistributedSimulation.spread carries it over)."
+            )
         Simulation.add_fix(self, fix)
 
     def remove_fix(self, fix):
         if not isinstance(fix, Servo):
-            raise InputError(f"DistributedSimulation.remove_fix: a {getattr(fix, 'name', 'fix')} is taken off the "
-                             "Simulation before it is spread; here only servos come and go.")
+            raise InputError(
+                f"DistributedSimulation.remove_fix: a {getattr(fix, 'name', 'fix')} is taken off "
+                "the "
+                "Simulation before it is spread; here only servos come and go."
+            )
         Simulation.remove_fix(self, fix)
 
     @classmethod
@@ -144,30 +176,59 @@ class DistributedSimulation(Simulation):
         live, what = None, None
         if root:
             keys, vals = cls._pair_histories(sim)
-            live = {"pairs": (keys, vals), "whist": np.ascontiguousarray(sim.whist.transpose(1, 0, 2)),
-                    "law": {k: np.asarray(a) for k, a in sim.law_state.grain_fields().items()}}
-            what = {"law": sim.law, "walls": sim.walls, "servos": sim.servos,
-                    "fixes": [f for f in sim.fixes if not isinstance(f, Servo)],
-                    "options": {"gravity": sim.gravity, "safety": sim.safety, "local_damping": sim.alpha,
-                                "viscous_damping": sim.visc, "skin": sim.skin, "reorder_every": sim.reorder_every,
-                                "allow_unstable_dt": sim.allow_unstable, "initial_wall_overlap": sim.wall_tol,
-                                "blowup_factor": sim.blowup_factor, "on_outgrown": sim.on_outgrown,
-                                "step_bound": sim.step_bound,
-                                "dt": "auto" if sim.auto_dt else sim.dt},
-                    "ledger": sim.ledger_state(), "time": (sim.time, sim.steps),
-                    "counts": (sim.dt_changes, sim.unconverged_returns, sim.active_pairs, sim.outgrown)}
+            live = {
+                "pairs": (keys, vals),
+                "whist": np.ascontiguousarray(sim.whist.transpose(1, 0, 2)),
+                "law": {k: np.asarray(a) for k, a in sim.law_state.grain_fields().items()},
+            }
+            what = {
+                "law": sim.law,
+                "walls": sim.walls,
+                "servos": sim.servos,
+                "fixes": [f for f in sim.fixes if not isinstance(f, Servo)],
+                "options": {
+                    "gravity": sim.gravity,
+                    "safety": sim.safety,
+                    "local_damping": sim.alpha,
+                    "viscous_damping": sim.visc,
+                    "skin": sim.skin,
+                    "reorder_every": sim.reorder_every,
+                    "allow_unstable_dt": sim.allow_unstable,
+                    "initial_wall_overlap": sim.wall_tol,
+                    "blowup_factor": sim.blowup_factor,
+                    "on_outgrown": sim.on_outgrown,
+                    "step_bound": sim.step_bound,
+                    "dt": "auto" if sim.auto_dt else sim.dt,
+                },
+                "ledger": sim.ledger_state(),
+                "time": (sim.time, sim.steps),
+                "counts": (sim.dt_changes, sim.unconverged_returns, sim.active_pairs, sim.outgrown),
+            }
         what = comm.bcast(what, root=0)
-        out = cls(comm, sim.p if root else None, what["law"], what["walls"], what["servos"], axis=axis,
-                  rebalance_every=rebalance_every, _live=live,
-                  **{**what["options"], "allow_unstable_dt": True, "initial_wall_overlap": 1e300})
+        out = cls(
+            comm,
+            sim.p if root else None,
+            what["law"],
+            what["walls"],
+            what["servos"],
+            axis=axis,
+            rebalance_every=rebalance_every,
+            _live=live,
+            **{**what["options"], "allow_unstable_dt": True, "initial_wall_overlap": 1e300},
+        )
         # (the step and the walls were checked on one rank: a running scene may press a wall deeper)
-        out.allow_unstable, out.wall_tol = what["options"]["allow_unstable_dt"], what["options"]["initial_wall_overlap"]
+        out.allow_unstable, out.wall_tol = (
+            what["options"]["allow_unstable_dt"],
+            what["options"]["initial_wall_overlap"],
+        )
         out.take_ledger(what["ledger"])
-        out.fixes += what["fixes"]   # (installed already: what they set, the grains carried over)
+        out.fixes += what["fixes"]  # (installed already: what they set, the grains carried over)
         out.time, out.steps = what["time"]
         out.dt_changes, out.unconverged_returns, out.active_pairs, out.outgrown = what["counts"]
         if root:
-            out.law_state.events = list(sim.law_state.events)   # (rank 0 holds the scene's events so far)
+            out.law_state.events = list(
+                sim.law_state.events
+            )  # (rank 0 holds the scene's events so far)
         return out
 
     # ------------------------------------------------------------------ the local arrays
@@ -186,32 +247,42 @@ class DistributedSimulation(Simulation):
         self.halo = Halo(self.slabs, fields["x"], self.ghost_width)
         # the ghosts' fields in one message: every field as float64 columns (flags, counts and
         # ids below 2**53 are exact)
-        names = [k for k in fields if k != "whist" and not k.startswith(_CARRY)]   # (carriers keep owned rows only)
+        names = [
+            k for k in fields if k != "whist" and not k.startswith(_CARRY)
+        ]  # (carriers keep owned rows only)
         sent = self.halo.sent
-        cols = [np.asarray(fields[k][sent], np.float64).reshape(sent.size, int(np.prod(fields[k].shape[1:])))
-                for k in names]
+        cols = [
+            np.asarray(fields[k][sent], np.float64).reshape(
+                sent.size, int(np.prod(fields[k].shape[1:]))
+            )
+            for k in names
+        ]
         widths = [c.shape[1] for c in cols]
         got = self.halo.down(np.hstack(cols + [ids[sent].astype(np.float64)[:, None]]))
         ghosts, at = {}, 0
         for k, w in zip(names, widths):
-            ghosts[k] = got[:, at:at + w].reshape((-1,) + fields[k].shape[1:]).astype(fields[k].dtype)
+            ghosts[k] = (
+                got[:, at : at + w].reshape((-1,) + fields[k].shape[1:]).astype(fields[k].dtype)
+            )
             at += w
         ghost_ids = got[:, at].astype(np.int64)
         self.n_own = ids.size
         local = {k: np.concatenate([fields[k], ghosts[k]]) for k in ghosts}
         self.p = _particles(local, np.concatenate([ids, ghost_ids]))
-        law_fields = {k[len(_LAW):]: a for k, a in local.items() if k.startswith(_LAW)}
+        law_fields = {k[len(_LAW) :]: a for k, a in local.items() if k.startswith(_LAW)}
         if getattr(self, "law_state", None) is not None:
             self.law_state.take_grain_fields(law_fields)
-        else:   # (a live scene's, composed before the law's state exists: taken after it does)
-            self._law_fields = {k: a[:self.n_own] for k, a in law_fields.items()}
-        carried = [{k.split(".", 2)[2]: a for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
-                   for c in range(len(getattr(self, "carriers", ())))]
+        else:  # (a live scene's, composed before the law's state exists: taken after it does)
+            self._law_fields = {k: a[: self.n_own] for k, a in law_fields.items()}
+        carried = [
+            {k.split(".", 2)[2]: a for k, a in fields.items() if k.startswith(f"{_CARRY}{c}.")}
+            for c in range(len(getattr(self, "carriers", ())))
+        ]
         if carried:
             self._carried_back(carried)
         wh = fields["whist"]
         whist = np.zeros((self.p.n,) + wh.shape[1:])
-        whist[:self.n_own] = wh
+        whist[: self.n_own] = wh
         self.whist = np.ascontiguousarray(whist.transpose(1, 0, 2))
         self._ghost_sides = np.zeros((self.halo.n_ghosts, 7))
 
@@ -260,11 +331,14 @@ class DistributedSimulation(Simulation):
             self._redistribute()
         p, n = self.p, self.n_own
         self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
-        row_start, nbr, _, _ = build_list(p.x, p.r, self.reach + self.skin) if p.n else \
-            (np.zeros(1, np.int64), np.zeros(0, np.int32), None, None)
+        row_start, nbr, _, _ = (
+            build_list(p.x, p.r, self.reach + self.skin)
+            if p.n
+            else (np.zeros(1, np.int64), np.zeros(0, np.int32), None, None)
+        )
         # a ghost's row holds only pairs with other ghosts (ghosts come last): nobody's here
         m = int(row_start[n])
-        row_start[n + 1:] = m
+        row_start[n + 1 :] = m
         nbr = np.ascontiguousarray(nbr[:m])
         rev_k = np.empty(m, np.int32 if m < 2**31 else np.int64)
         rev_start, rev_k = reverse_list(row_start, nbr, p.n, rev_k)
@@ -291,10 +365,12 @@ class DistributedSimulation(Simulation):
         ghostly = np.flatnonzero(np.asarray(nbr) >= n)
         rows = np.searchsorted(row_start, ghostly, side="right") - 1
         self._n_inner = int(rows.min()) if rows.size else n
-        a = K.pair_chunks(row_start[:self._n_inner + 1], touch, self.nchunks)
-        b = K.pair_chunks(row_start[self._n_inner:], touch, self.nchunks) + self._n_inner
+        a = K.pair_chunks(row_start[: self._n_inner + 1], touch, self.nchunks)
+        b = K.pair_chunks(row_start[self._n_inner :], touch, self.nchunks) + self._n_inner
         self._pair_parts = (a, b)
-        self._chunks = np.stack([np.concatenate([a, b[1:]])] * 2)   # (for the inherited _pair_kernel)
+        self._chunks = np.stack(
+            [np.concatenate([a, b[1:]])] * 2
+        )  # (for the inherited _pair_kernel)
         self._pair_out = np.zeros((2 * self.nchunks, K.N_OUT))
         self.cf = np.zeros((m, K.N_CF))
         self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)
@@ -330,13 +406,35 @@ class DistributedSimulation(Simulation):
         g, v = self.wall_geometry()
         p, n, ps = self.p, self.n_own, self.law.pair_stiffness
         inv_m, inv_i = p.inv_mass(), p.inv_inertia()
-        acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
-                                             self.nbr, self.reach + self.skin)
+        acc_t, acc_r = K.stiffness_pair_sums(
+            ps,
+            self.law.params,
+            p.x,
+            p.r,
+            inv_m,
+            inv_i,
+            p.share,
+            self.row_start,
+            self.nbr,
+            self.reach + self.skin,
+        )
         back = self.halo.back(np.ascontiguousarray(np.c_[acc_t[n:], acc_r[n:]]))
         acc_t[self.halo.sent] += back[:, 0]
         acc_r[self.halo.sent] += back[:, 1]
-        rows = K.stiffness_rows_from(ps, acc_t[:n], acc_r[:n], self.wparams, self.wkind, g, v, p.x[:n], p.r[:n],
-                                     inv_m[:n], inv_i[:n], self.skin)
+        rows = K.stiffness_rows_from(
+            ps,
+            acc_t[:n],
+            acc_r[:n],
+            self.wparams,
+            self.wkind,
+            g,
+            v,
+            p.x[:n],
+            p.r[:n],
+            inv_m[:n],
+            inv_i[:n],
+            self.skin,
+        )
         lam = float(rows.max()) if n else 0.0
         lam = self.comm.allreduce(lam, op=MPI.MAX) * (1.0 + self.alpha)
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
@@ -349,12 +447,19 @@ class DistributedSimulation(Simulation):
         ghost forces back and add up the step's sums between the kernels."""
         p, n, comm = self.p, self.n_own, self.comm
         if self._between_steps():
-            raise InputError("DistributedSimulation: a fix that needs Python after every step (a servo with a "
-                             "callable area) cannot run spread; give the servo a number or an Area of Lengths.")
+            raise InputError(
+                "DistributedSimulation: a fix that needs Python after every step (a servo with a "
+                "callable area) cannot run spread; give the servo a number or an Area of Lengths."
+            )
         g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)
-        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach
+        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = (
+            self.dt,
+            self.alpha,
+            self.visc,
+            self.reach,
+        )
         scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
         scal[ST.S_BLOWUP] = self.blowup_factor
         scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
@@ -369,8 +474,23 @@ class DistributedSimulation(Simulation):
         ik = K.integrate(self._damped(), kind)
         nw = len(self.walls)
         base = nw * N_REACT
-        own = [a[:n] for a in (p.x, p.v, p.w, p.f, p.t, p.r, p.m, self.inv_m, self.inv_i, p.flags, p.ncontact,
-                               p.f_ext)]
+        own = [
+            a[:n]
+            for a in (
+                p.x,
+                p.v,
+                p.w,
+                p.f,
+                p.t,
+                p.r,
+                p.m,
+                self.inv_m,
+                self.inv_i,
+                p.flags,
+                p.ncontact,
+                p.f_ext,
+            )
+        ]
         x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o = own
         # (equal chunks: the walls over every row, as before, the integration over the owned ones)
         wall_chunks, own_chunks = K.equal_chunks(p.n, self.nchunks), K.equal_chunks(n, self.nchunks)
@@ -379,37 +499,126 @@ class DistributedSimulation(Simulation):
         io, po = self._int_out, self._pair_out
         ns = io.shape[1]
         npo = po.shape[1]
-        sums = np.zeros(ns + npo + 2)   # and two flags: a rank whose grains call for a rebuild, or went non-finite
+        sums = np.zeros(
+            ns + npo + 2
+        )  # and two flags: a rank whose grains call for a rebuild, or went non-finite
         rebuild2 = scal[ST.S_REBUILD2]
         tm = {"pairs": 0.0, "exchange": 0.0, "walls": 0.0, "integrate": 0.0, "ledger": 0.0}
         status, done = ST.DONE, 0
         inner, outer = self._pair_parts
         nc = inner.size - 1
         po_inner, po_outer = po[:nc], po[nc:]
-        moving = None   # the ghosts' new positions on their way (the last step's forward)
+        moving = None  # the ghosts' new positions on their way (the last step's forward)
         for s in range(int(nsteps)):
             t0 = time.perf_counter()
-            pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
-               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, inner, po_inner)
+            pk(
+                self.law.params,
+                p.x,
+                p.v,
+                p.w,
+                p.r,
+                self.inv_m,
+                p.share,
+                self.row_start,
+                self.nbr,
+                self.hist,
+                self.touch,
+                self.cf,
+                p.f,
+                p.t,
+                p.ncontact,
+                self.events,
+                self.reach,
+                self.dt,
+                inner,
+                po_inner,
+            )
             ta = time.perf_counter()
             if moving is not None:
                 K.unpack_rows(self.halo.down_finish(moving), n, p.x, p.v, p.w)
                 moving = None
             tb = time.perf_counter()
-            pk(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start, self.nbr, self.hist,
-               self.touch, self.cf, p.f, p.t, p.ncontact, self.events, self.reach, self.dt, outer, po_outer)
+            pk(
+                self.law.params,
+                p.x,
+                p.v,
+                p.w,
+                p.r,
+                self.inv_m,
+                p.share,
+                self.row_start,
+                self.nbr,
+                self.hist,
+                self.touch,
+                self.cf,
+                p.f,
+                p.t,
+                p.ncontact,
+                self.events,
+                self.reach,
+                self.dt,
+                outer,
+                po_outer,
+            )
             t1 = time.perf_counter()
-            K.gather_sides(n, p.n, self.rev_start, self.rev_k, self.touch, self.cf, self._ghost_sides)
+            K.gather_sides(
+                n, p.n, self.rev_start, self.rev_k, self.touch, self.cf, self._ghost_sides
+            )
             back = self.halo.back(self._ghost_sides)
             K.add_rows(sent, back, p.f, p.t, p.ncontact)
             t2 = time.perf_counter()
-            wk(self.wparams, self.wkind, g, wv, self.whist, self._wall_start, self._wall_rows, p.x, p.v, p.w, p.r,
-               self.inv_m, self._fw, self._tw, self._ncw, self.dt, wall_chunks, io)
+            wk(
+                self.wparams,
+                self.wkind,
+                g,
+                wv,
+                self.whist,
+                self._wall_start,
+                self._wall_rows,
+                p.x,
+                p.v,
+                p.w,
+                p.r,
+                self.inv_m,
+                self._fw,
+                self._tw,
+                self._ncw,
+                self.dt,
+                wall_chunks,
+                io,
+            )
             t3 = time.perf_counter()
-            ik(x_o, v_o, w_o, f_o, t_o, r_o, m_o, im_o, ii_o, fl_o, nc_o, fe_o, scal[ST.S_FEXT] != 0.0,
-               self._fw, self._tw, self._ncw, self.rev_start, self.rev_k, self.touch, self.cf,
-               self.gravity[0], self.gravity[1], self.gravity[2], self.dt, self.alpha, self.visc, base,
-               own_chunks, io)
+            ik(
+                x_o,
+                v_o,
+                w_o,
+                f_o,
+                t_o,
+                r_o,
+                m_o,
+                im_o,
+                ii_o,
+                fl_o,
+                nc_o,
+                fe_o,
+                scal[ST.S_FEXT] != 0.0,
+                self._fw,
+                self._tw,
+                self._ncw,
+                self.rev_start,
+                self.rev_k,
+                self.touch,
+                self.cf,
+                self.gravity[0],
+                self.gravity[1],
+                self.gravity[2],
+                self.dt,
+                self.alpha,
+                self.visc,
+                base,
+                own_chunks,
+                io,
+            )
             t4 = time.perf_counter()
             # the step's sums over every rank (reactions, energies, works, dissipations) and, in
             # the same call, whether any rank's grains need a new list: finish_step's own test
@@ -420,7 +629,7 @@ class DistributedSimulation(Simulation):
             if bound2 > rebuild2 and math.isfinite(bound2):
                 bound2 = K.max_travel2(x_o, self.x_ref[:n])
             sums[:ns] = io.sum(axis=0)
-            sums[ns:ns + npo] = po.sum(axis=0)
+            sums[ns : ns + npo] = po.sum(axis=0)
             sums[-2] = float(bound2 > rebuild2)
             sums[-1] = float(not math.isfinite(bound2))
             comm.Allreduce(MPI.IN_PLACE, sums, op=MPI.SUM)
@@ -428,11 +637,27 @@ class DistributedSimulation(Simulation):
             po[:] = 0.0
             io[0] = sums[:ns]
             io[0, base + K.MAX_SPEED2] = speed2
-            po[0] = sums[ns:ns + npo]
+            po[0] = sums[ns : ns + npo]
             t5 = time.perf_counter()
             c_walls, c_ledger = self._stats[ST.T_WALLS], self._stats[ST.T_LEDGER]
-            status = ST.finish_step(self.wkind, g, wv, self._wref, self._react, sv_i, sv_f, self._L, scal,
-                                    self._stats, io, po, nw, s, x_o, self.x_ref[:n])
+            status = ST.finish_step(
+                self.wkind,
+                g,
+                wv,
+                self._wref,
+                self._react,
+                sv_i,
+                sv_f,
+                self._L,
+                scal,
+                self._stats,
+                io,
+                po,
+                nw,
+                s,
+                x_o,
+                self.x_ref[:n],
+            )
             t6 = time.perf_counter()
             # wall motion and servos, then the ledger, in the shares the cycle counter gives
             cw, cl = self._stats[ST.T_WALLS] - c_walls, self._stats[ST.T_LEDGER] - c_ledger
@@ -456,7 +681,7 @@ class DistributedSimulation(Simulation):
             tm["ledger"] += (1.0 - share) * (t6 - t5)
             if status != ST.DONE:
                 break
-        if moving is not None:   # (the ghosts are where their owners are between calls)
+        if moving is not None:  # (the ghosts are where their owners are between calls)
             t0 = time.perf_counter()
             K.unpack_rows(self.halo.down_finish(moving), n, p.x, p.v, p.w)
             tm["exchange"] += time.perf_counter() - t0
@@ -468,21 +693,42 @@ class DistributedSimulation(Simulation):
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
         self.unconverged_returns = int(self._stats[ST.T_UNCONV])
         if done:
-            self._after_pair_events(started)   # (the step's outputs are the scene's sums: every rank books)
+            self._after_pair_events(
+                started
+            )  # (the step's outputs are the scene's sums: every rank books)
         self._end_call(status, g, wv, status == ST.REBUILD)
         return done
 
     # ------------------------------------------------------------------ checkpoints
     # the records of a Simulation and this rank's part of the spread: its slabs, halo and counts
-    RESTART = {**Simulation.RESTART,
-               # (its chunks are cut at its own list rebuilds only, with no count of steps since)
-               "list": (1, tuple(a for a in Simulation.RESTART["list"][1] if a != "_chunked_at")),
-               "domain": (1, ("comm", "slabs", "halo", "n_own", "n_total", "ghost_width", "rebalance_every",
-                              "_built", "_ghost_sides", "_law_fields", "_n_inner", "_pair_parts", "_pending"))}
+    RESTART = {
+        **Simulation.RESTART,
+        # (its chunks are cut at its own list rebuilds only, with no count of steps since)
+        "list": (1, tuple(a for a in Simulation.RESTART["list"][1] if a != "_chunked_at")),
+        "domain": (
+            1,
+            (
+                "comm",
+                "slabs",
+                "halo",
+                "n_own",
+                "n_total",
+                "ghost_width",
+                "rebalance_every",
+                "_built",
+                "_ghost_sides",
+                "_law_fields",
+                "_n_inner",
+                "_pair_parts",
+                "_pending",
+            ),
+        ),
+    }
 
     def __getstate__(self):
         state = Simulation.__getstate__(self)
-        state["domain"]["comm"] = None   # (a communicator does not pickle: ``resume`` hands in the new one)
+        # (a communicator does not pickle: ``resume`` hands in the new one)
+        state["domain"]["comm"] = None
         return state
 
     def save(self, path):
@@ -491,14 +737,21 @@ class DistributedSimulation(Simulation):
         its own file, atomically; ``resume(comm, path)`` continues it bit for bit on as many
         ranks. Collective. Returns the bytes written by this rank."""
         from ..io import checkpoint
+
         comm = self.comm
         nbytes, error = 0, None
         try:
-            nbytes = checkpoint.save(rank_file(path, comm.rank, comm.size),
-                                     {"distributed": self, "rank": comm.rank, "ranks": comm.size})
-        except Exception as e:   # (on every rank together: one rank failing alone would leave the rest waiting)
+            nbytes = checkpoint.save(
+                rank_file(path, comm.rank, comm.size),
+                {"distributed": self, "rank": comm.rank, "ranks": comm.size},
+            )
+        except (
+            Exception
+        ) as e:  # (on every rank together: one rank failing alone would leave the rest waiting)
             error = f"rank {comm.rank} could not write its part: {e}"
-        errors = [e for e in comm.allgather(error) if e]   # every part written before any rank goes on
+        errors = [
+            e for e in comm.allgather(error) if e
+        ]  # every part written before any rank goes on
         if errors:
             raise InputError(f"DistributedSimulation.save: {errors[0]}.")
         return nbytes
@@ -508,19 +761,34 @@ class DistributedSimulation(Simulation):
         """The scene ``save(path)`` wrote, on the ranks of ``comm``, which must be as many as
         saved it (a missing or foreign part is refused on every rank by name). Collective."""
         from ..io import checkpoint
+
         error, sim = None, None
         try:
             state = checkpoint.load(rank_file(path, comm.rank, comm.size))
             sim = state.get("distributed") if isinstance(state, dict) else None
-            if not isinstance(sim, cls) or state.get("ranks") != comm.size or state.get("rank") != comm.rank:
-                error = f"{rank_file(path, comm.rank, comm.size)!r} is not this rank's part of a distributed scene"
-        except Exception as e:   # (refused on every rank together)
+            if (
+                not isinstance(sim, cls)
+                or state.get("ranks") != comm.size
+                or state.get("rank") != comm.rank
+            ):
+                error = (
+                    f"{rank_file(path, comm.rank, comm.size)!r} is not this rank's part of a "
+                    "distributed scene"
+                )
+        except Exception as e:  # (refused on every rank together)
             error = str(e)
         errors = [e for e in comm.allgather(error) if e]
         if errors:
             saved = sorted(glob.glob(glob.escape(path) + ".rank0of*"))
-            hint = (f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with that many "
-                    "(mpirun -n ...)") if saved else ""
+            hint = (
+                (
+                    f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with "
+                    "that many "
+                    "(mpirun -n ...)"
+                )
+                if saved
+                else ""
+            )
             raise InputError(f"DistributedSimulation.resume: {errors[0]}{hint}.")
         return sim.attach(comm)
 
@@ -543,8 +811,9 @@ class DistributedSimulation(Simulation):
         """The whole scene's grains as one Particles, ordered by id, on every rank (their
         fields as of the last step). Collective; for output, not for every step."""
         n = self.n_own
-        parts = self.comm.allgather((self.p.ids[:n], {f: getattr(self.p, f)[:n] for f in Particles.FIELDS
-                                                      if f != "ids"}))
+        parts = self.comm.allgather(
+            (self.p.ids[:n], {f: getattr(self.p, f)[:n] for f in Particles.FIELDS if f != "ids"})
+        )
         ids = np.concatenate([q[0] for q in parts])
         order = np.argsort(ids)
         fields = {f: np.concatenate([q[1][f] for q in parts])[order] for f in parts[0][1]}
@@ -561,6 +830,6 @@ class DistributedSimulation(Simulation):
         return out
 
     def timing_report(self, wall=None):
-        return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.n_total,
-                                  comm=self.comm)
-
+        return self.timers.report(
+            wall=wall, steps=self.steps - self._timed_from, particles=self.n_total, comm=self.comm
+        )

@@ -22,7 +22,7 @@ class SerialDomain:
         The scene whose rows this describes.
     """
 
-    spread = False   # True where each rank holds a slab of the scene
+    spread = False  # True where each rank holds a slab of the scene
 
     def __init__(self, sim):
         # a weak reference, as a law's state keeps: a strong one would make every scene a
@@ -88,7 +88,7 @@ class SlabDomain(SerialDomain):
     spread = True
 
     def owned_rows(self):
-        return self.sim.n_own   # (a ghost's owner lists it on its walls and books its bonds)
+        return self.sim.n_own  # (a ghost's owner lists it on its walls and books its bonds)
 
     def scene_size(self):
         return self.sim.n_total
@@ -101,7 +101,7 @@ class SlabDomain(SerialDomain):
         ids = np.asarray(ids, np.int64)
         have_ids = self.sim.p.ids
         order = np.argsort(have_ids)
-        have = have_ids[order]   # (a grain is here once: owned, or a ghost from above)
+        have = have_ids[order]  # (a grain is here once: owned, or a ghost from above)
         if have.size == 0:
             return np.full(ids.shape, -1, np.int64)
         at = np.minimum(np.searchsorted(have, ids), have.size - 1)
@@ -113,8 +113,12 @@ class SlabDomain(SerialDomain):
         out = np.array(per_row[:n])
         ghosts = per_row[n:]
         width = int(np.prod(per_row.shape[1:]))
-        back = self.sim.halo.back(np.ascontiguousarray(ghosts, np.float64).reshape(ghosts.shape[0], width))
-        out[self.sim.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(out.dtype)   # (counts below 2**53 are exact)
+        back = self.sim.halo.back(
+            np.ascontiguousarray(ghosts, np.float64).reshape(ghosts.shape[0], width)
+        )
+        out[self.sim.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(
+            out.dtype
+        )  # (counts below 2**53 are exact)
         return out
 
     def to_ghosts(self, owned):
@@ -126,6 +130,7 @@ class SlabDomain(SerialDomain):
         if isinstance(value, np.ndarray):
             out = np.empty_like(value)
             from mpi4py import MPI  # (not at the top: a serial scene never loads MPI)
+
             comm.Allreduce(np.ascontiguousarray(value), out, op=MPI.SUM)
             return out
         return comm.allreduce(value)

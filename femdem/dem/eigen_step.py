@@ -25,7 +25,7 @@ from .binding import bind, unbound
 from .walls import GAP, wall_contact_function
 
 ITERATIONS = 40
-MARGIN = 0.1    # the Rayleigh quotient after ITERATIONS, raised by this fraction
+MARGIN = 0.1  # the Rayleigh quotient after ITERATIONS, raised by this fraction
 
 # the names ``bind`` gives ``_network_apply``: the law's springs of a pair (kn, kt, kb, ktw)
 # and its ``pair_stiffness`` (kn, kt; a grain against a wall with Rj = -1), and the walls'
@@ -41,8 +41,25 @@ def springs_from_stiffness(p, Ri, Rj, delta):
     return kn, kt, 0.0, 0.0
 
 
-def _network_apply(p, wparams, wkind, wgeom, wvel, x, r, sm, si, share, row_start, nbr, reach, wall_reach, n_walled,
-                   X, Y):
+def _network_apply(
+    p,
+    wparams,
+    wkind,
+    wgeom,
+    wvel,
+    x,
+    r,
+    sm,
+    si,
+    share,
+    row_start,
+    nbr,
+    reach,
+    wall_reach,
+    n_walled,
+    X,
+    Y,
+):
     """Y = S K S X over the grains' translations and rotations (X, Y: (n, 6)), S = diag of
     ``sm`` = sqrt(1 / m) and ``si`` = sqrt(1 / I) (zero for a fixed, driven or spin-locked
     degree of freedom); walls act on the first ``n_walled`` rows (a spread scene's owned
@@ -62,11 +79,14 @@ def _network_apply(p, wparams, wkind, wgeom, wvel, x, r, sm, si, share, row_star
             n0, n1, n2 = d0 / dist, d1 / dist, d2 / dist
             kn, kt, kb, ktw = pair_springs(p, r[i], r[j], delta)
             sc = 0.5 * (share[i] + share[j])
-            _pair_apply(i, j, n0, n1, n2, r[i], r[j], sc * kn, sc * kt, sc * kb, sc * ktw, sm, si, X, Y)
+            _pair_apply(
+                i, j, n0, n1, n2, r[i], r[j], sc * kn, sc * kt, sc * kb, sc * ktw, sm, si, X, Y
+            )
     for i in range(n_walled):
         for wi in range(wkind.shape[0]):
-            delta, n0, n1, n2, a, b, c, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2],
-                                                            r[i])
+            delta, n0, n1, n2, a, b, c, part = wall_contact(
+                wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i]
+            )
             delta += wgeom[wi, GAP]
             if delta <= -wall_reach:
                 continue
@@ -89,10 +109,10 @@ def _pair_apply(i, j, n0, n1, n2, ri, rj, kn, kt, kb, ktw, sm, si, X, Y):
     e1 = uj1 - ui1 + (n2 * q0 - n0 * q2)
     e2 = uj2 - ui2 + (n0 * q1 - n1 * q0)
     en = e0 * n0 + e1 * n1 + e2 * n2
-    f0 = kt * e0 + (kn - kt) * en * n0   # K_c delta
+    f0 = kt * e0 + (kn - kt) * en * n0  # K_c delta
     f1 = kt * e1 + (kn - kt) * en * n1
     f2 = kt * e2 + (kn - kt) * en * n2
-    c0, c1, c2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0   # n x K_c delta
+    c0, c1, c2 = n1 * f2 - n2 * f1, n2 * f0 - n0 * f2, n0 * f1 - n1 * f0  # n x K_c delta
     # the bond's springs on the relative rotation
     w0, w1, w2 = tj0 - ti0, tj1 - ti1, tj2 - ti2
     wn = w0 * n0 + w1 * n1 + w2 * n2
@@ -120,8 +140,13 @@ def network_operator(law):
     springs = getattr(law, "pair_springs", None)
     if springs is None:
         springs = bind(springs_from_stiffness, "serial", pair_stiffness=law.pair_stiffness)
-    return bind(_network_apply, "serial", pair_springs=springs, pair_stiffness=law.pair_stiffness,
-                wall_contact=wall_contact_function())
+    return bind(
+        _network_apply,
+        "serial",
+        pair_springs=springs,
+        pair_stiffness=law.pair_stiffness,
+        wall_contact=wall_contact_function(),
+    )
 
 
 def largest_eigenvalue(apply, start, active, iterations=ITERATIONS, dot=None):
@@ -150,7 +175,9 @@ def largest_eigenvalue(apply, start, active, iterations=ITERATIONS, dot=None):
 def start_vector(ids):
     """The power iteration's start: pseudo-random values per grain drawn from its id, so a
     scene gives the same start in any row order and on any split over ranks ((n, 6))."""
-    h = (np.asarray(ids, np.uint64)[:, None] * np.uint64(6) + np.arange(6, dtype=np.uint64)) * np.uint64(2654435761)
+    h = (
+        np.asarray(ids, np.uint64)[:, None] * np.uint64(6) + np.arange(6, dtype=np.uint64)
+    ) * np.uint64(2654435761)
     h ^= h >> np.uint64(13)
     h *= np.uint64(0x9E3779B97F4A7C15)
     h ^= h >> np.uint64(29)

@@ -24,10 +24,11 @@ class Fix:
     """Base class of fixes: override the hooks a fix needs (each does nothing here)."""
 
     name = "fix"
-    between_steps = False   # True: ``end_of_step`` is called in Python after every step
+    between_steps = False  # True: ``end_of_step`` is called in Python after every step
 
     def walls(self):
-        """The scene's walls this fix acts on or reads (``remove_wall`` takes the fix out with them)."""
+        """The scene's walls this fix acts on or reads (``remove_wall`` takes the fix out with
+        them)."""
         return ()
 
     def install(self, sim):
@@ -53,8 +54,10 @@ def rows_of_ids(sim, ids, who):
         at = order[np.minimum(np.searchsorted(sim.p.ids, ids, sorter=order), sim.p.n - 1)]
         missing = ids[sim.p.ids[at] != ids]
     if missing.size:
-        raise InputError(f"{who}: grain ids {missing[:5].tolist()} are not in the scene; give ids of its grains "
-                         "(Particles.ids).")
+        raise InputError(
+            f"{who}: grain ids {missing[:5].tolist()} are not in the scene; give ids of its grains "
+            "(Particles.ids)."
+        )
     return at
 
 
@@ -78,13 +81,18 @@ class DeadLoad(Fix):
     def __init__(self, ids, forces, name="dead load"):
         self.ids = np.asarray(ids, np.int64).reshape(-1)
         if np.unique(self.ids).size != self.ids.size:
-            raise InputError(f"DeadLoad '{name}': 'ids' holds a grain twice; give each grain once with its whole "
-                             "force.")
+            raise InputError(
+                f"DeadLoad '{name}': 'ids' holds a grain twice; give each grain once with its "
+                "whole "
+                "force."
+            )
         f = np.asarray(forces, float)
         f = np.broadcast_to(f, (self.ids.size, 3)) if f.shape == (3,) else f
         if f.ndim != 2 or f.shape[0] != self.ids.size:
-            raise InputError(f"DeadLoad '{name}': 'forces' must be one vector (3,) or one per grain "
-                             f"({self.ids.size}, 3), got shape {f.shape}.")
+            raise InputError(
+                f"DeadLoad '{name}': 'forces' must be one vector (3,) or one per grain "
+                f"({self.ids.size}, 3), got shape {f.shape}."
+            )
         self.forces = finite_array(f"DeadLoad '{name}'", "forces", f, (3,)).copy()
         self.name = name
 

@@ -14,7 +14,15 @@ from numba import njit, prange
 
 from .binding import bind, unbound
 from .particles import DRIVEN, FIXED, SPIN_LOCKED
-from .walls import CYLINDER, GAP, N_REACT, PLANE, cylinder_contact, plane_contact, wall_contact_function
+from .walls import (
+    CYLINDER,
+    GAP,
+    N_REACT,
+    PLANE,
+    cylinder_contact,
+    plane_contact,
+    wall_contact_function,
+)
 
 # The kernels that call a law's function are templates: ``pair_forces(law.pair_force)`` and the
 # like give their compiled copies with the law's function bound (``binding.bind``: cached on
@@ -25,16 +33,48 @@ pair_force = pair_stiffness = wall_contact = unbound
 
 # Per-chunk energy slots after the wall reactions.
 # MAX_SPEED2: the largest squared speed a particle moved at in the step (m^2/s^2; inf if NaN).
-E_KIN_T, E_KIN_R, W_GRAV, D_DAMP, E_WALL, D_WALL_N, D_WALL_T, W_WALL, W_DRIVEN, W_EXT, MAX_SPEED2, N_E = range(12)
+(
+    E_KIN_T,
+    E_KIN_R,
+    W_GRAV,
+    D_DAMP,
+    E_WALL,
+    D_WALL_N,
+    D_WALL_T,
+    W_WALL,
+    W_DRIVEN,
+    W_EXT,
+    MAX_SPEED2,
+    N_E,
+) = range(12)
 # Per-chunk output slots of a pair kernel: strain energy, normal and tangential contact
 # dissipation, active pairs (every law); bond dissipation, pairs flagged in ``events`` this
 # step (bonds that broke), intact bonds, return mappings that fell back and the energy of
 # forces handed over at a break (a law that declares them in ``output_slots``). The
 # stepper's ledger reads all of them; a law leaves the ones it does not declare zero.
-(O_STRAIN, O_DN, O_DT, O_ACTIVE, O_BOND_DISS, O_EVENTS, O_INTACT, O_UNCONVERGED, O_HANDOVER, N_OUT) = range(10)
-OUTPUT_SLOTS = {"strain": O_STRAIN, "dissipated_normal": O_DN, "dissipated_tangential": O_DT, "active": O_ACTIVE,
-                "dissipated_bond": O_BOND_DISS, "events": O_EVENTS, "intact_bonds": O_INTACT,
-                "unconverged": O_UNCONVERGED, "handover": O_HANDOVER}
+(
+    O_STRAIN,
+    O_DN,
+    O_DT,
+    O_ACTIVE,
+    O_BOND_DISS,
+    O_EVENTS,
+    O_INTACT,
+    O_UNCONVERGED,
+    O_HANDOVER,
+    N_OUT,
+) = range(10)
+OUTPUT_SLOTS = {
+    "strain": O_STRAIN,
+    "dissipated_normal": O_DN,
+    "dissipated_tangential": O_DT,
+    "active": O_ACTIVE,
+    "dissipated_bond": O_BOND_DISS,
+    "events": O_EVENTS,
+    "intact_bonds": O_INTACT,
+    "unconverged": O_UNCONVERGED,
+    "handover": O_HANDOVER,
+}
 # Pair-force record per list entry: force on j (3), torque on j (3) (a bonded law adds a
 # pair moment, so j's torque is not a multiple of i's). The force and torque on i go into
 # i's row sums instead.
@@ -65,7 +105,9 @@ def contact_kinematics(v, w, i, j, ri, rj, d0, d1, d2, dd):
 
 
 @njit(cache=True, inline="always")
-def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2, F0i, F1i, F2i, T0i, T1i, T2i):
+def write_pair_record(
+    cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2, F0i, F1i, F2i, T0i, T1i, T2i
+):
     """Write list entry k's record: the force on j, F = sc (fn n + f) (N), and the torque on
     j, (-aj n) x F - sc M (N m); M is a pair moment on i. Returns i's running row sums
     (force F0i.., torque T0i..) with this pair's side added: -F and (ai n) x (-F) + sc M."""
@@ -81,8 +123,14 @@ def write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj, M0, M1, M2,
     cf[k, 3] = -aj * c0 - sc * M0
     cf[k, 4] = -aj * c1 - sc * M1
     cf[k, 5] = -aj * c2 - sc * M2
-    return (F0i - F0, F1i - F1, F2i - F2,
-            T0i + (sc * M0 - ai * c0), T1i + (sc * M1 - ai * c1), T2i + (sc * M2 - ai * c2))
+    return (
+        F0i - F0,
+        F1i - F1,
+        F2i - F2,
+        T0i + (sc * M0 - ai * c0),
+        T1i + (sc * M1 - ai * c1),
+        T2i + (sc * M2 - ai * c2),
+    )
 
 
 @njit(cache=True, inline="always")
@@ -238,8 +286,28 @@ def pair_forces(pair_force, kind="threaded"):
     return bind(_pair_forces, kind, pair_force=pair_force)
 
 
-def _pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach, dt,
-                 bounds, out):
+def _pair_forces(
+    p,
+    x,
+    v,
+    w,
+    r,
+    inv_m,
+    share,
+    row_start,
+    nbr,
+    hist,
+    touch,
+    cf,
+    fi,
+    ti,
+    nci,
+    events,
+    reach,
+    dt,
+    bounds,
+    out,
+):
     """Forces of all listed pairs, in the chunks of particles ``bounds[c]:bounds[c + 1]``:
     ``cf[k]`` gets j's side of entry k, ``fi``, ``ti`` (n, 3) and ``nci`` (n,) each particle's
     own side summed over its row (force, torque, touching pairs; every row is written).
@@ -278,13 +346,51 @@ def _pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f
                         for h in range(hist.shape[1]):
                             hist[k, h] = 0.0
                     continue
-                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(v, w, i, j, ri, r[j], d0, d1, d2, dd)
+                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(
+                    v, w, i, j, ri, r[j], d0, d1, d2, dd
+                )
                 fn, f0, f1, f2, e, edn, edt = pair_force(
-                    p, ri, r[j], inv_m[i], inv_m[j], delta, n0, n1, n2, vn,
-                    vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, hist, k)
+                    p,
+                    ri,
+                    r[j],
+                    inv_m[i],
+                    inv_m[j],
+                    delta,
+                    n0,
+                    n1,
+                    n2,
+                    vn,
+                    vr0 - vn * n0,
+                    vr1 - vn * n1,
+                    vr2 - vn * n2,
+                    dt,
+                    hist,
+                    k,
+                )
                 sc = 0.5 * (share[i] + share[j])
-                F0, F1, F2, T0, T1, T2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
-                                                           0.0, 0.0, 0.0, F0, F1, F2, T0, T1, T2)
+                F0, F1, F2, T0, T1, T2 = write_pair_record(
+                    cf,
+                    k,
+                    sc,
+                    fn,
+                    f0,
+                    f1,
+                    f2,
+                    n0,
+                    n1,
+                    n2,
+                    ai,
+                    aj,
+                    0.0,
+                    0.0,
+                    0.0,
+                    F0,
+                    F1,
+                    F2,
+                    T0,
+                    T1,
+                    T2,
+                )
                 nc += 1
                 touch[k] = 1
                 es += sc * e
@@ -299,8 +405,34 @@ def _pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f
 
 
 @njit(cache=True, inline="always")
-def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w, r, inv_m, dt,
-                        fw, tw, ncw, out, c, o, base):
+def _wall_contact_force(
+    pair_force,
+    wp,
+    wh,
+    g,
+    i,
+    delta,
+    n0,
+    n1,
+    n2,
+    vw0,
+    vw1,
+    vw2,
+    part,
+    x,
+    v,
+    w,
+    r,
+    inv_m,
+    dt,
+    fw,
+    tw,
+    ncw,
+    out,
+    c,
+    o,
+    base,
+):
     """One particle-wall contact (overlap delta, normal n from the particle to the wall, wall
     velocity vw at the contact): adds the force and torque on particle i to fw, tw, counts
     it in ncw and adds the reaction and energies to chunk c's row of ``out``. ``delta`` is the
@@ -319,8 +451,23 @@ def _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, v
     vr2 = vw2 - v[i, 2] - ai * (w[i, 0] * n1 - w[i, 1] * n0)
     vn = vr0 * n0 + vr1 * n1 + vr2 * n2
     fn, f0, f1, f2, e, edn, edt = pair_force(
-        wp, ri, -1.0, inv_m[i], 0.0, delta, n0, n1, n2, vn,
-        vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, dt, wh, i)
+        wp,
+        ri,
+        -1.0,
+        inv_m[i],
+        0.0,
+        delta,
+        n0,
+        n1,
+        n2,
+        vn,
+        vr0 - vn * n0,
+        vr1 - vn * n1,
+        vr2 - vn * n2,
+        dt,
+        wh,
+        i,
+    )
     # force on the wall
     W0 = fn * n0 + f0
     W1 = fn * n1 + f1
@@ -361,8 +508,26 @@ def wall_forces(pair_force, kind="threaded"):
     return bind(_wall_forces, kind, pair_force=pair_force, wall_contact=wall_contact_function())
 
 
-def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw,
-                dt, bounds, out):
+def _wall_forces(
+    wparams,
+    wkind,
+    wgeom,
+    wvel,
+    whist,
+    wall_start,
+    wall_rows,
+    x,
+    v,
+    w,
+    r,
+    inv_m,
+    fw,
+    tw,
+    ncw,
+    dt,
+    bounds,
+    out,
+):
     """Particle-wall contact forces: ``fw``, ``tw`` (n, 3) get each listed particle's wall
     force and torque, ``ncw`` its wall contacts (the rows of particles on no list must be
     zero: they are not touched); ``out[c]`` is zeroed and gets, per wall, N_REACT
@@ -380,8 +545,10 @@ def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v
         # only listed particles can touch a wall: zero their rows (all of them, before any
         # wall adds to a particle on two lists); the rest stay zero from the list's making
         for wi in range(nw):
-            lst = wall_rows[wall_start[wi]:wall_start[wi + 1]]
-            for q in range(wall_start[wi] + np.searchsorted(lst, i0), wall_start[wi] + np.searchsorted(lst, i1)):
+            lst = wall_rows[wall_start[wi] : wall_start[wi + 1]]
+            for q in range(
+                wall_start[wi] + np.searchsorted(lst, i0), wall_start[wi] + np.searchsorted(lst, i1)
+            ):
                 i = wall_rows[q]
                 fw[i, 0] = 0.0
                 fw[i, 1] = 0.0
@@ -397,27 +564,111 @@ def _wall_forces(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v
             wp = wparams[wi]
             o = wi * N_REACT
             kind = wkind[wi]
-            lst = wall_rows[wall_start[wi]:wall_start[wi + 1]]
+            lst = wall_rows[wall_start[wi] : wall_start[wi + 1]]
             q0 = wall_start[wi] + np.searchsorted(lst, i0)
             q1 = wall_start[wi] + np.searchsorted(lst, i1)
             if kind == PLANE:
                 for q in range(q0, q1):
                     i = wall_rows[q]
-                    delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
-                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = plane_contact(
+                        g, wv, x[i, 0], x[i, 1], x[i, 2], r[i]
+                    )
+                    _wall_contact_force(
+                        pair_force,
+                        wp,
+                        wh,
+                        g,
+                        i,
+                        delta,
+                        n0,
+                        n1,
+                        n2,
+                        vw0,
+                        vw1,
+                        vw2,
+                        part,
+                        x,
+                        v,
+                        w,
+                        r,
+                        inv_m,
+                        dt,
+                        fw,
+                        tw,
+                        ncw,
+                        out,
+                        c,
+                        o,
+                        base,
+                    )
             elif kind == CYLINDER:
                 for q in range(q0, q1):
                     i = wall_rows[q]
-                    delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
-                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = cylinder_contact(
+                        g, wv, x[i, 0], x[i, 1], x[i, 2], r[i]
+                    )
+                    _wall_contact_force(
+                        pair_force,
+                        wp,
+                        wh,
+                        g,
+                        i,
+                        delta,
+                        n0,
+                        n1,
+                        n2,
+                        vw0,
+                        vw1,
+                        vw2,
+                        part,
+                        x,
+                        v,
+                        w,
+                        r,
+                        inv_m,
+                        dt,
+                        fw,
+                        tw,
+                        ncw,
+                        out,
+                        c,
+                        o,
+                        base,
+                    )
             else:
                 for q in range(q0, q1):
                     i = wall_rows[q]
-                    delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i])
-                    _wall_contact_force(pair_force, wp, wh, g, i, delta, n0, n1, n2, vw0, vw1, vw2, part, x, v, w,
-                                        r, inv_m, dt, fw, tw, ncw, out, c, o, base)
+                    delta, n0, n1, n2, vw0, vw1, vw2, part = wall_contact(
+                        kind, g, wv, x[i, 0], x[i, 1], x[i, 2], r[i]
+                    )
+                    _wall_contact_force(
+                        pair_force,
+                        wp,
+                        wh,
+                        g,
+                        i,
+                        delta,
+                        n0,
+                        n1,
+                        n2,
+                        vw0,
+                        vw1,
+                        vw2,
+                        part,
+                        x,
+                        v,
+                        w,
+                        r,
+                        inv_m,
+                        dt,
+                        fw,
+                        tw,
+                        ncw,
+                        out,
+                        c,
+                        o,
+                        base,
+                    )
 
 
 @njit(cache=True, inline="always")
@@ -454,7 +705,7 @@ def _leapfrog(va, Fa, inv, alpha, c_visc, dt):
     (inv: inverse mass or inertia). Without branches on the sign of va: in a packing the
     velocities' signs are random, and mispredicted branches made this loop twice as slow."""
     fd = -alpha * math.copysign(abs(Fa), va) - c_visc * va
-    if va == 0.0:   # (no local damping at rest)
+    if va == 0.0:  # (no local damping at rest)
         fd = -c_visc * va
     vn = va + (Fa + fd) * inv * dt
     return vn, 0.5 * (va + vn), fd
@@ -485,12 +736,45 @@ def integrate(damped=True, kind="threaded"):
     """The integration kernel (``_integrate``), threaded or serial (``binding.KINDS``); with
     ``damped`` False (no local or viscous damping in the scene) its damping arithmetic and
     sums are left out, which makes it a third faster on a scene held in cache."""
-    return bind(_integrate, kind, velocity_step=_leapfrog if damped else _free_leapfrog,
-                damping_on=_on if damped else _off)
+    return bind(
+        _integrate,
+        kind,
+        velocity_step=_leapfrog if damped else _free_leapfrog,
+        damping_on=_on if damped else _off,
+    )
 
 
-def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fext, fw, tw, ncw,
-               rev_start, rev_k, touch, cf, g0, g1, g2, dt, alpha, visc, base, bounds, out):
+def _integrate(
+    x,
+    v,
+    w,
+    f,
+    t,
+    r,
+    m,
+    inv_m,
+    inv_i,
+    flags,
+    ncontact,
+    fext,
+    use_fext,
+    fw,
+    tw,
+    ncw,
+    rev_start,
+    rev_k,
+    touch,
+    cf,
+    g0,
+    g1,
+    g2,
+    dt,
+    alpha,
+    visc,
+    base,
+    bounds,
+    out,
+):
     """Gather pair and wall forces, add gravity and damping, and advance one leapfrog step.
     ``f``, ``t``, ``ncontact`` come in holding the pair kernel's row sums (each particle's
     side of the pairs in its own row) and leave holding its whole force, torque and contacts.
@@ -543,7 +827,9 @@ def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fex
                 T0 += tw[i, 0]
                 T1 += tw[i, 1]
                 T2 += tw[i, 2]
-            F0, F1, F2, T0, T1, T2, nc = add_sides(rev_start, rev_k, touch, cf, i, F0, F1, F2, T0, T1, T2, nc)
+            F0, F1, F2, T0, T1, T2, nc = add_sides(
+                rev_start, rev_k, touch, cf, i, F0, F1, F2, T0, T1, T2, nc
+            )
             write_row_sums(f, t, ncontact, i, F0, F1, F2, T0, T1, T2, nc)
             if fixed:
                 v[i, 0] = 0.0
@@ -556,9 +842,11 @@ def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fex
             if driven:
                 # velocity prescribed from outside: only move, doing work -F.v dt on the rest
                 # (contact forces only: weight and applied loads act on the driver)
-                s_drv -= ((F0 - m[i] * g0 - e0) * v[i, 0]
-                          + (F1 - m[i] * g1 - e1) * v[i, 1]
-                          + (F2 - m[i] * g2 - e2) * v[i, 2]) * dt
+                s_drv -= (
+                    (F0 - m[i] * g0 - e0) * v[i, 0]
+                    + (F1 - m[i] * g1 - e1) * v[i, 1]
+                    + (F2 - m[i] * g2 - e2) * v[i, 2]
+                ) * dt
                 x[i, 0] += v[i, 0] * dt
                 x[i, 1] += v[i, 1] * dt
                 x[i, 2] += v[i, 2] * dt
@@ -615,16 +903,34 @@ def _integrate(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, use_fex
         out[c, base + MAX_SPEED2] = most
 
 
-def stiffness_rows(pair_stiffness, p, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, share, row_start, nbr, reach,
-                   wall_reach):
+def stiffness_rows(
+    pair_stiffness,
+    p,
+    wparams,
+    wkind,
+    wgeom,
+    wvel,
+    x,
+    r,
+    inv_m,
+    inv_i,
+    share,
+    row_start,
+    nbr,
+    reach,
+    wall_reach,
+):
     """Gershgorin bound on the largest squared eigenfrequency (1/s^2) of the linearised
     contact network, per particle: the block row sums of M^-1/2 K M^-1/2 over the
     translational and rotational degrees of freedom. Pairs within ``reach`` of touching
     count as contacts, walls within ``wall_reach``. (The pair sums, then the walls and the
     rows: ``stiffness_pair_sums``, ``stiffness_rows_from``.)"""
-    acc_t, acc_r = stiffness_pair_sums(pair_stiffness, p, x, r, inv_m, inv_i, share, row_start, nbr, reach)
-    return stiffness_rows_from(pair_stiffness, acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i,
-                               wall_reach)
+    acc_t, acc_r = stiffness_pair_sums(
+        pair_stiffness, p, x, r, inv_m, inv_i, share, row_start, nbr, reach
+    )
+    return stiffness_rows_from(
+        pair_stiffness, acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m, inv_i, wall_reach
+    )
 
 
 def stiffness_pair_sums(pair_stiffness, *args):
@@ -636,8 +942,12 @@ def stiffness_pair_sums(pair_stiffness, *args):
 def stiffness_rows_from(pair_stiffness, *args):
     """``_stiffness_rows_from(*args)`` with the law's ``pair_stiffness`` bound: the rows from
     the pair sums, with the walls' terms."""
-    return bind(_stiffness_rows_from, "threaded", pair_stiffness=pair_stiffness,
-                wall_contact=wall_contact_function())(*args)
+    return bind(
+        _stiffness_rows_from,
+        "threaded",
+        pair_stiffness=pair_stiffness,
+        wall_contact=wall_contact_function(),
+    )(*args)
 
 
 def _stiffness_pair_sums(p, x, r, inv_m, inv_i, share, row_start, nbr, reach):
@@ -687,7 +997,9 @@ def _stiffness_rows_from(acc_t, acc_r, wparams, wkind, wgeom, wvel, x, r, inv_m,
         st = acc_t[i]
         sr = acc_r[i]
         for wi in range(wkind.shape[0]):
-            delta, n0, n1, n2, a, b, cc, part = wall_contact(wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i])
+            delta, n0, n1, n2, a, b, cc, part = wall_contact(
+                wkind[wi], wgeom[wi], wvel[wi], x[i, 0], x[i, 1], x[i, 2], r[i]
+            )
             delta += wgeom[wi, GAP]
             if delta <= -wall_reach:
                 continue
@@ -757,7 +1069,9 @@ def gather_sides(i0, i1, rev_start, rev_k, touch, cf, out):
     list entries where they are j (``cf``, j's side of each entry): ``out[i - i0]`` = (F, T, n).
     Ghost grains have no row of their own, so this is all the pairs put on them."""
     for i in range(i0, i1):
-        F0, F1, F2, T0, T1, T2, nc = add_sides(rev_start, rev_k, touch, cf, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
+        F0, F1, F2, T0, T1, T2, nc = add_sides(
+            rev_start, rev_k, touch, cf, i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0
+        )
         o = i - i0
         out[o, 0] = F0
         out[o, 1] = F1

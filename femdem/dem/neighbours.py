@@ -5,7 +5,6 @@ law's interaction range). Rows are sorted by j so that contact history can be fo
 binary search when the list is rebuilt, also after particles were reordered.
 """
 
-
 import numpy as np
 from numba import njit, prange
 
@@ -173,7 +172,9 @@ def _find(row_start, nbr, a, b):
 
 
 @njit(parallel=True, cache=True)
-def transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, flip, hist, touch):
+def transfer_history(
+    row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, flip, hist, touch
+):
     """Copy each pair's state from the old list to the new one (indices may be permuted)."""
     n = row_start.shape[0] - 1
     nh = hist.shape[1]

@@ -5,9 +5,11 @@ import numpy as np
 from ..errors import InputError, finite_array
 
 # Per-particle flags (bit field, uint8).
-FIXED = np.uint8(1)        # does not move; infinite mass for contacts
+FIXED = np.uint8(1)  # does not move; infinite mass for contacts
 SPIN_LOCKED = np.uint8(2)  # spin held at zero
-DRIVEN = np.uint8(4)       # velocity prescribed from outside (e.g. by the continuum); forces do not move it
+DRIVEN = np.uint8(
+    4
+)  # velocity prescribed from outside (e.g. by the continuum); forces do not move it
 
 
 class Particles:
@@ -26,12 +28,16 @@ class Particles:
     particle's original index.
     """
 
-    def __init__(self, positions, radii, density=2650.0, masses=None, velocities=None, spins=None, flags=None):
+    def __init__(
+        self, positions, radii, density=2650.0, masses=None, velocities=None, spins=None, flags=None
+    ):
         x = finite_array("Particles", "positions", positions, (3,))
         n = x.shape[0]
         if n == 0:
             raise InputError("Particles: 'positions' is empty; give at least one particle.")
-        r = finite_array("Particles", "radii", np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,)))
+        r = finite_array(
+            "Particles", "radii", np.broadcast_to(np.asarray(radii, dtype=np.float64), (n,))
+        )
         bad = np.flatnonzero(r <= 0)
         if bad.size:
             raise InputError(
@@ -40,31 +46,65 @@ class Particles:
             )
         self.x = x.copy()
         self.r = r.copy()
-        self.v = np.zeros((n, 3)) if velocities is None else finite_array("Particles", "velocities", velocities, (3,)).copy()
-        self.w = np.zeros((n, 3)) if spins is None else finite_array("Particles", "spins", spins, (3,)).copy()
+        self.v = (
+            np.zeros((n, 3))
+            if velocities is None
+            else finite_array("Particles", "velocities", velocities, (3,)).copy()
+        )
+        self.w = (
+            np.zeros((n, 3))
+            if spins is None
+            else finite_array("Particles", "spins", spins, (3,)).copy()
+        )
         if masses is None:
-            rho = finite_array("Particles", "density", np.broadcast_to(np.asarray(density, dtype=np.float64), (n,)))
+            rho = finite_array(
+                "Particles", "density", np.broadcast_to(np.asarray(density, dtype=np.float64), (n,))
+            )
             if (rho <= 0).any():
                 raise InputError("Particles: 'density' must be > 0 kg/m^3.")
             m = rho * (4.0 / 3.0) * np.pi * self.r**3
         else:
-            m = finite_array("Particles", "masses", np.broadcast_to(np.asarray(masses, dtype=np.float64), (n,))).copy()
+            m = finite_array(
+                "Particles", "masses", np.broadcast_to(np.asarray(masses, dtype=np.float64), (n,))
+            ).copy()
             if (m <= 0).any():
                 raise InputError("Particles: 'masses' must be > 0 kg.")
         self.m = m
         self.inertia = 0.4 * m * self.r**2  # solid sphere
-        self.flags = np.zeros(n, np.uint8) if flags is None else np.ascontiguousarray(flags, dtype=np.uint8).copy()
+        self.flags = (
+            np.zeros(n, np.uint8)
+            if flags is None
+            else np.ascontiguousarray(flags, dtype=np.uint8).copy()
+        )
         if self.flags.shape != (n,):
             raise InputError(f"Particles: 'flags' must have shape ({n},), got {self.flags.shape}.")
-        self.f = np.zeros((n, 3))       # total force of the last step, N
-        self.t = np.zeros((n, 3))       # total torque of the last step, N m
+        self.f = np.zeros((n, 3))  # total force of the last step, N
+        self.t = np.zeros((n, 3))  # total torque of the last step, N m
         self.ncontact = np.zeros(n, np.int32)
         self.ids = np.arange(n, dtype=np.int64)
-        self.share = np.ones(n)         # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
-        self.f_ext = np.zeros((n, 3))   # applied external force, N (kept between steps; its work is in the ledger)
+        self.share = np.ones(
+            n
+        )  # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
+        self.f_ext = np.zeros(
+            (n, 3)
+        )  # applied external force, N (kept between steps; its work is in the ledger)
 
     # Every per-particle array, so that permute() cannot forget one.
-    FIELDS = ("x", "r", "v", "w", "m", "inertia", "flags", "f", "t", "ncontact", "ids", "share", "f_ext")
+    FIELDS = (
+        "x",
+        "r",
+        "v",
+        "w",
+        "m",
+        "inertia",
+        "flags",
+        "f",
+        "t",
+        "ncontact",
+        "ids",
+        "share",
+        "f_ext",
+    )
 
     def __len__(self):
         return self.x.shape[0]

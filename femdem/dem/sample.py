@@ -33,10 +33,19 @@ def draw_diameters(n, psd=MAASTRICHT_PSD, scale=1.0, rng=None):
     """``n`` diameters (m) whose mass distribution follows ``psd`` = (percent passing,
     diameters), every diameter times ``scale`` (the upscaling factor S)."""
     pct, d = (np.asarray(a, float) for a in psd)
-    if pct.shape != d.shape or pct.size < 2 or np.any(np.diff(pct) <= 0) or np.any(np.diff(d) < 0) \
-            or pct[0] != 0 or pct[-1] != 100 or d[0] <= 0:
-        raise InputError("draw_diameters: 'psd' must be (percent passing 0..100 increasing, diameters > 0 "
-                         "non-decreasing), e.g. femdem.dem.sample.MAASTRICHT_PSD.")
+    if (
+        pct.shape != d.shape
+        or pct.size < 2
+        or np.any(np.diff(pct) <= 0)
+        or np.any(np.diff(d) < 0)
+        or pct[0] != 0
+        or pct[-1] != 100
+        or d[0] <= 0
+    ):
+        raise InputError(
+            "draw_diameters: 'psd' must be (percent passing 0..100 increasing, diameters > 0 "
+            "non-decreasing), e.g. femdem.dem.sample.MAASTRICHT_PSD."
+        )
     rng = rng or np.random.default_rng()
     out = []
     while sum(len(o) for o in out) < n:
@@ -99,16 +108,21 @@ def coordination(x, r, bonded, g_a):
     gap = np.linalg.norm(x[j] - x[i], axis=1) - r[i] - r[j]
     bonded = np.asarray(bonded, np.int64).reshape(-1, 2)
     key = np.minimum(i, j) * n + np.maximum(i, j)
-    is_bond = np.isin(key, np.minimum(bonded[:, 0], bonded[:, 1]) * n + np.maximum(bonded[:, 0], bonded[:, 1]))
+    is_bond = np.isin(
+        key, np.minimum(bonded[:, 0], bonded[:, 1]) * n + np.maximum(bonded[:, 0], bonded[:, 1])
+    )
     touching = ~is_bond & (gap <= 0.0)
     far = ~is_bond & (gap > 0.0) & (gap <= g_a)
     linked = np.zeros(n, bool)
     linked[bonded.ravel()] = True
     linked[i[touching | far]] = True
     linked[j[touching | far]] = True
-    return {"bonds": 2.0 * len(bonded) / n, "touching": 2.0 * int(touching.sum()) / n,
-            "far_field": 2.0 * int(far.sum()) / n,
-            "floating": float(1.0 - linked.mean())}
+    return {
+        "bonds": 2.0 * len(bonded) / n,
+        "touching": 2.0 * int(touching.sum()) / n,
+        "far_field": 2.0 * int(far.sum()) / n,
+        "floating": float(1.0 - linked.mean()),
+    }
 
 
 class Sample:
@@ -125,7 +139,7 @@ class Sample:
 
     @property
     def shape(self):
-        """"box" or "cylinder"."""
+        """ "box" or "cylinder"."""
         return self.meta.get("shape", "box")
 
     @property
@@ -162,15 +176,35 @@ class Sample:
         return len(self.bonds)
 
     def save(self, path):
-        """Write the sample to ``path`` (.npz), atomically: runs sharing a cache never read half a file."""
-        write_atomically(path, lambda fh: np.savez(fh, x=self.x, r=self.r, lo=self.lo, hi=self.hi, bonds=self.bonds,
-                                                   porosity=self.porosity, meta=json.dumps(self.meta)))
+        """Write the sample to ``path`` (.npz), atomically: runs sharing a cache never read half a
+        file."""
+        write_atomically(
+            path,
+            lambda fh: np.savez(
+                fh,
+                x=self.x,
+                r=self.r,
+                lo=self.lo,
+                hi=self.hi,
+                bonds=self.bonds,
+                porosity=self.porosity,
+                meta=json.dumps(self.meta),
+            ),
+        )
 
     @classmethod
     def load(cls, path):
         """A sample written by ``save``."""
         with np.load(path) as f:
-            return cls(f["x"], f["r"], f["lo"], f["hi"], float(f["porosity"]), json.loads(str(f["meta"])), f["bonds"])
+            return cls(
+                f["x"],
+                f["r"],
+                f["lo"],
+                f["hi"],
+                float(f["porosity"]),
+                json.loads(str(f["meta"])),
+                f["bonds"],
+            )
 
 
 def inside_faces(x, r, lo, hi, shape="box"):
@@ -191,8 +225,22 @@ def inside_faces(x, r, lo, hi, shape="box"):
     return x
 
 
-def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_mod=1e8, density=2556.0,
-                     seed=0, tol=0.005, stages=10, steps_per_stage=400, settle_steps=4000, shape="box"):
+def radius_expansion(
+    lo,
+    hi,
+    porosity,
+    psd=MAASTRICHT_PSD,
+    scale=1.0,
+    mu=0.5,
+    E_mod=1e8,
+    density=2556.0,
+    seed=0,
+    tol=0.005,
+    stages=10,
+    steps_per_stage=400,
+    settle_steps=4000,
+    shape="box",
+):
     """Fill the box lo..hi (m), or with ``shape="cylinder"`` the upright cylinder inscribed
     in it (x and y sides equal: its diameter), with grains of ``psd`` (times ``scale``) to
     ``porosity`` by radius expansion (module doc). Raises InputError with the porosity
@@ -206,8 +254,10 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
     if shape not in ("box", "cylinder"):
         raise InputError(f"radius_expansion: 'shape' must be 'box' or 'cylinder', got {shape!r}.")
     if shape == "cylinder" and not np.isclose(hi[0] - lo[0], hi[1] - lo[1], rtol=1e-9):
-        raise InputError("radius_expansion: a cylinder needs equal x and y sides (its diameter); got "
-                         f"{hi[0] - lo[0]:.4g} and {hi[1] - lo[1]:.4g} m.")
+        raise InputError(
+            "radius_expansion: a cylinder needs equal x and y sides (its diameter); got "
+            f"{hi[0] - lo[0]:.4g} and {hi[1] - lo[1]:.4g} m."
+        )
     if scale * float(np.max(psd[1])) >= (hi - lo).min():
         raise InputError("radius_expansion: the box is smaller than the largest grain; enlarge it.")
     rng = np.random.default_rng(seed)
@@ -218,41 +268,68 @@ def radius_expansion(lo, hi, porosity, psd=MAASTRICHT_PSD, scale=1.0, mu=0.5, E_
     r_full = 0.5 * draw_diameters(n, psd, scale, rng)
     fit = ((1 - porosity) * V / np.sum(4 / 3 * np.pi * r_full**3)) ** (1 / 3)
     if abs(fit - 1) > 0.1:
-        raise InputError(f"radius_expansion: {n} grains are too few to hold the PSD at this porosity (sizes would "
-                         f"change by {fit - 1:+.0%}); enlarge the box.")
+        raise InputError(
+            f"radius_expansion: {n} grains are too few to hold the PSD at this porosity (sizes "
+            "would "
+            f"change by {fit - 1:+.0%}); enlarge the box."
+        )
     r_full *= fit  # the exact solid volume
     x = lo + r_full[:, None] + rng.uniform(size=(n, 3)) * (hi - lo - 2 * r_full[:, None])
     free = {"mu": 0.0}
     if shape == "box":
-        walls = [Plane(lo, [1, 0, 0], material=free), Plane(hi, [-1, 0, 0], material=free),
-                 Plane(lo, [0, 1, 0], material=free), Plane(hi, [0, -1, 0], material=free),
-                 Plane(lo, [0, 0, 1], material=free), Plane(hi, [0, 0, -1], material=free)]
+        walls = [
+            Plane(lo, [1, 0, 0], material=free),
+            Plane(hi, [-1, 0, 0], material=free),
+            Plane(lo, [0, 1, 0], material=free),
+            Plane(hi, [0, -1, 0], material=free),
+            Plane(lo, [0, 0, 1], material=free),
+            Plane(hi, [0, 0, -1], material=free),
+        ]
     else:
         walls = [Plane(lo, [0, 0, 1], material=free), Plane(hi, [0, 0, -1], material=free)]
-        walls.append(Cylinder([c[0], c[1], lo[2]], [0, 0, 1], Rc, -Rc, hi[2] - lo[2] + Rc, material=free))
+        walls.append(
+            Cylinder([c[0], c[1], lo[2]], [0, 0, 1], Rc, -Rc, hi[2] - lo[2] + Rc, material=free)
+        )
         # centres uniform over the disc the grain's full size fits in
         rho = (Rc - r_full) * np.sqrt(rng.uniform(size=n))
         phi = rng.uniform(0.0, 2.0 * np.pi, n)
         x[:, 0], x[:, 1] = c[0] + rho * np.cos(phi), c[1] + rho * np.sin(phi)
     grains = Particles(x, r_full / 1.6, density=density)
     law = LinearLaw(E_mod=E_mod, kappa=1.5, mu=mu)
-    sim = Simulation(grains, law, walls, local_damping=0.05, initial_wall_overlap=1.0,
-                     skin=0.2 * float(np.mean(r_full)), allow_unstable_dt=True)
+    sim = Simulation(
+        grains,
+        law,
+        walls,
+        local_damping=0.05,
+        initial_wall_overlap=1.0,
+        skin=0.2 * float(np.mean(r_full)),
+        allow_unstable_dt=True,
+    )
     for k in range(1, stages + 1):
         grains.r[:] = r_full[grains.ids] * (1 / 1.6 + (1 - 1 / 1.6) * k / stages)
         grains.m[:] = density * 4 / 3 * np.pi * grains.r**3
         sim.state_changed()
         sim.set_dt(None)
         sim.run(steps_per_stage)
-    sim.alpha = 0.7   # settle as the authors consolidate
+    sim.alpha = 0.7  # settle as the authors consolidate
     sim.set_dt(None)
     sim.run(settle_steps)
     order = np.argsort(grains.ids)
     xs, rs = inside_faces(grains.x[order], grains.r[order], lo, hi, shape), grains.r[order].copy()
     reached = measured_porosity(xs, rs, lo, hi, shape)
     if abs(reached - porosity) > tol:
-        raise InputError(f"radius_expansion: porosity {porosity} cannot be reached with this PSD and mu = {mu}: "
-                         f"the packing settled at {reached:.4f} (overlaps take the rest); aim looser or lower mu.")
-    meta = {"target_porosity": porosity, "scale": scale, "mu": mu, "E_mod": E_mod, "seed": seed, "grains": n,
-            "shape": shape}
+        raise InputError(
+            f"radius_expansion: porosity {porosity} cannot be reached with this PSD and mu = {mu}: "
+            f"the packing settled at {reached:.4f} (overlaps take the rest); aim looser or lower "
+            "mu."
+        )
+    meta = {
+        "target_porosity": porosity,
+        "scale": scale,
+        "mu": mu,
+        "E_mod": E_mod,
+        "seed": seed,
+        "grains": n,
+        "shape": shape,
+    }
     return Sample(xs, rs, lo, hi, reached, meta)

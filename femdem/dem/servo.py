@@ -29,7 +29,11 @@ class Length:
 
     def __call__(self):
         ga = self.a.geometry()
-        return float(ga[self.slot] - (self.b.geometry()[self.slot_b] if self.b is not None else 0.0) + self.offset)
+        return float(
+            ga[self.slot]
+            - (self.b.geometry()[self.slot_b] if self.b is not None else 0.0)
+            + self.offset
+        )
 
 
 class Area:
@@ -46,7 +50,8 @@ class Area:
 
 
 class Servo(Fix):
-    """Moves ``wall`` so that the particles' stress on it approaches ``target`` (Pa, compression positive).
+    """Moves ``wall`` so that the particles' stress on it approaches ``target`` (Pa, compression
+    positive).
 
     The wall velocity is v = G (target - sigma) along the wall normal (towards the particles),
     with G = relax * A / (k_sum * dt) from the current wall-contact stiffness sum, so that one
@@ -62,7 +67,9 @@ class Servo(Fix):
         self.relax = positive("Servo", "relax", relax)
         self.vmax = positive("Servo", "vmax", vmax, allow_inf=True)
         if isinstance(wall, Plane) and area is None:
-            raise InputError("Servo on a Plane needs 'area' (m^2, an Area, or a callable returning it).")
+            raise InputError(
+                "Servo on a Plane needs 'area' (m^2, an Area, or a callable returning it)."
+            )
         if area is None:
             area = Area(2.0 * math.pi * (wall.hmax - wall.hmin), Length.radius(wall))
         elif not callable(area):
@@ -78,7 +85,7 @@ class Servo(Fix):
 
     @property
     def between_steps(self):
-        return not self.compiled   # (a callable area is read in Python after every step)
+        return not self.compiled  # (a callable area is read in Python after every step)
 
     def walls(self):
         lengths = self._area.lengths if self.compiled else []
@@ -86,8 +93,10 @@ class Servo(Fix):
 
     def install(self, sim):
         if not any(w is self.wall for w in sim.walls):
-            raise InputError(f"Servo: its wall '{self.wall.name}' is not in the scene; add the wall first "
-                             "(Simulation walls= or add_wall).")
+            raise InputError(
+                f"Servo: its wall '{self.wall.name}' is not in the scene; add the wall first "
+                "(Simulation walls= or add_wall)."
+            )
 
     def end_of_step(self, sim):
         self.update(sim.dt)
@@ -100,23 +109,32 @@ class Servo(Fix):
         return self.wall.normal_force / self.area()
 
     def arrays(self, walls):
-        """(ints, floats) rows of this servo for the compiled stepping, ``walls`` the scene's list."""
+        """(ints, floats) rows of this servo for the compiled stepping, ``walls`` the scene's
+        list."""
         index = {id(w): k for k, w in enumerate(walls)}
         missing = [w.name for w in self.walls() if id(w) not in index]
         if missing:
-            raise InputError(f"Servo: wall(s) {missing} of the servo or its area are not in the scene; "
-                             "add them to the Simulation's walls.")
+            raise InputError(
+                f"Servo: wall(s) {missing} of the servo or its area are not in the scene; "
+                "add them to the Simulation's walls."
+            )
         ints = [index[id(self.wall)]]
         for L in (self._area.lengths + [None, None])[:2]:
             if L is None:
                 ints += [-1, 0, -1, 0]
             else:
-                ints += [index[id(L.a)], L.slot, index[id(L.b)] if L.b is not None else -1, L.slot_b]
+                ints += [
+                    index[id(L.a)],
+                    L.slot,
+                    index[id(L.b)] if L.b is not None else -1,
+                    L.slot_b,
+                ]
         offsets = [L.offset for L in self._area.lengths] + [0.0, 0.0]
         return ints, [self.target, self.relax, self.vmax, self._area.scale, offsets[0], offsets[1]]
 
     def update(self, dt):
-        """Set the wall velocity from the last step's reaction (the Python path, for a callable area)."""
+        """Set the wall velocity from the last step's reaction (the Python path, for a callable
+        area)."""
         err = self.target - self.stress()
         k = self.wall.stiffness
         if k > 0:

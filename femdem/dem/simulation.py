@@ -8,7 +8,14 @@ import time
 import numba
 import numpy as np
 
-from ..errors import InputError, InstabilityError, StepOutgrownError, check_known, finite_array, positive
+from ..errors import (
+    InputError,
+    InstabilityError,
+    StepOutgrownError,
+    check_known,
+    finite_array,
+    positive,
+)
 from ..numba_setup import configure, ensure_configured
 from ..timing import Timer
 from . import eigen_step as EIG
@@ -22,25 +29,27 @@ from .servo import Servo
 from .walls import N_GEOM, N_REACT, PREV, Cylinder, Plane, Wall
 
 _DEFAULTS = {
-    "gravity": (0.0, 0.0, 0.0),     # m/s^2
-    "dt": None,                     # s; None: safety * stable step; "auto": that, re-derived at every list rebuild
-    "safety": 0.8,                  # fraction of the stable step used when dt is None
-    "local_damping": 0.0,           # PFC local damping coefficient alpha (0..1)
-    "viscous_damping": 0.0,         # mass-proportional damping rate, 1/s
-    "skin": None,                   # m; None: 0.2 * mean diameter
-    "reorder_every": 20,            # reorder particles by cell every this many list rebuilds
-    "allow_unstable_dt": False,     # accept dt above the stable step (then watch for blow-up)
-    "initial_wall_overlap": 0.05,   # largest initial particle-wall overlap, fraction of the radius
-    "blowup_factor": 0.5,           # energy created beyond this fraction of the energy scale is a blow-up
-    "threads": None,                # Numba threads (None: all)
-    "parallel": None,               # threaded kernels (None: from the law's parallel_min particles on, if threads > 1)
-    "timer": None,                  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
-    "step_bound": "gershgorin",     # the stable step's bound on the network's largest eigenvalue: "gershgorin"
-                                    # (row sums: guaranteed, and well below the limit) or "eigen" (power
-                                    # iteration on the same network, +10 %: femdem.dem.eigen_step)
-    "on_outgrown": "raise",         # a fixed dt above a new stable step: "raise" StepOutgrownError at that
-                                    # rebuild, or "flag" it in sim.outgrown and go on (for a driver that
-                                    # stops at a consistent point: a coupled step's end)
+    "gravity": (0.0, 0.0, 0.0),  # m/s^2
+    "dt": None,  # s; None: safety * stable step; "auto": that, re-derived at every list rebuild
+    "safety": 0.8,  # fraction of the stable step used when dt is None
+    "local_damping": 0.0,  # PFC local damping coefficient alpha (0..1)
+    "viscous_damping": 0.0,  # mass-proportional damping rate, 1/s
+    "skin": None,  # m; None: 0.2 * mean diameter
+    "reorder_every": 20,  # reorder particles by cell every this many list rebuilds
+    "allow_unstable_dt": False,  # accept dt above the stable step (then watch for blow-up)
+    "initial_wall_overlap": 0.05,  # largest initial particle-wall overlap, fraction of the radius
+    "blowup_factor": 0.5,  # energy created beyond this fraction of the energy scale is a blow-up
+    "threads": None,  # Numba threads (None: all)
+    # threaded kernels (None: from the law's parallel_min particles on, if threads > 1)
+    "parallel": None,
+    "timer": None,  # a femdem.timing.Timer to book into (shared with a coupling); None: its own
+    # the stable step's bound on the network's largest eigenvalue: "gershgorin" (row sums:
+    # guaranteed, and well below the limit) or "eigen" (power iteration on the same network,
+    # +10 %: femdem.dem.eigen_step)
+    "step_bound": "gershgorin",
+    # a fixed dt above a new stable step: "raise" StepOutgrownError at that rebuild, or "flag" it in
+    # sim.outgrown and go on (for a driver that stops at a consistent point: a coupled step's end)
+    "on_outgrown": "raise",
 }
 
 # steps between re-cuts of the threaded pair kernel's chunks to the contacts of the moment
@@ -72,7 +81,10 @@ def last_level_cache_bytes():
         try:
             with open(os.path.join(root, entry, "size")) as fh:
                 text = fh.read().strip().upper()
-            sizes.append(int(text.rstrip("KMG")) * {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1))
+            sizes.append(
+                int(text.rstrip("KMG"))
+                * {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(text[-1:], 1)
+            )
         except (OSError, ValueError):
             continue
     return max(sizes) if sizes else 32 << 20
@@ -132,37 +144,57 @@ class Simulation:
         self.walls = list(walls)
         for wall in self.walls:
             if not isinstance(wall, Wall):
-                raise InputError(f"Simulation: walls must be femdem.dem walls (Plane, Cylinder, Revolution), "
-                                 f"got {type(wall).__name__}.")
+                raise InputError(
+                    f"Simulation: walls must be femdem.dem walls (Plane, Cylinder, Revolution), "
+                    f"got {type(wall).__name__}."
+                )
         self.fixes = []
         if any(not isinstance(s, Servo) for s in servos):
-            raise InputError("Simulation: each of 'servos' must be a femdem.dem.Servo (other fixes go in 'fixes').")
+            raise InputError(
+                "Simulation: each of 'servos' must be a femdem.dem.Servo (other fixes go in "
+                "'fixes')."
+            )
         for fix in list(servos) + list(fixes):
             self.add_fix(fix)
-        self.gravity = finite_array("Simulation", "gravity", np.asarray(opt["gravity"], float).reshape(1, 3), (3,))[0]
+        self.gravity = finite_array(
+            "Simulation", "gravity", np.asarray(opt["gravity"], float).reshape(1, 3), (3,)
+        )[0]
         self.safety = positive("Simulation", "safety", opt["safety"])
         self.alpha = positive("Simulation", "local_damping", opt["local_damping"], allow_zero=True)
         if self.alpha >= 1.0:
-            raise InputError("Simulation: 'local_damping' must be below 1 (PFC uses 0.7 for statics).")
-        self.visc = positive("Simulation", "viscous_damping", opt["viscous_damping"], allow_zero=True)
+            raise InputError(
+                "Simulation: 'local_damping' must be below 1 (PFC uses 0.7 for statics)."
+            )
+        self.visc = positive(
+            "Simulation", "viscous_damping", opt["viscous_damping"], allow_zero=True
+        )
         self.allow_unstable = bool(opt["allow_unstable_dt"])
         self.blowup_factor = positive("Simulation", "blowup_factor", opt["blowup_factor"])
         self.reorder_every = int(opt["reorder_every"])
         if opt["on_outgrown"] not in ("raise", "flag"):
-            raise InputError(f"Simulation: 'on_outgrown' must be 'raise' or 'flag', got {opt['on_outgrown']!r}.")
+            raise InputError(
+                f"Simulation: 'on_outgrown' must be 'raise' or 'flag', got {opt['on_outgrown']!r}."
+            )
         self.on_outgrown = opt["on_outgrown"]
         if opt["step_bound"] not in ("gershgorin", "eigen"):
-            raise InputError(f"Simulation: 'step_bound' must be 'gershgorin' or 'eigen', got {opt['step_bound']!r}.")
+            raise InputError(
+                "Simulation: 'step_bound' must be 'gershgorin' or 'eigen', got "
+                f"{opt['step_bound']!r}."
+            )
         self.step_bound = opt["step_bound"]
-        self.outgrown = None   # with on_outgrown="flag": why the fixed step no longer holds (str)
-        ensure_configured()   # femdem.configure()'s defaults unless the script called it (the
+        self.outgrown = None  # with on_outgrown="flag": why the fixed step no longer holds (str)
+        ensure_configured()  # femdem.configure()'s defaults unless the script called it (the
         # reordering at the first list build runs a parallel kernel before the neighbour search)
-        if opt["threads"] is not None:   # process-wide, as femdem.configure(threads=...)
+        if opt["threads"] is not None:  # process-wide, as femdem.configure(threads=...)
             configure(threads=opt["threads"], threading_layer=None)
         d_mean = 2.0 * float(np.mean(self.p.r))
-        self.skin = positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
+        self.skin = (
+            positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
+        )
         self.reach = float(law.interaction_range)
-        self.wall_tol = positive("Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True)
+        self.wall_tol = positive(
+            "Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True
+        )
         self.check_walls(self.walls, self.wall_tol)
 
         n, nh = self.p.n, law.n_history
@@ -177,12 +209,15 @@ class Simulation:
         self.rebuilds = 0
         self.timers = opt["timer"] if opt["timer"] is not None else Timer()
         self._timed_from = 0
-        # the threads and the cache the chunks are cut for (kept, so a resumed run cuts the same chunks)
+        # the threads and the cache the chunks are cut for
+        # (kept, so a resumed run cuts the same chunks)
         self.nthreads = numba.get_num_threads()
         self.cache_bytes = last_level_cache_bytes()
         self.nchunks = max(1, min(n, 4 * self.nthreads))
         par = opt["parallel"]
-        self.parallel = bool(par) if par is not None else (n >= law.parallel_min and self.nthreads > 1)
+        self.parallel = (
+            bool(par) if par is not None else (n >= law.parallel_min and self.nthreads > 1)
+        )
         self._stats = np.zeros(ST.N_STATS)
         self.active_pairs = 0
         # per-particle wall force, torque and contact count of the step (scratch)
@@ -208,8 +243,11 @@ class Simulation:
     # ------------------------------------------------------------------ set-up checks
     def _wall_arrays(self):
         law, nw = self.law, len(self.walls)
-        self.wparams = np.array([law.wall_params(wl.material) for wl in self.walls]).reshape(nw, -1) \
-            if nw else np.zeros((0, law.params.size))
+        self.wparams = (
+            np.array([law.wall_params(wl.material) for wl in self.walls]).reshape(nw, -1)
+            if nw
+            else np.zeros((0, law.params.size))
+        )
         self.wkind = np.array([wl.kind for wl in self.walls], dtype=np.int64)
         self._int_out = np.zeros((self.nchunks, nw * N_REACT + K.N_E))
         self._react = np.zeros((nw, N_REACT))
@@ -225,7 +263,8 @@ class Simulation:
                     f"Simulation: particle {k} (radius {r[k]:.4g} m) overlaps wall '{wl.name}' by "
                     f"{over[k]:.4g} m{' (its activation gap counted)' if wl.gap else ''} {when} "
                     f"({bad.size} particles overlap more than "
-                    f"initial_wall_overlap={tol} of their radius). Move the wall or the particles apart."
+                    f"initial_wall_overlap={tol} of their radius). Move the wall or the particles "
+                    "apart."
                 )
         planes = [wl for wl in self.walls if isinstance(wl, Plane)]
         for a in range(len(planes)):
@@ -235,8 +274,10 @@ class Simulation:
                     gap = float(np.dot(pb.point - pa.point, pa.normal))
                     if gap < 2.0 * r.min():
                         raise InputError(
-                            f"Simulation: walls '{pa.name}' and '{pb.name}' face each other {gap:.4g} m apart, "
-                            f"less than the smallest particle diameter {2 * r.min():.4g} m: they overlap. "
+                            f"Simulation: walls '{pa.name}' and '{pb.name}' face each other "
+                            f"{gap:.4g} m apart, "
+                            f"less than the smallest particle diameter {2 * r.min():.4g} m: they "
+                            "overlap. "
                             "Move them apart."
                         )
 
@@ -246,7 +287,9 @@ class Simulation:
         more than ``tol`` of their radius. The stable step is re-derived; a ``dt`` above it is
         refused as in set_dt."""
         if not isinstance(wall, Wall):
-            raise InputError(f"Simulation.add_wall: expected a femdem.dem wall, got {type(wall).__name__}.")
+            raise InputError(
+                f"Simulation.add_wall: expected a femdem.dem wall, got {type(wall).__name__}."
+            )
         if any(wl is wall for wl in self.walls):
             raise InputError(f"Simulation.add_wall: wall '{wall.name}' is already in the scene.")
         self.check_walls([wall], tol, when="where it is put in")
@@ -262,7 +305,9 @@ class Simulation:
         leaves with it, so the energy ledger restarts."""
         k = next((i for i, wl in enumerate(self.walls) if wl is wall), None)
         if k is None:
-            raise InputError(f"Simulation.remove_wall: wall '{getattr(wall, 'name', wall)}' is not in the scene.")
+            raise InputError(
+                f"Simulation.remove_wall: wall '{getattr(wall, 'name', wall)}' is not in the scene."
+            )
         del self.walls[k]
         for fix in [f for f in self.fixes if any(w is wall for w in f.walls())]:
             self.remove_fix(fix)
@@ -277,8 +322,11 @@ class Simulation:
         """Put ``fix`` (a femdem.dem.fixes.Fix: a servo, a dead load, ...) into the scene; its
         ``install`` hook checks that it fits and applies what it sets once."""
         if not isinstance(fix, Fix):
-            raise InputError(f"Simulation.add_fix: expected a femdem.dem.fixes.Fix (a Servo, a DeadLoad, ...), got "
-                             f"{type(fix).__name__}.")
+            raise InputError(
+                "Simulation.add_fix: expected a femdem.dem.fixes.Fix (a Servo, a DeadLoad, ...), "
+                "got "
+                f"{type(fix).__name__}."
+            )
         if any(f is fix for f in self.fixes):
             raise InputError(f"Simulation.add_fix: this {fix.name} is already in the scene.")
         fix.install(self)
@@ -288,7 +336,9 @@ class Simulation:
         """Take ``fix`` out of the scene; its ``uninstall`` hook undoes what it set."""
         k = next((i for i, f in enumerate(self.fixes) if f is fix), None)
         if k is None:
-            raise InputError(f"Simulation.remove_fix: this {getattr(fix, 'name', fix)} is not in the scene.")
+            raise InputError(
+                f"Simulation.remove_fix: this {getattr(fix, 'name', fix)} is not in the scene."
+            )
         fix.uninstall(self)
         del self.fixes[k]
 
@@ -302,7 +352,9 @@ class Simulation:
     def servos(self, servos):
         servos = list(servos)
         if any(not isinstance(s, Servo) for s in servos):
-            raise InputError("Simulation.servos: each must be a femdem.dem.Servo (other fixes: add_fix).")
+            raise InputError(
+                "Simulation.servos: each must be a femdem.dem.Servo (other fixes: add_fix)."
+            )
         for s in self.servos:
             self.remove_fix(s)
         for s in servos:
@@ -324,7 +376,10 @@ class Simulation:
             raise InputError(f"Simulation: 'dt' must be a step in s, None or 'auto', got {dt!r}.")
         if dt is None:
             if not math.isfinite(self.dt_stable):
-                raise InputError("Simulation: no contacts are within reach, so the stable step is unbounded; give 'dt'.")
+                raise InputError(
+                    "Simulation: no contacts are within reach, so the stable step is unbounded; "
+                    "give 'dt'."
+                )
             self.dt = self.safety * self.dt_stable
             return
         dt = positive("Simulation", "dt", dt)
@@ -361,10 +416,23 @@ class Simulation:
         rr = np.full(2, r)
         im = np.full(2, self.p.inv_mass()[k])
         ii = np.full(2, self.p.inv_inertia()[k])
-        rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams[:0], self.wkind[:0],
-                                np.zeros((0, N_GEOM)), np.zeros((0, 3)), x, rr, im, ii, np.ones(2),
-                                np.array([0, 1, 1], np.int64), np.array([1], np.int32), self.reach + self.skin,
-                                self.skin)
+        rows = K.stiffness_rows(
+            self.law.pair_stiffness,
+            self.law.params,
+            self.wparams[:0],
+            self.wkind[:0],
+            np.zeros((0, N_GEOM)),
+            np.zeros((0, 3)),
+            x,
+            rr,
+            im,
+            ii,
+            np.ones(2),
+            np.array([0, 1, 1], np.int64),
+            np.array([1], np.int32),
+            self.reach + self.skin,
+            self.skin,
+        )
         lam = float(rows.max()) * (1.0 + self.alpha)
         return 2.0 / math.sqrt(lam) if lam > 0 else math.inf
 
@@ -423,11 +491,33 @@ class Simulation:
         touching, walls within the skin; each grain's pairs completed over the ranks."""
         g, v = self.wall_geometry()
         p, ps, n = self.p, self.law.pair_stiffness, self.domain.owned_rows()
-        acc_t, acc_r = K.stiffness_pair_sums(ps, self.law.params, p.x, p.r, inv_m, inv_i, p.share, self.row_start,
-                                             self.nbr, self.reach + self.skin)
+        acc_t, acc_r = K.stiffness_pair_sums(
+            ps,
+            self.law.params,
+            p.x,
+            p.r,
+            inv_m,
+            inv_i,
+            p.share,
+            self.row_start,
+            self.nbr,
+            self.reach + self.skin,
+        )
         acc_t, acc_r = self.domain.to_owners(acc_t), self.domain.to_owners(acc_r)
-        return K.stiffness_rows_from(ps, acc_t[:n], acc_r[:n], self.wparams, self.wkind, g, v, p.x[:n], p.r[:n],
-                                     inv_m[:n], inv_i[:n], self.skin)
+        return K.stiffness_rows_from(
+            ps,
+            acc_t[:n],
+            acc_r[:n],
+            self.wparams,
+            self.wkind,
+            g,
+            v,
+            p.x[:n],
+            p.r[:n],
+            inv_m[:n],
+            inv_i[:n],
+            self.skin,
+        )
 
     def grains_moved(self):
         """After positions or velocities of owned grains were set by hand between steps (a
@@ -445,17 +535,78 @@ class Simulation:
     # attributes (femdem.io.records). Raise a component's version when its fields change.
     RESTART = {
         "particles": (1, ("p", "inv_m", "inv_i", "_mr2")),
-        "list": (1, ("row_start", "nbr", "rev_start", "rev_k", "hist", "touch", "cf", "events", "flip", "x_ref",
-                     "reach", "skin", "rebuilds", "reorder_every", "_chunks", "_chunked_at")),
-        "walls": (1, ("walls", "wparams", "wkind", "whist", "_wall_rows", "_wall_start", "_wref", "_fw", "_tw",
-                      "_ncw", "_react", "wall_tol")),
+        "list": (
+            1,
+            (
+                "row_start",
+                "nbr",
+                "rev_start",
+                "rev_k",
+                "hist",
+                "touch",
+                "cf",
+                "events",
+                "flip",
+                "x_ref",
+                "reach",
+                "skin",
+                "rebuilds",
+                "reorder_every",
+                "_chunks",
+                "_chunked_at",
+            ),
+        ),
+        "walls": (
+            1,
+            (
+                "walls",
+                "wparams",
+                "wkind",
+                "whist",
+                "_wall_rows",
+                "_wall_start",
+                "_wref",
+                "_fw",
+                "_tw",
+                "_ncw",
+                "_react",
+                "wall_tol",
+            ),
+        ),
         "fixes": (1, ("fixes",)),
         "ledger": (1, ("_L", "_driven_extra", "_lock_extra")),
         "law": (1, ("law", "law_state")),
-        "run": (1, ("steps", "time", "dt", "dt_stable", "dt_changes", "auto_dt", "safety", "step_bound", "alpha",
-                    "visc", "gravity", "allow_unstable", "blowup_factor", "on_outgrown", "outgrown", "timers",
-                    "_timed_from", "nchunks", "nthreads", "parallel", "cache_bytes", "_pair_out", "_int_out",
-                    "_stats", "active_pairs", "unconverged_returns")),
+        "run": (
+            1,
+            (
+                "steps",
+                "time",
+                "dt",
+                "dt_stable",
+                "dt_changes",
+                "auto_dt",
+                "safety",
+                "step_bound",
+                "alpha",
+                "visc",
+                "gravity",
+                "allow_unstable",
+                "blowup_factor",
+                "on_outgrown",
+                "outgrown",
+                "timers",
+                "_timed_from",
+                "nchunks",
+                "nthreads",
+                "parallel",
+                "cache_bytes",
+                "_pair_out",
+                "_int_out",
+                "_stats",
+                "active_pairs",
+                "unconverged_returns",
+            ),
+        ),
     }
     # made again after a restart: the compiled stepping, the domain, the carriers (their
     # owners register them again)
@@ -465,6 +616,7 @@ class Simulation:
         """The Simulation as restart records, one per component of ``RESTART``; attributes a
         script set on it travel in a "script" dict as they are."""
         from ..io import records
+
         state = {k: v for k, v in self.__dict__.items() if k not in self.TRANSIENT}
         out = {}
         for name, (version, attrs) in self.RESTART.items():
@@ -474,10 +626,13 @@ class Simulation:
 
     def __setstate__(self, state):
         from ..io import records
+
         where = f"{type(self).__name__} checkpoint"
         if "script" not in state:
-            raise InputError(f"{where}: saved before the restart records (by a femdem of before 2026-12-24, "
-                             "commit b7c47e3 or older); start the run afresh, or resume with that femdem.")
+            raise InputError(
+                f"{where}: saved before the restart records (by a femdem of before 2026-12-24, "
+                "commit b7c47e3 or older); start the run afresh, or resume with that femdem."
+            )
         for name, (version, attrs) in self.RESTART.items():
             self.__dict__.update(records.read(state.get(name), name, version, attrs, where))
         self.__dict__.update(state["script"])
@@ -491,7 +646,12 @@ class Simulation:
         t0 = time.perf_counter()
         p = self.p
         n = p.n
-        old_row_start, old_nbr, old_hist, old_touch = self.row_start, self.nbr, self.hist, self.touch
+        old_row_start, old_nbr, old_hist, old_touch = (
+            self.row_start,
+            self.nbr,
+            self.hist,
+            self.touch,
+        )
         # what the new list replaces and the history transfer does not read goes first (the
         # peak memory is at this rebuild, old and new lists side by side)
         self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
@@ -509,7 +669,18 @@ class Simulation:
         hist = np.zeros((nbr.size, self.law.n_history))
         touch = np.zeros(nbr.size, np.uint8)
         if old_nbr.size:
-            transfer_history(row_start, nbr, old_row_start, old_nbr, old_of_new, old_hist, old_touch, self.flip, hist, touch)
+            transfer_history(
+                row_start,
+                nbr,
+                old_row_start,
+                old_nbr,
+                old_of_new,
+                old_hist,
+                old_touch,
+                self.flip,
+                hist,
+                touch,
+            )
         self.row_start, self.nbr, self.rev_start, self.rev_k = row_start, nbr, rev_start, rev_k
         self.hist, self.touch = hist, touch
         self.cf = np.zeros((nbr.size, K.N_CF))
@@ -518,7 +689,7 @@ class Simulation:
         self.x_ref = p.x.copy()
         self.inv_m = p.inv_mass()
         self.inv_i = p.inv_inertia()
-        self._chunks = self._cut_chunks()   # (after the arrays whose bytes decide the kind)
+        self._chunks = self._cut_chunks()  # (after the arrays whose bytes decide the kind)
         self._chunked_at = self.steps
         self._mr2 = float(np.sum(p.m * p.r**2))
         self._wall_lists()
@@ -528,12 +699,19 @@ class Simulation:
     def _cut_chunks(self):
         """The chunks of the step's kernels (``kernels.step_chunks``; one run per thread; shared
         by the kernels when the scene outgrows the cache, SHARED_CHUNKS_CACHES)."""
-        return K.step_chunks(self.row_start, self.touch, self.rev_start, self.rev_k, self.nchunks,
-                             self.nthreads if self.parallel else 1,
-                             self.state_bytes() > SHARED_CHUNKS_CACHES * self.cache_bytes)
+        return K.step_chunks(
+            self.row_start,
+            self.touch,
+            self.rev_start,
+            self.rev_k,
+            self.nchunks,
+            self.nthreads if self.parallel else 1,
+            self.state_bytes() > SHARED_CHUNKS_CACHES * self.cache_bytes,
+        )
 
     def state_changed(self):
-        """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks the
+        """Call after changing radii, masses, shares or flags by hand: rebuilds the list, re-checks
+        the
         step and restarts the energy ledger (the change did work the ledger cannot see)."""
         self.p.inertia = 0.4 * self.p.m * self.p.r**2
         self.rebuild_list(reorder=False)
@@ -550,9 +728,23 @@ class Simulation:
             lam = self.network_eigenvalue()
         else:
             g, v = self.wall_geometry()
-            rows = K.stiffness_rows(self.law.pair_stiffness, self.law.params, self.wparams, self.wkind, g, v,
-                                    self.p.x, self.p.r, self.p.inv_mass(), self.p.inv_inertia(), self.p.share,
-                                    self.row_start, self.nbr, self.reach + self.skin, self.skin)
+            rows = K.stiffness_rows(
+                self.law.pair_stiffness,
+                self.law.params,
+                self.wparams,
+                self.wkind,
+                g,
+                v,
+                self.p.x,
+                self.p.r,
+                self.p.inv_mass(),
+                self.p.inv_inertia(),
+                self.p.share,
+                self.row_start,
+                self.nbr,
+                self.reach + self.skin,
+                self.skin,
+            )
             lam = float(rows.max()) if rows.size else 0.0
         # local damping adds alpha |F| to the restoring force when the velocity opposes it
         lam *= 1.0 + self.alpha
@@ -567,18 +759,42 @@ class Simulation:
         g, v = self.wall_geometry()
         sm, si = np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia())
         apply = EIG.network_operator(self.law)
-        args = (self.law.params, self.wparams, self.wkind, g, v, p.x, p.r, sm, si, p.share, self.row_start, self.nbr,
-                self.reach + self.skin, self.skin, n)
+        args = (
+            self.law.params,
+            self.wparams,
+            self.wkind,
+            g,
+            v,
+            p.x,
+            p.r,
+            sm,
+            si,
+            p.share,
+            self.row_start,
+            self.nbr,
+            self.reach + self.skin,
+            self.skin,
+            n,
+        )
         full, full_y = np.empty((p.n, 6)), np.empty((p.n, 6))
 
-        def operator(X, Y):   # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
+        def operator(
+            X, Y
+        ):  # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
             full[:] = self.domain.to_ghosts(X)
             apply(*args, full, full_y)
             Y[:] = self.domain.to_owners(full_y)
 
-        active = np.concatenate([np.repeat(sm[:n, None] > 0, 3, axis=1), np.repeat(si[:n, None] > 0, 3, axis=1)], axis=1)
-        lam, _ = EIG.largest_eigenvalue(operator, EIG.start_vector(p.ids[:n]), active, iterations,
-                                        dot=lambda a, b: self.domain.sum(float(np.sum(a * b))))
+        active = np.concatenate(
+            [np.repeat(sm[:n, None] > 0, 3, axis=1), np.repeat(si[:n, None] > 0, 3, axis=1)], axis=1
+        )
+        lam, _ = EIG.largest_eigenvalue(
+            operator,
+            EIG.start_vector(p.ids[:n]),
+            active,
+            iterations,
+            dot=lambda a, b: self.domain.sum(float(np.sum(a * b))),
+        )
         return lam * (1.0 + margin)
 
     # ------------------------------------------------------------------ stepping
@@ -595,9 +811,26 @@ class Simulation:
         p = self.p
         if into is None:
             into = (np.zeros((p.n, 3)), np.zeros((p.n, 3)), np.zeros(p.n, p.ncontact.dtype))
-        self.law.pair_kernel(self.parallel)(self.law.params, p.x, p.v, p.w, p.r, self.inv_m, p.share, self.row_start,
-                                            self.nbr, self.hist, self.touch, self.cf, *into, self.events, self.reach,
-                                            dt, self._chunks[0], self._pair_out)
+        self.law.pair_kernel(self.parallel)(
+            self.law.params,
+            p.x,
+            p.v,
+            p.w,
+            p.r,
+            self.inv_m,
+            p.share,
+            self.row_start,
+            self.nbr,
+            self.hist,
+            self.touch,
+            self.cf,
+            *into,
+            self.events,
+            self.reach,
+            dt,
+            self._chunks[0],
+            self._pair_out,
+        )
         return into
 
     def _after_pair_events(self, when):
@@ -632,10 +865,10 @@ class Simulation:
         p = self.p
         rows = rows[(p.flags[rows] & SPIN_LOCKED) == 0]
         e = 0.5 * float(np.sum(p.inertia[rows] * np.sum(p.w[rows] ** 2, axis=1)))
-        if self._L[ST.L_COUNT] > 0:   # (the same on every rank: the ledger is the scene's)
-            self._book("dissipated_bond", self.domain.sum(e))   # with the step that broke the bond
+        if self._L[ST.L_COUNT] > 0:  # (the same on every rank: the ledger is the scene's)
+            self._book("dissipated_bond", self.domain.sum(e))  # with the step that broke the bond
         else:
-            self._lock_extra += e   # (added over the ranks with the next step)
+            self._lock_extra += e  # (added over the ranks with the next step)
         p.flags[rows] |= SPIN_LOCKED
         p.w[rows] = 0.0
         self.inv_i[rows] = 0.0
@@ -648,6 +881,7 @@ class Simulation:
         bar = None
         if progress:
             from ..io.progress import progress_bar
+
             bar = progress_bar(nsteps, desc)
         left = int(nsteps)
         while left > 0:
@@ -670,7 +904,7 @@ class Simulation:
         once per combination: the look-up costs more than a small scene's step)."""
         key = (self.parallel, self._damped())
         cache = self.__dict__.get("_stepping")
-        if cache is None or cache["law"] is not self.law:   # (a law swapped in by hand)
+        if cache is None or cache["law"] is not self.law:  # (a law swapped in by hand)
             cache = self._stepping = {"law": self.law}
         if key not in cache:
             cache[key] = ST.advance_function(self.law, *key)
@@ -683,8 +917,10 @@ class Simulation:
         if not servos or self._between_steps():
             return _NO_SERVOS
         rows = [s.arrays(self.walls) for s in servos]
-        return (np.array([r[0] for r in rows], np.int64).reshape(-1, ST.N_SERVO_I),
-                np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F))
+        return (
+            np.array([r[0] for r in rows], np.int64).reshape(-1, ST.N_SERVO_I),
+            np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F),
+        )
 
     def _between_steps(self):
         """Whether a fix needs Python after every step."""
@@ -695,8 +931,10 @@ class Simulation:
         events, errors). Returns the steps taken."""
         p = self.p
         if self._between_steps():
-            nsteps = 1   # (a fix is then called here after every step)
-        if self.parallel:   # (at fixed step counts: a run cut into other calls sums in the same chunks)
+            nsteps = 1  # (a fix is then called here after every step)
+        if (
+            self.parallel
+        ):  # (at fixed step counts: a run cut into other calls sums in the same chunks)
             if self.steps - self._chunked_at >= RECHUNK_STEPS:
                 self._chunks = self._cut_chunks()
                 self._chunked_at = self.steps
@@ -704,7 +942,12 @@ class Simulation:
         g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
         scal = np.zeros(ST.N_SCAL)
-        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = self.dt, self.alpha, self.visc, self.reach
+        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = (
+            self.dt,
+            self.alpha,
+            self.visc,
+            self.reach,
+        )
         scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
         scal[ST.S_BLOWUP] = self.blowup_factor
         # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
@@ -717,19 +960,68 @@ class Simulation:
         fn = self._stepping_function()
         before = self._stats.copy()
         t0 = time.perf_counter()
-        if any(wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin for k, wl in enumerate(self.walls)):
-            self._wall_lists()   # walls moved by hand since their lists were made
-        k, status = fn(int(nsteps), self.law.params, self.wparams, self.wkind, g, wv, self._wref,
-                       self.whist, self._wall_start, self._wall_rows, self._react, p.x, p.v, p.w, p.f, p.t, p.r, p.m,
-                       self.inv_m, self.inv_i, p.flags, self.x_ref, p.ncontact, p.f_ext, p.share, self._fw, self._tw,
-                       self._ncw, self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist,
-                       self.touch, self.cf, self.events, self.gravity, scal, sv_i, sv_f, self._L, clock, self._stats,
-                       self._chunks, self._pair_out, self._int_out)
+        if any(
+            wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin
+            for k, wl in enumerate(self.walls)
+        ):
+            self._wall_lists()  # walls moved by hand since their lists were made
+        k, status = fn(
+            int(nsteps),
+            self.law.params,
+            self.wparams,
+            self.wkind,
+            g,
+            wv,
+            self._wref,
+            self.whist,
+            self._wall_start,
+            self._wall_rows,
+            self._react,
+            p.x,
+            p.v,
+            p.w,
+            p.f,
+            p.t,
+            p.r,
+            p.m,
+            self.inv_m,
+            self.inv_i,
+            p.flags,
+            self.x_ref,
+            p.ncontact,
+            p.f_ext,
+            p.share,
+            self._fw,
+            self._tw,
+            self._ncw,
+            self.row_start,
+            self.nbr,
+            self.rev_start,
+            self.rev_k,
+            self.hist,
+            self.touch,
+            self.cf,
+            self.events,
+            self.gravity,
+            scal,
+            sv_i,
+            sv_f,
+            self._L,
+            clock,
+            self._stats,
+            self._chunks,
+            self._pair_out,
+            self._int_out,
+        )
         wall = time.perf_counter() - t0
         d = self._stats - before
         per_cycle = wall / d[ST.T_CALL] if d[ST.T_CALL] > 0 else 0.0
-        for name, slot in (("pairs", ST.T_PAIRS), ("integrate", ST.T_INTEGRATE), ("walls", ST.T_WALLS),
-                           ("ledger", ST.T_LEDGER)):
+        for name, slot in (
+            ("pairs", ST.T_PAIRS),
+            ("integrate", ST.T_INTEGRATE),
+            ("walls", ST.T_WALLS),
+            ("ledger", ST.T_LEDGER),
+        ):
             self.timers[name] += d[slot] * per_cycle
         self.time = float(clock[0])
         self.steps += int(k)
@@ -742,9 +1034,13 @@ class Simulation:
                 fix.end_of_step(self)
         # (a step that broke bonds may also have ended the call for a rebuild or the walls)
         self._after_pair_events(float(clock[1]))
-        self._end_call(status, g, wv,
-                       status == ST.REBUILD or (status != ST.DONE and
-                                                K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2))
+        self._end_call(
+            status,
+            g,
+            wv,
+            status == ST.REBUILD
+            or (status != ST.DONE and K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2),
+        )
         return int(k)
 
     def _culprit(self):
@@ -753,18 +1049,31 @@ class Simulation:
         bad = ~np.isfinite(p.x).all(axis=1) | ~np.isfinite(p.v).all(axis=1)
         speed = np.linalg.norm(np.where(bad[:, None], 0.0, p.v), axis=1)
         i = int(np.argmax(bad)) if bad.any() else int(np.argmax(speed))
-        where = (f"grain id {int(p.ids[i])} (non-finite)" if bad[i] else
-                 f"grain id {int(p.ids[i])} at ({', '.join(f'{c:.4g}' for c in p.x[i])}) m, {speed[i]:.3g} m/s")
+        where = (
+            f"grain id {int(p.ids[i])} (non-finite)"
+            if bad[i]
+            else f"grain id {int(p.ids[i])} at ({', '.join(f'{c:.4g}' for c in p.x[i])}) m, "
+            f"{speed[i]:.3g} m/s"
+        )
         walls = max((float(np.linalg.norm(w.velocity)) for w in self.walls), default=0.0)
         if self.dt > self.dt_stable:
-            cause = (f"the step: dt = {self.dt:.4g} s is above the stable step {self.dt_stable:.4g} s; lower 'dt' "
-                     "(or drop allow_unstable_dt)")
+            cause = (
+                f"the step: dt = {self.dt:.4g} s is above the stable step {self.dt_stable:.4g} s; "
+                "lower 'dt' "
+                "(or drop allow_unstable_dt)"
+            )
         elif walls * self.dt > 0.05 * float(p.r.min()):
-            cause = (f"the rate: a wall moves {walls:.3g} m/s, {walls * self.dt / p.r.min():.2g} of the smallest "
-                     "radius a step; slow it")
+            cause = (
+                f"the rate: a wall moves {walls:.3g} m/s, {walls * self.dt / p.r.min():.2g} of the "
+                "smallest "
+                "radius a step; slow it"
+            )
         else:
-            cause = (f"a stiffness the stable step ({self.dt_stable:.4g} s, dt = {self.dt:.4g} s) does not cover: a "
-                     "wall's or an outside force's; lower 'safety' or the wall's stiffness")
+            cause = (
+                f"a stiffness the stable step ({self.dt_stable:.4g} s, dt = {self.dt:.4g} s) does "
+                "not cover: a "
+                "wall's or an outside force's; lower 'safety' or the wall's stiffness"
+            )
         return f"first {where}; likely cause {cause}."
 
     def _end_call(self, status, g, wv, rebuild):
@@ -773,30 +1082,41 @@ class Simulation:
         and the stable step are renewed."""
         for wi, wl in enumerate(self.walls):
             wl.set_geometry(g[wi], wv[wi])
-            wl.moved = g[wi, PREV:PREV + 4].copy()
+            wl.moved = g[wi, PREV : PREV + 4].copy()
             wl.set_reaction(self._react[wi])
         who = type(self).__name__
         if status == ST.CLOSED:
             wl = next(w for w in self.walls if isinstance(w, Cylinder) and w.radius <= 0)
-            raise InputError(f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity.")
+            raise InputError(
+                f"Cylinder '{wl.name}': radius reached {wl.radius:g} m; lower its radial_velocity."
+            )
         if status == ST.NONFINITE:
             raise InstabilityError(
-                f"{who}: non-finite particle positions at step {self.steps} (t = {self.time:.6g} s); "
-                f"{self._culprit()}")
+                f"{who}: non-finite particle positions at step {self.steps} (t = {self.time:.6g} "
+                "s); "
+                f"{self._culprit()}"
+            )
         if status == ST.BLOWUP:
             bal = self.energy_balance()
             raise InstabilityError(
                 f"{who}: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
-                f"{bal['created']:.4g} J created from nothing against an energy scale of {bal['scale']:.4g} J; "
-                f"{self._culprit()}")
+                f"{bal['created']:.4g} J created from nothing against an energy scale of "
+                f"{bal['scale']:.4g} J; "
+                f"{self._culprit()}"
+            )
         if status == ST.WALLS:
             self._wall_lists()
         if rebuild:
-            self.rebuild_list(reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0)
+            self.rebuild_list(
+                reorder=self.reorder_every > 0 and self.rebuilds % self.reorder_every == 0
+            )
             self.refresh_stable_step()
             if not self.auto_dt and self.dt > self.dt_stable and not self.allow_unstable:
-                why = (f"{who}: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} s, "
-                       f"below dt = {self.dt:.4g} s (contacts stiffened).")
+                why = (
+                    f"{who}: at t = {self.time:.6g} s the stable step fell to {self.dt_stable:.4g} "
+                    "s, "
+                    f"below dt = {self.dt:.4g} s (contacts stiffened)."
+                )
                 if self.on_outgrown == "raise":
                     raise StepOutgrownError(why + " Restart with a smaller 'dt'.")
                 if self.outgrown is None:
@@ -818,7 +1138,11 @@ class Simulation:
     def take_ledger(self, state):
         """Go on with the books ``state`` of ``ledger_state()``."""
         L, driven, lock = state
-        self._L, self._driven_extra, self._lock_extra = np.array(L, float), float(driven), float(lock)
+        self._L, self._driven_extra, self._lock_extra = (
+            np.array(L, float),
+            float(driven),
+            float(lock),
+        )
 
     def _book(self, name, amount):
         """Add ``amount`` (J) to the last step's increment ``name`` (and its running sum)."""
@@ -827,11 +1151,12 @@ class Simulation:
         L[ST.ACC + q] += amount
         L[ST.LAST + q] += amount
         if L[ST.L_COUNT] == 1:
-            L[ST.FIRST + q] += amount   # the first step is also the last
+            L[ST.FIRST + q] += amount  # the first step is also the last
 
     def add_driven_work(self, work):
         """Work (J) done on the DEM by driven particles moved by hand between steps (the
-        kernel counts what they do moving at their prescribed velocity); booked with the next step."""
+        kernel counts what they do moving at their prescribed velocity); booked with the next
+        step."""
         self._driven_extra += float(work)
 
     def constrain(self, rows, dv, v_before):
@@ -848,11 +1173,17 @@ class Simulation:
         dvm = 0.5 * dv
         fd = -self.alpha * np.abs(p.f[rows]) * np.sign(v_before) - self.visc * m * v_before
         # (spread over ranks: every rank its own rows, the ledger's the sums)
-        books = self.domain.sum(np.array([dt * float(np.sum(m * self.gravity * dvm)),
-                                         dt * float(np.sum(p.f_ext[rows] * dvm)),
-                                         -dt * float(np.sum(fd * dvm)),
-                                         float(np.sum(m * dv * (vm + dvm))),
-                                         0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm ** 2)))]))
+        books = self.domain.sum(
+            np.array(
+                [
+                    dt * float(np.sum(m * self.gravity * dvm)),
+                    dt * float(np.sum(p.f_ext[rows] * dvm)),
+                    -dt * float(np.sum(fd * dvm)),
+                    float(np.sum(m * dv * (vm + dvm))),
+                    0.5 * float(np.sum(m * ((vm + dvm) ** 2 - vm**2))),
+                ]
+            )
+        )
         self._book("work_gravity", float(books[0]))
         self._book("work_external", float(books[1]))
         self._book("dissipated_damping", float(books[2]))
@@ -869,36 +1200,60 @@ class Simulation:
         """Net contact force on every particle now (N, (n, 3)) without stepping: the pair
         forces at a zero step (no spring increments), gathered per particle."""
         f, _, _ = self.pair_forces(0.0)
-        self._after_pair_events(self.time)   # (a bond found beyond reach breaks here too)
+        self._after_pair_events(self.time)  # (a bond found beyond reach breaks here too)
         on = self.touch.astype(bool)
         np.add.at(f, self.nbr[on], self.cf[on, :3])
         return f
 
     def energy_balance(self):
         """Energies (J) at the current time and the balance
-        created = (kinetic + strain) - E0 - work_in + dissipated, which is ~0 when the ledger closes.
-        Works are summed by the trapezoid rule over the steps."""
+        created = (kinetic + strain) - E0 - work_in + dissipated, which is ~0 when the ledger
+        closes. Works are summed by the trapezoid rule over the steps."""
         L = self._L
-        trap = {k: L[ST.ACC + q] - 0.5 * (L[ST.FIRST + q] + L[ST.LAST + q]) for q, k in enumerate(ST.INC)}
+        trap = {
+            k: L[ST.ACC + q] - 0.5 * (L[ST.FIRST + q] + L[ST.LAST + q])
+            for q, k in enumerate(ST.INC)
+        }
         # a broken bond's pair goes on as an unbonded contact from its actual gap: the strain
         # energy that contact starts with is put in by the model (softrock/law.py)
         handover = float(L[ST.ACC + ST.INC.index("work_bond_handover")])
-        work = trap["work_gravity"] + trap["work_walls"] + trap["work_driven"] + trap["work_external"] \
-            + trap["work_constraint"] + handover
-        dissipated = trap["dissipated_damping"] + trap["dissipated_contact_normal"] \
-            + trap["dissipated_contact_tangential"] + trap["dissipated_bond"]
+        work = (
+            trap["work_gravity"]
+            + trap["work_walls"]
+            + trap["work_driven"]
+            + trap["work_external"]
+            + trap["work_constraint"]
+            + handover
+        )
+        dissipated = (
+            trap["dissipated_damping"]
+            + trap["dissipated_contact_normal"]
+            + trap["dissipated_contact_tangential"]
+            + trap["dissipated_bond"]
+        )
         now = {k: float(L[ST.L_NOW + q]) for q, k in enumerate(ST.NOW)}
         energy = now["kinetic_translation"] + now["kinetic_rotation"] + now["strain"]
         created, scale = ST.balance(L)
-        return {**now, "work_gravity": trap["work_gravity"], "work_walls": trap["work_walls"],
-                "work_driven": trap["work_driven"], "work_external": trap["work_external"],
-                "work_constraint": trap["work_constraint"], "work_bond_handover": handover,
-                "dissipated_damping": trap["dissipated_damping"],
-                "dissipated_contact_normal": trap["dissipated_contact_normal"],
-                "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
-                "dissipated_bond": trap["dissipated_bond"],
-                "energy": energy, "E0": float(L[ST.L_E0]), "work": work, "dissipated": dissipated,
-                "created": float(created), "scale": float(scale), "relative_error": float(created / scale)}
+        return {
+            **now,
+            "work_gravity": trap["work_gravity"],
+            "work_walls": trap["work_walls"],
+            "work_driven": trap["work_driven"],
+            "work_external": trap["work_external"],
+            "work_constraint": trap["work_constraint"],
+            "work_bond_handover": handover,
+            "dissipated_damping": trap["dissipated_damping"],
+            "dissipated_contact_normal": trap["dissipated_contact_normal"],
+            "dissipated_contact_tangential": trap["dissipated_contact_tangential"],
+            "dissipated_bond": trap["dissipated_bond"],
+            "energy": energy,
+            "E0": float(L[ST.L_E0]),
+            "work": work,
+            "dissipated": dissipated,
+            "created": float(created),
+            "scale": float(scale),
+            "relative_error": float(created / scale),
+        }
 
     # ------------------------------------------------------------------ reporting
     def scene_particles(self):
@@ -917,8 +1272,19 @@ class Simulation:
     def state_bytes(self):
         """Bytes held in the particle, list, contact and wall arrays."""
         arrays = [getattr(self.p, f) for f in Particles.FIELDS] + [
-            self.row_start, self.nbr, self.rev_start, self.rev_k, self.hist, self.touch, self.cf,
-            self.whist, self.x_ref, self.inv_m, self.inv_i, self.events]
+            self.row_start,
+            self.nbr,
+            self.rev_start,
+            self.rev_k,
+            self.hist,
+            self.touch,
+            self.cf,
+            self.whist,
+            self.x_ref,
+            self.inv_m,
+            self.inv_i,
+            self.events,
+        ]
         return int(sum(a.nbytes for a in arrays)) + self.law_state.nbytes()
 
     def reset_timers(self):
@@ -928,4 +1294,6 @@ class Simulation:
 
     def timing_report(self, wall=None):
         """A table of wall time by phase (s and %) since the last reset_timers()."""
-        return self.timers.report(wall=wall, steps=self.steps - self._timed_from, particles=self.p.n)
+        return self.timers.report(
+            wall=wall, steps=self.steps - self._timed_from, particles=self.p.n
+        )

@@ -23,10 +23,15 @@ class Slabs:
         cuts = np.asarray(cuts, float)
         if axis not in (0, 1, 2):
             raise InputError(f"Slabs: 'axis' must be 0, 1 or 2, got {axis!r}.")
-        if cuts.shape != (comm.size + 1,) or not (cuts[0] == -np.inf and cuts[-1] == np.inf) \
-                or np.any(np.diff(cuts) < 0):
-            raise InputError(f"Slabs: 'cuts' must rise from -inf to +inf with {comm.size + 1} entries "
-                             f"(one slab per rank), got {cuts.tolist()}.")
+        if (
+            cuts.shape != (comm.size + 1,)
+            or not (cuts[0] == -np.inf and cuts[-1] == np.inf)
+            or np.any(np.diff(cuts) < 0)
+        ):
+            raise InputError(
+                f"Slabs: 'cuts' must rise from -inf to +inf with {comm.size + 1} entries "
+                f"(one slab per rank), got {cuts.tolist()}."
+            )
         self.comm, self.cuts, self.axis = comm, cuts, int(axis)
 
     @classmethod
@@ -52,11 +57,13 @@ class Slabs:
         return cls(comm, cuts, axis)
 
     def __getstate__(self):
-        return {**self.__dict__, "comm": None}   # (the scene that holds it hands the new one in)
+        return {**self.__dict__, "comm": None}  # (the scene that holds it hands the new one in)
 
     def owner(self, x):
         """The rank owning each of the points ``x`` (n, 3)."""
-        return np.searchsorted(self.cuts[1:-1], np.asarray(x, float).reshape(-1, 3)[:, self.axis], side="right")
+        return np.searchsorted(
+            self.cuts[1:-1], np.asarray(x, float).reshape(-1, 3)[:, self.axis], side="right"
+        )
 
     def check(self, width):
         """Refuse slabs thinner than the ghost ``width`` (m): a ghost would then be needed from
@@ -64,9 +71,14 @@ class Slabs:
         inner = np.diff(self.cuts[1:-1])
         if inner.size and inner.min() < width:
             k = int(np.argmin(inner)) + 1
-            raise InputError(f"Slabs: rank {k}'s slab is {inner.min():.4g} m thick along axis {self.axis}, thinner "
-                             f"than the ghost width {width:.4g} m (reach + skin + largest diameter); run on fewer "
-                             f"ranks (at most about {int((self.cuts[-2] - self.cuts[1]) / width) + 2} for this scene).")
+            raise InputError(
+                f"Slabs: rank {k}'s slab is {inner.min():.4g} m thick along axis {self.axis}, "
+                "thinner "
+                f"than the ghost width {width:.4g} m (reach + skin + largest diameter); run on "
+                "fewer "
+                f"ranks (at most about {int((self.cuts[-2] - self.cuts[1]) / width) + 2} for this "
+                "scene)."
+            )
 
 
 def pair_keys(ids, i, j):
@@ -81,8 +93,10 @@ def _exchange(comm, dest, payload):
     rows in its place."""
     order = np.argsort(dest, kind="stable")
     edges = np.searchsorted(dest[order], np.arange(comm.size + 1))
-    rows = [order[edges[k]:edges[k + 1]] for k in range(comm.size)]
-    got = comm.alltoall([None if k == comm.rank else tuple(a[rows[k]] for a in payload) for k in range(comm.size)])
+    rows = [order[edges[k] : edges[k + 1]] for k in range(comm.size)]
+    got = comm.alltoall(
+        [None if k == comm.rank else tuple(a[rows[k]] for a in payload) for k in range(comm.size)]
+    )
     got[comm.rank] = tuple(a[rows[comm.rank]] for a in payload)
     return got
 
@@ -115,9 +129,14 @@ def migrate(slabs, ids, fields, keys=None, values=None, pair_dest=None):
         where_ids, where_rank = where_ids[order], where_rank[order]
         if keys.size and not np.all(np.isin(keys, where_ids)):
             raise ValueError("migrate: a pair names a grain no rank holds")
-        pair_dest = np.minimum(where_rank[np.searchsorted(where_ids, keys[:, 0])],
-                               where_rank[np.searchsorted(where_ids, keys[:, 1])]) if keys.size \
+        pair_dest = (
+            np.minimum(
+                where_rank[np.searchsorted(where_ids, keys[:, 0])],
+                where_rank[np.searchsorted(where_ids, keys[:, 1])],
+            )
+            if keys.size
             else np.zeros(0, np.int64)
+        )
     got = _exchange(comm, np.asarray(pair_dest), (keys, values))
     all_keys = np.concatenate([g[0] for g in got]).reshape(-1, 2)
     all_vals = np.concatenate([g[1] for g in got]).reshape((-1,) + values.shape[1:])
@@ -145,11 +164,14 @@ class Halo:
         self.lower = k - 1 if k > 0 else MPI.PROC_NULL
         self.upper = k + 1 if k < comm.size - 1 else MPI.PROC_NULL
         self.sent = np.flatnonzero(xa < slabs.cuts[k] + width) if k > 0 else np.zeros(0, np.int64)
-        self.n_ghosts = int(self._shift(np.array([self.sent.size]), self.lower, self.upper,
-                                        int(k < comm.size - 1)).sum())
+        self.n_ghosts = int(
+            self._shift(
+                np.array([self.sent.size]), self.lower, self.upper, int(k < comm.size - 1)
+            ).sum()
+        )
 
     def __getstate__(self):
-        return {**self.__dict__, "comm": None}   # (the scene that holds it hands the new one in)
+        return {**self.__dict__, "comm": None}  # (the scene that holds it hands the new one in)
 
     def _shift(self, send, dest, source, nrecv):
         recv = np.empty((nrecv,) + send.shape[1:], send.dtype)
@@ -169,8 +191,12 @@ class Halo:
         """``down`` without waiting: the sending and receiving start now; ``down_finish`` of
         what this returns waits for them and gives the ghosts' values."""
         recv = np.empty((self.n_ghosts,) + rows.shape[1:], rows.dtype)
-        send = np.array(rows)   # (a copy: the caller may refill its array before the send ends)
-        return [self.comm.Irecv(recv, source=self.upper), self.comm.Isend(send, dest=self.lower)], recv, send
+        send = np.array(rows)  # (a copy: the caller may refill its array before the send ends)
+        return (
+            [self.comm.Irecv(recv, source=self.upper), self.comm.Isend(send, dest=self.lower)],
+            recv,
+            send,
+        )
 
     def down_finish(self, started):
         requests, recv, _ = started
@@ -186,4 +212,3 @@ class Halo:
         """(messages, bytes) this rank sends per ``forward`` of ``bytes_per_grain`` per ghost."""
         down = self.lower != MPI.PROC_NULL
         return int(down), int(self.sent.size * bytes_per_grain) if down else 0
-

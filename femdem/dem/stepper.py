@@ -4,8 +4,8 @@ bond that broke, non-finite positions, an energy blow-up, a cylinder that closed
 
 One call advances up to ``nsteps`` steps and returns (steps done, status); Python then does
 what only it can (rebuild the list or the walls' lists, hand pair events to the law, raise an error,
-call back) and calls again. The kernels come in a threaded and a serial variant over the same chunks, so both
-give the same numbers; small scenes use the serial one (``Simulation`` picks).
+call back) and calls again. The kernels come in a threaded and a serial variant over the same
+chunks, so both give the same numbers; small scenes use the serial one (``Simulation`` picks).
 """
 
 import math
@@ -26,8 +26,18 @@ DONE, REBUILD, EVENTS, NONFINITE, BLOWUP, CLOSED, WALLS = range(7)
 # the ledger array: running sums of the per-step increments (works and dissipations, in
 # the order of INC), the first and the last step's increments (the trapezoid rule), the
 # energies now, E0, the energy scale and the number of steps booked (0: not started)
-INC = ("work_gravity", "work_walls", "work_driven", "work_external", "work_constraint", "work_bond_handover",
-       "dissipated_damping", "dissipated_contact_normal", "dissipated_contact_tangential", "dissipated_bond")
+INC = (
+    "work_gravity",
+    "work_walls",
+    "work_driven",
+    "work_external",
+    "work_constraint",
+    "work_bond_handover",
+    "dissipated_damping",
+    "dissipated_contact_normal",
+    "dissipated_contact_tangential",
+    "dissipated_bond",
+)
 NOW = ("kinetic_translation", "kinetic_rotation", "strain")
 N_INC = len(INC)
 ACC, FIRST, LAST = 0, N_INC, 2 * N_INC
@@ -41,8 +51,21 @@ _SCALED = (0, 1, 2, 3, 5)
 # blow-up factor, roundoff energy floor, driven work and lock energy to book with the first
 # step, the wall travel that calls for new wall lists, 1 if any applied force is set (else 0),
 # and a bound on the particles' largest travel since the list was built (m; set by ``advance``)
-(S_DT, S_ALPHA, S_VISC, S_REACH, S_REBUILD2, S_BLOWUP, S_NOISE, S_DRIVEN, S_LOCK, S_WALL_TRAVEL, S_FEXT,
- S_TRAVEL, N_SCAL) = range(13)
+(
+    S_DT,
+    S_ALPHA,
+    S_VISC,
+    S_REACH,
+    S_REBUILD2,
+    S_BLOWUP,
+    S_NOISE,
+    S_DRIVEN,
+    S_LOCK,
+    S_WALL_TRAVEL,
+    S_FEXT,
+    S_TRAVEL,
+    N_SCAL,
+) = range(13)
 # stats: steps, unconverged return mappings, active pairs at the last step, and cycles spent in
 # pairs, integrate, walls (contacts, motion and servos), ledger, the whole call
 T_STEPS, T_UNCONV, T_ACTIVE, T_PAIRS, T_INTEGRATE, T_WALLS, T_LEDGER, T_CALL, N_STATS = range(9)
@@ -55,10 +78,13 @@ N_SERVO_I, N_SERVO_F = 9, 6
 @intrinsic
 def cycles(typingctx):
     """The processor's cycle counter (for phase timers: a few cycles to read)."""
+
     def codegen(context, builder, sig, args):
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
-                                            "llvm.readcyclecounter")
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.IntType(64), []), "llvm.readcyclecounter"
+        )
         return builder.call(fn, [])
+
     return types.int64(), codegen
 
 
@@ -85,7 +111,24 @@ def balance(L):
 
 
 @njit(cache=True)
-def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, booked, x, x_ref):
+def finish_step(
+    wkind,
+    wgeom,
+    wvel,
+    wref,
+    react,
+    sv_i,
+    sv_f,
+    L,
+    scal,
+    stats,
+    int_out,
+    pair_out,
+    nw,
+    booked,
+    x,
+    x_ref,
+):
     """After the kernels of one step: wall reactions, wall motion, servos, the ledger and the
     end-of-step checks. ``pair_out`` has every output slot (a law leaves those it does not
     declare at zero); the extras in ``scal`` are booked when ``booked`` is 0 (the call's first
@@ -123,7 +166,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         for a in range(3):
             dw += react[wi, a] * (wgeom[wi, PREV + a] - wvel[wi, a])
             wgeom[wi, PREV + a] = wvel[wi, a]
-        if wkind[wi] == CYLINDER:   # the radial part: the normal forces along +-radial
+        if wkind[wi] == CYLINDER:  # the radial part: the normal forces along +-radial
             side = 1.0 if wgeom[wi, 9] > 0.0 else -1.0
             dw += side * react[wi, 6] * (wgeom[wi, PREV + 3] - wgeom[wi, 10])
             wgeom[wi, PREV + 3] = wgeom[wi, 10]
@@ -137,8 +180,11 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
             status = WALLS
     for q in range(sv_i.shape[0]):
         wi = sv_i[q, 0]
-        area = sv_f[q, 3] * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4], sv_f[q, 4]) \
+        area = (
+            sv_f[q, 3]
+            * _length(wgeom, sv_i[q, 1], sv_i[q, 2], sv_i[q, 3], sv_i[q, 4], sv_f[q, 4])
             * _length(wgeom, sv_i[q, 5], sv_i[q, 6], sv_i[q, 7], sv_i[q, 8], sv_f[q, 5])
+        )
         target, relax, vmax = sv_f[q, 0], sv_f[q, 1], sv_f[q, 2]
         err = target - react[wi, 6] / area
         k = react[wi, 7]
@@ -148,7 +194,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
             speed = vmax if math.isfinite(vmax) else 0.0
             speed = speed if err > 0 else -speed
         speed = min(max(speed, -vmax), vmax)
-        if wkind[wi] == CYLINDER:    # positive speed moves the wall towards the particles
+        if wkind[wi] == CYLINDER:  # positive speed moves the wall towards the particles
             wgeom[wi, 10] = -speed if wgeom[wi, 9] > 0 else speed
         else:
             for a in range(3):
@@ -186,7 +232,7 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
     stats[T_UNCONV] += pair[K.O_UNCONVERGED]
     stats[T_ACTIVE] = pair[K.O_ACTIVE]
     created, scale = balance(L)
-    maxv2 = 0.0   # the largest over the chunks
+    maxv2 = 0.0  # the largest over the chunks
     for c in range(nc):
         maxv2 = K.larger(maxv2, int_out[c, base + K.MAX_SPEED2])
     scal[S_TRAVEL] += math.sqrt(maxv2) * dt
@@ -198,10 +244,12 @@ def finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int
         status = EVENTS
     if not math.isfinite(maxd2):
         status = NONFINITE
-    elif L[L_COUNT] > 2 and created > scal[S_BLOWUP] * scale + scal[S_NOISE] and status != NONFINITE:
+    elif (
+        L[L_COUNT] > 2 and created > scal[S_BLOWUP] * scale + scal[S_NOISE] and status != NONFINITE
+    ):
         status = BLOWUP
     elif (status == DONE or status == WALLS) and maxd2 > scal[S_REBUILD2]:
-        status = REBUILD   # (new wall lists come with it)
+        status = REBUILD  # (new wall lists come with it)
     t2 = cycles()
     stats[T_WALLS] += t1 - t0
     stats[T_LEDGER] += t2 - t1
@@ -219,14 +267,63 @@ def advance_function(law, parallel, damped=True):
     threaded or serial, the integration with or without damping (``kernels.integrate``);
     cached on disk, one per law, kind and damping (``binding``)."""
     kind = "threaded" if parallel else "serial_nrt_off"
-    return bind(_advance, "serial", pk=law.pair_kernel(parallel), wk=K.wall_forces(law.pair_force, kind),
-                ik=K.integrate(damped, kind))
+    return bind(
+        _advance,
+        "serial",
+        pk=law.pair_kernel(parallel),
+        wk=K.wall_forces(law.pair_force, kind),
+        ik=K.integrate(damped, kind),
+    )
 
 
-def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_start, wall_rows, react,
-             x, v, w, f, t, r, m, inv_m, inv_i, flags, x_ref, ncontact, fext, share, fw, tw, ncw,
-             row_start, nbr, rev_start, rev_k, hist, touch, cf, events,
-             grav, scal, sv_i, sv_f, L, clock, stats, chunks, pair_out, int_out):
+def _advance(
+    nsteps,
+    params,
+    wparams,
+    wkind,
+    wgeom,
+    wvel,
+    wref,
+    whist,
+    wall_start,
+    wall_rows,
+    react,
+    x,
+    v,
+    w,
+    f,
+    t,
+    r,
+    m,
+    inv_m,
+    inv_i,
+    flags,
+    x_ref,
+    ncontact,
+    fext,
+    share,
+    fw,
+    tw,
+    ncw,
+    row_start,
+    nbr,
+    rev_start,
+    rev_k,
+    hist,
+    touch,
+    cf,
+    events,
+    grav,
+    scal,
+    sv_i,
+    sv_f,
+    L,
+    clock,
+    stats,
+    chunks,
+    pair_out,
+    int_out,
+):
     """Up to ``nsteps`` steps; returns (steps done, status). ``clock`` = [time, time at
     the start of the last step] (s). ``chunks``: the pair kernel's bounds and the wall and
     integration kernels' (``kernels.step_chunks``)."""
@@ -240,21 +337,103 @@ def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_star
     done = 0
     for s in range(nsteps):
         c0 = cycles()
-        pk(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, f, t, ncontact, events,
-           scal[S_REACH], dt, pair_bounds, pair_out)
+        pk(
+            params,
+            x,
+            v,
+            w,
+            r,
+            inv_m,
+            share,
+            row_start,
+            nbr,
+            hist,
+            touch,
+            cf,
+            f,
+            t,
+            ncontact,
+            events,
+            scal[S_REACH],
+            dt,
+            pair_bounds,
+            pair_out,
+        )
         c1 = cycles()
-        wk(wparams, wkind, wgeom, wvel, whist, wall_start, wall_rows, x, v, w, r, inv_m, fw, tw, ncw, dt,
-           bounds, int_out)
+        wk(
+            wparams,
+            wkind,
+            wgeom,
+            wvel,
+            whist,
+            wall_start,
+            wall_rows,
+            x,
+            v,
+            w,
+            r,
+            inv_m,
+            fw,
+            tw,
+            ncw,
+            dt,
+            bounds,
+            int_out,
+        )
         c2 = cycles()
-        ik(x, v, w, f, t, r, m, inv_m, inv_i, flags, ncontact, fext, scal[S_FEXT] != 0.0, fw, tw, ncw,
-           rev_start, rev_k, touch, cf, grav[0], grav[1], grav[2], dt,
-           scal[S_ALPHA], scal[S_VISC], nw * N_REACT, bounds, int_out)
+        ik(
+            x,
+            v,
+            w,
+            f,
+            t,
+            r,
+            m,
+            inv_m,
+            inv_i,
+            flags,
+            ncontact,
+            fext,
+            scal[S_FEXT] != 0.0,
+            fw,
+            tw,
+            ncw,
+            rev_start,
+            rev_k,
+            touch,
+            cf,
+            grav[0],
+            grav[1],
+            grav[2],
+            dt,
+            scal[S_ALPHA],
+            scal[S_VISC],
+            nw * N_REACT,
+            bounds,
+            int_out,
+        )
         c3 = cycles()
         stats[T_PAIRS] += c1 - c0
         stats[T_WALLS] += c2 - c1
         stats[T_INTEGRATE] += c3 - c2
-        status = finish_step(wkind, wgeom, wvel, wref, react, sv_i, sv_f, L, scal, stats, int_out, pair_out, nw, s,
-                             x, x_ref)
+        status = finish_step(
+            wkind,
+            wgeom,
+            wvel,
+            wref,
+            react,
+            sv_i,
+            sv_f,
+            L,
+            scal,
+            stats,
+            int_out,
+            pair_out,
+            nw,
+            s,
+            x,
+            x_ref,
+        )
         clock[1] = clock[0]
         clock[0] += dt
         done += 1
@@ -262,4 +441,3 @@ def _advance(nsteps, params, wparams, wkind, wgeom, wvel, wref, whist, wall_star
             break
     stats[T_CALL] += cycles() - c_start
     return done, status
-

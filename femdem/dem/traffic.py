@@ -7,7 +7,7 @@ import time
 import numpy as np
 from numba import njit
 
-TRIAD_BYTES = 24   # per element of a = b + s c: two reads and one write of 8 bytes (STREAM's count)
+TRIAD_BYTES = 24  # per element of a = b + s c: two reads and one write of 8 bytes (STREAM's count)
 
 
 @njit(cache=True)
@@ -20,7 +20,7 @@ def triad_bandwidth(n=1 << 24, repeats=5):
     """One core's memory bandwidth (bytes/s): the best of ``repeats`` triads a = b + s c over
     three float64 arrays of ``n`` elements (the default, 128 MiB each, is far past any cache)."""
     a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
-    _triad(a[:16], b[:16], c[:16], 3.0)   # (compiled before the clock starts)
+    _triad(a[:16], b[:16], c[:16], 3.0)  # (compiled before the clock starts)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -37,17 +37,28 @@ def step_bytes(sim):
     entries (list, touch flags, reverse index) and for the touching ones (history, records)."""
     p = sim.p
     n = max(p.n, 1)
-    vec = 24                                     # one 3-vector of float64
+    vec = 24  # one 3-vector of float64
     per_particle = (
-        3 * vec + 3 * 8 + 8                      # pair kernel reads x, v, w, r, inv_m, share, its row start
-        + 2 * vec + 4                            # and writes the row sums f, t and the contact count
-        + 6 * vec + 4 * 8 + 1 + 4 + 8            # integration reads x, v, w, f, t, f_ext, r, m, inv_m, inv_i,
-        + 3 * vec)                               # flags, count, reverse row start; writes x, v, w
+        3 * vec
+        + 3 * 8
+        + 8  # pair kernel reads x, v, w, r, inv_m, share, its row start
+        + 2 * vec
+        + 4  # and writes the row sums f, t and the contact count
+        + 6 * vec
+        + 4 * 8
+        + 1
+        + 4
+        + 8  # integration reads x, v, w, f, t, f_ext, r, m, inv_m, inv_i,
+        + 3 * vec
+    )  # flags, count, reverse row start; writes x, v, w
     listed = sim.nbr.size
     touching = float(sim.touch.sum())
     rev = sim.rev_k.itemsize if sim.rev_k is not None else sim.nbr.itemsize
-    # the list, the touch flags (read by both kernels, written by the pair kernel), the reverse index
+    # the list, the touch flags (read by both kernels,
+    # written by the pair kernel), the reverse index
     per_listed = sim.nbr.itemsize + 3 * sim.touch.itemsize + rev
     width = sim.hist.shape[1] if sim.hist.ndim == 2 else 0
-    per_touching = 2 * 8 * width + 2 * 8 * 6      # history read and written, records written and gathered
+    per_touching = (
+        2 * 8 * width + 2 * 8 * 6
+    )  # history read and written, records written and gathered
     return per_particle + (per_listed * listed + per_touching * touching) / n

@@ -29,7 +29,7 @@ from .binding import bind, unbound
 PLANE = 0
 CYLINDER = 1
 REVOLUTION = 2
-MAX_KINDS = 8          # kinds the dispatcher holds, the built-in ones included
+MAX_KINDS = 8  # kinds the dispatcher holds, the built-in ones included
 MAX_VERTICES = 8
 # plane/cylinder: point(3) direction(3) radius hmin hmax inside radial_velocity;
 # revolution: point(3) axis(3) n_vertices n_tip (rho, s) per vertex; every kind, after
@@ -38,7 +38,8 @@ MAX_VERTICES = 8
 GAP = 8 + 2 * MAX_VERTICES
 PREV = GAP + 1
 N_GEOM = PREV + 4
-N_REACT = 12  # force(3) moment(3) normal-force sum, stiffness sum, contact count, force on part 0 (3)
+# force(3) moment(3) normal-force sum, stiffness sum, contact count, force on part 0 (3)
+N_REACT = 12
 
 
 def _unit(owner, name, v):
@@ -74,7 +75,9 @@ class Wall:
 
     def __init__(self, velocity, material, name, gap=0.0):
         self.gap = positive(type(self).__name__, "gap", gap, allow_zero=True)
-        self.velocity = finite_array(type(self).__name__, "velocity", np.asarray(velocity, float).reshape(1, 3), (3,))[0].copy()
+        self.velocity = finite_array(
+            type(self).__name__, "velocity", np.asarray(velocity, float).reshape(1, 3), (3,)
+        )[0].copy()
         self.material = dict(material or {})
         self.name = name or type(self).__name__.lower()
         self.force = np.zeros(3)
@@ -91,12 +94,12 @@ class Wall:
     def set_reaction(self, react):
         """Take the reaction the Simulation's last call summed for this wall (N_REACT values:
         force N, moment N m about the origin, normal force N, stiffness N/m, contacts)."""
-        r = react.copy()   # (one copy; the attributes are views of it)
+        r = react.copy()  # (one copy; the attributes are views of it)
         self.force = r[0:3]
         self.moment = r[3:6]
         self.normal_force = float(r[6])
         self.stiffness = float(r[7])
-        self.contacts = int(r[8] + 0.5)   # (a count, held as a float)
+        self.contacts = int(r[8] + 0.5)  # (a count, held as a float)
         self.part_force = r[9:12]
 
     def overlap_check(self, x, r):
@@ -106,7 +109,8 @@ class Wall:
 
     def near(self, x, r, margin):
         """Particles whose gap to the wall's (unbounded) surface is under ``margin`` plus the
-        activation gap (m): the wall's contact list. A cylinder's height limits are ignored (a superset)."""
+        activation gap (m): the wall's contact list. A cylinder's height limits are ignored (a
+        superset)."""
         return self.signed_distance(x) - r < margin + self.gap
 
     def radial_speed(self):
@@ -119,10 +123,10 @@ class Wall:
         g = np.zeros(N_GEOM)
         g[GAP] = self.gap
         if self.moved is None:
-            g[PREV:PREV + 3] = self.velocity
+            g[PREV : PREV + 3] = self.velocity
             g[PREV + 3] = self.radial_speed()
         else:
-            g[PREV:PREV + 4] = self.moved
+            g[PREV : PREV + 4] = self.moved
         return g
 
     def displacement(self, g, ref):
@@ -143,10 +147,11 @@ class Plane(Wall):
         As every wall's (``Wall``).
     """
 
-
     def __init__(self, point, normal, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
         super().__init__(velocity, material, name, gap)
-        self.point = finite_array("Plane", "point", np.asarray(point, float).reshape(1, 3), (3,))[0].copy()
+        self.point = finite_array("Plane", "point", np.asarray(point, float).reshape(1, 3), (3,))[
+            0
+        ].copy()
         self.normal = _unit("Plane", "normal", normal)
 
     def geometry(self):
@@ -188,11 +193,24 @@ class Cylinder(Wall):
         As every wall's (``Wall``).
     """
 
-
-    def __init__(self, center, axis, radius, hmin, hmax, inside=True, velocity=(0, 0, 0),
-                 radial_velocity=0.0, material=None, name=None, gap=0.0):
+    def __init__(
+        self,
+        center,
+        axis,
+        radius,
+        hmin,
+        hmax,
+        inside=True,
+        velocity=(0, 0, 0),
+        radial_velocity=0.0,
+        material=None,
+        name=None,
+        gap=0.0,
+    ):
         super().__init__(velocity, material, name, gap)
-        self.center = finite_array("Cylinder", "center", np.asarray(center, float).reshape(1, 3), (3,))[0].copy()
+        self.center = finite_array(
+            "Cylinder", "center", np.asarray(center, float).reshape(1, 3), (3,)
+        )[0].copy()
         self.axis = _unit("Cylinder", "axis", axis)
         self.radius = positive("Cylinder", "radius", radius)
         self.hmin, self.hmax = float(hmin), float(hmax)
@@ -216,7 +234,10 @@ class Cylinder(Wall):
         self.center += self.velocity * dt
         self.radius += self.radial_velocity * dt
         if self.radius <= 0:
-            raise InputError(f"Cylinder '{self.name}': radius reached {self.radius:g} m; lower its radial_velocity.")
+            raise InputError(
+                f"Cylinder '{self.name}': radius reached {self.radius:g} m; lower its "
+                "radial_velocity."
+            )
 
     def radial_speed(self):
         return self.radial_velocity
@@ -236,7 +257,9 @@ class Cylinder(Wall):
 
     def overlap_check(self, x, r):
         s = (np.asarray(x) - self.center) @ self.axis
-        return np.where((s >= self.hmin) & (s <= self.hmax), r + self.gap - self.signed_distance(x), -np.inf)
+        return np.where(
+            (s >= self.hmin) & (s <= self.hmax), r + self.gap - self.signed_distance(x), -np.inf
+        )
 
     def area(self):
         return 2.0 * math.pi * self.radius * (self.hmax - self.hmin)
@@ -271,21 +294,31 @@ class Revolution(Wall):
         As every wall's (``Wall``).
     """
 
-
-    def __init__(self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
+    def __init__(
+        self, point, axis, profile, n_tip=1, velocity=(0, 0, 0), material=None, name=None, gap=0.0
+    ):
         super().__init__(velocity, material, name, gap)
-        self.point = finite_array("Revolution", "point", np.asarray(point, float).reshape(1, 3), (3,))[0].copy()
+        self.point = finite_array(
+            "Revolution", "point", np.asarray(point, float).reshape(1, 3), (3,)
+        )[0].copy()
         self.axis = _unit("Revolution", "axis", axis)
         prof = np.asarray(profile, float)
         if prof.ndim != 2 or prof.shape[1] != 2 or not 2 <= prof.shape[0] <= MAX_VERTICES:
-            raise InputError(f"Revolution: 'profile' must be 2..{MAX_VERTICES} (rho, s) vertices, got shape {prof.shape}.")
+            raise InputError(
+                f"Revolution: 'profile' must be 2..{MAX_VERTICES} (rho, s) vertices, got shape "
+                f"{prof.shape}."
+            )
         finite_array("Revolution", "profile", prof, (2,))
         if np.any(prof[:, 0] < 0):
             raise InputError("Revolution: the profile's rho (distance from the axis) must be >= 0.")
         if np.any(np.hypot(*np.diff(prof, axis=0).T) == 0):
-            raise InputError("Revolution: the profile has two equal consecutive vertices; drop one.")
+            raise InputError(
+                "Revolution: the profile has two equal consecutive vertices; drop one."
+            )
         if not 0 <= int(n_tip) <= prof.shape[0] - 1:
-            raise InputError(f"Revolution: 'n_tip' must lie in 0..{prof.shape[0] - 1} (segments), got {n_tip}.")
+            raise InputError(
+                f"Revolution: 'n_tip' must lie in 0..{prof.shape[0] - 1} (segments), got {n_tip}."
+            )
         n_tip = int(n_tip)
         # an open end would count every point beyond its last vertex as inside the body
         if prof[0, 0] > 0.0:
@@ -294,8 +327,11 @@ class Revolution(Wall):
         if prof[-1, 0] > 0.0:
             prof = np.vstack([prof, [0.0, prof[-1, 1]]])
         if prof.shape[0] > MAX_VERTICES:
-            raise InputError(f"Revolution: the profile closed to the axis has {prof.shape[0]} vertices, more than "
-                             f"{MAX_VERTICES}; give fewer vertices or start and end it on the axis (rho = 0).")
+            raise InputError(
+                f"Revolution: the profile closed to the axis has {prof.shape[0]} vertices, more "
+                "than "
+                f"{MAX_VERTICES}; give fewer vertices or start and end it on the axis (rho = 0)."
+            )
         self.profile = prof.copy()
         self.n_tip = n_tip
         self.part_force = np.zeros(3)
@@ -316,7 +352,7 @@ class Revolution(Wall):
         g[3:6] = self.axis
         g[6] = self.profile.shape[0]
         g[7] = self.n_tip
-        g[8:8 + self.profile.size] = self.profile.ravel()
+        g[8 : 8 + self.profile.size] = self.profile.ravel()
         return g
 
     def advance(self, dt):
@@ -441,7 +477,7 @@ def revolution_contact(g, wv, x0, x1, x2, r):
 
 
 # ---------------------------------------------------------------------- the kinds' registry
-_KINDS = []     # (Wall subclass, its compiled contact function), by kind number
+_KINDS = []  # (Wall subclass, its compiled contact function), by kind number
 
 
 def register_kind(cls, contact):
@@ -464,15 +500,22 @@ def register_kind(cls, contact):
         ``@njit(cache=True, inline="always")`` in a module of its own (so that the kernels
         bound to it are cached on disk)."""
     if not (isinstance(cls, type) and issubclass(cls, Wall)):
-        raise InputError(f"register_kind: 'cls' must be a subclass of femdem.dem.walls.Wall, got {cls!r}.")
+        raise InputError(
+            f"register_kind: 'cls' must be a subclass of femdem.dem.walls.Wall, got {cls!r}."
+        )
     for k, (c, _) in enumerate(_KINDS):
         if c is cls:
             return k
     if not hasattr(contact, "py_func"):
-        raise InputError("register_kind: 'contact' must be a Numba function (@njit(cache=True, inline=\"always\")).")
+        raise InputError(
+            "register_kind: 'contact' must be a Numba function (@njit(cache=True, "
+            'inline="always")).'
+        )
     if len(_KINDS) >= MAX_KINDS:
-        raise InputError(f"register_kind: {MAX_KINDS} wall kinds are registered already ("
-                         f"{', '.join(c.__name__ for c, _ in _KINDS)}); that is as many as the kernels hold.")
+        raise InputError(
+            f"register_kind: {MAX_KINDS} wall kinds are registered already ("
+            f"{', '.join(c.__name__ for c, _ in _KINDS)}); that is as many as the kernels hold."
+        )
     cls.kind = len(_KINDS)
     _KINDS.append((cls, contact))
     return cls.kind
@@ -516,7 +559,9 @@ def _wall_contact(kind, g, wv, x0, x1, x2, r):
 
 @functools.cache
 def _dispatcher(contacts):
-    slots = {f"contact{k}": contacts[k] if k < len(contacts) else _no_contact for k in range(MAX_KINDS)}
+    slots = {
+        f"contact{k}": contacts[k] if k < len(contacts) else _no_contact for k in range(MAX_KINDS)
+    }
     return bind(_wall_contact, "inline", **slots)
 
 
@@ -526,8 +571,16 @@ def wall_contact_function():
     return _dispatcher(tuple(c for _, c in _KINDS))
 
 
-def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0), velocity=(0, 0, 0),
-              material=None, name="pile"):
+def cone_pile(
+    diameter,
+    tip_z,
+    apex_angle=60.0,
+    length=None,
+    axis_xy=(0.0, 0.0),
+    velocity=(0, 0, 0),
+    material=None,
+    name="pile",
+):
     """A rigid cone-ended pile along z, pointing down: apex at (axis_xy, tip_z), cone of
     ``apex_angle`` (degrees, full angle) up to the shoulder, then a shaft of ``diameter``
     (m) up to ``length`` above the apex (default 20 diameters), closed there by a flat
@@ -539,13 +592,26 @@ def cone_pile(diameter, tip_z, apex_angle=60.0, length=None, axis_xy=(0.0, 0.0),
     h = R / math.tan(math.radians(0.5 * apex_angle))
     length = 20.0 * diameter if length is None else positive("cone_pile", "length", length)
     if length <= h:
-        raise InputError(f"cone_pile: 'length' {length:.4g} m must exceed the cone height {h:.4g} m.")
-    pile = Revolution([axis_xy[0], axis_xy[1], tip_z], [0, 0, 1], [(0.0, 0.0), (R, h), (R, length)], n_tip=1,
-                      velocity=velocity, material=material, name=name)
+        raise InputError(
+            f"cone_pile: 'length' {length:.4g} m must exceed the cone height {h:.4g} m."
+        )
+    pile = Revolution(
+        [axis_xy[0], axis_xy[1], tip_z],
+        [0, 0, 1],
+        [(0.0, 0.0), (R, h), (R, length)],
+        n_tip=1,
+        velocity=velocity,
+        material=material,
+        name=name,
+    )
     pile.diameter, pile.cone_height = float(diameter), float(h)
     return pile
 
 
-for _cls, _contact in ((Plane, plane_contact), (Cylinder, cylinder_contact), (Revolution, revolution_contact)):
+for _cls, _contact in (
+    (Plane, plane_contact),
+    (Cylinder, cylinder_contact),
+    (Revolution, revolution_contact),
+):
     register_kind(_cls, _contact)
 assert (Plane.kind, Cylinder.kind, Revolution.kind) == (PLANE, CYLINDER, REVOLUTION)

@@ -14,19 +14,25 @@ def number(kind=float, lo=None, hi=None, lo_open=False, hi_open=False, hint=""):
     """An argparse ``type=`` reading ``kind`` (float or int) that must be finite and lie in
     [lo, hi] (either end open with ``lo_open`` / ``hi_open``; None: unbounded). ``hint``:
     what to do instead, appended to the message."""
+
     def check(text):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'}, got {text!r}"
+            ) from None
         if kind is float and not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
         low = lo is not None and (value <= lo if lo_open else value < lo)
         high = hi is not None and (value >= hi if hi_open else value > hi)
         if low or high:
-            raise argparse.ArgumentTypeError(f"must be {_range(lo, hi, lo_open, hi_open)}, got {text}"
-                                             + (f": {hint}" if hint else ""))
+            raise argparse.ArgumentTypeError(
+                f"must be {_range(lo, hi, lo_open, hi_open)}, got {text}"
+                + (f": {hint}" if hint else "")
+            )
         return value
+
     check.__name__ = kind.__name__
     return check
 
@@ -52,6 +58,7 @@ def count(lo=1, hi=None, hint=""):
 def machine_memory():
     """This machine's physical memory, bytes (None where the system does not say)."""
     import os
+
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):

@@ -32,6 +32,7 @@ def save(path, state, command=None):
     """Write ``state`` (a dict) to ``path`` atomically, with the ``command`` that made it (a
     case's options, for ``load`` to compare). Returns the file size, bytes."""
     from .. import __version__
+
     data = {"format": FORMAT, "femdem": __version__, "state": state, "command": command}
     return write_atomically(path, lambda fh: pickle.dump(data, fh, protocol=5))
 
@@ -42,29 +43,46 @@ def load(path, command=None, defaults=None):
     compared, nor for a file saved without one). An option the saved command lacks (one added
     to the case since) counts as its value in ``defaults`` ({dest: default})."""
     if not os.path.exists(path):
-        raise InputError(f"checkpoint: no file {path!r} to resume from; run without --resume first "
-                         "(with --checkpoint-every) or give the right --out.")
+        raise InputError(
+            f"checkpoint: no file {path!r} to resume from; run without --resume first "
+            "(with --checkpoint-every) or give the right --out."
+        )
     try:
         with open(path, "rb") as fh:
             data = pickle.load(fh)
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as e:
         raise InputError(f"checkpoint: {path!r} is not a readable femdem checkpoint ({e}).") from e
     if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise InputError(f"checkpoint: {path!r} has format {data.get('format') if isinstance(data, dict) else '?'}, "
-                         f"this femdem reads format {FORMAT}; rerun from the start.")
+        raise InputError(
+            f"checkpoint: {path!r} has format "
+            f"{data.get('format') if isinstance(data, dict) else '?'}, "
+            f"this femdem reads format {FORMAT}; rerun from the start."
+        )
     saved = data.get("command")
     defaults = defaults or {}
-    differ = [] if command is None or saved is None else \
-        sorted(k for k in set(saved) | set(command) if saved.get(k, defaults.get(k)) != command.get(k))
+    differ = (
+        []
+        if command is None or saved is None
+        else sorted(
+            k for k in set(saved) | set(command) if saved.get(k, defaults.get(k)) != command.get(k)
+        )
+    )
     if differ:
-        raise InputError(f"checkpoint: {path!r} was made with other options: "
-                         + ", ".join(f"--{k.replace('_', '-')} {saved.get(k, defaults.get(k))!r} there, {command.get(k)!r} here"
-                                     for k in differ) + "; resume with the same options as the run that made it.")
+        raise InputError(
+            f"checkpoint: {path!r} was made with other options: "
+            + ", ".join(
+                f"--{k.replace('_', '-')} {saved.get(k, defaults.get(k))!r} there, "
+                f"{command.get(k)!r} here"
+                for k in differ
+            )
+            + "; resume with the same options as the run that made it."
+        )
     return data["state"]
 
 
 def part_file(path, token, rank, ranks):
-    """The file of rank ``rank``'s part (of ``ranks``) of the checkpoint set ``token`` at ``path``."""
+    """The file of rank ``rank``'s part (of ``ranks``) of the checkpoint set ``token`` at
+    ``path``."""
     return f"{path}.{token}.rank{rank}of{ranks}"
 
 
@@ -107,8 +125,10 @@ def load_part(comm, path, main):
     every rank by name. Collective."""
     ranks, token = main["parts"]["ranks"], main["parts"]["token"]
     if ranks != comm.size:
-        raise InputError(f"checkpoint: {path!r} was saved by a run spread over {ranks} ranks, this one has "
-                         f"{comm.size}; resume with mpirun -n {ranks}.")
+        raise InputError(
+            f"checkpoint: {path!r} was saved by a run spread over {ranks} ranks, this one has "
+            f"{comm.size}; resume with mpirun -n {ranks}."
+        )
     mine = part_file(path, token, comm.rank, comm.size)
     part, error = None, None
     try:
@@ -135,7 +155,7 @@ class StopGuard:
         self._old = {}
 
     def _handle(self, signum, frame):
-        if self.stop is not None:   # a second signal: the default action
+        if self.stop is not None:  # a second signal: the default action
             signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
             os.kill(os.getpid(), signum)
             return
@@ -145,7 +165,7 @@ class StopGuard:
         try:
             for s in self.SIGNALS:
                 self._old[s] = signal.signal(s, self._handle)
-        except ValueError:   # not the main thread
+        except ValueError:  # not the main thread
             self._old = {}
         return self
 
@@ -169,7 +189,9 @@ class Checkpoints:
 
     def __init__(self, path, every=0, command=None):
         if int(every) < 0:
-            raise InputError(f"checkpoint: '--checkpoint-every' must be >= 0 steps (0: none), got {every}.")
+            raise InputError(
+                f"checkpoint: '--checkpoint-every' must be >= 0 steps (0: none), got {every}."
+            )
         self.path, self.every, self.command = path, int(every), command
         self.guard = StopGuard().__enter__()
         self.last = None
@@ -181,7 +203,8 @@ class Checkpoints:
         self.exit_if_stopped(steps)
 
     def due(self, steps):
-        """True when a save is due at ``steps``: ``every`` steps since the last, or a signal came."""
+        """True when a save is due at ``steps``: ``every`` steps since the last, or a signal
+        came."""
         if self.last is None:
             self.last = steps
         return bool(self.guard.stop) or bool(self.every and steps - self.last >= self.every)
@@ -223,8 +246,11 @@ class Checkpoints:
             return
         save()
         stop = comm.allreduce(int(self.stopping()))
-        self.exit_if_stopped(steps, (self.guard.stop or "a signal on another rank") if stop else None,
-                             quiet=comm.rank != 0)
+        self.exit_if_stopped(
+            steps,
+            (self.guard.stop or "a signal on another rank") if stop else None,
+            quiet=comm.rank != 0,
+        )
 
     def exit_if_stopped(self, steps, stop=None, quiet=False):
         """After a signal (or ``stop``: a signal on another rank), release the guard and exit
@@ -233,8 +259,12 @@ class Checkpoints:
         stop = stop or self.guard.stop
         if stop:
             self.close()
-            raise SystemExit(1 if quiet else f"stopped by {stop} at step {steps}: checkpoint written to {self.path}; "
-                             "run the same command with --resume to continue.")
+            raise SystemExit(
+                1
+                if quiet
+                else f"stopped by {stop} at step {steps}: checkpoint written to {self.path}; "
+                "run the same command with --resume to continue."
+            )
 
     def close(self):
         self.guard.__exit__(None, None, None)

@@ -56,7 +56,16 @@ def write_summary(path, summary):
         fh.write("\n")
 
 
-BENCHMARK_FIELDS = ("date", "commit", "case", "figure", "value", "unit", "box_deck_particle_steps_per_s", "command")
+BENCHMARK_FIELDS = (
+    "date",
+    "commit",
+    "case",
+    "figure",
+    "value",
+    "unit",
+    "box_deck_particle_steps_per_s",
+    "command",
+)
 
 
 def append_benchmark(path, case, figures, box_deck=None, command=None):
@@ -68,9 +77,15 @@ def append_benchmark(path, case, figures, box_deck=None, command=None):
     import subprocess
     import sys
     import time
+
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
-                                cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=os.path.dirname(os.path.abspath(__file__)),
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
     new = not os.path.exists(path)
@@ -80,5 +95,15 @@ def append_benchmark(path, case, figures, box_deck=None, command=None):
         if new:
             w.writerow(BENCHMARK_FIELDS)
         for name, (value, unit) in figures.items():
-            w.writerow([time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), commit, case, name, f"{value:.6g}", unit,
-                        "" if box_deck is None else f"{box_deck:.6g}", command or " ".join(sys.argv)])
+            w.writerow(
+                [
+                    time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                    commit,
+                    case,
+                    name,
+                    f"{value:.6g}",
+                    unit,
+                    "" if box_deck is None else f"{box_deck:.6g}",
+                    command or " ".join(sys.argv),
+                ]
+            )

@@ -35,23 +35,34 @@ def read(record, component, version, names=None, where="checkpoint"):
     at ``version``; with ``names`` (an iterable), the fields must be exactly those. Anything
     else is refused by name, with the version found and the one read here."""
     if not isinstance(record, dict):
-        raise InputError(f"{where}: its {component} record is a {type(record).__name__}, not a record; "
-                         "start the run afresh.")
+        raise InputError(
+            f"{where}: its {component} record is a {type(record).__name__}, not a record; "
+            "start the run afresh."
+        )
     found = record.get("component", component)
     if found != component:
-        raise InputError(f"{where}: a {found} record stands where the {component} record belongs; "
-                         "start the run afresh.")
+        raise InputError(
+            f"{where}: a {found} record stands where the {component} record belongs; "
+            "start the run afresh."
+        )
     v = version_of(record)
     if v != version:
-        raise InputError(f"{where}: its {component} record is version {v}, this femdem reads version {version}; "
-                         "start the run afresh, or resume with the femdem that wrote it.")
+        raise InputError(
+            f"{where}: its {component} record is version {v}, this femdem reads version {version}; "
+            "start the run afresh, or resume with the femdem that wrote it."
+        )
     fields = {k: val for k, val in record.items() if k not in RESERVED}
     if names is not None:
         names = set(names)
         missing, extra = sorted(names - set(fields)), sorted(set(fields) - names)
         if missing or extra:
-            said = (f"lacks {', '.join(missing)}" if missing else "") + ("; " if missing and extra else "") + \
-                (f"has {', '.join(extra)} besides" if extra else "")
-            raise InputError(f"{where}: its {component} record (version {v}) {said}: another femdem wrote it; "
-                             "start the run afresh, or resume with the femdem that wrote it.")
+            said = (
+                (f"lacks {', '.join(missing)}" if missing else "")
+                + ("; " if missing and extra else "")
+                + (f"has {', '.join(extra)} besides" if extra else "")
+            )
+            raise InputError(
+                f"{where}: its {component} record (version {v}) {said}: another femdem wrote it; "
+                "start the run afresh, or resume with the femdem that wrote it."
+            )
     return fields

@@ -36,9 +36,12 @@ def settle_at_rest(cell, p0, tol, chunk=500, max_chunks=60):
         if np.max(np.abs(e - last)) < tol:
             return (k + 1) * chunk
         last = e
-    raise RuntimeError(f"pile: the small-strain cube did not come to rest at {p0:.4g} Pa within {max_chunks * chunk} "
-                       f"steps (it still strains by {np.max(np.abs(e - last)):.2e} per {chunk} steps); raise S or "
-                       "'elastic_edge'.")
+    raise RuntimeError(
+        f"pile: the small-strain cube did not come to rest at {p0:.4g} Pa within "
+        f"{max_chunks * chunk} "
+        f"steps (it still strains by {np.max(np.abs(e - last)):.2e} per {chunk} steps); raise S or "
+        "'elastic_edge'."
+    )
 
 
 def small_strain_test(cell, axis, p0, strain, steps=4000):
@@ -54,9 +57,12 @@ def small_strain_test(cell, axis, p0, strain, steps=4000):
     cell.move((axis,), rate)
     cell.sim.run(steps)
     cell.move((axis,), 0.0)
-    cell.sim.run(steps // 4)   # let the lateral servo settle at the final strain
+    cell.sim.run(steps // 4)  # let the lateral servo settle at the final strain
     e, s = cell.strains(), cell.stresses()
-    return float((s[axis] - s0[axis]) / e[axis]), float(-0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis])
+    return float((s[axis] - s0[axis]) / e[axis]), float(
+        -0.5 * (e[lateral[0]] + e[lateral[1]]) / e[axis]
+    )
+
 
 class Calibration:
     """The measured constants of a pile scene's rock, each made once and cached as JSON.
@@ -94,14 +100,18 @@ class Calibration:
         on 1300 grains by a few per cent). Returns a dict: E, nu, per axis, the cube's grains."""
         sc = self.scene
         key = sc.key("scale", "porosity", "seed", "p0", "elastic_edge", "elastic_axes")
-        return self._cached(self._path(f"elastic{ELASTIC_METHOD}_{key}.json"), self._measure_elastic)
+        return self._cached(
+            self._path(f"elastic{ELASTIC_METHOD}_{key}.json"), self._measure_elastic
+        )
 
     def _measure_elastic(self):
         sc = self.scene
         rock, edge, strain = sc.rock, sc.elastic_edge * sc.d50, 2e-4
         Es, nus, broken, rest = [], [], 0, []
-        for axis in (2, 0, 1)[:sc.elastic_axes]:
-            sample = rock_sample(rock, [edge] * 3, porosity=sc.porosity, seed=sc.seed, cache_dir=self.cache_dir)
+        for axis in (2, 0, 1)[: sc.elastic_axes]:
+            sample = rock_sample(
+                rock, [edge] * 3, porosity=sc.porosity, seed=sc.seed, cache_dir=self.cache_dir
+            )
             cell = TriaxialCell(sample, rock, local_damping=0.7)
             cell.consolidate(sc.p0)
             rest.append(settle_at_rest(cell, sc.p0, tol=2.5e-4 * strain))
@@ -111,10 +121,23 @@ class Calibration:
             broken += int(cell.broken())
         E, nu = float(np.mean(Es)), float(np.mean(nus))
         if not (E > 0 and -0.5 < nu < 0.5):
-            raise RuntimeError(f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is too "
-                               "small or not at rest (raise S or 'elastic_edge').")
-        return {"E": E, "nu": nu, "E_per_axis": Es, "nu_per_axis": nus, "grains": int(sample.r.size), "edge_m": edge,
-                "axial_strain": strain, "broken_bonds": broken, "steps_to_rest": rest, "method": ELASTIC_METHOD}
+            raise RuntimeError(
+                f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is "
+                "too "
+                "small or not at rest (raise S or 'elastic_edge')."
+            )
+        return {
+            "E": E,
+            "nu": nu,
+            "E_per_axis": Es,
+            "nu_per_axis": nus,
+            "grains": int(sample.r.size),
+            "edge_m": edge,
+            "axial_strain": strain,
+            "broken_bonds": broken,
+            "steps_to_rest": rest,
+            "method": ELASTIC_METHOD,
+        }
 
     def far_field(self):
         """The far field's E (Pa) and nu: ``scene.far_E``, ``far_nu`` when given, else measured
@@ -129,7 +152,9 @@ class Calibration:
         ``rate`` 1/s to ``strain``), and the Mohr-Coulomb envelope through the peaks: c (Pa),
         phi (degrees)."""
         key = self.scene.key("scale", "porosity", "seed", "p0") + f"_{strain:g}_{rate:g}"
-        return self._cached(self._path(f"strength_{key}.json"), lambda: self._measure_strength(strain, rate))
+        return self._cached(
+            self._path(f"strength_{key}.json"), lambda: self._measure_strength(strain, rate)
+        )
 
     def _measure_strength(self, strain, rate):
         sc = self.scene
@@ -137,12 +162,22 @@ class Calibration:
         confinements = [sc.p0, 5.0 * sc.p0, 20.0 * sc.p0]
         peaks, grains = [], 0
         for s3 in confinements:
-            sample = rock_sample(rock, [e, e, 2 * e], porosity=sc.porosity, seed=sc.seed, cache_dir=self.cache_dir)
+            sample = rock_sample(
+                rock, [e, e, 2 * e], porosity=sc.porosity, seed=sc.seed, cache_dir=self.cache_dir
+            )
             grains = int(sample.r.size)
             res = triaxial(TriaxialCell(sample, rock, local_damping=0.7), s3, strain, rate)
             k = int(np.argmax(res["q"]))
             peaks.append((float(res["q"][k]), float(res["eps_a"][k])))
         q = np.array([p[0] for p in peaks])
         c, phi = mohr_coulomb_fit(confinements, np.array(confinements) + q)
-        return {"confinements_Pa": confinements, "q_peak_Pa": q.tolist(), "eps_a_peak": [p[1] for p in peaks],
-                "c_Pa": c, "phi_deg": math.degrees(phi), "grains": grains, "strain": strain, "rate_per_s": rate}
+        return {
+            "confinements_Pa": confinements,
+            "q_peak_Pa": q.tolist(),
+            "eps_a_peak": [p[1] for p in peaks],
+            "c_Pa": c,
+            "phi_deg": math.degrees(phi),
+            "grains": grains,
+            "strain": strain,
+            "rate_per_s": rate,
+        }

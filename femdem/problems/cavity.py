@@ -17,11 +17,15 @@ def mohr_coulomb_fit(sigma3, sigma1):
     (strength falling with confinement) gives phi < 0, returned as it is."""
     s3, s1 = np.asarray(sigma3, float), np.asarray(sigma1, float)
     if s3.size < 2 or s3.size != s1.size or np.ptp(s3) == 0:
-        raise InputError("mohr_coulomb_fit: give peak states at two or more different confinements 'sigma3'.")
+        raise InputError(
+            "mohr_coulomb_fit: give peak states at two or more different confinements 'sigma3'."
+        )
     N, b = np.polyfit(s3, s1, 1)
     if N <= 0:
-        raise InputError(f"mohr_coulomb_fit: the peak envelope has slope {N:.3g} <= 0; the peaks are not a "
-                         "Mohr-Coulomb solid (check the tests).")
+        raise InputError(
+            f"mohr_coulomb_fit: the peak envelope has slope {N:.3g} <= 0; the peaks are not a "
+            "Mohr-Coulomb solid (check the tests)."
+        )
     phi = math.asin((N - 1.0) / (N + 1.0))
     return float(b / (2.0 * math.sqrt(N))), float(phi)
 
@@ -30,12 +34,20 @@ def vesic_factors(phi, rigidity):
     """Vesic's bearing factors (N_c*, N_sigma*) of a deep pile tip for friction angle ``phi``
     (rad) and reduced rigidity index I_rr (dimensionless)."""
     if rigidity <= 1.0:
-        raise InputError(f"vesic_factors: the rigidity index must exceed 1, got {rigidity:.3g} (G / shear strength).")
-    if abs(phi) < 1e-9:   # the limit phi -> 0 (undrained): N_sigma* -> 1
+        raise InputError(
+            f"vesic_factors: the rigidity index must exceed 1, got {rigidity:.3g} (G / shear "
+            "strength)."
+        )
+    if abs(phi) < 1e-9:  # the limit phi -> 0 (undrained): N_sigma* -> 1
         return 4.0 / 3.0 * (math.log(rigidity) + 1.0) + 0.5 * math.pi + 1.0, 1.0
     s = math.sin(phi)
-    n_sigma = (3.0 / (3.0 - s) * math.exp((0.5 * math.pi - phi) * math.tan(phi))
-               * math.tan(0.25 * math.pi + 0.5 * phi) ** 2 * rigidity ** (4.0 * s / (3.0 * (1.0 + s))))
+    n_sigma = (
+        3.0
+        / (3.0 - s)
+        * math.exp((0.5 * math.pi - phi) * math.tan(phi))
+        * math.tan(0.25 * math.pi + 0.5 * phi) ** 2
+        * rigidity ** (4.0 * s / (3.0 * (1.0 + s)))
+    )
     return (n_sigma - 1.0) / math.tan(phi), n_sigma
 
 
@@ -47,8 +59,10 @@ def cavity_tip_resistance(c, phi, G, sigma_m, volumetric_strain=0.0):
     Returns (q_b, I_rr)."""
     strength = c + sigma_m * math.tan(phi)
     if strength <= 0 or G <= 0:
-        raise InputError(f"cavity_tip_resistance: needs G > 0 and c + sigma_m tan(phi) > 0, got G = {G:.3g} Pa, "
-                         f"c = {c:.3g} Pa, phi = {math.degrees(phi):.1f} deg.")
+        raise InputError(
+            f"cavity_tip_resistance: needs G > 0 and c + sigma_m tan(phi) > 0, got G = {G:.3g} Pa, "
+            f"c = {c:.3g} Pa, phi = {math.degrees(phi):.1f} deg."
+        )
     rigidity = G / strength
     rigidity /= 1.0 + rigidity * volumetric_strain
     n_c, n_sigma = vesic_factors(phi, rigidity)

@@ -32,7 +32,7 @@ from ..io.arguments import fits_in_memory
 from .runner import run_records
 
 WALLS = ("authors", "plain")
-MIN_GRAINS_ACROSS = 5   # a cylinder narrower than this many median grains is refused
+MIN_GRAINS_ACROSS = 5  # a cylinder narrower than this many median grains is refused
 
 
 def wall_contact(rock, walls):
@@ -53,9 +53,12 @@ def check_cylinder(rock, diameter, owner="element tests", what="a cylinder", gra
     d50 = float(np.interp(50.0, pct, d))
     grains = MIN_GRAINS_ACROSS if grains is None else grains
     if diameter < grains * d50:
-        raise InputError(f"{owner}: {what} {diameter * 1e3:.3g} mm across holds {diameter / d50:.1f} median grains "
-                         f"(d50 {d50 * 1e6:.0f} um); give at least {grains * d50 * 1e3:.3g} mm across "
-                         f"({grains} grains) or a smaller upscaling factor.")
+        raise InputError(
+            f"{owner}: {what} {diameter * 1e3:.3g} mm across holds {diameter / d50:.1f} median "
+            "grains "
+            f"(d50 {d50 * 1e6:.0f} um); give at least {grains * d50 * 1e3:.3g} mm across "
+            f"({grains} grains) or a smaller upscaling factor."
+        )
 
 
 # what a bonded grain holds in memory, its own arrays and its listed pairs' histories and
@@ -72,7 +75,9 @@ def grain_count(rock, volume, porosity):
     return float(volume * (1.0 - porosity) * np.sum(np.diff(pct) / 100.0 / (np.pi * mid**3 / 6.0)))
 
 
-def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger upscaling S or a smaller sample"):
+def check_sample_size(
+    rock, volume, porosity, owner="rock_sample", fix="a larger upscaling S or a smaller sample"
+):
     """Refuse, before anything is allocated, a sample whose grains would take more than half
     of this machine's memory (``GRAIN_BYTES`` a grain); ``owner`` and ``fix`` name the
     parameters as the caller's user typed them. Returns the estimated grain count."""
@@ -81,16 +86,20 @@ def check_sample_size(rock, volume, porosity, owner="rock_sample", fix="a larger
     n = grain_count(rock, volume, porosity)
     fits, memory = fits_in_memory(n, GRAIN_BYTES)
     if not fits:
-        raise InputError(f"{owner}: the sample would hold about {n:.3g} grains, about {n * GRAIN_BYTES / 2**30:.3g} GiB "
-                         f"at {GRAIN_BYTES} B a grain, more than half of this machine's {memory / 2**30:.3g} GiB; "
-                         f"give {fix}.")
+        raise InputError(
+            f"{owner}: the sample would hold about {n:.3g} grains, about "
+            f"{n * GRAIN_BYTES / 2**30:.3g} GiB "
+            f"at {GRAIN_BYTES} B a grain, more than half of this machine's {memory / 2**30:.3g} "
+            "GiB; "
+            f"give {fix}."
+        )
     return n
 
 
 # what an element test's run-time estimate stands on, measured on the paper's 1.2 x 2.4 mm
 # cylinder (docs/element_tests.md: 2 million steps for 10 % axial strain at 12.5/s): the
 # bonded rock's DEM step at S = 1 (it grows as S), and one thread's bonded particle-steps per second
-STEP_AT_S1 = 4.0e-9        # s
+STEP_AT_S1 = 4.0e-9  # s
 PARTICLE_STEPS_PER_S = 1.5e6
 
 
@@ -106,21 +115,51 @@ def add_rock_options(parser):
     --seed, --handover, --update, --no-spin-lock, --g-b, --samples (``rock_from`` reads them)."""
     from ..io.arguments import count, number
     from ..io.cache import cache_folder
-    parser.add_argument("--scale", type=number(float, lo=0.25, hi=50.0, hint="S below 1 makes grains finer than the "
-                                               "rock's; the sample's size is checked against S next"),
-                        default=1.0, help="particle upscaling factor S")
-    parser.add_argument("--porosity", type=number(float, lo=0.36, hi=0.9, hint="radius expansion packs spheres no "
-                                                  "denser than about 0.36"), default=0.52)
+
+    parser.add_argument(
+        "--scale",
+        type=number(
+            float,
+            lo=0.25,
+            hi=50.0,
+            hint="S below 1 makes grains finer than the "
+            "rock's; the sample's size is checked against S next",
+        ),
+        default=1.0,
+        help="particle upscaling factor S",
+    )
+    parser.add_argument(
+        "--porosity",
+        type=number(
+            float, lo=0.36, hi=0.9, hint="radius expansion packs spheres no denser than about 0.36"
+        ),
+        default=0.52,
+    )
     parser.add_argument("--seed", type=count(0), default=0)
-    parser.add_argument("--handover", choices=("break", "damage"), default="damage",
-                        help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)")
-    parser.add_argument("--update", choices=("closest-point", "authors"), default="closest-point",
-                        help="the bonds' plastic update: closest-point return, or the authors' PFC rule")
-    parser.add_argument("--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go")
-    parser.add_argument("--g-b", type=number(float, lo=0.05, hi=2.0, hint="below it most grains are left without a "
-                                             "bond"), default=None,
-                        help="bond installation gap / d00 (default: the calibration's 0.4)")
-    parser.add_argument("--samples", default=cache_folder("samples"), help="folder that caches generated samples")
+    parser.add_argument(
+        "--handover",
+        choices=("break", "damage"),
+        default="damage",
+        help="when the unbonded contact joins a bond (femdem/dem/softrock/law.py)",
+    )
+    parser.add_argument(
+        "--update",
+        choices=("closest-point", "authors"),
+        default="closest-point",
+        help="the bonds' plastic update: closest-point return, or the authors' PFC rule",
+    )
+    parser.add_argument(
+        "--no-spin-lock", action="store_true", help="grains keep their spins when their bonds go"
+    )
+    parser.add_argument(
+        "--g-b",
+        type=number(float, lo=0.05, hi=2.0, hint="below it most grains are left without a bond"),
+        default=None,
+        help="bond installation gap / d00 (default: the calibration's 0.4)",
+    )
+    parser.add_argument(
+        "--samples", default=cache_folder("samples"), help="folder that caches generated samples"
+    )
 
 
 def rock_from(args):
@@ -128,13 +167,20 @@ def rock_from(args):
     from dataclasses import replace
 
     from ..dem.softrock import SoftRock
+
     rock = SoftRock().upscaled(args.scale)
     if args.g_b is not None:
         rock = replace(rock, g_b_over_d00=positive("element tests", "--g-b", args.g_b))
-    return rock, {"handover": args.handover, "update": args.update, "lock_spins": not args.no_spin_lock}
+    return rock, {
+        "handover": args.handover,
+        "update": args.update,
+        "lock_spins": not args.no_spin_lock,
+    }
 
 
-def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", remove_floating=True):
+def rock_sample(
+    rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", remove_floating=True
+):
     """A bonded sample of ``rock`` (a SoftRock) filling the box 0..size (m, 3 values), or
     with ``shape="cylinder"`` the upright cylinder inscribed in it, at ``porosity``, bonds
     installed at gap <= g_b and (``remove_floating``) the grains left without a bond
@@ -143,20 +189,42 @@ def rock_sample(rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", 
     size = np.asarray(size, float)
     if shape == "cylinder":
         check_cylinder(rock, float(size[0]), "rock_sample")
-    check_sample_size(rock, float(np.prod(size)) * (np.pi / 4.0 if shape == "cylinder" else 1.0), porosity)
-    key = {"size": size.tolist(), "porosity": porosity, "seed": seed, "scale": rock.scale,
-           "psd": np.asarray(rock.psd, float).tolist(), "g_b": rock.g_b, "mu": rock.mu}
-    if shape != "box" or remove_floating:   # a box kept whole keeps the key it had before these options
+    check_sample_size(
+        rock, float(np.prod(size)) * (np.pi / 4.0 if shape == "cylinder" else 1.0), porosity
+    )
+    key = {
+        "size": size.tolist(),
+        "porosity": porosity,
+        "seed": seed,
+        "scale": rock.scale,
+        "psd": np.asarray(rock.psd, float).tolist(),
+        "g_b": rock.g_b,
+        "mu": rock.mu,
+    }
+    if (
+        shape != "box" or remove_floating
+    ):  # a box kept whole keeps the key it had before these options
         key.update(shape=shape, remove_floating=bool(remove_floating))
     key = json.dumps(key, sort_keys=True)
     path = None
     if cache_dir:
         os.makedirs(cache_dir, exist_ok=True)
-        path = os.path.join(cache_dir, "sample_" + hashlib.sha1(key.encode()).hexdigest()[:12] + ".npz")
+        path = os.path.join(
+            cache_dir, "sample_" + hashlib.sha1(key.encode()).hexdigest()[:12] + ".npz"
+        )
         if os.path.exists(path):
             return Sample.load(path)
-    s = radius_expansion(np.zeros(3), size, porosity, psd=rock.psd, scale=rock.scale, mu=rock.mu,
-                         density=rock.density, seed=seed, shape=shape)
+    s = radius_expansion(
+        np.zeros(3),
+        size,
+        porosity,
+        psd=rock.psd,
+        scale=rock.scale,
+        mu=rock.mu,
+        density=rock.density,
+        seed=seed,
+        shape=shape,
+    )
     s.install_bonds(rock.g_b)
     if remove_floating:
         s.remove_floating()
@@ -172,18 +240,33 @@ class _Cell:
         name = type(self).__name__
         if not isinstance(far_field, (bool, np.bool_)):
             raise InputError(f"{name}: 'far_field' must be True or False, got {far_field!r}.")
-        for key, value, lo, hi in (("local_damping", local_damping, 0.0, 0.99), ("safety", safety, 1e-3, 1.0)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
-                raise InputError(f"{name}: '{key}' must be a number in [{lo:g}, {hi:g}], got {value!r}.")
+        for key, value, lo, hi in (
+            ("local_damping", local_damping, 0.0, 0.99),
+            ("safety", safety, 1e-3, 1.0),
+        ):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not lo <= value <= hi
+            ):
+                raise InputError(
+                    f"{name}: '{key}' must be a number in [{lo:g}, {hi:g}], got {value!r}."
+                )
         self.rock = rock
         self.law = BondDamageLaw(rock, far_field=far_field, **law_options)
         options = dict(local_damping=local_damping, safety=safety, initial_wall_overlap=1.0)
         if comm is None or comm.size == 1:
             self.sim = Simulation(sample.particles(rock.density), self.law, self.walls, **options)
-        else:   # the DEM over the ranks of comm (rank 0's sample; every call below is collective)
+        else:  # the DEM over the ranks of comm (rank 0's sample; every call below is collective)
             from ..dem.distributed import DistributedSimulation
-            self.sim = DistributedSimulation(comm, sample.particles(rock.density) if comm.rank == 0 else None,
-                                             self.law, self.walls, **options)
+
+            self.sim = DistributedSimulation(
+                comm,
+                sample.particles(rock.density) if comm.rank == 0 else None,
+                self.law,
+                self.walls,
+                **options,
+            )
         self.bonds0 = self.sim.install_bonds(sample.bonds)
         self.sim.set_dt(None)
         self.L0 = self.lengths()
@@ -208,7 +291,7 @@ class _Cell:
         and far-field pairs per grain, and the fraction of grains with none."""
         sim = self.sim
         p = sim.scene_particles()
-        bonds = sim.domain.concat(sim.p.ids[sim.bonded_pairs()])   # by grain id, from every rank
+        bonds = sim.domain.concat(sim.p.ids[sim.bonded_pairs()])  # by grain id, from every rank
         return coordination(p.x, p.r, p.index_of(bonds), self.law.linear.interaction_range)
 
     def inertial_number(self, rate, stress):
@@ -232,8 +315,10 @@ class _Cell:
                 self.sim.servos = []
                 self.move(range(3), 0.0)
                 return k + check
-        raise InputError(f"consolidate: the walls did not reach {pressure:.4g} Pa within {max_steps} steps "
-                         f"(stresses {self.stresses()} Pa); raise max_steps or lower the pressure.")
+        raise InputError(
+            f"consolidate: the walls did not reach {pressure:.4g} Pa within {max_steps} steps "
+            f"(stresses {self.stresses()} Pa); raise max_steps or lower the pressure."
+        )
 
 
 class TriaxialCell(_Cell):
@@ -242,27 +327,50 @@ class TriaxialCell(_Cell):
     ``comm``: with more than one rank, the DEM is spread over them (DistributedSimulation).
     Stresses and strains are compression positive."""
 
-    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="plain", comm=None,
-                 **law_options):
+    def __init__(
+        self,
+        sample,
+        rock,
+        far_field=True,
+        local_damping=0.7,
+        safety=0.5,
+        walls="plain",
+        comm=None,
+        **law_options,
+    ):
         material, gap = wall_contact(rock, walls)
-        self.gap = gap   # the walls stand back by their activation gap: contacts start at the sample's faces
+        # the walls stand back by their activation gap: contacts start at the sample's faces
+        self.gap = gap
         lo, hi = sample.lo - gap, sample.hi + gap
         self.walls = []
         for a, name in enumerate("xyz"):
             e = np.eye(3)[a]
-            self.walls += [Plane(lo, e, material=material, gap=gap, name=name + "0"),
-                           Plane(hi, -e, material=material, gap=gap, name=name + "1")]
+            self.walls += [
+                Plane(lo, e, material=material, gap=gap, name=name + "0"),
+                Plane(hi, -e, material=material, gap=gap, name=name + "1"),
+            ]
         self._start(sample, rock, far_field, local_damping, safety, law_options, comm)
 
     def lengths(self):
         """Current sample dimensions (m, 3): between the walls, less their activation gaps."""
-        return np.array([self.walls[2 * a + 1].point[a] - self.walls[2 * a].point[a] - 2 * self.gap for a in range(3)])
+        return np.array(
+            [
+                self.walls[2 * a + 1].point[a] - self.walls[2 * a].point[a] - 2 * self.gap
+                for a in range(3)
+            ]
+        )
 
     def area_of(self, a):
         """The area normal to axis ``a`` as the product of the other two cell lengths, read
         off the walls as they move (a servo Area)."""
         b, c = [q for q in range(3) if q != a]
-        return Area(1.0, *(Length.gap(self.walls[2 * q], self.walls[2 * q + 1], q, -2 * self.gap) for q in (b, c)))
+        return Area(
+            1.0,
+            *(
+                Length.gap(self.walls[2 * q], self.walls[2 * q + 1], q, -2 * self.gap)
+                for q in (b, c)
+            ),
+        )
 
     def areas(self):
         L = self.lengths()
@@ -271,8 +379,12 @@ class TriaxialCell(_Cell):
     def stresses(self):
         """Mean normal stress on each axis's two walls (Pa, compression positive)."""
         A = self.areas()
-        return np.array([0.5 * (self.walls[2 * a].normal_force + self.walls[2 * a + 1].normal_force) / A[a]
-                         for a in range(3)])
+        return np.array(
+            [
+                0.5 * (self.walls[2 * a].normal_force + self.walls[2 * a + 1].normal_force) / A[a]
+                for a in range(3)
+            ]
+        )
 
     def move(self, axes, rate):
         """Walls of ``axes`` move in at the strain rate ``rate`` (1/s, of the current length)."""
@@ -298,20 +410,43 @@ class CylinderCell(_Cell):
     strains are compression positive. ``walls``: the grain-wall contact (``wall_contact``);
     ``comm``: with more than one rank, the DEM is spread over them (DistributedSimulation)."""
 
-    def __init__(self, sample, rock, far_field=True, local_damping=0.7, safety=0.5, walls="authors", comm=None,
-                 **law_options):
+    def __init__(
+        self,
+        sample,
+        rock,
+        far_field=True,
+        local_damping=0.7,
+        safety=0.5,
+        walls="authors",
+        comm=None,
+        **law_options,
+    ):
         if sample.shape != "cylinder":
-            raise InputError("CylinderCell: the sample must be a cylinder (radius_expansion(..., shape='cylinder')); "
-                             "use TriaxialCell for a box.")
+            raise InputError(
+                "CylinderCell: the sample must be a cylinder (radius_expansion(..., "
+                "shape='cylinder')); "
+                "use TriaxialCell for a box."
+            )
         (cx, cy), R = sample.cylinder
         check_cylinder(rock, 2 * R, "CylinderCell")
         z0, z1 = float(sample.lo[2]), float(sample.hi[2])
         material, gap = wall_contact(rock, walls)
-        self.gap = gap   # the walls stand back by their activation gap: contacts start at the sample's faces
-        self.walls = [Plane([cx, cy, z0 - gap], [0, 0, 1], material=material, gap=gap, name="z0"),
-                      Plane([cx, cy, z1 + gap], [0, 0, -1], material=material, gap=gap, name="z1"),
-                      Cylinder([cx, cy, z0], [0, 0, 1], R + gap, -R, z1 - z0 + R, material=material, gap=gap,
-                               name="side")]
+        # the walls stand back by their activation gap: contacts start at the sample's faces
+        self.gap = gap
+        self.walls = [
+            Plane([cx, cy, z0 - gap], [0, 0, 1], material=material, gap=gap, name="z0"),
+            Plane([cx, cy, z1 + gap], [0, 0, -1], material=material, gap=gap, name="z1"),
+            Cylinder(
+                [cx, cy, z0],
+                [0, 0, 1],
+                R + gap,
+                -R,
+                z1 - z0 + R,
+                material=material,
+                gap=gap,
+                name="side",
+            ),
+        ]
         self._start(sample, rock, far_field, local_damping, safety, law_options, comm)
 
     @property
@@ -319,7 +454,8 @@ class CylinderCell(_Cell):
         return self.walls[2]
 
     def lengths(self):
-        """Current (diameter, diameter, height) of the sample, m: the walls' less their activation gaps."""
+        """Current (diameter, diameter, height) of the sample, m: the walls' less their activation
+        gaps."""
         D = 2.0 * (self.side.radius - self.gap)
         return np.array([D, D, self.walls[1].point[2] - self.walls[0].point[2] - 2 * self.gap])
 
@@ -332,7 +468,9 @@ class CylinderCell(_Cell):
         area, the platens' mean over the cross-section."""
         A = self.areas()
         sr = self.side.normal_force / A[0]
-        return np.array([sr, sr, 0.5 * (self.walls[0].normal_force + self.walls[1].normal_force) / A[2]])
+        return np.array(
+            [sr, sr, 0.5 * (self.walls[0].normal_force + self.walls[1].normal_force) / A[2]]
+        )
 
     def move(self, axes, rate):
         """Platens (axis 2) and the side (axis 0 or 1) move in at the strain rate ``rate``
@@ -353,10 +491,17 @@ class CylinderCell(_Cell):
         radius = Length.radius(self.side, -self.gap)
         servos = []
         if 2 in axes:
-            servos += [Servo(w, target, area=Area(np.pi, radius, radius), relax=0.05, vmax=vmax) for w in self.walls[:2]]
+            servos += [
+                Servo(w, target, area=Area(np.pi, radius, radius), relax=0.05, vmax=vmax)
+                for w in self.walls[:2]
+            ]
         if axes & {0, 1}:
             height = Length.gap(self.walls[0], self.walls[1], 2, -2 * self.gap)
-            servos.append(Servo(self.side, target, area=Area(2.0 * np.pi, radius, height), relax=0.05, vmax=vmax))
+            servos.append(
+                Servo(
+                    self.side, target, area=Area(2.0 * np.pi, radius, height), relax=0.05, vmax=vmax
+                )
+            )
         self.sim.servos = servos
 
 
@@ -386,7 +531,9 @@ def isotropic(cell, pressure0, strain, rate, record_every=200, callback=None):
     return {"eps_v": a[:, 0], "p": a[:, 1], "broken": a[:, 2], "time": a[:, 3]}
 
 
-def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, state=None, checkpoint=None):
+def triaxial(
+    cell, confinement, strain, rate, record_every=200, callback=None, state=None, checkpoint=None
+):
     """Consolidate to ``confinement`` (Pa), then shorten z at the strain rate ``rate`` (1/s)
     to the axial strain ``strain`` with the x and y walls under servo control at the
     confinement. Returns a dict of arrays: eps_a, q = sigma_z - (sigma_x + sigma_y)/2 (Pa),
@@ -425,15 +572,21 @@ def triaxial(cell, confinement, strain, rate, record_every=200, callback=None, s
         rows.append(row)
         if callback:
             callback(row)
-        if checkpoint:   # (after every row, the last too: the case keeps what it saves)
+        if checkpoint:  # (after every row, the last too: the case keeps what it saves)
             checkpoint(state)
         return rows[-1][0] >= strain
 
     if not rows or rows[-1][0] < strain:
         run_records(advance, record)
     a = np.array(rows)
-    return {"eps_a": a[:, 0], "q": a[:, 1], "eps_v": a[:, 2], "broken": a[:, 3], "time": a[:, 4],
-            "coordination": state.get("coordination")}
+    return {
+        "eps_a": a[:, 0],
+        "q": a[:, 1],
+        "eps_v": a[:, 2],
+        "broken": a[:, 3],
+        "time": a[:, 4],
+        "coordination": state.get("coordination"),
+    }
 
 
 def softening_index(q):

@@ -72,10 +72,21 @@ class PileRun:
     same number of ranks and threads).
     """
 
-    def __init__(self, scene, backend="fem", handshake="layer", comm=None, cache_dir=SAMPLES,
-                 log=print, resume=None, spread_dem=False):
+    def __init__(
+        self,
+        scene,
+        backend="fem",
+        handshake="layer",
+        comm=None,
+        cache_dir=SAMPLES,
+        log=print,
+        resume=None,
+        spread_dem=False,
+    ):
         if comm is None:
-            raise InputError("PileRun: pass comm= (the ranks that run the pile together, e.g. MPI.COMM_WORLD).")
+            raise InputError(
+                "PileRun: pass comm= (the ranks that run the pile together, e.g. MPI.COMM_WORLD)."
+            )
         self.scene, self.backend, self.handshake = scene, backend, handshake
         self.comm = comm
         self.rank0 = self.comm.rank == 0
@@ -84,27 +95,44 @@ class PileRun:
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
         resuming = self.comm.bcast(resume is not None, root=0)
-        version = self.comm.bcast(records.version_of(resume) if self.rank0 and resume is not None else None, root=0)
+        version = self.comm.bcast(
+            records.version_of(resume) if self.rank0 and resume is not None else None, root=0
+        )
         if resuming and version != RUN_STATE_VERSION:
-            raise InputError(f"pile: the checkpoint holds a run state of version {version}; this femdem reads "
-                             f"version {RUN_STATE_VERSION} only: start afresh (or resume with the femdem that "
-                             "saved it).")
-        other = self.rank0 and resume is not None and \
-            (resume.get("scene"), resume.get("backend"), resume.get("handshake")) != (asdict(scene), backend, handshake)
-        if self.comm.bcast(other, root=0):   # (refused on every rank)
-            raise InputError("pile: the checkpoint is of another run (scene, back-end or handshake differ); "
-                             "resume with the options the run was started with, or start afresh.")
-        was = self.comm.bcast(resume.get("spread", 0) if self.rank0 and resume is not None else 0, root=0)
+            raise InputError(
+                f"pile: the checkpoint holds a run state of version {version}; this femdem reads "
+                f"version {RUN_STATE_VERSION} only: start afresh (or resume with the femdem that "
+                "saved it)."
+            )
+        other = (
+            self.rank0
+            and resume is not None
+            and (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
+            != (asdict(scene), backend, handshake)
+        )
+        if self.comm.bcast(other, root=0):  # (refused on every rank)
+            raise InputError(
+                "pile: the checkpoint is of another run (scene, back-end or handshake differ); "
+                "resume with the options the run was started with, or start afresh."
+            )
+        was = self.comm.bcast(
+            resume.get("spread", 0) if self.rank0 and resume is not None else 0, root=0
+        )
         if resuming and was != (comm.size if self.spread else 0):
-            raise InputError(f"pile: the checkpoint was saved by a run with its DEM "
-                             f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
-                             f"{f'spread over {comm.size} ranks' if self.spread else 'on rank 0'}; resume "
-                             f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}.")
+            raise InputError(
+                f"pile: the checkpoint was saved by a run with its DEM "
+                f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
+                f"{f'spread over {comm.size} ranks' if self.spread else 'on rank 0'}; resume "
+                f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}."
+            )
         if resuming and self.spread:
             has = isinstance(resume, dict) and isinstance(resume.get("part"), dict)
             if not all(self.comm.allgather(has)):
-                raise InputError("pile: resuming a spread run needs every rank's own part of the checkpoint under "
-                                 "'part' (femdem.io.checkpoint.load_part, or this rank's state()).")
+                raise InputError(
+                    "pile: resuming a spread run needs every rank's own part of the checkpoint "
+                    "under "
+                    "'part' (femdem.io.checkpoint.load_part, or this rank's state())."
+                )
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir = samples_dir(cache_dir)
@@ -112,15 +140,22 @@ class PileRun:
         self.elastic = None
         if backend is not None and scene.far_E > 0:
             self.elastic = self.calibration.far_field()
-            self.log(f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)")
+            self.log(
+                f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)"
+            )
         elif backend is not None:
-            self.elastic = self.comm.bcast(self.calibration.far_field() if self.rank0 else None, root=0)
-            self.log(f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
-                     f"(small-strain tests along {scene.elastic_axes} axes of a {self.elastic['grains']}-grain cube: "
-                     f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)")
+            self.elastic = self.comm.bcast(
+                self.calibration.far_field() if self.rank0 else None, root=0
+            )
+            self.log(
+                f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
+                f"(small-strain tests along {scene.elastic_axes} axes of a "
+                f"{self.elastic['grains']}-grain cube: "
+                f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)"
+            )
         self.rock = None
         self._rock0 = None
-        self._z_top = Hc   # the rock's initial top (Rock's z_top)
+        self._z_top = Hc  # the rock's initial top (Rock's z_top)
         info = None
         if self.rank0 and resume is not None:
             self._rock0 = resume["rock0"]
@@ -132,13 +167,21 @@ class PileRun:
             steps = self.rock.consolidate()
             # the consolidated rock as the coupling and the pile find it, for a restart
             self._rock0 = pickle.dumps(self.rock, protocol=5)
-            info = {"grains": int(self.rock.sim.p.n), "bonds": int(self.rock.bonds0), "consolidation_steps": steps,
-                    "porosity_box": float(self.rock.box_porosity), "porosity_zone": float(self.rock.porosity),
-                    "lateral_stress_Pa": float(self.rock.lateral_stress)}
+            info = {
+                "grains": int(self.rock.sim.p.n),
+                "bonds": int(self.rock.bonds0),
+                "consolidation_steps": steps,
+                "porosity_box": float(self.rock.box_porosity),
+                "porosity_zone": float(self.rock.porosity),
+                "lateral_stress_Pa": float(self.rock.lateral_stress),
+            }
         self.info = self.comm.bcast(info, root=0)
-        self.log(f"pile: DEM zone {self.info['grains']} grains, {self.info['bonds']} bonds, porosity "
-                 f"{self.info['porosity_zone']:.3f} (box sample {self.info['porosity_box']:.3f}), consolidated to "
-                 f"p0 in {self.info['consolidation_steps']} steps")
+        self.log(
+            f"pile: DEM zone {self.info['grains']} grains, {self.info['bonds']} bonds, porosity "
+            f"{self.info['porosity_zone']:.3f} (box sample {self.info['porosity_box']:.3f}), "
+            "consolidated to "
+            f"p0 in {self.info['consolidation_steps']} steps"
+        )
         self.sim = self.rock.sim if self.rank0 else None
         if self.rank0:
             # a step outgrown mid-jacking is flagged, and the loop stops at the end of the
@@ -154,14 +197,28 @@ class PileRun:
             if self.spread:
                 self._spread_dem()
             from ..coupling import Coupling
+
             # pad: a surface grain of the shell may stand up to a grain above the mesh's top
-            self.cp = Coupling(self.sim, self.cont, self.overlap, handshake=handshake, comm=self.comm, pad=scene.d50,
-                               fit_dt=handshake == "bridging",
-                               n_sub=1 if handshake == "bridging" else (scene.n_sub or None))
+            self.cp = Coupling(
+                self.sim,
+                self.cont,
+                self.overlap,
+                handshake=handshake,
+                comm=self.comm,
+                pad=scene.d50,
+                fit_dt=handshake == "bridging",
+                n_sub=1 if handshake == "bridging" else (scene.n_sub or None),
+            )
         else:
-            if self.rank0 and scene.outer == "stress":   # the all-DEM chamber wall held at p0
-                self.sim.servos = [Servo(self.rock.cylinder, scene.p0, relax=0.05,
-                                         vmax=2e-5 * scene.rock.d00 / self.sim.dt)]
+            if self.rank0 and scene.outer == "stress":  # the all-DEM chamber wall held at p0
+                self.sim.servos = [
+                    Servo(
+                        self.rock.cylinder,
+                        scene.p0,
+                        relax=0.05,
+                        vmax=2e-5 * scene.rock.d00 / self.sim.dt,
+                    )
+                ]
             if self.spread:
                 self._spread_dem()
         self.surface0 = None
@@ -171,16 +228,30 @@ class PileRun:
             self.surface0, lo = self._placement if self.spread else place_pile(self.rock)
             self.pile = pile_wall(scene, self.surface0)
             self.pile.point[2] -= lo
-            self.sim.add_wall(self.pile)   # (collective when spread: every rank its own copy of the pile)
+            self.sim.add_wall(
+                self.pile
+            )  # (collective when spread: every rank its own copy of the pile)
             self.tip0 = float(self.pile.point[2])
-            self.t_jack0 = self.sim.time   # the ramp counts from here (the rock's consolidation took time too)
+            self.t_jack0 = (
+                self.sim.time
+            )  # the ramp counts from here (the rock's consolidation took time too)
         self.t_setup = time.perf_counter() - self.t_start
-        self.recorder = PileRecorder(scene, self.info["bonds"], self.tip0, self.surface0, self._z_top, comm,
-                                     spread=self.spread, coupling=self.cp, overlap=self.overlap, log=self.log)
-        self._k = 0               # continuum steps (DEM steps all-DEM) done by run()
-        self.finished = False     # run() reached the final depth (or max_steps)
-        self.wall_before = 0.0    # wall time of the runs this one resumed, s
-        self.refits = 0           # times the steps were chosen again after an outgrown step
+        self.recorder = PileRecorder(
+            scene,
+            self.info["bonds"],
+            self.tip0,
+            self.surface0,
+            self._z_top,
+            comm,
+            spread=self.spread,
+            coupling=self.cp,
+            overlap=self.overlap,
+            log=self.log,
+        )
+        self._k = 0  # continuum steps (DEM steps all-DEM) done by run()
+        self.finished = False  # run() reached the final depth (or max_steps)
+        self.wall_before = 0.0  # wall time of the runs this one resumed, s
+        self.refits = 0  # times the steps were chosen again after an outgrown step
         if resuming:
             self._restore(resume)
 
@@ -188,6 +259,7 @@ class PileRun:
         """The consolidated rock (rank 0's Simulation) spread over the ranks; the pile placed
         on the whole rock first (collective)."""
         from ..dem.distributed import DistributedSimulation
+
         self._placement = self.comm.bcast(place_pile(self.rock) if self.rank0 else None, root=0)
         self.sim = DistributedSimulation.spread(self.comm, self.sim if self.rank0 else None)
         self.sim.on_outgrown = "flag"
@@ -204,11 +276,24 @@ class PileRun:
         part = {"dem": self.sim, "coupling": cp} if self.spread else None
         if not self.rank0:
             return {"part": part} if self.spread else None
-        st = records.make("pile run", RUN_STATE_VERSION, {
-            "scene": asdict(self.scene), "backend": self.backend, "handshake": self.handshake, "rock0": self._rock0,
-            "info": self.info, "rock": None if self.spread else self.rock, "coupling": None if self.spread else cp,
-            "spread": self.comm.size if self.spread else 0, **self.recorder.state(), "k": self._k,
-            "finished": self.finished, "wall_s": self.wall_before + time.perf_counter() - self.t_start})
+        st = records.make(
+            "pile run",
+            RUN_STATE_VERSION,
+            {
+                "scene": asdict(self.scene),
+                "backend": self.backend,
+                "handshake": self.handshake,
+                "rock0": self._rock0,
+                "info": self.info,
+                "rock": None if self.spread else self.rock,
+                "coupling": None if self.spread else cp,
+                "spread": self.comm.size if self.spread else 0,
+                **self.recorder.state(),
+                "k": self._k,
+                "finished": self.finished,
+                "wall_s": self.wall_before + time.perf_counter() - self.t_start,
+            },
+        )
         if self.spread:
             st["part"] = part
         return st
@@ -227,11 +312,20 @@ class PileRun:
             checkpoint.write(st, steps)
 
     def _restore(self, st):
-        if self.spread:   # each rank its part of the DEM; the rows on every rank (records are collective)
+        if (
+            self.spread
+        ):  # each rank its part of the DEM; the rows on every rank (records are collective)
             self.sim = st["part"]["dem"].attach(self.comm)
             self.sim.on_outgrown = "flag"
-            loop = self.comm.bcast({k: st[k] for k in ("rows", "warned_shell", "overlap_max", "k", "wall_s",
-                                                        "finished")} if self.rank0 else None, root=0)
+            loop = self.comm.bcast(
+                {
+                    k: st[k]
+                    for k in ("rows", "warned_shell", "overlap_max", "k", "wall_s", "finished")
+                }
+                if self.rank0
+                else None,
+                root=0,
+            )
         elif self.rank0:
             self.rock = st["rock"]
             self.sim = self.rock.sim
@@ -248,7 +342,7 @@ class PileRun:
             mine = st["part"]["coupling"] if self.spread else st["coupling"] if self.rank0 else None
             self.cp.set_state(mine, sim=self.sim)
         outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
-        if outgrown:   # stopped because the fixed step no longer held: choose the steps again
+        if outgrown:  # stopped because the fixed step no longer held: choose the steps again
             old = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
             if self.cp is not None:
                 dt, n = self.cp.refit_steps()
@@ -257,8 +351,11 @@ class PileRun:
                     self.sim.set_dt(None)
                 dt, n = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0), 1
             self.refits += 1
-            self.log(f"pile: resuming with the step re-derived for the stiffer network: DEM dt {old:.4g} -> "
-                     f"{dt:.4g} s, {n} DEM step(s) per continuum step")
+            self.log(
+                "pile: resuming with the step re-derived for the stiffer network: DEM dt "
+                f"{old:.4g} -> "
+                f"{dt:.4g} s, {n} DEM step(s) per continuum step"
+            )
 
     # ------------------------------------------------------------------ measures (rank 0)
     @property
@@ -277,14 +374,24 @@ class PileRun:
     def record(self, cont_energy=0.0):
         """One history row (rank 0; spread: every rank, collective); ``cont_energy``: the far
         field's kinetic + strain energy (J)."""
-        return self.recorder.record(self.sim, self.pile, cont_energy, time.perf_counter() - self.t_start)
+        return self.recorder.record(
+            self.sim, self.pile, cont_energy, time.perf_counter() - self.t_start
+        )
 
     def pile_overlap_max(self):
         """Deepest pile-grain overlap seen at the recorded rows, in d50 S."""
         return self.recorder.overlap_max / self.scene.d50
 
     # ------------------------------------------------------------------ jacking
-    def run(self, records=200, callback=None, progress=False, max_steps=None, checkpoint=None, case_state=None):
+    def run(
+        self,
+        records=200,
+        callback=None,
+        progress=False,
+        max_steps=None,
+        checkpoint=None,
+        case_state=None,
+    ):
         """Jack the pile from above the surface until the shoulder is ``scene.depth`` D below
         it (or until ``max_steps`` DEM steps since the start); record ``records`` rows on the
         way (rows are spaced for the whole depth). ``checkpoint``: a
@@ -294,33 +401,38 @@ class PileRun:
         run continues the loop where it was saved. Returns the history rows (rank 0; []
         elsewhere)."""
         sc = self.scene
-        if self.finished and max_steps is None:   # a resumed run that had already ended
+        if self.finished and max_steps is None:  # a resumed run that had already ended
             self.t_jack = 0.0
             self.wall = time.perf_counter() - self.t_start
             return self.rows
-        dem = self.rank0 or self.spread   # this rank steps (part of) the DEM
+        dem = self.rank0 or self.spread  # this rank steps (part of) the DEM
         dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
         n_sub = self.cp.n if self.cp is not None else 1
-        travel = self.comm.bcast((self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
-                                 if self.rank0 else None, root=0)
+        travel = self.comm.bcast(
+            (self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
+            if self.rank0
+            else None,
+            root=0,
+        )
         total = int(math.ceil(travel / (sc.velocity * dt)))
         self.total_steps = total
-        every = max(1, total // (records * n_sub))    # continuum steps per record
+        every = max(1, total // (records * n_sub))  # continuum steps per record
         bar = None
         if progress and self.rank0:
             from ..io.progress import progress_bar
+
             bar = progress_bar(total, "pile")
-        t_ramp = sc.ramp * sc.diameter / sc.velocity * 2.0   # travel during the ramp = ramp D
+        t_ramp = sc.ramp * sc.diameter / sc.velocity * 2.0  # travel during the ramp = ramp D
         k = self._k
         if bar is not None and k:
             bar.update(k * n_sub)
-        if k == 0:   # (a resumed run keeps the timers of the part before)
+        if k == 0:  # (a resumed run keeps the timers of the part before)
             if dem:
                 self.sim.reset_timers()
             if self.cp is not None:
-                self.cp.timers.reset()   # (the DEM's timer on rank 0)
+                self.cp.timers.reset()  # (the DEM's timer on rank 0)
         if checkpoint is not None:
-            checkpoint.rearm()   # (the FEM far field's PETSc took SIGTERM over when it started)
+            checkpoint.rearm()  # (the FEM far field's PETSc took SIGTERM over when it started)
         t_loop = time.perf_counter()
         # the DEM's stepping: the coupling (which steps the DEM), or the DEM alone (on rank 0; the
         # other ranks only take part in the collectives)
@@ -334,9 +446,11 @@ class PileRun:
                 v = max(v, 0.01 * sc.velocity) if elapsed == 0 else v
                 self.pile.velocity[:] = (0.0, 0.0, -v)
                 if v == sc.velocity:
-                    m = every - k % every   # past the ramp: straight on to the next record
+                    m = every - k % every  # past the ramp: straight on to the next record
             m = self.comm.bcast(m if self.rank0 else None, root=0)
-            if self.cp is not None:   # (stops early, at the end of a coupled step, if the DEM step is outgrown)
+            if (
+                self.cp is not None
+            ):  # (stops early, at the end of a coupled step, if the DEM step is outgrown)
                 m = model.step(m, until=lambda: self.sim.outgrown is not None)
             elif model is not None:
                 m = model.step(m)
@@ -352,20 +466,26 @@ class PileRun:
             done = None
             ce = 0.0
             if self.cont is not None:
-                e = self.cont.energy()   # collective
+                e = self.cont.energy()  # collective
                 ce = e["kinetic"] + e["strain"]
             if dem:
                 t0 = time.perf_counter()
                 row = self.record(ce)
-                done = row["shoulder_depth_D"] >= sc.depth or (max_steps is not None and k * n_sub >= max_steps)
-                if callback:   # (spread: on every rank, which may gather the scene)
+                done = row["shoulder_depth_D"] >= sc.depth or (
+                    max_steps is not None and k * n_sub >= max_steps
+                )
+                if callback:  # (spread: on every rank, which may gather the scene)
                     callback(self, row)
                 self.sim.timers["output"] += time.perf_counter() - t0
             done = self.comm.bcast(done, root=0)
             self._k, self.finished = k, bool(done)
             return done
 
-        offer = None if checkpoint is None else (lambda k: self._offer(checkpoint, k * n_sub, case_state))
+        offer = (
+            None
+            if checkpoint is None
+            else (lambda k: self._offer(checkpoint, k * n_sub, case_state))
+        )
         run_records(advance, record, every, k, offer)
         if bar is not None:
             bar.close()
@@ -378,23 +498,29 @@ class PileRun:
         so it is consistent) and stop with StepOutgrownError on every rank; a run resumed from
         that checkpoint re-derives the steps (_restore). Collective."""
         from ..errors import StepOutgrownError
+
         if bar is not None:
             bar.close()
         self._k = k
         where = "no checkpoint (pass a Checkpoints to run())"
         if checkpoint is not None:
             self.save(checkpoint, k * n_sub, case_state)
-            where = f"checkpoint written to {checkpoint.path}; run the same command with --resume to go on " \
-                    "with the step re-derived"
+            where = (
+                f"checkpoint written to {checkpoint.path}; run the same command with --resume to "
+                "go on "
+                "with the step re-derived"
+            )
         raise StepOutgrownError(f"{why} pile: stopped at the end of the coupled step, {where}.")
 
     def _offer(self, checkpoint, steps, case_state):
         """Save when due on any rank; exit after a signal on any rank (collective)."""
+
         def save():
             t0 = time.perf_counter()
             self.save(checkpoint, steps, case_state)
             if self.rank0:
                 self.sim.timers["output"] += time.perf_counter() - t0
+
         checkpoint.offer_together(self.comm, steps, save)
 
     # ------------------------------------------------------------------ results
@@ -404,7 +530,8 @@ class PileRun:
         return force_at(self.rows, depth_D)
 
     def mean_force(self, lo_D=0.0, hi_D=1.0, column="F_total_N"):
-        """Mean of a history column over shoulder depths lo_D..hi_D (D; ``pile_record.mean_force``)."""
+        """Mean of a history column over shoulder depths lo_D..hi_D (D;
+        ``pile_record.mean_force``)."""
         return mean_force(self.rows, lo_D, hi_D, column)
 
     def cavity_check(self, strength, lo_D=0.5, hi_D=1.0):
@@ -414,29 +541,53 @@ class PileRun:
         small-strain test, at the in-situ mean stress p0 with no plastic compaction (which
         would lower the estimate). Rank 0. Returns a dict (Pa)."""
         from .cavity import cavity_tip_resistance
+
         el = self.elastic or self.calibration.far_field()
         G = el["E"] / (2.0 * (1.0 + el["nu"]))
-        est, I_rr = cavity_tip_resistance(strength["c_Pa"], math.radians(strength["phi_deg"]), G, self.scene.p0)
+        est, I_rr = cavity_tip_resistance(
+            strength["c_Pa"], math.radians(strength["phi_deg"]), G, self.scene.p0
+        )
         q_b = self.mean_force(lo_D, hi_D, column="q_b_Pa")
-        return {"q_b_measured_Pa": q_b, "over_shoulder_depth_D": [lo_D, min(hi_D, self.rows[-1]["shoulder_depth_D"])],
-                "q_b_cavity_Pa": est, "rigidity_index": I_rr, "G_Pa": G, "c_Pa": strength["c_Pa"],
-                "phi_deg": strength["phi_deg"], "ratio": q_b / est}
+        return {
+            "q_b_measured_Pa": q_b,
+            "over_shoulder_depth_D": [lo_D, min(hi_D, self.rows[-1]["shoulder_depth_D"])],
+            "q_b_cavity_Pa": est,
+            "rigidity_index": I_rr,
+            "G_Pa": G,
+            "c_Pa": strength["c_Pa"],
+            "phi_deg": strength["phi_deg"],
+            "ratio": q_b / est,
+        }
 
     def energy(self):
         """Energy closure (collective): created / pile work, and the pieces (J)."""
-        # the scale: the work done on the rock by walls (the pile; a chamber servo) and the surcharge
+        # the scale: the work done on the rock by walls
+        # (the pile; a chamber servo) and the surcharge
         dem = self.sim.energy_balance() if self.rank0 or self.spread else None
-        work = (dem["work_walls"], dem["work_walls"] + dem["work_external"]) if dem is not None else None
+        work = (
+            (dem["work_walls"], dem["work_walls"] + dem["work_external"])
+            if dem is not None
+            else None
+        )
         if self.cp is not None:
             bal = self.cp.energy_balance()
             work = self.comm.bcast(work, root=0)
-            return {"created_J": bal["created"], "pile_work_J": work[0], "boundary_work_J": work[1],
-                    "relative": bal["created"] / max(work[1], 1e-300),
-                    "continuum_J": bal["continuum_energy"], "interface_work_J": bal["interface_work"]}
+            return {
+                "created_J": bal["created"],
+                "pile_work_J": work[0],
+                "boundary_work_J": work[1],
+                "relative": bal["created"] / max(work[1], 1e-300),
+                "continuum_J": bal["continuum_energy"],
+                "interface_work_J": bal["interface_work"],
+            }
         if not self.rank0:
             return None
-        return {"created_J": dem["created"], "pile_work_J": work[0], "boundary_work_J": work[1],
-                "relative": dem["created"] / max(work[1], 1e-300)}
+        return {
+            "created_J": dem["created"],
+            "pile_work_J": work[0],
+            "boundary_work_J": work[1],
+            "relative": dem["created"] / max(work[1], 1e-300),
+        }
 
     def timers(self):
         """Wall time by phase (s) on this rank: the DEM's, the continuum's and the coupling's

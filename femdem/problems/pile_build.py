@@ -67,7 +67,9 @@ class Rock:
         self.sample = Sample(x, r, zlo, np.array([R, R, z_top]), box.porosity, bonds=bonds)
         self.radius, self.depth, self.z0, self.z_top = R, H, z_top - H, z_top
         frictionless = {"mu": 0.0}
-        self.cylinder = Cylinder([0, 0, self.z0], [0, 0, 1], R, -R, 2 * H, material=frictionless, name="chamber")
+        self.cylinder = Cylinder(
+            [0, 0, self.z0], [0, 0, 1], R, -R, 2 * H, material=frictionless, name="chamber"
+        )
         self.base = Plane([0, 0, self.z0], [0, 0, 1], material=frictionless, name="base")
         self.top = Plane([0, 0, z_top], [0, 0, -1], material=frictionless, name="platen")
         self.symmetry = []
@@ -77,9 +79,15 @@ class Rock:
             self.symmetry.append(Plane([0, 0, 0], [0, 1, 0], material=frictionless, name="sym_y0"))
         self.law = BondDamageLaw(rock)
         walls = [self.cylinder, self.base, self.top, *self.symmetry]
-        self.sim = Simulation(self.sample.particles(rock.density), self.law, walls,
-                              local_damping=scene.local_damping, safety=scene.safety, initial_wall_overlap=1.0,
-                              step_bound=scene.step_bound)
+        self.sim = Simulation(
+            self.sample.particles(rock.density),
+            self.law,
+            walls,
+            local_damping=scene.local_damping,
+            safety=scene.safety,
+            initial_wall_overlap=1.0,
+            step_bound=scene.step_bound,
+        )
         self.bonds0 = self.sim.install_bonds(bonds)
         self.sim.set_dt(None)
 
@@ -92,9 +100,20 @@ class Rock:
         ``load_surface``) and let the rock settle ``settle`` steps. Returns steps."""
         sim, p0 = self.sim, self.scene.p0
         vmax = 2e-5 * self.scene.rock.d00 / sim.dt
-        sim.servos = [Servo(self.cylinder, p0, relax=0.05, vmax=vmax),
-                      Servo(self.top, p0, area=Area(self.scene.fraction * math.pi, Length.radius(self.cylinder),
-                                                    Length.radius(self.cylinder)), relax=0.05, vmax=vmax)]
+        sim.servos = [
+            Servo(self.cylinder, p0, relax=0.05, vmax=vmax),
+            Servo(
+                self.top,
+                p0,
+                area=Area(
+                    self.scene.fraction * math.pi,
+                    Length.radius(self.cylinder),
+                    Length.radius(self.cylinder),
+                ),
+                relax=0.05,
+                vmax=vmax,
+            ),
+        ]
         steps = 0
         while True:
             sim.run(check)
@@ -103,8 +122,10 @@ class Rock:
             if max(err) < tol:
                 break
             if steps >= max_steps:
-                raise InputError(f"pile: the rock did not consolidate to p0 = {p0:g} Pa in {max_steps} steps "
-                                 f"(stresses {[s.stress() for s in sim.servos]} Pa).")
+                raise InputError(
+                    f"pile: the rock did not consolidate to p0 = {p0:g} Pa in {max_steps} steps "
+                    f"(stresses {[s.stress() for s in sim.servos]} Pa)."
+                )
         sim.servos = []
         self.cylinder.radial_velocity = 0.0
         self.top.velocity[:] = 0.0
@@ -117,7 +138,9 @@ class Rock:
         sim.remove_wall(self.top)
         sim.run(settle)
         x, r = sim.p.x, sim.p.r
-        self.porosity = sector_porosity(x, r, self.radius, self.z0, float(np.max(x[:, 2] + r)), self.scene.sector)
+        self.porosity = sector_porosity(
+            x, r, self.radius, self.z0, float(np.max(x[:, 2] + r)), self.scene.sector
+        )
         return steps + settle
 
     def load_surface(self, q):
@@ -139,13 +162,15 @@ class Rock:
         X, Y = X[inside], Y[inside]
         top = np.full(X.size, -np.inf)
         who = np.full(X.size, -1)
-        reach = 0.5 * self.scene.d50   # a membrane bridges pores narrower than a grain
-        for i in np.flatnonzero(p.x[:, 2] > self.z_top - 0.5 * self.depth):   # the upper half can be seen
+        reach = 0.5 * self.scene.d50  # a membrane bridges pores narrower than a grain
+        for i in np.flatnonzero(
+            p.x[:, 2] > self.z_top - 0.5 * self.depth
+        ):  # the upper half can be seen
             d2 = (X - p.x[i, 0]) ** 2 + (Y - p.x[i, 1]) ** 2
             z = p.x[i, 2] + np.sqrt(np.maximum(p.r[i] ** 2 - d2, 0.0))
             hit = (d2 < (p.r[i] + reach) ** 2) & (z > top)
             top[hit], who[hit] = z[hit], i
-        seen = who[who >= 0]   # squares at the walls, where grains sit a radius off, see none
+        seen = who[who >= 0]  # squares at the walls, where grains sit a radius off, see none
         rows, squares = np.unique(seen, return_counts=True)
         forces = np.zeros((rows.size, 3))
         forces[:, 2] = -q * self.area_top() * squares / seen.size
@@ -158,7 +183,6 @@ class Rock:
         x, r = self.sim.p.x, self.sim.p.r
         near = np.hypot(x[:, 0], x[:, 1]) < within
         return float(np.max((x[:, 2] + r)[near]))
-
 
 
 # ---------------------------------------------------------------------- the pile
@@ -181,7 +205,7 @@ def place_pile(rock):
     x = p.x.copy()
 
     def clear(drop):
-        x[:, 2] = p.x[:, 2] + drop   # the grains raised = the pile lowered
+        x[:, 2] = p.x[:, 2] + drop  # the grains raised = the pile lowered
         return float(np.min(pile.signed_distance(x) - p.r))
 
     lo, hi = 0.0, surface + 0.02 * D - float(np.min(p.x[:, 2]))
@@ -211,8 +235,9 @@ def far_field(scene, backend, E, nu, comm):
     from ..continuum.fdm import FDMContinuum
     from ..continuum.fdm_grid import graded, sector_grid
     from ..coupling import Overlap, cylinder_core
+
     R, H, t, Rc, Hc = scene.lengths()
-    rc, zb = R - t, Hc - H + t              # the core: r < rc, z > zb
+    rc, zb = R - t, Hc - H + t  # the core: r < rc, z > zb
     rho = scene.rock.density * (1.0 - scene.porosity)
     damping = math.pi * math.sqrt(E / rho) / Hc
     h = scene.mesh_size * t
@@ -221,23 +246,42 @@ def far_field(scene, backend, E, nu, comm):
         from meshes import load, pile_chamber
 
         from ..continuum.fem import FEMContinuum
-        path = pile_chamber.build(R=Rc, H=Hc, r_dem=rc, d_dem=Hc - zb, t=t, size=h, growth=0.25,
-                                  comm=comm, angle=scene.sector)
+
+        path = pile_chamber.build(
+            R=Rc,
+            H=Hc,
+            r_dem=rc,
+            d_dem=Hc - zb,
+            t=t,
+            size=h,
+            growth=0.25,
+            comm=comm,
+            angle=scene.sector,
+        )
         md = load(path, comm)
         check_mesh_tags(md, overlap, comm)
         bcs = chamber_bcs(scene.sector, "base", scene.outer)
         cont = FEMContinuum(md, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping)
     elif backend == "fdm":
         n_core = max(2, int(math.ceil(rc / h)))
-        rs = np.concatenate([np.linspace(0.05 * rc, rc, n_core + 1), [R],
-                             graded(R, Rc, max(4, int(math.ceil(math.log(Rc / R) / math.log(1.3)))), 1.3)[1:]])
+        rs = np.concatenate(
+            [
+                np.linspace(0.05 * rc, rc, n_core + 1),
+                [R],
+                graded(R, Rc, max(4, int(math.ceil(math.log(Rc / R) / math.log(1.3)))), 1.3)[1:],
+            ]
+        )
         nzc = max(2, int(math.ceil((Hc - zb) / h)))
-        below = graded(0.0, zb - t, max(3, int(math.ceil(math.log(Hc / H) / math.log(1.3)))), 1.0 / 1.3)
+        below = graded(
+            0.0, zb - t, max(3, int(math.ceil(math.log(Hc / H) / math.log(1.3)))), 1.0 / 1.3
+        )
         zs = np.concatenate([below, [zb], np.linspace(zb, Hc, nzc + 1)[1:]])
         nt = max(2, 2 * int(math.ceil(scene.sector / 360.0 * 2 * math.pi * R / h / 2)))
         grid = sector_grid(rs, zs, scene.sector, nt)
         bcs = chamber_bcs(scene.sector, "bottom", scene.outer)
-        cont = FDMContinuum(grid, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping, comm=comm)
+        cont = FDMContinuum(
+            grid, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping, comm=comm
+        )
     else:
         raise InputError(f"pile: 'continuum' must be 'fem' or 'fdm', got {backend!r}.")
     return cont, overlap
@@ -246,15 +290,21 @@ def far_field(scene, backend, E, nu, comm):
 def check_mesh_tags(md, overlap, comm):
     """Refuse a chamber mesh whose "dem" and "overlap" volumes are not the DEM core and shell."""
     from dolfinx import mesh as dmesh
+
     groups = {k: v.tag for k, v in md.physical_groups.items()}
     for name in ("dem", "overlap", "far"):
         if name not in groups:
-            raise InputError(f"pile: the chamber mesh has no volume group '{name}' (it has {sorted(groups)}); "
-                             "build it with meshes/pile_chamber.py.")
+            raise InputError(
+                f"pile: the chamber mesh has no volume group '{name}' (it has {sorted(groups)}); "
+                "build it with meshes/pile_chamber.py."
+            )
     msh, tags = md.mesh, md.cell_tags
     bad = 0
-    for name, lo, hi in (("dem", -np.inf, 0.0), ("overlap", 0.0, overlap.thickness),
-                           ("far", overlap.thickness, np.inf)):
+    for name, lo, hi in (
+        ("dem", -np.inf, 0.0),
+        ("overlap", 0.0, overlap.thickness),
+        ("far", overlap.thickness, np.inf),
+    ):
         cells = tags.find(groups[name])
         mid = dmesh.compute_midpoints(msh, 3, cells)
         d = overlap.depth(mid)
@@ -262,7 +312,8 @@ def check_mesh_tags(md, overlap, comm):
         bad += int(np.sum((d < lo - tol) | (d > hi + tol)))
     bad = comm.allreduce(bad)
     if bad:
-        raise InputError(f"pile: {bad} cells of the chamber mesh lie outside the region their tag names (dem, "
-                         "overlap, far) for this DEM zone; rebuild the mesh with this scene's r_dem, d_dem and t.")
-
-
+        raise InputError(
+            f"pile: {bad} cells of the chamber mesh lie outside the region their tag names (dem, "
+            "overlap, far) for this DEM zone; rebuild the mesh with this scene's r_dem, d_dem and "
+            "t."
+        )

@@ -33,18 +33,44 @@ class PileRecorder:
     log : callable
         Where the warning of grains in the shell goes (rank 0's print)."""
 
-    def __init__(self, scene, bonds0, tip0, surface0, z_top, comm, spread=False, coupling=None, overlap=None,
-                 log=print):
-        self.scene, self.bonds0, self.tip0, self.surface0, self.z_top = scene, bonds0, tip0, surface0, z_top
-        self.comm, self.spread, self.cp, self.overlap, self.log = comm, spread, coupling, overlap, log
+    def __init__(
+        self,
+        scene,
+        bonds0,
+        tip0,
+        surface0,
+        z_top,
+        comm,
+        spread=False,
+        coupling=None,
+        overlap=None,
+        log=print,
+    ):
+        self.scene, self.bonds0, self.tip0, self.surface0, self.z_top = (
+            scene,
+            bonds0,
+            tip0,
+            surface0,
+            z_top,
+        )
+        self.comm, self.spread, self.cp, self.overlap, self.log = (
+            comm,
+            spread,
+            coupling,
+            overlap,
+            log,
+        )
         self.rows = []
         self.warned_shell = False
-        self.overlap_max = 0.0     # deepest pile-grain overlap seen at a row, m
+        self.overlap_max = 0.0  # deepest pile-grain overlap seen at a row, m
 
     def state(self):
         """What a restart needs (the rows, the flags), a picklable dict."""
-        return {"rows": [dict(r) for r in self.rows], "warned_shell": self.warned_shell,
-                "overlap_max": self.overlap_max}
+        return {
+            "rows": [dict(r) for r in self.rows],
+            "warned_shell": self.warned_shell,
+            "overlap_max": self.overlap_max,
+        }
 
     def load(self, st):
         """Take back a ``state()`` (also the run state's own keys of the same names)."""
@@ -65,7 +91,9 @@ class PileRecorder:
         """Largest displacement of a shell grain since the coupling started, in d50 S."""
         if self.cp is None:
             return 0.0
-        most = float(np.linalg.norm(self.cp.port.positions() - self.cp.X_S, axis=1).max(initial=0.0))
+        most = float(
+            np.linalg.norm(self.cp.port.positions() - self.cp.X_S, axis=1).max(initial=0.0)
+        )
         return self._max(most) / self.scene.d50
 
     def free_grains_in_shell(self, sim):
@@ -77,9 +105,11 @@ class PileRecorder:
             return 0
         p, n = sim.p, sim.domain.owned_rows()
         free = (p.flags[:n] & DRIVEN) == 0
-        if self.cp is not None:   # (the bridging shell's own grains are free too: tied, not driven)
+        if self.cp is not None:  # (the bridging shell's own grains are free too: tied, not driven)
             free[self.cp.port.rows()] = False
-        inside = (self.overlap.depth(p.x[:n]) > 0.5 * self.overlap.thickness) & (p.x[:n, 2] < self.z_top)
+        inside = (self.overlap.depth(p.x[:n]) > 0.5 * self.overlap.thickness) & (
+            p.x[:n, 2] < self.z_top
+        )
         return self._sum(int(np.sum(free & inside)))
 
     def record(self, sim, pile, cont_energy=0.0, wall_s=0.0):
@@ -91,25 +121,41 @@ class PileRecorder:
         tip, total = full * pile.tip_force[2], full * pile.force[2]
         qb = tip / (math.pi * sc.diameter**2 / 4)
         L = sim.energy_balance()
-        row = {"time_s": sim.time, "pile_disp_m": self.tip0 - float(pile.point[2]),
-               "shoulder_depth_D": self.shoulder_depth(pile) / sc.diameter,
-               "F_tip_N": tip, "F_shaft_N": total - tip, "F_total_N": total, "q_b_Pa": qb,
-               "F_radial_N": float(np.hypot(pile.force[0], pile.force[1])),
-               "bonds_broken": self.bonds0 - sim.intact_bonds(),
-               "inertial_number": sc.inertial_number(max(qb, sc.p0)),
-               "kinetic_J": L["kinetic_translation"] + L["kinetic_rotation"], "strain_J": L["strain"],
-               "dissipated_J": L["dissipated"], "pile_work_J": L["work_walls"], "continuum_J": cont_energy,
-               "shell_disp_d50": self.shell_displacement(), "contacts_pile": pile.contacts,
-               "wall_s": wall_s}
+        row = {
+            "time_s": sim.time,
+            "pile_disp_m": self.tip0 - float(pile.point[2]),
+            "shoulder_depth_D": self.shoulder_depth(pile) / sc.diameter,
+            "F_tip_N": tip,
+            "F_shaft_N": total - tip,
+            "F_total_N": total,
+            "q_b_Pa": qb,
+            "F_radial_N": float(np.hypot(pile.force[0], pile.force[1])),
+            "bonds_broken": self.bonds0 - sim.intact_bonds(),
+            "inertial_number": sc.inertial_number(max(qb, sc.p0)),
+            "kinetic_J": L["kinetic_translation"] + L["kinetic_rotation"],
+            "strain_J": L["strain"],
+            "dissipated_J": L["dissipated"],
+            "pile_work_J": L["work_walls"],
+            "continuum_J": cont_energy,
+            "shell_disp_d50": self.shell_displacement(),
+            "contacts_pile": pile.contacts,
+            "wall_s": wall_s,
+        }
         self.rows.append(row)
         n = sim.domain.owned_rows()
-        self.overlap_max = max(self.overlap_max,
-                               self._max(float(np.max(pile.overlap_check(sim.p.x[:n], sim.p.r[:n]), initial=0.0))))
+        self.overlap_max = max(
+            self.overlap_max,
+            self._max(float(np.max(pile.overlap_check(sim.p.x[:n], sim.p.r[:n]), initial=0.0))),
+        )
         n_in = self.free_grains_in_shell(sim)
         if n_in and not self.warned_shell:
             self.warned_shell = True
-            self.log(f"pile: WARNING {n_in} free grains have entered the coupling shell at shoulder depth "
-                     f"{row['shoulder_depth_D']:.2f} D: the DEM zone is too small (raise dem_radius/dem_depth).")
+            self.log(
+                f"pile: WARNING {n_in} free grains have entered the coupling shell at shoulder "
+                "depth "
+                f"{row['shoulder_depth_D']:.2f} D: the DEM zone is too small (raise "
+                "dem_radius/dem_depth)."
+            )
         return row
 
 

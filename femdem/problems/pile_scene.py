@@ -28,50 +28,75 @@ class PileScene:
     angles in degrees. ``RANGES`` holds each field's allowed range, checked when the scene is
     made; ``check()`` the relations between fields. docs/pile.md explains each choice."""
 
-    diameter: float = 1e-3          # m, the pile D
-    apex_angle: float = 60.0        # degrees, full cone angle
-    sector: float = 90.0            # degrees: 90, 180 or 360
-    scale: float = 2.0              # particle upscaling S
-    dem_radius: float = 2.0         # D, the DEM zone's radius (shell included)
-    dem_depth: float = 3.5          # D, the DEM zone's depth below the surface (shell included)
-    sample_radius: float = 0.0      # D, radius of the box sample the zone is carved from (0: the zone's own)
-    sample_depth: float = 0.0       # D, depth of that box sample (0: the zone's own)
-    shell: float = 1.5              # d50 S, overlap shell thickness
-    chamber_radius: float = 15.0    # D
-    chamber_height: float = 15.0    # D
-    p0: float = 1e5                 # Pa, in-situ (consolidation) stress
-    depth: float = 1.0              # D, final depth of the cone shoulder below the surface
-    velocity: float = 0.5           # m/s, jacking rate
-    ramp: float = 0.05              # D of travel over which the pile speeds up from rest
-    pile_E: float = 2.5e9           # Pa, pile-grain contact modulus
+    diameter: float = 1e-3  # m, the pile D
+    apex_angle: float = 60.0  # degrees, full cone angle
+    sector: float = 90.0  # degrees: 90, 180 or 360
+    scale: float = 2.0  # particle upscaling S
+    dem_radius: float = 2.0  # D, the DEM zone's radius (shell included)
+    dem_depth: float = 3.5  # D, the DEM zone's depth below the surface (shell included)
+    # D, radius of the box sample the zone is carved from (0: the zone's own)
+    sample_radius: float = 0.0
+    sample_depth: float = 0.0  # D, depth of that box sample (0: the zone's own)
+    shell: float = 1.5  # d50 S, overlap shell thickness
+    chamber_radius: float = 15.0  # D
+    chamber_height: float = 15.0  # D
+    p0: float = 1e5  # Pa, in-situ (consolidation) stress
+    depth: float = 1.0  # D, final depth of the cone shoulder below the surface
+    velocity: float = 0.5  # m/s, jacking rate
+    ramp: float = 0.05  # D of travel over which the pile speeds up from rest
+    pile_E: float = 2.5e9  # Pa, pile-grain contact modulus
     pile_mu: float = 0.2
-    local_damping: float = 0.7      # the DEM's (PFC local damping)
+    local_damping: float = 0.7  # the DEM's (PFC local damping)
     porosity: float = 0.52
     seed: int = 0
-    mesh_size: float = 1.0          # continuum element size at the shell, in shell thicknesses
-    safety: float = 0.7             # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
-    step_bound: str = "gershgorin"  # the stable step: Gershgorin's bound, or the network's largest eigenvalue
-                                    # ("eigen": 1.9x the step on the default rock, stable, but the smoke
-                                    # pile's mean force came 10 % lower at it: docs/performance.md)
-    n_sub: int = 0                  # DEM steps per continuum step (0: the largest the continuum allows)
-    elastic_edge: float = 10.0      # d50 S, the cube of the small-strain tests that give the far field's E, nu
-    elastic_axes: int = 3           # how many axes (z, x, y) those tests are run along and averaged
-    far_E: float = 0.0              # Pa, the far field's E if given (0: measured on the rock, Calibration.elastic)
-    far_nu: float = 0.0             # the far field's nu when far_E is given
-    surcharge: float = 0.0          # Pa, dead load on the DEM zone's top surface (0: free surface)
-    outer: str = "fixed"            # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
+    mesh_size: float = 1.0  # continuum element size at the shell, in shell thicknesses
+    safety: float = 0.7  # DEM step as a fraction of the stable one (the pile contact adds ~15 %)
+    # the stable step: Gershgorin's bound, or the network's largest
+    # eigenvalue ("eigen": 1.9x the step on the default rock, stable, but the
+    # smoke pile's mean force came 10 % lower at it: docs/performance.md)
+    step_bound: str = "gershgorin"
+    n_sub: int = 0  # DEM steps per continuum step (0: the largest the continuum allows)
+    # d50 S, the cube of the small-strain tests that give the far field's E, nu
+    elastic_edge: float = 10.0
+    elastic_axes: int = 3  # how many axes (z, x, y) those tests are run along and averaged
+    # Pa, the far field's E if given (0: measured on the rock, Calibration.elastic)
+    far_E: float = 0.0
+    far_nu: float = 0.0  # the far field's nu when far_E is given
+    surcharge: float = 0.0  # Pa, dead load on the DEM zone's top surface (0: free surface)
+    outer: str = "fixed"  # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
 
     # each field's allowed range, checked when the scene is made (lo, hi, whether lo is open);
     # the relations between fields are check()'s
-    RANGES = {"diameter": (0, 1.0, True), "apex_angle": (0, 180.0, True), "sector": (0, 360.0, True), "scale": (0, 100.0, True),
-              "dem_radius": (0, 1e3, True), "dem_depth": (0, 1e3, True), "sample_radius": (0, 1e3, False),
-              "sample_depth": (0, 1e3, False), "shell": (0, 100.0, True), "chamber_radius": (0, 1e4, True),
-              "chamber_height": (0, 1e4, True), "p0": (0, 1e9, True), "depth": (0, 1e3, True),
-              "velocity": (0, 1e3, True), "ramp": (0, 1e3, False), "pile_E": (0, 1e13, True), "pile_mu": (0, 10.0, False),
-              "local_damping": (0, 0.99, False), "porosity": (0, 1.0, True), "seed": (0, 2**63 - 1, False),
-              "mesh_size": (0, 100.0, True), "safety": (0, 1.0, True), "n_sub": (0, 10**6, False),
-              "elastic_edge": (4, 100.0, False), "elastic_axes": (1, 3, False), "far_E": (0, 1e13, False),
-              "far_nu": (-1, 0.5, True), "surcharge": (0, 1e9, False)}
+    RANGES = {
+        "diameter": (0, 1.0, True),
+        "apex_angle": (0, 180.0, True),
+        "sector": (0, 360.0, True),
+        "scale": (0, 100.0, True),
+        "dem_radius": (0, 1e3, True),
+        "dem_depth": (0, 1e3, True),
+        "sample_radius": (0, 1e3, False),
+        "sample_depth": (0, 1e3, False),
+        "shell": (0, 100.0, True),
+        "chamber_radius": (0, 1e4, True),
+        "chamber_height": (0, 1e4, True),
+        "p0": (0, 1e9, True),
+        "depth": (0, 1e3, True),
+        "velocity": (0, 1e3, True),
+        "ramp": (0, 1e3, False),
+        "pile_E": (0, 1e13, True),
+        "pile_mu": (0, 10.0, False),
+        "local_damping": (0, 0.99, False),
+        "porosity": (0, 1.0, True),
+        "seed": (0, 2**63 - 1, False),
+        "mesh_size": (0, 100.0, True),
+        "safety": (0, 1.0, True),
+        "n_sub": (0, 10**6, False),
+        "elastic_edge": (4, 100.0, False),
+        "elastic_axes": (1, 3, False),
+        "far_E": (0, 1e13, False),
+        "far_nu": (-1, 0.5, True),
+        "surcharge": (0, 1e9, False),
+    }
 
     def __post_init__(self):
         """Every field a number of its kind, finite and in its range (RANGES), or one of its
@@ -88,8 +113,11 @@ class PileScene:
                 raise InputError(f"pile: '{f.name}' must be a whole number, got {v!r}.")
             lo, hi, lo_open = self.RANGES[f.name]
             if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-                raise InputError(f"pile: '{f.name}' must be a finite number in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
-                                 f", got {v!r}.")
+                raise InputError(
+                    f"pile: '{f.name}' must be a finite number in {'(' if lo_open else '['}{lo:g}, "
+                    f"{hi:g}]"
+                    f", got {v!r}."
+                )
 
     @property
     def rock(self):
@@ -108,8 +136,13 @@ class PileScene:
     def lengths(self):
         """(R_dem, H_dem, t, R_chamber, H_chamber) in m."""
         D = self.diameter
-        return (self.dem_radius * D, self.dem_depth * D, self.shell * self.d50, self.chamber_radius * D,
-                self.chamber_height * D)
+        return (
+            self.dem_radius * D,
+            self.dem_depth * D,
+            self.shell * self.d50,
+            self.chamber_radius * D,
+            self.chamber_height * D,
+        )
 
     def cone_height(self):
         return 0.5 * self.diameter / math.tan(math.radians(0.5 * self.apex_angle))
@@ -117,7 +150,7 @@ class PileScene:
     # what the run-time estimate stands on, measured on the default scene (docs/performance.md):
     # its DEM step at S = 1 (the step grows as S: masses as S^3, stiffnesses as S), and the
     # coupled pile's particle-steps per second on the project's 2-core machine
-    DT_AT_S1 = 6.2e-9               # s
+    DT_AT_S1 = 6.2e-9  # s
     PARTICLE_STEPS_PER_S = 2.0e6
 
     def estimate(self, all_dem=False):
@@ -129,8 +162,12 @@ class PileScene:
         grains = grain_count(self.rock, self.fraction * math.pi * r * r * h, self.porosity)
         travel = 0.02 * self.diameter + self.cone_height() + self.depth * self.diameter
         steps = travel / (self.velocity * self.DT_AT_S1 * self.scale)
-        return {"grains": grains, "steps": steps, "hours": grains * steps / self.PARTICLE_STEPS_PER_S / 3600.0,
-                "bytes": grains * GRAIN_BYTES}
+        return {
+            "grains": grains,
+            "steps": steps,
+            "hours": grains * steps / self.PARTICLE_STEPS_PER_S / 3600.0,
+            "bytes": grains * GRAIN_BYTES,
+        }
 
     def inertial_number(self, p):
         """I = (v / D) d50 S / sqrt(p / rho_s) at the mean stress p (Pa)."""
@@ -139,72 +176,135 @@ class PileScene:
     def check(self, all_dem=False):
         """Refuse bad input before any long work (InputError names the parameter)."""
         if self.step_bound not in ("eigen", "gershgorin"):
-            raise InputError(f"pile: 'step_bound' must be 'eigen' or 'gershgorin', got {self.step_bound!r}.")
+            raise InputError(
+                f"pile: 'step_bound' must be 'eigen' or 'gershgorin', got {self.step_bound!r}."
+            )
         if self.sector not in SECTORS:
             raise InputError(f"pile: 'sector' must be 90, 180 or 360 degrees, got {self.sector:g}.")
-        if not (self.velocity > 0 and self.depth > 0 and math.isfinite(self.velocity) and math.isfinite(self.depth)):
-            raise InputError(f"pile: 'velocity' (--rate, m/s) and 'depth' (--depth, D) must be finite and > 0, got "
-                             f"{self.velocity:g} and {self.depth:g}.")
+        if not (
+            self.velocity > 0
+            and self.depth > 0
+            and math.isfinite(self.velocity)
+            and math.isfinite(self.depth)
+        ):
+            raise InputError(
+                "pile: 'velocity' (--rate, m/s) and 'depth' (--depth, D) must be finite and > 0, "
+                "got "
+                f"{self.velocity:g} and {self.depth:g}."
+            )
         if not (self.p0 > 0 and math.isfinite(self.p0)):
-            raise InputError(f"pile: 'p0' (--p0, the in-situ stress) must be a finite number of Pa > 0, got {self.p0:g}; "
-                             "e.g. 1e5.")
+            raise InputError(
+                "pile: 'p0' (--p0, the in-situ stress) must be a finite number of Pa > 0, got "
+                f"{self.p0:g}; "
+                "e.g. 1e5."
+            )
         D, d = self.diameter, self.d50
         R, H, t, Rc, Hc = self.lengths()
         if R < 0.5 * D + 3 * d:
-            raise InputError(f"pile: 'dem_radius' {self.dem_radius:g} D ({R * 1e3:.3g} mm) is under D/2 + 3 grains "
-                             f"({(0.5 * D + 3 * d) * 1e3:.3g} mm at d50 S = {d * 1e6:.0f} um); widen it or lower S.")
+            raise InputError(
+                f"pile: 'dem_radius' {self.dem_radius:g} D ({R * 1e3:.3g} mm) is under D/2 + 3 "
+                "grains "
+                f"({(0.5 * D + 3 * d) * 1e3:.3g} mm at d50 S = {d * 1e6:.0f} um); widen it or "
+                "lower S."
+            )
         if t <= 0 or R - t < 0.5 * D + 2 * d:
-            raise InputError(f"pile: the shell ({self.shell:g} grains) leaves no free rock round the pile; "
-                             "thin the shell or widen 'dem_radius'.")
-        tip_final = (self.depth * D + self.cone_height())
+            raise InputError(
+                f"pile: the shell ({self.shell:g} grains) leaves no free rock round the pile; "
+                "thin the shell or widen 'dem_radius'."
+            )
+        tip_final = self.depth * D + self.cone_height()
         if H - t < tip_final + 2 * d:
-            raise InputError(f"pile: 'dem_depth' {self.dem_depth:g} D puts the shell within 2 grains of the final tip "
-                             f"({tip_final / D:.2f} D deep); deepen it to at least {(tip_final + 2 * d + t) / D:.2f} D.")
+            raise InputError(
+                f"pile: 'dem_depth' {self.dem_depth:g} D puts the shell within 2 grains of the "
+                "final tip "
+                f"({tip_final / D:.2f} D deep); deepen it to at least "
+                f"{(tip_final + 2 * d + t) / D:.2f} D."
+            )
         for name, zone in (("sample_radius", "dem_radius"), ("sample_depth", "dem_depth")):
             if getattr(self, name) and getattr(self, name) < getattr(self, zone):
-                raise InputError(f"pile: '{name}' {getattr(self, name):g} D must be 0 (the zone's own) or at least "
-                                 f"'{zone}' {getattr(self, zone):g} D: the zone is carved from that sample.")
+                raise InputError(
+                    f"pile: '{name}' {getattr(self, name):g} D must be 0 (the zone's own) or at "
+                    "least "
+                    f"'{zone}' {getattr(self, zone):g} D: the zone is carved from that sample."
+                )
         if not all_dem and (Rc <= R + t or Hc <= H + t):
-            raise InputError(f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be larger "
-                             f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D).")
+            raise InputError(
+                f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be "
+                "larger "
+                f"than the DEM zone plus a shell ({(R + t) / D:.2f} x {(H + t) / D:.2f} D)."
+            )
         I0 = self.inertial_number(self.p0)
         if I0 > 0.1:
-            raise InputError(f"pile: the rate {self.velocity:g} m/s gives an inertial number {I0:.3g} at p0 "
-                             f"(above 0.1: not quasi-static); lower 'velocity' below "
-                             f"{0.1 * self.velocity / I0:.3g} m/s.")
+            raise InputError(
+                f"pile: the rate {self.velocity:g} m/s gives an inertial number {I0:.3g} at p0 "
+                f"(above 0.1: not quasi-static); lower 'velocity' below "
+                f"{0.1 * self.velocity / I0:.3g} m/s."
+            )
         if not self.surcharge >= 0:
-            raise InputError(f"pile: 'surcharge' must be >= 0 Pa (0: a free surface), got {self.surcharge:g}.")
+            raise InputError(
+                f"pile: 'surcharge' must be >= 0 Pa (0: a free surface), got {self.surcharge:g}."
+            )
         if self.elastic_axes not in (1, 2, 3) or self.elastic_edge < 4:
-            raise InputError(f"pile: 'elastic_axes' must be 1, 2 or 3 and 'elastic_edge' at least 4 grains, got "
-                             f"{self.elastic_axes} and {self.elastic_edge:g}.")
+            raise InputError(
+                f"pile: 'elastic_axes' must be 1, 2 or 3 and 'elastic_edge' at least 4 grains, got "
+                f"{self.elastic_axes} and {self.elastic_edge:g}."
+            )
         if not (self.far_E == 0 or 1e6 <= self.far_E <= 1e12) or not -1.0 < self.far_nu < 0.5:
-            raise InputError(f"pile: 'far_E' must be 0 (measured on the rock) or in [1e6, 1e12] Pa and 'far_nu' in "
-                             f"(-1, 0.5), got {self.far_E:g} and {self.far_nu:g}.")
+            raise InputError(
+                "pile: 'far_E' must be 0 (measured on the rock) or in [1e6, 1e12] Pa and 'far_nu' "
+                "in "
+                f"(-1, 0.5), got {self.far_E:g} and {self.far_nu:g}."
+            )
         cost = self.estimate(all_dem)
         fits, memory = fits_in_memory(cost["grains"], GRAIN_BYTES)
         if not fits:
-            raise InputError(f"pile: the {'chamber' if all_dem else 'DEM zone'} would hold about {cost['grains']:.3g} "
-                             f"grains, {cost['bytes'] / 2**30:.3g} GiB, over half of this machine's "
-                             f"{memory / 2**30:.3g} GiB; give a larger 'scale', a narrower 'dem_radius' or "
-                             f"'dem_depth', or a 'sector' of 90.")
+            raise InputError(
+                f"pile: the {'chamber' if all_dem else 'DEM zone'} would hold about "
+                f"{cost['grains']:.3g} "
+                f"grains, {cost['bytes'] / 2**30:.3g} GiB, over half of this machine's "
+                f"{memory / 2**30:.3g} GiB; give a larger 'scale', a narrower 'dem_radius' or "
+                f"'dem_depth', or a 'sector' of 90."
+            )
         if self.outer not in ("fixed", "stress"):
-            raise InputError(f"pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial stress "
-                             f"p0), got {self.outer!r}.")
+            raise InputError(
+                "pile: 'outer' must be 'fixed' (radially fixed) or 'stress' (constant radial "
+                "stress "
+                f"p0), got {self.outer!r}."
+            )
 
     def key(self, *names):
         d = asdict(self)
-        return hashlib.sha1(json.dumps({k: d[k] for k in names}, sort_keys=True).encode()).hexdigest()[:12]
+        return hashlib.sha1(
+            json.dumps({k: d[k] for k in names}, sort_keys=True).encode()
+        ).hexdigest()[:12]
 
 
 # the smoke pile: the smallest scene that still jacks a pile into bonded rock (231 grains at
 # S = 2.5, under a minute of jacking), the one the cases' --smoke and the tests run
-SMOKE = dict(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0, depth=0.15,
-             velocity=1.5, elastic_edge=7.0, elastic_axes=1)
+SMOKE = dict(
+    scale=2.5,
+    dem_radius=1.6,
+    dem_depth=2.5,
+    chamber_radius=5.0,
+    chamber_height=6.0,
+    depth=0.15,
+    velocity=1.5,
+    elastic_edge=7.0,
+    elastic_axes=1,
+)
 # the paper's scene (docs/pile.md): the experiment's grain scale S = 1 (D / d50 about 8.6), a
 # quarter of a 3 D x 8 D DEM zone in a 15 D x 20 D chamber, the shoulder jacked to 5 D at
 # 1 m/s (an inertial number about 1e-3 at S = 1); about 4.3e4 grains and 9.4e5 DEM steps
-PAPER = dict(scale=1.0, sector=90.0, dem_radius=3.0, dem_depth=8.0, chamber_radius=15.0, chamber_height=20.0,
-             depth=5.0, velocity=1.0)
+PAPER = dict(
+    scale=1.0,
+    sector=90.0,
+    dem_radius=3.0,
+    dem_depth=8.0,
+    chamber_radius=15.0,
+    chamber_height=20.0,
+    depth=5.0,
+    velocity=1.0,
+)
 # where the tip resistance counts as steady in a deep run (D below the surface)
 STEADY_D = (3.0, 5.0)
 

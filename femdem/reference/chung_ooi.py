@@ -22,11 +22,16 @@ HERTZ_TIME_INTEGRAL = 0.4 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)
 STEPS_PER_CONTACT = 2000
 
 MATERIALS = {  # E (Pa), nu, density (kg/m^3)
-    "glass": (48e9, 0.20, 2800), "limestone": (20e9, 0.25, 2500),
-    "al_alloy": (70e9, 0.30, 2699), "mg_alloy": (40e9, 0.35, 1800),
-    "al_oxide": (380e9, 0.23, 4000), "cast_iron": (100e9, 0.25, 7000),
-    "steel": (208e9, 0.30, 7850), "polyethylene": (1e9, 0.40, 1400),
-    "al_alloy_6": (70e9, 0.33, 2700), "nylon": (2.5e9, 0.40, 1000),
+    "glass": (48e9, 0.20, 2800),
+    "limestone": (20e9, 0.25, 2500),
+    "al_alloy": (70e9, 0.30, 2699),
+    "mg_alloy": (40e9, 0.35, 1800),
+    "al_oxide": (380e9, 0.23, 4000),
+    "cast_iron": (100e9, 0.25, 7000),
+    "steel": (208e9, 0.30, 7850),
+    "polyethylene": (1e9, 0.40, 1400),
+    "al_alloy_6": (70e9, 0.33, 2700),
+    "nylon": (2.5e9, 0.40, 1000),
 }
 
 
@@ -50,8 +55,9 @@ def simulation(particles, law, walls=(), comm=None, **options):
     """The scene as a Simulation booking into TIMER, or with ``comm`` of more than one rank
     spread over its ranks (``particles`` from rank 0)."""
     if comm is not None and comm.size > 1:
-        return DistributedSimulation(comm, particles if comm.rank == 0 else None, law, walls, timer=TIMER,
-                                     **options)
+        return DistributedSimulation(
+            comm, particles if comm.rank == 0 else None, law, walls, timer=TIMER, **options
+        )
     return Simulation(particles, law, walls, timer=TIMER, **options)
 
 
@@ -59,7 +65,7 @@ def grain_state(sim, name, ids):
     """The Particles field ``name`` of the grains ``ids`` (rows in that order), on every rank
     (collective when the scene is spread)."""
     if isinstance(sim, DistributedSimulation):
-        return sim.gathered(name)[np.asarray(ids)]   # (ordered by id; the ids here are 0..n-1)
+        return sim.gathered(name)[np.asarray(ids)]  # (ordered by id; the ids here are 0..n-1)
     return getattr(sim.p, name)[sim.p.index_of(ids)].copy()
 
 
@@ -71,10 +77,12 @@ def run_impact(sim, max_steps=200_000):
     for _ in range(max_steps):
         sim.step()
         n = sim.n_own if spread else sim.p.n
-        k0 = np.flatnonzero(sim.p.ids[:n] == 0)   # (on its owner only when spread)
+        k0 = np.flatnonzero(sim.p.ids[:n] == 0)  # (on its owner only when spread)
         f0 = float(np.linalg.norm(sim.p.f[k0[0]])) if k0.size else 0.0
         contacts = int(sim.p.ncontact[:n].sum())
-        if spread:   # one message: is there a contact on any rank, and grain 0's force (on its owner)
+        if (
+            spread
+        ):  # one message: is there a contact on any rank, and grain 0's force (on its owner)
             both = np.array([contacts, f0], dtype=float)
             sim.comm.Allreduce(MPI.IN_PLACE, both, op=MPI.MAX)
             contacts, f0 = int(both[0]), float(both[1])
@@ -102,8 +110,14 @@ def sphere_on_plane(material, R, vel, spin=(0, 0, 0), mu=0.0, e=1.0, comm=None):
     _, _, tc = hertz(E, nu, math.inf, 0.25, R, math.inf, m, math.inf, abs(vel[2]))
     p = Particles([[0.0, 0.0, R * (1 + 1e-4)]], [R], density=rho, velocities=[vel], spins=[spin])
     law = HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e)
-    return simulation(p, law, [Plane([0, 0, 0], [0, 0, 1], material={"E": math.inf})], comm=comm,
-                      dt=tc / STEPS_PER_CONTACT, skin=0.5 * R)
+    return simulation(
+        p,
+        law,
+        [Plane([0, 0, 0], [0, 0, 1], material={"E": math.inf})],
+        comm=comm,
+        dt=tc / STEPS_PER_CONTACT,
+        skin=0.5 * R,
+    )
 
 
 def test1(material, comm=None):
@@ -112,8 +126,15 @@ def test1(material, comm=None):
     R, v = 0.01, 10.0
     m = sphere_mass(R, rho)
     fmax, _, tc = hertz(E, nu, E, nu, R, R, m, m, 2 * v)
-    p = Particles([[-R - 1e-5, 0, 0], [R + 1e-5, 0, 0]], [R, R], density=rho, velocities=[[v, 0, 0], [-v, 0, 0]])
-    sim = simulation(p, HertzMindlinLaw(E=E, nu=nu), comm=comm, dt=tc / STEPS_PER_CONTACT, skin=0.2 * R)
+    p = Particles(
+        [[-R - 1e-5, 0, 0], [R + 1e-5, 0, 0]],
+        [R, R],
+        density=rho,
+        velocities=[[v, 0, 0], [-v, 0, 0]],
+    )
+    sim = simulation(
+        p, HertzMindlinLaw(E=E, nu=nu), comm=comm, dt=tc / STEPS_PER_CONTACT, skin=0.2 * R
+    )
     peak, t_contact = run_impact(sim)
     e = -grain_state(sim, "v", [0])[0, 0] / v
     return {"peak_force": (peak, fmax), "contact_time": (t_contact, tc), "restitution": (e, 1.0)}
@@ -127,7 +148,11 @@ def test2(material, comm=None):
     sim = sphere_on_plane(material, R, [0, 0, -v], comm=comm)
     peak, t_contact = run_impact(sim)
     vz = grain_state(sim, "v", [0])[0, 2]
-    return {"peak_force": (peak, fmax), "contact_time": (t_contact, tc), "restitution": (vz / v, 1.0)}
+    return {
+        "peak_force": (peak, fmax),
+        "contact_time": (t_contact, tc),
+        "restitution": (vz / v, 1.0),
+    }
 
 
 def test3(material, e, comm=None):
@@ -145,8 +170,13 @@ def test4(angle_deg, comm=None):
     vt, vn = V * math.sin(th), V * math.cos(th)
     sim = sphere_on_plane("al_oxide", 2.5e-3, [vt, 0, -vn], mu=mu, e=e, comm=comm)
     run_impact(sim)
-    return {"tangential_restitution": (grain_state(sim, "v", [0])[0, 0] / vt, 1 - mu * (1 + e) / math.tan(th)),
-            "sliding": math.tan(th) > 3.5 * mu * (1 + e)}
+    return {
+        "tangential_restitution": (
+            grain_state(sim, "v", [0])[0, 0] / vt,
+            1 - mu * (1 + e) / math.tan(th),
+        ),
+        "sliding": math.tan(th) > 3.5 * mu * (1 + e),
+    }
 
 
 def test5(material, psi1, comm=None):
@@ -165,7 +195,10 @@ def test6(material, Vt, comm=None):
     R, vn, mu, e = 0.1, 0.2, 0.4, 0.5
     sim = sphere_on_plane(material, R, [0, 0, -vn], spin=[0.0, -Vt / R, 0.0], mu=mu, e=e, comm=comm)
     run_impact(sim)
-    beta = -contact_point_tangential(grain_state(sim, "v", [0])[0], grain_state(sim, "w", [0])[0], R) / Vt
+    beta = (
+        -contact_point_tangential(grain_state(sim, "v", [0])[0], grain_state(sim, "w", [0])[0], R)
+        / Vt
+    )
     x = 3.5 * mu * (1 + e) * vn / Vt
     return {"beta": (beta, -1 + x), "sliding": x < 1.0}
 
@@ -177,10 +210,20 @@ def test7(spin=5.0, comm=None):
     E, nu, rho = MATERIALS["al_alloy"]
     m = sphere_mass(R, rho)
     _, _, tc = hertz(E, nu, E, nu, R, R, m, m, 2 * v)
-    p = Particles([[-R - 1e-6, 0, 0], [R + 1e-6, 0, 0]], [R, R], density=rho,
-                  velocities=[[v, 0, 0], [-v, 0, 0]], spins=[[0, 0, spin], [0, 0, -spin]])
-    sim = simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=0.4, restitution=0.5), comm=comm,
-                     dt=tc / STEPS_PER_CONTACT, skin=0.2 * R)
+    p = Particles(
+        [[-R - 1e-6, 0, 0], [R + 1e-6, 0, 0]],
+        [R, R],
+        density=rho,
+        velocities=[[v, 0, 0], [-v, 0, 0]],
+        spins=[[0, 0, spin], [0, 0, -spin]],
+    )
+    sim = simulation(
+        p,
+        HertzMindlinLaw(E=E, nu=nu, mu=0.4, restitution=0.5),
+        comm=comm,
+        dt=tc / STEPS_PER_CONTACT,
+        skin=0.2 * R,
+    )
     run_impact(sim)
     return tuple(grain_state(sim, name, [0, 1]) for name in ("x", "v", "w"))
 
@@ -190,10 +233,21 @@ def test8(Vt, comm=None):
     R1, R2, vn, mu, e = 0.1, 0.5, 0.2, 0.4, 0.5
     E, nu, rho = MATERIALS["al_alloy_6"]
     _, _, tc = hertz(E, nu, E, nu, R1, R2, sphere_mass(R1, rho), math.inf, vn)
-    p = Particles([[0, 0, R2 + R1 + 1e-5], [0, 0, 0]], [R1, R2], density=rho,
-                  velocities=[[0, 0, -vn], [0, 0, 0]], spins=[[0, -Vt / R1, 0], [0, 0, 0]], flags=[0, FIXED])
-    sim = simulation(p, HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e), comm=comm,
-                     dt=tc / STEPS_PER_CONTACT, skin=0.1 * R1)
+    p = Particles(
+        [[0, 0, R2 + R1 + 1e-5], [0, 0, 0]],
+        [R1, R2],
+        density=rho,
+        velocities=[[0, 0, -vn], [0, 0, 0]],
+        spins=[[0, -Vt / R1, 0], [0, 0, 0]],
+        flags=[0, FIXED],
+    )
+    sim = simulation(
+        p,
+        HertzMindlinLaw(E=E, nu=nu, mu=mu, restitution=e),
+        comm=comm,
+        dt=tc / STEPS_PER_CONTACT,
+        skin=0.1 * R1,
+    )
     run_impact(sim)
     v, w = grain_state(sim, "v", [0])[0], grain_state(sim, "w", [0])[0]
     beta = -contact_point_tangential(v, w, R1) / Vt

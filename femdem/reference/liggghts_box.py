@@ -35,12 +35,17 @@ def build(n_xy=38, n_z=32, threads=None, parallel=None, comm=None):
     p = Particles(x, 0.0005, density=2500.0)
     law = LinearLaw(kn=200.0, ks=200.0, gamma_n=2000.0, gamma_t=2000.0, mu=0.5)
     L = box_size(n_xy)
-    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([L, 0, 0], [-1, 0, 0], name="x1"),
-             Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, L, 0], [0, -1, 0], name="y1"),
-             Plane([0, 0, 0], [0, 0, 1], name="floor")]
+    walls = [
+        Plane([0, 0, 0], [1, 0, 0], name="x0"),
+        Plane([L, 0, 0], [-1, 0, 0], name="x1"),
+        Plane([0, 0, 0], [0, 1, 0], name="y0"),
+        Plane([0, L, 0], [0, -1, 0], name="y1"),
+        Plane([0, 0, 0], [0, 0, 1], name="floor"),
+    ]
     opts = dict(gravity=(0, 0, -9.81), dt=1e-5, skin=0.0002, threads=threads, parallel=parallel)
     if comm is not None:
         from ..dem.distributed import DistributedSimulation
+
         return DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, **opts)
     return Simulation(p, law, walls, **opts)
 
@@ -56,7 +61,8 @@ def find_deck():
 
 
 def box_size(n_xy):
-    """Side of the box (m): the deck's 40 mm at full size, one spacing beyond the lattice otherwise."""
+    """Side of the box (m): the deck's 40 mm at full size, one spacing beyond the lattice
+    otherwise."""
     return BOX if n_xy == 38 else (n_xy + 1) * SPACING + 0.0002
 
 
@@ -67,10 +73,14 @@ def sized_deck(text, n_xy, n_z):
         return text
     L = box_size(n_xy)
     hi_xy, hi_z = n_xy * SPACING + 0.0004, n_z * SPACING + 0.0004
-    text = text.replace("region lat block 0.0006 0.0394 0.0006 0.0394 0.0006 0.0330 units box",
-                        f"region lat block 0.0006 {hi_xy:.6g} 0.0006 {hi_xy:.6g} 0.0006 {hi_z:.6g} units box")
+    text = text.replace(
+        "region lat block 0.0006 0.0394 0.0006 0.0394 0.0006 0.0330 units box",
+        f"region lat block 0.0006 {hi_xy:.6g} 0.0006 {hi_xy:.6g} 0.0006 {hi_z:.6g} units box",
+    )
     text = text.replace("xplane 0.04", f"xplane {L:.6g}").replace("yplane 0.04", f"yplane {L:.6g}")
-    return text.replace("region box block 0 0.04 0 0.04 0 0.08", f"region box block 0 {L:.6g} 0 {L:.6g} 0 0.08")
+    return text.replace(
+        "region box block 0 0.04 0 0.04 0 0.08", f"region box block 0 {L:.6g} 0 {L:.6g} 0 0.08"
+    )
 
 
 def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32, grid=None):
@@ -86,10 +96,14 @@ def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32, grid=None):
         return None
     text = sized_deck(open(deck).read(), n_xy, n_z)
     if grid is not None:
-        text = text.replace("boundary f f f", "boundary f f f\nprocessors " + " ".join(str(int(g)) for g in grid))
-    text = text.replace("thermo_style custom step atoms c_ke",
-                        "compute cc all contact/atom\ncompute csum all reduce sum c_cc\n"
-                        "thermo_style custom step atoms c_ke c_csum")
+        text = text.replace(
+            "boundary f f f", "boundary f f f\nprocessors " + " ".join(str(int(g)) for g in grid)
+        )
+    text = text.replace(
+        "thermo_style custom step atoms c_ke",
+        "compute cc all contact/atom\ncompute csum all reduce sum c_cc\n"
+        "thermo_style custom step atoms c_ke c_csum",
+    )
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "in.box")
         open(path, "w").write(text)
@@ -100,10 +114,17 @@ def run_liggghts(deck, nprocs=1, n_xy=38, n_z=32, grid=None):
             cmd = [mpirun, "--allow-run-as-root", "-np", str(nprocs)] + cmd
         subprocess.run(cmd, cwd=tmp, check=True, capture_output=True, text=True)
         log = open(os.path.join(tmp, "log")).read()
-    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", log)
+    loops = re.findall(
+        r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", log
+    )
     t, procs, steps, atoms = loops[-1]
     rows = re.findall(r"^\s*(\d+)\s+(\d+)\s+([0-9.eE+-]+)\s+([0-9.eE+-]+)\s*$", log, re.M)
     csum = float(rows[-1][3])
-    return {"loop_time_s": float(t), "procs": int(procs), "steps": int(steps), "atoms": int(atoms),
-            "particle_steps_per_s": int(steps) * int(atoms) / float(t),
-            "contact_pairs": csum / 2.0}  # contact/atom counts each pair on both atoms
+    return {
+        "loop_time_s": float(t),
+        "procs": int(procs),
+        "steps": int(steps),
+        "atoms": int(atoms),
+        "particle_steps_per_s": int(steps) * int(atoms) / float(t),
+        "contact_pairs": csum / 2.0,
+    }  # contact/atom counts each pair on both atoms

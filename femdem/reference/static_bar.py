@@ -15,16 +15,27 @@ from ..dem.lattice import matched_law, simple_cubic
 from .wave_bar import RHO, D, E, bar_continuum
 
 
-def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, shell=4, force=1.0,
-               tol=1e-9, comm=None):
+def static_bar(
+    backend="fdm",
+    handshake="layer",
+    n_sub=1,
+    n_cont=20,
+    n_dem=20,
+    shell=4,
+    force=1.0,
+    tol=1e-9,
+    comm=None,
+):
     """A bar of ``n_cont`` zones and ``n_dem`` free grains (h = d = 0.01 m) under an end load
     ``force`` (N), relaxed to ``tol``. Returns (tip displacement / (F x_tip / (E A)) - 1, the
     continuum steps the relaxation took)."""
     if comm is None:
-        raise ValueError("static_bar: pass comm= (the ranks that run the scene together, e.g. MPI.COMM_WORLD).")
+        raise ValueError(
+            "static_bar: pass comm= (the ranks that run the scene together, e.g. MPI.COMM_WORLD)."
+        )
     t_sh = (shell if handshake == "bridging" else 1) * D
     xc = n_cont * D
-    L = xc + n_dem * D                       # the chain's far end
+    L = xc + n_dem * D  # the chain's far end
     c0 = math.sqrt(E / RHO)
     rate = 2.0 * (math.pi * c0 / (2.0 * L))  # critical for the fundamental fixed-free mode
     c, _ = bar_continuum(backend, n_cont, comm, extra_bcs=[("roller", "x0", 0)], damping=rate)
@@ -35,9 +46,18 @@ def static_bar(backend="fdm", handshake="layer", n_sub=1, n_cont=20, n_dem=20, s
     if comm.rank == 0:
         grains.f_ext[tip, 0] = -force
         sim = Simulation(grains, matched_law(E, D), skin=0.1 * D, viscous_damping=rate)
-    cp = Coupling(sim, c, Overlap(halfspace_core([xc, 0, 0], [1, 0, 0]), thickness=t_sh, w_min=0.05),
-                  handshake=handshake, n_sub=n_sub, fit_dt=True, comm=comm)
+    cp = Coupling(
+        sim,
+        c,
+        Overlap(halfspace_core([xc, 0, 0], [1, 0, 0]), thickness=t_sh, w_min=0.05),
+        handshake=handshake,
+        n_sub=n_sub,
+        fit_dt=True,
+        comm=comm,
+    )
     steps = cp.relax(tol=tol, every=50)
-    u_tip = comm.bcast(float(sim.p.x[sim.p.index_of([tip])[0], 0] - x_tip) if comm.rank == 0 else None, root=0)
+    u_tip = comm.bcast(
+        float(sim.p.x[sim.p.index_of([tip])[0], 0] - x_tip) if comm.rank == 0 else None, root=0
+    )
     exact = -force * x_tip / (E * D * D)
     return u_tip / exact - 1.0, steps

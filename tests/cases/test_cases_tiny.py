@@ -28,11 +28,28 @@ TINY = {
     "pile_study.py": ["--smoke"],
 }
 # further variants of a case that take another code path
-VARIANTS = [("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
-            ("pile.py", ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"]),
-            ("bench_dem.py", ["--bonded", "--smoke"]),
-            ("bench_dem.py", ["--floor", "--smoke"]),
-            ("triaxial.py", ["--smoke", "--confinements", "2.5", "--rate-study", "--min-rate", "400", "--strain", "0.01"])]
+VARIANTS = [
+    ("coupled_block.py", ["--smoke", "--continuum", "fem", "--handshake", "bridging"]),
+    (
+        "pile.py",
+        ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"],
+    ),
+    ("bench_dem.py", ["--bonded", "--smoke"]),
+    ("bench_dem.py", ["--floor", "--smoke"]),
+    (
+        "triaxial.py",
+        [
+            "--smoke",
+            "--confinements",
+            "2.5",
+            "--rate-study",
+            "--min-rate",
+            "400",
+            "--strain",
+            "0.01",
+        ],
+    ),
+]
 RUNS = [(script, args) for script, args in sorted(TINY.items())] + VARIANTS
 
 
@@ -54,8 +71,11 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
     here = tmp_path / "copy"
     here.mkdir()
     # variants.py runs the two element cases beside it, validation.py the verifications it names
-    beside = {"variants.py": ["triaxial.py", "isotropic.py"], "validation.py": ["chung_ooi.py", "coupled_block.py"],
-              "pile_study.py": ["pile.py"]}
+    beside = {
+        "variants.py": ["triaxial.py", "isotropic.py"],
+        "validation.py": ["chung_ooi.py", "coupled_block.py"],
+        "pile_study.py": ["pile.py"],
+    }
     for name in [script] + beside.get(script, []):
         shutil.copy(os.path.join(ROOT, "cases", name), here / name)
     out = tmp_path / script[:-3]
@@ -78,8 +98,10 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert res.stdout.strip().splitlines()[-1].startswith("bonded pairs/s:")
         assert summary["bonded"]["active_pairs"] > 0 and summary["intact_bonds"] > 0
         # both laws ran on the same grains and (to a few pairs at the reach's edge) the same list
-        assert abs(summary["bonded"]["listed_pairs"] - summary["linear"]["listed_pairs"]) <= \
-            0.01 * summary["linear"]["listed_pairs"]
+        assert (
+            abs(summary["bonded"]["listed_pairs"] - summary["linear"]["listed_pairs"])
+            <= 0.01 * summary["linear"]["listed_pairs"]
+        )
     elif script == "bench_dem.py" and "--floor" in args:
         assert res.stdout.strip().splitlines()[-1].startswith("floor ns/particle-step: law ")
         ns = summary["ns_per_particle_step"]
@@ -92,18 +114,28 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert res.stdout.strip().splitlines()[-1].startswith("pile particle-steps/s: fem ")
         runs = {r["run"]: r for r in summary["runs"]}
         assert set(runs) == {"fem", "fdm", "bridging", "dem-alone"}
-        for r in runs.values():   # the timed phases lie within the jacking's wall time
-            timed = sum(v for k, v in r.items() if k.endswith("_us") and k not in ("us_per_grain_step", "other_us"))
+        for r in runs.values():  # the timed phases lie within the jacking's wall time
+            timed = sum(
+                v
+                for k, v in r.items()
+                if k.endswith("_us") and k not in ("us_per_grain_step", "other_us")
+            )
             assert r["steps"] > 0 and 0 < timed <= 1.01 * r["us_per_grain_step"]
         assert runs["dem-alone"]["continuum_us"] == 0 < runs["fem"]["continuum_us"]
-        assert summary["paper_scene"]["hours"] > 0 and (out / "bench_pile.png").stat().st_size > 1000
+        assert (
+            summary["paper_scene"]["hours"] > 0 and (out / "bench_pile.png").stat().st_size > 1000
+        )
     if script == "coupled_block.py":
-        assert abs(summary["settlement_rel_error"]) < 0.05 and (out / "coupled_block.png").stat().st_size > 1000
+        assert (
+            abs(summary["settlement_rel_error"]) < 0.05
+            and (out / "coupled_block.png").stat().st_size > 1000
+        )
         assert summary["outside_max_rel_diff"] < 0.05
     if script == "wave_reflection.py":
         assert res.stdout.strip().splitlines()[-1].startswith("R(10h) bridging/fem:")
-        assert {(r["handshake"], r["direction"]) for r in summary["rows"]} == \
-            {(h, d) for h in ("bridging", "layer") for d in ("c2d", "d2c")}
+        assert {(r["handshake"], r["direction"]) for r in summary["rows"]} == {
+            (h, d) for h in ("bridging", "layer") for d in ("c2d", "d2c")
+        }
     if script == "bench_continuum.py":
         assert res.stdout.strip().splitlines()[-1].startswith("zone-steps/s:")
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
@@ -116,18 +148,27 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert abs(summary[tag]["ledger_relative_error"]) < 1e-3
     if script == "triaxial.py" and "--rate-study" in args:
         runs = summary["rate_study"]["runs"]["2.5"]
-        assert [r["rate"] for r in runs] == [800.0, 400.0] and runs[1]["inertial_number"] < runs[0]["inertial_number"]
-        assert summary["rows"][0]["rate"] == 400.0 and (out / "rate_study.png").stat().st_size > 1000
-        assert summary["rate_study"]["converged"]["2.5"] == (abs(runs[1]["q_peak"] - runs[0]["q_peak"])
-                                                           < 0.03 * runs[1]["q_peak"] and abs(
-            runs[1]["softening_index"] - runs[0]["softening_index"]) < 0.03)
+        assert [r["rate"] for r in runs] == [800.0, 400.0] and runs[1]["inertial_number"] < runs[0][
+            "inertial_number"
+        ]
+        assert (
+            summary["rows"][0]["rate"] == 400.0 and (out / "rate_study.png").stat().st_size > 1000
+        )
+        assert summary["rate_study"]["converged"]["2.5"] == (
+            abs(runs[1]["q_peak"] - runs[0]["q_peak"]) < 0.03 * runs[1]["q_peak"]
+            and abs(runs[1]["softening_index"] - runs[0]["softening_index"]) < 0.03
+        )
     elif script == "triaxial.py":
         assert (out / "triaxial.png").stat().st_size > 1000
         rows = summary["rows"]
         assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and summary["shape"] == "cylinder"
         assert all(r["q_peak"] > 0 and abs(r["ledger_relative_error"]) < 1e-4 for r in rows)
-        assert all(r["coordination_installed"]["bonds"] > 4 and r["coordination_installed"]["floating"] == 0
-                   and r["coordination_installed"]["far_field"] == 0 for r in rows)   # all within g_b > g_a bond
+        assert all(
+            r["coordination_installed"]["bonds"] > 4
+            and r["coordination_installed"]["floating"] == 0
+            and r["coordination_installed"]["far_field"] == 0
+            for r in rows
+        )  # all within g_b > g_a bond
         assert all(r["coordination_consolidated"]["bonds"] > 4 for r in rows)
         assert res.stdout.strip().splitlines()[-1].startswith("softening-hardening transition")
     if script == "pile.py":
@@ -139,33 +180,55 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert (out / run["backend"] / name).exists()
         if "--surcharge" in args:
             assert run["scene"]["surcharge"] == 1e5 and run["scene"]["outer"] == "stress"
-            assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]   # the dead load works
+            assert (
+                run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]
+            )  # the dead load works
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()
     if script == "variants.py":
         rows = {r["variant"]: r for r in summary["rows"]}
         assert set(rows) == {"baseline", "authors"} and rows["authors"]["update"] == "authors"
         assert rows["baseline"]["q_peak_MPa"] != rows["authors"]["q_peak_MPa"]
-        assert (out / "comparison.md").read_text().count("\n") == 4 and (out / "comparison.png").exists()
+        assert (out / "comparison.md").read_text().count("\n") == 4 and (
+            out / "comparison.png"
+        ).exists()
         assert res.stdout.strip().splitlines()[-1].startswith("variants reproducing both claims:")
     elif script == "validation.py":
         assert res.stdout.strip().splitlines()[-1].startswith("validation: ")
-        assert summary["runs"] == ["chung_ooi", "coupled_block_fem_layer"] and summary["total"] == len(summary["checks"]) > 8 \
+        assert (
+            summary["runs"] == ["chung_ooi", "coupled_block_fem_layer"]
+            and summary["total"] == len(summary["checks"]) > 8
             and summary["passed"] <= summary["total"]
+        )
         assert {r["run"] for r in summary["checks"]} == set(summary["runs"])
         assert (out / "validation.md").read_text().count("| chung_ooi | test ") == 8
         assert (out / "validation.png").stat().st_size > 1000
     elif script == "pile_study.py":
-        store = here.parent / "docs" / "results" / "pile"   # (the copy's own store: nothing goes into the checkout)
-        assert res.stdout.strip().splitlines()[-1].startswith("pile study: 2 configurations x 1 seed(s)")
-        assert [r["config"] for r in summary["configs"]] == ["reference", "fdm"] and summary["runs_made"] == 2
+        store = (
+            here.parent / "docs" / "results" / "pile"
+        )  # (the copy's own store: nothing goes into the checkout)
+        assert (
+            res.stdout.strip()
+            .splitlines()[-1]
+            .startswith("pile study: 2 configurations x 1 seed(s)")
+        )
+        assert [r["config"] for r in summary["configs"]] == ["reference", "fdm"] and summary[
+            "runs_made"
+        ] == 2
         fdm = summary["configs"][1]
         assert fdm["error"] is not None and abs(fdm["error"]) < 0.5 and fdm["wall_s"] > 0
-        assert (store / "study.md").read_text().count("| fdm |") == 1 and (store / "study.png").stat().st_size > 1000
+        assert (store / "study.md").read_text().count("| fdm |") == 1 and (
+            store / "study.png"
+        ).stat().st_size > 1000
         assert (store / "fdm_seed0" / "history.csv").exists()
-        again = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=300)   # the stored runs are kept
-        assert again.returncode == 0 and json.loads((out / "summary.json").read_text())["runs_made"] == 0
-    if script in ("chung_ooi.py", "wave_reflection.py"):   # the one phase timer, printed and stored
+        again = subprocess.run(
+            cmd, cwd=here, capture_output=True, text=True, timeout=300
+        )  # the stored runs are kept
+        assert (
+            again.returncode == 0
+            and json.loads((out / "summary.json").read_text())["runs_made"] == 0
+        )
+    if script in ("chung_ooi.py", "wave_reflection.py"):  # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
 
 
@@ -175,13 +238,28 @@ def test_demo_box_spreads_its_dem_over_two_ranks(tmp_path):
     is chaotic, so its stresses are not compared), closes its ledger, and writes every grain
     in every snapshot."""
     import re
+
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
     shutil.copy(os.path.join(ROOT, "cases", "demo_box.py"), tmp_path / "demo_box.py")
     summaries = {}
     for ranks in (1, 2):
         out = tmp_path / f"ranks{ranks}"
-        res = subprocess.run([mpirun, "-n", str(ranks), sys.executable, str(tmp_path / "demo_box.py"), "--smoke",
-                              "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        res = subprocess.run(
+            [
+                mpirun,
+                "-n",
+                str(ranks),
+                sys.executable,
+                str(tmp_path / "demo_box.py"),
+                "--smoke",
+                "--out",
+                str(out),
+            ],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
         summaries[ranks] = json.loads((out / "summary.json").read_text())
     one, two = summaries[1], summaries[2]
@@ -200,19 +278,45 @@ def test_isotropic_spreads_its_dem_over_two_ranks(tmp_path):
     0.8 mm: slabs of 0.4 mm stay thicker than the ghost width)."""
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
     shutil.copy(os.path.join(ROOT, "cases", "isotropic.py"), tmp_path / "isotropic.py")
-    common = ["--smoke", "--size", "0.8", "--timing-steps", "0", "--samples", str(tmp_path / "samples")]
+    common = [
+        "--smoke",
+        "--size",
+        "0.8",
+        "--timing-steps",
+        "0",
+        "--samples",
+        str(tmp_path / "samples"),
+    ]
     summaries = {}
     for ranks, extra in ((1, []), (2, ["--spread-dem"])):
         out = tmp_path / f"ranks{ranks}"
-        res = subprocess.run([mpirun, "-n", str(ranks), sys.executable, str(tmp_path / "isotropic.py"), *common,
-                              *extra, "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        res = subprocess.run(
+            [
+                mpirun,
+                "-n",
+                str(ranks),
+                sys.executable,
+                str(tmp_path / "isotropic.py"),
+                *common,
+                *extra,
+                "--out",
+                str(out),
+            ],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
         summaries[ranks] = json.loads((out / "summary.json").read_text())
     one, two = summaries[1], summaries[2]
     assert two["dem_ranks"] == 2 and one["dem_ranks"] == 1
     for tag in ("far", "nofar"):
         assert abs(two[tag]["p_peak"] - one[tag]["p_peak"]) < 0.01 * one[tag]["p_peak"], tag
-        assert one[tag]["broken"] > 50 and abs(two[tag]["broken"] - one[tag]["broken"]) <= 0.05 * one[tag]["broken"]
+        assert (
+            one[tag]["broken"] > 50
+            and abs(two[tag]["broken"] - one[tag]["broken"]) <= 0.05 * one[tag]["broken"]
+        )
     assert (tmp_path / "ranks2" / "isotropic.png").stat().st_size > 1000
 
 
@@ -226,13 +330,35 @@ def test_coupled_block_spreads_its_dem_over_two_ranks(tmp_path):
         summaries = []
         for extra in ([], ["--spread-dem"]):
             out = tmp_path / f"{handshake}{len(extra)}"
-            res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / "coupled_block.py"), "--smoke",
-                                  "--continuum", "fem", "--handshake", handshake, *extra, "--out", str(out)],
-                                 cwd=ROOT, capture_output=True, text=True, timeout=900)
+            res = subprocess.run(
+                [
+                    mpirun,
+                    "-n",
+                    "2",
+                    sys.executable,
+                    str(tmp_path / "coupled_block.py"),
+                    "--smoke",
+                    "--continuum",
+                    "fem",
+                    "--handshake",
+                    handshake,
+                    *extra,
+                    "--out",
+                    str(out),
+                ],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
             summaries.append(json.loads((out / "summary.json").read_text()))
         one, two = summaries
-        assert two["dem_spread"] and not one["dem_spread"] and two["shell_grains"] == one["shell_grains"]
+        assert (
+            two["dem_spread"]
+            and not one["dem_spread"]
+            and two["shell_grains"] == one["shell_grains"]
+        )
         assert abs(two["settlement_dem_m"] / one["settlement_dem_m"] - 1) < tol, handshake
         assert two["steps_or_cycles"] == one["steps_or_cycles"]
 
@@ -245,8 +371,23 @@ def _smoke_on_two_ranks_with_and_without_spread(tmp_path, script):
     summaries = []
     for extra in ([], ["--spread-dem"]):
         out = tmp_path / f"run{len(extra)}"
-        res = subprocess.run([mpirun, "-n", "2", sys.executable, str(tmp_path / script), "--smoke",
-                              *extra, "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=900)
+        res = subprocess.run(
+            [
+                mpirun,
+                "-n",
+                "2",
+                sys.executable,
+                str(tmp_path / script),
+                "--smoke",
+                *extra,
+                "--out",
+                str(out),
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
         summaries.append(json.loads((out / "summary.json").read_text()))
     return summaries
@@ -279,7 +420,9 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
     out = tmp_path / "out"
     pile = [os.path.join(ROOT, "cases", "pile.py"), "--smoke", "--quiet", "--out", str(out)]
-    two = [mpirun, "-n", "2", sys.executable] + pile + ["--spread-dem", "--checkpoint-every", "2000"]
+    two = (
+        [mpirun, "-n", "2", sys.executable] + pile + ["--spread-dem", "--checkpoint-every", "2000"]
+    )
     res = subprocess.run(two, cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     run = json.loads((out / "fem" / "summary.json").read_text())
@@ -287,7 +430,9 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     assert abs(run["energy"]["relative"]) < 1e-3
     for name in ("history.csv", "slice.png", "particles.pvd", "checkpoint.pkl"):
         assert (out / "fem" / name).exists()
-    assert len(list((out / "fem").glob("checkpoint.pkl.*.rank*of2"))) == 2   # the last set's parts only
+    assert (
+        len(list((out / "fem").glob("checkpoint.pkl.*.rank*of2"))) == 2
+    )  # the last set's parts only
     # resumed from its parts, the finished run is not redone and reports the same
     res = subprocess.run(two + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
@@ -295,6 +440,11 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     assert again["F_1D_N"] == run["F_1D_N"] and again["bonds_broken"] == run["bonds_broken"]
     # on one rank without --spread-dem the set is refused by name, before any work (the checkpoint
     # names the option that differs; the pile's own check names the ranks when the options agree)
-    res = subprocess.run([sys.executable] + pile + ["--resume"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=900)
+    res = subprocess.run(
+        [sys.executable] + pile + ["--resume"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert res.returncode != 0 and "--spread-dem True there, False here" in res.stderr, res.stderr

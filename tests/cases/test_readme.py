@@ -23,7 +23,9 @@ def commands():
         scripts = [w for w in words if w.endswith(".py")]
         if not scripts:
             continue
-        flags = {w.split("=")[0] for w in words[words.index(scripts[0]) + 1:] if w.startswith("--")}
+        flags = {
+            w.split("=")[0] for w in words[words.index(scripts[0]) + 1 :] if w.startswith("--")
+        }
         found.setdefault(scripts[0], set()).update(flags)
     return found
 
@@ -60,5 +62,7 @@ def test_the_dem_example_carries_the_grains_weight(tmp_path):
 def test_the_coupled_example_settles_as_the_continuum(tmp_path):
     res = run([sys.executable, "-c", BLOCKS[1]], tmp_path, 600)
     assert res.returncode == 0, res.stderr[-2000:]
-    got, want = map(float, re.search(r"settlement ([-\d.e+]+) m, p/E z: ([-\d.e+]+) m", res.stdout).groups())
+    got, want = map(
+        float, re.search(r"settlement ([-\d.e+]+) m, p/E z: ([-\d.e+]+) m", res.stdout).groups()
+    )
     assert abs(got / want - 1.0) < 0.02

@@ -25,8 +25,13 @@ COMM = MPI.COMM_WORLD
 E, NU = 1.0e9, 0.3
 FACES = ["x0", "x1", "y0", "y1", "z0", "z1"]
 GRAD = np.array([[1e-3, 2e-3, -1e-3], [0.5e-3, -2e-3, 1e-3], [3e-3, 1e-3, 0.5e-3]])
-LAME_BCS = [("traction", "inner", 1e6), ("roller", "xsym", 0), ("roller", "ysym", 1), ("roller", "bottom", 2),
-            ("roller", "top", 2)]
+LAME_BCS = [
+    ("traction", "inner", 1e6),
+    ("roller", "xsym", 0),
+    ("roller", "ysym", 1),
+    ("roller", "bottom", 2),
+    ("roller", "top", 2),
+]
 
 
 def affine(x):
@@ -46,7 +51,7 @@ class FEM:
     """dolfinx on gmsh meshes (P1 unless a scene needs P2)."""
 
     name, output = "fem", "out.xdmf"
-    static_rtol = 1e-9   # a direct solve: roundoff
+    static_rtol = 1e-9  # a direct solve: roundoff
 
     def cube(self, **kw):
         return FEMContinuum(_mesh(prism, length=1.0, width=1.0, size=0.3), E, NU, **kw)
@@ -55,16 +60,28 @@ class FEM:
         return FEMContinuum(_mesh(prism, length=1.0, width=1.0, size=0.5), E, NU, **kw)
 
     def lame(self, level):
-        return FEMContinuum(_mesh(thick_cylinder, a=1.0, b=2.0, size=0.2 / 2**level), E, NU, bcs=LAME_BCS)
+        return FEMContinuum(
+            _mesh(thick_cylinder, a=1.0, b=2.0, size=0.2 / 2**level), E, NU, bcs=LAME_BCS
+        )
 
     def bar(self, length, h, **kw):
         return FEMContinuum(_mesh(prism, length=length, width=h, size=h), E, NU, **kw)
 
     def cavity(self, a, p):
-        return FEMContinuum(_mesh(sphere_cavity, a=a, b=12 * a, size=0.2, growth=0.2, order=2), E, NU, degree=2,
-                            solver="iterative", rtol=1e-10,
-                            bcs=[("traction", "cavity", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
-                                 ("roller", "zsym", 2)])
+        return FEMContinuum(
+            _mesh(sphere_cavity, a=a, b=12 * a, size=0.2, growth=0.2, order=2),
+            E,
+            NU,
+            degree=2,
+            solver="iterative",
+            rtol=1e-10,
+            bcs=[
+                ("traction", "cavity", p),
+                ("roller", "xsym", 0),
+                ("roller", "ysym", 1),
+                ("roller", "zsym", 2),
+            ],
+        )
 
     @staticmethod
     def point_load_total(c):
@@ -79,10 +96,12 @@ class FDM:
     """Our FLAC-style grid (graded, so that no scene is a uniform special case)."""
 
     name, output = "fdm", "out.vts"
-    static_rtol = 1e-6   # relaxation to a ratio of 1e-9
+    static_rtol = 1e-6  # relaxation to a ratio of 1e-9
 
     def cube(self, **kw):
-        g = box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3)
+        g = box_grid(
+            np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3
+        )
         return FDMContinuum(g, E, NU, comm=COMM, **kw)
 
     def other_cube(self, **kw):
@@ -90,17 +109,30 @@ class FDM:
 
     def lame(self, level):
         nr = 4 * 2**level
-        return FDMContinuum(annulus_grid(1.0, 2.0, 0.25, nr, 2 * nr, 1), E, NU, bcs=LAME_BCS, comm=COMM)
+        return FDMContinuum(
+            annulus_grid(1.0, 2.0, 0.25, nr, 2 * nr, 1), E, NU, bcs=LAME_BCS, comm=COMM
+        )
 
     def bar(self, length, h, **kw):
         # eight zones per pulse width (at four, lumped-mass dispersion slows the pulse by 1.3 %)
-        g = box_grid(graded(0.0, length, int(round(length / h * 2))), np.array([0.0, h]), np.array([0.0, h]))
+        g = box_grid(
+            graded(0.0, length, int(round(length / h * 2))), np.array([0.0, h]), np.array([0.0, h])
+        )
         return FDMContinuum(g, E, NU, comm=COMM, **kw)
 
     def cavity(self, a, p):
-        return FDMContinuum(sphere_shell_grid(a, 12 * a, 24, 8, ratio=1.12), E, NU,
-                            bcs=[("traction", "inner", p), ("roller", "xsym", 0), ("roller", "ysym", 1),
-                                 ("roller", "zsym", 2)], comm=COMM)
+        return FDMContinuum(
+            sphere_shell_grid(a, 12 * a, 24, 8, ratio=1.12),
+            E,
+            NU,
+            bcs=[
+                ("traction", "inner", p),
+                ("roller", "xsym", 0),
+                ("roller", "ysym", 1),
+                ("roller", "zsym", 2),
+            ],
+            comm=COMM,
+        )
 
     @staticmethod
     def point_load_total(c):
@@ -127,9 +159,25 @@ def test_every_registered_back_end_has_an_adapter():
 def test_the_interface_declares_what_the_coupling_uses(be):
     """Every call the coupling makes is on the interface, and each back-end provides the
     optional mobility diagonal as (n, 3) positive values."""
-    for name in ("locate", "displacement_at", "velocity_at", "add_point_forces", "clear_point_forces", "solve",
-                 "relax", "advance", "mobility", "mobility_diagonal", "stable_dt", "energy", "state", "set_state",
-                 "set_weight", "set_fields", "write"):
+    for name in (
+        "locate",
+        "displacement_at",
+        "velocity_at",
+        "add_point_forces",
+        "clear_point_forces",
+        "solve",
+        "relax",
+        "advance",
+        "mobility",
+        "mobility_diagonal",
+        "stable_dt",
+        "energy",
+        "state",
+        "set_state",
+        "set_weight",
+        "set_fields",
+        "write",
+    ):
         assert hasattr(Continuum, name), name
     c = be.cube(mode="dynamic")
     assert isinstance(c, backend_class(be.name)) and c.mode == "dynamic" and c.comm is not None
@@ -155,17 +203,20 @@ def test_back_ends_come_from_one_registry():
 
 
 # ---------------------------------------------------------------- boundary conditions
-@pytest.mark.parametrize("bad, message", [
-    ([("pinned", "x0")], "unknown kind 'pinned'; kinds are fixed, roller"),
-    ([("roller", "x0", 3)], r"roller on 'x0'\) has axis 3; write \(\"roller\", name, axis\)"),
-    ([("roller", "x0")], r"has 0 value\(s\)"),
-    ([("fixed", "x0", 1.0)], r"has 1 value\(s\); write \(\"fixed\", name\)"),
-    ([("traction", "x1", (1.0, 2.0))], r"traction on 'x1'\) has value"),
-    ([("traction", "x1", "high")], r"traction on 'x1'\) has value 'high'"),
-    ([("displacement", "x0", 0.1)], "needs a function"),
-    ([(0, "x0")], "unknown kind 0"),
-    (("fixed", "x0"), "wrap it in a list"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ([("pinned", "x0")], "unknown kind 'pinned'; kinds are fixed, roller"),
+        ([("roller", "x0", 3)], r"roller on 'x0'\) has axis 3; write \(\"roller\", name, axis\)"),
+        ([("roller", "x0")], r"has 0 value\(s\)"),
+        ([("fixed", "x0", 1.0)], r"has 1 value\(s\); write \(\"fixed\", name\)"),
+        ([("traction", "x1", (1.0, 2.0))], r"traction on 'x1'\) has value"),
+        ([("traction", "x1", "high")], r"traction on 'x1'\) has value 'high'"),
+        ([("displacement", "x0", 0.1)], "needs a function"),
+        ([(0, "x0")], "unknown kind 0"),
+        (("fixed", "x0"), "wrap it in a list"),
+    ],
+)
 def test_bad_boundary_conditions_are_refused_alike(be, bad, message):
     """One description of the conditions, checked once: both back-ends refuse the same bad
     entries with the same words."""
@@ -180,9 +231,18 @@ def test_a_boundary_the_mesh_lacks_is_named(be):
 
 def test_conditions_as_records_equal_tuples(be):
     """BoundaryCondition records and tuples describe the same problem."""
-    tuples = [("roller", "x0", 0), ("roller", "y0", 1), ("roller", "z0", 2), ("traction", "z1", 1e6)]
-    records = [BoundaryCondition("roller", "x0", 0), BoundaryCondition("roller", "y0", 1),
-               BoundaryCondition("roller", "z0", 2), BoundaryCondition("traction", "z1", 1e6)]
+    tuples = [
+        ("roller", "x0", 0),
+        ("roller", "y0", 1),
+        ("roller", "z0", 2),
+        ("traction", "z1", 1e6),
+    ]
+    records = [
+        BoundaryCondition("roller", "x0", 0),
+        BoundaryCondition("roller", "y0", 1),
+        BoundaryCondition("roller", "z0", 2),
+        BoundaryCondition("traction", "z1", 1e6),
+    ]
     pt = np.array([[1.0, 1.0, 1.0]])
     u = []
     for bcs in (tuples, records):
@@ -281,7 +341,9 @@ def test_relax_brings_a_loaded_cube_to_the_same_rest(be, kind):
     c = be.other_cube(rho=2000.0, mode="dynamic" if kind == "relax" else "static", bcs=bcs)
     res = c.relax(tol=1e-8) if kind == "relax" else c.solve(tol=1e-8)
     assert isinstance(res, Solved) and res.ratio <= 1e-8
-    assert res.method == "relaxation" if kind == "relax" else res.method in ("lu", "cg", "relaxation")
+    assert (
+        res.method == "relaxation" if kind == "relax" else res.method in ("lu", "cg", "relaxation")
+    )
     assert res.steps > 0 or res.method == "lu"
     u = c.displacement_at(c.locate(np.array([[1.0, 1.0, 1.0]])))[0]
     assert u == pytest.approx([0.3e-3, 0.3e-3, -1e-3], rel=1e-4)
@@ -365,6 +427,7 @@ def test_p_wave_speed_and_absorbing_end(be, absorbing):
 
     def along_x(k):
         return lambda x: np.vstack([waves.pulse(x[0], cp)[k], 0 * x[0], 0 * x[0]])
+
     c.set_fields(u=along_x(0), v=along_x(1))
     emb = c.locate(np.array([[p, h / 2, h / 2] for p in waves.PROBES]))
     waves.run_and_check(c, cp, 0.5 * c.stable_dt(), emb, absorbing)
@@ -375,6 +438,7 @@ def test_state_resumes_bit_for_bit(be):
         c = be.cube(rho=2000.0, mode="dynamic", damping=50.0)
         c.set_fields(u=wavy)
         return c
+
     dt = 0.9 * fresh().stable_dt()
     straight, first = fresh(), fresh()
     for _ in range(40):
@@ -392,7 +456,10 @@ def test_state_resumes_bit_for_bit(be):
     assert again.energy() == straight.energy()
     with pytest.raises(InputError, match="set_state: the state is not from"):
         be.other_cube(mode="dynamic").set_state(st)
-    later = {**st, "version": st["version"] + 1}   # (a record of a layout this femdem does not know)
-    with pytest.raises(InputError, match=f"continuum.{st['kind']} record is version {later['version']}, this "
-                                         f"femdem reads version {st['version']}"):
+    later = {**st, "version": st["version"] + 1}  # (a record of a layout this femdem does not know)
+    with pytest.raises(
+        InputError,
+        match=f"continuum.{st['kind']} record is version {later['version']}, this "
+        f"femdem reads version {st['version']}",
+    ):
         be.cube(rho=2000.0, mode="dynamic", damping=50.0).set_state(later)

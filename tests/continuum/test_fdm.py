@@ -26,6 +26,7 @@ def test_two_overlays_of_five_tets_fill_the_zone():
     assert sorted(map(sorted, TETS[0].tolist())) != sorted(map(sorted, TETS[1].tolist()))
     X = np.array([[l & 1, (l >> 1) & 1, (l >> 2) & 1] for l in range(8)], float) * [2.0, 3.0, 0.5]
     from femdem.continuum.fdm import _tet_gradients
+
     g = np.empty((4, 3))
     for o in range(2):
         assert sum(_tet_gradients(X, TETS[o, t], g) for t in range(5)) == pytest.approx(3.0)
@@ -33,7 +34,10 @@ def test_two_overlays_of_five_tets_fill_the_zone():
 
 @pytest.mark.parametrize("k", range(6))
 def test_rigid_motions_make_no_forces(k):
-    X = np.array([[l & 1, (l >> 1) & 1, (l >> 2) & 1] for l in range(8)], float) * [1.0, 2.0, 0.7] + 0.3
+    X = (
+        np.array([[l & 1, (l >> 1) & 1, (l >> 2) & 1] for l in range(8)], float) * [1.0, 2.0, 0.7]
+        + 0.3
+    )
     U = np.zeros_like(X)
     if k < 3:
         U[:, k] = 1e-3
@@ -41,7 +45,9 @@ def test_rigid_motions_make_no_forces(k):
         i, j = [(0, 1), (1, 2), (2, 0)][k - 3]
         U[:, i], U[:, j] = -1e-3 * X[:, j], 1e-3 * X[:, i]
     F = np.zeros((8, 3))
-    energy = _zone_forces(X, U, TETS, 1e9, 1e9, F, np.empty((5, 4, 3)), np.empty(5), np.empty((5, 6)))
+    energy = _zone_forces(
+        X, U, TETS, 1e9, 1e9, F, np.empty((5, 4, 3)), np.empty(5), np.empty((5, 6))
+    )
     assert np.abs(F).max() < 1e-12 * 1e9 * 1e-3 and abs(energy) < 1e-12
 
 
@@ -58,14 +64,18 @@ def test_sphere_shell_blocks_are_glued_and_pass_the_patch_test(tmp_path):
     # three blocks, three seams of two blocks, one line shared by all three
     assert g.n_nodes == 3 * (nr + 1) * (nt + 1) ** 2 - 3 * (nr + 1) * (nt + 1) + (nr + 1)
     faces = ["inner", "outer", "xsym", "ysym", "zsym"]
-    c = FDMContinuum(g, E, NU, bcs=[("displacement", f, affine) for f in faces], comm=MPI.COMM_WORLD)
+    c = FDMContinuum(
+        g, E, NU, bcs=[("displacement", f, affine) for f in faces], comm=MPI.COMM_WORLD
+    )
     c.solve(tol=1e-9)
     inner = np.setdiff1d(np.arange(g.n_nodes), np.concatenate([g.face_nodes(f) for f in faces]))
     assert inner.size == (nr - 1) * (3 * nt**2 - 3 * nt + 1)  # the same count, off the faces
     assert np.abs(c.u[inner] - affine(g.x[inner].T).T).max() < 1e-9 * np.abs(affine(g.x.T)).max()
     pts = shell_points(40, 3)
     emb = c.locate(pts)
-    assert np.abs(c.displacement_at(emb) - affine(pts.T).T).max() < 1e-9 * np.abs(affine(g.x.T)).max()
+    assert (
+        np.abs(c.displacement_at(emb) - affine(pts.T).T).max() < 1e-9 * np.abs(affine(g.x.T)).max()
+    )
     c.write(str(tmp_path / "shell.vtu"))
     assert (tmp_path / "shell.vtu").stat().st_size > 1000
 

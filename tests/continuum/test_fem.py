@@ -1,7 +1,6 @@
 """What only the dolfinx back-end has: P2, CG, its stiffness matrix, the pile chamber mesh
 (the shared checks are in test_contract.py)."""
 
-
 import numpy as np
 import pytest
 import test_contract as contract
@@ -28,8 +27,15 @@ def box():
 @pytest.mark.parametrize("degree, solver", [(1, "iterative"), (2, "direct"), (2, "iterative")])
 def test_patch_affine_field_reproduced_by_every_variant(box, degree, solver):
     """P2 and CG as well (P1 with LU is in the contract tests)."""
-    c = FEMContinuum(box, E, NU, degree=degree, solver=solver, rtol=1e-14,
-                     bcs=[("displacement", f, affine) for f in FACES])
+    c = FEMContinuum(
+        box,
+        E,
+        NU,
+        degree=degree,
+        solver=solver,
+        rtol=1e-14,
+        bcs=[("displacement", f, affine) for f in FACES],
+    )
     c.solve()
     pts = np.random.default_rng(0).uniform(0.05, 0.95, (50, 3))
     u = c.displacement_at(c.locate(pts))
@@ -57,7 +63,9 @@ def test_rigid_motions_make_no_nodal_forces(box):
 
 def lame_error(size, degree, solver="direct"):
     md = load(thick_cylinder.build(a=1.0, b=2.0, size=size, order=degree, comm=COMM), COMM)
-    return contract.lame_error(FEMContinuum(md, E, NU, degree=degree, solver=solver, bcs=contract.LAME_BCS), tol=None)
+    return contract.lame_error(
+        FEMContinuum(md, E, NU, degree=degree, solver=solver, bcs=contract.LAME_BCS), tol=None
+    )
 
 
 def test_lame_p2_beats_p1_and_iterative_equals_direct():
@@ -72,21 +80,24 @@ def test_pile_chamber_mesh_tags_and_volumes():
     from dolfinx import fem
 
     from meshes import pile_chamber
+
     R, H, r, d, t = 0.02, 0.03, 0.004, 0.012, 0.002
     md = load(pile_chamber.build(R, H, r, d, t, size=0.0015, growth=0.3, comm=COMM), COMM)
     assert {"dem", "overlap", "far", "outer", "base", "top"} <= set(md.physical_groups)
     dx = ufl.Measure("dx", domain=md.mesh, subdomain_data=md.cell_tags)
-    vol = {k: COMM.allreduce(fem.assemble_scalar(fem.form(1.0 * dx(md.physical_groups[k].tag))))
-           for k in ("dem", "overlap", "far")}
-    assert vol["dem"] == pytest.approx(np.pi * r**2 * d, rel=0.02)  # faceted circle: a few per mille low
+    vol = {
+        k: COMM.allreduce(fem.assemble_scalar(fem.form(1.0 * dx(md.physical_groups[k].tag))))
+        for k in ("dem", "overlap", "far")
+    }
+    assert vol["dem"] == pytest.approx(
+        np.pi * r**2 * d, rel=0.02
+    )  # faceted circle: a few per mille low
     assert vol["overlap"] == pytest.approx(np.pi * ((r + t) ** 2 * (d + t) - r**2 * d), rel=0.02)
     assert sum(vol.values()) == pytest.approx(np.pi * R**2 * H, rel=0.02)
     c = FEMContinuum(md, E, NU, bcs=[("fixed", "base"), ("traction", "top", 1e5)])
     c.solve()
     uz = c.displacement_at(c.locate(np.array([[0.0, 0.0, H]])))[0, 2]
     assert uz < 0  # the pressed top goes down
-
-
 
 
 @pytest.mark.parametrize("absorbing, damping", [(False, 0.0), (True, 0.0), (False, 300.0)])
@@ -97,9 +108,23 @@ def test_compiled_explicit_step_equals_petscs(box, absorbing, damping):
     mass-proportional damping."""
     if COMM.size > 1:
         pytest.skip("the compiled step is the one-rank path")
-    bcs = [("fixed", "z0"), ("traction", "z1", [0.0, 2e5, -1e6])] + ([("absorbing", "x1")] if absorbing else [])
-    runs = [FEMContinuum(box, E, NU, rho=2000.0, degree=1, mode="dynamic", bcs=bcs, damping=damping, compiled=flag)
-            for flag in (True, False)]
+    bcs = [("fixed", "z0"), ("traction", "z1", [0.0, 2e5, -1e6])] + (
+        [("absorbing", "x1")] if absorbing else []
+    )
+    runs = [
+        FEMContinuum(
+            box,
+            E,
+            NU,
+            rho=2000.0,
+            degree=1,
+            mode="dynamic",
+            bcs=bcs,
+            damping=damping,
+            compiled=flag,
+        )
+        for flag in (True, False)
+    ]
     pts = np.random.default_rng(1).uniform(0.1, 0.9, (7, 3))
     embs = [c.locate(pts) for c in runs]
     dt = 0.5 * runs[0].stable_dt()

@@ -26,7 +26,7 @@ def run_and_check(c, cp, dt, emb, absorbing):
 
     def peak_time(col):
         i = int(np.argmax(col))
-        y0, y1, y2 = col[i - 1:i + 2]
+        y0, y1, y2 = col[i - 1 : i + 2]
         return (i + 1 + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)) * dt
 
     speed = (PROBES[1] - PROBES[0]) / (peak_time(U[:, 1]) - peak_time(U[:, 0]))

@@ -2,7 +2,6 @@
 independent computations, then the coupled scheme on waves, a patch test, rigid motion,
 sub-cycling and the energy ledger."""
 
-
 import numpy as np
 import pytest
 from lattices import RHO, D, E, cube, lattice, lattice_sim
@@ -49,7 +48,9 @@ def test_constraint_equals_the_same_impulse_as_an_applied_force():
 
 def _box(**kw):
     xs = np.linspace(0.0, 6 * D, 7)
-    return FDMContinuum(box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="dynamic", **{"comm": MPI.COMM_WORLD, **kw})
+    return FDMContinuum(
+        box_grid(xs, xs, xs), E, 0.0, rho=RHO, mode="dynamic", **{"comm": MPI.COMM_WORLD, **kw}
+    )
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
@@ -64,11 +65,17 @@ def test_mobility_is_the_velocity_a_point_force_makes(backend):
 
         from femdem.continuum.fem import FEMContinuum
         from meshes import load, prism
+
         mesh = prism.build(length=6 * D, width=6 * D, size=D, structured=True, comm=MPI.COMM_WORLD)
-        make = lambda: FEMContinuum(load(mesh, MPI.COMM_WORLD), E, 0.0, rho=RHO, mode="dynamic", bcs=bcs)  # noqa: E731
+
+        def make():
+            return FEMContinuum(
+                load(mesh, MPI.COMM_WORLD), E, 0.0, rho=RHO, mode="dynamic", bcs=bcs
+            )
+
     rng = np.random.default_rng(3)
     pts = rng.uniform(0.0, 6 * D, (7, 3))
-    pts[0, 2] = 0.0    # on the roller face
+    pts[0, 2] = 0.0  # on the roller face
     pts[1, 0] = 6 * D  # on the absorbing face
     f = rng.normal(size=(7, 3))
     dt = 1e-6
@@ -83,7 +90,9 @@ def test_mobility_is_the_velocity_a_point_force_makes(backend):
         mob = c.mobility(emb, f, dt)
     assert np.allclose(vel[1] - vel[0], mob, rtol=1e-10, atol=1e-12 * np.abs(mob).max())
     g = rng.normal(size=(7, 3))
-    assert np.sum(g * c.mobility(emb, f, dt)) == pytest.approx(np.sum(f * c.mobility(emb, g, dt)), rel=1e-10)
+    assert np.sum(g * c.mobility(emb, f, dt)) == pytest.approx(
+        np.sum(f * c.mobility(emb, g, dt)), rel=1e-10
+    )
     assert np.sum(f * mob) > 0
 
 
@@ -96,8 +105,14 @@ def bridged_block(nf=2, m=2, margin=2, bcs=(), damping=True, backend="fdm", **co
     c = cube(n, backend, bcs=bcs, mode="dynamic", damping=rate)
     lo = [margin * D] * 3
     sim = lattice_sim(lattice(lo, (nf + 2 * m,) * 3, overlap=2e-3), viscous_damping=rate)
-    ov = Overlap(box_core([(margin + m) * D] * 3, [(margin + m + nf) * D] * 3), thickness=m * D, w_min=0.05)
-    return Coupling(sim, c, ov, handshake="bridging", fit_dt=True, **coupling), lattice(lo, (nf + 2 * m,) * 3).x, ov
+    ov = Overlap(
+        box_core([(margin + m) * D] * 3, [(margin + m + nf) * D] * 3), thickness=m * D, w_min=0.05
+    )
+    return (
+        Coupling(sim, c, ov, handshake="bridging", fit_dt=True, **coupling),
+        lattice(lo, (nf + 2 * m,) * 3).x,
+        ov,
+    )
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
@@ -107,8 +122,9 @@ def test_patch_affine_field_through_the_bridged_core(backend):
     weights do not cancel grain by grain, so the shell carries ghost forces that fall as it
     thickens (measured 0.64 % for a 2-grain core in a 2-grain shell; 0.81 % and 0.46 % for a
     4-grain core in 2- and 3-grain shells; FEM 0.63 % and 0.81 %)."""
-    cp, x_ref, ov = bridged_block(bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=1,
-                                  backend=backend)
+    cp, x_ref, ov = bridged_block(
+        bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=1, backend=backend
+    )
     cp.relax(tol=1e-8)
     p = cp.sim.p
     x0 = x_ref[p.ids]
@@ -149,8 +165,16 @@ def test_rigid_motion_needs_no_tie_force(motion, n_sub):
 def test_undamped_block_ledger_and_subcycling(n_sub):
     """A sudden traction on the top face of the undamped bridged block: every sub-cycling
     ratio stays bounded and the coupled ledger closes within 1 % of the energy put in."""
-    cp, _, _ = bridged_block(bcs=[("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0),
-                                  ("roller", "y0", 1)], damping=False, n_sub=n_sub)
+    cp, _, _ = bridged_block(
+        bcs=[
+            ("traction", "z1", 1e4),
+            ("roller", "z0", 2),
+            ("roller", "x0", 0),
+            ("roller", "y0", 1),
+        ],
+        damping=False,
+        n_sub=n_sub,
+    )
     assert cp.n == n_sub
     cp.run(600 // n_sub)
     bal = cp.energy_balance()
@@ -174,7 +198,10 @@ def test_bridging_subcycling_changes_the_reflection_little(direction):
     1 % and within 0.6 % of the incident energy of each other (measured 0.088-0.175 %
     continuum -> DEM, 0.085-0.59 % DEM -> continuum: the finer DEM step changes the chain's
     dispersion against the continuum's)."""
-    Rs = [reflection(10.0, n, "fdm", "bridging", direction, comm=MPI.COMM_WORLD)[0] for n in (1, 2, 5, 10)]
+    Rs = [
+        reflection(10.0, n, "fdm", "bridging", direction, comm=MPI.COMM_WORLD)[0]
+        for n in (1, 2, 5, 10)
+    ]
     assert all(0.0 <= R < 0.01 for R in Rs), Rs
     assert max(Rs) - min(Rs) < 0.006, Rs
 
@@ -184,7 +211,9 @@ def test_penalty_tie_reflects_under_one_percent_at_ten_h(direction):
     """The penalty option (springs of 0.5 m_d / Dt^2 on the position gap) at lambda = 10 h,
     FDM: measured R = 0.31 % and 0.30 %, against 1.2 % at 0.2 and 19 % at 0.05 (too soft a
     spring lets the grains lag); its springs' energy is in the ledger, which closes."""
-    R, ledger, _ = reflection(10.0, 1, "fdm", "bridging", direction, tie="penalty", penalty=0.5, comm=MPI.COMM_WORLD)
+    R, ledger, _ = reflection(
+        10.0, 1, "fdm", "bridging", direction, tie="penalty", penalty=0.5, comm=MPI.COMM_WORLD
+    )
     assert R < 0.01
     assert abs(ledger) < 1e-5
 
@@ -203,7 +232,14 @@ def test_bridging_needs_a_dynamic_continuum():
     m, dt = sim.p.m.copy(), sim.dt
     with pytest.raises(InputError, match="n_sub <= "):
         Coupling(sim, _box(), ov, handshake="bridging", n_sub=1000)
-    assert np.array_equal(sim.p.m, m) and np.all(sim.p.share == 1.0) and sim.dt == dt  # left as it was
+    assert (
+        np.array_equal(sim.p.m, m) and np.all(sim.p.share == 1.0) and sim.dt == dt
+    )  # left as it was
     sim.p.flags[0] |= 1
     with pytest.raises(InputError, match="fixed"):
-        Coupling(sim, _box(), Overlap(box_core([2 * D] * 3, [4 * D] * 3), thickness=2 * D), handshake="bridging")
+        Coupling(
+            sim,
+            _box(),
+            Overlap(box_core([2 * D] * 3, [4 * D] * 3), thickness=2 * D),
+            handshake="bridging",
+        )

@@ -34,8 +34,9 @@ def test_patch_affine_field_through_the_dem_core(backend):
     a zone from the void face, so the void-face zones carry a different stress (FDM measured
     0.3 %, 0.8 %, 1.0 % for cores of 2, 4, 8 grains a side; asserted on 4, where the
     structured FEM mesh gives 1.07 %)."""
-    cp, x_ref, ov = block(4, bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=100,
-                          backend=backend)
+    cp, x_ref, ov = block(
+        4, bcs=[("displacement", f, lambda X: GRAD @ X) for f in FACES], n_sub=100, backend=backend
+    )
     cp.solve_static(tol=1e-7)
     p = cp.sim.p
     x0 = x_ref[p.ids]
@@ -47,8 +48,14 @@ def test_patch_affine_field_through_the_dem_core(backend):
 
 def test_rigid_translation_hands_over_no_force():
     shift = np.array([1e-5, -2e-5, 3e-5])
-    cp, x_ref, ov = block(2, bcs=[("displacement", f, lambda X: np.tile(shift[:, None], (1, X.shape[1])))
-                                  for f in FACES], n_sub=50, solve_options={"tol": 1e-12})
+    cp, x_ref, ov = block(
+        2,
+        bcs=[
+            ("displacement", f, lambda X: np.tile(shift[:, None], (1, X.shape[1]))) for f in FACES
+        ],
+        n_sub=50,
+        solve_options={"tol": 1e-12},
+    )
     cp.solve_static(tol=1e-8, force_tol=1e-10)
     p = cp.sim.p
     # incremental shear springs keep a trace of the transient (the core lags the shell on
@@ -66,7 +73,11 @@ def test_driven_shell_grains_do_not_push_each_other():
     driven = np.flatnonzero(p.flags & 4)
     free = np.flatnonzero((p.flags & 4) == 0)
     # forces on the shell come only from the free grains: they sum to minus the free grains' share
-    assert np.allclose((cp.shell_forces() + cp.f0).sum(axis=0), -p.f[free].sum(axis=0), atol=1e-9 * np.abs(cp.f0).max())
+    assert np.allclose(
+        (cp.shell_forces() + cp.f0).sum(axis=0),
+        -p.f[free].sum(axis=0),
+        atol=1e-9 * np.abs(cp.f0).max(),
+    )
     assert driven.size == 4**3 - 2**3
 
 
@@ -75,8 +86,19 @@ def test_dynamic_energy_ledger_and_subcycling(n_sub):
     """A sudden traction on the top face sends a wave through the undamped coupled block:
     every sub-cycling ratio stays bounded and the coupled ledger closes within 1 %. The DEM
     springs are 30x stiffer here so that one continuum step can hold several DEM steps."""
-    cp, _, _ = block(2, bcs=[("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)],
-                     mode="dynamic", kn_factor=30.0, local_damping=0.0, n_sub=n_sub)
+    cp, _, _ = block(
+        2,
+        bcs=[
+            ("traction", "z1", 1e4),
+            ("roller", "z0", 2),
+            ("roller", "x0", 0),
+            ("roller", "y0", 1),
+        ],
+        mode="dynamic",
+        kn_factor=30.0,
+        local_damping=0.0,
+        n_sub=n_sub,
+    )
     assert cp.n == n_sub
     steps = 600 // n_sub
     cp.run(steps)
@@ -101,9 +123,16 @@ def test_restart_continues_bit_for_bit(backend, handshake):
     """Run N coupled steps, save (the DEM by pickle, the coupling and continuum by state()),
     rebuild the scene, restore and run M: the same as N + M straight."""
     import pickle
+
     bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
-    opts = dict(mode="dynamic", kn_factor=30.0, local_damping=0.0, backend=backend, handshake=handshake,
-                n_sub=2 if handshake == "layer" else 1)
+    opts = dict(
+        mode="dynamic",
+        kn_factor=30.0,
+        local_damping=0.0,
+        backend=backend,
+        handshake=handshake,
+        n_sub=2 if handshake == "layer" else 1,
+    )
     straight, _, _ = block(2, bcs, **opts)
     straight.run(40)
     first, _, _ = block(2, bcs, **opts)
@@ -129,8 +158,14 @@ def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, 
     did before: the same grains, shell kinematics and energy books bit for bit, through list
     rebuilds (a wave through the block, or the static cycles of a squeezed one)."""
     from femdem.coupling.port import DEMPort
+
     if mode == "dynamic":
-        bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
+        bcs = [
+            ("traction", "z1", 1e4),
+            ("roller", "z0", 2),
+            ("roller", "x0", 0),
+            ("roller", "y0", 1),
+        ]
         opts = dict(mode="dynamic", kn_factor=30.0, local_damping=0.0, n_sub=5)
     else:
         bcs = [("displacement", f, lambda X: GRAD @ X) for f in FACES]
@@ -149,8 +184,8 @@ def test_substeps_in_one_compiled_call_equal_the_step_by_step_loop(monkeypatch, 
         return cp, calls
 
     fused, calls = run()
-    assert max(calls) > 1   # the sub-steps did go as one call
-    if mode == "dynamic":   # (one call from exchange to exchange, and the last step's own)
+    assert max(calls) > 1  # the sub-steps did go as one call
+    if mode == "dynamic":  # (one call from exchange to exchange, and the last step's own)
         assert len(calls) == 30 + 1
     monkeypatch.setattr(DEMPort, "run", lambda port, steps: [port.sim.step() for _ in range(steps)])
     single, single_calls = run(stepwise=True)
@@ -167,15 +202,28 @@ def test_a_coupled_blow_up_names_the_grain_and_the_cause(backend):
     """A DEM side stepped at 4x its stable step inside a coupled block, on each back-end: the
     run stops with the grain that went first, where it was, and the step named as the cause,
     before any position turns non-finite."""
-    c = cube(8, backend, bcs=[("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)],
-             mode="dynamic")
+    c = cube(
+        8,
+        backend,
+        bcs=[
+            ("traction", "z1", 1e4),
+            ("roller", "z0", 2),
+            ("roller", "x0", 0),
+            ("roller", "y0", 1),
+        ],
+        mode="dynamic",
+    )
     sim = lattice_sim(lattice([2 * D] * 3, (4,) * 3, overlap=2e-3), allow_unstable_dt=True)
-    sim.law.params[0] *= 30.0   # (stiffer grains: 4x their stable step stays within the continuum's)
+    sim.law.params[0] *= 30.0  # (stiffer grains: 4x their stable step stays within the continuum's)
     sim.state_changed()
     sim.set_dt(None)
     sim.set_dt(4.0 * sim.dt_stable)
-    cp = Coupling(sim, c, Overlap(box_core([3 * D] * 3, [5 * D] * 3), thickness=D), handshake="layer", n_sub=1)
-    with pytest.raises(InstabilityError, match=r"first grain id \d+ at \(.*likely cause the step") as err:
+    cp = Coupling(
+        sim, c, Overlap(box_core([3 * D] * 3, [5 * D] * 3), thickness=D), handshake="layer", n_sub=1
+    )
+    with pytest.raises(
+        InstabilityError, match=r"first grain id \d+ at \(.*likely cause the step"
+    ) as err:
         cp.run(2000)
     assert "lower 'dt'" in str(err.value)
     assert np.isfinite(sim.p.x).all()

@@ -9,7 +9,9 @@ from femdem.errors import InputError
 
 def test_box_core_depth_shell_and_weights():
     ov = Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=0.2, w_min=0.1)
-    x = np.array([[0.5, 0.5, 0.5], [1.1, 0.5, 0.5], [0.5, -0.15, 0.5], [1.3, 0.5, 0.5], [1.1, 1.1, 0.5]])
+    x = np.array(
+        [[0.5, 0.5, 0.5], [1.1, 0.5, 0.5], [0.5, -0.15, 0.5], [1.3, 0.5, 0.5], [1.1, 1.1, 0.5]]
+    )
     assert np.allclose(ov.depth(x), [-0.5, 0.1, 0.15, 0.3, 0.1])
     assert ov.in_shell(x).tolist() == [False, True, True, False, True]
     assert ov.in_core(x).tolist() == [True, False, False, False, False]

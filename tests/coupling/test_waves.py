@@ -1,7 +1,6 @@
 """A pulse from the continuum into a matched DEM chain through the layer handshake: what it
 reflects, that the coupled ledger closes, and that sub-cycling changes little."""
 
-
 import pytest
 from mpi4py import MPI
 
@@ -35,5 +34,6 @@ def test_static_bar_tip_within_one_percent(backend, handshake):
     continuum at a zone centre, so the last half zone carries half the load), -0.06 % (FEM);
     bridging +0.18 % (FDM), +0.50 % (FEM)."""
     from femdem.reference.static_bar import static_bar
+
     err, _ = static_bar(backend, handshake, comm=MPI.COMM_WORLD)
     assert abs(err) < 0.01

@@ -16,9 +16,14 @@ def random_packing(n, ratio, box, seed, rmin=1.0):
 
 def box_walls(L, mu=None):
     mat = None if mu is None else {"mu": mu}
-    return [Plane([0, 0, 0], [1, 0, 0], material=mat, name="x0"), Plane([L, 0, 0], [-1, 0, 0], material=mat, name="x1"),
-            Plane([0, 0, 0], [0, 1, 0], material=mat, name="y0"), Plane([0, L, 0], [0, -1, 0], material=mat, name="y1"),
-            Plane([0, 0, 0], [0, 0, 1], material=mat, name="z0"), Plane([0, 0, L], [0, 0, -1], material=mat, name="z1")]
+    return [
+        Plane([0, 0, 0], [1, 0, 0], material=mat, name="x0"),
+        Plane([L, 0, 0], [-1, 0, 0], material=mat, name="x1"),
+        Plane([0, 0, 0], [0, 1, 0], material=mat, name="y0"),
+        Plane([0, L, 0], [0, -1, 0], material=mat, name="y1"),
+        Plane([0, 0, 0], [0, 0, 1], material=mat, name="z0"),
+        Plane([0, 0, L], [0, 0, -1], material=mat, name="z1"),
+    ]
 
 
 def gas_in_box(n_side=4, seed=0, speed=0.5, law=None, gravity=(0.0, 0.0, -9.81), **options):

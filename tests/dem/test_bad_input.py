@@ -27,7 +27,9 @@ def test_particle_overlapping_a_wall_at_start():
 def test_particle_outside_a_cylinder_it_should_be_inside():
     p = Particles([[0, 0, 0], [5e-3, 0, 0]], 1e-3)
     with pytest.raises(InputError, match=r"particle 1 .* overlaps wall 'cyl'"):
-        Simulation(p, LinearLaw(kn=1e3), [Cylinder([0, 0, 0], [0, 0, 1], 3e-3, -1, 1, name="cyl")], dt=1e-6)
+        Simulation(
+            p, LinearLaw(kn=1e3), [Cylinder([0, 0, 0], [0, 0, 1], 3e-3, -1, 1, name="cyl")], dt=1e-6
+        )
 
 
 def test_walls_overlapping_each_other():
@@ -46,7 +48,12 @@ def test_unknown_parameter_names():
     with pytest.raises(InputError, match=r"unknown parameter 'local_dampnig'.*'local_damping'"):
         Simulation(p, LinearLaw(kn=1e3), dt=1e-6, local_dampnig=0.7)
     with pytest.raises(InputError, match=r"wall material: unknown parameter 'friction'"):
-        Simulation(p, LinearLaw(kn=1e3), [Plane([0, 0, -1], [0, 0, 1], material={"friction": 0.1})], dt=1e-6)
+        Simulation(
+            p,
+            LinearLaw(kn=1e3),
+            [Plane([0, 0, -1], [0, 0, 1], material={"friction": 0.1})],
+            dt=1e-6,
+        )
 
 
 def test_bad_law_values():

@@ -25,7 +25,8 @@ def _template(x):
 
 
 def test_bound_copies_keep_apart_and_load_from_the_cache(tmp_path):
-    (tmp_path / "laws_here.py").write_text(textwrap.dedent('''
+    (tmp_path / "laws_here.py").write_text(
+        textwrap.dedent("""
         from numba import njit
         from femdem.dem.binding import bind, unbound
 
@@ -41,20 +42,31 @@ def test_bound_copies_keep_apart_and_load_from_the_cache(tmp_path):
 
         def template(x):
             return g(x) + 1.0
-        '''))
-    script = textwrap.dedent('''
+        """)
+    )
+    script = textwrap.dedent("""
         import laws_here as L
         from femdem.dem.binding import bind
         a, b = bind(L.template, "serial", g=L.double), bind(L.template, "serial", g=L.square)
-        print(a(3.0), b(3.0), a.stats.cache_hits[a.signatures[0]], b.stats.cache_hits[b.signatures[0]])
-        ''')
-    runs = [subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=300,
-                           env={**os.environ, "PYTHONPATH": str(tmp_path)}) for _ in range(2)]
+        hits = [f.stats.cache_hits[f.signatures[0]] for f in (a, b)]
+        print(a(3.0), b(3.0), *hits)
+        """)
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", script],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={**os.environ, "PYTHONPATH": str(tmp_path)},
+        )
+        for _ in range(2)
+    ]
     for res in runs:
         assert res.returncode == 0, res.stderr[-2000:]
     first, second = (res.stdout.split() for res in runs)
-    assert first == ["7.0", "10.0", "0", "0"]    # compiled, and written to the cache
-    assert second == ["7.0", "10.0", "1", "1"]   # each read back from its own file
+    assert first == ["7.0", "10.0", "0", "0"]  # compiled, and written to the cache
+    assert second == ["7.0", "10.0", "1", "1"]  # each read back from its own file
 
 
 def test_a_function_made_inside_another_is_bound_but_not_cached():
@@ -62,7 +74,9 @@ def test_a_function_made_inside_another_is_bound_but_not_cached():
         @njit
         def shift(x):
             return x + c
+
         return shift
+
     one, two = bind(_template, "serial", g=make(1.0)), bind(_template, "serial", g=make(2.0))
     assert (one(0.0), two(0.0)) == (2.0, 3.0)
     assert type(one._cache).__name__ == "NullCache"

@@ -8,11 +8,22 @@ import math
 import numpy as np
 import pytest
 
-from femdem.dem.softrock.bond import P_A, P_I, P_KB, P_KN, P_KS, P_RB, bond_params, bond_update, bond_update_authors, new_state
+from femdem.dem.softrock.bond import (
+    P_A,
+    P_I,
+    P_KB,
+    P_KN,
+    P_KS,
+    P_RB,
+    bond_params,
+    bond_update,
+    bond_update_authors,
+    new_state,
+)
 
-R = 50e-6                                 # m, grain radius (d00-scale grains)
-UC = 0.061 * 100e-6                       # m, softening length
-ST, SC, C = 4.0e6, 22.0e6, 4.5e6          # Pa, Maastricht calcarenite (docs/theory.md)
+R = 50e-6  # m, grain radius (d00-scale grains)
+UC = 0.061 * 100e-6  # m, softening length
+ST, SC, C = 4.0e6, 22.0e6, 4.5e6  # Pa, Maastricht calcarenite (docs/theory.md)
 P = bond_params(R, R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
 
 
@@ -20,9 +31,11 @@ def in_plane(update):
     """``update`` with the contact plane as the x-y plane, as the tests below state their paths:
     increments (dun, dus0, dus1, dth0, dth1), returns (N, V0, V1, M0, M1, D, f, dissipated,
     converged, stored)."""
+
     def step(p, s, dun, dus0, dus1, dth0, dth1):
         r = update(p, s, dun, dus0, dus1, 0.0, dth0, dth1, 0.0)
         return r[0], r[1], r[2], r[4], r[5], *r[7:]
+
     return step
 
 
@@ -47,7 +60,11 @@ def test_geometry_follows_the_parallel_bond():
     rb = min(R, 0.7 * R)
     p = bond_params(R, 0.7 * R, 2.5e9, 2.4, ST, SC, C, UC, 0.04)
     kn = 2.5e9 / (1.7 * R)
-    assert p[P_RB] == rb and p[P_A] == pytest.approx(math.pi * rb**2) and p[P_I] == pytest.approx(math.pi * rb**4 / 4)
+    assert (
+        p[P_RB] == rb
+        and p[P_A] == pytest.approx(math.pi * rb**2)
+        and p[P_I] == pytest.approx(math.pi * rb**4 / 4)
+    )
     assert p[P_KN] == pytest.approx(kn * p[P_A]) and p[P_KS] == pytest.approx(kn / 2.4 * p[P_A])
     assert p[P_KB] == pytest.approx(kn * p[P_I])
 
@@ -62,12 +79,15 @@ def test_elastic_response_is_the_stiffness_exactly():
     assert (M0, M1) == pytest.approx((P[P_KB] * d[3], P[P_KB] * d[4]), rel=1e-14)
 
 
-@pytest.mark.parametrize("mode,direction,column,strength", [
-    ("tension", [1, 0, 0, 0, 0], 0, ST * P[P_A]),
-    ("compression", [-1, 0, 0, 0, 0], 0, SC * P[P_A]),
-    ("shear", [0, 0.6, 0.8, 0, 0], None, C * P[P_A]),
-    ("bending", [0, 0, 0, 0.8, -0.6], "m", ST * P[P_I] / P[P_RB]),
-])
+@pytest.mark.parametrize(
+    "mode,direction,column,strength",
+    [
+        ("tension", [1, 0, 0, 0, 0], 0, ST * P[P_A]),
+        ("compression", [-1, 0, 0, 0, 0], 0, SC * P[P_A]),
+        ("shear", [0, 0.6, 0.8, 0, 0], None, C * P[P_A]),
+        ("bending", [0, 0, 0, 0.8, -0.6], "m", ST * P[P_I] / P[P_RB]),
+    ],
+)
 def test_pure_paths_yield_at_their_strength(mode, direction, column, strength):
     """The largest force on a monotonic path is the strength (the first plastic step already
     softens by 1 - D, so the peak sits a step's damage below it), every state after a
@@ -104,7 +124,9 @@ def test_mixed_paths_end_on_the_surface_and_dissipate(refine):
             N, V0, V1, M0, M1, D, f, diss, _, _ = cp_step(P, s, *d)
             assert f <= 1e-8
             assert D >= D_prev
-            e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(d[3:]).sum()
+            e_scale = (ST * P[P_A]) * np.abs(d[:3]).sum() + ST * P[P_I] / P[P_RB] * np.abs(
+                d[3:]
+            ).sum()
             total += diss
             assert total >= -1e-9 * e_scale
             if refine > 20:
@@ -132,8 +154,11 @@ def test_tension_softening_dissipates_the_area_under_the_curve():
     assert diss == pytest.approx(closed, rel=0.01)
 
 
-@pytest.mark.parametrize("direction", [[1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 0, 0, 1], [-1, 0, 0, 0, 0]],
-                         ids=["tension", "shear", "bending", "compression"])
+@pytest.mark.parametrize(
+    "direction",
+    [[1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 0, 0, 1], [-1, 0, 0, 0, 0]],
+    ids=["tension", "shear", "bending", "compression"],
+)
 def test_force_is_continuous_at_the_break(direction):
     """Softening to failure with steps refined near the break: the force handed on in the
     breaking step differs from the step before by less than 1e-6 of the peak force (it
@@ -170,12 +195,19 @@ def run_with(update, direction, total, steps, p=P):
 
 
 def force_and_moment(a):
-    return np.sqrt(a[:, 0]**2 + a[:, 1]**2 + a[:, 2]**2), np.hypot(a[:, 3], a[:, 4])
+    return np.sqrt(a[:, 0] ** 2 + a[:, 1] ** 2 + a[:, 2] ** 2), np.hypot(a[:, 3], a[:, 4])
 
 
-@pytest.mark.parametrize("direction,total", [([1, 0, 0, 0, 0], 6 * UC), ([-1, 0, 0, 0, 0], 6 * UC),
-                                             ([0, 0.6, 0.8, 0, 0], 6 * UC), ([0, 0, 0, 0.8, -0.6], 0.4)],
-                         ids=["tension", "compression", "shear", "bending"])
+@pytest.mark.parametrize(
+    "direction,total",
+    [
+        ([1, 0, 0, 0, 0], 6 * UC),
+        ([-1, 0, 0, 0, 0], 6 * UC),
+        ([0, 0.6, 0.8, 0, 0], 6 * UC),
+        ([0, 0, 0, 0.8, -0.6], 0.4),
+    ],
+    ids=["tension", "compression", "shear", "bending"],
+)
 def test_the_authors_rule_equals_closest_point_on_pure_paths(direction, total):
     """On one component the two rules flow alike: the same peak (to 1e-3: the authors' force
     stays a step's overshoot outside the surface), fracture energy (to 1e-3) and step of the
@@ -206,24 +238,28 @@ def test_the_authors_plastic_increments_are_capped_and_only_on_loading_component
     """A step that loads shear hard and unloads the normal force: no normal plastic flow, and
     the shear plastic displacement grows by no more than the shear increment."""
     from femdem.dem.softrock.bond import S_UNP, S_USP0, S_USP1
+
     s = new_state()
     for _ in range(400):
-        au_step(P, s, 1e-10, 2e-9, 0.0, 0.0, 0.0)    # tension with shear, into yield
+        au_step(P, s, 1e-10, 2e-9, 0.0, 0.0, 0.0)  # tension with shear, into yield
     assert s[S_UNP] > 0
     unp, usp = s[S_UNP], np.hypot(s[S_USP0], s[S_USP1])
     du = 5e-8
-    au_step(P, s, -1e-10, du, 0.0, 0.0, 0.0)         # normal unloading, shear loading
+    au_step(P, s, -1e-10, du, 0.0, 0.0, 0.0)  # normal unloading, shear loading
     assert s[S_UNP] == unp
     assert 0 < np.hypot(s[S_USP0], s[S_USP1]) - usp <= du * (1 + 1e-12)
 
 
 def in_mm(p_si):
     """The same bond with lengths in mm (forces in N, stresses in N/mm^2, moments in N mm)."""
-    return bond_params(R * 1e3, R * 1e3, 2.5e9 * 1e-6, 2.4, ST * 1e-6, SC * 1e-6, C * 1e-6, UC * 1e3, 0.04)
+    return bond_params(
+        R * 1e3, R * 1e3, 2.5e9 * 1e-6, 2.4, ST * 1e-6, SC * 1e-6, C * 1e-6, UC * 1e3, 0.04
+    )
 
 
-@pytest.mark.parametrize("update,same", [(cp_step, True), (au_step, False)],
-                         ids=["closest-point", "authors"])
+@pytest.mark.parametrize(
+    "update,same", [(cp_step, True), (au_step, False)], ids=["closest-point", "authors"]
+)
 def test_only_the_authors_rule_depends_on_the_length_unit(update, same):
     """Shear with bending, once in m and once in mm: closest-point gives the same forces in N
     (to 1e-9); the authors' bending flow dlambda df/dM̃ lacks the 1 / R̄ that makes it
@@ -241,7 +277,9 @@ def test_only_the_authors_rule_depends_on_the_length_unit(update, same):
         assert diff > 0.01
 
 
-@pytest.mark.parametrize("update", [bond_update, bond_update_authors], ids=["closest-point", "authors"])
+@pytest.mark.parametrize(
+    "update", [bond_update, bond_update_authors], ids=["closest-point", "authors"]
+)
 def test_the_update_turns_with_its_plane(update):
     """A mixed path into damage, once in the x-y plane and once turned into another plane
     (the pair kernel hands the update global components): the same normal force, damage,
@@ -265,7 +303,7 @@ def test_the_update_turns_with_its_plane(update):
         assert b[9] == pytest.approx(a[9], rel=1e-12, abs=1e-12 * force * UC)
         if a[7] > 0.99:
             break
-    assert a[7] > 0.01   # the path went into damage
+    assert a[7] > 0.01  # the path went into damage
 
 
 def _closest_by_search(nt, vt, mt, cn, cv, cm):
@@ -280,7 +318,11 @@ def _closest_by_search(nt, vt, mt, cn, cv, cm):
         q = (1.0 - n) * (1.0 + n)
         room = q - m**1.001
         v = np.abs(q * room) ** 0.25
-        d = np.where((q > 0) & (room >= 0), (n - nt) ** 2 / cn + (v - vt) ** 2 / cv + (m - mt) ** 2 / cm, np.inf)
+        d = np.where(
+            (q > 0) & (room >= 0),
+            (n - nt) ** 2 / cn + (v - vt) ** 2 / cv + (m - mt) ** 2 / cm,
+            np.inf,
+        )
         a, b = np.unravel_index(np.argmin(d), d.shape)
         best = d[a, b]
         wn, wm = (hi_n - lo_n) / 8, (hi_m - lo_m) / 8
@@ -295,6 +337,7 @@ def test_the_return_is_the_closest_point_of_the_surface():
     m > 0: the return converges and lands no farther than the nearest point a grid search
     finds (within its resolution), and on the surface."""
     from femdem.dem.softrock.bond import _f, _project
+
     rng = np.random.default_rng(0)
     kn, ks, kbr = P[P_KN], P[P_KS], 0.25 * P[P_KN]
     A, done = P[P_A], 0
@@ -311,4 +354,3 @@ def test_the_return_is_the_closest_point_of_the_surface():
         assert converged and abs(_f(n, v, m)) < 1e-11, (nt, vt, mt)
         assert d <= _closest_by_search(nt, vt, mt, *c) * (1.0 + 1e-6), (nt, vt, mt)
         done += 1
-

@@ -23,7 +23,7 @@ def two_grains(gap=0.0, flags_j=DRIVEN):
     """A heavy free grain i at the origin and a driven grain j at distance 2R + gap on x."""
     x = np.array([[0.0, 0, 0], [2 * R + gap, 0, 0]])
     p = Particles(x, R, density=ROCK.density, flags=np.array([0, flags_j], np.uint8))
-    p.m[0] *= 1e12          # i does not move (it must stay free: two immovable grains have no force)
+    p.m[0] *= 1e12  # i does not move (it must stay free: two immovable grains have no force)
     p.inertia[0] *= 1e12
     return p
 
@@ -44,15 +44,28 @@ def test_elastic_stiffness_of_each_mode(mode):
     p = two_grains()
     sim = Simulation(p, BondDamageLaw(ROCK), dt=1e-9)
     sim.install_bonds([[0, 1]])
-    bp = B.bond_params(R, R, ROCK.E_bond, ROCK.kappa_bond, ROCK.sigma_t, ROCK.sigma_c, ROCK.cohesion,
-                       ROCK.u_c, ROCK.theta_c)
+    bp = B.bond_params(
+        R,
+        R,
+        ROCK.E_bond,
+        ROCK.kappa_bond,
+        ROCK.sigma_t,
+        ROCK.sigma_c,
+        ROCK.cohesion,
+        ROCK.u_c,
+        ROCK.theta_c,
+    )
     steps, dt = 10, sim.dt
     speed, spin = 1e-3, 1e-1
-    v, w = {"stretch": ((speed, 0, 0), (0, 0, 0)), "shear": ((0, speed, 0), (0, 0, 0)),
-            "bending": ((0, 0, 0), (0, spin, 0)), "twist": ((0, 0, 0), (spin, 0, 0))}[mode]
-    drive(p, sim, v, w, steps)   # each step's forces take that step's increment
+    v, w = {
+        "stretch": ((speed, 0, 0), (0, 0, 0)),
+        "shear": ((0, speed, 0), (0, 0, 0)),
+        "bending": ((0, 0, 0), (0, spin, 0)),
+        "twist": ((0, 0, 0), (spin, 0, 0)),
+    }[mode]
+    drive(p, sim, v, w, steps)  # each step's forces take that step's increment
     u, th = speed * dt * steps, spin * dt * steps
-    owner = int(np.flatnonzero(np.diff(sim.row_start))[0])   # i of the only listed pair
+    owner = int(np.flatnonzero(np.diff(sim.row_start))[0])  # i of the only listed pair
     F, Ti, Tj = sim.cf[0, 0:3], p.t[owner], sim.cf[0, 3:6]
     if mode == "stretch":
         assert F[0] == pytest.approx(-bp[B.P_KN] * u, rel=1e-6)
@@ -85,9 +98,11 @@ def test_tension_break_records_the_event_locks_spins_and_hands_over_smoothly():
     A = math.pi * R**2
     assert peak == pytest.approx(ROCK.sigma_t * A, rel=1e-3)
     ev = sim.broken_bonds()
-    assert list(ev["mode"]) == ["tension"] and ev["time"][0] == pytest.approx(sim.time, abs=2 * sim.dt)
+    assert list(ev["mode"]) == ["tension"] and ev["time"][0] == pytest.approx(
+        sim.time, abs=2 * sim.dt
+    )
     assert ev["x"][0, 0] == pytest.approx(0.5 * p.x[p.index_of([1])[0], 0], rel=1e-3)
-    assert jump < 2e-3 * peak            # a few steps resolve the fade: no 1 % drop
+    assert jump < 2e-3 * peak  # a few steps resolve the fade: no 1 % drop
     assert (p.flags & SPIN_LOCKED).all()  # neither grain has a bond left
     assert sim.energy_balance()["dissipated_bond"] > 0.5 * ROCK.sigma_t * A * ROCK.u_c
 
@@ -106,7 +121,7 @@ def test_unbonded_grains_are_spin_locked_at_installation():
 def test_installing_again_replaces_the_bonds():
     p = Particles(np.array([[0.0, 0, 0], [2 * R, 0, 0], [4 * R, 0, 0]]), R, density=ROCK.density)
     sim = Simulation(p, BondDamageLaw(ROCK), dt=1e-9)
-    assert sim.install_bonds([[0, 1], [1, 2], [1, 0]]) == 2   # a pair given twice is one bond
+    assert sim.install_bonds([[0, 1], [1, 2], [1, 0]]) == 2  # a pair given twice is one bond
     assert sim.intact_bonds() == 2
     assert sim.install_bonds([[1, 2]]) == 1 and sim.intact_bonds() == 1
     assert int(np.sum(sim.hist[:, H_BOND] == 1.0)) == 1
@@ -121,6 +136,7 @@ def test_bad_bond_input_is_refused():
     with pytest.raises(InputError, match="two different particle ids"):
         sim.install_bonds([[1, 1]])
     from femdem.dem import LinearLaw
+
     with pytest.raises(InputError, match="'handover' must be"):
         BondDamageLaw(ROCK, handover="later")
     with pytest.raises(InputError, match="'update' must be 'closest-point' .* or 'authors'"):
@@ -167,8 +183,12 @@ def crush(safety, handover, depth, speed=2.0):
     p = bonded_block(seed=1)
     top = p.x[:, 2].max() + R
     walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -speed))]
-    sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5, handover=handover), walls, safety=safety, skin=4e-6)
-    n_bonds = sim.install_bonds(np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1)))
+    sim = Simulation(
+        p, BondDamageLaw(ROCK, restitution=0.5, handover=handover), walls, safety=safety, skin=4e-6
+    )
+    n_bonds = sim.install_bonds(
+        np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1))
+    )
     sim.run(int(depth * R / (speed * sim.dt)))
     return sim, n_bonds
 
@@ -210,8 +230,8 @@ def test_breaks_in_a_step_that_also_renews_lists_are_booked():
     walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -2.0))]
     sim = Simulation(p, BondDamageLaw(ROCK, restitution=0.5), walls, safety=0.5, skin=1e-9)
     rows = np.argwhere(np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * R, 1))
-    n_bonds = sim.install_bonds(p.ids[rows])   # (bonds are given by grain ids)
-    assert 2.0 * sim.dt > 0.5e-9   # the plate alone travels half the skin in every step
+    n_bonds = sim.install_bonds(p.ids[rows])  # (bonds are given by grain ids)
+    assert 2.0 * sim.dt > 0.5e-9  # the plate alone travels half the skin in every step
     sim.run(int(1.6 * R / (2.0 * sim.dt)))
     intact = int(np.sum(sim.hist[:, H_BOND] == 1.0))
     assert n_bonds - intact > 0.1 * n_bonds

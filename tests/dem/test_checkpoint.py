@@ -22,21 +22,33 @@ sim = st["sim"]
 sim.run(int(sys.argv[3]))
 o = np.argsort(sim.p.ids)
 bal = sim.energy_balance()
-np.savez(sys.argv[2], x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps,
-         time=sim.time, forces=np.array([wl.force for wl in sim.walls]), events=len(sim.broken_bonds()["time"]),
-         ledger=np.array([bal[k] for k in sorted(bal)]), rows=np.array(st["rows"]))
+np.savez(sys.argv[2], x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr,
+         steps=sim.steps, time=sim.time, forces=np.array([wl.force for wl in sim.walls]),
+         events=len(sim.broken_bonds()["time"]), ledger=np.array([bal[k] for k in sorted(bal)]),
+         rows=np.array(st["rows"]))
 """
 
 
 def _arrays(sim):
     o = np.argsort(sim.p.ids)
     bal = sim.energy_balance()
-    return dict(x=sim.p.x[o], v=sim.p.v[o], w=sim.p.w[o], hist=sim.hist, nbr=sim.nbr, steps=sim.steps, time=sim.time,
-                forces=np.array([wl.force for wl in sim.walls]), events=len(sim.broken_bonds()["time"]),
-                ledger=np.array([bal[k] for k in sorted(bal)]))
+    return dict(
+        x=sim.p.x[o],
+        v=sim.p.v[o],
+        w=sim.p.w[o],
+        hist=sim.hist,
+        nbr=sim.nbr,
+        steps=sim.steps,
+        time=sim.time,
+        forces=np.array([wl.force for wl in sim.walls]),
+        events=len(sim.broken_bonds()["time"]),
+        ledger=np.array([bal[k] for k in sorted(bal)]),
+    )
 
 
-@pytest.mark.parametrize("scene,n,m", [(linear_scene, 1200, 900), (bonded_scene, 700, 500)], ids=["linear", "bonded"])
+@pytest.mark.parametrize(
+    "scene,n,m", [(linear_scene, 1200, 900), (bonded_scene, 700, 500)], ids=["linear", "bonded"]
+)
 def test_resumed_in_a_new_process_equals_the_straight_run(scene, n, m, tmp_path):
     straight = scene()
     straight.run(n + m)
@@ -46,15 +58,22 @@ def test_resumed_in_a_new_process_equals_the_straight_run(scene, n, m, tmp_path)
     path = tmp_path / "run.ckpt"
     checkpoint.save(path, {"sim": sim, "rows": [1.0, 2.0]})
     out = tmp_path / "resumed.npz"
-    res = subprocess.run([sys.executable, "-c", RESUME, str(path), str(out), str(m)], capture_output=True, text=True,
-                         cwd=tmp_path, timeout=600)
+    res = subprocess.run(
+        [sys.executable, "-c", RESUME, str(path), str(out), str(m)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     got = np.load(out)
     for k, v in ref.items():
-        assert np.array_equal(got[k], v), k   # bit for bit
+        assert np.array_equal(got[k], v), k  # bit for bit
     assert list(got["rows"]) == [1.0, 2.0]
     if scene is bonded_scene:
-        assert np.any(straight.broken_bonds()["time"] > sim.time)   # bonds broke after the restart point too
+        assert np.any(
+            straight.broken_bonds()["time"] > sim.time
+        )  # bonds broke after the restart point too
 
 
 def test_a_failed_write_keeps_the_last_checkpoint(tmp_path):
@@ -63,7 +82,7 @@ def test_a_failed_write_keeps_the_last_checkpoint(tmp_path):
     with pytest.raises((pickle.PicklingError, AttributeError, TypeError)):
         checkpoint.save(path, {"step": 2, "bad": lambda: None})
     assert checkpoint.load(path) == {"step": 1}
-    assert os.listdir(tmp_path) == ["c.ckpt"]   # no temporary file left
+    assert os.listdir(tmp_path) == ["c.ckpt"]  # no temporary file left
 
 
 def test_bad_checkpoints_are_refused_by_name(tmp_path):
@@ -82,16 +101,19 @@ def test_guard_rearmed_after_petsc_takes_sigterm_over():
     """PETSc installs a SIGTERM handler that aborts; rearm() puts the guard's back."""
     import subprocess
     import sys
-    code = ("import os, signal, time\n"
-            "from femdem.io.checkpoint import StopGuard\n"
-            "g = StopGuard().__enter__()\n"
-            "import dolfinx_solver\n"
-            "from petsc4py import PETSc\n"
-            "PETSc.Vec().createSeq(2)\n"
-            "g.rearm()\n"
-            "os.kill(os.getpid(), signal.SIGTERM)\n"
-            "time.sleep(0.2)\n"
-            "print('flag', g.stop)\n")
+
+    code = (
+        "import os, signal, time\n"
+        "from femdem.io.checkpoint import StopGuard\n"
+        "g = StopGuard().__enter__()\n"
+        "import dolfinx_solver\n"
+        "from petsc4py import PETSc\n"
+        "PETSc.Vec().createSeq(2)\n"
+        "g.rearm()\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "time.sleep(0.2)\n"
+        "print('flag', g.stop)\n"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "flag SIGTERM" in res.stdout, res.stderr[-2000:]
 
@@ -106,6 +128,7 @@ def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_s
     from femdem.dem.softrock.law import _E_BOND
     from femdem.errors import StepOutgrownError
     from femdem.problems.element_tests import TriaxialCell, rock_sample, triaxial
+
     rock = SoftRock().upscaled(2.0)
     sample = rock_sample(rock, [0.8e-3, 0.8e-3, 1.6e-3], 0.52, 0, str(tmp_path))
     cell = TriaxialCell(sample, rock)
@@ -114,11 +137,12 @@ def test_a_triaxial_whose_step_is_outgrown_is_saved_and_resumes_with_a_smaller_s
     def stiffen(row):
         if len(saved) == 0 and row[0] > 0.002:
             cell.sim.law.params[_E_BOND] *= 4.0
-            cell.sim.skin = 1e-12   # the next step rebuilds the list and re-derives the bound
+            cell.sim.skin = 1e-12  # the next step rebuilds the list and re-derives the bound
 
     def checkpoint(state):
         if state.get("outgrown"):
             saved.append(pickle.dumps(state))
+
     with pytest.raises(StepOutgrownError, match="stable step fell"):
         triaxial(cell, 1e6, 0.006, 800.0, callback=stiffen, checkpoint=checkpoint)
     assert len(saved) == 1

@@ -7,20 +7,26 @@ transition the Mindlin spring's build-up time shows, see cases/chung_ooi.py).
 Test 7: exact mirror symmetry.
 """
 
-
 import numpy as np
 import pytest
 
 from femdem.reference import chung_ooi as co
 
 
-@pytest.mark.parametrize("test,material,published", [
-    (co.test1, "glass", 10.70e3), (co.test1, "limestone", 7.108e3),        # two spheres
-    (co.test2, "al_alloy", 11.37e3), (co.test2, "mg_alloy", 7.233e3),     # sphere on a rigid plane
-])
+@pytest.mark.parametrize(
+    "test,material,published",
+    [
+        (co.test1, "glass", 10.70e3),
+        (co.test1, "limestone", 7.108e3),  # two spheres
+        (co.test2, "al_alloy", 11.37e3),
+        (co.test2, "mg_alloy", 7.233e3),  # sphere on a rigid plane
+    ],
+)
 def test_1_2_normal_impact(test, material, published):
     r = test(material)
-    assert r["peak_force"][1] == pytest.approx(published, rel=2e-3)  # the formula gives the paper's figure
+    assert r["peak_force"][1] == pytest.approx(
+        published, rel=2e-3
+    )  # the formula gives the paper's figure
     for key in ("peak_force", "contact_time", "restitution"):
         assert co.rel_err(r[key]) < 0.01, (key, r[key])
 

@@ -21,11 +21,19 @@ def bonded_lattice(n=3, seed=0, **options):
     rng = np.random.default_rng(seed)
     d = 1e-4
     g = np.arange(n) * d
-    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.uniform(-2e-6, 2e-6, (n**3, 3))
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.uniform(
+        -2e-6, 2e-6, (n**3, 3)
+    )
     r = 0.5 * d * rng.uniform(0.97, 1.03, n**3)
     walls = [Plane([0, 0, -0.5 * d], [0, 0, 1]), Plane([-0.5 * d, 0, 0], [1, 0, 0])]
-    sim = Simulation(Particles(x, r, density=rock.density), BondDamageLaw(rock), walls, dt=1e-10,
-                     initial_wall_overlap=1.0, **options)
+    sim = Simulation(
+        Particles(x, r, density=rock.density),
+        BondDamageLaw(rock),
+        walls,
+        dt=1e-10,
+        initial_wall_overlap=1.0,
+        **options,
+    )
     i, j = np.triu_indices(n**3, 1)
     gap = np.linalg.norm(x[i] - x[j], axis=1) - r[i] - r[j]
     near = gap < 0.2 * d
@@ -60,17 +68,22 @@ def reference_matrix(sim):
         P = np.outer(nn, nn)
         Kc = kn * P + kt * (np.eye(3) - P)
         Kr = ktw * P + kb * (np.eye(3) - P)
-        B = np.zeros((3, 12))   # delta from (u_i, theta_i, u_j, theta_j)
-        B[:, 0:3], B[:, 3:6], B[:, 6:9], B[:, 9:12] = -np.eye(3), p.r[i] * cross(nn), np.eye(3), p.r[j] * cross(nn)
-        R = np.zeros((3, 12))   # the relative rotation
+        B = np.zeros((3, 12))  # delta from (u_i, theta_i, u_j, theta_j)
+        B[:, 0:3], B[:, 3:6], B[:, 6:9], B[:, 9:12] = (
+            -np.eye(3),
+            p.r[i] * cross(nn),
+            np.eye(3),
+            p.r[j] * cross(nn),
+        )
+        R = np.zeros((3, 12))  # the relative rotation
         R[:, 3:6], R[:, 9:12] = -np.eye(3), np.eye(3)
         block = B.T @ Kc @ B + R.T @ Kr @ R
-        idx = np.r_[6 * i:6 * i + 6, 6 * j:6 * j + 6]
+        idx = np.r_[6 * i : 6 * i + 6, 6 * j : 6 * j + 6]
         K[np.ix_(idx, idx)] += block
     g, v = sim.wall_geometry()
     for wi, wall in enumerate(sim.walls):
         for i in range(n):
-            dist = float(wall.signed_distance(p.x[i:i + 1])[0])
+            dist = float(wall.signed_distance(p.x[i : i + 1])[0])
             delta = p.r[i] - dist + wall.gap
             if delta <= -sim.skin:
                 continue
@@ -80,8 +93,10 @@ def reference_matrix(sim):
             Kc = kn * P + kt * (np.eye(3) - P)
             B = np.zeros((3, 6))
             B[:, 0:3], B[:, 3:6] = -np.eye(3), p.r[i] * cross(nn)
-            K[6 * i:6 * i + 6, 6 * i:6 * i + 6] += B.T @ Kc @ B
-    s = np.sqrt(np.c_[np.repeat(p.inv_mass()[:, None], 3, 1), np.repeat(p.inv_inertia()[:, None], 3, 1)]).ravel()
+            K[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] += B.T @ Kc @ B
+    s = np.sqrt(
+        np.c_[np.repeat(p.inv_mass()[:, None], 3, 1), np.repeat(p.inv_inertia()[:, None], 3, 1)]
+    ).ravel()
     return s[:, None] * K * s[None, :]
 
 
@@ -90,8 +105,23 @@ def operator_matrix(sim):
     p = sim.p
     g, v = sim.wall_geometry()
     apply = EIG.network_operator(sim.law)
-    args = (sim.law.params, sim.wparams, sim.wkind, g, v, p.x, p.r, np.sqrt(p.inv_mass()), np.sqrt(p.inv_inertia()),
-            p.share, sim.row_start, sim.nbr, sim.reach + sim.skin, sim.skin, p.n)
+    args = (
+        sim.law.params,
+        sim.wparams,
+        sim.wkind,
+        g,
+        v,
+        p.x,
+        p.r,
+        np.sqrt(p.inv_mass()),
+        np.sqrt(p.inv_inertia()),
+        p.share,
+        sim.row_start,
+        sim.nbr,
+        sim.reach + sim.skin,
+        sim.skin,
+        p.n,
+    )
     A = np.zeros((6 * p.n, 6 * p.n))
     X, Y = np.zeros((p.n, 6)), np.zeros((p.n, 6))
     for c in range(6 * p.n):
@@ -107,7 +137,7 @@ def test_operator_equals_the_dense_reference_and_its_top_eigenvalue_is_found(sce
     sim = bonded_lattice() if scene == "bonded" else settled_column(n_side=3, layers=3)
     if scene == "bonded":
         sim.p.v[:] = 0.0
-        sim.lock_spins(np.array([0]))   # a locked spin drops out of the operator
+        sim.lock_spins(np.array([0]))  # a locked spin drops out of the operator
     A, ref = operator_matrix(sim), reference_matrix(sim)
     assert np.abs(ref).max() > 0
     assert np.abs(A - ref).max() < 1e-12 * np.abs(ref).max()
@@ -168,6 +198,7 @@ def test_hard_scenes_with_the_eigen_step():
         bal = sim.energy_balance()
         assert sim.contact_count() > 5 and sim.dt_changes >= 3
         return abs(bal["created"]) / bal["scale"], float(np.median(steps))
+
     err, dt = fall("eigen", 0.8)
     err_half, _ = fall("eigen", 0.4)
     err_g, dt_g = fall("gershgorin", 0.8)

@@ -37,7 +37,9 @@ def test_ledger_accounts_for_dissipation(kind):
 
 def test_ledger_with_moving_wall_work():
     """A wall pushed into a frictional packing: its work shows up in the balance."""
-    sim = gas_in_box(n_side=4, speed=0.05, seed=3, law=LinearLaw(kn=1e3, mu=0.3, restitution=0.5), dt=1e-6)
+    sim = gas_in_box(
+        n_side=4, speed=0.05, seed=3, law=LinearLaw(kn=1e3, mu=0.3, restitution=0.5), dt=1e-6
+    )
     top = [w for w in sim.walls if w.name == "z1"][0]
     top.velocity[:] = (0.0, 0.0, -0.5)
     sim.run(8000)
@@ -52,6 +54,7 @@ def test_applied_forces_accelerate_and_their_work_is_booked():
     import numpy as np
 
     from femdem.dem import FIXED, Particles, Simulation
+
     p = Particles([[0, 0, 0], [1, 0, 0], [2, 0, 0]], 0.01, density=1000.0, flags=[0, 0, FIXED])
     sim = Simulation(p, LinearLaw(kn=1e3), dt=1e-3)
     F = np.array([[2e-3, -1e-3, 0.5e-3], [0.0, 1e-3, 0.0], [5.0, 5.0, 5.0]])
@@ -60,8 +63,12 @@ def test_applied_forces_accelerate_and_their_work_is_booked():
     assert np.allclose(p.v[:2], F[:2] / p.m[:2, None] * sim.time, rtol=1e-12)
     assert np.abs(p.v[2]).max() == 0.0
     bal = sim.energy_balance()
-    assert bal["work_external"] > 0 and bal["work_external"] == pytest.approx(bal["kinetic_translation"], rel=1e-4)
-    assert abs(bal["relative_error"]) < 1e-4  # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
+    assert bal["work_external"] > 0 and bal["work_external"] == pytest.approx(
+        bal["kinetic_translation"], rel=1e-4
+    )
+    assert (
+        abs(bal["relative_error"]) < 1e-4
+    )  # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
 
 
 @pytest.mark.parametrize("wall", ["plane", "cylinder"])
@@ -73,12 +80,13 @@ def test_servo_wall_work_is_booked_with_the_force_at_both_ends_of_its_moves(wall
     import numpy as np
 
     from femdem.dem import Cylinder, Particles, Plane, Servo, Simulation
+
     R = 1e-3
     if wall == "plane":
         w = Plane([0, 0, 2 * R + 1e-5], [0, 0, -1])
         fixed = Plane([0, 0, 0], [0, 0, 1])
         x = [[0.0, 0.0, R]]
-    else:   # a grain between a core (outside) and the servo cylinder (inside)
+    else:  # a grain between a core (outside) and the servo cylinder (inside)
         w = Cylinder([0, 0, 0], [0, 0, 1], 3 * R + 1e-5, -5 * R, 5 * R)
         fixed = Cylinder([0, 0, 0], [0, 0, 1], R, -5 * R, 5 * R, inside=False)
         x = [[2 * R, 0.0, 0.0]]

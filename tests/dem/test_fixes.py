@@ -42,7 +42,7 @@ def test_a_dead_load_accelerates_its_grains_and_its_work_is_in_the_ledger():
 def test_a_dead_load_moves_with_its_grains_through_a_reorder_and_a_restart():
     sim = free_grains(8)
     sim.add_fix(DeadLoad([5], [0.0, 1e-3, 0.0]))
-    sim.p.x[:] = sim.p.x[::-1].copy()   # (so that the cell order differs from the row order)
+    sim.p.x[:] = sim.p.x[::-1].copy()  # (so that the cell order differs from the row order)
     sim.rebuild_list(reorder=True)
     row = int(np.flatnonzero(sim.p.ids == 5)[0])
     assert row != 5 and np.array_equal(sim.p.f_ext[row], [0.0, 1e-3, 0.0])
@@ -62,7 +62,7 @@ def test_a_dead_load_is_refused_by_name_on_grains_not_in_the_scene():
         DeadLoad([1, 2], [[0.0, 0.0, np.nan], [0.0, 0.0, 1.0]])
     with pytest.raises(InputError, match="expected a femdem.dem.fixes.Fix"):
         sim.add_fix(object())
-    assert not sim.p.f_ext.any() and sim.fixes == []   # (nothing was half applied)
+    assert not sim.p.f_ext.any() and sim.fixes == []  # (nothing was half applied)
 
 
 class Ramp(Fix):

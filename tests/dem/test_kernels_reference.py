@@ -84,10 +84,23 @@ def test_step_matches_python_reference():
     n = len(x)
     x += rng.normal(0, 1e-6, x.shape)
     r = rng.uniform(0.495e-3, 0.5e-3, n)
-    p = Particles(x, r, density=2500.0, velocities=rng.normal(0, 0.05, (n, 3)), spins=rng.normal(0, 20, (n, 3)))
+    p = Particles(
+        x,
+        r,
+        density=2500.0,
+        velocities=rng.normal(0, 0.05, (n, 3)),
+        spins=rng.normal(0, 20, (n, 3)),
+    )
     law = LinearLaw(kn=KN, ks=KS, mu=MU, gamma_n=GN, gamma_t=GT)
-    sim = Simulation(p, law, [Plane([0, 0, 0], [0, 0, 1])], gravity=tuple(G), dt=2e-6, local_damping=ALPHA,
-                     initial_wall_overlap=1.0)
+    sim = Simulation(
+        p,
+        law,
+        [Plane([0, 0, 0], [0, 0, 1])],
+        gravity=tuple(G),
+        dt=2e-6,
+        local_damping=ALPHA,
+        initial_wall_overlap=1.0,
+    )
     sim.run(5)  # build up tangential springs
     P = sim.p
     springs = {}
@@ -96,8 +109,12 @@ def test_step_matches_python_reference():
             if sim.touch[k]:
                 springs[(i, int(sim.nbr[k]))] = sim.hist[k].copy()
     wall_springs = {i: sim.whist[0, i].copy() for i in range(P.n) if sim.whist[0, i].any()}
-    assert sum(np.linalg.norm(s) > 0 for s in springs.values()) >= 5, "the scene needs loaded springs"
-    ref = reference_step(P.x.copy(), P.v.copy(), P.w.copy(), P.r, P.m, P.inertia, springs, wall_springs, sim.dt)
+    assert sum(np.linalg.norm(s) > 0 for s in springs.values()) >= 5, (
+        "the scene needs loaded springs"
+    )
+    ref = reference_step(
+        P.x.copy(), P.v.copy(), P.w.copy(), P.r, P.m, P.inertia, springs, wall_springs, sim.dt
+    )
     sim.step()
     scale_v = np.abs(ref[1]).max()
     np.testing.assert_allclose(P.x, ref[0], rtol=0, atol=1e-15)
@@ -108,16 +125,23 @@ def test_step_matches_python_reference():
 def reference_pair_costs(row_start, touch, row_cost, touch_cost):
     """Each particle's pair-kernel cost in plain Python: row_cost + its listed pairs +
     touch_cost per touching one."""
-    return [row_cost + (row_start[i + 1] - row_start[i])
-            + touch_cost * sum(1 for k in range(row_start[i], row_start[i + 1]) if touch[k])
-            for i in range(len(row_start) - 1)]
+    return [
+        row_cost
+        + (row_start[i + 1] - row_start[i])
+        + touch_cost * sum(1 for k in range(row_start[i], row_start[i + 1]) if touch[k])
+        for i in range(len(row_start) - 1)
+    ]
 
 
 def reference_integration_costs(rev_start, rev_k, touch, K):
     """Each particle's integration cost in plain Python: INT_ROW_COST + INT_TOUCH_COST per
     touching entry where it is j."""
-    return [K.INT_ROW_COST + K.INT_TOUCH_COST * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
-            for i in range(len(rev_start) - 1)]
+    return [
+        K.INT_ROW_COST
+        + K.INT_TOUCH_COST
+        * sum(1 for e in range(rev_start[i], rev_start[i + 1]) if touch[rev_k[e]])
+        for i in range(len(rev_start) - 1)
+    ]
 
 
 def reference_pair_chunks(row_start, touch, nchunks, row_cost, touch_cost):
@@ -139,6 +163,7 @@ def test_pair_chunks_balance_the_work():
     equal the Python reference's, cover every particle once, and no chunk carries more than
     its share plus one particle's cost."""
     from femdem.dem import kernels as K
+
     rng = np.random.default_rng(4)
     n = 500
     counts = rng.integers(0, 8, n)
@@ -146,18 +171,26 @@ def test_pair_chunks_balance_the_work():
     row_start[1:] = np.cumsum(counts)
     m = int(row_start[-1])
     touch = (rng.random(m) < np.where(np.arange(m) < m // 5, 0.9, 0.02)).astype(np.uint8)
-    cost = np.array([K.ROW_COST + counts[i] + K.TOUCH_COST * touch[row_start[i]:row_start[i + 1]].sum()
-                     for i in range(n)])
+    cost = np.array(
+        [
+            K.ROW_COST + counts[i] + K.TOUCH_COST * touch[row_start[i] : row_start[i + 1]].sum()
+            for i in range(n)
+        ]
+    )
     for nchunks in (1, 3, 8, 40):
         bounds = K.pair_chunks(row_start, touch, nchunks)
-        assert bounds.tolist() == reference_pair_chunks(row_start, touch, nchunks, K.ROW_COST, K.TOUCH_COST)
+        assert bounds.tolist() == reference_pair_chunks(
+            row_start, touch, nchunks, K.ROW_COST, K.TOUCH_COST
+        )
         assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
         per_chunk = np.array([cost[a:b].sum() for a, b in zip(bounds[:-1], bounds[1:])])
         assert per_chunk.max() <= cost.sum() / nchunks + cost.max() + 1e-9
     balanced = K.pair_chunks(row_start, touch, 8)
     even = np.linspace(0, n, 9).astype(int)
     heaviest = lambda b: max(cost[i:j].sum() for i, j in zip(b[:-1], b[1:]))  # noqa: E731
-    assert heaviest(balanced) < 0.7 * heaviest(even), "balanced chunks must beat equal particle counts here"
+    assert heaviest(balanced) < 0.7 * heaviest(even), (
+        "balanced chunks must beat equal particle counts here"
+    )
 
 
 def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads, shared, K):
@@ -196,8 +229,9 @@ def reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
     for lam in K._INT_WEIGHTS:
         C = cumulative([a + lam * b for a, b in zip(p, q)])
         runs = [0] + cut(C, 0, n, nthreads)
-        t = (max(P[b] - P[a] for a, b in zip(runs[:-1], runs[1:]))
-             + max(Q[b] - Q[a] for a, b in zip(runs[:-1], runs[1:])))
+        t = max(P[b] - P[a] for a, b in zip(runs[:-1], runs[1:])) + max(
+            Q[b] - Q[a] for a, b in zip(runs[:-1], runs[1:])
+        )
         if best is None or t < best[0]:
             best = (t, C, runs)
     _, C, runs = best
@@ -216,9 +250,10 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     share out evenly, the pair kernel's chunks in both rows."""
     from femdem.dem import kernels as K
     from femdem.dem.neighbours import reverse_list
+
     rng = np.random.default_rng(5)
     n = 400
-    counts = rng.integers(0, 5, n)   # (few pairs a grain: the integration's cost counts)
+    counts = rng.integers(0, 5, n)  # (few pairs a grain: the integration's cost counts)
     row_start = np.zeros(n + 1, np.int64)
     row_start[1:] = np.cumsum(counts)
     m = int(row_start[-1])
@@ -228,28 +263,40 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     touch = (rng.random(m) < np.where(np.arange(m) < m // 4, 0.9, 0.05)).astype(np.uint8)
 
     def costs(row_start, rev_start, rev_k, touch):
-        return (np.array(reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)),
-                np.array(reference_integration_costs(rev_start, rev_k, touch, K)))
+        return (
+            np.array(reference_pair_costs(row_start, touch, K.ROW_COST, K.TOUCH_COST)),
+            np.array(reference_integration_costs(rev_start, rev_k, touch, K)),
+        )
 
     p, q = costs(row_start, rev_start, rev_k, touch)
     np.testing.assert_allclose(np.diff(K.pair_costs(row_start, touch)), p, rtol=1e-12)
     np.testing.assert_allclose(np.diff(K.integration_costs(rev_start, rev_k, touch)), q, rtol=1e-12)
 
     def modelled(runs):
-        return max(p[a:b].sum() for a, b in zip(runs[:-1], runs[1:])) + max(q[a:b].sum() for a, b in zip(runs[:-1], runs[1:]))
+        return max(p[a:b].sum() for a, b in zip(runs[:-1], runs[1:])) + max(
+            q[a:b].sum() for a, b in zip(runs[:-1], runs[1:])
+        )
 
     for nthreads, nchunks in ((2, 8), (3, 12), (4, 4), (1, 8), (3, 8)):
         for shared in (True, False):
             both = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, shared)
-            assert both.tolist() == reference_step_chunks(row_start, rev_start, rev_k, touch, nchunks, nthreads,
-                                                          shared, K)
-            assert both.shape == (2, nchunks + 1) and np.all(both[:, 0] == 0) and np.all(both[:, -1] == n)
+            assert both.tolist() == reference_step_chunks(
+                row_start, rev_start, rev_k, touch, nchunks, nthreads, shared, K
+            )
+            assert (
+                both.shape == (2, nchunks + 1)
+                and np.all(both[:, 0] == 0)
+                and np.all(both[:, -1] == n)
+            )
             assert np.all(np.diff(both, axis=1) >= 0)
         if nthreads > 1 and nchunks % nthreads == 0:
             shared = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, True)
             assert np.array_equal(shared[0], shared[1])
-            runs = shared[0, ::nchunks // nthreads]
-            for alone in (K.pair_chunks(row_start, touch, nthreads), (np.arange(nthreads + 1) * n) // nthreads):
+            runs = shared[0, :: nchunks // nthreads]
+            for alone in (
+                K.pair_chunks(row_start, touch, nthreads),
+                (np.arange(nthreads + 1) * n) // nthreads,
+            ):
                 assert modelled(runs) <= modelled(alone) + 1e-9
             apart = K.step_chunks(row_start, touch, rev_start, rev_k, nchunks, nthreads, False)
             assert np.array_equal(apart[0], K.pair_chunks(row_start, touch, nchunks))
@@ -266,7 +313,7 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     p, q = costs(row_start, rev_start, rev_k, touch)
     runs = K.step_chunks(row_start, touch, rev_start, rev_k, 8, 2, True)[0, ::4]
     optimum = min(modelled([0, b, counts.size]) for b in range(counts.size + 1))
-    assert modelled(K.pair_chunks(row_start, touch, 2)) > 1.2 * optimum   # (the scene is as meant)
+    assert modelled(K.pair_chunks(row_start, touch, 2)) > 1.2 * optimum  # (the scene is as meant)
     assert modelled(runs) < 1.05 * optimum, "the weights tried must come near the best split"
     for nthreads, nchunks in ((1, 8), (3, 8)):
         for shared in (True, False):
@@ -275,7 +322,8 @@ def test_step_chunks_give_each_thread_its_grains_in_both_kernels():
     assert K.equal_chunks(10, 4).tolist() == [0, 2, 5, 7, 10]
 
 
-# ----------------------------------------------------------------------------- the soft-rock pair kernel
+# -----------------------------------------------------------------------------
+# the soft-rock pair kernel
 R = 50e-6
 ROCK = SoftRock()
 
@@ -284,7 +332,9 @@ def _basis(n):
     sg = 1.0 if n[2] > 0 or (n[2] == 0 and (n[1] > 0 or (n[1] == 0 and n[0] >= 0))) else -1.0
     a = -1.0 / (sg + n[2])
     b = n[0] * n[1] * a
-    return np.array([1 + sg * n[0] ** 2 * a, sg * b, -sg * n[0]]), np.array([b, sg + n[1] ** 2 * a, -n[1]])
+    return np.array([1 + sg * n[0] ** 2 * a, sg * b, -sg * n[0]]), np.array(
+        [b, sg + n[1] ** 2 * a, -n[1]]
+    )
 
 
 def _turn(vec, n):
@@ -313,18 +363,27 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
             vt = vr - vn * n
             M = np.zeros(3)
             if hist[k, H_BOND] == 1.0:
-                bp = B.bond_params(r[i], r[j], ROCK.E_bond, ROCK.kappa_bond, ROCK.sigma_t, ROCK.sigma_c,
-                                   ROCK.cohesion, ROCK.u_c, ROCK.theta_c)
+                bp = B.bond_params(
+                    r[i],
+                    r[j],
+                    ROCK.E_bond,
+                    ROCK.kappa_bond,
+                    ROCK.sigma_t,
+                    ROCK.sigma_c,
+                    ROCK.cohesion,
+                    ROCK.u_c,
+                    ROCK.theta_c,
+                )
                 # the update in the frame (t1, t2, n) of the contact (the kernel's is global):
                 # the bond state's vectors turned onto the plane, then resolved on that frame
                 t1, t2 = _basis(n)
                 frame = np.array([t1, t2, n])
-                s = hist[k, H_S:H_S + B.N_S].copy()
+                s = hist[k, H_S : H_S + B.N_S].copy()
                 s_before = s.copy()
                 for vec in (B.S_V0, B.S_M0):
-                    s[vec:vec + 3] = _turn(s[vec:vec + 3], n)
+                    s[vec : vec + 3] = _turn(s[vec : vec + 3], n)
                 for vec in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
-                    s[vec:vec + 3] = frame @ s[vec:vec + 3]
+                    s[vec : vec + 3] = frame @ s[vec : vec + 3]
                 th = (w[j] - w[i]) * dt
                 tht = th @ n
                 thb = th - tht * n
@@ -332,20 +391,25 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 res = update(bp, s, vn * dt, *(frame @ vt * dt), *(frame @ thb))
                 Nf, V, Mb, D = res[0], np.array(res[1:4]), np.array(res[4:7]), res[7]
                 for vec in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
-                    s[vec:vec + 3] = frame.T @ s[vec:vec + 3]
-                hist[k, H_S:H_S + B.N_S] = s
+                    s[vec : vec + 3] = frame.T @ s[vec : vec + 3]
+                hist[k, H_S : H_S + B.N_S] = s
                 ktw = bp[B.P_KS] * 0.5 * bp[B.P_RB] ** 2
                 hist[k, H_T] += ktw * tht
                 F = -Nf * n - frame.T @ V
                 M = frame.T @ Mb + B.degradation(D) * hist[k, H_T] * n
-                if (handover == "damage" and D > 0.0) or D > B.D_BREAK:   # the unbonded contact joins
+                if (
+                    handover == "damage" and D > 0.0
+                ) or D > B.D_BREAK:  # the unbonded contact joins
                     off = 0.0
-                    if handover == "damage":   # from zero force at switch-on, lowered as the pair opens
+                    if (
+                        handover == "damage"
+                    ):  # from zero force at switch-on, lowered as the pair opens
                         if s_before[B.S_D] == 0.0:
                             hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
                         off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)
-                    fn, f0, f1, f2 = linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt,
-                                                        dt, hist, k)[:4]
+                    fn, f0, f1, f2 = linear_pair_force(
+                        p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt, hist, k
+                    )[:4]
                     F = F + fn * n + np.array([f0, f1, f2])
                 if D > B.D_BREAK:
                     hist[k, H_BOND] = -1.0
@@ -353,8 +417,9 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                 off = hist[k, H_OFF]
                 if off > 0:
                     off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
-                fn, f0, f1, f2 = linear_pair_force(p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt,
-                                                    hist, k)[:4]
+                fn, f0, f1, f2 = linear_pair_force(
+                    p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt, hist, k
+                )[:4]
                 F = fn * n + np.array([f0, f1, f2])
             out[(i, j)] = (F, np.cross(ai * n, -F) + M, np.cross(-aj * n, F) - M)
             k += 1
@@ -369,29 +434,40 @@ def bonded_cluster(seed=3):
     n = len(x)
     r = R * rng.uniform(0.95, 1.05, n)
     p = Particles(x, r, density=ROCK.density)
-    p.v[:] = rng.normal(size=(n, 3)) * 10.0   # m/s: past yield within a step or two
+    p.v[:] = rng.normal(size=(n, 3)) * 10.0  # m/s: past yield within a step or two
     p.w[:] = rng.normal(size=(n, 3)) * 1e5
     return p
 
 
-@pytest.mark.parametrize("handover,update", [("break", "closest-point"), ("damage", "closest-point"),
-                                             ("damage", "authors")])
+@pytest.mark.parametrize(
+    "handover,update",
+    [("break", "closest-point"), ("damage", "closest-point"), ("damage", "authors")],
+)
 def test_kernel_equals_the_python_reference(handover, update):
     """Three steps of the kernel on a bonded cluster (random velocities and spins, the
     bonds pushed into yield and damage) against the reference, pair by pair."""
     p = bonded_cluster()
-    sim = Simulation(p, BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update), dt=1e-8,
-                     reorder_every=0, allow_unstable_dt=True,
-                     blowup_factor=1e30)
+    sim = Simulation(
+        p,
+        BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update),
+        dt=1e-8,
+        reorder_every=0,
+        allow_unstable_dt=True,
+        blowup_factor=1e30,
+    )
     n = p.n
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
-    assert sim.nbr.size == len(pairs)   # every pair is listed
+    assert sim.nbr.size == len(pairs)  # every pair is listed
     sim.install_bonds(np.array([p.ids[[a, b]] for a, b in pairs]))
     # every bond but nearly broken, so that the steps take some of them through the break
     sim.hist[:, H_S + B.S_KN] = -math.log(1.0 - 0.989)
     sim.hist[:, H_S + B.S_D] = 0.989
     hist = sim.hist.copy()
-    order = {(i, int(sim.nbr[k])): k for i in range(n) for k in range(sim.row_start[i], sim.row_start[i + 1])}
+    order = {
+        (i, int(sim.nbr[k])): k
+        for i in range(n)
+        for k in range(sim.row_start[i], sim.row_start[i + 1])
+    }
     ref_hist = np.zeros_like(hist)
     for q, (a, b) in enumerate(pairs):
         ref_hist[q] = hist[order[(a, b)]]
@@ -400,7 +476,7 @@ def test_kernel_equals_the_python_reference(handover, update):
         dt = 2e-8
         fi, ti, nci = sim.pair_forces(dt)
         ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
-        row_f, row_t = np.zeros((n, 3)), np.zeros((n, 3))   # i's side, summed over its row
+        row_f, row_t = np.zeros((n, 3)), np.zeros((n, 3))  # i's side, summed over its row
         for q, (a, b) in enumerate(pairs):
             k = order[(a, b)]
             F, Ti, Tj = ref[(a, b)]
@@ -413,12 +489,14 @@ def test_kernel_equals_the_python_reference(handover, update):
         scale = max(np.abs(row_f).max(), 1e-12)
         assert np.allclose(fi, row_f, rtol=1e-9, atol=1e-9 * scale)
         assert np.allclose(ti, row_t, rtol=1e-9, atol=1e-9 * scale * R)
-        assert nci.tolist() == [int(sim.touch[sim.row_start[i]:sim.row_start[i + 1]].sum()) for i in range(n)]
+        assert nci.tolist() == [
+            int(sim.touch[sim.row_start[i] : sim.row_start[i + 1]].sum()) for i in range(n)
+        ]
         # move the grains by hand so that the normals turn
         p.x += p.v * dt
         p.v += rng.normal(size=p.v.shape) * 5.0
-    assert (sim.hist[:, H_BOND] == 1.0).any()    # intact bonds (damaged further)
-    assert (sim.hist[:, H_BOND] == -1.0).any()   # and handovers to the unbonded contact
+    assert (sim.hist[:, H_BOND] == 1.0).any()  # intact bonds (damaged further)
+    assert (sim.hist[:, H_BOND] == -1.0).any()  # and handovers to the unbonded contact
 
 
 def reference_gather_sides(i0, i1, row_start, nbr, touch, cf):
@@ -437,6 +515,7 @@ def reference_gather_sides(i0, i1, row_start, nbr, touch, cf):
 def test_gather_sides_equals_the_python_reference():
     from femdem.dem import kernels as K
     from femdem.dem.neighbours import build_list
+
     rng = np.random.default_rng(2)
     x = rng.uniform(0, 1e-2, (300, 3))
     row_start, nbr, rev_start, rev_k = build_list(x, np.full(300, 6e-4), 0.0)
@@ -470,6 +549,7 @@ def test_tangential_spring_matches_python_reference(mu_fn):
     """Sticking, the spring books the dashpot's dissipation only (the general sum is zero to
     roundoff); slipping, the slip's too; the stored energy is |t|^2 / 2 kt."""
     from femdem.dem.laws.base import tangential_spring
+
     rng = np.random.default_rng(11)
     n = rng.normal(size=3)
     n /= np.linalg.norm(n)
@@ -484,9 +564,9 @@ def test_tangential_spring_matches_python_reference(mu_fn):
     np.testing.assert_allclose([f0, f1, f2], f, rtol=1e-12)
     np.testing.assert_allclose(hist[0], t, rtol=1e-12)
     assert stored == pytest.approx(stored_ref, rel=1e-12)
-    scale = abs(np.dot(t, vt * dt)) + 1e-300   # the spring's work in the step
+    scale = abs(np.dot(t, vt * dt)) + 1e-300  # the spring's work in the step
     assert d == pytest.approx(d_ref, rel=0, abs=1e-10 * scale)
-    if mu_fn > 1.0:   # sticking: the dashpot's c_t |vt|^2 dt, and nothing else
+    if mu_fn > 1.0:  # sticking: the dashpot's c_t |vt|^2 dt, and nothing else
         assert d == pytest.approx(-np.dot(f - t, vt * dt), rel=1e-14)
     else:
         assert d - (-np.dot(f - t, vt * dt)) > 1e-3 * scale
@@ -496,6 +576,7 @@ def test_the_ghost_shell_kernels_equal_numpys_fancy_indexing():
     """kernels.pack_rows / unpack_rows / add_rows (the ghost shell's per-step copies) against
     the numpy they replace, bit for bit."""
     from femdem.dem import kernels as K
+
     rng = np.random.default_rng(4)
     n, g = 300, 40
     x, v, w = (rng.normal(size=(n + g, 3)) for _ in range(3))

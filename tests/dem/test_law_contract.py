@@ -13,7 +13,15 @@ walls.
 import numpy as np
 import pytest
 
-from femdem.dem import DRIVEN, BondDamageLaw, HertzMindlinLaw, LinearLaw, Particles, Plane, Simulation
+from femdem.dem import (
+    DRIVEN,
+    BondDamageLaw,
+    HertzMindlinLaw,
+    LinearLaw,
+    Particles,
+    Plane,
+    Simulation,
+)
 from femdem.dem import kernels as K
 from femdem.dem.laws.linear import P_GA
 from femdem.dem.softrock import SoftRock
@@ -25,7 +33,10 @@ LAWS = {
     "hertz": (lambda: HertzMindlinLaw(E=1e9, nu=0.25, mu=0.5), False),
     "softrock_unbonded": (lambda: BondDamageLaw(ROCK, lock_spins=False), False),
     "softrock_bonded": (lambda: BondDamageLaw(ROCK, lock_spins=False), True),
-    "softrock_bonded_authors": (lambda: BondDamageLaw(ROCK, lock_spins=False, update="authors"), True),
+    "softrock_bonded_authors": (
+        lambda: BondDamageLaw(ROCK, lock_spins=False, update="authors"),
+        True,
+    ),
 }
 
 
@@ -46,7 +57,7 @@ def onset_gap(law, bonded):
 def friction(law):
     if isinstance(law, HertzMindlinLaw):
         return law.mu
-    return float(law.params[3])   # LinearLaw layout, which BondDamageLaw's starts with
+    return float(law.params[3])  # LinearLaw layout, which BondDamageLaw's starts with
 
 
 def two_grains(make, bonded, gap):
@@ -56,7 +67,7 @@ def two_grains(make, bonded, gap):
     # the step of two free grains (the heavy one below would allow a far longer one)
     dt = 0.2 * Simulation(Particles(x, R, density=ROCK.density), law, parallel=False).dt_stable
     p = Particles(x, R, density=ROCK.density, flags=np.array([0, DRIVEN], np.uint8))
-    p.m[0] *= 1e12          # i does not move (it must stay free: two immovable grains have no force)
+    p.m[0] *= 1e12  # i does not move (it must stay free: two immovable grains have no force)
     p.inertia[0] *= 1e12
     sim = Simulation(p, law, dt=dt, parallel=False)
     if bonded:
@@ -81,7 +92,7 @@ def pair_force_on_j(sim, j):
     p = sim.p
     d = (p.x[j] - sim.dt * p.v[j]) - (p.x[i] - sim.dt * p.v[i])
     F = np.zeros(3)
-    if sim.touch[0]:   # the only listed pair
+    if sim.touch[0]:  # the only listed pair
         F = sim.cf[0, 0:3] if sim.nbr[0] == j else -sim.cf[0, 0:3]
     return F, d / np.linalg.norm(d)
 
@@ -106,9 +117,11 @@ def collide(make, bonded, safety, v0=0.05):
     for k in range(200_000):
         sim.step()
         F, nrm = pair_force_on_j(sim, j)
-        loaded = bool(np.any(F != 0.0))   # (a soft-rock pair stays listed as touching within its reach)
+        loaded = bool(
+            np.any(F != 0.0)
+        )  # (a soft-rock pair stays listed as touching within its reach)
         if not bonded:
-            assert F @ nrm >= 0.0       # an unbonded contact only pushes
+            assert F @ nrm >= 0.0  # an unbonded contact only pushes
         peak = max(peak, sim.energy_balance()["strain"])
         touched |= loaded
         if (not bonded and touched and not loaded) or (bonded and k == 4000):
@@ -127,7 +140,7 @@ def test_an_elastic_collision_gives_back_its_energy(case):
     created = []
     for safety in (0.2, 0.05):
         ratio, bal, e0, peak = collide(make, bonded, safety)
-        assert peak > 0.5 * e0                                  # it did load the pair
+        assert peak > 0.5 * e0  # it did load the pair
         assert abs(bal["dissipated"]) < 1e-12 * e0
         created.append(abs(bal["created"]) / e0)
     # (Hertz's force rises from zero with zero slope: its error is at the ledger's noise, 1e-6)
@@ -140,10 +153,13 @@ def test_an_elastic_collision_gives_back_its_energy(case):
 def test_tangential_cycle_dissipates_only_by_slip(case, amplitude):
     name, make, bonded = case
     if bonded and amplitude == "slip":
-        pytest.skip("a bond does not slide: it yields, softens and breaks (test_bonded.py, test_bond_damage.py)")
+        pytest.skip(
+            "a bond does not slide: it yields, softens and breaks (test_bonded.py, "
+            "test_bond_damage.py)"
+        )
     law0 = make()
     p, law, sim = two_grains(make, bonded, onset_gap(law0, bonded) - (0.0 if bonded else 5e-3 * R))
-    sim.step()                                      # the pre-loaded normal force
+    sim.step()  # the pre-loaded normal force
     mu = friction(law)
     a = 1e-5 * R if amplitude == "stick" else 5e-2 * R
     n = 300
@@ -159,6 +175,7 @@ def test_tangential_cycle_dissipates_only_by_slip(case, amplitude):
         if not bonded:
             assert fn > 0
             worst[0] = max(worst[0], ft / (mu * fn))
+
     for v in ((0, speed, 0), (0, -speed, 0), (0, -speed, 0), (0, speed, 0)):
         drive(p, sim, v, n, watch)
     # (the law's own books: a driven grain turned round between steps leaves the ledger's
@@ -170,8 +187,8 @@ def test_tangential_cycle_dissipates_only_by_slip(case, amplitude):
         assert abs(bal["dissipated"]) < 1e-9 * scale
         assert worst[0] < 1.0
     else:
-        assert bal["dissipated"] > 0.1 * scale       # slip took energy
-        assert worst[0] == pytest.approx(1.0, rel=1e-9)   # on the cap, never above it
+        assert bal["dissipated"] > 0.1 * scale  # slip took energy
+        assert worst[0] == pytest.approx(1.0, rel=1e-9)  # on the cap, never above it
 
 
 def cluster(make, bonded, rotation=None, squeeze=False, seed=7):
@@ -218,12 +235,17 @@ def test_a_rigid_rotation_rotates_the_answer(case):
 
     def count(sim):
         touching[id(sim)].append(sim.contact_count())
+
     a.run(300, callback=count, every=1)
     b.run(300, callback=count, every=1)
     assert max(touching[id(a)]) > 0 and touching[id(a)] == touching[id(b)]
     moved = np.abs(by_id(a, "x") - x0).max()
     assert moved > 1e-3 * R
-    for f, scale in (("x", moved), ("v", np.abs(by_id(a, "v")).max()), ("w", np.abs(by_id(a, "w")).max())):
+    for f, scale in (
+        ("x", moved),
+        ("v", np.abs(by_id(a, "v")).max()),
+        ("w", np.abs(by_id(a, "w")).max()),
+    ):
         assert np.abs(by_id(b, f) - by_id(a, f) @ Q.T).max() < 1e-8 * scale, f
     ea, eb = a.energy_balance(), b.energy_balance()
     assert eb["strain"] == pytest.approx(ea["strain"], rel=1e-8)
@@ -239,7 +261,7 @@ def test_history_when_i_and_j_swap(case):
     law0 = make()
     p, law, sim = two_grains(make, bonded, onset_gap(law0, bonded) - 4e-3 * R)
     j = p.index_of([1])[0]
-    for _k in range(40):                   # a history with a tangential spring and a bond state
+    for _k in range(40):  # a history with a tangential spring and a bond state
         p.v[j] = (-1e-3, 2e-3, 0.5e-3)
         p.w[j] = (30.0, -20.0, 10.0)
         sim.step()
@@ -259,15 +281,35 @@ def test_history_when_i_and_j_swap(case):
         touch, cf = sim.touch.copy(), np.zeros((1, K.N_CF))
         fi, ti, nci = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(2, np.int32)
         events, out = np.zeros(1, np.uint8), np.zeros((1, K.N_OUT))
-        kernel(law.params, x[o].copy(), v[o].copy(), w[o].copy(), r[o].copy(), inv_m[o].copy(), share, row_start,
-               nbr, hist, touch, cf, fi, ti, nci, events, sim.reach, sim.dt, np.array([0, 2], np.int64), out)
+        kernel(
+            law.params,
+            x[o].copy(),
+            v[o].copy(),
+            w[o].copy(),
+            r[o].copy(),
+            inv_m[o].copy(),
+            share,
+            row_start,
+            nbr,
+            hist,
+            touch,
+            cf,
+            fi,
+            ti,
+            nci,
+            events,
+            sim.reach,
+            sim.dt,
+            np.array([0, 2], np.int64),
+            out,
+        )
         # (force, torque) on the row's owner, then on the other grain
         results.append((np.concatenate([fi[0], ti[0], cf[0]]), hist[0].copy(), out[0].copy()))
         assert nci.tolist() == [1, 0]
     (cf_a, h_a, o_a), (cf_b, h_b, o_b) = results
     s = max(np.abs(cf_a).max(), 1e-30)
     assert np.abs(cf_a[0:3]).max() > 0
-    np.testing.assert_allclose(cf_a[0:3], -cf_a[6:9], rtol=0, atol=1e-12 * s)   # Newton's third law
+    np.testing.assert_allclose(cf_a[0:3], -cf_a[6:9], rtol=0, atol=1e-12 * s)  # Newton's third law
     np.testing.assert_allclose(cf_b[0:6], cf_a[6:12], rtol=0, atol=1e-12 * s)
     np.testing.assert_allclose(cf_b[6:12], cf_a[0:6], rtol=0, atol=1e-12 * s)
     np.testing.assert_allclose(h_b, flip * h_a, rtol=0, atol=1e-12 * max(np.abs(h_a).max(), 1e-300))
@@ -303,8 +345,9 @@ def test_a_simulation_no_longer_used_is_freed_at_once(case):
     every dropped scene of a study in memory until the collector happened to run)."""
     import gc
     import weakref
+
     name, make, bonded = case
-    cluster(make, bonded).run(3)   # (the first scene's compilation keeps frames alive)
+    cluster(make, bonded).run(3)  # (the first scene's compilation keeps frames alive)
     gc.collect()
     sim = cluster(make, bonded)
     sim.run(3)

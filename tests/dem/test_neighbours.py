@@ -33,9 +33,9 @@ def test_list_equals_brute_force(seed, ratio):
     assert len(pairs) == len(nbr)  # no duplicates
     assert pairs == brute_pairs(x, r, extra)
     for i in range(len(r)):  # rows sorted, reverse list consistent
-        row = nbr[row_start[i]:row_start[i + 1]]
+        row = nbr[row_start[i] : row_start[i + 1]]
         assert np.all(np.diff(row) > 0)
-        assert np.all(nbr[rev_k[rev_start[i]:rev_start[i + 1]]] == i)
+        assert np.all(nbr[rev_k[rev_start[i] : rev_start[i + 1]]] == i)
 
 
 def test_flat_and_elongated_domains():
@@ -47,7 +47,8 @@ def test_flat_and_elongated_domains():
 
 
 def test_touching_pairs_match_brute_force_while_moving():
-    """Particles fly across cells and far past the skin: the list always holds every touching pair."""
+    """Particles fly across cells and far past the skin: the list always holds every touching
+    pair."""
     sim = gas_in_box(n_side=5, speed=2.0, seed=3, dt=2e-6, skin=5e-5, reorder_every=2)
     x0 = sim.p.x.copy()
     for step in range(1500):
@@ -56,7 +57,9 @@ def test_touching_pairs_match_brute_force_while_moving():
             p = sim.p
             brute = brute_pairs(p.x, p.r, 0.0)
             # the list at this moment must contain every touching pair
-            assert brute <= {(min(a, b), max(a, b)) for a, b in listed_pairs(sim.row_start, sim.nbr)}
+            assert brute <= {
+                (min(a, b), max(a, b)) for a, b in listed_pairs(sim.row_start, sim.nbr)
+            }
     moved = np.linalg.norm(sim.p.x[np.argsort(sim.p.ids)] - x0, axis=1)
     assert moved.max() > 20 * sim.skin and sim.rebuilds > 10
 

@@ -55,14 +55,18 @@ def test_a_component_of_another_version_or_a_state_before_the_records_is_refused
     sim.run(400)
     state = sim.__getstate__()
     later = {**state, "walls": {**state["walls"], "version": state["walls"]["version"] + 1}}
-    with pytest.raises(InputError, match="Simulation checkpoint: its walls record is version 2, this femdem "
-                                         "reads version 1"):
+    with pytest.raises(
+        InputError,
+        match="Simulation checkpoint: its walls record is version 2, this femdem reads version 1",
+    ):
         _resumed(later, 1)
     less = {**state, "list": {k: v for k, v in state["list"].items() if k != "_chunks"}}
     with pytest.raises(InputError, match=r"its list record \(version 1\) lacks _chunks"):
-        _resumed(less, 1)   # (a field renamed or dropped since: refused, not patched)
+        _resumed(less, 1)  # (a field renamed or dropped since: refused, not patched)
     # the layout before the records: one dict of every attribute
-    flat = {k: v for name, rec in state.items() for k, v in rec.items() if k not in records.RESERVED}
+    flat = {
+        k: v for name, rec in state.items() for k, v in rec.items() if k not in records.RESERVED
+    }
     with pytest.raises(InputError, match="saved before the restart records"):
         _resumed(flat, 1)
     got = _resumed(state, 300)

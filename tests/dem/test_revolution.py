@@ -46,7 +46,9 @@ def test_cone_geometry():
 
 
 def _one_grain(x, r=0.1e-3, v=(0, 0, 0)):
-    p = Particles(np.array([x], float), np.array([r]), density=2556.0, velocities=np.array([v], float))
+    p = Particles(
+        np.array([x], float), np.array([r]), density=2556.0, velocities=np.array([v], float)
+    )
     return p
 
 
@@ -57,7 +59,9 @@ def test_shaft_contact_force_is_linear_with_pile_E():
     sim = Simulation(p, _law(), [pile], dt=1e-9, initial_wall_overlap=0.1)
     sim.step()
     kn = math.pi * E_PILE * r
-    assert pile.force[0] == pytest.approx(-kn * delta, rel=1e-9)   # the grain pushes the shaft inwards
+    assert pile.force[0] == pytest.approx(
+        -kn * delta, rel=1e-9
+    )  # the grain pushes the shaft inwards
     assert np.allclose(pile.tip_force, 0.0) and np.allclose(pile.shaft_force, pile.force)
     assert pile.contacts == 1
 
@@ -98,23 +102,28 @@ def test_a_grain_past_the_pile_head_meets_a_flat_cap():
     r, delta, L = 0.1e-3, 1e-6, 3 * D
     pile = cone_pile(D, 0.0, length=L, material={"E_mod": E_PILE})
     assert np.allclose(pile.profile[-1], [0.0, L])
-    above = np.array([[0.2 * D, 0.0, L + 2 * r], [0.0, 0.0, L + 1.5 * r], [0.45 * D, 0.1 * D, L + 1.1 * r]])
+    above = np.array(
+        [[0.2 * D, 0.0, L + 2 * r], [0.0, 0.0, L + 1.5 * r], [0.45 * D, 0.1 * D, L + 1.1 * r]]
+    )
     assert np.all(pile.signed_distance(above) > r)
     g, wv = pile.geometry(), np.zeros(3)
     assert all(revolution_contact(g, wv, *q, r)[0] < 0 for q in above)
     p = _one_grain([0.2 * D, 0.0, L + r - delta], r)
     sim = Simulation(p, _law(), [pile], dt=1e-9, initial_wall_overlap=0.1)
     sim.step()
-    assert pile.force[2] == pytest.approx(-math.pi * E_PILE * r * delta, rel=1e-9)   # pushes the head down
+    assert pile.force[2] == pytest.approx(
+        -math.pi * E_PILE * r * delta, rel=1e-9
+    )  # pushes the head down
     assert abs(pile.force[0]) < 1e-12 * abs(pile.force[2])
     assert np.allclose(pile.shaft_force, pile.force)
 
 
 def test_open_profiles_are_closed_and_the_tip_count_follows():
     from femdem.dem.walls import MAX_VERTICES, Revolution
+
     ring = Revolution([0, 0, 0], [0, 0, 1], [(0.5e-3, 0.0), (0.5e-3, 1e-3)], n_tip=1)
     assert np.allclose(ring.profile, [(0, 0), (0.5e-3, 0), (0.5e-3, 1e-3), (0, 1e-3)])
-    assert ring.n_tip == 2   # the bottom cap joins the tip
+    assert ring.n_tip == 2  # the bottom cap joins the tip
     assert ring.signed_distance(np.array([[0.0, 0.0, 0.5e-3]]))[0] == pytest.approx(-0.5e-3)
     prof = [(k * 1e-4 + 1e-4, k * 1e-4) for k in range(MAX_VERTICES - 1)]
     with pytest.raises(InputError, match="closed to the axis"):
@@ -143,11 +152,13 @@ def _jack(dt):
     p = Particles(x, np.full(len(x), 0.1e-3), density=2556.0)
     law = LinearLaw(E_mod=1e8, kappa=2.0, mu=0.5, restitution=0.5)
     sim = Simulation(p, law, local_damping=0.0, dt=dt)
-    pile = cone_pile(0.4e-3, -0.03e-3, velocity=(0, 0, -4.0), material={"E_mod": 1e9, "kappa": 1.0, "mu": 0.2})
+    pile = cone_pile(
+        0.4e-3, -0.03e-3, velocity=(0, 0, -4.0), material={"E_mod": 1e9, "kappa": 1.0, "mu": 0.2}
+    )
     sim.add_wall(pile)
     sim.run(int(round(8e-5 / dt)))
     bal = sim.energy_balance()
-    assert bal["work_walls"] > 1e-7   # the pile has pushed grains
+    assert bal["work_walls"] > 1e-7  # the pile has pushed grains
     return bal["created"] / bal["work_walls"]
 
 

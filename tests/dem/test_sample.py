@@ -49,7 +49,7 @@ def test_measured_porosity_against_monte_carlo():
 def test_cylinder_porosity_against_monte_carlo():
     """A sphere poking out through a cylinder's side and one through its top: the plane-cap
     reading of the side against random points (grain : cylinder radius 1 : 8)."""
-    lo, hi = np.zeros(3), np.array([2.0, 2.0, 1.5])   # cylinder: centre (1, 1), radius 1
+    lo, hi = np.zeros(3), np.array([2.0, 2.0, 1.5])  # cylinder: centre (1, 1), radius 1
     x = np.array([[1.0 + 0.95, 1.0, 0.6], [0.8, 1.1, 1.45], [1.0, 1.0, 0.7]])
     r = np.array([0.125, 0.125, 0.2])
     pts = np.random.default_rng(1).uniform(lo, hi, (2_000_000, 3))
@@ -67,17 +67,28 @@ def test_cylinder_sample(cylinder):
     c, R = cylinder.cylinder
     assert cylinder.shape == "cylinder" and abs(cylinder.porosity - 0.52) <= 0.005
     rho = np.hypot(cylinder.x[:, 0] - c[0], cylinder.x[:, 1] - c[1])
-    assert np.all(rho + cylinder.r <= R * (1 + 1e-12))        # within the cylindrical face (inside_faces)
-    assert np.all(cylinder.x[:, 2] - cylinder.r >= -1e-18) and np.all(cylinder.x[:, 2] + cylinder.r <= 0.9e-3 + 1e-18)
+    assert np.all(rho + cylinder.r <= R * (1 + 1e-12))  # within the cylindrical face (inside_faces)
+    assert np.all(cylinder.x[:, 2] - cylinder.r >= -1e-18) and np.all(
+        cylinder.x[:, 2] + cylinder.r <= 0.9e-3 + 1e-18
+    )
     solid = np.sum(4 / 3 * np.pi * cylinder.r**3)
-    assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(0.48, rel=0.01)   # the solid of the cylinder
+    assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(
+        0.48, rel=0.01
+    )  # the solid of the cylinder
 
 
 def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
-    s = Sample(cylinder.x.copy(), cylinder.r.copy(), cylinder.lo, cylinder.hi, cylinder.porosity, cylinder.meta)
+    s = Sample(
+        cylinder.x.copy(),
+        cylinder.r.copy(),
+        cylinder.lo,
+        cylinder.hi,
+        cylinder.porosity,
+        cylinder.meta,
+    )
     g_b, g_a = 0.4 * MAASTRICHT_PSD[1][0], 0.13 * MAASTRICHT_PSD[1][0]
     lone = s.x.mean(axis=0)
-    s.x = np.vstack([s.x, lone + [0, 0, 2e-3]])   # a grain far from all others
+    s.x = np.vstack([s.x, lone + [0, 0, 2e-3]])  # a grain far from all others
     s.r = np.r_[s.r, 5e-5]
     s.install_bonds(g_b)
     unbonded = np.flatnonzero(np.bincount(s.bonds.ravel(), minlength=s.r.size) == 0)
@@ -86,7 +97,7 @@ def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
     assert s.remove_floating() == unbonded.size == s.meta["floating_removed"]
     assert np.array_equal(s.x, kept) and s.bonds.max() < s.r.size
     renumbered = {tuple(sorted(b)) for b in s.bonds.tolist()}
-    s.install_bonds(g_b)   # the renumbered bonds are the pairs found again on the kept grains
+    s.install_bonds(g_b)  # the renumbered bonds are the pairs found again on the kept grains
     assert {tuple(sorted(b)) for b in s.bonds.tolist()} == renumbered
     # coordination, with half the bonds dropped so far-field and touching pairs exist
     half = s.bonds[::2]
@@ -105,14 +116,18 @@ def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
 
 def test_radius_expansion_reaches_the_target(sample):
     assert abs(sample.porosity - 0.52) <= 0.005
-    assert sample.porosity == pytest.approx(measured_porosity(sample.x, sample.r, sample.lo, sample.hi))
+    assert sample.porosity == pytest.approx(
+        measured_porosity(sample.x, sample.r, sample.lo, sample.hi)
+    )
     assert np.all(sample.x - sample.r[:, None] >= -1e-18)  # within the faces (inside_faces)
     assert np.all(sample.x + sample.r[:, None] <= np.array(BOX) + 1e-18)
 
 
 def test_unreachable_porosity_says_what_was_reached():
     with pytest.raises(InputError, match=r"cannot be reached.*settled at 0\.\d+"):
-        radius_expansion([0, 0, 0], BOX, 0.30, seed=2, stages=3, steps_per_stage=100, settle_steps=200)
+        radius_expansion(
+            [0, 0, 0], BOX, 0.30, seed=2, stages=3, steps_per_stage=100, settle_steps=200
+        )
 
 
 def test_bonds_by_gap_against_brute_force(sample):
@@ -154,9 +169,10 @@ def test_inside_faces_moves_only_the_grains_that_stick_out():
     box = inside_faces(x, r, lo, hi)
     assert np.array_equal(box[0], x[0]) and np.allclose(box[1], [0.9, 0.5, 1.0])
     assert np.allclose(box[2], [0.5, 0.5, 1.8]) and np.allclose(box[3], [0.1, 0.9, 0.1])
-    cyl = inside_faces(x, r, lo, hi, "cylinder")   # radius 0.5 about (0.5, 0.5)
+    cyl = inside_faces(x, r, lo, hi, "cylinder")  # radius 0.5 about (0.5, 0.5)
     rho = np.hypot(cyl[:, 0] - 0.5, cyl[:, 1] - 0.5)
     assert np.array_equal(cyl[0], x[0]) and np.all(rho + r <= 0.5 + 1e-15)
-    assert cyl[1, 0] == pytest.approx(0.9) and cyl[1, 1] == 0.5   # moved along its radius only
-    assert cyl[3, 2] == pytest.approx(0.1) and np.allclose(np.arctan2(cyl[3, 1] - 0.5, cyl[3, 0] - 0.5),
-                                                             np.arctan2(0.49, -0.45))
+    assert cyl[1, 0] == pytest.approx(0.9) and cyl[1, 1] == 0.5  # moved along its radius only
+    assert cyl[3, 2] == pytest.approx(0.1) and np.allclose(
+        np.arctan2(cyl[3, 1] - 0.5, cyl[3, 0] - 0.5), np.arctan2(0.49, -0.45)
+    )

@@ -19,7 +19,8 @@ def test_step_at_0p9_of_critical_stays_bounded():
     # critical step is a few per mille here)
     assert bal["created"] < 0.02 * bal["scale"], bal
     assert bal["kinetic_translation"] < bal["scale"]
-    # the Gershgorin bound is below the true limit of a mass on a spring: check it is not absurdly low
+    # the Gershgorin bound is below the true limit of
+    # a mass on a spring: check it is not absurdly low
     m, k = sim.p.m[0], 1e4
     assert probe.dt_stable > 0.1 * 2 * np.sqrt(m / k)
 
@@ -54,8 +55,9 @@ def test_automatic_step_follows_the_stiffening_network():
             steps.append(sim.dt)
         bal = sim.energy_balance()
         return sim, first, min(steps), bal["created"] / bal["scale"]
+
     sim, first, smallest, err = fall(0.8)
-    assert sim.contact_count() > 5               # the grains have landed on each other
+    assert sim.contact_count() > 5  # the grains have landed on each other
     assert sim.dt_changes >= 3 and smallest < 0.8 * first
     assert sim.dt == pytest.approx(sim.safety * sim.dt_stable)
     # the books close across the changes, and to the scheme's own order: half the safety
@@ -70,8 +72,14 @@ def test_automatic_step_follows_the_stiffening_network():
 
 def test_automatic_step_is_refused_by_the_coupling():
     from femdem.coupling import Coupling, Overlap, box_core
+
     sim = falling_grains(dt="auto")
     with pytest.raises(InputError, match="automatic"):
-        Coupling(sim, object(), Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=1e-3), comm=MPI.COMM_SELF)
+        Coupling(
+            sim,
+            object(),
+            Overlap(box_core([0, 0, 0], [1, 1, 1]), thickness=1e-3),
+            comm=MPI.COMM_SELF,
+        )
     with pytest.raises(InputError, match="'auto'"):
         sim.set_dt("fast")

@@ -14,8 +14,18 @@ from femdem.dem.servo import Area, Length
 from femdem.dem.softrock import SoftRock
 from femdem.dem.walls import N_REACT
 
-INC = ("work_gravity", "work_walls", "work_driven", "work_external", "work_constraint", "work_bond_handover",
-       "dissipated_damping", "dissipated_contact_normal", "dissipated_contact_tangential", "dissipated_bond")
+INC = (
+    "work_gravity",
+    "work_walls",
+    "work_driven",
+    "work_external",
+    "work_constraint",
+    "work_bond_handover",
+    "dissipated_damping",
+    "dissipated_contact_normal",
+    "dissipated_contact_tangential",
+    "dissipated_bond",
+)
 
 
 class PythonLedger:
@@ -26,13 +36,23 @@ class PythonLedger:
         self.acc = None
 
     def book(self, e, pair, lock, wall_fix):
-        inc = {"work_gravity": e[K.W_GRAV], "work_walls": e[K.W_WALL] + wall_fix, "work_driven": e[K.W_DRIVEN],
-               "work_external": e[K.W_EXT], "work_constraint": 0.0, "work_bond_handover": pair[K.O_HANDOVER],
-               "dissipated_damping": e[K.D_DAMP], "dissipated_contact_normal": pair[K.O_DN] + e[K.D_WALL_N],
-               "dissipated_contact_tangential": pair[K.O_DT] + e[K.D_WALL_T],
-               "dissipated_bond": pair[K.O_BOND_DISS] + lock}
-        self.now = {"kinetic_translation": e[K.E_KIN_T], "kinetic_rotation": e[K.E_KIN_R],
-                    "strain": pair[K.O_STRAIN] + e[K.E_WALL]}
+        inc = {
+            "work_gravity": e[K.W_GRAV],
+            "work_walls": e[K.W_WALL] + wall_fix,
+            "work_driven": e[K.W_DRIVEN],
+            "work_external": e[K.W_EXT],
+            "work_constraint": 0.0,
+            "work_bond_handover": pair[K.O_HANDOVER],
+            "dissipated_damping": e[K.D_DAMP],
+            "dissipated_contact_normal": pair[K.O_DN] + e[K.D_WALL_N],
+            "dissipated_contact_tangential": pair[K.O_DT] + e[K.D_WALL_T],
+            "dissipated_bond": pair[K.O_BOND_DISS] + lock,
+        }
+        self.now = {
+            "kinetic_translation": e[K.E_KIN_T],
+            "kinetic_rotation": e[K.E_KIN_R],
+            "strain": pair[K.O_STRAIN] + e[K.E_WALL],
+        }
         if self.acc is None:
             self.E0 = sum(self.now.values())
             self.first = dict(inc)
@@ -45,8 +65,12 @@ class PythonLedger:
         trap = {k: self.acc[k] - 0.5 * (self.first[k] + self.last[k]) for k in INC}
         work = sum(trap[k] for k in INC[:5]) + self.acc["work_bond_handover"]
         dissipated = sum(trap[k] for k in INC[6:])
-        return {**self.now, "work": work, "dissipated": dissipated,
-                "created": sum(self.now.values()) - self.E0 - work + dissipated}
+        return {
+            **self.now,
+            "work": work,
+            "dissipated": dissipated,
+            "created": sum(self.now.values()) - self.E0 - work + dissipated,
+        }
 
 
 def python_steps(sim, nsteps):
@@ -60,16 +84,59 @@ def python_steps(sim, nsteps):
     for _ in range(nsteps):
         g, wv = sim.wall_geometry()
         sim.pair_forces(sim.dt, into=(p.f, p.t, p.ncontact))
-        K.wall_forces(sim.law.pair_force)(sim.wparams, sim.wkind, g, wv, sim.whist, every_start, every_row,
-                                          p.x, p.v, p.w, p.r, sim.inv_m,
-                                          sim._fw, sim._tw, sim._ncw, sim.dt, sim._chunks[1], sim._int_out)
-        K.integrate()(p.x, p.v, p.w, p.f, p.t, p.r, p.m, sim.inv_m, sim.inv_i, p.flags, p.ncontact, p.f_ext,
-                    bool(p.f_ext.any()), sim._fw, sim._tw, sim._ncw, sim.rev_start, sim.rev_k, sim.touch, sim.cf,
-                    *sim.gravity, sim.dt, sim.alpha, sim.visc, nw * N_REACT, sim._chunks[1], sim._int_out)
+        K.wall_forces(sim.law.pair_force)(
+            sim.wparams,
+            sim.wkind,
+            g,
+            wv,
+            sim.whist,
+            every_start,
+            every_row,
+            p.x,
+            p.v,
+            p.w,
+            p.r,
+            sim.inv_m,
+            sim._fw,
+            sim._tw,
+            sim._ncw,
+            sim.dt,
+            sim._chunks[1],
+            sim._int_out,
+        )
+        K.integrate()(
+            p.x,
+            p.v,
+            p.w,
+            p.f,
+            p.t,
+            p.r,
+            p.m,
+            sim.inv_m,
+            sim.inv_i,
+            p.flags,
+            p.ncontact,
+            p.f_ext,
+            bool(p.f_ext.any()),
+            sim._fw,
+            sim._tw,
+            sim._ncw,
+            sim.rev_start,
+            sim.rev_k,
+            sim.touch,
+            sim.cf,
+            *sim.gravity,
+            sim.dt,
+            sim.alpha,
+            sim.visc,
+            nw * N_REACT,
+            sim._chunks[1],
+            sim._int_out,
+        )
         sums = sim._int_out.sum(axis=0)
         wall_fix = 0.0
         for wi, wl in enumerate(sim.walls):
-            react = sums[wi * N_REACT:(wi + 1) * N_REACT]
+            react = sums[wi * N_REACT : (wi + 1) * N_REACT]
             wl.set_reaction(react)
             # the wall's work over its move is its velocity times the mean force at the move's
             # two ends; the kernel booked this step's force at the current velocity, so the
@@ -87,14 +154,18 @@ def python_steps(sim, nsteps):
         pair = sim._pair_out.sum(axis=0)
         lock = 0.0
         if pair[K.O_EVENTS] > 0:
-            before = sim._lock_extra   # sim's own ledger never starts here, so locks land in _lock_extra
+            before = (
+                sim._lock_extra
+            )  # sim's own ledger never starts here, so locks land in _lock_extra
             sim.law_state.after_events(sim.time)
             lock, sim._lock_extra = sim._lock_extra - before, 0.0
-        led.book(sums[nw * N_REACT:], pair, lock, wall_fix)
+        led.book(sums[nw * N_REACT :], pair, lock, wall_fix)
         sim.time += sim.dt
         sim.steps += 1
         if (((p.x - sim.x_ref) ** 2).sum(axis=1)).max() > (0.5 * sim.skin) ** 2:
-            sim.rebuild_list(reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0)
+            sim.rebuild_list(
+                reorder=sim.reorder_every > 0 and sim.rebuilds % sim.reorder_every == 0
+            )
     return led
 
 
@@ -112,11 +183,27 @@ def linear_scene(parallel=None, local_damping=0.1, viscous_damping=5.0):
     floor = Plane([0, 0, 0], [0, 0, 1], name="floor")
     top = Plane([0, 0, 6.3e-3], [0, 0, -1], name="platen")
     law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=20.0, gamma_t=10.0)
-    sim = Simulation(p, law, [cyl, floor, top], gravity=(0, 0, -9.81), local_damping=local_damping,
-                     viscous_damping=viscous_damping,
-                     skin=5e-5, safety=0.4, parallel=parallel)
-    sim.servos = [Servo(cyl, 50.0, relax=0.1, vmax=0.05),
-                  Servo(top, 50.0, area=Area(np.pi, Length.radius(cyl), Length.radius(cyl)), relax=0.1, vmax=0.05)]
+    sim = Simulation(
+        p,
+        law,
+        [cyl, floor, top],
+        gravity=(0, 0, -9.81),
+        local_damping=local_damping,
+        viscous_damping=viscous_damping,
+        skin=5e-5,
+        safety=0.4,
+        parallel=parallel,
+    )
+    sim.servos = [
+        Servo(cyl, 50.0, relax=0.1, vmax=0.05),
+        Servo(
+            top,
+            50.0,
+            area=Area(np.pi, Length.radius(cyl), Length.radius(cyl)),
+            relax=0.1,
+            vmax=0.05,
+        ),
+    ]
     return sim
 
 
@@ -126,7 +213,9 @@ def bonded_scene(parallel=None):
     R = 0.5 * rock.d00 * 4
     rng = np.random.default_rng(5)
     g = np.arange(4) * 2 * R
-    x = np.stack(np.meshgrid(g, g, g + R, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, 0.01 * R, (64, 3))
+    x = np.stack(np.meshgrid(g, g, g + R, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
+        0, 0.01 * R, (64, 3)
+    )
     r = R * rng.uniform(0.97, 1.0, 64)
     p = Particles(x, r, density=rock.density)
     top = x[:, 2].max() + R
@@ -148,10 +237,14 @@ def compare(a, b, rtol):
         scale = np.abs(v).max()
         np.testing.assert_allclose(u, v, rtol=0, atol=rtol * scale)
     assert np.array_equal(a.nbr, b.nbr) and a.rebuilds == b.rebuilds
-    np.testing.assert_allclose(a.hist, b.hist, rtol=0, atol=rtol * max(np.abs(b.hist).max(), 1e-300))
+    np.testing.assert_allclose(
+        a.hist, b.hist, rtol=0, atol=rtol * max(np.abs(b.hist).max(), 1e-300)
+    )
 
 
-@pytest.mark.parametrize("scene,steps", [(linear_scene, 3000), (bonded_scene, 1500)], ids=["linear", "bonded"])
+@pytest.mark.parametrize(
+    "scene,steps", [(linear_scene, 3000), (bonded_scene, 1500)], ids=["linear", "bonded"]
+)
 def test_compiled_stepping_matches_step_by_step(scene, steps):
     ref, new = scene(), scene()
     led = python_steps(ref, steps)
@@ -161,7 +254,9 @@ def test_compiled_stepping_matches_step_by_step(scene, steps):
     compare(new, ref, 1e-9)
     for wa, wb in zip(new.walls, ref.walls):
         np.testing.assert_allclose(wa.geometry(), wb.geometry(), rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(wa.force, wb.force, rtol=1e-8, atol=1e-12 * max(np.abs(wb.force).max(), 1e-300))
+        np.testing.assert_allclose(
+            wa.force, wb.force, rtol=1e-8, atol=1e-12 * max(np.abs(wb.force).max(), 1e-300)
+        )
     bal, want = new.energy_balance(), led.balance()
     scale = max(abs(want["work"]), abs(want["dissipated"]), 1e-300)
     for k in ("kinetic_translation", "kinetic_rotation", "strain", "work", "dissipated", "created"):
@@ -179,7 +274,9 @@ def test_threaded_and_serial_kernels_agree(scene):
     a.run(1000)
     b.run(1000)
     compare(a, b, 1e-12)
-    assert a.energy_balance()["created"] == pytest.approx(b.energy_balance()["created"], abs=1e-12 * a.energy_balance()["scale"])
+    assert a.energy_balance()["created"] == pytest.approx(
+        b.energy_balance()["created"], abs=1e-12 * a.energy_balance()["scale"]
+    )
 
 
 @pytest.mark.parametrize("parallel", [None, True], ids=["default", "threaded"])
@@ -188,10 +285,13 @@ def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
     chunks are also re-cut between list rebuilds, at the same steps either way."""
     from femdem.dem import kernels as K
     from femdem.dem import simulation
+
     cuts = []
     real = K.step_chunks
     monkeypatch.setattr(simulation.K, "step_chunks", lambda *a: cuts.append(1) or real(*a))
-    monkeypatch.setattr(simulation, "RECHUNK_STEPS", 4)   # (this scene rebuilds its list every ten steps or so)
+    monkeypatch.setattr(
+        simulation, "RECHUNK_STEPS", 4
+    )  # (this scene rebuilds its list every ten steps or so)
     a, b = linear_scene(parallel), linear_scene(parallel)
     seen = []
     a.run(700, callback=lambda s: seen.append(s.steps), every=7)
@@ -213,6 +313,7 @@ def test_chunks_are_shared_only_by_a_scene_that_outgrows_the_cache(monkeypatch):
 
     from femdem.dem import kernels as K
     from femdem.dem import simulation
+
     kinds = []
     real = K.step_chunks
     monkeypatch.setattr(simulation.K, "step_chunks", lambda *a: kinds.append(a[-1]) or real(*a))
@@ -225,7 +326,9 @@ def test_chunks_are_shared_only_by_a_scene_that_outgrows_the_cache(monkeypatch):
         assert kinds and set(kinds) == {shared}
     if a.nthreads > 1 and a.nchunks % a.nthreads == 0:
         assert np.array_equal(b._chunks[0], b._chunks[1])
-        apart = a._cut_chunks()   # (the chunks kept were cut at the last re-cut, for the contacts then)
+        apart = (
+            a._cut_chunks()
+        )  # (the chunks kept were cut at the last re-cut, for the contacts then)
         assert np.array_equal(apart[0], K.pair_chunks(a.row_start, a.touch, a.nchunks))
         assert not np.array_equal(apart[0], apart[1])
     # (the wall reactions a servo reads are summed in other chunks: roundoff apart)

@@ -23,5 +23,12 @@ def test_step_bytes_counts_the_lists_and_the_touching_pairs():
     assert touching > 0
     # per particle 14 vectors, 9 scalars, flags and two counts; per listed entry the int32
     # list and reverse index and three touch bytes; per touching pair 2 x (history + record)
-    hand = 14 * 24 + 9 * 8 + 1 + 4 + 4 + (listed * (4 + 3 + 4) + touching * 16 * (sim.hist.shape[1] + 6)) / n
+    hand = (
+        14 * 24
+        + 9 * 8
+        + 1
+        + 4
+        + 4
+        + (listed * (4 + 3 + 4) + touching * 16 * (sim.hist.shape[1] + 6)) / n
+    )
     assert np.isclose(traffic.step_bytes(sim), hand, rtol=1e-12)

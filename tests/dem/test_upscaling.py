@@ -18,9 +18,9 @@ import pytest
 from femdem.dem.softrock import SoftRock
 from femdem.problems.element_tests import TriaxialCell, isotropic, rock_sample
 
-SIZE = 0.6e-3                                   # m, cube edge at S = 1 (about 180 grains)
-GRID = np.linspace(0.005, 0.035, 13)            # volumetric strains compared
-RATE = 400.0 / 3.0                              # 1/s per axis
+SIZE = 0.6e-3  # m, cube edge at S = 1 (about 180 grains)
+GRID = np.linspace(0.005, 0.035, 13)  # volumetric strains compared
+RATE = 400.0 / 3.0  # 1/s per axis
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +48,12 @@ def test_upscaled_sample_gives_the_same_response(samples_dir):
         return float(np.sqrt(np.mean((a - b) ** 2)) / scale)
 
     seeds, upscaled, broken = dist(c0, c1), dist(c0, c4), dist(c0, cw)
-    print(f"rms difference / peak: seeds {seeds:.3f}, S=4 {upscaled:.3f}, S=4 without scaling u_c, g_a {broken:.3f}")
+    print(
+        f"rms difference / peak: seeds {seeds:.3f}, S=4 {upscaled:.3f}, S=4 without scaling u_c, "
+        f"g_a {broken:.3f}"
+    )
     assert upscaled < seeds
-    assert broken > seeds        # the broken law falls outside the scatter
+    assert broken > seeds  # the broken law falls outside the scatter
     # below the first bond failures the response is scale-free to 2 %
     pre = GRID < 0.012
     assert np.allclose(c4[pre], c0[pre], rtol=0.02)

@@ -12,7 +12,16 @@ import sys
 
 import pytest
 
-from femdem.dem.walls import CYLINDER, PLANE, REVOLUTION, Cylinder, Plane, Revolution, kinds, register_kind
+from femdem.dem.walls import (
+    CYLINDER,
+    PLANE,
+    REVOLUTION,
+    Cylinder,
+    Plane,
+    Revolution,
+    kinds,
+    register_kind,
+)
 from femdem.errors import InputError
 
 SHARED = os.path.join(os.path.dirname(os.path.dirname(__file__)), "shared")
@@ -77,7 +86,9 @@ print(json.dumps(out))
 @pytest.fixture(scope="module")
 def scenes():
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([SHARED, os.environ.get("PYTHONPATH", "")]))
-    res = subprocess.run([sys.executable, "-c", SCENES], capture_output=True, text=True, env=env, timeout=1200)
+    res = subprocess.run(
+        [sys.executable, "-c", SCENES], capture_output=True, text=True, env=env, timeout=1200
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -85,7 +96,7 @@ def scenes():
 def test_the_built_in_kinds_keep_their_numbers():
     assert kinds()[:3] == [Plane, Cylinder, Revolution]
     assert (Plane.kind, Cylinder.kind, Revolution.kind) == (PLANE, CYLINDER, REVOLUTION)
-    assert register_kind(Plane, None) == PLANE   # (registered already: its own number back)
+    assert register_kind(Plane, None) == PLANE  # (registered already: its own number back)
 
 
 def test_a_kind_that_is_not_a_wall_or_has_no_compiled_contact_is_refused():
@@ -94,6 +105,7 @@ def test_a_kind_that_is_not_a_wall_or_has_no_compiled_contact_is_refused():
 
     class Loose(Plane):
         pass
+
     with pytest.raises(InputError, match="'contact' must be a Numba function"):
         register_kind(Loose, lambda *a: None)
 
@@ -106,15 +118,15 @@ def test_a_kind_from_another_module_takes_the_next_number(scenes):
 def test_a_grain_dropped_in_the_bowl_meets_it_as_a_plane_at_its_bottom(scenes):
     a, b = scenes["drop_bowl"], scenes["drop_plane"]
     k = a.index(min(a))
-    assert max(a[k:]) > min(a) + 5e-6   # it fell onto the wall and bounced back up
+    assert max(a[k:]) > min(a) + 5e-6  # it fell onto the wall and bounced back up
     assert a == pytest.approx(b, rel=0, abs=1e-15)
     assert scenes["force_bowl"] == pytest.approx(scenes["force_plane"], rel=1e-12, abs=0)
 
 
 def test_a_grain_slides_round_the_bowl_and_back_with_its_books_closed(scenes):
     xs = scenes["side_x"]
-    assert min(xs) < 0 < max(xs)                        # round the bottom to the other side
-    assert scenes["radius_from_centre"] < 2e-3          # inside the bowl
+    assert min(xs) < 0 < max(xs)  # round the bottom to the other side
+    assert scenes["radius_from_centre"] < 2e-3  # inside the bowl
     e1, e2 = scenes["created_relative"]
     assert e1 < 1e-3 and e2 < 0.6 * e1
 

@@ -22,11 +22,11 @@ def _isotropic(comm, sample):
 
 def test_an_isotropic_test_with_its_dem_over_the_ranks_follows_one_rank():
     world = MPI.COMM_WORLD
-    cache = cache_folder("samples")   # (the suite's FEMDEM_CACHE, the same folder on every rank)
+    cache = cache_folder("samples")  # (the suite's FEMDEM_CACHE, the same folder on every rank)
     sample = rock_sample(ROCK, [2e-3] * 3, 0.52, 0, cache) if world.rank == 0 else None
     world.Barrier()
     if world.rank != 0:
-        sample = rock_sample(ROCK, [2e-3] * 3, 0.52, 0, cache)   # (rank 0 made it)
+        sample = rock_sample(ROCK, [2e-3] * 3, 0.52, 0, cache)  # (rank 0 made it)
     cell, res, coord = _isotropic(world, sample)
     if world.size > 1:
         assert cell.sim.n_total == len(sample.r) and cell.sim.n_own < len(sample.r)

@@ -18,7 +18,7 @@ from femdem.dem.distributed import DistributedSimulation
 from femdem.dem.lattice import matched_law
 
 WORLD = MPI.COMM_WORLD
-NF = 4   # free grains a side in a one-grain shell: 6^3 grains, 152 in the shell
+NF = 4  # free grains a side in a one-grain shell: 6^3 grains, 152 in the shell
 BCS = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
 
 
@@ -31,7 +31,9 @@ def scene(spread, backend, handshake, n_sub):
     law.params[0] *= 30.0
     opts = dict(local_damping=0.0, skin=0.1 * D)
     if spread:
-        sim = DistributedSimulation(WORLD, p if WORLD.rank == 0 else None, law, axis=0, rebalance_every=0, **opts)
+        sim = DistributedSimulation(
+            WORLD, p if WORLD.rank == 0 else None, law, axis=0, rebalance_every=0, **opts
+        )
     else:
         sim = Simulation(p, law, **opts) if WORLD.rank == 0 else None
     ov = Overlap(box_core([3 * D] * 3, [(NF + 3) * D] * 3), thickness=D)
@@ -50,8 +52,16 @@ def snapshot(cp):
         kick *= cp.dt / WORLD.allreduce(float(sim.p.m.min(initial=np.inf)), op=MPI.MIN)
     else:
         p = sim.p if WORLD.rank == 0 else None
-        x, v, kick = WORLD.bcast((p.x[np.argsort(p.ids)], p.v[np.argsort(p.ids)],
-                                  cp.dt * np.abs(sim.cf[:, :3]).max() / p.m.min()) if p is not None else None, root=0)
+        x, v, kick = WORLD.bcast(
+            (
+                p.x[np.argsort(p.ids)],
+                p.v[np.argsort(p.ids)],
+                cp.dt * np.abs(sim.cf[:, :3]).max() / p.m.min(),
+            )
+            if p is not None
+            else None,
+            root=0,
+        )
     ids = np.concatenate(WORLD.allgather(cp.port.ids))
     uS = np.concatenate(WORLD.allgather(cp.uS))[np.argsort(ids)]
     return x, v, uS, cp.energy_balance(), kick
@@ -67,8 +77,10 @@ def shift_a_cut(cp):
         sim.state_changed()
 
 
-@pytest.mark.parametrize("backend,handshake,n_sub", [("fem", "layer", 2), ("fdm", "layer", 1),
-                                                     ("fem", "bridging", 1), ("fdm", "bridging", 2)])
+@pytest.mark.parametrize(
+    "backend,handshake,n_sub",
+    [("fem", "layer", 2), ("fdm", "layer", 1), ("fem", "bridging", 1), ("fdm", "bridging", 2)],
+)
 def test_a_spread_dem_couples_as_one_on_rank_zero(backend, handshake, n_sub):
     assert WORLD.size >= 2
     runs = {}
@@ -82,9 +94,13 @@ def test_a_spread_dem_couples_as_one_on_rank_zero(backend, handshake, n_sub):
         runs[spread] = (snapshot(cp), owned, WORLD.allgather(cp.port.ids.size))
     (x1, v1, u1, e1, kick), _, _ = runs[False]
     (x2, v2, u2, e2, _), before, after = runs[True]
-    assert sum(before) == sum(after) == 152 and min(before) > 0 and before != after   # grains changed rank
+    assert (
+        sum(before) == sum(after) == 152 and min(before) > 0 and before != after
+    )  # grains changed rank
     assert np.abs(x2 - x1).max() <= 1e-10 * np.abs(x1).max()
-    assert np.abs(v2 - v1).max() <= 1e-10 * kick and np.abs(v1).max() > 1e-3 * kick   # (measured 1e-11)
+    assert (
+        np.abs(v2 - v1).max() <= 1e-10 * kick and np.abs(v1).max() > 1e-3 * kick
+    )  # (measured 1e-11)
     assert np.abs(u2 - u1).max() <= 1e-10 * np.abs(u1).max() and np.abs(u1).max() > 0
     for k in ("dem_energy", "continuum_energy", "W_point", "W_shell", "created"):
         assert abs(e2[k] - e1[k]) <= 1e-10 * e1["scale"], (k, e1[k], e2[k])
@@ -98,6 +114,7 @@ def test_a_spread_coupled_scene_resumes_bit_for_bit(tmp_path_factory, backend, h
     (the continuum's part from rank 0) and runs on with the same bits as the straight run,
     across a cut moved before the save (the grains sit on other ranks than the fresh scene's)."""
     import pickle
+
     folder = WORLD.bcast(str(tmp_path_factory.mktemp("spread")) if WORLD.rank == 0 else None)
     path = os.path.join(folder, "dem")
     straight = scene(True, backend, handshake, 1)
@@ -116,5 +133,7 @@ def test_a_spread_coupled_scene_resumes_bit_for_bit(tmp_path_factory, backend, h
     again.run(15)
     for name in ("x", "v", "w"):
         assert np.array_equal(again.sim.gathered(name), straight.sim.gathered(name)), name
-    assert np.array_equal(again.uS, straight.uS) and np.array_equal(again.port.ids, straight.port.ids)
+    assert np.array_equal(again.uS, straight.uS) and np.array_equal(
+        again.port.ids, straight.port.ids
+    )
     assert again.energy_balance() == straight.energy_balance()

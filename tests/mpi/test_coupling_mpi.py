@@ -2,7 +2,6 @@
 same answers as on one rank: the pulse across the overlap for both handshakes, and the
 static bar by dynamic relaxation."""
 
-
 from mpi4py import MPI
 
 from femdem.reference.static_bar import static_bar
@@ -34,8 +33,11 @@ def test_wave_across_the_overlap_with_the_chain_spread_equals_the_chain_on_rank_
     DEM) against the chain on rank 0, the same continuum: a linear chain, so no chaos; the
     sums over the shell and the ledger differ only in their order."""
     world = MPI.COMM_WORLD
-    for backend, handshake, direction in [("fem", "bridging", "c2d"), ("fem", "bridging", "d2c"),
-                                          ("fdm", "layer", "d2c")]:
+    for backend, handshake, direction in [
+        ("fem", "bridging", "c2d"),
+        ("fem", "bridging", "d2c"),
+        ("fdm", "layer", "d2c"),
+    ]:
         R0, ledger0, _ = reflection(10.0, 1, backend, handshake, direction, comm=world)
         Rs, ledgers, _ = reflection(10.0, 1, backend, handshake, direction, comm=world, spread=True)
         assert abs(Rs - R0) <= 1e-10 * R0, (backend, handshake, direction, Rs, R0)

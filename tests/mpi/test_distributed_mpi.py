@@ -26,19 +26,27 @@ def box_scene(spacing=0.98e-3, jitter=5e-6, r_lo=0.495e-3):
     rng = np.random.default_rng(3)
     gx = 0.5e-3 + np.arange(14) * spacing
     g = 0.5e-3 + np.arange(4) * spacing
-    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, jitter, (224, 3))
+    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
+        0, jitter, (224, 3)
+    )
     r = rng.uniform(r_lo, 0.5e-3, len(x))
     p = Particles(x, r, density=2500.0, velocities=rng.normal(0, 0.01, x.shape))
     hx, hy = gx[-1] + 0.5e-3, g[-1] + 0.5e-3
-    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([hx, 0, 0], [-1, 0, 0], velocity=(-0.05, 0, 0), name="x1"),
-             Plane([0, 0, 0], [0, 1, 0], name="y0"), Plane([0, hy, 0], [0, -1, 0], name="y1"),
-             Plane([0, 0, 0], [0, 0, 1], name="floor"), Plane([0, 0, hy], [0, 0, -1], name="lid")]
+    walls = [
+        Plane([0, 0, 0], [1, 0, 0], name="x0"),
+        Plane([hx, 0, 0], [-1, 0, 0], velocity=(-0.05, 0, 0), name="x1"),
+        Plane([0, 0, 0], [0, 1, 0], name="y0"),
+        Plane([0, hy, 0], [0, -1, 0], name="y1"),
+        Plane([0, 0, 0], [0, 0, 1], name="floor"),
+        Plane([0, 0, hy], [0, 0, -1], name="lid"),
+    ]
     law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=20.0, gamma_t=10.0)
     return p, law, walls, [Servo(walls[5], 2e4, area=hx * hy, relax=0.1, vmax=0.05)]
 
 
 def _histories(sim):
-    """Every computed pair's history over all ranks, {(id, id): (history from the smaller id, touch)}."""
+    """Every computed pair's history over all ranks, {(id, id): (history from the smaller id,
+    touch)}."""
     keys, vals = sim._pair_histories()
     keys = np.concatenate(sim.comm.allgather(keys))
     vals = np.concatenate(sim.comm.allgather(vals))
@@ -86,7 +94,10 @@ def test_a_linear_scene_with_walls_runs_the_same_on_any_number_of_ranks():
         ref.run(steps)
         by_id = np.argsort(ref.p.ids)
         assert _rel(one["x"], ref.p.x[by_id]) < 1e-9 and _rel(one["v"], ref.p.v[by_id]) < 1e-7
-        assert abs(one["ledger"]["created"] - ref.energy_balance()["created"]) < 1e-9 * ref.energy_balance()["scale"]
+        assert (
+            abs(one["ledger"]["created"] - ref.energy_balance()["created"])
+            < 1e-9 * ref.energy_balance()["scale"]
+        )
 
 
 R = 50e-6
@@ -105,35 +116,53 @@ def bonded_bar():
     some tenfold in 50 steps.) Returns the grains, walls and bonds (pairs of ids)."""
     rng = np.random.default_rng(5)
     gx, g = R + np.arange(12) * 2 * R, R + np.arange(4) * 2 * R
-    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(0, 0.01 * R, (192, 3))
+    x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
+        0, 0.01 * R, (192, 3)
+    )
     r = R * rng.uniform(0.97, 1.0, len(x))
-    v = np.c_[4e4 * (x[:, 0] - x[:, 0].mean()), np.zeros((len(x), 2))] + rng.normal(0, 0.01, x.shape)
+    v = np.c_[4e4 * (x[:, 0] - x[:, 0].mean()), np.zeros((len(x), 2))] + rng.normal(
+        0, 0.01, x.shape
+    )
     p = Particles(x, r, density=WEAK.density, velocities=v)
-    walls = [Plane([0, 0, 0], [1, 0, 0], name="x0"), Plane([gx[-1] + R, 0, 0], [-1, 0, 0], name="x1")]
+    walls = [
+        Plane([0, 0, 0], [1, 0, 0], name="x0"),
+        Plane([gx[-1] + R, 0, 0], [-1, 0, 0], name="x1"),
+    ]
     return p, walls, np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
 
 
 def _run_bonded(c, steps):
     p, walls, bonds = bonded_bar()
-    sim = DistributedSimulation(c, p if c.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls,
-                                **BONDED_OPTS)
+    sim = DistributedSimulation(
+        c, p if c.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS
+    )
     n_bonds = sim.install_bonds(bonds if c.rank == 0 else None)
     sim.run(steps)
     out = {k: sim.gathered(k) for k in ("x", "v", "w", "flags")}
-    out.update(hist=_histories(sim), ledger=sim.energy_balance(), bonds=n_bonds, intact=sim.intact_bonds(),
-               broken=sim.broken_bonds(), rebuilds=sim.rebuilds)
+    out.update(
+        hist=_histories(sim),
+        ledger=sim.energy_balance(),
+        bonds=n_bonds,
+        intact=sim.intact_bonds(),
+        broken=sim.broken_bonds(),
+        rebuilds=sim.rebuilds,
+    )
     return sim, out
 
 
 def _events(ev):
     """Broken bonds as a sorted list of (time, smaller id, larger id, mode)."""
-    return sorted((t, min(a, b), max(a, b), m) for t, a, b, m in zip(ev["time"], ev["id_i"], ev["id_j"], ev["mode"]))
+    return sorted(
+        (t, min(a, b), max(a, b), m)
+        for t, a, b, m in zip(ev["time"], ev["id_i"], ev["id_j"], ev["mode"])
+    )
 
 
 def test_a_bonded_scene_with_breaks_runs_the_same_on_any_number_of_ranks():
     """Bonds across the cuts break on the rank that computes them: the owners' bond counts,
     spin locks and the lock's energy, the events and the ledger come out as on one rank."""
     from femdem.dem import SPIN_LOCKED
+
     steps = 1000
     _, here = _run_bonded(comm, steps)
     if comm.rank == 0:
@@ -151,7 +180,9 @@ def test_a_bonded_scene_with_breaks_runs_the_same_on_any_number_of_ranks():
         h1 = np.array([one["hist"][k] for k in one["hist"]])
         h2 = np.array([here["hist"][k] for k in one["hist"]])
         assert np.array_equal(h1[:, -1], h2[:, -1])
-        assert np.all(np.abs(h2[:, :-1] - h1[:, :-1]) <= 1e-10 * np.abs(h1[:, :-1]).max(axis=0) + 1e-300)
+        assert np.all(
+            np.abs(h2[:, :-1] - h1[:, :-1]) <= 1e-10 * np.abs(h1[:, :-1]).max(axis=0) + 1e-300
+        )
         for k in ("energy", "work", "dissipated_bond", "created"):
             assert abs(here["ledger"][k] - one["ledger"][k]) <= 1e-10 * one["ledger"]["scale"], k
         # one rank against the plain Simulation (its grains in another order)
@@ -160,9 +191,14 @@ def test_a_bonded_scene_with_breaks_runs_the_same_on_any_number_of_ranks():
         ref.install_bonds(bonds)
         ref.run(steps)
         by_id = np.argsort(ref.p.ids)
-        assert ref.intact_bonds() == one["intact"] and _events(ref.broken_bonds()) == _events(one["broken"])
+        assert ref.intact_bonds() == one["intact"] and _events(ref.broken_bonds()) == _events(
+            one["broken"]
+        )
         assert _rel(one["x"], ref.p.x[by_id]) < 1e-9
-        assert abs(one["ledger"]["created"] - ref.energy_balance()["created"]) < 1e-9 * ref.energy_balance()["scale"]
+        assert (
+            abs(one["ledger"]["created"] - ref.energy_balance()["created"])
+            < 1e-9 * ref.energy_balance()["scale"]
+        )
 
 
 def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
@@ -171,24 +207,47 @@ def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
     their own radii."""
     rng = np.random.default_rng(9)
     n = 300
-    x = np.c_[rng.uniform(0.5e-3, 9.5e-3, n), rng.uniform(0.5e-3, 2.5e-3, n), rng.uniform(0.5e-3, 2.5e-3, n)]
+    x = np.c_[
+        rng.uniform(0.5e-3, 9.5e-3, n),
+        rng.uniform(0.5e-3, 2.5e-3, n),
+        rng.uniform(0.5e-3, 2.5e-3, n),
+    ]
     x = x[np.argsort(x[:, 0])]
     keep = [0]
-    for k in range(1, n):   # no initial overlaps
+    for k in range(1, n):  # no initial overlaps
         if np.min(np.linalg.norm(x[keep] - x[k], axis=1)) > 0.45e-3:
             keep.append(k)
     x = x[keep]
     r = np.full(len(x), 0.2e-3) + 0.02e-3 * np.arange(len(x)) / len(x)
-    p = Particles(x, r, density=2500.0, velocities=np.c_[rng.normal(0, 5.0, len(x)), rng.normal(0, 0.5, (len(x), 2))])
-    walls = [Plane([0, 0, 0], [1, 0, 0]), Plane([10e-3, 0, 0], [-1, 0, 0]), Plane([0, 0, 0], [0, 1, 0]),
-             Plane([0, 3e-3, 0], [0, -1, 0]), Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, 3e-3], [0, 0, -1])]
+    p = Particles(
+        x,
+        r,
+        density=2500.0,
+        velocities=np.c_[rng.normal(0, 5.0, len(x)), rng.normal(0, 0.5, (len(x), 2))],
+    )
+    walls = [
+        Plane([0, 0, 0], [1, 0, 0]),
+        Plane([10e-3, 0, 0], [-1, 0, 0]),
+        Plane([0, 0, 0], [0, 1, 0]),
+        Plane([0, 3e-3, 0], [0, -1, 0]),
+        Plane([0, 0, 0], [0, 0, 1]),
+        Plane([0, 0, 3e-3], [0, 0, -1]),
+    ]
     law = LinearLaw(kn=2e3, ks=1e3, mu=0.4, gamma_n=0.0, gamma_t=0.0)
-    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, rebalance_every=1, skin=2e-5, dt="auto",
-                                safety=0.5)
+    sim = DistributedSimulation(
+        comm,
+        p if comm.rank == 0 else None,
+        law,
+        walls,
+        rebalance_every=1,
+        skin=2e-5,
+        dt="auto",
+        safety=0.5,
+    )
     total, ids_sum = len(x), len(x) * (len(x) - 1) // 2
     r_of = r.copy()
     rebuilds0 = sim.rebuilds
-    mine = set(sim.p.ids[:sim.n_own].tolist())
+    mine = set(sim.p.ids[: sim.n_own].tolist())
     arrived = 0
     for step in range(400):
         sim.run(1)
@@ -196,7 +255,7 @@ def test_grains_crossing_the_cuts_are_never_lost_or_doubled():
         assert comm.allreduce(n_own) == total, f"step {step}"
         assert comm.allreduce(int(sim.p.ids[:n_own].sum())) == ids_sum, f"step {step}"
         assert np.array_equal(sim.p.r[:n_own], r_of[sim.p.ids[:n_own]])
-        assert np.array_equal(sim.p.r[n_own:], r_of[sim.p.ids[n_own:]])   # ghosts too
+        assert np.array_equal(sim.p.r[n_own:], r_of[sim.p.ids[n_own:]])  # ghosts too
         now = set(sim.p.ids[:n_own].tolist())
         arrived += len(now - mine)
         mine = now
@@ -208,12 +267,14 @@ def test_bad_input_is_refused_by_name_on_every_rank():
     p, law, walls, _ = box_scene()
     with pytest.raises(InputError, match="rank 0 must give"):
         DistributedSimulation(comm, None, law, walls)
-    bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]   # a floor cutting the lowest layer
+    bad = walls[:4] + [Plane([0, 0, 0.3e-3], [0, 0, 1])]  # a floor cutting the lowest layer
     with pytest.raises(InputError, match="overlaps wall"):
         DistributedSimulation(comm, p if comm.rank == 0 else None, law, bad)
     # bonds: a pair far apart (the bar's two ends) is listed on no rank, and ids out of range
     p, walls, bonds = bonded_bar()
-    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK), walls, **BONDED_OPTS)
+    sim = DistributedSimulation(
+        comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK), walls, **BONDED_OPTS
+    )
     with pytest.raises(InputError, match="particles 0 and 191 .* beyond the law's reach"):
         sim.install_bonds(np.array([[0, 191]]) if comm.rank == 0 else None)
     with pytest.raises(InputError, match="ids in 0..n-1"):
@@ -227,14 +288,17 @@ def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
     lid), rebuilds and migrations included. A part that cannot be written, or resuming on
     another number of ranks, is refused on every rank (the latter naming the count saved on)."""
     import os
+
     folder = comm.bcast(str(tmp_path_factory.mktemp("parts")) if comm.rank == 0 else None, root=0)
     path = os.path.join(folder, "scene.pkl")
     p, law, walls, servos = box_scene()
     sim = DistributedSimulation(comm, p if comm.rank == 0 else None, law, walls, servos, **OPTS)
     sim.run(400)
     rebuilds = sim.rebuilds
-    # the last rank's part cannot be written (a folder stands where its file goes): refused on every rank
+    # the last rank's part cannot be written (a folder
+    # stands where its file goes): refused on every rank
     from femdem.dem.distributed import rank_file
+
     taken = os.path.join(folder, "taken.pkl")
     if comm.rank == comm.size - 1:
         os.makedirs(rank_file(taken, comm.rank, comm.size))
@@ -246,7 +310,7 @@ def test_a_saved_scene_resumes_bit_for_bit(tmp_path_factory):
     back = DistributedSimulation.resume(comm, path)
     assert back.steps == 400 and back.rebuilds == rebuilds
     back.run(400)
-    assert back.rebuilds > rebuilds + 2   # the resumed steps rebuilt and migrated
+    assert back.rebuilds > rebuilds + 2  # the resumed steps rebuilt and migrated
     for k in ("x", "v", "w"):
         assert np.array_equal(back.gathered(k), sim.gathered(k)), k
     a, b = _histories(back), _histories(sim)
@@ -264,15 +328,21 @@ def test_a_saved_bonded_scene_resumes_bit_for_bit(tmp_path_factory):
     the next 300 steps, with their breaks and spin locks, give the same bits as the run that
     went on (the bond counts and events are saved with each rank's part)."""
     import os
+
     folder = comm.bcast(str(tmp_path_factory.mktemp("bonded")) if comm.rank == 0 else None, root=0)
     path = os.path.join(folder, "bar.pkl")
     p, walls, bonds = bonded_bar()
-    sim = DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls,
-                                **BONDED_OPTS)
+    sim = DistributedSimulation(
+        comm,
+        p if comm.rank == 0 else None,
+        BondDamageLaw(WEAK, restitution=0.5),
+        walls,
+        **BONDED_OPTS,
+    )
     sim.install_bonds(bonds if comm.rank == 0 else None)
     sim.run(20)
     sim.save(path)
-    assert sim.__getstate__()["script"] == {}   # every attribute of a part is in a restart component
+    assert sim.__getstate__()["script"] == {}  # every attribute of a part is in a restart component
     intact = sim.intact_bonds()
     sim.run(300)
     back = DistributedSimulation.resume(comm, path)
@@ -293,8 +363,16 @@ def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
     as the Simulation does: the same breaks and spin locks, positions and ledger to roundoff
     (the sums run in another order; within 1e-9, as one rank against the Simulation above)."""
     import pickle
+
     p, walls, bonds = bonded_bar()
-    scenes = [("bonded", lambda: Simulation(p, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS), 30, 300)]
+    scenes = [
+        (
+            "bonded",
+            lambda: Simulation(p, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS),
+            30,
+            300,
+        )
+    ]
     q, law, qwalls, servos = box_scene()
     scenes.append(("linear", lambda: Simulation(q, law, qwalls, servos, **OPTS), 300, 300))
     for name, build, before, after in scenes:
@@ -306,11 +384,16 @@ def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
             ref.run(before)
         copy = pickle.loads(pickle.dumps(ref)) if comm.rank == 0 else None
         spread = DistributedSimulation.spread(comm, copy)
-        assert spread.time == comm.bcast(ref.time if comm.rank == 0 else None) and spread.n_total == comm.bcast(
-            ref.p.n if comm.rank == 0 else None)
+        assert spread.time == comm.bcast(
+            ref.time if comm.rank == 0 else None
+        ) and spread.n_total == comm.bcast(ref.p.n if comm.rank == 0 else None)
         spread.run(after)
         x = spread.gathered("x")
-        ledger, intact, broken = spread.energy_balance(), spread.intact_bonds(), spread.broken_bonds()
+        ledger, intact, broken = (
+            spread.energy_balance(),
+            spread.intact_bonds(),
+            spread.broken_bonds(),
+        )
         flags = spread.gathered("flags")
         if comm.rank == 0:
             ref.run(after)
@@ -321,10 +404,15 @@ def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
             for k in ("energy", "work", "dissipated", "created"):
                 assert abs(ledger[k] - bal[k]) <= 1e-9 * bal["scale"], (name, k)
             if name == "bonded":
-                assert intact == ref.intact_bonds() < 464 - 100   # (most of the breaks come after the spread)
+                assert (
+                    intact == ref.intact_bonds() < 464 - 100
+                )  # (most of the breaks come after the spread)
                 assert _events(broken) == _events(ref.broken_bonds())
             else:
-                assert np.abs(qwalls[5].point - ref.walls[5].point).max() <= 1e-9 * abs(ref.walls[5].point).max()
+                assert (
+                    np.abs(qwalls[5].point - ref.walls[5].point).max()
+                    <= 1e-9 * abs(ref.walls[5].point).max()
+                )
 
 
 @pytest.mark.mpi
@@ -336,12 +424,32 @@ def test_the_eigen_step_bound_is_the_same_spread_and_on_one_rank():
     p, walls, bonds = bonded_bar()
     q, law, qwalls, servos = box_scene()
     for name, build, spread in (
-            ("bonded", lambda: Simulation(p, BondDamageLaw(WEAK), walls, **{**BONDED_OPTS, "step_bound": "eigen"}),
-             lambda: DistributedSimulation(comm, p if comm.rank == 0 else None, BondDamageLaw(WEAK), walls,
-                                           **{**BONDED_OPTS, "step_bound": "eigen"})),
-            ("linear", lambda: Simulation(q, law, qwalls, servos, **{**OPTS, "step_bound": "eigen"}),
-             lambda: DistributedSimulation(comm, q if comm.rank == 0 else None, law, qwalls, servos,
-                                           **{**OPTS, "step_bound": "eigen"}))):
+        (
+            "bonded",
+            lambda: Simulation(
+                p, BondDamageLaw(WEAK), walls, **{**BONDED_OPTS, "step_bound": "eigen"}
+            ),
+            lambda: DistributedSimulation(
+                comm,
+                p if comm.rank == 0 else None,
+                BondDamageLaw(WEAK),
+                walls,
+                **{**BONDED_OPTS, "step_bound": "eigen"},
+            ),
+        ),
+        (
+            "linear",
+            lambda: Simulation(q, law, qwalls, servos, **{**OPTS, "step_bound": "eigen"}),
+            lambda: DistributedSimulation(
+                comm,
+                q if comm.rank == 0 else None,
+                law,
+                qwalls,
+                servos,
+                **{**OPTS, "step_bound": "eigen"},
+            ),
+        ),
+    ):
         sim = spread()
         if name == "bonded":
             sim.install_bonds(bonds if comm.rank == 0 else None)
@@ -352,11 +460,16 @@ def test_the_eigen_step_bound_is_the_same_spread_and_on_one_rank():
             if name == "bonded":
                 one.install_bonds(bonds)
             ref = one.network_eigenvalue()
-            gersh = Simulation(p, BondDamageLaw(WEAK), walls, **BONDED_OPTS) if name == "bonded" else \
-                Simulation(q, law, qwalls, servos, **OPTS)
+            gersh = (
+                Simulation(p, BondDamageLaw(WEAK), walls, **BONDED_OPTS)
+                if name == "bonded"
+                else Simulation(q, law, qwalls, servos, **OPTS)
+            )
             if name == "bonded":
                 gersh.install_bonds(bonds)
             assert one.dt_stable > gersh.dt_stable, name
         ref = comm.bcast(ref, root=0)
         assert lam == pytest.approx(ref, rel=1e-10), name
-        assert sim.dt_stable == pytest.approx(2.0 / np.sqrt(ref * (1.0 + sim.alpha)), rel=1e-9), name
+        assert sim.dt_stable == pytest.approx(2.0 / np.sqrt(ref * (1.0 + sim.alpha)), rel=1e-9), (
+            name
+        )

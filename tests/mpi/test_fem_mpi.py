@@ -1,14 +1,18 @@
 """FEM under mpirun -n 2 gives the same displacements as on one rank."""
 
-
 import numpy as np
 from mpi4py import MPI
 
 from femdem.continuum.fem import FEMContinuum
 from meshes import load, thick_cylinder
 
-BCS = [("traction", "inner", 1e6), ("roller", "xsym", 0), ("roller", "ysym", 1),
-       ("roller", "bottom", 2), ("roller", "top", 2)]
+BCS = [
+    ("traction", "inner", 1e6),
+    ("roller", "xsym", 0),
+    ("roller", "ysym", 1),
+    ("roller", "bottom", 2),
+    ("roller", "top", 2),
+]
 
 
 def solve_on(comm, degree, solver):
@@ -36,9 +40,17 @@ def test_state_from_two_ranks_resumes_on_one():
     path = thick_cylinder.build(size=0.15, comm=world)
 
     def make(comm):
-        c = FEMContinuum(load(path, comm), 1e9, 0.3, rho=2000.0, mode="dynamic", damping=100.0,
-                         bcs=[("roller", "bottom", 2)])
+        c = FEMContinuum(
+            load(path, comm),
+            1e9,
+            0.3,
+            rho=2000.0,
+            mode="dynamic",
+            damping=100.0,
+            bcs=[("roller", "bottom", 2)],
+        )
         return c
+
     par = make(world)
     par.u.interpolate(lambda x: 1e-4 * np.array([x[1] * x[2], -x[0], x[0] * x[1]]))
     dt = 0.9 * par.stable_dt()
@@ -47,8 +59,15 @@ def test_state_from_two_ranks_resumes_on_one():
     st = world.bcast(par.state(), root=0)
     one = make(MPI.COMM_SELF)
     one.set_state(st)
-    pts = np.c_[np.linspace(1.0, 2.0, 7) * np.cos(0.3), np.linspace(1.0, 2.0, 7) * np.sin(0.3), np.full(7, 0.2)]
-    assert np.abs(one.displacement_at(one.locate(pts)) - par.displacement_at(par.locate(pts))).max() == 0.0
+    pts = np.c_[
+        np.linspace(1.0, 2.0, 7) * np.cos(0.3),
+        np.linspace(1.0, 2.0, 7) * np.sin(0.3),
+        np.full(7, 0.2),
+    ]
+    assert (
+        np.abs(one.displacement_at(one.locate(pts)) - par.displacement_at(par.locate(pts))).max()
+        == 0.0
+    )
     for _ in range(20):
         par.advance(dt)
         one.advance(dt)

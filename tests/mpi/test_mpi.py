@@ -50,6 +50,7 @@ def test_continuum_benchmark_runs_on_two_ranks(tmp_path_factory):
     out = run_case(tmp_path_factory, "bench_continuum", "--smoke")
     if comm.rank == 0:
         import json
+
         summary = json.load(open(os.path.join(out, "summary.json")))
         assert summary["timers_over_ranks_s"]["continuum"]["min"] > 0
         assert {r["backend"] for r in summary["rows"]} == {"fem", "fdm"}
@@ -58,6 +59,7 @@ def test_continuum_benchmark_runs_on_two_ranks(tmp_path_factory):
 def test_dem_result_identical_on_each_rank():
     """The DEM core is deterministic: the same scene stepped on each rank agrees bit for bit."""
     from femdem.reference import liggghts_box as box
+
     sim = box.build(6, 4)
     sim.run(300)
     x = sim.p.x[np.argsort(sim.p.ids)]
@@ -73,10 +75,19 @@ def test_triaxial_shares_its_confinements_over_the_ranks(tmp_path_factory):
 
     from femdem.dem.softrock import SoftRock
     from femdem.problems.element_tests import CylinderCell, rock_sample, triaxial
-    samples = comm.bcast(str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0)
+
+    samples = comm.bcast(
+        str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0
+    )
     out = run_case(tmp_path_factory, "triaxial", "--smoke", "--samples", samples)
-    rows = comm.bcast(json.load(open(os.path.join(out, "summary.json")))["rows"] if comm.rank == 0 else None, root=0)
-    assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and [r["rank"] for r in rows] == [0, 1]
+    rows = comm.bcast(
+        json.load(open(os.path.join(out, "summary.json")))["rows"] if comm.rank == 0 else None,
+        root=0,
+    )
+    assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and [r["rank"] for r in rows] == [
+        0,
+        1,
+    ]
     mine = rows[comm.rank]
     rock = SoftRock()
     sample = rock_sample(rock, [0.6e-3, 0.6e-3, 1.2e-3], 0.52, 0, samples, shape="cylinder")
@@ -88,7 +99,10 @@ def test_isotropic_runs_its_two_cases_on_two_ranks(tmp_path_factory):
     """`mpirun -n 2 cases/isotropic.py --smoke`: with and without far field on one rank
     each, gathered on rank 0 into one summary with both."""
     import json
-    samples = comm.bcast(str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0)
+
+    samples = comm.bcast(
+        str(tmp_path_factory.mktemp("samples")) if comm.rank == 0 else None, root=0
+    )
     out = run_case(tmp_path_factory, "isotropic", "--smoke", "--samples", samples)
     if comm.rank == 0:
         summary = json.load(open(os.path.join(out, "summary.json")))

@@ -20,7 +20,9 @@ BCS = [("fixed", "x0")]
 
 def cube(kind, comm, **kw):
     if kind == "fem":
-        path = prism.build(length=1.0, width=1.0, size=0.3, comm=WORLD)   # (written once, by WORLD's rank 0)
+        path = prism.build(
+            length=1.0, width=1.0, size=0.3, comm=WORLD
+        )  # (written once, by WORLD's rank 0)
         return FEMContinuum(load(path, comm), E, NU, **kw)
     g = box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3)
     return FDMContinuum(g, E, NU, comm=comm, **kw)
@@ -31,7 +33,7 @@ def points():
     rank 0 none, the others every (size-1)-th from their offset, in reverse order."""
     pts = np.random.default_rng(3).uniform(0.05, 0.95, (25, 3))
     k, n = WORLD.rank, WORLD.size
-    mine = np.arange(pts.shape[0])[k - 1::n - 1][::-1] if k > 0 else np.zeros(0, np.int64)
+    mine = np.arange(pts.shape[0])[k - 1 :: n - 1][::-1] if k > 0 else np.zeros(0, np.int64)
     return pts, mine
 
 
@@ -76,7 +78,7 @@ def test_a_static_load_from_points_spread_over_ranks(kind):
         c = cube(kind, comm, bcs=BCS)
         c.add_point_forces(c.locate(pts[ask]), f[ask])
         c.solve()
-        u.append(c.displacement_at(c.locate(probe)))   # every rank asks for the probes
+        u.append(c.displacement_at(c.locate(probe)))  # every rank asks for the probes
     # (the FDM relaxes to a ratio of 1e-9: loads summed in another order stop it elsewhere)
     assert np.abs(u[0] - u[1]).max() <= (1e-10 if kind == "fem" else 1e-6) * np.abs(u[1]).max()
 
@@ -85,7 +87,11 @@ def test_a_static_load_from_points_spread_over_ranks(kind):
 @pytest.mark.parametrize("kind", ["fem", "fdm"])
 def test_a_point_outside_on_one_rank_is_refused_on_every_rank(kind):
     c = cube(kind, WORLD)
-    pts = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]]) if WORLD.rank == WORLD.size - 1 else np.array([[0.2, 0.2, 0.2]])
+    pts = (
+        np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]])
+        if WORLD.rank == WORLD.size - 1
+        else np.array([[0.2, 0.2, 0.2]])
+    )
     with pytest.raises(InputError, match=f"1 point\\(s\\) lie outside.*1 of rank {WORLD.size - 1}"):
         c.locate(pts)
     # and the embedding of moved points keeps its cells while they stay inside them

@@ -27,7 +27,7 @@ def _hill_sphere(c, G, sigma0, n=20000):
     elastic beyond, (b / a)^3 = G / c; integrate d sigma_r / dr = -4 c / r from b to a."""
     a, b = 1.0, (G / c) ** (1.0 / 3.0)
     r = np.geomspace(b, a, n)
-    s = sigma0 + 4.0 * c / 3.0   # at the elastic-plastic boundary
+    s = sigma0 + 4.0 * c / 3.0  # at the elastic-plastic boundary
     for r0, r1 in zip(r[:-1], r[1:]):
         s += -4.0 * c / (0.5 * (r0 + r1)) * (r1 - r0)
     return s
@@ -51,6 +51,8 @@ def test_resistance_grows_with_friction_and_rigidity_and_falls_with_compaction()
     base, _ = cavity_tip_resistance(1e6, math.radians(25.0), 1e8, 1e5)
     assert cavity_tip_resistance(1e6, math.radians(35.0), 1e8, 1e5)[0] > base
     assert cavity_tip_resistance(1e6, math.radians(25.0), 4e8, 1e5)[0] > base
-    assert cavity_tip_resistance(1e6, math.radians(25.0), 1e8, 1e5, volumetric_strain=0.05)[0] < base
+    assert (
+        cavity_tip_resistance(1e6, math.radians(25.0), 1e8, 1e5, volumetric_strain=0.05)[0] < base
+    )
     with pytest.raises(InputError, match="G > 0"):
         cavity_tip_resistance(-1e5, 0.0, 1e8, 1e5)

@@ -15,17 +15,20 @@ from femdem.problems.pile_build import carve, chamber_bcs, check_mesh_tags, sect
 from femdem.problems.pile_scene import PAPER, PileScene
 
 
-@pytest.mark.parametrize("change,match", [
-    (dict(sector=45.0), "sector"),
-    (dict(dem_radius=0.8), "dem_radius"),
-    (dict(velocity=20.0), "inertial number"),
-    (dict(dem_depth=1.5), "dem_depth"),
-    (dict(chamber_radius=2.0), "chamber"),
-    (dict(surcharge=-1.0), "surcharge"),
-    (dict(outer="free"), "outer"),
-    (dict(sample_radius=1.5), "sample_radius"),
-    (dict(sample_depth=3.0), "sample_depth"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        (dict(sector=45.0), "sector"),
+        (dict(dem_radius=0.8), "dem_radius"),
+        (dict(velocity=20.0), "inertial number"),
+        (dict(dem_depth=1.5), "dem_depth"),
+        (dict(chamber_radius=2.0), "chamber"),
+        (dict(surcharge=-1.0), "surcharge"),
+        (dict(outer="free"), "outer"),
+        (dict(sample_radius=1.5), "sample_radius"),
+        (dict(sample_depth=3.0), "sample_depth"),
+    ],
+)
 def test_bad_input_is_named(change, match):
     with pytest.raises(InputError, match=match):
         PileScene(**change).check()
@@ -43,7 +46,7 @@ def test_defaults_pass_and_inertial_number():
 def test_sector_grid_covers_the_sector(angle):
     rs, zs = np.linspace(0.1, 1.0, 5), np.linspace(0.0, 1.0, 4)
     g = sector_grid(rs, zs, angle, nt=8)
-    nodes_theta = 8 if angle == 360.0 else 9   # the full circle's seam is glued
+    nodes_theta = 8 if angle == 360.0 else 9  # the full circle's seam is glued
     assert g.n_nodes == rs.size * nodes_theta * zs.size
     rng = np.random.default_rng(1)
     r = rng.uniform(0.12, 0.98, 200)
@@ -81,7 +84,9 @@ def test_carve_nests_zones_of_several_sizes_in_one_sample():
     s = Sample(x, r, np.zeros(3), np.ones(3), 0.5)
     big, _, _ = carve(s, 0.9, 90.0, np.zeros(3))
     small, rs, _ = carve(s, 0.6, 90.0, np.zeros(3), z0=0.4)
-    assert np.all(small[:, 2] - rs >= 0.4) and np.all(np.hypot(small[:, 0], small[:, 1]) + rs <= 0.6)
+    assert np.all(small[:, 2] - rs >= 0.4) and np.all(
+        np.hypot(small[:, 0], small[:, 1]) + rs <= 0.6
+    )
     # every grain of the smaller, shallower zone is a grain of the larger one, where it was
     assert {tuple(p) for p in small} <= {tuple(p) for p in big}
     want = (np.hypot(x[:, 0], x[:, 1]) + r <= 0.6) & (x[:, 2] - r >= 0.4)
@@ -97,10 +102,23 @@ def test_sector_porosity_of_a_single_sphere():
 def test_mesh_whose_tags_do_not_match_is_refused(tmp_path):
     from femdem.coupling import Overlap, cylinder_core
     from meshes import load, pile_chamber
+
     comm = MPI.COMM_SELF
-    md = load(pile_chamber.build(R=0.01, H=0.01, r_dem=0.002, d_dem=0.004, t=0.001, size=0.001, angle=90.0,
-                                 path=str(tmp_path / "c.msh"), comm=comm), comm)
-    check_mesh_tags(md, Overlap(cylinder_core(0.002, 0.006), thickness=0.001), comm)   # this scene's
+    md = load(
+        pile_chamber.build(
+            R=0.01,
+            H=0.01,
+            r_dem=0.002,
+            d_dem=0.004,
+            t=0.001,
+            size=0.001,
+            angle=90.0,
+            path=str(tmp_path / "c.msh"),
+            comm=comm,
+        ),
+        comm,
+    )
+    check_mesh_tags(md, Overlap(cylinder_core(0.002, 0.006), thickness=0.001), comm)  # this scene's
     with pytest.raises(InputError, match="outside the region their tag names"):
         check_mesh_tags(md, Overlap(cylinder_core(0.003, 0.006), thickness=0.001), comm)
 
@@ -116,8 +134,15 @@ def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
     on grains of the top layer (each seen from above), and the consolidated rock stays at
     rest under it."""
     from femdem.problems.pile_build import Rock
-    sc = PileScene(scale=2.5, dem_radius=1.6, dem_depth=2.5, chamber_radius=5.0, chamber_height=6.0,
-                   surcharge=1e5)
+
+    sc = PileScene(
+        scale=2.5,
+        dem_radius=1.6,
+        dem_depth=2.5,
+        chamber_radius=5.0,
+        chamber_height=6.0,
+        surcharge=1e5,
+    )
     R, H, t, Rc, Hc = sc.lengths()
     rock = Rock(sc, R, H, z_top=Hc, cache_dir=str(tmp_path))
     rock.consolidate()
@@ -128,11 +153,13 @@ def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
     loaded = fz < 0
     assert loaded.sum() == rock.surcharge_grains > 10
     top = p.x[:, 2] + p.r
-    assert np.all(top[loaded] > top.max() - 2.5 * sc.d50)   # the top layer, not grains below it
+    assert np.all(top[loaded] > top.max() - 2.5 * sc.d50)  # the top layer, not grains below it
     kinetic = 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1)))
     rock.sim.run(2000)
     assert 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1))) < max(kinetic, 1e-12) * 10
-    assert top.max() - float(np.max(p.x[:, 2] + p.r)) < 0.01 * sc.d50   # no settling through the rock
+    assert (
+        top.max() - float(np.max(p.x[:, 2] + p.r)) < 0.01 * sc.d50
+    )  # no settling through the rock
 
 
 def test_a_grain_thrown_over_the_shell_is_not_in_it():
@@ -142,16 +169,26 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
 
     from femdem.coupling import Overlap, cylinder_core
     from femdem.problems.pile_record import PileRecorder
+
     ov = Overlap(cylinder_core(1e-3, 0.0), thickness=0.3e-3)
-    x = np.array([[1.25e-3, 0.0, 2e-3],    # in the shell, below the top: counts
-                  [1.25e-3, 0.0, 5e-3],    # over the shell, in the air: does not
-                  [0.5e-3, 0.0, 2e-3]])    # in the core
+    x = np.array(
+        [
+            [1.25e-3, 0.0, 2e-3],  # in the shell, below the top: counts
+            [1.25e-3, 0.0, 5e-3],  # over the shell, in the air: does not
+            [0.5e-3, 0.0, 2e-3],
+        ]
+    )  # in the core
     # (the rock: its positions, flags and owned rows are all the check reads)
-    sim = SimpleNamespace(p=SimpleNamespace(x=x, flags=np.zeros(3, np.int64)),
-                          domain=SimpleNamespace(owned_rows=lambda: 3))
-    rec = PileRecorder(PileScene(), bonds0=0, tip0=0.0, surface0=0.0, z_top=3e-3, comm=MPI.COMM_SELF, overlap=ov)
+    sim = SimpleNamespace(
+        p=SimpleNamespace(x=x, flags=np.zeros(3, np.int64)),
+        domain=SimpleNamespace(owned_rows=lambda: 3),
+    )
+    rec = PileRecorder(
+        PileScene(), bonds0=0, tip0=0.0, surface0=0.0, z_top=3e-3, comm=MPI.COMM_SELF, overlap=ov
+    )
     assert rec.free_grains_in_shell(sim) == 1
-    # the bridging handshake ties its shell grains without driving them: they are the shell, not intruders
+    # the bridging handshake ties its shell grains without
+    # driving them: they are the shell, not intruders
     rec.cp = SimpleNamespace(port=SimpleNamespace(rows=lambda: np.array([0])))
     assert rec.free_grains_in_shell(sim) == 0
 
@@ -179,8 +216,13 @@ def test_every_field_is_checked_when_the_scene_is_made():
     """NaN, inf and a value below its range in any numeric field, or a number for a word, are
     refused by the field's name at construction, before check() or any build."""
     import dataclasses
+
     for f in dataclasses.fields(PileScene):
-        bad = [3] if f.type is str else [float("nan"), float("inf"), PileScene.RANGES[f.name][0] - 1.0, "2"]
+        bad = (
+            [3]
+            if f.type is str
+            else [float("nan"), float("inf"), PileScene.RANGES[f.name][0] - 1.0, "2"]
+        )
         for v in bad:
             with pytest.raises(InputError, match=f"'{f.name}'"):
                 PileScene(**{f.name: v})

@@ -18,12 +18,18 @@ def quiet(*a, **k):
 
 @pytest.mark.parametrize("backend", ["fdm", "fem", None])
 def test_resumed_pile_run_equals_the_straight_one(backend):
-    scene = PileScene(**SMOKE) if backend else PileScene(**{**SMOKE, "chamber_radius": 2.6, "chamber_height": 3.4})
+    scene = (
+        PileScene(**SMOKE)
+        if backend
+        else PileScene(**{**SMOKE, "chamber_radius": 2.6, "chamber_height": 3.4})
+    )
     run = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet)
     run.run(records=200, max_steps=1500)
     saved = pickle.dumps(run.state())
-    run.run(records=200, max_steps=3000)            # straight on
-    again = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=pickle.loads(saved))
+    run.run(records=200, max_steps=3000)  # straight on
+    again = PileRun(
+        scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=pickle.loads(saved)
+    )
     assert again.sim.steps < run.sim.steps
     again.run(records=200, max_steps=3000)
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
@@ -37,7 +43,12 @@ def test_resumed_pile_run_equals_the_straight_one(backend):
 
 def test_a_checkpoint_of_another_scene_is_refused():
     scene = PileScene(**SMOKE)
-    st = {"version": RUN_STATE_VERSION, "scene": {**vars(scene), "seed": 1}, "backend": "fdm", "handshake": "layer"}
+    st = {
+        "version": RUN_STATE_VERSION,
+        "scene": {**vars(scene), "seed": 1},
+        "backend": "fdm",
+        "handshake": "layer",
+    }
     with pytest.raises(InputError, match="another run"):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
 
@@ -46,9 +57,17 @@ def test_a_run_state_of_another_version_is_refused_by_its_version():
     """Refused before the scene is compared or anything is built; a state saved before states
     had versions (no "version") is version 0, refused too."""
     scene = PileScene(**SMOKE)
-    st = {"version": RUN_STATE_VERSION + 1, "scene": vars(scene), "backend": "fdm", "handshake": "layer"}
-    with pytest.raises(InputError, match=f"version {RUN_STATE_VERSION + 1}; this femdem reads version "
-                                         f"{RUN_STATE_VERSION} only"):
+    st = {
+        "version": RUN_STATE_VERSION + 1,
+        "scene": vars(scene),
+        "backend": "fdm",
+        "handshake": "layer",
+    }
+    with pytest.raises(
+        InputError,
+        match=f"version {RUN_STATE_VERSION + 1}; this femdem reads version "
+        f"{RUN_STATE_VERSION} only",
+    ):
         PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=st)
     versionless = {"scene": vars(scene), "backend": "fdm", "handshake": "layer"}
     with pytest.raises(InputError, match="version 0;"):
@@ -64,6 +83,7 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     from femdem.dem import Simulation
     from femdem.errors import StepOutgrownError
     from femdem.io.checkpoint import Checkpoints, load
+
     scene = PileScene(**SMOKE)
     run = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet)
     run.run(records=200, max_steps=600)
@@ -71,7 +91,10 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     real = Simulation.stable_dt
     monkeypatch.setattr(Simulation, "stable_dt", lambda self: 0.5 * real(self))
     ckpt = Checkpoints(str(tmp_path / "checkpoint.pkl"))
-    with pytest.raises(StepOutgrownError, match="stopped at the end of the coupled step, checkpoint written to .*--resume"):
+    with pytest.raises(
+        StepOutgrownError,
+        match="stopped at the end of the coupled step, checkpoint written to .*--resume",
+    ):
         run.run(records=200, max_steps=6000, checkpoint=ckpt)
     ckpt.close()
     monkeypatch.undo()
@@ -81,9 +104,14 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     logs = []
     again = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=logs.append, resume=saved)
     assert again.sim.outgrown is None and again.refits == 1
-    assert again.sim.dt == pytest.approx(again.sim.safety * again.sim.dt_stable) and again.sim.dt < 0.6 * dt0
-    assert again.cp.dt == again.sim.dt and again.cp.n > n0           # more DEM steps per continuum step
+    assert (
+        again.sim.dt == pytest.approx(again.sim.safety * again.sim.dt_stable)
+        and again.sim.dt < 0.6 * dt0
+    )
+    assert again.cp.dt == again.sim.dt and again.cp.n > n0  # more DEM steps per continuum step
     assert any("step re-derived" in m for m in logs)
     again.run(records=200, max_steps=3000)
     assert again.sim.steps > stopped and len(again.rows) > len(saved["rows"])
-    assert abs(again.energy()["relative"]) < 1e-3   # (measured 4.4e-4; 1.9e-4 straight at this depth)
+    assert (
+        abs(again.energy()["relative"]) < 1e-3
+    )  # (measured 4.4e-4; 1.9e-4 straight at this depth)

@@ -29,7 +29,7 @@ def loop(sizes, every, last, k=0):
 def test_records_fall_on_multiples_of_every_and_the_last_is_not_offered():
     s = loop([1, 1, 1, 10, 10, 10, 10, 10], every=4, last=12)
     assert s["records"] == [4, 8, 12]
-    assert s["offers"] == [4, 8]          # not after the record that ended the run
+    assert s["offers"] == [4, 8]  # not after the record that ended the run
     assert s["end"] == 12
     assert s["advances"] == [(0, 1), (1, 1), (2, 1), (3, 1), (4, 4), (8, 4)]
 

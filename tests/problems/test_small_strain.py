@@ -20,8 +20,11 @@ def cube_at_rest():
     configure(threads=1)
     scene = PileScene(**SMOKE)
     edge = scene.elastic_edge * scene.d50
-    cell = TriaxialCell(rock_sample(scene.rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed), scene.rock,
-                        local_damping=0.7)
+    cell = TriaxialCell(
+        rock_sample(scene.rock, [edge] * 3, porosity=scene.porosity, seed=scene.seed),
+        scene.rock,
+        local_damping=0.7,
+    )
     cell.consolidate(scene.p0)
     steps = settle_at_rest(cell, scene.p0, tol=5e-8)
     return scene, cell, steps
@@ -29,11 +32,11 @@ def cube_at_rest():
 
 def test_the_cube_at_rest_no_longer_creeps(cube_at_rest):
     scene, cell, steps = cube_at_rest
-    assert steps > 500   # (consolidated to 1 % of p0, it was not at rest yet)
+    assert steps > 500  # (consolidated to 1 % of p0, it was not at rest yet)
     held = copy.deepcopy(cell)
     held.set_reference()
-    held.sim.run(2000)   # still under servo at p0 on every axis
-    assert np.max(np.abs(held.strains())) < 2e-7   # 1e-3 of the test's strain
+    held.sim.run(2000)  # still under servo at p0 on every axis
+    assert np.max(np.abs(held.strains())) < 2e-7  # 1e-3 of the test's strain
 
 
 @pytest.mark.parametrize("axis", [2, 0])

@@ -13,7 +13,9 @@ from femdem.dem.walls import Wall, register_kind
 class Sphere(Wall):
     """A sphere of ``radius`` (m) about ``center``; the particles inside (default) or outside."""
 
-    def __init__(self, center, radius, inside=True, velocity=(0, 0, 0), material=None, name=None, gap=0.0):
+    def __init__(
+        self, center, radius, inside=True, velocity=(0, 0, 0), material=None, name=None, gap=0.0
+    ):
         super().__init__(velocity, material, name, gap)
         self.center = np.asarray(center, float).copy()
         self.radius = float(radius)

@@ -27,6 +27,13 @@ def falling_grains(**options):
     rng = np.random.default_rng(2)
     x[:, :2] += rng.uniform(-0.1, 0.1, (len(x), 2)) * d
     law = LinearLaw(kn=1e4, mu=0.3)
-    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([-d, 0, 0], [1, 0, 0]), Plane([4.2 * d, 0, 0], [-1, 0, 0]),
-             Plane([0, -d, 0], [0, 1, 0]), Plane([0, 4.2 * d, 0], [0, -1, 0])]
-    return Simulation(Particles(x, 0.5 * d, density=2500.0), law, walls, gravity=(0, 0, -9.81), **options)
+    walls = [
+        Plane([0, 0, 0], [0, 0, 1]),
+        Plane([-d, 0, 0], [1, 0, 0]),
+        Plane([4.2 * d, 0, 0], [-1, 0, 0]),
+        Plane([0, -d, 0], [0, 1, 0]),
+        Plane([0, 4.2 * d, 0], [0, -1, 0]),
+    ]
+    return Simulation(
+        Particles(x, 0.5 * d, density=2500.0), law, walls, gravity=(0, 0, -9.81), **options
+    )

@@ -28,7 +28,8 @@ What a law declares beside them, so that the engine has no law-specific branches
   written with ``write_pair_record``), i's side summed over its row into ``fi``, ``ti``,
   ``nci`` (``write_row_sums``, for every particle of the chunk); the base class gives the
   shared one (``kernels.pair_forces`` around ``pair_force``); a law with pair moments brings
-  its own (the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``, whose ``pair_force`` then serves the particle-wall contacts);
+  its own (the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``, whose ``pair_force`` then
+  serves the particle-wall contacts);
 - ``output_slots``: the named per-chunk outputs its kernel fills (``kernels.OUTPUT_SLOTS``;
   the others stay zero);
 - ``pair_events``: whether the kernel flags pairs in ``events`` (then counted in the

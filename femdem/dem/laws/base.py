@@ -60,7 +60,8 @@ class LawState:
     pairs in ``sim.events`` (``when``: that step's start time, s). This default keeps nothing
     and has no bonds."""
 
-    events = ()   # one tuple per event: time (s), original ids i and j, contact point (m, 3 values), mode
+    # one tuple per event: time (s), original ids i and j, contact point (m, 3 values), mode
+    events = ()
 
     def __init__(self, law, sim):
         self.law = law
@@ -78,7 +79,7 @@ class LawState:
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state.pop("_sim")   # (the Simulation links it again when it is unpickled)
+        state.pop("_sim")  # (the Simulation links it again when it is unpickled)
         return state
 
     def permuted(self, order):
@@ -88,8 +89,10 @@ class LawState:
         pass
 
     def install_bonds(self, pairs):
-        raise InputError(f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
-                         "use femdem.dem.BondDamageLaw.")
+        raise InputError(
+            f"Simulation.install_bonds: the contact law '{self.law.name}' has no bonds; "
+            "use femdem.dem.BondDamageLaw."
+        )
 
     def intact_bonds(self):
         return 0
@@ -118,10 +121,13 @@ class LawState:
 def event_table(ev):
     """Events (tuples: time (s), original ids i and j, contact point (m, 3 values), mode) as a
     dict of arrays time, id_i, id_j, x ((k, 3)) and mode."""
-    return {"time": np.array([e[0] for e in ev], float), "id_i": np.array([e[1] for e in ev], np.int64),
-            "id_j": np.array([e[2] for e in ev], np.int64),
-            "x": np.array([e[3:6] for e in ev], float).reshape(-1, 3),
-            "mode": np.array([e[6] for e in ev], dtype=object)}
+    return {
+        "time": np.array([e[0] for e in ev], float),
+        "id_i": np.array([e[1] for e in ev], np.int64),
+        "id_j": np.array([e[2] for e in ev], np.int64),
+        "x": np.array([e[3:6] for e in ev], float).reshape(-1, 3),
+        "mode": np.array([e[6] for e in ev], dtype=object),
+    }
 
 
 @njit(cache=True, inline="always")
@@ -182,7 +188,9 @@ def tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt):
         if kt > 0.0:
             # energy taken by the spring (mean force), less the change of its stored energy
             taken = -0.5 * ((s0 + t0) * du0 + (s1 + t1) * du1 + (s2 + t2) * du2)
-            d_spring = taken - 0.5 * ((t0 * t0 + t1 * t1 + t2 * t2) - (s0 * s0 + s1 * s1 + s2 * s2)) / kt
+            d_spring = (
+                taken - 0.5 * ((t0 * t0 + t1 * t1 + t2 * t2) - (s0 * s0 + s1 * s1 + s2 * s2)) / kt
+            )
     hist[k, 0] = t0
     hist[k, 1] = t1
     hist[k, 2] = t2

@@ -116,8 +116,15 @@ class HertzMindlinLaw(ContactLaw):
         self.e = in_range("HertzMindlinLaw", "restitution", kw.get("restitution", 1.0), 0.0, 1.0)
         dref = positive("HertzMindlinLaw", "ref_overlap", kw.get("ref_overlap", 0.01))
         self.alpha = alpha_from_restitution(self.e)
-        self.params = np.array([_estar(self.E, self.nu, self.E, self.nu), _gstar(self.E, self.nu, self.E, self.nu),
-                                self.mu, self.alpha, dref])
+        self.params = np.array(
+            [
+                _estar(self.E, self.nu, self.E, self.nu),
+                _gstar(self.E, self.nu, self.E, self.nu),
+                self.mu,
+                self.alpha,
+                dref,
+            ]
+        )
         self.kw = dict(kw)
         self.pair_force = _hertz_pair_force
         self.pair_stiffness = _hertz_pair_stiffness
@@ -172,6 +179,8 @@ def _hertz_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1
     c_n = p[_ALPHA] * math.sqrt(meff * K) * delta**0.25
     fn = max(fel - c_n * vn, 0.0)  # no tension: friction then equals mu times the normal impulse
     kt = 8.0 * p[_GSTAR] * math.sqrt(rs * delta)
-    f0, f1, f2, d_t, e_t = tangential_spring(hist, k, kt, 0.0, p[_MU] * max(fn, 0.0), vt0, vt1, vt2, n0, n1, n2, dt)
+    f0, f1, f2, d_t, e_t = tangential_spring(
+        hist, k, kt, 0.0, p[_MU] * max(fn, 0.0), vt0, vt1, vt2, n0, n1, n2, dt
+    )
     e = 0.4 * fel * delta + e_t
     return fn, f0, f1, f2, e, (fel - fn) * vn * dt, d_t

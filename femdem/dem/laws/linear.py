@@ -84,11 +84,13 @@ class LinearLaw(ContactLaw):
         if "restitution" in kw and ("gamma_n" in kw or "gamma_t" in kw):
             raise InputError("LinearLaw: give 'restitution' or 'gamma_n'/'gamma_t', not both.")
         if "restitution" in kw:
-            p[P_BETA] = beta_from_restitution(in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0))
+            p[P_BETA] = beta_from_restitution(
+                in_range("LinearLaw", "restitution", kw["restitution"], 0.0, 1.0)
+            )
         p[P_GN] = positive("LinearLaw", "gamma_n", kw.get("gamma_n", 0.0), allow_zero=True)
         p[P_GT] = positive("LinearLaw", "gamma_t", kw.get("gamma_t", 0.0), allow_zero=True)
         p[P_GA] = positive("LinearLaw", "g_a", kw.get("g_a", 0.0), allow_zero=True)
-        self.interaction_range = float(p[P_GA])   # the list pays for g_a only when it is set
+        self.interaction_range = float(p[P_GA])  # the list pays for g_a only when it is set
         self.params = p
         self.kw = dict(kw)
         self.pair_force = linear_pair_force
@@ -138,7 +140,7 @@ def _linear_pair_stiffness(p, Ri, Rj, delta):
 @njit(cache=True, inline="always")
 def linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k):
     ga = p[P_GA]
-    delta = delta + ga   # far field: the spring starts at gap = g_a
+    delta = delta + ga  # far field: the spring starts at gap = g_a
     if delta <= 0.0:
         hist[k, 0] = 0.0
         hist[k, 1] = 0.0
@@ -154,7 +156,7 @@ def linear_pair_force(p, Ri, Rj, inv_mi, inv_mj, delta, n0, n1, n2, vn, vt0, vt1
     c_t = p[P_GT] * meff
     fn = kn * delta - c_n * vn
     if ga > 0.0 and fn < 0.0:
-        fn = 0.0   # the far field never pulls
+        fn = 0.0  # the far field never pulls
     mu_fn = p[P_MU] * max(fn, 0.0)
     f0, f1, f2, d_t, e_t = tangential_spring(hist, k, kt, c_t, mu_fn, vt0, vt1, vt2, n0, n1, n2, dt)
     e = 0.5 * kn * delta * delta + e_t

@@ -45,14 +45,59 @@ from ...errors import positive
 # inverses, softening lengths), then derived per-bond values (``set_geometry``): compliances
 # 1/kn, 1/ks, R̄^2/kb and of the twist, M̆'s growth per rotation kb/R̄, the inverse strengths
 # 1/N̄ (tension, compression), 1/V̄, 1/M̄ (1/N). The elastic step then divides by nothing.
-(P_KN, P_KS, P_KB, P_A, P_I, P_RB, P_ST, P_SC, P_C, P_UCT, P_UCC, P_UCS, P_THC, P_IST, P_ISC, P_IC,
- P_CN, P_CS, P_CB, P_CT, P_KB_RB, P_INT, P_INC, P_IV, P_IM, N_P) = range(26)
+(
+    P_KN,
+    P_KS,
+    P_KB,
+    P_A,
+    P_I,
+    P_RB,
+    P_ST,
+    P_SC,
+    P_C,
+    P_UCT,
+    P_UCC,
+    P_UCS,
+    P_THC,
+    P_IST,
+    P_ISC,
+    P_IC,
+    P_CN,
+    P_CS,
+    P_CB,
+    P_CT,
+    P_KB_RB,
+    P_INT,
+    P_INC,
+    P_IV,
+    P_IM,
+    N_P,
+) = range(26)
 # state layout: effective forces Ne, Ve(3), M̆e(3); accumulated damage measures; D; plastic
 # displacements u_n^p, u_s^p(3), theta_b^p(3) (vectors: global components)
-(S_N, S_V0, S_V1, S_V2, S_M0, S_M1, S_M2, S_KN, S_KS, S_KB, S_D, S_UNP, S_USP0, S_USP1, S_USP2,
- S_THP0, S_THP1, S_THP2, N_S) = range(19)
+(
+    S_N,
+    S_V0,
+    S_V1,
+    S_V2,
+    S_M0,
+    S_M1,
+    S_M2,
+    S_KN,
+    S_KS,
+    S_KB,
+    S_D,
+    S_UNP,
+    S_USP0,
+    S_USP1,
+    S_USP2,
+    S_THP0,
+    S_THP1,
+    S_THP2,
+    N_S,
+) = range(19)
 D_BREAK = 0.99
-D_FADE = 0.98   # from here to D_BREAK the remaining force fades linearly to zero
+D_FADE = 0.98  # from here to D_BREAK the remaining force fades linearly to zero
 
 
 @njit(cache=True, inline="always")
@@ -65,20 +110,48 @@ def degradation(D):
     return (1.0 - D_FADE) * (D_BREAK - D) / (D_BREAK - D_FADE)
 
 
-def bond_params(R1, R2, E_bond, kappa_bond, sigma_t, sigma_c, cohesion, u_c, theta_c, lam=1.0,
-                u_c_compression=None, u_c_shear=None):
+def bond_params(
+    R1,
+    R2,
+    E_bond,
+    kappa_bond,
+    sigma_t,
+    sigma_c,
+    cohesion,
+    u_c,
+    theta_c,
+    lam=1.0,
+    u_c_compression=None,
+    u_c_shear=None,
+):
     """Parameters of the bond between radii R1, R2 (m): R̄ = lam min(R1, R2), A = pi R̄^2,
     I = pi R̄^4 / 4; k̄n = E_bond / (R1 + R2) per area, k̄s = k̄n / kappa_bond, bending
     k_b0 = k̄n I. Strengths in Pa, softening lengths in m (u_c for tension and, unless given,
     compression and shear), theta_c in rad."""
-    for name, val in [("R1", R1), ("R2", R2), ("E_bond", E_bond), ("kappa_bond", kappa_bond),
-                      ("sigma_t", sigma_t), ("sigma_c", sigma_c), ("cohesion", cohesion), ("u_c", u_c),
-                      ("theta_c", theta_c), ("lam", lam)]:
+    for name, val in [
+        ("R1", R1),
+        ("R2", R2),
+        ("E_bond", E_bond),
+        ("kappa_bond", kappa_bond),
+        ("sigma_t", sigma_t),
+        ("sigma_c", sigma_c),
+        ("cohesion", cohesion),
+        ("u_c", u_c),
+        ("theta_c", theta_c),
+        ("lam", lam),
+    ]:
         positive("bond_params", name, val)
     p = np.zeros(N_P)
-    set_material(p, sigma_t, sigma_c, cohesion, u_c,
-                 positive("bond_params", "u_c_compression", u_c_compression) if u_c_compression else u_c,
-                 positive("bond_params", "u_c_shear", u_c_shear) if u_c_shear else u_c, theta_c)
+    set_material(
+        p,
+        sigma_t,
+        sigma_c,
+        cohesion,
+        u_c,
+        positive("bond_params", "u_c_compression", u_c_compression) if u_c_compression else u_c,
+        positive("bond_params", "u_c_shear", u_c_shear) if u_c_shear else u_c,
+        theta_c,
+    )
     set_geometry(p, R1, R2, E_bond, kappa_bond, lam)
     return p
 
@@ -104,11 +177,11 @@ def set_geometry(p, R1, R2, E_bond, kappa_bond, lam):
     inv_a = cn * kna
     p[P_KN], p[P_KS], p[P_KB] = kn, kn / kappa_bond, 0.25 * kn * rb * rb
     p[P_A], p[P_I], p[P_RB] = A, 0.25 * A * rb * rb, rb
-    p[P_CN], p[P_CS], p[P_CB] = cn, kappa_bond * cn, 4.0 * cn    # R̄^2 / kb = 4 / kn
-    p[P_CT] = 2.0 * math.pi * kappa_bond * cn * inv_a            # 1 / (ks R̄^2 / 2)
+    p[P_CN], p[P_CS], p[P_CB] = cn, kappa_bond * cn, 4.0 * cn  # R̄^2 / kb = 4 / kn
+    p[P_CT] = 2.0 * math.pi * kappa_bond * cn * inv_a  # 1 / (ks R̄^2 / 2)
     p[P_KB_RB] = 0.25 * kn * rb
     p[P_INT], p[P_INC], p[P_IV] = inv_a * p[P_IST], inv_a * p[P_ISC], inv_a * p[P_IC]
-    p[P_IM] = 4.0 * inv_a * p[P_IST]                              # R̄^2 / (sigma_t I)
+    p[P_IM] = 4.0 * inv_a * p[P_IST]  # R̄^2 / (sigma_t I)
 
 
 def new_state():
@@ -119,7 +192,7 @@ def new_state():
 @njit(cache=True)
 def _f(n, v, m):
     """Yield function in normalised forces (n signed, v, m >= 0); +inf outside |n| < 1."""
-    q = (1.0 - n) * (1.0 + n)   # 1 - n^2 without its cancellation near |n| = 1
+    q = (1.0 - n) * (1.0 + n)  # 1 - n^2 without its cancellation near |n| = 1
     if q <= 0.0:
         return np.inf
     return m**1.001 + v**4 / q - q
@@ -162,7 +235,7 @@ def _project(nt, vt, mt, cn, cv, cm):
     if vt == 0.0 and mt == 0.0:
         # pure normal force: the radial return is the closest point
         return _radial(nt, vt, mt) * nt, 0.0, 0.0, True
-    a = _radial(nt, vt, mt, 1e-6)   # a start for Newton; the fallback below takes it to roundoff
+    a = _radial(nt, vt, mt, 1e-6)  # a start for Newton; the fallback below takes it to roundoff
     n, v, m, dl = a * nt, a * vt, a * mt, 0.0
     free_v = vt > 0.0
     free_m = mt > 0.0
@@ -177,13 +250,17 @@ def _project(nt, vt, mt, cn, cv, cm):
         fnn = 2.0 + 2.0 * v**4 / (q * q) + 8.0 * n * n * v**4 / q**3
         fnv = 8.0 * n * v**3 / (q * q)
         fvv = 12.0 * v * v / q
-        fmm = 1.001 * 0.001 * m ** -0.999 if m > 0.0 else 0.0
+        fmm = 1.001 * 0.001 * m**-0.999 if m > 0.0 else 0.0
         r0 = n - nt + cn * dl * fn
         r1 = v - vt + cv * dl * fv if free_v else v
         r2 = m - mt + cm * dl * fm if free_m else m
         r3 = _f(n, v, m)
-        if abs(r3) < 1e-12 and abs(r0) < 1e-14 + 1e-12 * abs(nt) and abs(r1) < 1e-14 + 1e-12 * vt \
-                and abs(r2) < 1e-14 + 1e-12 * mt:
+        if (
+            abs(r3) < 1e-12
+            and abs(r0) < 1e-14 + 1e-12 * abs(nt)
+            and abs(r1) < 1e-14 + 1e-12 * vt
+            and abs(r2) < 1e-14 + 1e-12 * mt
+        ):
             if _corner_holds(mt, cm, dl, free_m, released):
                 return n, v, m, True
             free_m, released, m = True, True, _released_m(mt, cm, dl)
@@ -228,8 +305,12 @@ def _project(nt, vt, mt, cn, cv, cm):
                 break
             step *= 0.5
         n1, v1, m1 = n + step * dx0, v + step * dx1, m + step * dx2
-        if abs(r3) < 1e-12 and abs(n1 - n) <= 1e-15 * abs(n) and abs(v1 - v) <= 1e-15 * v \
-                and abs(m1 - m) <= 1e-15 * m:
+        if (
+            abs(r3) < 1e-12
+            and abs(n1 - n) <= 1e-15 * abs(n)
+            and abs(v1 - v) <= 1e-15 * v
+            and abs(m1 - m) <= 1e-15 * m
+        ):
             # the step no longer moves the point: converged to roundoff (near the tips |n| = 1
             # the residuals of the forces cannot reach their tolerance, as q = 1 - n^2 has
             # only the few digits of n that differ from 1)
@@ -255,7 +336,18 @@ def _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     Mt1 = s[S_M1] + kb_rb * dth1
     Mt2 = s[S_M2] + kb_rb * dth2
     Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
-    return Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, p[P_C] * p[P_A], 0.25 * p[P_ST] * p[P_A]   # M̄ = sigma_t I / R̄^2
+    return (
+        Nt,
+        Vt0,
+        Vt1,
+        Vt2,
+        Mt0,
+        Mt1,
+        Mt2,
+        Nb,
+        p[P_C] * p[P_A],
+        0.25 * p[P_ST] * p[P_A],
+    )  # M̄ = sigma_t I / R̄^2
 
 
 @njit(cache=True, inline="always")
@@ -276,7 +368,9 @@ def _flow(p, s, dunp, dusp0, dusp1, dusp2, dthp0, dthp1, dthp2):
 
 
 @njit(cache=True, inline="always")
-def _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus2, dth0, dth1, dth2):
+def _close_step(
+    p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus2, dth0, dth1, dth2
+):
     """Store the step's effective forces in ``s`` (which still holds the old ones; D0: the
     damage before the step) and return (N, V0, V1, V2, M0, M1, M2 handed on, D, dissipated J,
     stored J). The dissipation is the work of the mean of the old and new forces on the
@@ -287,16 +381,41 @@ def _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus
     g0 = degradation(D0)
     N0, V0o, V1o, V2o = g0 * s[S_N], g0 * s[S_V0], g0 * s[S_V1], g0 * s[S_V2]
     M0o, M1o, M2o = g0 * s[S_M0], g0 * s[S_M1], g0 * s[S_M2]
-    E0 = 0.5 * g0 * (s[S_N]**2 * cn + (s[S_V0]**2 + s[S_V1]**2 + s[S_V2]**2) * cs
-                     + (s[S_M0]**2 + s[S_M1]**2 + s[S_M2]**2) * cb)
+    E0 = (
+        0.5
+        * g0
+        * (
+            s[S_N] ** 2 * cn
+            + (s[S_V0] ** 2 + s[S_V1] ** 2 + s[S_V2] ** 2) * cs
+            + (s[S_M0] ** 2 + s[S_M1] ** 2 + s[S_M2] ** 2) * cb
+        )
+    )
     s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2
     D = s[S_D]
-    psi = 0.5 * (Ne**2 * cn + (Ve0**2 + Ve1**2 + Ve2**2) * cs + (Me0**2 + Me1**2 + Me2**2) * cb)   # undamaged
+    psi = 0.5 * (
+        Ne**2 * cn + (Ve0**2 + Ve1**2 + Ve2**2) * cs + (Me0**2 + Me1**2 + Me2**2) * cb
+    )  # undamaged
     g = degradation(D)
-    work = 0.5 * ((N0 + g * Ne) * dun + (V0o + g * Ve0) * dus0 + (V1o + g * Ve1) * dus1 + (V2o + g * Ve2) * dus2
-                  + ((M0o + g * Me0) * dth0 + (M1o + g * Me1) * dth1 + (M2o + g * Me2) * dth2) * rb)
+    work = 0.5 * (
+        (N0 + g * Ne) * dun
+        + (V0o + g * Ve0) * dus0
+        + (V1o + g * Ve1) * dus1
+        + (V2o + g * Ve2) * dus2
+        + ((M0o + g * Me0) * dth0 + (M1o + g * Me1) * dth1 + (M2o + g * Me2) * dth2) * rb
+    )
     diss = work - (g * psi - E0)
-    return g * Ne, g * Ve0, g * Ve1, g * Ve2, g * Me0 * rb, g * Me1 * rb, g * Me2 * rb, D, diss, g * psi
+    return (
+        g * Ne,
+        g * Ve0,
+        g * Ve1,
+        g * Ve2,
+        g * Me0 * rb,
+        g * Me1 * rb,
+        g * Me2 * rb,
+        D,
+        diss,
+        g * psi,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -310,9 +429,11 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     if s[S_D] > D_BREAK:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s[S_D], -1.0, 0.0, True, 0.0
     D0 = s[S_D]
-    kn, ks, kbr = p[P_KN], p[P_KS], 0.25 * p[P_KN]   # N/m; kbr = kb / R̄^2: M̆ per (R̄ theta)
+    kn, ks, kbr = p[P_KN], p[P_KS], 0.25 * p[P_KN]  # N/m; kbr = kb / R̄^2: M̆ per (R̄ theta)
     rb = p[P_RB]
-    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
+    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(
+        p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2
+    )
     nt = Nt * (p[P_INT] if Nt >= 0.0 else p[P_INC])
     vt2 = Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2
     mt2 = Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2
@@ -341,21 +462,57 @@ def bond_update(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         Ve0, Ve1, Ve2, Me0, Me1, Me2 = sv * Vt0, sv * Vt1, sv * Vt2, sm * Mt0, sm * Mt1, sm * Mt2
         # plastic increments from the force the return took away
         cth = rb / p[P_KB]
-        _flow(p, s, (Nt - Ne) / kn, (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks, (Vt2 - Ve2) / ks,
-              (Mt0 - Me0) * cth, (Mt1 - Me1) * cth, (Mt2 - Me2) * cth)
-        fval = _f(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
-                  math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb)
+        _flow(
+            p,
+            s,
+            (Nt - Ne) / kn,
+            (Vt0 - Ve0) / ks,
+            (Vt1 - Ve1) / ks,
+            (Vt2 - Ve2) / ks,
+            (Mt0 - Me0) * cth,
+            (Mt1 - Me1) * cth,
+            (Mt2 - Me2) * cth,
+        )
+        fval = _f(
+            Ne / Nb,
+            math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
+            math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb,
+        )
     else:
         # elastic: the trapezoid work equals the change of stored energy exactly (D is
         # unchanged), so nothing is dissipated and the sums are not needed
-        s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2
+        s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = (
+            Nt,
+            Vt0,
+            Vt1,
+            Vt2,
+            Mt0,
+            Mt1,
+            Mt2,
+        )
         g = degradation(D0)
-        psi = 0.5 * (Nt * Nt * p[P_CN] + (Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * p[P_CS]
-                     + (Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_CB])
-        return (g * Nt, g * Vt0, g * Vt1, g * Vt2, g * Mt0 * rb, g * Mt1 * rb, g * Mt2 * rb, D0, fval, 0.0, True,
-                g * psi)
-    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2,
-                                                             dun, dus0, dus1, dus2, dth0, dth1, dth2)
+        psi = 0.5 * (
+            Nt * Nt * p[P_CN]
+            + (Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2) * p[P_CS]
+            + (Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2) * p[P_CB]
+        )
+        return (
+            g * Nt,
+            g * Vt0,
+            g * Vt1,
+            g * Vt2,
+            g * Mt0 * rb,
+            g * Mt1 * rb,
+            g * Mt2 * rb,
+            D0,
+            fval,
+            0.0,
+            True,
+            g * psi,
+        )
+    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(
+        p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus2, dth0, dth1, dth2
+    )
     return N, V0, V1, V2, M0, M1, M2, D, fval, diss, converged, stored
 
 
@@ -394,9 +551,11 @@ def bond_update_authors(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     D0 = s[S_D]
     rb = p[P_RB]
     kn, ks = p[P_KN], p[P_KS]
-    V_old = math.sqrt(s[S_V0]**2 + s[S_V1]**2 + s[S_V2]**2)
-    M_old = math.sqrt(s[S_M0]**2 + s[S_M1]**2 + s[S_M2]**2)
-    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2)
+    V_old = math.sqrt(s[S_V0] ** 2 + s[S_V1] ** 2 + s[S_V2] ** 2)
+    M_old = math.sqrt(s[S_M0] ** 2 + s[S_M1] ** 2 + s[S_M2] ** 2)
+    Nt, Vt0, Vt1, Vt2, Mt0, Mt1, Mt2, Nb, Vb, Mb = _trial(
+        p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2
+    )
     Vt = math.sqrt(Vt0 * Vt0 + Vt1 * Vt1 + Vt2 * Vt2)
     Mt = math.sqrt(Mt0 * Mt0 + Mt1 * Mt1 + Mt2 * Mt2)
     fval = _f(Nt / Nb, Vt / Vb, Mt / Mb)
@@ -407,9 +566,9 @@ def bond_update_authors(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         n = max(-0.999999, min(0.999999, Nt / Nb))
         v, m = Vt / Vb, Mt / Mb
         q = 1.0 - n * n
-        fn = (2.0 * n + 2.0 * n * v**4 / (q * q)) / Nb    # df/dN, 1/N
-        fv = 4.0 * v**3 / q / Vb                           # df/dV
-        fm = 1.001 * m**0.001 / Mb if m > 0.0 else 0.0     # df/dM̃
+        fn = (2.0 * n + 2.0 * n * v**4 / (q * q)) / Nb  # df/dN, 1/N
+        fv = 4.0 * v**3 / q / Vb  # df/dV
+        fm = 1.001 * m**0.001 / Mb if m > 0.0 else 0.0  # df/dM̃
         if not math.isfinite(fval):
             fval = _f_held(Nt / Nb, v, m)
         # damage's term: df/dD of the damaged forces (-Ne, -Ve, -M̃e) times the growth of D
@@ -421,7 +580,7 @@ def bond_update_authors(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         dlam = -fval / denom if denom < 0.0 else 0.0
         dlam = max(dlam, 0.0)
         dunp = 0.0
-        if Nt != 0.0 and dun * Nt > 0.0:       # loading in the direction of N
+        if Nt != 0.0 and dun * Nt > 0.0:  # loading in the direction of N
             dunp = math.copysign(min(dlam * abs(fn), abs(dun)), Nt)
         dus = math.sqrt(dus0 * dus0 + dus1 * dus1 + dus2 * dus2)
         dusp = min(dlam * fv, dus) if Vt > V_old else 0.0
@@ -432,11 +591,24 @@ def bond_update_authors(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         sm = max(Mt - p[P_KB] / rb * dthp, 0.0) / Mt if Mt > 0.0 else 0.0
         Ve0, Ve1, Ve2, Me0, Me1, Me2 = sv * Vt0, sv * Vt1, sv * Vt2, sm * Mt0, sm * Mt1, sm * Mt2
         cth = rb / p[P_KB]
-        _flow(p, s, dunp, (Vt0 - Ve0) / ks, (Vt1 - Ve1) / ks, (Vt2 - Ve2) / ks,
-              (Mt0 - Me0) * cth, (Mt1 - Me1) * cth, (Mt2 - Me2) * cth)
+        _flow(
+            p,
+            s,
+            dunp,
+            (Vt0 - Ve0) / ks,
+            (Vt1 - Ve1) / ks,
+            (Vt2 - Ve2) / ks,
+            (Mt0 - Me0) * cth,
+            (Mt1 - Me1) * cth,
+            (Mt2 - Me2) * cth,
+        )
         Nb = (p[P_ST] if Ne >= 0.0 else p[P_SC]) * p[P_A]
-        fval = _f_held(Ne / Nb, math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
-                       math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb)
-    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2,
-                                                             dun, dus0, dus1, dus2, dth0, dth1, dth2)
+        fval = _f_held(
+            Ne / Nb,
+            math.sqrt(Ve0 * Ve0 + Ve1 * Ve1 + Ve2 * Ve2) / Vb,
+            math.sqrt(Me0 * Me0 + Me1 * Me1 + Me2 * Me2) / Mb,
+        )
+    N, V0, V1, V2, M0, M1, M2, D, diss, stored = _close_step(
+        p, s, D0, Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2, dun, dus0, dus1, dus2, dth0, dth1, dth2
+    )
     return N, V0, V1, V2, M0, M1, M2, D, fval, diss, True, stored

@@ -35,8 +35,8 @@ class BondBook(LawState):
     def permuted(self, order):
         self.count = self.count[order]
 
-    def grain_fields(self):   # (a grain's count moves with it between ranks)
-        return {"bond_count": self.count[:self.sim.domain.owned_rows()]}
+    def grain_fields(self):  # (a grain's count moves with it between ranks)
+        return {"bond_count": self.count[: self.sim.domain.owned_rows()]}
 
     def take_grain_fields(self, fields):
         self.count = np.ascontiguousarray(fields["bond_count"], np.int64)
@@ -45,21 +45,32 @@ class BondBook(LawState):
         sim, law = self.sim, self.law
         p, n = sim.p, sim.domain.owned_rows()
         pairs = np.asarray(sim.domain.from_root(pairs), np.int64).reshape(-1, 2)
-        if pairs.size and (pairs.min() < 0 or pairs.max() >= sim.domain.scene_size() or np.any(pairs[:, 0] == pairs[:, 1])):
-            raise InputError("Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 per row.")
+        if pairs.size and (
+            pairs.min() < 0
+            or pairs.max() >= sim.domain.scene_size()
+            or np.any(pairs[:, 0] == pairs[:, 1])
+        ):
+            raise InputError(
+                "Simulation.install_bonds: 'pairs' must hold two different particle ids in 0..n-1 "
+                "per row."
+            )
         ij = sim.domain.rows_of_ids(pairs)
         i, j = ij.min(axis=1), ij.max(axis=1)
         # listed here: both grains here and the first owned (a ghost comes after the owned rows)
         here = np.flatnonzero((i >= 0) & (i < n))
         ks = np.full(len(pairs), -1, np.int64)
         ks[here] = _entries(sim.row_start, sim.nbr, i[here], j[here])
-        far = np.flatnonzero(sim.domain.sum((ks >= 0).astype(np.int64)) == 0)   # listed on no rank
-        ks = np.unique(ks[ks >= 0])   # a pair given twice is one bond
+        far = np.flatnonzero(sim.domain.sum((ks >= 0).astype(np.int64)) == 0)  # listed on no rank
+        ks = np.unique(ks[ks >= 0])  # a pair given twice is one bond
         if far.size:
             a, b = pairs[far[0]]
-            raise InputError(f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are beyond "
-                             f"the law's reach {sim.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart than g_b.")
-        sim.hist[:, law.bond_slot] = 0.0   # installing replaces any earlier bonds
+            raise InputError(
+                f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are "
+                "beyond "
+                f"the law's reach {sim.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart "
+                "than g_b."
+            )
+        sim.hist[:, law.bond_slot] = 0.0  # installing replaces any earlier bonds
         sim.hist[ks] = 0.0
         sim.hist[ks, law.bond_slot] = 1.0
         rows = np.searchsorted(sim.row_start, ks, side="right") - 1
@@ -76,12 +87,14 @@ class BondBook(LawState):
 
     def intact_bonds(self):
         sim = self.sim
-        return int(sim.domain.sum(int(self.count[:sim.domain.owned_rows()].sum()))) // 2
+        return int(sim.domain.sum(int(self.count[: sim.domain.owned_rows()].sum()))) // 2
 
     def bonded_pairs(self):
         sim = self.sim
         ks = np.flatnonzero(sim.hist[:, self.law.bond_slot] == 1.0)
-        return np.c_[np.searchsorted(sim.row_start, ks, side="right") - 1, sim.nbr[ks]].astype(np.int64)
+        return np.c_[np.searchsorted(sim.row_start, ks, side="right") - 1, sim.nbr[ks]].astype(
+            np.int64
+        )
 
     def broken_bonds(self):
         return event_table(self.sim.domain.gather_events(self.events))

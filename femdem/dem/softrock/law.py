@@ -78,15 +78,29 @@ from .bonds import BondBook
 from .calibration import SoftRock
 
 # parameter layout: the linear law's 8 values, then the bond material
-(_E_BOND, _KAPPA_BOND, _ST, _SC, _C, _UCT, _UCC, _UCS, _THC, _LAM, _BOND_REACH, _ON_DAMAGE, _AUTHORS,
- N_PARAMS) = range(8, 22)
+(
+    _E_BOND,
+    _KAPPA_BOND,
+    _ST,
+    _SC,
+    _C,
+    _UCT,
+    _UCC,
+    _UCS,
+    _THC,
+    _LAM,
+    _BOND_REACH,
+    _ON_DAMAGE,
+    _AUTHORS,
+    N_PARAMS,
+) = range(8, 22)
 # history layout per list entry
-H_SPRING = 0            # unbonded tangential spring force on j (3), N
-H_BOND = 3              # 1 intact bond, -1 broken bond, 0 never bonded
-H_S = 4                 # bond state (softrock.bond's N_S values: forces and moments global)
-H_T = H_S + B.N_S       # effective twisting moment, N m
-H_OFF = H_T + 1         # handover="damage": the overlap (+ g_a) at switch-on, m; the unbonded
-N_HIST = H_OFF + 1      # normal force counts from it (PFC's incremental linear mode)
+H_SPRING = 0  # unbonded tangential spring force on j (3), N
+H_BOND = 3  # 1 intact bond, -1 broken bond, 0 never bonded
+H_S = 4  # bond state (softrock.bond's N_S values: forces and moments global)
+H_T = H_S + B.N_S  # effective twisting moment, N m
+H_OFF = H_T + 1  # handover="damage": the overlap (+ g_a) at switch-on, m; the unbonded
+N_HIST = H_OFF + 1  # normal force counts from it (PFC's incremental linear mode)
 # broken-bond modes
 MODES = ("tension", "compression", "shear", "bending")
 TENSION, COMPRESSION, SHEAR, BENDING = 1, 2, 3, 4
@@ -121,16 +135,31 @@ class BondDamageLaw(ContactLaw):
 
     name = "bond_damage"
     n_history = N_HIST
-    output_slots = ContactLaw.output_slots + ("dissipated_bond", "events", "intact_bonds", "unconverged", "handover")
-    pair_events = True            # the bonds that broke, by mode (1..4)
-    bond_slot = H_BOND            # per-pair state: 1 bonded, -1 broken, 0 never bonded
-    bond_state_slot = H_S         # first of the bond's N_S state values (softrock.bond)
-    break_modes = MODES           # names of the break modes 1..4 that ``events`` reports
+    output_slots = ContactLaw.output_slots + (
+        "dissipated_bond",
+        "events",
+        "intact_bonds",
+        "unconverged",
+        "handover",
+    )
+    pair_events = True  # the bonds that broke, by mode (1..4)
+    bond_slot = H_BOND  # per-pair state: 1 bonded, -1 broken, 0 never bonded
+    bond_state_slot = H_S  # first of the bond's N_S state values (softrock.bond)
+    break_modes = MODES  # names of the break modes 1..4 that ``events`` reports
     # a bonded pair costs some seven linear ones, so threads pay from a tenth of the linear
     # law's scene size (docs/performance.md: the default pile's jacking)
     parallel_min = 200
     wall_material_keys = LinearLaw.wall_material_keys
-    _keys = ("far_field", "lock_spins", "lam", "u_c_compression", "u_c_shear", "restitution", "handover", "update")
+    _keys = (
+        "far_field",
+        "lock_spins",
+        "lam",
+        "u_c_compression",
+        "u_c_shear",
+        "restitution",
+        "handover",
+        "update",
+    )
 
     def __init__(self, rock=None, **kw):
         check_known("BondDamageLaw", kw.keys(), self._keys)
@@ -140,7 +169,12 @@ class BondDamageLaw(ContactLaw):
         self.rock = rock
         self.lock_spins = bool(kw.get("lock_spins", True))
         far = bool(kw.get("far_field", True))
-        lin = {"E_mod": rock.E_mod, "kappa": rock.kappa, "mu": rock.mu, "g_a": rock.g_a if far else 0.0}
+        lin = {
+            "E_mod": rock.E_mod,
+            "kappa": rock.kappa,
+            "mu": rock.mu,
+            "g_a": rock.g_a if far else 0.0,
+        }
         if "restitution" in kw:
             lin["restitution"] = kw["restitution"]
         self.linear = LinearLaw(**lin)
@@ -155,13 +189,20 @@ class BondDamageLaw(ContactLaw):
         p[_LAM] = positive("BondDamageLaw", "lam", kw.get("lam", 1.0))
         handover = kw.get("handover", "damage")
         if handover not in ("break", "damage"):
-            raise InputError(f"BondDamageLaw: 'handover' must be 'break' (unbonded contact once a bond breaks) or "
-                             f"'damage' (beside a damaged bond, as the authors' PFC model), got {handover!r}.")
+            raise InputError(
+                "BondDamageLaw: 'handover' must be 'break' (unbonded contact once a bond breaks) "
+                "or "
+                f"'damage' (beside a damaged bond, as the authors' PFC model), got {handover!r}."
+            )
         p[_ON_DAMAGE] = 1.0 if handover == "damage" else 0.0
         update = kw.get("update", "closest-point")
         if update not in ("closest-point", "authors"):
-            raise InputError(f"BondDamageLaw: 'update' must be 'closest-point' (the return onto the yield surface, "
-                             f"the default) or 'authors' (the plastic update of the authors' PFC model), got {update!r}.")
+            raise InputError(
+                "BondDamageLaw: 'update' must be 'closest-point' (the return onto the yield "
+                "surface, "
+                "the default) or 'authors' (the plastic update of the authors' PFC model), got "
+                f"{update!r}."
+            )
         p[_AUTHORS] = 1.0 if update == "authors" else 0.0
         self.update = update
         # a bond breaks in tension after about ln(100) u_c of plastic elongation: a bonded
@@ -170,7 +211,7 @@ class BondDamageLaw(ContactLaw):
         self.params = p
         self.interaction_range = float(max(p[P_GA], p[_BOND_REACH]))
         self.kw = dict(kw)
-        self.pair_force = linear_pair_force     # walls: unbonded linear
+        self.pair_force = linear_pair_force  # walls: unbonded linear
         self.pair_stiffness = _bonded_pair_stiffness
         self.pair_springs = _bonded_pair_springs
 
@@ -185,17 +226,21 @@ class BondDamageLaw(ContactLaw):
     @property
     def history_flip(self):
         f = np.ones(N_HIST)
-        f[H_SPRING:H_SPRING + 3] = -1.0
+        f[H_SPRING : H_SPRING + 3] = -1.0
         # the shear force, bending moment and plastic displacements: relative vectors of j on i
         for s in (B.S_V0, B.S_M0, B.S_USP0, B.S_THP0):
-            f[H_S + s:H_S + s + 3] = -1.0
-        return f   # N, damage, u_n^p and the twist keep their sign when i and j swap
+            f[H_S + s : H_S + s + 3] = -1.0
+        return f  # N, damage, u_n^p and the twist keep their sign when i and j swap
 
-    wall_params = LinearLaw.wall_params   # the linear values come first in params
+    wall_params = LinearLaw.wall_params  # the linear values come first in params
 
     def describe(self):
-        return {"law": self.name, **{k: v for k, v in vars(self.rock).items() if k != "psd"}, "update": self.update,
-                **self.kw}
+        return {
+            "law": self.name,
+            **{k: v for k, v in vars(self.rock).items() if k != "psd"},
+            "update": self.update,
+            **self.kw,
+        }
 
 
 @njit(cache=True)
@@ -238,8 +283,28 @@ def bonded_pair_forces(kind="threaded"):
     return bind(_bonded_pair_forces, kind)
 
 
-def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events, reach,
-                        dt, bounds, out):
+def _bonded_pair_forces(
+    p,
+    x,
+    v,
+    w,
+    r,
+    inv_m,
+    share,
+    row_start,
+    nbr,
+    hist,
+    touch,
+    cf,
+    fi,
+    ti,
+    nci,
+    events,
+    reach,
+    dt,
+    bounds,
+    out,
+):
     """Forces and moments of all listed pairs under the soft-rock law; ``cf[k]`` gets the
     force on j (3) and the torque on j (3), ``fi``, ``ti``, ``nci`` each particle's own side
     summed over its row (force, torque, touching pairs). ``events[k]`` is set to the
@@ -267,27 +332,37 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                 dd = d0 * d0 + d1 * d1 + d2 * d2
                 rsum = ri + r[j]
                 cut = rsum + reach
-                if dd == 0.0 or (inv_m[i] == 0.0 and inv_m[j] == 0.0) or (not bonded and dd >= cut * cut):
+                if (
+                    dd == 0.0
+                    or (inv_m[i] == 0.0 and inv_m[j] == 0.0)
+                    or (not bonded and dd >= cut * cut)
+                ):
                     if touch[k]:
                         touch[k] = 0
                         if not bonded:
                             for h in range(hist.shape[1]):
                                 hist[k, h] = 0.0
                     continue
-                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(v, w, i, j, ri, r[j], d0, d1, d2, dd)
+                n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(
+                    v, w, i, j, ri, r[j], d0, d1, d2, dd
+                )
                 vt0 = vr0 - vn * n0
                 vt1 = vr1 - vn * n1
                 vt2 = vr2 - vn * n2
-                M0 = 0.0   # pair moment on i (on j: minus it), N m
+                M0 = 0.0  # pair moment on i (on j: minus it), N m
                 M1 = 0.0
                 M2 = 0.0
                 if bonded:
                     B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
                     rb = pb[B.P_RB]
-                    s = hist[k, H_S:H_S + B.N_S]
+                    s = hist[k, H_S : H_S + B.N_S]
                     # the shear force and bending moment turned onto the current contact plane
-                    s[B.S_V0], s[B.S_V1], s[B.S_V2] = rotate_tangent(s[B.S_V0], s[B.S_V1], s[B.S_V2], n0, n1, n2)
-                    s[B.S_M0], s[B.S_M1], s[B.S_M2] = rotate_tangent(s[B.S_M0], s[B.S_M1], s[B.S_M2], n0, n1, n2)
+                    s[B.S_V0], s[B.S_V1], s[B.S_V2] = rotate_tangent(
+                        s[B.S_V0], s[B.S_V1], s[B.S_V2], n0, n1, n2
+                    )
+                    s[B.S_M0], s[B.S_M1], s[B.S_M2] = rotate_tangent(
+                        s[B.S_M0], s[B.S_M1], s[B.S_M2], n0, n1, n2
+                    )
                     # relative rotation increment of j with respect to i
                     th0 = (w[j, 0] - w[i, 0]) * dt
                     th1 = (w[j, 1] - w[i, 1]) * dt
@@ -299,13 +374,17 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                     D_before = s[B.S_D]
                     g0 = B.degradation(D_before)
                     if p[_AUTHORS] != 0.0:
-                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update_authors(
-                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
+                        Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = (
+                            B.bond_update_authors(
+                                pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2
+                            )
+                        )
                     else:
                         Nf, V0, V1, V2, Mb0, Mb1, Mb2, D, fval, diss, conv, e = B.bond_update(
-                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2)
+                            pb, s, vn * dt, vt0 * dt, vt1 * dt, vt2 * dt, thb0, thb1, thb2
+                        )
                     # elastic twist, degraded with the bond; damage releases its energy
-                    ktw = pb[B.P_KS] * 0.5 * rb * rb   # k̄s 2I = ks_bond * R̄^2 / 2
+                    ktw = pb[B.P_KS] * 0.5 * rb * rb  # k̄s 2I = ks_bond * R̄^2 / 2
                     Te = hist[k, H_T] + ktw * tht
                     hist[k, H_T] = Te
                     g = B.degradation(D)
@@ -327,11 +406,26 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                         first = not (on_damage and D_before > 0.0)
                         if on_damage:
                             if first:
-                                hist[k, H_OFF] = max(delta + p[P_GA], 0.0)   # starts from zero force
+                                hist[k, H_OFF] = max(delta + p[P_GA], 0.0)  # starts from zero force
                             hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + p[P_GA]), 0.0)
                         fu, u0, u1, u2, eu, dnu, dtu = linear_pair_force(
-                            p, ri, r[j], inv_m[i], inv_m[j], delta - hist[k, H_OFF], n0, n1, n2, vn, vt0, vt1, vt2,
-                            dt, hist, k)
+                            p,
+                            ri,
+                            r[j],
+                            inv_m[i],
+                            inv_m[j],
+                            delta - hist[k, H_OFF],
+                            n0,
+                            n1,
+                            n2,
+                            vn,
+                            vt0,
+                            vt1,
+                            vt2,
+                            dt,
+                            hist,
+                            k,
+                        )
                         fn += fu
                         f0 += u0
                         f1 += u1
@@ -373,14 +467,51 @@ def _bonded_pair_forces(p, x, v, w, r, inv_m, share, row_start, nbr, hist, touch
                     edn = 0.0
                 else:
                     off = hist[k, H_OFF]
-                    if off > 0.0:   # an ex-bond under handover="damage": lowered as the pair opens
+                    if off > 0.0:  # an ex-bond under handover="damage": lowered as the pair opens
                         off = max(min(off, delta + p[P_GA]), 0.0)
                         hist[k, H_OFF] = off
                     fn, f0, f1, f2, e, edn, edt = linear_pair_force(
-                        p, ri, r[j], inv_m[i], inv_m[j], delta - off, n0, n1, n2, vn, vt0, vt1, vt2, dt, hist, k)
+                        p,
+                        ri,
+                        r[j],
+                        inv_m[i],
+                        inv_m[j],
+                        delta - off,
+                        n0,
+                        n1,
+                        n2,
+                        vn,
+                        vt0,
+                        vt1,
+                        vt2,
+                        dt,
+                        hist,
+                        k,
+                    )
                 sc = 0.5 * (share[i] + share[j])
-                Fi0, Fi1, Fi2, Ti0, Ti1, Ti2 = write_pair_record(cf, k, sc, fn, f0, f1, f2, n0, n1, n2, ai, aj,
-                                                                 M0, M1, M2, Fi0, Fi1, Fi2, Ti0, Ti1, Ti2)
+                Fi0, Fi1, Fi2, Ti0, Ti1, Ti2 = write_pair_record(
+                    cf,
+                    k,
+                    sc,
+                    fn,
+                    f0,
+                    f1,
+                    f2,
+                    n0,
+                    n1,
+                    n2,
+                    ai,
+                    aj,
+                    M0,
+                    M1,
+                    M2,
+                    Fi0,
+                    Fi1,
+                    Fi2,
+                    Ti0,
+                    Ti1,
+                    Ti2,
+                )
                 nc += 1
                 touch[k] = 1
                 e_strain += sc * e
