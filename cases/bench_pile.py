@@ -37,9 +37,8 @@ from femdem.io.history import History, append_benchmark, write_summary
 from femdem.problems.pile import SMOKE, PileRun, PileScene
 from femdem.timing import PHASES
 
-PAPER = dict(
-    grains=4.3e4, depth=5.0, velocity=1.0
-)  # the paper scene: S = 1, quarter of 3 D x 8 D, 5 D deep
+# the paper scene: S = 1, quarter of 3 D x 8 D, 5 D deep
+PAPER = dict(grains=4.3e4, depth=5.0, velocity=1.0)
 
 case = Case("bench_pile", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 P = case.parser

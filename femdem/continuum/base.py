@@ -53,9 +53,8 @@ class Route:
         )
         self.n_rows = int(self.recv.sum())
         self.source = np.repeat(np.arange(comm.size), self.recv)  # the asking rank of each row
-        self._identity = (
-            comm.size == 1
-        )  # (every point stays, in its order: the stable sort of one rank)
+        # (every point stays, in its order: the stable sort of one rank)
+        self._identity = comm.size == 1
 
     # wall seconds spent in the exchanges of every route (a coupling books them as its exchange)
     seconds = 0.0

@@ -150,9 +150,8 @@ class FEMContinuum(Continuum):
         self.n_owned = imap.size_local
         self.n_nodes = imap.size_local + imap.num_ghosts
         self._parse_bcs(bcs)
-        self._point = fem.Function(
-            self.V
-        )  # nodal point loads (local incl. ghosts, summed on assemble)
+        # nodal point loads (local incl. ghosts, summed on assemble)
+        self._point = fem.Function(self.V)
         # numpy views of the fields' local arrays (dolfinx makes a new view at every .x.array)
         self._u_local, self._v_local, self._point_local = (
             self.u.x.array,
@@ -592,9 +591,8 @@ class FEMContinuum(Continuum):
         if self.damping > 0:
             fdamp = vold.copy()
             fdamp.pointwiseMult(fdamp, self.mass)
-            fdamp.scale(
-                -self.damping
-            )  # explicit on the old velocity: linear, so the tie stays exact
+            # explicit on the old velocity: linear, so the tie stays exact
+            fdamp.scale(-self.damping)
             ku.axpy(-1.0, fdamp)  # carried with the internal force (not external work)
         if tie is not None:
             emb, fn = tie

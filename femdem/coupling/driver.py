@@ -178,11 +178,8 @@ class Coupling:
                 "Coupling: the DEM's step is automatic (dt='auto') and would change under the "
                 "continuum's sub-cycling; fix it first (Simulation.set_dt(None) or a value)."
             )
-        self.sim, self.c, self.overlap = (
-            sim,
-            continuum,
-            overlap,
-        )  # sim: the caller's; the coupling uses the port
+        # sim: the caller's; the coupling uses the port
+        self.sim, self.c, self.overlap = sim, continuum, overlap
         self.port = DEMPort(sim) if self.rank0 or self.spread else EmptyPort()
         self.handshake, self.exchange = handshake, exchange
         self.subtract_initial, self.relaxation = bool(subtract_initial), float(relaxation)
@@ -264,9 +261,8 @@ class Coupling:
         self._lambda = None  # bridging: the last step's multipliers, N
         self._pre = None  # bridging: (Dt, the CG's Jacobi preconditioner)
         self.change = None  # static: the last cycle's change of the shell displacement, m
-        self._carry = np.zeros(
-            (self.X_S.shape[0], 3)
-        )  # bridging: impulse owed to the continuum, N s
+        # bridging: impulse owed to the continuum, N s
+        self._carry = np.zeros((self.X_S.shape[0], 3))
         self.cg_iterations = 0
         self.steps = 0
         self.time = 0.0

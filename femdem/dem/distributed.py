@@ -226,9 +226,8 @@ class DistributedSimulation(Simulation):
         out.time, out.steps = what["time"]
         out.dt_changes, out.unconverged_returns, out.active_pairs, out.outgrown = what["counts"]
         if root:
-            out.law_state.events = list(
-                sim.law_state.events
-            )  # (rank 0 holds the scene's events so far)
+            # (rank 0 holds the scene's events so far)
+            out.law_state.events = list(sim.law_state.events)
         return out
 
     # ------------------------------------------------------------------ the local arrays
@@ -368,9 +367,8 @@ class DistributedSimulation(Simulation):
         a = K.pair_chunks(row_start[: self._n_inner + 1], touch, self.nchunks)
         b = K.pair_chunks(row_start[self._n_inner :], touch, self.nchunks) + self._n_inner
         self._pair_parts = (a, b)
-        self._chunks = np.stack(
-            [np.concatenate([a, b[1:]])] * 2
-        )  # (for the inherited _pair_kernel)
+        # (for the inherited _pair_kernel)
+        self._chunks = np.stack([np.concatenate([a, b[1:]])] * 2)
         self._pair_out = np.zeros((2 * self.nchunks, K.N_OUT))
         self.cf = np.zeros((m, K.N_CF))
         self.events = np.zeros(m if self.law.pair_events else 0, np.uint8)
@@ -499,9 +497,8 @@ class DistributedSimulation(Simulation):
         io, po = self._int_out, self._pair_out
         ns = io.shape[1]
         npo = po.shape[1]
-        sums = np.zeros(
-            ns + npo + 2
-        )  # and two flags: a rank whose grains call for a rebuild, or went non-finite
+        # and two flags: a rank whose grains call for a rebuild, or went non-finite
+        sums = np.zeros(ns + npo + 2)
         rebuild2 = scal[ST.S_REBUILD2]
         tm = {"pairs": 0.0, "exchange": 0.0, "walls": 0.0, "integrate": 0.0, "ledger": 0.0}
         status, done = ST.DONE, 0
@@ -693,9 +690,8 @@ class DistributedSimulation(Simulation):
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
         self.unconverged_returns = int(self._stats[ST.T_UNCONV])
         if done:
-            self._after_pair_events(
-                started
-            )  # (the step's outputs are the scene's sums: every rank books)
+            # (the step's outputs are the scene's sums: every rank books)
+            self._after_pair_events(started)
         self._end_call(status, g, wv, status == ST.REBUILD)
         return done
 

@@ -116,9 +116,8 @@ class SlabDomain(SerialDomain):
         back = self.sim.halo.back(
             np.ascontiguousarray(ghosts, np.float64).reshape(ghosts.shape[0], width)
         )
-        out[self.sim.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(
-            out.dtype
-        )  # (counts below 2**53 are exact)
+        # (counts below 2**53 are exact)
+        out[self.sim.halo.sent] += back.reshape((-1,) + per_row.shape[1:]).astype(out.dtype)
         return out
 
     def to_ghosts(self, owned):

@@ -7,9 +7,8 @@ from ..errors import InputError, finite_array
 # Per-particle flags (bit field, uint8).
 FIXED = np.uint8(1)  # does not move; infinite mass for contacts
 SPIN_LOCKED = np.uint8(2)  # spin held at zero
-DRIVEN = np.uint8(
-    4
-)  # velocity prescribed from outside (e.g. by the continuum); forces do not move it
+# velocity prescribed from outside (e.g. by the continuum); forces do not move it
+DRIVEN = np.uint8(4)
 
 
 class Particles:
@@ -82,12 +81,10 @@ class Particles:
         self.t = np.zeros((n, 3))  # total torque of the last step, N m
         self.ncontact = np.zeros(n, np.int32)
         self.ids = np.arange(n, dtype=np.int64)
-        self.share = np.ones(
-            n
-        )  # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
-        self.f_ext = np.zeros(
-            (n, 3)
-        )  # applied external force, N (kept between steps; its work is in the ledger)
+        # DEM share of mass and contacts (1 - w in a bridging shell, else 1)
+        self.share = np.ones(n)
+        # applied external force, N (kept between steps; its work is in the ledger)
+        self.f_ext = np.zeros((n, 3))
 
     # Every per-particle array, so that permute() cannot forget one.
     FIELDS = (

@@ -38,6 +38,7 @@ def step_bytes(sim):
     p = sim.p
     n = max(p.n, 1)
     vec = 24  # one 3-vector of float64
+    # flags, count, reverse row start; writes x, v, w
     per_particle = (
         3 * vec
         + 3 * 8
@@ -50,7 +51,7 @@ def step_bytes(sim):
         + 4
         + 8  # integration reads x, v, w, f, t, f_ext, r, m, inv_m, inv_i,
         + 3 * vec
-    )  # flags, count, reverse row start; writes x, v, w
+    )
     listed = sim.nbr.size
     touching = float(sim.touch.sum())
     rev = sim.rev_k.itemsize if sim.rev_k is not None else sim.nbr.itemsize
@@ -58,7 +59,6 @@ def step_bytes(sim):
     # written by the pair kernel), the reverse index
     per_listed = sim.nbr.itemsize + 3 * sim.touch.itemsize + rev
     width = sim.hist.shape[1] if sim.hist.ndim == 2 else 0
-    per_touching = (
-        2 * 8 * width + 2 * 8 * 6
-    )  # history read and written, records written and gathered
+    # history read and written, records written and gathered
+    per_touching = 2 * 8 * width + 2 * 8 * 6
     return per_particle + (per_listed * listed + per_touching * touching) / n

@@ -228,13 +228,11 @@ class PileRun:
             self.surface0, lo = self._placement if self.spread else place_pile(self.rock)
             self.pile = pile_wall(scene, self.surface0)
             self.pile.point[2] -= lo
-            self.sim.add_wall(
-                self.pile
-            )  # (collective when spread: every rank its own copy of the pile)
+            # (collective when spread: every rank its own copy of the pile)
+            self.sim.add_wall(self.pile)
             self.tip0 = float(self.pile.point[2])
-            self.t_jack0 = (
-                self.sim.time
-            )  # the ramp counts from here (the rock's consolidation took time too)
+            # the ramp counts from here (the rock's consolidation took time too)
+            self.t_jack0 = self.sim.time
         self.t_setup = time.perf_counter() - self.t_start
         self.recorder = PileRecorder(
             scene,

@@ -165,9 +165,8 @@ def reflection(
         cp.uS, cp.vS = c.displacement_at(cp.emb), c.velocity_at(cp.emb)
     elif spread or comm.rank == 0:
         p = sim.p
-        n = (
-            sim.n_own if spread else p.n
-        )  # (a spread chain: this rank's grains, then its ghosts follow)
+        # (a spread chain: this rank's grains, then its ghosts follow)
+        n = sim.n_own if spread else p.n
         g, _ = pulse(x_ref[p.ids[:n], 0], 0.0)
         _, v = pulse(x_ref[p.ids[:n], 0], -cp.dt / 2)
         p.x[:n, 0] = x_ref[p.ids[:n], 0] + g
@@ -180,9 +179,8 @@ def reflection(
         if direction == "c2d":
             e = c.energy()
             return e["kinetic"] + e["strain"]
-        p = (
-            sim.scene_particles() if spread else sim.p if comm.rank == 0 else None
-        )  # (collective when spread)
+        # (collective when spread)
+        p = sim.scene_particles() if spread else sim.p if comm.rank == 0 else None
         return comm.bcast(
             _dem_pulse_energy(p, x_ref, law.params[0], core) if comm.rank == 0 else None, root=0
         )

@@ -129,9 +129,8 @@ def attempt(case, given_args, out):
 
 def test_every_case_lists_its_numeric_arguments():
     cases = {c for c, *_ in ARGS}
-    assert cases == set(CASES) - {"chung_ooi"}, sorted(
-        set(CASES) ^ cases
-    )  # (its only option is --smoke)
+    # (its only option is --smoke)
+    assert cases == set(CASES) - {"chung_ooi"}, sorted(set(CASES) ^ cases)
     assert len(ARGS) >= 50
 
 

@@ -163,12 +163,13 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         rows = summary["rows"]
         assert [r["confinement"] for r in rows] == [0.5e6, 2.5e6] and summary["shape"] == "cylinder"
         assert all(r["q_peak"] > 0 and abs(r["ledger_relative_error"]) < 1e-4 for r in rows)
+        # all within g_b > g_a bond
         assert all(
             r["coordination_installed"]["bonds"] > 4
             and r["coordination_installed"]["floating"] == 0
             and r["coordination_installed"]["far_field"] == 0
             for r in rows
-        )  # all within g_b > g_a bond
+        )
         assert all(r["coordination_consolidated"]["bonds"] > 4 for r in rows)
         assert res.stdout.strip().splitlines()[-1].startswith("softening-hardening transition")
     if script == "pile.py":
@@ -180,9 +181,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert (out / run["backend"] / name).exists()
         if "--surcharge" in args:
             assert run["scene"]["surcharge"] == 1e5 and run["scene"]["outer"] == "stress"
-            assert (
-                run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]
-            )  # the dead load works
+            # the dead load works
+            assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()
     if script == "variants.py":
@@ -204,9 +204,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert (out / "validation.md").read_text().count("| chung_ooi | test ") == 8
         assert (out / "validation.png").stat().st_size > 1000
     elif script == "pile_study.py":
-        store = (
-            here.parent / "docs" / "results" / "pile"
-        )  # (the copy's own store: nothing goes into the checkout)
+        # (the copy's own store: nothing goes into the checkout)
+        store = here.parent / "docs" / "results" / "pile"
         assert (
             res.stdout.strip()
             .splitlines()[-1]
@@ -221,9 +220,8 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             store / "study.png"
         ).stat().st_size > 1000
         assert (store / "fdm_seed0" / "history.csv").exists()
-        again = subprocess.run(
-            cmd, cwd=here, capture_output=True, text=True, timeout=300
-        )  # the stored runs are kept
+        # the stored runs are kept
+        again = subprocess.run(cmd, cwd=here, capture_output=True, text=True, timeout=300)
         assert (
             again.returncode == 0
             and json.loads((out / "summary.json").read_text())["runs_made"] == 0
@@ -430,9 +428,8 @@ def test_pile_jacks_with_its_dem_spread_over_two_ranks(tmp_path):
     assert abs(run["energy"]["relative"]) < 1e-3
     for name in ("history.csv", "slice.png", "particles.pvd", "checkpoint.pkl"):
         assert (out / "fem" / name).exists()
-    assert (
-        len(list((out / "fem").glob("checkpoint.pkl.*.rank*of2"))) == 2
-    )  # the last set's parts only
+    # the last set's parts only
+    assert len(list((out / "fem").glob("checkpoint.pkl.*.rank*of2"))) == 2
     # resumed from its parts, the finished run is not redone and reports the same
     res = subprocess.run(two + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

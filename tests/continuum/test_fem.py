@@ -89,9 +89,8 @@ def test_pile_chamber_mesh_tags_and_volumes():
         k: COMM.allreduce(fem.assemble_scalar(fem.form(1.0 * dx(md.physical_groups[k].tag))))
         for k in ("dem", "overlap", "far")
     }
-    assert vol["dem"] == pytest.approx(
-        np.pi * r**2 * d, rel=0.02
-    )  # faceted circle: a few per mille low
+    # faceted circle: a few per mille low
+    assert vol["dem"] == pytest.approx(np.pi * r**2 * d, rel=0.02)
     assert vol["overlap"] == pytest.approx(np.pi * ((r + t) ** 2 * (d + t) - r**2 * d), rel=0.02)
     assert sum(vol.values()) == pytest.approx(np.pi * R**2 * H, rel=0.02)
     c = FEMContinuum(md, E, NU, bcs=[("fixed", "base"), ("traction", "top", 1e5)])

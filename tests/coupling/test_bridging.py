@@ -232,9 +232,8 @@ def test_bridging_needs_a_dynamic_continuum():
     m, dt = sim.p.m.copy(), sim.dt
     with pytest.raises(InputError, match="n_sub <= "):
         Coupling(sim, _box(), ov, handshake="bridging", n_sub=1000)
-    assert (
-        np.array_equal(sim.p.m, m) and np.all(sim.p.share == 1.0) and sim.dt == dt
-    )  # left as it was
+    # left as it was
+    assert np.array_equal(sim.p.m, m) and np.all(sim.p.share == 1.0) and sim.dt == dt
     sim.p.flags[0] |= 1
     with pytest.raises(InputError, match="fixed"):
         Coupling(

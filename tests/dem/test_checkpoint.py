@@ -71,9 +71,8 @@ def test_resumed_in_a_new_process_equals_the_straight_run(scene, n, m, tmp_path)
         assert np.array_equal(got[k], v), k  # bit for bit
     assert list(got["rows"]) == [1.0, 2.0]
     if scene is bonded_scene:
-        assert np.any(
-            straight.broken_bonds()["time"] > sim.time
-        )  # bonds broke after the restart point too
+        # bonds broke after the restart point too
+        assert np.any(straight.broken_bonds()["time"] > sim.time)
 
 
 def test_a_failed_write_keeps_the_last_checkpoint(tmp_path):

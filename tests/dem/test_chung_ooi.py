@@ -24,9 +24,8 @@ from femdem.reference import chung_ooi as co
 )
 def test_1_2_normal_impact(test, material, published):
     r = test(material)
-    assert r["peak_force"][1] == pytest.approx(
-        published, rel=2e-3
-    )  # the formula gives the paper's figure
+    # the formula gives the paper's figure
+    assert r["peak_force"][1] == pytest.approx(published, rel=2e-3)
     for key in ("peak_force", "contact_time", "restitution"):
         assert co.rel_err(r[key]) < 0.01, (key, r[key])
 

@@ -66,9 +66,8 @@ def test_applied_forces_accelerate_and_their_work_is_booked():
     assert bal["work_external"] > 0 and bal["work_external"] == pytest.approx(
         bal["kinetic_translation"], rel=1e-4
     )
-    assert (
-        abs(bal["relative_error"]) < 1e-4
-    )  # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
+    # the ledger's O(1/steps^2) quadrature (measured 2.5e-5)
+    assert abs(bal["relative_error"]) < 1e-4
 
 
 @pytest.mark.parametrize("wall", ["plane", "cylinder"])

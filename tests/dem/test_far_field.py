@@ -36,9 +36,8 @@ def test_never_tensile_even_with_a_dashpot():
 def test_search_reach_grows_only_with_g_a():
     assert LinearLaw(kn=KN).interaction_range == 0.0
     assert LinearLaw(kn=KN, g_a=GA).interaction_range == GA
-    assert (
-        pair_force(0.5 * GA, LinearLaw(kn=KN, mu=0.5)) == 0.0
-    )  # no far field: a gap carries nothing
+    # no far field: a gap carries nothing
+    assert pair_force(0.5 * GA, LinearLaw(kn=KN, mu=0.5)) == 0.0
 
 
 def wall_force(gap, wall_gap, wall="plane"):

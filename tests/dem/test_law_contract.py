@@ -117,9 +117,8 @@ def collide(make, bonded, safety, v0=0.05):
     for k in range(200_000):
         sim.step()
         F, nrm = pair_force_on_j(sim, j)
-        loaded = bool(
-            np.any(F != 0.0)
-        )  # (a soft-rock pair stays listed as touching within its reach)
+        # (a soft-rock pair stays listed as touching within its reach)
+        loaded = bool(np.any(F != 0.0))
         if not bonded:
             assert F @ nrm >= 0.0  # an unbonded contact only pushes
         peak = max(peak, sim.energy_balance()["strain"])

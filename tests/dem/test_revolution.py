@@ -59,9 +59,8 @@ def test_shaft_contact_force_is_linear_with_pile_E():
     sim = Simulation(p, _law(), [pile], dt=1e-9, initial_wall_overlap=0.1)
     sim.step()
     kn = math.pi * E_PILE * r
-    assert pile.force[0] == pytest.approx(
-        -kn * delta, rel=1e-9
-    )  # the grain pushes the shaft inwards
+    # the grain pushes the shaft inwards
+    assert pile.force[0] == pytest.approx(-kn * delta, rel=1e-9)
     assert np.allclose(pile.tip_force, 0.0) and np.allclose(pile.shaft_force, pile.force)
     assert pile.contacts == 1
 
@@ -111,9 +110,8 @@ def test_a_grain_past_the_pile_head_meets_a_flat_cap():
     p = _one_grain([0.2 * D, 0.0, L + r - delta], r)
     sim = Simulation(p, _law(), [pile], dt=1e-9, initial_wall_overlap=0.1)
     sim.step()
-    assert pile.force[2] == pytest.approx(
-        -math.pi * E_PILE * r * delta, rel=1e-9
-    )  # pushes the head down
+    # pushes the head down
+    assert pile.force[2] == pytest.approx(-math.pi * E_PILE * r * delta, rel=1e-9)
     assert abs(pile.force[0]) < 1e-12 * abs(pile.force[2])
     assert np.allclose(pile.shaft_force, pile.force)
 

@@ -72,9 +72,8 @@ def test_cylinder_sample(cylinder):
         cylinder.x[:, 2] + cylinder.r <= 0.9e-3 + 1e-18
     )
     solid = np.sum(4 / 3 * np.pi * cylinder.r**3)
-    assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(
-        0.48, rel=0.01
-    )  # the solid of the cylinder
+    # the solid of the cylinder
+    assert solid / (np.pi * R * R * 0.9e-3) == pytest.approx(0.48, rel=0.01)
 
 
 def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):

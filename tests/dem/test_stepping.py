@@ -154,9 +154,8 @@ def python_steps(sim, nsteps):
         pair = sim._pair_out.sum(axis=0)
         lock = 0.0
         if pair[K.O_EVENTS] > 0:
-            before = (
-                sim._lock_extra
-            )  # sim's own ledger never starts here, so locks land in _lock_extra
+            # sim's own ledger never starts here, so locks land in _lock_extra
+            before = sim._lock_extra
             sim.law_state.after_events(sim.time)
             lock, sim._lock_extra = sim._lock_extra - before, 0.0
         led.book(sums[nw * N_REACT :], pair, lock, wall_fix)
@@ -289,9 +288,8 @@ def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
     cuts = []
     real = K.step_chunks
     monkeypatch.setattr(simulation.K, "step_chunks", lambda *a: cuts.append(1) or real(*a))
-    monkeypatch.setattr(
-        simulation, "RECHUNK_STEPS", 4
-    )  # (this scene rebuilds its list every ten steps or so)
+    # (this scene rebuilds its list every ten steps or so)
+    monkeypatch.setattr(simulation, "RECHUNK_STEPS", 4)
     a, b = linear_scene(parallel), linear_scene(parallel)
     seen = []
     a.run(700, callback=lambda s: seen.append(s.steps), every=7)
@@ -326,9 +324,8 @@ def test_chunks_are_shared_only_by_a_scene_that_outgrows_the_cache(monkeypatch):
         assert kinds and set(kinds) == {shared}
     if a.nthreads > 1 and a.nchunks % a.nthreads == 0:
         assert np.array_equal(b._chunks[0], b._chunks[1])
-        apart = (
-            a._cut_chunks()
-        )  # (the chunks kept were cut at the last re-cut, for the contacts then)
+        # (the chunks kept were cut at the last re-cut, for the contacts then)
+        apart = a._cut_chunks()
         assert np.array_equal(apart[0], K.pair_chunks(a.row_start, a.touch, a.nchunks))
         assert not np.array_equal(apart[0], apart[1])
     # (the wall reactions a servo reads are summed in other chunks: roundoff apart)

@@ -46,6 +46,5 @@ def test_opposite_spins_spread_equal_one_simulation_and_mirror():
     for a, b in zip(spread, alone):
         assert np.array_equal(a, b)
     x, v, w = spread
-    assert (
-        np.abs(v[0] + v[1]).max() == 0.0 and np.abs(w[0] + w[1]).max() == 0.0
-    )  # the mirror, exactly
+    # the mirror, exactly
+    assert np.abs(v[0] + v[1]).max() == 0.0 and np.abs(w[0] + w[1]).max() == 0.0

@@ -94,13 +94,11 @@ def test_a_spread_dem_couples_as_one_on_rank_zero(backend, handshake, n_sub):
         runs[spread] = (snapshot(cp), owned, WORLD.allgather(cp.port.ids.size))
     (x1, v1, u1, e1, kick), _, _ = runs[False]
     (x2, v2, u2, e2, _), before, after = runs[True]
-    assert (
-        sum(before) == sum(after) == 152 and min(before) > 0 and before != after
-    )  # grains changed rank
+    # grains changed rank
+    assert sum(before) == sum(after) == 152 and min(before) > 0 and before != after
     assert np.abs(x2 - x1).max() <= 1e-10 * np.abs(x1).max()
-    assert (
-        np.abs(v2 - v1).max() <= 1e-10 * kick and np.abs(v1).max() > 1e-3 * kick
-    )  # (measured 1e-11)
+    # (measured 1e-11)
+    assert np.abs(v2 - v1).max() <= 1e-10 * kick and np.abs(v1).max() > 1e-3 * kick
     assert np.abs(u2 - u1).max() <= 1e-10 * np.abs(u1).max() and np.abs(u1).max() > 0
     for k in ("dem_energy", "continuum_energy", "W_point", "W_shell", "created"):
         assert abs(e2[k] - e1[k]) <= 1e-10 * e1["scale"], (k, e1[k], e2[k])

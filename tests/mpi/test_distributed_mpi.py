@@ -404,9 +404,8 @@ def test_a_running_scene_spread_over_the_ranks_steps_on_as_it_would():
             for k in ("energy", "work", "dissipated", "created"):
                 assert abs(ledger[k] - bal[k]) <= 1e-9 * bal["scale"], (name, k)
             if name == "bonded":
-                assert (
-                    intact == ref.intact_bonds() < 464 - 100
-                )  # (most of the breaks come after the spread)
+                # (most of the breaks come after the spread)
+                assert intact == ref.intact_bonds() < 464 - 100
                 assert _events(broken) == _events(ref.broken_bonds())
             else:
                 assert (

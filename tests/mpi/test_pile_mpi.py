@@ -41,12 +41,10 @@ def test_pile_on_two_ranks_follows_one_rank():
     if world.rank == 0:
         assert two.shape == one.shape and two.shape[0] > 10
         loaded = np.flatnonzero(one[:, 0] > 0.0)
-        assert (
-            loaded.size > 3 and 5 < loaded[0] < 20
-        )  # from rest 0.01 D above the rock, over its ramp
-        assert np.all(one[: loaded[0], 3] > 0) and np.all(
-            one[: loaded[0], 4] > 0
-        )  # the shell and far field move
+        # from rest 0.01 D above the rock, over its ramp
+        assert loaded.size > 3 and 5 < loaded[0] < 20
+        # the shell and far field move
+        assert np.all(one[: loaded[0], 3] > 0) and np.all(one[: loaded[0], 4] > 0)
         scale = np.abs(one).max(axis=0)
         rel = (np.abs(two - one) / scale).max(axis=1)
         # the rock settling against the far field: the same to 1e-10 at first (a wrong exchange
@@ -137,9 +135,8 @@ def test_pile_with_its_dem_spread_follows_the_dem_on_rank_zero(tmp_path_factory)
         assert np.all(rel[: loaded[0] + 10] <= 1e-2), rel
         f1, f2 = here[loaded, 0].mean(), spread[loaded, 0].mean()
         assert abs(f2 - f1) <= 0.05 * f1, (f1, f2, rel)
-        assert (
-            np.array_equal(spread[:, 2], here[:, 2]) or abs(spread[-1, 2] - here[-1, 2]) <= 2
-        )  # breaks
+        # breaks
+        assert np.array_equal(spread[:, 2], here[:, 2]) or abs(spread[-1, 2] - here[-1, 2]) <= 2
 
 
 def test_the_all_dem_pile_on_two_ranks_follows_one_rank():

@@ -20,9 +20,8 @@ BCS = [("fixed", "x0")]
 
 def cube(kind, comm, **kw):
     if kind == "fem":
-        path = prism.build(
-            length=1.0, width=1.0, size=0.3, comm=WORLD
-        )  # (written once, by WORLD's rank 0)
+        # (written once, by WORLD's rank 0)
+        path = prism.build(length=1.0, width=1.0, size=0.3, comm=WORLD)
         return FEMContinuum(load(path, comm), E, NU, **kw)
     g = box_grid(np.linspace(0, 1, 5), np.array([0, 0.2, 0.5, 1.0]), np.linspace(0, 1, 4) ** 1.3)
     return FDMContinuum(g, E, NU, comm=comm, **kw)

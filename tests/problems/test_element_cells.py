@@ -152,9 +152,8 @@ def test_roughness_scores_jumps_not_smooth_curves():
     eps = np.linspace(0, 0.1, 5001)
     smooth = 5e6 * eps / (0.02 + eps)
     assert roughness(eps, smooth) < 3e-3  # its curvature at the start: 1.1e-3
-    jagged = smooth + 0.05 * smooth.max() * np.sign(
-        np.sin(2 * np.pi * eps / 2e-3)
-    )  # +-5 % each 1e-3 of strain
+    # +-5 % each 1e-3 of strain
+    jagged = smooth + 0.05 * smooth.max() * np.sign(np.sin(2 * np.pi * eps / 2e-3))
     assert 0.05 < roughness(eps, jagged) < 0.25
 
 

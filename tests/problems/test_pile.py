@@ -157,9 +157,8 @@ def test_surcharge_is_a_dead_load_on_the_surface_grains(tmp_path):
     kinetic = 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1)))
     rock.sim.run(2000)
     assert 0.5 * float(np.sum(p.m * np.sum(p.v**2, axis=1))) < max(kinetic, 1e-12) * 10
-    assert (
-        top.max() - float(np.max(p.x[:, 2] + p.r)) < 0.01 * sc.d50
-    )  # no settling through the rock
+    # no settling through the rock
+    assert top.max() - float(np.max(p.x[:, 2] + p.r)) < 0.01 * sc.d50
 
 
 def test_a_grain_thrown_over_the_shell_is_not_in_it():
@@ -171,13 +170,14 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
     from femdem.problems.pile_record import PileRecorder
 
     ov = Overlap(cylinder_core(1e-3, 0.0), thickness=0.3e-3)
+    # in the core
     x = np.array(
         [
             [1.25e-3, 0.0, 2e-3],  # in the shell, below the top: counts
             [1.25e-3, 0.0, 5e-3],  # over the shell, in the air: does not
             [0.5e-3, 0.0, 2e-3],
         ]
-    )  # in the core
+    )
     # (the rock: its positions, flags and owned rows are all the check reads)
     sim = SimpleNamespace(
         p=SimpleNamespace(x=x, flags=np.zeros(3, np.int64)),

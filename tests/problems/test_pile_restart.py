@@ -112,6 +112,5 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     assert any("step re-derived" in m for m in logs)
     again.run(records=200, max_steps=3000)
     assert again.sim.steps > stopped and len(again.rows) > len(saved["rows"])
-    assert (
-        abs(again.energy()["relative"]) < 1e-3
-    )  # (measured 4.4e-4; 1.9e-4 straight at this depth)
+    # (measured 4.4e-4; 1.9e-4 straight at this depth)
+    assert abs(again.energy()["relative"]) < 1e-3

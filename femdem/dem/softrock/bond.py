@@ -336,6 +336,7 @@ def _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
     Mt1 = s[S_M1] + kb_rb * dth1
     Mt2 = s[S_M2] + kb_rb * dth2
     Nb = (p[P_ST] if Nt >= 0.0 else p[P_SC]) * p[P_A]
+    # M̄ = sigma_t I / R̄^2
     return (
         Nt,
         Vt0,
@@ -347,7 +348,7 @@ def _trial(p, s, dun, dus0, dus1, dus2, dth0, dth1, dth2):
         Nb,
         p[P_C] * p[P_A],
         0.25 * p[P_ST] * p[P_A],
-    )  # M̄ = sigma_t I / R̄^2
+    )
 
 
 @njit(cache=True, inline="always")
@@ -392,9 +393,8 @@ def _close_step(
     )
     s[S_N], s[S_V0], s[S_V1], s[S_V2], s[S_M0], s[S_M1], s[S_M2] = Ne, Ve0, Ve1, Ve2, Me0, Me1, Me2
     D = s[S_D]
-    psi = 0.5 * (
-        Ne**2 * cn + (Ve0**2 + Ve1**2 + Ve2**2) * cs + (Me0**2 + Me1**2 + Me2**2) * cb
-    )  # undamaged
+    # undamaged
+    psi = 0.5 * (Ne**2 * cn + (Ve0**2 + Ve1**2 + Ve2**2) * cs + (Me0**2 + Me1**2 + Me2**2) * cb)
     g = degradation(D)
     work = 0.5 * (
         (N0 + g * Ne) * dun
