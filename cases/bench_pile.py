@@ -177,9 +177,8 @@ def probe():
     sim.set_dt(PileScene.safety * sim.dt_stable)
     sim.run(20)
     rates = []
-    for _ in range(
-        3
-    ):  # the median of three: one run of a few hundred steps moved by 30 % with the machine
+    # the median of three: one run of a few hundred steps moved by 30 % with the machine
+    for _ in range(3):
         t0 = time.perf_counter()
         sim.run(args.probe_steps)
         rates.append(sim.p.n * args.probe_steps / (time.perf_counter() - t0))

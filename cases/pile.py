@@ -355,9 +355,8 @@ def jack(backend, tag):
     except StepOutgrownError as e:  # (every rank) the state is saved: say how to go on, and stop
         ckpt.close()
         raise SystemExit(str(e)) from None
-    if (
-        args.checkpoint_every
-    ):  # the finished run, so a resumed --compare / --all-dem does not redo it
+    # the finished run, so a resumed --compare / --all-dem does not redo it
+    if args.checkpoint_every:
         run.save(ckpt, 0, case_state)  # (collective)
     ckpt.close()
     energy = run.energy()

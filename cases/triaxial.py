@@ -313,9 +313,8 @@ if mine:
                 state["for"] = (s3, rate)
                 run["test"] = state
                 steps = done_steps() + state["cell"].sim.steps
-                if state.get(
-                    "outgrown"
-                ):  # the fixed step became unstable: save, and resume with a smaller one
+                # the fixed step became unstable: save, and resume with a smaller one
+                if state.get("outgrown"):
                     save(steps)
                     ckpt.close()
                     raise SystemExit(

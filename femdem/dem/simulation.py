@@ -778,9 +778,8 @@ class Simulation:
         )
         full, full_y = np.empty((p.n, 6)), np.empty((p.n, 6))
 
-        def operator(
-            X, Y
-        ):  # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
+        # (a spread scene: X on the owned rows to its ghosts, their sums back to the owners)
+        def operator(X, Y):
             full[:] = self.domain.to_ghosts(X)
             apply(*args, full, full_y)
             Y[:] = self.domain.to_owners(full_y)
@@ -932,9 +931,8 @@ class Simulation:
         p = self.p
         if self._between_steps():
             nsteps = 1  # (a fix is then called here after every step)
-        if (
-            self.parallel
-        ):  # (at fixed step counts: a run cut into other calls sums in the same chunks)
+        # (at fixed step counts: a run cut into other calls sums in the same chunks)
+        if self.parallel:
             if self.steps - self._chunked_at >= RECHUNK_STEPS:
                 self._chunks = self._cut_chunks()
                 self._chunked_at = self.steps

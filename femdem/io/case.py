@@ -86,9 +86,8 @@ class Case:
         resume = self.args.resume and not (missing_ok and not os.path.exists(path))
         defaults = {a.dest: a.default for a in self.parser.options}
         state = load(path, self.command(), defaults) if resume else None
-        if (
-            state is not None and "parts" in state
-        ):  # a run spread over the ranks: each rank its own part too
+        # a run spread over the ranks: each rank its own part too
+        if state is not None and "parts" in state:
             state["part"] = load_part(self.comm, path, state)
         return Checkpoints(path, self.args.checkpoint_every, self.command()), state
 
@@ -209,9 +208,8 @@ def _report_input_errors_by_name(name, rank):
     message names the parameter or the grain and the fix, the traceback would bury it (on
     rank 0 only; every rank exits). Any other error keeps its traceback."""
     previous = sys.excepthook
-    if (
-        getattr(previous, "femdem_case", None) is not None
-    ):  # one hook, however many cases a process makes
+    # one hook, however many cases a process makes
+    if getattr(previous, "femdem_case", None) is not None:
         previous = previous.femdem_case
 
     def hook(kind, value, tb):

@@ -201,9 +201,8 @@ def rock_sample(
         "g_b": rock.g_b,
         "mu": rock.mu,
     }
-    if (
-        shape != "box" or remove_floating
-    ):  # a box kept whole keeps the key it had before these options
+    # a box kept whole keeps the key it had before these options
+    if shape != "box" or remove_floating:
         key.update(shape=shape, remove_floating=bool(remove_floating))
     key = json.dumps(key, sort_keys=True)
     path = None

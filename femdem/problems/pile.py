@@ -310,9 +310,8 @@ class PileRun:
             checkpoint.write(st, steps)
 
     def _restore(self, st):
-        if (
-            self.spread
-        ):  # each rank its part of the DEM; the rows on every rank (records are collective)
+        # each rank its part of the DEM; the rows on every rank (records are collective)
+        if self.spread:
             self.sim = st["part"]["dem"].attach(self.comm)
             self.sim.on_outgrown = "flag"
             loop = self.comm.bcast(
@@ -446,9 +445,8 @@ class PileRun:
                 if v == sc.velocity:
                     m = every - k % every  # past the ramp: straight on to the next record
             m = self.comm.bcast(m if self.rank0 else None, root=0)
-            if (
-                self.cp is not None
-            ):  # (stops early, at the end of a coupled step, if the DEM step is outgrown)
+            # (stops early, at the end of a coupled step, if the DEM step is outgrown)
+            if self.cp is not None:
                 m = model.step(m, until=lambda: self.sim.outgrown is not None)
             elif model is not None:
                 m = model.step(m)

@@ -163,9 +163,8 @@ class Rock:
         top = np.full(X.size, -np.inf)
         who = np.full(X.size, -1)
         reach = 0.5 * self.scene.d50  # a membrane bridges pores narrower than a grain
-        for i in np.flatnonzero(
-            p.x[:, 2] > self.z_top - 0.5 * self.depth
-        ):  # the upper half can be seen
+        # the upper half can be seen
+        for i in np.flatnonzero(p.x[:, 2] > self.z_top - 0.5 * self.depth):
             d2 = (X - p.x[i, 0]) ** 2 + (Y - p.x[i, 1]) ** 2
             z = p.x[i, 2] + np.sqrt(np.maximum(p.r[i] ** 2 - d2, 0.0))
             hit = (d2 < (p.r[i] + reach) ** 2) & (z > top)

@@ -80,9 +80,8 @@ def run_impact(sim, max_steps=200_000):
         k0 = np.flatnonzero(sim.p.ids[:n] == 0)  # (on its owner only when spread)
         f0 = float(np.linalg.norm(sim.p.f[k0[0]])) if k0.size else 0.0
         contacts = int(sim.p.ncontact[:n].sum())
-        if (
-            spread
-        ):  # one message: is there a contact on any rank, and grain 0's force (on its owner)
+        # one message: is there a contact on any rank, and grain 0's force (on its owner)
+        if spread:
             both = np.array([contacts, f0], dtype=float)
             sim.comm.Allreduce(MPI.IN_PLACE, both, op=MPI.MAX)
             contacts, f0 = int(both[0]), float(both[1])

@@ -401,9 +401,8 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                     handover == "damage" and D > 0.0
                 ) or D > B.D_BREAK:  # the unbonded contact joins
                     off = 0.0
-                    if (
-                        handover == "damage"
-                    ):  # from zero force at switch-on, lowered as the pair opens
+                    # from zero force at switch-on, lowered as the pair opens
+                    if handover == "damage":
                         if s_before[B.S_D] == 0.0:
                             hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
                         off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)

@@ -136,9 +136,8 @@ def test_rock_options_reach_the_rock_and_the_law():
     assert law == {"handover": "damage", "update": "authors", "lock_spins": False}
     rock, law = rock_from(parser.parse_args([]))
     assert rock == ROCK and law["lock_spins"] and law["update"] == "closest-point"
-    with pytest.raises(
-        SystemExit
-    ):  # argparse refuses it by name (the property test reads the message)
+    # argparse refuses it by name (the property test reads the message)
+    with pytest.raises(SystemExit):
         parser.parse_args(["--g-b", "-1"])
     args = parser.parse_args([])
     args.g_b = -1.0  # as a script that fills the options itself would
