@@ -451,20 +451,7 @@ class DistributedSimulation(Simulation):
             )
         g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
-        scal = np.zeros(ST.N_SCAL)
-        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = (
-            self.dt,
-            self.alpha,
-            self.visc,
-            self.reach,
-        )
-        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
-        scal[ST.S_BLOWUP] = self.blowup_factor
-        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
-        extra = comm.allreduce(np.array([self._driven_extra, self._lock_extra]))
-        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = extra
-        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
-        scal[ST.S_FEXT] = float(comm.allreduce(bool(p.f_ext[:n].any()), op=MPI.LOR))
+        scal = self._step_scalars()
         scal[ST.S_TRAVEL] = math.sqrt(K.max_travel2(p.x[:n], self.x_ref[:n]))
         kind = "threaded" if self.parallel else "serial_nrt_off"
         pk = self.law.pair_kernel(self.parallel)

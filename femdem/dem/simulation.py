@@ -925,6 +925,26 @@ class Simulation:
         """Whether a fix needs Python after every step."""
         return any(f.between_steps for f in self.fixes)
 
+    def _step_scalars(self):
+        """The stepping's scalars for one call (``stepper.S_*``): the step, the dampings, the
+        reach, the rebuild, blow-up and wall-travel thresholds, the roundoff floor, the driven
+        and locked energy still to book and whether an external force acts (the last two over
+        the scene's ranks: collective when spread)."""
+        n = self.domain.owned_rows()
+        scal = np.zeros(ST.N_SCAL)
+        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC] = self.dt, self.alpha, self.visc
+        scal[ST.S_REACH] = self.reach
+        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
+        scal[ST.S_BLOWUP] = self.blowup_factor
+        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
+        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
+        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
+        extra = self.domain.sum(np.array([self._driven_extra, self._lock_extra]))
+        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = extra
+        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
+        scal[ST.S_FEXT] = float(self.domain.sum(float(self.p.f_ext[:n].any())) > 0.0)
+        return scal
+
     def _advance(self, nsteps):
         """Up to ``nsteps`` steps in compiled code, then what only Python does (rebuild, bond
         events, errors). Returns the steps taken."""
@@ -939,21 +959,7 @@ class Simulation:
             nsteps = min(nsteps, self._chunked_at + RECHUNK_STEPS - self.steps)
         g, wv = self.wall_geometry()
         sv_i, sv_f = self._servo_arrays()
-        scal = np.zeros(ST.N_SCAL)
-        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC], scal[ST.S_REACH] = (
-            self.dt,
-            self.alpha,
-            self.visc,
-            self.reach,
-        )
-        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
-        scal[ST.S_BLOWUP] = self.blowup_factor
-        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
-        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
-        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
-        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = self._driven_extra, self._lock_extra
-        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
-        scal[ST.S_FEXT] = float(p.f_ext.any())
+        scal = self._step_scalars()
         clock = np.array([self.time, self.time])
         fn = self._stepping_function()
         before = self._stats.copy()
