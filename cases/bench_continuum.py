@@ -54,8 +54,7 @@ if args.h0 / 2 ** (args.levels - 1) < H_MIN:
         f"--h0 {args.h0:g} with --levels {args.levels} makes a finest element of "
         f"{args.h0 / 2 ** (args.levels - 1):.3g} m, under {H_MIN:g} m (some "
         f"{6 * 0.589 / (args.h0 / 2 ** (args.levels - 1)) ** 3:.2g} tetrahedra); give fewer "
-        "--levels "
-        "or a larger --h0."
+        "--levels or a larger --h0."
     )
 timer = Timer()
 

@@ -511,8 +511,7 @@ if args.mpi_scaling:
         x_one = one.p.x[np.argsort(one.p.ids)]
         case.print(
             f"1 rank x 1 thread: {one_rate:.4g} particle-steps/s (median of {args.repeats}); "
-            f"{comm.size} "
-            f"independent decks at once: {ceiling:.4g} in all (the machine's ceiling "
+            f"{comm.size} independent decks at once: {ceiling:.4g} in all (the machine's ceiling "
             f"{ceiling / (comm.size * one_rate):.3f} of {comm.size} lone runs)"
         )
     x_k = dist.gathered("x")
@@ -724,8 +723,7 @@ if case.rank == 0:
     case.print(
         f"state memory {bytes_pp[-1]:.0f} B/particle (arrays incl. contacts); "
         f"peak RSS growth {summary['peak_rss_increase_bytes_per_particle']:.0f} B/particle (above "
-        "the interpreter and "
-        "the compiled code)"
+        "the interpreter and the compiled code)"
     )
     if peer:
         case.print(

@@ -74,8 +74,7 @@ P.add_argument(
     "--log",
     default="docs/results/benchmarks.csv",
     help="the benchmarks' history CSV a full run appends its figures to (default "
-    "docs/results/benchmarks.csv, "
-    "where that folder exists; '' for none)",
+    "docs/results/benchmarks.csv, where that folder exists; '' for none)",
 )
 args = case.parse()
 if case.comm.size > 1:

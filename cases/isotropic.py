@@ -109,8 +109,7 @@ if hours > 1.0:  # said before it starts (then runs)
         f"isotropic: this run is estimated at up to {hours:.1f} h ({grains:.3g} grains, two tests "
         "to "
         f"{args.strain:g} at {args.rate:g}/s, at one thread's rate); to shorten it: a smaller "
-        "--size, a larger "
-        "--scale or a faster --rate."
+        "--size, a larger --scale or a faster --rate."
     )
 if comm.rank == 0:  # generated once (and cached) before the other ranks read it
     sample = rock_sample(rock, [L, L, L], args.porosity, args.seed, args.samples)

@@ -79,8 +79,7 @@ P.add_argument(
     type=number(float, lo=0.0, hi=100.0),
     default=None,
     help="carve the DEM zone from a box sample of this radius, D (default: the zone's own), so "
-    "that zones "
-    "of several radii share the grains near the pile",
+    "that zones of several radii share the grains near the pile",
 )
 P.add_argument(
     "--sample-depth",
@@ -109,8 +108,7 @@ P.add_argument(
     type=number(float, lo=0.0, hi=50e6),
     default=None,
     help="dead load on the DEM zone's top surface, Pa (default 0: free surface; the far field's "
-    "top "
-    "keeps p0)",
+    "top keeps p0)",
 )
 P.add_argument(
     "--outer",
@@ -272,8 +270,7 @@ if hours > 1.0:
         "to shorten it: a larger --scale, a smaller --depth, a narrower --dem-radius or shallower "
         "--dem-depth, "
         "or a faster --rate (its inertial number must stay under 0.1). Use --checkpoint-every for "
-        "a run "
-        "this long."
+        "a run this long."
     )
 
 # who runs the pile: with --layout rank0 (and no --spread-dem) rank 0 alone, with all the machine's
@@ -443,8 +440,7 @@ def jack(backend, tag):
             + ", ".join(f"{c / 1e6:.3g}" for c in strength["confinements_Pa"])
             + " MPa); tip resistance "
             f"{cav['q_b_measured_Pa'] / 1e6:.3g} MPa against cavity expansion "
-            f"{cav['q_b_cavity_Pa'] / 1e6:.3g} "
-            f"MPa: ratio {cav['ratio']:.2f}"
+            f"{cav['q_b_cavity_Pa'] / 1e6:.3g} MPa: ratio {cav['ratio']:.2f}"
         )
     write_summary(os.path.join(out, "summary.json"), summary)
     slice_png(run, x_start, os.path.join(out, "slice.png"), grains, events)

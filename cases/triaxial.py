@@ -238,8 +238,7 @@ if mine:
     if saved is not None and ("parts" in saved) != spread:
         raise InputError(
             "triaxial: --resume with other options than the checkpointed run's (--spread-dem "
-            "differs); "
-            "give the same ones."
+            "differs); give the same ones."
         )
     # the whole run's state: each confinement's runs (one per rate), and the test under way (spread:
     # every rank's own, whose cell holds its part of the DEM, saved as its part of a set)
@@ -447,8 +446,7 @@ if comm.rank == 0:
             "transition_confinement": transition,
             "transition_bracket": bracket,
             "transition_note": "confinement where (q_peak - q_final)/q_peak falls to 0.05 (linear "
-            "between the bracket's "
-            "two confinements); null when not bracketed",
+            "between the bracket's two confinements); null when not bracketed",
             "envelope": {
                 "p_at_peak": [r["p_at_peak"] for r in rows],
                 "q_peak": [r["q_peak"] for r in rows],

@@ -160,8 +160,7 @@ def main(argv=None):
         comm.Barrier()
         lines.append(
             f"  cleared {files} compiled-kernel cache files ({size / 1e6:.1f} MB); the kernels "
-            "compile "
-            "again on first use"
+            "compile again on first use"
         )
     for k, v in versions().items():
         lines.append(f"  {k:<11} {v}")

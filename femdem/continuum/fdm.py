@@ -473,8 +473,7 @@ class FDMContinuum(Continuum):
         if off:
             raise InputError(
                 f"locate: {len(off)} point(s) lie in switched-off zones (e.g. {off[0]}); they "
-                "cannot "
-                "be tied to the continuum there."
+                "cannot be tied to the continuum there."
             )
         if comm.rank != 0:
             nodes, N = np.zeros((0, 8), np.int64), np.zeros((0, 8))

@@ -331,8 +331,7 @@ class FEMContinuum(Continuum):
         if m.min()[1] <= 0:
             raise InputError(
                 "FEMContinuum: a lumped nodal mass is not positive; check 'rho' and the weight "
-                "w(x) "
-                "(use a floor w_min > 0 in dynamic mode)."
+                "w(x) (use a floor w_min > 0 in dynamic mode)."
             )
         self.inv_mass = m.copy()
         self.inv_mass.reciprocal()
@@ -836,8 +835,7 @@ class FEMContinuum(Continuum):
         if self.comm.allreduce(int(np.sum(rows < 0))):
             raise InputError(
                 "FEMContinuum.set_state: nodes of this mesh are not in the state; resume on the "
-                "mesh "
-                "the run was started on."
+                "mesh the run was started on."
             )
         for f, name in ((self.u, "u"), (self.v, "v")):
             f.x.array.reshape(-1, 3)[: self.n_nodes] = state[name][rows]

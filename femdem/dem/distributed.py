@@ -160,8 +160,7 @@ class DistributedSimulation(Simulation):
         if not isinstance(fix, Servo):
             raise InputError(
                 f"DistributedSimulation.remove_fix: a {getattr(fix, 'name', 'fix')} is taken off "
-                "the "
-                "Simulation before it is spread; here only servos come and go."
+                "the Simulation before it is spread; here only servos come and go."
             )
         Simulation.remove_fix(self, fix)
 
@@ -766,8 +765,7 @@ class DistributedSimulation(Simulation):
             hint = (
                 (
                     f"; {saved[0]!r} was saved on {saved[0].rsplit('of', 1)[1]} ranks: resume with "
-                    "that many "
-                    "(mpirun -n ...)"
+                    "that many (mpirun -n ...)"
                 )
                 if saved
                 else ""

@@ -83,8 +83,7 @@ class DeadLoad(Fix):
         if np.unique(self.ids).size != self.ids.size:
             raise InputError(
                 f"DeadLoad '{name}': 'ids' holds a grain twice; give each grain once with its "
-                "whole "
-                "force."
+                "whole force."
             )
         f = np.asarray(forces, float)
         f = np.broadcast_to(f, (self.ids.size, 3)) if f.shape == (3,) else f

@@ -277,8 +277,7 @@ class Simulation:
                             f"Simulation: walls '{pa.name}' and '{pb.name}' face each other "
                             f"{gap:.4g} m apart, "
                             f"less than the smallest particle diameter {2 * r.min():.4g} m: they "
-                            "overlap. "
-                            "Move them apart."
+                            "overlap. Move them apart."
                         )
 
     def add_wall(self, wall, tol=0.0):
@@ -1063,20 +1062,17 @@ class Simulation:
         if self.dt > self.dt_stable:
             cause = (
                 f"the step: dt = {self.dt:.4g} s is above the stable step {self.dt_stable:.4g} s; "
-                "lower 'dt' "
-                "(or drop allow_unstable_dt)"
+                "lower 'dt' (or drop allow_unstable_dt)"
             )
         elif walls * self.dt > 0.05 * float(p.r.min()):
             cause = (
                 f"the rate: a wall moves {walls:.3g} m/s, {walls * self.dt / p.r.min():.2g} of the "
-                "smallest "
-                "radius a step; slow it"
+                "smallest radius a step; slow it"
             )
         else:
             cause = (
                 f"a stiffness the stable step ({self.dt_stable:.4g} s, dt = {self.dt:.4g} s) does "
-                "not cover: a "
-                "wall's or an outside force's; lower 'safety' or the wall's stiffness"
+                "not cover: a wall's or an outside force's; lower 'safety' or the wall's stiffness"
             )
         return f"first {where}; likely cause {cause}."
 
@@ -1105,8 +1101,7 @@ class Simulation:
             raise InstabilityError(
                 f"{who}: energy blow-up at step {self.steps} (t = {self.time:.6g} s): "
                 f"{bal['created']:.4g} J created from nothing against an energy scale of "
-                f"{bal['scale']:.4g} J; "
-                f"{self._culprit()}"
+                f"{bal['scale']:.4g} J; {self._culprit()}"
             )
         if status == ST.WALLS:
             self._wall_lists()

@@ -123,8 +123,7 @@ class Calibration:
         if not (E > 0 and -0.5 < nu < 0.5):
             raise RuntimeError(
                 f"pile: the small-strain tests gave E = {E:.4g} Pa, nu = {nu:.3f}; the sample is "
-                "too "
-                "small or not at rest (raise S or 'elastic_edge')."
+                "too small or not at rest (raise S or 'elastic_edge')."
             )
         return {
             "E": E,

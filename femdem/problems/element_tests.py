@@ -423,8 +423,7 @@ class CylinderCell(_Cell):
         if sample.shape != "cylinder":
             raise InputError(
                 "CylinderCell: the sample must be a cylinder (radius_expansion(..., "
-                "shape='cylinder')); "
-                "use TriaxialCell for a box."
+                "shape='cylinder')); use TriaxialCell for a box."
             )
         (cx, cy), R = sample.cylinder
         check_cylinder(rock, 2 * R, "CylinderCell")

@@ -52,12 +52,56 @@ from .runner import run_records
 
 __all__ = ["PAPER", "SMOKE", "STEADY_D", "PileRun", "PileScene", "Rock", "RUN_STATE_VERSION"]
 
-# the layout of PileRun.state(); a checkpoint of another is refused by name (one saved
-# before the state had a version is of version 1)
+# the layout of PileRun.state() (a femdem.io.records record); a checkpoint of another is
+# refused by name (one saved before the state had a version counts as version 0)
 RUN_STATE_VERSION = 1
 
 
 # ---------------------------------------------------------------------- the run
+def check_resume(comm, resume, scene, backend, handshake, spread):
+    """Refuse, on every rank and before any work, a run state (``resume``: rank 0's; spread:
+    every rank's) of another version, another run (scene, back-end, handshake) or another
+    spread of the DEM; returns whether the run resumes (collective)."""
+    rank0 = comm.rank == 0
+    resuming = comm.bcast(resume is not None, root=0)
+    version = comm.bcast(
+        records.version_of(resume) if rank0 and resume is not None else None, root=0
+    )
+    if resuming and version != RUN_STATE_VERSION:
+        raise InputError(
+            f"pile: the checkpoint holds a run state of version {version}; this femdem reads "
+            f"version {RUN_STATE_VERSION} only: start afresh (or resume with the femdem that "
+            "saved it)."
+        )
+    other = (
+        rank0
+        and resume is not None
+        and (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
+        != (asdict(scene), backend, handshake)
+    )
+    if comm.bcast(other, root=0):  # (refused on every rank)
+        raise InputError(
+            "pile: the checkpoint is of another run (scene, back-end or handshake differ); "
+            "resume with the options the run was started with, or start afresh."
+        )
+    was = comm.bcast(resume.get("spread", 0) if rank0 and resume is not None else 0, root=0)
+    if resuming and was != (comm.size if spread else 0):
+        raise InputError(
+            f"pile: the checkpoint was saved by a run with its DEM "
+            f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
+            f"{f'spread over {comm.size} ranks' if spread else 'on rank 0'}; resume "
+            f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}."
+        )
+    if resuming and spread:
+        has = isinstance(resume, dict) and isinstance(resume.get("part"), dict)
+        if not all(comm.allgather(has)):
+            raise InputError(
+                "pile: resuming a spread run needs every rank's own part of the checkpoint "
+                "under 'part' (femdem.io.checkpoint.load_part, or this rank's state())."
+            )
+    return resuming
+
+
 class PileRun:
     """One pile test: ``backend`` "fem" or "fdm" (coupled, ``handshake`` "layer" or
     "bridging"), or None for the DEM filling the whole chamber (the reference; the chamber
@@ -92,47 +136,10 @@ class PileRun:
         self.rank0 = self.comm.rank == 0
         # the DEM consolidated on rank 0, then spread over the ranks for the jacking
         self.spread = bool(spread_dem) and comm.size > 1
+        self.dem_here = self.rank0 or self.spread  # this rank steps (part of) the DEM
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
-        resuming = self.comm.bcast(resume is not None, root=0)
-        version = self.comm.bcast(
-            records.version_of(resume) if self.rank0 and resume is not None else None, root=0
-        )
-        if resuming and version != RUN_STATE_VERSION:
-            raise InputError(
-                f"pile: the checkpoint holds a run state of version {version}; this femdem reads "
-                f"version {RUN_STATE_VERSION} only: start afresh (or resume with the femdem that "
-                "saved it)."
-            )
-        other = (
-            self.rank0
-            and resume is not None
-            and (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
-            != (asdict(scene), backend, handshake)
-        )
-        if self.comm.bcast(other, root=0):  # (refused on every rank)
-            raise InputError(
-                "pile: the checkpoint is of another run (scene, back-end or handshake differ); "
-                "resume with the options the run was started with, or start afresh."
-            )
-        was = self.comm.bcast(
-            resume.get("spread", 0) if self.rank0 and resume is not None else 0, root=0
-        )
-        if resuming and was != (comm.size if self.spread else 0):
-            raise InputError(
-                f"pile: the checkpoint was saved by a run with its DEM "
-                f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
-                f"{f'spread over {comm.size} ranks' if self.spread else 'on rank 0'}; resume "
-                f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}."
-            )
-        if resuming and self.spread:
-            has = isinstance(resume, dict) and isinstance(resume.get("part"), dict)
-            if not all(self.comm.allgather(has)):
-                raise InputError(
-                    "pile: resuming a spread run needs every rank's own part of the checkpoint "
-                    "under "
-                    "'part' (femdem.io.checkpoint.load_part, or this rank's state())."
-                )
+        resuming = check_resume(comm, resume, scene, backend, handshake, self.spread)
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir = samples_dir(cache_dir)
@@ -144,9 +151,7 @@ class PileRun:
                 f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)"
             )
         elif backend is not None:
-            self.elastic = self.comm.bcast(
-                self.calibration.far_field() if self.rank0 else None, root=0
-            )
+            self.elastic = self._from_root(self.calibration.far_field)
             self.log(
                 f"pile: rock E = {self.elastic['E'] / 1e6:.1f} MPa, nu = {self.elastic['nu']:.3f} "
                 f"(small-strain tests along {scene.elastic_axes} axes of a "
@@ -224,7 +229,7 @@ class PileRun:
         self.surface0 = None
         self.pile = None
         self.tip0 = None
-        if self.rank0 or self.spread:
+        if self.dem_here:
             self.surface0, lo = self._placement if self.spread else place_pile(self.rock)
             self.pile = pile_wall(scene, self.surface0)
             self.pile.point[2] -= lo
@@ -253,12 +258,16 @@ class PileRun:
         if resuming:
             self._restore(resume)
 
+    def _from_root(self, value):
+        """Rank 0's ``value()`` on every rank (collective; ``value`` is called on rank 0 only)."""
+        return self.comm.bcast(value() if self.rank0 else None, root=0)
+
     def _spread_dem(self):
         """The consolidated rock (rank 0's Simulation) spread over the ranks; the pile placed
         on the whole rock first (collective)."""
         from ..dem.distributed import DistributedSimulation
 
-        self._placement = self.comm.bcast(place_pile(self.rock) if self.rank0 else None, root=0)
+        self._placement = self._from_root(lambda: place_pile(self.rock))
         self.sim = DistributedSimulation.spread(self.comm, self.sim if self.rank0 else None)
         self.sim.on_outgrown = "flag"
 
@@ -314,19 +323,12 @@ class PileRun:
         if self.spread:
             self.sim = st["part"]["dem"].attach(self.comm)
             self.sim.on_outgrown = "flag"
-            loop = self.comm.bcast(
-                {
-                    k: st[k]
-                    for k in ("rows", "warned_shell", "overlap_max", "k", "wall_s", "finished")
-                }
-                if self.rank0
-                else None,
-                root=0,
-            )
+            keys = ("rows", "warned_shell", "overlap_max", "k", "wall_s", "finished")
+            loop = self._from_root(lambda: {k: st[k] for k in keys})
         elif self.rank0:
             self.rock = st["rock"]
             self.sim = self.rock.sim
-        if self.rank0 or self.spread:
+        if self.dem_here:
             piles = [w for w in self.sim.walls if w.name == self.pile.name]
             if len(piles) != 1:
                 raise InputError("pile: the checkpoint's DEM has no pile wall; start afresh.")
@@ -338,20 +340,19 @@ class PileRun:
         if self.cp is not None:
             mine = st["part"]["coupling"] if self.spread else st["coupling"] if self.rank0 else None
             self.cp.set_state(mine, sim=self.sim)
-        outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
+        outgrown = self._from_root(lambda: self.sim.outgrown)
         if outgrown:  # stopped because the fixed step no longer held: choose the steps again
-            old = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
+            old = self._from_root(lambda: self.sim.dt)
             if self.cp is not None:
                 dt, n = self.cp.refit_steps()
             else:
-                if self.rank0 or self.spread:
+                if self.dem_here:
                     self.sim.set_dt(None)
-                dt, n = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0), 1
+                dt, n = self._from_root(lambda: self.sim.dt), 1
             self.refits += 1
             self.log(
                 "pile: resuming with the step re-derived for the stiffer network: DEM dt "
-                f"{old:.4g} -> "
-                f"{dt:.4g} s, {n} DEM step(s) per continuum step"
+                f"{old:.4g} -> {dt:.4g} s, {n} DEM step(s) per continuum step"
             )
 
     # ------------------------------------------------------------------ measures (rank 0)
@@ -402,14 +403,10 @@ class PileRun:
             self.t_jack = 0.0
             self.wall = time.perf_counter() - self.t_start
             return self.rows
-        dem = self.rank0 or self.spread  # this rank steps (part of) the DEM
-        dt = self.comm.bcast(self.sim.dt if self.rank0 else None, root=0)
+        dt = self._from_root(lambda: self.sim.dt)
         n_sub = self.cp.n if self.cp is not None else 1
-        travel = self.comm.bcast(
-            (self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter)
-            if self.rank0
-            else None,
-            root=0,
+        travel = self._from_root(
+            lambda: self.tip0 - self.surface0 + sc.cone_height() + sc.depth * sc.diameter
         )
         total = int(math.ceil(travel / (sc.velocity * dt)))
         self.total_steps = total
@@ -424,7 +421,7 @@ class PileRun:
         if bar is not None and k:
             bar.update(k * n_sub)
         if k == 0:  # (a resumed run keeps the timers of the part before)
-            if dem:
+            if self.dem_here:
                 self.sim.reset_timers()
             if self.cp is not None:
                 self.cp.timers.reset()  # (the DEM's timer on rank 0)
@@ -433,11 +430,11 @@ class PileRun:
         t_loop = time.perf_counter()
         # the DEM's stepping: the coupling (which steps the DEM), or the DEM alone (on rank 0; the
         # other ranks only take part in the collectives)
-        model = self.cp if self.cp is not None else self.sim if dem else None
+        model = self.cp if self.cp is not None else self.sim if self.dem_here else None
 
         def advance(k):
             m = 1
-            if dem:
+            if self.dem_here:
                 elapsed = self.sim.time - self.t_jack0
                 v = sc.velocity * min(1.0, elapsed / t_ramp) if t_ramp > 0 else sc.velocity
                 v = max(v, 0.01 * sc.velocity) if elapsed == 0 else v
@@ -451,7 +448,7 @@ class PileRun:
             elif model is not None:
                 m = model.step(m)
             # (from rank 0: the ranks without DEM keep the same count)
-            outgrown = self.comm.bcast(self.sim.outgrown if self.rank0 else None, root=0)
+            outgrown = self._from_root(lambda: self.sim.outgrown)
             if outgrown:
                 self._stop_outgrown(outgrown, checkpoint, k + m, n_sub, case_state, bar)
             if bar is not None:
@@ -464,7 +461,7 @@ class PileRun:
             if self.cont is not None:
                 e = self.cont.energy()  # collective
                 ce = e["kinetic"] + e["strain"]
-            if dem:
+            if self.dem_here:
                 t0 = time.perf_counter()
                 row = self.record(ce)
                 done = row["shoulder_depth_D"] >= sc.depth or (
@@ -503,8 +500,7 @@ class PileRun:
             self.save(checkpoint, k * n_sub, case_state)
             where = (
                 f"checkpoint written to {checkpoint.path}; run the same command with --resume to "
-                "go on "
-                "with the step re-derived"
+                "go on with the step re-derived"
             )
         raise StepOutgrownError(f"{why} pile: stopped at the end of the coupled step, {where}.")
 
@@ -559,7 +555,7 @@ class PileRun:
         """Energy closure (collective): created / pile work, and the pieces (J)."""
         # the scale: the work done on the rock by walls
         # (the pile; a chamber servo) and the surcharge
-        dem = self.sim.energy_balance() if self.rank0 or self.spread else None
+        dem = self.sim.energy_balance() if self.dem_here else None
         work = (
             (dem["work_walls"], dem["work_walls"] + dem["work_external"])
             if dem is not None
@@ -589,6 +585,6 @@ class PileRun:
         """Wall time by phase (s) on this rank: the DEM's, the continuum's and the coupling's
         (one femdem.timing.Timer; on ranks other than 0 only the continuum and exchange, unless
         the DEM is spread)."""
-        if self.rank0 or self.spread:
+        if self.dem_here:
             return dict(self.sim.timers)
         return dict(self.cp.timers) if self.cp is not None else {}

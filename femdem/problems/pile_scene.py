@@ -115,8 +115,7 @@ class PileScene:
             if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
                 raise InputError(
                     f"pile: '{f.name}' must be a finite number in {'(' if lo_open else '['}{lo:g}, "
-                    f"{hi:g}]"
-                    f", got {v!r}."
+                    f"{hi:g}], got {v!r}."
                 )
 
     @property

@@ -102,16 +102,10 @@ def test_guard_rearmed_after_petsc_takes_sigterm_over():
     import sys
 
     code = (
-        "import os, signal, time\n"
-        "from femdem.io.checkpoint import StopGuard\n"
-        "g = StopGuard().__enter__()\n"
-        "import dolfinx_solver\n"
-        "from petsc4py import PETSc\n"
-        "PETSc.Vec().createSeq(2)\n"
-        "g.rearm()\n"
-        "os.kill(os.getpid(), signal.SIGTERM)\n"
-        "time.sleep(0.2)\n"
-        "print('flag', g.stop)\n"
+        "import os, signal, time\nfrom femdem.io.checkpoint import StopGuard\n"
+        "g = StopGuard().__enter__()\nimport dolfinx_solver\nfrom petsc4py import PETSc\n"
+        "PETSc.Vec().createSeq(2)\ng.rearm()\nos.kill(os.getpid(), signal.SIGTERM)\n"
+        "time.sleep(0.2)\nprint('flag', g.stop)\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "flag SIGTERM" in res.stdout, res.stderr[-2000:]

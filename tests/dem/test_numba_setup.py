@@ -28,8 +28,7 @@ def test_import_leaves_numba_alone_and_configure_sets_it():
         "import numba; before = list(numba.config.THREADING_LAYER_PRIORITY); import femdem; "
         "assert numba.config.THREADING_LAYER_PRIORITY == before, 'import changed the layer'; "
         "s = femdem.configure(threads=1); assert numba.config.THREADING_LAYER_PRIORITY[0] == "
-        "'omp'; "
-        "assert s['threads'] == numba.get_num_threads() == 1; print('ok')"
+        "'omp'; assert s['threads'] == numba.get_num_threads() == 1; print('ok')"
     )
     assert fresh_python(code) == "ok"
 
@@ -40,8 +39,7 @@ def test_a_script_that_never_configures_gets_the_default_layer():
     code = (
         "import numba, numpy as np; from femdem.dem import LinearLaw, Particles, Simulation; "
         "s = Simulation(Particles(np.random.default_rng(0).random((40, 3)) * 0.01, 4e-4), "
-        "LinearLaw(kn=1e3), dt=1e-5); "
-        "s.run(3); print(numba.threading_layer())"
+        "LinearLaw(kn=1e3), dt=1e-5); s.run(3); print(numba.threading_layer())"
     )
     assert fresh_python(code) == "omp"
 
