@@ -56,6 +56,22 @@ _DEFAULTS = {
 # (they form and open between list rebuilds, so chunks cut at the last rebuild drift out of
 # balance; a cut costs a few ns a listed pair: docs/performance.md, the design measurements)
 RECHUNK_STEPS = 100
+# where _step_scalars puts its values, in its order
+_SCALAR_SLOTS = np.array(
+    [
+        ST.S_DT,
+        ST.S_ALPHA,
+        ST.S_VISC,
+        ST.S_REACH,
+        ST.S_REBUILD2,
+        ST.S_BLOWUP,
+        ST.S_NOISE,
+        ST.S_DRIVEN,
+        ST.S_LOCK,
+        ST.S_WALL_TRAVEL,
+        ST.S_FEXT,
+    ]
+)
 # the servo arrays of a scene without servos (read-only in the stepping)
 _NO_SERVOS = (np.zeros((0, ST.N_SERVO_I), np.int64), np.zeros((0, ST.N_SERVO_F)))
 # a threaded scene whose arrays (``state_bytes``) exceed this many last-level caches gives its
@@ -929,19 +945,28 @@ class Simulation:
         reach, the rebuild, blow-up and wall-travel thresholds, the roundoff floor, the driven
         and locked energy still to book and whether an external force acts (the last two over
         the scene's ranks: collective when spread)."""
-        n = self.domain.owned_rows()
+        d = self.domain
+        extra = (self._driven_extra, self._lock_extra)
+        fext = bool(self.p.f_ext[: d.owned_rows()].any())
+        if d.spread:
+            extra = d.sum(np.array(extra))
+            fext = d.sum(float(fext)) > 0.0
         scal = np.zeros(ST.N_SCAL)
-        scal[ST.S_DT], scal[ST.S_ALPHA], scal[ST.S_VISC] = self.dt, self.alpha, self.visc
-        scal[ST.S_REACH] = self.reach
-        scal[ST.S_REBUILD2] = (0.5 * self.skin) ** 2
-        scal[ST.S_BLOWUP] = self.blowup_factor
-        # roundoff floor: the energy of every particle moved by 1e-6 of its radius per step
-        # (a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
-        scal[ST.S_NOISE] = 1e-12 * self._mr2 / self.dt**2
-        extra = self.domain.sum(np.array([self._driven_extra, self._lock_extra]))
-        scal[ST.S_DRIVEN], scal[ST.S_LOCK] = extra
-        scal[ST.S_WALL_TRAVEL] = 0.5 * self.skin
-        scal[ST.S_FEXT] = float(self.domain.sum(float(self.p.f_ext[:n].any())) > 0.0)
+        # (the roundoff floor: the energy of every particle moved by 1e-6 of its radius per
+        # step; a scene at rest with touching grains otherwise trips on 1e-27 J of noise)
+        scal[_SCALAR_SLOTS] = (
+            self.dt,
+            self.alpha,
+            self.visc,
+            self.reach,
+            (0.5 * self.skin) ** 2,
+            self.blowup_factor,
+            1e-12 * self._mr2 / self.dt**2,
+            extra[0],
+            extra[1],
+            0.5 * self.skin,
+            float(fext),
+        )
         return scal
 
     def _advance(self, nsteps):
