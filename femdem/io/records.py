@@ -1,7 +1,7 @@
 """Restart records: each component of a run saves and reads its own versioned record.
 
 A checkpoint holds one record per component: a Simulation's particles, neighbour list with
-the contact histories, walls, servos, ledger, law state and clock; a continuum's fields; a
+the contact histories, walls, fixes, ledger, law state and clock; a continuum's fields; a
 coupling's exchange; the pile run's loop. A record is a dict of the component's fields with
 two more keys, ``component`` (its name) and ``version`` (its layout). The reader takes the
 versions it knows and refuses any other by name, with the version, instead of patching old
