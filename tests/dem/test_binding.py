@@ -48,8 +48,8 @@ def test_bound_copies_keep_apart_and_load_from_the_cache(tmp_path):
         import laws_here as L
         from femdem.dem.binding import bind
         a, b = bind(L.template, "serial", g=L.double), bind(L.template, "serial", g=L.square)
-        hits = [f.stats.cache_hits[f.signatures[0]] for f in (a, b)]
-        print(a(3.0), b(3.0), *hits)
+        values = a(3.0), b(3.0)   # (compiled, or loaded from the cache, at the first call)
+        print(*values, *[f.stats.cache_hits[f.signatures[0]] for f in (a, b)])
         """)
     runs = [
         subprocess.run(
