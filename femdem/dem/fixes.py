@@ -42,23 +42,19 @@ class Fix:
 
 
 def rows_of_ids(sim, ids, who):
-    """The rows of the grains with original ids ``ids`` in ``sim`` (refused by name when one is
-    not in the scene)."""
+    """The rows of the grains with original ids ``ids`` in ``sim`` (``sim.domain.rows_of_ids``),
+    refused by name when one is not in the scene."""
     ids = np.asarray(ids, np.int64).reshape(-1)
-    if ids.size == 0:
-        return np.zeros(0, np.int64)
-    if sim.p.n == 0:
-        missing = ids
-    else:
-        order = np.argsort(sim.p.ids)
-        at = order[np.minimum(np.searchsorted(sim.p.ids, ids, sorter=order), sim.p.n - 1)]
-        missing = ids[sim.p.ids[at] != ids]
+    rows = np.full(ids.size, -1, np.int64)
+    known = (ids >= 0) & (ids < sim.p.n)  # (a serial scene's ids are 0..n-1)
+    rows[known] = sim.domain.rows_of_ids(ids[known])
+    missing = ids[rows < 0]
     if missing.size:
         raise InputError(
             f"{who}: grain ids {missing[:5].tolist()} are not in the scene; give ids of its grains "
             "(Particles.ids)."
         )
-    return at
+    return rows
 
 
 class DeadLoad(Fix):

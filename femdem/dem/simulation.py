@@ -165,12 +165,8 @@ class Simulation:
                     f"got {type(wall).__name__}."
                 )
         self.fixes = []
-        if any(not isinstance(s, Servo) for s in servos):
-            raise InputError(
-                "Simulation: each of 'servos' must be a femdem.dem.Servo (other fixes go in "
-                "'fixes')."
-            )
-        for fix in list(servos) + list(fixes):
+        self.servos = servos
+        for fix in fixes:
             self.add_fix(fix)
         self.gravity = finite_array(
             "Simulation", "gravity", np.asarray(opt["gravity"], float).reshape(1, 3), (3,)
@@ -368,7 +364,8 @@ class Simulation:
         servos = list(servos)
         if any(not isinstance(s, Servo) for s in servos):
             raise InputError(
-                "Simulation.servos: each must be a femdem.dem.Servo (other fixes: add_fix)."
+                "Simulation: each of 'servos' must be a femdem.dem.Servo (other fixes go in "
+                "'fixes', or add_fix)."
             )
         for s in self.servos:
             self.remove_fix(s)
