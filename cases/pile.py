@@ -27,13 +27,13 @@ import numpy as np
 from mpi4py import MPI
 
 from femdem.errors import InputError, StepOutgrownError
-from femdem.io.arguments import count, number, positive
+from femdem.io.arguments import count, grade_spec, number, positive
 from femdem.io.cache import cache_folder
 from femdem.io.case import Case
 from femdem.io.history import History, write_summary
 from femdem.io.vtk import ParticleSeries
 from femdem.problems.calibration import Calibration
-from femdem.problems.pile import PAPER, SMOKE, STEADY_D, PileRun, PileScene
+from femdem.problems.pile import PAPER, SMOKE, SMOKE_GRADED, STEADY_D, PileRun, PileScene
 
 # the arguments' ranges (argparse refuses a value outside them by the flag's name); the scene's
 # relations between them are PileScene.check's
@@ -58,6 +58,15 @@ P.add_argument(
     "--handshake", choices=["layer", "bridging"], default="layer", help="coupling handshake"
 )
 P.add_argument("--scale", type=SCALE, default=None, help="particle upscaling S (default 2)")
+P.add_argument(
+    "--grade",
+    type=grade_spec(SCALE, positive(hi=100.0)),
+    default=None,
+    metavar="S_MIN:S_MAX[:R_FINE]",
+    help="a graded DEM zone: grains at S_MIN within R_FINE D of the axis (default 1.5; 1.0 with "
+    "--smoke), S_MAX beyond a transition of 2 coarse grains (1 with --smoke); sets S, so no "
+    "--scale",
+)
 P.add_argument(
     "--sector",
     type=number(float),
@@ -219,12 +228,23 @@ over = {
     ).items()
     if v is not None
 }
+if args.grade is not None:
+    if args.scale is not None:
+        case.parser.error(
+            "--grade sets S (its S_MIN): give --grade S_MIN:S_MAX or --scale, not both"
+        )
+    s_min, s_max, r_fine = args.grade
+    over.update(scale=s_min, grade_ratio=s_max / s_min)
+    if r_fine is not None:
+        over.update(grade_fine=r_fine)
 if args.smoke and args.preset:
     case.parser.error(
         "--smoke and --preset: choose one (the smoke run is the smallest scene, a preset a real "
         "one)"
     )
 base = dict(SMOKE) if args.smoke else dict(PAPER) if args.preset == "paper" else {}
+if args.smoke and args.grade is not None:
+    base.update(SMOKE_GRADED)
 if args.all_dem and not args.smoke:
     dr, dd = (
         over.get("dem_radius", PileScene.dem_radius),
@@ -251,6 +271,8 @@ except InputError as e:
             if f.name.replace("_", "-") in {a.dest.replace("_", "-") for a in P.options}
         },
         "velocity": "--rate",
+        "grade_ratio": "--grade",
+        "grade_fine": "--grade",
     }
     case.parser.error(
         re.sub(r"'(\w+)'", lambda m: f"'{m[1]}' ({flags[m[1]]})" if m[1] in flags else m[0], str(e))
@@ -375,7 +397,7 @@ def jack(backend, tag):
     summary = {
         "backend": backend or "all-DEM",
         "handshake": args.handshake if backend else None,
-        "scene": dataclasses.asdict(scene),
+        "scene": {**dataclasses.asdict(scene), "grade": scene.grade_summary()},
         "d50_m": scene.d50,
         "rock_elastic": run.elastic,
         **run.info,

@@ -89,14 +89,19 @@ class DistributedSimulation(Simulation):
         opt = {**Simulation.defaults(), **options}
         # what every rank must agree on before the set-up: the skin and the ghost width
         r_stats = comm.bcast(
-            (float(2.0 * np.mean(particles.r)), float(particles.r.max()), int(particles.n))
+            (
+                float(2.0 * np.mean(particles.r)),
+                float(particles.r.max()),
+                int(particles.n),
+                float(particles.length_scale.max()),
+            )
             if root
             else None,
             root=0,
         )
-        d_mean, r_max, self.n_total = r_stats
+        d_mean, r_max, self.n_total, scale_max = r_stats
         skin = float(opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
-        self.ghost_width = 2.0 * r_max + float(law.interaction_range) + skin
+        self.ghost_width = 2.0 * r_max + float(law.interaction_range) * scale_max + skin
         self.rebalance_every = int(rebalance_every)
         if root:  # checked on the whole scene, before any rank could stop alone
             try:
@@ -502,6 +507,7 @@ class DistributedSimulation(Simulation):
                 p.r,
                 self.inv_m,
                 p.share,
+                p.length_scale,
                 self.row_start,
                 self.nbr,
                 self.hist,
@@ -529,6 +535,7 @@ class DistributedSimulation(Simulation):
                 p.r,
                 self.inv_m,
                 p.share,
+                p.length_scale,
                 self.row_start,
                 self.nbr,
                 self.hist,

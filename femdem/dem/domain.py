@@ -64,6 +64,10 @@ class SerialDomain:
         """``value`` (a number or an array) summed over the ranks (collective)."""
         return value
 
+    def max(self, value):
+        """The largest of the ranks' ``value`` (a number; collective)."""
+        return value
+
     def concat(self, a):
         """The arrays ``a`` of every rank joined along their first axis (collective)."""
         return a
@@ -133,6 +137,11 @@ class SlabDomain(SerialDomain):
             comm.Allreduce(np.ascontiguousarray(value), out, op=MPI.SUM)
             return out
         return comm.allreduce(value)
+
+    def max(self, value):
+        from mpi4py import MPI
+
+        return self.sim.comm.allreduce(value, op=MPI.MAX)
 
     def concat(self, a):
         return np.concatenate(self.sim.comm.allgather(np.asarray(a)))

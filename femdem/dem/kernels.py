@@ -294,6 +294,7 @@ def _pair_forces(
     r,
     inv_m,
     share,
+    length_scale,
     row_start,
     nbr,
     hist,
@@ -315,7 +316,9 @@ def _pair_forces(
     dissipation, number of active pairs) of chunk c. ``share`` is each particle's DEM share
     (1 - w in a bridging shell, 1 elsewhere); a pair's force, energy and dissipation are
     scaled by the mean share of its two particles (the share at the contact point for a
-    linear ramp and equal radii). The law's own state (springs, slip) is kept unscaled."""
+    linear ramp and equal radii). The law's own state (springs, slip) is kept unscaled.
+    ``length_scale`` (each grain's factor on the law's lengths) is in the signature every
+    pair kernel shares; the plain laws do not read it (``ContactLaw.reads_length_scale``)."""
     for c in prange(bounds.shape[0] - 1):
         i0 = bounds[c]
         i1 = bounds[c + 1]

@@ -21,6 +21,10 @@ class Particles:
     density : float or (N,) array, kg/m^3 (used when ``masses`` is not given)
     velocities, spins : (N, 3) arrays, m/s and rad/s (default zero)
     flags : (N,) uint8 bit field of FIXED, SPIN_LOCKED, DRIVEN
+    length_scales : float or (N,) array, optional
+        Each grain's factor on the contact law's grain-size lengths (default 1): a graded
+        sample's grain drawn S_i / S times larger than the law's upscaling S carries
+        S_i / S. Only a law with ``reads_length_scale`` (the soft rock's) honours it.
 
     Arrays are public and may be modified in place between steps. The order of particles
     can change when the simulation reorders them for memory locality; ``ids`` keeps each
@@ -28,7 +32,15 @@ class Particles:
     """
 
     def __init__(
-        self, positions, radii, density=2650.0, masses=None, velocities=None, spins=None, flags=None
+        self,
+        positions,
+        radii,
+        density=2650.0,
+        masses=None,
+        velocities=None,
+        spins=None,
+        flags=None,
+        length_scales=1.0,
     ):
         x = finite_array("Particles", "positions", positions, (3,))
         n = x.shape[0]
@@ -77,6 +89,14 @@ class Particles:
         )
         if self.flags.shape != (n,):
             raise InputError(f"Particles: 'flags' must have shape ({n},), got {self.flags.shape}.")
+        ls = finite_array(
+            "Particles",
+            "length_scales",
+            np.broadcast_to(np.asarray(length_scales, dtype=np.float64), (n,)),
+        )
+        if (ls <= 0).any():
+            raise InputError("Particles: 'length_scales' must be > 0 (1 for an ungraded grain).")
+        self.length_scale = ls.copy()
         self.f = np.zeros((n, 3))  # total force of the last step, N
         self.t = np.zeros((n, 3))  # total torque of the last step, N m
         self.ncontact = np.zeros(n, np.int32)
@@ -101,6 +121,7 @@ class Particles:
         "ids",
         "share",
         "f_ext",
+        "length_scale",
     )
 
     def __len__(self):

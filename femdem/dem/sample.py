@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import InputError, positive
 from ..io.atomic import write_atomically
+from .grading import pair_scale
 from .laws import LinearLaw
 from .neighbours import build_list
 from .particles import Particles
@@ -96,16 +97,19 @@ def measured_porosity(x, r, lo, hi, shape="box"):
     return 1.0 - solid_volume(x, r, heights) / volume
 
 
-def coordination(x, r, bonded, g_a):
+def coordination(x, r, bonded, g_a, length_scale=None):
     """Mean contacts per grain (2 x pairs / grains) of grains at ``x``, radii ``r`` (m) with
     the bonded pairs ``bonded`` ((k, 2) rows): "bonds"; "touching", unbonded pairs that
-    overlap; "far_field", unbonded pairs apart by at most ``g_a`` (m) without touching (they
-    carry compression under the soft-rock law); "floating", the fraction of grains with none."""
+    overlap; "far_field", unbonded pairs apart by at most ``g_a`` (m; in a graded sample
+    times the pair's scale from the grains' ``length_scale``) without touching (they carry
+    compression under the soft-rock law); "floating", the fraction of grains with none."""
     n = r.size
-    row_start, nbr, _, _ = build_list(x, r, g_a + 1e-300)
+    ls = np.ones(n) if length_scale is None else np.asarray(length_scale, float)
+    row_start, nbr, _, _ = build_list(x, r, g_a * float(ls.max()) + 1e-300)
     i = np.repeat(np.arange(n), np.diff(row_start))
     j = nbr.astype(np.int64)
     gap = np.linalg.norm(x[j] - x[i], axis=1) - r[i] - r[j]
+    g_a = g_a * pair_scale(ls, i, j)
     bonded = np.asarray(bonded, np.int64).reshape(-1, 2)
     key = np.minimum(i, j) * n + np.maximum(i, j)
     is_bond = np.isin(
@@ -128,10 +132,20 @@ def coordination(x, r, bonded, g_a):
 class Sample:
     """Grains (positions ``x``, radii ``r``, m) in the box ``lo``..``hi`` (or, with
     ``meta["shape"] == "cylinder"``, the upright cylinder inscribed in it) with the porosity
-    measured, and the bonded pairs (``bonds``: (k, 2) indices) once installed."""
+    measured, and the bonded pairs (``bonds``: (k, 2) indices) once installed. A graded
+    sample's grains carry ``length_scale`` (``femdem.dem.grading``; 1 for every grain of a
+    uniform one)."""
 
-    def __init__(self, x, r, lo, hi, porosity, meta=None, bonds=None):
+    def __init__(self, x, r, lo, hi, porosity, meta=None, bonds=None, length_scale=None):
         self.x, self.r = np.asarray(x, float), np.asarray(r, float)
+        self.length_scale = (
+            np.ones(self.r.size) if length_scale is None else np.asarray(length_scale, float)
+        )
+        if self.length_scale.shape != self.r.shape:
+            raise InputError(
+                f"Sample: 'length_scale' must hold one value per grain ({self.r.size}), got "
+                f"shape {self.length_scale.shape}."
+            )
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         self.porosity = float(porosity)
         self.meta = dict(meta or {})
@@ -156,21 +170,29 @@ class Sample:
         gone = int(self.r.size - keep.sum())
         new = np.cumsum(keep) - 1
         self.x, self.r, self.bonds = self.x[keep], self.r[keep], new[self.bonds]
+        self.length_scale = self.length_scale[keep]
         self.porosity = measured_porosity(self.x, self.r, self.lo, self.hi, self.shape)
         self.meta["floating_removed"] = self.meta.get("floating_removed", 0) + gone
         return gone
 
     def particles(self, density):
-        """Particles of these grains (density kg/m^3)."""
-        return Particles(self.x, self.r, density=density)
+        """Particles of these grains (density kg/m^3), with their length scales."""
+        return Particles(self.x, self.r, density=density, length_scales=self.length_scale)
+
+    @property
+    def graded(self):
+        """Whether the grains carry length scales other than 1."""
+        return bool(np.any(self.length_scale != 1.0))
 
     def install_bonds(self, g_b):
-        """Bond every pair whose surface gap is at most ``g_b`` (m); returns the count."""
+        """Bond every pair whose surface gap is at most ``g_b`` (m; in a graded sample, times
+        the pair's scale); returns the count."""
         positive("Sample.install_bonds", "g_b", g_b, allow_zero=True)
-        row_start, nbr, _, _ = build_list(self.x, self.r, g_b + 1e-300)
+        ls = self.length_scale
+        row_start, nbr, _, _ = build_list(self.x, self.r, g_b * float(ls.max()) + 1e-300)
         i = np.repeat(np.arange(self.r.size), np.diff(row_start))
         gap = np.linalg.norm(self.x[nbr] - self.x[i], axis=1) - self.r[i] - self.r[nbr]
-        keep = gap <= g_b
+        keep = gap <= (g_b * pair_scale(ls, i, nbr) if self.graded else g_b)
         self.bonds = np.c_[i[keep], nbr[keep]].astype(np.int64)
         self.meta["g_b"] = float(g_b)
         return len(self.bonds)
@@ -189,6 +211,7 @@ class Sample:
                 bonds=self.bonds,
                 porosity=self.porosity,
                 meta=json.dumps(self.meta),
+                length_scale=self.length_scale,
             ),
         )
 
@@ -204,6 +227,8 @@ class Sample:
                 float(f["porosity"]),
                 json.loads(str(f["meta"])),
                 f["bonds"],
+                # (a sample cached before graded samples is uniform)
+                f["length_scale"] if "length_scale" in f.files else None,
             )
 
 
@@ -240,12 +265,15 @@ def radius_expansion(
     steps_per_stage=400,
     settle_steps=4000,
     shape="box",
+    grade=None,
 ):
     """Fill the box lo..hi (m), or with ``shape="cylinder"`` the upright cylinder inscribed
     in it (x and y sides equal: its diameter), with grains of ``psd`` (times ``scale``) to
-    ``porosity`` by radius expansion (module doc). Raises InputError with the porosity
-    reached when that is more than ``tol`` from the target (a packing too dense for this PSD
-    and friction keeps large overlaps). Returns a Sample."""
+    ``porosity`` by radius expansion (module doc). With ``grade`` (``femdem.dem.grading``) a
+    grain placed at x is drawn times ``grade.factor(x)`` more and carries that factor as its
+    length scale; grains are placed at a number density proportional to the factor^-3. Raises
+    InputError with the porosity reached when that is more than ``tol`` from the target (a
+    packing too dense for this PSD and friction keeps large overlaps). Returns a Sample."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
         raise InputError("radius_expansion: 'lo' and 'hi' must be 3-vectors with hi > lo (m).")
@@ -258,11 +286,42 @@ def radius_expansion(
             "radius_expansion: a cylinder needs equal x and y sides (its diameter); got "
             f"{hi[0] - lo[0]:.4g} and {hi[1] - lo[1]:.4g} m."
         )
+    if grade is not None and not callable(getattr(grade, "factor", None)):
+        raise InputError(
+            "radius_expansion: 'grade' must be a femdem.dem.grading grade (RadialGrade, "
+            f"PlanarGrade) or None, got {type(grade).__name__}."
+        )
     if scale * float(np.max(psd[1])) >= (hi - lo).min():
         raise InputError("radius_expansion: the box is smaller than the largest grain; enlarge it.")
     rng = np.random.default_rng(seed)
     c, Rc = _cylinder_of(lo, hi)
     V = float(np.prod(hi - lo)) if shape == "box" else np.pi * Rc * Rc * float(hi[2] - lo[2])
+    growth = dict(
+        porosity=porosity,
+        mu=mu,
+        E_mod=E_mod,
+        density=density,
+        tol=tol,
+        stages=stages,
+        steps_per_stage=steps_per_stage,
+        settle_steps=settle_steps,
+        shape=shape,
+    )
+    meta = {"target_porosity": porosity, "scale": scale, "mu": mu, "E_mod": E_mod, "seed": seed}
+    if grade is not None:
+        x, r_full, ls = _graded_grains(lo, hi, porosity, psd, scale, grade, rng, shape, V)
+        # damped as the settling is: at 0.05 the grains wander some four diameters while they
+        # grow (harmless in a uniform fill), which carries fine grains into the coarse part
+        return _expand(
+            x,
+            r_full,
+            ls,
+            lo,
+            hi,
+            {**meta, "grade": grade.describe()},
+            **growth,
+            growth_damping=GRADED_GROWTH_DAMPING,
+        )
     pool = draw_diameters(20000, psd, scale, rng)
     n = max(2, int(round((1 - porosity) * V / np.mean(np.pi / 6 * pool**3))))
     r_full = 0.5 * draw_diameters(n, psd, scale, rng)
@@ -275,6 +334,79 @@ def radius_expansion(
         )
     r_full *= fit  # the exact solid volume
     x = lo + r_full[:, None] + rng.uniform(size=(n, 3)) * (hi - lo - 2 * r_full[:, None])
+    if shape == "cylinder":
+        # centres uniform over the disc the grain's full size fits in
+        rho = (Rc - r_full) * np.sqrt(rng.uniform(size=n))
+        phi = rng.uniform(0.0, 2.0 * np.pi, n)
+        x[:, 0], x[:, 1] = c[0] + rho * np.cos(phi), c[1] + rho * np.sin(phi)
+    return _expand(x, r_full, np.ones(n), lo, hi, meta, **growth)
+
+
+# local damping while a graded fill grows (docs/softrock.md, "Graded samples")
+GRADED_GROWTH_DAMPING = 0.7
+
+
+def _graded_grains(lo, hi, porosity, psd, scale, grade, rng, shape, V):
+    """Centres, full radii (m) and length scales of a graded fill: candidate centres uniform
+    over the sample, each kept with probability g^-3 (g the grade's factor there) and given a
+    diameter drawn from the PSD times scale g, until the grains' volume is the sample's solid
+    volume; then centres moved inside the faces by their radii."""
+    c, Rc = _cylinder_of(lo, hi)
+    target = (1.0 - porosity) * V
+    v_mean = float(np.mean(np.pi / 6.0 * draw_diameters(20000, psd, scale, rng) ** 3))
+    xs, ds, gs, solid = [], [], [], 0.0
+    while solid < target:
+        m = max(1000, int(2.0 * (target - solid) / v_mean))
+        cand = lo + rng.uniform(size=(m, 3)) * (hi - lo)
+        if shape == "cylinder":
+            rho = Rc * np.sqrt(rng.uniform(size=m))
+            phi = rng.uniform(0.0, 2.0 * np.pi, m)
+            cand[:, 0], cand[:, 1] = c[0] + rho * np.cos(phi), c[1] + rho * np.sin(phi)
+        g = np.asarray(grade.factor(cand), float)
+        keep = rng.uniform(size=m) < g**-3
+        cand, g = cand[keep], g[keep]
+        if not g.size:
+            continue
+        d = draw_diameters(g.size, psd, scale, rng) * g
+        vol = solid + np.cumsum(np.pi / 6.0 * d**3)
+        take = min(int(np.searchsorted(vol, target)) + 1, g.size)
+        xs.append(cand[:take])
+        ds.append(d[:take])
+        gs.append(g[:take])
+        solid = float(vol[take - 1])
+    x, r_full, ls = np.concatenate(xs), 0.5 * np.concatenate(ds), np.concatenate(gs)
+    if 2.0 * r_full.max() >= (hi - lo).min():
+        raise InputError(
+            "radius_expansion: the box is smaller than the largest graded grain; enlarge it or "
+            "lower the grade's ratio."
+        )
+    r_full *= (target / np.sum(4.0 / 3.0 * np.pi * r_full**3)) ** (1.0 / 3.0)
+    return inside_faces(x, r_full, lo, hi, shape), r_full, ls
+
+
+def _expand(
+    x,
+    r_full,
+    ls,
+    lo,
+    hi,
+    meta,
+    porosity,
+    mu,
+    E_mod,
+    density,
+    tol,
+    stages,
+    steps_per_stage,
+    settle_steps,
+    shape,
+    growth_damping=0.05,
+):
+    """Grow the grains at ``x`` from 1/1.6 of their full radii ``r_full`` in ``stages``
+    between frictionless walls, settle them, and measure the porosity (module doc); a Sample
+    with ``meta`` and the grains' length scales ``ls``."""
+    n = r_full.size
+    c, Rc = _cylinder_of(lo, hi)
     free = {"mu": 0.0}
     if shape == "box":
         walls = [
@@ -290,17 +422,13 @@ def radius_expansion(
         walls.append(
             Cylinder([c[0], c[1], lo[2]], [0, 0, 1], Rc, -Rc, hi[2] - lo[2] + Rc, material=free)
         )
-        # centres uniform over the disc the grain's full size fits in
-        rho = (Rc - r_full) * np.sqrt(rng.uniform(size=n))
-        phi = rng.uniform(0.0, 2.0 * np.pi, n)
-        x[:, 0], x[:, 1] = c[0] + rho * np.cos(phi), c[1] + rho * np.sin(phi)
     grains = Particles(x, r_full / 1.6, density=density)
     law = LinearLaw(E_mod=E_mod, kappa=1.5, mu=mu)
     sim = Simulation(
         grains,
         law,
         walls,
-        local_damping=0.05,
+        local_damping=growth_damping,
         initial_wall_overlap=1.0,
         skin=0.2 * float(np.mean(r_full)),
         allow_unstable_dt=True,
@@ -323,13 +451,5 @@ def radius_expansion(
             f"the packing settled at {reached:.4f} (overlaps take the rest); aim looser or lower "
             "mu."
         )
-    meta = {
-        "target_porosity": porosity,
-        "scale": scale,
-        "mu": mu,
-        "E_mod": E_mod,
-        "seed": seed,
-        "grains": n,
-        "shape": shape,
-    }
-    return Sample(xs, rs, lo, hi, reached, meta)
+    meta = {**meta, "grains": n, "shape": shape}
+    return Sample(xs, rs, lo, hi, reached, meta, length_scale=ls)  # (ls is in id order)

@@ -203,7 +203,15 @@ class Simulation:
         self.skin = (
             positive("Simulation", "skin", opt["skin"]) if opt["skin"] is not None else 0.2 * d_mean
         )
-        self.reach = float(law.interaction_range)
+        # a graded sample's pair lengths grow with its grains' scales (laws.reads_length_scale)
+        own = self.p.length_scale[: self.domain.owned_rows()]
+        off = self.domain.max(float(np.max(np.abs(own - 1.0), initial=0.0)))
+        if off > 0.0 and not law.reads_length_scale:
+            raise InputError(
+                f"Simulation: the {law.name} law does not read the grains' length scales; give "
+                "Particles(length_scales=1) or a law that does (BondDamageLaw)."
+            )
+        self.reach = float(law.interaction_range) * self.domain.max(float(np.max(own, initial=0.0)))
         self.wall_tol = positive(
             "Simulation", "initial_wall_overlap", opt["initial_wall_overlap"], allow_zero=True
         )
@@ -545,8 +553,9 @@ class Simulation:
 
     # The restart records of a Simulation: each component, its layout version and its
     # attributes (femdem.io.records). Raise a component's version when its fields change.
+    # (particles 2: Particles.length_scale, the graded samples' per-grain length factor)
     RESTART = {
-        "particles": (1, ("p", "inv_m", "inv_i", "_mr2")),
+        "particles": (2, ("p", "inv_m", "inv_i", "_mr2")),
         "list": (
             1,
             (
@@ -830,6 +839,7 @@ class Simulation:
             p.r,
             self.inv_m,
             p.share,
+            p.length_scale,
             self.row_start,
             self.nbr,
             self.hist,
@@ -1016,6 +1026,7 @@ class Simulation:
             p.ncontact,
             p.f_ext,
             p.share,
+            p.length_scale,
             self._fw,
             self._tw,
             self._ncw,

@@ -70,3 +70,32 @@ def fits_in_memory(count, bytes_each, share=0.5):
     (True where the memory is unknown), and that memory in bytes."""
     memory = machine_memory()
     return (memory is None or count * bytes_each <= share * memory), memory
+
+
+def grade_spec(scale=None, fine=None):
+    """An argparse ``type=`` reading ``S_min:S_max[:r_fine]`` (a graded zone: grains at S_min
+    near the axis, S_max beyond; r_fine in D): returns (S_min, S_max, r_fine or None). Each S
+    must lie in ``scale``'s range (a ``number`` check, default (0, 20]) with S_min <= S_max <=
+    8 S_min, and r_fine in ``fine``'s (default (0, 100])."""
+    scale = scale or number(float, lo=0.0, lo_open=True, hi=20.0)
+    fine = fine or positive(hi=100.0)
+
+    def check(text):
+        parts = str(text).split(":")
+        if len(parts) not in (2, 3):
+            raise argparse.ArgumentTypeError(
+                f"expected S_min:S_max or S_min:S_max:r_fine (e.g. 1:2 or 1:2:1.5), got {text!r}"
+            )
+        try:
+            s_min, s_max = scale(parts[0]), scale(parts[1])
+            r_fine = fine(parts[2]) if len(parts) == 3 else None
+        except argparse.ArgumentTypeError as e:
+            raise argparse.ArgumentTypeError(f"{e} (in {text!r})") from None
+        if not s_min <= s_max <= 8.0 * s_min:
+            raise argparse.ArgumentTypeError(
+                f"S_max must lie between S_min and 8 S_min, got {text!r}"
+            )
+        return s_min, s_max, r_fine
+
+    check.__name__ = "grade"
+    return check

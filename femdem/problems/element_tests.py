@@ -179,11 +179,19 @@ def rock_from(args):
 
 
 def rock_sample(
-    rock, size, porosity=0.52, seed=0, cache_dir=None, shape="box", remove_floating=True
+    rock,
+    size,
+    porosity=0.52,
+    seed=0,
+    cache_dir=None,
+    shape="box",
+    remove_floating=True,
+    grade=None,
 ):
     """A bonded sample of ``rock`` (a SoftRock) filling the box 0..size (m, 3 values), or
     with ``shape="cylinder"`` the upright cylinder inscribed in it, at ``porosity``, bonds
-    installed at gap <= g_b and (``remove_floating``) the grains left without a bond
+    installed at gap <= g_b (times the pair's scale in a sample graded by ``grade``,
+    ``femdem.dem.grading``) and (``remove_floating``) the grains left without a bond
     removed. Kept as .npz in ``cache_dir`` (when given) under a name made from its
     parameters, so it is generated once."""
     size = np.asarray(size, float)
@@ -204,6 +212,8 @@ def rock_sample(
     # a box kept whole keeps the key it had before these options
     if shape != "box" or remove_floating:
         key.update(shape=shape, remove_floating=bool(remove_floating))
+    if grade is not None:
+        key.update(grade=grade.describe())
     key = json.dumps(key, sort_keys=True)
     path = None
     if cache_dir:
@@ -223,6 +233,7 @@ def rock_sample(
         density=rock.density,
         seed=seed,
         shape=shape,
+        grade=grade,
     )
     s.install_bonds(rock.g_b)
     if remove_floating:

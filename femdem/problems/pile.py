@@ -47,10 +47,19 @@ from .calibration import Calibration
 # under this module's name)
 from .pile_build import Rock, far_field, pile_wall, place_pile
 from .pile_record import PileRecorder, force_at, mean_force
-from .pile_scene import PAPER, SMOKE, STEADY_D, PileScene
+from .pile_scene import PAPER, SMOKE, SMOKE_GRADED, STEADY_D, PileScene
 from .runner import run_records
 
-__all__ = ["PAPER", "SMOKE", "STEADY_D", "PileRun", "PileScene", "Rock", "RUN_STATE_VERSION"]
+__all__ = [
+    "PAPER",
+    "SMOKE",
+    "SMOKE_GRADED",
+    "STEADY_D",
+    "PileRun",
+    "PileScene",
+    "Rock",
+    "RUN_STATE_VERSION",
+]
 
 # the layout of PileRun.state() (a femdem.io.records record); a checkpoint of another is
 # refused by name (one saved before the state had a version counts as version 0)

@@ -21,7 +21,7 @@ from .element_tests import rock_sample
 def carve(sample, radius, sector, lo, z0=-np.inf):
     """The grains of a box ``sample`` (shifted by ``lo``) wholly inside the vertical cylinder
     of ``radius`` about the z axis and above ``z0`` (m); bonds between kept grains. Returns
-    (x, r, bonds)."""
+    (x, r, bonds, length scales)."""
     x = sample.x + lo
     rho = np.hypot(x[:, 0], x[:, 1])
     keep = (rho + sample.r <= radius) & (x[:, 2] - sample.r >= z0)
@@ -29,7 +29,7 @@ def carve(sample, radius, sector, lo, z0=-np.inf):
     new[keep] = np.arange(int(keep.sum()))
     b = sample.bonds
     both = keep[b[:, 0]] & keep[b[:, 1]] if b.size else np.zeros(0, bool)
-    return x[keep], sample.r[keep], new[b[both]]
+    return x[keep], sample.r[keep], new[b[both]], sample.length_scale[keep]
 
 
 def sector_porosity(x, r, radius, z0, z1, sector):
@@ -60,11 +60,20 @@ class Rock:
         Hb = max(H, scene.sample_depth * scene.diameter)
         lo = np.array([0.0 if s == 90.0 else -Rb, 0.0 if s < 360.0 else -Rb, z_top - Hb])
         size = np.array([Rb - lo[0], Rb - lo[1], Hb])
-        box = rock_sample(rock, size, porosity=scene.porosity, seed=scene.seed, cache_dir=cache_dir)
-        x, r, bonds = carve(box, R, s, lo, z0=z_top - H if Hb > H else -np.inf)
+        box = rock_sample(
+            rock,
+            size,
+            porosity=scene.porosity,
+            seed=scene.seed,
+            cache_dir=cache_dir,
+            grade=scene.grade(centre=-lo[:2]),  # (the box's frame: the axis at -lo)
+        )
+        x, r, bonds, ls = carve(box, R, s, lo, z0=z_top - H if Hb > H else -np.inf)
         self.box_porosity = box.porosity
         zlo = np.array([0.0 if s == 90.0 else -R, 0.0 if s < 360.0 else -R, z_top - H])
-        self.sample = Sample(x, r, zlo, np.array([R, R, z_top]), box.porosity, bonds=bonds)
+        self.sample = Sample(
+            x, r, zlo, np.array([R, R, z_top]), box.porosity, bonds=bonds, length_scale=ls
+        )
         self.radius, self.depth, self.z0, self.z_top = R, H, z_top - H, z_top
         frictionless = {"mu": 0.0}
         self.cylinder = Cylinder(

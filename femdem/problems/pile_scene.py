@@ -64,6 +64,12 @@ class PileScene:
     far_nu: float = 0.0  # the far field's nu when far_E is given
     surcharge: float = 0.0  # Pa, dead load on the DEM zone's top surface (0: free surface)
     outer: str = "fixed"  # chamber's outer boundary: "fixed" or "stress" (radial stress kept at p0)
+    # a graded zone (femdem.dem.grading.RadialGrade): grains at S within grade_fine D of the
+    # axis, grade_ratio times larger beyond a transition of grade_ramp coarse d50; ratio 1:
+    # uniform
+    grade_ratio: float = 1.0
+    grade_fine: float = 1.5  # D
+    grade_ramp: float = 2.0  # d50 S grade_ratio (coarse grains)
 
     # each field's allowed range, checked when the scene is made (lo, hi, whether lo is open);
     # the relations between fields are check()'s
@@ -96,6 +102,9 @@ class PileScene:
         "far_E": (0, 1e13, False),
         "far_nu": (-1, 0.5, True),
         "surcharge": (0, 1e9, False),
+        "grade_ratio": (1.0, 8.0, False),
+        "grade_fine": (0, 1e3, False),
+        "grade_ramp": (0, 100.0, False),
     }
 
     def __post_init__(self):
@@ -132,13 +141,43 @@ class PileScene:
     def fraction(self):
         return self.sector / 360.0
 
+    @property
+    def graded(self):
+        return self.grade_ratio != 1.0
+
+    def grade(self, centre=(0.0, 0.0)):
+        """The zone's RadialGrade about the pile axis at ``centre`` (x, y in m, in the frame
+        of the sample it is applied to), or None for a uniform zone."""
+        if not self.graded:
+            return None
+        from ..dem.grading import RadialGrade
+
+        return RadialGrade(
+            float(self.grade_ratio),
+            self.grade_fine * self.diameter,
+            self.grade_ramp * self.d50 * self.grade_ratio,
+            tuple(float(c) for c in centre),
+        )
+
+    def grade_summary(self):
+        """The grade as a summary reports it (empty for a uniform zone)."""
+        if not self.graded:
+            return {}
+        return {
+            "S_min": self.scale,
+            "S_max": self.scale * self.grade_ratio,
+            "r_fine_D": self.grade_fine,
+            "ramp_d50_coarse": self.grade_ramp,
+        }
+
     def lengths(self):
-        """(R_dem, H_dem, t, R_chamber, H_chamber) in m."""
+        """(R_dem, H_dem, t, R_chamber, H_chamber) in m; the shell is ``shell`` of the grains
+        at the zone's edge (the coarse ones of a graded zone) thick."""
         D = self.diameter
         return (
             self.dem_radius * D,
             self.dem_depth * D,
-            self.shell * self.d50,
+            self.shell * self.d50 * self.grade_ratio,
             self.chamber_radius * D,
             self.chamber_height * D,
         )
@@ -158,7 +197,13 @@ class PileScene:
         "hours": wall time at PARTICLE_STEPS_PER_S, "bytes": memory at GRAIN_BYTES a grain}."""
         R, H, _, Rc, Hc = self.lengths()
         r, h = (Rc, Hc) if all_dem else (R, H)
-        grains = grain_count(self.rock, self.fraction * math.pi * r * r * h, self.porosity)
+        if self.graded:  # the volume at S, each part weighted by its grains' g^-3
+            rho = np.linspace(0.0, r, 4001)
+            g = self.grade().factor(np.c_[rho, np.zeros((rho.size, 2))])
+            area = float(np.trapezoid(2.0 * math.pi * rho * g**-3, rho))
+            grains = grain_count(self.rock, self.fraction * area * h, self.porosity)
+        else:
+            grains = grain_count(self.rock, self.fraction * math.pi * r * r * h, self.porosity)
         travel = 0.02 * self.diameter + self.cone_height() + self.depth * self.diameter
         steps = travel / (self.velocity * self.DT_AT_S1 * self.scale)
         return {
@@ -226,6 +271,17 @@ class PileScene:
                     "least "
                     f"'{zone}' {getattr(self, zone):g} D: the zone is carved from that sample."
                 )
+        if self.graded:
+            g = self.grade()
+            end = g.r_fine + g.ramp
+            if end > R - t or g.r_fine < 0.5 * D + 2 * d:
+                raise InputError(
+                    f"pile: the grade's fine core ({self.grade_fine:g} D) must hold the pile and "
+                    f"two fine grains (>= {(0.5 * D + 2 * d) / D:.2f} D), and its transition "
+                    f"({self.grade_ramp:g} coarse d50, to {end / D:.2f} D) must end inside the "
+                    f"free rock (the shell starts at {(R - t) / D:.2f} D); lower 'grade_fine' or "
+                    "'grade_ramp', or widen 'dem_radius'."
+                )
         if not all_dem and (Rc <= R + t or Hc <= H + t):
             raise InputError(
                 f"pile: the chamber ({self.chamber_radius:g} x {self.chamber_height:g} D) must be "
@@ -291,6 +347,9 @@ SMOKE = dict(
     elastic_edge=7.0,
     elastic_axes=1,
 )
+# the smoke pile with a grade (cases/pile.py --smoke --grade 2:4): a zone wide enough for a fine
+# core that holds the pile and two fine grains, the transition and the coarse shell
+SMOKE_GRADED = dict(dem_radius=2.4, grade_fine=1.0, grade_ramp=1.0)
 # the paper's scene (docs/pile.md): the experiment's grain scale S = 1 (D / d50 about 8.6), a
 # quarter of a 3 D x 8 D DEM zone in a 15 D x 20 D chamber, the shoulder jacked to 5 D at
 # 1 m/s (an inertial number about 1e-3 at S = 1); about 4.3e4 grains and 9.4e5 DEM steps

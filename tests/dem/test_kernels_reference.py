@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
+from femdem.dem.laws.linear import P_GA
 from femdem.dem.softrock import SoftRock
 from femdem.dem.softrock import bond as B
 from femdem.dem.softrock.law import H_BOND, H_OFF, H_S, H_T, linear_pair_force
@@ -344,10 +345,12 @@ def _turn(vec, n):
     return t * (old / new) if old > 0 and new > 0 else t
 
 
-def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
+def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover, ls=None):
     """Pure-Python twin of bonded_pair_forces for an all-pairs list (i < j); returns the
-    (force on j, torque on i, torque on j) of each pair and updates ``hist``."""
-    p = law.params
+    (force on j, torque on i, torque on j) of each pair and updates ``hist``. ``ls``: the
+    grains' length scales (a graded sample): a pair's u_c and g_a are the rock's times the
+    mean of its two."""
+    ls = np.ones(len(r)) if ls is None else ls
     out = {}
     n_p = len(r)
     k = 0
@@ -362,6 +365,10 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
             vn = vr @ n
             vt = vr - vn * n
             M = np.zeros(3)
+            s_ij = 0.5 * (ls[i] + ls[j])
+            g_a = ROCK.g_a * s_ij
+            p = law.params.copy()  # the unbonded contact with the pair's own g_a
+            p[P_GA] = g_a
             if hist[k, H_BOND] == 1.0:
                 bp = B.bond_params(
                     r[i],
@@ -371,7 +378,7 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                     ROCK.sigma_t,
                     ROCK.sigma_c,
                     ROCK.cohesion,
-                    ROCK.u_c,
+                    ROCK.u_c * s_ij,
                     ROCK.theta_c,
                 )
                 # the update in the frame (t1, t2, n) of the contact (the kernel's is global):
@@ -404,8 +411,8 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
                     # from zero force at switch-on, lowered as the pair opens
                     if handover == "damage":
                         if s_before[B.S_D] == 0.0:
-                            hist[k, H_OFF] = max(delta + ROCK.g_a, 0.0)
-                        off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + ROCK.g_a), 0.0)
+                            hist[k, H_OFF] = max(delta + g_a, 0.0)
+                        off = hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + g_a), 0.0)
                     fn, f0, f1, f2 = linear_pair_force(
                         p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt, hist, k
                     )[:4]
@@ -415,7 +422,7 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
             else:
                 off = hist[k, H_OFF]
                 if off > 0:
-                    off = hist[k, H_OFF] = max(min(off, delta + ROCK.g_a), 0.0)
+                    off = hist[k, H_OFF] = max(min(off, delta + g_a), 0.0)
                 fn, f0, f1, f2 = linear_pair_force(
                     p, r[i], r[j], inv_m[i], inv_m[j], delta - off, *n, vn, *vt, dt, hist, k
                 )[:4]
@@ -425,27 +432,35 @@ def reference_pair_forces(law, x, v, w, r, inv_m, hist, dt, handover):
     return out
 
 
-def bonded_cluster(seed=3):
+def bonded_cluster(seed=3, length_scales=1.0):
     """Four grains on a perturbed tetrahedron (edge 2R), every pair in reach, to be bonded."""
     rng = np.random.default_rng(seed)
     x = 2 * R / math.sqrt(8) * np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]])
     x += rng.uniform(-0.05, 0.05, x.shape) * R
     n = len(x)
     r = R * rng.uniform(0.95, 1.05, n)
-    p = Particles(x, r, density=ROCK.density)
+    p = Particles(x, r, density=ROCK.density, length_scales=length_scales)
     p.v[:] = rng.normal(size=(n, 3)) * 10.0  # m/s: past yield within a step or two
     p.w[:] = rng.normal(size=(n, 3)) * 1e5
     return p
 
 
 @pytest.mark.parametrize(
-    "handover,update",
-    [("break", "closest-point"), ("damage", "closest-point"), ("damage", "authors")],
+    "handover,update,graded",
+    [
+        ("break", "closest-point", False),
+        ("damage", "closest-point", False),
+        ("damage", "authors", False),
+        ("damage", "closest-point", True),
+        ("break", "authors", True),
+    ],
 )
-def test_kernel_equals_the_python_reference(handover, update):
+def test_kernel_equals_the_python_reference(handover, update, graded):
     """Three steps of the kernel on a bonded cluster (random velocities and spins, the
-    bonds pushed into yield and damage) against the reference, pair by pair."""
-    p = bonded_cluster()
+    bonds pushed into yield and damage) against the reference, pair by pair; graded, the
+    four grains carry length scales 1, 1.3, 1.7 and 2."""
+    ls = np.array([1.0, 1.3, 1.7, 2.0]) if graded else np.ones(4)
+    p = bonded_cluster(length_scales=ls)
     sim = Simulation(
         p,
         BondDamageLaw(ROCK, lock_spins=False, handover=handover, update=update),
@@ -474,7 +489,9 @@ def test_kernel_equals_the_python_reference(handover, update):
     for _step in range(3):
         dt = 2e-8
         fi, ti, nci = sim.pair_forces(dt)
-        ref = reference_pair_forces(sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover)
+        ref = reference_pair_forces(
+            sim.law, p.x, p.v, p.w, p.r, sim.inv_m, ref_hist, dt, handover, p.length_scale
+        )
         row_f, row_t = np.zeros((n, 3)), np.zeros((n, 3))  # i's side, summed over its row
         for q, (a, b) in enumerate(pairs):
             k = order[(a, b)]

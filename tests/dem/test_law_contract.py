@@ -271,6 +271,7 @@ def test_history_when_i_and_j_swap(case):
     x = p.x.copy()
     v, w = p.v + rng.normal(0, 1e-3, (2, 3)), p.w + rng.normal(0, 50.0, (2, 3))
     r, inv_m, share = p.r.copy(), 1.0 / p.m, np.ones(2)
+    ls = np.array([1.0, 1.5])  # a graded pair: the mixing rule is symmetric too
     results = []
     for order in ((0, 1), (1, 0)):
         o = np.array(order)
@@ -288,6 +289,7 @@ def test_history_when_i_and_j_swap(case):
             r[o].copy(),
             inv_m[o].copy(),
             share,
+            ls[o].copy(),
             row_start,
             nbr,
             hist,

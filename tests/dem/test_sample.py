@@ -89,6 +89,7 @@ def test_floating_grains_removed_and_coordination_against_brute_force(cylinder):
     lone = s.x.mean(axis=0)
     s.x = np.vstack([s.x, lone + [0, 0, 2e-3]])  # a grain far from all others
     s.r = np.r_[s.r, 5e-5]
+    s.length_scale = np.r_[s.length_scale, 1.0]
     s.install_bonds(g_b)
     unbonded = np.flatnonzero(np.bincount(s.bonds.ravel(), minlength=s.r.size) == 0)
     assert s.r.size - 1 in unbonded

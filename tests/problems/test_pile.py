@@ -67,7 +67,7 @@ def test_carve_keeps_whole_grains_and_their_bonds():
     r = np.full(300, 0.03)
     bonds = np.array([[i, i + 1] for i in range(299)])
     s = Sample(x, r, np.zeros(3), np.ones(3), 0.5, bonds=bonds)
-    xk, rk, bk = carve(s, 0.8, 90.0, np.zeros(3))
+    xk, rk, bk, _ = carve(s, 0.8, 90.0, np.zeros(3))
     assert np.all(np.hypot(xk[:, 0], xk[:, 1]) + rk <= 0.8)
     kept = np.flatnonzero(np.hypot(x[:, 0], x[:, 1]) + r <= 0.8)
     assert len(xk) == kept.size
@@ -82,8 +82,8 @@ def test_carve_nests_zones_of_several_sizes_in_one_sample():
     x = rng.uniform(0, 1, (400, 3))
     r = rng.uniform(0.01, 0.04, 400)
     s = Sample(x, r, np.zeros(3), np.ones(3), 0.5)
-    big, _, _ = carve(s, 0.9, 90.0, np.zeros(3))
-    small, rs, _ = carve(s, 0.6, 90.0, np.zeros(3), z0=0.4)
+    big, _, _, _ = carve(s, 0.9, 90.0, np.zeros(3))
+    small, rs, _, _ = carve(s, 0.6, 90.0, np.zeros(3), z0=0.4)
     assert np.all(small[:, 2] - rs >= 0.4) and np.all(
         np.hypot(small[:, 0], small[:, 1]) + rs <= 0.6
     )

@@ -23,15 +23,18 @@ Every law is a Python object with
 
 What a law declares beside them, so that the engine has no law-specific branches:
 - ``pair_kernel(parallel)``: the compiled kernel over all listed pairs, with one signature
-  ``(params, x, v, w, r, inv_m, share, row_start, nbr, hist, touch, cf, fi, ti, nci, events,
-  reach, dt, bounds, out)``: j's side of each listed pair in ``cf[k]`` (``kernels.N_CF``,
-  written with ``write_pair_record``), i's side summed over its row into ``fi``, ``ti``,
-  ``nci`` (``write_row_sums``, for every particle of the chunk); the base class gives the
-  shared one (``kernels.pair_forces`` around ``pair_force``); a law with pair moments brings
-  its own (the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``, whose ``pair_force`` then
-  serves the particle-wall contacts);
+  ``(params, x, v, w, r, inv_m, share, length_scale, row_start, nbr, hist, touch, cf, fi, ti,
+  nci, events, reach, dt, bounds, out)``: j's side of each listed pair in ``cf[k]``
+  (``kernels.N_CF``, written with ``write_pair_record``), i's side summed over its row into
+  ``fi``, ``ti``, ``nci`` (``write_row_sums``, for every particle of the chunk); the base class
+  gives the shared one (``kernels.pair_forces`` around ``pair_force``); a law with pair moments
+  brings its own (the soft-rock ``BondDamageLaw``, ``femdem.dem.softrock``, whose ``pair_force``
+  then serves the particle-wall contacts);
 - ``output_slots``: the named per-chunk outputs its kernel fills (``kernels.OUTPUT_SLOTS``;
   the others stay zero);
+- ``reads_length_scale``: whether its lengths (the soft rock's u_c, g_a, bond reach) follow
+  each grain's ``Particles.length_scale`` (a graded sample); the Simulation refuses scales
+  other than 1 for a law that does not, and grows the list's reach by the largest scale;
 - ``pair_events``: whether the kernel flags pairs in ``events`` (then counted in the
   "events" slot), and ``attach(sim)``: the ``LawState`` that keeps what the law holds per
   simulation beyond the pair history and handles those events after the step (the soft

@@ -28,6 +28,8 @@ class ContactLaw:
     # whether its pair kernel flags pairs in ``events`` (one byte per listed pair) and counts
     # them in the "events" slot; the Simulation then hands them to ``attach``'s state
     pair_events = False
+    # whether its kernel scales its lengths by the grains' Particles.length_scale
+    reads_length_scale = False
     # the scene size (particles) from which the threaded kernels beat the serial ones: below
     # it a thread pool's start-up costs more than the pairs' work (the Simulation's default)
     parallel_min = 2000

@@ -143,6 +143,7 @@ class BondDamageLaw(ContactLaw):
         "handover",
     )
     pair_events = True  # the bonds that broke, by mode (1..4)
+    reads_length_scale = True  # u_c, g_a and the bond reach per pair (a graded sample)
     bond_slot = H_BOND  # per-pair state: 1 bonded, -1 broken, 0 never bonded
     bond_state_slot = H_S  # first of the bond's N_S state values (softrock.bond)
     break_modes = MODES  # names of the break modes 1..4 that ``events`` reports
@@ -291,6 +292,7 @@ def _bonded_pair_forces(
     r,
     inv_m,
     share,
+    length_scale,
     row_start,
     nbr,
     hist,
@@ -318,9 +320,9 @@ def _bonded_pair_forces(
         # chunk sums in scalars, as in the shared pair kernel (no array per chunk)
         e_strain = d_n = d_t = n_active = d_bond = n_events = n_intact = n_unconv = e_hand = 0.0
         pb = np.zeros(B.N_P)
-        B.set_material(pb, p[_ST], p[_SC], p[_C], p[_UCT], p[_UCC], p[_UCS], p[_THC])
         for i in range(i0, i1):
             ri = r[i]
+            si = length_scale[i]
             Fi0 = Fi1 = Fi2 = Ti0 = Ti1 = Ti2 = 0.0
             nc = 0
             for k in range(row_start[i], row_start[i + 1]):
@@ -346,6 +348,12 @@ def _bonded_pair_forces(
                 n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(
                     v, w, i, j, ri, r[j], d0, d1, d2, dd
                 )
+                # the pair's lengths: the law's times the mean of the grains' scales (module
+                # doc); exactly the law's in an ungraded sample (scale 1 times x is x)
+                sij = 0.5 * (si + length_scale[j])
+                g_a_pair = p[P_GA] * sij
+                ga_shift = g_a_pair - p[P_GA]  # linear_pair_force adds the law's g_a itself
+                bond_reach = p[_BOND_REACH] * sij
                 vt0 = vr0 - vn * n0
                 vt1 = vr1 - vn * n1
                 vt2 = vr2 - vn * n2
@@ -353,6 +361,18 @@ def _bonded_pair_forces(
                 M1 = 0.0
                 M2 = 0.0
                 if bonded:
+                    # the softening lengths of this pair (set per pair: a cached scale kept in
+                    # the chunk made the threaded kernel differ from the serial one)
+                    B.set_material(
+                        pb,
+                        p[_ST],
+                        p[_SC],
+                        p[_C],
+                        p[_UCT] * sij,
+                        p[_UCC] * sij,
+                        p[_UCS] * sij,
+                        p[_THC],
+                    )
                     B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
                     rb = pb[B.P_RB]
                     s = hist[k, H_S : H_S + B.N_S]
@@ -406,15 +426,16 @@ def _bonded_pair_forces(
                         first = not (on_damage and D_before > 0.0)
                         if on_damage:
                             if first:
-                                hist[k, H_OFF] = max(delta + p[P_GA], 0.0)  # starts from zero force
-                            hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + p[P_GA]), 0.0)
+                                # (it starts from zero force)
+                                hist[k, H_OFF] = max(delta + g_a_pair, 0.0)
+                            hist[k, H_OFF] = max(min(hist[k, H_OFF], delta + g_a_pair), 0.0)
                         fu, u0, u1, u2, eu, dnu, dtu = linear_pair_force(
                             p,
                             ri,
                             r[j],
                             inv_m[i],
                             inv_m[j],
-                            delta - hist[k, H_OFF],
+                            delta - hist[k, H_OFF] + ga_shift,
                             n0,
                             n1,
                             n2,
@@ -444,17 +465,17 @@ def _bonded_pair_forces(
                     M2 = Mb2 + Tt * n2
                     edn = diss
                     gap = -delta
-                    if D > B.D_BREAK or gap > p[_BOND_REACH]:
+                    if D > B.D_BREAK or gap > bond_reach:
                         hist[k, H_BOND] = -1.0
                         mode = TENSION
-                        if gap <= p[_BOND_REACH]:
+                        if gap <= bond_reach:
                             if s[B.S_KB] >= s[B.S_KN] and s[B.S_KB] >= s[B.S_KS]:
                                 mode = BENDING
                             elif s[B.S_KS] >= s[B.S_KN]:
                                 mode = SHEAR
                             elif s[B.S_N] < 0.0:
                                 mode = COMPRESSION
-                        if gap > p[_BOND_REACH] and g > 0.0:
+                        if gap > bond_reach and g > 0.0:
                             # stretched out of reach: the rest of its energy goes with it
                             edn += e
                             e = 0.0
@@ -468,7 +489,7 @@ def _bonded_pair_forces(
                 else:
                     off = hist[k, H_OFF]
                     if off > 0.0:  # an ex-bond under handover="damage": lowered as the pair opens
-                        off = max(min(off, delta + p[P_GA]), 0.0)
+                        off = max(min(off, delta + g_a_pair), 0.0)
                         hist[k, H_OFF] = off
                     fn, f0, f1, f2, e, edn, edt = linear_pair_force(
                         p,
@@ -476,7 +497,7 @@ def _bonded_pair_forces(
                         r[j],
                         inv_m[i],
                         inv_m[j],
-                        delta - off,
+                        delta - off + ga_shift,
                         n0,
                         n1,
                         n2,
