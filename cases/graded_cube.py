@@ -85,7 +85,10 @@ P.add_argument(
     help="confining stress of both tests, Pa (default 0.5e6)",
 )
 P.add_argument(
-    "--strain", type=number(float, lo=1e-3, hi=0.2), default=0.04, help="triaxial axial strain"
+    "--strain",
+    type=number(float, lo=1e-3, hi=0.2),
+    default=0.025,
+    help="triaxial axial strain (default 0.025: the peak at 0.5 MPa comes near 0.011)",
 )
 P.add_argument(
     "--rate",

@@ -14,9 +14,10 @@ new machine. After the runs, for every configuration:
 Writes <store>/study.md (the table), study.png (error against wall time: the pile's
 speed-against-error figure), curves.png (the curves with their seed bands) and, under --out,
 summary.json and study.csv. The configurations, in the order a partial study is still worth
-reading: the reference (S = 1, 3 D zone, quarter sector, FEM, layer: the paper preset), uniform
-S = 1.5 and S = 2, the pile contact modulus 10 GPa, the rate halved, the FDM far field, the
-bridging handshake. (The graded zones need the graded sample, which is not built yet.)
+reading: the reference (S = 1, 3 D zone, quarter sector, FEM, layer: the paper preset), the
+graded zones 1 -> 2 and 1 -> 3 (--grade), uniform S = 1.5 and S = 2, the graded zone 4 D wide
+and in a half sector, the pile contact modulus 10 GPa, the rate halved, the FDM far field, the
+bridging handshake.
 --smoke runs the smoke pile as the reference and the FDM far field beside it, one seed each.
 Run:   .venv/bin/python cases/pile_study.py [--only reference,scale-2] [--seeds 0,1,2]
 """
@@ -49,8 +50,24 @@ CONFIGS = {
         ["--preset", "paper"],
         "S = 1, 3 D x 8 D zone, quarter sector, FEM, layer (the paper preset)",
     ),
+    "graded-1-2": (
+        ["--preset", "paper", "--grade", "1:2"],
+        "graded zone: S = 1 within 1.5 D of the axis, S = 2 beyond 1.97 D",
+    ),
+    "graded-1-3": (
+        ["--preset", "paper", "--grade", "1:3"],
+        "graded zone: S = 1 within 1.5 D, S = 3 beyond 2.2 D",
+    ),
     "scale-1.5": (["--preset", "paper", "--scale", "1.5"], "uniform S = 1.5"),
     "scale-2": (["--preset", "paper", "--scale", "2"], "uniform S = 2"),
+    "graded-R4": (
+        ["--preset", "paper", "--grade", "1:2", "--dem-radius", "4"],
+        "graded zone of radius 3 -> 4 D",
+    ),
+    "graded-180": (
+        ["--preset", "paper", "--grade", "1:2", "--sector", "180"],
+        "graded zone, sector 90 -> 180 degrees",
+    ),
     "pile-E-10GPa": (
         ["--preset", "paper", "--pile-E", "1e10"],
         "pile contact modulus 2.5 -> 10 GPa",

@@ -37,6 +37,8 @@ import pickle
 import time
 from dataclasses import asdict
 
+import numpy as np
+
 from ..dem import Servo
 from ..errors import InputError
 from ..io import records
@@ -189,6 +191,13 @@ class PileRun:
                 "porosity_zone": float(self.rock.porosity),
                 "lateral_stress_Pa": float(self.rock.lateral_stress),
             }
+            if scene.graded:  # how many grains of each size class the grade made
+                ls = self.rock.sim.p.length_scale
+                info["grains_by_scale"] = {
+                    "fine": int(np.sum(ls == 1.0)),
+                    "transition": int(np.sum((ls > 1.0) & (ls < scene.grade_ratio))),
+                    "coarse": int(np.sum(ls == scene.grade_ratio)),
+                }
         self.info = self.comm.bcast(info, root=0)
         self.log(
             f"pile: DEM zone {self.info['grains']} grains, {self.info['bonds']} bonds, porosity "

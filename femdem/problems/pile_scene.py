@@ -274,13 +274,16 @@ class PileScene:
         if self.graded:
             g = self.grade()
             end = g.r_fine + g.ramp
-            if end > R - t or g.r_fine < 0.5 * D + 2 * d:
+            if g.r_fine < 0.5 * D + 2 * d:
                 raise InputError(
-                    f"pile: the grade's fine core ({self.grade_fine:g} D) must hold the pile and "
-                    f"two fine grains (>= {(0.5 * D + 2 * d) / D:.2f} D), and its transition "
-                    f"({self.grade_ramp:g} coarse d50, to {end / D:.2f} D) must end inside the "
-                    f"free rock (the shell starts at {(R - t) / D:.2f} D); lower 'grade_fine' or "
-                    "'grade_ramp', or widen 'dem_radius'."
+                    f"pile: the grade's fine core 'grade_fine' {self.grade_fine:g} D must hold the "
+                    f"pile and two fine grains: give at least {(0.5 * D + 2 * d) / D:.2f} D."
+                )
+            if end > R - t:
+                raise InputError(
+                    f"pile: the grade's transition ends at {end / D:.2f} D ('grade_fine' "
+                    f"{self.grade_fine:g} D and {self.grade_ramp:g} coarse d50), past the start of "
+                    f"the shell at {(R - t) / D:.2f} D; lower 'grade_fine' or widen 'dem_radius'."
                 )
         if not all_dem and (Rc <= R + t or Hc <= H + t):
             raise InputError(

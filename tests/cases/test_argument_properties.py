@@ -28,6 +28,7 @@ CASES = [
     "chung_ooi",
     "coupled_block",
     "demo_box",
+    "graded_cube",
     "isotropic",
     "pile",
     "triaxial",
@@ -37,6 +38,8 @@ CASES = [
 VALUES = {
     "float": ["0", "-1", "nan", "inf", "-inf", "1e300", "1e-300"],
     "int": ["0", "-1", "nan", "1e300", "1000000000000"],
+    # S_min:S_max[:r_fine] (femdem.io.arguments.grade_spec)
+    "grade": ["0:2", "2:1", "nan:2", "1:inf", "1:100", "2:4:-1", "2", "1:2:3:4", "a:b"],
 }
 REFUSE_S = 60.0  # a refusal: well under this on the slowest machine seen (measured in the sweep)
 RUN_S = 900.0  # a smoke run that was accepted

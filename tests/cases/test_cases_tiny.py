@@ -26,6 +26,7 @@ TINY = {
     "variants.py": ["--smoke"],
     "validation.py": ["--smoke", "--only", "chung_ooi,coupled_block_fem_layer"],
     "pile_study.py": ["--smoke"],
+    "graded_cube.py": ["--smoke"],
 }
 # further variants of a case that take another code path
 VARIANTS = [
@@ -34,6 +35,7 @@ VARIANTS = [
         "pile.py",
         ["--smoke", "--quiet", "--continuum", "fdm", "--outer", "stress", "--surcharge", "1e5"],
     ),
+    ("pile.py", ["--smoke", "--quiet", "--grade", "2:4", "--no-cavity"]),
     ("bench_dem.py", ["--bonded", "--smoke"]),
     ("bench_dem.py", ["--floor", "--smoke"]),
     (
@@ -80,7 +82,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         shutil.copy(os.path.join(ROOT, "cases", name), here / name)
     out = tmp_path / script[:-3]
     cmd = [sys.executable, str(here / script), "--out", str(out), *args]
-    if script in ("isotropic.py", "triaxial.py", "variants.py") or "--bonded" in args:
+    if script in ("isotropic.py", "triaxial.py", "variants.py", "graded_cube.py") or (
+        "--bonded" in args
+    ):
         cmd += ["--samples", str(samples)]
     if script in ("pile.py", "bench_pile.py"):
         # the suite's sample cache (FEMDEM_CACHE): the smoke rock is shared with the pile's
@@ -183,8 +187,23 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             assert run["scene"]["surcharge"] == 1e5 and run["scene"]["outer"] == "stress"
             # the dead load works
             assert run["energy"]["boundary_work_J"] != run["energy"]["pile_work_J"]
+        if "--grade" in args:
+            assert run["scene"]["grade"]["S_min"] == 2.0 and run["scene"]["grade"]["S_max"] == 4.0
+            assert run["scene"]["scale"] == 2.0 and run["scene"]["grade_ratio"] == 2.0
+            # fine grains in the core, coarse ones beyond, the transition between
+            by = run["grains_by_scale"]
+            assert by["fine"] > 0 and by["coarse"] > 0 and sum(by.values()) == run["grains"]
+        else:
+            assert run["scene"]["grade"] == {}
     if script == "chung_ooi.py":
         assert (out / "chung_ooi.png").exists()
+    if script == "graded_cube.py":
+        assert res.stdout.strip().splitlines()[-1].startswith("broken bonds in the transition")
+        assert set(summary["stats"]) == {"fine", "coarse", "graded"}
+        grains = {k: v["grains"] for k, v in summary["stats"].items()}
+        assert grains["coarse"] < grains["graded"] < grains["fine"]
+        assert all(summary["verdict"][f]["within"] in (True, False) for f in ("E_Pa", "nu"))
+        assert (out / "graded_cube.png").stat().st_size > 1000 and (out / "history.csv").exists()
     if script == "variants.py":
         rows = {r["variant"]: r for r in summary["rows"]}
         assert set(rows) == {"baseline", "authors"} and rows["authors"]["update"] == "authors"
