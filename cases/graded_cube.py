@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from femdem.dem.grading import PlanarGrade
 from femdem.dem.softrock import SoftRock
-from femdem.io.arguments import count, grade_spec, number, positive
+from femdem.io.arguments import count, grade_spec, number
 from femdem.io.atomic import write_atomically
 from femdem.io.cache import cache_folder
 from femdem.io.case import Case
@@ -37,6 +37,7 @@ from femdem.problems.calibration import settle_at_rest, small_strain_test
 from femdem.problems.element_tests import TriaxialCell, check_sample_size, rock_sample, triaxial
 
 KINDS = ("fine", "coarse", "graded")
+POROSITY = 0.52  # the calibrated rock's
 SMALL_STRAIN = 2e-4
 
 
@@ -80,7 +81,7 @@ P.add_argument(
 P.add_argument("--seeds", type=str, default="0,1,2", help="samples, e.g. 0,1,2")
 P.add_argument(
     "--confinement",
-    type=positive(hi=20e6),
+    type=number(float, lo=1e4, hi=20e6),
     default=0.5e6,
     help="confining stress of both tests, Pa (default 0.5e6)",
 )
@@ -96,7 +97,6 @@ P.add_argument(
     default=200.0,
     help="triaxial axial strain rate, 1/s (default 200, the pile calibration's)",
 )
-P.add_argument("--porosity", type=number(float, lo=0.3, hi=0.7), default=0.52)
 P.add_argument("--records", type=count(10, 10_000), default=80, help="rows per triaxial curve")
 P.add_argument(
     "--samples", default=cache_folder("samples"), help="folder that caches generated samples"
@@ -117,7 +117,7 @@ ramp = args.ramp * d50c
 grade = PlanarGrade(s_max / s_min, start=0.5 * size[0] - 0.5 * ramp, ramp=ramp)
 try:  # the largest sample (uniform fine) must fit before anything runs
     n_fine = check_sample_size(
-        fine_rock, float(np.prod(size)), args.porosity, "graded_cube", "a smaller --edge"
+        fine_rock, float(np.prod(size)), POROSITY, "graded_cube", "a smaller --edge"
     )
 except Exception as e:
     P.error(str(e))
@@ -129,7 +129,7 @@ tag = {
     "confinement": args.confinement,
     "strain": args.strain,
     "rate": args.rate,
-    "porosity": args.porosity,
+    "porosity": POROSITY,
     "records": args.records,
 }
 
@@ -154,7 +154,7 @@ def one_run(kind, seed):
     sample = rock_sample(
         rock,
         size,
-        porosity=args.porosity,
+        porosity=POROSITY,
         seed=seed,
         cache_dir=args.samples,
         grade=grade if kind == "graded" else None,
