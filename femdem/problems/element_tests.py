@@ -302,7 +302,9 @@ class _Cell:
         sim = self.sim
         p = sim.scene_particles()
         bonds = sim.domain.concat(sim.p.ids[sim.bonded_pairs()])  # by grain id, from every rank
-        return coordination(p.x, p.r, p.index_of(bonds), self.law.linear.interaction_range)
+        return coordination(
+            p.x, p.r, p.index_of(bonds), self.law.linear.interaction_range, p.length_scale
+        )
 
     def inertial_number(self, rate, stress):
         """I = rate d sqrt(density / stress): rate 1/s, stress Pa, d the mean grain diameter."""

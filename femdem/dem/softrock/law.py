@@ -44,6 +44,9 @@ Choices where the paper is silent:
   from every broken pair (isotropic compression then differs little with and without it);
   letting the damaged fraction (1 - g) act as unbonded contact made a crushed 64-grain
   block lose all 144 bonds (73 with the overlap start).
+- Graded samples (``femdem.dem.grading``): a pair's u_c, g_a and bond reach are the rock's
+  times (g_i + g_j) / 2, g the grains' ``Particles.length_scale`` (docs/theory.md, "Upscaling
+  by S"); with every g = 1 the kernel's arithmetic is the ungraded one to the bit.
 - Failure mode of a broken bond: the largest of the damage measures (normal, shear,
   bending); a normal failure is tension or compression by the sign of the bond's last
   normal force. A bond stretched beyond the list reach (g_b + 6 u_c) breaks in tension.
