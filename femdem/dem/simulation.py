@@ -74,6 +74,8 @@ _SCALAR_SLOTS = np.array(
 )
 # the servo arrays of a scene without servos (read-only in the stepping)
 _NO_SERVOS = (np.zeros((0, ST.N_SERVO_I), np.int64), np.zeros((0, ST.N_SERVO_F)))
+# the pair kernels' length scales of an ungraded sample (Simulation.pair_scales)
+_UNGRADED = np.zeros(0)
 # a threaded scene whose arrays (``state_bytes``) exceed this many last-level caches gives its
 # pair, wall and integration kernels one set of chunks, so a grain stays on one thread through
 # the step; a smaller one balances each kernel on its own (``kernels.step_chunks``). The box
@@ -631,7 +633,7 @@ class Simulation:
     }
     # made again after a restart: the compiled stepping, the domain, the carriers (their
     # owners register them again)
-    TRANSIENT = ("_stepping", "_domain", "carriers")
+    TRANSIENT = ("_stepping", "_domain", "carriers", "_scales_of")
 
     def __getstate__(self):
         """The Simulation as restart records, one per component of ``RESTART``; attributes a
@@ -659,6 +661,19 @@ class Simulation:
         self.__dict__.update(state["script"])
         self.carriers = []
         self.law_state.link(self)
+
+    def pair_scales(self):
+        """The grains' length scales as the pair kernels take them: ``Particles.length_scale``,
+        or an empty array when every row's scale is 1 (an ungraded sample: the soft-rock kernel
+        then keeps the law's lengths and sets a bond's material once a chunk, the same numbers
+        for less work). Looked at again whenever the rows change (a rebuild, new ghosts)."""
+        ls = self.p.length_scale
+        key = (id(ls), ls.shape[0], self.rebuilds)
+        seen = self.__dict__.get("_scales_of")
+        if seen is None or seen[0] != key:
+            graded = ls.shape[0] > 0 and (ls.min() != 1.0 or ls.max() != 1.0)
+            seen = self._scales_of = (key, graded)
+        return ls if seen[1] else _UNGRADED
 
     def rebuild_list(self, reorder=False):
         """Build the neighbour list now, carrying every pair's history over (``reorder``: sort
@@ -839,7 +854,7 @@ class Simulation:
             p.r,
             self.inv_m,
             p.share,
-            p.length_scale,
+            self.pair_scales(),
             self.row_start,
             self.nbr,
             self.hist,
@@ -1026,7 +1041,7 @@ class Simulation:
             p.ncontact,
             p.f_ext,
             p.share,
-            p.length_scale,
+            self.pair_scales(),
             self._fw,
             self._tw,
             self._ncw,

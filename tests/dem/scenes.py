@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from femdem.dem import LinearLaw, Particles, Plane, Simulation
+from femdem.dem import BondDamageLaw, LinearLaw, Particles, Plane, Simulation
+from femdem.dem.softrock import SoftRock
 
 
 def random_packing(n, ratio, box, seed, rmin=1.0):
@@ -37,3 +38,22 @@ def gas_in_box(n_side=4, seed=0, speed=0.5, law=None, gravity=(0.0, 0.0, -9.81),
     p = Particles(x, r, density=2500.0, velocities=v)
     law = law or LinearLaw(kn=1e3, mu=0.0)
     return Simulation(p, law, box_walls(L), gravity=gravity, **options)
+
+
+def bonded_scene(parallel=None):
+    """A bonded block crushed by a fast platen: bonds break, spins get locked."""
+    rock = SoftRock()
+    R = 0.5 * rock.d00 * 4
+    rng = np.random.default_rng(5)
+    g = np.arange(4) * 2 * R
+    x = np.stack(np.meshgrid(g, g, g + R, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
+        0, 0.01 * R, (64, 3)
+    )
+    r = R * rng.uniform(0.97, 1.0, 64)
+    p = Particles(x, r, density=rock.density)
+    top = x[:, 2].max() + R
+    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -3.0))]
+    sim = Simulation(p, BondDamageLaw(rock), walls, safety=0.5, skin=0.02 * R, parallel=parallel)
+    pairs = np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
+    sim.bonds_installed = sim.install_bonds(pairs)
+    return sim

@@ -91,3 +91,34 @@ def test_the_list_reach_grows_with_the_largest_scale():
     graded = Simulation(Particles(x, 5e-5, length_scales=[1.0, 2.5]), law, dt=1e-9)
     assert plain.reach == law.interaction_range
     assert graded.reach == pytest.approx(2.5 * law.interaction_range, rel=1e-15)
+
+
+@pytest.mark.parametrize("parallel", [True, False], ids=["threaded", "serial"])
+def test_an_ungraded_scene_skips_the_scales_for_the_same_numbers(parallel):
+    """With every scale 1 the kernels get an empty scale array (the soft-rock kernel then sets
+    a bond's material once a chunk); on a block whose bonds yield and break, that gives the
+    bits of the kernel handed the scales, pair by pair."""
+    import copy
+
+    from scenes import bonded_scene
+
+    from femdem.dem.softrock.bond import S_D
+    from femdem.dem.softrock.law import H_S
+
+    sim = bonded_scene(parallel=parallel)
+    assert sim.pair_scales().size == 0
+    damaged = 0
+    for _ in range(12):
+        sim.run(50)
+        plain, full = copy.deepcopy(sim), copy.deepcopy(sim)
+        full.pair_scales = lambda s=full: s.p.length_scale
+        for u, v in zip(plain.pair_forces(sim.dt), full.pair_forces(sim.dt)):
+            assert np.array_equal(u, v)
+        assert np.array_equal(plain.hist, full.hist)
+        damaged = max(damaged, int(np.sum(sim.hist[:, H_S + S_D] > 0.0)))
+    assert damaged > 0 and sim.intact_bonds() < sim.bonds_installed, "bonds must yield and break"
+    x = np.array([[0.0, 0.0, 0.0], [1e-3, 0.0, 0.0]])
+    graded = Simulation(
+        Particles(x, 5e-5, length_scales=[1.0, 2.0]), BondDamageLaw(SoftRock()), dt=1e-9
+    )
+    assert graded.pair_scales() is graded.p.length_scale

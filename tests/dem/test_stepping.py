@@ -7,11 +7,11 @@ threaded and the serial kernels give the same numbers."""
 
 import numpy as np
 import pytest
+from scenes import bonded_scene
 
-from femdem.dem import BondDamageLaw, Cylinder, LinearLaw, Particles, Plane, Servo, Simulation
+from femdem.dem import Cylinder, LinearLaw, Particles, Plane, Servo, Simulation
 from femdem.dem import kernels as K
 from femdem.dem.servo import Area, Length
-from femdem.dem.softrock import SoftRock
 from femdem.dem.walls import N_REACT
 
 INC = (
@@ -203,25 +203,6 @@ def linear_scene(parallel=None, local_damping=0.1, viscous_damping=5.0):
             vmax=0.05,
         ),
     ]
-    return sim
-
-
-def bonded_scene(parallel=None):
-    """A bonded block crushed by a fast platen: bonds break, spins get locked."""
-    rock = SoftRock()
-    R = 0.5 * rock.d00 * 4
-    rng = np.random.default_rng(5)
-    g = np.arange(4) * 2 * R
-    x = np.stack(np.meshgrid(g, g, g + R, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
-        0, 0.01 * R, (64, 3)
-    )
-    r = R * rng.uniform(0.97, 1.0, 64)
-    p = Particles(x, r, density=rock.density)
-    top = x[:, 2].max() + R
-    walls = [Plane([0, 0, 0], [0, 0, 1]), Plane([0, 0, top], [0, 0, -1], velocity=(0, 0, -3.0))]
-    sim = Simulation(p, BondDamageLaw(rock), walls, safety=0.5, skin=0.02 * R, parallel=parallel)
-    pairs = np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
-    sim.bonds_installed = sim.install_bonds(pairs)
     return sim
 
 

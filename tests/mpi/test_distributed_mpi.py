@@ -106,14 +106,15 @@ WEAK = SoftRock(u_c_over_d00=0.002)
 BONDED_OPTS = dict(local_damping=0.0, safety=0.5, skin=2e-6)
 
 
-def bonded_bar():
+def bonded_bar(graded=False):
     """192 bonded grains (12 x 4 x 4, lattice jittered, radii 0.97-1 R) between two end walls,
     pulled apart along the slabs (start velocities 40,000 /s times x): in steps 15 to 50, 40 %
     of the 464 bonds break, in tension, compression and shear, two grains lose all their
     bonds and lock their spins; the pieces then fly and ring, and the list is rebuilt some
     20 times in 1,000 steps. (Faster or slower
     pulls, or an end wall running in, part the runs sooner: where bonds fail, roundoff grows
-    some tenfold in 50 steps.) Returns the grains, walls and bonds (pairs of ids)."""
+    some tenfold in 50 steps.) ``graded``: the grains' length scales grow from 1 to 2 along
+    the bar, across the cuts. Returns the grains, walls and bonds (pairs of ids)."""
     rng = np.random.default_rng(5)
     gx, g = R + np.arange(12) * 2 * R, R + np.arange(4) * 2 * R
     x = np.stack(np.meshgrid(gx, g, g, indexing="ij"), -1).reshape(-1, 3) + rng.normal(
@@ -123,7 +124,8 @@ def bonded_bar():
     v = np.c_[4e4 * (x[:, 0] - x[:, 0].mean()), np.zeros((len(x), 2))] + rng.normal(
         0, 0.01, x.shape
     )
-    p = Particles(x, r, density=WEAK.density, velocities=v)
+    scales = 1.0 + (x[:, 0] - x[:, 0].min()) / np.ptp(x[:, 0]) if graded else 1.0
+    p = Particles(x, r, density=WEAK.density, velocities=v, length_scales=scales)
     walls = [
         Plane([0, 0, 0], [1, 0, 0], name="x0"),
         Plane([gx[-1] + R, 0, 0], [-1, 0, 0], name="x1"),
@@ -131,8 +133,8 @@ def bonded_bar():
     return p, walls, np.argwhere(np.triu(np.linalg.norm(x[:, None] - x[None], axis=2) < 2.1 * R, 1))
 
 
-def _run_bonded(c, steps):
-    p, walls, bonds = bonded_bar()
+def _run_bonded(c, steps, graded=False):
+    p, walls, bonds = bonded_bar(graded)
     sim = DistributedSimulation(
         c, p if c.rank == 0 else None, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS
     )
@@ -199,6 +201,33 @@ def test_a_bonded_scene_with_breaks_runs_the_same_on_any_number_of_ranks():
             abs(one["ledger"]["created"] - ref.energy_balance()["created"])
             < 1e-9 * ref.energy_balance()["scale"]
         )
+
+
+def test_a_graded_bonded_scene_runs_the_same_on_any_number_of_ranks():
+    """Length scales of 1 to 2 along the bar, across the cuts: the ghosts carry their grains'
+    scales, so each pair's lengths are the same on whichever rank computes it and the spread
+    run is the plain Simulation's. (The ghost width's growth with the largest scale is not
+    what this checks: the bar's far field is short beside its ghost width either way.)"""
+    steps = 1000
+    _, here = _run_bonded(comm, steps, graded=True)
+    if comm.rank == 0:
+        p, walls, bonds = bonded_bar(graded=True)
+        ref = Simulation(p, BondDamageLaw(WEAK, restitution=0.5), walls, **BONDED_OPTS)
+        ref.install_bonds(bonds)
+        ref.run(steps)
+        assert ref.reach == pytest.approx(2.0 * BondDamageLaw(WEAK).interaction_range)
+        by_id = np.argsort(ref.p.ids)
+        assert 0 < ref.intact_bonds() == here["intact"] < here["bonds"]
+        assert _events(ref.broken_bonds()) == _events(here["broken"])
+        for k in ("x", "v", "w"):
+            assert _rel(here[k], getattr(ref.p, k)[by_id]) < 1e-9, k
+        assert (
+            abs(here["ledger"]["created"] - ref.energy_balance()["created"])
+            < 1e-9 * ref.energy_balance()["scale"]
+        )
+        # and the scales change the run (the same bar ungraded breaks otherwise)
+        _, plain = _run_bonded(MPI.COMM_SELF, steps)
+        assert _events(plain["broken"]) != _events(here["broken"])
 
 
 def test_grains_crossing_the_cuts_are_never_lost_or_doubled():

@@ -317,15 +317,28 @@ def _bonded_pair_forces(
     (strain energy, normal/tangential contact dissipation, active pairs, bond dissipation,
     bonds broken, intact bonds, return mappings that fell back), chunk c being the particles
     ``bounds[c]:bounds[c + 1]``."""
+    # an empty length_scale: every grain's scale is 1 (Simulation.pair_scales), so the pair
+    # lengths are the law's and the bond material is set once a chunk, not once a bonded pair
+    graded = length_scale.shape[0] > 0
+    # each chunk's bond parameters in its own row, filled by plain loops before the parallel
+    # one: made with np.zeros here, the buffer is a parallel loop of its own, and the threaded
+    # kernel then differed from the serial one even on one thread (its fusion with the chunks'
+    # loop is the likely cause; docs/performance.md)
+    pbs = np.empty((bounds.shape[0] - 1, B.N_P))
+    for c in range(bounds.shape[0] - 1):
+        for q in range(B.N_P):
+            pbs[c, q] = 0.0
+        if not graded:
+            B.set_material(pbs[c], p[_ST], p[_SC], p[_C], p[_UCT], p[_UCC], p[_UCS], p[_THC])
     for c in prange(bounds.shape[0] - 1):
         i0 = bounds[c]
         i1 = bounds[c + 1]
         # chunk sums in scalars, as in the shared pair kernel (no array per chunk)
         e_strain = d_n = d_t = n_active = d_bond = n_events = n_intact = n_unconv = e_hand = 0.0
-        pb = np.zeros(B.N_P)
+        pb = pbs[c]
         for i in range(i0, i1):
             ri = r[i]
-            si = length_scale[i]
+            si = length_scale[i] if graded else 1.0
             Fi0 = Fi1 = Fi2 = Ti0 = Ti1 = Ti2 = 0.0
             nc = 0
             for k in range(row_start[i], row_start[i + 1]):
@@ -353,7 +366,7 @@ def _bonded_pair_forces(
                 )
                 # the pair's lengths: the law's times the mean of the grains' scales (module
                 # doc); exactly the law's in an ungraded sample (scale 1 times x is x)
-                sij = 0.5 * (si + length_scale[j])
+                sij = 0.5 * (si + length_scale[j]) if graded else 1.0
                 g_a_pair = p[P_GA] * sij
                 ga_shift = g_a_pair - p[P_GA]  # linear_pair_force adds the law's g_a itself
                 bond_reach = p[_BOND_REACH] * sij
@@ -364,18 +377,17 @@ def _bonded_pair_forces(
                 M1 = 0.0
                 M2 = 0.0
                 if bonded:
-                    # the softening lengths of this pair (set per pair: a cached scale kept in
-                    # the chunk made the threaded kernel differ from the serial one)
-                    B.set_material(
-                        pb,
-                        p[_ST],
-                        p[_SC],
-                        p[_C],
-                        p[_UCT] * sij,
-                        p[_UCC] * sij,
-                        p[_UCS] * sij,
-                        p[_THC],
-                    )
+                    if graded:  # the softening lengths of this pair
+                        B.set_material(
+                            pb,
+                            p[_ST],
+                            p[_SC],
+                            p[_C],
+                            p[_UCT] * sij,
+                            p[_UCC] * sij,
+                            p[_UCS] * sij,
+                            p[_THC],
+                        )
                     B.set_geometry(pb, ri, r[j], p[_E_BOND], p[_KAPPA_BOND], p[_LAM])
                     rb = pb[B.P_RB]
                     s = hist[k, H_S : H_S + B.N_S]
