@@ -17,14 +17,26 @@ summary.json and study.csv. The configurations, in the order a partial study is 
 reading: the reference (S = 1, 3 D zone, quarter sector, FEM, layer: the paper preset), the
 graded zones 1 -> 2 and 1 -> 3 (--grade), uniform S = 1.5 and S = 2, the graded zone 4 D wide
 and in a half sector, the pile contact modulus 10 GPa, the rate halved, the FDM far field, the
-bridging handshake.
---smoke runs the smoke pile as the reference and the FDM far field beside it, one seed each.
+bridging handshake, and coupled against all-DEM at S = 2 to 3 D (one cases/pile.py --all-dem run
+making both on one sample: its error is the coupled run's against the all-DEM one's, over its
+own depths, and its speed-up the all-DEM run's wall time over the coupled one's).
+--smoke runs the smoke pile as the reference, and beside it the FDM far field and the coupled
+against all-DEM pair, one seed each.
+
+A run of the paper scene outlasts a session, and a session's machine may not come back: --stash
+copies each unfinished run's last checkpoints (compressed) and its history so far into
+<store>/<run>/unfinished/<part>/, to be committed; a later study on any machine starts such a
+run from there (when --out holds no checkpoint of its own) and removes the folder once the run
+is stored.
 Run:   .venv/bin/python cases/pile_study.py [--only reference,scale-2] [--seeds 0,1,2]
+Carry: .venv/bin/python cases/pile_study.py --stash [--only reference] (beside the running study)
 """
 
 import csv
 import json
+import lzma
 import os
+import pickle
 import shutil
 import subprocess
 import sys
@@ -35,6 +47,7 @@ from mpi4py import MPI
 
 from femdem.errors import InputError
 from femdem.io.arguments import count
+from femdem.io.atomic import write_atomically
 from femdem.io.case import Case
 from femdem.io.history import write_summary
 from femdem.problems.pile_scene import mean_over_depth
@@ -75,12 +88,24 @@ CONFIGS = {
     "rate-half": (["--preset", "paper", "--rate", "0.5"], "jacking rate halved"),
     "fdm": (["--preset", "paper", "--continuum", "fdm"], "FDM far field"),
     "bridging": (["--preset", "paper", "--handshake", "bridging"], "bridging handshake"),
+    "all-dem": (
+        ["--preset", "paper", "--scale", "2", "--depth", "3", "--all-dem"],
+        "S = 2 to 3 D, coupled (FEM, layer) against all-DEM on one sample",
+    ),
 }
 # (jacked a third of the smoke pile's depth: the study's machinery, not an answer)
 SMOKE_CONFIGS = {
     "reference": (["--smoke", "--depth", "0.05"], "the smoke pile (FEM, layer)"),
     "fdm": (["--smoke", "--depth", "0.05", "--continuum", "fdm"], "the smoke pile, FDM far field"),
+    "all-dem": (
+        ["--smoke", "--depth", "0.05", "--all-dem"],
+        "the smoke pile, coupled against all-DEM on one sample",
+    ),
 }
+# a configuration whose one cases/pile.py run makes two (--all-dem): its error is its first
+# run's (the coupled one) against its second's on the same sample, over its own depth, not
+# against the reference; (the runs' folders under the run's --out, their labels in its summary)
+PAIRED = {"all-dem": (("fem", "fem"), ("all_dem", "all-DEM"))}
 
 case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument(
@@ -103,6 +128,12 @@ case.parser.add_argument(
 )
 case.parser.add_argument(
     "--smoke", action="store_true", help="the smoke pile and its FDM twin, one seed"
+)
+case.parser.add_argument(
+    "--stash",
+    action="store_true",
+    help="run nothing: copy each unfinished run's last checkpoint and history into the store "
+    "(<store>/<run>/unfinished/, to commit), so another machine can go on with it",
 )
 args = case.parse()
 configs = SMOKE_CONFIGS if args.smoke else CONFIGS
@@ -129,6 +160,75 @@ def stored(name, seed):
     return os.path.join(args.store, f"{name}_seed{seed}")
 
 
+def backend_of(name):
+    return "fdm" if "fdm" in configs[name][0] else "fem"
+
+
+def parts_of(name):
+    """The folders a configuration's cases/pile.py run writes its runs into."""
+    return [f for f, _ in PAIRED[name]] if name in PAIRED else [backend_of(name)]
+
+
+def read_xz(path):
+    with open(path, "rb") as fh:
+        return lzma.decompress(fh.read())
+
+
+def write_xz(path, raw):
+    """``raw`` (bytes) lzma-compressed into ``path``, atomically; returns the file's size."""
+    return write_atomically(path, lambda out: out.write(lzma.compress(raw, preset=1)))
+
+
+def stash(name, seed):
+    """Copy an unfinished run's last checkpoints (one a cases/pile.py run) and its history so
+    far into <store>/<run>/unfinished/<part>/; returns the bytes written (0: nothing to
+    stash). Each checkpoint goes as two lzma files: the consolidated rock the run started from
+    (start.pkl.xz, the same bytes at every stash, so git keeps it once) and the rest
+    (state.pkl.xz)."""
+    keep = stored(name, seed)
+    if os.path.exists(os.path.join(keep, "summary.json")):
+        return 0
+    size = 0
+    for part in parts_of(name):
+        src = os.path.join(case.path(f"{name}_seed{seed}"), part)
+        ckpt = os.path.join(src, "checkpoint.pkl")
+        if not os.path.exists(ckpt):
+            continue
+        dst = os.path.join(keep, "unfinished", part)
+        # (a checkpoint is renamed into place whole, so this read is never of half a file; the
+        # stash's files are written beside and renamed too)
+        with open(ckpt, "rb") as fh:
+            envelope = pickle.load(fh)
+        start = envelope["state"].pop("rock0")
+        first = os.path.join(dst, "start.pkl.xz")
+        if not os.path.exists(first) or read_xz(first) != start:
+            size += write_xz(first, start)
+        size += write_xz(os.path.join(dst, "state.pkl.xz"), pickle.dumps(envelope, protocol=5))
+        if os.path.exists(os.path.join(src, "history.csv")):
+            shutil.copyfile(os.path.join(src, "history.csv"), os.path.join(dst, "history.csv"))
+    return size
+
+
+def unstash(name, seed, out):
+    """Lay a run's stashed checkpoints into ``out`` to resume from; True if there was one."""
+    found = False
+    for part in parts_of(name):
+        src = os.path.join(stored(name, seed), "unfinished", part)
+        if not os.path.exists(os.path.join(src, "state.pkl.xz")):
+            continue
+        envelope = pickle.loads(read_xz(os.path.join(src, "state.pkl.xz")))
+        envelope["state"]["rock0"] = read_xz(os.path.join(src, "start.pkl.xz"))
+        write_atomically(
+            os.path.join(out, part, "checkpoint.pkl"),
+            lambda fh, e=envelope: pickle.dump(e, fh, protocol=5),
+        )
+        case.print(
+            f"pile_study: {name}, seed {seed}: going on from the stashed checkpoint in {src}"
+        )
+        found = True
+    return found
+
+
 def run(name, seed):
     """Run one configuration on one seed unless its results are stored; returns its folder."""
     keep = stored(name, seed)
@@ -136,8 +236,10 @@ def run(name, seed):
         return keep, False
     flags, _ = configs[name]
     out = case.path(f"{name}_seed{seed}")
-    backend = "fdm" if "fdm" in flags else "fem"
-    resume = os.path.exists(os.path.join(out, backend, "checkpoint.pkl"))
+    parts = parts_of(name)
+    resume = any(os.path.exists(os.path.join(out, f, "checkpoint.pkl")) for f in parts) or unstash(
+        name, seed, out
+    )
     cmd = [
         sys.executable,
         os.path.join(HERE, "pile.py"),
@@ -159,19 +261,38 @@ def run(name, seed):
             f"run the study again to resume it.\n{res.stdout[-1500:]}{res.stderr[-1500:]}"
         )
     os.makedirs(keep, exist_ok=True)
-    for f in ("summary.json", os.path.join(backend, "history.csv")):
-        shutil.copyfile(os.path.join(out, f), os.path.join(keep, os.path.basename(f)))
+    shutil.copyfile(os.path.join(out, "summary.json"), os.path.join(keep, "summary.json"))
+    for k, f in enumerate(parts):  # the first run's history.csv, a pair's second history_<f>.csv
+        shutil.copyfile(
+            os.path.join(out, f, "history.csv"),
+            os.path.join(keep, "history.csv" if k == 0 else f"history_{f}.csv"),
+        )
+    shutil.rmtree(os.path.join(keep, "unfinished"), ignore_errors=True)
     return keep, True
 
 
-def load(folder):
-    with open(os.path.join(folder, "summary.json")) as fh:
-        summary = json.load(fh)
-    with open(os.path.join(folder, "history.csv")) as fh:
+def curve(path):
+    with open(path) as fh:
         rows = list(csv.DictReader(fh))
     z = np.array([float(r["shoulder_depth_D"]) for r in rows])
-    F = np.array([float(r["F_total_N"]) for r in rows])
-    return summary, z, F
+    return z, np.array([float(r["F_total_N"]) for r in rows])
+
+
+def load(folder, name):
+    """A stored run: (its summary, z, F, and for a pair the summary, z and F of its second
+    run, else None)."""
+    with open(os.path.join(folder, "summary.json")) as fh:
+        summary = json.load(fh)
+    z, F = curve(os.path.join(folder, "history.csv"))
+    if name not in PAIRED:
+        return summary, z, F, None
+    (_, first), (f2, second) = PAIRED[name]
+    return (
+        summary["runs"][first],
+        z,
+        F,
+        (summary["runs"][second], *curve(os.path.join(folder, f"history_{f2}.csv"))),
+    )
 
 
 def mean_over(z, F, lo, hi):
@@ -181,27 +302,50 @@ def mean_over(z, F, lo, hi):
     return mean_over_depth(z, F, lo, hi) if hi > lo else None
 
 
-if case.rank == 0:
+if case.rank == 0 and args.stash:
+    kept = {(n, s): stash(n, s) for n in names for s in seeds}
+    for (n, s), size in kept.items():
+        if size:
+            case.print(f"pile_study: stashed {n}, seed {s}: {size / 1e6:.1f} MB")
+    case.print(
+        f"pile study: stashed {sum(1 for v in kept.values() if v)} unfinished run(s) under "
+        f"{args.store} ({sum(kept.values()) / 1e6:.1f} MB)"
+    )
+if case.rank == 0 and not args.stash:
     t0 = time.perf_counter()
     results = {}
     for name in names:
         for seed in seeds:
             folder, ran = run(name, seed)
-            summary, z, F = load(folder)
+            summary, z, F, second = load(folder, name)
             results.setdefault(name, []).append(
-                {"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran}
+                {"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran, "second": second}
             )
-    deepest = min(float(r["z"].max()) for rs in results.values() for r in rs)
-    lo, hi = (WINDOW[0], min(WINDOW[1], deepest)) if deepest > WINDOW[0] else (0.0, deepest)
+    single = [r for n, rs in results.items() if n not in PAIRED for r in rs]
+    deepest = min(
+        float(r["z"].max()) for r in (single or [r for rs in results.values() for r in rs])
+    )
+
+    def window(depth):
+        return (WINDOW[0], min(WINDOW[1], depth)) if depth > WINDOW[0] else (0.0, depth)
+
+    lo, hi = window(deepest)
     rows = []
     for name, rs in results.items():
-        means = [mean_over(r["z"], r["F"], lo, hi) for r in rs]
+        # a pair's window: as deep as both of its runs went on every seed
+        wa, wb = (
+            window(min(min(r["z"].max(), r["second"][1].max()) for r in rs))
+            if name in PAIRED
+            else (lo, hi)
+        )
+        means = [mean_over(r["z"], r["F"], wa, wb) for r in rs]
         walls = [r["summary"]["wall_s"] for r in rs]
         rows.append(
             {
                 "config": name,
                 "what": configs[name][1],
                 "seeds": [r["seed"] for r in rs],
+                "window_D": [float(wa), float(wb)],
                 "mean_force_N": float(np.mean(means)),
                 "sd_N": float(np.std(means, ddof=1)) if len(means) > 1 else None,
                 "wall_s": float(np.mean(walls)),
@@ -219,8 +363,19 @@ if case.rank == 0:
                 },
             }
         )
+        if name in PAIRED:  # against its own second run, on the same seeds and window
+            rows[-1]["against"] = PAIRED[name][1][1]
+            rows[-1]["against_mean_force_N"] = float(
+                np.mean([mean_over(r["second"][1], r["second"][2], wa, wb) for r in rs])
+            )
+            rows[-1]["against_wall_s"] = float(np.mean([r["second"][0]["wall_s"] for r in rs]))
     ref = next((r for r in rows if r["config"] == "reference"), None)
     for r in rows:
+        if "against" in r:
+            r["error"] = r["mean_force_N"] / r["against_mean_force_N"] - 1.0
+            r["speed_up"] = r["against_wall_s"] / r["wall_s"]
+            continue
+        r["against"] = "reference"
         r["error"] = (r["mean_force_N"] / ref["mean_force_N"] - 1.0) if ref else None
         r["speed_up"] = (ref["wall_s"] / r["wall_s"]) if ref else None
     scatter = (ref["sd_N"] / ref["mean_force_N"]) if ref and ref["sd_N"] else None
@@ -235,18 +390,22 @@ if case.rank == 0:
         "",
         f"The reference's seed scatter (SD over its seeds / mean): "
         f"{'%.1f %%' % (100 * scatter) if scatter is not None else 'one seed: not measured'}; an "
-        "error below it cannot be told from noise.",
+        "error below it cannot be told from noise. A configuration of two runs on one sample "
+        "(coupled against all-DEM) is compared with its own second run over its own depths "
+        "(the window column), and its speed-up is its second run's wall time over its first's.",
         "",
-        "| configuration | what changes | seeds | mean force, N | SD, N | error | wall, s | "
-        "speed-up |",
-        "|---|---|---|---|---|---|---|---|",
+        "| configuration | what changes | seeds | window, D | mean force, N | SD, N | error | "
+        "against | wall, s | speed-up |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['config']} | {r['what']} | {len(r['seeds'])} | {r['mean_force_N']:.4g} | "
+            f"| {r['config']} | {r['what']} | {len(r['seeds'])} | "
+            f"{r['window_D'][0]:g}-{r['window_D'][1]:.3g} | {r['mean_force_N']:.4g} | "
             f"{'%.3g' % r['sd_N'] if r['sd_N'] is not None else '-'} | "
             f"{'%+.1f %%' % (100 * r['error']) if r['error'] is not None else '-'} | "
-            f"{r['wall_s']:.0f} | {'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |"
+            f"{r['against']} | {r['wall_s']:.0f} | "
+            f"{'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |"
         )
     missing = [n for n in configs if n not in results]
     if missing:
@@ -289,8 +448,11 @@ if case.rank == 0:
     fig.savefig(os.path.join(args.store, "study.png"), dpi=120)
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for name, rs in results.items():
-        grid = np.linspace(0.0, deepest, 200)
+        grid = np.linspace(0.0, min(deepest, min(float(r["z"].max()) for r in rs)), 200)
         curves = np.array([np.interp(grid, r["z"], r["F"]) for r in rs])
+        if name in PAIRED:  # its second run dashed beside it
+            second = np.array([np.interp(grid, r["second"][1], r["second"][2]) for r in rs])
+            ax.plot(grid, second.mean(axis=0), "--", label=f"{name}: {PAIRED[name][1][1]}")
         m = curves.mean(axis=0)
         ax.plot(grid, m, label=name)
         if len(rs) > 1:
@@ -317,7 +479,8 @@ if case.rank == 0:
     for r in rows:
         if r["error"] is not None and r["config"] != "reference":
             case.print(
-                f"{r['config']}: error {100 * r['error']:+.2f} %, speed-up {r['speed_up']:.2f}"
+                f"{r['config']}: error {100 * r['error']:+.2f} % against {r['against']}, "
+                f"speed-up {r['speed_up']:.2f}"
             )
     case.print(
         f"pile study: {len(rows)} configurations x {len(seeds)} seed(s) over {lo:g}-{hi:g} D; "

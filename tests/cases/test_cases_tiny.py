@@ -228,13 +228,23 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert (
             res.stdout.strip()
             .splitlines()[-1]
-            .startswith("pile study: 2 configurations x 1 seed(s)")
+            .startswith("pile study: 3 configurations x 1 seed(s)")
         )
-        assert [r["config"] for r in summary["configs"]] == ["reference", "fdm"] and summary[
-            "runs_made"
-        ] == 2
-        fdm = summary["configs"][1]
+        assert [r["config"] for r in summary["configs"]] == [
+            "reference",
+            "fdm",
+            "all-dem",
+        ] and summary["runs_made"] == 3
+        fdm, pair = summary["configs"][1:]
         assert fdm["error"] is not None and abs(fdm["error"]) < 0.5 and fdm["wall_s"] > 0
+        assert fdm["against"] == "reference"
+        # the pair: its coupled run against its own all-DEM run, from the stored histories
+        assert pair["against"] == "all-DEM" and pair["wall_s"] > 0
+        runs = json.loads((store / "all-dem_seed0" / "summary.json").read_text())["runs"]
+        assert pair["error"] == pytest.approx(
+            pair["mean_force_N"] / pair["against_mean_force_N"] - 1.0
+        ) and pair["speed_up"] == pytest.approx(runs["all-DEM"]["wall_s"] / runs["fem"]["wall_s"])
+        assert (store / "all-dem_seed0" / "history_all_dem.csv").exists()
         assert (store / "study.md").read_text().count("| fdm |") == 1 and (
             store / "study.png"
         ).stat().st_size > 1000
@@ -245,6 +255,39 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
             again.returncode == 0
             and json.loads((out / "summary.json").read_text())["runs_made"] == 0
         )
+        # a run carried to a new machine: its checkpoint stashed in the store, the study's
+        # --out gone, the run resumed from the stash (here the finished run's last checkpoint,
+        # so no step is redone) gives the same curve, and the stash goes once it is stored
+        first = json.loads((store / "reference_seed0" / "summary.json").read_text())
+        (store / "reference_seed0" / "summary.json").unlink()
+        stashed = subprocess.run(
+            cmd + ["--only", "reference", "--stash"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert stashed.returncode == 0, stashed.stdout[-2000:] + stashed.stderr[-2000:]
+        assert stashed.stdout.strip().splitlines()[-1].startswith("pile study: stashed 1 ")
+        unfinished = store / "reference_seed0" / "unfinished" / "fem"
+        assert (unfinished / "state.pkl.xz").stat().st_size > 1000
+        assert (unfinished / "start.pkl.xz").stat().st_size > 1000
+        assert (unfinished / "history.csv").exists()
+        # stashed again, the run's unchanging start is not written again (git keeps it once)
+        made = (unfinished / "start.pkl.xz").stat().st_mtime_ns
+        again = subprocess.run(
+            cmd + ["--only", "reference", "--stash"], cwd=here, capture_output=True, timeout=120
+        )
+        assert again.returncode == 0 and (unfinished / "start.pkl.xz").stat().st_mtime_ns == made
+        shutil.rmtree(out / "reference_seed0")
+        moved = subprocess.run(
+            cmd + ["--only", "reference"], cwd=here, capture_output=True, text=True, timeout=300
+        )
+        assert moved.returncode == 0, moved.stdout[-2000:] + moved.stderr[-2000:]
+        assert "going on from the stashed checkpoint" in moved.stdout
+        second = json.loads((store / "reference_seed0" / "summary.json").read_text())
+        assert second["steps"] == first["steps"] and second["F_1D_N"] == first["F_1D_N"]
+        assert not unfinished.parent.exists()
     if script in ("chung_ooi.py", "wave_reflection.py"):  # the one phase timer, printed and stored
         assert summary["timers_s"]["pairs"] > 0 and "integrate" in res.stdout
 
