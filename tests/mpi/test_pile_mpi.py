@@ -143,11 +143,17 @@ def test_the_all_dem_pile_on_two_ranks_follows_one_rank():
     """The all-DEM reference (the chamber all DEM, its wall a servo at p0) under two ranks.
     With its DEM on rank 0 the other rank only takes part in the collectives, and must keep
     the step count as rank 0 jumps from record to record past the ramp (it once fell out of
-    step and hung): the same rows, bit for bit, as one rank. Spread over both ranks, the rows
-    follow within the bounds of the coupled runs above (the DEM's sums differ in order), at
-    the pile's default (Gershgorin) step. (At step_bound="eigen" the first loaded row, where a
-    contact forms, differed by 1.13e-4 in six runs at velocities apart by up to 3e-7: the rows
-    before it by 1.18e-6, the mean force by 0.13 % to 1.9 %.)"""
+    step and hung): the same rows, bit for bit, as one rank. Spread over both ranks (the DEM's
+    sums differ in order), the rows follow one rank's to roundoff until the first contact
+    event in the rock, and within the noise floor after it, at the pile's default (Gershgorin)
+    step. The floor, measured on 2026-12-24 (AMD EPYC): five one-rank runs, each with a random
+    half of the grains' coordinates moved by one ulp, against the unmoved one: the first four
+    records within 9.6e-13, then an event (a contact's state flips) between records 4 and 8
+    lifts the rows before the pile touches to 3.1e-5 - 2.1e-4 and the first loaded row to
+    9.0e-5 - 6.6e-4 (of each column's largest value); the mean force 2.5e-4 at most. The
+    spread run there: 3.3e-12 at record 5, 1.9e-5 before the touch, 4.9e-4 at it, 1.5e-4 on the
+    mean force. (An earlier bound of 1e-5 through the first loaded row held on other machines
+    and is under this floor.)"""
     world = MPI.COMM_WORLD
     scene = PileScene(**{**SMOKE, "chamber_radius": 1.6, "chamber_height": 2.5, "outer": "stress"})
 
@@ -176,7 +182,9 @@ def test_the_all_dem_pile_on_two_ranks_follows_one_rank():
             loaded = np.flatnonzero(one[:, 0] > 0.0)
             assert loaded.size > 3
             rel = (np.abs(spread - one) / np.abs(one).max(axis=0)).max(axis=1)
-            assert spread.shape == one.shape and np.all(rel[: loaded[0] + 1] <= 1e-5), rel
+            assert spread.shape == one.shape and np.all(rel[:4] <= 1e-9), rel
+            # (three times the floor's largest, 6.6e-4)
+            assert np.all(rel[: loaded[0] + 1] <= 2e-3), rel
             assert (
                 abs(spread[loaded, 0].mean() - one[loaded, 0].mean())
                 <= 0.05 * one[loaded, 0].mean()
