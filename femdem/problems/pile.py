@@ -47,7 +47,8 @@ from .calibration import Calibration
 
 # (the stages' names stay importable from here: a checkpoint pickles the rock and its scene
 # under this module's name)
-from .pile_build import Rock, far_field, pile_wall, place_pile
+from .pile_build import Rock, far_field, pile_wall
+from .pile_ranks import placement
 from .pile_record import PileRecorder, force_at, mean_force
 from .pile_scene import PAPER, SMOKE, SMOKE_GRADED, STEADY_D, PileScene
 from .runner import run_records
@@ -69,10 +70,11 @@ RUN_STATE_VERSION = 1
 
 
 # ---------------------------------------------------------------------- the run
-def check_resume(comm, resume, scene, backend, handshake, spread):
+def check_resume(comm, resume, scene, backend, handshake, spread_over):
     """Refuse, on every rank and before any work, a run state (``resume``: rank 0's; spread:
     every rank's) of another version, another run (scene, back-end, handshake) or another
-    spread of the DEM; returns whether the run resumes (collective)."""
+    spread of the DEM (``spread_over``: the ranks the DEM is spread over, 0 on rank 0 alone);
+    returns whether the run resumes (collective)."""
     rank0 = comm.rank == 0
     resuming = comm.bcast(resume is not None, root=0)
     version = comm.bcast(
@@ -96,14 +98,14 @@ def check_resume(comm, resume, scene, backend, handshake, spread):
             "resume with the options the run was started with, or start afresh."
         )
     was = comm.bcast(resume.get("spread", 0) if rank0 and resume is not None else 0, root=0)
-    if resuming and was != (comm.size if spread else 0):
+    if resuming and was != spread_over:
         raise InputError(
             f"pile: the checkpoint was saved by a run with its DEM "
             f"{f'spread over {was} ranks' if was else 'on rank 0'}, this one has it "
-            f"{f'spread over {comm.size} ranks' if spread else 'on rank 0'}; resume "
+            f"{f'spread over {spread_over} ranks' if spread_over else 'on rank 0'}; resume "
             f"{f'with mpirun -n {was} --spread-dem' if was else 'without --spread-dem'}."
         )
-    if resuming and spread:
+    if resuming and spread_over:
         has = isinstance(resume, dict) and isinstance(resume.get("part"), dict)
         if not all(comm.allgather(has)):
             raise InputError(
@@ -117,7 +119,9 @@ class PileRun:
     """One pile test: ``backend`` "fem" or "fdm" (coupled, ``handshake`` "layer" or
     "bridging"), or None for the DEM filling the whole chamber (the reference; the chamber
     is then the scene's chamber_radius x chamber_height, which a coupled run compared with it
-    shares). Collective over ``comm``; the DEM lives on rank 0.
+    shares). Collective over ``comm``. The rock is built on rank 0 and jacked there, or spread
+    over the ranks with ``spread_dem``: the placement (``pile_ranks``) says which ranks step,
+    record and save the DEM.
 
     ``resume``: a ``state()`` saved by an earlier run of the same scene, back-end and
     handshake (on rank 0; None elsewhere; with the DEM spread, every rank its own, which holds
@@ -145,12 +149,13 @@ class PileRun:
         self.scene, self.backend, self.handshake = scene, backend, handshake
         self.comm = comm
         self.rank0 = self.comm.rank == 0
-        # the DEM consolidated on rank 0, then spread over the ranks for the jacking
-        self.spread = bool(spread_dem) and comm.size > 1
-        self.dem_here = self.rank0 or self.spread  # this rank steps (part of) the DEM
+        # the DEM consolidated on rank 0, then jacked there or spread over the ranks
+        self.where = placement(comm, spread_dem)
+        self.spread = self.where.spread
+        self.dem_here = self.where.here  # this rank steps (part of) the DEM
         self.log = log if self.rank0 else (lambda *a, **k: None)
         scene.check(all_dem=backend is None)
-        resuming = check_resume(comm, resume, scene, backend, handshake, self.spread)
+        resuming = check_resume(comm, resume, scene, backend, handshake, self.where.spread_over)
         self.t_start = time.perf_counter()
         R, H, t, Rc, Hc = scene.lengths()
         self.cache_dir = cache_dir = samples_dir(cache_dir)
@@ -217,8 +222,7 @@ class PileRun:
             if self.rank0:
                 self.sim.remove_wall(self.rock.cylinder)
                 self.sim.remove_wall(self.rock.base)
-            if self.spread:
-                self._spread_dem()
+            self.sim, place = self.where.distribute(self.sim, self.rock)
             from ..coupling import Coupling
 
             # pad: a surface grain of the shell may stand up to a grain above the mesh's top
@@ -242,13 +246,12 @@ class PileRun:
                         vmax=2e-5 * scene.rock.d00 / self.sim.dt,
                     )
                 ]
-            if self.spread:
-                self._spread_dem()
+            self.sim, place = self.where.distribute(self.sim, self.rock)
         self.surface0 = None
         self.pile = None
         self.tip0 = None
         if self.dem_here:
-            self.surface0, lo = self._placement if self.spread else place_pile(self.rock)
+            self.surface0, lo = place
             self.pile = pile_wall(scene, self.surface0)
             self.pile.point[2] -= lo
             # (collective when spread: every rank its own copy of the pile)
@@ -280,15 +283,6 @@ class PileRun:
         """Rank 0's ``value()`` on every rank (collective; ``value`` is called on rank 0 only)."""
         return self.comm.bcast(value() if self.rank0 else None, root=0)
 
-    def _spread_dem(self):
-        """The consolidated rock (rank 0's Simulation) spread over the ranks; the pile placed
-        on the whole rock first (collective)."""
-        from ..dem.distributed import DistributedSimulation
-
-        self._placement = self._from_root(lambda: place_pile(self.rock))
-        self.sim = DistributedSimulation.spread(self.comm, self.sim if self.rank0 else None)
-        self.sim.on_outgrown = "flag"
-
     # ------------------------------------------------------------------ restart
     def state(self):
         """The whole run as a picklable dict (collective; rank 0's is complete, the others
@@ -298,9 +292,9 @@ class PileRun:
         every rank's dict holds its own part under "part" (its DistributedSimulation and its
         shell's coupling state) and rank 0's the rest ("rock" is then None)."""
         cp = self.cp.state() if self.cp is not None else None
-        part = {"dem": self.sim, "coupling": cp} if self.spread else None
+        dem, part = self.where.split(self.sim, self.rock, cp)
         if not self.rank0:
-            return {"part": part} if self.spread else None
+            return None if part is None else {"part": part}
         st = records.make(
             "pile run",
             RUN_STATE_VERSION,
@@ -310,16 +304,14 @@ class PileRun:
                 "handshake": self.handshake,
                 "rock0": self._rock0,
                 "info": self.info,
-                "rock": None if self.spread else self.rock,
-                "coupling": None if self.spread else cp,
-                "spread": self.comm.size if self.spread else 0,
+                **dem,
                 **self.recorder.state(),
                 "k": self._k,
                 "finished": self.finished,
                 "wall_s": self.wall_before + time.perf_counter() - self.t_start,
             },
         )
-        if self.spread:
+        if part is not None:
             st["part"] = part
         return st
 
@@ -328,35 +320,26 @@ class PileRun:
         femdem.io.checkpoint.Checkpoints; collective): one file, or with the DEM spread a set
         of per-rank parts and rank 0's main file."""
         st = self.state()
+        part = st.pop("part", None) if st is not None else None
         if self.rank0:
             st["case"] = case_state() if case_state else None
-        if self.spread:
-            part = st.pop("part")
-            checkpoint.write_parts(self.comm, st if self.rank0 else None, part, steps)
-        else:
-            checkpoint.write(st, steps)
+        self.where.write(checkpoint, st if self.rank0 else None, part, steps)
 
     def _restore(self, st):
-        # each rank its part of the DEM; the rows on every rank (records are collective)
-        if self.spread:
-            self.sim = st["part"]["dem"].attach(self.comm)
-            self.sim.on_outgrown = "flag"
-            keys = ("rows", "warned_shell", "overlap_max", "k", "wall_s", "finished")
-            loop = self._from_root(lambda: {k: st[k] for k in keys})
-        elif self.rank0:
-            self.rock = st["rock"]
-            self.sim = self.rock.sim
+        # the ranks that step the DEM take their DEM and the loop's rows and counters
+        rock, sim, loop, mine = self.where.restore(st)
+        if rock is not None:
+            self.rock = rock
         if self.dem_here:
+            self.sim = sim
             piles = [w for w in self.sim.walls if w.name == self.pile.name]
             if len(piles) != 1:
                 raise InputError("pile: the checkpoint's DEM has no pile wall; start afresh.")
             self.pile = piles[0]
-            loop = st if not self.spread else loop
             self.recorder.load(loop)
             self._k, self.wall_before, self.finished = loop["k"], loop["wall_s"], loop["finished"]
         self._k, self.finished = self.comm.bcast((self._k, self.finished), root=0)
         if self.cp is not None:
-            mine = st["part"]["coupling"] if self.spread else st["coupling"] if self.rank0 else None
             self.cp.set_state(mine, sim=self.sim)
         outgrown = self._from_root(lambda: self.sim.outgrown)
         if outgrown:  # stopped because the fixed step no longer held: choose the steps again

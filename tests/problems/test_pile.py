@@ -2,6 +2,7 @@
 field's grids and meshes, the carved rock."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from femdem.dem.sample import Sample
 from femdem.errors import InputError
 from femdem.problems.calibration import Calibration
 from femdem.problems.pile_build import carve, chamber_bcs, check_mesh_tags, sector_porosity
+from femdem.problems.pile_ranks import DemOnRoot, DemSpread, placement
 from femdem.problems.pile_scene import PAPER, PileScene
 
 
@@ -237,3 +239,24 @@ def test_the_paper_preset_is_the_papers_scene():
     assert 8.0 < scene.diameter / scene.d50 < 9.0
     assert (scene.sector, scene.dem_radius, scene.dem_depth, scene.depth) == (90.0, 3.0, 8.0, 5.0)
     assert 3.5e4 < cost["grains"] < 5.5e4 and 8e5 < cost["steps"] < 1.1e6
+
+
+def test_one_rank_keeps_the_dem_on_rank_0_even_when_asked_to_spread():
+    for asked in (False, True):
+        where = placement(MPI.COMM_SELF, asked)
+        assert isinstance(where, DemOnRoot)
+        assert where.here and not where.spread and where.spread_over == 0
+
+
+def test_the_placements_split_a_run_state_and_take_it_back():
+    # (a rock is a container of its Simulation here: the placements only pass it on)
+    sim, coupling = object(), {"shell": [1, 2]}
+    rock = SimpleNamespace(sim=sim)
+    main, part = DemOnRoot(MPI.COMM_SELF).split(sim, rock, coupling)
+    assert part is None and main == {"rock": rock, "coupling": coupling, "spread": 0}
+    back = DemOnRoot(MPI.COMM_SELF).restore({**main, "k": 3})
+    assert back[0] is rock and back[1] is sim and back[2]["k"] == 3 and back[3] is coupling
+    main, part = DemSpread(MPI.COMM_SELF).split(sim, rock, coupling)
+    # rank 0's file holds no DEM when it is spread: every rank saves its own part
+    assert main == {"rock": None, "coupling": None, "spread": 1}
+    assert part["dem"] is sim and part["coupling"] is coupling
