@@ -443,7 +443,9 @@ def jack(backend, tag):
         "timers_over_ranks_s": spread,
         "wall_setup_s": run.t_setup,
         "wall_jack_s": run.t_jack,
-        "wall_s": run.wall,
+        # the run's whole wall time: the processes it was resumed from (up to their last
+        # checkpoint) and this one
+        "wall_s": run.wall_before + run.wall,
         "wall_s_before_resume": run.wall_before,
         "coupling_share": coupling / max(run.t_jack, 1e-300),
         "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),

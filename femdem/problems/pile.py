@@ -373,8 +373,9 @@ class PileRun:
     def record(self, cont_energy=0.0):
         """One history row (rank 0; spread: every rank, collective); ``cont_energy``: the far
         field's kinetic + strain energy (J)."""
+        # (the run's wall time over every process it was resumed in, as its state keeps it)
         return self.recorder.record(
-            self.sim, self.pile, cont_energy, time.perf_counter() - self.t_start
+            self.sim, self.pile, cont_energy, self.wall_before + time.perf_counter() - self.t_start
         )
 
     def pile_overlap_max(self):

@@ -39,6 +39,10 @@ def test_resumed_pile_run_equals_the_straight_one(backend):
     assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v) and np.array_equal(a.w, b.w)
     assert again.energy() == run.energy()
     assert again.pile.force.tolist() == run.pile.force.tolist()
+    # the rows' wall time goes on from the saved run's, not from the resumed process's start
+    before = pickle.loads(saved)
+    later = [r["wall_s"] for r in again.rows[len(before["rows"]) :]]
+    assert later and min(later) >= before["wall_s"] and later == sorted(later)
 
 
 def test_a_checkpoint_of_another_scene_is_refused():
