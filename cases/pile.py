@@ -393,6 +393,7 @@ def jack(backend, tag):
     col = lambda k: np.array([r[k] for r in rows])  # noqa: E731
     timers = run.timers()
     coupling = timers["exchange"] + timers["multipliers"]
+    jack = run.jacking_s()
     ov = run.pile_overlap_max()
     summary = {
         "backend": backend or "all-DEM",
@@ -442,13 +443,15 @@ def jack(backend, tag):
         "timers_s": timers,
         "timers_over_ranks_s": spread,
         "wall_setup_s": run.t_setup,
-        "wall_jack_s": run.t_jack,
+        # (over every process of a resumed run; None when its checkpoint did not keep it)
+        "wall_jack_s": jack,
         # the run's whole wall time: the processes it was resumed from (up to their last
         # checkpoint) and this one
         "wall_s": run.wall_before + run.wall,
         "wall_s_before_resume": run.wall_before,
+        # (the coupling's timers restart in a resumed process: this process's share)
         "coupling_share": coupling / max(run.t_jack, 1e-300),
-        "steps_per_s": run.sim.steps / max(run.t_jack, 1e-300),
+        "steps_per_s": run.sim.steps / max(jack, 1e-300) if jack is not None else None,
     }
     if not (args.smoke or args.no_cavity):
         strength = Calibration(scene, args.samples).strength()
@@ -469,8 +472,9 @@ def jack(backend, tag):
     write_summary(os.path.join(out, "summary.json"), summary)
     slice_png(run, x_start, os.path.join(out, "slice.png"), grains, events)
     case.print(
-        f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s, rank "
-        "0):\n" + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=grains.n)
+        f"timing ({backend or 'all-DEM'}, jacking {run.t_jack:.1f} s of {run.wall:.1f} s in this "
+        "process, rank 0):\n"
+        + run.sim.timers.report(wall=run.t_jack, steps=run.sim.steps, particles=grains.n)
     )
     case.print(
         f"energy: created {energy['created_J']:.3e} J = {energy['relative']:.2e} of the work done "
@@ -609,7 +613,11 @@ def main():
         elif args.all_dem:
             c, a = s[args.continuum], s["all-DEM"]
             top["difference_percent"] = 100 * (c["F_1D_N"] - a["F_1D_N"]) / a["F_1D_N"]
-            top["speed_up"] = a["wall_jack_s"] / c["wall_jack_s"]
+            top["speed_up"] = (
+                a["wall_jack_s"] / c["wall_jack_s"]
+                if a["wall_jack_s"] and c["wall_jack_s"]
+                else None
+            )
             top["mean_force_difference_percent"] = (
                 100 * (c["F_mean_0_1D_N"] - a["F_mean_0_1D_N"]) / a["F_mean_0_1D_N"]
             )
@@ -622,6 +630,8 @@ def main():
             case.print(
                 f"coupled vs all-DEM: F(1D) difference {top['difference_percent']:.2f} % "
                 f"speed-up {top['speed_up']:.2f}"
+                if top["speed_up"] is not None
+                else "speed-up unknown (a checkpoint without its jacking time)"
             )
         else:
             b = args.continuum

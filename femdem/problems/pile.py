@@ -275,6 +275,10 @@ class PileRun:
         self._k = 0  # continuum steps (DEM steps all-DEM) done by run()
         self.finished = False  # run() reached the final depth (or max_steps)
         self.wall_before = 0.0  # wall time of the runs this one resumed, s
+        # their jacking's wall time, s (None: resumed from a checkpoint that did not keep it)
+        self.jack_before = 0.0
+        self._jack_done = 0.0  # this process's finished run() calls, s
+        self._t_loop = None  # when the run() under way started its loop
         self.refits = 0  # times the steps were chosen again after an outgrown step
         if resuming:
             self._restore(resume)
@@ -309,6 +313,7 @@ class PileRun:
                 "k": self._k,
                 "finished": self.finished,
                 "wall_s": self.wall_before + time.perf_counter() - self.t_start,
+                "jack_s": self.jacking_s(),
             },
         )
         if part is not None:
@@ -338,6 +343,7 @@ class PileRun:
             self.pile = piles[0]
             self.recorder.load(loop)
             self._k, self.wall_before, self.finished = loop["k"], loop["wall_s"], loop["finished"]
+            self.jack_before = loop.get("jack_s")
         self._k, self.finished = self.comm.bcast((self._k, self.finished), root=0)
         if self.cp is not None:
             self.cp.set_state(mine, sim=self.sim)
@@ -429,7 +435,7 @@ class PileRun:
                 self.cp.timers.reset()  # (the DEM's timer on rank 0)
         if checkpoint is not None:
             checkpoint.rearm()  # (the FEM far field's PETSc took SIGTERM over when it started)
-        t_loop = time.perf_counter()
+        t_loop = self._t_loop = time.perf_counter()
         # the DEM's stepping: the coupling (which steps the DEM), or the DEM alone (on rank 0; the
         # other ranks only take part in the collectives)
         model = self.cp if self.cp is not None else self.sim if self.dem_here else None
@@ -485,8 +491,19 @@ class PileRun:
         if bar is not None:
             bar.close()
         self.t_jack = time.perf_counter() - t_loop
+        self._jack_done += self.t_jack
+        self._t_loop = None
         self.wall = time.perf_counter() - self.t_start
         return self.rows
+
+    def jacking_s(self):
+        """The wall time spent jacking so far, over every process this run was resumed in (s;
+        up to each one's last checkpoint); None when it was resumed from a checkpoint that did
+        not keep it (saved before 2026-12-25)."""
+        if self.jack_before is None:
+            return None
+        now = time.perf_counter() - self._t_loop if self._t_loop is not None else 0.0
+        return self.jack_before + self._jack_done + now
 
     def _stop_outgrown(self, why, checkpoint, k, n_sub, case_state, bar):
         """The DEM's fixed step no longer holds: save the run (at the end of a coupled step,

@@ -48,7 +48,7 @@ class DemSpread:
 
     spread = True
     # the loop's keys of a run state that rank 0 hands the other ranks on a resume
-    LOOP = ("rows", "warned_shell", "overlap_max", "k", "wall_s", "finished")
+    LOOP = ("rows", "warned_shell", "overlap_max", "k", "wall_s", "jack_s", "finished")
 
     def __init__(self, comm):
         self.comm = comm
@@ -81,7 +81,8 @@ class DemSpread:
         sim = st["part"]["dem"].attach(self.comm)
         sim.on_outgrown = "flag"
         root = self.comm.rank == 0
-        loop = self.comm.bcast({k: st[k] for k in self.LOOP} if root else None, root=0)
+        # (.get: a state saved before "jack_s" was kept has none)
+        loop = self.comm.bcast({k: st.get(k) for k in self.LOOP} if root else None, root=0)
         return None, sim, loop, st["part"]["coupling"]
 
 

@@ -43,6 +43,12 @@ def test_resumed_pile_run_equals_the_straight_one(backend):
     before = pickle.loads(saved)
     later = [r["wall_s"] for r in again.rows[len(before["rows"]) :]]
     assert later and min(later) >= before["wall_s"] and later == sorted(later)
+    # and so does the jacking's, which the summary's rate divides by
+    assert again.jacking_s() > before["jack_s"] > 0
+    if backend == "fdm":  # a state saved before the jacking time was kept: unknown, not wrong
+        del before["jack_s"]
+        old = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=before)
+        assert old.jacking_s() is None
 
 
 def test_a_checkpoint_of_another_scene_is_refused():
