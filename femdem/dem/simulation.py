@@ -1334,6 +1334,29 @@ class Simulation:
         ]
         return int(sum(a.nbytes for a in arrays)) + self.law_state.nbytes()
 
+    def use_threads(self, parallel=None):
+        """Step on this process's Numba threads from now on: a scene pickled by a process with
+        other threads (a run resumed on another machine, or started with NUMBA_NUM_THREADS=1)
+        otherwise keeps the threads it was made with. ``parallel``: threaded kernels (None:
+        from the law's ``parallel_min`` grains on, if there is more than one thread). The
+        kernels give the same forces threaded and serial; sums over chunks (the ledger's
+        energies, the walls' reactions) change at roundoff. Returns whether it changed."""
+        threads = numba.get_num_threads()
+        par = (
+            bool(parallel)
+            if parallel is not None
+            else (self.p.n >= self.law.parallel_min and threads > 1)
+        )
+        if (threads, par) == (self.nthreads, self.parallel):
+            return False
+        self.nthreads, self.parallel = threads, par
+        self.nchunks = max(1, min(self.p.n, 4 * threads))
+        self._pair_out = np.zeros((self.nchunks, self._pair_out.shape[1]))
+        self._int_out = np.zeros((self.nchunks, self._int_out.shape[1]))
+        self._chunks = self._cut_chunks()
+        self._chunked_at = self.steps
+        return True
+
     def reset_timers(self):
         """Zero the phase timers (e.g. after a warm-up that should not be timed)."""
         self.timers.reset()

@@ -337,6 +337,14 @@ class PileRun:
             self.rock = rock
         if self.dem_here:
             self.sim = sim
+            was = sim.nthreads
+            # (a rock pickled by a process on other threads would keep stepping on those)
+            if not self.spread and sim.use_threads():
+                self.log(
+                    f"pile: the checkpoint's DEM stepped on {was} thread(s), this process has "
+                    f"{sim.nthreads}: it goes on {'threaded' if sim.parallel else 'serial'} (the "
+                    "same forces; sums over chunks at roundoff)"
+                )
             piles = [w for w in self.sim.walls if w.name == self.pile.name]
             if len(piles) != 1:
                 raise InputError("pile: the checkpoint's DEM has no pile wall; start afresh.")

@@ -259,6 +259,30 @@ def test_threaded_and_serial_kernels_agree(scene):
     )
 
 
+@pytest.mark.parametrize("scene", [linear_scene, bonded_scene], ids=["linear", "bonded"])
+def test_a_scene_made_serial_goes_on_threaded(scene):
+    """A scene pickled by a process on one thread and stepped on this one's threads
+    (``use_threads``) goes on as if it had been threaded throughout, to roundoff."""
+    import pickle
+
+    import numba
+
+    serial = scene(parallel=False)
+    serial.run(300)
+    assert not serial.use_threads(parallel=False)  # (nothing to change)
+    moved = pickle.loads(pickle.dumps(serial))
+    assert moved.use_threads(parallel=True)
+    assert moved.parallel and moved.nthreads == numba.get_num_threads()
+    assert moved.nchunks == max(1, min(moved.p.n, 4 * moved.nthreads))
+    threaded = scene(parallel=True)
+    for sim in (serial, moved, threaded):
+        sim.run(700 if sim is not threaded else 1000)
+    compare(moved, threaded, 1e-12)
+    compare(moved, serial, 1e-12)
+    e = moved.energy_balance()
+    assert e["created"] == pytest.approx(serial.energy_balance()["created"], abs=1e-12 * e["scale"])
+
+
 @pytest.mark.parametrize("parallel", [None, True], ids=["default", "threaded"])
 def test_callbacks_and_chunks_do_not_change_the_run(parallel, monkeypatch):
     """Stopping every 7 steps for a callback gives the run of one call; on threads the step's

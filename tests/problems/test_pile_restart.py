@@ -47,8 +47,14 @@ def test_resumed_pile_run_equals_the_straight_one(backend):
     assert again.jacking_s() > before["jack_s"] > 0
     if backend == "fdm":  # a state saved before the jacking time was kept: unknown, not wrong
         del before["jack_s"]
-        old = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=before)
+        # and its rock stepped serial, as by a process on one thread: this one's threads go on
+        before["rock"].sim.use_threads(parallel=False)
+        said = []
+        old = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=said.append, resume=before)
         assert old.jacking_s() is None
+        threaded = old.sim.p.n >= old.sim.law.parallel_min and old.sim.nthreads > 1
+        assert old.sim.parallel == threaded
+        assert any("it goes on threaded" in m for m in said) == threaded
 
 
 def test_a_checkpoint_of_another_scene_is_refused():
