@@ -22,7 +22,7 @@ class DemOnRoot:
     def distribute(self, sim, rock):
         """The jacking's DEM on this rank (``sim``, rank 0's consolidated Simulation; None
         elsewhere) and where the pile goes on the rock, (surface, lowest grain under the
-        pile) on the ranks that step the DEM (``place_pile``; collective)."""
+        pile) on the ranks that step the DEM (``place_pile``)."""
         return sim, place_pile(rock) if self.here else None
 
     def split(self, sim, rock, coupling_state):
