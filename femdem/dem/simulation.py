@@ -235,11 +235,7 @@ class Simulation:
         # (kept, so a resumed run cuts the same chunks)
         self.nthreads = numba.get_num_threads()
         self.cache_bytes = last_level_cache_bytes()
-        self.nchunks = max(1, min(n, 4 * self.nthreads))
-        par = opt["parallel"]
-        self.parallel = (
-            bool(par) if par is not None else (n >= law.parallel_min and self.nthreads > 1)
-        )
+        self.parallel, self.nchunks = self._threading(self.nthreads, opt["parallel"])
         self._stats = np.zeros(ST.N_STATS)
         self.active_pairs = 0
         # per-particle wall force, torque and contact count of the step (scratch)
@@ -1334,6 +1330,15 @@ class Simulation:
         ]
         return int(sum(a.nbytes for a in arrays)) + self.law_state.nbytes()
 
+    def _threading(self, threads, parallel):
+        """(threaded kernels, chunks) of this scene on ``threads`` threads; ``parallel`` None:
+        threaded from the law's ``parallel_min`` grains on, if there is more than one thread."""
+        n = self.p.n
+        par = (
+            bool(parallel) if parallel is not None else (n >= self.law.parallel_min and threads > 1)
+        )
+        return par, max(1, min(n, 4 * threads))
+
     def use_threads(self, parallel=None):
         """Step on this process's Numba threads from now on: a scene pickled by a process with
         other threads (a run resumed on another machine, or started with NUMBA_NUM_THREADS=1)
@@ -1342,15 +1347,10 @@ class Simulation:
         kernels give the same forces threaded and serial; sums over chunks (the ledger's
         energies, the walls' reactions) change at roundoff. Returns whether it changed."""
         threads = numba.get_num_threads()
-        par = (
-            bool(parallel)
-            if parallel is not None
-            else (self.p.n >= self.law.parallel_min and threads > 1)
-        )
+        par, nchunks = self._threading(threads, parallel)
         if (threads, par) == (self.nthreads, self.parallel):
             return False
-        self.nthreads, self.parallel = threads, par
-        self.nchunks = max(1, min(self.p.n, 4 * threads))
+        self.nthreads, self.parallel, self.nchunks = threads, par, nchunks
         self._pair_out = np.zeros((self.nchunks, self._pair_out.shape[1]))
         self._int_out = np.zeros((self.nchunks, self._int_out.shape[1]))
         self._chunks = self._cut_chunks()
