@@ -145,7 +145,9 @@ P.add_argument(
     "--n-sub",
     type=count(1, 100_000),
     default=None,
-    help="DEM steps per continuum step (default: the largest the continuum's stable step allows)",
+    help="DEM steps per continuum step (default: the largest the continuum's stable step "
+    "allows; 1 with the bridging handshake, whose tie is exact at every DEM step: sub-cycled it "
+    "gave the smoke pile a 4 %% lower force, docs/coupling.md)",
 )
 P.add_argument("--seed", type=count(0), default=0)
 P.add_argument(

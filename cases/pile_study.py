@@ -10,7 +10,9 @@ new machine. After the runs, for every configuration:
 - its error against the reference: the mean total force over the study window (1-5 D, or as
   deep as the runs went), relative to the reference's, with the reference's own seed scatter
   beside it (an error below that scatter cannot be told from noise);
-- its wall time (jacking and set-up), mean over the seeds.
+- its wall time (jacking and set-up), mean over the seeds;
+- over 3-5 D, from its runs that went that deep: the mean force and its seed scatter, and the
+  steady tip resistance against the cavity-expansion estimate.
 Writes <store>/study.md (the table), study.png (error against wall time: the pile's
 speed-against-error figure), curves.png (the curves with their seed bands) and, under --out,
 summary.json and study.csv. The configurations, in the order a partial study is still worth
@@ -29,6 +31,7 @@ copies each unfinished run's last checkpoints (compressed) and its history so fa
 run from there (when --out holds no checkpoint of its own) and removes the folder once the run
 is stored.
 Run:   .venv/bin/python cases/pile_study.py [--only reference,scale-2] [--seeds 0,1,2]
+Table: .venv/bin/python cases/pile_study.py --report (what is stored; runs nothing)
 Carry: .venv/bin/python cases/pile_study.py --stash [--only reference] (beside the running study)
 """
 
@@ -50,7 +53,7 @@ from femdem.io.arguments import count
 from femdem.io.atomic import write_atomically
 from femdem.io.case import Case
 from femdem.io.history import write_summary
-from femdem.problems.pile_scene import mean_over_depth
+from femdem.problems.pile_scene import STEADY_D, mean_over_depth
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -128,6 +131,11 @@ case.parser.add_argument(
 )
 case.parser.add_argument(
     "--smoke", action="store_true", help="the smoke pile and its FDM twin, one seed"
+)
+case.parser.add_argument(
+    "--report",
+    action="store_true",
+    help="run nothing: make the table and plots from the runs already stored (a partial study)",
 )
 case.parser.add_argument(
     "--stash",
@@ -316,11 +324,16 @@ if case.rank == 0 and not args.stash:
     results = {}
     for name in names:
         for seed in seeds:
+            if args.report and not os.path.exists(os.path.join(stored(name, seed), "summary.json")):
+                continue
             folder, ran = run(name, seed)
             summary, z, F, second = load(folder, name)
             results.setdefault(name, []).append(
                 {"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran, "second": second}
             )
+    if not results:
+        case.print(f"pile study: no run of {', '.join(names)} is stored under {args.store} yet")
+        sys.exit(0)
     single = [r for n, rs in results.items() if n not in PAIRED for r in rs]
     deepest = min(
         float(r["z"].max()) for r in (single or [r for rs in results.values() for r in rs])
@@ -369,6 +382,21 @@ if case.rank == 0 and not args.stash:
                 np.mean([mean_over(r["second"][1], r["second"][2], wa, wb) for r in rs])
             )
             rows[-1]["against_wall_s"] = float(np.mean([r["second"][0]["wall_s"] for r in rs]))
+        # the seed scatter and the steady tip resistance over STEADY_D, from the runs that
+        # went that deep (a configuration's scatter by S is what the reader compares)
+        deep = [r for r in rs if float(r["z"].max()) >= STEADY_D[1] - 1e-3]
+        if name not in PAIRED and deep:
+            f = [mean_over(r["z"], r["F"], *STEADY_D) for r in deep]
+            qb = [r["summary"].get("q_b_steady_Pa") for r in deep]
+            ratio = [(r["summary"].get("cavity_check") or {}).get("ratio") for r in deep]
+            rows[-1]["steady"] = {
+                "over_D": list(STEADY_D),
+                "seeds": [r["seed"] for r in deep],
+                "mean_force_N": float(np.mean(f)),
+                "sd_N": float(np.std(f, ddof=1)) if len(f) > 1 else None,
+                "q_b_Pa": float(np.mean(qb)) if None not in qb else None,
+                "q_b_over_cavity": float(np.mean(ratio)) if None not in ratio else None,
+            }
     ref = next((r for r in rows if r["config"] == "reference"), None)
     for r in rows:
         if "against" in r:
@@ -407,6 +435,27 @@ if case.rank == 0 and not args.stash:
             f"{r['against']} | {r['wall_s']:.0f} | "
             f"{'%.2f' % r['speed_up'] if r['speed_up'] is not None else '-'} |"
         )
+    steady = [r for r in rows if "steady" in r]
+    if steady:
+        lines += [
+            "",
+            f"Over {STEADY_D[0]:g}-{STEADY_D[1]:g} D, from the runs that went that deep: the mean "
+            "force and its seed scatter, and the steady tip resistance q_b against the spherical "
+            "cavity-expansion estimate from the rock's own triaxials and small-strain G.",
+            "",
+            "| configuration | seeds | mean force, N | SD, N | SD / mean | q_b, MPa | "
+            "q_b / cavity expansion |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in steady:
+            t = r["steady"]
+            lines.append(
+                f"| {r['config']} | {len(t['seeds'])} | {t['mean_force_N']:.4g} | "
+                f"{'%.3g' % t['sd_N'] if t['sd_N'] is not None else '-'} | "
+                f"{'%.1f %%' % (100 * t['sd_N'] / t['mean_force_N']) if t['sd_N'] else '-'} | "
+                f"{'%.3g' % (t['q_b_Pa'] / 1e6) if t['q_b_Pa'] is not None else '-'} | "
+                f"{'%.2f' % t['q_b_over_cavity'] if t['q_b_over_cavity'] is not None else '-'} |"
+            )
     missing = [n for n in configs if n not in results]
     if missing:
         lines += ["", "Not run yet: " + ", ".join(missing) + "."]

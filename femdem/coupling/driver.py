@@ -90,7 +90,9 @@ class Coupling:
         Passed to the continuum's ``solve()`` (e.g. the FDM's ``tol``).
     fit_dt : bool, optional
         Set the DEM step to ``safety`` times the smaller of its stable step (after the
-        bridging shares are applied) and the continuum's stable step over ``n_sub``.
+        bridging shares are applied) and the continuum's stable step over ``n_sub`` (with
+        ``n_sub`` None: over the most DEM stable steps that step holds, so that the DEM keeps
+        safety x its own stable step and the continuum steps once per n of them).
     cg_tol : float, optional
         Relative residual of the multiplier solve (the tie holds to that fraction of the
         velocity gap it closes; default 1e-9).
@@ -190,8 +192,6 @@ class Coupling:
                 "Coupling: the 'bridging' handshake ties velocities and needs a continuum in "
                 "mode='dynamic'; use handshake='layer' for a quasi-static continuum."
             )
-        if fit_dt and n_sub is None:
-            raise InputError("Coupling: 'fit_dt' needs 'n_sub' (DEM steps per continuum step).")
         self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
         # one timer with the DEM's on rank 0 (the DEM books its own phases there); ``timer``:
@@ -281,7 +281,16 @@ class Coupling:
         if fit_dt:
             dt_c = continuum.stable_dt() if self.dynamic else np.inf
             if self.rank0 or self.spread:
-                port.set_dt(safety * min(port.dt_stable, dt_c / int(n_sub)))
+                # n_sub None: as many DEM steps at their own stable step as the continuum's
+                # stable step holds (the DEM step is then safety x its own, as is the
+                # continuum's n dt)
+                stable = port.dt_stable
+                if self.spread:  # (every rank takes the same step)
+                    stable = self.comm.allreduce(stable, op=MPI.MIN)
+                fit = n_sub
+                if fit is None:
+                    fit = max(1, int(np.floor(dt_c / stable))) if np.isfinite(dt_c) else 1
+                port.set_dt(safety * min(stable, dt_c / int(fit)))
         dt_dem = self._scene(lambda: port.dt)
         if self._scene(lambda: bool(port.dt > port.dt_stable and not port.allows_unstable_dt)):
             raise InputError(

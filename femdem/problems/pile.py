@@ -115,6 +115,16 @@ def check_resume(comm, resume, scene, backend, handshake, spread_over):
     return resuming
 
 
+def coupling_n_sub(scene, handshake):
+    """The DEM steps per continuum step a pile's coupling is asked for: the scene's ``n_sub``
+    if set, else 1 with the bridging handshake (its tie exact at every DEM step: sub-cycled,
+    it moved the smoke pile's mean force by -4 %, docs/coupling.md) and None (the largest the
+    continuum's stable step allows) with the layer."""
+    if scene.n_sub:
+        return int(scene.n_sub)
+    return 1 if handshake == "bridging" else None
+
+
 class PileRun:
     """One pile test: ``backend`` "fem" or "fdm" (coupled, ``handshake`` "layer" or
     "bridging"), or None for the DEM filling the whole chamber (the reference; the chamber
@@ -234,7 +244,7 @@ class PileRun:
                 comm=self.comm,
                 pad=scene.d50,
                 fit_dt=handshake == "bridging",
-                n_sub=1 if handshake == "bridging" else (scene.n_sub or None),
+                n_sub=coupling_n_sub(scene, handshake),
             )
         else:
             if self.rank0 and scene.outer == "stress":  # the all-DEM chamber wall held at p0

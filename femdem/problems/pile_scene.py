@@ -55,7 +55,8 @@ class PileScene:
     # eigenvalue ("eigen": 1.9x the step on the default rock, stable, but the
     # smoke pile's mean force came 10 % lower at it: docs/performance.md)
     step_bound: str = "gershgorin"
-    n_sub: int = 0  # DEM steps per continuum step (0: the largest the continuum allows)
+    # DEM steps per continuum step (0: the largest the continuum allows; 1 with bridging)
+    n_sub: int = 0
     # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_edge: float = 10.0
     elastic_axes: int = 3  # how many axes (z, x, y) those tests are run along and averaged

@@ -260,6 +260,15 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         # so no step is redone) gives the same curve, and the stash goes once it is stored
         first = json.loads((store / "reference_seed0" / "summary.json").read_text())
         (store / "reference_seed0" / "summary.json").unlink()
+        # --report tables what is stored and runs nothing: the reference is left out
+        report = subprocess.run(
+            cmd + ["--report"], cwd=here, capture_output=True, text=True, timeout=120
+        )
+        assert report.returncode == 0, report.stdout[-2000:] + report.stderr[-2000:]
+        told = json.loads((out / "summary.json").read_text())
+        assert [r["config"] for r in told["configs"]] == ["fdm", "all-dem"]
+        assert told["runs_made"] == 0 and told["configs"][0]["error"] is None
+        assert "Not run yet: reference." in (store / "study.md").read_text()
         stashed = subprocess.run(
             cmd + ["--only", "reference", "--stash"],
             cwd=here,

@@ -182,6 +182,21 @@ def test_undamped_block_ledger_and_subcycling(n_sub):
     assert abs(bal["relative_error"]) < 0.01, bal
 
 
+def test_fitted_step_without_n_sub_takes_the_most_dem_steps_the_continuum_holds():
+    """fit_dt with n_sub None: the DEM keeps safety x its own stable step and the continuum
+    steps once per the most such stable steps its own stable step holds (not once per DEM
+    step, as n_sub = 1 would have it)."""
+    cp, _, _ = bridged_block(damping=False, n_sub=None)
+    dt_c, stable = cp.c.stable_dt(), cp.sim.dt_stable
+    n = int(np.floor(dt_c / stable))
+    assert n > 1  # (the block's DEM step is several times finer than its zones')
+    assert cp.n == n
+    assert cp.dt == pytest.approx(0.9 * stable, rel=1e-14)
+    assert cp.n * cp.dt <= 0.9 * dt_c
+    one, _, _ = bridged_block(damping=False, n_sub=1)
+    assert one.n == 1 and one.dt == pytest.approx(cp.dt, rel=1e-14)
+
+
 @pytest.mark.parametrize("backend", ["fdm", "fem"])
 @pytest.mark.parametrize("direction", ["c2d", "d2c"])
 def test_bridging_reflects_under_one_percent_at_ten_h(backend, direction):

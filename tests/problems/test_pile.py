@@ -12,6 +12,7 @@ from femdem.continuum.fdm_grid import sector_grid
 from femdem.dem.sample import Sample
 from femdem.errors import InputError
 from femdem.problems.calibration import Calibration
+from femdem.problems.pile import coupling_n_sub
 from femdem.problems.pile_build import carve, chamber_bcs, check_mesh_tags, sector_porosity
 from femdem.problems.pile_ranks import DemOnRoot, DemSpread, placement
 from femdem.problems.pile_scene import PAPER, PileScene
@@ -193,6 +194,16 @@ def test_a_grain_thrown_over_the_shell_is_not_in_it():
     # driving them: they are the shell, not intruders
     rec.cp = SimpleNamespace(port=SimpleNamespace(rows=lambda: np.array([0])))
     assert rec.free_grains_in_shell(sim) == 0
+
+
+def test_the_bridging_pile_takes_the_asked_sub_cycling():
+    """A pile's --n-sub reaches its coupling with either handshake (the bridging pile took 1
+    whatever it was asked); unasked, the bridging tie acts at every DEM step and the layer
+    takes the most its continuum allows."""
+    assert coupling_n_sub(PileScene(n_sub=4), "bridging") == 4
+    assert coupling_n_sub(PileScene(n_sub=4), "layer") == 4
+    assert coupling_n_sub(PileScene(), "bridging") == 1
+    assert coupling_n_sub(PileScene(), "layer") is None
 
 
 def test_bad_elastic_test_size_is_named():
