@@ -213,6 +213,27 @@ def _radial(nt, vt, mt, tol=1e-16):
     return lo
 
 
+@njit(cache=True)
+def _radial_start(nt, vt, mt):
+    """A start for the closest-point search: the scale a of the trial on the ray where
+    a m^1.001 + a^4 v^4 / q(a) - q(a) = 0 (m, v the trial's), to 1e-6. That is f along the ray
+    with a in place of a^1.001, which is at most 0.1 % |ln a| apart and never larger, so the
+    point lies on or just inside the surface, and the bisection needs one power, not one per
+    halving."""
+    mp, v4 = mt**1.001, vt**4
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        q = (1.0 - mid * nt) * (1.0 + mid * nt)
+        if q <= 0.0 or mid * mp + mid**4 * v4 / q - q > 0.0:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo < 1e-6:
+            break
+    return lo
+
+
 @njit(cache=True, inline="always")
 def _corner_holds(mt, cm, dl, free_m, released):
     """Whether a point found with m held at 0 is the closest one: m^1.001 has slope 1.001
@@ -235,7 +256,7 @@ def _project(nt, vt, mt, cn, cv, cm):
     if vt == 0.0 and mt == 0.0:
         # pure normal force: the radial return is the closest point
         return _radial(nt, vt, mt) * nt, 0.0, 0.0, True
-    a = _radial(nt, vt, mt, 1e-6)  # a start for Newton; the fallback below takes it to roundoff
+    a = _radial_start(nt, vt, mt)  # a start for Newton; the fallback below goes to roundoff
     n, v, m, dl = a * nt, a * vt, a * mt, 0.0
     free_v = vt > 0.0
     free_m = mt > 0.0
@@ -244,17 +265,20 @@ def _project(nt, vt, mt, cn, cv, cm):
         q = (1.0 - n) * (1.0 + n)
         if q <= 0.0 or v < 0.0 or m < 0.0:
             break
-        fn = 2.0 * n + 2.0 * n * v**4 / (q * q)
+        # (m^0.001 once: m^1.001 = m m^0.001 and m^-0.999 = m^0.001 / m)
+        pm = m**0.001 if m > 0.0 else 0.0
+        v4 = v**4
+        fn = 2.0 * n + 2.0 * n * v4 / (q * q)
         fv = 4.0 * v**3 / q
-        fm = 1.001 * m**0.001 if m > 0.0 else 0.0
-        fnn = 2.0 + 2.0 * v**4 / (q * q) + 8.0 * n * n * v**4 / q**3
+        fm = 1.001 * pm
+        fnn = 2.0 + 2.0 * v4 / (q * q) + 8.0 * n * n * v4 / q**3
         fnv = 8.0 * n * v**3 / (q * q)
         fvv = 12.0 * v * v / q
-        fmm = 1.001 * 0.001 * m**-0.999 if m > 0.0 else 0.0
+        fmm = 1.001 * 0.001 * pm / m if m > 0.0 else 0.0
         r0 = n - nt + cn * dl * fn
         r1 = v - vt + cv * dl * fv if free_v else v
         r2 = m - mt + cm * dl * fm if free_m else m
-        r3 = _f(n, v, m)
+        r3 = m * pm + v4 / q - q  # f(n, v, m), q > 0 here
         if (
             abs(r3) < 1e-12
             and abs(r0) < 1e-14 + 1e-12 * abs(nt)
