@@ -334,8 +334,9 @@ class DistributedSimulation(Simulation):
             self._redistribute()
         p, n = self.p, self.n_own
         self.cf = self.events = self.rev_start = self.rev_k = self.x_ref = None
+        extra, halo, _ = self.pair_reach()
         row_start, nbr, _, _ = (
-            build_list(p.x, p.r, self.reach + self.skin)
+            build_list(p.x, p.r, extra, halo=halo)
             if p.n
             else (np.zeros(1, np.int64), np.zeros(0, np.int32), None, None)
         )
@@ -517,7 +518,7 @@ class DistributedSimulation(Simulation):
                 p.t,
                 p.ncontact,
                 self.events,
-                self.reach,
+                self.pair_reach()[2],
                 self.dt,
                 inner,
                 po_inner,
@@ -545,7 +546,7 @@ class DistributedSimulation(Simulation):
                 p.t,
                 p.ncontact,
                 self.events,
-                self.reach,
+                self.pair_reach()[2],
                 self.dt,
                 outer,
                 po_outer,

@@ -57,8 +57,8 @@ def _bin(keys, ncells):
 
 
 @njit(parallel=True, cache=True)
-def _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, fill):
-    """Count (fill=False) or write (fill=True) the pairs i < j with gap < extra."""
+def _pairs(x, r, h, keys, start, items, ncell, extra, counts, row_start, nbr, fill):
+    """Count (fill=False) or write (fill=True) the pairs i < j with gap < extra + h_i + h_j."""
     n = x.shape[0]
     nx, ny, nz = ncell[0], ncell[1], ncell[2]
     for i in prange(n):
@@ -88,7 +88,7 @@ def _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, fill)
                         d0 = x[j, 0] - x[i, 0]
                         d1 = x[j, 1] - x[i, 1]
                         d2 = x[j, 2] - x[i, 2]
-                        cut = r[i] + r[j] + extra
+                        cut = r[i] + r[j] + extra + h[i] + h[j]
                         if d0 * d0 + d1 * d1 + d2 * d2 < cut * cut:
                             if fill:
                                 nbr[base + cnt] = j
@@ -124,25 +124,27 @@ def reverse_list(row_start, nbr, n, rev_k):
     return rev_start, rev_k
 
 
-def build_list(x, r, extra, max_cells_per_particle=4):
-    """Half neighbour list of pairs with surface gap < ``extra`` (m).
+def build_list(x, r, extra, max_cells_per_particle=4, halo=None):
+    """Half neighbour list of pairs with surface gap < ``extra`` (m), plus ``halo[i] +
+    halo[j]`` if given (per particle, m: a reach that grows with each grain's own scale).
 
     Returns (row_start int64[n+1], nbr int32[m], rev_start int64[n+1], rev_k int32[m]; int64
     beyond 2**31 entries: the gather reads it every step).
     """
     ensure_configured()
     n = x.shape[0]
-    cell = 2.0 * float(r.max()) + float(extra)
+    h = np.zeros(n) if halo is None else np.ascontiguousarray(halo, dtype=np.float64)
+    cell = 2.0 * float((r + h).max()) + float(extra)
     lo, hcell, ncell = cell_grid(x, cell, max(8, max_cells_per_particle * n))
     keys = cell_keys(x, lo, hcell, ncell)
     start, items = _bin(keys, int(np.prod(ncell)))
     counts = np.zeros(n, np.int64)
     row_start = np.zeros(n + 1, np.int64)
     dummy = np.zeros(1, np.int32)
-    _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, dummy, False)
+    _pairs(x, r, h, keys, start, items, ncell, extra, counts, row_start, dummy, False)
     np.cumsum(counts, out=row_start[1:])
     nbr = np.empty(int(row_start[-1]), np.int32)
-    _pairs(x, r, keys, start, items, ncell, extra, counts, row_start, nbr, True)
+    _pairs(x, r, h, keys, start, items, ncell, extra, counts, row_start, nbr, True)
     rev_k = np.empty(nbr.size, np.int32 if nbr.size < 2**31 else np.int64)
     rev_start, rev_k = reverse_list(row_start, nbr, n, rev_k)
     return row_start, nbr, rev_start, rev_k

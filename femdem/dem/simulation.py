@@ -671,6 +671,18 @@ class Simulation:
             seen = self._scales_of = (key, graded)
         return ls if seen[1] else _UNGRADED
 
+    def pair_reach(self):
+        """How far apart the list and the pair kernel take pairs: (the list's gap beyond the
+        radii, m; per grain halves of the pair reach to add, m, or None; the reach the pair
+        kernel is given, m). A graded sample's pair reaches its law's times the pair's scale
+        (the mean of its grains'), so a pair of fine grains is listed and visited within its
+        own reach, not the coarse pairs': on the graded paper scene 7.6 listed pairs a grain
+        against 14.3 with the largest reach for every pair. Ungraded: the one reach."""
+        if self.pair_scales().size:
+            base = float(self.law.interaction_range)
+            return self.skin, 0.5 * base * self.p.length_scale, base
+        return self.reach + self.skin, None, self.reach
+
     def rebuild_list(self, reorder=False):
         """Build the neighbour list now, carrying every pair's history over (``reorder``: sort
         the particles by cell first). Stepping does this by itself when a grain has moved half
@@ -697,7 +709,8 @@ class Simulation:
             old_of_new = order.astype(np.int64)
         else:
             old_of_new = np.arange(n, dtype=np.int64)
-        row_start, nbr, rev_start, rev_k = build_list(p.x, p.r, self.reach + self.skin)
+        extra, halo, _ = self.pair_reach()
+        row_start, nbr, rev_start, rev_k = build_list(p.x, p.r, extra, halo=halo)
         hist = np.zeros((nbr.size, self.law.n_history))
         touch = np.zeros(nbr.size, np.uint8)
         if old_nbr.size:
@@ -858,7 +871,7 @@ class Simulation:
             self.cf,
             *into,
             self.events,
-            self.reach,
+            self.pair_reach()[2],
             dt,
             self._chunks[0],
             self._pair_out,
@@ -976,7 +989,7 @@ class Simulation:
             self.dt,
             self.alpha,
             self.visc,
-            self.reach,
+            self.pair_reach()[2],
             (0.5 * self.skin) ** 2,
             self.blowup_factor,
             1e-12 * self._mr2 / self.dt**2,

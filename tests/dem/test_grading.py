@@ -122,3 +122,56 @@ def test_an_ungraded_scene_skips_the_scales_for_the_same_numbers(parallel):
         Particles(x, 5e-5, length_scales=[1.0, 2.0]), BondDamageLaw(SoftRock()), dt=1e-9
     )
     assert graded.pair_scales() is graded.p.length_scale
+
+
+def test_a_graded_pair_is_listed_within_its_own_reach_for_the_same_motion():
+    """Each pair of a graded scene is listed (and visited by the pair kernel) within its law's
+    reach times its own scale, not the largest pair's: a bonded block whose scales grow from 1
+    to 4 across it lists fewer pairs, and a platen crushing it for 2000 steps (bonds break,
+    the list is rebuilt) moves every grain to the same bits as with the largest reach for
+    every pair (the pairs left out carry no force: beyond their reach the law gives none)."""
+    from scenes import bonded_scene
+
+    def block():
+        sim = bonded_scene()
+        p = sim.p
+        span = np.ptp(p.x[:, 0])
+        scaled = Particles(
+            p.x,
+            p.r,
+            density=SoftRock().density,
+            length_scales=1.0 + 3.0 * (p.x[:, 0] - p.x[:, 0].min()) / span,
+        )
+        new = Simulation(scaled, BondDamageLaw(SoftRock()), sim.walls, safety=0.5, skin=sim.skin)
+        new.install_bonds(
+            np.argwhere(
+                np.triu(np.linalg.norm(p.x[:, None] - p.x[None], axis=2) < 2.1 * p.r.max(), 1)
+            )
+        )
+        return new
+
+    own, largest = block(), block()
+    largest.pair_reach = lambda s=largest: (s.reach + s.skin, None, s.reach)
+    largest.rebuild_list()
+    largest.refresh_stable_step()
+    # one fixed step for both, well inside either list's bound (the shorter list's is larger)
+    dt = 0.3 * min(own.dt_stable, largest.dt_stable)
+    own.set_dt(dt)
+    largest.set_dt(dt)
+    assert own.pair_reach()[1] is not None and own.nbr.size < largest.nbr.size
+    broke = own.intact_bonds()
+    own.run(2000)
+    largest.run(2000)
+    assert own.rebuilds > 1 and own.intact_bonds() < broke, "the block must break and rebuild"
+    assert np.array_equal(own.p.x, largest.p.x) and np.array_equal(own.p.v, largest.p.v)
+    assert np.array_equal(own.p.w, largest.p.w)
+    assert own.nbr.size < largest.nbr.size
+    # the list holds exactly the pairs within their own reach plus the skin (where the
+    # particles stood at its last build)
+    x, r, ls = own.x_ref, own.p.r, own.p.length_scale
+    i, j = np.triu_indices(len(r), 1)
+    gap = np.linalg.norm(x[j] - x[i], axis=1) - r[i] - r[j]
+    within = gap < own.law.interaction_range * 0.5 * (ls[i] + ls[j]) + own.skin
+    rows = np.repeat(np.arange(len(r)), np.diff(own.row_start))
+    listed = set(zip(rows.tolist(), own.nbr.tolist()))
+    assert listed == set(zip(i[within].tolist(), j[within].tolist()))

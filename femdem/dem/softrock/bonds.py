@@ -67,8 +67,8 @@ class BondBook(LawState):
             raise InputError(
                 f"Simulation.install_bonds: particles {a} and {b} ({far.size} pairs in all) are "
                 "beyond "
-                f"the law's reach {sim.reach:.4g} m (g_b + 6 u_c): bond pairs no farther apart "
-                "than g_b."
+                f"the law's reach {sim.reach:.4g} m (g_b + 6 u_c; in a graded sample that times "
+                "the pair's scale): bond pairs no farther apart than g_b."
             )
         sim.hist[:, law.bond_slot] = 0.0  # installing replaces any earlier bonds
         sim.hist[ks] = 0.0

@@ -349,7 +349,11 @@ def _bonded_pair_forces(
                 d2 = x[j, 2] - x[i, 2]
                 dd = d0 * d0 + d1 * d1 + d2 * d2
                 rsum = ri + r[j]
-                cut = rsum + reach
+                # the pair's lengths: the law's times the mean of the grains' scales (module
+                # doc); exactly the law's in an ungraded sample (scale 1 times x is x), where
+                # ``reach`` is the one reach, and in a graded one the law's own
+                sij = 0.5 * (si + length_scale[j]) if graded else 1.0
+                cut = rsum + reach * sij
                 if (
                     dd == 0.0
                     or (inv_m[i] == 0.0 and inv_m[j] == 0.0)
@@ -364,9 +368,6 @@ def _bonded_pair_forces(
                 n0, n1, n2, delta, ai, aj, vr0, vr1, vr2, vn = contact_kinematics(
                     v, w, i, j, ri, r[j], d0, d1, d2, dd
                 )
-                # the pair's lengths: the law's times the mean of the grains' scales (module
-                # doc); exactly the law's in an ungraded sample (scale 1 times x is x)
-                sij = 0.5 * (si + length_scale[j]) if graded else 1.0
                 g_a_pair = p[P_GA] * sij
                 ga_shift = g_a_pair - p[P_GA]  # linear_pair_force adds the law's g_a itself
                 bond_reach = p[_BOND_REACH] * sij
