@@ -286,6 +286,15 @@ def curve(path):
     return z, np.array([float(r["F_total_N"]) for r in rows])
 
 
+def tip_and_shaft(path):
+    """A history's shoulder depths (D) and its tip and shaft forces (N)."""
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    return tuple(
+        np.array([float(r[k]) for r in rows]) for k in ("shoulder_depth_D", "F_tip_N", "F_shaft_N")
+    )
+
+
 def load(folder, name):
     """A stored run: (its summary, z, F, and for a pair the summary, z and F of its second
     run, else None)."""
@@ -301,6 +310,25 @@ def load(folder, name):
         F,
         (summary["runs"][second], *curve(os.path.join(folder, f"history_{f2}.csv"))),
     )
+
+
+def depth_so_far(name, seed):
+    """How deep (shoulder, D) an unstored run has gone: its history under --out or its stash's,
+    the deeper; None for a stored run or one not begun."""
+    if os.path.exists(os.path.join(stored(name, seed), "summary.json")):
+        return None
+    found = []
+    for part in parts_of(name)[:1]:
+        for folder in (
+            os.path.join(case.path(f"{name}_seed{seed}"), part),
+            os.path.join(stored(name, seed), "unfinished", part),
+        ):
+            path = os.path.join(folder, "history.csv")
+            if os.path.exists(path):
+                z, _ = curve(path)
+                if z.size:
+                    found.append(float(z.max()))
+    return max(found) if found else None
 
 
 def work(summary):
@@ -340,7 +368,15 @@ if case.rank == 0 and not args.stash:
             folder, ran = run(name, seed)
             summary, z, F, second = load(folder, name)
             results.setdefault(name, []).append(
-                {"seed": seed, "summary": summary, "z": z, "F": F, "ran": ran, "second": second}
+                {
+                    "seed": seed,
+                    "summary": summary,
+                    "z": z,
+                    "F": F,
+                    "parts": tip_and_shaft(os.path.join(folder, "history.csv")),
+                    "ran": ran,
+                    "second": second,
+                }
             )
     if not results:
         case.print(f"pile study: no run of {', '.join(names)} is stored under {args.store} yet")
@@ -437,8 +473,13 @@ if case.rank == 0 and not args.stash:
         "work in particle-steps (grains x DEM steps: the cost on any machine; the wall times "
         "also depend on what else ran beside the run on its machine).",
         "",
-        f"The reference's seed scatter (SD over its seeds / mean): "
-        f"{'%.1f %%' % (100 * scatter) if scatter is not None else 'one seed: not measured'}; an "
+        "The reference's seed scatter (SD over its seeds / mean): "
+        + (
+            "%.1f %%" % (100 * scatter)
+            if scatter is not None
+            else ("one seed: not measured" if ref else "no reference run stored yet")
+        )
+        + "; an "
         "error below it cannot be told from noise. A configuration of two runs on one sample "
         "(coupled against all-DEM) is compared with its own second run over its own depths "
         "(the window column), and its speed-up is its second run's wall time over its first's.",
@@ -479,9 +520,20 @@ if case.rank == 0 and not args.stash:
                 f"{'%.3g' % (t['q_b_Pa'] / 1e6) if t['q_b_Pa'] is not None else '-'} | "
                 f"{'%.2f' % t['q_b_over_cavity'] if t['q_b_over_cavity'] is not None else '-'} |"
             )
+    unfinished = [
+        f"{n} seed {seed} at {depth:.2f} D"
+        for n in configs
+        for seed in seeds
+        if (depth := depth_so_far(n, seed)) is not None
+    ]
+    if unfinished:
+        lines += [
+            "",
+            "Unfinished (their last checkpoint here or stashed): " + ", ".join(unfinished) + ".",
+        ]
     missing = [n for n in configs if n not in results]
     if missing:
-        lines += ["", "Not run yet: " + ", ".join(missing) + "."]
+        lines += ["", "No run stored yet: " + ", ".join(missing) + "."]
     os.makedirs(args.store, exist_ok=True)
     with open(os.path.join(args.store, "study.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
@@ -518,21 +570,41 @@ if case.rank == 0 and not args.stash:
     ax.set_title("the pile: speed against error")
     fig.tight_layout()
     fig.savefig(os.path.join(args.store, "study.png"), dpi=120)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for name, rs in results.items():
-        grid = np.linspace(0.0, min(deepest, min(float(r["z"].max()) for r in rs)), 200)
+    # the curves, each configuration as deep as all its seeds went; beside them its tip and
+    # shaft forces (mean over the seeds)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for k, (name, rs) in enumerate(results.items()):
+        grid = np.linspace(0.0, min(float(r["z"].max()) for r in rs), 200)
+        for part, style in ((1, "-"), (2, ":")):
+            bx.plot(
+                grid,
+                np.mean([np.interp(grid, r["parts"][0], r["parts"][part]) for r in rs], axis=0),
+                style,
+                color=f"C{k}",
+                label=f"{name}: {'tip' if part == 1 else 'shaft'}",
+            )
         curves = np.array([np.interp(grid, r["z"], r["F"]) for r in rs])
         if name in PAIRED:  # its second run dashed beside it
             second = np.array([np.interp(grid, r["second"][1], r["second"][2]) for r in rs])
-            ax.plot(grid, second.mean(axis=0), "--", label=f"{name}: {PAIRED[name][1][1]}")
+            ax.plot(
+                grid,
+                second.mean(axis=0),
+                "--",
+                color=f"C{k}",
+                label=f"{name}: {PAIRED[name][1][1]}",
+            )
         m = curves.mean(axis=0)
-        ax.plot(grid, m, label=name)
+        seeds_of = f"{len(rs)} seed{'s' if len(rs) > 1 else ''}"
+        ax.plot(grid, m, color=f"C{k}", label=f"{name} ({seeds_of})")
         if len(rs) > 1:
             s = curves.std(axis=0, ddof=1)
-            ax.fill_between(grid, m - s, m + s, alpha=0.2)
+            ax.fill_between(grid, m - s, m + s, color=f"C{k}", alpha=0.2)
     ax.set_xlabel("shoulder depth [D]")
-    ax.set_ylabel("total pile force [N]")
+    ax.set_ylabel("total pile force [N] (band: +- 1 SD over the seeds)")
     ax.legend(fontsize=7)
+    bx.set_xlabel("shoulder depth [D]")
+    bx.set_ylabel("tip and shaft force [N] (mean over the seeds)")
+    bx.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(args.store, "curves.png"), dpi=120)
     write_summary(
