@@ -676,8 +676,8 @@ class Simulation:
         radii, m; per grain halves of the pair reach to add, m, or None; the reach the pair
         kernel is given, m). A graded sample's pair reaches its law's times the pair's scale
         (the mean of its grains'), so a pair of fine grains is listed and visited within its
-        own reach, not the coarse pairs': on the graded paper scene 7.6 listed pairs a grain
-        against 14.3 with the largest reach for every pair. Ungraded: the one reach."""
+        own reach, not the coarse pairs' (docs/performance.md has what that saves). Ungraded:
+        the one reach."""
         if self.pair_scales().size:
             base = float(self.law.interaction_range)
             return self.skin, 0.5 * base * self.p.length_scale, base

@@ -118,8 +118,8 @@ def check_resume(comm, resume, scene, backend, handshake, spread_over):
 def coupling_n_sub(scene, handshake):
     """The DEM steps per continuum step a pile's coupling is asked for: the scene's ``n_sub``
     if set, else 1 with the bridging handshake (its tie exact at every DEM step: sub-cycled,
-    it moved the smoke pile's mean force by -4 %, docs/coupling.md) and None (the largest the
-    continuum's stable step allows) with the layer."""
+    it changes the pile's force, docs/coupling.md) and None (the largest the continuum's
+    stable step allows) with the layer."""
     if scene.n_sub:
         return int(scene.n_sub)
     return 1 if handshake == "bridging" else None
