@@ -268,7 +268,9 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         told = json.loads((out / "summary.json").read_text())
         assert [r["config"] for r in told["configs"]] == ["fdm", "all-dem"]
         assert told["runs_made"] == 0 and told["configs"][0]["error"] is None
-        assert "Not run yet: reference." in (store / "study.md").read_text()
+        table = (store / "study.md").read_text()
+        # (its history is still under --out: listed with how deep it went)
+        assert "No run stored yet: reference." in table and "reference seed 0 at " in table
         stashed = subprocess.run(
             cmd + ["--only", "reference", "--stash"],
             cwd=here,
