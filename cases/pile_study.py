@@ -279,20 +279,21 @@ def run(name, seed):
     return keep, True
 
 
-def curve(path):
+def columns(path, *names):
+    """The named columns of a history CSV, as arrays."""
     with open(path) as fh:
         rows = list(csv.DictReader(fh))
-    z = np.array([float(r["shoulder_depth_D"]) for r in rows])
-    return z, np.array([float(r["F_total_N"]) for r in rows])
+    return tuple(np.array([float(r[k]) for r in rows]) for k in names)
+
+
+def curve(path):
+    """A history's shoulder depths (D) and total forces (N)."""
+    return columns(path, "shoulder_depth_D", "F_total_N")
 
 
 def tip_and_shaft(path):
     """A history's shoulder depths (D) and its tip and shaft forces (N)."""
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
-    return tuple(
-        np.array([float(r[k]) for r in rows]) for k in ("shoulder_depth_D", "F_tip_N", "F_shaft_N")
-    )
+    return columns(path, "shoulder_depth_D", "F_tip_N", "F_shaft_N")
 
 
 def load(folder, name):

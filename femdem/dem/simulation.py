@@ -679,9 +679,14 @@ class Simulation:
         own reach, not the coarse pairs' (docs/performance.md has what that saves). Ungraded:
         the one reach."""
         if self.pair_scales().size:
-            base = float(self.law.interaction_range)
+            base = self.kernel_reach()
             return self.skin, 0.5 * base * self.p.length_scale, base
         return self.reach + self.skin, None, self.reach
+
+    def kernel_reach(self):
+        """The reach the pair kernel is given (m): ``pair_reach()``'s last, without making its
+        per-grain halves (the stepping asks for it at every call)."""
+        return float(self.law.interaction_range) if self.pair_scales().size else self.reach
 
     def rebuild_list(self, reorder=False):
         """Build the neighbour list now, carrying every pair's history over (``reorder``: sort
@@ -871,7 +876,7 @@ class Simulation:
             self.cf,
             *into,
             self.events,
-            self.pair_reach()[2],
+            self.kernel_reach(),
             dt,
             self._chunks[0],
             self._pair_out,
@@ -989,7 +994,7 @@ class Simulation:
             self.dt,
             self.alpha,
             self.visc,
-            self.pair_reach()[2],
+            self.kernel_reach(),
             (0.5 * self.skin) ** 2,
             self.blowup_factor,
             1e-12 * self._mr2 / self.dt**2,

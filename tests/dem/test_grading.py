@@ -152,6 +152,7 @@ def test_a_graded_pair_is_listed_within_its_own_reach_for_the_same_motion():
 
     own, largest = block(), block()
     largest.pair_reach = lambda s=largest: (s.reach + s.skin, None, s.reach)
+    largest.kernel_reach = lambda s=largest: s.reach
     largest.rebuild_list()
     largest.refresh_stable_step()
     # one fixed step for both, well inside either list's bound (the shorter list's is larger)
