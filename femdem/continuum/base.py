@@ -160,6 +160,21 @@ class Embedding:
 
 
 @dataclass(frozen=True)
+class CompiledStep:
+    """A continuum's coupled step in compiled code, for a caller that runs many in its own
+    compiled loop: ``kernel(args, kick, dt, u_at, v_at, acc)`` takes the point forces ``kick``
+    (N, (n_points, 3)) at an embedding's points in place of the last ones, advances one step of
+    ``dt`` (s) and writes the displacement and velocity there into ``u_at`` and ``v_at``;
+    ``acc`` holds the running sums the continuum books, and ``finish()`` hands them back to
+    it after the loop."""
+
+    kernel: object
+    args: tuple
+    acc: np.ndarray
+    finish: object
+
+
+@dataclass(frozen=True)
 class Solved:
     """What a static solve or a relaxation did. ``steps``: CG iterations (0 for a direct
     solve) or explicit relaxation steps; ``ratio``: FLAC's unbalanced-force ratio after it,
@@ -224,6 +239,12 @@ class Continuum(ABC):
     @abstractmethod
     def write(self, path):
         """The displacement field (and what else the back-end holds) to ``path`` for ParaView."""
+
+    def compiled_step(self, emb):
+        """The coupled step at ``emb``'s points in compiled code (a ``CompiledStep``), the same
+        numbers as clear_point_forces, add_point_forces, advance, displacement_at and
+        velocity_at; optional: None when a back-end (or this configuration) has none."""
+        return None
 
     def mobility_diagonal(self, emb, dt):
         """The diagonal of ``mobility`` at this rank's points ((n, 3)), for the tie's

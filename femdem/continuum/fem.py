@@ -23,7 +23,17 @@ from petsc4py import PETSc
 
 from ..errors import InputError, in_range, positive
 from ..io import records
-from .base import CHECK_EVERY, Continuum, Embedding, Route, Solved, outside_error
+from .base import (
+    CHECK_EVERY,
+    CompiledStep,
+    Continuum,
+    Embedding,
+    Route,
+    Solved,
+    gather_nodes,
+    outside_error,
+    scatter_nodes,
+)
 from .bcs import boundary_conditions
 
 
@@ -76,6 +86,32 @@ def _central_difference(ai, aj, av, u, v, fe, mass, inv_mass, C, held, damping, 
     sums[1] = dt * work
     sums[2] = 0.5 * kin
     sums[3] = dt * diss
+
+
+@njit(cache=True)
+def fused_step(args, kick, dt, u_at, v_at, acc):
+    """The coupling's continuum step on one rank (``FEMContinuum.compiled_step``): the point
+    loads G^T ``kick`` (N, (n_points, 3)) in place of the last ones, one central-difference
+    step of ``dt`` (s), and G u, G v at the points into ``u_at``, ``v_at``; ``acc`` carries
+    [1/2 u.K u, external work, kinetic energy, dissipation] (J) as the continuum books them.
+    The operations and their order are those of clear_point_forces, add_point_forces,
+    advance, displacement_at and velocity_at."""
+    (ai, aj, av, f_ext, mass, inv_mass, C, held, sums, damping, point, u, v, u3, v3) = args[:15]
+    indptr, nodes, weights = args[15], args[16], args[17]
+    nodal = np.zeros((u3.shape[0], 3))
+    scatter_nodes(indptr, nodes, weights, kick, nodal)
+    flat = nodal.ravel()
+    for i in range(point.size):
+        point[i] = 0.0 + flat[i]
+    n = f_ext.size
+    fe = f_ext + point[:n]
+    _central_difference(ai, aj, av, u, v, fe, mass, inv_mass, C, held, damping, dt, sums)
+    acc[0] = sums[0]
+    acc[1] += sums[1]
+    acc[2] = sums[2]
+    acc[3] += sums[3]
+    gather_nodes(indptr, nodes, weights, u3, u_at)
+    gather_nodes(indptr, nodes, weights, v3, v_at)
 
 
 class FEMContinuum(Continuum):
@@ -622,10 +658,10 @@ class FEMContinuum(Continuum):
         self.u.x.scatter_forward()
         self.v.x.scatter_forward()
 
-    def _advance_serial(self, dt):
-        """``advance`` without a tie on one rank: the compiled step over K's arrays (made once
-        per assembly: the PETSc calls cost more than the arithmetic on a far field of a few
-        thousand dofs)."""
+    def _serial_arrays(self):
+        """K's CSR arrays, the loads, masses, dashpots and held dofs for the compiled step (made
+        once per assembly: the PETSc calls cost more than the arithmetic on a far field of a few
+        thousand dofs), and its sums' buffer."""
         if self._serial is None:
             ai, aj, av = self.K.getValuesCSR()
             C = self.C.array.copy() if self.C is not None else np.zeros(0)
@@ -641,7 +677,11 @@ class FEMContinuum(Continuum):
                 held,
                 np.zeros(4),
             )
-        ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial
+        return self._serial
+
+    def _advance_serial(self, dt):
+        """``advance`` without a tie on one rank: the compiled step over K's arrays."""
+        ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial_arrays()
         n = f_ext.size
         fe = f_ext + self._point_local[:n]
         _central_difference(
@@ -663,6 +703,42 @@ class FEMContinuum(Continuum):
         self.work += float(sums[1])
         self._kin = float(sums[2])
         self.dissipated += float(sums[3])
+
+    def compiled_step(self, emb):
+        """The coupling's step in compiled code (``CompiledStep``): point forces at ``emb``'s
+        points, one ``advance``, and the displacement and velocity there, the same numbers as
+        those calls; None where it does not apply (static mode, the PETSc reference, more than
+        one rank)."""
+        if self.mode != "dynamic" or not self.compiled or self.comm.size > 1:
+            return None
+        ai, aj, av, f_ext, mass, inv_mass, C, held, sums = self._serial_arrays()
+        n = f_ext.size
+        args = (
+            ai,
+            aj,
+            av,
+            f_ext,
+            mass,
+            inv_mass,
+            C,
+            held,
+            sums,
+            float(self.damping),
+            self._point_local,
+            self._u_local[:n],
+            self._v_local[:n],
+            self._u_local.reshape(-1, 3),
+            self._v_local.reshape(-1, 3),
+            emb.indptr,
+            emb.nodes,
+            emb.weights,
+        )
+        acc = np.array([self._strain_n, self.work, self._kin, self.dissipated])
+
+        def finish():
+            self._strain_n, self.work, self._kin, self.dissipated = (float(a) for a in acc)
+
+        return CompiledStep(fused_step, args, acc, finish)
 
     def _velocity_update(self, vold, f, dt):
         """The new half-step velocity (owned dofs) from the old one and the force f: diagonal

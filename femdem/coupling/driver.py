@@ -47,9 +47,11 @@ import numpy as np
 from mpi4py import MPI
 
 from ..continuum.base import Route
+from ..dem import stepper as ST
 from ..errors import InputError, check_known, positive
 from ..io import records
 from ..timing import Timer
+from . import fused
 from .overlap import Overlap
 from .port import DEMPort, EmptyPort
 
@@ -109,7 +111,13 @@ class Coupling:
         Shell centres outside the continuum by at most this much, m (a grain of a free surface
         standing a little above the mesh's top), are tied to the nearest cell, the field
         extrapolated from it (default 0).
+
+    Attribute ``compiled`` (default True): the layer handshake's dynamic steps with the sampled
+    exchange, on one rank, run between callbacks as one compiled loop (``coupling.fused``);
+    False keeps them in Python, the reference it is tested against.
     """
+
+    compiled = True
 
     def __init__(
         self,
@@ -435,6 +443,8 @@ class Coupling:
         exchange to the next as one compiled call: the sub-steps after a step's exchange and
         the first of the next step (whose forces that exchange hands over) together."""
         fuse = callback is None and self.scheme.fuses and self.exchange == "sample"
+        if fuse and nsteps > 0 and self._compiled_step() is not None:
+            return self.scheme.run_compiled(int(nsteps), until)
         total, k, first, stop = int(nsteps), 0, None, False
         while k < total:
             ahead = fuse and k + 1 < total
@@ -450,6 +460,16 @@ class Coupling:
                 stop = True
                 total = k + 1 if ahead else k  # (a step begun is finished)
         return k
+
+    def _compiled_step(self):
+        """The continuum's compiled step at the shell when the steps can run as one compiled
+        loop (``compiled``, one rank, a DEM stepped whole by its compiled stepping, the first
+        step taken: its forces are the reference), else None."""
+        if not self.compiled or self.comm.size > 1 or self.spread or self.f0 is None:
+            return None
+        if not isinstance(self.port, DEMPort) or self.sim.between_steps():
+            return None
+        return self.c.compiled_step(self.emb)
 
     def _rank0_says(self, flag):
         """``bool(flag())`` as rank 0 reads it, on every rank (one broadcast on more ranks)."""
@@ -713,6 +733,73 @@ class LayerExplicit(Scheme):
         cp._total = None
         cp.steps += 1
         cp.time += n * dt
+
+    def run_compiled(self, total, until=None):
+        """``total`` layer steps as ``step`` takes them, fused, in one compiled loop that comes
+        back here only for what the DEM's stepping hands to Python (and stops as
+        ``Coupling.run`` does with ``until``); returns the steps taken."""
+        cp = self.cp
+        sim, port = cp.sim, cp.port
+        cs = cp._compiled_step()
+        state = np.zeros(fused.N_STATE, np.int64)
+        state[fused.TOTAL], state[fused.STAGE], state[fused.LEFT] = total, fused.LEAD, 1
+        sums = np.zeros(fused.N_SUMS)
+        sums[fused.W_POINT], sums[fused.TIME] = cp.W_point, cp.time
+        cp._f_last = np.zeros_like(cp.X_S)
+        cp.uS, cp.vS = cp.uS.copy(), cp.vS.copy()  # (changed in place below)
+        stop = False
+
+        def check():
+            # stop at the end of the step in progress, or of the next if it runs ahead
+            nonlocal stop
+            if until is not None and not stop and bool(until()):
+                stop = True
+                state[fused.TOTAL] = min(state[fused.TOTAL], state[fused.TAKEN] + 2)
+
+        check()
+        while True:
+            call = sim.compiled_call(1)
+            fn = fused.layer_run_function(call.fn, cs.kernel)
+            before = sums.copy()
+            t0 = time.perf_counter()
+            fn(
+                state,
+                sums,
+                call.rechunk,
+                call.args,
+                cp.n,
+                sim.dt,
+                port.rows(),
+                cp._shell_mass,
+                sim.gravity,
+                cp.f0,
+                cp._f_last,
+                cp.X_S,
+                cp.uS,
+                cp.vS,
+                cs.args,
+                cs.acc,
+            )
+            wall = time.perf_counter() - t0
+            spent = sums - before
+            per_cycle = wall / spent[fused.C_CALL] if spent[fused.C_CALL] > 0 else 0.0
+            d_call = call.stats[ST.T_CALL] - call.stats_before[ST.T_CALL]
+            cp.timers["continuum"] += spent[fused.C_CONTINUUM] * per_cycle
+            cp.timers["exchange"] += spent[fused.C_EXCHANGE] * per_cycle
+            # (a move's work not yet booked by a DEM step waits for the next call's first)
+            unbooked = float(call.scal[ST.S_DRIVEN])
+            sim.after_compiled_call(
+                call, int(state[fused.DEM_STEPS]), int(state[fused.STATUS]), d_call * per_cycle
+            )
+            sim.add_driven_work(unbooked)
+            if state[fused.STAGE] == fused.CONT and state[fused.TAKEN] >= state[fused.TOTAL]:
+                break
+            check()
+        cs.finish()
+        cp.W_point, cp.time = float(sums[fused.W_POINT]), float(sums[fused.TIME])
+        taken = int(state[fused.TAKEN])
+        cp.steps += taken
+        return taken
 
 
 class LayerStatic(Scheme):

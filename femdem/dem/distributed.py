@@ -449,7 +449,7 @@ class DistributedSimulation(Simulation):
         """``nsteps`` steps (or up to a rebuild or an event), one at a time: the ranks hand
         ghost forces back and add up the step's sums between the kernels."""
         p, n, comm = self.p, self.n_own, self.comm
-        if self._between_steps():
+        if self.between_steps():
             raise InputError(
                 "DistributedSimulation: a fix that needs Python after every step (a servo with a "
                 "callable area) cannot run spread; give the servo a number or an Area of Lengths."

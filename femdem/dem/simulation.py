@@ -4,6 +4,7 @@ import functools
 import math
 import os
 import time
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -56,6 +57,27 @@ _DEFAULTS = {
 # (they form and open between list rebuilds, so chunks cut at the last rebuild drift out of
 # balance; a cut costs a few ns a listed pair: docs/performance.md, the design measurements)
 RECHUNK_STEPS = 100
+
+
+@dataclass
+class CompiledCall:
+    """One call of the compiled stepping as ``Simulation.compiled_call`` sets it up:
+    ``fn(nsteps, *args)``; the wall rows ``g``, velocities ``wv``, scalars ``scal`` and
+    ``clock`` among ``args`` (what the call changes in place); its stats and a copy of them
+    from before it; and ``rechunk``, the steps after which a threaded scene's chunks are cut again (-1: never)."""
+
+    fn: object
+    nsteps: int
+    args: tuple
+    g: np.ndarray
+    wv: np.ndarray
+    scal: np.ndarray
+    clock: np.ndarray
+    stats: np.ndarray
+    stats_before: np.ndarray
+    rechunk: int
+
+
 # where _step_scalars puts its values, in its order
 _SCALAR_SLOTS = np.array(
     [
@@ -964,7 +986,7 @@ class Simulation:
         """The servos' rows for the compiled stepping (none when a fix is stepped in Python:
         every fix's end of step is then taken there)."""
         servos = self.servos
-        if not servos or self._between_steps():
+        if not servos or self.between_steps():
             return _NO_SERVOS
         rows = [s.arrays(self.walls) for s in servos]
         return (
@@ -972,7 +994,7 @@ class Simulation:
             np.array([r[1] for r in rows], np.float64).reshape(-1, ST.N_SERVO_F),
         )
 
-    def _between_steps(self):
+    def between_steps(self):
         """Whether a fix needs Python after every step."""
         return any(f.between_steps for f in self.fixes)
 
@@ -1008,8 +1030,19 @@ class Simulation:
     def _advance(self, nsteps):
         """Up to ``nsteps`` steps in compiled code, then what only Python does (rebuild, bond
         events, errors). Returns the steps taken."""
+        call = self.compiled_call(nsteps)
+        t0 = time.perf_counter()
+        k, status = call.fn(call.nsteps, *call.args)
+        return self.after_compiled_call(call, k, status, time.perf_counter() - t0)
+
+    def compiled_call(self, nsteps):
+        """What one call of the compiled stepping takes for up to ``nsteps`` steps: a
+        ``CompiledCall`` (its ``fn(nsteps, *args)`` returns (steps, status)), the per-call
+        scalars, wall rows and clock made afresh. A caller that takes the stepping into its own
+        compiled loop (the coupling) makes one, calls ``fn`` there, and hands it back to
+        ``after_compiled_call``."""
         p = self.p
-        if self._between_steps():
+        if self.between_steps():
             nsteps = 1  # (a fix is then called here after every step)
         # (at fixed step counts: a run cut into other calls sums in the same chunks)
         if self.parallel:
@@ -1021,16 +1054,12 @@ class Simulation:
         sv_i, sv_f = self._servo_arrays()
         scal = self._step_scalars()
         clock = np.array([self.time, self.time])
-        fn = self._stepping_function()
-        before = self._stats.copy()
-        t0 = time.perf_counter()
         if any(
             wl.displacement(g[k], self._wref[k]) > 0.5 * self.skin
             for k, wl in enumerate(self.walls)
         ):
             self._wall_lists()  # walls moved by hand since their lists were made
-        k, status = fn(
-            int(nsteps),
+        args = (
             self.law.params,
             self.wparams,
             self.wkind,
@@ -1078,8 +1107,26 @@ class Simulation:
             self._pair_out,
             self._int_out,
         )
-        wall = time.perf_counter() - t0
-        d = self._stats - before
+        rechunk = self._chunked_at + RECHUNK_STEPS - self.steps if self.parallel else -1
+        return CompiledCall(
+            self._stepping_function(),
+            int(nsteps),
+            args,
+            g,
+            wv,
+            scal,
+            clock,
+            self._stats,
+            self._stats.copy(),
+            rechunk,
+        )
+
+    def after_compiled_call(self, call, k, status, wall):
+        """After ``call`` (a ``compiled_call``) took ``k`` steps in ``wall`` seconds and ended
+        with ``status``: the phase timers, the clock and counters, the law's pair events, the
+        walls' new state, errors, and the list's rebuild (``_end_call``). Returns ``k``."""
+        p = self.p
+        d = self._stats - call.stats_before
         per_cycle = wall / d[ST.T_CALL] if d[ST.T_CALL] > 0 else 0.0
         for name, slot in (
             ("pairs", ST.T_PAIRS),
@@ -1088,21 +1135,21 @@ class Simulation:
             ("ledger", ST.T_LEDGER),
         ):
             self.timers[name] += d[slot] * per_cycle
-        self.time = float(clock[0])
+        self.time = float(call.clock[0])
         self.steps += int(k)
         self._driven_extra = 0.0
         self._lock_extra = 0.0
         self.unconverged_returns = int(self._stats[ST.T_UNCONV])
         self.active_pairs = int(self._stats[ST.T_ACTIVE])
-        if self._between_steps():
+        if self.between_steps():
             for fix in self.fixes:
                 fix.end_of_step(self)
         # (a step that broke bonds may also have ended the call for a rebuild or the walls)
-        self._after_pair_events(float(clock[1]))
+        self._after_pair_events(float(call.clock[1]))
         self._end_call(
             status,
-            g,
-            wv,
+            call.g,
+            call.wv,
             status == ST.REBUILD
             or (status != ST.DONE and K.max_travel2(p.x, self.x_ref) > (0.5 * self.skin) ** 2),
         )

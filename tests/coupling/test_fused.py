@@ -1,0 +1,49 @@
+"""The layer handshake's compiled loop (femdem.coupling.fused) against its Python steps, the
+reference: the smoke pile jacked both ways, through list rebuilds, records and the ramp,
+ends with the same grains, forces and books to the bit, serial and threaded."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from femdem.coupling.fused import pairwise_sum
+from femdem.problems.pile import SMOKE, PileRun, PileScene
+
+
+def quiet(*a, **k):
+    pass
+
+
+def test_pairwise_sum_is_numpys_to_the_bit():
+    rng = np.random.default_rng(3)
+    for n in [*range(0, 300), 383, 1000, 1027, 4099]:
+        a = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-8, 8, (n, 3))
+        assert pairwise_sum(a) == np.sum(a), n
+        assert pairwise_sum(a[:, 0].copy()) == np.sum(a[:, 0]), n
+
+
+def jacked(compiled, parallel, steps=2500):
+    run = PileRun(PileScene(**SMOKE), backend="fem", comm=MPI.COMM_SELF, log=quiet)
+    run.sim.use_threads(parallel=parallel)
+    run.cp.compiled = compiled
+    run.run(records=200, max_steps=steps)
+    return run
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_the_compiled_layer_loop_equals_the_python_steps(parallel):
+    ref, new = jacked(False, parallel), jacked(True, parallel)
+    assert ref.sim.parallel == new.sim.parallel == parallel
+    assert new.sim.rebuilds == ref.sim.rebuilds > 2  # (the loop went back to Python for them)
+    assert new.sim.steps == ref.sim.steps and new.cp.steps == ref.cp.steps
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert len(ref.rows) > 10 and strip(new.rows) == strip(ref.rows)
+    a, b = new.sim.p, ref.sim.p
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v) and np.array_equal(a.f, b.f)
+    assert np.array_equal(new.cp.uS, ref.cp.uS) and np.array_equal(new.cp.vS, ref.cp.vS)
+    assert new.cp.W_point == ref.cp.W_point and new.cp.time == ref.cp.time
+    assert new.cont.energy() == ref.cont.energy()
+    assert new.energy() == ref.energy()
+    assert new.pile.force.tolist() == ref.pile.force.tolist()
+    # and the Python steps were not what the compiled run took
+    assert new.sim.timers["continuum"] > 0 and ref.sim.timers["continuum"] > 0
