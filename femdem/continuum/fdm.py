@@ -25,6 +25,7 @@ from ..io import records
 from ..numba_setup import ensure_configured
 from .base import (
     CHECK_EVERY,
+    CompiledStep,
     Continuum,
     Embedding,
     Route,
@@ -235,6 +236,33 @@ def _update(u, v, f, fext, mass, fixed, cn, ct, nrm, alpha, visc, dt):
             v[i, a] = vn[a]
             u[i, a] += dt * vn[a]
     return work, d_loc, d_dash, kin2
+
+
+@njit(cache=True)
+def fused_step(args, kick, dt, u_at, v_at, acc):
+    """The coupling's continuum step on one rank (``FDMContinuum.compiled_step``): the point
+    loads G^T ``kick`` (N, (n_points, 3)) in place of the last ones, one step of ``dt`` (s),
+    and G u, G v at the points into ``u_at``, ``v_at``; ``acc`` carries [strain energy,
+    external work, kinetic energy, dissipation] (J). The operations and their order are those
+    of clear_point_forces, add_point_forces, advance, displacement_at and velocity_at."""
+    x, u, v, zone_nodes, colors, color_start, w, tets, bulk, shear, f = args[:11]
+    nchunks, f_bc, f_point, mass, fixed, cn, ct, nrm, damping = args[11:20]
+    indptr, nodes, weights = args[20], args[21], args[22]
+    nodal = np.zeros(f_point.shape)
+    scatter_nodes(indptr, nodes, weights, kick, nodal)
+    for i in range(f_point.shape[0]):
+        for a in range(3):
+            f_point[i, a] = 0.0 + nodal[i, a]
+    s = _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks)
+    work, d_loc, d_dash, kin2 = _update(
+        u, v, f, f_bc + f_point, mass, fixed, cn, ct, nrm, 0.0, damping, dt
+    )
+    acc[0] = s
+    acc[1] += work
+    acc[2] = 0.5 * kin2
+    acc[3] += d_dash + d_loc
+    gather_nodes(indptr, nodes, weights, u, u_at)
+    gather_nodes(indptr, nodes, weights, v, v_at)
 
 
 @njit(cache=True)
@@ -556,6 +584,44 @@ class FDMContinuum(Continuum):
             dt,
         )
         return s, work, d_loc, d_dash, kin2
+
+    def compiled_step(self, emb):
+        """The coupling's step in compiled code (``CompiledStep``): point forces at ``emb``'s
+        points, one ``advance``, and the displacement and velocity there, the same numbers as
+        those calls; None where it does not apply (static mode, more than one rank)."""
+        if self.mode != "dynamic" or self.comm.size > 1:
+            return None
+        args = (
+            self.grid.x,
+            self.u,
+            self.v,
+            self.zone_nodes,
+            self.colors,
+            self.color_start,
+            self.w,
+            TETS,
+            float(self.bulk),
+            float(self.shear),
+            self.f,
+            int(self.nchunks),
+            self.f_bc,
+            self.f_point,
+            self.mass,
+            self.fixed,
+            self.cn,
+            self.ct,
+            self.nrm,
+            float(self.damping),
+            emb.indptr,
+            emb.nodes,
+            emb.weights,
+        )
+        acc = np.array([self._strain, self.work, self._kin, self.dissipated])
+
+        def finish():
+            self._strain, self.work, self._kin, self.dissipated = (float(a) for a in acc)
+
+        return CompiledStep(fused_step, args, acc, finish)
 
     def advance(self, dt, tie=None):
         """One central-difference step (dynamic mode) on rank 0. ``tie = (emb, fn)``: before

@@ -64,7 +64,8 @@ class CompiledCall:
     """One call of the compiled stepping as ``Simulation.compiled_call`` sets it up:
     ``fn(nsteps, *args)``; the wall rows ``g``, velocities ``wv``, scalars ``scal`` and
     ``clock`` among ``args`` (what the call changes in place); its stats and a copy of them
-    from before it; and ``rechunk``, the steps after which a threaded scene's chunks are cut again (-1: never)."""
+    from before it; and ``rechunk``, the steps after which a threaded scene's chunks are cut
+    again (-1: never)."""
 
     fn: object
     nsteps: int

@@ -1,6 +1,9 @@
 """The layer handshake's compiled loop (femdem.coupling.fused) against its Python steps, the
-reference: the smoke pile jacked both ways, through list rebuilds, records and the ramp,
-ends with the same grains, forces and books to the bit, serial and threaded."""
+reference: the smoke pile jacked both ways, with either far field, through list rebuilds,
+records and the ramp, ends with the same grains, forces and books to the bit, serial and
+threaded."""
+
+import pickle
 
 import numpy as np
 import pytest
@@ -22,8 +25,17 @@ def test_pairwise_sum_is_numpys_to_the_bit():
         assert pairwise_sum(a[:, 0].copy()) == np.sum(a[:, 0]), n
 
 
-def jacked(compiled, parallel, steps=2500):
-    run = PileRun(PileScene(**SMOKE), backend="fem", comm=MPI.COMM_SELF, log=quiet)
+@pytest.fixture(scope="module", params=["fem", "fdm"])
+def start(request):
+    """A far field's name and the smoke pile's run state before the jacking (built once)."""
+    run = PileRun(PileScene(**SMOKE), backend=request.param, comm=MPI.COMM_SELF, log=quiet)
+    return request.param, pickle.dumps(run.state())
+
+
+def jacked(start, compiled, parallel, steps=2500):
+    backend, state = start
+    scene = PileScene(**SMOKE)
+    run = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=pickle.loads(state))
     run.sim.use_threads(parallel=parallel)
     run.cp.compiled = compiled
     run.run(records=200, max_steps=steps)
@@ -31,8 +43,8 @@ def jacked(compiled, parallel, steps=2500):
 
 
 @pytest.mark.parametrize("parallel", [False, True])
-def test_the_compiled_layer_loop_equals_the_python_steps(parallel):
-    ref, new = jacked(False, parallel), jacked(True, parallel)
+def test_the_compiled_layer_loop_equals_the_python_steps(start, parallel):
+    ref, new = jacked(start, False, parallel), jacked(start, True, parallel)
     assert ref.sim.parallel == new.sim.parallel == parallel
     assert new.sim.rebuilds == ref.sim.rebuilds > 2  # (the loop went back to Python for them)
     assert new.sim.steps == ref.sim.steps and new.cp.steps == ref.cp.steps
