@@ -53,6 +53,7 @@ from femdem.io.arguments import count
 from femdem.io.atomic import write_atomically
 from femdem.io.case import Case
 from femdem.io.history import write_summary
+from femdem.problems.cavity import pooled_tip_resistance
 from femdem.problems.pile_scene import STEADY_D, mean_over_depth
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -339,6 +340,18 @@ def work(summary):
     return float(g) * float(n) if g and n else None
 
 
+def pooled_cavity(summaries):
+    """``cavity.pooled_tip_resistance`` over the runs' stored strengths and small-strain G, at
+    the scene's p0; None when a summary lacks its strength or cavity check."""
+    if not all(sm.get("rock_strength") and sm.get("cavity_check") for sm in summaries):
+        return None
+    return pooled_tip_resistance(
+        [sm["rock_strength"] for sm in summaries],
+        [sm["cavity_check"]["G_Pa"] for sm in summaries],
+        summaries[0]["scene"]["p0"],
+    )
+
+
 def mean_or_none(values):
     return None if not values or None in values else float(np.mean(values))
 
@@ -446,6 +459,7 @@ if case.rank == 0 and not args.stash:
                 "sd_N": float(np.std(f, ddof=1)) if len(f) > 1 else None,
                 "q_b_Pa": mean_or_none(qb),
                 "q_b_over_cavity": mean_or_none(cav),
+                "pooled": pooled_cavity([r["summary"] for r in deep]),
             }
 
     def ratio(a, b):
@@ -506,11 +520,14 @@ if case.rank == 0 and not args.stash:
             "",
             f"Over {STEADY_D[0]:g}-{STEADY_D[1]:g} D, from the runs that went that deep: the mean "
             "force and its seed scatter, and the steady tip resistance q_b against the spherical "
-            "cavity-expansion estimate from the rock's own triaxials and small-strain G.",
+            "cavity-expansion estimate from the rock's own triaxials and small-strain G: each "
+            "seed's own (the mean of the seeds' ratios), and one from the peaks of every seed's "
+            "triaxials in one Mohr-Coulomb fit with the seeds' mean G (pooled).",
             "",
             "| configuration | seeds | mean force, N | SD, N | SD / mean | q_b, MPa | "
-            "q_b / cavity expansion |",
-            "|---|---|---|---|---|---|---|",
+            "q_b / cavity expansion | pooled c, MPa | pooled phi, deg | pooled estimate, MPa | "
+            "q_b / pooled |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in steady:
             t = r["steady"]
@@ -519,7 +536,14 @@ if case.rank == 0 and not args.stash:
                 f"{'%.3g' % t['sd_N'] if t['sd_N'] is not None else '-'} | "
                 f"{'%.1f %%' % (100 * t['sd_N'] / t['mean_force_N']) if t['sd_N'] else '-'} | "
                 f"{'%.3g' % (t['q_b_Pa'] / 1e6) if t['q_b_Pa'] is not None else '-'} | "
-                f"{'%.2f' % t['q_b_over_cavity'] if t['q_b_over_cavity'] is not None else '-'} |"
+                f"{'%.2f' % t['q_b_over_cavity'] if t['q_b_over_cavity'] is not None else '-'} | "
+                + (
+                    f"{pc['c_Pa'] / 1e6:.3g} | {pc['phi_deg']:.1f} | "
+                    f"{pc['q_b_cavity_Pa'] / 1e6:.3g} | "
+                    f"{'%.2f' % (t['q_b_Pa'] / pc['q_b_cavity_Pa']) if t['q_b_Pa'] else '-'} |"
+                    if (pc := t["pooled"]) is not None
+                    else "- | - | - | - |"
+                )
             )
     unfinished = [
         f"{n} seed {seed} at {depth:.2f} D"

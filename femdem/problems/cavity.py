@@ -67,3 +67,25 @@ def cavity_tip_resistance(c, phi, G, sigma_m, volumetric_strain=0.0):
     rigidity /= 1.0 + rigidity * volumetric_strain
     n_c, n_sigma = vesic_factors(phi, rigidity)
     return c * n_c + sigma_m * n_sigma, rigidity
+
+
+def pooled_tip_resistance(strengths, G, sigma_m):
+    """The cavity-expansion tip resistance from several samples' triaxial peaks pooled into
+    one Mohr-Coulomb fit (three peaks of one sample give friction angles that scatter by
+    several degrees between samples) and the samples' mean shear modulus. ``strengths``: dicts
+    with "confinements_Pa" and "q_peak_Pa" (deviator at peak, Pa; ``Calibration.strength``);
+    ``G``: each sample's shear modulus (Pa); ``sigma_m``: in-situ mean stress (Pa). Returns a
+    dict: the peaks used, c (Pa), phi (degrees), G (Pa), q_b (Pa) and the rigidity index."""
+    s3 = [a for st in strengths for a in st["confinements_Pa"]]
+    s1 = [a + q for st in strengths for a, q in zip(st["confinements_Pa"], st["q_peak_Pa"])]
+    c, phi = mohr_coulomb_fit(s3, s1)
+    g = float(np.mean(G))
+    q_b, rigidity = cavity_tip_resistance(c, phi, g, sigma_m)
+    return {
+        "peaks": len(s3),
+        "c_Pa": c,
+        "phi_deg": math.degrees(phi),
+        "G_Pa": g,
+        "q_b_cavity_Pa": q_b,
+        "rigidity_index": rigidity,
+    }

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from femdem.errors import InputError
-from femdem.problems.cavity import cavity_tip_resistance, mohr_coulomb_fit, vesic_factors
+from femdem.problems.cavity import (
+    cavity_tip_resistance,
+    mohr_coulomb_fit,
+    pooled_tip_resistance,
+    vesic_factors,
+)
 
 
 def test_mohr_coulomb_fit_recovers_the_envelope():
@@ -56,3 +61,34 @@ def test_resistance_grows_with_friction_and_rigidity_and_falls_with_compaction()
     )
     with pytest.raises(InputError, match="G > 0"):
         cavity_tip_resistance(-1e5, 0.0, 1e8, 1e5)
+
+
+def test_pooled_peaks_give_one_fit_of_all_samples():
+    # three samples of one envelope, each with its own peak noise: the pooled fit is the fit
+    # of the nine peaks together, and its estimate the closed form at the samples' mean G
+    c, phi = 2.4e6, math.radians(8.0)
+    N = (1 + math.sin(phi)) / (1 - math.sin(phi))
+    s3 = [0.1e6, 0.5e6, 2e6]
+    noise = [[0.2e6, -0.3e6, 0.1e6], [-0.1e6, 0.25e6, -0.2e6], [0.05e6, 0.0, 0.3e6]]
+    strengths = [
+        {
+            "confinements_Pa": s3,
+            "q_peak_Pa": [N * a + 2 * c * math.sqrt(N) - a + e for a, e in zip(s3, n)],
+        }
+        for n in noise
+    ]
+    G = [1.5e8, 1.4e8, 1.7e8]
+    got = pooled_tip_resistance(strengths, G, 1e5)
+    all_s3 = s3 * 3
+    all_s1 = [a + q for st in strengths for a, q in zip(st["confinements_Pa"], st["q_peak_Pa"])]
+    c_fit, phi_fit = mohr_coulomb_fit(all_s3, all_s1)
+    assert got["peaks"] == 9 and got["c_Pa"] == c_fit and got["phi_deg"] == math.degrees(phi_fit)
+    assert abs(got["phi_deg"] - 8.0) < 2.0  # (the noise moves the pooled angle little)
+    q_b, rigidity = cavity_tip_resistance(c_fit, phi_fit, np.mean(G), 1e5)
+    assert got["q_b_cavity_Pa"] == q_b and got["rigidity_index"] == rigidity
+    # each sample alone scatters more than the pool moves
+    alone = [
+        math.degrees(mohr_coulomb_fit(s3, [a + q for a, q in zip(s3, st["q_peak_Pa"])])[1])
+        for st in strengths
+    ]
+    assert max(alone) - min(alone) > abs(got["phi_deg"] - 8.0)
