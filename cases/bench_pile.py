@@ -101,12 +101,25 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
         run.cp = run.cont = None
     steps = int(math.ceil((travel or args.travel) * scene.diameter / (scene.velocity * run.sim.dt)))
     before = run.sim.steps
-    run.run(records=200, max_steps=steps)
+    timers = run.sim.timers  # (on one rank the coupling books into the DEM's timer)
+    # first to the record after the ramp (the pile speeds up over its first scene.ramp D of
+    # travel, a continuum step per call), then on: the part past it is what a deep run is made of
+    ramp = int(math.ceil(2.0 * scene.ramp * scene.diameter / (scene.velocity * run.sim.dt)))
+    run.run(records=200, max_steps=min(ramp, steps))
+    t_ramp, at_ramp = run.t_jack, run.sim.steps
+    mid = {k: float(timers.get(k, 0.0)) for k in PHASES}
+    t_past = 0.0
+    if run.sim.steps - before < steps:
+        run.run(records=200, max_steps=steps)
+        t_past = run.t_jack
+    run.t_jack = t_ramp + t_past
     taken = run.sim.steps - before
     grains = run.sim.p.n
-    timers = run.sim.timers  # (on one rank the coupling books into the DEM's timer)
     phases = {k: float(timers.get(k, 0.0)) for k in PHASES}
     phases["other"] = max(run.t_jack - sum(phases.values()), 0.0)
+    past = {k: phases[k] - mid[k] for k in PHASES}
+    past["other"] = max(t_past - sum(past.values()), 0.0)
+    past_steps = run.sim.steps - at_ramp
     per = 1e6 / (grains * taken)
     name = "dem-alone" if hold_shell else (backend if handshake == "layer" else "bridging")
     travelled = (run.tip0 - float(run.pile.point[2])) / scene.diameter
@@ -123,11 +136,18 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
         "us_per_grain_step": run.t_jack * per,
         **{f"{k}_us": v * per for k, v in phases.items()},
         "share": {k: v / run.t_jack for k, v in phases.items()},
+        "past_ramp": {
+            "steps": past_steps,
+            "particle_steps_per_s": grains * past_steps / t_past if t_past > 0 else None,
+            "share": {k: v / t_past for k, v in past.items()} if t_past > 0 else None,
+        },
     }
     case.print(
         f"{name}: {grains} grains, {taken} steps of {run.sim.dt:.3g} s (n_sub {row['n_sub']}) in "
         f"{run.t_jack:.1f} s, {row['wall_s_per_D']:.0f} s per D of travel: "
-        f"{row['particle_steps_per_s']:.3e} particle-steps/s\n"
+        f"{row['particle_steps_per_s']:.3e} particle-steps/s; past the ramp ({past_steps} steps) "
+        f"{row['past_ramp']['particle_steps_per_s'] or 0:.3e}, other "
+        f"{100 * (row['past_ramp']['share'] or {}).get('other', 0):.1f} %\n"
         + timers.report(wall=run.t_jack, steps=taken, particles=grains)
     )
     return row
@@ -196,10 +216,15 @@ case.print(f"box deck: {deck_grains} grains, {deck_rate:.3e} particle-steps/s")
 probe_rate, probe_grains, probe_dt = probe()
 by = {r["run"]: r for r in rows}
 coupled_over_alone = by["fem"]["particle_steps_per_s"] / by["dem-alone"]["particle_steps_per_s"]
+# (a deep run is almost all past the ramp, where the DEM alone takes a Python call a step:
+# the paper scene's coupled cost comes from the two rates past it, where both have them)
+past = [by[k]["past_ramp"]["particle_steps_per_s"] for k in ("fem", "dem-alone")]
+past_over_alone = past[0] / past[1] if all(past) else coupled_over_alone
 D = PileScene.diameter
 travel = (0.02 + 0.5 / math.tan(math.radians(0.5 * PileScene.apex_angle)) + PAPER["depth"]) * D
 paper_steps = travel / (PAPER["velocity"] * probe_dt)
-paper_h = PAPER["grains"] * paper_steps / (probe_rate * coupled_over_alone) / 3600.0
+paper_h = PAPER["grains"] * paper_steps / (probe_rate * past_over_alone) / 3600.0
+paper_h_whole = PAPER["grains"] * paper_steps / (probe_rate * coupled_over_alone) / 3600.0
 case.print(
     f"probe: {probe_grains} bonded grains at S = 1, {probe_rate:.3e} particle-steps/s, DEM step "
     f"{probe_dt:.3g} s: the paper scene is {paper_steps:.3g} steps of {PAPER['grains']:.3g} grains"
@@ -210,6 +235,10 @@ summary = {
     "box_deck_particle_steps_per_s": deck_rate,
     "box_deck_grains": deck_grains,
     "ratio_to_box_deck": {r["run"]: r["particle_steps_per_s"] / deck_rate for r in rows},
+    "ratio_to_box_deck_past_ramp": {
+        r["run"]: (r["past_ramp"]["particle_steps_per_s"] or 0.0) / deck_rate for r in rows
+    },
+    "coupled_over_alone": {"whole": coupled_over_alone, "past_ramp": past_over_alone},
     "coupled_over_dem_alone": {
         r["run"]: r["particle_steps_per_s"] / by["dem-alone"]["particle_steps_per_s"] for r in rows
     },
@@ -224,6 +253,7 @@ summary = {
         "grains": PAPER["grains"],
         "steps": paper_steps,
         "hours": paper_h,
+        "hours_from_whole_runs": paper_h_whole,
         "hours_at_box_deck_2.1e7": paper_h * deck_rate / 2.1e7,
     },
     "travel_D": args.travel,
