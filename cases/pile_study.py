@@ -262,12 +262,20 @@ def run(name, seed):
         str(args.checkpoint_every),
     ] + (["--resume"] if resume else [])
     case.print(f"pile_study: {name}, seed {seed}: {' '.join(cmd[2:])}")
-    res = subprocess.run(cmd, capture_output=True, text=True)
+    # (the run's output goes to a file, not a pipe: a run outlives a study stopped around it,
+    # and would die at its next line into a pipe nobody reads)
+    os.makedirs(out, exist_ok=True)
+    log = os.path.join(out, "pile.log")
+    with open(log, "a") as fh:
+        fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(cmd[2:])}\n")
+        fh.flush()
+        res = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT)
     if res.returncode != 0:
+        with open(log) as fh:
+            tail = fh.read()[-3000:]
         raise InputError(
             f"pile_study: {name} seed {seed} stopped (exit {res.returncode}); its checkpoint is "
-            "kept: "
-            f"run the study again to resume it.\n{res.stdout[-1500:]}{res.stderr[-1500:]}"
+            f"kept: run the study again to resume it. The end of its log ({log}):\n{tail}"
         )
     os.makedirs(keep, exist_ok=True)
     shutil.copyfile(os.path.join(out, "summary.json"), os.path.join(keep, "summary.json"))
