@@ -443,8 +443,9 @@ class Coupling:
         exchange to the next as one compiled call: the sub-steps after a step's exchange and
         the first of the next step (whose forces that exchange hands over) together."""
         fuse = callback is None and self.scheme.fuses and self.exchange == "sample"
-        if fuse and nsteps > 0 and self._compiled_step() is not None:
-            return self.scheme.run_compiled(int(nsteps), until)
+        cs = self._compiled_step() if fuse and nsteps > 0 else None
+        if cs is not None:
+            return self.scheme.run_compiled(cs, int(nsteps), until)
         total, k, first, stop = int(nsteps), 0, None, False
         while k < total:
             ahead = fuse and k + 1 < total
@@ -734,13 +735,12 @@ class LayerExplicit(Scheme):
         cp.steps += 1
         cp.time += n * dt
 
-    def run_compiled(self, total, until=None):
-        """``total`` layer steps as ``step`` takes them, fused, in one compiled loop that comes
-        back here only for what the DEM's stepping hands to Python (and stops as
-        ``Coupling.run`` does with ``until``); returns the steps taken."""
+    def run_compiled(self, cs, total, until=None):
+        """``total`` layer steps as ``step`` takes them, fused, in one compiled loop around the
+        continuum's compiled step ``cs`` (a CompiledStep) that comes back here only for what the
+        DEM's stepping hands to Python (and stops as ``Coupling.run`` does with ``until``);
+        returns the steps taken."""
         cp = self.cp
-        sim, port = cp.sim, cp.port
-        cs = cp._compiled_step()
         state = np.zeros(fused.N_STATE, np.int64)
         state[fused.TOTAL], state[fused.STAGE], state[fused.LEFT] = total, fused.LEAD, 1
         sums = np.zeros(fused.N_SUMS)
@@ -757,6 +757,19 @@ class LayerExplicit(Scheme):
                 state[fused.TOTAL] = min(state[fused.TOTAL], state[fused.TAKEN] + 2)
 
         check()
+        try:
+            self._loop(cs, state, sums, check)
+        finally:  # (what was taken is booked, whatever stopped the loop)
+            cs.finish()
+            cp.W_point, cp.time = float(sums[fused.W_POINT]), float(sums[fused.TIME])
+            cp.steps += int(state[fused.TAKEN])
+        return int(state[fused.TAKEN])
+
+    def _loop(self, cs, state, sums, check):
+        """The compiled loop's calls, each followed by what the DEM does in Python after a
+        call of its stepping, until ``state`` says the steps are taken."""
+        cp = self.cp
+        sim, port = cp.sim, cp.port
         while True:
             call = sim.compiled_call(1)
             fn = fused.layer_run_function(call.fn, cs.kernel)
@@ -793,13 +806,8 @@ class LayerExplicit(Scheme):
             )
             sim.add_driven_work(unbooked)
             if state[fused.STAGE] == fused.CONT and state[fused.TAKEN] >= state[fused.TOTAL]:
-                break
+                return
             check()
-        cs.finish()
-        cp.W_point, cp.time = float(sums[fused.W_POINT]), float(sums[fused.TIME])
-        taken = int(state[fused.TAKEN])
-        cp.steps += taken
-        return taken
 
 
 class LayerStatic(Scheme):
