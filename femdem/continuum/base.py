@@ -173,6 +173,18 @@ class CompiledStep:
     acc: np.ndarray
     finish: object
 
+    @classmethod
+    def booking(cls, owner, names, kernel, args):
+        """The step whose ``acc`` starts from ``owner``'s attributes ``names`` (its running
+        sums, in the kernel's order) and whose ``finish`` writes them back."""
+        acc = np.array([float(getattr(owner, n)) for n in names])
+
+        def finish():
+            for n, a in zip(names, acc):
+                setattr(owner, n, float(a))
+
+        return cls(kernel, args, acc, finish)
+
 
 @dataclass(frozen=True)
 class Solved:

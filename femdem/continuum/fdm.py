@@ -616,12 +616,8 @@ class FDMContinuum(Continuum):
             emb.nodes,
             emb.weights,
         )
-        acc = np.array([self._strain, self.work, self._kin, self.dissipated])
-
-        def finish():
-            self._strain, self.work, self._kin, self.dissipated = (float(a) for a in acc)
-
-        return CompiledStep(fused_step, args, acc, finish)
+        books = ("_strain", "work", "_kin", "dissipated")
+        return CompiledStep.booking(self, books, fused_step, args)
 
     def advance(self, dt, tie=None):
         """One central-difference step (dynamic mode) on rank 0. ``tie = (emb, fn)``: before

@@ -733,12 +733,8 @@ class FEMContinuum(Continuum):
             emb.nodes,
             emb.weights,
         )
-        acc = np.array([self._strain_n, self.work, self._kin, self.dissipated])
-
-        def finish():
-            self._strain_n, self.work, self._kin, self.dissipated = (float(a) for a in acc)
-
-        return CompiledStep(fused_step, args, acc, finish)
+        books = ("_strain_n", "work", "_kin", "dissipated")
+        return CompiledStep.booking(self, books, fused_step, args)
 
     def _velocity_update(self, vold, f, dt):
         """The new half-step velocity (owned dofs) from the old one and the force f: diagonal
