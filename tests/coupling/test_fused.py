@@ -32,19 +32,32 @@ def start(request):
     return request.param, pickle.dumps(run.state())
 
 
-def jacked(start, compiled, parallel, steps=2500):
+def jacked(start, compiled, parallel, steps=6000):
     backend, state = start
     scene = PileScene(**SMOKE)
     run = PileRun(scene, backend=backend, comm=MPI.COMM_SELF, log=quiet, resume=pickle.loads(state))
     run.sim.use_threads(parallel=parallel)
     run.cp.compiled = compiled
+    calls = []
+    if compiled:  # (count the loop's calls of many continuum steps: past the ramp)
+        scheme = run.cp.scheme
+        inner = scheme.run_compiled
+
+        def counted(cs, total, until=None):
+            calls.append(total)
+            return inner(cs, total, until)
+
+        scheme.run_compiled = counted
     run.run(records=200, max_steps=steps)
+    run.calls = calls
     return run
 
 
 @pytest.mark.parametrize("parallel", [False, True])
 def test_the_compiled_layer_loop_equals_the_python_steps(start, parallel):
     ref, new = jacked(start, False, parallel), jacked(start, True, parallel)
+    # the ramp's steps one a call, then calls of many steps (records) past it
+    assert new.calls.count(1) > 100 and sum(c > 10 for c in new.calls) > 5
     assert ref.sim.parallel == new.sim.parallel == parallel
     assert new.sim.rebuilds == ref.sim.rebuilds > 2  # (the loop went back to Python for them)
     assert new.sim.steps == ref.sim.steps and new.cp.steps == ref.cp.steps
