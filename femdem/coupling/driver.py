@@ -427,12 +427,13 @@ class Coupling:
         self.port.set_velocity(v)
 
     # ------------------------------------------------------------------ stepping
-    def step(self, n=1, until=None):
+    def step(self, n=1, until=None, ramp=None):
         """``n`` continuum steps (each n_sub DEM steps), stopping early as ``run`` does with
-        ``until``; returns the continuum steps taken (collective)."""
-        return self.run(n, until=until)
+        ``until``, a wall brought up to speed by ``ramp`` as ``run`` does; returns the
+        continuum steps taken (collective)."""
+        return self.run(n, until=until, ramp=ramp)
 
-    def run(self, nsteps, callback=None, every=1, until=None):
+    def run(self, nsteps, callback=None, every=1, until=None, ramp=None):
         """``nsteps`` continuum steps; ``callback(self)`` every ``every`` of them. ``until``: a
         function of no arguments read after each step on rank 0 (the value is sent to the
         other ranks, so every rank stops together); the run stops at the end of the first
@@ -441,14 +442,27 @@ class Coupling:
 
         The layer's dynamic steps with the sampled exchange run their DEM steps from one
         exchange to the next as one compiled call: the sub-steps after a step's exchange and
-        the first of the next step (whose forces that exchange hands over) together."""
+        the first of the next step (whose forces that exchange hands over) together.
+
+        ``ramp``: a femdem.dem.walls.SpeedRamp (rank 0) whose wall has its velocity for the
+        first step already; each later step sets it anew at its start while the wall is still
+        short of its speed (those steps are not fused with the next one's first DEM step),
+        as separate calls of one step each would."""
         fuse = callback is None and self.scheme.fuses and self.exchange == "sample"
+        if ramp is not None and self.comm.size > 1:
+            raise InputError(
+                "Coupling.run: 'ramp' is taken on one rank only; on more ranks set the wall's "
+                "velocity before each step's call."
+            )
+        ramping = ramp is not None and ramp.speed_at(self.sim.time) != ramp.speed
         cs = self._compiled_step() if fuse and nsteps > 0 else None
         if cs is not None:
-            return self.scheme.run_compiled(cs, int(nsteps), until)
+            return self.scheme.run_compiled(cs, int(nsteps), until, ramp if ramping else None)
         total, k, first, stop = int(nsteps), 0, None, False
         while k < total:
-            ahead = fuse and k + 1 < total
+            if k and ramping:
+                ramping = ramp.apply(self.sim.time)
+            ahead = fuse and k + 1 < total and not ramping
             if fuse:
                 self.scheme.step(first, ahead)
                 first = self._f_last if ahead else None
@@ -735,14 +749,17 @@ class LayerExplicit(Scheme):
         cp.steps += 1
         cp.time += n * dt
 
-    def run_compiled(self, cs, total, until=None):
+    def run_compiled(self, cs, total, until=None, ramp=None):
         """``total`` layer steps as ``step`` takes them, fused, in one compiled loop around the
         continuum's compiled step ``cs`` (a CompiledStep) that comes back here only for what the
-        DEM's stepping hands to Python (and stops as ``Coupling.run`` does with ``until``);
-        returns the steps taken."""
+        DEM's stepping hands to Python (and stops as ``Coupling.run`` does with ``until``),
+        with a wall still short of its speed in ``ramp`` (a SpeedRamp, or None); returns the
+        steps taken."""
         cp = self.cp
         state = np.zeros(fused.N_STATE, np.int64)
         state[fused.TOTAL], state[fused.STAGE], state[fused.LEFT] = total, fused.LEAD, 1
+        state[fused.RAMPING] = ramp is not None
+        ramp_row = ramp.row(cp.sim.walls) if ramp is not None else np.zeros(7)
         sums = np.zeros(fused.N_SUMS)
         sums[fused.W_POINT], sums[fused.TIME] = cp.W_point, cp.time
         cp._f_last = np.zeros_like(cp.X_S)
@@ -758,14 +775,14 @@ class LayerExplicit(Scheme):
 
         check()
         try:
-            self._loop(cs, state, sums, check)
+            self._loop(cs, state, sums, check, ramp_row)
         finally:  # (what was taken is booked, whatever stopped the loop)
             cs.finish()
             cp.W_point, cp.time = float(sums[fused.W_POINT]), float(sums[fused.TIME])
             cp.steps += int(state[fused.TAKEN])
         return int(state[fused.TAKEN])
 
-    def _loop(self, cs, state, sums, check):
+    def _loop(self, cs, state, sums, check, ramp_row):
         """The compiled loop's calls, each followed by what the DEM does in Python after a
         call of its stepping, until ``state`` says the steps are taken."""
         cp = self.cp
@@ -792,6 +809,7 @@ class LayerExplicit(Scheme):
                 cp.vS,
                 cs.args,
                 cs.acc,
+                ramp_row,
             )
             wall = time.perf_counter() - t0
             spent = sums - before

@@ -25,15 +25,18 @@ from ..dem.stepper import cycles
 # the state a call leaves for the next (int64): continuum steps to take in all, taken,
 # stage (LEAD: the first DEM step before the first continuum step; CONT: a continuum step
 # is next; DEM: DEM steps of the current step are left), the DEM steps left in this stage,
-# whether the shell's forces are still to be read after the stage's DEM steps, and the last
-# call's DEM steps and status
-TOTAL, TAKEN, STAGE, LEFT, READ, DEM_STEPS, STATUS, N_STATE = range(8)
+# whether the shell's forces are still to be read after the stage's DEM steps, whether a
+# wall is still being brought up to speed (a SpeedRamp), and the last call's DEM steps and
+# status
+TOTAL, TAKEN, STAGE, LEFT, READ, RAMPING, DEM_STEPS, STATUS, N_STATE = range(9)
 LEAD, CONT, DEM = 0, 1, 2
 # the running sums (float64): work of the shell forces on the continuum, the coupling's time,
 # and the cycles spent in the continuum's step, in the shell's exchange and in the whole call
 W_POINT, TIME, C_CONTINUUM, C_EXCHANGE, C_CALL, N_SUMS = range(6)
 # where the DEM's stepping arguments (``Simulation.compiled_call``) hold what the loop reads
-_X, _V, _F, _F_EXT, _SCAL = 10, 11, 13, 22, 37
+_WV, _X, _V, _F, _F_EXT, _SCAL, _CLOCK = 4, 10, 11, 13, 22, 37, 41
+# a ramp's row (walls.SpeedRamp.row): wall, direction (3), speed, t0, duration
+R_WALL, R_DIR, R_SPEED, R_T0, R_DURATION = 0, 1, 4, 5, 6
 
 
 @njit(cache=True)
@@ -104,16 +107,44 @@ def _shell_forces(f, f_ext, rows, mass, gravity, f0, out):
             out[s, a] = ((f[i, a] - mass[s] * gravity[a]) - f_ext[i, a]) - f0[s, a]
 
 
+@njit(cache=True)
+def _ramp_speed(ramp, t):
+    # walls.SpeedRamp.speed_at, term for term
+    speed, duration = ramp[R_SPEED], ramp[R_DURATION]
+    elapsed = t - ramp[R_T0]
+    v = speed * min(1.0, elapsed / duration) if duration > 0 else speed
+    return max(v, 0.01 * speed) if elapsed == 0 else v
+
+
 def _layer_run(
-    state, sums, limit, dem, n, dt, rows, mass, gravity, f0, f_last, X_S, uS, vS, cargs, cacc
+    state,
+    sums,
+    limit,
+    dem,
+    n,
+    dt,
+    rows,
+    mass,
+    gravity,
+    f0,
+    f_last,
+    X_S,
+    uS,
+    vS,
+    cargs,
+    cacc,
+    ramp,
 ):
     """Layer continuum steps until ``state[TOTAL]`` are taken, from where ``state`` says (the
     stage and the DEM steps left in it), or until the DEM's stepping stops for Python (its
     status in ``state[STATUS]``) or ``limit`` DEM steps are taken (>= 0; -1: none). ``dem``:
     the DEM stepping's arguments after nsteps; ``f_last``, ``uS``, ``vS`` the shell's last
     forces, displacement and velocity, changed in place; ``cargs``, ``cacc``: the continuum's
-    compiled step's (``CompiledStep``)."""
+    compiled step's (``CompiledStep``). While ``state[RAMPING]``, each continuum step starts
+    with its own first DEM step (none is taken ahead), at the wall velocity that ``ramp``
+    (a SpeedRamp's row) gives at its start: as the steps of separate calls would be."""
     x, v, f, f_ext, scal = dem[_X], dem[_V], dem[_F], dem[_F_EXT], dem[_SCAL]
+    wv, clock = dem[_WV], dem[_CLOCK]
     ns = rows.size
     kick = np.empty((ns, 3))
     u_new = np.empty((ns, 3))
@@ -150,7 +181,7 @@ def _layer_run(
                     uS[s, a] = u_new[s, a]
                     vS[s, a] = v_new[s, a]
             scal[ST.S_DRIVEN] = 0.0 + -pairwise_sum(prod)
-            ahead = 1 if state[TAKEN] + 1 < state[TOTAL] else 0
+            ahead = 1 if state[TAKEN] + 1 < state[TOTAL] and state[RAMPING] == 0 else 0
             state[LEFT] = n - 1 + ahead
             state[READ] = 0
             state[STAGE] = DEM
@@ -225,10 +256,18 @@ def _layer_run(
             _shell_forces(f, f_ext, rows, mass, gravity, f0, f_last)
             state[READ] = 0
             sums[C_EXCHANGE] += cycles() - c0
+        state[STAGE] = CONT
         if stage == DEM:
             state[TAKEN] += 1
             sums[TIME] += ndt
-        state[STAGE] = CONT
+            if state[RAMPING] and state[TAKEN] < state[TOTAL]:
+                # the next step at its own speed, from its own first DEM step
+                speed = _ramp_speed(ramp, clock[0])
+                w = int(ramp[R_WALL])
+                for a in range(3):
+                    wv[w, a] = speed * ramp[R_DIR + a]
+                state[RAMPING] = 1 if speed != ramp[R_SPEED] else 0
+                state[LEFT], state[READ], state[STAGE] = 1, 0, LEAD
     state[DEM_STEPS] = taken
     state[STATUS] = status
     sums[C_CALL] += cycles() - c_start

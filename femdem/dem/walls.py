@@ -382,6 +382,37 @@ class Revolution(Wall):
         return sign * best
 
 
+class SpeedRamp:
+    """A wall brought up to speed along a fixed direction: from time ``t0`` (s) its speed
+    grows linearly to ``speed`` (m/s) over ``duration`` (s), and is never under 1 % of
+    ``speed`` at ``t0`` itself (a wall at rest makes no progress). The wall's velocity is
+    set once per call of ``apply`` (once per continuum step in a coupled run, in Python or in
+    the compiled loop); ``row()`` is what the compiled loop reads."""
+
+    def __init__(self, wall, direction, speed, t0, duration):
+        self.wall = wall
+        self.direction = np.asarray(direction, float).reshape(3).copy()
+        self.speed, self.t0, self.duration = float(speed), float(t0), float(duration)
+
+    def speed_at(self, t):
+        """The speed at time ``t`` (s), m/s."""
+        elapsed = t - self.t0
+        v = self.speed * min(1.0, elapsed / self.duration) if self.duration > 0 else self.speed
+        return max(v, 0.01 * self.speed) if elapsed == 0 else v
+
+    def apply(self, t):
+        """Set the wall's velocity for time ``t``; returns whether it is still ramping."""
+        v = self.speed_at(t)
+        self.wall.velocity[:] = v * self.direction
+        return v != self.speed
+
+    def row(self, walls):
+        """[the wall's index in ``walls``, the direction (3), speed, t0, duration]."""
+        return np.array(
+            [float(walls.index(self.wall)), *self.direction, self.speed, self.t0, self.duration]
+        )
+
+
 @njit(cache=True, inline="always")
 def plane_contact(g, wv, x0, x1, x2, r):
     """Plane: overlap, normal to the wall, wall velocity, part 0."""

@@ -40,6 +40,7 @@ from dataclasses import asdict
 import numpy as np
 
 from ..dem import Servo
+from ..dem.walls import SpeedRamp
 from ..errors import InputError
 from ..io import records
 from ..io.cache import SAMPLES, samples_dir
@@ -458,19 +459,30 @@ class PileRun:
         # other ranks only take part in the collectives)
         model = self.cp if self.cp is not None else self.sim if self.dem_here else None
 
+        # the pile speeds up from rest over its first sc.ramp D of travel: a coupling on one
+        # rank takes the ramp's steps itself, anything else one continuum (or DEM) step a call
+        ramp = (
+            SpeedRamp(self.pile, (0.0, 0.0, -1.0), sc.velocity, self.t_jack0, t_ramp)
+            if self.dem_here
+            else None
+        )
+        ramps_itself = self.cp is not None and self.comm.size == 1
+
         def advance(k):
             m = 1
+            ramping = False
             if self.dem_here:
-                elapsed = self.sim.time - self.t_jack0
-                v = sc.velocity * min(1.0, elapsed / t_ramp) if t_ramp > 0 else sc.velocity
-                v = max(v, 0.01 * sc.velocity) if elapsed == 0 else v
-                self.pile.velocity[:] = (0.0, 0.0, -v)
-                if v == sc.velocity:
-                    m = every - k % every  # past the ramp: straight on to the next record
+                ramping = ramp.apply(self.sim.time)
+                if not ramping or ramps_itself:
+                    m = every - k % every  # straight on to the next record
             m = self.comm.bcast(m if self.rank0 else None, root=0)
             # (stops early, at the end of a coupled step, if the DEM step is outgrown)
             if self.cp is not None:
-                m = model.step(m, until=lambda: self.sim.outgrown is not None)
+                m = model.step(
+                    m,
+                    until=lambda: self.sim.outgrown is not None,
+                    ramp=ramp if ramping and ramps_itself else None,
+                )
             elif model is not None:
                 m = model.step(m)
             # (from rank 0: the ranks without DEM keep the same count)

@@ -1,7 +1,8 @@
 """The layer handshake's compiled loop (femdem.coupling.fused) against its Python steps, the
 reference: the smoke pile jacked both ways, with either far field, through list rebuilds,
-records and the ramp, ends with the same grains, forces and books to the bit, serial and
-threaded."""
+records and the ramp (whose speed changes at every continuum step), ends with the same grains,
+forces and books to the bit, serial and threaded. And a ramp's steps taken in one call give
+the bits of one call a step, as the pile took them before."""
 
 import pickle
 
@@ -10,6 +11,7 @@ import pytest
 from mpi4py import MPI
 
 from femdem.coupling.fused import pairwise_sum
+from femdem.dem.walls import SpeedRamp
 from femdem.problems.pile import SMOKE, PileRun, PileScene
 
 
@@ -43,9 +45,9 @@ def jacked(start, compiled, parallel, steps=6000):
         scheme = run.cp.scheme
         inner = scheme.run_compiled
 
-        def counted(cs, total, until=None):
-            calls.append(total)
-            return inner(cs, total, until)
+        def counted(cs, total, until=None, ramp=None):
+            calls.append((total, ramp is not None))
+            return inner(cs, total, until, ramp)
 
         scheme.run_compiled = counted
     run.run(records=200, max_steps=steps)
@@ -56,8 +58,10 @@ def jacked(start, compiled, parallel, steps=6000):
 @pytest.mark.parametrize("parallel", [False, True])
 def test_the_compiled_layer_loop_equals_the_python_steps(start, parallel):
     ref, new = jacked(start, False, parallel), jacked(start, True, parallel)
-    # the ramp's steps one a call, then calls of many steps (records) past it
-    assert new.calls.count(1) > 100 and sum(c > 10 for c in new.calls) > 5
+    # calls of many steps (from record to record), in the pile's ramp and past it
+    ramped = [n for n, r in new.calls if r]
+    assert len(ramped) > 5 and min(ramped) > 10
+    assert sum(n > 10 and not r for n, r in new.calls) > 5
     assert ref.sim.parallel == new.sim.parallel == parallel
     assert new.sim.rebuilds == ref.sim.rebuilds > 2  # (the loop went back to Python for them)
     assert new.sim.steps == ref.sim.steps and new.cp.steps == ref.cp.steps
@@ -72,3 +76,47 @@ def test_the_compiled_layer_loop_equals_the_python_steps(start, parallel):
     assert new.pile.force.tolist() == ref.pile.force.tolist()
     # and the Python steps were not what the compiled run took
     assert new.sim.timers["continuum"] > 0 and ref.sim.timers["continuum"] > 0
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_ramp_taken_in_one_call_equals_one_call_a_step(start, compiled):
+    """Coupling.run(n, ramp=...) against n calls of one step with the wall's speed set before
+    each (how the pile took its ramp before), in the Python steps and the compiled loop."""
+    if start[0] != "fem":
+        pytest.skip("one far field is enough: the ramp is the DEM's side")
+    runs = []
+    for one_by_one in (True, False):
+        backend, state = start
+        run = PileRun(
+            PileScene(**SMOKE),
+            backend=backend,
+            comm=MPI.COMM_SELF,
+            log=quiet,
+            resume=pickle.loads(state),
+        )
+        run.cp.compiled = compiled
+        sc = run.scene
+        ramp = SpeedRamp(
+            run.pile,
+            (0.0, 0.0, -1.0),
+            sc.velocity,
+            run.t_jack0,
+            2.0 * sc.ramp * sc.diameter / sc.velocity,
+        )
+        ramp.apply(run.sim.time)
+        run.cp.run(1)  # (the first step sets the shell's reference forces)
+        if one_by_one:
+            for _ in range(300):
+                ramp.apply(run.sim.time)
+                run.cp.run(1)
+        else:
+            ramp.apply(run.sim.time)
+            assert run.cp.run(300, ramp=ramp) == 300
+        runs.append(run)
+    a, b = runs
+    assert a.sim.steps == b.sim.steps and a.sim.rebuilds == b.sim.rebuilds > 0
+    assert np.array_equal(a.sim.p.x, b.sim.p.x) and np.array_equal(a.sim.p.v, b.sim.p.v)
+    assert a.pile.velocity.tolist() == b.pile.velocity.tolist()
+    assert 0 < -a.pile.velocity[2] < sc.velocity  # (still ramping: every step changed it)
+    assert a.sim.energy_balance() == b.sim.energy_balance()
+    assert a.cp.W_point == b.cp.W_point and a.cont.energy() == b.cont.energy()
