@@ -204,6 +204,22 @@ def probe():
     return float(np.median(rates)), sim.p.n, sim.dt
 
 
+def warm(backend):
+    """The compiled kernels the jacking calls first (the coupled loop and the far field's step:
+    the rock's build steps the DEM alone), loaded in a smoke pile of the same law and threads,
+    so that no run's jacking pays for a first call's load from the cache (or its compile)."""
+    run = PileRun(
+        PileScene(**SMOKE),
+        backend=backend,
+        comm=MPI.COMM_SELF,
+        cache_dir=args.samples,
+        log=lambda *a, **k: None,
+    )
+    run.run(records=200, max_steps=300)
+
+
+for backend in ("fem", "fdm"):
+    warm(backend)
 t0 = time.perf_counter()
 rows = [
     jack("fem"),
