@@ -33,8 +33,17 @@ LEAD, CONT, DEM = 0, 1, 2
 # the running sums (float64): work of the shell forces on the continuum, the coupling's time,
 # and the cycles spent in the continuum's step, in the shell's exchange and in the whole call
 W_POINT, TIME, C_CONTINUUM, C_EXCHANGE, C_CALL, N_SUMS = range(6)
-# where the DEM's stepping arguments (``Simulation.compiled_call``) hold what the loop reads
-_WV, _X, _V, _F, _F_EXT, _SCAL, _CLOCK = 4, 10, 11, 13, 22, 37, 41
+# where the DEM's stepping arguments (``Simulation.compiled_call``: the stepping template's
+# parameters after nsteps) hold what the loop reads; the loop passes all of them on by index
+DEM_ARGS = ST.ADVANCE_ARGS
+_WV, _X, _V, _F, _F_EXT, _SCAL, _CLOCK = (
+    DEM_ARGS.index(name) for name in ("wvel", "x", "v", "f", "fext", "scal", "clock")
+)
+if len(DEM_ARGS) != 46:
+    raise ImportError(
+        f"coupling.fused passes the DEM stepping's 46 arguments by index; it now has "
+        f"{len(DEM_ARGS)}: update _layer_run's call of adv"
+    )
 # a ramp's row (walls.SpeedRamp.row): wall, direction (3), speed, t0, duration
 R_WALL, R_DIR, R_SPEED, R_T0, R_DURATION = 0, 1, 4, 5, 6
 

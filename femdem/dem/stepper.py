@@ -8,6 +8,7 @@ call back) and calls again. The kernels come in a threaded and a serial variant 
 chunks, so both give the same numbers; small scenes use the serial one (``Simulation`` picks).
 """
 
+import inspect
 import math
 
 import numpy as np
@@ -443,3 +444,8 @@ def _advance(
             break
     stats[T_CALL] += cycles() - c_start
     return done, status
+
+
+# the stepping's arguments after nsteps, by name, in their order (what a caller that calls it
+# from its own compiled loop indexes: femdem.coupling.fused)
+ADVANCE_ARGS = tuple(inspect.signature(_advance).parameters)[1:]

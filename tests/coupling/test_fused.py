@@ -120,3 +120,25 @@ def test_a_ramp_taken_in_one_call_equals_one_call_a_step(start, compiled):
     assert 0 < -a.pile.velocity[2] < sc.velocity  # (still ramping: every step changed it)
     assert a.sim.energy_balance() == b.sim.energy_balance()
     assert a.cp.W_point == b.cp.W_point and a.cont.energy() == b.cont.energy()
+
+
+def test_the_loop_reads_the_stepping_arguments_it_names(start):
+    """The loop indexes the DEM stepping's arguments by the template's parameter names: the
+    call Simulation.compiled_call makes holds the named arrays there."""
+    from femdem.coupling import fused
+
+    run = PileRun(
+        PileScene(**SMOKE),
+        backend=start[0],
+        comm=MPI.COMM_SELF,
+        log=quiet,
+        resume=pickle.loads(start[1]),
+    )
+    call = run.sim.compiled_call(1)
+    assert len(call.args) == len(fused.DEM_ARGS) == 46
+    p = run.sim.p
+    for name, arr in (("x", p.x), ("v", p.v), ("f", p.f), ("fext", p.f_ext)):
+        assert call.args[fused.DEM_ARGS.index(name)] is arr
+    assert call.args[fused.DEM_ARGS.index("scal")] is call.scal
+    assert call.args[fused.DEM_ARGS.index("clock")] is call.clock
+    assert call.args[fused.DEM_ARGS.index("wvel")] is call.wv
