@@ -87,81 +87,105 @@ def _tet_gradients(X, tet, grads):
     return abs(det) / 6.0
 
 
+@njit(cache=True, inline="always")
+def _overlay_forces(U, tet, grads, vol, bulk, shear, F, eps, energy):
+    """Forces of one overlay (``tet`` (5, 4) corner indices, its tetrahedra's gradients
+    ``grads`` (5, 4, 3) and volumes ``vol`` (5)) for nodal displacements U (8, 3), added to F;
+    returns ``energy`` plus the overlay's strain energy weighted 1/2. eps (5, 6): scratch."""
+    vsum = 0.0
+    evsum = 0.0
+    for t in range(5):
+        vt = vol[t]
+        e00 = e11 = e22 = e01 = e02 = e12 = 0.0
+        for q in range(4):
+            n = tet[t, q]
+            g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
+            u0, u1, u2 = U[n, 0], U[n, 1], U[n, 2]
+            e00 += u0 * g0
+            e11 += u1 * g1
+            e22 += u2 * g2
+            e01 += 0.5 * (u0 * g1 + u1 * g0)
+            e02 += 0.5 * (u0 * g2 + u2 * g0)
+            e12 += 0.5 * (u1 * g2 + u2 * g1)
+        eps[t, 0], eps[t, 1], eps[t, 2], eps[t, 3], eps[t, 4], eps[t, 5] = (
+            e00,
+            e11,
+            e22,
+            e01,
+            e02,
+            e12,
+        )
+        vsum += vt
+        evsum += vt * (e00 + e11 + e22)
+    ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
+    for t in range(5):
+        tr3 = (eps[t, 0] + eps[t, 1] + eps[t, 2]) / 3.0
+        d00 = eps[t, 0] - tr3
+        d11 = eps[t, 1] - tr3
+        d22 = eps[t, 2] - tr3
+        d01, d02, d12 = eps[t, 3], eps[t, 4], eps[t, 5]
+        p = bulk * ev
+        s00 = 2.0 * shear * d00 + p
+        s11 = 2.0 * shear * d11 + p
+        s22 = 2.0 * shear * d22 + p
+        s01 = 2.0 * shear * d01
+        s02 = 2.0 * shear * d02
+        s12 = 2.0 * shear * d12
+        dev2 = d00 * d00 + d11 * d11 + d22 * d22 + 2.0 * (d01 * d01 + d02 * d02 + d12 * d12)
+        energy += 0.5 * vol[t] * shear * dev2
+        hv = 0.5 * vol[t]
+        for q in range(4):
+            n = tet[t, q]
+            g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
+            F[n, 0] -= hv * (s00 * g0 + s01 * g1 + s02 * g2)
+            F[n, 1] -= hv * (s01 * g0 + s11 * g1 + s12 * g2)
+            F[n, 2] -= hv * (s02 * g0 + s12 * g1 + s22 * g2)
+    return energy + 0.25 * bulk * ev * ev * vsum
+
+
 @njit(cache=True)
 def _zone_forces(X, U, tets, bulk, shear, F, grads, vol, eps):
-    """Forces (8, 3) of one zone for nodal displacements U (8, 3), added to F; returns the
-    strain energy of the zone (both overlays, each weighted 1/2). grads (5, 4, 3), vol (5)
-    and eps (5, 6) are scratch space."""
+    """Forces (8, 3) of one zone with corners X (8, 3) for nodal displacements U (8, 3), added
+    to F; returns the strain energy of the zone (both overlays, each weighted 1/2). grads
+    (5, 4, 3), vol (5) and eps (5, 6) are scratch space."""
     energy = 0.0
     for o in range(2):
-        vsum = 0.0
-        evsum = 0.0
         for t in range(5):
-            vt = _tet_gradients(X, tets[o, t], grads[t])
-            vol[t] = vt
-            e00 = e11 = e22 = e01 = e02 = e12 = 0.0
-            for q in range(4):
-                n = tets[o, t, q]
-                g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
-                u0, u1, u2 = U[n, 0], U[n, 1], U[n, 2]
-                e00 += u0 * g0
-                e11 += u1 * g1
-                e22 += u2 * g2
-                e01 += 0.5 * (u0 * g1 + u1 * g0)
-                e02 += 0.5 * (u0 * g2 + u2 * g0)
-                e12 += 0.5 * (u1 * g2 + u2 * g1)
-            eps[t, 0], eps[t, 1], eps[t, 2], eps[t, 3], eps[t, 4], eps[t, 5] = (
-                e00,
-                e11,
-                e22,
-                e01,
-                e02,
-                e12,
-            )
-            vsum += vt
-            evsum += vt * (e00 + e11 + e22)
-        ev = evsum / vsum  # mixed discretisation: one volumetric strain per overlay
-        for t in range(5):
-            tr3 = (eps[t, 0] + eps[t, 1] + eps[t, 2]) / 3.0
-            d00 = eps[t, 0] - tr3
-            d11 = eps[t, 1] - tr3
-            d22 = eps[t, 2] - tr3
-            d01, d02, d12 = eps[t, 3], eps[t, 4], eps[t, 5]
-            p = bulk * ev
-            s00 = 2.0 * shear * d00 + p
-            s11 = 2.0 * shear * d11 + p
-            s22 = 2.0 * shear * d22 + p
-            s01 = 2.0 * shear * d01
-            s02 = 2.0 * shear * d02
-            s12 = 2.0 * shear * d12
-            dev2 = d00 * d00 + d11 * d11 + d22 * d22 + 2.0 * (d01 * d01 + d02 * d02 + d12 * d12)
-            energy += 0.5 * vol[t] * shear * dev2
-            hv = 0.5 * vol[t]
-            for q in range(4):
-                n = tets[o, t, q]
-                g0, g1, g2 = grads[t, q, 0], grads[t, q, 1], grads[t, q, 2]
-                F[n, 0] -= hv * (s00 * g0 + s01 * g1 + s02 * g2)
-                F[n, 1] -= hv * (s01 * g0 + s11 * g1 + s12 * g2)
-                F[n, 2] -= hv * (s02 * g0 + s12 * g1 + s22 * g2)
-        energy += 0.25 * bulk * ev * ev * vsum
+            vol[t] = _tet_gradients(X, tets[o, t], grads[t])
+        energy = _overlay_forces(U, tets[o], grads, vol, bulk, shear, F, eps, energy)
     return energy
 
 
+@njit(cache=True)
+def _zone_geometry(x, zone_nodes, tets, grads, vol):
+    """Every zone's tetrahedra's shape-function gradients (into grads (n_zones, 2, 5, 4, 3),
+    1/m) and volumes (into vol (n_zones, 2, 5), m^3), as ``_zone_forces`` finds them: the
+    grid's reference coordinates do not move (small strain), so they are found once."""
+    X = np.empty((8, 3))
+    for z in range(zone_nodes.shape[0]):
+        for l in range(8):
+            for a in range(3):
+                X[l, a] = x[zone_nodes[z, l], a]
+        for o in range(2):
+            for t in range(5):
+                vol[z, o, t] = _tet_gradients(X, tets[o, t], grads[z, o, t])
+
+
 @njit(parallel=True, cache=True)
-def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks):
-    """f = -K u, zone by zone: the zones of one colour share no node, so each colour's
-    zones run in parallel chunks (scratch arrays allocated once per chunk)."""
+def _internal_forces(
+    grads, vol, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks
+):
+    """f = -K u, zone by zone, from the zones' tetrahedra's gradients and volumes
+    (``_zone_geometry``): the zones of one colour share no node, so each colour's zones run
+    in parallel chunks (scratch arrays allocated once per chunk)."""
     f[:] = 0.0
     energy = 0.0
     for c in range(color_start.size - 1):
         z0 = color_start[c]
         nz = color_start[c + 1] - z0
         for ch in prange(nchunks):
-            X = np.empty((8, 3))
             U = np.empty((8, 3))
             F = np.empty((8, 3))
-            grads = np.empty((5, 4, 3))
-            vol = np.empty(5)
             eps = np.empty((5, 6))
             for q in range(z0 + ch * nz // nchunks, z0 + (ch + 1) * nz // nchunks):
                 z = colors[q]
@@ -170,10 +194,14 @@ def _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear
                 for l in range(8):
                     nl = zone_nodes[z, l]
                     for a in range(3):
-                        X[l, a] = x[nl, a]
                         U[l, a] = u[nl, a]
                         F[l, a] = 0.0
-                energy += _zone_forces(X, U, tets, bulk * w[z], shear * w[z], F, grads, vol, eps)
+                e = 0.0
+                for o in range(2):
+                    e = _overlay_forces(
+                        U, tets[o], grads[z, o], vol[z, o], bulk * w[z], shear * w[z], F, eps, e
+                    )
+                energy += e
                 for l in range(8):
                     nl = zone_nodes[z, l]
                     for a in range(3):
@@ -245,15 +273,17 @@ def fused_step(args, kick, dt, u_at, v_at, acc):
     and G u, G v at the points into ``u_at``, ``v_at``; ``acc`` carries [strain energy,
     external work, kinetic energy, dissipation] (J). The operations and their order are those
     of clear_point_forces, add_point_forces, advance, displacement_at and velocity_at."""
-    x, u, v, zone_nodes, colors, color_start, w, tets, bulk, shear, f = args[:11]
-    nchunks, f_bc, f_point, mass, fixed, cn, ct, nrm, damping = args[11:20]
-    indptr, nodes, weights = args[20], args[21], args[22]
+    grads, vol, u, v, zone_nodes, colors, color_start, w, tets, bulk, shear, f = args[:12]
+    nchunks, f_bc, f_point, mass, fixed, cn, ct, nrm, damping = args[12:21]
+    indptr, nodes, weights = args[21], args[22], args[23]
     nodal = np.zeros(f_point.shape)
     scatter_nodes(indptr, nodes, weights, kick, nodal)
     for i in range(f_point.shape[0]):
         for a in range(3):
             f_point[i, a] = 0.0 + nodal[i, a]
-    s = _internal_forces(x, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks)
+    s = _internal_forces(
+        grads, vol, u, zone_nodes, colors, color_start, w, tets, bulk, shear, f, nchunks
+    )
     work, d_loc, d_dash, kin2 = _update(
         u, v, f, f_bc + f_point, mass, fixed, cn, ct, nrm, 0.0, damping, dt
     )
@@ -367,6 +397,9 @@ class FDMContinuum(Continuum):
         self.colors = order.astype(np.int64)
         self.color_start = np.searchsorted(col[order], np.arange(col.max() + 2)).astype(np.int64)
         self.w = np.ones(grid.n_zones)
+        self.grads = np.empty((grid.n_zones, 2, 5, 4, 3))
+        self.vol = np.empty((grid.n_zones, 2, 5))
+        _zone_geometry(grid.x, self.zone_nodes, TETS, self.grads, self.vol)
         import numba
 
         self.nchunks = 4 * numba.get_num_threads()
@@ -556,7 +589,8 @@ class FDMContinuum(Continuum):
 
     def _step(self, dt, mass, alpha):
         s = _internal_forces(
-            self.grid.x,
+            self.grads,
+            self.vol,
             self.u,
             self.zone_nodes,
             self.colors,
@@ -592,7 +626,8 @@ class FDMContinuum(Continuum):
         if self.mode != "dynamic" or self.comm.size > 1:
             return None
         args = (
-            self.grid.x,
+            self.grads,
+            self.vol,
             self.u,
             self.v,
             self.zone_nodes,
@@ -636,7 +671,8 @@ class FDMContinuum(Continuum):
         rank0 = self.comm.rank == 0
         if rank0:
             s = _internal_forces(
-                self.grid.x,
+                self.grads,
+                self.vol,
                 self.u,
                 self.zone_nodes,
                 self.colors,

@@ -7,6 +7,7 @@ for shapes one block cannot map without a degenerate edge (the octant of a spher
 Both give the FDM back-end the same things: zone connectivity (corner l = di + 2 dj + 4 dk),
 zone colours (zones of one colour share no node), face quads, point location, VTK output."""
 
+import math
 from functools import cached_property
 
 import numpy as np
@@ -156,7 +157,8 @@ class MultiBlockGrid:
     """Blocks (``Grid``s) glued where their nodes coincide (to ``tol`` times the smallest
     edge). ``faces`` maps a name to a list of (block index, block face name). Zone z of
     block b is zone offset[b] + z here; colours are the blocks' parity colours shifted by 8 b,
-    so no two zones of one colour share a node, inside a block or across a seam."""
+    so no two zones of one colour share a node, inside a block or across a seam, and then
+    merged where two colours share no node (each colour is one parallel loop of a step)."""
 
     def __init__(self, blocks, faces, tol=1e-6):
         self.blocks = list(blocks)
@@ -175,8 +177,10 @@ class MultiBlockGrid:
         self.zone_nodes = np.concatenate(
             [self.remap[b.zone_nodes + o] for b, o in zip(self.blocks, self.node_offset)]
         )
-        self.zone_colors = np.concatenate(
-            [b.zone_colors + 8 * k for k, b in enumerate(self.blocks)]
+        self.zone_colors = _merged_colours(
+            self.zone_nodes,
+            np.concatenate([b.zone_colors + 8 * k for k, b in enumerate(self.blocks)]),
+            self.n_nodes,
         )
         for _name, parts in self.faces.items():
             for b, f in parts:
@@ -232,6 +236,26 @@ class MultiBlockGrid:
         _write_vtk(
             path, "UnstructuredGrid", head, self.x, point_data, cell_data, cells=self.zone_nodes
         )
+
+
+def _merged_colours(zone_nodes, colours, n_nodes):
+    """Colours renumbered so that each colour in turn joins the first earlier one none of
+    whose zones shares a node with its zones (zones of one colour still share no node)."""
+    groups = []  # (colour ids, nodes touched)
+    for c in np.unique(colours):
+        touched = np.zeros(n_nodes, np.bool_)
+        touched[zone_nodes[colours == c].ravel()] = True
+        for ids, nodes in groups:
+            if not np.any(nodes & touched):
+                ids.append(c)
+                nodes |= touched
+                break
+        else:
+            groups.append(([c], touched))
+    out = np.empty_like(colours)
+    for g, (ids, _) in enumerate(groups):
+        out[np.isin(colours, ids)] = g
+    return out
 
 
 def _check_coords(name, c):
@@ -297,12 +321,25 @@ def annulus_grid(a, b, h, nr, nt, nz, ratio=1.0):
     return Grid(x, (nr, nt, nz), aliases, param)
 
 
-def sector_grid(rs, zs, angle=90.0, nt=8):
-    """Sector of a thick cylinder around the z axis: radii ``rs`` (increasing, rs[0] > 0,
-    m), heights ``zs`` (m), 0 <= theta <= ``angle`` degrees (90, 180 or 360) in ``nt``
-    zones (i: r, j: theta, k: z). Faces: inner, outer, bottom, top, and for a part
-    sector the symmetry planes ysym (theta = 0, the plane y = 0) and sym2 (theta = angle:
-    the plane x = 0 at 90 degrees, y = 0 at 180). The full circle glues its seam."""
+def _quarter_turn(p, k):
+    """Points (..., 2) turned by k quarter turns about the origin, exactly (no roundoff)."""
+    x, y = p[..., 0], p[..., 1]
+    return np.stack([(x, -y, -x, y)[k % 4], (y, x, -y, -x)[k % 4]], axis=-1)
+
+
+def sector_grid(rs, zs, angle=90.0, nt=8, square=None):
+    """Sector of a thick cylinder around the z axis: radii ``rs`` (increasing, m), heights
+    ``zs`` (m), 0 <= theta <= ``angle`` degrees (90, 180 or 360) in ``nt`` zones (i: r,
+    j: theta, k: z). Faces: outer, bottom, top, for a part sector the symmetry planes ysym
+    (theta = 0, the plane y = 0) and sym2 (theta = angle: the plane x = 0 at 90 degrees, y = 0
+    at 180), and without ``square`` inner. The full circle glues its seam.
+
+    ``square`` None: rs[0] > 0 is the radius of a hole along the axis. ``square`` = s (m):
+    the axis is filled, FLAC's way, by a square block of half-width s in each quarter
+    (nt / (2 angle / 90) zones a side, so nt must be a multiple of 2 angle / 90), blended from
+    the squares' edges to the circle rs[0] (which must lie beyond their corners, rs[0] >
+    1.2 sqrt(2) s) in zone layers about as thick as the circle's zones are wide. Without it
+    the zones beside a thin hole are thin slivers, and the stable step is theirs."""
     rs, zs = _check_coords("rs", rs), _check_coords("zs", zs)
     if rs[0] <= 0:
         raise InputError("sector_grid: rs[0] must be > 0 (the axis itself is a degenerate edge).")
@@ -313,30 +350,108 @@ def sector_grid(rs, zs, angle=90.0, nt=8):
         raise InputError(
             "sector_grid: the full circle needs an even 'nt' (zone colours across the seam)."
         )
+    quarters = int(angle // 90)
+    n = nt // (2 * quarters)
+    if square is not None:
+        square = float(square)
+        if nt % (2 * quarters):
+            raise InputError(
+                f"sector_grid: with 'square', nt must be a multiple of {2 * quarters} "
+                f"(two square edges a quarter), got {nt}."
+            )
+        if not 0.0 < 1.2 * math.sqrt(2.0) * square < rs[0]:
+            raise InputError(
+                f"sector_grid: 'square' must be > 0 with its corners well inside rs[0] "
+                f"(square < rs[0] / (1.2 sqrt 2) = {rs[0] / (1.2 * math.sqrt(2.0)):.4g} m), "
+                f"got {square:.4g} m."
+            )
     ts = np.linspace(0.0, np.radians(angle), nt + 1)
-    Z, T, R = np.meshgrid(zs, ts, rs, indexing="ij")
-    x = np.c_[(R * np.cos(T)).ravel(), (R * np.sin(T)).ravel(), Z.ravel()]
+    # the ring's radial layers: (weight of the squares' edges, radius of the circle) each
+    if square is None:
+        n_blend = 0
+    else:
+        # layers about as thick as the circle's zones are wide
+        n_blend = max(1, int(round((rs[0] - 1.2 * square) / (rs[0] * (ts[1] - ts[0])))))
+    layers = [(1.0 - i / n_blend, rs[0]) for i in range(n_blend)] + [(0.0, r) for r in rs]
+    circle = np.c_[np.cos(ts), np.sin(ts)]
+    if square is not None:
+        edge = np.linspace(0.0, square, n + 1)
+        quarter = np.r_[
+            np.c_[np.full(n + 1, square), edge], np.c_[edge[::-1], np.full(n + 1, square)][1:]
+        ]
+        inner = np.concatenate(
+            [_quarter_turn(quarter, k)[(1 if k else 0) :] for k in range(quarters)]
+        )
+    else:
+        inner = np.zeros_like(circle)
+    ring = np.stack([w * inner + (1.0 - w) * r * circle for w, r in layers])  # (i, j, 2)
+    nk = zs.size
+    x = np.empty((nk, nt + 1, len(layers), 3))
+    x[..., :2] = np.transpose(ring, (1, 0, 2))[None]
+    x[..., 2] = zs[:, None, None]
+    x = x.reshape(-1, 3)
     if full:  # the seam's nodes exactly where the first ones are, so they are merged
-        x[np.isclose(T.ravel(), 2 * np.pi)] = x[np.isclose(T.ravel(), 0.0)]
+        seam = np.tile(np.arange(nt + 1) == nt, (nk, 1))[:, :, None].repeat(len(layers), 2)
+        start = np.tile(np.arange(nt + 1) == 0, (nk, 1))[:, :, None].repeat(len(layers), 2)
+        x[seam.ravel()] = x[start.ravel()]
 
-    def param(p):
-        r = np.hypot(p[:, 0], p[:, 1])
+    def theta(p):
         t = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
         if not full:  # points a hair below theta = 0 belong at the start, not the end
             t = np.where(t > np.radians(0.5 * (angle + 360.0)), t - 2 * np.pi, t)
+        return t
+
+    def param(p):
+        r, t = np.hypot(p[:, 0], p[:, 1]), theta(p)
         out = np.empty_like(p)
-        for a_, (c, v) in enumerate(((rs, r), (ts, t), (zs, p[:, 2]))):
-            k = np.clip(np.searchsorted(c, v) - 1, 0, c.size - 2)
-            out[:, a_] = k + (v - c[k]) / (c[k + 1] - c[k])
+        k = np.clip(np.searchsorted(ts, t) - 1, 0, nt - 1)
+        out[:, 1] = k + (t - ts[k]) / (ts[k + 1] - ts[k])
+        k = np.clip(np.searchsorted(zs, p[:, 2]) - 1, 0, zs.size - 2)
+        out[:, 2] = k + (p[:, 2] - zs[k]) / (zs[k + 1] - zs[k])
+        k = np.clip(np.searchsorted(rs, r) - 1, 0, rs.size - 2)
+        out[:, 0] = n_blend + k + (r - rs[k]) / (rs[k + 1] - rs[k])
+        if square is not None:  # between the squares' edges and rs[0]: by the blend
+            tq = np.mod(t, np.pi / 2)
+            r_edge = square / np.maximum(np.cos(tq), np.sin(tq))
+            blend = np.clip((r - r_edge) / (rs[0] - r_edge), -1.0, None) * n_blend
+            out[:, 0] = np.where(r < rs[0], blend, out[:, 0])
         return out
 
-    aliases = {"inner": "i0", "outer": "i1", "bottom": "k0", "top": "k1"}
+    aliases = {"outer": "i1", "bottom": "k0", "top": "k1"}
+    if square is None:
+        aliases["inner"] = "i0"
     if not full:
         aliases.update({"ysym": "j0", "sym2": "j1"})
-    grid = Grid(x, (rs.size - 1, nt, zs.size - 1), aliases, param)
-    if not full:
+    grid = Grid(x, (len(layers) - 1, nt, zs.size - 1), aliases, param)
+    if square is None and not full:
         return grid
-    return MultiBlockGrid([grid], {k: [(0, v)] for k, v in aliases.items()})
+    blocks, faces = [grid], {name: [(0, face)] for name, face in aliases.items()}
+    if square is not None:
+        for q in range(quarters):
+            blocks.append(_axis_square(square, n, zs, q))
+        for name in ("bottom", "top"):
+            faces[name] += [(q + 1, aliases[name]) for q in range(quarters)]
+        if not full:
+            faces["ysym"].append((1, "j0"))
+            faces["sym2"].append((quarters, "i0"))
+    return MultiBlockGrid(blocks, faces)
+
+
+def _axis_square(s, n, zs, q):
+    """The square block [0, s]^2 (n x n zones) of quarter q (turned by q quarter turns), over
+    the heights zs: its faces j0 and i0 lie on the rays theta = 90 q and 90 (q + 1) degrees."""
+    e = np.linspace(0.0, s, n + 1)
+    Z, B, A = np.meshgrid(zs, e, e, indexing="ij")
+    xy = _quarter_turn(np.stack([A.ravel(), B.ravel()], axis=-1), q)
+    x = np.c_[xy, Z.ravel()]
+
+    def param(p):
+        a = _quarter_turn(p[:, :2], -q % 4) / s * n
+        k = np.clip(np.searchsorted(zs, p[:, 2]) - 1, 0, zs.size - 2)
+        kz = k + (p[:, 2] - zs[k]) / (zs[k + 1] - zs[k])
+        return np.c_[a, kz]
+
+    return Grid(x, (n, n, zs.size - 1), {"bottom": "k0", "top": "k1"}, param)
 
 
 def sphere_shell_grid(a, b, nr, nt, ratio=1.0):

@@ -271,11 +271,14 @@ def far_field(scene, backend, E, nu, comm):
         bcs = chamber_bcs(scene.sector, "base", scene.outer)
         cont = FEMContinuum(md, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping)
     elif backend == "fdm":
-        n_core = max(2, int(math.ceil(rc / h)))
+        # the axis filled by a square block a quarter (no hole: the thin slivers beside a
+        # hole would set the grid's stable step), its zones at most h / 2 wide, blended out
+        # to rc
+        quarters = int(scene.sector // 90)
+        n = max(1, int(math.ceil(math.pi * R / (4.0 * h))))  # square zones a side
         rs = np.concatenate(
             [
-                np.linspace(0.05 * rc, rc, n_core + 1),
-                [R],
+                [rc, R],
                 graded(R, Rc, max(4, int(math.ceil(math.log(Rc / R) / math.log(1.3)))), 1.3)[1:],
             ]
         )
@@ -284,8 +287,8 @@ def far_field(scene, backend, E, nu, comm):
             0.0, zb - t, max(3, int(math.ceil(math.log(Hc / H) / math.log(1.3)))), 1.0 / 1.3
         )
         zs = np.concatenate([below, [zb], np.linspace(zb, Hc, nzc + 1)[1:]])
-        nt = max(2, 2 * int(math.ceil(scene.sector / 360.0 * 2 * math.pi * R / h / 2)))
-        grid = sector_grid(rs, zs, scene.sector, nt)
+        square = min(0.5 * n * h, 0.55 * rc)
+        grid = sector_grid(rs, zs, scene.sector, 2 * quarters * n, square=square)
         bcs = chamber_bcs(scene.sector, "bottom", scene.outer)
         cont = FDMContinuum(
             grid, E, nu, rho=rho, bcs=bcs, mode="dynamic", damping=damping, comm=comm
