@@ -103,7 +103,7 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
     before = run.sim.steps
     timers = run.sim.timers  # (on one rank the coupling books into the DEM's timer)
     # first to the record after the ramp (the pile speeds up over its first scene.ramp D of
-    # travel, a continuum step per call), then on: the part past it is what a deep run is made of
+    # travel), then on: the part past it is what a deep run is made of
     ramp = int(math.ceil(2.0 * scene.ramp * scene.diameter / (scene.velocity * run.sim.dt)))
     run.run(records=200, max_steps=min(ramp, steps))
     t_ramp, at_ramp = run.t_jack, run.sim.steps
@@ -204,10 +204,11 @@ def probe():
     return float(np.median(rates)), sim.p.n, sim.dt
 
 
-def warm(backend):
-    """The compiled kernels the jacking calls first (the coupled loop and the far field's step:
-    the rock's build steps the DEM alone), loaded in a smoke pile of the same law and threads,
-    so that no run's jacking pays for a first call's load from the cache (or its compile)."""
+def warm(backend, hold_shell=False):
+    """The compiled kernels the jacking calls first (the coupled loop and the far field's step,
+    or the DEM's ramp loop: the rock's build steps the DEM alone), loaded in a smoke pile of
+    the same law and threads, so that no run's jacking pays for a first call's load from the
+    cache (or its compile)."""
     run = PileRun(
         PileScene(**SMOKE),
         backend=backend,
@@ -215,11 +216,14 @@ def warm(backend):
         cache_dir=args.samples,
         log=lambda *a, **k: None,
     )
+    if hold_shell:
+        run.cp = run.cont = None
     run.run(records=200, max_steps=300)
 
 
 for backend in ("fem", "fdm"):
     warm(backend)
+warm("fem", hold_shell=True)
 t0 = time.perf_counter()
 rows = [
     jack("fem"),
@@ -232,8 +236,8 @@ case.print(f"box deck: {deck_grains} grains, {deck_rate:.3e} particle-steps/s")
 probe_rate, probe_grains, probe_dt = probe()
 by = {r["run"]: r for r in rows}
 coupled_over_alone = by["fem"]["particle_steps_per_s"] / by["dem-alone"]["particle_steps_per_s"]
-# (a deep run is almost all past the ramp, where the DEM alone takes a Python call a step:
-# the paper scene's coupled cost comes from the two rates past it, where both have them)
+# (a deep run is almost all past the ramp: the paper scene's coupled cost comes from the two
+# rates past it)
 past = [by[k]["past_ramp"]["particle_steps_per_s"] for k in ("fem", "dem-alone")]
 past_over_alone = past[0] / past[1] if all(past) else coupled_over_alone
 D = PileScene.diameter

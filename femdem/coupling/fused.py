@@ -20,6 +20,7 @@ from numba import njit
 
 from ..dem import stepper as ST
 from ..dem.binding import bind, unbound
+from ..dem.ramped import R_DIR, R_SPEED, R_WALL, ramp_speed
 from ..dem.stepper import cycles
 
 # the state a call leaves for the next (int64): continuum steps to take in all, taken,
@@ -39,13 +40,6 @@ DEM_ARGS = ST.ADVANCE_ARGS
 _WV, _X, _V, _F, _F_EXT, _SCAL, _CLOCK = (
     DEM_ARGS.index(name) for name in ("wvel", "x", "v", "f", "fext", "scal", "clock")
 )
-if len(DEM_ARGS) != 46:
-    raise ImportError(
-        f"coupling.fused passes the DEM stepping's 46 arguments by index; it now has "
-        f"{len(DEM_ARGS)}: update _layer_run's call of adv"
-    )
-# a ramp's row (walls.SpeedRamp.row): wall, direction (3), speed, t0, duration
-R_WALL, R_DIR, R_SPEED, R_T0, R_DURATION = 0, 1, 4, 5, 6
 
 
 @njit(cache=True)
@@ -114,15 +108,6 @@ def _shell_forces(f, f_ext, rows, mass, gravity, f0, out):
         i = rows[s]
         for a in range(3):
             out[s, a] = ((f[i, a] - mass[s] * gravity[a]) - f_ext[i, a]) - f0[s, a]
-
-
-@njit(cache=True)
-def _ramp_speed(ramp, t):
-    # walls.SpeedRamp.speed_at, term for term
-    speed, duration = ramp[R_SPEED], ramp[R_DURATION]
-    elapsed = t - ramp[R_T0]
-    v = speed * min(1.0, elapsed / duration) if duration > 0 else speed
-    return max(v, 0.01 * speed) if elapsed == 0 else v
 
 
 def _layer_run(
@@ -204,55 +189,7 @@ def _layer_run(
                 m = min(m, limit - taken)
                 if m <= 0:
                     break
-            done, status = adv(
-                m,
-                dem[0],
-                dem[1],
-                dem[2],
-                dem[3],
-                dem[4],
-                dem[5],
-                dem[6],
-                dem[7],
-                dem[8],
-                dem[9],
-                dem[10],
-                dem[11],
-                dem[12],
-                dem[13],
-                dem[14],
-                dem[15],
-                dem[16],
-                dem[17],
-                dem[18],
-                dem[19],
-                dem[20],
-                dem[21],
-                dem[22],
-                dem[23],
-                dem[24],
-                dem[25],
-                dem[26],
-                dem[27],
-                dem[28],
-                dem[29],
-                dem[30],
-                dem[31],
-                dem[32],
-                dem[33],
-                dem[34],
-                dem[35],
-                dem[36],
-                dem[37],
-                dem[38],
-                dem[39],
-                dem[40],
-                dem[41],
-                dem[42],
-                dem[43],
-                dem[44],
-                dem[45],
-            )
+            done, status = adv(m, dem)
             taken += done
             state[LEFT] -= done
             # (the extras are booked with a call's first step: none are left for the next)
@@ -271,7 +208,7 @@ def _layer_run(
             sums[TIME] += ndt
             if state[RAMPING] and state[TAKEN] < state[TOTAL]:
                 # the next step at its own speed, from its own first DEM step
-                speed = _ramp_speed(ramp, clock[0])
+                speed = ramp_speed(ramp, clock[0])
                 w = int(ramp[R_WALL])
                 for a in range(3):
                     wv[w, a] = speed * ramp[R_DIR + a]
@@ -288,4 +225,4 @@ adv = cstep = unbound
 def layer_run_function(advance, step_kernel):
     """``_layer_run`` bound to a DEM stepping function and a continuum's compiled step
     (cached on disk, one per pair)."""
-    return bind(_layer_run, "serial", adv=advance, cstep=step_kernel)
+    return bind(_layer_run, "serial", adv=ST.advance_tuple_function(advance), cstep=step_kernel)

@@ -21,6 +21,7 @@ from ..numba_setup import configure, ensure_configured
 from ..timing import Timer
 from . import eigen_step as EIG
 from . import kernels as K
+from . import ramped
 from . import stepper as ST
 from .domain import SerialDomain
 from .fixes import Fix
@@ -870,9 +871,9 @@ class Simulation:
         return lam * (1.0 + margin)
 
     # ------------------------------------------------------------------ stepping
-    def step(self, n=1):
-        """Advance ``n`` time steps (``run(n)``); returns the steps taken."""
-        self.run(n)
+    def step(self, n=1, ramp=None):
+        """Advance ``n`` time steps (``run(n, ramp=ramp)``); returns the steps taken."""
+        self.run(n, ramp=ramp)
         return int(n)
 
     def pair_forces(self, dt, into=None):
@@ -947,10 +948,12 @@ class Simulation:
         self.inv_i[rows] = 0.0
         self._spins_changed()
 
-    def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM"):
+    def run(self, nsteps, callback=None, every=0, progress=False, desc="DEM", ramp=None):
         """Run ``nsteps`` steps; ``callback(sim)`` every ``every`` steps; optional progress bar.
         The steps run in compiled code and come back to Python only for a list rebuild, a bond
-        that broke, a callback, the progress bar or the end."""
+        that broke, a callback, the progress bar or the end. ``ramp``: a ``walls.SpeedRamp``
+        whose wall takes, at each step, the speed the ramp gives at that step's start (as if
+        ``ramp.apply(sim.time)`` were called before each step; in compiled code)."""
         bar = None
         if progress:
             from ..io.progress import progress_bar
@@ -963,7 +966,7 @@ class Simulation:
                 chunk = min(chunk, every - self.steps % every)
             if bar is not None:
                 chunk = min(chunk, max(1, int(nsteps) // 200))
-            k = self._advance(chunk)
+            k = self._advance(chunk) if ramp is None else self._advance_ramped(chunk, ramp)
             left -= k
             if bar is not None:
                 bar.update(k)
@@ -1034,6 +1037,23 @@ class Simulation:
         call = self.compiled_call(nsteps)
         t0 = time.perf_counter()
         k, status = call.fn(call.nsteps, *call.args)
+        return self.after_compiled_call(call, k, status, time.perf_counter() - t0)
+
+    def _advance_ramped(self, nsteps, ramp):
+        """``_advance`` with the wall of ``ramp`` (a SpeedRamp) at the ramp's speed at the start
+        of each step: while it ramps, the steps one by one in one compiled loop
+        (``ramped.ramped_run_function``; one call a step where a fix needs Python after every
+        step or the scene is spread), then as ``_advance``. Returns the steps taken."""
+        if not ramp.apply(self.time):
+            return self._advance(nsteps)
+        if self.between_steps() or self.domain.spread:
+            return self._advance(1)
+        call = self.compiled_call(nsteps)
+        out = np.zeros(ramped.N_OUT, np.int64)
+        fn = ramped.ramped_run_function(call.fn)
+        t0 = time.perf_counter()
+        fn(call.nsteps, call.args, ramp.row(self.walls), out)
+        k, status = int(out[ramped.TAKEN]), int(out[ramped.STATUS])
         return self.after_compiled_call(call, k, status, time.perf_counter() - t0)
 
     def compiled_call(self, nsteps):

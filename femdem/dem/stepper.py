@@ -449,3 +449,72 @@ def _advance(
 # the stepping's arguments after nsteps, by name, in their order (what a caller that calls it
 # from its own compiled loop indexes: femdem.coupling.fused)
 ADVANCE_ARGS = tuple(inspect.signature(_advance).parameters)[1:]
+
+
+def _advance_tuple(nsteps, dem):
+    """The stepping ``adv`` with its arguments after nsteps in one tuple ``dem`` (the one
+    place that spells out their count)."""
+    return adv(
+        nsteps,
+        dem[0],
+        dem[1],
+        dem[2],
+        dem[3],
+        dem[4],
+        dem[5],
+        dem[6],
+        dem[7],
+        dem[8],
+        dem[9],
+        dem[10],
+        dem[11],
+        dem[12],
+        dem[13],
+        dem[14],
+        dem[15],
+        dem[16],
+        dem[17],
+        dem[18],
+        dem[19],
+        dem[20],
+        dem[21],
+        dem[22],
+        dem[23],
+        dem[24],
+        dem[25],
+        dem[26],
+        dem[27],
+        dem[28],
+        dem[29],
+        dem[30],
+        dem[31],
+        dem[32],
+        dem[33],
+        dem[34],
+        dem[35],
+        dem[36],
+        dem[37],
+        dem[38],
+        dem[39],
+        dem[40],
+        dem[41],
+        dem[42],
+        dem[43],
+        dem[44],
+        dem[45],
+    )
+
+
+if len(ADVANCE_ARGS) != 46:
+    raise ImportError(
+        f"stepper: _advance_tuple passes the stepping's 46 arguments by index; it now has "
+        f"{len(ADVANCE_ARGS)}: update its call of adv"
+    )
+adv = unbound
+
+
+def advance_tuple_function(advance):
+    """``_advance_tuple`` bound to a stepping function (``advance_function``), for the
+    compiled loops that call the stepping from their own (femdem.coupling.fused,
+    femdem.dem.ramped)."""
+    return bind(_advance_tuple, "serial", adv=advance)

@@ -459,14 +459,15 @@ class PileRun:
         # other ranks only take part in the collectives)
         model = self.cp if self.cp is not None else self.sim if self.dem_here else None
 
-        # the pile speeds up from rest over its first sc.ramp D of travel: a coupling on one
-        # rank takes the ramp's steps itself, anything else one continuum (or DEM) step a call
+        # the pile speeds up from rest over its first sc.ramp D of travel: on one rank the
+        # coupling or the DEM takes the ramp's steps itself, spread one continuum (or DEM) step
+        # a call
         ramp = (
             SpeedRamp(self.pile, (0.0, 0.0, -1.0), sc.velocity, self.t_jack0, t_ramp)
             if self.dem_here
             else None
         )
-        ramps_itself = self.cp is not None and self.comm.size == 1
+        ramps_itself = self.comm.size == 1
 
         def advance(k):
             m = 1
@@ -484,7 +485,7 @@ class PileRun:
                     ramp=ramp if ramping and ramps_itself else None,
                 )
             elif model is not None:
-                m = model.step(m)
+                m = model.step(m, ramp=ramp if ramping and ramps_itself else None)
             # (from rank 0: the ranks without DEM keep the same count)
             outgrown = self._from_root(lambda: self.sim.outgrown)
             if outgrown:
