@@ -151,6 +151,14 @@ P.add_argument(
 )
 P.add_argument("--seed", type=count(0), default=0)
 P.add_argument(
+    "--nudge",
+    type=count(0, 1000),
+    default=0,
+    help="move every grain's coordinates this many ulps up once the rock is consolidated: a "
+    "roundoff twin of the same --seed, whose spread against the run without it is the noise "
+    "floor (default 0)",
+)
+P.add_argument(
     "--spread-dem",
     action="store_true",
     help="consolidate the rock on rank 0, then jack with the DEM spread over all the ranks",
@@ -334,6 +342,7 @@ def jack(backend, tag):
         log=case.print,
         resume=saved,
         spread_dem=args.spread_dem,
+        nudge=args.nudge,
     )
     hist = History(os.path.join(out, "history.csv")) if case.rank == 0 else None
     frames = ParticleSeries(out) if case.rank == 0 else None
@@ -403,6 +412,8 @@ def jack(backend, tag):
         "scene": {**dataclasses.asdict(scene), "grade": scene.grade_summary()},
         "d50_m": scene.d50,
         "rock_elastic": run.elastic,
+        # (True: resumed from a checkpoint that did not keep them, so measured again)
+        "rock_elastic_remeasured": run.elastic_remeasured,
         **run.info,
         "ranks": comm.size,
         "layout": "rank0" if alone else "split",

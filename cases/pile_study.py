@@ -17,7 +17,9 @@ Writes <store>/study.md (the table), study.png (error against wall time: the pil
 speed-against-error figure), curves.png (the curves with their seed bands) and, under --out,
 summary.json and study.csv. The configurations, in the order a partial study is still worth
 reading: the reference (S = 1, 3 D zone, quarter sector, FEM, layer: the paper preset), the
-graded zones 1 -> 2 and 1 -> 3 (--grade), uniform S = 1.5 and S = 2, the graded zone 4 D wide
+graded zones 1 -> 2 and 1 -> 3 (--grade), uniform S = 1.5 and S = 2, S = 2's roundoff twin
+(--nudge 1: every grain moved one ulp once consolidated; its difference from S = 2 on the same
+seed is the noise floor, which the table states first), the graded zone 4 D wide
 and in a half sector, the pile contact modulus 10 GPa, the rate halved, the FDM far field, the
 bridging handshake, and coupled against all-DEM at S = 2 to 3 D (one cases/pile.py --all-dem run
 making both on one sample: its error is the coupled run's against the all-DEM one's, over its
@@ -77,6 +79,10 @@ CONFIGS = {
     ),
     "scale-1.5": (["--preset", "paper", "--scale", "1.5"], "uniform S = 1.5"),
     "scale-2": (["--preset", "paper", "--scale", "2"], "uniform S = 2"),
+    "scale-2-twin": (
+        ["--preset", "paper", "--scale", "2", "--nudge", "1"],
+        "uniform S = 2, every grain moved one ulp once consolidated: scale-2's roundoff twin",
+    ),
     "graded-R4": (
         ["--preset", "paper", "--grade", "1:2", "--dem-radius", "4"],
         "graded zone of radius 3 -> 4 D",
@@ -110,6 +116,9 @@ SMOKE_CONFIGS = {
 # run's (the coupled one) against its second's on the same sample, over its own depth, not
 # against the reference; (the runs' folders under the run's --out, their labels in its summary)
 PAIRED = {"all-dem": (("fem", "fem"), ("all_dem", "all-DEM"))}
+# a roundoff twin (--nudge): its error is against its partner on the same seeds, and that is the
+# noise floor (the spread of runs that differ only in roundoff), not a numerical choice's error
+TWINS = {"scale-2-twin": "scale-2"}
 
 case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument(
@@ -371,6 +380,46 @@ def mean_over(z, F, lo, hi):
     return mean_over_depth(z, F, lo, hi) if hi > lo else None
 
 
+def twin_against(partner, rs, lo, hi):
+    """A roundoff twin's runs ``rs`` against its partner's stored runs of the same seeds: the
+    partner's mean force over lo..hi D and its wall time and work as the row's "against", and
+    the noise floor itself: per seed, the relative difference of the mean force over lo..hi D
+    and of each 0.5 D window's (an empty dict when the partner has none of these seeds)."""
+    pairs = []
+    for r in rs:
+        folder = stored(partner, r["seed"])
+        if os.path.exists(os.path.join(folder, "summary.json")):
+            pairs.append((r, load(folder, partner)))
+    if not pairs:
+        return {}
+    per_seed = []
+    for r, (_, z, F, _) in pairs:
+        top = min(float(r["z"].max()), float(z.max()))
+        bins = np.arange(0.0, top - 1e-9, BIN)
+        windows = {
+            f"{a:g}-{a + BIN:g}": mean_over(r["z"], r["F"], a, a + BIN) / m - 1.0
+            for a in bins
+            if (m := mean_over(z, F, a, a + BIN))
+        }
+        per_seed.append(
+            {
+                "seed": r["seed"],
+                "mean_difference": mean_over(r["z"], r["F"], lo, hi) / mean_over(z, F, lo, hi)
+                - 1.0,
+                "window_differences": windows,
+            }
+        )
+    return {
+        "against": partner,
+        "against_mean_force_N": float(
+            np.mean([mean_over(z, F, lo, hi) for _, (_, z, F, _) in pairs])
+        ),
+        "against_wall_s": float(np.mean([sm["wall_s"] for _, (sm, *_) in pairs])),
+        "against_particle_steps": mean_or_none([work(sm) for _, (sm, *_) in pairs]),
+        "noise_floor": per_seed,
+    }
+
+
 if case.rank == 0 and args.stash:
     kept = {(n, s): stash(n, s) for n in names for s in seeds}
     for (n, s), size in kept.items():
@@ -470,11 +519,21 @@ if case.rank == 0 and not args.stash:
                 "pooled": pooled_cavity([r["summary"] for r in deep]),
             }
 
+        if name in TWINS:  # against its partner's stored runs on the same seeds
+            rows[-1].update(twin_against(TWINS[name], rs, wa, wb))
+
     def ratio(a, b):
         return a / b if a is not None and b else None
 
     ref = next((r for r in rows if r["config"] == "reference"), None)
     for r in rows:
+        if r["config"] in TWINS:  # (the same work as its partner: no speed-up to tell)
+            r["error"] = (
+                r["mean_force_N"] / r["against_mean_force_N"] - 1.0 if "against" in r else None
+            )
+            r.setdefault("against", TWINS[r["config"]] + " (not stored)")
+            r["speed_up"] = r["work_ratio"] = None
+            continue
         if "against" in r:
             r["error"] = r["mean_force_N"] / r["against_mean_force_N"] - 1.0
             r["speed_up"] = r["against_wall_s"] / r["wall_s"]
@@ -485,6 +544,29 @@ if case.rank == 0 and not args.stash:
         r["speed_up"] = (ref["wall_s"] / r["wall_s"]) if ref else None
         r["work_ratio"] = ratio(ref["particle_steps"], r["particle_steps"]) if ref else None
     scatter = (ref["sd_N"] / ref["mean_force_N"]) if ref and ref["sd_N"] else None
+    noise = [(r, n) for r in rows for n in r.get("noise_floor", [])]
+    floor = max(abs(n["mean_difference"]) for _, n in noise) if noise else None
+    noise_text = (
+        "The noise floor, from roundoff twins (every grain moved one ulp once consolidated, "
+        "`cases/pile.py --nudge 1`, against the run without): "
+        + "; ".join(
+            f"{r['against']} seed {n['seed']}: the mean force over {lo:g}-{hi:g} D differs by "
+            f"{100 * n['mean_difference']:+.1f} %, its 0.5 D windows by up to "
+            f"{100 * max(abs(v) for v in w.values()):.1f} % (median "
+            f"{100 * float(np.median(np.abs(list(w.values())))):.1f} %)"
+            + (
+                f", beside {r['against']}'s seed scatter (SD / mean) of "
+                f"{100 * p['sd_N'] / p['mean_force_N']:.1f} %"
+                if (p := next((q for q in rows if q["config"] == r["against"]), None)) and p["sd_N"]
+                else ""
+            )
+            for r, n in noise
+            if (w := n["window_differences"])
+        )
+        + ". A difference below the floor cannot be told from roundoff."
+        if noise
+        else "The noise floor: no roundoff twin stored yet (`scale-2-twin`)."
+    )
     # the table
     lines = [
         "# The pile study: speed against error",
@@ -506,6 +588,8 @@ if case.rank == 0 and not args.stash:
         "error below it cannot be told from noise. A configuration of two runs on one sample "
         "(coupled against all-DEM) is compared with its own second run over its own depths "
         "(the window column), and its speed-up is its second run's wall time over its first's.",
+        "",
+        noise_text,
         "",
         "| configuration | what changes | seeds | window, D | mean force, N | SD, N | error | "
         "against | wall, s | speed-up | particle-steps | cheaper by work |",
@@ -592,11 +676,14 @@ if case.rank == 0 and not args.stash:
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for r in rows:
-        if r["error"] is not None:
+        if r["error"] is not None and r["config"] not in TWINS:
             ax.plot(r["wall_s"], 100 * abs(r["error"]), "o")
             ax.annotate(r["config"], (r["wall_s"], 100 * abs(r["error"])), fontsize=7)
     if scatter is not None:
         ax.axhline(100 * scatter, color="k", ls="--", lw=1, label="reference's seed scatter")
+    if floor is not None:
+        ax.axhline(100 * floor, color="r", ls=":", lw=1, label="noise floor (roundoff twins)")
+    if scatter is not None or floor is not None:
         ax.legend()
     ax.set_xlabel("wall time of one run [s]")
     ax.set_ylabel(f"|error| of the mean force over {lo:g}-{hi:g} D [%]")
@@ -646,6 +733,7 @@ if case.rank == 0 and not args.stash:
             "configs": rows,
             "window_D": [lo, hi],
             "reference_scatter": scatter,
+            "noise_floor": floor,
             "seeds": seeds,
             "smoke": args.smoke,
             "store": args.store,

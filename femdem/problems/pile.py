@@ -140,6 +140,11 @@ class PileRun:
     again, the far field, coupling and pile are set up as that run set them up, and the run's
     DEM, continuum, coupling and history continue from where it was saved (bit for bit on the
     same number of ranks and threads).
+
+    ``nudge``: move every grain's coordinates this many floating-point steps up (ulps, towards
+    +inf) once the rock is consolidated, before the far field and the pile see it: a roundoff
+    twin of the same sample, whose spread against the run without it is the pile's noise floor
+    (a checkpoint keeps the nudged rock, so a resumed run must give the same ``nudge``).
     """
 
     def __init__(
@@ -152,6 +157,7 @@ class PileRun:
         log=print,
         resume=None,
         spread_dem=False,
+        nudge=0,
     ):
         if comm is None:
             raise InputError(
@@ -172,7 +178,17 @@ class PileRun:
         self.cache_dir = cache_dir = samples_dir(cache_dir)
         self.calibration = Calibration(scene, cache_dir)
         self.elastic = None
-        if backend is not None and scene.far_E > 0:
+        # a resumed run keeps the far field it began with: measured again on another machine or
+        # femdem, the rock's E can come out another (the calibration cube is a chaotic sample)
+        kept = self._from_root(lambda: resume.get("elastic") if resume is not None else None)
+        self.elastic_remeasured = backend is not None and resuming and kept is None
+        if backend is not None and kept is not None:
+            self.elastic = kept
+            self.log(
+                f"pile: far field E = {kept['E'] / 1e6:.1f} MPa, nu = {kept['nu']:.3f} (as the "
+                "checkpointed run began)"
+            )
+        elif backend is not None and scene.far_E > 0:
             self.elastic = self.calibration.far_field()
             self.log(
                 f"pile: far field E = {scene.far_E / 1e6:.1f} MPa, nu = {scene.far_nu:.3f} (given)"
@@ -185,6 +201,13 @@ class PileRun:
                 f"{self.elastic['grains']}-grain cube: "
                 f"E {', '.join(f'{x / 1e6:.0f}' for x in self.elastic['E_per_axis'])} MPa)"
             )
+            if self.elastic_remeasured:
+                self.log(
+                    "pile: warning: the checkpoint does not keep the far field's E and nu (it "
+                    "was saved by a femdem before 2026-12-25): they were measured again, and "
+                    "on another machine or femdem the measure can differ from the one the run "
+                    "began with"
+                )
         self.rock = None
         self._rock0 = None
         self._z_top = Hc  # the rock's initial top (Rock's z_top)
@@ -197,6 +220,9 @@ class PileRun:
             zone = (R, H) if backend is not None else (Rc, Hc)
             self.rock = Rock(scene, zone[0], zone[1], z_top=Hc, cache_dir=cache_dir)
             steps = self.rock.consolidate()
+            x = self.rock.sim.p.x
+            for _ in range(nudge):
+                np.nextafter(x, np.inf, out=x)
             # the consolidated rock as the coupling and the pile find it, for a restart
             self._rock0 = pickle.dumps(self.rock, protocol=5)
             info = {
@@ -206,6 +232,7 @@ class PileRun:
                 "porosity_box": float(self.rock.box_porosity),
                 "porosity_zone": float(self.rock.porosity),
                 "lateral_stress_Pa": float(self.rock.lateral_stress),
+                "nudge_ulps": int(nudge),
             }
             if scene.graded:  # how many grains of each size class the grade made
                 ls = self.rock.sim.p.length_scale
@@ -215,6 +242,11 @@ class PileRun:
                     "coarse": int(np.sum(ls == scene.grade_ratio)),
                 }
         self.info = self.comm.bcast(info, root=0)
+        if self.info.get("nudge_ulps", 0) != nudge:  # (every rank: a resumed run's rock)
+            raise InputError(
+                f"PileRun: nudge={nudge} (--nudge), but the checkpoint's rock was nudged by "
+                f"{self.info.get('nudge_ulps', 0)} ulps: resume with that, or start afresh."
+            )
         self.log(
             f"pile: DEM zone {self.info['grains']} grains, {self.info['bonds']} bonds, porosity "
             f"{self.info['porosity_zone']:.3f} (box sample {self.info['porosity_box']:.3f}), "
@@ -319,6 +351,7 @@ class PileRun:
                 "handshake": self.handshake,
                 "rock0": self._rock0,
                 "info": self.info,
+                "elastic": self.elastic,
                 **dem,
                 **self.recorder.state(),
                 "k": self._k,

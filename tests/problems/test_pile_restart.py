@@ -130,3 +130,51 @@ def test_an_outgrown_step_stops_with_a_checkpoint_and_resumes_with_new_steps(mon
     assert again.sim.steps > stopped and len(again.rows) > len(saved["rows"])
     # (measured 4.4e-4; 1.9e-4 straight at this depth)
     assert abs(again.energy()["relative"]) < 1e-3
+
+
+def test_a_resumed_run_keeps_the_far_field_it_began_with(monkeypatch):
+    """The checkpoint's E and nu, not a new measure (which another machine or femdem can make
+    another); a checkpoint saved before it kept them is measured again, with a warning."""
+    from femdem.problems.calibration import Calibration
+
+    scene = PileScene(**SMOKE)
+    run = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet)
+    run.run(records=200, max_steps=600)
+    saved = run.state()
+    assert saved["elastic"] == run.elastic and not run.elastic_remeasured
+    began = {**saved["elastic"], "E": 1.25 * saved["elastic"]["E"]}
+    measured = Calibration.far_field
+
+    def refuse(self):
+        raise AssertionError("measured again")
+
+    monkeypatch.setattr(Calibration, "far_field", refuse)
+    again = PileRun(
+        scene,
+        backend="fdm",
+        comm=MPI.COMM_SELF,
+        log=quiet,
+        resume={**pickle.loads(pickle.dumps(saved)), "elastic": began},
+    )
+    assert again.elastic == began and not again.elastic_remeasured
+    monkeypatch.setattr(Calibration, "far_field", measured)
+    old = {k: v for k, v in pickle.loads(pickle.dumps(saved)).items() if k != "elastic"}
+    said = []
+    older = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=said.append, resume=old)
+    assert older.elastic_remeasured and older.elastic == run.elastic
+    assert any("does not keep the far field's E" in m for m in said)
+
+
+def test_a_nudged_rock_differs_by_one_ulp_and_resumes_only_nudged():
+    """--nudge: the consolidated rock's coordinates one floating-point step up each, nothing
+    else; a checkpoint of a nudged run refuses another nudge by name."""
+    scene = PileScene(**SMOKE)
+    plain = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet)
+    nudged = PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, nudge=1)
+    x0 = pickle.loads(plain._rock0).sim.p.x
+    x1 = pickle.loads(nudged._rock0).sim.p.x
+    assert np.array_equal(x1, np.nextafter(x0, np.inf)) and not np.array_equal(x1, x0)
+    assert nudged.info["nudge_ulps"] == 1 and plain.info["nudge_ulps"] == 0
+    saved = pickle.loads(pickle.dumps(nudged.state()))
+    with pytest.raises(InputError, match=r"nudge=0 \(--nudge\).*nudged by 1 ulps"):
+        PileRun(scene, backend="fdm", comm=MPI.COMM_SELF, log=quiet, resume=saved)
