@@ -43,7 +43,7 @@ check_system_libs() {
 check_system_libs
 
 stamp=.venv/.femdem-installed
-if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && [ -x .venv/bin/python ]; then
+if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && [ "$stamp" -nt .ci/bootstrap.sh ] && [ -x .venv/bin/python ]; then
     exit 0
 fi
 
@@ -57,5 +57,11 @@ if [ ! -x .venv/bin/python ]; then
     "$py" -m venv .venv
 fi
 .venv/bin/python -m pip install -q -e ".[test]"
+# numpy's AVX-512 loops (power, exp, log, arctan2, ...) round differently from the libm ones it
+# uses elsewhere, and a sample is chaotic: the same seed made another rock on an AVX-512 machine.
+# Every interpreter of the venv starts with them off (a .pth line runs at start-up, before any
+# numpy import), so a seed makes the same rock on every machine; femdem.portable checks it.
+site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+echo 'import os; os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL AVX512_SPR")' > "$site/femdem_portable_numpy.pth"
 touch "$stamp"
 echo "femdem setup: .venv ready ($(.venv/bin/python --version))"

@@ -148,6 +148,12 @@ class Case:
                     "--resume "
                     "first (with --checkpoint-every N), or give the --out of the run to resume."
                 )
+        if self.rank == 0:
+            from ..portable import portability_warning
+
+            said = portability_warning()
+            if said:
+                self.print(f"{self.name}: warning: {said}")
         return self.args
 
     def arguments(self):

@@ -204,7 +204,7 @@ class PileRun:
             if self.elastic_remeasured:
                 self.log(
                     "pile: warning: the checkpoint does not keep the far field's E and nu (it "
-                    "was saved by a femdem before 2026-12-25): they were measured again, and "
+                    "was saved by an older femdem): they were measured again, and "
                     "on another machine or femdem the measure can differ from the one the run "
                     "began with"
                 )
