@@ -143,6 +143,15 @@ def clear_cache(root=None):
     return files, size
 
 
+def _numpy():
+    from .portable import portability_warning
+
+    said = portability_warning()
+    if said:
+        raise RuntimeError(said)
+    return "power, exp, log, arctan2 round as the C library's (a seed makes the same rock here)"
+
+
 def main(argv=None):
     """Print versions and run the checks; exit code 1 if any check failed. ``--clear-cache``
     first deletes the compiled-kernel cache (see ``clear_cache``)."""
@@ -166,6 +175,7 @@ def main(argv=None):
         lines.append(f"  {k:<11} {v}")
     results = [
         _check("numba", _numba),
+        _check("numpy", _numpy),
         _check("mpi", lambda: _mpi(comm)),
         _check("dolfinx", lambda: _dolfinx(comm)),
     ]
