@@ -744,9 +744,11 @@ if case.rank == 0 and not args.stash:
     for r in rows:
         if r["error"] is not None and r["config"] != "reference":
             case.print(
-                f"{r['config']}: error {100 * r['error']:+.2f} % against {r['against']}, "
-                f"speed-up {r['speed_up']:.2f}"
+                f"{r['config']}: error {100 * r['error']:+.2f} % against {r['against']}"
+                + (f", speed-up {r['speed_up']:.2f}" if r["speed_up"] is not None else "")
             )
+    if floor is not None:
+        case.print(f"noise floor (roundoff twins): {100 * floor:.2f} % on the mean force")
     case.print(
         f"pile study: {len(rows)} configurations x {len(seeds)} seed(s) over {lo:g}-{hi:g} D; "
         "reference "
