@@ -24,8 +24,8 @@ and in a half sector, the pile contact modulus 10 GPa, the rate halved, the FDM 
 bridging handshake, and coupled against all-DEM at S = 2 to 3 D (one cases/pile.py --all-dem run
 making both on one sample: its error is the coupled run's against the all-DEM one's, over its
 own depths, and its speed-up the all-DEM run's wall time over the coupled one's).
---smoke runs the smoke pile as the reference, and beside it the FDM far field and the coupled
-against all-DEM pair, one seed each.
+--smoke runs the smoke pile as the reference, and beside it its roundoff twin, the FDM far field
+and the coupled against all-DEM pair, one seed each.
 
 A run of the paper scene outlasts a session, and a session's machine may not come back: --stash
 copies each unfinished run's last checkpoints (compressed) and its history so far into
@@ -106,6 +106,10 @@ CONFIGS = {
 # (jacked a third of the smoke pile's depth: the study's machinery, not an answer)
 SMOKE_CONFIGS = {
     "reference": (["--smoke", "--depth", "0.05"], "the smoke pile (FEM, layer)"),
+    "twin": (
+        ["--smoke", "--depth", "0.05", "--nudge", "1"],
+        "the smoke pile, every grain moved one ulp: the reference's roundoff twin",
+    ),
     "fdm": (["--smoke", "--depth", "0.05", "--continuum", "fdm"], "the smoke pile, FDM far field"),
     "all-dem": (
         ["--smoke", "--depth", "0.05", "--all-dem"],
@@ -118,7 +122,7 @@ SMOKE_CONFIGS = {
 PAIRED = {"all-dem": (("fem", "fem"), ("all_dem", "all-DEM"))}
 # a roundoff twin (--nudge): its error is against its partner on the same seeds, and that is the
 # noise floor (the spread of runs that differ only in roundoff), not a numerical choice's error
-TWINS = {"scale-2-twin": "scale-2"}
+TWINS = {"scale-2-twin": "scale-2", "twin": "reference"}
 
 case = Case("pile_study", __doc__.splitlines()[0], comm=MPI.COMM_WORLD)
 case.parser.add_argument(
@@ -393,7 +397,7 @@ def twin_against(partner, rs, lo, hi):
     if not pairs:
         return {}
     per_seed = []
-    for r, (_, z, F, _) in pairs:
+    for r, (sm, z, F, _) in pairs:
         top = min(float(r["z"].max()), float(z.max()))
         bins = np.arange(0.0, top - 1e-9, BIN)
         windows = {
@@ -401,9 +405,16 @@ def twin_against(partner, rs, lo, hi):
             for a in bins
             if (m := mean_over(z, F, a, a + BIN))
         }
+        steady = {}
+        for key, label in (("F_tip_steady_N", "tip"), ("F_shaft_steady_N", "shaft")):
+            a, b = r["summary"].get(key), sm.get(key)
+            if a is not None and b:
+                steady[label] = a / b - 1.0
         per_seed.append(
             {
                 "seed": r["seed"],
+                # the tip and shaft forces' means over STEADY_D (None short of it)
+                "steady_differences": steady,
                 "mean_difference": mean_over(r["z"], r["F"], lo, hi) / mean_over(z, F, lo, hi)
                 - 1.0,
                 "window_differences": windows,
@@ -554,6 +565,13 @@ if case.rank == 0 and not args.stash:
             f"{100 * n['mean_difference']:+.1f} %, its 0.5 D windows by up to "
             f"{100 * max(abs(v) for v in w.values()):.1f} % (median "
             f"{100 * float(np.median(np.abs(list(w.values())))):.1f} %)"
+            + (
+                f"; over {STEADY_D[0]:g}-{STEADY_D[1]:g} D the tip force by "
+                f"{100 * n['steady_differences']['tip']:+.1f} % and the shaft's by "
+                f"{100 * n['steady_differences']['shaft']:+.1f} %"
+                if {"tip", "shaft"} <= set(n.get("steady_differences", {}))
+                else ""
+            )
             + (
                 f", beside {r['against']}'s seed scatter (SD / mean) of "
                 f"{100 * p['sd_N'] / p['mean_force_N']:.1f} %"

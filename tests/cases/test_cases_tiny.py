@@ -228,14 +228,22 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         assert (
             res.stdout.strip()
             .splitlines()[-1]
-            .startswith("pile study: 3 configurations x 1 seed(s)")
+            .startswith("pile study: 4 configurations x 1 seed(s)")
         )
         assert [r["config"] for r in summary["configs"]] == [
             "reference",
+            "twin",
             "fdm",
             "all-dem",
-        ] and summary["runs_made"] == 3
-        fdm, pair = summary["configs"][1:]
+        ] and summary["runs_made"] == 4
+        ref, twin, fdm, pair = summary["configs"]
+        # the roundoff twin: against the reference on its seed, and that is the noise floor
+        assert twin["against"] == "reference" and twin["speed_up"] is None
+        assert twin["error"] == pytest.approx(twin["mean_force_N"] / ref["mean_force_N"] - 1.0)
+        assert twin["noise_floor"][0]["mean_difference"] == pytest.approx(twin["error"])
+        assert summary["noise_floor"] == pytest.approx(abs(twin["error"]))
+        assert "The noise floor, from roundoff twins" in (store / "study.md").read_text()
+        assert json.loads((store / "twin_seed0" / "summary.json").read_text())["nudge_ulps"] == 1
         assert fdm["error"] is not None and abs(fdm["error"]) < 0.5 and fdm["wall_s"] > 0
         assert fdm["against"] == "reference"
         # the pair: its coupled run against its own all-DEM run, from the stored histories
@@ -266,8 +274,11 @@ def test_case_runs_tiny(script, args, tmp_path, samples):
         )
         assert report.returncode == 0, report.stdout[-2000:] + report.stderr[-2000:]
         told = json.loads((out / "summary.json").read_text())
-        assert [r["config"] for r in told["configs"]] == ["fdm", "all-dem"]
-        assert told["runs_made"] == 0 and told["configs"][0]["error"] is None
+        assert [r["config"] for r in told["configs"]] == ["twin", "fdm", "all-dem"]
+        assert told["runs_made"] == 0 and told["configs"][1]["error"] is None
+        # (a twin whose partner is not stored: no error and no noise floor, not a wrong one)
+        assert told["configs"][0]["error"] is None and told["noise_floor"] is None
+        assert told["configs"][0]["against"] == "reference (not stored)"
         table = (store / "study.md").read_text()
         # (its history is still under --out: listed with how deep it went)
         assert "No run stored yet: reference." in table and "reference seed 0 at " in table
