@@ -128,6 +128,8 @@ def jack(backend, handshake="layer", hold_shell=False, travel=None):
         "grains": grains,
         "steps": taken,
         "n_sub": run.cp.n if run.cp else 1,
+        # (kg added under the shell, kg those nodes had: the scene's mass_scaling)
+        "added_mass_kg": list(run.cp.added_mass) if run.cp and run.cp.added_mass else None,
         "dt_s": run.sim.dt,
         "travel_D": travelled,
         "wall_s_per_D": run.t_jack / travelled,

@@ -149,6 +149,15 @@ P.add_argument(
     "allows; 1 with the bridging handshake, whose tie is exact at every DEM step: sub-cycled it "
     "gave the smoke pile a 4 %% lower force, docs/coupling.md)",
 )
+P.add_argument(
+    "--mass-scaling",
+    type=number(float, 0.0, 100.0),
+    default=None,
+    help="layer handshake: cap the shell's contact springs' frequency at this multiple of the "
+    "far field's own by raising the lumped mass of the light far-field nodes under the shell "
+    "(selective mass scaling, its added kg in the summary; 0: none; default 1.5, the paper "
+    "preset 0: docs/coupling.md)",
+)
 P.add_argument("--seed", type=count(0), default=0)
 P.add_argument(
     "--nudge",
@@ -229,6 +238,7 @@ over = {
         chamber_radius=args.chamber_radius,
         chamber_height=args.chamber_height,
         n_sub=args.n_sub,
+        mass_scaling=args.mass_scaling,
         surcharge=args.surcharge,
         outer=args.outer,
         far_E=args.far_E,
@@ -420,6 +430,8 @@ def jack(backend, tag):
         "dem_spread": run.spread,
         "dt_s": run.sim.dt,
         "n_sub": run.cp.n if run.cp else 1,
+        # (kg added, kg those nodes had): the selective mass scaling under the shell
+        "added_mass_kg": list(run.cp.added_mass) if run.cp and run.cp.added_mass else None,
         "steps": int(run.sim.steps),
         "F_1D_N": F1,
         "F_1D_at_depth_D": at,

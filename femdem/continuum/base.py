@@ -263,6 +263,16 @@ class Continuum(ABC):
         preconditioner; optional: None when a back-end does not provide it."""
         return None
 
+    def raise_mass(self, emb, k, omega):
+        """Selective mass scaling for point springs: springs of stiffness k (N/m, (n,) at this
+        rank's embedded points) lumped to the nodes, kappa_j = sum_i N_j(x_i) k_i, and every
+        node's lumped mass m_j raised to kappa_j / omega^2 where it is lighter, so that
+        Gershgorin's bound on the springs' frequency over the masses, max sqrt(kappa_j / m_j),
+        is at most ``omega`` (1/s). Held dofs are left as they are. The stable step can only
+        grow. Collective. Returns (added, loaded): the mass added and the mass the loaded nodes
+        had before, kg, summed over the ranks. Optional: InputError when a back-end has none."""
+        raise InputError(f"{type(self).__name__} has no selective mass scaling (raise_mass).")
+
     @abstractmethod
     def locate(self, points, previous=None, pad=0.0):
         """Embedding of this rank's points (n, 3; each rank passes its own, n may differ and be

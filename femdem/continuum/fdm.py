@@ -417,6 +417,7 @@ class FDMContinuum(Continuum):
         self.work = self.dissipated = self.d_local = 0.0
         self._kin = self._strain = 0.0
         self._node_zones = None  # the zones around each node, made when first asked
+        self._mass_floor = None  # raise_mass's nodal masses, kg
         self._parse_bcs(bcs)
         self._setup_masses()
 
@@ -468,17 +469,50 @@ class FDMContinuum(Continuum):
             self.rows,
             self.mass,
         )
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(
-                self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0
-            )
-        self._dt = 2.0 / math.sqrt(lam.max())
+        if self._mass_floor is not None:  # raise_mass's floor outlives a new weight
+            np.maximum(self.mass, np.where(self.mass > 0, self._mass_floor, 0.0), out=self.mass)
+        self._dt = self._gershgorin_dt()
         # statics: density scaling, every node at the same unit step. Local damping adds
         # alpha |F| to the restoring force whenever the velocity opposes it, so the masses
         # carry a factor (1 + alpha) as well (without it alpha = 0.8 blew up a fine grid)
         self.static_mass = np.where(
             self.mass > 0, 1.1 * (1.0 + self.alpha) * self.rows.max(axis=1) / 4.0, 0.0
         )
+
+    def _gershgorin_dt(self):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(
+                self.mass > 0, self.rows.max(axis=1) / np.where(self.mass > 0, self.mass, 1), 0.0
+            )
+        return 2.0 / math.sqrt(lam.max())
+
+    def raise_mass(self, emb, k, omega):
+        omega = positive("FDMContinuum.raise_mass", "omega", omega)
+        saved = self.f_point.copy()
+        self.f_point[:] = 0.0
+        self.add_point_forces(emb, np.repeat(np.asarray(k, float).reshape(-1, 1), 3, axis=1))
+        kappa = self.f_point[:, 0].copy()  # (rank 0 holds the grid)
+        self.f_point[:] = saved
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            need = kappa / omega**2
+        if not self.comm.bcast(bool(np.all(np.isfinite(need))), root=0):
+            raise InputError(
+                f"FDMContinuum.raise_mass: 'omega' = {omega:g} 1/s makes the nodal masses "
+                "overflow; cap the frequency near the continuum's own (2 / stable_dt())."
+            )
+        added = loaded = 0.0
+        if self.comm.rank == 0:
+            free = (self.mass > 0) & ~np.all(self.fixed, axis=1) & (kappa > 0)
+            up = free & (need > self.mass)
+            loaded = float(self.mass[free].sum())
+            added = float((need[up] - self.mass[up]).sum())
+            floor = np.zeros_like(self.mass) if self._mass_floor is None else self._mass_floor
+            floor[up] = need[up]
+            self._mass_floor = floor
+            self.mass[up] = need[up]  # in place: a compiled step holds this array
+            self._ns_nodes = None
+            self._dt = self._gershgorin_dt()
+        return self.comm.bcast((added, loaded), root=0)
 
     def set_weight(self, w):
         """Scale zone stiffness and mass by w (callable of (3, n) zone centres, or a number);

@@ -204,6 +204,7 @@ class FEMContinuum(Continuum):
         self._serial = None  # one rank, dynamic: the operators as arrays for the compiled step
         self.compiled = bool(compiled) and self.comm.size == 1
         self._mob_dt = None  # the step mobility()'s cached inverse was made for
+        self._mass_floor = None  # raise_mass's masses on the owned dofs, kg
         self._assemble()
         if mode == "dynamic":
             # prescribed displacements hold from the start (statics imposes them in solve())
@@ -363,6 +364,8 @@ class FEMContinuum(Continuum):
             arr = m.array.copy().reshape(-1, 3)
             arr[idle] = 1.0  # held at zero; any positive value will do
             m.array[:] = arr.ravel()
+        if self._mass_floor is not None:  # raise_mass's floor outlives a new assembly
+            m.array[:] = np.maximum(m.array, self._mass_floor)
         self.mass = m
         if m.min()[1] <= 0:
             raise InputError(
@@ -755,6 +758,40 @@ class FEMContinuum(Continuum):
             arr = v.array
             arr[self._dirichlet_dofs[self._dirichlet_dofs < arr.size]] = 0.0
         return v
+
+    def raise_mass(self, emb, k, omega):
+        omega = positive("FEMContinuum.raise_mass", "omega", omega)
+        if self.mode != "dynamic":
+            raise InputError(
+                "FEMContinuum.raise_mass: a lumped mass exists in mode='dynamic' only."
+            )
+        f = np.repeat(np.asarray(k, float).reshape(-1, 1), 3, axis=1)
+        kappa = self._nodal_vec(emb, f).array  # owned dofs, each node's three alike
+        m = self.mass.array.copy()
+        free = kappa > 0
+        free[self._dirichlet_dofs[self._dirichlet_dofs < free.size]] = False
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            need = kappa / omega**2
+        if not self.comm.allreduce(bool(np.all(np.isfinite(need))), op=MPI.LAND):
+            raise InputError(
+                f"FEMContinuum.raise_mass: 'omega' = {omega:g} 1/s makes the nodal masses "
+                "overflow; cap the frequency near the continuum's own (2 / stable_dt())."
+            )
+        up = free & (need > m)
+        # the three dofs of a node count once in the masses reported
+        loaded = self.comm.allreduce(float(m[free].sum()) / 3.0)
+        added = self.comm.allreduce(float((need[up] - m[up]).sum()) / 3.0)
+        floor = np.zeros_like(m) if self._mass_floor is None else self._mass_floor
+        floor[up] = need[up]
+        self._mass_floor = floor
+        m[up] = need[up]
+        self.mass.array[:] = m
+        self.inv_mass = self.mass.copy()
+        self.inv_mass.reciprocal()
+        self._mob_dt = None
+        self._serial = None
+        self._dt_stable = None
+        return added, loaded
 
     def _nodal_vec(self, emb, f):
         """G^T f as an owned-dof PETSc vector (f: (n, 3) at this rank's embedded points)."""

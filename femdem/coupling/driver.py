@@ -111,6 +111,13 @@ class Coupling:
         Shell centres outside the continuum by at most this much, m (a grain of a free surface
         standing a little above the mesh's top), are tied to the nearest cell, the field
         extrapolated from it (default 0).
+    mass_scaling : float, optional
+        Layer handshake, dynamic continuum: cap the shell's contact springs' frequency at
+        ``mass_scaling`` x the continuum's own (2 / its stable step) by raising the lumped mass
+        of the far-field nodes they load where it is too light (selective mass scaling, once,
+        at construction: ``Continuum.raise_mass``), so that a few light nodes under the shell do
+        not set the continuum's step. The kg added and the mass those nodes had are kept in
+        ``added_mass``. Default None: no scaling.
 
     Attribute ``compiled`` (default True): the layer handshake's dynamic steps with the sampled
     exchange, on one rank, run between callbacks as one compiled loop (``coupling.fused``);
@@ -138,6 +145,7 @@ class Coupling:
         comm=None,
         timer=None,
         pad=0.0,
+        mass_scaling=None,
     ):
         # the coupling lives on its continuum's communicator (every rank of it calls step)
         own = getattr(continuum, "comm", None)
@@ -200,6 +208,16 @@ class Coupling:
                 "Coupling: the 'bridging' handshake ties velocities and needs a continuum in "
                 "mode='dynamic'; use handshake='layer' for a quasi-static continuum."
             )
+        if mass_scaling is not None:
+            mass_scaling = positive("Coupling", "mass_scaling", mass_scaling)
+            if self.bridging or not self.dynamic:
+                raise InputError(
+                    "Coupling: 'mass_scaling' caps the layer handshake's shell springs on a "
+                    "dynamic continuum; leave it None for the bridging handshake or a "
+                    "quasi-static continuum."
+                )
+        self.mass_scaling = mass_scaling
+        self.added_mass = None  # (kg added, kg the loaded nodes had), from raise_mass
         self.cg_tol = positive("Coupling", "cg_tol", cg_tol)
         self.solve_options = dict(solve_options or {})
         # one timer with the DEM's on rank 0 (the DEM books its own phases there); ``timer``:
@@ -286,6 +304,11 @@ class Coupling:
         per continuum step, checked against both stable steps; InputError names the fix."""
         if n_sub is not None and int(n_sub) < 1:
             raise InputError(f"Coupling: 'n_sub' must be a positive integer, got {n_sub}.")
+        if self.mass_scaling is not None and self.added_mass is None:
+            # once, on the network as built (a refit keeps these masses: the kinetic energy
+            # books them from the start)
+            omega = self.mass_scaling * 2.0 / continuum.stable_dt()
+            self.added_mass = continuum.raise_mass(self.emb, port.shell_stiffness(), omega)
         if fit_dt:
             dt_c = continuum.stable_dt() if self.dynamic else np.inf
             if self.rank0 or self.spread:

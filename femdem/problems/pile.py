@@ -51,7 +51,7 @@ from .calibration import Calibration
 from .pile_build import Rock, far_field, pile_wall
 from .pile_ranks import placement
 from .pile_record import PileRecorder, force_at, mean_force
-from .pile_scene import PAPER, SMOKE, SMOKE_GRADED, STEADY_D, PileScene
+from .pile_scene import ADDED_FIELDS, PAPER, SMOKE, SMOKE_GRADED, STEADY_D, PileScene
 from .runner import run_records
 
 __all__ = [
@@ -90,8 +90,10 @@ def check_resume(comm, resume, scene, backend, handshake, spread_over):
     other = (
         rank0
         and resume is not None
-        and (resume.get("scene"), resume.get("backend"), resume.get("handshake"))
-        != (asdict(scene), backend, handshake)
+        and not (
+            same_scene(resume.get("scene"), scene)
+            and (resume.get("backend"), resume.get("handshake")) == (backend, handshake)
+        )
     )
     if comm.bcast(other, root=0):  # (refused on every rank)
         raise InputError(
@@ -114,6 +116,16 @@ def check_resume(comm, resume, scene, backend, handshake, spread_over):
                 "under 'part' (femdem.io.checkpoint.load_part, or this rank's state())."
             )
     return resuming
+
+
+def same_scene(saved, scene):
+    """Whether a checkpoint's scene (a dict) is ``scene``: a field that a later femdem added
+    (``ADDED_FIELDS``) and the checkpoint does not name counts as at the value that keeps the
+    saved run as it was."""
+    now = asdict(scene)
+    if not isinstance(saved, dict) or not set(saved) <= set(now):
+        return False
+    return {k: saved[k] if k in saved else ADDED_FIELDS.get(k) for k in now} == now
 
 
 def coupling_n_sub(scene, handshake):
@@ -278,6 +290,7 @@ class PileRun:
                 pad=scene.d50,
                 fit_dt=handshake == "bridging",
                 n_sub=coupling_n_sub(scene, handshake),
+                mass_scaling=(scene.mass_scaling or None) if handshake == "layer" else None,
             )
         else:
             if self.rank0 and scene.outer == "stress":  # the all-DEM chamber wall held at p0

@@ -57,6 +57,12 @@ class PileScene:
     step_bound: str = "gershgorin"
     # DEM steps per continuum step (0: the largest the continuum allows; 1 with bridging)
     n_sub: int = 0
+    # layer handshake: the shell springs' frequency capped at this multiple of the far
+    # field's own by raising the lumped mass of the light nodes under the shell
+    # (Coupling mass_scaling; 0: none). 1.5: the default FDM pile takes 7 DEM steps a grid
+    # step instead of 3, the FEM 6 instead of 5; on the smoke pile the mean force moved by
+    # -0.41 % (FDM) and +0.16 % (FEM) beside a roundoff spread of 0.45 % (docs/coupling.md)
+    mass_scaling: float = 1.5
     # d50 S, the cube of the small-strain tests that give the far field's E, nu
     elastic_edge: float = 10.0
     elastic_axes: int = 3  # how many axes (z, x, y) those tests are run along and averaged
@@ -98,6 +104,7 @@ class PileScene:
         "mesh_size": (0, 100.0, True),
         "safety": (0, 1.0, True),
         "n_sub": (0, 10**6, False),
+        "mass_scaling": (0, 100.0, False),
         "elastic_edge": (4, 100.0, False),
         "elastic_axes": (1, 3, False),
         "far_E": (0, 1e13, False),
@@ -226,6 +233,12 @@ class PileScene:
             )
         if self.sector not in SECTORS:
             raise InputError(f"pile: 'sector' must be 90, 180 or 360 degrees, got {self.sector:g}.")
+        if 0.0 < self.mass_scaling < MASS_SCALING_MIN:
+            raise InputError(
+                f"pile: 'mass_scaling' (--mass-scaling) must be 0 (none) or at least "
+                f"{MASS_SCALING_MIN:g}, got {self.mass_scaling:g}: a lower cap adds many times "
+                "the shell nodes' own mass (0.5 added 3.8x on the default FDM pile)."
+            )
         if not (
             self.velocity > 0
             and self.depth > 0
@@ -366,7 +379,15 @@ PAPER = dict(
     chamber_height=20.0,
     depth=5.0,
     velocity=1.0,
+    # the study's runs began without it (their checkpoints resume as they ran)
+    mass_scaling=0.0,
 )
+# the lowest shell-frequency cap a pile takes (below it the selective mass scaling adds
+# several times the loaded nodes' own mass)
+MASS_SCALING_MIN = 0.25
+# fields added after runs were checkpointed, each with the value that keeps such a run as it
+# was: a checkpoint that does not name one resumes at that value (pile.same_scene)
+ADDED_FIELDS = {"mass_scaling": 0.0}
 # where the tip resistance counts as steady in a deep run (D below the surface)
 STEADY_D = (3.0, 5.0)
 

@@ -91,6 +91,10 @@ class FEM:
     def weights(c):
         return c.w.x.array.copy()
 
+    @staticmethod
+    def total_mass(c):
+        return COMM.allreduce(float(c.mass.array.sum())) / 3.0  # (three dofs a node)
+
 
 class FDM:
     """Our FLAC-style grid (graded, so that no scene is a uniform special case)."""
@@ -141,6 +145,10 @@ class FDM:
     @staticmethod
     def weights(c):
         return c.w.copy()
+
+    @staticmethod
+    def total_mass(c):
+        return float(c.mass.sum())
 
 
 ADAPTERS = {"fem": FEM(), "fdm": FDM()}
@@ -463,3 +471,57 @@ def test_state_resumes_bit_for_bit(be):
         f"femdem reads version {st['version']}",
     ):
         be.cube(rho=2000.0, mode="dynamic", damping=50.0).set_state(later)
+
+
+def _spring_frequency(c, emb, k, n):
+    """The top angular frequency of point springs k over the continuum's masses: the largest
+    eigenvalue of K_s^1/2 G M^-1 G^T K_s^1/2, assembled column by column through the mobility
+    (collective; every point is rank 0's)."""
+    dt = 0.5 * c.stable_dt()
+    sk = np.sqrt(k)[:, None]
+    cols = []
+    for j in range(3 * n):
+        f = np.zeros((k.size, 3))
+        if k.size:
+            f.flat[j] = 1.0
+        cols.append((sk * c.mobility(emb, sk * f, dt) / dt).ravel())
+    if COMM.rank:
+        return None
+    A = np.array(cols).T
+    return float(np.sqrt(np.linalg.eigvalsh(0.5 * (A + A.T)).max()))
+
+
+def test_raise_mass_caps_the_springs_frequency(be):
+    """Selective mass scaling (the layer handshake's shell springs on light nodes): after
+    raise_mass(omega) the springs' top frequency over the masses is at most omega, the
+    masses grew by the kg it reports, the stable step did not shrink, and a cap above the
+    springs' frequency adds nothing."""
+    c = be.cube(rho=2000.0, mode="dynamic")
+    n = 8
+    rng = np.random.default_rng(3)
+    pts, k = rng.uniform(0.1, 0.9, (n, 3)), 1e10 * rng.uniform(0.5, 2.0, n)
+    mine = COMM.rank == 0
+    emb = c.locate(pts if mine else np.zeros((0, 3)))
+    k = k if mine else np.zeros(0)
+    top0, dt0, m0 = _spring_frequency(c, emb, k, n), c.stable_dt(), be.total_mass(c)
+    omega = COMM.bcast(0.5 * top0 if mine else None, root=0)
+    added, loaded = c.raise_mass(emb, k, omega)
+    top1 = _spring_frequency(c, emb, k, n)
+    if mine:
+        assert 0.3 * omega < top1 <= omega * (1 + 1e-12)
+    assert added > 0 and loaded > 0
+    assert be.total_mass(c) == pytest.approx(m0 + added, rel=1e-12)
+    assert c.stable_dt() >= dt0
+    assert c.raise_mass(emb, k, 2.0 * omega) == (0.0, pytest.approx(loaded + added, rel=1e-12))
+    with pytest.raises(InputError, match="'omega' must be"):
+        c.raise_mass(emb, k, 0.0)
+
+
+def test_raise_mass_refuses_a_cap_that_overflows_the_masses(be):
+    c = be.cube(rho=2000.0, mode="dynamic")
+    emb = c.locate(np.array([[0.5, 0.5, 0.5]]) if COMM.rank == 0 else np.zeros((0, 3)))
+    k = np.array([1e10]) if COMM.rank == 0 else np.zeros(0)
+    m0 = be.total_mass(c)
+    with pytest.raises(InputError, match="overflow; cap the frequency near"):
+        c.raise_mass(emb, k, 1e-300)
+    assert be.total_mass(c) == m0

@@ -107,6 +107,35 @@ def test_dynamic_energy_ledger_and_subcycling(n_sub):
     assert abs(bal["relative_error"]) < 0.01, bal
 
 
+def test_mass_scaling_caps_the_shell_springs_and_keeps_the_ledger():
+    """With the shell's springs setting the step (n_sub None), mass_scaling raises the light
+    nodes' masses until the springs' frequency is at most the cap (the power iteration's
+    estimate, raised by its 10 % margin), so the continuum takes more DEM steps a step, and
+    the undamped block's ledger still closes within 1 %."""
+    kw = dict(
+        bcs=[
+            ("traction", "z1", 1e4),
+            ("roller", "z0", 2),
+            ("roller", "x0", 0),
+            ("roller", "y0", 1),
+        ],
+        mode="dynamic",
+        kn_factor=30.0,
+        local_damping=0.0,
+    )
+    plain, _, _ = block(2, **kw)
+    cp, _, _ = block(2, mass_scaling=0.5, **kw)
+    cap = 0.5 * 2.0 / plain.c.stable_dt()
+    assert plain.added_mass is None and plain.omega_shell > 1.5 * cap
+    added, loaded = cp.added_mass
+    assert added > 0 and loaded > 0
+    assert cp.omega_shell <= np.sqrt(1.1) * cap * (1 + 1e-9)
+    assert cp.n > plain.n
+    cp.run(600 // cp.n)
+    bal = cp.energy_balance()
+    assert bal["continuum_energy"] > 0 and abs(bal["relative_error"]) < 0.01, bal
+
+
 def test_bad_input_is_named():
     cp, _, _ = block(2, bcs=[("fixed", f) for f in FACES], n_sub=10)
     with pytest.raises(InputError, match="handshake"):
@@ -115,6 +144,10 @@ def test_bad_input_is_named():
         Coupling(cp.sim, cp.c, Overlap(box_core([100.0] * 3, [101.0] * 3), thickness=D))
     with pytest.raises(InputError, match="n_sub <= "):
         block(2, mode="dynamic", local_damping=0.0, n_sub=1000)
+    with pytest.raises(InputError, match="'mass_scaling' caps the layer handshake"):
+        block(2, mode="dynamic", local_damping=0.0, handshake="bridging", mass_scaling=1.0)
+    with pytest.raises(InputError, match="'mass_scaling' must be"):
+        block(2, mode="dynamic", local_damping=0.0, mass_scaling=-1.0)
 
 
 @pytest.mark.parametrize("backend", ["fdm", "fem"])

@@ -1,6 +1,7 @@
 """The pile problem's pieces: the input it refuses (before any long work), the sector far
 field's grids and meshes, the carved rock."""
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -12,7 +13,7 @@ from femdem.continuum.fdm_grid import sector_grid
 from femdem.dem.sample import Sample
 from femdem.errors import InputError
 from femdem.problems.calibration import Calibration
-from femdem.problems.pile import coupling_n_sub
+from femdem.problems.pile import coupling_n_sub, same_scene
 from femdem.problems.pile_build import carve, chamber_bcs, check_mesh_tags, sector_porosity
 from femdem.problems.pile_ranks import DemOnRoot, DemSpread, placement
 from femdem.problems.pile_scene import PAPER, PileScene
@@ -204,6 +205,18 @@ def test_the_bridging_pile_takes_the_asked_sub_cycling():
     assert coupling_n_sub(PileScene(n_sub=4), "layer") == 4
     assert coupling_n_sub(PileScene(), "bridging") == 1
     assert coupling_n_sub(PileScene(), "layer") is None
+
+
+def test_a_checkpoint_older_than_a_field_resumes_at_the_value_it_ran_with():
+    """A scene field added later (mass_scaling) that a checkpoint does not name counts as at
+    the value that keeps the saved run as it was, not at today's default."""
+    saved = dataclasses.asdict(PileScene())
+    del saved["mass_scaling"]
+    assert same_scene(saved, PileScene(mass_scaling=0.0))
+    assert not same_scene(saved, PileScene(mass_scaling=1.5))
+    assert same_scene(dataclasses.asdict(PileScene(mass_scaling=1.5)), PileScene(mass_scaling=1.5))
+    assert not same_scene({**saved, "glue": 1.0}, PileScene(mass_scaling=0.0))
+    assert not same_scene(None, PileScene())
 
 
 def test_bad_elastic_test_size_is_named():
