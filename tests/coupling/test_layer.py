@@ -81,24 +81,20 @@ def test_driven_shell_grains_do_not_push_each_other():
     assert driven.size == 4**3 - 2**3
 
 
+def wave_block(**coupling):
+    """The dynamic, undamped 2^3 block with a sudden traction on its top face and 30x stiffer
+    DEM springs (so that one continuum step can hold several DEM steps)."""
+    bcs = [("traction", "z1", 1e4), ("roller", "z0", 2), ("roller", "x0", 0), ("roller", "y0", 1)]
+    cp, _, _ = block(2, bcs=bcs, mode="dynamic", kn_factor=30.0, local_damping=0.0, **coupling)
+    return cp
+
+
 @pytest.mark.parametrize("n_sub", [1, 2, 5])
 def test_dynamic_energy_ledger_and_subcycling(n_sub):
     """A sudden traction on the top face sends a wave through the undamped coupled block:
     every sub-cycling ratio stays bounded and the coupled ledger closes within 1 %. The DEM
     springs are 30x stiffer here so that one continuum step can hold several DEM steps."""
-    cp, _, _ = block(
-        2,
-        bcs=[
-            ("traction", "z1", 1e4),
-            ("roller", "z0", 2),
-            ("roller", "x0", 0),
-            ("roller", "y0", 1),
-        ],
-        mode="dynamic",
-        kn_factor=30.0,
-        local_damping=0.0,
-        n_sub=n_sub,
-    )
+    cp = wave_block(n_sub=n_sub)
     assert cp.n == n_sub
     steps = 600 // n_sub
     cp.run(steps)
@@ -112,19 +108,7 @@ def test_mass_scaling_caps_the_shell_springs_and_keeps_the_ledger():
     nodes' masses until the springs' frequency is at most the cap (the power iteration's
     estimate, raised by its 10 % margin), so the continuum takes more DEM steps a step, and
     the undamped block's ledger still closes within 1 %."""
-    kw = dict(
-        bcs=[
-            ("traction", "z1", 1e4),
-            ("roller", "z0", 2),
-            ("roller", "x0", 0),
-            ("roller", "y0", 1),
-        ],
-        mode="dynamic",
-        kn_factor=30.0,
-        local_damping=0.0,
-    )
-    plain, _, _ = block(2, **kw)
-    cp, _, _ = block(2, mass_scaling=0.5, **kw)
+    plain, cp = wave_block(), wave_block(mass_scaling=0.5)
     cap = 0.5 * 2.0 / plain.c.stable_dt()
     assert plain.added_mass is None and plain.omega_shell > 1.5 * cap
     added, loaded = cp.added_mass
