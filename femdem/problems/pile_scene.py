@@ -60,7 +60,7 @@ class PileScene:
     # layer handshake: the shell springs' frequency capped at this multiple of the far
     # field's own by raising the lumped mass of the light nodes under the shell
     # (Coupling mass_scaling; 0: none). 1.5: the default FDM pile takes 7 DEM steps a grid
-    # step instead of 3, the FEM 6 instead of 5; on the smoke pile the mean force moved by
+    # step instead of 3, the FEM 7 instead of 5; on the smoke pile the mean force moved by
     # -0.41 % (FDM) and +0.16 % (FEM) beside a roundoff spread of 0.45 % (docs/coupling.md)
     mass_scaling: float = 1.5
     # d50 S, the cube of the small-strain tests that give the far field's E, nu
